@@ -1,0 +1,1 @@
+"""Adaptive funnel controller for a hydraulic excavator: pure core and ROS 2 node."""

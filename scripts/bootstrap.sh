@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Set up the development environment of exca_funnel_control; safe to re-run.
+#
+#   bash scripts/bootstrap.sh        (from any directory)
+#
+# 1. creates <repo>/.venv with python3 if it is missing ($PYTHON overrides),
+# 2. installs requirements.txt with the exact versions of constraints.txt,
+# 3. installs the project itself, editable (pip install -e): tests and tools
+#    then run the checkout's code and find config/ through the real lookup in
+#    exca_funnel_control/resources.py (its source-checkout branch; editable
+#    installs install no data files, so no stale copy of config/ can shadow
+#    the checkout). The installed layouts (colcon, pip) are built and checked
+#    by test/test_packaging.py.
+# Steps 2-3 are skipped while a stamp in the venv matches the hash of the
+# files that define them and the project is still installed.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+STAMP="$VENV/.exca_bootstrap.sha256"
+
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "bootstrap: creating $VENV" >&2
+    "${PYTHON:-python3}" -m venv "$VENV"
+fi
+PY="$VENV/bin/python"
+
+# One bootstrap at a time per venv (parallel shells, CI): pip is not safe to
+# run twice at once in one environment.
+if command -v flock >/dev/null 2>&1; then
+    exec 9>"$VENV/.exca_bootstrap.lock"
+    flock 9
+fi
+
+want="$(cd "$ROOT" && { "$PY" -VV; cat requirements.txt constraints.txt setup.py setup.cfg package.xml; } | sha256sum | cut -d' ' -f1)"
+have="$(cat "$STAMP" 2>/dev/null || true)"
+if [ "$want" = "$have" ] && "$PY" -c 'import importlib.metadata as m; m.distribution("exca_funnel_control")' 2>/dev/null; then
+    exit 0
+fi
+
+echo "bootstrap: installing requirements into $VENV" >&2
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+# -q keeps the log short; pip still prints warnings and errors.
+"$PY" -m pip install -q -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"
+# No build isolation: build with the venv's pinned setuptools (< 80), offline.
+"$PY" -m pip install -q --no-deps --no-build-isolation -e "$ROOT"
+echo "$want" > "$STAMP"
+echo "bootstrap: done" >&2

@@ -1,0 +1,66 @@
+"""Shared pytest fixtures; also isolates ROS 2 for the whole test session.
+
+The environment is set at import time, before any test module imports
+rclpy (which reads it when the first context is initialised): DDS discovery
+stays on loopback, the session has its own domain id and log folder, so two
+test runs on one machine do not see each other's nodes. rclpy itself is
+imported only inside the fixture: core tests run with rclpy unimportable.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tempfile
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+_DOMAIN_COUNT = 101  # usable ids 1..101 (0 is everybody's default)
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % _DOMAIN_COUNT + 1))
+os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='exca_ros_log_')
+
+SESSION_DOMAIN_ID = int(os.environ['ROS_DOMAIN_ID'])
+_calls = itertools.count()
+
+
+def _fresh_domain_id() -> int:
+    """Return a domain id in 1..101 other than the session's.
+
+    Successive calls cycle through the 100 other ids.
+    """
+    offset = next(_calls) % (_DOMAIN_COUNT - 1) + 1  # 1..100, never 0
+    return (SESSION_DOMAIN_ID - 1 + offset) % _DOMAIN_COUNT + 1
+
+
+@pytest.fixture
+def ros_context() -> Iterator[Any]:
+    """Yield a private, initialised ``rclpy.Context``; shut it down afterwards.
+
+    Nodes made in a test must pass ``context=ros_context`` and be destroyed by
+    the test (``try / finally``). Jazzy's ``rclpy.init`` returns None, so no
+    ``with``.
+    """
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def ros_env() -> dict[str, str]:
+    """Return a copy of os.environ for a subprocess, with its own ROS_DOMAIN_ID.
+
+    The domain differs from this session's and from every other ``ros_env``
+    of the session, so nodes started in subprocesses meet only each other.
+    """
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(_fresh_domain_id())
+    return env
