@@ -1,0 +1,144 @@
+"""The in-process closed loop: a core controller against the core plant.
+
+The controller runs at ``control_rate_hz`` (100) and its command is held (zero-order
+hold) between steps; the plant integrates at its own substep (1 kHz) and the sensors
+sample at their rate (200 Hz), so the controller sees the newest delivered sample, with
+noise and any latency. Same code, same numbers as the two ROS nodes (parity: test_parity).
+
+Evaluation scenarios (``exca_eval run --scenario``): every one runs a plant that is *not*
+the controller's model (:data:`PLANT_DEVIATION`):
+
+* ``nominal``: repeated leveling passes, sensor noise on;
+* ``step``: plus a step disturbance torque at t = 3 s (the paper's Fig. 9);
+* ``sandbag``: plus two 30 kg sandbags, the first picked up as the tip passes x = 1.9 m
+  on the first stroke, the second at t = 13 s (the paper's bench test).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from exca_funnel_control.controllers import make_controller
+from exca_funnel_control.controllers.base import Controller, ControllerInput, Reference
+from exca_funnel_control.leveling import LevelingPass
+from exca_funnel_control.metrics import metrics_record
+from exca_funnel_control.params import PlantDeviation
+from exca_plant_sim.plant import ExcavatorPlant
+from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
+from exca_plant_sim.sensors import SensorSettings, Sensors
+
+FloatArray = NDArray[np.float64]
+
+#: how the evaluation plant differs from the nominal model (stated in the README)
+PLANT_DEVIATION = PlantDeviation(
+    mass_scale=(1.10, 1.10, 1.15),      # +10 % boom and arm (hoses, pins), +15 % bucket (soil)
+    inertia_scale=(1.10, 1.10, 1.15),
+    friction_scale=1.3,                 # seals 30 % stickier than modelled
+    beta_e_scale=0.85,                  # more entrained air than assumed
+    valve_gain_scale=(0.92, 1.08, 0.95),  # valve-to-valve spread of a 4WREE batch
+    leakage_scale=2.0,                  # twice the leakage
+    spool_tau_scale=1.3,                # a slower spool than the nominal 10 ms
+    deadband_V=0.15,                    # 1.5 % overlap instead of the compensated 1 %
+)
+
+#: the step disturbance (N m, boom/arm/bucket): about 35 % of the boom's and 45 % of the
+#: arm's gravity torque on the leveling path
+STEP_TORQUE_NM = (1000.0, 400.0, 60.0)
+
+SCENARIOS = ("nominal", "step", "sandbag")
+
+
+def make_scenario(name: str) -> Scenario:
+    if name == "nominal":
+        return Scenario(name=name)
+    if name == "step":
+        return Scenario(torque_steps=[TorqueStep(3.0, STEP_TORQUE_NM)], name=name)
+    if name == "sandbag":
+        return Scenario(payloads=[PayloadEvent(30.0, tip_x_below_m=1.9),
+                                  PayloadEvent(30.0, t_s=13.0)], name=name)
+    raise ValueError(f"scenario = {name!r}: must be one of {SCENARIOS}")
+
+
+@dataclass
+class Trace:
+    """Signals of a closed-loop run, one row per control step."""
+
+    t: list[float] = field(default_factory=list)
+    q: list[FloatArray] = field(default_factory=list)          # true, rad
+    qd: list[FloatArray] = field(default_factory=list)         # true, rad/s
+    q_ref: list[FloatArray] = field(default_factory=list)
+    u: list[FloatArray] = field(default_factory=list)
+    pressures: list[FloatArray] = field(default_factory=list)  # true, Pa
+    signals: dict[str, list[FloatArray]] = field(default_factory=dict)
+    breaches: int = 0
+    first_breach: str | None = None
+
+    def array(self, name: str) -> FloatArray:
+        if name in ("t", "q", "qd", "q_ref", "u", "pressures"):
+            return np.asarray(getattr(self, name))
+        return np.asarray(self.signals[name])
+
+
+def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sensors,
+                    reference: Callable[[float], Reference], duration_s: float, x0: FloatArray,
+                    control_rate_hz: float = 100.0,
+                    record: tuple[str, ...] = ("e1", "F1_C1", "nn2", "nn3", "qd_est", "F2", "F3",
+                                               "e2", "e3")) -> Trace:
+    """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``."""
+    dt_c = 1.0 / control_rate_hz
+    ratio = sensors.period_s
+    n_sub = max(1, int(round(dt_c / ratio)))
+    dt_s = dt_c / n_sub
+    trace = Trace(signals={k: [] for k in record})
+    x = np.array(x0, dtype=float)
+    controller.restart_funnel(0.0)
+    n = int(round(duration_s / dt_c))
+    u = np.zeros(3)
+    for k in range(n):
+        t = k * dt_c
+        for s in range(n_sub):
+            ts = t + s * dt_s
+            sensors.sample(ts, x)
+            if s == 0:
+                m = sensors.delivered(ts)
+                ref = reference(t)
+                out = controller.step(t, dt_c, ControllerInput(m.q, m.pressures, None, m.t), ref)
+                u = out.u
+                if out.breach is not None:
+                    trace.breaches += 1
+                    trace.first_breach = trace.first_breach or f"t = {t:.2f} s: {out.breach}"
+                trace.t.append(t)
+                trace.q.append(x[0:3].copy())
+                trace.qd.append(x[3:6].copy())
+                trace.q_ref.append(ref.q)
+                trace.u.append(u.copy())
+                trace.pressures.append(x[6:12].copy())
+                for key in record:
+                    if key in out.signals:
+                        trace.signals[key].append(np.asarray(out.signals[key]).copy())
+            x = plant.step(ts, x, u, dt_s)
+    return trace
+
+
+def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s: float = 20.0,
+             noise: bool = True, gains_overrides: dict[str, Any] | None = None,
+             deviation: PlantDeviation | None = None) -> tuple[dict[str, Any], Trace]:
+    """One evaluation run: returns the metrics object and the trace."""
+    ref = LevelingPass()
+    plant = ExcavatorPlant(deviation=deviation if deviation is not None else PLANT_DEVIATION,
+                           scenario=make_scenario(scenario_name))
+    sensors = Sensors(plant.kin, SensorSettings(noise=noise), np.random.default_rng(seed))
+    controller = make_controller(controller_name, gains_overrides=gains_overrides)
+    x0 = plant.equilibrium(ref.q_start)
+    t0 = time.perf_counter()
+    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
+    wall = time.perf_counter() - t0
+    err = trace.array("q") - trace.array("q_ref")
+    record = metrics_record(controller_name, scenario_name, seed, duration_s, err,
+                            trace.array("F1_C1"), trace.array("u"), wall)
+    return record, trace
