@@ -3,6 +3,10 @@
 Subcommands:
 
 * ``open-loop``: the plant alone under constant valve voltages.
+* ``run``: one closed-loop evaluation (a controller on a scenario), metrics as JSON.
+* ``compare``: every controller on one scenario: metrics, the paper's Table 2, figures.
+
+Exit status: 0 success, 1 a closed-loop run failed (message on stderr), 2 bad input.
 
 Every subcommand documents its options and units in ``--help``.
 """
@@ -10,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -65,6 +71,231 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: later modules add subcommands here (run, compare, bench, campaign)
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
+
+
+# --------------------------------------------------------------------------- run, compare
+
+#: default worker processes of ``compare`` (the machines this runs on have 2 cores)
+COMPARE_JOBS = 2
+
+
+def _check_duration(duration_s: float) -> None:
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise ValueError(f"--duration = {duration_s!r}: must be a finite number of seconds > 0")
+
+
+def _check_scenario(name: str) -> None:
+    from exca_funnel_control.closed_loop import SCENARIOS
+    if name not in SCENARIOS:
+        raise ValueError(f"--scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
+
+
+def _parse_controllers(text: str) -> list[str]:
+    from exca_funnel_control.controllers import CONTROLLERS
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    bad = [c for c in names if c not in CONTROLLERS]
+    if not names or bad:
+        raise ValueError(f"--controllers = {text!r}: {'unknown ' + ', '.join(bad) if bad else 'empty'}"
+                         f"; give a comma-separated list of {', '.join(CONTROLLERS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--controllers = {text!r}: a controller is listed twice")
+    return names
+
+
+def _write_metrics_json(path: Path, data: object) -> None:
+    """Strict JSON: a non-finite number is written as null, with a warning."""
+    from exca_funnel_control.report import json_safe, nonfinite_fields
+    records = data if isinstance(data, list) else [data]
+    for r in records:
+        bad = nonfinite_fields(r)
+        if bad:
+            print(f"warning: {r.get('controller')}: not finite, written as null: "
+                  f"{', '.join(bad)}", file=sys.stderr)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(json_safe(data), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    print(f"wrote {path}")
+
+
+def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
+                  noise: bool) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
+    """One closed-loop run, in a worker process or in-process.
+
+    Returns (controller, metrics object, trace arrays, None) or, if the run raised,
+    (controller, None, None, message): exceptions are turned into text here because some
+    (FunnelBreach) do not survive pickling back to the parent.
+    """
+    from exca_funnel_control.closed_loop import evaluate
+    from exca_funnel_control.report import trace_arrays
+    try:
+        record, trace = evaluate(controller, scenario, seed, duration_s, noise)
+        return controller, record, trace_arrays(trace), None
+    except Exception as exc:  # noqa: BLE001 - reported to the user, the others go on
+        return controller, None, None, f"{type(exc).__name__}: {exc}"
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from exca_funnel_control.controllers import CONTROLLERS
+    from exca_funnel_control.report import summary_line
+    if args.controller not in CONTROLLERS:
+        raise ValueError(f"--controller = {args.controller!r}: must be one of "
+                         f"{', '.join(CONTROLLERS)}")
+    _check_scenario(args.scenario)
+    _check_duration(args.duration)
+    _, record, _, failure = _evaluate_one(args.controller, args.scenario, args.seed,
+                                          args.duration, not args.no_noise)
+    if record is None:
+        print(f"exca_eval run: {args.controller} on {args.scenario} failed: {failure}",
+              file=sys.stderr)
+        return 1
+    _write_metrics_json(Path(args.json), record)
+    print(summary_line(record))
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    import multiprocessing
+
+    from exca_funnel_control.closed_loop import make_scenario
+    from exca_funnel_control.report import comparison_markdown, summary_line, write_figures
+    _check_scenario(args.scenario)
+    _check_duration(args.duration)
+    names = _parse_controllers(args.controllers)
+    if args.jobs < 1:
+        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    noise = not args.no_noise
+    jobs = min(args.jobs, len(names))
+    t0 = time.perf_counter()
+    results: dict[str, tuple[dict[str, Any] | None, dict[str, Any] | None, str | None]] = {}
+
+    def tell(name: str, record: dict[str, Any] | None, failure: str | None) -> None:
+        if record is not None:
+            print(summary_line(record), flush=True)
+        else:
+            print(f"exca_eval compare: {name} on {args.scenario} failed: {failure}",
+                  file=sys.stderr, flush=True)
+
+    run_args = (args.scenario, args.seed, args.duration, noise)
+    if jobs == 1:
+        for name in names:
+            _, record, arrays, failure = _evaluate_one(name, *run_args)
+            results[name] = (record, arrays, failure)
+            tell(name, record, failure)
+    else:
+        # spawn, not fork: the parent may hold threads (a test session, rclpy) that a
+        # forked child would inherit in an undefined state
+        with ProcessPoolExecutor(max_workers=jobs,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(_evaluate_one, name, *run_args) for name in names]
+            for fut in as_completed(futures):
+                name, record, arrays, failure = fut.result()
+                results[name] = (record, arrays, failure)
+                tell(name, record, failure)
+    t_runs = time.perf_counter() - t0
+
+    records = [results[n][0] for n in names if results[n][0] is not None]
+    traces = {n: results[n][1] for n in names if results[n][1] is not None}
+    failed = [n for n in names if results[n][0] is None]
+    if not records:
+        print(f"exca_eval compare: every run failed ({', '.join(failed)})", file=sys.stderr)
+        return 1
+    _write_metrics_json(out / "metrics.json", records)
+    table = comparison_markdown(records, noise)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    print(f"wrote {out / 'table.md'}")
+    print(table)
+    if args.figures:
+        steps = make_scenario(args.scenario).torque_steps
+        onset = steps[0].t_start_s if steps else None
+        for path in write_figures(out, traces, records, args.scenario, step_onset_s=onset):
+            print(f"wrote {path}")
+    sim_s = args.duration * len(records)
+    print(f"compare: {len(records)} runs of {args.duration:g} s in {t_runs:.1f} s wall with "
+          f"{jobs} worker(s) ({sim_s / t_runs:.2f} s simulated per wall second), "
+          f"{time.perf_counter() - t0:.1f} s in all")
+    if failed:
+        print(f"exca_eval compare: failed: {', '.join(failed)} (left out of the outputs)",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """Options ``run`` and ``compare`` share."""
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of the sensor noise generator (default 0)")
+    p.add_argument("--duration", type=float, default=20.0, metavar="S",
+                   help="simulated duration [s] (default 20 s: two leveling passes out and "
+                   "back); the controller runs at 100 Hz, the plant at 1 kHz")
+    p.add_argument("--no-noise", action="store_true",
+                   help="noise-free sensors (default: cable-sensor and pressure noise on)")
+
+
+_METRICS_HELP = ("The metrics object (JSON): controller, scenario, seed, duration_s [s], "
+                 "joints.{boom,arm,bucket}.{max_abs_deg, mean_abs_deg, std_deg, rms_deg} "
+                 "[deg] of the error true joint angle minus reference over the whole run, "
+                 "funnel_breaches [control steps with any |e| >= F1 of C1's funnel], "
+                 "valve_travel_V_per_s [summed |change| of the three valve commands per "
+                 "second, V/s], max_abs_voltage_V [V], wall_s [s of wall time], "
+                 "realtime_factor [simulated s per wall s].")
+
+
+def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
+    from exca_funnel_control.closed_loop import SCENARIOS
+    from exca_funnel_control.controllers import CONTROLLERS
+    scen = ", ".join(SCENARIOS)
+    scen_help = (f"evaluation scenario: {scen}. nominal = repeated leveling passes on a "
+                 "plant that deviates from the controller's model; step = plus a step "
+                 "disturbance torque from t = 3 s; sandbag = plus two 30 kg payloads")
+
+    p = sub.add_parser("run", help="one closed-loop evaluation, metrics as JSON",
+                       description="Run one controller on one scenario in-process "
+                       "(controller at 100 Hz against the simulated plant), write the "
+                       "metrics object as JSON and print a one-line summary with the "
+                       "realtime factor. " + _METRICS_HELP)
+    p.add_argument("--controller", required=True, metavar="NAME",
+                   help=f"controller: {', '.join(CONTROLLERS)} (C1 the paper's adaptive "
+                   "funnel controller, C2 constant funnels, C3 no funnel, PID the baseline)")
+    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
+    _add_run_options(p)
+    p.add_argument("--json", required=True, metavar="PATH", help="output JSON file "
+                   "(parent folders are created)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("compare", help="every controller on one scenario: metrics, table, "
+                       "figures",
+                       description="Run each controller on the same scenario, seed and "
+                       "duration (in parallel worker processes) and write into DIR: "
+                       "metrics.json (a list of metrics objects, one per controller, in "
+                       "--controllers order), table.md (the paper's Table 2 layout, also "
+                       "printed) and the PNG figures fig4_tracking, fig5_boom_error, "
+                       "fig6_arm_error, fig7_metrics, fig8_nn, and for the step scenario "
+                       "fig10_boom_error_step, fig11_arm_error_step (docs/results.md). A run "
+                       "that fails is reported and left out; the exit status is then 1. "
+                       + _METRICS_HELP)
+    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (created; existing files of the same name are "
+                   "overwritten)")
+    _add_run_options(p)
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
+                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
+    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
+                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
+                   "1 runs everything in this process)")
+    p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
+                   help="write the PNG figures (default: yes; --no-figures for metrics and "
+                   "table only)")
+    p.set_defaults(func=_cmd_compare)
+
+
+_EXTRA_COMMANDS.append(_register_eval_commands)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -33,12 +33,14 @@ def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
                    err_rad: FloatArray, F1_rad: FloatArray, volts: FloatArray, wall_s: float) -> dict[str, Any]:
     """The metrics object of ``exca_eval run`` / ``compare`` (see the README).
 
-    ``funnel_breaches`` counts control steps in which any joint's |e1| >= F1 of C1's funnel.
+    ``funnel_breaches`` counts control steps in which any joint's |e1| >= F1 of C1's funnel
+    (or e1 is not finite).
     ``valve_travel_V_per_s`` is the summed absolute command change per second, all valves.
     """
     v = np.asarray(volts, dtype=float)
     travel = float(np.sum(np.abs(np.diff(v, axis=0)))) / duration_s if len(v) > 1 else 0.0
-    breaches = int(np.sum(np.any(np.abs(err_rad) >= F1_rad, axis=1)))
+    # "not inside" rather than ">=": a NaN error (a diverged run) counts as a breach
+    breaches = int(np.sum(np.any(~(np.abs(err_rad) < F1_rad), axis=1)))
     return {"controller": controller, "scenario": scenario, "seed": int(seed),
             "duration_s": float(duration_s), "joints": joint_error_stats(err_rad),
             "funnel_breaches": breaches, "valve_travel_V_per_s": travel,
