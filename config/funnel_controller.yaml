@@ -1,0 +1,75 @@
+# Defaults of the funnel_controller node (exca_funnel_control/controller_node.py).
+# ROS 2 parameter-file form:
+#   ros2 run exca_funnel_control funnel_controller --ros-args --params-file config/funnel_controller.yaml
+# SI units unless a name says otherwise; per-joint arrays are always [boom, arm, bucket].
+# Write doubles with a decimal point (100.0, not 100): ROS 2 does not turn an integer
+# into a double parameter. Every parameter is described, with its unit and range, by
+#   ros2 param describe /funnel_controller <name>
+funnel_controller:
+  ros__parameters:
+    controller: C1              # C1 adaptive funnel backstepping, C2 constant funnels, C3 NN backstepping without funnel, PID baseline (read-only)
+    rate_hz: 100.0              # Hz: control loop rate, on the node clock (follows /clock with use_sim_time: true)
+    stale_timeout: 0.05         # s: /joint_states or /cylinder_pressures older than this (by receive time) -> 0 V, ERROR, latched
+    min_blend_time: 0.1         # s: shortest blend from the running reference into a new trajectory whose first point is due sooner
+    publish_signals: true       # publish ~/tracking_error, ~/funnel_bounds, ~/nn_estimates, ... for plots
+    machine_file: ""            # machine description YAML; "" = the packaged config/excavator.yaml
+    urdf_file: ""               # URDF of the arm; "" = the packaged config/excavator.urdf
+    # use_sim_time: false       # true: run on /clock (e.g. from plant_sim with publish_clock: true)
+
+    # Gains: one parameter gains.<field> per field of the controller's gains dataclass
+    # (BacksteppingGains for C1/C2/C3, PIDGains for PID). Their defaults depend on the
+    # controller (C2 has constant funnels of its own), so they are not set here: the lines
+    # below show the defaults; uncomment the ones to change. Those not marked read-only
+    # may also be changed at run time (ros2 param set): the controller is then rebuilt,
+    # its learned state cleared and its funnel restarted. Kept equal to the code by
+    # test/test_controller_node.py.
+    # --- C1, C3 (C3 uses s1..s3 instead of the funnels and k1..k3) ---
+    # gains:
+    #   nn_mode: residual                            # full: NNs learn all of G2, G3 (paper); residual: NNs learn what the nominal model leaves (read-only)
+    #   phi0_1: [0.1, 0.1, 0.1]                      # rad: funnel 1 opening phi0
+    #   phi_1: [0.04, 0.04, 0.04]                    # rad: funnel 1 final width phi
+    #   a_1: [3.2, 3.2, 3.2]                         # 1/s: funnel 1 decay rate
+    #   phi0_2: [1.375, 2.0625, 4.125]               # rad/s: funnel 2 opening
+    #   phi_2: [1.0, 1.5, 3.0]                       # rad/s: funnel 2 final width
+    #   a_2: [3.2, 3.2, 3.2]                         # 1/s: funnel 2 decay rate
+    #   phi0_3: [76.0, 76.0, 76.0]                   # kN: funnel 3 opening
+    #   phi_3: [40.0, 40.0, 40.0]                    # kN: funnel 3 final width
+    #   a_3: [0.5, 0.5, 0.5]                         # 1/s: funnel 3 decay rate
+    #   k1: [0.48, 0.48, 0.4]                        # rad/s: step-1 gain (loop gain k1/F1)
+    #   k2: [10.0, 30.0, 60.0]                       # rad/s^2: step-2 gain (loop gain k2/F2)
+    #   k3: [480.0, 1200.0, 1200.0]                  # kN/s: step-3 gain (loop gain k3/F3)
+    #   gamma_b2: [60.0, 270.0, 1080.0]              # N2 weight learning rate
+    #   gamma_c2: [60.0, 270.0, 1080.0]              # N2 offset learning rate
+    #   sigma_b2: [0.003333, 0.0007407, 0.0001852]   # N2 weight sigma-modification
+    #   sigma_c2: [0.003333, 0.0007407, 0.0001852]   # N2 offset sigma-modification
+    #   gamma_b3: [19200.0, 48000.0, 48000.0]        # N3 weight learning rate
+    #   gamma_c3: [19200.0, 48000.0, 48000.0]        # N3 offset learning rate
+    #   sigma_b3: [1.042e-05, 4.167e-06, 4.167e-06]  # N3 weight sigma-modification
+    #   sigma_c3: [1.042e-05, 4.167e-06, 4.167e-06]  # N3 offset sigma-modification
+    #   w_max2: [20.0, 20.0, 20.0]                   # rad/s^2: N2 weight norm bound
+    #   w_max3: [10000.0, 10000.0, 10000.0]          # kN/s: N3 weight norm bound
+    #   nn_speed_range: [0.5, 1.0, 1.0]              # rad/s: NN input range of joint speed (+-)
+    #   nn_force_range: [60.0, 40.0, 40.0]           # kN: N3 input range of cylinder force (+-)
+    #   s1: [2.0, 4.0, 4.0]                          # 1/s: C3 step-1 gain S1
+    #   s2: [8.0, 28.0, 28.0]                        # 1/s: C3 step-2 gain S2
+    #   s3: [10.0, 35.0, 35.0]                       # 1/s: C3 step-3 gain S3
+    #   alpha2_dot: reference                        # how alpha2' is obtained: reference (derivative of alpha2 along the reference, desired compensation) or filter (first-order command filter, dynamic surface control) (read-only)
+    #   cross_term_3: [1.0, 1.0, 1.0]                # scale of the step-3 cross term (1 = exact cancellation as in the proof, 0 = bounded by Young's inequality instead)
+    #   speed_limit: [1.0, 1.0, 1.5]                 # rad/s: limit of the virtual speed command alpha1
+    #   gain_cap: 0.02                               # smallest distance to the funnel edge used in the transform, as a fraction of F (bounds the gain growth z <= 1/cap; a breach is still flagged at |e| >= F)
+    #   command_filter_tau_s: 0.02                   # s: command filter time constant for alpha2
+    #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth
+    #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
+    #   deadband_compensation: true                  # add the nominal valve deadband to the command
+    #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
+    #   adapt: true                                  # run the adaptive laws (false: frozen networks)
+    # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], phi_1 = [0.06, 0.08, 0.08], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
+    # --- PID ---
+    # gains:
+    #   kp: [60.0, 40.0, 30.0]       # V/rad: proportional gain
+    #   ki: [300.0, 150.0, 100.0]    # V/(rad s): integral gain
+    #   kd: [0.0, 0.0, 0.0]          # V s/rad: derivative gain
+    #   feedforward: 1.0             # scale of the flow feed-forward (0 = off)
+    #   integral_limit_V: 3.0        # V: largest integral contribution
+    #   observer_bandwidth: 15.0     # rad/s: speed observer bandwidth
+    #   deadband_compensation: true  # add the nominal valve deadband to the command

@@ -1,0 +1,34 @@
+# Defaults of the plant_sim node (exca_plant_sim/plant_node.py): the simulated excavator
+# that stands in for the bench. ROS 2 parameter-file form:
+#   ros2 run exca_funnel_control plant_sim --ros-args --params-file config/plant_sim.yaml
+# SI units; per-joint arrays are always [boom, arm, bucket]. Write doubles with a decimal
+# point (1.0, not 1): ROS 2 does not turn an integer into a double parameter.
+plant_sim:
+  ros__parameters:
+    # Initial pose (rad), at rest with the valves centred: the start of the leveling pass
+    # (tooth tip at x = 2.4 m, z = -0.9 m, bucket angle q1 + q2 + q3 = -120 deg).
+    q0: [0.1656, -0.8577, -1.4024]
+    seed: 0                       # seed of the sensor noise (integer)
+    publish_velocity: false       # true: /joint_states carries the true joint speeds (rad/s); the bench has none
+    publish_clock: false          # true: own the time, publish /clock from 0 s (run the controller with use_sim_time: true)
+    realtime_factor: 1.0          # simulated s per wall s; only with publish_clock (5.0 = five times faster)
+    command_timeout: 0.1          # s: valves go to 0 V when the newest /valve_voltages is older (simulated time)
+    machine_file: ""              # machine description YAML; "" = the packaged config/excavator.yaml
+    urdf_file: ""                 # URDF of the arm; "" = the packaged config/excavator.urdf
+    scenario_file: ""             # disturbances and payloads: a YAML path or a name under config/, e.g. scenarios/step.yaml; "" = none
+    sensors:
+      rate_hz: 200.0              # Hz: sample rate of the stroke and pressure sensors (the bench's 5 ms)
+      stroke_noise_m: 0.0005      # m: +- bound (3 sigma) of the cable stroke sensors (NS-WY06)
+      pressure_noise_Pa: 70000.0  # Pa: +- bound (3 sigma) of the pressure sensors (RPT8200, 0.07 MPa)
+      latency_s: 0.0              # s: delay from sampling to publishing
+      noise: true                 # false: noise-free sensors
+    # How the simulated plant differs from the controller's nominal model (1.0 = identical).
+    deviation:
+      mass_scale: [1.0, 1.0, 1.0]       # factor on each link's mass
+      inertia_scale: [1.0, 1.0, 1.0]    # factor on each link's rotational inertia
+      friction_scale: 1.0               # factor on the joint friction
+      beta_e_scale: 1.0                 # factor on the oil's effective bulk modulus
+      valve_gain_scale: [1.0, 1.0, 1.0] # factor on each valve's flow gain
+      leakage_scale: 1.0                # factor on the cross-piston leakage
+      spool_tau_scale: 1.0              # factor on the spool time constant
+      # deadband_V: 0.15                # V: the plant's valve deadband; unset = the nominal 0.1 V

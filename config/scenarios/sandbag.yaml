@@ -1,0 +1,12 @@
+# Two 30 kg sandbags, as on the paper's bench (Table 2). Plain YAML data read by
+# exca_plant_sim.plant_node.load_scenario (Scenario.from_dict), not a ROS parameter file.
+#   ros2 run exca_funnel_control plant_sim --ros-args -p scenario_file:=scenarios/sandbag.yaml
+# Same events as exca_eval's "sandbag" scenario (exca_funnel_control/closed_loop.py).
+name: sandbag
+payloads:
+  - mass_kg: 30.0                      # kg, added to what the bucket carries
+    tip_x_below_m: 1.9                 # m: picked up when the tooth tip first passes x < 1.9 m
+    position_in_bucket_m: [0.30, 0.05] # m, (x, z) in the bucket frame
+  - mass_kg: 30.0
+    t_s: 13.0                          # s, simulated time
+    position_in_bucket_m: [0.30, 0.05]

@@ -1,0 +1,326 @@
+r"""Joint reference from waypoints: piecewise quintic, twice continuously differentiable.
+
+A trajectory is a list of *knots* :math:`(t_k, q_k, \dot q_k, \ddot q_k)`, absolute times
+:math:`t_0 < t_1 < \dots`, each with a 3-vector (boom, arm, bucket) of joint angles (rad),
+speeds (rad/s) and accelerations (rad/s^2). Between two knots each joint follows the
+unique quintic that matches position, velocity and acceleration at both ends
+(:math:`\tau = t - t_k`, :math:`h = t_{k+1} - t_k`, :math:`d = q_{k+1} - q_k`):
+
+.. math::
+
+    q(\tau) = \sum_{i=0}^{5} c_i \tau^i,\quad
+    c_0 = q_k,\; c_1 = \dot q_k,\; c_2 = \tfrac12 \ddot q_k,
+
+    c_3 = \frac{20 d - (8 \dot q_{k+1} + 12 \dot q_k) h - (3 \ddot q_k - \ddot q_{k+1}) h^2}{2 h^3},
+
+    c_4 = \frac{-30 d + (14 \dot q_{k+1} + 16 \dot q_k) h + (3 \ddot q_k - 2 \ddot q_{k+1}) h^2}{2 h^4},
+
+    c_5 = \frac{12 d - 6 (\dot q_{k+1} + \dot q_k) h + (\ddot q_{k+1} - \ddot q_k) h^2}{2 h^5}.
+
+So :math:`q`, :math:`\dot q` and :math:`\ddot q` are continuous everywhere (C2) and the
+jerk :math:`\dddot q` exists inside every segment: the backstepping takes
+:math:`x_{1d}` and its derivatives up to the third from :meth:`WaypointTrajectory.sample`.
+
+Velocities and accelerations a client leaves out are filled in (the points of
+trajectory_msgs/JointTrajectory may carry positions only):
+
+* positions only: at an inner waypoint :math:`k`, the velocity and the acceleration are
+  the first and second derivative at :math:`t_k` of the polynomial through the
+  waypoints :math:`k-w \dots k+w`, :math:`w = \min(2, k, N-1-k)` (degree 4 inside,
+  degree 2 next to the ends). This is local (a waypoint moves the reference only
+  between its neighbours' neighbours) and, for a smooth path sampled densely with
+  spacing h, reproduces its velocity to :math:`O(h^4)`, its acceleration to
+  :math:`O(h^3)` and its jerk to :math:`O(h^2)` (``test_trajectory.py``);
+* velocities given, accelerations not: the central difference of the velocities,
+  :math:`\ddot q_k = (\dot q_{k+1} - \dot q_{k-1}) / (t_{k+1} - t_{k-1})`;
+* at the first and the last waypoint, and for a joint that pauses (the same position
+  at two consecutive waypoints, on both of them), zero: the trajectory starts, pauses
+  and ends at rest. A pause is therefore exact; a reversal between sparse waypoints
+  rounds off past the turning waypoint by a little, as any smooth curve through it
+  does (give the velocity 0 there to stop exactly on it).
+
+Outside its knots a trajectory holds still: before the first knot it holds the first
+position, after the last knot the last position, both with zero velocity (like
+ros2_control's joint_trajectory_controller once it has reached the last point; a last
+point given with a non-zero velocity therefore stops there abruptly).
+
+:meth:`WaypointTrajectory.splice` starts a trajectory from the state of the reference
+that is running at the moment ``t0`` it takes over, so the reference never jumps (see
+the method for the blend it inserts).
+
+Pure core: numpy only, no ROS.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from exca_funnel_control.controllers.base import Reference
+
+FloatArray = NDArray[np.float64]
+
+N_JOINTS = 3
+
+#: Shortest blend (s) from the running reference to a new trajectory; see
+#: :meth:`WaypointTrajectory.splice`.
+DEFAULT_MIN_BLEND_S = 0.1
+
+
+class TrajectoryError(ValueError):
+    """A trajectory cannot be built or started; the message says why."""
+
+
+def _as_knot_array(name: str, value: ArrayLike, n_points: int) -> FloatArray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n_points, N_JOINTS):
+        raise TrajectoryError(f"{name}: expected shape ({n_points}, {N_JOINTS}) "
+                              f"(one row per point: boom, arm, bucket), got {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        i, j = bad[0]
+        raise TrajectoryError(f"{name}[{i}][{j}] = {arr[i, j]}: every value must be finite")
+    return arr
+
+
+def _estimate_derivatives(t: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Knot velocities (rad/s) and accelerations (rad/s^2) from positions only.
+
+    Local polynomial fit, see the module docstring. ``t`` (K,), ``q`` (K, 3).
+    """
+    n = len(t)
+    v, a = np.zeros_like(q), np.zeros_like(q)
+    for half in (1, 2):
+        # knots whose centred window of 2 * half + 1 waypoints is the widest that fits
+        ks = np.arange(half, n - half)
+        if half == 1:
+            ks = ks[(ks < 2) | (ks > n - 3)]
+        if ks.size == 0:
+            continue
+        offsets = np.arange(-half, half + 1)
+        window = ks[:, None] + offsets[None, :]                  # (M, 2 half + 1)
+        scale = (t[ks + half] - t[ks - half])[:, None]          # s, for conditioning
+        x = (t[window] - t[ks][:, None]) / scale                 # (M, n) dimensionless
+        vander = x[:, :, None] ** np.arange(2 * half + 1)        # (M, n, n)
+        coeff = np.linalg.solve(vander, q[window])               # (M, n, 3)
+        v[ks] = coeff[:, 1] / scale
+        a[ks] = 2.0 * coeff[:, 2] / scale**2
+    _stop_at_pauses(q, v, a)
+    return v, a
+
+
+def _estimate_accelerations(t: FloatArray, v: FloatArray) -> FloatArray:
+    """Knot accelerations (rad/s^2) from given knot velocities; see the module docstring."""
+    a = np.zeros_like(v)
+    if len(t) >= 3:
+        a[1:-1] = (v[2:] - v[:-2]) / (t[2:] - t[:-2])[:, None]
+    return a
+
+
+def _stop_at_pauses(q: FloatArray, v: FloatArray, a: FloatArray) -> None:
+    """Zero velocity and acceleration of a joint on both waypoints of a pause (in place)."""
+    pause = np.diff(q, axis=0) == 0.0                            # (K-1, 3)
+    still = np.zeros(q.shape, dtype=bool)
+    still[:-1] |= pause
+    still[1:] |= pause
+    v[still] = 0.0
+    a[still] = 0.0
+
+
+def _quintic_coefficients(h: FloatArray, q: FloatArray, v: FloatArray,
+                          a: FloatArray) -> FloatArray:
+    """Coefficients c_0..c_5 (segments, 6, joints) of the quintics between the knots."""
+    h = h[:, None]
+    q0, q1, v0, v1, a0, a1 = q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:]
+    d = q1 - q0
+    c = np.empty((len(h), 6, q.shape[1]))
+    c[:, 0] = q0
+    c[:, 1] = v0
+    c[:, 2] = 0.5 * a0
+    c[:, 3] = (20.0 * d - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h**2) / (2.0 * h**3)
+    c[:, 4] = (-30.0 * d + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h**2) / (2.0 * h**4)
+    c[:, 5] = (12.0 * d - 6.0 * (v1 + v0) * h + (a1 - a0) * h**2) / (2.0 * h**5)
+    return c
+
+
+class WaypointTrajectory:
+    """A C2 joint reference through waypoints; see the module docstring.
+
+    Parameters
+    ----------
+    times_from_start
+        Shape (N,), s: time of each waypoint after ``start_time``; >= 0 and strictly
+        increasing (as ``JointTrajectoryPoint.time_from_start``).
+    positions
+        Shape (N, 3), rad: joint angles boom, arm, bucket at each waypoint.
+    velocities
+        Shape (N, 3), rad/s, or None to estimate them (module docstring).
+    accelerations
+        Shape (N, 3), rad/s^2, or None to estimate them (module docstring).
+    start_time
+        Absolute time (s, on the caller's clock) that ``times_from_start`` counts from.
+    q_lower, q_upper
+        Shape (3,), rad: joint limits every waypoint must respect, or None for no check.
+
+    Raises
+    ------
+    TrajectoryError
+        Wrong shapes, no point, non-finite values, negative or non-increasing times, or a
+        waypoint outside the joint limits; the message names the offending entry.
+    """
+
+    def __init__(self, times_from_start: ArrayLike, positions: ArrayLike,
+                 velocities: ArrayLike | None = None, accelerations: ArrayLike | None = None,
+                 *, start_time: float = 0.0, q_lower: ArrayLike | None = None,
+                 q_upper: ArrayLike | None = None) -> None:
+        tfs = np.asarray(times_from_start, dtype=float)
+        if tfs.ndim != 1 or tfs.size == 0:
+            raise TrajectoryError(f"times_from_start: expected shape (N,) with N >= 1, "
+                                  f"got {tfs.shape}")
+        if not np.all(np.isfinite(tfs)):
+            raise TrajectoryError(f"times_from_start = {tfs.tolist()}: must be finite")
+        if tfs[0] < 0.0:
+            raise TrajectoryError(f"times_from_start[0] = {tfs[0]} s: must be >= 0")
+        steps = np.diff(tfs)
+        if np.any(steps <= 0.0):
+            k = int(np.argmax(steps <= 0.0))
+            raise TrajectoryError(f"times_from_start must increase strictly: point {k + 1} at "
+                                  f"{tfs[k + 1]} s is not after point {k} at {tfs[k]} s")
+        if not np.isfinite(start_time):
+            raise TrajectoryError(f"start_time = {start_time}: must be finite")
+        n = tfs.size
+        q = _as_knot_array("positions", positions, n)
+        if (q_lower is None) != (q_upper is None):
+            raise TrajectoryError("give both q_lower and q_upper, or neither")
+        if q_lower is not None:
+            lo = np.asarray(q_lower, dtype=float).reshape(N_JOINTS)
+            hi = np.asarray(q_upper, dtype=float).reshape(N_JOINTS)
+            outside = np.argwhere((q < lo) | (q > hi))
+            if outside.size:
+                i, j = outside[0]
+                raise TrajectoryError(f"positions[{i}][{j}] = {q[i, j]:.6g} rad: outside the "
+                                      f"joint limits [{lo[j]:.6g}, {hi[j]:.6g}] rad")
+        t = float(start_time) + tfs
+        if velocities is not None:
+            v = _as_knot_array("velocities", velocities, n)
+            a_estimate = _estimate_accelerations(t, v)
+        else:
+            v, a_estimate = _estimate_derivatives(t, q)
+        a = (_as_knot_array("accelerations", accelerations, n) if accelerations is not None
+             else a_estimate)
+        self._set_knots(t, q, v, a)
+
+    # ------------------------------------------------------------------ construction
+    def _set_knots(self, t: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
+        self._t, self._q, self._v, self._a = t, q, v, a
+        self._c = _quintic_coefficients(np.diff(t), q, v, a)
+
+    @classmethod
+    def _from_knots(cls, t: FloatArray, q: FloatArray, v: FloatArray,
+                    a: FloatArray) -> "WaypointTrajectory":
+        traj = cls.__new__(cls)
+        traj._set_knots(t, q, v, a)
+        return traj
+
+    @classmethod
+    def hold(cls, q: ArrayLike, t: float = 0.0) -> "WaypointTrajectory":
+        """A trajectory that holds the joint angles ``q`` (rad, shape (3,)) for ever.
+
+        ``t`` (s) is its one knot's time; it matters only as the start of a splice.
+        """
+        q = _as_knot_array("q", np.reshape(np.asarray(q, dtype=float), (1, -1)), 1)
+        z = np.zeros((1, N_JOINTS))
+        return cls._from_knots(np.array([float(t)]), q, z, z.copy())
+
+    def splice(self, current: Reference, t0: float,
+               min_blend_s: float = DEFAULT_MIN_BLEND_S) -> "WaypointTrajectory":
+        """This trajectory, entered at ``t0`` from the running reference ``current``.
+
+        The result starts at ``t0`` in ``current``'s position, velocity and acceleration
+        and blends into this trajectory with one quintic segment, like
+        joint_trajectory_controller, which interpolates from the state it is in to the
+        first point:
+
+        * if the first waypoint lies at least ``min_blend_s`` after ``t0``, the blend
+          ends there, at that waypoint's position, velocity and acceleration;
+        * otherwise (first ``time_from_start`` zero, or a start stamp in the past) the
+          blend ends ``min_blend_s`` after ``t0`` at the state this trajectory has then,
+          and the reference follows this trajectory exactly from there on (a quintic
+          is determined by its end states, so cutting a segment there changes nothing).
+
+        Parameters
+        ----------
+        current
+            The running reference sampled at ``t0``.
+        t0
+            Time (s) the new trajectory takes over, on the same clock as ``start_time``.
+        min_blend_s
+            Shortest blend (s), > 0.
+
+        Returns
+        -------
+        WaypointTrajectory
+            A new trajectory; ``self`` is unchanged.
+
+        Raises
+        ------
+        TrajectoryError
+            If this trajectory ends before ``t0`` (it lies in the past; the
+            joint_trajectory_controller rejects it too), or the inputs are not finite.
+        """
+        if not (np.isfinite(t0) and np.isfinite(min_blend_s) and min_blend_s > 0.0):
+            raise TrajectoryError(f"splice at t0 = {t0} s with min_blend_s = {min_blend_s} s: "
+                                  "t0 must be finite and min_blend_s finite and > 0")
+        if self.end_time < t0:
+            raise TrajectoryError(f"the trajectory ends at t = {self.end_time:.6f} s, before "
+                                  f"now (t = {t0:.6f} s): it lies in the past")
+        q0, v0, a0 = (_as_knot_array(name, np.reshape(np.asarray(x, dtype=float), (1, -1)), 1)
+                      for name, x in (("current.q", current.q), ("current.qd", current.qd),
+                                      ("current.qdd", current.qdd)))
+        t_blend = max(self.start_time, t0 + min_blend_s)
+        target = self.sample(t_blend)
+        later = self._t > t_blend
+        t = np.concatenate(([t0, t_blend], self._t[later]))
+        q = np.vstack((q0, target.q, self._q[later]))
+        v = np.vstack((v0, target.qd, self._v[later]))
+        a = np.vstack((a0, target.qdd, self._a[later]))
+        return self._from_knots(t, q, v, a)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def start_time(self) -> float:
+        """Time (s) of the first knot."""
+        return float(self._t[0])
+
+    @property
+    def end_time(self) -> float:
+        """Time (s) of the last knot; the reference holds still after it."""
+        return float(self._t[-1])
+
+    @property
+    def knot_times(self) -> FloatArray:
+        """Absolute knot times (s), shape (K,)."""
+        return self._t.copy()
+
+    @property
+    def final_position(self) -> FloatArray:
+        """The position (rad, shape (3,)) held after the end."""
+        return self._q[-1].copy()
+
+    def sample(self, t: float) -> Reference:
+        """The reference at time ``t`` (s): q (rad), qd (rad/s), qdd (rad/s^2), qddd (rad/s^3).
+
+        Before the first knot: the first position, at rest. After the last knot: the last
+        position, at rest.
+        """
+        if not t >= self._t[0]:   # also NaN
+            return Reference.hold(self._q[0])
+        if t >= self._t[-1]:
+            return Reference.hold(self._q[-1])
+        k = int(np.searchsorted(self._t, t, side="right")) - 1
+        c = self._c[k]
+        tau = t - self._t[k]
+        q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        qd = c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])))
+        qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
+        qddd = 6.0 * c[3] + tau * (24.0 * c[4] + tau * 60.0 * c[5])
+        return Reference(q, qd, qdd, qddd)

@@ -1,0 +1,311 @@
+"""ROS 2 node ``plant_sim``: paces the simulated excavator and publishes its sensors.
+
+The model is :class:`exca_plant_sim.plant.ExcavatorPlant` (which integrates with its own
+substeps) and the sensors :class:`exca_plant_sim.sensors.Sensors`; this node only runs
+them in time, converts arrays to messages and back, and reports. Every sensor period
+``1/sensors.rate_hz`` of simulated time it
+
+1. (with ``publish_clock``) publishes the simulated time on /clock;
+2. samples the sensors and publishes /joint_states (noisy angles from the strokes),
+   /cylinder_pressures (noisy) and ~/true_joint_states (noise-free angles and speeds);
+3. advances the plant by one period under the valve command it holds.
+
+Time: by default the simulation follows the steady (wall) clock and stamps its messages
+with the system time; with ``publish_clock: true`` it owns the time, starting at 0 s, and
+runs ``realtime_factor`` times faster than real time (nodes then run with
+``use_sim_time: true``). When it cannot keep up it slows down rather than skip
+integration; /diagnostics shows the factor reached.
+
+Valve commands older than ``command_timeout`` (simulated time) and malformed ones (not 3
+finite values) are replaced by 0 V, as a valve amplifier with a watchdog would: a dead
+controller must not leave a valve open.
+"""
+from __future__ import annotations
+
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from rclpy.clock import Clock as RclpyClock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from exca_funnel_control.leveling import LevelingPass
+from exca_funnel_control.params import ParameterError, PlantDeviation, load_machine
+from exca_funnel_control.resources import config_path
+from exca_funnel_control.ros_common import (
+    PRESSURE_LABELS, RELIABLE_QOS, SENSOR_QOS, DiagnosticsReporter, Level, MessageError,
+    declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
+    joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
+from exca_plant_sim.plant import ExcavatorPlant
+from exca_plant_sim.scenario import Scenario
+from exca_plant_sim.sensors import Measurement, SensorSettings, Sensors
+
+FloatArray = NDArray[np.float64]
+
+NODE_NAME = "plant_sim"
+#: Default initial pose (rad): the start of the leveling pass (tip at x = 2.4 m,
+#: z = -0.9 m, bucket angle -120 deg), rounded as in config/plant_sim.yaml.
+DEFAULT_Q0 = tuple(float(v) for v in np.round(LevelingPass().q_start, 4))
+#: Longest stretch of simulated time (s) one timer callback catches up; beyond it the
+#: simulation slows down instead (see the module docstring).
+MAX_CATCH_UP_S = 0.1
+
+DEVIATION_DESCRIPTIONS = {
+    "mass_scale": "factor on each link's mass (boom, arm, bucket)",
+    "inertia_scale": "factor on each link's rotational inertia (boom, arm, bucket)",
+    "friction_scale": "factor on the joint friction",
+    "beta_e_scale": "factor on the oil's effective bulk modulus",
+    "valve_gain_scale": "factor on each valve's flow gain (boom, arm, bucket)",
+    "leakage_scale": "factor on the cross-piston leakage",
+    "spool_tau_scale": "factor on the spool time constant",
+    "deadband_V": "valve deadband of the plant, V (unset: the nominal deadband)",
+}
+SENSOR_DESCRIPTIONS = {
+    "rate_hz": "sample rate of the stroke and pressure sensors, Hz",
+    "stroke_noise_m": "bound (3 sigma) of the stroke sensor noise, m",
+    "pressure_noise_Pa": "bound (3 sigma) of the pressure sensor noise, Pa",
+    "latency_s": "delay from sampling to publishing, s",
+    "noise": "add sensor noise",
+}
+
+
+def load_scenario(name: str) -> Scenario:
+    """A scenario from a YAML file (see config/scenarios/); '' is no scenario.
+
+    ``name`` is a path, or a file under the package's ``config/`` (``scenarios/step.yaml``).
+    """
+    if not name:
+        return Scenario(name="none")
+    path = Path(name)
+    if not path.is_file() and not path.is_absolute():
+        path = config_path(name)
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping with torque_steps and/or payloads")
+    return Scenario.from_dict(data, name=path.stem)
+
+
+class PlantSimNode(Node):
+    """The ``plant_sim`` node; see the module docstring and docs/ros_interface.md.
+
+    Parameters
+    ----------
+    **node_kwargs
+        Passed to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ...).
+    """
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self._declare_parameters()
+        self._period = self._sensors.period_s
+        self._k = 0                                     # sensor periods simulated
+        self._t = 0.0                                   # simulated time (s) = k period
+        self._origin = 0.0 if self._publish_clock else now_seconds(self)
+        self._u_cmd = np.zeros(3)                        # last valid command (V)
+        self._t_cmd: float | None = None                 # simulated time it arrived
+        self._command_error: str | None = None
+        self._u = np.zeros(3)                            # what the valves get
+        self._rejected = 0
+        self._failed: str | None = None
+        self._last_sample_t: float | None = None
+        self._velocities: dict[float, FloatArray] = {}   # true speeds of queued samples
+        self._steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
+        self._wall_start = time.monotonic()              # anchor of the pacing
+        self._sim_start = 0.0
+        self._wall_t0 = self._wall_start                 # for the factor reached
+
+        self._pub_clock = (self.create_publisher(Clock, "/clock", RELIABLE_QOS)
+                           if self._publish_clock else None)
+        self._pub_joints = self.create_publisher(JointState, "joint_states", RELIABLE_QOS)
+        self._pub_pressures = self.create_publisher(Float64MultiArray, "cylinder_pressures",
+                                                    RELIABLE_QOS)
+        self._pub_true = self.create_publisher(JointState, "~/true_joint_states", RELIABLE_QOS)
+        # Best effort, keep last 1: a stream where only the newest command counts; it
+        # matches reliable and best-effort controllers alike, and the command timeout
+        # covers lost samples.
+        self.create_subscription(Float64MultiArray, "valve_voltages", self._on_command,
+                                 SENSOR_QOS)
+        self._diagnostics = DiagnosticsReporter(self, "excavator_plant_sim",
+                                                self._diagnostic_values)
+        self._diagnostics.update(Level.WARN, "no /valve_voltages yet: valves at 0 V")
+        period_wall = max(self._period / self._realtime_factor, 1e-3)
+        self._timer = self.create_timer(period_wall, self._on_timer, clock=self._steady)
+        self.get_logger().info(
+            f"q0 {format_vector(self._x[0:3])} rad, sensors {self._sensors.settings.rate_hz:g} Hz"
+            f" (noise {'on' if self._sensors.settings.noise else 'off'}, latency "
+            f"{self._sensors.settings.latency_s * 1e3:g} ms), command_timeout "
+            f"{self._command_timeout * 1e3:g} ms, scenario {self._plant.scenario.name}, "
+            + (f"publishes /clock at {self._realtime_factor:g}x real time" if self._publish_clock
+               else "real time on the system clock"))
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        q0 = declare_parameter(self, "q0", DEFAULT_Q0, "initial joint angles (boom, arm, "
+                               "bucket), at rest with the valves centred", "rad")
+        seed = declare_parameter(self, "seed", 0, "seed of the sensor noise", min=0,
+                                 max=2**31 - 1)
+        self._publish_velocity: bool = declare_parameter(
+            self, "publish_velocity", False, "fill JointState.velocity on /joint_states with "
+            "the true joint speeds (the bench measures none)")
+        self._publish_clock: bool = declare_parameter(
+            self, "publish_clock", False, "own the time: publish /clock (others then run with "
+            "use_sim_time: true)")
+        self._realtime_factor: float = declare_parameter(
+            self, "realtime_factor", 1.0, "simulated seconds per wall second (publish_clock "
+            "only)", min=0.01, max=100.0)
+        self._command_timeout: float = declare_parameter(
+            self, "command_timeout", 0.1, "valves go to 0 V when the last /valve_voltages "
+            "is older than this (simulated time)", "s", min=1e-3, max=10.0)
+        machine_file = declare_parameter(self, "machine_file", "", "machine description YAML "
+                                         "('' = the packaged config/excavator.yaml)")
+        urdf_file = declare_parameter(self, "urdf_file", "", "URDF of the arm ('' = the "
+                                      "packaged config/excavator.urdf)")
+        scenario_file = declare_parameter(
+            self, "scenario_file", "", "disturbance and payload events: a YAML file, or a name "
+            "under the package's config/ such as scenarios/step.yaml ('' = none)")
+        deviation = declare_dataclass_parameters(self, "deviation.", PlantDeviation,
+                                                 descriptions=DEVIATION_DESCRIPTIONS,
+                                                 force_read_only=True)
+        sensor_settings = declare_dataclass_parameters(self, "sensors.", SensorSettings,
+                                                       descriptions=SENSOR_DESCRIPTIONS,
+                                                       force_read_only=True)
+        if self.get_parameter("use_sim_time").value:
+            raise ParameterError("parameter use_sim_time = true: plant_sim owns its time "
+                                 "(set publish_clock: true to publish /clock instead)")
+        if self._realtime_factor != 1.0 and not self._publish_clock:
+            raise ParameterError(f"parameter realtime_factor = {self._realtime_factor:g}: "
+                                 "must be 1.0 unless publish_clock is true")
+        try:
+            machine = load_machine(machine_file or None)
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f"parameter machine_file = {machine_file!r}: {exc}") from exc
+        try:
+            scenario = load_scenario(scenario_file)
+        except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
+            raise ParameterError(f"parameter scenario_file = {scenario_file!r}: {exc}") from exc
+        try:
+            self._plant = ExcavatorPlant(machine, deviation, scenario, urdf_file or None)
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise ParameterError(f"parameter urdf_file = {urdf_file!r}: {exc}") from exc
+        try:
+            self._x = self._plant.equilibrium(np.asarray(q0, dtype=float))
+        except ValueError as exc:
+            raise ParameterError(f"parameter {exc}") from exc
+        self._sensors = Sensors(self._plant.kin, sensor_settings, np.random.default_rng(seed))
+
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            u = voltages_from_msg(msg)
+        except MessageError as exc:
+            self._rejected += 1
+            self._command_error = str(exc)
+            self._u_cmd = np.zeros(3)
+            self._t_cmd = self._t
+            return
+        except Exception as exc:  # noqa: BLE001 - a callback must not raise into rclpy
+            self._report_failure("/valve_voltages", exc)
+            return
+        self._u_cmd, self._t_cmd, self._command_error = u, self._t, None
+
+    def _valves(self) -> tuple[FloatArray, Level, str]:
+        """The command the valves get now (V), and the status that goes with it."""
+        if self._command_error is not None:
+            return np.zeros(3), Level.WARN, (f"rejected /valve_voltages ({self._command_error})"
+                                             ": valves at 0 V")
+        if self._t_cmd is None:
+            return np.zeros(3), Level.WARN, "no /valve_voltages yet: valves at 0 V"
+        if self._t - self._t_cmd > self._command_timeout:
+            return np.zeros(3), Level.WARN, (f"/valve_voltages stopped (none for more than "
+                                             f"command_timeout {self._command_timeout:g} s): "
+                                             "valves at 0 V")
+        return self._plant.saturate(self._u_cmd), Level.OK, "simulating"
+
+    # ------------------------------------------------------------------ simulation
+    def _on_timer(self) -> None:
+        try:
+            if self._failed is None:
+                self._advance()
+        except Exception as exc:  # noqa: BLE001 - a callback must not raise into rclpy
+            self._report_failure("the simulation", exc)
+
+    def _advance(self) -> None:
+        """Run every sensor period that is due on the wall clock (at the real-time factor)."""
+        target = self._sim_start + (time.monotonic() - self._wall_start) * self._realtime_factor
+        if target - self._t > MAX_CATCH_UP_S:
+            # behind: slow down rather than skip integration (the factor reached drops)
+            self._sim_start, self._wall_start = self._t, time.monotonic()
+            target = self._t + self._period
+        while self._t + self._period <= target + 1e-9:
+            self._sample_and_publish()
+            u, level, message = self._valves()
+            self._u = u
+            if self._diagnostics.update(level, message):
+                if level == Level.OK:
+                    self.get_logger().info("receiving /valve_voltages")
+                else:
+                    self.get_logger().warn(message)
+            self._x = self._plant.step(self._t, self._x, u, self._period)
+            self._k += 1
+            self._t = self._k * self._period           # no round-off creeping in
+
+    def _sample_and_publish(self) -> None:
+        t = self._t
+        if self._pub_clock is not None:
+            self._pub_clock.publish(Clock(clock=seconds_to_time(self._origin + t)))
+        self._sensors.sample(t, self._x)
+        if self._publish_velocity:
+            self._velocities[t] = self._x[3:6].copy()
+        m = self._sensors.delivered(t)
+        if m is not None and m.t != self._last_sample_t:
+            self._publish_measurement(m)
+        self._pub_true.publish(joint_state_msg(self._origin + t, self._x[0:3], self._x[3:6]))
+
+    def _publish_measurement(self, m: Measurement) -> None:
+        self._last_sample_t = m.t
+        velocity = None
+        if self._publish_velocity:
+            velocity = self._velocities.pop(m.t, None)
+            for old in [k for k in self._velocities if k < m.t]:
+                del self._velocities[old]
+        stamp = self._origin + m.t
+        self._pub_joints.publish(joint_state_msg(stamp, m.q, velocity))
+        self._pub_pressures.publish(float_array_msg(m.pressures, PRESSURE_LABELS))
+
+    def _report_failure(self, what: str, exc: Exception) -> None:
+        if self._failed is None:
+            self._failed = f"error in {what}: {exc!r}"
+            self.get_logger().error(f"{self._failed}; the simulation stops\n"
+                                    f"{traceback.format_exc()}")
+        self._diagnostics.update(Level.ERROR, self._failed)
+
+    def _diagnostic_values(self) -> dict[str, str]:
+        wall = time.monotonic() - self._wall_t0
+        achieved = self._t / wall if wall > 0.0 else 0.0
+        return {"sim_time_s": f"{self._t:.3f}", "realtime_factor": f"{achieved:.2f}",
+                "q_true_rad": format_vector(self._x[0:3]),
+                "valve_voltages_V": format_vector(self._u, 3),
+                "command_age_s": "none" if self._t_cmd is None else f"{self._t - self._t_cmd:.3f}",
+                "rejected_commands": str(self._rejected),
+                "payload_kg": f"{self._plant.scenario.payload_mass():g}",
+                "external_torque_Nm": format_vector(self._plant.last_external_torque, 1),
+                "scenario": self._plant.scenario.name}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run exca_funnel_control plant_sim``."""
+    return run_node(lambda context: PlantSimNode(context=context), NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

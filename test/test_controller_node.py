@@ -1,0 +1,649 @@
+"""The funnel_controller node against the ROS contract (docs/ros_interface.md).
+
+Every test runs the node in a private context on simulated time that the test itself
+publishes on /clock, so ages, timeouts and interpolation are exact and a stalled VM
+cannot make a sample look stale. Inputs are hand-built messages; the outputs are read
+back from the topics. Most tests use a controller double (a proportional law that
+reports a breach beyond a fixed bound), so a fault comes exactly when a test makes one:
+with the measured position standing still (no plant here) the real controllers would
+breach their funnels as soon as the reference moves. The hold test runs the real C1.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Log  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from exca_funnel_control.controller_node import FIXED_GAINS, FunnelControllerNode  # noqa: E402
+from exca_funnel_control.controllers import default_gains  # noqa: E402
+from exca_funnel_control.controllers.base import (  # noqa: E402
+    ControllerInput, ControlOutput, FunnelBreach, Reference)
+from exca_funnel_control.params import JOINT_NAMES  # noqa: E402
+from exca_funnel_control.resources import config_path  # noqa: E402
+from exca_funnel_control.ros_common import (  # noqa: E402
+    Level, float_array_msg, joint_state_msg, joint_trajectory_msg, seconds_to_time)
+from exca_funnel_control.trajectory import WaypointTrajectory  # noqa: E402
+from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
+
+Q0 = np.array([0.1656, -0.8577, -1.4024])        # rad, start of the leveling pass
+P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold it there
+T_START = 100.0                                  # s, simulated time of the first tick
+DT = 0.01                                        # s, one tick at the default 100 Hz
+RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class DoubleController:
+    """Proportional law u = -kp e1 that reports a funnel breach once |e1| >= bound."""
+
+    name = "double"
+
+    def __init__(self, kp: float = 10.0, bound: float = 0.3) -> None:
+        self.kp, self.bound = kp, bound
+        self.resets = 0
+        self.restarts: list[float] = []
+        self.steps: list[tuple[float, float]] = []
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def restart_funnel(self, t: float) -> None:
+        self.restarts.append(t)
+
+    def step(self, t: float, dt: float, measurement: ControllerInput,
+             reference: Reference) -> ControlOutput:
+        self.steps.append((t, dt))
+        e1 = measurement.q - reference.q
+        breach = None
+        if np.any(np.abs(e1) >= self.bound):
+            j = int(np.argmax(np.abs(e1)))
+            breach = FunnelBreach(1, j, float(e1[j]), self.bound)
+        return ControlOutput(u=np.clip(-self.kp * e1, -10.0, 10.0),
+                             signals={"e1": e1, "F1": np.full(3, self.bound)}, breach=breach)
+
+
+class Harness:
+    """The node under test plus a peer node that feeds it and records what it says."""
+
+    def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
+                 double: DoubleController | None = None) -> None:
+        params = {"use_sim_time": True, **(overrides or {})}
+        self.factory_calls: list[dict[str, Any]] = []
+
+        def factory(kind: str, machine: Any, rigid: Any, gains_overrides: Any) -> Any:
+            self.factory_calls.append(dict(gains_overrides))
+            return double
+
+        self.node = FunnelControllerNode(
+            context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+            controller_factory=factory if double is not None else None)
+        self.peer = Node("test_peer", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        self.commands: list[np.ndarray] = []
+        self.references: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.diagnostics: list[tuple[int, str, dict[str, str]]] = []
+        self.logs: list[str] = []
+        self.t = T_START - DT
+        self.q = Q0.copy()
+        p = self.peer
+        self.pub_clock = p.create_publisher(Clock, "/clock", 10)
+        self.pub_joints = p.create_publisher(JointState, "/joint_states", 10)
+        self.pub_pressures = p.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        self.pub_trajectory = p.create_publisher(JointTrajectory,
+                                                 "/funnel_controller/joint_trajectory", 10)
+        self.pub_estop = p.create_publisher(Bool, "/emergency_stop", 10)
+        p.create_subscription(Float64MultiArray, "/valve_voltages",
+                              lambda m: self.commands.append(np.array(m.data)), RECORD_QOS)
+        p.create_subscription(JointState, "/funnel_controller/reference", self._on_reference,
+                              RECORD_QOS)
+        p.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RECORD_QOS)
+        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), RECORD_QOS)
+        self.reset_client = p.create_client(Trigger, "/funnel_controller/reset")
+        self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
+            self.pub_clock, self.pub_joints, self.pub_pressures, self.pub_trajectory,
+            self.pub_estop)) and self.reset_client.service_is_ready()
+            and p.count_publishers("/valve_voltages") > 0
+            and p.count_publishers("/funnel_controller/reference") > 0)
+
+    def _on_reference(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.references.append((stamp, np.array(msg.position), np.array(msg.velocity)))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            if s.name == "funnel_controller":
+                self.diagnostics.append((s.level[0], s.message,
+                                         {kv.key: kv.value for kv in s.values}))
+
+    # ---------------------------------------------------------------- driving
+    def spin_until(self, done: Callable[[], bool], timeout_s: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            assert time.monotonic() < deadline, "timed out waiting for the node"
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def spin_for(self, wall_s: float) -> None:
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def publish_inputs(self, joints: JointState | None = None,
+                       pressures: Float64MultiArray | None = None) -> None:
+        self.pub_joints.publish(joints or joint_state_msg(self.t, self.q))
+        self.pub_pressures.publish(pressures or float_array_msg(P0, ["p"] * 6))
+
+    def tick(self, n: int = 1, joints: bool = True, pressures: bool = True) -> None:
+        """Advance simulated time by n control periods, feeding inputs each period."""
+        for _ in range(n):
+            self.t = round(self.t + DT, 9)
+            if joints:
+                self.pub_joints.publish(joint_state_msg(self.t, self.q))
+            if pressures:
+                self.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
+            for _ in range(3):
+                self.executor.spin_once(timeout_sec=0.0)
+            count = len(self.commands)
+            self.pub_clock.publish(Clock(clock=seconds_to_time(self.t)))
+            self.spin_until(lambda: len(self.commands) > count)
+        self.settle()
+
+    def settle(self, quiet_s: float = 0.02) -> None:
+        """Spin until nothing has arrived for ``quiet_s`` (the outputs of the last tick)."""
+        def sizes() -> tuple[int, ...]:
+            return len(self.commands), len(self.references), len(self.diagnostics), len(self.logs)
+        last, since = sizes(), time.monotonic()
+        while time.monotonic() - since < quiet_s:
+            self.executor.spin_once(timeout_sec=0.002)
+            if sizes() != last:
+                last, since = sizes(), time.monotonic()
+
+    def send(self, msg: JointTrajectory) -> None:
+        self.pub_trajectory.publish(msg)
+        n = len(self.logs)
+        self.spin_until(lambda: any("trajectory" in m for m in self.logs[n:]))
+
+    def estop(self, pressed: bool) -> None:
+        n = len(self.commands)
+        self.pub_estop.publish(Bool(data=pressed))
+        if pressed:
+            self.spin_until(lambda: len(self.commands) > n)
+        self.settle()
+
+    def reset(self) -> Trigger.Response:
+        future = self.reset_client.call_async(Trigger.Request())
+        self.spin_until(future.done)
+        return future.result()
+
+    # ---------------------------------------------------------------- reading
+    def last_status(self) -> tuple[int, str, dict[str, str]]:
+        """The newest status (published at once on a change of level or message)."""
+        self.settle()
+        self.spin_until(lambda: bool(self.diagnostics))
+        return self.diagnostics[-1]
+
+    def fresh_status(self) -> tuple[int, str, dict[str, str]]:
+        """The next status published (its values are current; the period is 1 s)."""
+        n = len(self.diagnostics)
+        self.spin_until(lambda: len(self.diagnostics) > n, timeout_s=3.0)
+        return self.diagnostics[-1]
+
+    def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        for stamp, q, qd in self.references:
+            if abs(stamp - t) < 1e-6:
+                return q, qd
+        raise AssertionError(f"no reference published for t = {t}")
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_context: Any) -> Iterator[Callable[..., Harness]]:
+    made: list[Harness] = []
+
+    def make(overrides: dict[str, Any] | None = None,
+             double: DoubleController | None = None) -> Harness:
+        h = Harness(ros_context, overrides, double)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def running(h: Harness, n: int = 5) -> None:
+    """Feed valid inputs until the node runs (it starts on the first tick that has them)."""
+    h.tick(n)
+    level, message, _ = h.last_status()
+    assert level == Level.OK, message
+
+
+# ------------------------------------------------------------------ start-up and hold
+def test_waits_with_zero_volts_and_warns_until_inputs_arrive(harness: Callable[..., Harness]
+                                                             ) -> None:
+    h = harness()
+    # no /clock yet: the status still comes, paced by the steady clock
+    h.spin_until(lambda: bool(h.diagnostics), timeout_s=3.0)
+    level, message, _ = h.diagnostics[-1]
+    assert level == Level.WARN and "waiting for valid inputs and /clock" in message
+    h.tick(5, joints=False, pressures=False)
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands)
+    level, message, values = h.last_status()
+    assert level == Level.WARN
+    assert "no /joint_states received yet" in message
+    assert "no /cylinder_pressures received yet" in message
+    assert values["state"] == "WAITING"
+    h.tick(5, pressures=False)                 # half the inputs are not enough
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands)
+    assert "no /cylinder_pressures received yet" in h.last_status()[1]
+
+
+def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[..., Harness]
+                                                             ) -> None:
+    h = harness()
+    h.tick(3, joints=False, pressures=False)
+    first = h.t + DT
+    h.tick(50)
+    level, message, values = h.last_status()
+    assert (level, message, values["state"]) == (Level.OK, "holding position", "RUNNING")
+    stamps = [s for s, _, _ in h.references]
+    # the loop runs on the published simulated clock: one step per 10 ms of /clock
+    assert stamps[0] >= first - 1e-9 and stamps[-1] == pytest.approx(h.t)
+    np.testing.assert_allclose(np.diff(stamps), DT, atol=1e-6)
+    for _, q, qd in h.references:
+        np.testing.assert_allclose(q, Q0, atol=1e-12)
+        np.testing.assert_array_equal(qd, 0.0)
+    u = np.array(h.commands[-20:])
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 10.0)
+
+
+@pytest.mark.parametrize("stamp_offset_s", [0.0, 0.5])
+def test_trajectory_is_interpolated_from_the_running_reference(
+        harness: Callable[..., Harness], stamp_offset_s: float) -> None:
+    """Stamp zero starts on receipt, a later stamp at that time; the reference is the
+    quintic through the points, entered from the hold without a jump. (The measured
+    position stands still, so the real controllers would breach their funnels: a double
+    that never breaches runs here.)"""
+    h = harness(double=DoubleController(bound=10.0))
+    running(h)
+    goal = Q0 + np.array([0.1, -0.2, 0.1])
+    stamp = 0.0 if stamp_offset_s == 0.0 else h.t + stamp_offset_s
+    msg = joint_trajectory_msg([0.0, 1.0], [Q0, goal], stamp_s=stamp,
+                               names=JOINT_NAMES)
+    t0 = h.t                       # received while the simulated clock stands at h.t
+    h.send(msg)
+    h.tick(int(round((1.6 + stamp_offset_s) / DT)))
+    start = t0 if stamp == 0.0 else stamp
+    expected = WaypointTrajectory([0.0, 1.0], [Q0, goal], start_time=start).splice(
+        Reference.hold(Q0), t0, 0.1)
+    for t in np.arange(t0 + DT, h.t, 0.1):
+        q, qd = h.reference_at(round(t, 9))
+        ref = expected.sample(round(t, 9))
+        np.testing.assert_allclose(q, ref.q, atol=1e-9)
+        np.testing.assert_allclose(qd, ref.qd, atol=1e-9)
+    np.testing.assert_allclose(h.references[-1][1], goal, atol=1e-12)
+    assert h.last_status()[1] == "holding position"
+    if stamp_offset_s:
+        # nothing moves before the stamp: the first point is the current position
+        q, _ = h.reference_at(round(t0 + 0.4, 9))
+        np.testing.assert_allclose(q, Q0, atol=1e-9)
+
+
+def test_new_trajectory_replaces_the_running_one_without_a_jump(
+        harness: Callable[..., Harness]) -> None:
+    double = DoubleController(bound=1.0)
+    h = harness(double=double)
+    running(h)
+    h.send(joint_trajectory_msg([2.0], [Q0 + [0.2, -0.3, 0.2]]))
+    h.tick(60)
+    goal = Q0 + [-0.1, 0.1, -0.1]
+    restarts = len(double.restarts)
+    h.send(joint_trajectory_msg([0.0, 1.0], [h.references[-1][1], goal]))
+    h.tick(150)
+    assert len(double.restarts) == restarts + 1        # the funnel restarts with it
+    q = np.array([r[1] for r in h.references])
+    qd = np.array([r[2] for r in h.references])
+    # no jump: position steps are bounded by the speed, speed steps by the acceleration
+    assert np.abs(np.diff(q, axis=0)).max() < 0.01
+    assert np.abs(np.diff(qd, axis=0)).max() < 0.1
+    assert np.abs(qd[55:70]).max() > 0.05               # it was moving when replaced
+    np.testing.assert_allclose(q[-1], goal, atol=1e-12)
+
+
+def test_invalid_trajectories_are_rejected_and_the_running_one_goes_on(
+        harness: Callable[..., Harness]) -> None:
+    h = harness(double=DoubleController(bound=10.0))
+    running(h)
+    goal = Q0 + np.array([0.1, -0.1, 0.1])
+    t0 = h.t
+    h.send(joint_trajectory_msg([0.0, 2.0], [Q0, goal]))
+    expected = WaypointTrajectory([0.0, 2.0], [Q0, goal], start_time=t0).splice(
+        Reference.hold(Q0), t0, 0.1)
+    far = Q0 + [0.0, 0.0, 5.0]
+    unknown = joint_trajectory_msg([1.0], [list(Q0) + [0.0]],
+                                   names=list(JOINT_NAMES) + ["stick_joint"])
+    missing = joint_trajectory_msg([1.0], [Q0[:2]], names=JOINT_NAMES[:2])
+    mixed = joint_trajectory_msg([1.0, 2.0], [Q0, goal], velocities=[[0.0] * 3, [0.0] * 3])
+    mixed.points[1].velocities = []
+    cases = {
+        "unknown joint(s) ['stick_joint']": unknown,
+        "missing joint(s) ['bucket_joint']": missing,
+        "must increase strictly": joint_trajectory_msg([1.0, 1.0], [Q0, goal]),
+        "must be finite": joint_trajectory_msg([1.0], [[Q0[0], math.nan, Q0[2]]]),
+        "outside the joint limits": joint_trajectory_msg([1.0], [far]),
+        "lies in the past": joint_trajectory_msg([0.5], [goal], stamp_s=h.t - 5.0),
+        "on every point or on none": mixed,
+        "has no points": JointTrajectory(joint_names=list(JOINT_NAMES)),
+    }
+    for reason, msg in cases.items():
+        n = len(h.logs)
+        h.send(msg)
+        rejection = [m for m in h.logs[n:] if "rejected" in m]
+        assert rejection and reason in rejection[0], (reason, h.logs[n:])
+        assert "the running one goes on" in rejection[0]
+        h.tick(5)
+    h.tick(150)
+    for t in np.arange(t0 + DT, h.t, 0.25):
+        np.testing.assert_allclose(h.reference_at(round(t, 9))[0],
+                                   expected.sample(round(t, 9)).q, atol=1e-9)
+    level, message, values = h.fresh_status()
+    assert level == Level.OK and values["rejected_messages"] == str(len(cases))
+
+
+# ------------------------------------------------------------------ fail-safe
+INVALID_INPUTS = {
+    "missing joint(s) ['bucket_joint']":
+        lambda t: (joint_state_msg(t, Q0[:2], names=JOINT_NAMES[:2]), None),
+    "joint name 'arm_joint' appears twice":
+        lambda t: (joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, "arm_joint"]), None),
+    "position has 2 values for 3 names":
+        lambda t: (joint_state_msg(t, Q0[:2]), None),
+    "position of arm_joint is nan":
+        lambda t: (joint_state_msg(t, [Q0[0], math.nan, Q0[2]]), None),
+    "velocity of boom_joint is inf":
+        lambda t: (joint_state_msg(t, Q0, [math.inf, 0.0, 0.0]), None),
+    "pressure: expected 6 values":
+        lambda t: (None, float_array_msg(P0[:5], ["p"] * 5)),
+    "pressure of arm_rod is nan":
+        lambda t: (None, float_array_msg([*P0[:3], math.nan, *P0[4:]], ["p"] * 6)),
+}
+
+
+@pytest.mark.parametrize("reason", list(INVALID_INPUTS))
+def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Harness],
+                                                      reason: str) -> None:
+    h = harness(double=DoubleController())
+    running(h)
+    h.q = Q0 + 0.05                          # a position error: the double commands != 0
+    h.tick(2)
+    assert np.abs(h.commands[-1]).min() > 0.1
+    joints, pressures = INVALID_INPUTS[reason](h.t)
+    n = len(h.commands)
+    h.publish_inputs(joints, pressures)
+    h.spin_until(lambda: len(h.commands) > n)  # 0 V at once, not at the next tick
+    np.testing.assert_array_equal(h.commands[-1], 0.0)
+    level, message, values = h.last_status()
+    assert level == Level.ERROR and reason in message and values["state"] == "FAULT"
+    h.tick(20)                               # valid again: still latched
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[n:])
+    assert h.last_status()[0] == Level.ERROR
+
+
+@pytest.mark.parametrize("silent", ["/joint_states", "/cylinder_pressures"])
+def test_stale_input_fails_safe_logs_once_and_resumes_on_a_new_trajectory(
+        harness: Callable[..., Harness], silent: str) -> None:
+    double = DoubleController()
+    h = harness(double=double)
+    running(h)
+    h.q = Q0 + 0.05
+    h.tick(2)
+    resets = double.resets
+    n = len(h.commands)
+    h.tick(10, joints=silent != "/joint_states", pressures=silent != "/cylinder_pressures")
+    zeros = [k for k, u in enumerate(h.commands[n:]) if np.array_equal(u, np.zeros(3))]
+    # stale after 50 ms: the last sample was received 10 ms before its own tick (it came
+    # before that tick's /clock), so the 5th silent tick (index 4) sees it 60 ms old
+    assert zeros and zeros[0] in (4, 5), zeros
+    level, message, _ = h.last_status()
+    assert level == Level.ERROR and f"{silent} is stale" in message
+    h.tick(20)                                     # fresh again: still latched
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-20:])
+    assert sum("fail-safe" in m for m in h.logs) == 1       # logged once, not every cycle
+    h.q = Q0 + 0.02                                # the arm sank while the valves were shut
+    h.tick(2)
+    h.send(joint_trajectory_msg([1.0], [Q0]))
+    h.tick(10)
+    assert h.last_status()[0] == Level.OK
+    assert double.resets == resets + 1
+    # resumed from the measured position, not from where the old reference was
+    np.testing.assert_allclose(h.references[-10][1], Q0 + 0.02, atol=2e-4)
+    assert np.abs(h.commands[-1]).max() > 0.0
+
+
+def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., Harness]
+                                                         ) -> None:
+    h = harness(double=DoubleController(bound=0.3))
+    running(h)
+    h.q = Q0 + [0.0, 0.4, 0.0]                     # the arm fell: |e1| > F1
+    h.tick(3)
+    np.testing.assert_array_equal(h.commands[-1], 0.0)
+    level, message, _ = h.last_status()
+    assert level == Level.ERROR and "funnel breach" in message and "joint 1" in message
+    h.send(joint_trajectory_msg([1.0], [Q0]))
+    h.tick(5)
+    assert h.last_status()[0] == Level.OK and np.abs(h.commands[-1]).max() > 0.0
+
+
+def test_emergency_stop_latches_until_reset(harness: Callable[..., Harness]) -> None:
+    double = DoubleController()
+    h = harness(double=double)
+    running(h)
+    h.q = Q0 + 0.05
+    h.tick(2)
+    h.estop(True)
+    np.testing.assert_array_equal(h.commands[-1], 0.0)
+    assert "emergency stop" in h.last_status()[1]
+    response = h.reset()
+    assert not response.success and "emergency stop still active" in response.message
+    h.estop(False)
+    h.tick(10)
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-10:])   # still latched
+    n = len(h.logs)
+    h.send(joint_trajectory_msg([1.0], [Q0]))
+    assert any("emergency stop is latched" in m for m in h.logs[n:])
+    h.tick(5)
+    np.testing.assert_array_equal(h.commands[-1], 0.0)
+    resets, steps = double.resets, len(double.steps)
+    response = h.reset()
+    assert response.success and "holding" in response.message
+    h.tick(5)
+    assert double.resets == resets + 1 and len(double.steps) == steps + 5
+    level, message, _ = h.last_status()
+    assert (level, message) == (Level.OK, "holding position")
+    np.testing.assert_allclose(h.references[-1][1], Q0 + 0.05)   # the position it found
+
+
+def test_reset_is_refused_while_the_inputs_are_stale(harness: Callable[..., Harness]) -> None:
+    h = harness(double=DoubleController())
+    running(h)
+    h.tick(10, joints=False)
+    response = h.reset()
+    assert not response.success and "/joint_states is stale" in response.message
+    h.tick(1)
+    response = h.reset()
+    assert response.success
+    h.tick(2)
+    assert h.last_status()[0] == Level.OK
+
+
+def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., Harness]
+                                                        ) -> None:
+    h = harness(double=DoubleController())
+    running(h)
+    h.t = 50.0                                   # the simulation restarted
+    h.pub_clock.publish(Clock(clock=seconds_to_time(h.t)))   # rcl re-arms the timer on it
+    h.spin_for(0.05)
+    h.tick(3)
+    np.testing.assert_array_equal(h.commands[-1], 0.0)
+    level, message, _ = h.last_status()
+    assert level == Level.ERROR and "the clock jumped back from 100.040 s" in message
+    assert h.reset().success
+    h.tick(3)
+    assert h.last_status()[0] == Level.OK and h.references[-1][0] == pytest.approx(h.t)
+
+
+# ------------------------------------------------------------------ parameters
+@pytest.mark.parametrize("overrides, names", [
+    ({"rate_hz": 0.5}, "rate_hz"),
+    ({"stale_timeout": 0.0}, "stale_timeout"),
+    ({"controller": "C9"}, "parameter controller = 'C9': must be one of C1, C2, C3, PID"),
+    ({"gains.k1": [0.8, -1.0, 0.3]}, "parameter gains.k1 = [0.8, -1.0, 0.3]: every value "
+                                     "must be finite and in [0, 1000] rad/s"),
+    ({"gains.k1": [0.8, 0.3]}, "gains.k1"),
+    ({"controller": "PID", "gains.kp": [1.0, 2.0, 1e9]}, "parameter gains.kp"),
+    ({"gains.gain_cap": 2.0}, "gains.gain_cap"),
+    ({"machine_file": "/nonexistent/machine.yaml"}, "parameter machine_file = "
+                                                    "'/nonexistent/machine.yaml'"),
+    ({"rate_hz": 100}, "rate_hz"),              # an integer where a double is declared
+])
+def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[str, Any],
+                                            names: str) -> None:
+    with pytest.raises(Exception) as info:
+        FunnelControllerNode(context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()])
+    assert names in str(info.value)
+
+
+def test_parameters_are_declared_with_descriptors(harness: Callable[..., Harness]) -> None:
+    h = harness()
+    node = h.node
+    rate = node.describe_parameter("rate_hz")
+    assert rate.read_only and "[Hz]" in rate.description
+    assert (rate.floating_point_range[0].from_value, rate.floating_point_range[0].to_value) == \
+        (1.0, 1000.0)
+    k1 = node.describe_parameter("gains.k1")
+    assert "[rad/s]" in k1.description and not k1.read_only
+    assert k1.additional_constraints == "finite and in [0, 1000] rad/s"
+    assert node.describe_parameter("gains.nn_mode").read_only
+    assert not node.has_parameter("gains.variant")      # the controller parameter decides
+    assert tuple(node.get_parameter("gains.k1").value) == default_gains("C1").k1
+
+
+def test_gains_change_at_run_time_rebuilds_the_controller_or_is_refused(
+        harness: Callable[..., Harness]) -> None:
+    h = harness({"controller": "PID"}, double=DoubleController())
+    running(h)
+    bad = h.node.set_parameters([Parameter("gains.kp", value=[1.0, -2.0, 3.0])])[0]
+    assert not bad.successful and "gains.kp" in bad.reason
+    ro = h.node.set_parameters([Parameter("rate_hz", value=50.0)])[0]
+    assert not ro.successful
+    assert len(h.factory_calls) == 1
+    ok = h.node.set_parameters([Parameter("gains.kp", value=[1.0, 2.0, 3.0])])[0]
+    assert ok.successful
+    h.tick(2)
+    assert len(h.factory_calls) == 2 and h.factory_calls[-1]["kp"] == (1.0, 2.0, 3.0)
+    assert h.last_status()[0] == Level.OK
+
+
+def test_bad_parameter_stops_the_executable_with_a_message_and_no_traceback(
+        ros_env: dict[str, str]) -> None:
+    env = {**ros_env, "ROS_LOG_DIR": os.environ["ROS_LOG_DIR"]}
+    proc = subprocess.run(
+        [sys.executable, "-m", "exca_funnel_control.controller_node", "--ros-args",
+         "-p", "stale_timeout:=-1.0"], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "stale_timeout" in proc.stderr and "Traceback" not in proc.stderr + proc.stdout
+
+
+# ------------------------------------------------------------------ shipped parameter file
+def _shipped() -> tuple[dict[str, Any], str]:
+    path = config_path("funnel_controller.yaml")
+    text = path.read_text(encoding="utf-8")
+    return yaml.safe_load(text)["funnel_controller"]["ros__parameters"], text
+
+
+def test_shipped_parameter_file_holds_the_node_defaults(ros_context: Any) -> None:
+    shipped, _ = _shipped()
+    node = FunnelControllerNode(context=ros_context)
+    try:
+        assert {name: node.get_parameter(name).value for name in shipped} == shipped
+        loaded = FunnelControllerNode(context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in shipped.items()])
+        loaded.destroy_node()
+    finally:
+        node.destroy_node()
+
+
+def _yaml_value(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+    return str(v).lower() if isinstance(v, bool) else v if isinstance(v, str) else repr(float(v))
+
+
+def c2_line() -> str:
+    """The line of config/funnel_controller.yaml that lists C2's own defaults."""
+    c1, c2 = default_gains("C1"), default_gains("C2")
+    own = [f.name for f in dataclasses.fields(c1)
+           if f.name not in FIXED_GAINS and getattr(c1, f.name) != getattr(c2, f.name)]
+    return "    # C2 differs from C1 in: " + ", ".join(
+        f"{name} = {_yaml_value(getattr(c2, name))}" for name in own)
+
+
+def gains_block(kind: str) -> list[str]:
+    """The commented ``gains:`` block config/funnel_controller.yaml shows for ``kind``:
+    one line per declared field, its default, unit and description."""
+    gains = default_gains(kind)
+    rows = []
+    for f in dataclasses.fields(gains):
+        if f.name in FIXED_GAINS:
+            continue
+        value = _yaml_value(getattr(gains, f.name))
+        meta = f.metadata
+        note = (f"{meta['unit']}: " if meta.get("unit") else "") + meta["description"] + (
+            " (read-only)" if meta.get("read_only") else "")
+        rows.append((f"    #   {f.name}: {value}", note))
+    width = max(len(code) for code, _ in rows) + 2
+    return ["    # gains:"] + [code.ljust(width) + "# " + note for code, note in rows]
+
+
+@pytest.mark.parametrize("kind", ["C1", "PID"])
+def test_the_gains_documented_in_the_parameter_file_are_the_code_defaults(kind: str) -> None:
+    _, text = _shipped()
+    lines = text.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith(f"    # --- {kind}"))
+    end = next(i for i in range(head + 2, len(lines) + 1)
+               if i == len(lines) or not lines[i].startswith("    #   "))
+    expected = gains_block(kind)
+    assert lines[head + 1:end] == expected, (
+        f"config/funnel_controller.yaml: replace the {kind} gains block with\n"
+        + "\n".join(expected))
+    if kind == "C1":
+        assert lines[end] == c2_line(), f"replace the C2 line with\n{c2_line()}"

@@ -1,0 +1,190 @@
+"""Both executables as separate processes over DDS: the arm follows a trajectory.
+
+``python -m exca_plant_sim.plant_node`` and ``python -m exca_funnel_control.controller_node``
+run with their own ROS domain and log folder, in real time on the system clock. The test
+sends a trajectory for the arm and reads the plant's noise-free joint states. Then SIGINT
+and SIGTERM stop them: they must exit with 0 and leave no Fast DDS shared-memory files
+behind.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from exca_funnel_control.ros_common import joint_trajectory_msg, time_to_seconds  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "config"
+ARM_STEP_RAD = -0.15          # arm crowds in by 0.15 rad (8.6 deg)
+MOVE_S = 2.0                  # over 2 s
+RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+#: The controller the test runs. The default C1 is still being tuned (in-process it
+#: breaches its e3 funnel within 1 s of holding the leveling start, 0c1b0d1); switch back
+#: to C1 once it tracks: this test is about the two processes, not about a control law.
+CONTROLLER = "PID"
+
+
+def _shm_files(pid: int) -> dict[str, int]:
+    """Fast DDS shared-memory files a process has mapped or open: path -> inode."""
+    paths: set[str] = set()
+    with open(f"/proc/{pid}/maps", encoding="utf-8") as fh:
+        paths.update(line.split()[5] for line in fh if " /dev/shm/" in line)
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            paths.add(os.readlink(fd))
+        except OSError:
+            continue
+    found = {}
+    for path in paths:
+        if path.startswith("/dev/shm/") and "fastrtps_" in path:
+            try:
+                found[path] = os.stat(path).st_ino
+            except FileNotFoundError:
+                continue
+    return found
+
+
+def _left_behind(files: dict[str, int]) -> list[str]:
+    """The files that still exist as the same file (not re-created by someone else)."""
+    left = []
+    for path, inode in files.items():
+        try:
+            if os.stat(path).st_ino == inode:
+                left.append(path)
+        except FileNotFoundError:
+            continue
+    return left
+
+
+class Observer:
+    """A node of the test, in the children's domain: sends and records."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node("two_process_observer", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.true: list[tuple[float, np.ndarray]] = []
+        self.status: dict[str, tuple[int, str]] = {}
+        self.node.create_subscription(JointState, "/plant_sim/true_joint_states",
+                                      self._on_true, RECORD_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, 100)
+        self.pub = self.node.create_publisher(JointTrajectory,
+                                              "/funnel_controller/joint_trajectory", 10)
+
+    def _on_true(self, msg: JointState) -> None:
+        self.true.append((time_to_seconds(msg.header.stamp), np.array(msg.position)))
+
+    def _on_status(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            self.status[s.name] = (s.level[0], s.message)
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: float, what: str,
+                   alive: Callable[[], None]) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            alive()
+            assert time.monotonic() < deadline, f"timed out: {what}; status {self.status}"
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def processes(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
+    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
+    started: list[subprocess.Popen] = []
+
+    def start(module: str, *ros_args: str) -> subprocess.Popen:
+        log = open(tmp_path / f"{module}.log", "w", encoding="utf-8")
+        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args],
+                                cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+        started.append(proc)
+        return proc
+
+    yield start, int(env["ROS_DOMAIN_ID"]), tmp_path
+    killed = False
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+            killed = True
+    if killed:   # a SIGKILL leaves shared memory behind: clean it for the next test
+        subprocess.run([str(Path(sys.executable).parent / "fastdds"), "shm", "clean"],
+                       env=env, capture_output=True, timeout=30)
+
+
+def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(processes: Any
+                                                                            ) -> None:
+    start, domain_id, logs = processes
+    # the shipped parameter files, read by rcl's own YAML parser
+    plant = start("exca_plant_sim.plant_node", "--params-file", str(CONFIG / "plant_sim.yaml"))
+    # 0.2 s instead of 50 ms: another process on this 2-core machine may hold the CPU for
+    # longer than 50 ms, which would be a (correct) fail-safe but not what this test is about
+    controller = start("exca_funnel_control.controller_node", "--params-file",
+                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=0.2",
+                       "-p", f"controller:={CONTROLLER}")
+    children = {"plant_sim": plant, "funnel_controller": controller}
+
+    def alive() -> None:
+        for name, proc in children.items():
+            if proc.poll() is not None:
+                log = (logs / f"{proc.args[2]}.log").read_text()
+                raise AssertionError(f"{name} exited with {proc.returncode}:\n{log}")
+
+    observer = Observer(domain_id)
+    try:
+        observer.spin_until(lambda: observer.status.get("funnel_controller", (None,))[:2]
+                            == (0, "holding position") and bool(observer.true), 25.0,
+                            "controller holding the plant", alive)
+        theirs = {name: _shm_files(p.pid) for name, p in children.items()}
+        # both use Fast DDS's shared-memory transport: their own segment and port at least
+        assert all(len(files) >= 2 for files in theirs.values()), theirs
+        q_start = observer.true[-1][1]
+        goal = q_start + np.array([0.0, ARM_STEP_RAD, 0.0])
+        observer.pub.publish(joint_trajectory_msg([0.0, MOVE_S], [q_start, goal]))
+        t_sent = observer.true[-1][0]
+        observer.spin_until(lambda: observer.true[-1][0] > t_sent + MOVE_S + 1.5, 15.0,
+                            "the move", alive)
+        assert observer.status["funnel_controller"][0] == 0, observer.status
+        t = np.array([s for s, _ in observer.true])
+        q = np.array([p for _, p in observer.true])
+        arm = q[:, 1]
+        # it followed: half-way in time it is about half-way, at the end it is there
+        mid = arm[np.argmin(np.abs(t - (t_sent + MOVE_S / 2)))]
+        assert abs((mid - q_start[1]) / ARM_STEP_RAD - 0.5) < 0.25, mid - q_start[1]
+        assert abs(arm[-1] - goal[1]) < 0.02
+    finally:
+        observer.close()
+        # SIGINT (Ctrl-C, ros2 launch) for one, SIGTERM (kill, systemd) for the other
+        for proc, sig in ((plant, signal.SIGINT), (controller, signal.SIGTERM)):
+            if proc.poll() is None:
+                proc.send_signal(sig)
+        codes = {name: proc.wait(timeout=15) for name, proc in children.items()}
+    assert codes == {"plant_sim": 0, "funnel_controller": 0}, [
+        (logs / f"{p.args[2]}.log").read_text() for p in children.values()]
+    # the observer has closed too, so nothing of theirs may remain in /dev/shm
+    left = {name: _left_behind(files) for name, files in theirs.items()}
+    assert left == {"plant_sim": [], "funnel_controller": []}
