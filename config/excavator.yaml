@@ -47,6 +47,11 @@
         deadband_V: 0.1           # residual spool overlap after the on-board electronics (1 %)
         u_max_V: 10.0             # command range +-10 V
         leakage_m3_per_s_Pa: 1.0e-13   # cross-piston leakage of a worn cylinder
+        # Rod-side edges (P->B, B->T) pass this fraction of the cap-side flow: a 2:1 spool,
+        # the variant valve makers offer for differential cylinders. With a symmetric spool
+        # the arm (area ratio 3.35) cavitates on its cap side whenever its weight overruns
+        # the motion (docs/model.md, "valve").
+        rod_edge_ratio: 0.5
       # --- Joint friction T_f = a1 (tanh(g1 v) - tanh(g2 v)) + a2 tanh(g3 v) + a3 v -----
       friction:
         a1_Nm: [50.0, 15.0, 5.0]        # Stribeck bump, half the Coulomb level

@@ -9,12 +9,14 @@ Per cylinder i (1 = cap side, 2 = rod side), with the spool at ``x_v`` (V):
     \dot P_1 = \frac{\beta_e}{V_1}\,(Q_1 - A_1 \dot y - Q_L),\qquad
     \dot P_2 = \frac{\beta_e}{V_2}\,(A_2 \dot y - Q_2 + Q_L)
 
-    Q_1 = g\,x_v\,R_1,\quad Q_2 = g\,x_v\,R_2,\quad Q_L = C_L (P_1 - P_2)
+    Q_1 = g\,x_v\,R_1,\quad Q_2 = r_g\,g\,x_v\,R_2,\quad Q_L = C_L (P_1 - P_2)
 
     R_1 = s(x_v)\sqrt{P_s - P_1} + s(-x_v)\sqrt{P_1 - P_r},\qquad
     R_2 = s(x_v)\sqrt{P_2 - P_r} + s(-x_v)\sqrt{P_s - P_2}
 
-The paper writes :math:`V_2 = V_{02} - A_2 y` with V02 the rod-side volume at y = 0;
+:math:`r_g` is the rod-side edge ratio of the spool (1 for the paper's symmetric valve,
+0.5 for the 2:1 spool used for differential cylinders, docs/model.md). The paper writes
+:math:`V_2 = V_{02} - A_2 y` with V02 the rod-side volume at y = 0;
 here V02 is the dead volume at full stroke, the same thing with an explicit origin.
 Every square root is guarded (:func:`orifice_root`): a pressure drop below zero gives
 no flow through that edge (the check valve of the valve section), and a small linear
@@ -63,19 +65,21 @@ def effective_opening(x_v: float, deadband: float) -> float:
 
 
 def valve_flows(x_v: float, p1: float, p2: float, p_s: float, p_r: float,
-                g: float) -> tuple[float, float, float, float]:
+                g: float, rod_ratio: float = 1.0) -> tuple[float, float, float, float]:
     """Valve flows Q1 (into the cap side) and Q2 (out of the rod side), m^3/s.
 
     Returns ``(Q1, Q2, dQ1_dP1, dQ2_dP2)``. ``x_v`` is the effective opening in V,
-    ``g`` the flow gain in m^3/(s V Pa^0.5).
+    ``g`` the flow gain of the cap-side edges in m^3/(s V Pa^0.5); the rod-side edges
+    pass ``rod_ratio`` times as much (0.5 for a 2:1 spool).
     """
+    gr = g * rod_ratio
     if x_v >= 0.0:
         r1, d1 = orifice_root(p_s - p1)
         r2, d2 = orifice_root(p2 - p_r)
-        return g * x_v * r1, g * x_v * r2, -g * x_v * d1, g * x_v * d2
+        return g * x_v * r1, gr * x_v * r2, -g * x_v * d1, gr * x_v * d2
     r1, d1 = orifice_root(p1 - p_r)
     r2, d2 = orifice_root(p_s - p2)
-    return g * x_v * r1, g * x_v * r2, g * x_v * d1, -g * x_v * d2
+    return g * x_v * r1, gr * x_v * r2, g * x_v * d1, -gr * x_v * d2
 
 
 def valve_coefficients(sign_u: float, p1: float, p2: float, p_s: float,

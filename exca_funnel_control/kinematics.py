@@ -21,10 +21,30 @@ cylinder's rod end). The stroke is :math:`y_i = l_i - l_{i,min}` and the moment 
 :math:`J_i` is computed from the velocity of the moving hinge (exact), and the paper's
 law-of-cosines form (Eq. 6) is kept as :meth:`CylinderKinematics.paper_moment_arm`
 for the boom and the arm so the two can be checked against each other.
+
+Tabulated fast path. The exact formulas cost a few µs a call (the bucket's circle
+intersection most), too much for a 1 kHz simulator in Python, so each
+:math:`(l_i, J_i)(q_i)` is also tabulated at ``TABLE_POINTS`` equally spaced angles over
+the joint range, extended by ``TABLE_MARGIN_RAD`` past each limit (end-stop
+penetration stays in the table), and evaluated by the cubic Hermite interpolant of the
+exact :math:`l_i` and :math:`J_i = l_i'` at the knots; its derivative is the returned
+moment arm. With knot spacing :math:`h` the errors are bounded by
+:math:`h^4 \max|l^{(4)}| / 384` (length) and :math:`\sqrt3 h^3 \max|l^{(4)}| / 216`
+(moment arm). On the packaged geometry (h = 0.4, 0.6 and 0.95 mrad for the boom, arm
+and bucket) the measured maxima over the range and the margin are 6e-15 m and 2e-11
+m/rad (bucket; 1e-12 m/rad boom and arm), the length at its floating-point rounding
+level; the stated bounds ``TABLE_LENGTH_ERROR_M`` and ``TABLE_ARM_ERROR_M_PER_RAD``
+are checked over the whole range by ``test/test_plant_speed.py``. Past the table the length is extrapolated linearly (the arm held at its end
+value). :meth:`CylinderKinematics.length_and_arm` and the ``*_fast`` vector forms use
+the tables; ``length_i``, ``moment_arm_i``, :meth:`lengths`, :meth:`moment_arms`,
+:meth:`strokes` and :meth:`angles_from_strokes` stay exact. Tables depend only on the
+geometry and the joint limits and are shared between instances.
 """
 from __future__ import annotations
 
+import bisect
 import math
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +52,17 @@ from numpy.typing import NDArray
 from exca_funnel_control.params import Machine
 
 FloatArray = NDArray[np.float64]
+#: a per-joint map q_i (rad) -> (l_i (m), J_i (m/rad))
+LengthArmFn = Callable[[float], tuple[float, float]]
+
+#: stated bounds of the tabulated path against the exact formulas over the joint range
+#: plus the margin (measured 6e-15 m and 2e-11 m/rad on the packaged geometry; the
+#: bounds leave room for other geometries of the same size)
+TABLE_LENGTH_ERROR_M = 1.0e-12
+TABLE_ARM_ERROR_M_PER_RAD = 1.0e-9
+#: bound of the tabulated stroke -> angle inversion against the exact one (rad;
+#: measured 8e-14 rad)
+TABLE_ANGLE_ERROR_RAD = 1.0e-10
 
 
 class KinematicsError(ValueError):
@@ -45,13 +76,17 @@ def _polar(r: float, a_rad: float) -> tuple[float, float]:
 class CylinderKinematics:
     """Lengths, strokes and moment arms of the boom, arm and bucket cylinders.
 
-    Scalar methods (``length_i``, ``moment_arm_i``) take plain floats and are the hot
-    path of the simulator; :meth:`lengths` and :meth:`moment_arms` take and return
-    3-vectors.
+    Scalar methods (``length_i``, ``moment_arm_i``, :meth:`length_and_arm_exact`) are
+    the exact formulas; :meth:`length_and_arm` and :meth:`evaluators` are the tabulated
+    fast path (module docstring) that the simulator uses. :meth:`lengths`,
+    :meth:`moment_arms` and :meth:`strokes` take and return 3-vectors (exact), and the
+    ``*_fast`` forms are the same from the tables.
     """
 
-    #: number of table points per joint used to invert stroke -> angle
-    TABLE_POINTS = 2001
+    #: table knots per joint over the joint range (both limits are knots)
+    TABLE_POINTS = 4001
+    #: the tables extend this far past each joint limit (rad), where the linkage assembles
+    TABLE_MARGIN_RAD = 0.1
 
     def __init__(self, machine: Machine) -> None:
         g = machine.geometry
@@ -78,22 +113,25 @@ class CylinderKinematics:
         q_mid = 0.5 * (self.q_lower[2] + self.q_upper[2])
         if self.moment_arm_3(q_mid) > 0.0:
             self._side = -1.0
+        self._exact: tuple[LengthArmFn, LengthArmFn, LengthArmFn] = (
+            self._length_arm_1, self._length_arm_2, self._length_arm_3)
         # Stroke origin = fully retracted length over the joint range; the end stops
         # sit at the joint limits (docs/model.md).
-        self._tables: list[tuple[FloatArray, FloatArray]] = []
-        l_min, l_max = [], []
-        for i, fn in enumerate((self.length_1, self.length_2, self.length_3)):
-            qs = np.linspace(self.q_lower[i], self.q_upper[i], self.TABLE_POINTS)
-            ls = np.array([fn(float(q)) for q in qs])
-            dl = np.diff(ls)
-            if not (np.all(dl > 0.0) or np.all(dl < 0.0)):
-                raise KinematicsError(f"cylinder {i}: length is not monotonic over the joint range")
-            l_min.append(float(ls.min()))
-            l_max.append(float(ls.max()))
-            order = np.argsort(ls)
-            self._tables.append((ls[order], qs[order]))
-        self.l_retracted_m = np.array(l_min)
-        self.stroke_max_m = np.array(l_max) - self.l_retracted_m
+        key = (g, tuple(self.q_lower.tolist()), tuple(self.q_upper.tolist()),
+               self.TABLE_POINTS, self.TABLE_MARGIN_RAD)
+        tables = _TABLE_CACHE.get(key)
+        if tables is None:
+            tables = tuple(_LinkageTable(self._exact[i], float(self.q_lower[i]),
+                                         float(self.q_upper[i]), self.TABLE_POINTS,
+                                         self.TABLE_MARGIN_RAD, i) for i in range(3))
+            if len(_TABLE_CACHE) >= 16:
+                _TABLE_CACHE.clear()
+            _TABLE_CACHE[key] = tables
+        self._table: tuple[_LinkageTable, ...] = tables
+        self._fast: tuple[LengthArmFn, LengthArmFn, LengthArmFn] = tuple(  # type: ignore[assignment]
+            t.length_and_arm for t in tables)
+        self.l_retracted_m = np.array([t.l_min for t in tables])
+        self.stroke_max_m = np.array([t.l_max for t in tables]) - self.l_retracted_m
 
     # ----------------------------------------------------------------- boom
     def _boom_F(self, q1: float) -> tuple[float, float, float, float]:
@@ -101,14 +139,17 @@ class CylinderKinematics:
         c, s = math.cos(a), math.sin(a)
         return self._AF * c, self._AF * s, -self._AF * s, self._AF * c   # F and dF/dq1
 
-    def length_1(self, q1: float) -> float:
-        fx, fy, _, _ = self._boom_F(q1)
-        return math.hypot(fx - self._E[0], fy - self._E[1])
-
-    def moment_arm_1(self, q1: float) -> float:
+    def _length_arm_1(self, q1: float) -> tuple[float, float]:
         fx, fy, dfx, dfy = self._boom_F(q1)
         rx, ry = fx - self._E[0], fy - self._E[1]
-        return (rx * dfx + ry * dfy) / math.hypot(rx, ry)
+        r = math.hypot(rx, ry)
+        return r, (rx * dfx + ry * dfy) / r
+
+    def length_1(self, q1: float) -> float:
+        return self._length_arm_1(q1)[0]
+
+    def moment_arm_1(self, q1: float) -> float:
+        return self._length_arm_1(q1)[1]
 
     # ----------------------------------------------------------------- arm
     def _arm_H(self, q2: float) -> tuple[float, float, float, float]:
@@ -116,14 +157,17 @@ class CylinderKinematics:
         c, s = math.cos(a), math.sin(a)
         return self._L1 + self._BH * c, self._BH * s, -self._BH * s, self._BH * c
 
-    def length_2(self, q2: float) -> float:
-        hx, hy, _, _ = self._arm_H(q2)
-        return math.hypot(hx - self._G[0], hy - self._G[1])
-
-    def moment_arm_2(self, q2: float) -> float:
+    def _length_arm_2(self, q2: float) -> tuple[float, float]:
         hx, hy, dhx, dhy = self._arm_H(q2)
         rx, ry = hx - self._G[0], hy - self._G[1]
-        return (rx * dhx + ry * dhy) / math.hypot(rx, ry)
+        r = math.hypot(rx, ry)
+        return r, (rx * dhx + ry * dhy) / r
+
+    def length_2(self, q2: float) -> float:
+        return self._length_arm_2(q2)[0]
+
+    def moment_arm_2(self, q2: float) -> float:
+        return self._length_arm_2(q2)[1]
 
     # ----------------------------------------------------------------- bucket
     def _bucket_J(self, q3: float) -> tuple[float, float, float, float]:
@@ -153,14 +197,44 @@ class CylinderKinematics:
         djy = (a11 * b2) / det
         return jx, jy, djx, djy
 
-    def length_3(self, q3: float) -> float:
-        jx, jy, _, _ = self._bucket_J(q3)
-        return math.hypot(jx - self._I[0], jy - self._I[1])
-
-    def moment_arm_3(self, q3: float) -> float:
+    def _length_arm_3(self, q3: float) -> tuple[float, float]:
         jx, jy, djx, djy = self._bucket_J(q3)
         rx, ry = jx - self._I[0], jy - self._I[1]
-        return (rx * djx + ry * djy) / math.hypot(rx, ry)
+        r = math.hypot(rx, ry)
+        return r, (rx * djx + ry * djy) / r
+
+    def length_3(self, q3: float) -> float:
+        return self._length_arm_3(q3)[0]
+
+    def moment_arm_3(self, q3: float) -> float:
+        return self._length_arm_3(q3)[1]
+
+    # ----------------------------------------------------------------- scalar pairs
+    def length_and_arm_exact(self, i: int, q_i: float) -> tuple[float, float]:
+        """Exact cylinder length l_i (m) and moment arm J_i (m/rad) of joint ``i`` at
+        ``q_i`` (rad), from one evaluation of the linkage."""
+        return self._exact[i](q_i)
+
+    def length_and_arm(self, i: int, q_i: float) -> tuple[float, float]:
+        """Tabulated l_i (m) and J_i (m/rad) of joint ``i`` (0 boom, 1 arm, 2 bucket).
+
+        Within ``TABLE_LENGTH_ERROR_M`` and ``TABLE_ARM_ERROR_M_PER_RAD`` of the exact
+        formulas over the joint range plus ``TABLE_MARGIN_RAD``; linear extrapolation
+        past that (module docstring).
+        """
+        return self._fast[i](q_i)
+
+    def table_limits(self, i: int) -> tuple[float, float]:
+        """Angles (rad) between which joint ``i`` is tabulated (the range plus the margin,
+        less where the linkage stops assembling); linear extrapolation outside."""
+        return self._table[i].q_first, self._table[i].q_last
+
+    def evaluators(self, exact: bool = False) -> tuple[LengthArmFn, LengthArmFn, LengthArmFn]:
+        """The three per-joint functions q_i -> (l_i, J_i): tabulated, or ``exact``.
+
+        For hot loops: one plain call per joint, no method or index look-up.
+        """
+        return self._exact if exact else self._fast
 
     # ----------------------------------------------------------------- vector forms
     def lengths(self, q: FloatArray) -> FloatArray:
@@ -177,25 +251,58 @@ class CylinderKinematics:
         """Piston strokes y_i = l_i - l_i,min (m), shape (3,)."""
         return self.lengths(q) - self.l_retracted_m
 
+    def lengths_fast(self, q: FloatArray) -> FloatArray:
+        """:meth:`lengths` from the tables (m), shape (3,)."""
+        f1, f2, f3 = self._fast
+        q1, q2, q3 = q[0:3].tolist() if isinstance(q, np.ndarray) else (float(v) for v in q)
+        return np.array([f1(q1)[0], f2(q2)[0], f3(q3)[0]])
+
+    def moment_arms_fast(self, q: FloatArray) -> FloatArray:
+        """:meth:`moment_arms` from the tables (m/rad), shape (3,)."""
+        f1, f2, f3 = self._fast
+        q1, q2, q3 = q[0:3].tolist() if isinstance(q, np.ndarray) else (float(v) for v in q)
+        return np.array([f1(q1)[1], f2(q2)[1], f3(q3)[1]])
+
+    def strokes_fast(self, q: FloatArray) -> FloatArray:
+        """:meth:`strokes` from the tables (m), shape (3,)."""
+        return self.lengths_fast(q) - self.l_retracted_m
+
+    def strokes_and_arms_fast(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Strokes (m) and moment arms (m/rad) from the tables, each shape (3,)."""
+        f1, f2, f3 = self._fast
+        q1, q2, q3 = q[0:3].tolist() if isinstance(q, np.ndarray) else (float(v) for v in q)
+        (l1, j1), (l2, j2), (l3, j3) = f1(q1), f2(q2), f3(q3)
+        return np.array([l1, l2, l3]) - self.l_retracted_m, np.array([j1, j2, j3])
+
     def angles_from_strokes(self, y: FloatArray) -> FloatArray:
-        """Invert the strokes (m) to joint angles (rad): table look-up, then Newton.
+        """Invert the strokes (m) to joint angles (rad): table inversion, then one Newton
+        step on the exact length (the table is already within ~1e-13 rad of the root).
 
         Strokes outside [0, stroke_max] are clipped to it (a cable sensor reading past an
         end stop is noise), so the result always lies in the joint range.
         """
         y = np.asarray(y, dtype=float)
         q = np.empty(3)
-        fns = ((self.length_1, self.moment_arm_1), (self.length_2, self.moment_arm_2),
-               (self.length_3, self.moment_arm_3))
         for i in range(3):
-            target = self.l_retracted_m[i] + min(max(float(y[i]), 0.0), float(self.stroke_max_m[i]))
-            ls, qs = self._tables[i]
-            qi = float(np.interp(target, ls, qs))
-            length, arm = fns[i]
-            for _ in range(2):
-                qi -= (length(qi) - target) / arm(qi)
-            q[i] = min(max(qi, self.q_lower[i]), self.q_upper[i])
+            tab = self._table[i]
+            target = tab.l_min + min(max(float(y[i]), 0.0), tab.l_max - tab.l_min)
+            qi = tab.angle_of_length(target)
+            length, arm = self._exact[i](qi)
+            qi -= (length - target) / arm
+            q[i] = min(max(qi, tab.q_lo), tab.q_hi)
         return q
+
+    def angles_from_strokes_fast(self, y: FloatArray) -> FloatArray:
+        """:meth:`angles_from_strokes` from the tables only (rad), within
+        ``TABLE_ANGLE_ERROR_RAD`` of it; same clipping."""
+        y1, y2, y3 = y[0:3].tolist() if isinstance(y, np.ndarray) else (float(v) for v in y)
+        t1, t2, t3 = self._table
+        return np.array([t1.angle_of_stroke(y1), t2.angle_of_stroke(y2), t3.angle_of_stroke(y3)])
+
+    def angle_of_stroke_fns(self) -> tuple[Callable[[float], float], ...]:
+        """Per-joint functions stroke y_i (m) -> q_i (rad), tabulated, clipping as
+        :meth:`angles_from_strokes_fast` does."""
+        return tuple(t.angle_of_stroke for t in self._table)
 
     def paper_moment_arm(self, i: int, q_i: float) -> float:
         """|J_i| by the paper's Eq. (6) law-of-cosines form (boom i=0 and arm i=1 only).
@@ -232,6 +339,121 @@ class CylinderKinematics:
                 "H": to_world((hx - self._L1, hy), B, q1),
                 "I": to_world(self._I, B, q1 + q2), "K": to_world(self._K, B, q1 + q2),
                 "J": to_world((jx, jy), B, q1 + q2), "M": to_world(m_arm, B, q1 + q2)}
+
+
+# ------------------------------------------------------------------ tables
+_TABLE_CACHE: dict[tuple, tuple["_LinkageTable", ...]] = {}
+
+
+class _LinkageTable:
+    r"""Cubic Hermite table of one cylinder's (l, J)(q) on equally spaced knots.
+
+    Knots :math:`q_k = q_{lo} + (k - m) h`, :math:`h = (q_{hi} - q_{lo}) / (N - 1)`, m
+    knots of margin below ``q_lo`` and above ``q_hi`` (fewer where the linkage does not
+    assemble). On a cell, with :math:`t = (q - q_k)/h`,
+    :math:`l = c_0 + t(c_1 + t(c_2 + t c_3))` and :math:`J = b_1 + t(b_2 + t b_3)` its
+    exact derivative.
+    """
+
+    def __init__(self, exact: LengthArmFn, q_lo: float, q_hi: float, n_points: int,
+                 margin_rad: float, index: int) -> None:
+        self.q_lo, self.q_hi = q_lo, q_hi
+        h = (q_hi - q_lo) / (n_points - 1)
+        inside = [exact(q_lo + k * h) for k in range(n_points - 1)] + [exact(q_hi)]
+        ls_in = [p[0] for p in inside]
+        if not (all(b > a for a, b in zip(ls_in, ls_in[1:])) or
+                all(b < a for a, b in zip(ls_in, ls_in[1:]))):
+            raise KinematicsError(f"cylinder {index}: length is not monotonic over the joint range")
+        self.l_min, self.l_max = min(ls_in[0], ls_in[-1]), max(ls_in[0], ls_in[-1])
+        n_margin = int(math.ceil(margin_rad / h))
+        below: list[tuple[float, float]] = []
+        above: list[tuple[float, float]] = []
+        for side, sign in ((below, -1), (above, +1)):
+            for k in range(1, n_margin + 1):
+                qk = (q_lo - k * h) if sign < 0 else (q_lo + (n_points - 1 + k) * h)
+                try:
+                    side.append(exact(qk))
+                except KinematicsError:     # the linkage stops assembling: extrapolate from here
+                    break
+        knots = below[::-1] + inside + above
+        self._m = len(below)                 # index of the knot at q_lo
+        self._h, self._inv_h = h, 1.0 / h
+        self._q_first = q_lo - self._m * h
+        self.q_first, self.q_last = self._q_first, self._q_first + (len(knots) - 1) * h
+        ls = [p[0] for p in knots]
+        cells = []
+        for k in range(len(knots) - 1):
+            (l0, j0), (l1, j1) = knots[k], knots[k + 1]
+            m0, m1 = j0 * h, j1 * h
+            c2 = 3.0 * (l1 - l0) - 2.0 * m0 - m1
+            c3 = 2.0 * (l0 - l1) + m0 + m1
+            cells.append((l0, m0, c2, c3, j0, 2.0 * c2 / h, 3.0 * c3 / h))
+        self._cells = cells
+        self._ls = ls
+        # inversion within the joint range only: cells m .. m + n_points - 2
+        self._sign = 1.0 if ls_in[-1] > ls_in[0] else -1.0
+        self._keys = [self._sign * v for v in ls]
+        self._k_lo, self._k_hi = self._m, self._m + n_points - 2
+        self.length_and_arm = self._make_evaluator(knots)
+        #: q (rad) with l(q) = target (m, within [l_min, l_max]) on the table: the cell by
+        #: bisection, then one Newton step on its cubic from the chord (the chord is
+        #: within ~h^2 |l''| / (8 |J|) ~ 2e-7 rad of the root, one quadratic step takes
+        #: that below 1e-13 rad); and q (rad, clipped to the range) for a stroke y (m,
+        #: clipped to [0, y_max])
+        self.angle_of_length, self.angle_of_stroke = self._make_inverse()
+
+    def _make_evaluator(self, knots: list[tuple[float, float]]) -> LengthArmFn:
+        # A closure over locals: the cheapest call Python offers (no attribute look-ups).
+        cells, n = self._cells, len(self._cells)
+        q_first, inv_h = self._q_first, self._inv_h
+        q_last = q_first + n * self._h
+        (l_first, j_first), (l_last, j_last) = knots[0], knots[-1]
+
+        def length_and_arm(q: float) -> tuple[float, float]:
+            s = (q - q_first) * inv_h
+            if 0.0 <= s < n:
+                k = int(s)
+                t = s - k
+                c0, c1, c2, c3, b1, b2, b3 = cells[k]
+                return c0 + t * (c1 + t * (c2 + t * c3)), b1 + t * (b2 + t * b3)
+            if s >= n:
+                return l_last + j_last * (q - q_last), j_last
+            return l_first + j_first * (q - q_first), j_first   # below the table (or NaN)
+
+        return length_and_arm
+
+    def _make_inverse(self) -> tuple[Callable[[float], float], Callable[[float], float]]:
+        cells, ls, keys, sign = self._cells, self._ls, self._keys, self._sign
+        k_lo, k_hi, q_first, h = self._k_lo, self._k_hi, self._q_first, self._h
+        q_lo, q_hi, l_min, span = self.q_lo, self.q_hi, self.l_min, self.l_max - self.l_min
+        bisect_right = bisect.bisect_right
+
+        def angle_of_length(target: float) -> float:
+            k = bisect_right(keys, sign * target) - 1
+            if k < k_lo:
+                k = k_lo
+            elif k > k_hi:
+                k = k_hi
+            c0, c1, c2, c3, _, _, _ = cells[k]
+            t = (target - c0) / (ls[k + 1] - c0)
+            t -= (c0 + t * (c1 + t * (c2 + t * c3)) - target) / (c1 + t * (2.0 * c2 + 3.0 * t * c3))
+            return q_first + (k + t) * h
+
+        def angle_of_stroke(y: float) -> float:
+            # angle_of_length inlined (a call costs as much as the clipping)
+            target = l_min + (0.0 if y < 0.0 else (span if y > span else y))
+            k = bisect_right(keys, sign * target) - 1
+            if k < k_lo:
+                k = k_lo
+            elif k > k_hi:
+                k = k_hi
+            c0, c1, c2, c3, _, _, _ = cells[k]
+            t = (target - c0) / (ls[k + 1] - c0)
+            t -= (c0 + t * (c1 + t * (c2 + t * c3)) - target) / (c1 + t * (2.0 * c2 + 3.0 * t * c3))
+            q = q_first + (k + t) * h
+            return q_lo if q < q_lo else (q_hi if q > q_hi else q)
+
+        return angle_of_length, angle_of_stroke
 
 
 # ------------------------------------------------------------------ arm FK / IK

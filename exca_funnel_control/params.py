@@ -130,10 +130,11 @@ class Hydraulics:
     deadband_V: float = 0.1
     u_max_V: float = 10.0
     leakage_m3_per_s_Pa: float = 1.0e-13
+    rod_edge_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("beta_e_Pa", "p_supply_Pa", "p_tank_Pa", "p_relief_Pa", "valve_gain",
-                     "spool_tau_s", "u_max_V"):
+                     "spool_tau_s", "u_max_V", "rod_edge_ratio"):
             object.__setattr__(self, name, _positive(f"hydraulics.{name}", getattr(self, name)))
         for name in ("deadband_V", "leakage_m3_per_s_Pa"):
             object.__setattr__(self, name, _float(f"hydraulics.{name}", getattr(self, name)))
@@ -143,6 +144,13 @@ class Hydraulics:
                  f"in [0, u_max_V = {self.u_max_V})")
         _require(math.isfinite(self.leakage_m3_per_s_Pa) and self.leakage_m3_per_s_Pa >= 0.0,
                  "hydraulics.leakage_m3_per_s_Pa", self.leakage_m3_per_s_Pa, "finite and >= 0")
+        _require(self.rod_edge_ratio <= 1.0, "hydraulics.rod_edge_ratio", self.rod_edge_ratio,
+                 "in (0, 1]")
+
+    def edge_gains(self) -> tuple[float, float]:
+        """Flow gains (m^3/(s V Pa^0.5)) of the cap-side edges (P->A, A->T) and the rod-side
+        edges (P->B, B->T)."""
+        return self.valve_gain, self.valve_gain * self.rod_edge_ratio
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,20 @@ Integration (:meth:`ExcavatorPlant.step`): fixed substeps h (default 1 ms) of
 
 :meth:`derivatives` is the same model in continuous time, for reference integrators and
 tests (``test_plant.py`` checks that :meth:`step` converges to an RK4 solution of it).
+
+Speed (``scripts/bench_plant.py``): :meth:`step` runs its substeps on plain floats
+(the hydraulic laws of :mod:`~exca_funnel_control.hydraulics` written out in the loop,
+in the same order of operations), Pinocchio's ABA on arrays allocated once, and the
+cylinder kinematics from the tables of
+:class:`~exca_funnel_control.kinematics.CylinderKinematics` (within 1e-12 m and 1e-9
+m/rad of the exact formulas; ``PlantSettings(tabulated_kinematics=False)`` selects the
+exact ones). :meth:`_reference_step` is the same scheme written plainly with those
+functions and numpy; ``test_plant_speed.py`` holds the two together. Within a step,
+the scenario's external torque is evaluated once unless a torque step starts or ends
+inside it (it is piecewise constant in t), and payload events are checked at every
+substep with the tip from the planar forward kinematics
+(:meth:`~exca_funnel_control.dynamics.RigidBodyModel.tip_xz`), so event timing keeps
+its 1-substep resolution.
 """
 from __future__ import annotations
 
@@ -43,7 +57,8 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.dynamics import RigidBodyModel
 from exca_funnel_control.hydraulics import (
-    effective_opening, friction_torque, implicit_pressure_update, relief_flow, valve_flows)
+    DP_LINEAR_PA, K_MAKEUP, K_RELIEF, effective_opening, friction_torque,
+    implicit_pressure_update, relief_flow, valve_flows)
 from exca_funnel_control.kinematics import CylinderKinematics
 from exca_funnel_control.params import Machine, PlantDeviation
 from exca_plant_sim.scenario import Scenario
@@ -65,6 +80,9 @@ class PlantSettings:
     stop_stiffness_Nm_per_rad: float = 5.0e6
     stop_damping_ratio: float = 0.7
     p_floor_Pa: float = 0.0                 # absolute pressure never below vapour (0)
+    # cylinder lengths and moment arms from the kinematics tables (fast, within 1e-12 m
+    # and 1e-9 m/rad of the exact formulas) or from the exact formulas
+    tabulated_kinematics: bool = True
 
     def __post_init__(self) -> None:
         if not (0.0 < self.substep_s <= 2.0e-3):
@@ -103,6 +121,7 @@ class ExcavatorPlant:
         self._A2 = c.area_rod_m2
         self._V0 = c.dead_volume_m3
         self._g = tuple(h.valve_gain * s for s in self.deviation.valve_gain_scale)
+        self._rr = h.rod_edge_ratio
         self._beta, self._ps, self._pr, self._prel = h.beta_e_Pa, h.p_supply_Pa, h.p_tank_Pa, h.p_relief_Pa
         self._CL = h.leakage_m3_per_s_Pa
         self._tau_v, self._db, self._umax = h.spool_tau_s, h.deadband_V, h.u_max_V
@@ -110,8 +129,19 @@ class ExcavatorPlant:
                       for i in range(3)]
         self._lmin = tuple(float(v) for v in self.kin.l_retracted_m)
         self._ymax = tuple(float(v) for v in self.kin.stroke_max_m)
-        self._len = (self.kin.length_1, self.kin.length_2, self.kin.length_3)
-        self._arm = (self.kin.moment_arm_1, self.kin.moment_arm_2, self.kin.moment_arm_3)
+        self._len_arm = self.kin.evaluators(exact=not self.settings.tabulated_kinematics)
+        self._len = tuple((lambda q, f=f: f(q)[0]) for f in self._len_arm)
+        self._arm = tuple((lambda q, f=f: f(q)[1]) for f in self._len_arm)
+        # per joint, everything the substep loop needs, in the order it unpacks it: the
+        # indices of q_i, v_i, P1_i, P2_i, x_v,i in the state, then the data
+        self._joint_data = tuple(
+            (i, 3 + i, 6 + 2 * i, 7 + 2 * i, 12 + i, self._len_arm[i], self._lmin[i],
+             self._ymax[i], self._V0[i], self._A1[i], self._A2[i], self._g[i], *self._fric[i])
+            for i in range(3))
+        self._q_lo = tuple(float(v) for v in self.kin.q_lower)
+        self._q_hi = tuple(float(v) for v in self.kin.q_upper)
+        self._aba = self.rigid.forward_dynamics_function()
+        self._tip_x = self.rigid.tip_x_function()
         self.t_last = 0.0
         self.last_external_torque = np.zeros(3)
         del m
@@ -200,7 +230,7 @@ class ExcavatorPlant:
             v1, v2 = self._volumes(i, y)
             p1, p2 = float(p[2 * i]), float(p[2 * i + 1])
             q1, q2, _, _ = valve_flows(effective_opening(float(xv[i]), self._db), p1, p2,
-                                       self._ps, self._pr, self._g[i])
+                                       self._ps, self._pr, self._g[i], self._rr)
             ql = self._CL * (p1 - p2)
             r1 = relief_flow(p1, self._pr, self._prel)[0]
             r2 = relief_flow(p2, self._pr, self._prel)[0]
@@ -222,17 +252,205 @@ class ExcavatorPlant:
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r}: must be finite and > 0")
+        s = np.asarray(x, dtype=float).reshape(N_STATE).tolist()   # a copy, as floats
+        umax = self._umax
+        us = [min(max(ui, -umax), umax) if math.isfinite(ui) else 0.0
+              for ui in np.asarray(u, dtype=float).reshape(3).tolist()]
+        n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
+        h = dt / n
+        decay = math.exp(-h / self._tau_v)
+        tau_d = self._run_substeps(t, s, us, h, n, decay)
+        self.t_last = t + dt
+        self.last_external_torque = np.array(tau_d)
+        return np.array(s)
+
+    def _torque_is_constant(self, t0: float, t1: float) -> bool:
+        """True if no torque step of the scenario starts or ends in (t0, t1] s."""
+        for st in self.scenario.torque_steps:
+            if t0 < st.t_start_s <= t1 or t0 < st.t_start_s + st.duration_s <= t1:
+                return False
+        return True
+
+    def _run_substeps(self, t: float, s: list[float], us: list[float], h: float, n: int,
+                      decay: float) -> tuple[float, float, float]:
+        """``n`` substeps of ``h`` s on the state list ``s`` (changed in place); returns the
+        external torque (N m) of the last substep.
+
+        The laws and the order of operations are those of :meth:`_reference_step` (the
+        hydraulics functions inlined: a Python call costs more than the arithmetic).
+        """
+        scenario, rigid = self.scenario, self.rigid
+        aba, tip_x_of = self._aba, self._tip_x
+        beta, ps, pr, prel, cl = self._beta, self._ps, self._pr, self._prel, self._CL
+        floor, db = self.settings.p_floor_Pa, self._db
+        dp_lin, sqrt_dp_lin, inf = DP_LINEAR_PA, math.sqrt(DP_LINEAR_PA), math.inf
+        d_lin = 1.0 / sqrt_dp_lin
+        rr = self._rr                      # rod-side edge ratio of the spool
+        tanh, sqrt = math.tanh, math.sqrt
+        joints = self._joint_data
+        lo1, lo2, lo3 = self._q_lo
+        hi1, hi2, hi3 = self._q_hi
+        # external torque: once for the step unless a torque step switches inside it
+        t_end = t + (n - 1) * h
+        tau_const = self._torque_is_constant(t, t_end)
+        tau_d = tuple(scenario.external_torque(t).tolist()) if tau_const else (0.0, 0.0, 0.0)
+        # payload events: the earliest time trigger, the largest tip-x trigger
+        payloads = scenario.payloads
+        t_due, x_due = inf, -inf
+        for ev in payloads:
+            if ev.t_s is not None and ev.t_s < t_due:
+                t_due = ev.t_s
+            if ev.tip_x_below_m is not None and ev.tip_x_below_m > x_due:
+                x_due = ev.tip_x_below_m
+        tau = [0.0, 0.0, 0.0]
+        for k in range(n):
+            tk = t + k * h
+            if not tau_const:
+                tau_d = tuple(scenario.external_torque(tk).tolist())
+            if payloads:
+                # update_payload fires whatever is due; skip the call when nothing can be
+                tip_x = tip_x_of(s[0], s[1], s[2]) if x_due > -inf else math.nan
+                if tk >= t_due or tip_x < x_due:
+                    changed, mass = scenario.update_payload(tk, tip_x)
+                    if changed:
+                        rigid.set_payload(mass, scenario.payload_position())
+            for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
+                 fa1, fa2, fa3, fg1, fg2, fg3) in joints:
+                qi, vi, ui = s[i], s[iv], us[i]
+                xv = ui + (s[ix] - ui) * decay
+                s[ix] = xv
+                length, arm = len_arm(qi)
+                y = length - lmin
+                ydot = arm * vi
+                ys = 0.0 if y < 0.0 else (ymax if y > ymax else y)
+                v1, v2 = V0 + a1 * ys, V0 + a2 * (ymax - ys)
+                p1, p2 = s[ip1], s[ip2]
+                # effective_opening, valve_flows and orifice_root: the edge P_s -> 1, 2 -> P_r
+                # for an opening above the deadband, 1 -> P_r, P_s -> 2 below it
+                if xv > db or xv < -db:
+                    if xv > 0.0:
+                        gx = g * (xv - db)
+                        dpa, dpb = ps - p1, p2 - pr
+                    else:
+                        gx = g * (xv + db)
+                        dpa, dpb = p1 - pr, ps - p2
+                    if dpa >= dp_lin:
+                        if dpa < inf:
+                            ra = sqrt(dpa)
+                            da = 0.5 / ra
+                        else:
+                            ra = da = 0.0
+                    elif dpa > 0.0:
+                        ra, da = dpa / sqrt_dp_lin, d_lin
+                    else:
+                        ra = da = 0.0
+                    if dpb >= dp_lin:
+                        if dpb < inf:
+                            rb = sqrt(dpb)
+                            dbb = 0.5 / rb
+                        else:
+                            rb = dbb = 0.0
+                    elif dpb > 0.0:
+                        rb, dbb = dpb / sqrt_dp_lin, d_lin
+                    else:
+                        rb = dbb = 0.0
+                    gr = gx * rr
+                    q1, q2 = gx * ra, gr * rb
+                    if xv > 0.0:
+                        dq1, dq2 = -gx * da, gr * dbb
+                    else:
+                        dq1, dq2 = gx * da, -gr * dbb
+                else:
+                    q1 = q2 = dq1 = dq2 = 0.0
+                ql = cl * (p1 - p2)
+                c1, c2 = beta / v1, beta / v2
+                f1 = c1 * (q1 - a1 * ydot - ql)
+                f2 = c2 * (a2 * ydot - q2 + ql)
+                # implicit_pressure_update of both chambers; f' = c (dQ/dP - C_L) <= 0
+                den = 1.0 - h * (c1 * (dq1 - cl))
+                base = p1 * den + h * f1
+                p_new = base / den
+                if p_new > prel:
+                    hck = h * c1 * K_RELIEF
+                    p_new = (base + hck * prel) / (den + hck)
+                elif p_new < pr:
+                    hck = h * c1 * K_MAKEUP
+                    p_new = (base + hck * pr) / (den + hck)
+                p1 = p_new if p_new > floor else floor
+                den = 1.0 - h * (c2 * (-dq2 - cl))
+                base = p2 * den + h * f2
+                p_new = base / den
+                if p_new > prel:
+                    hck = h * c2 * K_RELIEF
+                    p_new = (base + hck * prel) / (den + hck)
+                elif p_new < pr:
+                    hck = h * c2 * K_MAKEUP
+                    p_new = (base + hck * pr) / (den + hck)
+                p2 = p_new if p_new > floor else floor
+                s[ip1] = p1
+                s[ip2] = p2
+                # friction_torque
+                tau[i] = (arm * (a1 * p1 - a2 * p2)
+                          - (fa1 * (tanh(fg1 * vi) - tanh(fg2 * vi)) + fa2 * tanh(fg3 * vi)
+                             + fa3 * vi)
+                          - tau_d[i])
+            q1_, q2_, q3_, v1_, v2_, v3_ = s[0], s[1], s[2], s[3], s[4], s[5]
+            if (lo1 <= q1_ <= hi1) and (lo2 <= q2_ <= hi2) and (lo3 <= q3_ <= hi3):
+                a = aba(q1_, q2_, q3_, v1_, v2_, v3_, tau[0], tau[1], tau[2])
+                v1_, v2_, v3_ = v1_ + h * a[0], v2_ + h * a[1], v3_ + h * a[2]
+            else:
+                v1_, v2_, v3_ = self._stop_velocity((q1_, q2_, q3_), (v1_, v2_, v3_), tau, h)
+            s[3], s[4], s[5] = v1_, v2_, v3_
+            s[0], s[1], s[2] = q1_ + h * v1_, q2_ + h * v2_, q3_ + h * v3_
+        return tau_d
+
+    def _stop_velocity(self, q: tuple[float, float, float], v: tuple[float, float, float],
+                       tau: list[float], h: float) -> tuple[float, float, float]:
+        """v+ (rad/s) of the implicit step with a joint past its limit (module docstring):
+        (M + h D + h^2 K) v+ = M v + h (tau - b - K pen), solved by Gaussian elimination
+        (the matrix is symmetric positive definite: no pivoting)."""
+        M, b = self.rigid.mass_matrix_and_bias_scalars(q, v)
+        kstop = self.settings.stop_stiffness_Nm_per_rad
+        zeta2 = 2.0 * self.settings.stop_damping_ratio
+        A = [row[:] for row in M]
+        r = [0.0, 0.0, 0.0]
+        for i in range(3):
+            qi, vi = q[i], v[i]
+            pen = qi - self._q_lo[i] if qi < self._q_lo[i] else (
+                qi - self._q_hi[i] if qi > self._q_hi[i] else 0.0)
+            k = kstop if pen != 0.0 else 0.0
+            c = zeta2 * math.sqrt(k * M[i][i]) if pen * vi > 0.0 else 0.0
+            A[i][i] += h * c + h * h * k
+            r[i] = (M[i][0] * v[0] + M[i][1] * v[1] + M[i][2] * v[2]
+                    + h * (tau[i] - b[i] - k * pen))
+        for j in range(3):
+            for i in range(j + 1, 3):
+                f = A[i][j] / A[j][j]
+                for c_ in range(j, 3):
+                    A[i][c_] -= f * A[j][c_]
+                r[i] -= f * r[j]
+        v3 = r[2] / A[2][2]
+        v2 = (r[1] - A[1][2] * v3) / A[1][1]
+        v1 = (r[0] - A[0][1] * v2 - A[0][2] * v3) / A[0][0]
+        return v1, v2, v3
+
+    # ------------------------------------------------------------------ reference
+    def _reference_step(self, t: float, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
+        """:meth:`step` written plainly: numpy, the hydraulics functions, the kinematics
+        the settings select, Pinocchio FK for the tip, the scenario every substep. The
+        specification that the fast loop is tested against; not used by the simulator."""
         u = self.saturate(u)
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
         h = dt / n
         x = np.array(x, dtype=float)
         decay = math.exp(-h / self._tau_v)
         for k in range(n):
-            self._substep(t + k * h, x, u, h, decay)
+            self._reference_substep(t + k * h, x, u, h, decay)
         self.t_last = t + dt
         return x
 
-    def _substep(self, t: float, x: FloatArray, u: FloatArray, h: float, decay: float) -> None:
+    def _reference_substep(self, t: float, x: FloatArray, u: FloatArray, h: float,
+                           decay: float) -> None:
         q = x[Q]
         tau_d = self._update_environment(t, q)
         tau = [0.0, 0.0, 0.0]
@@ -248,7 +466,8 @@ class ExcavatorPlant:
             v1, v2 = self._volumes(i, y)
             a1, a2 = self._A1[i], self._A2[i]
             p1, p2 = float(x[6 + 2 * i]), float(x[7 + 2 * i])
-            q1, q2, dq1, dq2 = valve_flows(effective_opening(xv, self._db), p1, p2, ps, pr, self._g[i])
+            q1, q2, dq1, dq2 = valve_flows(effective_opening(xv, self._db), p1, p2, ps, pr,
+                                           self._g[i], self._rr)
             ql = cl * (p1 - p2)
             c1, c2 = beta / v1, beta / v2
             f1 = c1 * (q1 - a1 * ydot - ql)

@@ -6,6 +6,12 @@ section 5). The datasheet "+-" figures are read as 3-sigma bounds of a Gaussian,
 truncated at the bound: sigma = 0.167 mm and 0.023 MPa. Samples are taken at
 ``rate_hz`` and held; each is delivered ``latency_s`` after it was taken.
 All randomness comes from the ``numpy.random.Generator`` handed in.
+
+The true strokes and their inversion to angles use the kinematics tables
+(:meth:`~exca_funnel_control.kinematics.CylinderKinematics.length_and_arm`): within
+1e-12 m and 1e-10 rad of the exact formulas, far below the sensor noise. The noise is
+drawn as one standard-normal vector per sample (strokes first, then pressures), the
+same numbers ``Generator.normal`` would give.
 """
 from __future__ import annotations
 
@@ -50,12 +56,6 @@ class Measurement:
     strokes: FloatArray      # measured strokes, m
 
 
-def _bounded_gauss(rng: np.random.Generator, bound: float, size: int) -> FloatArray:
-    if bound <= 0.0:
-        return np.zeros(size)
-    return np.clip(rng.normal(0.0, bound / 3.0, size), -bound, bound)
-
-
 class Sensors:
     """Sampling, noise and latency of the bench's sensors."""
 
@@ -66,6 +66,9 @@ class Sensors:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._queue: collections.deque[tuple[float, Measurement]] = collections.deque()
         self._latest: Measurement | None = None
+        self._len_arm = kin.evaluators()
+        self._angle_of_stroke = kin.angle_of_stroke_fns()
+        self._l_min = tuple(kin.l_retracted_m.tolist())
 
     @property
     def period_s(self) -> float:
@@ -74,12 +77,26 @@ class Sensors:
     def sample(self, t: float, x: FloatArray) -> Measurement:
         """Take a sample of the plant state ``x`` at time ``t`` and queue it for delivery."""
         s = self.settings
-        y = self.kin.strokes(x[0:3])
-        p = np.array(x[6:12], dtype=float)
-        if s.noise:
-            y = y + _bounded_gauss(self.rng, s.stroke_noise_m, 3)
-            p = p + _bounded_gauss(self.rng, s.pressure_noise_Pa, 6)
-        m = Measurement(t=t, q=self.kin.angles_from_strokes(y), pressures=p, strokes=y)
+        xs = np.asarray(x, dtype=float)[0:12].tolist()
+        f1, f2, f3 = self._len_arm
+        l1, l2, l3 = self._l_min
+        y = [f1(xs[0])[0] - l1, f2(xs[1])[0] - l2, f3(xs[2])[0] - l3]
+        p = xs[6:12]
+        if s.noise and (s.stroke_noise_m > 0.0 or s.pressure_noise_Pa > 0.0):
+            # clip(rng.normal(0, bound / 3, n), -bound, bound) for the strokes (n = 3), then
+            # the pressures (n = 6), none drawn for a zero bound: one draw, same numbers
+            by, bp = s.stroke_noise_m, s.pressure_noise_Pa
+            ny = 3 if by > 0.0 else 0
+            z = self.rng.standard_normal(ny + (6 if bp > 0.0 else 0)).tolist()
+            if ny:
+                sy = by / 3.0
+                y = [yi + min(max(sy * zi, -by), by) for yi, zi in zip(y, z[:3])]
+            if bp > 0.0:
+                sp = bp / 3.0
+                p = [pi + min(max(sp * zi, -bp), bp) for pi, zi in zip(p, z[ny:])]
+        a1, a2, a3 = self._angle_of_stroke
+        m = Measurement(t=t, q=np.array([a1(y[0]), a2(y[1]), a3(y[2])]), pressures=np.array(p),
+                        strokes=np.array(y))
         self._queue.append((t + s.latency_s, m))
         return m
 
