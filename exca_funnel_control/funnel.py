@@ -91,8 +91,8 @@ def transform(e: FloatArray, F: FloatArray, dF: FloatArray,
     e = np.asarray(e, dtype=float)
     finite = np.isfinite(e)
     e_safe = np.where(finite, e, 0.0)
-    d_min = d_min_fraction * F
+    lim = F * (1.0 - d_min_fraction)
     breached = ~finite | (np.abs(e_safe) >= F)
-    e_c = np.clip(e_safe, -(F - d_min), F - d_min)
+    e_c = np.minimum(np.maximum(e_safe, -lim), lim)
     D = F - np.abs(e_c)
     return FunnelState(z=e_c / D, rho=F / (D * D), D=D, F=F, dF=dF, breached=breached)

@@ -76,6 +76,9 @@ class RBFNetworks:
         self.W = np.zeros((3, N_NODES))
         self.eps = np.zeros(3)
         self.X = np.zeros((3, N_NODES))
+        self._mid = 0.5 * (self.upper + self.lower)
+        self._inv_half = 2.0 / (self.upper - self.lower)
+        self._inv_b2 = 1.0 / (self.width * self.width)
 
     def reset(self) -> None:
         """Weights and offsets back to W_hat(0) = eps_hat(0) = 0 (the paper's initial state)."""
@@ -84,16 +87,18 @@ class RBFNetworks:
         self.X[:] = 0.0
 
     def normalize(self, inputs: FloatArray) -> FloatArray:
-        mid = 0.5 * (self.upper + self.lower)
-        half = 0.5 * (self.upper - self.lower)
-        return np.clip((np.asarray(inputs, dtype=float).reshape(3, 2) - mid) / half, -1.5, 1.5)
+        """Inputs (3, 2) mapped to [-1, 1] over their range, clipped to [-1.5, 1.5]."""
+        xs = (np.asarray(inputs, dtype=float).reshape(3, 2) - self._mid) * self._inv_half
+        return np.minimum(np.maximum(xs, -1.5), 1.5)
 
     def evaluate(self, inputs: FloatArray) -> FloatArray:
-        """N_hat per joint for inputs (3, 2); stores the activations for :meth:`adapt`."""
-        xs = self.normalize(inputs)
-        for j in range(3):
-            self.X[j] = activation(xs[j], self.centres, self.width)
-        return np.einsum("jn,jn->j", self.W, self.X) + self.eps
+        """N_hat per joint for inputs (3, 2); stores the activations for :meth:`adapt`.
+
+        All three joints at once: X[j, i] = exp(-||x_j - mu_i||^2 / b^2).
+        """
+        d = self.normalize(inputs)[:, None, :] - self.centres[None, :, :]
+        self.X = np.exp(-(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) * self._inv_b2)
+        return (self.W * self.X).sum(axis=1) + self.eps
 
     def adapt(self, rho_z: FloatArray, h: float, enabled: NDArray[np.bool_] | None = None) -> None:
         """One step of the adaptive laws with excitation rho*z (3,) over period h (s)."""
@@ -103,7 +108,8 @@ class RBFNetworks:
         gw, ge = h * self.gamma_w, h * self.gamma_e
         self.W = (self.W + (gw * rz)[:, None] * self.X) / (1.0 + gw * self.sigma_w)[:, None]
         self.eps = (self.eps + ge * rz) / (1.0 + ge * self.sigma_e)
-        norms = np.linalg.norm(self.W, axis=1)
-        scale = np.where(norms > self.w_max, self.w_max / np.maximum(norms, 1e-300), 1.0)
-        self.W *= scale[:, None]
-        self.eps = np.clip(self.eps, -self.w_max, self.w_max)
+        norms = np.sqrt((self.W * self.W).sum(axis=1))
+        over = norms > self.w_max
+        if over.any():
+            self.W[over] *= (self.w_max[over] / norms[over])[:, None]
+        self.eps = np.minimum(np.maximum(self.eps, -self.w_max), self.w_max)

@@ -82,31 +82,38 @@ class BacksteppingGains:
                               read_only=True)
     nn_mode: str = gain_field("residual", "full: NNs learn all of G2, G3 (paper); residual: "
                               "NNs learn what the nominal model leaves", read_only=True)
-    # --- funnels (C1 exponential; C2 uses phi only, with phi0 = 0) ----------------
+    # --- funnels (C1 exponential; C2 constant) ----------------------------------------
+    # F1 is the paper's. F2 and F3 keep the paper's shape (phi0/phi = 1.375 and 1.9, decay
+    # 3.2 and 0.5 1/s) with widths sized to this bench: the paper's 0.16 rad/s and 20 kN
+    # are inside the errors that the arm's overrunning load and the deviating plant cause,
+    # and a discrete funnel near its edge is a high-gain loop (docs/model.md, "funnels").
     phi0_1: T3 = gain_field((0.1, 0.1, 0.1), "funnel 1 opening phi0", "rad", 0.0, 10.0)
     phi_1: T3 = gain_field((0.04, 0.04, 0.04), "funnel 1 final width phi", "rad", 1e-4, 10.0)
     a_1: T3 = gain_field((3.2, 3.2, 3.2), "funnel 1 decay rate", "1/s", 0.0, 100.0)
-    phi0_2: T3 = gain_field((0.22, 0.44, 0.88), "funnel 2 opening", "rad/s", 0.0, 100.0)
-    phi_2: T3 = gain_field((0.16, 0.32, 0.64), "funnel 2 final width", "rad/s", 1e-4, 100.0)
+    phi0_2: T3 = gain_field((1.375, 2.0625, 4.125), "funnel 2 opening", "rad/s", 0.0, 100.0)
+    phi_2: T3 = gain_field((1.0, 1.5, 3.0), "funnel 2 final width", "rad/s", 1e-4, 100.0)
     a_2: T3 = gain_field((3.2, 3.2, 3.2), "funnel 2 decay rate", "1/s", 0.0, 100.0)
-    phi0_3: T3 = gain_field((38.0, 38.0, 38.0), "funnel 3 opening", "kN", 0.0, 1e4)
-    phi_3: T3 = gain_field((20.0, 20.0, 20.0), "funnel 3 final width", "kN", 1e-3, 1e4)
+    phi0_3: T3 = gain_field((152.0, 152.0, 152.0), "funnel 3 opening", "kN", 0.0, 1e4)
+    phi_3: T3 = gain_field((80.0, 80.0, 80.0), "funnel 3 final width", "kN", 1e-3, 1e4)
     a_3: T3 = gain_field((0.5, 0.5, 0.5), "funnel 3 decay rate", "1/s", 0.0, 100.0)
-    # --- backstepping gains --------------------------------------------------------
-    k1: T3 = gain_field((0.8, 0.32, 0.32), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
-    k2: T3 = gain_field((4.0, 3.84, 7.68), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
-    k3: T3 = gain_field((600.0, 500.0, 300.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
-    # --- RBF networks ----------------------------------------------------------------
-    gamma_b2: T3 = gain_field((600.0, 500.0, 500.0), "N2 weight learning rate", "", 0.0, 1e6)
-    gamma_c2: T3 = gain_field((600.0, 500.0, 500.0), "N2 offset learning rate", "", 0.0, 1e6)
-    sigma_b2: T3 = gain_field((6.0, 5.0, 5.0), "N2 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c2: T3 = gain_field((6.0, 5.0, 5.0), "N2 offset sigma-modification", "", 0.0, 1e4)
-    gamma_b3: T3 = gain_field((6.2, 4.5, 4.5), "N3 weight learning rate", "", 0.0, 1e6)
-    gamma_c3: T3 = gain_field((6.2, 4.5, 4.5), "N3 offset learning rate", "", 0.0, 1e6)
-    sigma_b3: T3 = gain_field((0.2, 0.5, 0.5), "N3 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c3: T3 = gain_field((0.2, 0.5, 0.5), "N3 offset sigma-modification", "", 0.0, 1e4)
+    # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
+    # Loop gains (12, 12, 10), (10, 28, 20), (12, 35, 30) 1/s: each at most a third of the
+    # joint's oil-spring frequency (about 28, 66 and 140 rad/s for boom, arm, bucket).
+    k1: T3 = gain_field((0.48, 0.48, 0.4), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
+    k2: T3 = gain_field((10.0, 42.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
+    k3: T3 = gain_field((960.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
+    # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
+    # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
+    gamma_b2: T3 = gain_field((30.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
+    gamma_c2: T3 = gain_field((30.0, 189.0, 540.0), "N2 offset learning rate", "", 0.0, 1e7)
+    sigma_b2: T3 = gain_field((6.667e-3, 1.058e-3, 3.704e-4), "N2 weight sigma-modification", "", 0.0, 1e4)
+    sigma_c2: T3 = gain_field((6.667e-3, 1.058e-3, 3.704e-4), "N2 offset sigma-modification", "", 0.0, 1e4)
+    gamma_b3: T3 = gain_field((76800.0, 224000.0, 192000.0), "N3 weight learning rate", "", 0.0, 1e7)
+    gamma_c3: T3 = gain_field((76800.0, 224000.0, 192000.0), "N3 offset learning rate", "", 0.0, 1e7)
+    sigma_b3: T3 = gain_field((2.604e-6, 8.929e-7, 1.042e-6), "N3 weight sigma-modification", "", 0.0, 1e4)
+    sigma_c3: T3 = gain_field((2.604e-6, 8.929e-7, 1.042e-6), "N3 offset sigma-modification", "", 0.0, 1e4)
     w_max2: T3 = gain_field((20.0, 20.0, 20.0), "N2 weight norm bound", "rad/s^2", 0.0, 1e6)
-    w_max3: T3 = gain_field((200.0, 200.0, 200.0), "N3 weight norm bound", "kN/s", 0.0, 1e8)
+    w_max3: T3 = gain_field((1e4, 1e4, 1e4), "N3 weight norm bound", "kN/s", 0.0, 1e8)
     nn_speed_range: T3 = gain_field((0.5, 1.0, 1.0), "NN input range of joint speed (+-)",
                                     "rad/s", 1e-3, 100.0)
     nn_force_range: T3 = gain_field((60.0, 40.0, 40.0), "N3 input range of cylinder force (+-)",
@@ -122,7 +129,9 @@ class BacksteppingGains:
     cross_term_3: T3 = gain_field((1.0, 1.0, 1.0), "scale of the step-3 cross term (1 = exact "
                                   "cancellation as in the proof, 0 = bounded by Young's "
                                   "inequality instead)", "", 0.0, 1.0)
-    gain_cap: float = gain_field(0.02, "smallest distance to the funnel edge used in the "
+    speed_limit: T3 = gain_field((1.0, 1.0, 1.5), "limit of the virtual speed command alpha1",
+                                 "rad/s", 0.01, 10.0)
+    gain_cap: float = gain_field(0.3, "smallest distance to the funnel edge used in the "
                                  "transform, as a fraction of F (bounds the gain growth "
                                  "z <= 1/cap; a breach is still flagged at |e| >= F)", "", 1e-3, 0.9)
     command_filter_tau_s: float = gain_field(0.02, "command filter time constant for alpha2",
@@ -132,8 +141,9 @@ class BacksteppingGains:
                                      "reference (robust to model error) or model (from the "
                                      "measured force)", read_only=True)
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
-    decentralized: bool = gain_field(True, "feedback per joint; inertial coupling fed forward "
-                                     "from the reference accelerations", read_only=True)
+    decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
+                                     "torques and the reference's inertial coupling exact",
+                                     read_only=True)
     adapt: bool = gain_field(True, "run the adaptive laws (false: frozen networks)")
 
     def __post_init__(self) -> None:
@@ -157,13 +167,24 @@ class BacksteppingGains:
 
     @staticmethod
     def for_variant(variant: str, **overrides: object) -> "BacksteppingGains":
-        """Defaults of a variant. C2: the paper's constant funnels F = (0.06, 0.08) rad on
-        e1; its e2, e3 funnels are C1's final widths."""
+        """Defaults of a variant.
+
+        C2: the paper's constant funnel F = (0.06, 0.08) rad on e1 (0.08 for the bucket
+        too); its e2, e3 funnels are C1's final widths, constant. C3: the paper's S1..S3
+        (the arm's for the bucket), with learning rates by the same rule as C1's
+        (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s).
+        """
         base: dict[str, object] = {"variant": variant}
         if variant == "C2":
             base.update(phi0_1=(0.0, 0.0, 0.0), phi_1=(0.06, 0.08, 0.08), a_1=(0.0, 0.0, 0.0),
                         phi0_2=(0.0, 0.0, 0.0), a_2=(0.0, 0.0, 0.0),
                         phi0_3=(0.0, 0.0, 0.0), a_3=(0.0, 0.0, 0.0))
+        if variant == "C3":
+            s2, s3 = np.array([8.0, 28.0, 28.0]), np.array([10.0, 35.0, 35.0])
+            g2, g3 = tuple(3.0 * s2), tuple(1.0 * s3)
+            base.update(gamma_b2=g2, gamma_c2=g2, sigma_b2=tuple(0.2 / np.array(g2)),
+                        sigma_c2=tuple(0.2 / np.array(g2)), gamma_b3=g3, gamma_c3=g3,
+                        sigma_b3=tuple(0.2 / np.array(g3)), sigma_c3=tuple(0.2 / np.array(g3)))
         base.update(overrides)
         return BacksteppingGains(**base)  # type: ignore[arg-type]
 
@@ -171,6 +192,20 @@ class BacksteppingGains:
         return (Funnel(np.array(self.phi0_1), np.array(self.phi_1), np.array(self.a_1)),
                 Funnel(np.array(self.phi0_2), np.array(self.phi_2), np.array(self.a_2)),
                 Funnel(np.array(self.phi0_3), np.array(self.phi_3), np.array(self.a_3)))
+
+
+def check_inputs(q: FloatArray, pressures: FloatArray, reference: Reference) -> None:
+    """Raise ModelInputError unless the measurement and reference are finite and shaped."""
+    for name, arr, n in (("q", q, 3), ("pressures", pressures, 6), ("reference.q", reference.q, 3),
+                         ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3)):
+        if np.shape(arr) != (n,):
+            raise ModelInputError(f"{name}: expected {n} values, got shape {np.shape(arr)}")
+    if not (np.isfinite(q).all() and np.isfinite(pressures).all() and np.isfinite(reference.q).all()
+            and np.isfinite(reference.qd).all() and np.isfinite(reference.qdd).all()):
+        bad = [n for n, a in (("q", q), ("pressures", pressures), ("reference.q", reference.q),
+                              ("reference.qd", reference.qd), ("reference.qdd", reference.qdd))
+               if not np.isfinite(a).all()]
+        raise ModelInputError(f"{', '.join(bad)}: not finite")
 
 
 class BacksteppingController:
@@ -198,6 +233,8 @@ class BacksteppingController:
                                np.array(g.sigma_c3), np.array(g.w_max3))
         self.observer = JointObserver(g.observer_bandwidth)
         self._u_max = m.hydraulics.u_max_V
+        self._v_max = np.array(g.speed_limit)
+        self._q_lo, self._q_hi = m.q_lower, m.q_upper
         self._deadband = m.hydraulics.deadband_V if g.deadband_compensation else 0.0
         self.reset()
 
@@ -227,10 +264,7 @@ class BacksteppingController:
             raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
         q_m = np.asarray(measurement.q, dtype=float)
         p_m = np.asarray(measurement.pressures, dtype=float)
-        for name, arr, n in (("q", q_m, 3), ("pressures", p_m, 6), ("reference.q", reference.q, 3),
-                             ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3)):
-            if np.shape(arr) != (n,) or not np.all(np.isfinite(arr)):
-                raise ModelInputError(f"{name}: expected {n} finite values, got {arr}")
+        check_inputs(q_m, p_m, reference)
         v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float)
         model = self.model
         force = model.force_kN(p_m)
@@ -242,16 +276,14 @@ class BacksteppingController:
         else:
             a_obs = np.asarray(reference.qdd, dtype=float)
         x1, x2 = self.observer.update(q_m, a_obs, dt, v_m)
-        x1 = np.clip(x1, model.machine.q_lower, model.machine.q_upper)
+        x1 = np.minimum(np.maximum(x1, self._q_lo), self._q_hi)
         # Model terms that depend on speed are evaluated at the reference speed (desired
         # compensation, Yao et al. 2000): fed by the estimated speed, the G3 term cancels the
         # oil spring's own feedback with a delayed signal and excites the bucket's hydraulic
         # mode (about 50 Hz, at the Nyquist rate of a 100 Hz loop).
-        terms = model.terms(x1, reference.qd, p_m, with_friction=True)
-        if g.nn_mode == "full":
-            G2n, G3n = np.zeros(3), np.zeros(3)
-        else:
-            G2n, G3n = terms.G2, terms.G3
+        full = g.nn_mode == "full"
+        terms = model.terms(x1, reference.qd, p_m, reference.qdd)
+        G3n = np.zeros(3) if full else terms.G3
         x3 = terms.force_kN
         tf = t - self._t0
         c3 = g.variant == "C3"
@@ -276,7 +308,7 @@ class BacksteppingController:
             z1, rho1, D1 = fs1.z, fs1.rho, fs1.D
             r1 = dF1 / F1
             k1 = np.array(g.k1)
-            alpha1 = reference.qd + r1 * e1 - k1 * z1
+            alpha1 = np.minimum(np.maximum(reference.qd + r1 * e1 - k1 * z1, -self._v_max), self._v_max)
             e1dot = x2 - reference.qd
             z1dot = rho1 * (e1dot - r1 * e1)
             r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
@@ -295,8 +327,9 @@ class BacksteppingController:
             fb2 = -np.array(g.k2) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
             breach2 = fs2.breached
         N2 = self.nn2.evaluate(np.stack([x1, x2], 1))
-        coupling = reference.qdd if g.decentralized else None
-        alpha2 = terms.H2_solve(fb2 - N2 - G2n + alpha1_dot, coupling)
+        # alpha1' = qdd_ref + its feedback part; the model part is coupled exactly
+        alpha2 = terms.H2_solve(fb2 - N2 + (alpha1_dot - reference.qdd), g.decentralized,
+                                full, reference.qdd)
         tau_c = g.command_filter_tau_s
         if g.alpha2_dot == "filter":
             # command filter (exact under a zero-order hold) for alpha2 and its derivative
@@ -307,7 +340,7 @@ class BacksteppingController:
         else:
             # desired compensation: differentiate alpha2 along the reference (smooth,
             # noise-free); its feedback parts enter e3 but are not differentiated
-            a2_ref = self._alpha2_on_reference(reference, p_m, G2n is not terms.G2)
+            a2_ref = model.reference_force_kN(reference.q, reference.qd, reference.qdd, full)
             alpha2_f_dot = (np.zeros(3) if self._alpha2_ref_prev is None
                             else (a2_ref - self._alpha2_ref_prev) / dt)
             self._alpha2_ref_prev = a2_ref
@@ -330,7 +363,7 @@ class BacksteppingController:
         H3 = model.H3(np.sign(num), p_m, terms)
         u_raw = num / H3
         u = u_raw + self._deadband * np.tanh(u_raw / 0.05)
-        u = np.clip(u, -self._u_max, self._u_max)
+        u = np.minimum(np.maximum(u, -self._u_max), self._u_max)
         saturated = np.abs(u) >= self._u_max
         # --- adaptation and filter update (after the command is formed)
         if g.adapt:
@@ -352,13 +385,6 @@ class BacksteppingController:
                    "alpha2": alpha2_f, "nn2": N2, "nn3": N3, "q_est": x1, "qd_est": x2,
                    "force_kN": x3, "u_raw": u_raw}
         return ControlOutput(u=u, signals=signals, breach=breach)
-
-    def _alpha2_on_reference(self, reference: Reference, pressures: FloatArray,
-                             full_mode: bool) -> FloatArray:
-        """alpha2 with every error zero: the force (kN) the reference motion needs."""
-        t_ref = self.model.terms(reference.q, reference.qd, pressures, with_friction=True)
-        G2 = np.zeros(3) if full_mode else t_ref.G2
-        return t_ref.H2_solve(reference.qdd - G2)
 
     def _funnel(self, j: int, e: FloatArray) -> Funnel:
         """Funnel j; at the first step after a restart it is opened around the error e

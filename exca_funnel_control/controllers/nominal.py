@@ -11,7 +11,9 @@ pressure, wide enough to hold the 0.07 MPa pressure noise, i.e. 0.08 kN, many ti
     G_2 = -M^{-1}(C x_2 + G + T_f), \qquad H_2 = M^{-1} J \cdot 10^3
 
     G_3 = -\beta_e \Bigl(\frac{A_1^2}{V_1} + \frac{A_2^2}{V_2}\Bigr) J x_2 \cdot 10^{-3},\qquad
-    H_3 = \beta_e \Bigl(\frac{A_1 R_1}{V_1} + \frac{A_2 R_2}{V_2}\Bigr) g \cdot 10^{-3}
+    H_3 = \beta_e \Bigl(\frac{A_1 R_1}{V_1} + r_g\frac{A_2 R_2}{V_2}\Bigr) g \cdot 10^{-3}
+
+with :math:`r_g` the rod-side edge ratio of the spool (``hydraulics.rod_edge_ratio``).
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.dynamics import RigidBodyModel
-from exca_funnel_control.hydraulics import friction_torque, valve_coefficients
+from exca_funnel_control.hydraulics import DP_LINEAR_PA, friction_torque
 from exca_funnel_control.kinematics import CylinderKinematics
 from exca_funnel_control.params import Machine
 
@@ -40,29 +42,46 @@ class NominalTerms:
 
     M: FloatArray            # 3x3, kg m^2
     J: FloatArray            # moment arms, m/rad
-    G2: FloatArray           # rad/s^2
+    tau_ff: FloatArray       # torque the model needs for the reference motion, N m
     G3: FloatArray           # kN/s
     Vcap: FloatArray         # chamber volumes, m^3
     Vrod: FloatArray
     force_kN: FloatArray     # measured cylinder force x3
 
-    def H2_solve(self, rhs: FloatArray, coupling_acc: FloatArray | None = None) -> FloatArray:
-        """x3 (kN) such that H2 x3 = rhs (rad/s^2): (M rhs) / (J 1e3).
+    @property
+    def G2(self) -> FloatArray:
+        """-M^-1 (C v + G + T_f) at the terms' speed (rad/s^2), for analysis and tests."""
+        return -np.linalg.solve(self.M, self.tau_ff - self.M @ self._qdd)
 
-        With ``coupling_acc`` the inertial coupling is fed forward from those accelerations
-        (the reference's) instead of from each other joint's feedback:
-        ``(diag(M) rhs + (M - diag(M)) coupling_acc) / (J 1e3)``, a decentralized law.
+    def H2_solve(self, feedback_acc: FloatArray, decentralized: bool = True,
+                 full_mode: bool = False, qdd: FloatArray | None = None) -> FloatArray:
+        """x3 (kN) such that H2 x3 = (reference acceleration - G2) + feedback_acc.
+
+        The model part is the inverse dynamics of the reference motion, ``tau_ff`` (or
+        ``M qdd`` in the paper's full-NN mode, where the network carries all of G2).
+        Decentralized: each joint's feedback acts through its own inertia ``diag(M)``;
+        coupled: through ``M``.
         """
-        if coupling_acc is None:
-            return (self.M @ rhs) / (self.J * KN)
-        d = np.diag(self.M)
-        return (d * rhs + (self.M - np.diag(d)) @ coupling_acc) / (self.J * KN)
+        base = self.M @ qdd if full_mode else self.tau_ff
+        fb = np.diag(self.M) * feedback_acc if decentralized else self.M @ feedback_acc
+        return (base + fb) / (self.J * KN)
 
     def H2_T(self, w: FloatArray, decoupled: bool = False) -> FloatArray:
         """H2^T w (for the step-3 cross term): diag(J) M^-1 w * 1e3 (diagonal M if decoupled)."""
         if decoupled:
             return self.J * KN * w / np.diag(self.M)
         return self.J * KN * np.linalg.solve(self.M, w)
+
+
+def _lengths_and_arms(kin: CylinderKinematics, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Cylinder lengths (m) and moment arms (m/rad) at ``q``."""
+    return kin.lengths(q), kin.moment_arms(q)
+
+
+def _root(dp: FloatArray) -> FloatArray:
+    """Vector form of hydraulics.orifice_root (laminar below DP_LINEAR_PA, 0 below 0)."""
+    dp = np.maximum(dp, 0.0)
+    return np.where(dp < DP_LINEAR_PA, dp / np.sqrt(DP_LINEAR_PA), np.sqrt(dp))
 
 
 class NominalModel:
@@ -79,8 +98,20 @@ class NominalModel:
         self.beta = h.beta_e_Pa
         self.ps, self.pr = h.p_supply_Pa, h.p_tank_Pa
         self.g = h.valve_gain
+        self.rod_ratio = h.rod_edge_ratio
         self.fric = [(f.a1_Nm[i], f.a2_Nm[i], f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
                      for i in range(3)]
+
+    def reference_force_kN(self, q: FloatArray, qd: FloatArray, qdd: FloatArray,
+                           full_mode: bool = False) -> FloatArray:
+        """Cylinder forces (kN) the model needs for the motion (q, qd, qdd): alpha2 with
+        every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode)."""
+        J = _lengths_and_arms(self.kin, q)[1]
+        if full_mode:
+            tau = self.rigid.mass_matrix(q) @ qdd
+        else:
+            tau = self.rigid.rnea(q, qd, qdd) + self.friction(qd)
+        return tau / (J * KN)
 
     def force_kN(self, pressures: FloatArray) -> FloatArray:
         p = np.asarray(pressures, dtype=float)
@@ -90,21 +121,27 @@ class NominalModel:
         return np.array([friction_torque(float(v[i]), *self.fric[i]) for i in range(3)])
 
     def terms(self, q: FloatArray, v: FloatArray, pressures: FloatArray,
-              with_friction: bool = True) -> NominalTerms:
-        """Model terms at angles ``q`` and speed ``v``; G3 weights out cavitating chambers
-        (judged for the direction of ``v``)."""
+              qdd: FloatArray | None = None, with_friction: bool = True) -> NominalTerms:
+        """Model terms at angles ``q``, speed ``v`` and acceleration ``qdd`` (default 0).
+
+        ``tau_ff = M qdd + C v + G + T_f(v)`` by RNEA; G3 weights out cavitating chambers
+        (judged for the direction of ``v``).
+        """
+        qdd = np.zeros(3) if qdd is None else np.asarray(qdd, dtype=float)
         M = self.rigid.mass_matrix(q)
-        J = self.kin.moment_arms(q)
-        nle = self.rigid.nonlinear_effects(q, v)
-        tf = self.friction(v) if with_friction else np.zeros(3)
-        G2 = -np.linalg.solve(M, nle + tf)
-        y = np.clip(self.kin.strokes(q), 0.0, self.kin.stroke_max_m)
+        lengths, J = _lengths_and_arms(self.kin, q)
+        tau = self.rigid.rnea(q, v, qdd)
+        if with_friction:
+            tau = tau + self.friction(v)
+        y = np.minimum(np.maximum(lengths - self.kin.l_retracted_m, 0.0), self.kin.stroke_max_m)
         Vc = self.V0 + self.A1 * y
         Vr = self.V0 + self.A2 * (self.kin.stroke_max_m - y)
         w_cap, w_rod = self.live_chambers(np.sign(J * v), pressures)
         G3 = -self.beta * (w_cap * self.A1 ** 2 / Vc + w_rod * self.A2 ** 2 / Vr) * (J * v) / KN
-        return NominalTerms(M=M, J=J, G2=G2, G3=G3, Vcap=Vc, Vrod=Vr,
-                            force_kN=self.force_kN(pressures))
+        terms = NominalTerms(M=M, J=J, tau_ff=tau, G3=G3, Vcap=Vc, Vrod=Vr,
+                             force_kN=self.force_kN(pressures))
+        object.__setattr__(terms, "_qdd", qdd)
+        return terms
 
     def accel_from_force(self, q: FloatArray, v: FloatArray, force_kN: FloatArray) -> FloatArray:
         """Joint accelerations the model predicts for the measured cylinder forces.
@@ -156,12 +193,12 @@ class NominalModel:
         """
         p = np.asarray(pressures, dtype=float)
         w_cap, w_rod = self.live_chambers(sign_u, p)
-        out = np.empty(3)
-        for i in range(3):
-            r1, r2 = valve_coefficients(float(sign_u[i]), float(p[2 * i]), float(p[2 * i + 1]),
-                                        self.ps, self.pr)
-            h3 = self.beta * (w_cap[i] * self.A1[i] * r1 / terms.Vcap[i]
-                              + w_rod[i] * self.A2[i] * r2 / terms.Vrod[i]) * self.g
-            ref = self.beta * (self.A1[i] / terms.Vcap[i] + self.A2[i] / terms.Vrod[i]) * self.g * 1.0e3
-            out[i] = max(h3, floor_fraction * ref) / KN
-        return out
+        p1, p2 = p[0::2], p[1::2]
+        pos = np.asarray(sign_u) >= 0.0
+        r1 = _root(np.where(pos, self.ps - p1, p1 - self.pr))
+        r2 = _root(np.where(pos, p2 - self.pr, self.ps - p2))
+        a_cap = self.A1 / terms.Vcap
+        a_rod = self.rod_ratio * self.A2 / terms.Vrod
+        h3 = self.beta * (w_cap * a_cap * r1 + w_rod * a_rod * r2) * self.g
+        ref = self.beta * (a_cap + a_rod) * self.g * 1.0e3
+        return np.maximum(h3, floor_fraction * ref) / KN

@@ -98,11 +98,11 @@ class PIDController:
         for i in range(3):
             p1, p2 = float(p_m[2 * i]), float(p_m[2 * i + 1])
             if ydot[i] >= 0.0:
-                area, dp = model.A1[i], model.ps - p1
+                area, dp, gain = model.A1[i], model.ps - p1, self._g
             else:
-                area, dp = model.A2[i], model.ps - p2
+                area, dp, gain = model.A2[i], model.ps - p2, self._g * model.rod_ratio
             root = max(orifice_root(dp)[0], 300.0)   # >= 0.09 MPa equivalent: bounded gain
-            u_ff[i] = g.feedforward * area * ydot[i] / (self._g * root)
+            u_ff[i] = g.feedforward * area * ydot[i] / (gain * root)
         # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
         sgn = np.sign(J)
         u_pd = sgn * (np.array(g.kp) * e + np.array(g.kd) * ed)

@@ -1,0 +1,62 @@
+"""Closed-loop tests: each controller against the plant simulator, with sensor noise and a
+plant that is not the controller's model (closed_loop.PLANT_DEVIATION).
+
+One 14 s run per controller and scenario (one leveling pass plus the first stroke of the
+next, so both sandbags and the step disturbance are inside), shared by the tests below.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from exca_funnel_control.closed_loop import SCENARIOS, evaluate
+from exca_funnel_control.controllers.backstepping import C1_F1
+
+DURATION_S = 14.0
+
+
+@functools.lru_cache(maxsize=None)
+def run(controller: str, scenario: str) -> tuple[dict, np.ndarray, np.ndarray]:
+    record, trace = evaluate(controller, scenario, seed=3, duration_s=DURATION_S)
+    err = trace.array("q") - trace.array("q_ref")
+    return record, err, trace.array("t")
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_c1_keeps_the_tracking_error_inside_its_funnel(scenario: str) -> None:
+    record, err, t = run("C1", scenario)
+    F1 = np.array([C1_F1.bound(tt)[0] for tt in t])
+    assert np.all(np.abs(err) < F1), f"{scenario}: worst |e1|/F1 = {np.max(np.abs(err) / F1):.3f}"
+    assert record["funnel_breaches"] == 0
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("other", ["C2", "C3"])
+def test_c1_beats_c2_and_c3_on_boom_and_arm(scenario: str, other: str) -> None:
+    mine, _, _ = run("C1", scenario)
+    theirs, _, _ = run(other, scenario)
+    for joint in ("boom", "arm"):
+        for stat in ("max_abs_deg", "mean_abs_deg"):
+            a, b = mine["joints"][joint][stat], theirs["joints"][joint][stat]
+            assert a < b, f"{scenario} {joint} {stat}: C1 {a:.4f} deg >= {other} {b:.4f} deg"
+
+
+@pytest.mark.parametrize("controller", ["C1", "C2", "C3", "PID"])
+def test_every_controller_is_stable_and_bounded_on_the_sandbag_run(controller: str) -> None:
+    record, err, _ = run(controller, "sandbag")
+    assert np.all(np.isfinite(err))
+    assert record["max_abs_voltage_V"] <= 10.0
+    for joint in ("boom", "arm", "bucket"):
+        assert record["joints"][joint]["max_abs_deg"] < 15.0, (controller, joint)
+
+
+def test_the_step_disturbance_is_rejected_by_c1() -> None:
+    """After the step at t = 3 s, C1's boom and arm errors come back within 0.04 rad (the
+    paper's Fig. 10-11 band) and stay there."""
+    _, err, t = run("C1", "step")
+    after = t > 4.0
+    assert np.max(np.abs(err[after, :2])) < 0.04
+    assert math.isfinite(float(np.max(np.abs(err))))

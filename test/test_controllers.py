@@ -1,0 +1,194 @@
+"""Unit tests of the controller building blocks and of each controller's step."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from exca_funnel_control.controllers import CONTROLLERS, default_gains, make_controller
+from exca_funnel_control.controllers.backstepping import BacksteppingGains
+from exca_funnel_control.controllers.base import ControllerInput, Reference
+from exca_funnel_control.controllers.pid import PIDGains
+from exca_funnel_control.estimation import observer_gains
+from exca_funnel_control.funnel import Funnel, transform
+from exca_funnel_control.leveling import LevelingPass
+from exca_funnel_control.rbf import RBFNetworks, activation, grid_centres
+
+PAPER_F1 = Funnel(np.full(3, 0.1), np.full(3, 0.04), np.full(3, 3.2))
+
+
+# ------------------------------------------------------------------ funnel
+@pytest.mark.parametrize("e0, de", [(0.01, 0.3), (-0.02, 0.1), (0.03, -0.5), (-0.005, -0.2)])
+def test_funnel_derivative_matches_finite_difference(e0: float, de: float) -> None:
+    """z' = rho (e' - F'/F e) with rho = F / (F - |e|)^2, for either sign of e."""
+    t, h = 0.2, 1e-7
+    def z_at(tt: float) -> float:
+        F = PAPER_F1.bound(tt)[0]
+        return float(transform(np.full(3, e0 + de * (tt - t)), F, np.zeros(3)).z[0])
+    F, dF, _ = PAPER_F1.bound(t)
+    fs = transform(np.full(3, e0), F, dF)
+    analytic = fs.rho[0] * (de - dF[0] / F[0] * e0)
+    numeric = (z_at(t + h) - z_at(t - h)) / (2 * h)
+    assert analytic == pytest.approx(numeric, rel=1e-6)
+
+
+def test_funnel_bound_and_rate() -> None:
+    F, dF, ddF = PAPER_F1.bound(0.0)
+    np.testing.assert_allclose(F, 0.14)
+    np.testing.assert_allclose(dF, -0.32)
+    np.testing.assert_allclose(ddF, 1.024)
+    np.testing.assert_allclose(PAPER_F1.bound(50.0)[0], 0.04, atol=1e-12)
+
+
+@pytest.mark.parametrize("e", [0.04, 0.0400001, 0.1, 1e6, -1e6, np.inf, -np.inf, np.nan])
+def test_funnel_guard_at_and_beyond_the_boundary(e: float) -> None:
+    F = np.full(3, 0.04)
+    fs = transform(np.array([e, 0.0, 0.01]), F, np.zeros(3), d_min_fraction=0.02)
+    assert np.all(np.isfinite(fs.z)) and np.all(np.isfinite(fs.rho)) and np.all(fs.D > 0.0)
+    assert fs.breached.tolist() == [True, False, False]
+    assert abs(fs.z[0]) <= 1.0 / 0.02 + 1e-9          # bounded by 1 / d_min_fraction
+    assert fs.z[2] == pytest.approx(0.01 / 0.03)       # untouched inside the funnel
+
+
+def test_funnel_widens_to_contain_a_large_initial_error() -> None:
+    e0 = np.array([0.3, -0.01, 0.0])
+    wide = PAPER_F1.widened_to_contain(e0)
+    F0 = wide.bound(0.0)[0]
+    assert F0[0] > 1.5 * 0.3 - 1e-12 and F0[1] == pytest.approx(0.14)
+    assert wide.bound(10.0)[0][0] == pytest.approx(0.04, abs=1e-9)   # same final width
+    const = Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3)).widened_to_contain(e0)
+    assert const.bound(0.0)[0][0] >= 0.45 - 1e-12 and const.bound(30.0)[0][0] == pytest.approx(0.06)
+
+
+# ------------------------------------------------------------------ RBF
+def test_rbf_activation_against_a_hand_value() -> None:
+    centres = np.array([[0.0, 0.0], [1.0, -1.0]])
+    x = np.array([0.3, -0.2])
+    b = 0.4
+    expected = [math.exp(-(0.09 + 0.04) / 0.16), math.exp(-(0.49 + 0.64) / 0.16)]
+    np.testing.assert_allclose(activation(x, centres, b), expected, rtol=1e-12)
+    assert grid_centres().shape == (36, 2)
+
+
+def make_net(gamma: float, sigma: float, w_max: float = 1e9) -> RBFNetworks:
+    return RBFNetworks(np.array([[-1, -1]] * 3), np.array([[1, 1]] * 3), np.full(3, gamma),
+                       np.full(3, sigma), np.full(3, gamma), np.full(3, sigma), np.full(3, w_max))
+
+
+def test_rbf_sigma_law_discretized_is_stable_at_the_papers_rates() -> None:
+    """h Gamma sigma = 0.01 * 600 * 6 = 36: the implicit leak converges to the fixed point
+    rho z X / sigma instead of blowing up as explicit Euler would."""
+    net = make_net(600.0, 6.0)
+    x = np.array([[0.2, 0.1]] * 3)
+    net.evaluate(x)
+    for _ in range(200):
+        net.adapt(np.full(3, 0.5), 0.01)
+    np.testing.assert_allclose(net.W, 0.5 * net.X / 6.0, rtol=1e-9)
+    np.testing.assert_allclose(net.eps, 0.5 / 6.0, rtol=1e-9)
+
+
+def test_rbf_weights_stay_bounded_under_persistent_excitation() -> None:
+    rng = np.random.default_rng(4)
+    net = make_net(500.0, 1e-4, w_max=20.0)
+    norms = []
+    for k in range(20000):
+        net.evaluate(rng.uniform(-1.2, 1.2, (3, 2)))
+        net.adapt(np.sin(0.01 * k) + rng.normal(0.0, 1.0, 3), 0.01)
+        norms.append(np.linalg.norm(net.W, axis=1).max())
+    assert max(norms) <= 20.0 + 1e-9
+    assert norms[-1] > 1.0                      # it does learn
+    net.reset()
+    assert not net.W.any() and not net.eps.any()
+
+
+# ------------------------------------------------------------------ observer
+@pytest.mark.parametrize("h, omega", [(0.01, 15.0), (0.005, 40.0)])
+def test_observer_poles_are_placed(h: float, omega: float) -> None:
+    A = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    C = np.array([[1.0, 0.0, 0.0]])
+    L = observer_gains(h, omega).reshape(3, 1)
+    poles = np.linalg.eigvals((np.eye(3) - L @ C) @ A)
+    np.testing.assert_allclose(np.abs(poles), math.exp(-omega * h), rtol=1e-3)
+
+
+# ------------------------------------------------------------------ controllers
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_controller_output_is_finite_and_bounded_for_random_states(kind: str) -> None:
+    rng = np.random.default_rng(11)
+    c = make_controller(kind)
+    lo, hi = c.model.machine.q_lower, c.model.machine.q_upper
+    for k in range(150):
+        if k % 30 == 0:
+            c.reset()
+            c.restart_funnel(0.01 * k)
+        q = rng.uniform(lo, hi)
+        p = rng.uniform(0.0, 22e6, 6)
+        ref = Reference(q + rng.normal(0, 0.02, 3), rng.normal(0, 0.3, 3), rng.normal(0, 1, 3),
+                        rng.normal(0, 5, 3))
+        qd = rng.normal(0, 0.5, 3) if k % 2 else None
+        out = c.step(0.01 * k, 0.01, ControllerInput(q, p, qd), ref)
+        assert out.u.shape == (3,) and np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= 10.0)
+        for name, value in out.signals.items():
+            assert np.all(np.isfinite(value)), name
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_controller_rejects_non_finite_input(kind: str) -> None:
+    from exca_funnel_control.dynamics import ModelInputError
+    c = make_controller(kind)
+    ref = Reference.hold(LevelingPass().q_start)
+    with pytest.raises(ModelInputError, match="pressures"):
+        c.step(0.0, 0.01, ControllerInput(ref.q, np.array([1e6, np.nan, 1e6, 1e6, 1e6, 1e6])), ref)
+    with pytest.raises(ModelInputError, match="dt"):
+        c.step(0.0, 0.0, ControllerInput(ref.q, np.full(6, 1e6)), ref)
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_controller_is_deterministic(kind: str) -> None:
+    ref = LevelingPass()
+    outs = []
+    for _ in range(2):
+        c = make_controller(kind)
+        c.restart_funnel(0.0)
+        us = [c.step(0.01 * k, 0.01, ControllerInput(ref.q_start + 1e-3 * math.sin(k),
+                                                      np.full(6, 5e6)), ref.sample(0.01 * k)).u
+              for k in range(50)]
+        outs.append(np.array(us))
+    np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_holding_at_rest_commands_almost_nothing() -> None:
+    """At the reference, at rest, with the pressures that hold the arm, every controller
+    asks for no more than the deadband compensation."""
+    from exca_plant_sim.plant import ExcavatorPlant
+    plant = ExcavatorPlant()
+    q0 = LevelingPass().q_start
+    x = plant.equilibrium(q0)
+    for kind in CONTROLLERS:
+        c = make_controller(kind)
+        c.restart_funnel(0.0)
+        for k in range(20):
+            out = c.step(0.01 * k, 0.01, ControllerInput(q0, x[6:12]), Reference.hold(q0))
+        assert np.all(np.abs(out.u) < 0.3), (kind, out.u)
+
+
+@pytest.mark.parametrize("field, value, rule", [("k1", (-1.0, 0.5, 0.5), "k1"),
+                                                 ("phi_1", (0.0, 0.04, 0.04), "phi_1"),
+                                                 ("variant", "C4", "variant"),
+                                                 ("nn_mode", "half", "nn_mode")])
+def test_gains_validation_names_the_field(field: str, value: object, rule: str) -> None:
+    with pytest.raises(ValueError, match=rule):
+        BacksteppingGains(**{field: value})
+    with pytest.raises(ValueError, match="kp"):
+        PIDGains(kp=(1.0, float("nan"), 1.0))
+
+
+def test_variant_defaults_follow_the_paper() -> None:
+    c1, c2, c3 = (default_gains(v) for v in ("C1", "C2", "C3"))
+    assert c1.phi0_1 == (0.1, 0.1, 0.1) and c1.phi_1 == (0.04, 0.04, 0.04) and c1.a_1 == (3.2,) * 3
+    assert c2.phi_1[:2] == (0.06, 0.08) and c2.a_1 == (0.0,) * 3 and c2.phi0_2 == (0.0,) * 3
+    assert c3.s1[:2] == (2.0, 4.0) and c3.s2[:2] == (8.0, 28.0) and c3.s3[:2] == (10.0, 35.0)
+    for g in (c1, c2, c3):
+        assert dataclasses.replace(g) == g            # frozen and hashable-by-value
