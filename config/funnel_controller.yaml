@@ -9,7 +9,7 @@ funnel_controller:
   ros__parameters:
     controller: C1              # C1 adaptive funnel backstepping, C2 constant funnels, C3 NN backstepping without funnel, PID baseline (read-only)
     rate_hz: 100.0              # Hz: control loop rate, on the node clock (follows /clock with use_sim_time: true)
-    stale_timeout: 0.05         # s: /joint_states or /cylinder_pressures older than this (by receive time) -> 0 V, ERROR, latched
+    stale_timeout: 0.05         # s: /joint_states or /cylinder_pressures older than this (by receive time; joint states also by header.stamp, and frozen stamps) -> 0 V, ERROR, latched
     min_blend_time: 0.1         # s: shortest blend from the running reference into a new trajectory whose first point is due sooner
     publish_signals: true       # publish ~/tracking_error, ~/funnel_bounds, ~/nn_estimates, ... for plots
     machine_file: ""            # machine description YAML; "" = the packaged config/excavator.yaml
@@ -32,20 +32,20 @@ funnel_controller:
     #   phi0_2: [1.375, 2.0625, 4.125]               # rad/s: funnel 2 opening
     #   phi_2: [1.0, 1.5, 3.0]                       # rad/s: funnel 2 final width
     #   a_2: [3.2, 3.2, 3.2]                         # 1/s: funnel 2 decay rate
-    #   phi0_3: [76.0, 76.0, 76.0]                   # kN: funnel 3 opening
-    #   phi_3: [40.0, 40.0, 40.0]                    # kN: funnel 3 final width
+    #   phi0_3: [152.0, 152.0, 152.0]                # kN: funnel 3 opening
+    #   phi_3: [80.0, 80.0, 80.0]                    # kN: funnel 3 final width
     #   a_3: [0.5, 0.5, 0.5]                         # 1/s: funnel 3 decay rate
     #   k1: [0.48, 0.48, 0.4]                        # rad/s: step-1 gain (loop gain k1/F1)
-    #   k2: [10.0, 30.0, 60.0]                       # rad/s^2: step-2 gain (loop gain k2/F2)
-    #   k3: [480.0, 1200.0, 1200.0]                  # kN/s: step-3 gain (loop gain k3/F3)
-    #   gamma_b2: [60.0, 270.0, 1080.0]              # N2 weight learning rate
-    #   gamma_c2: [60.0, 270.0, 1080.0]              # N2 offset learning rate
-    #   sigma_b2: [0.003333, 0.0007407, 0.0001852]   # N2 weight sigma-modification
-    #   sigma_c2: [0.003333, 0.0007407, 0.0001852]   # N2 offset sigma-modification
-    #   gamma_b3: [19200.0, 48000.0, 48000.0]        # N3 weight learning rate
-    #   gamma_c3: [19200.0, 48000.0, 48000.0]        # N3 offset learning rate
-    #   sigma_b3: [1.042e-05, 4.167e-06, 4.167e-06]  # N3 weight sigma-modification
-    #   sigma_c3: [1.042e-05, 4.167e-06, 4.167e-06]  # N3 offset sigma-modification
+    #   k2: [10.0, 42.0, 60.0]                       # rad/s^2: step-2 gain (loop gain k2/F2)
+    #   k3: [1280.0, 2800.0, 2400.0]                 # kN/s: step-3 gain (loop gain k3/F3)
+    #   gamma_b2: [30.0, 189.0, 540.0]               # N2 weight learning rate
+    #   gamma_c2: [30.0, 189.0, 540.0]               # N2 offset learning rate
+    #   sigma_b2: [0.006667, 0.001058, 0.0003704]    # N2 weight sigma-modification
+    #   sigma_c2: [0.006667, 0.001058, 0.0003704]    # N2 offset sigma-modification
+    #   gamma_b3: [76800.0, 224000.0, 192000.0]      # N3 weight learning rate
+    #   gamma_c3: [76800.0, 224000.0, 192000.0]      # N3 offset learning rate
+    #   sigma_b3: [2.604e-06, 8.929e-07, 1.042e-06]  # N3 weight sigma-modification
+    #   sigma_c3: [2.604e-06, 8.929e-07, 1.042e-06]  # N3 offset sigma-modification
     #   w_max2: [20.0, 20.0, 20.0]                   # rad/s^2: N2 weight norm bound
     #   w_max3: [10000.0, 10000.0, 10000.0]          # kN/s: N3 weight norm bound
     #   nn_speed_range: [0.5, 1.0, 1.0]              # rad/s: NN input range of joint speed (+-)
@@ -56,7 +56,7 @@ funnel_controller:
     #   alpha2_dot: reference                        # how alpha2' is obtained: reference (derivative of alpha2 along the reference, desired compensation) or filter (first-order command filter, dynamic surface control) (read-only)
     #   cross_term_3: [1.0, 1.0, 1.0]                # scale of the step-3 cross term (1 = exact cancellation as in the proof, 0 = bounded by Young's inequality instead)
     #   speed_limit: [1.0, 1.0, 1.5]                 # rad/s: limit of the virtual speed command alpha1
-    #   gain_cap: 0.02                               # smallest distance to the funnel edge used in the transform, as a fraction of F (bounds the gain growth z <= 1/cap; a breach is still flagged at |e| >= F)
+    #   gain_cap: 0.3                                # smallest distance to the funnel edge used in the transform, as a fraction of F (bounds the gain growth z <= 1/cap; a breach is still flagged at |e| >= F)
     #   command_filter_tau_s: 0.02                   # s: command filter time constant for alpha2
     #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
@@ -66,10 +66,24 @@ funnel_controller:
     # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], phi_1 = [0.06, 0.08, 0.08], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
     # --- PID ---
     # gains:
-    #   kp: [60.0, 40.0, 30.0]       # V/rad: proportional gain
-    #   ki: [300.0, 150.0, 100.0]    # V/(rad s): integral gain
+    #   kp: [10.0, 20.0, 25.0]       # V/rad: proportional gain
+    #   ki: [60.0, 60.0, 60.0]       # V/(rad s): integral gain
     #   kd: [0.0, 0.0, 0.0]          # V s/rad: derivative gain
     #   feedforward: 1.0             # scale of the flow feed-forward (0 = off)
     #   integral_limit_V: 3.0        # V: largest integral contribution
     #   observer_bandwidth: 15.0     # rad/s: speed observer bandwidth
     #   deadband_compensation: true  # add the nominal valve deadband to the command
+
+    # Input plausibility and valve watchdog (exca_funnel_control/monitor.py, read-only;
+    # docs/faults.md: which fault each rule catches, and how fast). Flat dotted names, so
+    # that the file stays one level deep (rcl reads them like a nested monitor: block).
+    monitor.max_joint_speed_rad_s: [5.0, 10.0, 25.0]  # rad/s: fastest joint motion possible; a faster jump between two /joint_states samples -> fault
+    monitor.jump_margin_rad: 0.02                     # rad: sensor-noise allowance of the jump check
+    monitor.joint_limit_margin_rad: 0.05              # rad: a position further beyond the joint limits (machine_file) -> fault
+    monitor.pressure_min_Pa: 50000.0                  # Pa: lowest plausible chamber pressure (make-up valves hold > 0.2 MPa; 0 Pa = dead transducer)
+    monitor.pressure_max_Pa: 25000000.0               # Pa: highest plausible chamber pressure (relief 20 MPa plus margin)
+    monitor.pressure_freeze_timeout_s: 0.0            # s: all six pressures bit-identical this long -> frozen; 0 = off (a bench replaying constant pressures would trip it)
+    monitor.check_sample_age: true                    # /joint_states header.stamp older than stale_timeout -> late (needs the sender's clock synchronised)
+    monitor.valve_watchdog_V: 3.0                     # V: a command this large (one sign) must move its joint; 0 = off
+    monitor.valve_watchdog_window_s: 0.25             # s: ... within this time
+    monitor.valve_watchdog_progress_rad: 0.01         # rad: ... by at least this much the commanded way

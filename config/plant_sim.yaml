@@ -16,6 +16,7 @@ plant_sim:
     machine_file: ""              # machine description YAML; "" = the packaged config/excavator.yaml
     urdf_file: ""                 # URDF of the arm; "" = the packaged config/excavator.urdf
     scenario_file: ""             # disturbances and payloads: a YAML path or a name under config/, e.g. scenarios/step.yaml; "" = none
+    faults_file: ""               # faults to inject (docs/faults.md): a YAML path or a name under config/, e.g. faults/freeze.yaml; "" = none
     sensors:
       rate_hz: 200.0              # Hz: sample rate of the stroke and pressure sensors (the bench's 5 ms)
       stroke_noise_m: 0.0005      # m: +- bound (3 sigma) of the cable stroke sensors (NS-WY06)

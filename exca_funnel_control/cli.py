@@ -5,6 +5,10 @@ Subcommands:
 * ``open-loop``: the plant alone under constant valve voltages.
 * ``run``: one closed-loop evaluation (a controller on a scenario), metrics as JSON.
 * ``compare``: every controller on one scenario: metrics, the paper's Table 2, figures.
+* ``bench``: speed figures (controller step time, DDS latency and jitter, realtime
+  factors) as JSON (docs/benchmarks.md).
+* ``soak``: hours of simulated leveling passes with payload changes: drift and memory.
+* ``campaign``: a Monte Carlo over drawn plants x controllers (:mod:`.campaign`).
 
 Exit status: 0 success, 1 a closed-loop run failed (message on stderr), 2 bad input.
 
@@ -296,6 +300,32 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
 
 
 _EXTRA_COMMANDS.append(_register_eval_commands)
+
+
+def _register_bench_commands(sub: argparse._SubParsersAction) -> None:
+    """``bench`` and ``soak`` (exca_funnel_control/bench.py)."""
+    from exca_funnel_control.bench import register
+    register(sub)
+
+
+_EXTRA_COMMANDS.append(_register_bench_commands)
+
+
+def _register_demo_command(sub: argparse._SubParsersAction) -> None:
+    # demo.py imports rclpy only when the demo runs: --help stays free of ROS
+    from exca_funnel_control.demo import register
+    register(sub)
+
+
+_EXTRA_COMMANDS.append(_register_demo_command)
+
+
+def _register_campaign(sub: argparse._SubParsersAction) -> None:
+    from exca_funnel_control.campaign import register_command  # its docstring: ranges, outputs
+    register_command(sub)
+
+
+_EXTRA_COMMANDS.append(_register_campaign)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -88,8 +88,16 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                     reference: Callable[[float], Reference], duration_s: float, x0: FloatArray,
                     control_rate_hz: float = 100.0,
                     record: tuple[str, ...] = ("e1", "F1_C1", "nn2", "nn3", "qd_est", "F2", "F3",
-                                               "e2", "e3")) -> Trace:
-    """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``."""
+                                               "e2", "e3"),
+                    faults: Any = None) -> Trace:
+    """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``.
+
+    ``faults`` (optional): an :class:`exca_plant_sim.faults.FaultInjector`, or anything with
+    its methods, applied as in ``plant_sim``: ``state(t, x, plant)`` to the plant state at
+    every sensor period, ``measurement(t, m)`` to the sample the controller reads (None:
+    nothing new has arrived, it reads the previous one again) and ``command(t, u, x)`` to
+    the command the plant gets. The trace keeps the controller's own command.
+    """
     dt_c = 1.0 / control_rate_hz
     ratio = sensors.period_s
     n_sub = max(1, int(round(dt_c / ratio)))
@@ -99,13 +107,20 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
     controller.restart_funnel(0.0)
     n = int(round(duration_s / dt_c))
     u = np.zeros(3)
+    seen = None                     # with faults: the sample the controller read last
     for k in range(n):
         t = k * dt_c
         for s in range(n_sub):
             ts = t + s * dt_s
+            if faults is not None:
+                x = faults.state(ts, x, plant)
             sensors.sample(ts, x)
             if s == 0:
                 m = sensors.delivered(ts)
+                if faults is not None:
+                    arrived = faults.measurement(ts, m)
+                    seen = arrived if arrived is not None else seen
+                    m = seen if seen is not None else m
                 ref = reference(t)
                 out = controller.step(t, dt_c, ControllerInput(m.q, m.pressures, None, m.t), ref)
                 u = out.u
@@ -121,7 +136,7 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                 for key in record:
                     if key in out.signals:
                         trace.signals[key].append(np.asarray(out.signals[key]).copy())
-            x = plant.step(ts, x, u, dt_s)
+            x = plant.step(ts, x, u if faults is None else faults.command(ts, u, x), dt_s)
     return trace
 
 

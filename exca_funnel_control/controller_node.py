@@ -14,7 +14,9 @@ States::
 
 RUNNING follows the current trajectory, which at first and after every reset or fault is
 a hold of the measured position (no jump at start-up). In WAITING and FAULT the valves get
-0 V; a fault is logged once, reported as ERROR on /diagnostics and latched.
+0 V; a fault is logged once, reported as ERROR on /diagnostics and latched. The input
+plausibility rules (frozen or late streams, impossible jumps and values) and the valve
+watchdog are :mod:`exca_funnel_control.monitor` (table: docs/faults.md).
 """
 from __future__ import annotations
 
@@ -24,7 +26,6 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,9 @@ from trajectory_msgs.msg import JointTrajectory
 from exca_funnel_control.controllers import CONTROLLERS, default_gains, gains_class, make_controller
 from exca_funnel_control.controllers.base import Controller, ControllerInput, Reference
 from exca_funnel_control.dynamics import RigidBodyModel
+from exca_funnel_control.monitor import (
+    ImplausibleInput, InputStream, JointStateCheck, MonitorSettings, PressureCheck,
+    ValveWatchdog)
 from exca_funnel_control.params import ParameterError, load_machine
 from exca_funnel_control.resources import config_path, urdf_path
 from exca_funnel_control.ros_common import (
@@ -54,6 +58,7 @@ ControllerFactory = Callable[..., Controller]
 
 NODE_NAME = "funnel_controller"
 GAINS_PREFIX = "gains."
+MONITOR_PREFIX = "monitor."
 #: gains fields fixed by the ``controller`` parameter, not declared on their own
 FIXED_GAINS = ("variant",)
 
@@ -69,39 +74,6 @@ SIGNAL_TOPICS: dict[str, tuple[tuple[str, float] | None, ...]] = {
     "nn_estimates": (None, ("nn2", 1.0), ("nn3", 1e3)),
     "estimated_state": (("q_est", 1.0), ("qd_est", 1.0), ("force_kN", 1e3)),
 }
-
-
-@dataclass
-class _Input:
-    """Book-keeping of one input topic: when the last valid message came, or why not."""
-
-    topic: str
-    rx_s: float | None = None          # node-clock time of the last valid message
-    error: str | None = None           # why the last message was rejected, if it was
-
-    def accept(self, t: float) -> None:
-        self.rx_s, self.error = t, None
-
-    def age(self, t: float) -> float | None:
-        return None if self.rx_s is None else t - self.rx_s
-
-    def problem(self, t: float, timeout_s: float, detail: bool = True) -> str | None:
-        """Why this input is not usable at ``t``, or None.
-
-        ``detail=False`` leaves out the age, for a status text that must not change
-        while the state does not.
-        """
-        if self.error is not None:
-            return f"last {self.topic} was invalid ({self.error})"
-        if self.rx_s is None:
-            return f"no {self.topic} received yet"
-        age = t - self.rx_s
-        if age <= timeout_s:
-            return None
-        if not detail:
-            return f"{self.topic} is stale"
-        return (f"{self.topic} is stale: last received {age:.3f} s ago "
-                f"(stale_timeout {timeout_s:.3f} s)")
 
 
 def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
@@ -140,8 +112,13 @@ class FunnelControllerNode(Node):
         self._period = 1.0 / self._rate_hz
 
         # inputs
-        self._joints = _Input("/joint_states")
-        self._pressure_input = _Input("/cylinder_pressures")
+        self._joints = InputStream("/joint_states", changes="header.stamp has not changed")
+        self._pressure_input = InputStream("/cylinder_pressures",
+                                           changes="none of the 6 values has changed")
+        self._joint_check = JointStateCheck(self._monitor, self._machine.q_lower,
+                                            self._machine.q_upper)
+        self._pressure_check = PressureCheck(self._monitor)
+        self._valve_watchdog = ValveWatchdog(self._monitor)
         self._q: FloatArray | None = None
         self._qd: FloatArray | None = None
         self._t_sample: float | None = None
@@ -226,6 +203,8 @@ class FunnelControllerNode(Node):
             raise ParameterError(f"parameter urdf_file = {urdf_file!r}: {exc}") from exc
         self._gains = declare_dataclass_parameters(
             self, GAINS_PREFIX, gains_class(kind), defaults=default_gains(kind), fixed=FIXED_GAINS)
+        self._monitor: MonitorSettings = declare_dataclass_parameters(
+            self, MONITOR_PREFIX, MonitorSettings, force_read_only=True)
 
     def _build_controller(self, gains: Any) -> Controller:
         return self._factory(self._kind, machine=self._machine, rigid=self._rigid,
@@ -258,8 +237,15 @@ class FunnelControllerNode(Node):
         except MessageError as exc:
             self._reject_input(self._joints, str(exc))
             return
-        self._q, self._qd, self._t_sample = q, qd, time_to_seconds(msg.header.stamp)
-        self._joints.accept(t)
+        stamp = time_to_seconds(msg.header.stamp)
+        try:
+            fresh = self._joint_check.check(stamp, q)
+        except ImplausibleInput as exc:
+            self._reject_input(self._joints, str(exc))
+            return
+        self._joints.accept(t, fresh, stamp)
+        if fresh:                        # a repeated stamp is the same sample again
+            self._q, self._qd, self._t_sample = q, qd, stamp
 
     @_callback("/cylinder_pressures")
     def _on_pressures(self, msg: Float64MultiArray) -> None:
@@ -269,10 +255,15 @@ class FunnelControllerNode(Node):
         except MessageError as exc:
             self._reject_input(self._pressure_input, str(exc))
             return
+        try:
+            changed = self._pressure_check.check(p)
+        except ImplausibleInput as exc:
+            self._reject_input(self._pressure_input, str(exc))
+            return
         self._pressures = p
-        self._pressure_input.accept(t)
+        self._pressure_input.accept(t, changed)
 
-    def _reject_input(self, source: _Input, reason: str) -> None:
+    def _reject_input(self, source: InputStream, reason: str) -> None:
         self._rejected += 1
         source.error = reason
         self._enter_fault(f"invalid {source.topic}: {reason}")
@@ -285,10 +276,14 @@ class FunnelControllerNode(Node):
             self._enter_fault("emergency stop (/emergency_stop true)")
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
-        """Why the inputs are not usable at ``t`` (missing, invalid or stale), or None."""
-        problems = [p for p in (self._joints.problem(t, self._stale_timeout, detail),
-                                self._pressure_input.problem(t, self._stale_timeout, detail))
-                    if p]
+        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen or late)."""
+        m = self._monitor
+        problems = [p for p in (
+            self._joints.problem(t, self._stale_timeout, freeze_timeout_s=self._stale_timeout,
+                                 check_age=m.check_sample_age, detail=detail),
+            self._pressure_input.problem(t, self._stale_timeout,
+                                         freeze_timeout_s=m.pressure_freeze_timeout_s,
+                                         detail=detail)) if p]
         return "; ".join(problems) if problems else None
 
     def _waiting_message(self, t: float) -> str:
@@ -362,6 +357,7 @@ class FunnelControllerNode(Node):
         self._trajectory = WaypointTrajectory.hold(self._q, t)
         self._controller.reset()
         self._controller.restart_funnel(t)
+        self._valve_watchdog.reset()
         self._t_last_step = None
         self.get_logger().info(f"running ({why}): holding {format_vector(self._q)} rad")
 
@@ -392,7 +388,10 @@ class FunnelControllerNode(Node):
         """A simulated clock restarted: every time held is from the old time line."""
         self._enter_fault(f"the clock jumped back from {self._t_last_tick:.3f} s to "
                           f"{t:.3f} s")
-        self._joints.rx_s = self._pressure_input.rx_s = None
+        self._joints.clear()
+        self._pressure_input.clear()
+        self._joint_check.reset()
+        self._pressure_check.reset()
         self._t_last_tick = self._t_last_step = None
 
     def _loop_was_late(self, t: float) -> bool:
@@ -433,7 +432,12 @@ class FunnelControllerNode(Node):
             self._enter_fault(f"controller {self._kind} returned the command {u}: not 3 "
                               "finite values")
             return
-        self._publish_command(np.clip(u, -self._u_max, self._u_max))
+        u = np.clip(u, -self._u_max, self._u_max)
+        unresponsive = self._valve_watchdog.update(t, self._q, u)
+        if unresponsive is not None:
+            self._enter_fault(unresponsive)
+            return
+        self._publish_command(u)
         if self._publish_signals:
             self._publish_outputs(t, reference, out.signals)
         finished = t >= self._trajectory.end_time

@@ -19,6 +19,12 @@ integration; /diagnostics shows the factor reached.
 Valve commands older than ``command_timeout`` (simulated time) and malformed ones (not 3
 finite values) are replaced by 0 V, as a valve amplifier with a watchdog would: a dead
 controller must not leave a valve open.
+
+Fault injection (:mod:`exca_plant_sim.faults`, docs/faults.md): the faults of
+``faults_file`` and those sent on ``~/inject_fault`` (std_msgs/String holding the same
+YAML; a fault without ``start_s`` starts at once) change the samples before they are
+published, the command the valves get (after the watchdog: a stuck valve ignores 0 V
+too) and the plant state (a restart, a payload) before each sensor period.
 """
 from __future__ import annotations
 
@@ -36,7 +42,8 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
 
 from exca_funnel_control.leveling import LevelingPass
 from exca_funnel_control.params import ParameterError, PlantDeviation, load_machine
@@ -45,6 +52,7 @@ from exca_funnel_control.ros_common import (
     PRESSURE_LABELS, RELIABLE_QOS, SENSOR_QOS, DiagnosticsReporter, Level, MessageError,
     declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
     joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
+from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule
 from exca_plant_sim.plant import ExcavatorPlant
 from exca_plant_sim.scenario import Scenario
 from exca_plant_sim.sensors import Measurement, SensorSettings, Sensors
@@ -58,6 +66,11 @@ DEFAULT_Q0 = tuple(float(v) for v in np.round(LevelingPass().q_start, 4))
 #: Longest stretch of simulated time (s) one timer callback catches up; beyond it the
 #: simulation slows down instead (see the module docstring).
 MAX_CATCH_UP_S = 0.1
+#: ~/inject_fault: reliable, and 10 deep so that faults sent in a quick row all arrive
+#: (each message is a command, not a stream where only the newest counts)
+INJECT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 DEVIATION_DESCRIPTIONS = {
     "mass_scale": "factor on each link's mass (boom, arm, bucket)",
@@ -95,6 +108,40 @@ def load_scenario(name: str) -> Scenario:
     return Scenario.from_dict(data, name=path.stem)
 
 
+def load_faults(name: str) -> FaultSchedule:
+    """A fault schedule from a YAML file (see config/faults/); '' is no fault.
+
+    ``name`` is a path, or a file under the package's ``config/`` (``faults/freeze.yaml``).
+    """
+    if not name:
+        return FaultSchedule()
+    path = Path(name)
+    if not path.is_file() and not path.is_absolute():
+        path = config_path(name)
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping with a list 'faults'")
+    return FaultSchedule.from_dict(data, name=path.stem)
+
+
+def faults_from_text(text: str, now_s: float) -> FaultSchedule:
+    """Faults sent on ~/inject_fault: YAML of a schedule (``faults: [...]``), of a list of
+    faults or of one fault; a fault without ``start_s`` starts at ``now_s``."""
+    data = yaml.safe_load(text)
+    if isinstance(data, dict) and "faults" in data:
+        items = data["faults"]
+    elif isinstance(data, dict):
+        items = [data]
+    else:
+        items = data
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise ValueError("expected YAML of a fault mapping, a list of them, or "
+                         "{faults: [...]}")
+    items = [{"start_s": now_s, **item} for item in items]
+    return FaultSchedule.from_dict({"faults": items}, name="injected")
+
+
 class PlantSimNode(Node):
     """The ``plant_sim`` node; see the module docstring and docs/ros_interface.md.
 
@@ -118,6 +165,8 @@ class PlantSimNode(Node):
         self._rejected = 0
         self._failed: str | None = None
         self._last_sample_t: float | None = None
+        self._active_faults: list[str] = []
+        self._rejected_faults = 0
         self._velocities: dict[float, FloatArray] = {}   # true speeds of queued samples
         self._steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         self._wall_start = time.monotonic()              # anchor of the pacing
@@ -135,6 +184,7 @@ class PlantSimNode(Node):
         # covers lost samples.
         self.create_subscription(Float64MultiArray, "valve_voltages", self._on_command,
                                  SENSOR_QOS)
+        self.create_subscription(String, "~/inject_fault", self._on_inject_fault, INJECT_QOS)
         self._diagnostics = DiagnosticsReporter(self, "excavator_plant_sim",
                                                 self._diagnostic_values)
         self._diagnostics.update(Level.WARN, "no /valve_voltages yet: valves at 0 V")
@@ -145,6 +195,7 @@ class PlantSimNode(Node):
             f" (noise {'on' if self._sensors.settings.noise else 'off'}, latency "
             f"{self._sensors.settings.latency_s * 1e3:g} ms), command_timeout "
             f"{self._command_timeout * 1e3:g} ms, scenario {self._plant.scenario.name}, "
+            f"faults {self._faults.schedule.name} ({len(self._faults.schedule.faults)}), "
             + (f"publishes /clock at {self._realtime_factor:g}x real time" if self._publish_clock
                else "real time on the system clock"))
 
@@ -173,6 +224,10 @@ class PlantSimNode(Node):
         scenario_file = declare_parameter(
             self, "scenario_file", "", "disturbance and payload events: a YAML file, or a name "
             "under the package's config/ such as scenarios/step.yaml ('' = none)")
+        faults_file = declare_parameter(
+            self, "faults_file", "", "faults to inject (sensor freeze, dropout, NaN and noise "
+            "bursts, latency, stuck valve, pressure offset, payload, restart): a YAML file, or "
+            "a name under the package's config/ such as faults/freeze.yaml ('' = none)")
         deviation = declare_dataclass_parameters(self, "deviation.", PlantDeviation,
                                                  descriptions=DEVIATION_DESCRIPTIONS,
                                                  force_read_only=True)
@@ -202,6 +257,13 @@ class PlantSimNode(Node):
         except ValueError as exc:
             raise ParameterError(f"parameter {exc}") from exc
         self._sensors = Sensors(self._plant.kin, sensor_settings, np.random.default_rng(seed))
+        try:
+            schedule = load_faults(faults_file)
+        except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
+            raise ParameterError(f"parameter faults_file = {faults_file!r}: {exc}") from exc
+        # its own stream of random numbers: injecting a fault leaves the sensor noise as it was
+        self._faults = FaultInjector(schedule, np.random.default_rng([seed, 1]),
+                                     x_initial=self._x.copy())
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -217,6 +279,21 @@ class PlantSimNode(Node):
             self._report_failure("/valve_voltages", exc)
             return
         self._u_cmd, self._t_cmd, self._command_error = u, self._t, None
+
+    def _on_inject_fault(self, msg: String) -> None:
+        try:
+            added = faults_from_text(msg.data, self._t)
+        except (ValueError, TypeError, yaml.YAMLError) as exc:
+            self._rejected_faults += 1
+            self.get_logger().warn(f"~/inject_fault rejected: {exc}")
+            return
+        except Exception as exc:  # noqa: BLE001 - a callback must not raise into rclpy
+            self._report_failure("~/inject_fault", exc)
+            return
+        self._faults.schedule = self._faults.schedule + added
+        self.get_logger().info("~/inject_fault: " + "; ".join(
+            f"{f.describe()} from {f.start_s:.3f} s for {f.duration_s:g} s"
+            for f in added.faults))
 
     def _valves(self) -> tuple[FloatArray, Level, str]:
         """The command the valves get now (V), and the status that goes with it."""
@@ -244,11 +321,18 @@ class PlantSimNode(Node):
         target = self._sim_start + (time.monotonic() - self._wall_start) * self._realtime_factor
         if target - self._t > MAX_CATCH_UP_S:
             # behind: slow down rather than skip integration (the factor reached drops)
+            if not self._publish_clock:
+                # stamps stay on the system clock (the controller checks their age): the
+                # simulated time not run becomes a gap in the stamps
+                self._origin += target - self._t - self._period
             self._sim_start, self._wall_start = self._t, time.monotonic()
             target = self._t + self._period
         while self._t + self._period <= target + 1e-9:
+            self._report_faults()
+            self._x = self._faults.state(self._t, self._x, self._plant)
             self._sample_and_publish()
             u, level, message = self._valves()
+            u = self._faults.command(self._t, u, self._x)
             self._u = u
             if self._diagnostics.update(level, message):
                 if level == Level.OK:
@@ -267,20 +351,38 @@ class PlantSimNode(Node):
         if self._publish_velocity:
             self._velocities[t] = self._x[3:6].copy()
         m = self._sensors.delivered(t)
+        new: Measurement | None = None
         if m is not None and m.t != self._last_sample_t:
-            self._publish_measurement(m)
+            self._last_sample_t = m.t
+            new = m
+        for d in self._faults.sensor(t, new):
+            self._publish_delivery(d)
         self._pub_true.publish(joint_state_msg(self._origin + t, self._x[0:3], self._x[3:6]))
 
-    def _publish_measurement(self, m: Measurement) -> None:
-        self._last_sample_t = m.t
-        velocity = None
-        if self._publish_velocity:
-            velocity = self._velocities.pop(m.t, None)
-            for old in [k for k in self._velocities if k < m.t]:
-                del self._velocities[old]
-        stamp = self._origin + m.t
-        self._pub_joints.publish(joint_state_msg(stamp, m.q, velocity))
-        self._pub_pressures.publish(float_array_msg(m.pressures, PRESSURE_LABELS))
+    def _publish_delivery(self, d: Delivery) -> None:
+        """Publish what arrives now (a fault may have dropped, frozen or delayed it)."""
+        if d.q is not None:
+            velocity = None
+            if self._publish_velocity:
+                velocity = self._velocities.get(d.t)
+                for old in [k for k in self._velocities if k < d.t]:
+                    del self._velocities[old]
+            self._pub_joints.publish(joint_state_msg(self._origin + d.t, d.q, velocity))
+        if d.pressures is not None:
+            self._pub_pressures.publish(float_array_msg(d.pressures, PRESSURE_LABELS))
+
+    def _report_faults(self) -> None:
+        """Log each injected fault once when it starts and when it ends."""
+        active = [f.describe() for f in self._faults.active(self._t)]
+        if active == self._active_faults:
+            return
+        for name in active:
+            if name not in self._active_faults:
+                self.get_logger().warn(f"fault injected at {self._t:.3f} s: {name}")
+        for name in self._active_faults:
+            if name not in active:
+                self.get_logger().info(f"fault ended at {self._t:.3f} s: {name}")
+        self._active_faults = active
 
     def _report_failure(self, what: str, exc: Exception) -> None:
         if self._failed is None:
@@ -297,9 +399,12 @@ class PlantSimNode(Node):
                 "valve_voltages_V": format_vector(self._u, 3),
                 "command_age_s": "none" if self._t_cmd is None else f"{self._t - self._t_cmd:.3f}",
                 "rejected_commands": str(self._rejected),
-                "payload_kg": f"{self._plant.scenario.payload_mass():g}",
+                "payload_kg": f"{self._plant.rigid.payload_kg:g}",
                 "external_torque_Nm": format_vector(self._plant.last_external_torque, 1),
-                "scenario": self._plant.scenario.name}
+                "scenario": self._plant.scenario.name,
+                "faults": self._faults.schedule.name,
+                "active_faults": "; ".join(self._active_faults) or "none",
+                "rejected_faults": str(self._rejected_faults)}
 
 
 def main(args: list[str] | None = None) -> int:

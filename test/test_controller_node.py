@@ -452,8 +452,9 @@ def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., 
                                                          ) -> None:
     h = harness(double=DoubleController(bound=0.3))
     running(h)
-    h.q = Q0 + [0.0, 0.4, 0.0]                     # the arm fell: |e1| > F1
-    h.tick(3)
+    for k in range(1, 11):                         # the arm falls at 4 rad/s: |e1| > F1
+        h.q = Q0 + [0.0, 0.04 * k, 0.0]            # (a jump in one period is implausible)
+        h.tick(1)
     np.testing.assert_array_equal(h.commands[-1], 0.0)
     level, message, _ = h.last_status()
     assert level == Level.ERROR and "funnel breach" in message and "joint 1" in message

@@ -44,7 +44,10 @@ Variants: **C1** exponential funnels on all three errors; **C2** constant funnel
 gains S1..S3), the paper's direct adaptive NN backstepping.
 
 Units of the gains: with :math:`z \approx e/F` near zero error the loop gains are
-:math:`k_j/F_j`. The paper's printed k (20, 8, ...) with F1 in rad would be a 500 1/s
+:math:`k_j/F_j`. The gains are scheduled with the funnel, :math:`k_j(t) = k_j F_j(t)/\varphi_j`
+(positive and bounded, so the Lyapunov argument is unchanged), so the loop gain near zero
+error stays :math:`k_j/\varphi_j` while a funnel is still open: with a constant k the
+slowly closing F3 (decay 0.5 1/s) halves the force loop's gain through the first stroke. The paper's printed k (20, 8, ...) with F1 in rad would be a 500 1/s
 position loop, beyond a 100 Hz controller; the defaults here are
 :math:`k_j = k_j^{paper} F_j(\infty)`, so C1's steady-state loop gains are the paper's
 numbers in 1/s (docs/model.md, "gains").
@@ -97,11 +100,11 @@ class BacksteppingGains:
     phi_3: T3 = gain_field((80.0, 80.0, 80.0), "funnel 3 final width", "kN", 1e-3, 1e4)
     a_3: T3 = gain_field((0.5, 0.5, 0.5), "funnel 3 decay rate", "1/s", 0.0, 100.0)
     # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
-    # Loop gains (12, 12, 10), (10, 28, 20), (12, 35, 30) 1/s: each at most a third of the
+    # Loop gains (12, 12, 10), (10, 28, 20), (16, 35, 30) 1/s: each at most a third of the
     # joint's oil-spring frequency (about 28, 66 and 140 rad/s for boom, arm, bucket).
     k1: T3 = gain_field((0.48, 0.48, 0.4), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
     k2: T3 = gain_field((10.0, 42.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
-    k3: T3 = gain_field((960.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
+    k3: T3 = gain_field((1280.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
     # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
     gamma_b2: T3 = gain_field((30.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
@@ -221,6 +224,7 @@ class BacksteppingController:
         # Lyapunov weights c_j = c_{j-1} (phi_j / phi_{j-1})^2 (see the module docstring)
         self._c2 = (np.array(g.phi_2) / np.array(g.phi_1)) ** 2
         self._c3 = self._c2 * (np.array(g.phi_3) / np.array(g.phi_2)) ** 2
+        self._phi = (np.array(g.phi_1), np.array(g.phi_2), np.array(g.phi_3))
         m = model.machine
         lo, hi = m.q_lower, m.q_upper
         spd = np.array(g.nn_speed_range)
@@ -307,12 +311,13 @@ class BacksteppingController:
             fs1 = transform(e1, F1, dF1, g.gain_cap)
             z1, rho1, D1 = fs1.z, fs1.rho, fs1.D
             r1 = dF1 / F1
-            k1 = np.array(g.k1)
+            k1 = np.array(g.k1) * F1 / self._phi[0]
             alpha1 = np.minimum(np.maximum(reference.qd + r1 * e1 - k1 * z1, -self._v_max), self._v_max)
             e1dot = x2 - reference.qd
             z1dot = rho1 * (e1dot - r1 * e1)
             r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
-            alpha1_dot = reference.qdd + r1dot * e1 + r1 * e1dot - k1 * z1dot
+            k1dot = np.array(g.k1) * dF1 / self._phi[0]
+            alpha1_dot = reference.qdd + r1dot * e1 + r1 * e1dot - k1 * z1dot - k1dot * z1
             breach1 = fs1.breached
         # --- step 2
         e2 = x2 - alpha1
@@ -324,7 +329,7 @@ class BacksteppingController:
         else:
             fs2 = transform(e2, F2, dF2, g.gain_cap)
             z2, rho2, D2 = fs2.z, fs2.rho, fs2.D
-            fb2 = -np.array(g.k2) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
+            fb2 = -np.array(g.k2) * (F2 / self._phi[1]) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
             breach2 = fs2.breached
         N2 = self.nn2.evaluate(np.stack([x1, x2], 1))
         # alpha1' = qdd_ref + its feedback part; the model part is coupled exactly
@@ -356,7 +361,7 @@ class BacksteppingController:
         else:
             fs3 = transform(e3, F3, dF3, g.gain_cap)
             z3, rho3, D3 = fs3.z, fs3.rho, fs3.D
-            fb3 = -np.array(g.k3) * z3 + (dF3 / F3) * e3 - np.array(g.cross_term_3) * (self._c2 * D3 / (self._c3 * rho3)) * cross3
+            fb3 = -np.array(g.k3) * (F3 / self._phi[2]) * z3 + (dF3 / F3) * e3 - np.array(g.cross_term_3) * (self._c2 * D3 / (self._c3 * rho3)) * cross3
             breach3 = fs3.breached
         N3 = self.nn3.evaluate(np.stack([x2, x3], 1))
         num = fb3 - N3 - G3n + alpha2_f_dot

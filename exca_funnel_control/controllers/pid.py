@@ -37,8 +37,10 @@ T3 = tuple[float, float, float]
 class PIDGains:
     """Per-joint PID gains (boom, arm, bucket)."""
 
-    kp: T3 = gain_field((60.0, 40.0, 30.0), "proportional gain", "V/rad", 0.0, 1e4)
-    ki: T3 = gain_field((300.0, 150.0, 100.0), "integral gain", "V/(rad s)", 0.0, 1e5)
+    # Grid search on the nominal leveling scenario (docs/results.md): kp in 5..40 and
+    # ki in 0..100 per joint; the boom wants the softest loop (its oil spring is lowest).
+    kp: T3 = gain_field((10.0, 20.0, 25.0), "proportional gain", "V/rad", 0.0, 1e4)
+    ki: T3 = gain_field((60.0, 60.0, 60.0), "integral gain", "V/(rad s)", 0.0, 1e5)
     kd: T3 = gain_field((0.0, 0.0, 0.0), "derivative gain", "V s/rad", 0.0, 1e3)
     feedforward: float = gain_field(1.0, "scale of the flow feed-forward (0 = off)", "", 0.0, 2.0)
     integral_limit_V: float = gain_field(3.0, "largest integral contribution", "V", 0.0, 10.0)

@@ -1,0 +1,757 @@
+r"""``exca_eval campaign``: a Monte Carlo study over plants and controllers.
+
+Each of ``--plants`` N plants is drawn from the ranges below; every controller runs on
+every plant, with the same sensor-noise seed, the same reference (repeated leveling passes
+of :class:`~exca_funnel_control.leveling.LevelingPass`) and the same sandbag-like payload.
+The controllers always use the nominal model; only the plant and the sensors vary.
+
+Ranges (factors multiply the nominal value of ``config/excavator.yaml`` or of
+:class:`~exca_plant_sim.sensors.SensorSettings`; uniform unless marked log-uniform):
+
+===================  ================  =========================================================
+parameter            range             why
+===================  ================  =========================================================
+mass_scale           0.85-1.15 x,      hoses, pins, wear plates and weld repairs are not in the
+(boom, arm, bucket)  per link          CAD masses, and one machine series spreads by about this;
+                                       the link's inertia is scaled by the same factor (same
+                                       shape, heavier)
+friction_scale       0.7-1.5 x         seal friction changes by tens of per cent between cold
+                                       oil and working temperature and with seal wear; stickier
+                                       than modelled is the likelier and harder side
+beta_e_scale         0.7-1.1 x         entrained air and hose swelling only soften the oil; the
+                                       nominal 700 MPa is already an effective value, so little
+                                       room above it and more below
+valve_gain_scale     0.9-1.1 x,        flow tolerance of proportional valves of one type
+(boom, arm, bucket)  per valve         (datasheets give about +-10 % of nominal flow)
+leakage_scale        0.5-3 x,          piston-seal leakage grows by multiples with wear and new
+                     log-uniform       seals leak less; a factor range, so halving and doubling
+                                       are equally likely
+payload_kg           0-60 kg           an empty bucket up to two of the bench's 30 kg sandbags;
+                                       half is picked up as the tip passes x = 1.9 m on the
+                                       first stroke, half at t = 13 s (the ``sandbag`` scenario)
+noise_scale          0.5-1.5 x         the datasheet +- figures (0.5 mm stroke, 0.07 MPa) are
+                                       bounds: filtering can make an installation quieter,
+                                       cable vibration and EMI noisier; one factor for both
+latency_s            0-10 ms           bus transport and ADC filtering, up to one control
+                                       period (10 ms at 100 Hz)
+===================  ================  =========================================================
+
+Not drawn, held at the evaluation plant's values
+(:data:`~exca_funnel_control.closed_loop.PLANT_DEVIATION`), so that no run has the
+controller's own spool: ``spool_tau_scale`` 1.3 and ``deadband_V`` 0.15 V.
+The sensors sample at 200 Hz and the controller reads the newest *delivered* sample, so
+a latency L ages the sample it uses by L rounded up to the 5 ms sample period. Before
+t = 0 the sensors hold the samples they took of the resting arm (:func:`prime_sensors`),
+so that the controller has a measurement at t = 0 whatever the latency.
+
+Seeds: plant ``i`` of campaign seed ``s`` is drawn from
+``numpy.random.SeedSequence(s).spawn(i + 1)[i]`` (built directly as
+``SeedSequence(s, spawn_key=(i,))``), whose two children seed the parameter draws and the
+sensor noise. A plant depends on (s, i) only: not on ``--plants``, the controllers or
+the order in which runs finish; a run is reproducible on its own. The draws are taken in
+the order of the table above (new parameters go at the end, so old plants stay the same).
+Every controller of a plant sees the same noise sequence (common random numbers: the
+differences between controllers are not noise-draw luck).
+
+Output (``--out`` DIR):
+
+* ``results.jsonl``: one JSON object per line and (plant, controller) run, in the order
+  runs finish: ``campaign_seed``, ``plant`` (index), ``controller``, ``duration_s`` [s],
+  ``params`` (the draws above plus ``noise_seed``, the integer seed of the sensor
+  generator), ``deviation`` (the :class:`~exca_funnel_control.params.PlantDeviation` the
+  plant ran with), ``sensors`` (its :class:`~exca_plant_sim.sensors.SensorSettings`),
+  ``metrics`` (the object of :func:`~exca_funnel_control.metrics.metrics_record`, scenario
+  ``"campaign"``, seed = ``noise_seed``; null if the run raised), ``error`` (null, or
+  ``"ExceptionType: message"`` if the run raised) and ``wall_s`` [s] (the whole run with
+  its set-up). Non-finite numbers are written as null. An existing file is resumed: runs
+  already in it are skipped (it must come from the same seed and duration).
+* ``summary.md`` (also printed): per controller the runs, failed runs, breach rate (the
+  fraction of completed runs with at least one funnel breach) and median / p90 / max of
+  max |e| for boom and arm (deg); a diverged run (non-finite error) counts as +inf.
+* ``summary.png``: box plots of max |e| and mean |e| (boom, arm; deg, log scale) per
+  controller and the breach and failure rates.
+
+Execution: a local process pool (:class:`concurrent.futures.ProcessPoolExecutor`,
+``--jobs``, default the usable cores) or, with ``--scheduler ADDRESS``, a running Dask
+distributed cluster (``dask.distributed.Client(address)``, ``client.map``,
+``as_completed``), whose workers must have this package installed. Dask rather than Ray:
+it is a pinned dependency of this project already (requirements.txt) and Ray is not, it
+runs plain picklable functions on a cluster a lab can start with ``dask scheduler`` /
+``dask worker`` and no extra runtime, and the runs here are independent and coarse (about
+a second each), which needs none of Ray's actors or object store. The parent process
+alone writes the results file, so workers need no shared file system.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from exca_funnel_control.params import PlantDeviation
+from exca_plant_sim.scenario import PayloadEvent, Scenario
+from exca_plant_sim.sensors import Sensors, SensorSettings
+
+FloatArray = NDArray[np.float64]
+
+#: name of the scenario in the metrics objects of a campaign
+SCENARIO_NAME = "campaign"
+RESULTS_FILE = "results.jsonl"
+SUMMARY_MD = "summary.md"
+SUMMARY_PNG = "summary.png"
+DEFAULT_PLANTS = 200
+DEFAULT_DURATION_S = 20.0
+
+#: the sandbag-like payload: where and when its two halves are picked up (as ``sandbag``)
+PAYLOAD_TIP_X_M = 1.9
+PAYLOAD_SECOND_T_S = 13.0
+
+
+@dataclass(frozen=True)
+class Range:
+    """Where one drawn parameter lies: ``[low, high]``, ``size`` values per plant."""
+
+    name: str
+    low: float
+    high: float
+    size: int = 1
+    log: bool = False      # log-uniform instead of uniform
+
+    def draw(self, rng: np.random.Generator) -> float | tuple[float, ...]:
+        if self.log:
+            v = np.exp(rng.uniform(math.log(self.low), math.log(self.high), self.size))
+        else:
+            v = rng.uniform(self.low, self.high, self.size)
+        vals = tuple(float(x) for x in v)
+        return vals if self.size > 1 else vals[0]
+
+
+#: the ranges of the module docstring, in draw order
+RANGES: tuple[Range, ...] = (
+    Range("mass_scale", 0.85, 1.15, size=3),
+    Range("friction_scale", 0.7, 1.5),
+    Range("beta_e_scale", 0.7, 1.1),
+    Range("valve_gain_scale", 0.9, 1.1, size=3),
+    Range("leakage_scale", 0.5, 3.0, log=True),
+    Range("payload_kg", 0.0, 60.0),
+    Range("noise_scale", 0.5, 1.5),
+    Range("latency_s", 0.0, 0.010),
+)
+
+
+def _fixed_deviation() -> tuple[float, float | None]:
+    from exca_funnel_control.closed_loop import PLANT_DEVIATION
+    return PLANT_DEVIATION.spool_tau_scale, PLANT_DEVIATION.deadband_V
+
+
+def plant_seed_sequence(campaign_seed: int, index: int) -> np.random.SeedSequence:
+    """``SeedSequence(campaign_seed).spawn(index + 1)[index]``, without spawning the others."""
+    if campaign_seed < 0 or index < 0:
+        raise ValueError(f"campaign seed {campaign_seed} and plant index {index}: must be >= 0")
+    return np.random.SeedSequence(campaign_seed, spawn_key=(index,))
+
+
+@dataclass(frozen=True)
+class PlantDraw:
+    """One drawn plant: the factors of :data:`RANGES` and the sensor-noise seed."""
+
+    index: int
+    mass_scale: tuple[float, float, float]
+    friction_scale: float
+    beta_e_scale: float
+    valve_gain_scale: tuple[float, float, float]
+    leakage_scale: float
+    payload_kg: float
+    noise_scale: float
+    latency_s: float
+    noise_seed: int
+
+    def deviation(self) -> PlantDeviation:
+        """The plant's deviation from the nominal machine (inertia scaled like mass)."""
+        spool_tau_scale, deadband_V = _fixed_deviation()
+        return PlantDeviation(mass_scale=self.mass_scale, inertia_scale=self.mass_scale,
+                              friction_scale=self.friction_scale,
+                              beta_e_scale=self.beta_e_scale,
+                              valve_gain_scale=self.valve_gain_scale,
+                              leakage_scale=self.leakage_scale,
+                              spool_tau_scale=spool_tau_scale, deadband_V=deadband_V)
+
+    def sensor_settings(self) -> SensorSettings:
+        nominal = SensorSettings()
+        return SensorSettings(stroke_noise_m=nominal.stroke_noise_m * self.noise_scale,
+                              pressure_noise_Pa=nominal.pressure_noise_Pa * self.noise_scale,
+                              latency_s=self.latency_s)
+
+    def params(self) -> dict[str, Any]:
+        """The draws as written into ``results.jsonl`` (``params``)."""
+        d = dataclasses.asdict(self)
+        d.pop("index")
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def draw_plant(campaign_seed: int, index: int) -> PlantDraw:
+    """Plant ``index`` of the campaign with seed ``campaign_seed`` (see the module docstring)."""
+    draw_seq, noise_seq = plant_seed_sequence(campaign_seed, index).spawn(2)
+    rng = np.random.default_rng(draw_seq)
+    values = {r.name: r.draw(rng) for r in RANGES}
+    noise_seed = int(noise_seq.generate_state(1, np.uint32)[0])
+    return PlantDraw(index=index, noise_seed=noise_seed, **values)  # type: ignore[arg-type]
+
+
+def payload_scenario(payload_kg: float) -> Scenario:
+    """Leveling passes with a sandbag-like payload: half at tip x < 1.9 m, half at 13 s."""
+    if payload_kg <= 0.0:
+        return Scenario(name=SCENARIO_NAME)
+    half = 0.5 * payload_kg
+    return Scenario(payloads=[PayloadEvent(half, tip_x_below_m=PAYLOAD_TIP_X_M),
+                              PayloadEvent(half, t_s=PAYLOAD_SECOND_T_S)], name=SCENARIO_NAME)
+
+
+def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: float,
+                   sensor_settings: SensorSettings, noise_seed: int,
+                   duration_s: float) -> dict[str, Any]:
+    """:func:`~exca_funnel_control.closed_loop.evaluate` on a given plant and sensors.
+
+    Parameters
+    ----------
+    controller_name
+        C1, C2, C3 or PID (nominal gains and model).
+    deviation
+        The plant's deviation from the nominal machine.
+    payload_kg
+        Total payload (kg) of :func:`payload_scenario`.
+    sensor_settings
+        Noise bounds and latency of the sensors.
+    noise_seed
+        Seed of the sensors' ``numpy.random.Generator``.
+    duration_s
+        Simulated time (s).
+
+    Returns
+    -------
+    dict
+        The metrics object (:func:`~exca_funnel_control.metrics.metrics_record`), scenario
+        ``"campaign"``, seed ``noise_seed``.
+    """
+    from exca_funnel_control.closed_loop import run_closed_loop
+    from exca_funnel_control.controllers import make_controller
+    from exca_funnel_control.leveling import LevelingPass
+    from exca_funnel_control.metrics import metrics_record
+    from exca_plant_sim.plant import ExcavatorPlant
+
+    ref = LevelingPass()
+    plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
+    sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
+    controller = make_controller(controller_name)
+    x0 = plant.equilibrium(ref.q_start)
+    prime_sensors(sensors, x0)
+    t0 = time.perf_counter()
+    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
+    wall = time.perf_counter() - t0
+    err = trace.array("q") - trace.array("q_ref")
+    return metrics_record(controller_name, SCENARIO_NAME, noise_seed, duration_s, err,
+                          trace.array("F1_C1"), trace.array("u"), wall)
+
+
+def prime_sensors(sensors: Sensors, x0: FloatArray) -> int:
+    """Give the sensors the samples they took of the resting state ``x0`` before t = 0.
+
+    With a latency L > 0 no sample taken from t = 0 on is delivered before t = L, and
+    :func:`~exca_funnel_control.closed_loop.run_closed_loop` hands the controller the
+    sample delivered at t = 0. The arm rests at ``x0`` before the run, so the samples at
+    t = -k T (k = ceil(L / T), ..., 1; T the sample period) are those the bench would hold;
+    they take their noise from the sensors' generator like any sample. Returns k (0 for
+    L = 0: nothing drawn, the run is that of ``evaluate``).
+    """
+    period = sensors.period_s
+    k = math.ceil(sensors.settings.latency_s / period - 1e-9)
+    for j in range(k, 0, -1):
+        sensors.sample(-j * period, x0)
+    return k
+
+
+# --------------------------------------------------------------------------- one run
+
+@dataclass(frozen=True)
+class RunTask:
+    """One (plant, controller) run: all a worker needs (it redraws the plant itself)."""
+
+    campaign_seed: int
+    plant: int
+    controller: str
+    duration_s: float
+
+    @property
+    def key(self) -> tuple[int, str]:
+        return self.plant, self.controller
+
+
+def run_one(task: RunTask) -> dict[str, Any]:
+    """Run ``task`` and return its ``results.jsonl`` record; never raises for a bad run.
+
+    An exception of the run becomes ``error`` (text: some exceptions, FunnelBreach, do not
+    survive pickling back to the parent) with ``metrics`` null.
+    """
+    t0 = time.perf_counter()
+    draw = draw_plant(task.campaign_seed, task.plant)
+    deviation, sensors = draw.deviation(), draw.sensor_settings()
+    record: dict[str, Any] = {
+        "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
+        "duration_s": float(task.duration_s), "params": draw.params(),
+        "deviation": _as_jsonable(dataclasses.asdict(deviation)),
+        "sensors": dataclasses.asdict(sensors), "metrics": None, "error": None}
+    try:
+        record["metrics"] = evaluate_plant(task.controller, deviation, draw.payload_kg, sensors,
+                                           draw.noise_seed, task.duration_s)
+    except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
+        record["error"] = f"{type(exc).__name__}: {exc}"
+    record["wall_s"] = time.perf_counter() - t0
+    return record
+
+
+def _as_jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+# --------------------------------------------------------------------------- results file
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """The records of ``path`` (none if it does not exist).
+
+    A line that is not a JSON object (a run cut off while being written) is dropped and the
+    file rewritten without it, so that appending goes on at a line start.
+    """
+    if not path.exists():
+        return []
+    good, bad = [], 0
+    text = path.read_text(encoding="utf-8")
+    for line in text.splitlines():
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            bad += 1
+            continue
+        if isinstance(rec, dict) and {"plant", "controller"} <= rec.keys():
+            good.append(rec)
+        else:
+            bad += 1
+    if bad or (text and not text.endswith("\n")):
+        if bad:
+            print(f"warning: {path}: dropped {bad} unreadable line(s)", file=sys.stderr)
+        _rewrite(path, good)
+    return good
+
+
+def _rewrite(path: Path, records: Sequence[Mapping[str, Any]]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        for r in records:
+            fh.write(_dumps(r) + "\n")
+    os.replace(tmp, path)
+
+
+def _dumps(record: Mapping[str, Any]) -> str:
+    from exca_funnel_control.report import json_safe
+    return json.dumps(json_safe(record), allow_nan=False)
+
+
+def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
+                     duration_s: float) -> None:
+    """Refuse a results file of another campaign (seed, duration or ranges)."""
+    draws: dict[int, dict[str, Any]] = {}
+    for r in records:
+        if r.get("campaign_seed") != campaign_seed or r.get("duration_s") != duration_s:
+            raise ValueError(
+                f"{path} holds runs of --seed {r.get('campaign_seed')} --duration "
+                f"{r.get('duration_s')}, not --seed {campaign_seed} --duration {duration_s:g}: "
+                "give the same options to resume it, or another --out")
+        i = int(r["plant"])
+        if i not in draws:
+            draws[i] = draw_plant(campaign_seed, i).params()
+        if r.get("params") != draws[i]:
+            raise ValueError(f"{path}: plant {i} was drawn with other parameters than this "
+                             "version draws (the ranges changed?): use another --out")
+
+
+# --------------------------------------------------------------------------- executors
+
+Outcome = tuple[RunTask, dict[str, Any] | None, str | None]
+
+
+def _run_in_process(tasks: Sequence[RunTask]) -> Iterator[Outcome]:
+    for t in tasks:
+        yield t, run_one(t), None
+
+
+def _run_on_pool(tasks: Sequence[RunTask], jobs: int) -> Iterator[Outcome]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: the parent may hold threads (a test session, rclpy, tqdm's monitor)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = {pool.submit(run_one, t): t for t in tasks}
+        for fut in as_completed(futures):
+            try:
+                yield futures[fut], fut.result(), None
+            except Exception as exc:  # noqa: BLE001 - the worker died (BrokenProcessPool)
+                yield futures[fut], None, f"{type(exc).__name__}: {exc}"
+    finally:
+        # on Ctrl-C: queued runs are dropped, the running ones (at most --jobs) finish
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def connect(address: str) -> Any:
+    """A ``dask.distributed.Client`` of the scheduler at ``address`` (ValueError if none)."""
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:  # pragma: no cover - installed with the project
+        raise ValueError(f"--scheduler needs dask.distributed: {exc}") from exc
+    try:
+        return Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ValueError(f"--scheduler = {address!r}: cannot connect: {exc}") from exc
+
+
+def _run_on_dask(tasks: Sequence[RunTask], client: Any) -> Iterator[Outcome]:
+    from dask.distributed import as_completed
+
+    # pure=False: a fresh key per run, so two campaigns on one cluster never share results
+    futures = client.map(run_one, list(tasks), pure=False)
+    task_of = {f.key: t for f, t in zip(futures, tasks)}
+    try:
+        for fut in as_completed(futures):
+            task = task_of[fut.key]
+            try:
+                yield task, fut.result(), None
+            except Exception as exc:  # noqa: BLE001 - a lost worker (KilledWorker)
+                yield task, None, f"{type(exc).__name__}: {exc}"
+            fut.release()
+    finally:
+        client.cancel(futures)    # on Ctrl-C: nothing left running for nobody
+
+
+# --------------------------------------------------------------------------- campaign
+
+@dataclass
+class CampaignResult:
+    """What :func:`run_campaign` did: the records of the requested runs and the counts."""
+
+    records: list[dict[str, Any]]
+    n_requested: int
+    n_skipped: int
+    n_run: int
+    lost: list[str]          # runs whose worker died: not written, run again on resume
+    wall_s: float
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
+                 controllers: Sequence[str], jobs: int = 1, scheduler: str | None = None,
+                 progress: bool = True) -> CampaignResult:
+    """Run the missing (plant, controller) runs and append them to ``out/results.jsonl``.
+
+    ``jobs`` = 1 runs in this process, more on a local process pool; ``scheduler`` (an
+    address) sends the runs to a Dask cluster instead.
+    """
+    client = connect(scheduler) if scheduler else None
+    try:
+        return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
+                             client, progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
+                  controllers: Sequence[str], jobs: int, client: Any,
+                  progress: bool) -> CampaignResult:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / RESULTS_FILE
+    existing = read_results(path)
+    _check_resumable(existing, path, campaign_seed, duration_s)
+    done: dict[tuple[int, str], dict[str, Any]] = {}
+    for r in existing:
+        done.setdefault((int(r["plant"]), str(r["controller"])), r)
+    wanted = [RunTask(campaign_seed, i, c, duration_s)
+              for i in range(n_plants) for c in controllers]
+    todo = [t for t in wanted if t.key not in done]
+
+    t0 = time.perf_counter()
+    lost: list[str] = []
+    if todo:
+        if client is not None:
+            outcomes = _run_on_dask(todo, client)
+        elif jobs > 1 and len(todo) > 1:
+            outcomes = _run_on_pool(todo, min(jobs, len(todo)))
+        else:
+            outcomes = _run_in_process(todo)
+        _consume(outcomes, path, done, lost, len(todo), progress)
+    wall = time.perf_counter() - t0
+    records = [done[t.key] for t in wanted if t.key in done]
+    return CampaignResult(records, len(wanted), len(wanted) - len(todo), len(todo) - len(lost),
+                          lost, wall)
+
+
+def _consume(outcomes: Iterable[Outcome], path: Path, done: dict[tuple[int, str], dict[str, Any]],
+             lost: list[str], total: int, progress: bool) -> None:
+    from tqdm import tqdm
+
+    failed = 0
+    with open(path, "a", encoding="utf-8") as fh, \
+            tqdm(total=total, unit="run", desc="campaign", file=sys.stderr, disable=not progress,
+                 mininterval=0.5, dynamic_ncols=True) as bar:
+        for task, record, lost_why in outcomes:
+            if record is None:
+                lost.append(f"plant {task.plant} {task.controller}: {lost_why}")
+            else:
+                # flushed per run: a campaign cut short resumes from what is on disk
+                fh.write(_dumps(record) + "\n")
+                fh.flush()
+                done[task.key] = record
+                failed += record["error"] is not None
+            bar.update(1)
+            bar.set_postfix(failed=failed, lost=len(lost), refresh=False)
+
+
+# --------------------------------------------------------------------------- summary
+
+SUMMARY_JOINTS = ("boom", "arm")
+
+
+def _stat(record: Mapping[str, Any], joint: str, key: str) -> float:
+    """A joint statistic of a completed run; a null / non-finite one (diverged) is +inf."""
+    v = record["metrics"]["joints"][joint][key]
+    return float(v) if v is not None and math.isfinite(v) else math.inf
+
+
+def percentile(values: Sequence[float], p: float) -> float:
+    """numpy's default (linear) percentile, where +inf values (diverged runs) sort last.
+
+    ``numpy.percentile`` gives NaN as soon as it touches an inf (0 * inf), even at an
+    exact order statistic; here an interpolation towards an inf is inf.
+    """
+    v = sorted(float(x) for x in values)
+    if not v:
+        return math.nan
+    pos = p / 100.0 * (len(v) - 1)
+    lo, frac = int(math.floor(pos)), pos - math.floor(pos)
+    if frac == 0.0:
+        return v[lo]
+    a, b = v[lo], v[lo + 1]
+    return math.inf if math.isinf(b) else a + frac * (b - a)
+
+
+def _quantiles(values: Sequence[float]) -> tuple[float, float, float]:
+    """Median, p90 and max (NaN for no values)."""
+    return percentile(values, 50.0), percentile(values, 90.0), percentile(values, 100.0)
+
+
+def summarise(records: Sequence[Mapping[str, Any]],
+              controllers: Sequence[str]) -> list[dict[str, Any]]:
+    """One row per controller: runs, failed, breach rate, quantiles of max |e| (deg)."""
+    rows = []
+    for c in controllers:
+        mine = [r for r in records if r["controller"] == c]
+        ok = [r for r in mine if r.get("error") is None and r.get("metrics") is not None]
+        breached = sum(1 for r in ok if (r["metrics"]["funnel_breaches"] or 0) > 0)
+        row: dict[str, Any] = {"controller": c, "runs": len(mine), "failed": len(mine) - len(ok),
+                               "breach_rate": breached / len(ok) if ok else math.nan}
+        for j in SUMMARY_JOINTS:
+            row[j] = _quantiles([_stat(r, j, "max_abs_deg") for r in ok])
+        rows.append(row)
+    return rows
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    if math.isnan(x):
+        return "-"
+    return "inf" if math.isinf(x) else f"{x:.{digits}f}"
+
+
+def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_seed: int,
+                     duration_s: float) -> str:
+    """``summary.md``: the per-controller table of :func:`summarise`."""
+    head = ("| controller | runs | failed | breach rate | "
+            + " | ".join(f"{j} max abs error (deg) median / p90 / max" for j in SUMMARY_JOINTS)
+            + " |")
+    lines = [
+        "# Campaign summary",
+        "",
+        f"{n_plants} plants, campaign seed {campaign_seed}, {duration_s:g} s each: repeated "
+        "leveling passes with a sandbag-like payload, plant parameters and sensor noise and "
+        "latency drawn from the ranges of docs/campaign.md.",
+        "Breach rate: fraction of completed runs with at least one funnel breach (a control "
+        "step with |e| >= F1 of C1's funnel on any joint). Failed runs raised an exception "
+        "and are left out of the other columns; inf marks a diverged run.",
+        "",
+        head,
+        "|---|---|---|---|" + "---|" * len(SUMMARY_JOINTS),
+    ]
+    for r in rows:
+        cells = [" / ".join(_fmt(v) for v in r[j]) for j in SUMMARY_JOINTS]
+        rate = "-" if math.isnan(r["breach_rate"]) else f"{r['breach_rate']:.3f}"
+        lines.append(f"| {r['controller']} | {r['runs']} | {r['failed']} | {rate} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_summary_figure(path: Path, records: Sequence[Mapping[str, Any]],
+                         controllers: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> Path:
+    """``summary.png``: box plots of max / mean |e| (boom, arm) and breach / failure rates."""
+    from matplotlib.figure import Figure  # lazy: the core does not need matplotlib
+
+    from exca_funnel_control.report import colour
+
+    fig = Figure(figsize=(13.0, 7.0), dpi=120, layout="constrained")
+    axes = fig.subplot_mosaic([["boom_max", "arm_max", "rate"], ["boom_mean", "arm_mean", "rate"]])
+    jitter = np.random.default_rng(0)   # only spreads the dots sideways
+    for joint in SUMMARY_JOINTS:
+        for key, what in (("max_abs_deg", "max"), ("mean_abs_deg", "mean")):
+            ax = axes[f"{joint}_{what}"]
+            data, labels = [], []
+            for c in controllers:
+                ok = [r for r in records if r["controller"] == c and r.get("metrics")]
+                vals = np.array([_stat(r, joint, key) for r in ok])
+                fin = vals[np.isfinite(vals) & (vals > 0.0)]
+                data.append(fin)
+                n_div = int(np.sum(~np.isfinite(vals)))
+                labels.append(c if n_div == 0 else f"{c}\n({n_div} diverged)")
+            pos = np.arange(1, len(controllers) + 1)
+            if any(d.size for d in data):
+                ax.boxplot([d if d.size else [np.nan] for d in data], positions=pos,
+                           widths=0.55, showfliers=False)
+                for p, d, c in zip(pos, data, controllers):
+                    ax.plot(p + jitter.uniform(-0.15, 0.15, d.size), d, ".", alpha=0.5,
+                            markersize=4, color=colour(c, list(controllers)))
+                ax.set_yscale("log")
+            ax.set_xticks(pos, labels)
+            ax.set_ylabel(f"{joint} {what} |e| [deg, log]")
+            ax.set_title(f"{joint.capitalize()}: {what} |e| per run")
+            ax.grid(True, axis="y", alpha=0.3, which="both")
+    ax = axes["rate"]
+    pos = np.arange(len(rows))
+    breach = [0.0 if math.isnan(r["breach_rate"]) else r["breach_rate"] for r in rows]
+    fail = [r["failed"] / r["runs"] if r["runs"] else 0.0 for r in rows]
+    ax.bar(pos - 0.2, breach, 0.4, label="breach rate (completed runs)",
+           color=[colour(r["controller"], list(controllers)) for r in rows])
+    ax.bar(pos + 0.2, fail, 0.4, label="failed runs", color="0.6", hatch="//")
+    ax.set_xticks(pos, [r["controller"] for r in rows])
+    ax.set_ylim(0.0, 1.05)
+    ax.set_ylabel("fraction of runs")
+    ax.set_title("Funnel breach and failure rate")
+    ax.legend(loc="upper left", fontsize="small")
+    ax.grid(True, axis="y", alpha=0.3)
+    n = max((r["runs"] for r in rows), default=0)
+    fig.suptitle(f"Campaign: {n} plants per controller")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _cmd_campaign(args: Any) -> int:
+    from exca_funnel_control.cli import _check_duration, _parse_controllers
+    _check_duration(args.duration)
+    names = _parse_controllers(args.controllers)
+    if args.plants < 1:
+        raise ValueError(f"--plants = {args.plants}: must be >= 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed = {args.seed}: must be >= 0")
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    if args.scheduler and args.jobs is not None:
+        print("note: --jobs is ignored with --scheduler (the cluster's workers run the runs)",
+              file=sys.stderr)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
+    jobs = args.jobs if args.jobs is not None else usable_cores()
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
+        f"{jobs} local worker process(es)" if jobs > 1 else "this process")
+
+    result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
+                          scheduler=args.scheduler, progress=not args.no_progress)
+    print(f"campaign: {result.n_requested} runs requested, {result.n_skipped} already in "
+          f"{out / RESULTS_FILE}, {result.n_run} run on {where} in {result.wall_s:.1f} s wall")
+    rows = summarise(result.records, names)
+    table = summary_markdown(rows, args.plants, args.seed, args.duration)
+    (out / SUMMARY_MD).write_text(table, encoding="utf-8")
+    print(table)
+    print(f"wrote {out / SUMMARY_MD}")
+    if result.records:
+        print(f"wrote {write_summary_figure(out / SUMMARY_PNG, result.records, names, rows)}")
+    walls = [r["wall_s"] for r in result.records if r.get("wall_s")]
+    if walls:
+        print(f"per run: mean {np.mean(walls):.2f} s, max {np.max(walls):.2f} s wall "
+              f"({args.duration:g} s simulated)")
+    failed = [r for r in result.records if r.get("error") is not None]
+    for r in failed[:10]:
+        print(f"exca_eval campaign: plant {r['plant']} {r['controller']} failed: {r['error']}",
+              file=sys.stderr)
+    if len(failed) > 10:
+        print(f"exca_eval campaign: ... {len(failed) - 10} more failed runs in "
+              f"{out / RESULTS_FILE}", file=sys.stderr)
+    for msg in result.lost:
+        print(f"exca_eval campaign: lost (worker died, not written; re-run to retry): {msg}",
+              file=sys.stderr)
+    return 1 if failed or result.lost else 0
+
+
+def register_command(sub: Any) -> None:
+    """Add ``campaign`` to the ``exca_eval`` subcommands."""
+    from exca_funnel_control.controllers import CONTROLLERS
+    ranges = "; ".join(
+        f"{r.name} {r.low:g}-{r.high:g}{' (log-uniform)' if r.log else ''}"
+        f"{' per joint' if r.size > 1 else ''}" for r in RANGES)
+    p = sub.add_parser(
+        "campaign", help="Monte Carlo over drawn plants x controllers: results, summary",
+        description="Draw --plants plants (mass, friction, bulk modulus, valve gains, "
+        "leakage, payload, sensor noise and latency) and run every controller on each, on "
+        "repeated leveling passes with a sandbag-like payload. Ranges (factors of the "
+        f"nominal value; payload_kg in kg, latency_s in s): {ranges}; their reasons in "
+        "docs/campaign.md. Writes into DIR: results.jsonl (one JSON object per (plant, "
+        "controller) run: campaign_seed, plant, controller, duration_s, params, deviation, "
+        "sensors, metrics (the metrics object of exca_eval run, or null), error (null or "
+        "the exception), wall_s), summary.md (per controller: breach rate, median / p90 / "
+        "max of boom and arm max |e| [deg]; also printed) and summary.png. An existing "
+        "results.jsonl is resumed: runs already in it are skipped. Exit status 1 if a run "
+        "failed (recorded with its error).")
+    p.add_argument("--plants", type=int, default=DEFAULT_PLANTS, metavar="N",
+                   help=f"number of plants drawn (default {DEFAULT_PLANTS})")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="campaign seed: plant i is drawn from SeedSequence(seed).spawn()[i] "
+                   "(default 0)")
+    p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
+                   help=f"simulated duration of each run [s] (default {DEFAULT_DURATION_S:g} s: "
+                   "two leveling passes out and back, both payload halves picked up)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
+                   help=f"comma-separated controllers (default {','.join(CONTROLLERS)})")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (created); an existing results.jsonl in it is resumed")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the usable cores; 1 runs in this "
+                   "process); ignored with --scheduler")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask distributed cluster at ADDRESS (e.g. tcp://host:8786) "
+                   "instead of the local pool; its workers need this package installed")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (default: a tqdm bar on stderr)")
+    p.set_defaults(func=_cmd_campaign)

@@ -1,0 +1,89 @@
+"""``exca_eval bench --quick`` and a one-pass ``exca_eval soak``: the commands work.
+
+A benchmark is not a timed test: these check the JSON's shape and that every figure is
+a finite positive number, never how large it is (the machine is shared and stalls).
+The figures themselves are in docs/benchmarks.md.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+CONTROLLERS = ("C1", "C2", "C3", "PID")
+
+
+def _exca_eval(args: list[str], env: dict[str, str] | None = None,
+               timeout: float = 180.0) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "exca_funnel_control.cli", *args], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
+def _positive(value: Any, where: str) -> None:
+    assert isinstance(value, (int, float)) and not isinstance(value, bool), (where, value)
+    assert math.isfinite(value) and value > 0.0, (where, value)
+
+
+def test_bench_quick_writes_every_figure(ros_env: dict[str, str], tmp_path: Path) -> None:
+    pytest.importorskip("rclpy")
+    out = tmp_path / "bench.json"
+    _exca_eval(["bench", "--quick", "--json", str(out),
+                "--domain-id", ros_env["ROS_DOMAIN_ID"]], env=ros_env)
+    data = json.loads(out.read_text(encoding="utf-8"))
+
+    assert set(data["controller_step_us"]) == set(CONTROLLERS)
+    for kind, stats in data["controller_step_us"].items():
+        for key in ("p50", "p99", "max"):
+            _positive(stats[key], f"controller_step_us.{kind}.{key}")
+        assert stats["p50"] <= stats["p99"] <= stats["max"]
+        assert stats["n"] > 100
+    for key in ("p50", "p99"):
+        _positive(data["dds_latency_ms"][key], f"dds_latency_ms.{key}")
+        # a deviation from 10 ms: 0 is possible in principle (an interval of exactly
+        # 10 000 000 ns), so only its sign is checked
+        jitter = data["period_jitter_ms"][key]
+        assert math.isfinite(jitter) and jitter >= 0.0, jitter
+    assert data["dds"]["ticks_paired"] > 50 and data["dds"]["controller_exit_code"] == 0
+    _positive(data["plant_realtime_factor"], "plant_realtime_factor")
+    _positive(data["closed_loop_realtime_factor"], "closed_loop_realtime_factor")
+    fraction = data["period_fraction"]
+    assert set(fraction["controller_step_p99"]) == set(CONTROLLERS)
+    for key in ("plant_wall_per_period", "closed_loop_wall_per_period", "dds_latency_p99"):
+        _positive(fraction[key], f"period_fraction.{key}")
+    machine = data["machine"]
+    for key in ("cpu_model", "python", "numpy", "pinocchio"):
+        assert isinstance(machine[key], str) and machine[key], key
+    _positive(machine["cores_logical"], "machine.cores_logical")
+    assert len(machine["load_average"]) == 3
+
+
+def test_soak_one_pass_writes_summary_and_figure(tmp_path: Path) -> None:
+    out = tmp_path / "soak.json"
+    png = tmp_path / "soak.png"
+    # 0.002 h = 7.2 s: rounded up to one 10 s pass
+    _exca_eval(["soak", "--hours", "0.002", "--json", str(out), "--png", str(png)])
+    data = json.loads(out.read_text(encoding="utf-8"))
+    assert data["complete"] and data["passes_done"] == 1 and len(data["passes"]) == 1
+    record = data["passes"][0]
+    for j in range(3):
+        _positive(record["max_abs_error_deg"][j], "max_abs_error_deg")
+        assert len(record["nn2_W_norm"]) == 3 and len(record["observer_d"]) == 3
+    _positive(record["rss_MB"], "rss_MB")
+    _positive(data["realtime_factor"], "realtime_factor")
+    assert data["state_finite"] is True
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_soak_refuses_a_bad_duration(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "exca_funnel_control.cli", "soak", "--hours",
+                           "-1", "--json", str(tmp_path / "x.json")], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--hours" in proc.stderr

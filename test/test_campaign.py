@@ -1,0 +1,260 @@
+"""``exca_eval campaign``: plant draws, the results file, resume, the summary, Dask.
+
+The campaigns here are tiny (2-3 plants, C3 and PID, 1 s or less): they check the
+bookkeeping and that a run gives the same numbers wherever it runs, not controller quality.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from exca_funnel_control import campaign
+from exca_funnel_control.cli import main as exca_eval
+
+LINE_KEYS = {"campaign_seed", "plant", "controller", "duration_s", "params", "deviation",
+             "sensors", "metrics", "error", "wall_s"}
+PARAM_KEYS = {r.name for r in campaign.RANGES} | {"noise_seed"}
+METRIC_KEYS = {"controller", "scenario", "seed", "duration_s", "joints", "funnel_breaches",
+               "valve_travel_V_per_s", "max_abs_voltage_V", "wall_s", "realtime_factor"}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+TINY = ["campaign", "--plants", "3", "--controllers", "C3,PID", "--duration", "1.0",
+        "--seed", "11"]
+
+
+def _lines(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()]
+
+
+def _same_run(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Two records of one run agree in everything but the wall-clock numbers."""
+    def strip(r: dict[str, Any]) -> dict[str, Any]:
+        r = {k: v for k, v in r.items() if k != "wall_s"}
+        if r["metrics"] is not None:
+            r["metrics"] = {k: v for k, v in r["metrics"].items()
+                            if k not in ("wall_s", "realtime_factor")}
+        return r
+    return strip(a) == strip(b)
+
+
+# --------------------------------------------------------------------------- draws
+
+def test_a_plant_depends_on_seed_and_index_only() -> None:
+    a, b = campaign.draw_plant(5, 2), campaign.draw_plant(5, 2)
+    assert a == b
+    # the i-th child of SeedSequence(seed).spawn(), built without the others
+    child = np.random.SeedSequence(5).spawn(3)[2]
+    assert np.array_equal(campaign.plant_seed_sequence(5, 2).generate_state(4),
+                          child.generate_state(4))
+    assert campaign.draw_plant(5, 3) != a and campaign.draw_plant(6, 2) != a
+    assert campaign.draw_plant(5, 2).noise_seed != campaign.draw_plant(5, 3).noise_seed
+
+
+def test_draws_stay_in_their_ranges_and_fill_them() -> None:
+    draws = [campaign.draw_plant(0, i) for i in range(300)]
+    for r in campaign.RANGES:
+        vals = np.array([getattr(d, r.name) for d in draws], dtype=float).reshape(len(draws), -1)
+        assert vals.shape[1] == r.size
+        assert np.all(vals >= r.low) and np.all(vals <= r.high), r.name
+        span = r.high - r.low
+        assert vals.min() < r.low + 0.05 * span and vals.max() > r.high - 0.05 * span, r.name
+    # log-uniform leakage: median near the geometric mean sqrt(0.5 * 3) = 1.22, not 1.75
+    assert abs(np.median([d.leakage_scale for d in draws]) - math.sqrt(1.5)) < 0.15
+
+
+def test_a_draw_becomes_the_plant_and_sensors_it_names() -> None:
+    d = campaign.draw_plant(1, 0)
+    dev, s = d.deviation(), d.sensor_settings()
+    assert dev.mass_scale == d.mass_scale == dev.inertia_scale
+    assert dev.valve_gain_scale == d.valve_gain_scale
+    assert (dev.friction_scale, dev.beta_e_scale, dev.leakage_scale) == (
+        d.friction_scale, d.beta_e_scale, d.leakage_scale)
+    assert (dev.spool_tau_scale, dev.deadband_V) == (1.3, 0.15)
+    assert s.stroke_noise_m == pytest.approx(0.5e-3 * d.noise_scale, rel=1e-12)
+    assert s.pressure_noise_Pa == pytest.approx(0.07e6 * d.noise_scale, rel=1e-12)
+    assert s.latency_s == d.latency_s
+    sc = campaign.payload_scenario(40.0)
+    assert [(p.mass_kg, p.tip_x_below_m, p.t_s) for p in sc.payloads] == [
+        (20.0, 1.9, None), (20.0, None, 13.0)]
+    assert campaign.payload_scenario(0.0).payloads == ()
+
+
+def test_primed_sensors_deliver_at_t0_a_sample_as_old_as_the_latency_rounded_up() -> None:
+    from exca_plant_sim.plant import ExcavatorPlant
+    from exca_plant_sim.sensors import SensorSettings, Sensors
+    plant = ExcavatorPlant()
+    x0 = plant.equilibrium(np.array([0.3, -1.2, -1.0]))
+    s = Sensors(plant.kin, SensorSettings(latency_s=0.007), np.random.default_rng(0))
+    assert s.delivered(0.0) is None
+    assert campaign.prime_sensors(s, x0) == 2        # samples at -10 and -5 ms
+    assert s.delivered(0.0).t == pytest.approx(-0.010)
+    assert s.delivered(0.003).t == pytest.approx(-0.005)
+    s0 = Sensors(plant.kin, SensorSettings(), np.random.default_rng(0))
+    assert campaign.prime_sensors(s0, x0) == 0 and s0.delivered(0.0) is None
+
+
+def test_evaluate_plant_on_the_evaluation_plant_is_evaluate() -> None:
+    from exca_funnel_control.closed_loop import PLANT_DEVIATION, evaluate
+    from exca_plant_sim.sensors import SensorSettings
+    ref, _ = evaluate("PID", "nominal", seed=3, duration_s=0.5)
+    got = campaign.evaluate_plant("PID", PLANT_DEVIATION, 0.0, SensorSettings(), 3, 0.5)
+    assert got["scenario"] == "campaign"
+    assert got["joints"] == ref["joints"]
+    assert got["funnel_breaches"] == ref["funnel_breaches"]
+    assert got["valve_travel_V_per_s"] == ref["valve_travel_V_per_s"]
+
+
+def test_percentile_is_numpys_and_sorts_a_diverged_run_last() -> None:
+    x = list(np.random.default_rng(2).uniform(size=11))
+    for p in (0.0, 37.0, 50.0, 90.0, 100.0):
+        assert campaign.percentile(x, p) == pytest.approx(np.percentile(x, p), abs=1e-15)
+    assert campaign.percentile([1.0, 2.0, math.inf], 50.0) == 2.0
+    assert campaign.percentile([1.0, 2.0, math.inf], 90.0) == math.inf
+
+
+# --------------------------------------------------------------------------- the command
+
+def test_tiny_campaign_on_the_local_pool_writes_everything_and_resumes(tmp_path: Path,
+                                                                       capsys) -> None:
+    out = tmp_path / "c"
+    assert exca_eval([*TINY, "--jobs", "2", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "6/6" in cap.err                                # the tqdm bar, on stderr
+    results = out / "results.jsonl"
+    lines = _lines(results)
+    assert len(lines) == 6
+    assert {(r["plant"], r["controller"]) for r in lines} == {
+        (i, c) for i in range(3) for c in ("C3", "PID")}
+    for r in lines:
+        assert set(r) == LINE_KEYS and set(r["params"]) == PARAM_KEYS
+        assert r["error"] is None and set(r["metrics"]) == METRIC_KEYS
+        assert (r["campaign_seed"], r["duration_s"]) == (11, 1.0)
+        draw = campaign.draw_plant(11, r["plant"])
+        assert r["params"] == draw.params()
+        assert r["deviation"]["mass_scale"] == list(draw.mass_scale)
+        assert r["sensors"]["latency_s"] == draw.latency_s
+        assert r["metrics"]["seed"] == draw.noise_seed
+        assert r["metrics"]["controller"] == r["controller"]
+
+    table = (out / "summary.md").read_text(encoding="utf-8")
+    assert table in cap.out
+    rows = {line.split("|")[1].strip(): line for line in table.splitlines()
+            if line.startswith("| C3 ") or line.startswith("| PID ")}
+    for c in ("C3", "PID"):
+        mine = [r for r in lines if r["controller"] == c]
+        rate = sum(r["metrics"]["funnel_breaches"] > 0 for r in mine) / 3
+        boom = sorted(r["metrics"]["joints"]["boom"]["max_abs_deg"] for r in mine)
+        cells = [x.strip() for x in rows[c].split("|")[1:-1]]
+        assert cells[:4] == [c, "3", "0", f"{rate:.3f}"]
+        assert cells[4] == f"{boom[1]:.3f} / {np.percentile(boom, 90):.3f} / {boom[2]:.3f}"
+    png = (out / "summary.png").read_bytes()
+    assert png.startswith(PNG_MAGIC) and len(png) > 10_000
+
+    # again: everything is in the file already, nothing runs, nothing is appended
+    before = results.read_bytes()
+    assert exca_eval([*TINY, "--jobs", "2", "--out", str(out)]) == 0
+    assert "6 already in" in capsys.readouterr().out and results.read_bytes() == before
+
+    # two runs lost (and a line cut off mid-write): only they run again, in-process this
+    # time, with the numbers the pool gave
+    kept = before.decode().splitlines(keepends=True)
+    results.write_text("".join(kept[:4]) + kept[4][:50], encoding="utf-8")
+    assert exca_eval([*TINY, "--jobs", "1", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "4 already in" in cap.out and "2 run on this process" in cap.out
+    assert "dropped 1 unreadable line" in cap.err
+    again = {(r["plant"], r["controller"]): r for r in _lines(results)}
+    assert len(again) == 6 and len(_lines(results)) == 6
+    for r in lines:
+        assert _same_run(again[(r["plant"], r["controller"])], r)
+
+
+def test_a_failing_run_is_a_record_and_another_campaign_is_refused(tmp_path: Path, capsys,
+                                                                   monkeypatch) -> None:
+    real = campaign.evaluate_plant
+
+    def fail_pid(controller: str, *args: Any) -> dict[str, Any]:
+        if controller == "PID":
+            raise RuntimeError("valve stuck")
+        return real(controller, *args)
+
+    monkeypatch.setattr(campaign, "evaluate_plant", fail_pid)
+    out = tmp_path / "f"
+    args = ["campaign", "--plants", "2", "--controllers", "C3,PID", "--duration", "0.3",
+            "--jobs", "1", "--no-progress", "--out", str(out)]
+    assert exca_eval(args) == 1
+    cap = capsys.readouterr()
+    lines = _lines(out / "results.jsonl")
+    assert len(lines) == 4
+    for r in lines:
+        if r["controller"] == "PID":
+            assert r["error"] == "RuntimeError: valve stuck" and r["metrics"] is None
+            assert r["params"] == campaign.draw_plant(0, r["plant"]).params()
+        else:
+            assert r["error"] is None and r["metrics"]["duration_s"] == 0.3
+    assert "plant 0 PID failed: RuntimeError: valve stuck" in cap.err
+    assert "| PID | 2 | 2 | - | - / - / - | - / - / - |" in cap.out
+
+    for other in (["--seed", "1"], ["--duration", "0.4"]):
+        assert exca_eval([*args, *other]) == 2
+        assert "give the same options to resume" in capsys.readouterr().err
+    assert len(_lines(out / "results.jsonl")) == 4
+
+
+@pytest.mark.parametrize("bad, text", [(["--plants", "0"], "--plants"),
+                                       (["--jobs", "0"], "--jobs"),
+                                       (["--seed", "-1"], "--seed"),
+                                       (["--duration", "nan"], "--duration"),
+                                       (["--controllers", "C1,C9"], "C9")])
+def test_bad_options_exit_2_naming_the_option(tmp_path: Path, capsys, bad: list[str],
+                                              text: str) -> None:
+    assert exca_eval(["campaign", "--out", str(tmp_path / "x"), *bad]) == 2
+    assert text in capsys.readouterr().err
+    assert not (tmp_path / "x" / "results.jsonl").exists()
+
+
+def test_help_and_docs_state_the_ranges(capsys) -> None:
+    with pytest.raises(SystemExit):
+        exca_eval(["campaign", "--help"])
+    text = capsys.readouterr().out
+    for opt in ("--plants", "--seed", "--duration", "--controllers", "--out", "--jobs",
+                "--scheduler", "results.jsonl", "summary.md", "summary.png"):
+        assert opt in text
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(
+        encoding="utf-8")
+    for r in campaign.RANGES:
+        assert f"`{r.name}`" in doc, r.name
+        assert r.name in campaign.__doc__
+
+
+# --------------------------------------------------------------------------- Dask
+
+def test_a_campaign_runs_on_a_dask_scheduler(tmp_path: Path, capsys) -> None:
+    distributed = pytest.importorskip("distributed")
+    try:
+        cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                           protocol="tcp", host="127.0.0.1",
+                                           dashboard_address=None, silence_logs=40)
+    except Exception as exc:  # noqa: BLE001 - no sockets in this sandbox, say so
+        pytest.skip(f"dask.distributed LocalCluster cannot start here: {exc}")
+    try:
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://")
+        out = tmp_path / "d"
+        rc = exca_eval(["campaign", "--plants", "2", "--controllers", "PID", "--duration",
+                        "0.5", "--seed", "4", "--scheduler", address, "--out", str(out)])
+    finally:
+        cluster.close()
+    assert rc == 0
+    assert f"run on Dask scheduler {address}" in capsys.readouterr().out
+    lines = sorted(_lines(out / "results.jsonl"), key=lambda r: r["plant"])
+    assert [r["plant"] for r in lines] == [0, 1]
+    for r in lines:
+        local = json.loads(campaign._dumps(campaign.run_one(campaign.RunTask(4, r["plant"],
+                                                                             "PID", 0.5))))
+        assert _same_run(r, local)
+    assert (out / "summary.png").read_bytes().startswith(PNG_MAGIC)
