@@ -98,6 +98,7 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.params import PlantDeviation
 from exca_plant_sim.scenario import PayloadEvent, Scenario
+from exca_funnel_control.closed_loop import prime_sensors  # noqa: F401  (re-exported)
 from exca_plant_sim.sensors import Sensors, SensorSettings
 
 FloatArray = NDArray[np.float64]
@@ -251,31 +252,13 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
     sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
     controller = make_controller(controller_name)
-    x0 = plant.equilibrium(ref.q_start)
-    prime_sensors(sensors, x0)
+    x0 = plant.equilibrium(ref.q_start)        # run_closed_loop primes the sensors
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
     wall = time.perf_counter() - t0
     err = trace.array("q") - trace.array("q_ref")
     return metrics_record(controller_name, SCENARIO_NAME, noise_seed, duration_s, err,
                           trace.array("F1_C1"), trace.array("u"), wall)
-
-
-def prime_sensors(sensors: Sensors, x0: FloatArray) -> int:
-    """Give the sensors the samples they took of the resting state ``x0`` before t = 0.
-
-    With a latency L > 0 no sample taken from t = 0 on is delivered before t = L, and
-    :func:`~exca_funnel_control.closed_loop.run_closed_loop` hands the controller the
-    sample delivered at t = 0. The arm rests at ``x0`` before the run, so the samples at
-    t = -k T (k = ceil(L / T), ..., 1; T the sample period) are those the bench would hold;
-    they take their noise from the sensors' generator like any sample. Returns k (0 for
-    L = 0: nothing drawn, the run is that of ``evaluate``).
-    """
-    period = sensors.period_s
-    k = math.ceil(sensors.settings.latency_s / period - 1e-9)
-    for j in range(k, 0, -1):
-        sensors.sample(-j * period, x0)
-    return k
 
 
 # --------------------------------------------------------------------------- one run

@@ -84,6 +84,21 @@ class Trace:
         return np.asarray(self.signals[name])
 
 
+def prime_sensors(sensors: Sensors, x0: FloatArray) -> int:
+    """Give the sensors the samples they took of the resting state ``x0`` before t = 0.
+
+    With a latency L > 0 no sample taken from t = 0 on is delivered before t = L; the arm
+    rests at ``x0`` before the run, so the samples at t = -k T (k = ceil(L / T), ..., 1;
+    T the sample period) are those the bench would hold. They take their noise from the
+    sensors' generator like any sample. Returns k (0 for L = 0: nothing is drawn).
+    """
+    period = sensors.period_s
+    k = math.ceil(sensors.settings.latency_s / period - 1e-9)
+    for j in range(k, 0, -1):
+        sensors.sample(-j * period, x0)
+    return k
+
+
 def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sensors,
                     reference: Callable[[float], Reference], duration_s: float, x0: FloatArray,
                     control_rate_hz: float = 100.0,
@@ -104,6 +119,7 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
     dt_s = dt_c / n_sub
     trace = Trace(signals={k: [] for k in record})
     x = np.array(x0, dtype=float)
+    prime_sensors(sensors, x)
     controller.restart_funnel(0.0)
     n = int(round(duration_s / dt_c))
     u = np.zeros(3)

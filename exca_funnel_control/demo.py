@@ -62,8 +62,11 @@ for the next round, seconds on a loaded machine) both nodes are started again, u
 
 Time
 ----
-At ``realtime_factor`` 1.0 both nodes run on the system clock (the plant paced by the
-steady clock). Above 1.0, or with ``sim_time``, the plant publishes ``/clock``
+By default (``exca_eval demo``) the plant owns time: it publishes ``/clock`` at the
+realtime factor (1.0: real time) and the controller follows it. With ``--wall-clock`` both
+nodes run on the system clock (the plant paced by the steady clock), as against a real
+bench; on a loaded 2-core machine the Python timers then jitter by 15-30 ms on about 8 %
+of the steps, which C1 breaches on (docs/demo.md). Above 1.0, or with ``sim_time``, the plant publishes ``/clock``
 (``publish_clock``) and the controller and the demo's node run with
 ``use_sim_time``. The controller runs with ``stale_timeout`` 0.2 s instead of the
 shipped 50 ms (``DEFAULT_STALE_TIMEOUT_S``: another process on a 2-core machine may hold
@@ -938,11 +941,14 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds of leveling reference instead of --passes (for short runs)")
     p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
-                   help="1.0 (default): real time on the system clock; otherwise the plant "
-                   "publishes /clock F times faster than real time and the controller runs "
-                   "with use_sim_time")
+                   help="speed of the plant's /clock against real time (default 1.0)")
     p.add_argument("--sim-time", action="store_true",
-                   help="simulated /clock even at realtime factor 1")
+                   help="the plant owns time: it publishes /clock and the controller runs with "
+                   "use_sim_time (the default)")
+    p.add_argument("--wall-clock", action="store_true",
+                   help="both nodes on the system clock instead, as against a real bench "
+                   "(realtime factor 1 only). On a loaded 2-core machine the Python nodes' "
+                   "timers then jitter by 15-30 ms, which C1 does not tolerate well")
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="seed of the plant's sensor noise (default 0)")
     p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
@@ -960,7 +966,7 @@ def add_arguments(p: Any) -> None:
 def options_from_args(args: Any) -> DemoOptions:
     return DemoOptions(controller=args.controller, scenario=args.scenario, passes=args.passes,
                        duration_s=args.duration, realtime_factor=args.realtime_factor,
-                       sim_time=True if args.sim_time else None, seed=args.seed,
+                       sim_time=False if args.wall_clock else True, seed=args.seed,
                        out=Path(args.out), record=not args.no_record,
                        figures=not args.no_figures, start_delay_s=args.start_delay)
 

@@ -559,7 +559,10 @@ def run_node(make_node: Callable[[Context], Node], name: str,
     rclpy.init(args=list(args) if args is not None else None, context=context,
                signal_handler_options=SignalHandlerOptions.NO)
 
+    received: list[int] = []
+
     def interrupt(signum: int, frame: types.FrameType | None) -> None:
+        received.append(signum)
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -576,6 +579,12 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A signal that lands while rclpy converts a message in C++ surfaces as a
+        # RuntimeError ("Unable to convert call argument") instead of KeyboardInterrupt:
+        # after a signal, it is the same clean stop.
+        if not received:
+            raise
     finally:
         for s in previous:                 # a second signal must not interrupt the clean-up
             signal.signal(s, signal.SIG_IGN)
