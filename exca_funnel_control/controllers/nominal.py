@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.dynamics import RigidBodyModel
-from exca_funnel_control.hydraulics import DP_LINEAR_PA, friction_torque
+from exca_funnel_control.hydraulics import DP_LINEAR_PA, friction_torque, orifice_root
 from exca_funnel_control.kinematics import CylinderKinematics
 from exca_funnel_control.params import Machine
 
@@ -175,12 +175,18 @@ class NominalModel:
         force; only the metering-out edge of the other chamber does. The paper's model has
         no such case; without it the force gain is overestimated about five-fold on the arm.
         """
-        p = np.asarray(pressures, dtype=float)
-        ramp = CAVITATION_RAMP_PA
-        w_cap = np.clip((p[0::2] - self.pr) / ramp, 0.0, 1.0)
-        w_rod = np.clip((p[1::2] - self.pr) / ramp, 0.0, 1.0)
-        filling_cap = np.asarray(sign_u) >= 0.0
-        return np.where(filling_cap, w_cap, 1.0), np.where(filling_cap, 1.0, w_rod)
+        w_cap, w_rod = self._live(sign_u, pressures)
+        return np.array(w_cap), np.array(w_rod)
+
+    def _live(self, sign_u: FloatArray, p: FloatArray) -> tuple[list[float], list[float]]:
+        pr, ramp = self.pr, CAVITATION_RAMP_PA
+        w_cap, w_rod = [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]
+        for i in range(3):
+            if sign_u[i] >= 0.0:
+                w_cap[i] = min(max((float(p[2 * i]) - pr) / ramp, 0.0), 1.0)
+            else:
+                w_rod[i] = min(max((float(p[2 * i + 1]) - pr) / ramp, 0.0), 1.0)
+        return w_cap, w_rod
 
     def H3(self, sign_u: FloatArray, pressures: FloatArray, terms: NominalTerms,
            floor_fraction: float = 0.05) -> FloatArray:
@@ -189,16 +195,21 @@ class NominalModel:
         Floored at ``floor_fraction`` of its value at 1 MPa per metering edge, so a chamber
         at supply or tank pressure cannot make the inverse explode (the command is then
         limited by the +-10 V range instead). Cavitating chambers drop out
-        (:meth:`live_chambers`).
+        (:meth:`live_chambers`). Scalar code: three joints are cheaper without numpy.
         """
-        p = np.asarray(pressures, dtype=float)
-        w_cap, w_rod = self.live_chambers(sign_u, p)
-        p1, p2 = p[0::2], p[1::2]
-        pos = np.asarray(sign_u) >= 0.0
-        r1 = _root(np.where(pos, self.ps - p1, p1 - self.pr))
-        r2 = _root(np.where(pos, p2 - self.pr, self.ps - p2))
-        a_cap = self.A1 / terms.Vcap
-        a_rod = self.rod_ratio * self.A2 / terms.Vrod
-        h3 = self.beta * (w_cap * a_cap * r1 + w_rod * a_rod * r2) * self.g
-        ref = self.beta * (a_cap + a_rod) * self.g * 1.0e3
-        return np.maximum(h3, floor_fraction * ref) / KN
+        p = pressures
+        w_cap, w_rod = self._live(sign_u, p)
+        ps, pr, beta, g, rr = self.ps, self.pr, self.beta, self.g, self.rod_ratio
+        out = np.empty(3)
+        for i in range(3):
+            p1, p2 = float(p[2 * i]), float(p[2 * i + 1])
+            if sign_u[i] >= 0.0:
+                r1, r2 = orifice_root(ps - p1)[0], orifice_root(p2 - pr)[0]
+            else:
+                r1, r2 = orifice_root(p1 - pr)[0], orifice_root(ps - p2)[0]
+            a_cap = self.A1[i] / terms.Vcap[i]
+            a_rod = rr * self.A2[i] / terms.Vrod[i]
+            h3 = beta * (w_cap[i] * a_cap * r1 + w_rod[i] * a_rod * r2) * g
+            ref = beta * (a_cap + a_rod) * g * 1.0e3
+            out[i] = max(h3, floor_fraction * ref) / KN
+        return out
