@@ -303,8 +303,8 @@ _EXTRA_COMMANDS.append(_register_eval_commands)
 
 
 def _register_bench_commands(sub: argparse._SubParsersAction) -> None:
-    """``bench`` and ``soak`` (exca_funnel_control/bench.py)."""
-    from exca_funnel_control.bench import register
+    """``bench`` and ``soak`` (exca_funnel_control/ros_bench.py)."""
+    from exca_funnel_control.ros_bench import register
     register(sub)
 
 
@@ -312,8 +312,8 @@ _EXTRA_COMMANDS.append(_register_bench_commands)
 
 
 def _register_demo_command(sub: argparse._SubParsersAction) -> None:
-    # demo.py imports rclpy only when the demo runs: --help stays free of ROS
-    from exca_funnel_control.demo import register
+    # ros_demo.py imports rclpy only when the demo runs: --help stays free of ROS
+    from exca_funnel_control.ros_demo import register
     register(sub)
 
 

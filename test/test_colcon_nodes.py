@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_packaging import PKG, _clean_env, _copy_checkout, _in_install, _run  # noqa: E402
 
-from exca_funnel_control.demo import left_behind, shm_files  # noqa: E402
+from exca_funnel_control.ros_demo import left_behind, shm_files  # noqa: E402
 from exca_funnel_control.ros_common import SENSOR_QOS  # noqa: E402
 
 NODES = ("plant_sim", "funnel_controller")

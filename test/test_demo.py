@@ -22,7 +22,7 @@ typesys = pytest.importorskip("rosbags.typesys")
 
 from exca_funnel_control import cli  # noqa: E402
 from exca_funnel_control.controllers.backstepping import C1_F1  # noqa: E402
-from exca_funnel_control.demo import DemoOptions, run_demo, select_control_instants  # noqa: E402
+from exca_funnel_control.ros_demo import DemoOptions, run_demo, select_control_instants  # noqa: E402
 from exca_funnel_control.leveling import LevelingPass  # noqa: E402
 from exca_funnel_control.metrics import metrics_record  # noqa: E402
 from exca_funnel_control.params import JOINT_LABELS, JOINT_NAMES  # noqa: E402

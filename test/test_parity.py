@@ -1,7 +1,7 @@
 """Parity: the same run in-process and over DDS gives the same metrics, within what DDS adds.
 
 The in-process run is ``closed_loop.evaluate`` (controller, scenario, seed, duration); the
-DDS run is the demo's machinery (``exca_funnel_control.demo.run_demo``): ``plant_sim`` and
+DDS run is the demo's machinery (``exca_funnel_control.ros_demo.run_demo``): ``plant_sim`` and
 ``funnel_controller`` as two processes on the simulated clock at realtime factor 1 (the
 controller ticks on /clock, so a loaded machine slows the run rather than skews the loop),
 same plant deviation, scenario, seed and reference (the trajectory starts on a control
@@ -41,7 +41,7 @@ pytest.importorskip("rclpy")
 
 from exca_funnel_control import closed_loop  # noqa: E402
 from exca_funnel_control.controllers import make_controller  # noqa: E402
-from exca_funnel_control.demo import DemoOptions, run_demo  # noqa: E402
+from exca_funnel_control.ros_demo import DemoOptions, run_demo  # noqa: E402
 from exca_funnel_control.params import JOINT_LABELS  # noqa: E402
 
 #: The controller compared. The default C1 is still being tuned (it may breach its

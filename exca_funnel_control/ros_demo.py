@@ -280,7 +280,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
             params / f"scenario_{opts.scenario}.yaml", scenario,
             f"config/{SCENARIO_FILES[opts.scenario]} with every event time shifted by "
             f"{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory "
-            "(exca_funnel_control/demo.py).")
+            "(exca_funnel_control/ros_demo.py).")
     plant = {"seed": int(opts.seed),
              "publish_clock": opts.uses_sim_time,
              "realtime_factor": float(opts.realtime_factor if opts.uses_sim_time else 1.0),
