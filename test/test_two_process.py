@@ -36,42 +36,16 @@ CONFIG = REPO / "config"
 ARM_STEP_RAD = -0.15          # arm crowds in by 0.15 rad (8.6 deg)
 MOVE_S = 2.0                  # over 2 s
 RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-#: The controller the test runs. The default C1 is still being tuned (in-process it
-#: breaches its e3 funnel within 1 s of holding the leveling start, 0c1b0d1); switch back
-#: to C1 once it tracks: this test is about the two processes, not about a control law.
+#: The controller the test runs. This test is about the two processes on the system clock,
+#: not about a control law: on a loaded 2-core machine the two Python nodes' timers jitter
+#: by 15-30 ms now and then, which C1 answers with a funnel breach and a safe stop
+#: (docs/demo.md); PID is indifferent to it. C1 over DDS runs in test_demo.py, on the
+#: plant's clock.
 CONTROLLER = "PID"
 
 
-def _shm_files(pid: int) -> dict[str, int]:
-    """Fast DDS shared-memory files a process has mapped or open: path -> inode."""
-    paths: set[str] = set()
-    with open(f"/proc/{pid}/maps", encoding="utf-8") as fh:
-        paths.update(line.split()[5] for line in fh if " /dev/shm/" in line)
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            paths.add(os.readlink(fd))
-        except OSError:
-            continue
-    found = {}
-    for path in paths:
-        if path.startswith("/dev/shm/") and "fastrtps_" in path:
-            try:
-                found[path] = os.stat(path).st_ino
-            except FileNotFoundError:
-                continue
-    return found
-
-
-def _left_behind(files: dict[str, int]) -> list[str]:
-    """The files that still exist as the same file (not re-created by someone else)."""
-    left = []
-    for path, inode in files.items():
-        try:
-            if os.stat(path).st_ino == inode:
-                left.append(path)
-        except FileNotFoundError:
-            continue
-    return left
+from exca_funnel_control.ros_demo import left_behind as _left_behind  # noqa: E402
+from exca_funnel_control.ros_demo import shm_files as _shm_files  # noqa: E402
 
 
 class Observer:
