@@ -27,9 +27,11 @@ from exca_funnel_control.leveling import LevelingPass  # noqa: E402
 from exca_funnel_control.metrics import metrics_record  # noqa: E402
 from exca_funnel_control.params import JOINT_LABELS, JOINT_NAMES  # noqa: E402
 
-#: The controller the demo tests run. The default C1 is still being tuned (it may breach
-#: its funnel); these tests are about the two processes and the outputs, not a control
-#: law: switch to C1 once it tracks (as in test_two_process.py).
+#: The controller the demo tests run. These tests are about the two processes and the
+#: outputs, not a control law. C1 misses its deadlines when the machine is saturated (the
+#: plant's clock keeps real-time pace and does not wait for a starved controller), and
+#: then breaches its funnel and stops safely; a test suite on 2 busy cores must not
+#: depend on that. PID is indifferent to it.
 CONTROLLER = "PID"
 DURATION_S = 3.0         # 1 s dwell and 2 s of the first stroke
 RUN_KEYS = {"controller", "scenario", "seed", "duration_s", "joints", "funnel_breaches",

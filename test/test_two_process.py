@@ -39,8 +39,7 @@ RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 #: The controller the test runs. This test is about the two processes on the system clock,
 #: not about a control law: on a loaded 2-core machine the two Python nodes' timers jitter
 #: by 15-30 ms now and then, which C1 answers with a funnel breach and a safe stop
-#: (docs/demo.md); PID is indifferent to it. C1 over DDS runs in test_demo.py, on the
-#: plant's clock.
+#: (docs/demo.md); PID is indifferent to it. C1 over DDS is the README's demo.
 CONTROLLER = "PID"
 
 
