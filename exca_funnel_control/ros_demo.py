@@ -305,15 +305,20 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
 
 # ---------------------------------------------------------------------------- processes
 def find_executable(name: str) -> Path:
-    """The installed console script ``name``: on PATH, else next to this Python."""
+    """The installed console script ``name``: on PATH, else next to this Python, else in
+    ``<prefix>/lib/exca_funnel_control`` (where the editable install of scripts/bootstrap.sh
+    and colcon put the executables, the layout ``ros2 run`` expects)."""
     found = shutil.which(name)
     if found:
         return Path(found)
-    beside = Path(sys.executable).with_name(name)
-    if beside.is_file() and os.access(beside, os.X_OK):
-        return beside
-    raise DemoError(f"executable {name!r} not found on PATH nor in {beside.parent}: "
-                    "install the package (bash scripts/bootstrap.sh) and source scripts/env.sh")
+    places = [Path(sys.executable).parent, Path(sys.prefix) / "lib" / "exca_funnel_control"]
+    for place in places:
+        candidate = place / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise DemoError(f"executable {name!r} not found on PATH nor in "
+                    f"{', '.join(str(p) for p in places)}: install the package "
+                    "(bash scripts/bootstrap.sh) and source scripts/env.sh")
 
 
 def default_domain_id() -> int:

@@ -31,6 +31,12 @@ export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 101 + 1 ))}"
 ROS_LOG_DIR="$(mktemp -d "${TMPDIR:-/tmp}/exca_ros_log.XXXXXX")"
 export ROS_LOG_DIR
+# The editable install (scripts/bootstrap.sh) puts the executables where colcon does,
+# in lib/exca_funnel_control (setup.cfg's [develop] script_dir): put them on PATH.
+case ":$PATH:" in
+    *":$VIRTUAL_ENV/lib/exca_funnel_control:"*) ;;
+    *) export PATH="$VIRTUAL_ENV/lib/exca_funnel_control:$PATH" ;;
+esac
 # The ROS wheels install their share/ (ament index, message definitions)
 # under the venv.
 case ":${AMENT_PREFIX_PATH:-}:" in
