@@ -56,6 +56,7 @@ funnel_controller:
     #   alpha2_dot: reference                        # how alpha2' is obtained: reference (derivative of alpha2 along the reference, desired compensation) or filter (first-order command filter, dynamic surface control) (read-only)
     #   cross_term_3: [1.0, 1.0, 1.0]                # scale of the step-3 cross term (1 = exact cancellation as in the proof, 0 = bounded by Young's inequality instead)
     #   speed_limit: [1.0, 1.0, 1.5]                 # rad/s: limit of the virtual speed command alpha1
+    #   schedule_gains: true                         # scale k_j with F_j(t)/phi_j, so the loop gain near zero error stays k_j/phi_j while a funnel is open (read-only)
     #   gain_cap: 0.3                                # smallest distance to the funnel edge used in the transform, as a fraction of F (bounds the gain growth z <= 1/cap; a breach is still flagged at |e| >= F)
     #   command_filter_tau_s: 0.02                   # s: command filter time constant for alpha2
     #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth

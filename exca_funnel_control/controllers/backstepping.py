@@ -134,6 +134,9 @@ class BacksteppingGains:
                                   "inequality instead)", "", 0.0, 1.0)
     speed_limit: T3 = gain_field((1.0, 1.0, 1.5), "limit of the virtual speed command alpha1",
                                  "rad/s", 0.01, 10.0)
+    schedule_gains: bool = gain_field(True, "scale k_j with F_j(t)/phi_j, so the loop gain near "
+                                      "zero error stays k_j/phi_j while a funnel is open",
+                                      read_only=True)
     gain_cap: float = gain_field(0.3, "smallest distance to the funnel edge used in the "
                                  "transform, as a fraction of F (bounds the gain growth "
                                  "z <= 1/cap; a breach is still flagged at |e| >= F)", "", 1e-3, 0.9)
@@ -311,12 +314,12 @@ class BacksteppingController:
             fs1 = transform(e1, F1, dF1, g.gain_cap)
             z1, rho1, D1 = fs1.z, fs1.rho, fs1.D
             r1 = dF1 / F1
-            k1 = np.array(g.k1) * F1 / self._phi[0]
+            k1 = np.array(g.k1) * (F1 / self._phi[0] if g.schedule_gains else 1.0)
             alpha1 = np.minimum(np.maximum(reference.qd + r1 * e1 - k1 * z1, -self._v_max), self._v_max)
             e1dot = x2 - reference.qd
             z1dot = rho1 * (e1dot - r1 * e1)
             r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
-            k1dot = np.array(g.k1) * dF1 / self._phi[0]
+            k1dot = np.array(g.k1) * dF1 / self._phi[0] if g.schedule_gains else np.zeros(3)
             alpha1_dot = reference.qdd + r1dot * e1 + r1 * e1dot - k1 * z1dot - k1dot * z1
             breach1 = fs1.breached
         # --- step 2
@@ -329,7 +332,7 @@ class BacksteppingController:
         else:
             fs2 = transform(e2, F2, dF2, g.gain_cap)
             z2, rho2, D2 = fs2.z, fs2.rho, fs2.D
-            fb2 = -np.array(g.k2) * (F2 / self._phi[1]) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
+            fb2 = -np.array(g.k2) * (F2 / self._phi[1] if g.schedule_gains else 1.0) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
             breach2 = fs2.breached
         N2 = self.nn2.evaluate(np.stack([x1, x2], 1))
         # alpha1' = qdd_ref + its feedback part; the model part is coupled exactly
@@ -361,7 +364,7 @@ class BacksteppingController:
         else:
             fs3 = transform(e3, F3, dF3, g.gain_cap)
             z3, rho3, D3 = fs3.z, fs3.rho, fs3.D
-            fb3 = -np.array(g.k3) * (F3 / self._phi[2]) * z3 + (dF3 / F3) * e3 - np.array(g.cross_term_3) * (self._c2 * D3 / (self._c3 * rho3)) * cross3
+            fb3 = -np.array(g.k3) * (F3 / self._phi[2] if g.schedule_gains else 1.0) * z3 + (dF3 / F3) * e3 - np.array(g.cross_term_3) * (self._c2 * D3 / (self._c3 * rho3)) * cross3
             breach3 = fs3.breached
         N3 = self.nn3.evaluate(np.stack([x2, x3], 1))
         num = fb3 - N3 - G3n + alpha2_f_dot
