@@ -98,13 +98,7 @@ def load_scenario(name: str) -> Scenario:
     """
     if not name:
         return Scenario(name="none")
-    path = Path(name)
-    if not path.is_file() and not path.is_absolute():
-        path = config_path(name)
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping with torque_steps and/or payloads")
+    path, data = _load_mapping(name, "a mapping with torque_steps and/or payloads")
     return Scenario.from_dict(data, name=path.stem)
 
 
@@ -115,14 +109,20 @@ def load_faults(name: str) -> FaultSchedule:
     """
     if not name:
         return FaultSchedule()
+    path, data = _load_mapping(name, "a mapping with a list 'faults'")
+    return FaultSchedule.from_dict(data, name=path.stem)
+
+
+def _load_mapping(name: str, expected: str) -> tuple[Path, dict]:
+    """The YAML mapping in ``name``: a path, or a file under the package's ``config/``."""
     path = Path(name)
     if not path.is_file() and not path.is_absolute():
         path = config_path(name)
     with open(path, encoding="utf-8") as fh:
         data = yaml.safe_load(fh) or {}
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping with a list 'faults'")
-    return FaultSchedule.from_dict(data, name=path.stem)
+        raise ValueError(f"{path}: expected {expected}")
+    return path, data
 
 
 def faults_from_text(text: str, now_s: float) -> FaultSchedule:
