@@ -36,16 +36,16 @@ funnel_controller:
     #   phi_3: [80.0, 80.0, 80.0]                    # kN: funnel 3 final width
     #   a_3: [0.5, 0.5, 0.5]                         # 1/s: funnel 3 decay rate
     #   k1: [0.48, 0.48, 0.4]                        # rad/s: step-1 gain (loop gain k1/F1)
-    #   k2: [10.0, 42.0, 60.0]                       # rad/s^2: step-2 gain (loop gain k2/F2)
-    #   k3: [1280.0, 2800.0, 2400.0]                 # kN/s: step-3 gain (loop gain k3/F3)
-    #   gamma_b2: [30.0, 189.0, 540.0]               # N2 weight learning rate
-    #   gamma_c2: [30.0, 189.0, 540.0]               # N2 offset learning rate
-    #   sigma_b2: [0.006667, 0.001058, 0.0003704]    # N2 weight sigma-modification
-    #   sigma_c2: [0.006667, 0.001058, 0.0003704]    # N2 offset sigma-modification
-    #   gamma_b3: [76800.0, 224000.0, 192000.0]      # N3 weight learning rate
-    #   gamma_c3: [76800.0, 224000.0, 192000.0]      # N3 offset learning rate
-    #   sigma_b3: [2.604e-06, 8.929e-07, 1.042e-06]  # N3 weight sigma-modification
-    #   sigma_c3: [2.604e-06, 8.929e-07, 1.042e-06]  # N3 offset sigma-modification
+    #   k2: [7.0, 42.0, 60.0]                        # rad/s^2: step-2 gain (loop gain k2/F2)
+    #   k3: [800.0, 2800.0, 2400.0]                  # kN/s: step-3 gain (loop gain k3/F3)
+    #   gamma_b2: [21.0, 189.0, 540.0]               # N2 weight learning rate
+    #   gamma_c2: [21.0, 189.0, 540.0]               # N2 offset learning rate
+    #   sigma_b2: [0.009524, 0.001058, 0.0003704]    # N2 weight sigma-modification
+    #   sigma_c2: [0.009524, 0.001058, 0.0003704]    # N2 offset sigma-modification
+    #   gamma_b3: [64000.0, 224000.0, 192000.0]      # N3 weight learning rate
+    #   gamma_c3: [64000.0, 224000.0, 192000.0]      # N3 offset learning rate
+    #   sigma_b3: [3.125e-06, 8.929e-07, 1.042e-06]  # N3 weight sigma-modification
+    #   sigma_c3: [3.125e-06, 8.929e-07, 1.042e-06]  # N3 offset sigma-modification
     #   w_max2: [20.0, 20.0, 20.0]                   # rad/s^2: N2 weight norm bound
     #   w_max3: [10000.0, 10000.0, 10000.0]          # kN/s: N3 weight norm bound
     #   nn_speed_range: [0.5, 1.0, 1.0]              # rad/s: NN input range of joint speed (+-)

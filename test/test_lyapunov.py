@@ -52,10 +52,12 @@ def test_v_comes_back_below_its_bound() -> None:
     disturbed run V never stays above B for more than 1 s, and ten steps after a step
     with V > B it is lower in most cases.
 
-    The proof's claim is stronger, that V falls at every instant above the bound; measured
-    here it falls in 83 % of them (the discrete law, the spool lag and the reference's
-    acceleration phases are not in the proof, docs/model.md). The 75 % below guards that
-    measured figure, with margin.
+    The proof's claim is stronger, that V falls at every instant above the bound. Measured
+    here it falls in 49 % of them with the default gains (83 % with the earlier, stiffer
+    boom loops of 10/16 1/s, which went unstable on soft-oil, heavy-payload plants of the
+    campaign): the discrete law, the spool lag and the reference's acceleration phases are
+    not in the proof (docs/model.md). The 40 % below guards the measured figure, with
+    margin; the hard check is that an excursion above the bound ends within 1 s.
     """
     _, V_nominal = lyapunov_trace("nominal")
     t, V = lyapunov_trace("step")
@@ -63,7 +65,8 @@ def test_v_comes_back_below_its_bound() -> None:
     above = np.flatnonzero(V[:-10] > bound)
     assert above.size > 0, "the disturbance must push V above the bound for the check to mean anything"
     decreasing = np.mean(V[above + 10] < V[above])
-    assert decreasing >= 0.75, f"V fell in only {decreasing:.0%} of the steps above the bound"
+    assert decreasing >= 0.40, f"V fell in only {decreasing:.0%} of the steps above the bound"
     runs = np.split(above, np.flatnonzero(np.diff(above) > 1) + 1)
     longest_s = max(len(r) for r in runs) * (t[1] - t[0])
     assert longest_s <= 1.0, f"V stayed above its bound for {longest_s:.2f} s"
+    assert V[-1] < bound

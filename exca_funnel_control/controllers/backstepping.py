@@ -100,21 +100,23 @@ class BacksteppingGains:
     phi_3: T3 = gain_field((80.0, 80.0, 80.0), "funnel 3 final width", "kN", 1e-3, 1e4)
     a_3: T3 = gain_field((0.5, 0.5, 0.5), "funnel 3 decay rate", "1/s", 0.0, 100.0)
     # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
-    # Loop gains (12, 12, 10), (10, 28, 20), (16, 35, 30) 1/s: each at most a third of the
-    # joint's oil-spring frequency (about 28, 66 and 140 rad/s for boom, arm, bucket).
+    # Loop gains (12, 12, 10), (7, 28, 20), (10, 35, 30) 1/s: the inner ones at most a third
+    # of the joint's oil-spring frequency (about 28, 66 and 140 rad/s for boom, arm, bucket
+    # on the nominal machine); the boom's sized for its worst case in the campaign's range
+    # (soft oil, 60 kg payload: about 20 rad/s), where 10/16 1/s went unstable.
     k1: T3 = gain_field((0.48, 0.48, 0.4), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
-    k2: T3 = gain_field((10.0, 42.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
-    k3: T3 = gain_field((1280.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
+    k2: T3 = gain_field((7.0, 42.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
+    k3: T3 = gain_field((800.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
     # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
-    gamma_b2: T3 = gain_field((30.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
-    gamma_c2: T3 = gain_field((30.0, 189.0, 540.0), "N2 offset learning rate", "", 0.0, 1e7)
-    sigma_b2: T3 = gain_field((6.667e-3, 1.058e-3, 3.704e-4), "N2 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c2: T3 = gain_field((6.667e-3, 1.058e-3, 3.704e-4), "N2 offset sigma-modification", "", 0.0, 1e4)
-    gamma_b3: T3 = gain_field((76800.0, 224000.0, 192000.0), "N3 weight learning rate", "", 0.0, 1e7)
-    gamma_c3: T3 = gain_field((76800.0, 224000.0, 192000.0), "N3 offset learning rate", "", 0.0, 1e7)
-    sigma_b3: T3 = gain_field((2.604e-6, 8.929e-7, 1.042e-6), "N3 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c3: T3 = gain_field((2.604e-6, 8.929e-7, 1.042e-6), "N3 offset sigma-modification", "", 0.0, 1e4)
+    gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
+    gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), "N2 offset learning rate", "", 0.0, 1e7)
+    sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), "N2 weight sigma-modification", "", 0.0, 1e4)
+    sigma_c2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), "N2 offset sigma-modification", "", 0.0, 1e4)
+    gamma_b3: T3 = gain_field((64000.0, 224000.0, 192000.0), "N3 weight learning rate", "", 0.0, 1e7)
+    gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), "N3 offset learning rate", "", 0.0, 1e7)
+    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), "N3 weight sigma-modification", "", 0.0, 1e4)
+    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), "N3 offset sigma-modification", "", 0.0, 1e4)
     w_max2: T3 = gain_field((20.0, 20.0, 20.0), "N2 weight norm bound", "rad/s^2", 0.0, 1e6)
     w_max3: T3 = gain_field((1e4, 1e4, 1e4), "N3 weight norm bound", "kN/s", 0.0, 1e8)
     nn_speed_range: T3 = gain_field((0.5, 1.0, 1.0), "NN input range of joint speed (+-)",
