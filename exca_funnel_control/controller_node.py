@@ -318,7 +318,9 @@ class FunnelControllerNode(Node):
             self._restart(t, f"new trajectory after: {self._fault}" if self._fault else
                           "first trajectory")
         self._trajectory = spliced
-        self._controller.restart_funnel(t)
+        # the funnel's time starts with the trajectory: at its stamp when that lies ahead
+        # (until then the funnel stays at its opening width F(0))
+        self._controller.restart_funnel(max(t, new.start_time))
         log.info(f"trajectory accepted: {len(msg.points)} points, reaches "
                  f"{format_vector(new.final_position)} rad at t = {spliced.end_time:.3f} s "
                  f"(in {spliced.end_time - t:.3f} s)")

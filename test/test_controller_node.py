@@ -292,7 +292,8 @@ def test_trajectory_is_interpolated_from_the_running_reference(
     quintic through the points, entered from the hold without a jump. (The measured
     position stands still, so the real controllers would breach their funnels: a double
     that never breaches runs here.)"""
-    h = harness(double=DoubleController(bound=10.0))
+    double = DoubleController(bound=10.0)
+    h = harness(double=double)
     running(h)
     goal = Q0 + np.array([0.1, -0.2, 0.1])
     stamp = 0.0 if stamp_offset_s == 0.0 else h.t + stamp_offset_s
@@ -302,6 +303,8 @@ def test_trajectory_is_interpolated_from_the_running_reference(
     h.send(msg)
     h.tick(int(round((1.6 + stamp_offset_s) / DT)))
     start = t0 if stamp == 0.0 else stamp
+    # the funnel's time starts with the trajectory: on receipt, or at a later stamp
+    assert double.restarts[-1] == pytest.approx(start, abs=DT)
     expected = WaypointTrajectory([0.0, 1.0], [Q0, goal], start_time=start).splice(
         Reference.hold(Q0), t0, 0.1)
     for t in np.arange(t0 + DT, h.t, 0.1):
