@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
+from node_harness import SimClockDriver
 import pytest
 import yaml
 
@@ -85,7 +86,7 @@ class DoubleController:
                              signals={"e1": e1, "F1": np.full(3, self.bound)}, breach=breach)
 
 
-class Harness:
+class Harness(SimClockDriver):
     """The node under test plus a peer node that feeds it and records what it says."""
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
@@ -141,12 +142,6 @@ class Harness:
                                          {kv.key: kv.value for kv in s.values}))
 
     # ---------------------------------------------------------------- driving
-    def spin_until(self, done: Callable[[], bool], timeout_s: float = 5.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            assert time.monotonic() < deadline, "timed out waiting for the node"
-            self.executor.spin_once(timeout_sec=0.005)
-
     def spin_for(self, wall_s: float) -> None:
         deadline = time.monotonic() + wall_s
         while time.monotonic() < deadline:
@@ -165,11 +160,7 @@ class Harness:
                 self.pub_joints.publish(joint_state_msg(self.t, self.q))
             if pressures:
                 self.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
-            for _ in range(3):
-                self.executor.spin_once(timeout_sec=0.0)
-            count = len(self.commands)
-            self.pub_clock.publish(Clock(clock=seconds_to_time(self.t)))
-            self.spin_until(lambda: len(self.commands) > count)
+            self.advance_clock(self.t)
         self.settle()
 
     def settle(self, quiet_s: float = 0.02) -> None:
@@ -182,22 +173,12 @@ class Harness:
             if sizes() != last:
                 last, since = sizes(), time.monotonic()
 
-    def send(self, msg: JointTrajectory) -> None:
-        self.pub_trajectory.publish(msg)
-        n = len(self.logs)
-        self.spin_until(lambda: any("trajectory" in m for m in self.logs[n:]))
-
     def estop(self, pressed: bool) -> None:
         n = len(self.commands)
         self.pub_estop.publish(Bool(data=pressed))
         if pressed:
             self.spin_until(lambda: len(self.commands) > n)
         self.settle()
-
-    def reset(self) -> Trigger.Response:
-        future = self.reset_client.call_async(Trigger.Request())
-        self.spin_until(future.done)
-        return future.result()
 
     # ---------------------------------------------------------------- reading
     def last_status(self) -> tuple[int, str, dict[str, str]]:
@@ -218,10 +199,6 @@ class Harness:
                 return q, qd
         raise AssertionError(f"no reference published for t = {t}")
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.peer.destroy_node()
 
 
 @pytest.fixture

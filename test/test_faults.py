@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from node_harness import SimClockDriver
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -41,7 +42,7 @@ from exca_funnel_control.controllers.base import ControlOutput, Reference  # noq
 from exca_funnel_control.monitor import DIRECTION  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
-    seconds_to_time, time_to_seconds)
+    time_to_seconds)
 from exca_plant_sim.faults import FaultInjector, FaultSchedule  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
@@ -84,7 +85,7 @@ class DirectionalP(ConstantDouble):
                              signals={"e1": e1})
 
 
-class Bench:
+class Bench(SimClockDriver):
     """The node under test, fed by a faulty sensor source, on simulated time.
 
     Every tick: the plant side (toy integrator if ``valve_gain`` is given: q' = d g x_v,
@@ -139,12 +140,6 @@ class Bench:
         self.status += [(s.level[0], s.message) for s in msg.status
                         if s.name == "funnel_controller"]
 
-    def spin_until(self, done: Callable[[], bool], timeout_s: float = 5.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            assert time.monotonic() < deadline, "timed out waiting for the node"
-            self.executor.spin_once(timeout_sec=0.005)
-
     def tick(self, n: int = 1) -> None:
         for _ in range(n):
             self.t = t = round(self.t + DT, 9)
@@ -162,11 +157,7 @@ class Bench:
                     self.pub_pressures.publish(float_array_msg(d.pressures, PRESSURE_LABELS))
                 self.delivered.append((t, d.t if d.q is not None else None,
                                        d.pressures is not None))
-            for _ in range(3):
-                self.executor.spin_once(timeout_sec=0.0)
-            count = len(self.commands)
-            self.pub_clock.publish(Clock(clock=seconds_to_time(t)))
-            self.spin_until(lambda: len(self.commands) > count)
+            self.advance_clock(t)
         self.settle()
 
     def settle(self, quiet_s: float = 0.02) -> None:
@@ -178,16 +169,6 @@ class Bench:
 
     def tick_until(self, t_end: float) -> None:
         self.tick(max(0, int(round((t_end - self.t) / DT))))
-
-    def reset(self) -> Trigger.Response:
-        future = self.reset_client.call_async(Trigger.Request())
-        self.spin_until(future.done)
-        return future.result()
-
-    def send(self, msg: JointTrajectory) -> None:
-        n = len(self.logs)
-        self.pub_trajectory.publish(msg)
-        self.spin_until(lambda: any("trajectory" in m for m in self.logs[n:]))
 
     def last_status(self) -> tuple[int, str]:
         self.settle()
@@ -223,10 +204,6 @@ class Bench:
     def t_command_at_least(self, volts: float) -> float:
         return next(t for t, u in self.commands if np.abs(u).max() >= volts)
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.peer.destroy_node()
 
 
 @pytest.fixture
