@@ -299,9 +299,8 @@ def _stop(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
-            fastdds = Path(sys.executable).parent / "fastdds"
-            subprocess.run([str(fastdds) if fastdds.exists() else "fastdds", "shm", "clean"],
-                           env=env, capture_output=True, timeout=30)
+            from exca_funnel_control.ros_demo import fastdds_shm_clean
+            fastdds_shm_clean(env)
     return proc.returncode
 
 

@@ -423,10 +423,10 @@ def _stop_all(children: Sequence[_Child], env: dict[str, str]) -> None:
         child.interrupt()
         killed |= child.wait()
     if killed:
-        _fastdds_shm_clean(env)
+        fastdds_shm_clean(env)
 
 
-def _fastdds_shm_clean(env: dict[str, str]) -> None:
+def fastdds_shm_clean(env: dict[str, str]) -> None:
     """After a SIGKILL: remove the shared memory Fast DDS could not clean itself."""
     exe = shutil.which("fastdds") or str(Path(sys.executable).with_name("fastdds"))
     try:

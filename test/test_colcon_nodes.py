@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_packaging import PKG, _clean_env, _copy_checkout, _in_install, _run  # noqa: E402
 
-from exca_funnel_control.ros_demo import left_behind, shm_files  # noqa: E402
+from exca_funnel_control.ros_demo import fastdds_shm_clean, left_behind, shm_files  # noqa: E402
 from exca_funnel_control.ros_common import SENSOR_QOS  # noqa: E402
 
 NODES = ("plant_sim", "funnel_controller")
@@ -85,8 +85,7 @@ def started(colcon_install: Path, ros_env: dict[str, str], tmp_path: Path
             proc.wait(timeout=10)
             killed = True
     if killed:
-        subprocess.run([str(Path(sys.executable).with_name("fastdds")), "shm", "clean"],
-                       env=env, capture_output=True, timeout=30, check=False)
+        fastdds_shm_clean(env)
 
 
 @pytest.mark.slow

@@ -72,6 +72,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 from exca_funnel_control import controller_node  # noqa: E402
 from exca_funnel_control.controller_node import FunnelControllerNode  # noqa: E402
 from exca_funnel_control.params import JOINT_NAMES, load_machine  # noqa: E402
+from exca_funnel_control.ros_demo import fastdds_shm_clean  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
     seconds_to_time, time_to_seconds)
@@ -938,7 +939,6 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=10)
-                subprocess.run([str(Path(sys.executable).parent / "fastdds"), "shm", "clean"],
-                               env=env, capture_output=True, timeout=30)
+                fastdds_shm_clean(env)
         log.close()
     assert proc.returncode == 0, (tmp_path / "controller.log").read_text()

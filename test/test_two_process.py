@@ -43,6 +43,7 @@ RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 CONTROLLER = "PID"
 
 
+from exca_funnel_control.ros_demo import fastdds_shm_clean  # noqa: E402
 from exca_funnel_control.ros_demo import left_behind as _left_behind  # noqa: E402
 from exca_funnel_control.ros_demo import shm_files as _shm_files  # noqa: E402
 
@@ -105,8 +106,7 @@ def processes(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
             proc.wait(timeout=10)
             killed = True
     if killed:   # a SIGKILL leaves shared memory behind: clean it for the next test
-        subprocess.run([str(Path(sys.executable).parent / "fastdds"), "shm", "clean"],
-                       env=env, capture_output=True, timeout=30)
+        fastdds_shm_clean(env)
 
 
 def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(processes: Any
