@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -220,3 +220,24 @@ class RigidBodyModel:
         M[1][0], M[2][0], M[2][1] = M[0][1], M[0][2], M[1][2]  # CRBA fills the upper triangle
         b = pin.nonLinearEffects(self.model, self.data, qb, vb).tolist()
         return M, b
+
+    def mass_matrix_and_rnea_scalars(self, q: Sequence[float], v: Sequence[float],
+                                     a: Sequence[float]) -> tuple[list[list[float]], list[float]]:
+        """M(q) (kg m^2, full, nested lists) and the inverse dynamics M a + C v + G (N m,
+        list) for angles, speeds and accelerations given as three floats each."""
+        qb, vb, ab = self._q_buf, self._v_buf, self._tau_buf
+        qb[0], qb[1], qb[2] = q
+        vb[0], vb[1], vb[2] = v
+        ab[0], ab[1], ab[2] = a
+        M = pin.crba(self.model, self.data, qb).tolist()
+        M[1][0], M[2][0], M[2][1] = M[0][1], M[0][2], M[1][2]  # CRBA fills the upper triangle
+        return M, pin.rnea(self.model, self.data, qb, vb, ab).tolist()
+
+    def rnea_scalars(self, q: Sequence[float], v: Sequence[float],
+                     a: Sequence[float]) -> list[float]:
+        """:meth:`rnea` for three floats each of angle, speed and acceleration; a list."""
+        qb, vb, ab = self._q_buf, self._v_buf, self._tau_buf
+        qb[0], qb[1], qb[2] = q
+        vb[0], vb[1], vb[2] = v
+        ab[0], ab[1], ab[2] = a
+        return pin.rnea(self.model, self.data, qb, vb, ab).tolist()

@@ -25,6 +25,7 @@ the model does not predict, and none for the part it does.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,46 +47,62 @@ def observer_gains(h: float, omega: float) -> FloatArray:
 
 
 class JointObserver:
-    """The three joints' (q, v, d) observers; see the module docstring."""
+    """The three joints' (q, v, d) observers; see the module docstring.
+
+    Scalar code on lists of three floats (numpy costs more than it saves on 3-vectors);
+    :attr:`q`, :attr:`v` and :attr:`d` read the state as arrays.
+    """
 
     def __init__(self, omega_rad_s: float) -> None:
         if not (math.isfinite(omega_rad_s) and omega_rad_s > 0.0):
             raise ValueError(f"observer bandwidth {omega_rad_s!r} rad/s: must be finite and > 0")
         self.omega = float(omega_rad_s)
         self._h = -1.0
-        self._L = np.zeros(3)
-        self.q = np.zeros(3)
-        self.v = np.zeros(3)
-        self.d = np.zeros(3)
-        self.initialized = False
+        self._L = (0.0, 0.0, 0.0)
+        self.reset()
 
-    def reset(self, q: FloatArray | None = None) -> None:
+    @property
+    def q(self) -> FloatArray:
+        return np.array(self._q)
+
+    @property
+    def v(self) -> FloatArray:
+        return np.array(self._v)
+
+    @property
+    def d(self) -> FloatArray:
+        return np.array(self._d)
+
+    def reset(self, q: Sequence[float] | None = None) -> None:
         self.initialized = q is not None
-        self.q = np.zeros(3) if q is None else np.array(q, dtype=float)
-        self.v = np.zeros(3)
-        self.d = np.zeros(3)
+        self._q = [0.0, 0.0, 0.0] if q is None else [float(x) for x in q]
+        self._v = [0.0, 0.0, 0.0]
+        self._d = [0.0, 0.0, 0.0]
 
-    def update(self, q_meas: FloatArray, a_model: FloatArray, h: float,
-               v_meas: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-        """Advance by ``h`` s and correct with ``q_meas``; returns (q_hat, v_hat).
+    def update(self, q_meas: Sequence[float], a_model: Sequence[float], h: float,
+               v_meas: Sequence[float] | None = None) -> tuple[list[float], list[float]]:
+        """Advance by ``h`` s and correct with ``q_meas``; returns (q_hat, v_hat) as lists.
 
         If the sensor also gives speeds (``v_meas``), they replace the speed estimate.
         """
         if not self.initialized:
             self.reset(q_meas)
             if v_meas is not None:
-                self.v = np.array(v_meas, dtype=float)
-            return self.q.copy(), self.v.copy()
+                self._v = [float(x) for x in v_meas]
+            return list(self._q), list(self._v)
         if h != self._h:
-            self._L = observer_gains(h, self.omega)
+            self._L = tuple(observer_gains(h, self.omega).tolist())
             self._h = h
-        acc = a_model + self.d
-        q_pred = self.q + h * self.v + 0.5 * h * h * acc
-        v_pred = self.v + h * acc
-        r = q_meas - q_pred
-        self.q = q_pred + self._L[0] * r
-        self.v = v_pred + self._L[1] * r
-        self.d = self.d + self._L[2] * r
+        l0, l1, l2 = self._L
+        hh = 0.5 * h * h
+        q, v, d = self._q, self._v, self._d
+        for i in range(3):
+            acc = float(a_model[i]) + d[i]
+            q_pred = q[i] + h * v[i] + hh * acc
+            r = float(q_meas[i]) - q_pred
+            q[i] = q_pred + l0 * r
+            v[i] = v[i] + h * acc + l1 * r
+            d[i] = d[i] + l2 * r
         if v_meas is not None:
-            self.v = np.array(v_meas, dtype=float)
-        return self.q.copy(), self.v.copy()
+            self._v = v = [float(x) for x in v_meas]
+        return list(q), list(v)

@@ -21,6 +21,7 @@ fault while the output stays finite and bounded.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,8 @@ FloatArray = NDArray[np.float64]
 
 #: smallest distance to the boundary used in the transform, as a fraction of F
 D_MIN_FRACTION = 0.02
+#: a funnel restarted around an error e opens to at least this many times |e|
+WIDEN_MARGIN = 1.5
 
 
 @dataclass(frozen=True)
@@ -55,17 +58,38 @@ class Funnel:
                              f"phi0={self.phi0}, a={self.a}")
 
     def bound(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F, F' and F'' at time ``t`` (s) since the funnel started."""
-        ex = self.phi0 * np.exp(-self.a * max(t, 0.0))
-        return ex + self.phi, -self.a * ex, self.a * self.a * ex
+        """F, F' and F'' (3-vectors) at time ``t`` (s) since the funnel started (:func:`bound1`)."""
+        cols = [bound1(p0, p, a, t) for p0, p, a in self.params()]
+        return (np.array([c[0] for c in cols]), np.array([c[1] for c in cols]),
+                np.array([c[2] for c in cols]))
 
-    def widened_to_contain(self, e0: FloatArray, margin: float = 1.5) -> "Funnel":
+    def widened_to_contain(self, e0: FloatArray, margin: float = WIDEN_MARGIN) -> "Funnel":
         """This funnel, opened at t = 0 so that ``|e0| < F(0)/margin`` (contract: "if the
-        error at that moment is outside F(0), the funnel opens wider")."""
-        need = margin * np.abs(np.asarray(e0, dtype=float)) - self.phi
-        phi0 = np.maximum(self.phi0, need)
-        a = np.where((phi0 > 0.0) & (self.a == 0.0), 1.0, self.a)   # a constant funnel decays at 1/s
-        return Funnel(phi0, self.phi, a)
+        error at that moment is outside F(0), the funnel opens wider"); per joint
+        :func:`widened1`."""
+        cols = [widened1(p0, p, a, e, margin) for p0, p, a, e in
+                zip(self.phi0.tolist(), self.phi.tolist(), self.a.tolist(),
+                    np.asarray(e0, dtype=float).reshape(3).tolist())]
+        return Funnel(np.array([c[0] for c in cols]), self.phi, np.array([c[1] for c in cols]))
+
+    def params(self) -> list[tuple[float, float, float]]:
+        """(phi0, phi, a) per joint, as floats."""
+        return list(zip(self.phi0.tolist(), self.phi.tolist(), self.a.tolist()))
+
+
+def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, float]:
+    """F, F' and F'' of one funnel :math:`\\varphi_0 e^{-a t} + \\varphi` at ``t`` s after
+    its start (held at F(0) before it)."""
+    ex = phi0 * math.exp(-a * (t if t > 0.0 else 0.0))
+    return ex + phi, -a * ex, a * a * ex
+
+
+def widened1(phi0: float, phi: float, a: float, e0: float,
+             margin: float = WIDEN_MARGIN) -> tuple[float, float]:
+    """(phi0, a) of one joint's funnel opened so that ``|e0| < F(0)/margin``; a constant
+    funnel that had to open decays at 1/s."""
+    phi0 = max(phi0, margin * abs(e0) - phi)
+    return phi0, (1.0 if phi0 > 0.0 and a == 0.0 else a)
 
 
 @dataclass(frozen=True)
@@ -80,19 +104,29 @@ class FunnelState:
     breached: NDArray[np.bool_]
 
 
+def transform1(e: float, F: float,
+               d_min_fraction: float = D_MIN_FRACTION) -> tuple[float, float, float, bool]:
+    """z, rho, D and the breach flag of one error ``e`` in a funnel of width ``F > 0``.
+
+    The definition; :func:`transform` applies it element-wise. ``D`` is never below
+    ``d_min_fraction * F``: e is clipped to ``F (1 - d_min_fraction)`` for the transform,
+    so z and rho are bounded (z by ``1/d_min_fraction``, rho by
+    ``1/(d_min_fraction^2 F)``). The breach flag is ``|e| >= F`` or a non-finite e (which
+    is then taken as 0).
+    """
+    if not math.isfinite(e):
+        return 0.0, 1.0 / F, F, True
+    lim = F * (1.0 - d_min_fraction)
+    e_c = -lim if e < -lim else (lim if e > lim else e)
+    D = F - abs(e_c)
+    return e_c / D, F / (D * D), D, abs(e) >= F
+
+
 def transform(e: FloatArray, F: FloatArray, dF: FloatArray,
               d_min_fraction: float = D_MIN_FRACTION) -> FunnelState:
-    """z, rho and D for errors ``e`` in a funnel of width ``F`` (and rate ``dF``).
-
-    ``D`` is never below ``d_min_fraction * F``: e is clipped to ``F (1 - d_min_fraction)``
-    for the transform, so z and rho are bounded (z by ``1/d_min_fraction``, rho by
-    ``1/(d_min_fraction^2 F)``). ``breached`` flags ``|e| >= F`` (or a non-finite e).
-    """
-    e = np.asarray(e, dtype=float)
-    finite = np.isfinite(e)
-    e_safe = np.where(finite, e, 0.0)
-    lim = F * (1.0 - d_min_fraction)
-    breached = ~finite | (np.abs(e_safe) >= F)
-    e_c = np.minimum(np.maximum(e_safe, -lim), lim)
-    D = F - np.abs(e_c)
-    return FunnelState(z=e_c / D, rho=F / (D * D), D=D, F=F, dF=dF, breached=breached)
+    """:func:`transform1` on 3-vectors: errors ``e`` in funnels of width ``F`` (rate ``dF``)."""
+    cols = [transform1(float(ej), float(Fj), d_min_fraction)
+            for ej, Fj in zip(np.asarray(e, dtype=float).ravel(), np.asarray(F, dtype=float).ravel())]
+    z, rho, D, breached = (np.array(c) for c in zip(*cols))
+    return FunnelState(z=z, rho=rho, D=D, F=np.asarray(F, dtype=float),
+                       dF=np.asarray(dF, dtype=float), breached=breached.astype(bool))

@@ -8,7 +8,7 @@ r"""Radial-basis-function networks with sigma-modification (paper Eqs. 15-17, 35
     \dot{\hat W} = \Gamma_b\,(\rho z X - \sigma_b \hat W), \qquad
     \dot{\hat\varepsilon} = \Gamma_c\,(\rho z - \sigma_c \hat\varepsilon)
 
-One network per joint, each with 36 nodes on a 6 x 6 grid over two normalized inputs (for
+One network per joint and law, each with 36 nodes on a 6 x 6 grid over two normalized inputs (for
 N2: the joint's angle and speed; for N3: its speed and cylinder force), so the centres
 cover the expected state range deterministically. Widths equal the grid spacing.
 
@@ -23,6 +23,9 @@ every h. A norm bound (projection onto :math:`\|\hat W\| \le W_{max}`) keeps the
 bounded in a long run, as sigma-modification does only in theory.
 """
 from __future__ import annotations
+
+import math
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,70 +49,95 @@ def activation(x: FloatArray, centres: FloatArray, width: float) -> FloatArray:
 
 
 class RBFNetworks:
-    """Three independent per-joint networks with their adaptive laws.
+    """A bank of independent networks (one per row) with their adaptive laws.
 
     Parameters
     ----------
     lower, upper
-        (3, 2) arrays: the expected range of each joint's two inputs; inputs are mapped
+        (n, 2) arrays: the expected range of each network's two inputs; inputs are mapped
         to [-1, 1] (and clipped to [-1.5, 1.5] so a far-off state excites the edge nodes).
+        The controllers use n = 3 (one network per joint) or a bank of 6 (N2 and N3 of
+        the three joints evaluated together: one numpy call serves six networks).
     gamma_w, sigma_w, gamma_e, sigma_e
-        Per-joint learning rates and sigma-modification gains (3,).
+        Per-network learning rates and sigma-modification gains (n,).
     w_max
-        Norm bound of each joint's weight vector (projection).
+        Norm bound of each network's weight vector (projection); also bounds
+        :math:`|\\hat\\varepsilon|`.
     """
 
     def __init__(self, lower: FloatArray, upper: FloatArray, gamma_w: FloatArray,
                  sigma_w: FloatArray, gamma_e: FloatArray, sigma_e: FloatArray,
                  w_max: FloatArray) -> None:
-        self.lower = np.asarray(lower, dtype=float).reshape(3, 2)
-        self.upper = np.asarray(upper, dtype=float).reshape(3, 2)
-        if np.any(self.upper <= self.lower):
-            raise ValueError("RBFNetworks: every input range needs upper > lower")
+        self.lower = np.asarray(lower, dtype=float).reshape(-1, 2)
+        self.upper = np.asarray(upper, dtype=float).reshape(-1, 2)
+        self.n = n = len(self.lower)
+        if self.upper.shape != (n, 2) or np.any(self.upper <= self.lower):
+            raise ValueError("RBFNetworks: every input range needs upper > lower, (n, 2) each")
         self.centres = grid_centres()
         self.width = 2.0 / (GRID - 1)
-        self.gamma_w = np.asarray(gamma_w, dtype=float)
-        self.sigma_w = np.asarray(sigma_w, dtype=float)
-        self.gamma_e = np.asarray(gamma_e, dtype=float)
-        self.sigma_e = np.asarray(sigma_e, dtype=float)
-        self.w_max = np.asarray(w_max, dtype=float)
-        self.W = np.zeros((3, N_NODES))
-        self.eps = np.zeros(3)
-        self.X = np.zeros((3, N_NODES))
+        rates = [np.asarray(r, dtype=float).reshape(n) for r in
+                 (gamma_w, sigma_w, gamma_e, sigma_e, w_max)]
+        self.gamma_w, self.sigma_w, self.gamma_e, self.sigma_e, self.w_max = rates
+        self.W = np.zeros((n, N_NODES))
+        self._eps = [0.0] * n
+        self.X = np.zeros((n, N_NODES))
         self._mid = 0.5 * (self.upper + self.lower)
         self._inv_half = 2.0 / (self.upper - self.lower)
-        self._inv_b2 = 1.0 / (self.width * self.width)
+        self._neg_inv_b2 = -1.0 / (self.width * self.width)
+        self._axis = np.linspace(-1.0, 1.0, GRID)          # the grid's coordinates per input
+        self._w_max = self.w_max.tolist()
+        self._w_max2 = [w * w for w in self._w_max]
+        self._h = -1.0                                     # period the cached rates are for
+        self._ones = np.ones(N_NODES)
+
+    @property
+    def eps(self) -> FloatArray:
+        """The offsets :math:`\\hat\\varepsilon` (n,)."""
+        return np.array(self._eps)
 
     def reset(self) -> None:
         """Weights and offsets back to W_hat(0) = eps_hat(0) = 0 (the paper's initial state)."""
         self.W[:] = 0.0
-        self.eps[:] = 0.0
+        self._eps = [0.0] * self.n
         self.X[:] = 0.0
 
     def normalize(self, inputs: FloatArray) -> FloatArray:
-        """Inputs (3, 2) mapped to [-1, 1] over their range, clipped to [-1.5, 1.5]."""
-        xs = (np.asarray(inputs, dtype=float).reshape(3, 2) - self._mid) * self._inv_half
+        """Inputs (n, 2) mapped to [-1, 1] over their range, clipped to [-1.5, 1.5]."""
+        xs = (np.asarray(inputs, dtype=float).reshape(self.n, 2) - self._mid) * self._inv_half
         return np.minimum(np.maximum(xs, -1.5), 1.5)
 
-    def evaluate(self, inputs: FloatArray) -> FloatArray:
-        """N_hat per joint for inputs (3, 2); stores the activations for :meth:`adapt`.
+    def evaluate(self, inputs: FloatArray) -> list[float]:
+        """N_hat per network (a list) for inputs (n, 2); stores the activations for
+        :meth:`adapt`.
 
-        All three joints at once: X[j, i] = exp(-||x_j - mu_i||^2 / b^2).
+        The Gaussian of a grid node factors into one per input,
+        :math:`X_{(a,b)} = e^{-(x_1 - \\mu_a)^2/b^2}\\, e^{-(x_2 - \\mu_b)^2/b^2}`, so the
+        36 activations of a network cost 12 exponentials (equal to :func:`activation`,
+        checked in test_controllers.py). Few numpy calls: on arrays this small each costs
+        more than its arithmetic.
         """
-        d = self.normalize(inputs)[:, None, :] - self.centres[None, :, :]
-        self.X = np.exp(-(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) * self._inv_b2)
-        return (self.W * self.X).sum(axis=1) + self.eps
+        d = self.normalize(inputs)[:, :, None] - self._axis     # (n, 2, GRID)
+        g = np.exp(d * d * self._neg_inv_b2)
+        self.X = X = np.multiply(g[:, 0, :, None], g[:, 1, None, :]).reshape(self.n, N_NODES)
+        return [wx + e for wx, e in zip(((self.W * X) @ self._ones).tolist(), self._eps)]
 
-    def adapt(self, rho_z: FloatArray, h: float, enabled: NDArray[np.bool_] | None = None) -> None:
-        """One step of the adaptive laws with excitation rho*z (3,) over period h (s)."""
-        rz = np.asarray(rho_z, dtype=float)
-        if enabled is not None:
-            rz = np.where(enabled, rz, 0.0)
-        gw, ge = h * self.gamma_w, h * self.gamma_e
-        self.W = (self.W + (gw * rz)[:, None] * self.X) / (1.0 + gw * self.sigma_w)[:, None]
-        self.eps = (self.eps + ge * rz) / (1.0 + ge * self.sigma_e)
-        norms = np.sqrt((self.W * self.W).sum(axis=1))
-        over = norms > self.w_max
-        if over.any():
-            self.W[over] *= (self.w_max[over] / norms[over])[:, None]
-        self.eps = np.minimum(np.maximum(self.eps, -self.w_max), self.w_max)
+    def adapt(self, rho_z: Sequence[float], h: float, enabled: Sequence[bool] | None = None) -> None:
+        """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
+        networks whose ``enabled`` is False only leak."""
+        if h != self._h:
+            self._h = h
+            gw, ge = h * self.gamma_w, h * self.gamma_e
+            self._gw, self._ge = gw.tolist(), ge.tolist()
+            self._leak_w = (1.0 / (1.0 + gw * self.sigma_w))[:, None]
+            self._leak_e = (1.0 / (1.0 + ge * self.sigma_e)).tolist()
+        rz = [float(r) if (enabled is None or enabled[i]) else 0.0 for i, r in enumerate(rho_z)]
+        W = self.W
+        W += np.array([g * r for g, r in zip(self._gw, rz)])[:, None] * self.X
+        W *= self._leak_w
+        eps, w_max = self._eps, self._w_max
+        for i in range(self.n):
+            e = (eps[i] + self._ge[i] * rz[i]) * self._leak_e[i]
+            eps[i] = -w_max[i] if e < -w_max[i] else (w_max[i] if e > w_max[i] else e)
+        for i, norm2 in enumerate(((W * W) @ self._ones).tolist()):
+            if norm2 > self._w_max2[i]:
+                W[i] *= w_max[i] / math.sqrt(norm2)

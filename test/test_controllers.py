@@ -72,6 +72,45 @@ def test_rbf_activation_against_a_hand_value() -> None:
     assert grid_centres().shape == (36, 2)
 
 
+def test_rbf_bank_activations_are_the_gaussians_of_the_grid() -> None:
+    """The bank's separable evaluation (12 exponentials a network) equals activation()
+    on the normalized input, row by row, and N = W X + eps."""
+    lower = np.array([[-1.0, -2.0], [0.0, -1.0], [-3.0, 0.5], [-1.0, -1.0], [0.0, 0.0], [1.0, 2.0]])
+    upper = lower + np.array([[2.0, 4.0], [1.0, 2.0], [1.0, 1.0], [2.0, 2.0], [5.0, 3.0], [0.1, 0.2]])
+    net = RBFNetworks(lower, upper, *(np.ones(6),) * 4, np.full(6, 1e9))
+    rng = np.random.default_rng(7)
+    net.W[:] = rng.normal(size=net.W.shape)
+    x = lower + rng.uniform(-0.3, 1.3, (6, 2)) * (upper - lower)     # some outside the range
+    N = net.evaluate(x)
+    xs = np.clip(2.0 * (x - lower) / (upper - lower) - 1.0, -1.5, 1.5)
+    for i in range(6):
+        X = activation(xs[i], grid_centres(), net.width)
+        np.testing.assert_allclose(net.X[i], X, rtol=1e-12, atol=1e-300)
+        assert N[i] == pytest.approx(float(net.W[i] @ X), rel=1e-12, abs=1e-12)
+
+
+def test_nominal_terms_scalar_code_matches_the_matrix_formulas() -> None:
+    """H2_solve and H2_T (coupled and decentralized) and solve3 against numpy."""
+    from exca_funnel_control.controllers.nominal import KN, solve3
+    c = make_controller("C1")
+    q, v, a = [0.4, -1.3, -0.9], [0.2, -0.3, 0.5], [0.5, 1.0, -2.0]
+    terms = c.model.terms(q, v, [12e6, 4e6, 6e6, 9e6, 5e6, 2e6], a)
+    M, J, tau = np.array(terms.M), np.array(terms.J), np.array(terms.tau_ff)
+    np.testing.assert_allclose(M, M.T, rtol=0, atol=0)
+    np.testing.assert_allclose(tau, c.model.rigid.rnea(np.array(q), np.array(v), np.array(a))
+                               + np.array(c.model.friction(v)), rtol=1e-12)
+    fb, w = np.array([1.0, -2.0, 3.0]), np.array([0.3, 0.7, -1.1])
+    np.testing.assert_allclose(terms.H2_solve(fb, decentralized=False), (tau + M @ fb) / (J * KN),
+                               rtol=1e-12)
+    np.testing.assert_allclose(terms.H2_solve(fb, decentralized=True),
+                               (tau + np.diag(M) * fb) / (J * KN), rtol=1e-12)
+    np.testing.assert_allclose(terms.H2_solve(fb, full_mode=True, decentralized=False),
+                               (M @ np.array(a) + M @ fb) / (J * KN), rtol=1e-12)
+    np.testing.assert_allclose(terms.H2_T(w), J * KN * np.linalg.solve(M, w), rtol=1e-10)
+    np.testing.assert_allclose(terms.H2_T(w, decoupled=True), J * KN * w / np.diag(M), rtol=1e-12)
+    np.testing.assert_allclose(solve3(terms.M, w.tolist()), np.linalg.solve(M, w), rtol=1e-10)
+
+
 def make_net(gamma: float, sigma: float, w_max: float = 1e9) -> RBFNetworks:
     return RBFNetworks(np.array([[-1, -1]] * 3), np.array([[1, 1]] * 3), np.full(3, gamma),
                        np.full(3, sigma), np.full(3, gamma), np.full(3, sigma), np.full(3, w_max))

@@ -55,8 +55,10 @@ numbers in 1/s (docs/model.md, "gains").
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +68,7 @@ from exca_funnel_control.controllers.base import (
 from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.dynamics import ModelInputError
 from exca_funnel_control.estimation import JointObserver
-from exca_funnel_control.funnel import Funnel, transform
+from exca_funnel_control.funnel import Funnel, bound1, transform1, widened1
 from exca_funnel_control.rbf import RBFNetworks
 
 FloatArray = NDArray[np.float64]
@@ -202,22 +204,48 @@ class BacksteppingGains:
                 Funnel(np.array(self.phi0_3), np.array(self.phi_3), np.array(self.a_3)))
 
 
-def check_inputs(q: FloatArray, pressures: FloatArray, reference: Reference) -> None:
-    """Raise ModelInputError unless the measurement and reference are finite and shaped."""
-    for name, arr, n in (("q", q, 3), ("pressures", pressures, 6), ("reference.q", reference.q, 3),
-                         ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3)):
-        if np.shape(arr) != (n,):
-            raise ModelInputError(f"{name}: expected {n} values, got shape {np.shape(arr)}")
-    if not (np.isfinite(q).all() and np.isfinite(pressures).all() and np.isfinite(reference.q).all()
-            and np.isfinite(reference.qd).all() and np.isfinite(reference.qdd).all()):
-        bad = [n for n, a in (("q", q), ("pressures", pressures), ("reference.q", reference.q),
-                              ("reference.qd", reference.qd), ("reference.qdd", reference.qdd))
-               if not np.isfinite(a).all()]
+def _floats(name: str, value: FloatArray, n: int) -> list[float]:
+    arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else \
+        np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ModelInputError(f"{name}: expected {n} values, got shape {arr.shape}")
+    return arr.tolist()
+
+
+def check_inputs(q: FloatArray, pressures: FloatArray,
+                 reference: Reference) -> tuple[list[float], list[float], list[list[float]]]:
+    """The measurement and reference as lists of floats (q, pressures, [q_r, qd_r, qdd_r]).
+
+    Raises ModelInputError unless every one is finite and has its length.
+    """
+    named = (("q", q, 3), ("pressures", pressures, 6), ("reference.q", reference.q, 3),
+             ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3))
+    lists = [_floats(name, arr, n) for name, arr, n in named]
+    if not all(map(math.isfinite, itertools.chain.from_iterable(lists))):
+        bad = [nm for (nm, _, _), vals in zip(named, lists) if not all(map(math.isfinite, vals))]
         raise ModelInputError(f"{', '.join(bad)}: not finite")
+    return lists[0], lists[1], lists[2:]
+
+
+class NetworkView(NamedTuple):
+    """One law's three networks: weights (3, 36) and offsets (3,)."""
+
+    W: FloatArray
+    eps: FloatArray
+
+
+#: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
+SIGNALS = ("e1", "F1", "F1_C1", "e2", "F2", "e3", "F3", "z1", "z2", "z3", "alpha1", "alpha2",
+           "nn2", "nn3", "q_est", "qd_est", "force_kN", "u_raw")
 
 
 class BacksteppingController:
-    """C1 / C2 / C3; see the module docstring. Implements controllers.base.Controller."""
+    """C1 / C2 / C3; see the module docstring. Implements controllers.base.Controller.
+
+    The step is scalar code, joint by joint, on lists of three floats: on 3-vectors numpy
+    costs more than it saves (docs/benchmarks.md). The networks stay numpy, one bank of
+    six (N2 and N3 of the three joints, 6 x 36 weights).
+    """
 
     def __init__(self, gains: BacksteppingGains, model: NominalModel) -> None:
         self.gains = gains
@@ -225,40 +253,46 @@ class BacksteppingController:
         self.model = model
         g = gains
         self._funnels_nominal = g.funnels()
-        self._funnels = self._funnels_nominal
         # Lyapunov weights c_j = c_{j-1} (phi_j / phi_{j-1})^2 (see the module docstring)
-        self._c2 = (np.array(g.phi_2) / np.array(g.phi_1)) ** 2
-        self._c3 = self._c2 * (np.array(g.phi_3) / np.array(g.phi_2)) ** 2
-        self._phi = (np.array(g.phi_1), np.array(g.phi_2), np.array(g.phi_3))
+        self._c2 = [(p2 / p1) ** 2 for p1, p2 in zip(g.phi_1, g.phi_2)]
+        self._c3 = [c2 * (p3 / p2) ** 2 for c2, p2, p3 in zip(self._c2, g.phi_2, g.phi_3)]
         m = model.machine
         lo, hi = m.q_lower, m.q_upper
         spd = np.array(g.nn_speed_range)
         fr = np.array(g.nn_force_range)
-        self.nn2 = RBFNetworks(np.stack([lo, -spd], 1), np.stack([hi, spd], 1),
-                               np.array(g.gamma_b2), np.array(g.sigma_b2), np.array(g.gamma_c2),
-                               np.array(g.sigma_c2), np.array(g.w_max2))
-        self.nn3 = RBFNetworks(np.stack([-spd, -fr], 1), np.stack([spd, fr], 1),
-                               np.array(g.gamma_b3), np.array(g.sigma_b3), np.array(g.gamma_c3),
-                               np.array(g.sigma_c3), np.array(g.w_max3))
+        # one bank of six networks: rows 0-2 N2 (inputs x1, x2), rows 3-5 N3 (x2, x3)
+        self.nn = RBFNetworks(np.vstack([np.stack([lo, -spd], 1), np.stack([-spd, -fr], 1)]),
+                              np.vstack([np.stack([hi, spd], 1), np.stack([spd, fr], 1)]),
+                              np.array(g.gamma_b2 + g.gamma_b3), np.array(g.sigma_b2 + g.sigma_b3),
+                              np.array(g.gamma_c2 + g.gamma_c3), np.array(g.sigma_c2 + g.sigma_c3),
+                              np.array(g.w_max2 + g.w_max3))
         self.observer = JointObserver(g.observer_bandwidth)
         self._u_max = m.hydraulics.u_max_V
-        self._v_max = np.array(g.speed_limit)
-        self._q_lo, self._q_hi = m.q_lower, m.q_upper
+        self._q_lo, self._q_hi = m.q_lower.tolist(), m.q_upper.tolist()
         self._deadband = m.hydraulics.deadband_V if g.deadband_compensation else 0.0
+        self._c1_f1 = C1_F1.params()
         self.reset()
+
+    @property
+    def nn2(self) -> NetworkView:
+        """N2's weights and offsets (rows 0-2 of the bank), read-only view."""
+        return NetworkView(self.nn.W[:3], self.nn.eps[:3])
+
+    @property
+    def nn3(self) -> NetworkView:
+        """N3's weights and offsets (rows 3-5 of the bank), read-only view."""
+        return NetworkView(self.nn.W[3:], self.nn.eps[3:])
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        self.nn2.reset()
-        self.nn3.reset()
+        self.nn.reset()
         self.observer.reset()
-        self._alpha2_f: FloatArray | None = None
+        self._alpha2_f: list[float] | None = None
         self._t0 = 0.0
-        self._funnels = self._funnels_nominal
         self._restart_pending = True
-        self._alpha2_ref_prev: FloatArray | None = None
-        self._widen = [False, False, False]
+        self._alpha2_ref_prev: list[float] | None = None
         self._u_last = np.zeros(3)
+        self._fp = [f.params() for f in self._funnels_nominal]   # per funnel, per joint
 
     def restart_funnel(self, t: float) -> None:
         """Restart the funnel clock at ``t``; the next step widens it around its errors."""
@@ -271,137 +305,158 @@ class BacksteppingController:
         g = self.gains
         if not (math.isfinite(dt) and dt > 0.0):
             raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
-        q_m = np.asarray(measurement.q, dtype=float)
-        p_m = np.asarray(measurement.pressures, dtype=float)
-        check_inputs(q_m, p_m, reference)
-        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float)
+        q_m, p_m, (q_r, qd_r, qdd_r) = check_inputs(measurement.q, measurement.pressures,
+                                                    reference)
+        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float).tolist()
         model = self.model
-        force = model.force_kN(p_m)
-        # --- state estimate: observer driven by the model's acceleration for the measured force
-        if g.observer_input == "model" and self.observer.initialized:
-            a_obs = model.accel_from_force(self.observer.q, self.observer.v, force)
-        elif g.observer_input == "model":
-            a_obs = np.zeros(3)
+        # --- state estimate: observer driven by the reference acceleration, or by the
+        # model's acceleration for the measured force
+        if g.observer_input == "model":
+            a_obs = (model.accel_from_force(self.observer.q, self.observer.v, model.force_kN(p_m))
+                     if self.observer.initialized else [0.0, 0.0, 0.0])
         else:
-            a_obs = np.asarray(reference.qdd, dtype=float)
+            a_obs = qdd_r
         x1, x2 = self.observer.update(q_m, a_obs, dt, v_m)
-        x1 = np.minimum(np.maximum(x1, self._q_lo), self._q_hi)
+        x1 = [min(max(x1[j], self._q_lo[j]), self._q_hi[j]) for j in range(3)]
         # Model terms that depend on speed are evaluated at the reference speed (desired
         # compensation, Yao et al. 2000): fed by the estimated speed, the G3 term cancels the
         # oil spring's own feedback with a delayed signal and excites the bucket's hydraulic
         # mode (about 50 Hz, at the Nyquist rate of a 100 Hz loop).
         full = g.nn_mode == "full"
-        terms = model.terms(x1, reference.qd, p_m, reference.qdd)
-        G3n = np.zeros(3) if full else terms.G3
+        terms = model.terms(x1, qd_r, p_m, qdd_r)
         x3 = terms.force_kN
         tf = t - self._t0
         c3 = g.variant == "C3"
-        # --- step 1
-        e1 = x1 - reference.q
+        sched = g.schedule_gains
+        cap = g.gain_cap
         if self._restart_pending:
+            # contract: "if the error at that moment is outside F(0), the funnel opens
+            # wider": each funnel opens around its error as the step first forms it
             self._restart_pending = False
-            self._widen = [True, True, True]
-            self._funnels = self._funnels_nominal
+            widen = True
+            self._fp = [f.params() for f in self._funnels_nominal]
             self._alpha2_f = None
             self._alpha2_ref_prev = None
-        F1, dF1, ddF1 = self._funnel(0, e1).bound(tf)
-        if c3:
-            s1 = np.array(g.s1)
-            z1, rho1, D1 = e1, np.ones(3), np.ones(3)
-            alpha1 = reference.qd - s1 * e1
-            e1dot = x2 - reference.qd
-            alpha1_dot = reference.qdd - s1 * e1dot
-            breach1 = np.zeros(3, dtype=bool)
         else:
-            fs1 = transform(e1, F1, dF1, g.gain_cap)
-            z1, rho1, D1 = fs1.z, fs1.rho, fs1.D
-            r1 = dF1 / F1
-            k1 = np.array(g.k1) * (F1 / self._phi[0] if g.schedule_gains else 1.0)
-            alpha1 = np.minimum(np.maximum(reference.qd + r1 * e1 - k1 * z1, -self._v_max), self._v_max)
-            e1dot = x2 - reference.qd
-            z1dot = rho1 * (e1dot - r1 * e1)
-            r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
-            k1dot = np.array(g.k1) * dF1 / self._phi[0] if g.schedule_gains else np.zeros(3)
-            alpha1_dot = reference.qdd + r1dot * e1 + r1 * e1dot - k1 * z1dot - k1dot * z1
-            breach1 = fs1.breached
-        # --- step 2
-        e2 = x2 - alpha1
-        F2, dF2, _ = self._funnel(1, e2).bound(tf)
-        if c3:
-            z2, rho2, D2 = e2, np.ones(3), np.ones(3)
-            fb2 = -np.array(g.s2) * z2 - z1
-            breach2 = np.zeros(3, dtype=bool)
-        else:
-            fs2 = transform(e2, F2, dF2, g.gain_cap)
-            z2, rho2, D2 = fs2.z, fs2.rho, fs2.D
-            fb2 = -np.array(g.k2) * (F2 / self._phi[1] if g.schedule_gains else 1.0) * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2 * rho2)) * z1
-            breach2 = fs2.breached
-        N2 = self.nn2.evaluate(np.stack([x1, x2], 1))
+            widen = False
+        fp1, fp2, fp3 = self._fp
+        exp = math.exp
+        N = self.nn.evaluate(np.array([x1 + x2, x2 + x3]).T)
+        N2, N3 = N[:3], N[3:]
+        breached = [[False] * 3 for _ in range(3)]
+        # --- steps 1 and 2, joint by joint
+        acc_fb = [0.0, 0.0, 0.0]        # H2 alpha2 - (reference acceleration - G2), rad/s^2
+        rz2 = [0.0, 0.0, 0.0]           # rho2 z2: N2's excitation and the step-3 cross term
+        out12 = []                      # (e1, F1, e2, F2, z1, z2, alpha1) per joint
+        for j in range(3):
+            e1 = x1[j] - q_r[j]
+            e1dot = x2[j] - qd_r[j]
+            if widen:
+                fp1[j] = self._opened(fp1[j], e1)
+            phi0, phi, a = fp1[j]
+            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
+            F1, dF1, ddF1 = ex + phi, -a * ex, a * a * ex        # F1 = phi0 e^{-a t} + phi
+            if c3:
+                s1 = g.s1[j]
+                z1, rho1 = e1, 1.0
+                alpha1 = qd_r[j] - s1 * e1
+                a1dot_fb = -s1 * e1dot                   # alpha1' - qdd_r
+            else:
+                z1, rho1, D1, breached[0][j] = transform1(e1, F1, cap)
+                r1 = dF1 / F1
+                k1 = g.k1[j] * (F1 / g.phi_1[j] if sched else 1.0)
+                k1dot = g.k1[j] * dF1 / g.phi_1[j] if sched else 0.0
+                alpha1 = min(max(qd_r[j] + r1 * e1 - k1 * z1, -g.speed_limit[j]), g.speed_limit[j])
+                z1dot = rho1 * (e1dot - r1 * e1)
+                r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
+                a1dot_fb = r1dot * e1 + r1 * e1dot - k1 * z1dot - k1dot * z1
+            e2 = x2[j] - alpha1
+            if widen:
+                fp2[j] = self._opened(fp2[j], e2)
+            phi0, phi, a = fp2[j]
+            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
+            F2, dF2 = ex + phi, -a * ex
+            if c3:
+                z2, rho2 = e2, 1.0
+                fb2 = -g.s2[j] * z2 - z1
+            else:
+                z2, rho2, D2, breached[1][j] = transform1(e2, F2, cap)
+                k2 = g.k2[j] * (F2 / g.phi_2[j] if sched else 1.0)
+                fb2 = -k2 * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2[j] * rho2)) * z1
+            acc_fb[j] = fb2 - N2[j] + a1dot_fb
+            rz2[j] = rho2 * z2
+            out12.append((e1, F1, e2, F2, z1, z2, alpha1))
         # alpha1' = qdd_ref + its feedback part; the model part is coupled exactly
-        alpha2 = terms.H2_solve(fb2 - N2 + (alpha1_dot - reference.qdd), g.decentralized,
-                                full, reference.qdd)
+        alpha2 = terms.H2_solve(acc_fb, g.decentralized, full, qdd_r)
         tau_c = g.command_filter_tau_s
         if g.alpha2_dot == "filter":
             # command filter (exact under a zero-order hold) for alpha2 and its derivative
             if self._alpha2_f is None:
-                self._alpha2_f = alpha2.copy()
-            alpha2_f_dot = (alpha2 - self._alpha2_f) / tau_c
+                self._alpha2_f = list(alpha2)
             alpha2_f = self._alpha2_f
+            alpha2_f_dot = [(alpha2[j] - alpha2_f[j]) / tau_c for j in range(3)]
         else:
             # desired compensation: differentiate alpha2 along the reference (smooth,
             # noise-free); its feedback parts enter e3 but are not differentiated
-            a2_ref = model.reference_force_kN(reference.q, reference.qd, reference.qdd, full)
-            alpha2_f_dot = (np.zeros(3) if self._alpha2_ref_prev is None
-                            else (a2_ref - self._alpha2_ref_prev) / dt)
+            a2_ref = model.reference_force_kN(q_r, qd_r, qdd_r, full)
+            prev = self._alpha2_ref_prev
+            alpha2_f_dot = ([0.0, 0.0, 0.0] if prev is None
+                            else [(a2_ref[j] - prev[j]) / dt for j in range(3)])
             self._alpha2_ref_prev = a2_ref
             alpha2_f = alpha2
-        # --- step 3
-        e3 = x3 - alpha2_f
-        F3, dF3, _ = self._funnel(2, e3).bound(tf)
-        cross3 = terms.H2_T(rho2 * z2, decoupled=g.decentralized)
-        if c3:
-            z3, rho3 = e3, np.ones(3)
-            fb3 = -np.array(g.s3) * z3 - cross3
-            breach3 = np.zeros(3, dtype=bool)
-        else:
-            fs3 = transform(e3, F3, dF3, g.gain_cap)
-            z3, rho3, D3 = fs3.z, fs3.rho, fs3.D
-            fb3 = -np.array(g.k3) * (F3 / self._phi[2] if g.schedule_gains else 1.0) * z3 + (dF3 / F3) * e3 - np.array(g.cross_term_3) * (self._c2 * D3 / (self._c3 * rho3)) * cross3
-            breach3 = fs3.breached
-        N3 = self.nn3.evaluate(np.stack([x2, x3], 1))
-        num = fb3 - N3 - G3n + alpha2_f_dot
-        H3 = model.H3(np.sign(num), p_m, terms)
-        u_raw = num / H3
-        u = u_raw + self._deadband * np.tanh(u_raw / 0.05)
-        u = np.minimum(np.maximum(u, -self._u_max), self._u_max)
-        saturated = np.abs(u) >= self._u_max
+        cross3 = terms.H2_T(rz2, decoupled=g.decentralized)
+        # --- step 3, joint by joint
+        num = [0.0, 0.0, 0.0]           # H3 u (kN/s)
+        rz3 = [0.0, 0.0, 0.0]
+        out3 = []                       # (e3, F3, z3) per joint
+        for j in range(3):
+            e3 = x3[j] - alpha2_f[j]
+            if widen:
+                fp3[j] = self._opened(fp3[j], e3)
+            phi0, phi, a = fp3[j]
+            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
+            F3, dF3 = ex + phi, -a * ex
+            if c3:
+                z3, rho3 = e3, 1.0
+                fb3 = -g.s3[j] * z3 - cross3[j]
+            else:
+                z3, rho3, D3, breached[2][j] = transform1(e3, F3, cap)
+                k3 = g.k3[j] * (F3 / g.phi_3[j] if sched else 1.0)
+                fb3 = (-k3 * z3 + (dF3 / F3) * e3
+                       - g.cross_term_3[j] * (self._c2[j] * D3 / (self._c3[j] * rho3)) * cross3[j])
+            num[j] = fb3 - N3[j] - (0.0 if full else terms.G3[j]) + alpha2_f_dot[j]
+            rz3[j] = rho3 * z3
+            out3.append((e3, F3, z3))
+        # --- the valve command: u = num / H3, the deadband added, within the valve range
+        H3 = model.H3([v >= 0.0 for v in num], p_m, terms)
+        u_max, deadband = self._u_max, self._deadband
+        u_raw = [num[j] / H3[j] for j in range(3)]
+        u = [min(max(v + deadband * math.tanh(v / 0.05), -u_max), u_max) for v in u_raw]
+        free = [abs(v) < u_max for v in u]      # not saturated: the networks may adapt
         # --- adaptation and filter update (after the command is formed)
         if g.adapt:
-            self.nn2.adapt(rho2 * z2, dt, enabled=~saturated)
-            self.nn3.adapt(rho3 * z3, dt, enabled=~saturated)
+            self.nn.adapt(rz2 + rz3, dt, enabled=free + free)
         if g.alpha2_dot == "filter":
-            self._alpha2_f = alpha2_f + (1.0 - math.exp(-dt / tau_c)) * (alpha2 - alpha2_f)
-        self._u_last = u
-        # --- breach of the controller's own funnels (C1/C2), and C1's e1 funnel for stats
+            f = 1.0 - math.exp(-dt / tau_c)
+            self._alpha2_f = [alpha2_f[j] + f * (alpha2[j] - alpha2_f[j]) for j in range(3)]
+        # --- breach of the controller's own funnels (C1/C2); C1's e1 funnel for the stats
+        e1s, F1s, e2s, F2s, z1s, z2s, alpha1s = zip(*out12)
+        e3s, F3s, z3s = zip(*out3)
         breach = None
-        for step_no, b, err, bound in ((1, breach1, e1, F1), (2, breach2, e2, F2), (3, breach3, e3, F3)):
-            if np.any(b):
-                j = int(np.argmax(b))
-                breach = FunnelBreach(step_no, j, float(err[j]), float(bound[j]))
+        for step_no, flags, err, bound in ((1, breached[0], e1s, F1s), (2, breached[1], e2s, F2s),
+                                           (3, breached[2], e3s, F3s)):
+            if True in flags:
+                j = flags.index(True)
+                breach = FunnelBreach(step_no, j, err[j], bound[j])
                 break
-        F1_c1 = C1_F1.bound(tf)[0]
-        signals = {"e1": e1, "F1": F1 if not c3 else F1_c1, "F1_C1": F1_c1, "e2": e2, "F2": F2,
-                   "e3": e3, "F3": F3, "z1": z1, "z2": z2, "z3": z3, "alpha1": alpha1,
-                   "alpha2": alpha2_f, "nn2": N2, "nn3": N3, "q_est": x1, "qd_est": x2,
-                   "force_kN": x3, "u_raw": u_raw}
-        return ControlOutput(u=u, signals=signals, breach=breach)
+        F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
+        rows = np.array((e1s, F1_c1 if c3 else F1s, F1_c1, e2s, F2s, e3s, F3s, z1s, z2s, z3s,
+                         alpha1s, alpha2_f, N2, N3, x1, x2, x3, u_raw))
+        self._u_last = u_arr = np.array(u)
+        return ControlOutput(u=u_arr, signals=dict(zip(SIGNALS, rows)), breach=breach)
 
-    def _funnel(self, j: int, e: FloatArray) -> Funnel:
-        """Funnel j; at the first step after a restart it is opened around the error e
-        (contract: "if the error at that moment is outside F(0), the funnel opens wider")."""
-        if self._widen[j]:
-            funnels = list(self._funnels)
-            funnels[j] = funnels[j].widened_to_contain(e)
-            self._funnels = tuple(funnels)  # type: ignore[assignment]
-            self._widen[j] = False
-        return self._funnels[j]
+    def _opened(self, fp: tuple[float, float, float], e: float) -> tuple[float, float, float]:
+        """One joint's funnel (phi0, phi, a) opened around the error e (a restart)."""
+        phi0, phi, a = fp
+        phi0, a = widened1(phi0, phi, a, e)
+        return phi0, phi, a

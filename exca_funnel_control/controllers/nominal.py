@@ -14,20 +14,27 @@ pressure, wide enough to hold the 0.07 MPa pressure noise, i.e. 0.08 kN, many ti
     H_3 = \beta_e \Bigl(\frac{A_1 R_1}{V_1} + r_g\frac{A_2 R_2}{V_2}\Bigr) g \cdot 10^{-3}
 
 with :math:`r_g` the rod-side edge ratio of the spool (``hydraulics.rod_edge_ratio``).
+
+Scalar code: every term is a list of three floats (M a nested 3x3 list), computed joint
+by joint. On 3-vectors a numpy operation costs about 1 µs of overhead and a float
+operation 0.05 µs, and the controller's 100 Hz step has to fit a small part of its
+period (docs/benchmarks.md). The lengths and moment arms come from the tabulated
+linkage (:meth:`CylinderKinematics.evaluators`, within 1e-9 m/rad of the exact ones).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.dynamics import RigidBodyModel
-from exca_funnel_control.hydraulics import DP_LINEAR_PA, friction_torque, orifice_root
+from exca_funnel_control.hydraulics import friction_torque, orifice_root
 from exca_funnel_control.kinematics import CylinderKinematics
 from exca_funnel_control.params import Machine
 
 FloatArray = NDArray[np.float64]
+Vec3 = list[float]
 
 KN = 1.0e3   # N per kN
 #: joint speed (rad/s) below which the observer's friction model treats a joint as stuck
@@ -36,25 +43,39 @@ STICK_SPEED = 0.01
 CAVITATION_RAMP_PA = 0.5e6
 
 
-@dataclass(frozen=True)
-class NominalTerms:
-    """The backstepping's model terms at one state (3-vectors unless noted)."""
+def solve3(M: list[list[float]], b: Sequence[float]) -> Vec3:
+    """x with M x = b for a 3x3 M (nested lists) by Cramer's rule; M is the mass matrix,
+    symmetric positive definite and well conditioned (its smallest eigenvalue is the
+    bucket's inertia), so the cofactor form is as accurate as a factorization here."""
+    (a, b_, c), (d, e, f), (g, h, k) = M
+    A, B, C = e * k - f * h, f * g - d * k, d * h - e * g      # cofactors of the first row
+    det = a * A + b_ * B + c * C
+    x0, x1, x2 = b
+    return [(A * x0 + (c * h - b_ * k) * x1 + (b_ * f - c * e) * x2) / det,
+            (B * x0 + (a * k - c * g) * x1 + (c * d - a * f) * x2) / det,
+            (C * x0 + (b_ * g - a * h) * x1 + (a * e - b_ * d) * x2) / det]
 
-    M: FloatArray            # 3x3, kg m^2
-    J: FloatArray            # moment arms, m/rad
-    tau_ff: FloatArray       # torque the model needs for the reference motion, N m
-    G3: FloatArray           # kN/s
-    Vcap: FloatArray         # chamber volumes, m^3
-    Vrod: FloatArray
-    force_kN: FloatArray     # measured cylinder force x3
+
+class NominalTerms(NamedTuple):
+    """The backstepping's model terms at one state (lists of three floats unless noted)."""
+
+    M: list[list[float]]     # 3x3, kg m^2
+    J: Vec3                  # moment arms, m/rad
+    tau_ff: Vec3             # torque the model needs for the reference motion, N m
+    G3: Vec3                 # kN/s
+    Vcap: Vec3               # chamber volumes, m^3
+    Vrod: Vec3
+    force_kN: Vec3           # measured cylinder force x3
+    qdd: Vec3                # the acceleration the terms were evaluated for, rad/s^2
 
     @property
     def G2(self) -> FloatArray:
         """-M^-1 (C v + G + T_f) at the terms' speed (rad/s^2), for analysis and tests."""
-        return -np.linalg.solve(self.M, self.tau_ff - self.M @ self._qdd)
+        M = np.array(self.M)
+        return -np.linalg.solve(M, np.array(self.tau_ff) - M @ np.array(self.qdd))
 
-    def H2_solve(self, feedback_acc: FloatArray, decentralized: bool = True,
-                 full_mode: bool = False, qdd: FloatArray | None = None) -> FloatArray:
+    def H2_solve(self, feedback_acc: Sequence[float], decentralized: bool = True,
+                 full_mode: bool = False, qdd: Sequence[float] | None = None) -> Vec3:
         """x3 (kN) such that H2 x3 = (reference acceleration - G2) + feedback_acc.
 
         The model part is the inverse dynamics of the reference motion, ``tau_ff`` (or
@@ -62,26 +83,23 @@ class NominalTerms:
         Decentralized: each joint's feedback acts through its own inertia ``diag(M)``;
         coupled: through ``M``.
         """
-        base = self.M @ qdd if full_mode else self.tau_ff
-        fb = np.diag(self.M) * feedback_acc if decentralized else self.M @ feedback_acc
-        return (base + fb) / (self.J * KN)
+        M = self.M
+        a = self.qdd if qdd is None else qdd
+        out = []
+        for i in range(3):
+            Mi = M[i]
+            base = (Mi[0] * a[0] + Mi[1] * a[1] + Mi[2] * a[2]) if full_mode else self.tau_ff[i]
+            fb = (Mi[i] * feedback_acc[i] if decentralized else
+                  Mi[0] * feedback_acc[0] + Mi[1] * feedback_acc[1] + Mi[2] * feedback_acc[2])
+            out.append((base + fb) / (self.J[i] * KN))
+        return out
 
-    def H2_T(self, w: FloatArray, decoupled: bool = False) -> FloatArray:
+    def H2_T(self, w: Sequence[float], decoupled: bool = False) -> Vec3:
         """H2^T w (for the step-3 cross term): diag(J) M^-1 w * 1e3 (diagonal M if decoupled)."""
         if decoupled:
-            return self.J * KN * w / np.diag(self.M)
-        return self.J * KN * np.linalg.solve(self.M, w)
-
-
-def _lengths_and_arms(kin: CylinderKinematics, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Cylinder lengths (m) and moment arms (m/rad) at ``q``."""
-    return kin.lengths(q), kin.moment_arms(q)
-
-
-def _root(dp: FloatArray) -> FloatArray:
-    """Vector form of hydraulics.orifice_root (laminar below DP_LINEAR_PA, 0 below 0)."""
-    dp = np.maximum(dp, 0.0)
-    return np.where(dp < DP_LINEAR_PA, dp / np.sqrt(DP_LINEAR_PA), np.sqrt(dp))
+            return [self.J[i] * KN * w[i] / self.M[i][i] for i in range(3)]
+        x = solve3(self.M, w)
+        return [self.J[i] * KN * x[i] for i in range(3)]
 
 
 class NominalModel:
@@ -91,10 +109,14 @@ class NominalModel:
         self.machine = machine
         self.rigid = rigid
         self.kin = CylinderKinematics(machine)
+        self._length_arm = self.kin.evaluators()
+        self._l_min = self.kin.l_retracted_m.tolist()
+        self._y_max = self.kin.stroke_max_m.tolist()
         c, h, f = machine.cylinders, machine.hydraulics, machine.friction
         self.A1 = np.asarray(c.area_cap_m2)
         self.A2 = np.asarray(c.area_rod_m2)
         self.V0 = np.asarray(c.dead_volume_m3)
+        self._A1, self._A2, self._V0 = self.A1.tolist(), self.A2.tolist(), self.V0.tolist()
         self.beta = h.beta_e_Pa
         self.ps, self.pr = h.p_supply_Pa, h.p_tank_Pa
         self.g = h.valve_gain
@@ -102,49 +124,63 @@ class NominalModel:
         self.fric = [(f.a1_Nm[i], f.a2_Nm[i], f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
                      for i in range(3)]
 
-    def reference_force_kN(self, q: FloatArray, qd: FloatArray, qdd: FloatArray,
-                           full_mode: bool = False) -> FloatArray:
+    def lengths_and_arms(self, q: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """Cylinder lengths (m) and moment arms (m/rad) at angles ``q`` (rad)."""
+        pairs = [fn(float(qi)) for fn, qi in zip(self._length_arm, q)]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+
+    def reference_force_kN(self, q: Sequence[float], qd: Sequence[float],
+                           qdd: Sequence[float], full_mode: bool = False) -> Vec3:
         """Cylinder forces (kN) the model needs for the motion (q, qd, qdd): alpha2 with
         every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode)."""
-        J = _lengths_and_arms(self.kin, q)[1]
+        J = self.lengths_and_arms(q)[1]
         if full_mode:
-            tau = self.rigid.mass_matrix(q) @ qdd
+            M, _ = self.rigid.mass_matrix_and_rnea_scalars(q, qd, qdd)
+            tau = [M[i][0] * qdd[0] + M[i][1] * qdd[1] + M[i][2] * qdd[2] for i in range(3)]
         else:
-            tau = self.rigid.rnea(q, qd, qdd) + self.friction(qd)
-        return tau / (J * KN)
+            tau = self.rigid.rnea_scalars(q, qd, qdd)
+            tau = [tau[i] + friction_torque(float(qd[i]), *self.fric[i]) for i in range(3)]
+        return [tau[i] / (J[i] * KN) for i in range(3)]
 
-    def force_kN(self, pressures: FloatArray) -> FloatArray:
-        p = np.asarray(pressures, dtype=float)
-        return (self.A1 * p[0::2] - self.A2 * p[1::2]) / KN
+    def force_kN(self, pressures: Sequence[float]) -> Vec3:
+        """Cylinder forces A1 p_cap - A2 p_rod (kN) from the six chamber pressures (Pa)."""
+        A1, A2, p = self._A1, self._A2, pressures
+        return [(A1[i] * float(p[2 * i]) - A2[i] * float(p[2 * i + 1])) / KN for i in range(3)]
 
-    def friction(self, v: FloatArray) -> FloatArray:
-        return np.array([friction_torque(float(v[i]), *self.fric[i]) for i in range(3)])
+    def friction(self, v: Sequence[float]) -> Vec3:
+        """The model's joint friction (N m) at speeds ``v`` (rad/s), paper Eq. (2)."""
+        return [friction_torque(float(v[i]), *self.fric[i]) for i in range(3)]
 
-    def terms(self, q: FloatArray, v: FloatArray, pressures: FloatArray,
-              qdd: FloatArray | None = None, with_friction: bool = True) -> NominalTerms:
+    def terms(self, q: Sequence[float], v: Sequence[float], pressures: Sequence[float],
+              qdd: Sequence[float] | None = None, with_friction: bool = True) -> NominalTerms:
         """Model terms at angles ``q``, speed ``v`` and acceleration ``qdd`` (default 0).
 
         ``tau_ff = M qdd + C v + G + T_f(v)`` by RNEA; G3 weights out cavitating chambers
         (judged for the direction of ``v``).
         """
-        qdd = np.zeros(3) if qdd is None else np.asarray(qdd, dtype=float)
-        M = self.rigid.mass_matrix(q)
-        lengths, J = _lengths_and_arms(self.kin, q)
-        tau = self.rigid.rnea(q, v, qdd)
-        if with_friction:
-            tau = tau + self.friction(v)
-        y = np.minimum(np.maximum(lengths - self.kin.l_retracted_m, 0.0), self.kin.stroke_max_m)
-        Vc = self.V0 + self.A1 * y
-        Vr = self.V0 + self.A2 * (self.kin.stroke_max_m - y)
-        w_cap, w_rod = self.live_chambers(np.sign(J * v), pressures)
-        G3 = -self.beta * (w_cap * self.A1 ** 2 / Vc + w_rod * self.A2 ** 2 / Vr) * (J * v) / KN
-        terms = NominalTerms(M=M, J=J, tau_ff=tau, G3=G3, Vcap=Vc, Vrod=Vr,
-                             force_kN=self.force_kN(pressures))
-        object.__setattr__(terms, "_qdd", qdd)
-        return terms
+        qdd = [0.0, 0.0, 0.0] if qdd is None else [float(x) for x in qdd]
+        M, tau = self.rigid.mass_matrix_and_rnea_scalars(q, v, qdd)
+        lengths, J = self.lengths_and_arms(q)
+        beta, A1, A2, V0 = self.beta, self._A1, self._A2, self._V0
+        G3, Vc, Vr = [], [], []
+        for i in range(3):
+            vi = float(v[i])
+            if with_friction:
+                tau[i] += friction_torque(vi, *self.fric[i])
+            y = min(max(lengths[i] - self._l_min[i], 0.0), self._y_max[i])
+            vc = V0[i] + A1[i] * y
+            vr = V0[i] + A2[i] * (self._y_max[i] - y)
+            w_cap, w_rod = self.live1(J[i] * vi >= 0.0, float(pressures[2 * i]),
+                                      float(pressures[2 * i + 1]))
+            G3.append(-beta * (w_cap * A1[i] ** 2 / vc + w_rod * A2[i] ** 2 / vr) * (J[i] * vi) / KN)
+            Vc.append(vc)
+            Vr.append(vr)
+        return NominalTerms(M=M, J=J, tau_ff=tau, G3=G3, Vcap=Vc, Vrod=Vr,
+                            force_kN=self.force_kN(pressures), qdd=qdd)
 
-    def accel_from_force(self, q: FloatArray, v: FloatArray, force_kN: FloatArray) -> FloatArray:
-        """Joint accelerations the model predicts for the measured cylinder forces.
+    def accel_from_force(self, q: Sequence[float], v: Sequence[float],
+                         force_kN: Sequence[float]) -> Vec3:
+        """Joint accelerations (rad/s^2) the model predicts for the measured cylinder forces.
 
         Friction is a Karnopp stick-slip model: below ``STICK_SPEED`` a joint is stuck and
         friction cancels the net torque up to the static level (a1 + a2); above it, the
@@ -153,21 +189,24 @@ class NominalModel:
         friction torque that sustains it); without any Coulomb part the observer sees the
         bucket move whenever the force changes while stiction holds it.
         """
-        J = self.kin.moment_arms(q)
-        nle = self.rigid.nonlinear_effects(q, v)
-        tau_net = J * force_kN * KN - nle
-        fric = np.empty(3)
+        q = [float(x) for x in q]
+        v = [float(x) for x in v]
+        J = self.lengths_and_arms(q)[1]
+        M, nle = self.rigid.mass_matrix_and_bias_scalars(q, v)
+        rhs = []
         for i in range(3):
+            tau_net = J[i] * float(force_kN[i]) * KN - nle[i]
             a1, a2, a3 = self.fric[i][0], self.fric[i][1], self.fric[i][2]
             if abs(v[i]) < STICK_SPEED:
-                fric[i] = min(max(tau_net[i], -(a1 + a2)), a1 + a2) + a3 * v[i]
+                fric = min(max(tau_net, -(a1 + a2)), a1 + a2) + a3 * v[i]
             else:
-                fric[i] = friction_torque(float(v[i]), *self.fric[i])
-        M = self.rigid.mass_matrix(q)
-        return np.linalg.solve(M, tau_net - fric)
+                fric = friction_torque(v[i], *self.fric[i])
+            rhs.append(tau_net - fric)
+        return solve3(M, rhs)
 
-    def live_chambers(self, sign_u: FloatArray, pressures: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Weights (0..1) of the cap and rod chambers in H3 and G3.
+    def live1(self, filling_cap: bool, p_cap: float, p_rod: float) -> tuple[float, float]:
+        """Weights (0..1) of one cylinder's cap and rod chambers in H3 and G3, for a motion
+        that fills the cap side (``filling_cap``: command or extension >= 0) or the rod side.
 
         A chamber being *filled* while it sits at tank pressure is cavitating on its make-up
         valve (an overrunning load: the arm falling under its own weight as it crowds).
@@ -175,41 +214,30 @@ class NominalModel:
         force; only the metering-out edge of the other chamber does. The paper's model has
         no such case; without it the force gain is overestimated about five-fold on the arm.
         """
-        w_cap, w_rod = self._live(sign_u, pressures)
-        return np.array(w_cap), np.array(w_rod)
+        if filling_cap:
+            return min(max((p_cap - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0), 1.0
+        return 1.0, min(max((p_rod - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0)
 
-    def _live(self, sign_u: FloatArray, p: FloatArray) -> tuple[list[float], list[float]]:
-        pr, ramp = self.pr, CAVITATION_RAMP_PA
-        w_cap, w_rod = [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]
-        for i in range(3):
-            if sign_u[i] >= 0.0:
-                w_cap[i] = min(max((float(p[2 * i]) - pr) / ramp, 0.0), 1.0)
-            else:
-                w_rod[i] = min(max((float(p[2 * i + 1]) - pr) / ramp, 0.0), 1.0)
-        return w_cap, w_rod
-
-    def H3(self, sign_u: FloatArray, pressures: FloatArray, terms: NominalTerms,
-           floor_fraction: float = 0.05) -> FloatArray:
-        """Input gain H3 (kN/s per V) for commands of the given signs (paper Eq. 9).
+    def H3(self, positive: Sequence[bool], pressures: Sequence[float], terms: NominalTerms,
+           floor_fraction: float = 0.05) -> Vec3:
+        """Input gain H3 (kN/s per V) per joint for commands of the given signs
+        (``positive[i]``: u_i >= 0), paper Eq. (9).
 
         Floored at ``floor_fraction`` of its value at 1 MPa per metering edge, so a chamber
         at supply or tank pressure cannot make the inverse explode (the command is then
-        limited by the +-10 V range instead). Cavitating chambers drop out
-        (:meth:`live_chambers`). Scalar code: three joints are cheaper without numpy.
+        limited by the +-10 V range instead). Cavitating chambers drop out (:meth:`live1`).
         """
-        p = pressures
-        w_cap, w_rod = self._live(sign_u, p)
-        ps, pr, beta, g, rr = self.ps, self.pr, self.beta, self.g, self.rod_ratio
-        out = np.empty(3)
+        ps, pr, bg, rr = self.ps, self.pr, self.beta * self.g, self.rod_ratio
+        out = []
         for i in range(3):
-            p1, p2 = float(p[2 * i]), float(p[2 * i + 1])
-            if sign_u[i] >= 0.0:
-                r1, r2 = orifice_root(ps - p1)[0], orifice_root(p2 - pr)[0]
+            p_cap, p_rod = float(pressures[2 * i]), float(pressures[2 * i + 1])
+            w_cap, w_rod = self.live1(positive[i], p_cap, p_rod)
+            if positive[i]:
+                r1, r2 = orifice_root(ps - p_cap)[0], orifice_root(p_rod - pr)[0]
             else:
-                r1, r2 = orifice_root(p1 - pr)[0], orifice_root(ps - p2)[0]
-            a_cap = self.A1[i] / terms.Vcap[i]
-            a_rod = rr * self.A2[i] / terms.Vrod[i]
-            h3 = beta * (w_cap[i] * a_cap * r1 + w_rod[i] * a_rod * r2) * g
-            ref = beta * (a_cap + a_rod) * g * 1.0e3
-            out[i] = max(h3, floor_fraction * ref) / KN
+                r1, r2 = orifice_root(p_cap - pr)[0], orifice_root(ps - p_rod)[0]
+            a_cap = self._A1[i] / terms.Vcap[i]
+            a_rod = rr * self._A2[i] / terms.Vrod[i]
+            h3 = bg * (w_cap * a_cap * r1 + w_rod * a_rod * r2)
+            out.append(max(h3, floor_fraction * bg * (a_cap + a_rod) * 1.0e3) / KN)
         return out

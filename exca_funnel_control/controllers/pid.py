@@ -23,10 +23,11 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.controllers.base import (
     ControllerInput, ControlOutput, Reference, gain_field, validate_fields)
-from exca_funnel_control.controllers.backstepping import C1_F1
+from exca_funnel_control.controllers.backstepping import C1_F1, check_inputs
 from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.dynamics import ModelInputError
 from exca_funnel_control.estimation import JointObserver
+from exca_funnel_control.funnel import bound1
 from exca_funnel_control.hydraulics import orifice_root
 
 FloatArray = NDArray[np.float64]
@@ -53,6 +54,10 @@ class PIDGains:
         validate_fields(self)
 
 
+#: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
+SIGNALS = ("e1", "F1", "F1_C1", "q_est", "qd_est", "force_kN", "u_ff", "u_raw")
+
+
 class PIDController:
     """See the module docstring. Implements controllers.base.Controller."""
 
@@ -65,11 +70,13 @@ class PIDController:
         h = model.machine.hydraulics
         self._u_max, self._g = h.u_max_V, h.valve_gain
         self._deadband = h.deadband_V if gains.deadband_compensation else 0.0
+        self._q_lo, self._q_hi = model.machine.q_lower.tolist(), model.machine.q_upper.tolist()
+        self._c1_f1 = C1_F1.params()
         self.reset()
 
     def reset(self) -> None:
         self.observer.reset()
-        self._integral = np.zeros(3)
+        self._integral = [0.0, 0.0, 0.0]
         self._t0 = 0.0
 
     def restart_funnel(self, t: float) -> None:
@@ -77,48 +84,41 @@ class PIDController:
 
     def step(self, t: float, dt: float, measurement: ControllerInput,
              reference: Reference) -> ControlOutput:
+        """One PID step (scalar code per joint, as in C1: numpy does not pay on 3-vectors)."""
         g, model = self.gains, self.model
-        q_m = np.asarray(measurement.q, dtype=float)
-        p_m = np.asarray(measurement.pressures, dtype=float)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
-        for name, arr, n in (("q", q_m, 3), ("pressures", p_m, 6), ("reference.q", reference.q, 3),
-                             ("reference.qd", reference.qd, 3)):
-            if np.shape(arr) != (n,) or not np.all(np.isfinite(arr)):
-                raise ModelInputError(f"{name}: expected {n} finite values, got {arr}")
-        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float)
+        q_m, p_m, (q_r, qd_r, _) = check_inputs(measurement.q, measurement.pressures, reference)
+        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float).tolist()
         force = model.force_kN(p_m)
         a_model = (model.accel_from_force(self.observer.q, self.observer.v, force)
-                   if self.observer.initialized else np.zeros(3))
+                   if self.observer.initialized else [0.0, 0.0, 0.0])
         q_hat, v_hat = self.observer.update(q_m, a_model, dt, v_m)
-        e = reference.q - q_hat
-        ed = reference.qd - v_hat
-        # flow feed-forward through the edge that feeds the moving side
-        J = model.kin.moment_arms(np.clip(q_hat, model.machine.q_lower, model.machine.q_upper))
-        ydot = J * reference.qd
-        u_ff = np.zeros(3)
+        lo, hi = self._q_lo, self._q_hi
+        J = model.lengths_and_arms([min(max(q_hat[i], lo[i]), hi[i]) for i in range(3)])[1]
+        u_ff, u_raw, u, e_out = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         for i in range(3):
-            p1, p2 = float(p_m[2 * i]), float(p_m[2 * i + 1])
-            if ydot[i] >= 0.0:
-                area, dp, gain = model.A1[i], model.ps - p1, self._g
+            e = q_r[i] - q_hat[i]
+            ed = qd_r[i] - v_hat[i]
+            # flow feed-forward through the edge that feeds the moving side
+            ydot = J[i] * qd_r[i]
+            if ydot >= 0.0:
+                area, dp, gain = model._A1[i], model.ps - p_m[2 * i], self._g
             else:
-                area, dp, gain = model.A2[i], model.ps - p2, self._g * model.rod_ratio
+                area, dp, gain = model._A2[i], model.ps - p_m[2 * i + 1], self._g * model.rod_ratio
             root = max(orifice_root(dp)[0], 300.0)   # >= 0.09 MPa equivalent: bounded gain
-            u_ff[i] = g.feedforward * area * ydot[i] / (gain * root)
-        # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
-        sgn = np.sign(J)
-        u_pd = sgn * (np.array(g.kp) * e + np.array(g.kd) * ed)
-        u_raw = u_ff + u_pd + sgn * np.array(g.ki) * self._integral
-        u = u_raw + self._deadband * np.tanh(u_raw / 0.05)
-        u = np.clip(u, -self._u_max, self._u_max)
-        # conditional integration: no winding while saturated in the same direction
-        push = np.sign(e) * sgn
-        sat = (np.abs(u) >= self._u_max) & (np.sign(u) == push)
-        ki = np.array(g.ki)
-        new_int = self._integral + np.where(sat, 0.0, e * dt)
-        limit = np.where(ki > 0.0, g.integral_limit_V / np.maximum(ki, 1e-12), 0.0)
-        self._integral = np.clip(new_int, -limit, limit)
-        F1 = C1_F1.bound(t - self._t0)[0]
-        return ControlOutput(u=u, signals={"e1": -e, "F1": F1, "F1_C1": F1, "q_est": q_hat,
-                                           "qd_est": v_hat, "force_kN": force, "u_ff": u_ff,
-                                           "u_raw": u_raw})
+            u_ff[i] = g.feedforward * area * ydot / (gain * root)
+            # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
+            sgn = 1.0 if J[i] > 0.0 else (-1.0 if J[i] < 0.0 else 0.0)
+            u_raw[i] = u_ff[i] + sgn * (g.kp[i] * e + g.kd[i] * ed + g.ki[i] * self._integral[i])
+            ui = u_raw[i] + self._deadband * math.tanh(u_raw[i] / 0.05)
+            u[i] = min(max(ui, -self._u_max), self._u_max)
+            # conditional integration: no winding while saturated in the same direction
+            push = (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)) * sgn
+            sat = abs(u[i]) >= self._u_max and (1.0 if u[i] > 0.0 else -1.0) == push
+            limit = g.integral_limit_V / max(g.ki[i], 1e-12) if g.ki[i] > 0.0 else 0.0
+            self._integral[i] = min(max(self._integral[i] + (0.0 if sat else e * dt), -limit), limit)
+            e_out[i] = -e
+        F1 = [bound1(p0, p, a, t - self._t0)[0] for p0, p, a in self._c1_f1]
+        rows = np.array((e_out, F1, F1, q_hat, v_hat, force, u_ff, u_raw))
+        return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)))
