@@ -59,6 +59,8 @@ ControllerFactory = Callable[..., Controller]
 NODE_NAME = "funnel_controller"
 GAINS_PREFIX = "gains."
 MONITOR_PREFIX = "monitor."
+#: values of the ``trigger`` parameter: what starts a control step
+TRIGGERS = ("timer", "joint_states")
 #: gains fields fixed by the ``controller`` parameter, not declared on their own
 FIXED_GAINS = ("variant",)
 
@@ -132,6 +134,7 @@ class FunnelControllerNode(Node):
         self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._skipped_tick = False
+        self._step_armed = False             # trigger joint_states: a tick wants a step
         self._u = np.zeros(3)
         self._compute_s = 0.0
         self._compute_max_s = 0.0
@@ -162,7 +165,7 @@ class FunnelControllerNode(Node):
         self._timer = self.create_timer(self._period, self._on_tick)
         self._diagnostics.update(Level.WARN, self._waiting_message(now_seconds(self)))
         self.get_logger().info(
-            f"controller {self._kind}, {self._rate_hz:g} Hz, stale_timeout "
+            f"controller {self._kind}, {self._rate_hz:g} Hz, step on {self._trigger}, stale_timeout "
             f"{self._stale_timeout * 1e3:g} ms, machine {self._machine_path}, urdf "
             f"{self._urdf_path}, {'simulated' if self._use_sim_time() else 'system'} clock")
 
@@ -178,6 +181,15 @@ class FunnelControllerNode(Node):
         self._kind: str = kind
         self._rate_hz: float = declare_parameter(self, "rate_hz", 100.0, "control loop rate",
                                                  "Hz", min=1.0, max=1000.0)
+        self._trigger: str = declare_parameter(
+            self, "trigger", "timer", "what starts a control step: timer = each tick of the "
+            "rate_hz timer, with the newest samples; joint_states = the first fresh "
+            "/joint_states sample after each tick, so the command follows the sample by the "
+            "step time alone (the tick still judges the inputs and the faults)",
+            constraints="timer or joint_states")
+        if self._trigger not in TRIGGERS:
+            raise ParameterError(f"parameter trigger = {self._trigger!r}: must be one of "
+                                 f"{', '.join(TRIGGERS)}")
         self._stale_timeout: float = declare_parameter(
             self, "stale_timeout", 0.05, "largest age of /joint_states and /cylinder_pressures "
             "(by receive time) before the controller fails safe", "s", min=1e-3, max=10.0)
@@ -246,6 +258,10 @@ class FunnelControllerNode(Node):
         self._joints.accept(t, fresh, stamp)
         if fresh:                        # a repeated stamp is the same sample again
             self._q, self._qd, self._t_sample = q, qd, stamp
+            if self._step_armed:         # trigger joint_states: the tick's step, now
+                self._step_armed = False
+                if self._fault is None and self._trajectory is not None:
+                    self._step(t)
 
     @_callback("/cylinder_pressures")
     def _on_pressures(self, msg: Float64MultiArray) -> None:
@@ -384,7 +400,12 @@ class FunnelControllerNode(Node):
         if self._fault is not None:
             self._publish_command(np.zeros(3))
             return
-        self._step(t)
+        if self._trigger == "timer":
+            self._step(t)
+        else:
+            # the step runs on the next fresh /joint_states sample (within one sample
+            # period); a stream that stops is judged stale by a later tick as usual
+            self._step_armed = True
 
     def _clock_jumped_back(self, t: float) -> None:
         """A simulated clock restarted: every time held is from the old time line."""
@@ -472,6 +493,7 @@ class FunnelControllerNode(Node):
 
     def _enter_fault(self, reason: str) -> None:
         """Fail safe: 0 V now, ERROR on /diagnostics, log once; latched until cleared."""
+        self._step_armed = False
         self._publish_command(np.zeros(3))
         if self._fault is not None:
             return
@@ -495,6 +517,7 @@ class FunnelControllerNode(Node):
         state = ("FAULT" if self._fault is not None else
                  "WAITING" if self._trajectory is None else "RUNNING")
         return {"state": state, "controller": self._kind, "rate_hz": f"{self._rate_hz:g}",
+                "trigger": self._trigger,
                 "fault": self._fault or "", "emergency_stop": str(self._estop_pressed).lower(),
                 **ages, "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if self._trajectory is None

@@ -31,6 +31,10 @@ command that produced them):
   ``sample_age_at_tick_ms`` (tick time, the plot topics' stamp, minus the sample's
   stamp), ``tick_to_publish_ms`` (tick time to the command's source timestamp) and
   ``transport_ms`` (the command's source to receive timestamp, controller -> here).
+  Measured twice, with the node's ``trigger`` parameter at ``timer`` (its default; the
+  headline ``dds_latency_ms``) and at ``joint_states`` (``dds_trigger_joint_states``):
+  there the step runs on the first sample after each tick, the "tick time" is the
+  step's time (that sample's arrival), and the wait for the tick drops out.
 * **control period jitter** (ms; p50, p99): :math:`|\Delta t^{src}_{valve} - 10\,ms|`
   over consecutive /valve_voltages publications while the controller runs.
 * **plant realtime factor**: simulated s per wall s of ``ExcavatorPlant.step`` and
@@ -305,8 +309,9 @@ def _stop(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
 
 
 def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None = None,
-                startup_timeout_s: float = 60.0) -> dict[str, Any]:
-    """Sensor-to-command latency and period jitter of a funnel_controller subprocess.
+                startup_timeout_s: float = 60.0, trigger: str = "timer") -> dict[str, Any]:
+    """Sensor-to-command latency and period jitter of a funnel_controller subprocess
+    running with the given ``trigger`` parameter (timer or joint_states).
 
     See the module docstring for the definitions. Raises RuntimeError if the controller
     does not start or leaves RUNNING during the measurement.
@@ -337,7 +342,8 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     # stale_timeout 0.5 s: a VM stall must not end the measurement with a fail-safe
     proc = subprocess.Popen(
         [sys.executable, "-m", "exca_funnel_control.controller_node", "--ros-args",
-         "-p", f"controller:={controller}", "-p", "stale_timeout:=0.5"],
+         "-p", f"controller:={controller}", "-p", "stale_timeout:=0.5",
+         "-p", f"trigger:={trigger}"],
         env=env, stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -436,7 +442,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         "transport_ms": percentiles((v_rx - v_src) * 1e-6),
         "period_ms": percentiles(intervals_ms),
         "ticks_paired": len(latency), "ticks_unpaired": unpaired,
-        "samples_sent_per_s": BENCH_SAMPLE_RATE_HZ, "controller": controller,
+        "samples_sent_per_s": BENCH_SAMPLE_RATE_HZ, "controller": controller, "trigger": trigger,
         "measured_s": duration_s, "startup_s": round(startup_s, 2), "domain_id": domain_id,
         "controller_exit_code": code, "log_dir": str(log_dir),
     }
@@ -478,17 +484,24 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
         "closed_loop_wall_per_period": 1.0 / loop["realtime_factor"],
     }
     if dds:
-        progress(f"bench: DDS latency, {dds_controller} subprocess, {dds_s:g} s")
-        d = dds_latency(dds_s, dds_controller, domain_id)
-        result["dds_latency_ms"] = d.pop("dds_latency_ms")
-        result["period_jitter_ms"] = d.pop("period_jitter_ms")
-        result["dds"] = d
-        fraction["dds_latency_p99"] = result["dds_latency_ms"]["p99"] / period_ms
-        fraction["period_jitter_p99"] = result["period_jitter_ms"]["p99"] / period_ms
-        progress(f"bench: DDS latency p50 {result['dds_latency_ms']['p50']:.2f} ms, p99 "
-                 f"{result['dds_latency_ms']['p99']:.2f} ms; jitter p50 "
-                 f"{result['period_jitter_ms']['p50']:.3f} ms, p99 "
-                 f"{result['period_jitter_ms']['p99']:.3f} ms")
+        for trigger in ("timer", "joint_states"):
+            measure_s = dds_s if trigger == "timer" else dds_s * 2.0 / 3.0
+            progress(f"bench: DDS latency, {dds_controller} subprocess, trigger {trigger}, "
+                     f"{measure_s:g} s")
+            d = dds_latency(measure_s, dds_controller, domain_id, trigger=trigger)
+            lat, jit = d.pop("dds_latency_ms"), d.pop("period_jitter_ms")
+            if trigger == "timer":          # the node's default: the headline figures
+                result["dds_latency_ms"], result["period_jitter_ms"], result["dds"] = lat, jit, d
+                suffix = ""
+            else:
+                result[f"dds_trigger_{trigger}"] = {"dds_latency_ms": lat,
+                                                    "period_jitter_ms": jit, **d}
+                suffix = f"_trigger_{trigger}"
+            fraction[f"dds_latency_p99{suffix}"] = lat["p99"] / period_ms
+            fraction[f"period_jitter_p99{suffix}"] = jit["p99"] / period_ms
+            progress(f"bench: trigger {trigger}: DDS latency p50 {lat['p50']:.2f} ms, p99 "
+                     f"{lat['p99']:.2f} ms; jitter p50 {jit['p50']:.3f} ms, p99 "
+                     f"{jit['p99']:.3f} ms")
     result["period_fraction"] = fraction
     result["machine"]["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
     return result

@@ -67,6 +67,7 @@ class DoubleController:
         self.resets = 0
         self.restarts: list[float] = []
         self.steps: list[tuple[float, float]] = []
+        self.samples: list[float | None] = []       # t_sample of each step's measurement
 
     def reset(self) -> None:
         self.resets += 1
@@ -77,6 +78,7 @@ class DoubleController:
     def step(self, t: float, dt: float, measurement: ControllerInput,
              reference: Reference) -> ControlOutput:
         self.steps.append((t, dt))
+        self.samples.append(measurement.t_sample)
         e1 = measurement.q - reference.q
         breach = None
         if np.any(np.abs(e1) >= self.bound):
@@ -260,6 +262,53 @@ def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[.
         np.testing.assert_array_equal(qd, 0.0)
     u = np.array(h.commands[-20:])
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 10.0)
+
+
+def test_trigger_joint_states_steps_once_per_tick_on_the_first_sample_after_it(
+        harness: Callable[..., Harness]) -> None:
+    """trigger: joint_states. A tick arms the step; the first fresh /joint_states sample
+    after it runs the step at once with that sample (so the command follows the sample by
+    the step time alone). Samples at 200 Hz give one step per 10 ms tick, not two; with
+    no sample after a tick there is no step, and a stream that stops is judged stale by
+    the ticks as in timer mode."""
+    double = DoubleController()
+    h = harness({"trigger": "joint_states"}, double=double)
+    from rosgraph_msgs.msg import Clock
+
+    from exca_funnel_control.ros_common import seconds_to_time
+
+    def period(k: int, samples: int = 2) -> None:
+        t = T_START + k * DT
+        h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
+        h.pub_clock.publish(Clock(clock=seconds_to_time(t)))
+        h.settle()                                   # the tick at t has run
+        for i in range(samples):                     # then samples at t + 1 ms, t + 6 ms
+            n = len(h.commands)
+            h.pub_joints.publish(joint_state_msg(t + 0.001 + 0.005 * i, h.q))
+            h.settle()
+            if i == 0 and double.steps and double.steps[-1][0] == pytest.approx(t):
+                assert len(h.commands) > n           # the step published its command
+
+    h.pub_joints.publish(joint_state_msg(T_START - 0.004, h.q))   # a first sample
+    h.settle()
+    for k in range(12):
+        period(k)
+    assert h.last_status()[0] == Level.OK
+    steps = [(t, s) for (t, _), s in zip(double.steps, double.samples)]
+    assert len(steps) >= 10
+    ticks = [t for t, _ in steps]
+    assert len(set(ticks)) == len(ticks)             # one step per tick
+    np.testing.assert_allclose(np.diff(ticks), DT, atol=1e-9)
+    for t, sample in steps:                          # ... on the first sample after it
+        assert sample == pytest.approx(t + 0.001, abs=1e-9)
+    n_steps = len(double.steps)
+    period(12, samples=0)                            # a tick without a sample: no step
+    assert len(double.steps) == n_steps
+    for k in range(13, 20):                          # the stream has stopped: stale
+        period(k, samples=0)
+    level, message, _ = h.last_status()
+    assert level == Level.ERROR and "/joint_states" in message
+    assert np.array_equal(h.commands[-1], np.zeros(3))
 
 
 @pytest.mark.parametrize("stamp_offset_s", [0.0, 0.5])
@@ -506,6 +555,7 @@ def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., H
     ({"rate_hz": 0.5}, "rate_hz"),
     ({"stale_timeout": 0.0}, "stale_timeout"),
     ({"controller": "C9"}, "parameter controller = 'C9': must be one of C1, C2, C3, PID"),
+    ({"trigger": "sample"}, "parameter trigger = 'sample': must be one of timer, joint_states"),
     ({"gains.k1": [0.8, -1.0, 0.3]}, "parameter gains.k1 = [0.8, -1.0, 0.3]: every value "
                                      "must be finite and in [0, 1000] rad/s"),
     ({"gains.k1": [0.8, 0.3]}, "gains.k1"),
