@@ -94,16 +94,20 @@ class LevelingPass:
     def sample(self, t: float) -> Reference:
         """Joint reference at time ``t`` (s) since the pass began."""
         s, sd, sdd, sddd = self._path(t)
+        if sd == 0.0 and sdd == 0.0 and sddd == 0.0:        # a dwell: at rest
+            return Reference.hold(self._q_of_s(s))
         hs = 1e-3
-        pts = [self._q_of_s(s + k * hs) for k in (-2, -1, 0, 1, 2)]
-        q = pts[2]
-        q_s = (pts[3] - pts[1]) / (2 * hs)
-        q_ss = (pts[3] - 2 * pts[2] + pts[1]) / hs ** 2
-        q_sss = (pts[4] - 2 * pts[3] + 2 * pts[1] - pts[0]) / (2 * hs ** 3)
-        qd = q_s * sd
-        qdd = q_ss * sd ** 2 + q_s * sdd
-        qddd = q_sss * sd ** 3 + 3 * q_ss * sd * sdd + q_s * sddd
-        return Reference(q=q, qd=qd, qdd=qdd, qddd=qddd)
+        m2, m1, p0, p1, p2 = (self._q_of_s(s + k * hs).tolist() for k in (-2, -1, 0, 1, 2))
+        q, qd, qdd, qddd = [], [], [], []
+        for i in range(3):                                   # per joint, in floats
+            q_s = (p1[i] - m1[i]) / (2 * hs)
+            q_ss = (p1[i] - 2 * p0[i] + m1[i]) / hs ** 2
+            q_sss = (p2[i] - 2 * p1[i] + 2 * m1[i] - m2[i]) / (2 * hs ** 3)
+            q.append(p0[i])
+            qd.append(q_s * sd)
+            qdd.append(q_ss * sd ** 2 + q_s * sdd)
+            qddd.append(q_sss * sd ** 3 + 3 * q_ss * sd * sdd + q_s * sddd)
+        return Reference(q=np.array(q), qd=np.array(qd), qdd=np.array(qdd), qddd=np.array(qddd))
 
     def waypoints(self, duration_s: float, dt: float = 0.1) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Samples (t, q, qd, qdd) every ``dt`` s, for a JointTrajectory message."""

@@ -83,8 +83,10 @@ class RBFNetworks:
         self.X = np.zeros((n, N_NODES))
         self._mid = 0.5 * (self.upper + self.lower)
         self._inv_half = 2.0 / (self.upper - self.lower)
-        self._neg_inv_b2 = -1.0 / (self.width * self.width)
-        self._axis = np.linspace(-1.0, 1.0, GRID)          # the grid's coordinates per input
+        self._k = 1.0 / self.width                         # normalized units per width b
+        self._axis_k = np.linspace(-1.0, 1.0, GRID) * self._k   # the grid per input, in b
+        self._mid_l = self._mid.tolist()
+        self._scale_l = (self._inv_half * self._k).tolist()
         self._w_max = self.w_max.tolist()
         self._w_max2 = [w * w for w in self._w_max]
         self._h = -1.0                                     # period the cached rates are for
@@ -101,11 +103,6 @@ class RBFNetworks:
         self._eps = [0.0] * self.n
         self.X[:] = 0.0
 
-    def normalize(self, inputs: FloatArray) -> FloatArray:
-        """Inputs (n, 2) mapped to [-1, 1] over their range, clipped to [-1.5, 1.5]."""
-        xs = (np.asarray(inputs, dtype=float).reshape(self.n, 2) - self._mid) * self._inv_half
-        return np.minimum(np.maximum(xs, -1.5), 1.5)
-
     def evaluate(self, inputs: FloatArray) -> list[float]:
         """N_hat per network (a list) for inputs (n, 2); stores the activations for
         :meth:`adapt`.
@@ -114,10 +111,15 @@ class RBFNetworks:
         :math:`X_{(a,b)} = e^{-(x_1 - \\mu_a)^2/b^2}\\, e^{-(x_2 - \\mu_b)^2/b^2}`, so the
         36 activations of a network cost 12 exponentials (equal to :func:`activation`,
         checked in test_controllers.py). Few numpy calls: on arrays this small each costs
-        more than its arithmetic.
+        more than its arithmetic, so the inputs are normalized in floats, in units of the
+        width b.
         """
-        d = self.normalize(inputs)[:, :, None] - self._axis     # (n, 2, GRID)
-        g = np.exp(d * d * self._neg_inv_b2)
+        lo, hi, mid, scale = -1.5 * self._k, 1.5 * self._k, self._mid_l, self._scale_l
+        xs = [[lo if v < lo else (hi if v > hi else v) for v in
+               ((float(x0) - m0) * s0, (float(x1) - m1) * s1)]
+              for (x0, x1), (m0, m1), (s0, s1) in zip(inputs, mid, scale)]
+        d = np.array(xs)[:, :, None] - self._axis_k               # (x - mu) / b, (n, 2, GRID)
+        g = np.exp(np.multiply(d, -d))
         self.X = X = np.multiply(g[:, 0, :, None], g[:, 1, None, :]).reshape(self.n, N_NODES)
         return [wx + e for wx, e in zip(((self.W * X) @ self._ones).tolist(), self._eps)]
 

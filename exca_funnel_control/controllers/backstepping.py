@@ -341,7 +341,7 @@ class BacksteppingController:
             widen = False
         fp1, fp2, fp3 = self._fp
         exp = math.exp
-        N = self.nn.evaluate(np.array([x1 + x2, x2 + x3]).T)
+        N = self.nn.evaluate(list(zip(x1 + x2, x2 + x3)))   # rows: (x1, x2) x 3, (x2, x3) x 3
         N2, N3 = N[:3], N[3:]
         breached = [[False] * 3 for _ in range(3)]
         # --- steps 1 and 2, joint by joint
