@@ -39,8 +39,14 @@ Vec3 = list[float]
 KN = 1.0e3   # N per kN
 #: joint speed (rad/s) below which the observer's friction model treats a joint as stuck
 STICK_SPEED = 0.01
-#: a chamber within this much of tank pressure counts as (partly) cavitating, Pa
-CAVITATION_RAMP_PA = 0.5e6
+#: a chamber being filled within this much of tank pressure counts as (partly)
+#: cavitating, Pa: the make-up check valve's drop at full flow (0.05 MPa, K_MAKEUP in
+#: hydraulics.py) plus the pressure noise (0.07 MPa, 3 sigma) and a margin. A wider ramp
+#: marks healthy low-pressure chambers as cavitating: H3 is then underestimated and the
+#: force loop's gain rises whenever a pressure swings towards tank. With 5-10 ms of sensor
+#: latency that gain modulation drove growing boom and arm oscillations (0.5 MPa: 19 of
+#: the campaign's 200 plants diverged under C1; 0.2 MPa: none; docs/campaign.md).
+CAVITATION_RAMP_PA = 0.2e6
 
 
 def solve3(M: list[list[float]], b: Sequence[float]) -> Vec3:
