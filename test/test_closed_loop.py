@@ -60,3 +60,27 @@ def test_the_step_disturbance_is_rejected_by_c1() -> None:
     after = t > 4.0
     assert np.max(np.abs(err[after, :2])) < 0.04
     assert math.isfinite(float(np.max(np.abs(err))))
+
+
+@pytest.mark.parametrize("plant", [194, 99])
+def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
+        plant: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0: C1 follows
+    the first out-stroke inside its funnel. With the nominal model's old 0.5 MPa
+    cavitation ramp the same run breaches 1.3-1.8 s into the stroke and diverges
+    (docs/campaign.md): the check that these plants do test the ramp."""
+    from exca_funnel_control import campaign
+    from exca_funnel_control.controllers import nominal
+
+    draw = campaign.draw_plant(0, plant)
+    assert draw.latency_s > 0.005
+
+    def run() -> dict:
+        return campaign.evaluate_plant("C1", draw.deviation(), draw.payload_kg,
+                                       draw.sensor_settings(), draw.noise_seed, 4.0)
+
+    m = run()
+    assert m["funnel_breaches"] == 0
+    assert max(m["joints"][j]["max_abs_deg"] for j in ("boom", "arm")) < 1.5   # diverged: 59 deg
+    monkeypatch.setattr(nominal, "CAVITATION_RAMP_PA", 0.5e6)
+    assert run()["funnel_breaches"] > 0
