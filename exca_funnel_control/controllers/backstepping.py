@@ -355,7 +355,9 @@ class BacksteppingController:
                 fp1[j] = self._opened(fp1[j], e1)
             phi0, phi, a = fp1[j]
             ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
-            F1, dF1, ddF1 = ex + phi, -a * ex, a * a * ex        # F1 = phi0 e^{-a t} + phi
+            # F1 = phi0 e^{-a t} + phi: funnel.bound1, inlined here and for F2, F3 (nine
+            # calls a step would cost more than the formula)
+            F1, dF1, ddF1 = ex + phi, -a * ex, a * a * ex
             if c3:
                 s1 = g.s1[j]
                 z1, rho1 = e1, 1.0
