@@ -299,6 +299,7 @@ class DirectController:
 
     def __init__(self, context: Any, **overrides: Any) -> None:
         params = {"use_sim_time": True, **overrides}
+        self.trigger = params.get("trigger", "timer")
         self.node = FunnelControllerNode(context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
         subs = {s.topic_name: s.callback for s in self.node.subscriptions}
@@ -403,7 +404,12 @@ class DirectController:
         self.tick(2)
         level, message, values = self.fresh_status()
         assert (level, values["state"]) == (Level.OK, "RUNNING"), message
-        assert len(self.commands) == n + 2
+        if self.trigger == "timer":
+            assert len(self.commands) == n + 2
+        else:
+            # a tick's step runs on the next period's sample: the second tick's step is
+            # still waiting, and the first sample runs a step a tick before ~/reset armed
+            assert n + 1 <= len(self.commands) <= n + 2
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -563,14 +569,16 @@ EVENTS = st.one_of(
 
 
 @fuzz_settings(120)
-@given(events=st.lists(EVENTS, min_size=1, max_size=25), start=st.booleans())
+@given(events=st.lists(EVENTS, min_size=1, max_size=25), start=st.booleans(),
+       trigger=st.sampled_from(["timer", "joint_states"]))
 def test_random_event_sequences_never_move_on_bad_data(
         controller: Callable[..., DirectController], count: Callable[[], None],
-        events: list[tuple[str, Any]], start: bool) -> None:
+        events: list[tuple[str, Any]], start: bool, trigger: str) -> None:
     """Any interleaving of inputs, ticks, bursts, e-stops and clock jumps; from WAITING
-    (``start`` False) or from RUNNING."""
+    (``start`` False) or from RUNNING; with either step trigger (joint_states: the step
+    runs inside the /joint_states callback)."""
     count()
-    c = controller()
+    c = controller(trigger=trigger)
     if start:
         c.run()
     tainted = False        # an invalid input, an e-stop or a clock jump has come
