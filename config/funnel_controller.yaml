@@ -9,7 +9,7 @@ funnel_controller:
   ros__parameters:
     controller: C1              # C1 adaptive funnel backstepping, C2 constant funnels, C3 NN backstepping without funnel, PID baseline (read-only)
     rate_hz: 100.0              # Hz: control loop rate, on the node clock (follows /clock with use_sim_time: true)
-    trigger: timer              # what starts a step: timer (each tick, newest samples) or joint_states (first fresh /joint_states sample after each tick: lowest sample-to-command latency) (read-only)
+    trigger: timer              # what starts a step: timer (each tick, newest samples) or samples (the first /joint_states and /cylinder_pressures samples after each tick: lowest sample-to-command latency) (read-only)
     stale_timeout: 0.05         # s: /joint_states or /cylinder_pressures older than this (by receive time; joint states also by header.stamp, and frozen stamps) -> 0 V, ERROR, latched
     min_blend_time: 0.1         # s: shortest blend from the running reference into a new trajectory whose first point is due sooner
     publish_signals: true       # publish ~/tracking_error, ~/funnel_bounds, ~/nn_estimates, ... for plots

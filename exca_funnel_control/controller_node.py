@@ -60,7 +60,7 @@ NODE_NAME = "funnel_controller"
 GAINS_PREFIX = "gains."
 MONITOR_PREFIX = "monitor."
 #: values of the ``trigger`` parameter: what starts a control step
-TRIGGERS = ("timer", "joint_states")
+TRIGGERS = ("timer", "samples")
 #: gains fields fixed by the ``controller`` parameter, not declared on their own
 FIXED_GAINS = ("variant",)
 
@@ -134,7 +134,8 @@ class FunnelControllerNode(Node):
         self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._skipped_tick = False
-        self._step_armed = False             # trigger joint_states: a tick wants a step
+        self._step_armed = False             # trigger samples: a tick wants a step
+        self._new_joints = self._new_pressures = False   # ... and these came since it
         self._u = np.zeros(3)
         self._compute_s = 0.0
         self._compute_max_s = 0.0
@@ -164,6 +165,12 @@ class FunnelControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(self._period, self._on_tick)
         self._diagnostics.update(Level.WARN, self._waiting_message(now_seconds(self)))
+        if self._trigger == "samples" and self._use_sim_time():
+            # the samples come with stamps ahead of the /clock the step reads: the step
+            # would pair a reference with a measurement a sample period newer
+            self.get_logger().warn("trigger samples is meant for the system clock; under "
+                                   "use_sim_time the step pairs the reference of the last "
+                                   "/clock with newer samples (use trigger timer)")
         self.get_logger().info(
             f"controller {self._kind}, {self._rate_hz:g} Hz, step on {self._trigger}, stale_timeout "
             f"{self._stale_timeout * 1e3:g} ms, machine {self._machine_path}, urdf "
@@ -183,10 +190,11 @@ class FunnelControllerNode(Node):
                                                  "Hz", min=1.0, max=1000.0)
         self._trigger: str = declare_parameter(
             self, "trigger", "timer", "what starts a control step: timer = each tick of the "
-            "rate_hz timer, with the newest samples; joint_states = the first fresh "
-            "/joint_states sample after each tick, so the command follows the sample by the "
-            "step time alone (the tick still judges the inputs and the faults)",
-            constraints="timer or joint_states")
+            "rate_hz timer, with the newest samples; samples = the first /joint_states and "
+            "/cylinder_pressures samples that have both arrived after each tick, so the "
+            "command follows the samples by the step time alone (the tick still judges the "
+            "inputs and the faults)",
+            constraints="timer or samples")
         if self._trigger not in TRIGGERS:
             raise ParameterError(f"parameter trigger = {self._trigger!r}: must be one of "
                                  f"{', '.join(TRIGGERS)}")
@@ -258,10 +266,8 @@ class FunnelControllerNode(Node):
         self._joints.accept(t, fresh, stamp)
         if fresh:                        # a repeated stamp is the same sample again
             self._q, self._qd, self._t_sample = q, qd, stamp
-            if self._step_armed:         # trigger joint_states: the tick's step, now
-                self._step_armed = False
-                if self._fault is None and self._trajectory is not None:
-                    self._step(t)
+            self._new_joints = True
+            self._step_on_samples(t)
 
     @_callback("/cylinder_pressures")
     def _on_pressures(self, msg: Float64MultiArray) -> None:
@@ -278,6 +284,16 @@ class FunnelControllerNode(Node):
             return
         self._pressures = p
         self._pressure_input.accept(t, changed)
+        self._new_pressures = True
+        self._step_on_samples(t)
+
+    def _step_on_samples(self, t: float) -> None:
+        """Trigger samples: the armed step runs once a joint and a pressure sample have
+        both arrived since the tick (the bridge's pair, whichever comes second)."""
+        if self._step_armed and self._new_joints and self._new_pressures:
+            self._step_armed = False
+            if self._fault is None and self._trajectory is not None:
+                self._step(t)
 
     def _reject_input(self, source: InputStream, reason: str) -> None:
         self._rejected += 1
@@ -403,9 +419,10 @@ class FunnelControllerNode(Node):
         if self._trigger == "timer":
             self._step(t)
         else:
-            # the step runs on the next fresh /joint_states sample (within one sample
-            # period); a stream that stops is judged stale by a later tick as usual
+            # the step runs once the next joint and pressure samples are in (within one
+            # sample period); a stream that stops is judged stale by a later tick as usual
             self._step_armed = True
+            self._new_joints = self._new_pressures = False
 
     def _clock_jumped_back(self, t: float) -> None:
         """A simulated clock restarted: every time held is from the old time line."""

@@ -32,7 +32,7 @@ command that produced them):
   stamp), ``tick_to_publish_ms`` (tick time to the command's source timestamp) and
   ``transport_ms`` (the command's source to receive timestamp, controller -> here).
   Measured twice, with the node's ``trigger`` parameter at ``timer`` (its default; the
-  headline ``dds_latency_ms``) and at ``joint_states`` (``dds_trigger_joint_states``):
+  headline ``dds_latency_ms``) and at ``samples`` (``dds_trigger_samples``):
   there the step runs on the first sample after each tick, the "tick time" is the
   step's time (that sample's arrival), and the wait for the tick drops out.
 * **control period jitter** (ms; p50, p99): :math:`|\Delta t^{src}_{valve} - 10\,ms|`
@@ -311,7 +311,7 @@ def _stop(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
 def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None = None,
                 startup_timeout_s: float = 60.0, trigger: str = "timer") -> dict[str, Any]:
     """Sensor-to-command latency and period jitter of a funnel_controller subprocess
-    running with the given ``trigger`` parameter (timer or joint_states).
+    running with the given ``trigger`` parameter (timer or samples).
 
     See the module docstring for the definitions. Raises RuntimeError if the controller
     does not start or leaves RUNNING during the measurement.
@@ -484,7 +484,7 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
         "closed_loop_wall_per_period": 1.0 / loop["realtime_factor"],
     }
     if dds:
-        for trigger in ("timer", "joint_states"):
+        for trigger in ("timer", "samples"):
             measure_s = dds_s if trigger == "timer" else dds_s * 2.0 / 3.0
             progress(f"bench: DDS latency, {dds_controller} subprocess, trigger {trigger}, "
                      f"{measure_s:g} s")

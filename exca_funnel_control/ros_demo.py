@@ -954,6 +954,9 @@ def add_arguments(p: Any) -> None:
                    help="both nodes on the system clock instead, as against a real bench "
                    "(realtime factor 1 only). On a loaded 2-core machine the Python nodes' "
                    "timers then jitter by 15-30 ms, which C1 does not tolerate well")
+    p.add_argument("--trigger", default="timer", choices=("timer", "samples"),
+                   help="funnel_controller's step trigger: each tick of its timer (default) "
+                   "or the first joint and pressure samples after each tick (docs/ros_interface.md)")
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="seed of the plant's sensor noise (default 0)")
     p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
@@ -973,7 +976,8 @@ def options_from_args(args: Any) -> DemoOptions:
                        duration_s=args.duration, realtime_factor=args.realtime_factor,
                        sim_time=False if args.wall_clock else True, seed=args.seed,
                        out=Path(args.out), record=not args.no_record,
-                       figures=not args.no_figures, start_delay_s=args.start_delay)
+                       figures=not args.no_figures, start_delay_s=args.start_delay,
+                       controller_params={"trigger": args.trigger})
 
 
 def cmd_demo(args: Any) -> int:

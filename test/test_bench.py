@@ -52,11 +52,11 @@ def test_bench_quick_writes_every_figure(ros_env: dict[str, str], tmp_path: Path
         jitter = data["period_jitter_ms"][key]
         assert math.isfinite(jitter) and jitter >= 0.0, jitter
     assert data["dds"]["ticks_paired"] > 50 and data["dds"]["controller_exit_code"] == 0
-    event = data["dds_trigger_joint_states"]           # the same, stepping on the sample
-    assert event["trigger"] == "joint_states" and event["controller_exit_code"] == 0
+    event = data["dds_trigger_samples"]           # the same, stepping on the sample
+    assert event["trigger"] == "samples" and event["controller_exit_code"] == 0
     assert event["ticks_paired"] > 50
     for key in ("p50", "p99"):
-        _positive(event["dds_latency_ms"][key], f"dds_trigger_joint_states.dds_latency_ms.{key}")
+        _positive(event["dds_latency_ms"][key], f"dds_trigger_samples.dds_latency_ms.{key}")
     _positive(data["plant_realtime_factor"], "plant_realtime_factor")
     _positive(data["closed_loop_realtime_factor"], "closed_loop_realtime_factor")
     fraction = data["period_fraction"]

@@ -264,32 +264,37 @@ def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[.
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 10.0)
 
 
-def test_trigger_joint_states_steps_once_per_tick_on_the_first_sample_after_it(
+def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
         harness: Callable[..., Harness]) -> None:
-    """trigger: joint_states. A tick arms the step; the first fresh /joint_states sample
-    after it runs the step at once with that sample (so the command follows the sample by
-    the step time alone). Samples at 200 Hz give one step per 10 ms tick, not two; with
-    no sample after a tick there is no step, and a stream that stops is judged stale by
-    the ticks as in timer mode."""
+    """trigger: samples. A tick arms the step; it runs as soon as a /joint_states and a
+    /cylinder_pressures sample have both arrived after the tick, with those samples (so
+    the command follows them by the step time alone). A joint sample alone does not step;
+    samples at 200 Hz give one step per 10 ms tick, not two; with no samples after a tick
+    there is no step, and a stream that stops is judged stale by the ticks as in timer
+    mode."""
     double = DoubleController()
-    h = harness({"trigger": "joint_states"}, double=double)
+    h = harness({"trigger": "samples"}, double=double)
     from rosgraph_msgs.msg import Clock
 
     from exca_funnel_control.ros_common import seconds_to_time
 
     def period(k: int, samples: int = 2) -> None:
         t = T_START + k * DT
-        h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
         h.pub_clock.publish(Clock(clock=seconds_to_time(t)))
         h.settle()                                   # the tick at t has run
-        for i in range(samples):                     # then samples at t + 1 ms, t + 6 ms
-            n = len(h.commands)
+        for i in range(samples):                     # then pairs at t + 1 ms, t + 6 ms
+            steps = len(double.steps)
             h.pub_joints.publish(joint_state_msg(t + 0.001 + 0.005 * i, h.q))
             h.settle()
-            if i == 0 and double.steps and double.steps[-1][0] == pytest.approx(t):
-                assert len(h.commands) > n           # the step published its command
+            assert len(double.steps) == steps        # half a pair: no step
+            n = len(h.commands)
+            h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
+            h.settle()
+            if i == 0 and k > 0:                     # the pair completes: the step, now
+                assert len(double.steps) == steps + 1 and len(h.commands) > n
 
-    h.pub_joints.publish(joint_state_msg(T_START - 0.004, h.q))   # a first sample
+    h.pub_joints.publish(joint_state_msg(T_START - 0.004, h.q))   # first samples
+    h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
     h.settle()
     for k in range(12):
         period(k)
@@ -299,12 +304,12 @@ def test_trigger_joint_states_steps_once_per_tick_on_the_first_sample_after_it(
     ticks = [t for t, _ in steps]
     assert len(set(ticks)) == len(ticks)             # one step per tick
     np.testing.assert_allclose(np.diff(ticks), DT, atol=1e-9)
-    for t, sample in steps:                          # ... on the first sample after it
+    for t, sample in steps:                          # ... on the first pair after it
         assert sample == pytest.approx(t + 0.001, abs=1e-9)
     n_steps = len(double.steps)
-    period(12, samples=0)                            # a tick without a sample: no step
+    period(12, samples=0)                            # a tick without samples: no step
     assert len(double.steps) == n_steps
-    for k in range(13, 20):                          # the stream has stopped: stale
+    for k in range(13, 20):                          # the streams have stopped: stale
         period(k, samples=0)
     level, message, _ = h.last_status()
     assert level == Level.ERROR and "/joint_states" in message
@@ -555,7 +560,7 @@ def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., H
     ({"rate_hz": 0.5}, "rate_hz"),
     ({"stale_timeout": 0.0}, "stale_timeout"),
     ({"controller": "C9"}, "parameter controller = 'C9': must be one of C1, C2, C3, PID"),
-    ({"trigger": "sample"}, "parameter trigger = 'sample': must be one of timer, joint_states"),
+    ({"trigger": "sample"}, "parameter trigger = 'sample': must be one of timer, samples"),
     ({"gains.k1": [0.8, -1.0, 0.3]}, "parameter gains.k1 = [0.8, -1.0, 0.3]: every value "
                                      "must be finite and in [0, 1000] rad/s"),
     ({"gains.k1": [0.8, 0.3]}, "gains.k1"),

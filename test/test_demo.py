@@ -190,3 +190,21 @@ def test_step_scenario_event_comes_3_s_into_the_trajectory(own_domain: int,
     assert before and after, seen
     assert set(before) == {"[0.0, 0.0, 0.0]"}, seen
     assert set(after) == {"[1000.0, 400.0, 60.0]"}, seen
+
+
+def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Path) -> None:
+    """``exca_eval demo --trigger samples`` sets funnel_controller's ``trigger`` in the
+    parameter file the demo starts it with (the default leaves it at timer)."""
+    import argparse
+
+    from exca_funnel_control import ros_demo
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    ros_demo.register(sub)
+    for argv, expected in ((["demo"], "timer"), (["demo", "--trigger", "samples"], "samples")):
+        opts = ros_demo.options_from_args(parser.parse_args(argv))
+        plan = ros_demo._plan(opts, tmp_path / expected)
+        params = yaml.safe_load(plan.controller_params.read_text())
+        assert params["funnel_controller"]["ros__parameters"]["trigger"] == expected
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--trigger", "sample"])

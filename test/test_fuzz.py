@@ -570,13 +570,13 @@ EVENTS = st.one_of(
 
 @fuzz_settings(120)
 @given(events=st.lists(EVENTS, min_size=1, max_size=25), start=st.booleans(),
-       trigger=st.sampled_from(["timer", "joint_states"]))
+       trigger=st.sampled_from(["timer", "samples"]))
 def test_random_event_sequences_never_move_on_bad_data(
         controller: Callable[..., DirectController], count: Callable[[], None],
         events: list[tuple[str, Any]], start: bool, trigger: str) -> None:
     """Any interleaving of inputs, ticks, bursts, e-stops and clock jumps; from WAITING
-    (``start`` False) or from RUNNING; with either step trigger (joint_states: the step
-    runs inside the /joint_states callback)."""
+    (``start`` False) or from RUNNING; with either step trigger (samples: the step runs
+    inside the /joint_states or /cylinder_pressures callback)."""
     count()
     c = controller(trigger=trigger)
     if start:
