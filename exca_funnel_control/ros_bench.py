@@ -33,8 +33,9 @@ command that produced them):
   ``transport_ms`` (the command's source to receive timestamp, controller -> here).
   Measured twice, with the node's ``trigger`` parameter at ``timer`` (its default; the
   headline ``dds_latency_ms``) and at ``samples`` (``dds_trigger_samples``):
-  there the step runs on the first sample after each tick, the "tick time" is the
-  step's time (that sample's arrival), and the wait for the tick drops out.
+  there the step runs once the first joint and pressure samples after each tick are in
+  (the bench publishes the pressures right after the joints), the "tick time" is the
+  step's time (the pair's arrival), and the wait for the tick drops out.
 * **control period jitter** (ms; p50, p99): :math:`|\Delta t^{src}_{valve} - 10\,ms|`
   over consecutive /valve_voltages publications while the controller runs.
 * **plant realtime factor**: simulated s per wall s of ``ExcavatorPlant.step`` and
