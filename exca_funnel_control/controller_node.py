@@ -305,7 +305,7 @@ class FunnelControllerNode(Node):
         self._estop_pressed = bool(msg.data)
         if self._estop_pressed:
             self._estop_latched = True
-            self._enter_fault("emergency stop (/emergency_stop true)")
+            self._enter_fault("emergency stop (/emergency_stop true)", always_publish=True)
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
         """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen or late)."""
@@ -508,12 +508,19 @@ class FunnelControllerNode(Node):
                       for spec in SIGNAL_TOPICS[name]]
             publisher.publish(joint_state_msg(t, *(f if f is not None else () for f in fields)))
 
-    def _enter_fault(self, reason: str) -> None:
-        """Fail safe: 0 V now, ERROR on /diagnostics, log once; latched until cleared."""
+    def _enter_fault(self, reason: str, always_publish: bool = False) -> None:
+        """Fail safe: 0 V now, ERROR on /diagnostics, log once; latched until cleared.
+
+        Already in FAULT, nothing more is published unless ``always_publish`` (an
+        emergency stop): the last command was 0 V and every tick repeats it, so a flood of
+        bad messages does not become a flood of commands.
+        """
         self._step_armed = False
-        self._publish_command(np.zeros(3))
         if self._fault is not None:
+            if always_publish:
+                self._publish_command(np.zeros(3))
             return
+        self._publish_command(np.zeros(3))
         self._fault = reason
         self.get_logger().error(f"fail-safe, valves at 0 V: {reason}. Resumes on a new "
                                 "trajectory or ~/reset once the inputs are valid")

@@ -950,3 +950,23 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
                 fastdds_shm_clean(env)
         log.close()
     assert proc.returncode == 0, (tmp_path / "controller.log").read_text()
+
+
+def test_a_flood_of_bad_messages_publishes_one_zero_command_not_one_each(
+        controller: Callable[..., DirectController]) -> None:
+    """The first bad message fails safe at once (0 V); the next 50, already in FAULT,
+    publish nothing more; the ticks then keep 0 V at rate_hz. An e-stop press publishes
+    0 V at once even in FAULT."""
+    c = controller()
+    c.run()
+    n = len(c.commands)
+    for k in range(51):
+        c.on_joints(joint_state_msg(c.t, [NAN, 0.0, 0.0]))
+        c.on_pressures(float_array_msg([NAN] * 6, PRESSURE_LABELS))
+    assert c.commands[n:] == [[0.0, 0.0, 0.0]]
+    for _ in range(3):
+        c.set_clock(round(c.t + DT, 9))
+        c.tick_only()
+    assert c.commands[n:] == [[0.0, 0.0, 0.0]] * 4
+    c.on_estop(Bool(data=True))
+    assert c.commands[n:] == [[0.0, 0.0, 0.0]] * 5
