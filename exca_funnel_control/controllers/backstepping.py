@@ -291,7 +291,6 @@ class BacksteppingController:
         self._t0 = 0.0
         self._restart_pending = True
         self._alpha2_ref_prev: list[float] | None = None
-        self._u_last = np.zeros(3)
         self._fp = [f.params() for f in self._funnels_nominal]   # per funnel, per joint
 
     def restart_funnel(self, t: float) -> None:
@@ -454,8 +453,7 @@ class BacksteppingController:
         F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e1s, F1_c1 if c3 else F1s, F1_c1, e2s, F2s, e3s, F3s, z1s, z2s, z3s,
                          alpha1s, alpha2_f, N2, N3, x1, x2, x3, u_raw))
-        self._u_last = u_arr = np.array(u)
-        return ControlOutput(u=u_arr, signals=dict(zip(SIGNALS, rows)), breach=breach)
+        return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)), breach=breach)
 
     def _opened(self, fp: tuple[float, float, float], e: float) -> tuple[float, float, float]:
         """One joint's funnel (phi0, phi, a) opened around the error e (a restart)."""

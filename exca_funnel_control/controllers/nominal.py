@@ -141,8 +141,8 @@ class NominalModel:
         every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode)."""
         J = self.lengths_and_arms(q)[1]
         if full_mode:
-            M, _ = self.rigid.mass_matrix_and_rnea_scalars(q, qd, qdd)
-            tau = [M[i][0] * qdd[0] + M[i][1] * qdd[1] + M[i][2] * qdd[2] for i in range(3)]
+            M = self.rigid.mass_matrix(np.asarray(q, dtype=float))
+            tau = (M @ np.asarray(qdd, dtype=float)).tolist()
         else:
             tau = self.rigid.rnea_scalars(q, qd, qdd)
             tau = [tau[i] + friction_torque(float(qd[i]), *self.fric[i]) for i in range(3)]
