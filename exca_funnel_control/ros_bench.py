@@ -68,7 +68,6 @@ import json
 import math
 import os
 import platform
-import signal
 import subprocess
 import sys
 import tempfile
@@ -295,20 +294,6 @@ def _pick_domain_id() -> int:
     return d
 
 
-def _stop(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
-    """SIGINT, then SIGKILL (and a Fast DDS shared-memory clean-up) if it hangs."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-            from exca_funnel_control.ros_demo import fastdds_shm_clean
-            fastdds_shm_clean(env)
-    return proc.returncode
-
-
 def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None = None,
                 startup_timeout_s: float = 60.0, trigger: str = "timer") -> dict[str, Any]:
     """Sensor-to-command latency and period jitter of a funnel_controller subprocess
@@ -416,7 +401,8 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        code = _stop(proc, env)
+        from exca_funnel_control.ros_demo import stop_process
+        code = stop_process(proc, env)
         log.close()
 
     v_src = np.array([s for s, _ in valves[first_v:]], dtype=np.int64)

@@ -436,6 +436,20 @@ def fastdds_shm_clean(env: dict[str, str]) -> None:
         pass
 
 
+def stop_process(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
+    """Stop a node process: SIGINT, then SIGKILL (and :func:`fastdds_shm_clean`) if it is
+    still running after 15 s. Returns its exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+            fastdds_shm_clean(env)
+    return proc.returncode
+
+
 # ---------------------------------------------------------------------------- recorder
 def _signal_topics() -> list[str]:
     from exca_funnel_control.controller_node import SIGNAL_TOPICS

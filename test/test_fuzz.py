@@ -41,7 +41,6 @@ import collections
 import functools
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -72,7 +71,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 from exca_funnel_control import controller_node  # noqa: E402
 from exca_funnel_control.controller_node import FunnelControllerNode  # noqa: E402
 from exca_funnel_control.params import JOINT_NAMES, load_machine  # noqa: E402
-from exca_funnel_control.ros_demo import fastdds_shm_clean  # noqa: E402
+from exca_funnel_control.ros_demo import stop_process  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
     seconds_to_time, time_to_seconds)
@@ -940,14 +939,7 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
               + ", ".join(f"{name} {rate:.0f}" for name, rate in rates.items()))
     finally:
         peer.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
-                fastdds_shm_clean(env)
+        stop_process(proc, env)
         log.close()
     assert proc.returncode == 0, (tmp_path / "controller.log").read_text()
 
