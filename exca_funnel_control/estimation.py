@@ -18,7 +18,7 @@ Per control period h (predict, then correct with the innovation r = q_meas - q^-
     [q, v, d] = [q^-, v^-, d^-] + L\,r
 
 L places the three poles of the error dynamics :math:`(I - LC)A` at
-:math:`e^{-\omega_o h}` (Ackermann's formula on (A, CA)). The lag of the speed estimate
+:math:`e^{-\omega_o h}` (Ackermann's formula on (A, CA), in closed form). The lag of the speed estimate
 is that of a third-order filter of bandwidth :math:`\omega_o` for the part of the motion
 the model does not predict, and none for the part it does.
 """
@@ -33,17 +33,21 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-def observer_gains(h: float, omega: float) -> FloatArray:
-    """Gains L (3,) of the current-estimator form for period ``h`` (s), bandwidth ``omega`` (rad/s)."""
-    A = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-    C = np.array([[1.0, 0.0, 0.0]])
+def observer_gains(h: float, omega: float) -> tuple[float, float, float]:
+    """Gains L of the current-estimator form for period ``h`` (s), bandwidth ``omega`` (rad/s).
+
+    Closed form of Ackermann's formula for this A and C: with :math:`p = e^{-\omega h}`,
+    :math:`\det(zI - (I - LC)A) = (z - p)^3` gives
+
+    .. math:: L = \Bigl(1 - p^3,\; \tfrac{3}{2}(1 - p)^2(1 + p)/h,\; (1 - p)^3/h^2\Bigr)
+
+    (the coefficients of z^0, z^2 and z^1 give one gain each; test_controllers.py checks
+    the polynomial). A floating-point formula, because the node's period is measured:
+    ``h`` changes every step, and a matrix solve per step cost 0.1 ms.
+    """
     p = math.exp(-omega * h)
-    # desired characteristic polynomial (z - p)^3 evaluated at A
-    I3 = np.eye(3)
-    phi = (A - p * I3) @ (A - p * I3) @ (A - p * I3)
-    CA = C @ A
-    O = np.vstack([CA, CA @ A, CA @ A @ A])
-    return (phi @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))).ravel()
+    q = 1.0 - p
+    return 1.0 - p * p * p, 1.5 * q * q * (1.0 + p) / h, q * q * q / (h * h)
 
 
 class JointObserver:
@@ -91,7 +95,7 @@ class JointObserver:
                 self._v = [float(x) for x in v_meas]
             return list(self._q), list(self._v)
         if h != self._h:
-            self._L = tuple(observer_gains(h, self.omega).tolist())
+            self._L = observer_gains(h, self.omega)
             self._h = h
         l0, l1, l2 = self._L
         hh = 0.5 * h * h

@@ -90,6 +90,8 @@ class RBFNetworks:
         self._w_max = self.w_max.tolist()
         self._w_max2 = [w * w for w in self._w_max]
         self._h = -1.0                                     # period the cached rates are for
+        self._gamma_w, self._sigma_w = self.gamma_w.tolist(), self.sigma_w.tolist()
+        self._gamma_e, self._sigma_e = self.gamma_e.tolist(), self.sigma_e.tolist()
         self._ones = np.ones(N_NODES)
 
     @property
@@ -127,11 +129,12 @@ class RBFNetworks:
         """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
         networks whose ``enabled`` is False only leak."""
         if h != self._h:
+            # in floats: the node measures its period, so h changes every step
             self._h = h
-            gw, ge = h * self.gamma_w, h * self.gamma_e
-            self._gw, self._ge = gw.tolist(), ge.tolist()
-            self._leak_w = (1.0 / (1.0 + gw * self.sigma_w))[:, None]
-            self._leak_e = (1.0 / (1.0 + ge * self.sigma_e)).tolist()
+            self._gw = [h * g for g in self._gamma_w]
+            self._ge = [h * g for g in self._gamma_e]
+            self._leak_w = np.array([1.0 / (1.0 + g * s) for g, s in zip(self._gw, self._sigma_w)])[:, None]
+            self._leak_e = [1.0 / (1.0 + g * s) for g, s in zip(self._ge, self._sigma_e)]
         rz = [float(r) if (enabled is None or enabled[i]) else 0.0 for i, r in enumerate(rho_z)]
         W = self.W
         W += np.array([g * r for g, r in zip(self._gw, rz)])[:, None] * self.X

@@ -143,13 +143,17 @@ def test_rbf_weights_stay_bounded_under_persistent_excitation() -> None:
 
 
 # ------------------------------------------------------------------ observer
-@pytest.mark.parametrize("h, omega", [(0.01, 15.0), (0.005, 40.0)])
+@pytest.mark.parametrize("h, omega", [(0.01, 15.0), (0.005, 40.0), (0.0123, 15.0), (0.1, 3.0)])
 def test_observer_poles_are_placed(h: float, omega: float) -> None:
     A = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     C = np.array([[1.0, 0.0, 0.0]])
-    L = observer_gains(h, omega).reshape(3, 1)
-    poles = np.linalg.eigvals((np.eye(3) - L @ C) @ A)
-    np.testing.assert_allclose(np.abs(poles), math.exp(-omega * h), rtol=1e-3)
+    L = np.array(observer_gains(h, omega)).reshape(3, 1)
+    closed = (np.eye(3) - L @ C) @ A
+    p = math.exp(-omega * h)
+    # the characteristic polynomial is (z - p)^3 (a triple root: its coefficients are
+    # well conditioned, the eigenvalues themselves are not)
+    np.testing.assert_allclose(np.poly(closed), np.poly([p, p, p]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.linalg.eigvals(closed)), p, rtol=1e-3)
 
 
 # ------------------------------------------------------------------ controllers
