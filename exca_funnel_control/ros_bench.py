@@ -8,6 +8,12 @@ command that produced them):
   measurements and references C1 saw in a closed-loop run on the evaluation plant
   (``closed_loop.evaluate``'s set-up, scenario ``nominal``). Every controller is fed the
   same sequence (open loop); the first 5 steps are not counted (first-call caches).
+  The headline ``controller_step_us`` paces the steps as the node runs them, one per
+  10 ms period (asleep in between, ``dt`` the measured interval); by then the caches
+  the step uses have gone cold on this VM and it takes 3-4x as long as back to back,
+  which ``controller_step_us_back_to_back`` reports (the machine's best case). The DDS
+  run reports the node's own figure too (``node_step_compute_us``, its
+  ``~/step_compute_time``).
 * **DDS latency** (ms; p50, p99) of a ``funnel_controller`` subprocess fed by this
   process at 199.8 Hz (0.1 % off the plant's 200 Hz, so the phase of the samples against
   the control tick sweeps through every value every 5 s, as it would between two
@@ -246,16 +252,36 @@ def record_closed_loop(duration_s: float, seed: int = 0, scenario: str = "nomina
     return Recording(rec.inputs, rec.commands, duration_s, seed, scenario)
 
 
-def time_controller(kind: str, recording: Recording) -> dict[str, float]:
-    """Step-time percentiles (µs) of a fresh ``kind`` controller on the recorded inputs."""
+def time_controller(kind: str, recording: Recording, paced: bool = True) -> dict[str, float]:
+    """Step-time percentiles (µs) of a fresh ``kind`` controller on the recorded inputs.
+
+    ``paced`` (the headline): as the node runs it, one step per control period and idle
+    in between, with ``dt`` the measured interval between steps (the node's own rule).
+    Otherwise back to back with the recorded ``dt``: the same code with the processor's
+    caches hot, 3-4x faster on this VM (docs/benchmarks.md).
+    """
     controller = make_controller(kind)
     controller.restart_funnel(recording.inputs[0].t)
     times_ns = []
     clock = time.perf_counter_ns
+    period_ns = int(round(CONTROL_PERIOD_S * 1e9))
+    next_ns = clock()
+    t_prev: int | None = None
     for s in recording.inputs:
+        dt = s.dt
+        if paced:
+            next_ns += period_ns
+            wait_ns = next_ns - clock()
+            if wait_ns > 0:
+                time.sleep(wait_ns * 1e-9)
+            else:
+                next_ns = clock()               # late: no burst to catch up
         t0 = clock()
-        controller.step(s.t, s.dt, s.measurement, s.reference)
-        times_ns.append(clock() - t0)
+        if paced and t_prev is not None:
+            dt = (t0 - t_prev) * 1e-9
+        controller.step(s.t, dt, s.measurement, s.reference)
+        t_prev = t1 = clock()
+        times_ns.append(t1 - t0)
     return percentiles(np.asarray(times_ns[WARMUP_STEPS:], dtype=float) * 1e-3)
 
 
@@ -315,7 +341,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64, Float64MultiArray
 
     from exca_funnel_control.ros_common import (PRESSURE_LABELS, float_array_msg,
                                                 joint_state_msg, time_to_seconds)
@@ -340,6 +366,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     valves: list[tuple[int, int]] = []                  # (source ns, received ns)
     estimates: list[tuple[int, float, int]] = []        # (source ns, tick s, sample j)
     status: list[int] = []
+    compute_s: list[float] = []                         # the node's ~/step_compute_time
     sent: dict[int, int] = {}                           # sample j -> stamp ns
 
     def on_valves(msg: Float64MultiArray, info: Any) -> None:
@@ -350,12 +377,16 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
             estimates.append((int(info["source_timestamp"]), time_to_seconds(msg.header.stamp),
                               int(round(msg.velocity[2] / ID_SCALE))))
 
+    def on_compute(msg: Float64) -> None:
+        compute_s.append(msg.data)
+
     def on_status(msg: DiagnosticArray) -> None:
         status.extend(s.level[0] for s in msg.status if s.name == "funnel_controller")
 
     node.create_subscription(Float64MultiArray, "/valve_voltages", on_valves, qos)
     node.create_subscription(JointState, "/funnel_controller/estimated_state", on_estimate, qos)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_status, qos)
+    node.create_subscription(Float64, "/funnel_controller/step_compute_time", on_compute, qos)
     pub_joints = node.create_publisher(JointState, "/joint_states", 10)
     pub_pressures = node.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
     pressures = float_array_msg(p0, PRESSURE_LABELS)
@@ -391,6 +422,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
                    startup_timeout_s, "controller running (OK on /diagnostics)")
         startup_s = time.monotonic() - t_wall
         first_v, first_e, first_s = len(valves), len(estimates), len(status)
+        first_c = len(compute_s)
         t_end = time.monotonic() + duration_s
         feed_until(lambda: time.monotonic() >= t_end, duration_s + 30.0, "measuring")
         executor.spin_once(timeout_sec=0.05)
@@ -427,6 +459,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         "sample_age_at_tick_ms": percentiles(age),
         "tick_to_publish_ms": percentiles(tick_to_pub),
         "transport_ms": percentiles((v_rx - v_src) * 1e-6),
+        "node_step_compute_us": percentiles(np.asarray(compute_s[first_c:]) * 1e6),
         "period_ms": percentiles(intervals_ms),
         "ticks_paired": len(latency), "ticks_unpaired": unpaired,
         "samples_sent_per_s": BENCH_SAMPLE_RATE_HZ, "controller": controller, "trigger": trigger,
@@ -448,11 +481,16 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
     progress(f"bench: recording {record_s:g} s of C1 in the closed loop")
     recording = record_closed_loop(record_s)
     steps: dict[str, Any] = {}
+    hot: dict[str, Any] = {}
     for kind in CONTROLLERS:
-        steps[kind] = time_controller(kind, recording)
+        steps[kind] = time_controller(kind, recording, paced=True)
+        hot[kind] = time_controller(kind, recording, paced=False)
         progress(f"bench: {kind} step p50 {steps[kind]['p50']:.0f} us, p99 "
-                 f"{steps[kind]['p99']:.0f} us, max {steps[kind]['max']:.0f} us")
+                 f"{steps[kind]['p99']:.0f} us, max {steps[kind]['max']:.0f} us (one per "
+                 f"period); back to back p50 {hot[kind]['p50']:.0f} us, p99 "
+                 f"{hot[kind]['p99']:.0f} us")
     result["controller_step_us"] = steps
+    result["controller_step_us_back_to_back"] = hot
     result["controller_step_input"] = (f"{len(recording.inputs)} steps recorded from C1 on "
                                        f"the '{recording.scenario}' scenario, {record_s:g} s")
     plant = plant_realtime_factor(recording)
@@ -467,6 +505,8 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
     period_ms = CONTROL_PERIOD_S * 1e3
     fraction: dict[str, Any] = {
         "controller_step_p99": {k: v["p99"] * 1e-3 / period_ms for k, v in steps.items()},
+        "controller_step_p99_back_to_back": {k: v["p99"] * 1e-3 / period_ms
+                                             for k, v in hot.items()},
         "plant_wall_per_period": 1.0 / plant["realtime_factor"],
         "closed_loop_wall_per_period": 1.0 / loop["realtime_factor"],
     }

@@ -39,12 +39,13 @@ def test_bench_quick_writes_every_figure(ros_env: dict[str, str], tmp_path: Path
                 "--domain-id", ros_env["ROS_DOMAIN_ID"]], env=ros_env)
     data = json.loads(out.read_text(encoding="utf-8"))
 
-    assert set(data["controller_step_us"]) == set(CONTROLLERS)
-    for kind, stats in data["controller_step_us"].items():
-        for key in ("p50", "p99", "max"):
-            _positive(stats[key], f"controller_step_us.{kind}.{key}")
-        assert stats["p50"] <= stats["p99"] <= stats["max"]
-        assert stats["n"] > 100
+    for name in ("controller_step_us", "controller_step_us_back_to_back"):
+        assert set(data[name]) == set(CONTROLLERS)
+        for kind, stats in data[name].items():
+            for key in ("p50", "p99", "max"):
+                _positive(stats[key], f"{name}.{kind}.{key}")
+            assert stats["p50"] <= stats["p99"] <= stats["max"]
+            assert stats["n"] > 100
     for key in ("p50", "p99"):
         _positive(data["dds_latency_ms"][key], f"dds_latency_ms.{key}")
         # a deviation from 10 ms: 0 is possible in principle (an interval of exactly
@@ -52,6 +53,9 @@ def test_bench_quick_writes_every_figure(ros_env: dict[str, str], tmp_path: Path
         jitter = data["period_jitter_ms"][key]
         assert math.isfinite(jitter) and jitter >= 0.0, jitter
     assert data["dds"]["ticks_paired"] > 50 and data["dds"]["controller_exit_code"] == 0
+    # the node's own step times, one a tick (2 s at 100 Hz)
+    assert data["dds"]["node_step_compute_us"]["n"] > 100
+    _positive(data["dds"]["node_step_compute_us"]["p99"], "dds.node_step_compute_us.p99")
     event = data["dds_trigger_samples"]           # the same, stepping on the sample
     assert event["trigger"] == "samples" and event["controller_exit_code"] == 0
     assert event["ticks_paired"] > 50
