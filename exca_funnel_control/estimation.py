@@ -34,7 +34,7 @@ FloatArray = NDArray[np.float64]
 
 
 def observer_gains(h: float, omega: float) -> tuple[float, float, float]:
-    """Gains L of the current-estimator form for period ``h`` (s), bandwidth ``omega`` (rad/s).
+    r"""Gains L of the current-estimator form for period ``h`` (s), bandwidth ``omega`` (rad/s).
 
     Closed form of Ackermann's formula for this A and C: with :math:`p = e^{-\omega h}`,
     :math:`\det(zI - (I - LC)A) = (z - p)^3` gives
