@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import sys
 import time
 import traceback
@@ -467,12 +468,15 @@ class FunnelControllerNode(Node):
         if out.breach is not None:
             self._enter_fault(str(out.breach))
             return
-        u = np.asarray(out.u, dtype=float)
-        if u.shape != (3,) or not np.all(np.isfinite(u)):
-            self._enter_fault(f"controller {self._kind} returned the command {u}: not 3 "
+        # from here to the publish is the latency path: floats, not numpy calls on 3 values
+        u_arr = np.asarray(out.u, dtype=float)
+        u = u_arr.tolist() if u_arr.shape == (3,) else []
+        if len(u) != 3 or not all(map(math.isfinite, u)):
+            self._enter_fault(f"controller {self._kind} returned the command {u_arr}: not 3 "
                               "finite values")
             return
-        u = np.clip(u, -self._u_max, self._u_max)
+        u_max = self._u_max
+        u = [min(max(v, -u_max), u_max) for v in u]
         unresponsive = self._valve_watchdog.update(t, self._q, u)
         if unresponsive is not None:
             self._enter_fault(unresponsive)
@@ -492,7 +496,7 @@ class FunnelControllerNode(Node):
                                "restart); the trajectory goes on")
 
     # ------------------------------------------------------------------ outputs
-    def _publish_command(self, u: FloatArray) -> None:
+    def _publish_command(self, u: FloatArray | list[float]) -> None:
         self._u = u
         self._pub_valves.publish(float_array_msg(u, VALVE_LABELS))
 

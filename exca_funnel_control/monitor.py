@@ -200,11 +200,12 @@ class JointStateCheck:
                  names: Sequence[str] = JOINT_NAMES) -> None:
         self.settings = settings
         margin = settings.joint_limit_margin_rad
-        self._lo = np.asarray(q_lower, dtype=float) - margin
-        self._hi = np.asarray(q_upper, dtype=float) + margin
-        self._v_max = np.asarray(settings.max_joint_speed_rad_s, dtype=float)
+        # lists of floats: the check runs on every sample, on the node's latency path
+        self._lo = (np.asarray(q_lower, dtype=float) - margin).tolist()
+        self._hi = (np.asarray(q_upper, dtype=float) + margin).tolist()
+        self._v_max = np.asarray(settings.max_joint_speed_rad_s, dtype=float).tolist()
         self._names = tuple(names)
-        self._last: tuple[float, FloatArray] | None = None
+        self._last: tuple[float, list[float]] | None = None
 
     def reset(self) -> None:
         """Forget the last sample (after a clock jump: the next one starts afresh)."""
@@ -226,16 +227,17 @@ class JointStateCheck:
             reference for the next one all the same (only a plausible pair is accepted,
             so after a restart the second sample at the new pose is accepted).
         """
-        q = np.asarray(q, dtype=float)
-        outside = np.flatnonzero((q < self._lo) | (q > self._hi))
-        if outside.size:
-            j = int(outside[0])
+        q = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
+        lo, hi = self._lo, self._hi
+        outside = [j for j, v in enumerate(q) if v < lo[j] or v > hi[j]]
+        if outside:
+            j = outside[0]
             m = self.settings.joint_limit_margin_rad
             raise ImplausibleInput(
                 f"implausible position: {self._names[j]} = {q[j]:.6g} rad, outside its "
-                f"limits [{self._lo[j] + m:.4f}, {self._hi[j] - m:.4f}] rad by more than "
+                f"limits [{lo[j] + m:.4f}, {hi[j] - m:.4f}] rad by more than "
                 f"joint_limit_margin {m:g} rad")
-        last, self._last = self._last, (stamp_s, q.copy())
+        last, self._last = self._last, (stamp_s, q)
         if last is None:
             return True
         t0, q0 = last
@@ -243,11 +245,12 @@ class JointStateCheck:
             self._last = last
             return False
         dt = abs(stamp_s - t0)
-        limit = self._v_max * dt + self.settings.jump_margin_rad
-        jump = np.abs(q - q0)
-        bad = np.flatnonzero(jump > limit)
-        if bad.size:
-            j = int(bad[np.argmax(jump[bad] / limit[bad])])
+        margin = self.settings.jump_margin_rad
+        limit = [v * dt + margin for v in self._v_max]
+        jump = [abs(a - b) for a, b in zip(q, q0)]
+        bad = [j for j in range(len(q)) if jump[j] > limit[j]]
+        if bad:
+            j = max(bad, key=lambda i: jump[i] / limit[i])
             raise ImplausibleInput(
                 f"implausible jump: {self._names[j]} moved {q[j] - q0[j]:+.4f} rad in "
                 f"{dt:.4f} s, more than max_joint_speed {self._v_max[j]:g} rad/s x dt + "
@@ -263,7 +266,7 @@ class PressureCheck:
                  ) -> None:
         self.settings = settings
         self._names = tuple(names)
-        self._last: FloatArray | None = None
+        self._last: list[float] | None = None
 
     def reset(self) -> None:
         self._last = None
@@ -276,17 +279,18 @@ class PressureCheck:
         ImplausibleInput
             A value outside [pressure_min_Pa, pressure_max_Pa].
         """
-        p = np.asarray(p, dtype=float)
+        p = p.tolist() if isinstance(p, np.ndarray) else [float(v) for v in p]
         s = self.settings
-        bad = np.flatnonzero((p < s.pressure_min_Pa) | (p > s.pressure_max_Pa))
-        if bad.size:
-            i = int(bad[0])
+        lo, hi = s.pressure_min_Pa, s.pressure_max_Pa
+        bad = [i for i, v in enumerate(p) if v < lo or v > hi]
+        if bad:
+            i = bad[0]
             raise ImplausibleInput(
                 f"implausible pressure: {self._names[i]} = {p[i] / 1e6:.4g} MPa, outside "
                 f"[{s.pressure_min_Pa / 1e6:g}, {s.pressure_max_Pa / 1e6:g}] MPa "
                 "(transducer fault or offset?)")
-        changed = self._last is None or not np.array_equal(p, self._last)
-        self._last = p.copy()
+        changed = self._last is None or p != self._last
+        self._last = p
         return changed
 
 
@@ -323,7 +327,8 @@ class ValveWatchdog:
             return None
         window = s.valve_watchdog_window_s
         for j, run in enumerate(self._runs):
-            sign = float(np.sign(u[j])) if abs(u[j]) >= s.valve_watchdog_V else 0.0
+            uj = float(u[j])
+            sign = (1.0 if uj > 0.0 else -1.0) if abs(uj) >= s.valve_watchdog_V else 0.0
             if sign != run.sign:
                 self._runs[j] = run = _Run(sign, t)
             if sign == 0.0:

@@ -92,14 +92,22 @@ def seconds_to_duration(t: float) -> Duration:
 
 def now_seconds(node: Node) -> float:
     """The node clock's time in seconds (ROS time: follows /clock under use_sim_time)."""
-    return node.get_clock().now().nanoseconds * 1e-9
+    # Clock.now() wraps the same rcl reading in an rclpy Time, which costs 5x the reading
+    # (about 40 µs with cold caches, twice per sample pair on the latency path)
+    handle = node.get_clock().handle
+    with handle:
+        return handle.get_now().nanoseconds * 1e-9
 
 
 # ---------------------------------------------------------------------------- arrays
-def _finite(what: str, values: FloatArray, labels: Sequence[str]) -> FloatArray:
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        i = int(bad[0])
+def _finite(what: str, values: list[float], labels: Sequence[str]) -> list[float]:
+    """``values`` if every one is finite; else MessageError naming the first bad one.
+
+    Lists of floats: the message paths run on the node's latency path, and on 3-6 values
+    each numpy call costs more than the check (docs/benchmarks.md).
+    """
+    if not all(map(math.isfinite, values)):
+        i = next(k for k, v in enumerate(values) if not math.isfinite(v))
         raise MessageError(f"{what} of {labels[i]} is {values[i]}: must be finite")
     return values
 
@@ -146,14 +154,16 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str] = JOINT_NAMES
     n = len(msg.name)
     if len(msg.position) != n:
         raise MessageError(f"position has {len(msg.position)} values for {n} names")
-    q = _finite("position", np.array([msg.position[i] for i in index], dtype=float), names)
-    if len(msg.velocity) == 0:
-        return q, None
-    if len(msg.velocity) != n:
-        raise MessageError(f"velocity has {len(msg.velocity)} values for {n} names "
+    position = msg.position
+    q = _finite("position", [float(position[i]) for i in index], names)
+    velocity = msg.velocity
+    if len(velocity) == 0:
+        return np.array(q), None
+    if len(velocity) != n:
+        raise MessageError(f"velocity has {len(velocity)} values for {n} names "
                            "(must be one per name, or empty)")
-    qd = _finite("velocity", np.array([msg.velocity[i] for i in index], dtype=float), names)
-    return q, qd
+    qd = _finite("velocity", [float(velocity[i]) for i in index], names)
+    return np.array(q), np.array(qd)
 
 
 def joint_state_msg(stamp_s: float, position: ArrayLike, velocity: ArrayLike | None = None,
@@ -180,11 +190,11 @@ def float_array_values(msg: Float64MultiArray, labels: Sequence[str], what: str)
         Wrong number of values, or a value is not finite (``what`` and the label of the
         entry are named).
     """
-    data = np.asarray(msg.data, dtype=float)
-    if data.shape != (len(labels),):
+    data = msg.data
+    if len(data) != len(labels):
         raise MessageError(f"{what}: expected {len(labels)} values ({', '.join(labels)}), "
-                           f"got {data.size}")
-    return _finite(what, data, labels)
+                           f"got {len(data)}")
+    return np.array(_finite(what, [float(v) for v in data], labels))
 
 
 def pressures_from_msg(msg: Float64MultiArray) -> FloatArray:
@@ -199,7 +209,8 @@ def voltages_from_msg(msg: Float64MultiArray) -> FloatArray:
 
 def float_array_msg(values: ArrayLike, labels: Sequence[str]) -> Float64MultiArray:
     """A Float64MultiArray of ``values`` with one dimension labelled ``"a,b,c"``."""
-    data = [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]
+    data = ([float(v) for v in values] if isinstance(values, (list, tuple))
+            else np.asarray(values, dtype=float).reshape(-1).tolist())
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(data),
                                           stride=len(data))]

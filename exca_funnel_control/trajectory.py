@@ -52,6 +52,8 @@ Pure core: numpy only, no ROS.
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -213,6 +215,12 @@ class WaypointTrajectory:
     def _set_knots(self, t: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
         self._t, self._q, self._v, self._a = t, q, v, a
         self._c = _quintic_coefficients(np.diff(t), q, v, a)
+        # for sample(): knot times and, per segment and joint, the six coefficients as
+        # floats (the node samples once a step, on its latency path: on arrays of 3 the
+        # numpy version cost 47 µs, 106 µs with cold caches)
+        self._t_list = t.tolist()
+        self._c_list = [[tuple(c_k[:, j].tolist()) for j in range(c_k.shape[1])]
+                        for c_k in self._c]
 
     @classmethod
     def _from_knots(cls, t: FloatArray, q: FloatArray, v: FloatArray,
@@ -312,15 +320,17 @@ class WaypointTrajectory:
         Before the first knot: the first position, at rest. After the last knot: the last
         position, at rest.
         """
-        if not t >= self._t[0]:   # also NaN
+        knots = self._t_list
+        if not t >= knots[0]:   # also NaN
             return Reference.hold(self._q[0])
-        if t >= self._t[-1]:
+        if t >= knots[-1]:
             return Reference.hold(self._q[-1])
-        k = int(np.searchsorted(self._t, t, side="right")) - 1
-        c = self._c[k]
-        tau = t - self._t[k]
-        q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-        qd = c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])))
-        qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
-        qddd = 6.0 * c[3] + tau * (24.0 * c[4] + tau * 60.0 * c[5])
-        return Reference(q, qd, qdd, qddd)
+        k = bisect.bisect_right(knots, t) - 1
+        tau = float(t) - knots[k]
+        q, qd, qdd, qddd = [], [], [], []
+        for c0, c1, c2, c3, c4, c5 in self._c_list[k]:      # joint by joint, Horner
+            q.append(c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))))
+            qd.append(c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5))))
+            qdd.append(2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)))
+            qddd.append(6.0 * c3 + tau * (24.0 * c4 + tau * 60.0 * c5))
+        return Reference(np.array(q), np.array(qd), np.array(qdd), np.array(qddd))
