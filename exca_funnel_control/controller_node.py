@@ -48,7 +48,8 @@ from exca_funnel_control.monitor import (
 from exca_funnel_control.params import ParameterError, load_machine
 from exca_funnel_control.resources import config_path, urdf_path
 from exca_funnel_control.ros_common import (
-    RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, DiagnosticsReporter, Level, MessageError,
+    QUIET_PUBLISHER, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS,
+    DiagnosticsReporter, Level, MessageError,
     build_dataclass, declare_dataclass_parameters, declare_parameter, float_array_msg,
     format_vector, joint_state_msg, joint_state_to_arrays, now_seconds, pressures_from_msg,
     run_node, time_to_seconds, trajectory_from_msg)
@@ -147,21 +148,26 @@ class FunnelControllerNode(Node):
         self._pub_reference = self._pub_compute = None
         self._pub_signals = {}
         if self._publish_signals:
-            self._pub_reference = self.create_publisher(JointState, "~/reference", RELIABLE_QOS)
+            self._pub_reference = self.create_publisher(JointState, "~/reference", RELIABLE_QOS,
+                                                        event_callbacks=QUIET_PUBLISHER)
             self._pub_signals = {name: self.create_publisher(JointState, f"~/{name}",
-                                                             RELIABLE_QOS)
+                                                             RELIABLE_QOS,
+                                                             event_callbacks=QUIET_PUBLISHER)
                                  for name in SIGNAL_TOPICS}
             self._pub_compute = self.create_publisher(Float64, "~/step_compute_time",
-                                                      RELIABLE_QOS)
+                                                      RELIABLE_QOS,
+                                                      event_callbacks=QUIET_PUBLISHER)
         self._diagnostics = DiagnosticsReporter(self, "excavator_arm", self._diagnostic_values)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS,
+                                 event_callbacks=QUIET_SUBSCRIPTION)
         self.create_subscription(Float64MultiArray, "cylinder_pressures", self._on_pressures,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, event_callbacks=QUIET_SUBSCRIPTION)
         self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory,
                                  RELIABLE_QOS)
         # best effort: an e-stop must reach us from any publisher (a reliable subscription
         # would silently not match a best-effort bridge); e-stop sources repeat their state
-        self.create_subscription(Bool, "emergency_stop", self._on_emergency_stop, SENSOR_QOS)
+        self.create_subscription(Bool, "emergency_stop", self._on_emergency_stop, SENSOR_QOS,
+                                 event_callbacks=QUIET_SUBSCRIPTION)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(self._period, self._on_tick)

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -66,6 +67,18 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.VOLATILE)
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
+
+
+#: Event callbacks for publishers and subscriptions that need no QoS event handlers.
+#: rclpy gives every publisher and subscription two default handlers (incompatible QoS,
+#: incompatible type: a warning each), and its executor visits every handler in Python
+#: on every wake-up: with the controller's 30 of them, a wake-up cost 0.27 ms with hot
+#: caches and 0.6-1 ms cold, on the sample-to-command path (docs/benchmarks.md). For the
+#: plot topics, which nothing depends on, and the best-effort, volatile sensor
+#: subscriptions, whose request every offered reliability and durability satisfies. The
+#: command, the diagnostics and the trajectory input keep their warnings.
+QUIET_PUBLISHER = PublisherEventCallbacks(use_default_callbacks=False)
+QUIET_SUBSCRIPTION = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class MessageError(ValueError):

@@ -49,7 +49,8 @@ from exca_funnel_control.leveling import LevelingPass
 from exca_funnel_control.params import ParameterError, PlantDeviation, load_machine
 from exca_funnel_control.resources import config_path
 from exca_funnel_control.ros_common import (
-    PRESSURE_LABELS, RELIABLE_QOS, SENSOR_QOS, DiagnosticsReporter, Level, MessageError,
+    PRESSURE_LABELS, QUIET_PUBLISHER, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS,
+    DiagnosticsReporter, Level, MessageError,
     declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
     joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule
@@ -178,12 +179,13 @@ class PlantSimNode(Node):
         self._pub_joints = self.create_publisher(JointState, "joint_states", RELIABLE_QOS)
         self._pub_pressures = self.create_publisher(Float64MultiArray, "cylinder_pressures",
                                                     RELIABLE_QOS)
-        self._pub_true = self.create_publisher(JointState, "~/true_joint_states", RELIABLE_QOS)
+        self._pub_true = self.create_publisher(JointState, "~/true_joint_states", RELIABLE_QOS,
+                                               event_callbacks=QUIET_PUBLISHER)
         # Best effort, keep last 1: a stream where only the newest command counts; it
         # matches reliable and best-effort controllers alike, and the command timeout
         # covers lost samples.
         self.create_subscription(Float64MultiArray, "valve_voltages", self._on_command,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, event_callbacks=QUIET_SUBSCRIPTION)
         self.create_subscription(String, "~/inject_fault", self._on_inject_fault, INJECT_QOS)
         self._diagnostics = DiagnosticsReporter(self, "excavator_plant_sim",
                                                 self._diagnostic_values)

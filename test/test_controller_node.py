@@ -39,7 +39,8 @@ from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from exca_funnel_control.controller_node import FIXED_GAINS, FunnelControllerNode  # noqa: E402
+from exca_funnel_control.controller_node import (  # noqa: E402
+    FIXED_GAINS, SIGNAL_TOPICS, FunnelControllerNode)
 from exca_funnel_control.controllers import default_gains  # noqa: E402
 from exca_funnel_control.controllers.base import (  # noqa: E402
     ControllerInput, ControlOutput, FunnelBreach, Reference)
@@ -576,6 +577,24 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
         FunnelControllerNode(context=ros_context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
     assert names in str(info.value)
+
+
+def test_only_the_command_diagnostics_and_trajectory_keep_qos_event_handlers(
+        harness: Callable[..., Harness]) -> None:
+    """rclpy's executor visits every QoS event handler in Python on every wake-up (two per
+    publisher and subscription by default: 30 in this node, 0.1-0.3 ms a wake-up on the
+    sample-to-command path). The plot topics and the best-effort sensor inputs have none;
+    the command, the diagnostics, /parameter_events and the trajectory input keep theirs."""
+    node = harness().node
+    handlers = {e.topic_name: len(e.event_handlers)
+                for e in [*node.publishers, *node.subscriptions]}
+    quiet = [topic for topic, n in handlers.items() if n == 0]
+    assert sorted(quiet) == sorted(["/joint_states", "/cylinder_pressures", "/emergency_stop",
+                                    "/funnel_controller/reference",
+                                    "/funnel_controller/step_compute_time",
+                                    *(f"/funnel_controller/{name}" for name in SIGNAL_TOPICS)])
+    for topic in ("/valve_voltages", "/diagnostics", "/funnel_controller/joint_trajectory"):
+        assert handlers[topic] == 2, (topic, handlers)
 
 
 def test_parameters_are_declared_with_descriptors(harness: Callable[..., Harness]) -> None:
