@@ -114,10 +114,12 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
     start, domain_id, logs = processes
     # the shipped parameter files, read by rcl's own YAML parser
     plant = start("exca_plant_sim.plant_node", "--params-file", str(CONFIG / "plant_sim.yaml"))
-    # 0.2 s instead of 50 ms: another process on this 2-core machine may hold the CPU for
-    # longer than 50 ms, which would be a (correct) fail-safe but not what this test is about
+    # 0.5 s instead of 50 ms (as the bench): another process on this 2-core machine may
+    # hold the CPU for longer than 50 ms, which would be a (correct) fail-safe but not what
+    # this test is about. With 0.2 s, 2 of 5 full-suite runs failed on one late sample
+    # (0.200 s old, 3 s after start; the test alone passed 12 of 12)
     controller = start("exca_funnel_control.controller_node", "--params-file",
-                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=0.2",
+                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=0.5",
                        "-p", f"controller:={CONTROLLER}")
     children = {"plant_sim": plant, "funnel_controller": controller}
 
