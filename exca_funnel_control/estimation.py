@@ -18,9 +18,9 @@ Per control period h (predict, then correct with the innovation r = q_meas - q^-
     [q, v, d] = [q^-, v^-, d^-] + L\,r
 
 L places the three poles of the error dynamics :math:`(I - LC)A` at
-:math:`e^{-\omega_o h}` (Ackermann's formula on (A, CA), in closed form). The lag of the speed estimate
-is that of a third-order filter of bandwidth :math:`\omega_o` for the part of the motion
-the model does not predict, and none for the part it does.
+:math:`e^{-\omega_o h}` (Ackermann's formula on (A, CA), in closed form). The lag of the
+speed estimate is that of a third-order filter of bandwidth :math:`\omega_o` for the part
+of the motion the model does not predict, and none for the part it does.
 """
 from __future__ import annotations
 

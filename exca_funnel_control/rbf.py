@@ -133,7 +133,8 @@ class RBFNetworks:
             self._h = h
             self._gw = [h * g for g in self._gamma_w]
             self._ge = [h * g for g in self._gamma_e]
-            self._leak_w = np.array([1.0 / (1.0 + g * s) for g, s in zip(self._gw, self._sigma_w)])[:, None]
+            leak_w = [1.0 / (1.0 + g * s) for g, s in zip(self._gw, self._sigma_w)]
+            self._leak_w = np.array(leak_w)[:, None]
             self._leak_e = [1.0 / (1.0 + g * s) for g, s in zip(self._ge, self._sigma_e)]
         rz = [float(r) if (enabled is None or enabled[i]) else 0.0 for i, r in enumerate(rho_z)]
         W = self.W
