@@ -87,6 +87,21 @@ def test_derivatives_match_finite_differences(seed: int, given_derivatives: bool
     np.testing.assert_allclose((hi.qdd - lo.qdd) / (2 * h), mid.qddd, atol=1e-4 * scale)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sample_evaluates_the_segment_quintics_exactly(seed: int) -> None:
+    """sample() runs joint by joint on floats (the node's latency path); it must give the
+    quintic of each segment's coefficient array, evaluated as arrays, bit for bit."""
+    traj = _random_trajectory(seed, given_derivatives=True)
+    knots, coeffs = traj._t, traj._c
+    for t in np.linspace(knots[0], knots[-1], 401, endpoint=False):
+        k = int(np.searchsorted(knots, t, side="right")) - 1
+        c, tau = coeffs[k], t - knots[k]
+        q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
+        ref = traj.sample(float(t))
+        assert np.array_equal(ref.q, q) and np.array_equal(ref.qdd, qdd), t
+
+
 def test_holds_at_rest_before_the_start_and_after_the_end() -> None:
     traj = WaypointTrajectory(TIMES, POSITIONS, start_time=2.0)
     for t, q in ((0.0, POSITIONS[0]), (1.999, POSITIONS[0]), (5.0, POSITIONS[-1]),
