@@ -46,6 +46,7 @@ from exca_funnel_control.monitor import (
     ImplausibleInput, InputStream, JointStateCheck, MonitorSettings, PressureCheck,
     ValveWatchdog)
 from exca_funnel_control.params import ParameterError, load_machine
+from exca_funnel_control.phase_lock import TickPhaseLock
 from exca_funnel_control.resources import config_path, urdf_path
 from exca_funnel_control.ros_common import (
     QUIET_PUBLISHER, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS,
@@ -137,6 +138,7 @@ class FunnelControllerNode(Node):
         self._t_last_tick: float | None = None
         self._skipped_tick = False
         self._step_armed = False             # trigger samples: a tick wants a step
+        self._t_armed = 0.0                  # ... armed at this node-clock time
         self._new_joints = self._new_pressures = False   # ... and these came since it
         self._u = np.zeros(3)
         self._compute_s = 0.0
@@ -171,6 +173,9 @@ class FunnelControllerNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(self._period, self._on_tick)
+        # trigger samples on the system clock: keep the tick between two samples
+        locked = self._trigger == "samples" and not self._use_sim_time()
+        self._phase_lock = TickPhaseLock(self._period) if locked else None
         self._diagnostics.update(Level.WARN, self._waiting_message(now_seconds(self)))
         if self._trigger == "samples" and self._use_sim_time():
             # the samples come with stamps ahead of the /clock the step reads: the step
@@ -274,6 +279,8 @@ class FunnelControllerNode(Node):
         if fresh:                        # a repeated stamp is the same sample again
             self._q, self._qd, self._t_sample = q, qd, stamp
             self._new_joints = True
+            if self._phase_lock is not None:
+                self._phase_lock.on_sample(stamp)
             self._step_on_samples(t)
 
     @_callback("/cylinder_pressures")
@@ -301,6 +308,8 @@ class FunnelControllerNode(Node):
             self._step_armed = False
             if self._fault is None and self._trajectory is not None:
                 self._step(t)
+                if self._phase_lock is not None:
+                    self._set_timer_period(self._phase_lock.on_step(self._t_armed, t))
 
     def _reject_input(self, source: InputStream, reason: str) -> None:
         self._rejected += 1
@@ -406,6 +415,8 @@ class FunnelControllerNode(Node):
     @_callback("control loop")
     def _on_tick(self) -> None:
         t = now_seconds(self)
+        if self._phase_lock is not None:
+            self._set_timer_period(self._phase_lock.on_tick())
         if self._t_last_tick is not None and t < self._t_last_tick:
             self._clock_jumped_back(t)
         if self._loop_was_late(t):
@@ -429,7 +440,14 @@ class FunnelControllerNode(Node):
             # the step runs once the next joint and pressure samples are in (within one
             # sample period); a stream that stops is judged stale by a later tick as usual
             self._step_armed = True
+            self._t_armed = t
             self._new_joints = self._new_pressures = False
+
+    def _set_timer_period(self, period_s: float | None) -> None:
+        """Change the timer's period (the tick phase lock's move and its undo); rcl keeps
+        the next call time, so the change acts from the tick after next."""
+        if period_s is not None:
+            self._timer.timer_period_ns = int(round(period_s * 1e9))
 
     def _clock_jumped_back(self, t: float) -> None:
         """A simulated clock restarted: every time held is from the old time line."""
@@ -558,7 +576,9 @@ class FunnelControllerNode(Node):
                 else f"{self._trajectory.end_time:.3f}",
                 "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",
                 "step_compute_time_max_ms": f"{self._compute_max_s * 1e3:.3f}",
-                "late_ticks": str(self._late_ticks), "rejected_messages": str(self._rejected)}
+                "late_ticks": str(self._late_ticks), "rejected_messages": str(self._rejected),
+                "tick_phase_moves": "off" if self._phase_lock is None
+                else str(self._phase_lock.moves)}
 
 
 def main(args: list[str] | None = None) -> int:

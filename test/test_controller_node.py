@@ -47,7 +47,8 @@ from exca_funnel_control.controllers.base import (  # noqa: E402
 from exca_funnel_control.params import JOINT_NAMES  # noqa: E402
 from exca_funnel_control.resources import config_path  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
-    Level, float_array_msg, joint_state_msg, joint_trajectory_msg, seconds_to_time)
+    PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
+    seconds_to_time)
 from exca_funnel_control.trajectory import WaypointTrajectory  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
@@ -577,6 +578,60 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
         FunnelControllerNode(context=ros_context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
     assert names in str(info.value)
+
+
+def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_clock(
+        ros_context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tick phase lock in the node (its logic: test_phase_lock.py). On the system
+    clock, driven by hand: the node's clock is the test's, the callbacks are called in
+    time order, and the ticks come as rcl times them (the next call moves by the period
+    in force when the timer is called). A 200 Hz stream whose samples arrive 0.5 ms after
+    the ticks: the node moves the tick once, by one period of 8 ms, gives the period back
+    at the next tick, and from then on the samples arrive mid-way between the ticks."""
+    import exca_funnel_control.controller_node as cn
+    clock = {"t": 0.0}
+    monkeypatch.setattr(cn, "now_seconds", lambda node: clock["t"])
+    double = DoubleController(bound=10.0)
+    node = FunnelControllerNode(context=ros_context, controller_factory=lambda *a, **k: double,
+                                parameter_overrides=[Parameter("trigger", value="samples")])
+    try:
+        assert node._diagnostic_values()["tick_phase_moves"] == "0"
+        pressures = float_array_msg(P0, PRESSURE_LABELS)
+        t_tick, m = 1000.0, 0
+        gaps = []                            # tick -> the first sample after it, s
+        periods = set()
+        for _ in range(60):
+            clock["t"] = t_tick
+            period = node._timer.timer_period_ns * 1e-9    # in force as rcl calls it
+            periods.add(node._timer.timer_period_ns)
+            node._on_tick()
+            t_next = t_tick + period
+            first = None
+            while 1000.0005 + 0.005 * m < t_next:          # the samples before the next tick
+                clock["t"] = 1000.0005 + 0.005 * m
+                first = clock["t"] if first is None else first
+                node._on_joint_states(joint_state_msg(clock["t"] - 0.0002, Q0))
+                node._on_pressures(pressures)
+                m += 1
+            gaps.append(first - t_tick)
+            periods.add(node._timer.timer_period_ns)
+            t_tick = t_next
+        assert node._fault is None
+        assert periods == {10_000_000, 8_000_000}
+        assert node._timer.timer_period_ns == 10_000_000
+        assert node._diagnostic_values()["tick_phase_moves"] == "1"
+        np.testing.assert_allclose(gaps[:3], 0.0005, atol=1e-9)     # before the move
+        np.testing.assert_allclose(gaps[4:], 0.0025, atol=1e-9)     # after: mid-way
+        assert len(double.steps) >= 58                              # one step a tick
+    finally:
+        node.destroy_node()
+
+
+def test_trigger_samples_does_not_lock_the_tick_under_sim_time(
+        harness: Callable[..., Harness]) -> None:
+    h = harness({"trigger": "samples"})
+    assert h.node._phase_lock is None
+    assert h.node._diagnostic_values()["tick_phase_moves"] == "off"
 
 
 def test_only_the_command_diagnostics_and_trajectory_keep_qos_event_handlers(
