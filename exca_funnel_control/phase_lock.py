@@ -47,14 +47,9 @@ class TickPhaseLock:
         self.moves = 0                  # how often the tick was moved
         self._restore = False           # a move is in progress: undo it at the next tick
         self._hold = 0                  # ticks until a move shows in the steps' delay
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the stream (a restarted sender). A move in progress still gives its
-        period back at the next :meth:`on_tick`."""
-        self.interval_s: float | None = None
+        self.interval_s: float | None = None     # running mean of the sample interval
         self._last_stamp: float | None = None
-        self._delay_s: float | None = None      # running mean of tick -> step
+        self._delay_s: float | None = None       # running mean of tick -> step
 
     def on_sample(self, stamp_s: float) -> None:
         """A fresh joint sample with this ``header.stamp`` (s): updates the interval."""

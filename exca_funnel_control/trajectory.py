@@ -214,13 +214,12 @@ class WaypointTrajectory:
     # ------------------------------------------------------------------ construction
     def _set_knots(self, t: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
         self._t, self._q, self._v, self._a = t, q, v, a
-        self._c = _quintic_coefficients(np.diff(t), q, v, a)
         # for sample(): knot times and, per segment and joint, the six coefficients as
         # floats (the node samples once a step, on its latency path: on arrays of 3 the
         # numpy version cost 47 µs, 106 µs with cold caches)
         self._t_list = t.tolist()
         self._c_list = [[tuple(c_k[:, j].tolist()) for j in range(c_k.shape[1])]
-                        for c_k in self._c]
+                        for c_k in _quintic_coefficients(np.diff(t), q, v, a)]
 
     @classmethod
     def _from_knots(cls, t: FloatArray, q: FloatArray, v: FloatArray,

@@ -101,8 +101,7 @@ def test_gaps_and_restarts_do_not_enter_the_interval() -> None:
     pl.on_sample(3.0)                # out of order (a restarted sender)
     pl.on_sample(3.005)
     assert pl.interval_s == pytest.approx(0.005, rel=1e-9)
-    pl.reset()
-    assert pl.interval_s is None and not pl.locks()
+    assert not TickPhaseLock(PERIOD).locks()            # no samples yet: no lock
 
 
 def test_a_late_pair_is_not_taken_for_a_phase_error() -> None:

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from exca_funnel_control.controllers.base import Reference
 from exca_funnel_control.trajectory import (
-    DEFAULT_MIN_BLEND_S, TrajectoryError, WaypointTrajectory)
+    DEFAULT_MIN_BLEND_S, TrajectoryError, WaypointTrajectory, _quintic_coefficients)
 
 Q_LOWER = np.array([-0.4, -2.8, -3.2])     # rad, the packaged machine's joint range
 Q_UPPER = np.array([1.2, -0.4, 0.6])
@@ -92,7 +92,8 @@ def test_sample_evaluates_the_segment_quintics_exactly(seed: int) -> None:
     """sample() runs joint by joint on floats (the node's latency path); it must give the
     quintic of each segment's coefficient array, evaluated as arrays, bit for bit."""
     traj = _random_trajectory(seed, given_derivatives=True)
-    knots, coeffs = traj._t, traj._c
+    knots = traj._t
+    coeffs = _quintic_coefficients(np.diff(knots), traj._q, traj._v, traj._a)
     for t in np.linspace(knots[0], knots[-1], 401, endpoint=False):
         k = int(np.searchsorted(knots, t, side="right")) - 1
         c, tau = coeffs[k], t - knots[k]
