@@ -5,6 +5,7 @@ Subcommands:
 * ``open-loop``: the plant alone under constant valve voltages.
 * ``run``: one closed-loop evaluation (a controller on a scenario), metrics as JSON.
 * ``compare``: every controller on one scenario: metrics, the paper's Table 2, figures.
+* ``seeds``: every controller on one scenario over several noise seeds: the spread.
 * ``bench``: speed figures (controller step time, DDS latency and jitter, realtime
   factors) as JSON (docs/benchmarks.md).
 * ``soak``: hours of simulated leveling passes with payload changes: drift and memory.
@@ -123,18 +124,19 @@ def _write_metrics_json(path: Path, data: object) -> None:
 
 
 def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
-                  noise: bool) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
+                  noise: bool, arrays: bool = True
+                  ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
     """One closed-loop run, in a worker process or in-process.
 
-    Returns (controller, metrics object, trace arrays, None) or, if the run raised,
-    (controller, None, None, message): exceptions are turned into text here because some
-    (FunnelBreach) do not survive pickling back to the parent.
+    Returns (controller, metrics object, trace arrays or None if not ``arrays``, None) or,
+    if the run raised, (controller, None, None, message): exceptions are turned into text
+    here because some (FunnelBreach) do not survive pickling back to the parent.
     """
     from exca_funnel_control.closed_loop import evaluate
     from exca_funnel_control.report import trace_arrays
     try:
         record, trace = evaluate(controller, scenario, seed, duration_s, noise)
-        return controller, record, trace_arrays(trace), None
+        return controller, record, trace_arrays(trace) if arrays else None, None
     except Exception as exc:  # noqa: BLE001 - reported to the user, the others go on
         return controller, None, None, f"{type(exc).__name__}: {exc}"
 
@@ -230,6 +232,105 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+#: largest number of seeds ``exca_eval seeds`` takes (a typo like 0-10000 would run for hours)
+MAX_SEEDS = 1000
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"0-7"``, ``"1,5,9"`` or a mix (``"0-3,10"``): sorted, each once.
+
+    Raises ValueError naming the option for an empty list, a negative seed, a range that
+    runs backwards, more than :data:`MAX_SEEDS` seeds or anything that is not an integer.
+    """
+    seeds: set[int] = set()
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        lo_txt, sep, hi_txt = part.partition("-")
+        try:
+            lo = int(lo_txt)
+            hi = int(hi_txt) if sep else lo
+        except ValueError:
+            raise ValueError(f"--seeds = {text!r}: {part!r} is not a seed (N) or a range "
+                             "(N-M) of integers >= 0") from None
+        if lo < 0 or hi < lo:
+            raise ValueError(f"--seeds = {text!r}: {part!r} must be N or N-M with 0 <= N <= M")
+        if hi - lo + 1 + len(seeds) > MAX_SEEDS:
+            raise ValueError(f"--seeds = {text!r}: more than {MAX_SEEDS} seeds")
+        seeds.update(range(lo, hi + 1))
+    if not seeds:
+        raise ValueError(f"--seeds = {text!r}: no seed given")
+    return sorted(seeds)
+
+
+def _cmd_seeds(args: argparse.Namespace) -> int:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    import multiprocessing
+
+    from exca_funnel_control.report import fig_seeds, seed_summary_markdown, summary_line
+    _check_scenario(args.scenario)
+    _check_duration(args.duration)
+    names = _parse_controllers(args.controllers)
+    seeds = parse_seeds(args.seeds)
+    if args.jobs < 1:
+        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    noise = not args.no_noise
+    pairs = [(name, seed) for name in names for seed in seeds]
+    jobs = min(args.jobs, len(pairs))
+    t0 = time.perf_counter()
+    results: dict[tuple[str, int], tuple[dict[str, Any] | None, str | None]] = {}
+
+    def tell(name: str, seed: int, record: dict[str, Any] | None, failure: str | None) -> None:
+        results[(name, seed)] = (record, failure)
+        if record is not None:
+            print(f"[{len(results)}/{len(pairs)}] {summary_line(record)}", flush=True)
+        else:
+            print(f"exca_eval seeds: {name} on {args.scenario}, seed {seed}, failed: {failure}",
+                  file=sys.stderr, flush=True)
+
+    if jobs == 1:
+        for name, seed in pairs:
+            _, record, _, failure = _evaluate_one(name, args.scenario, seed, args.duration,
+                                                  noise, arrays=False)
+            tell(name, seed, record, failure)
+    else:
+        # spawn, not fork (see _cmd_compare)
+        with ProcessPoolExecutor(max_workers=jobs,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_evaluate_one, name, args.scenario, seed, args.duration,
+                                   noise, False): (name, seed) for name, seed in pairs}
+            for fut in as_completed(futures):
+                name, seed = futures[fut]
+                _, record, _, failure = fut.result()
+                tell(name, seed, record, failure)
+    t_runs = time.perf_counter() - t0
+    records = [results[p][0] for p in pairs if results[p][0] is not None]
+    failed = [p for p in pairs if results[p][0] is None]
+    if not records:
+        print("exca_eval seeds: every run failed", file=sys.stderr)
+        return 1
+    _write_metrics_json(out / "metrics.json", records)
+    table = seed_summary_markdown(records, noise)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    print(f"wrote {out / 'table.md'}")
+    print(table)
+    if args.figures:
+        path = fig_seeds(out / "fig_seeds.png", records, args.scenario)
+        if path is not None:
+            print(f"wrote {path}")
+    print(f"seeds: {len(records)} runs of {args.duration:g} s in {t_runs:.1f} s wall with "
+          f"{jobs} worker(s)")
+    if failed:
+        print("exca_eval seeds: failed: " + ", ".join(f"{n} seed {sd}" for n, sd in failed)
+              + " (left out of the outputs)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """Options ``run`` and ``compare`` share."""
     p.add_argument("--seed", type=int, default=0, metavar="N",
@@ -297,6 +398,39 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                    help="write the PNG figures (default: yes; --no-figures for metrics and "
                    "table only)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("seeds", help="every controller on one scenario over several noise "
+                       "seeds: the spread of the errors",
+                       description="Run each controller on the same scenario once per sensor "
+                       "noise seed (in parallel worker processes) and write into DIR: "
+                       "metrics.json (a list of metrics objects, controller by controller, "
+                       "seeds in rising order), table.md (per joint and controller: the max "
+                       "abs error's best, median and worst seed, the mean abs error's median "
+                       "and worst, the breaches; then, seed by seed, in how many seeds C1's "
+                       "boom and arm errors are below each other controller's; also printed) "
+                       "and fig_seeds.png (each seed's max and mean abs error, boom and arm). "
+                       "One seed's maximum can hinge on a single event (docs/results.md, "
+                       "'Over noise seeds'). A run that fails is reported and left out; the "
+                       "exit status is then 1. " + _METRICS_HELP)
+    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (created; existing files of the same name are "
+                   "overwritten)")
+    p.add_argument("--seeds", default="0-7", metavar="LIST",
+                   help="sensor noise seeds: N, N-M (inclusive) or a comma-separated mix, "
+                   f"at most {MAX_SEEDS} (default 0-7)")
+    p.add_argument("--duration", type=float, default=20.0, metavar="S",
+                   help="simulated duration of each run [s] (default 20 s)")
+    p.add_argument("--no-noise", action="store_true",
+                   help="noise-free sensors (then every seed gives the same run)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
+                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
+    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
+                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
+                   "1 runs everything in this process)")
+    p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
+                   help="write fig_seeds.png (default: yes)")
+    p.set_defaults(func=_cmd_seeds)
 
 
 _EXTRA_COMMANDS.append(_register_eval_commands)

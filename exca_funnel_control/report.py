@@ -173,6 +173,73 @@ def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None
     ])
 
 
+def _worst_first(value: Any) -> float:
+    """A metric as float for ranking; None or NaN (a run that diverged) as +inf."""
+    v = _number(value)
+    return math.inf if math.isnan(v) else v
+
+
+def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None = None,
+                          reference: str = "C1") -> str:
+    """``table.md`` of ``exca_eval seeds``: each controller's errors over the noise seeds.
+
+    ``records`` are metrics objects of one scenario and duration, several seeds per
+    controller. Per joint and controller: the max abs error's best, median and worst seed,
+    the mean abs error's median and worst, and the breaches (all seeds). Then, if
+    ``reference`` ran, per other controller and boom/arm: in how many of the seeds both ran
+    the reference's max (and mean) abs error is the lower. A run whose error is not finite
+    counts as the worst (inf).
+    """
+    if not records:
+        raise ValueError("seed_summary_markdown: no metrics objects")
+    r0 = records[0]
+    names = list(dict.fromkeys(r["controller"] for r in records))
+    seeds = sorted({int(r["seed"]) for r in records})
+    by = {(r["controller"], int(r["seed"])): r for r in records}
+    noise_txt = "" if noise is None else (", sensor noise on" if noise else ", no sensor noise")
+    lines = [f"# Tracking errors over {len(seeds)} noise seeds: scenario {r0['scenario']}, "
+             f"{r0['duration_s']:g} s{noise_txt}", "",
+             f"Seeds: {', '.join(map(str, seeds))}. Error = true joint angle minus reference, "
+             "in degrees, over the whole run; each cell is over the seeds of one controller. "
+             "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel, summed "
+             "over the seeds.", "",
+             "## Per controller", "",
+             "| joint | controller | runs | max abs error: best seed | median | worst seed "
+             "(seed) | mean abs error: median | worst | breaches (runs with any) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for joint in JOINT_LABELS:
+        for name in names:
+            runs = [r for r in records if r["controller"] == name]
+            mx = np.array([_worst_first(r["joints"][joint]["max_abs_deg"]) for r in runs])
+            mn = np.array([_worst_first(r["joints"][joint]["mean_abs_deg"]) for r in runs])
+            worst = runs[int(np.argmax(mx))]["seed"]
+            breaches = [int(r["funnel_breaches"]) for r in runs]
+            lines.append(f"| {joint} | {name} | {len(runs)} | {mx.min():.4f} | "
+                         f"{np.median(mx):.4f} | {mx.max():.4f} ({worst}) | "
+                         f"{np.median(mn):.4f} | {mn.max():.4f} | "
+                         f"{sum(breaches)} ({sum(b > 0 for b in breaches)}) |")
+    lines.append("")
+    others = [n for n in names if n != reference]
+    if reference in names and others:
+        lines += [f"## {reference} against the others, seed by seed", "",
+                  f"Seeds in which {reference}'s error is below the other controller's "
+                  "(of the seeds both ran).", "",
+                  "| against | boom max | boom mean | arm max | arm mean |",
+                  "|---|---|---|---|---|"]
+        for other in others:
+            both = [sd for sd in seeds if (reference, sd) in by and (other, sd) in by]
+            cells = []
+            for joint in ("boom", "arm"):
+                for key in ("max_abs_deg", "mean_abs_deg"):
+                    below = sum(_worst_first(by[(reference, sd)]["joints"][joint][key])
+                                < _worst_first(by[(other, sd)]["joints"][joint][key])
+                                for sd in both)
+                    cells.append(f"{below} of {len(both)}")
+            lines.append(f"| {other} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- figures
 
 def _figure(nrows: int, ncols: int = 1, height_per_row: float = 2.3, width: float = 10.0,
@@ -346,6 +413,54 @@ def fig_metrics(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(f"Tracking error statistics, scenario {scenario}")
+    return _save(fig, path)
+
+
+def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
+              joints: Sequence[str] = ("boom", "arm")) -> Path | None:
+    """Max |e| (filled) and mean |e| (open) of every seed, per controller, boom and arm.
+
+    A bar marks each controller's median over the seeds. The axis turns logarithmic when
+    the values span more than two decades; a run that diverged is left out of its panel.
+    """
+    if not records:
+        return None
+    names = list(dict.fromkeys(r["controller"] for r in records))
+    fig, axes = _figure(1, len(joints), height_per_row=3.6, width=5.0 * len(joints),
+                        sharex=False)
+    values = {(j, k): {n: np.array([_number(r["joints"][j][k]) for r in records
+                                    if r["controller"] == n]) for n in names}
+              for j in joints for k in ("max_abs_deg", "mean_abs_deg")}
+    every = np.concatenate([v for d in values.values() for v in d.values()])
+    every = every[np.isfinite(every) & (every > 0.0)]
+    log = every.size > 0 and every.max() / every.min() > 100.0
+    for ax, joint in zip(axes[0, :], joints):
+        for i, name in enumerate(names):
+            for key, offset, face in (("max_abs_deg", -0.12, None), ("mean_abs_deg", 0.12, "none")):
+                v = values[(joint, key)][name]
+                v = v[np.isfinite(v)]
+                if not v.size:
+                    continue
+                # spread the seeds sideways a little, in a fixed order (no randomness)
+                x = i + offset + np.linspace(-0.05, 0.05, v.size)
+                ax.scatter(x, v, s=14, color=colour(name, names),
+                           facecolors=face if face else colour(name, names))
+                ax.hlines(np.median(v), i + offset - 0.09, i + offset + 0.09, color="black",
+                          linewidth=1.2)
+        # legend entries in black: the colour says the controller, the fill the statistic
+        ax.scatter([], [], s=14, color="black", label="max |e| of a seed")
+        ax.scatter([], [], s=14, color="black", facecolors="none", label="mean |e| of a seed")
+        if log:
+            ax.set_yscale("log")
+        elif every.size:
+            ax.set_ylim(0.0, every.max() * 1.15)
+        ax.set_xticks(np.arange(len(names)), names)
+        ax.set_ylabel("error [deg]" + (" (log scale)" if log else ""))
+        ax.set_title(joint)
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(fontsize=8)
+    n_seeds = len({int(r["seed"]) for r in records})
+    fig.suptitle(f"Tracking error over {n_seeds} noise seeds (bar: median), scenario {scenario}")
     return _save(fig, path)
 
 

@@ -1,5 +1,5 @@
-"""``exca_eval run`` / ``compare`` and the report module: CLI contract, file formats,
-and values computed from a hand-built trace.
+"""``exca_eval run`` / ``compare`` / ``seeds`` and the report module: CLI contract, file
+formats, and values computed from a hand-built trace or hand-built metrics objects.
 
 Nothing here judges controller quality (the closed-loop tests do): the runs are short
 (--duration 2 or less) and only their bookkeeping is checked.
@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from exca_funnel_control import report
+from exca_funnel_control.cli import MAX_SEEDS, parse_seeds
 from exca_funnel_control.cli import main as exca_eval
 from exca_funnel_control.closed_loop import Trace, evaluate
 from exca_funnel_control.metrics import metrics_record, table_markdown
@@ -223,6 +224,9 @@ def test_compare_no_figures_in_process(tmp_path: Path) -> None:
     (["compare", "--scenario", "step", "--controllers", "C1,XX"], "XX"),
     (["compare", "--scenario", "step", "--controllers", "C1,C1"], "twice"),
     (["compare", "--scenario", "step", "--jobs", "0"], "--jobs"),
+    (["seeds", "--scenario", "step", "--seeds", "5-2"], "--seeds"),
+    (["seeds", "--scenario", "step", "--seeds", "x"], "--seeds"),
+    (["seeds", "--scenario", "dune"], "dune"),
 ])
 def test_bad_input_exits_2_naming_it(tmp_path: Path, capsys, argv: list[str],
                                      needle: str) -> None:
@@ -233,16 +237,16 @@ def test_bad_input_exits_2_naming_it(tmp_path: Path, capsys, argv: list[str],
     assert not (tmp_path / "x.json").exists() and not (tmp_path / "o" / "metrics.json").exists()
 
 
-@pytest.mark.parametrize("command", ["run", "compare"])
+@pytest.mark.parametrize("command", ["run", "compare", "seeds"])
 def test_help_gives_every_option_with_units(command: str, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         exca_eval([command, "--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
     for opt in ("--scenario", "--seed", "--duration", "--no-noise"):
-        assert opt in text
+        assert opt in text          # "--seed" is also a prefix of "--seeds"
     assert "[s]" in text and "[deg]" in text
-    if command == "compare":
+    if command in ("compare", "seeds"):
         assert "--jobs" in text and "--no-figures" in text and "--controllers" in text
 
 
@@ -281,3 +285,96 @@ def test_a_failing_run_is_reported_and_the_others_are_kept(tmp_path: Path, capsy
                     "--json", str(tmp_path / "c2.json")])
     assert rc == 1 and not (tmp_path / "c2.json").exists()
     assert "funnel breach" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- seeds
+
+@pytest.mark.parametrize("text, seeds", [
+    ("0-7", list(range(8))), ("3", [3]), ("1,5,9", [1, 5, 9]), ("0-2, 10,1", [0, 1, 2, 10]),
+    ("4-4,4", [4]), (" 2 ,", [2]),
+])
+def test_parse_seeds(text: str, seeds: list[int]) -> None:
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("", "no seed"), (" , ", "no seed"), ("7-3", "0 <= N <= M"), ("-1", "not a seed"),
+    ("1.5", "not a seed"), ("a-b", "not a seed"), ("1-2-3", "not a seed"),
+    (f"0-{MAX_SEEDS}", f"more than {MAX_SEEDS}"),
+])
+def test_parse_seeds_rejects_naming_the_option(text: str, needle: str) -> None:
+    with pytest.raises(ValueError, match="--seeds") as exc:
+        parse_seeds(text)
+    assert needle in str(exc.value)
+
+
+def _seed_record(controller: str, seed: int, boom_max: float, boom_mean: float,
+                 arm_max: float, breaches: int = 0) -> dict:
+    stats = {"max_abs_deg": 0.0, "mean_abs_deg": 0.0, "std_deg": 0.0, "rms_deg": 0.0}
+    joints = {"boom": dict(stats, max_abs_deg=boom_max, mean_abs_deg=boom_mean),
+              "arm": dict(stats, max_abs_deg=arm_max, mean_abs_deg=arm_max / 4.0),
+              "bucket": dict(stats)}
+    return {"controller": controller, "scenario": "nominal", "seed": seed, "duration_s": 20.0,
+            "joints": joints, "funnel_breaches": breaches}
+
+
+def _cells(md: str, first: str, second: str) -> list[str]:
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells[:2] == [first, second]:
+            return cells[2:]
+        if cells[0] == first and second == "" and len(cells) == 5:
+            return cells[1:]
+    raise AssertionError(f"no row {first} {second}")
+
+
+def test_seed_summary_by_hand() -> None:
+    # C1: boom max 0.2, 0.5, 0.3 (seeds 0-2); C2: 0.4, 0.4, None (seed 2 diverged)
+    records = [_seed_record("C1", 0, 0.2, 0.10, 0.30, 0),
+               _seed_record("C1", 1, 0.5, 0.12, 0.28, 3),
+               _seed_record("C1", 2, 0.3, 0.11, 0.29, 1),
+               _seed_record("C2", 0, 0.4, 0.15, 0.40, 0),
+               _seed_record("C2", 1, 0.4, 0.11, 0.20, 0),
+               _seed_record("C2", 2, None, None, 0.41, 2000)]    # type: ignore[arg-type]
+    md = report.seed_summary_markdown(records, noise=True)
+    assert "over 3 noise seeds: scenario nominal, 20 s, sensor noise on" in md
+    assert "Seeds: 0, 1, 2." in md
+    # runs, best, median, worst (seed), mean median, mean worst, breaches (runs with any)
+    assert _cells(md, "boom", "C1") == ["3", "0.2000", "0.3000", "0.5000 (1)", "0.1100",
+                                        "0.1200", "4 (2)"]
+    assert _cells(md, "boom", "C2") == ["3", "0.4000", "0.4000", "inf (2)", "0.1500",
+                                        "inf", "2000 (1)"]
+    assert _cells(md, "arm", "C1")[1:4] == ["0.2800", "0.2900", "0.3000 (0)"]
+    # C1 below C2: boom max seeds 0, 2 (not 1); boom mean 0, 2 (0.12 > 0.11 at 1);
+    # arm max seeds 0, 2 (0.28 > 0.20 at 1); arm mean = arm max / 4: the same
+    assert _cells(md, "C2", "") == ["2 of 3", "2 of 3", "2 of 3", "2 of 3"]
+    # without C1 there is nothing to rank against
+    assert "against the others" not in report.seed_summary_markdown(records[3:])
+    with pytest.raises(ValueError):
+        report.seed_summary_markdown([])
+
+
+def test_seeds_command_runs_every_pair(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "seeds"
+    rc = exca_eval(["seeds", "--scenario", "nominal", "--seeds", "0-1", "--duration", "0.5",
+                    "--controllers", "PID,C3", "--jobs", "1", "--out", str(out)])
+    assert rc == 0
+    records = json.loads((out / "metrics.json").read_text())
+    assert [(r["controller"], r["seed"]) for r in records] == [("PID", 0), ("PID", 1),
+                                                                ("C3", 0), ("C3", 1)]
+    for r in records:
+        assert set(r) == RECORD_KEYS and r["duration_s"] == 0.5
+    # each record is the library's run for its seed, and the seeds differ (noise)
+    pid1, _ = evaluate("PID", "nominal", 1, 0.5, True)
+    assert records[1]["joints"] == pid1["joints"]
+    assert records[0]["joints"] != records[1]["joints"]
+    table = (out / "table.md").read_text()
+    assert "over 2 noise seeds" in table and "against the others" not in table
+    best, median, worst = _cells(table, "arm", "C3")[1:4]
+    arm = sorted(r["joints"]["arm"]["max_abs_deg"] for r in records if r["controller"] == "C3")
+    assert float(best) == pytest.approx(arm[0], abs=1e-4)
+    assert float(median) == pytest.approx(0.5 * (arm[0] + arm[1]), abs=1e-4)
+    assert float(worst.split()[0]) == pytest.approx(arm[1], abs=1e-4)
+    assert (out / "fig_seeds.png").stat().st_size > 5000
+    stdout = capsys.readouterr().out
+    assert "[4/4]" in stdout and "| arm | C3 |" in stdout
