@@ -160,10 +160,53 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_compare(args: argparse.Namespace) -> int:
+def _out_dir(text: str) -> Path:
+    """``--out``: the folder, created; ValueError if it names a file."""
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+#: tell(controller, seed, metrics object or None, trace arrays or None, failure or None)
+Tell = Callable[[str, int, "dict[str, Any] | None", "dict[str, Any] | None", "str | None"], None]
+
+
+def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: float,
+               noise: bool, jobs: int, arrays: bool, tell: Tell) -> None:
+    """Run each (controller, seed) pair once: in this process for ``jobs`` 1, else in a
+    pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
+    if jobs == 1:
+        for name, seed in pairs:
+            _, record, trace, failure = _evaluate_one(name, scenario, seed, duration_s, noise,
+                                                      arrays)
+            tell(name, seed, record, trace, failure)
+        return
+    # spawn, not fork: the parent may hold threads (a test session, rclpy) that a forked
+    # child would inherit in an undefined state
+    with ProcessPoolExecutor(max_workers=min(jobs, len(pairs)),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_evaluate_one, name, scenario, seed, duration_s, noise,
+                               arrays): (name, seed) for name, seed in pairs}
+        for fut in as_completed(futures):
+            name, seed = futures[fut]
+            _, record, trace, failure = fut.result()
+            tell(name, seed, record, trace, failure)
+
+
+def _write_outputs(out: Path, records: list[dict[str, Any]], table: str) -> None:
+    """``metrics.json`` and ``table.md`` into ``out``; the table is also printed."""
+    _write_metrics_json(out / "metrics.json", records)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    print(f"wrote {out / 'table.md'}")
+    print(table)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
     from exca_funnel_control.closed_loop import make_scenario
     from exca_funnel_control.report import comparison_markdown, summary_line, write_figures
     _check_scenario(args.scenario)
@@ -171,38 +214,23 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     names = _parse_controllers(args.controllers)
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     noise = not args.no_noise
     jobs = min(args.jobs, len(names))
     t0 = time.perf_counter()
     results: dict[str, tuple[dict[str, Any] | None, dict[str, Any] | None, str | None]] = {}
 
-    def tell(name: str, record: dict[str, Any] | None, failure: str | None) -> None:
+    def tell(name: str, seed: int, record: dict[str, Any] | None,
+             arrays: dict[str, Any] | None, failure: str | None) -> None:
+        results[name] = (record, arrays, failure)
         if record is not None:
             print(summary_line(record), flush=True)
         else:
             print(f"exca_eval compare: {name} on {args.scenario} failed: {failure}",
                   file=sys.stderr, flush=True)
 
-    run_args = (args.scenario, args.seed, args.duration, noise)
-    if jobs == 1:
-        for name in names:
-            _, record, arrays, failure = _evaluate_one(name, *run_args)
-            results[name] = (record, arrays, failure)
-            tell(name, record, failure)
-    else:
-        # spawn, not fork: the parent may hold threads (a test session, rclpy) that a
-        # forked child would inherit in an undefined state
-        with ProcessPoolExecutor(max_workers=jobs,
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_evaluate_one, name, *run_args) for name in names]
-            for fut in as_completed(futures):
-                name, record, arrays, failure = fut.result()
-                results[name] = (record, arrays, failure)
-                tell(name, record, failure)
+    _run_pairs([(name, args.seed) for name in names], args.scenario, args.duration, noise,
+               jobs, True, tell)
     t_runs = time.perf_counter() - t0
 
     records = [results[n][0] for n in names if results[n][0] is not None]
@@ -211,11 +239,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not records:
         print(f"exca_eval compare: every run failed ({', '.join(failed)})", file=sys.stderr)
         return 1
-    _write_metrics_json(out / "metrics.json", records)
-    table = comparison_markdown(records, noise)
-    (out / "table.md").write_text(table, encoding="utf-8")
-    print(f"wrote {out / 'table.md'}")
-    print(table)
+    _write_outputs(out, records, comparison_markdown(records, noise))
     if args.figures:
         steps = make_scenario(args.scenario).torque_steps
         onset = steps[0].t_start_s if steps else None
@@ -264,9 +288,6 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def _cmd_seeds(args: argparse.Namespace) -> int:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    import multiprocessing
-
     from exca_funnel_control.report import fig_seeds, seed_summary_markdown, summary_line
     _check_scenario(args.scenario)
     _check_duration(args.duration)
@@ -274,17 +295,15 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     noise = not args.no_noise
     pairs = [(name, seed) for name in names for seed in seeds]
     jobs = min(args.jobs, len(pairs))
     t0 = time.perf_counter()
     results: dict[tuple[str, int], tuple[dict[str, Any] | None, str | None]] = {}
 
-    def tell(name: str, seed: int, record: dict[str, Any] | None, failure: str | None) -> None:
+    def tell(name: str, seed: int, record: dict[str, Any] | None, _arrays: object,
+             failure: str | None) -> None:
         results[(name, seed)] = (record, failure)
         if record is not None:
             print(f"[{len(results)}/{len(pairs)}] {summary_line(record)}", flush=True)
@@ -292,32 +311,14 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
             print(f"exca_eval seeds: {name} on {args.scenario}, seed {seed}, failed: {failure}",
                   file=sys.stderr, flush=True)
 
-    if jobs == 1:
-        for name, seed in pairs:
-            _, record, _, failure = _evaluate_one(name, args.scenario, seed, args.duration,
-                                                  noise, arrays=False)
-            tell(name, seed, record, failure)
-    else:
-        # spawn, not fork (see _cmd_compare)
-        with ProcessPoolExecutor(max_workers=jobs,
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_evaluate_one, name, args.scenario, seed, args.duration,
-                                   noise, False): (name, seed) for name, seed in pairs}
-            for fut in as_completed(futures):
-                name, seed = futures[fut]
-                _, record, _, failure = fut.result()
-                tell(name, seed, record, failure)
+    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell)
     t_runs = time.perf_counter() - t0
     records = [results[p][0] for p in pairs if results[p][0] is not None]
     failed = [p for p in pairs if results[p][0] is None]
     if not records:
         print("exca_eval seeds: every run failed", file=sys.stderr)
         return 1
-    _write_metrics_json(out / "metrics.json", records)
-    table = seed_summary_markdown(records, noise)
-    (out / "table.md").write_text(table, encoding="utf-8")
-    print(f"wrote {out / 'table.md'}")
-    print(table)
+    _write_outputs(out, records, seed_summary_markdown(records, noise))
     if args.figures:
         path = fig_seeds(out / "fig_seeds.png", records, args.scenario)
         if path is not None:
