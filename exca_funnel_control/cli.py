@@ -343,6 +343,19 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="noise-free sensors (default: cable-sensor and pressure noise on)")
 
 
+def _add_batch_options(p: argparse.ArgumentParser) -> None:
+    """Options ``compare`` and ``seeds`` share: the output folder, controllers, workers."""
+    from exca_funnel_control.controllers import CONTROLLERS
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (created; existing files of the same name are "
+                   "overwritten)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
+                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
+    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
+                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
+                   "1 runs everything in this process)")
+
+
 _METRICS_HELP = ("The metrics object (JSON): controller, scenario, seed, duration_s [s], "
                  "joints.{boom,arm,bucket}.{max_abs_deg, mean_abs_deg, std_deg, rms_deg} "
                  "[deg] of the error true joint angle minus reference over the whole run, "
@@ -386,15 +399,8 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                        "that fails is reported and left out; the exit status is then 1. "
                        + _METRICS_HELP)
     p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder (created; existing files of the same name are "
-                   "overwritten)")
     _add_run_options(p)
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
-                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
-    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
-                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
-                   "1 runs everything in this process)")
+    _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write the PNG figures (default: yes; --no-figures for metrics and "
                    "table only)")
@@ -411,12 +417,9 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                        "boom and arm errors are below each other controller's; also printed) "
                        "and fig_seeds.png (each seed's max and mean abs error, boom and arm). "
                        "One seed's maximum can hinge on a single event (docs/results.md, "
-                       "'Over noise seeds'). A run that fails is reported and left out; the "
+                       "'Spread over seeds'). A run that fails is reported and left out; the "
                        "exit status is then 1. " + _METRICS_HELP)
     p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder (created; existing files of the same name are "
-                   "overwritten)")
     p.add_argument("--seeds", default="0-7", metavar="LIST",
                    help="sensor noise seeds: N, N-M (inclusive) or a comma-separated mix, "
                    f"at most {MAX_SEEDS} (default 0-7)")
@@ -424,11 +427,7 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                    help="simulated duration of each run [s] (default 20 s)")
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (then every seed gives the same run)")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
-                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
-    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
-                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
-                   "1 runs everything in this process)")
+    _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write fig_seeds.png (default: yes)")
     p.set_defaults(func=_cmd_seeds)
