@@ -36,9 +36,22 @@ latency_s            0-10 ms           bus transport and ADC filtering, up to on
                                        period (10 ms at 100 Hz)
 ===================  ================  =========================================================
 
-Not drawn, held at the evaluation plant's values
+Not drawn by default, held at the evaluation plant's values
 (:data:`~exca_funnel_control.closed_loop.PLANT_DEVIATION`), so that no run has the
-controller's own spool: ``spool_tau_scale`` 1.3 and ``deadband_V`` 0.15 V.
+controller's own spool: ``spool_tau_scale`` 1.3 and ``deadband_V`` 0.15 V. With
+``--valve-draws`` they are drawn too, after the others (so every other draw of a plant
+stays the same), from :data:`VALVE_RANGES`:
+
+===================  ================  =========================================================
+deadband_V           0.05-0.25 V       the spool's overlap as the command sees it: the machined
+                                       overlap plus the amplifier's zero point, rarely measured
+                                       on a bench; half to 2.5 x the 0.1 V the controllers
+                                       compensate, so both over- and under-compensation occur
+spool_tau_scale      0.8-1.6 x         the spool's time constant (nominal 10 ms) grows with cold
+                                       oil, low pilot pressure and large steps; a little faster
+                                       than nominal for a warm valve
+===================  ================  =========================================================
+
 The sensors sample at 200 Hz and the controller reads the newest *delivered* sample, so
 a latency L ages the sample it uses by L rounded up to the 5 ms sample period. Before
 t = 0 the sensors hold the samples they took of the resting arm (:func:`prime_sensors`),
@@ -147,6 +160,12 @@ RANGES: tuple[Range, ...] = (
     Range("latency_s", 0.0, 0.010),
 )
 
+#: drawn after :data:`RANGES` with ``--valve-draws`` (module docstring)
+VALVE_RANGES: tuple[Range, ...] = (
+    Range("deadband_V", 0.05, 0.25),
+    Range("spool_tau_scale", 0.8, 1.6),
+)
+
 
 def _fixed_deviation() -> tuple[float, float | None]:
     from exca_funnel_control.closed_loop import PLANT_DEVIATION
@@ -174,10 +193,16 @@ class PlantDraw:
     noise_scale: float
     latency_s: float
     noise_seed: int
+    deadband_V: float | None = None        # drawn with --valve-draws, else the fixed value
+    spool_tau_scale: float | None = None
 
     def deviation(self) -> PlantDeviation:
         """The plant's deviation from the nominal machine (inertia scaled like mass)."""
         spool_tau_scale, deadband_V = _fixed_deviation()
+        if self.deadband_V is not None:
+            deadband_V = self.deadband_V
+        if self.spool_tau_scale is not None:
+            spool_tau_scale = self.spool_tau_scale
         return PlantDeviation(mass_scale=self.mass_scale, inertia_scale=self.mass_scale,
                               friction_scale=self.friction_scale,
                               beta_e_scale=self.beta_e_scale,
@@ -192,17 +217,20 @@ class PlantDraw:
                               latency_s=self.latency_s)
 
     def params(self) -> dict[str, Any]:
-        """The draws as written into ``results.jsonl`` (``params``)."""
+        """The draws as written into ``results.jsonl`` (``params``); the valve draws only
+        if they were drawn, so a default campaign's records stay as they were."""
         d = dataclasses.asdict(self)
         d.pop("index")
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()
+                if not (k in ("deadband_V", "spool_tau_scale") and v is None)}
 
 
-def draw_plant(campaign_seed: int, index: int) -> PlantDraw:
-    """Plant ``index`` of the campaign with seed ``campaign_seed`` (see the module docstring)."""
+def draw_plant(campaign_seed: int, index: int, valve: bool = False) -> PlantDraw:
+    """Plant ``index`` of the campaign with seed ``campaign_seed`` (see the module
+    docstring); ``valve``: draw the deadband and spool lag too (``--valve-draws``)."""
     draw_seq, noise_seq = plant_seed_sequence(campaign_seed, index).spawn(2)
     rng = np.random.default_rng(draw_seq)
-    values = {r.name: r.draw(rng) for r in RANGES}
+    values = {r.name: r.draw(rng) for r in RANGES + (VALVE_RANGES if valve else ())}
     noise_seed = int(noise_seq.generate_state(1, np.uint32)[0])
     return PlantDraw(index=index, noise_seed=noise_seed, **values)  # type: ignore[arg-type]
 
@@ -271,6 +299,7 @@ class RunTask:
     plant: int
     controller: str
     duration_s: float
+    valve: bool = False        # --valve-draws
 
     @property
     def key(self) -> tuple[int, str]:
@@ -284,7 +313,7 @@ def run_one(task: RunTask) -> dict[str, Any]:
     survive pickling back to the parent) with ``metrics`` null.
     """
     t0 = time.perf_counter()
-    draw = draw_plant(task.campaign_seed, task.plant)
+    draw = draw_plant(task.campaign_seed, task.plant, task.valve)
     deviation, sensors = draw.deviation(), draw.sensor_settings()
     record: dict[str, Any] = {
         "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
@@ -349,7 +378,7 @@ def _dumps(record: Mapping[str, Any]) -> str:
 
 
 def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
-                     duration_s: float) -> None:
+                     duration_s: float, valve: bool = False) -> None:
     """Refuse a results file of another campaign (seed, duration or ranges)."""
     draws: dict[int, dict[str, Any]] = {}
     for r in records:
@@ -360,10 +389,11 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
                 "give the same options to resume it, or another --out")
         i = int(r["plant"])
         if i not in draws:
-            draws[i] = draw_plant(campaign_seed, i).params()
+            draws[i] = draw_plant(campaign_seed, i, valve).params()
         if r.get("params") != draws[i]:
             raise ValueError(f"{path}: plant {i} was drawn with other parameters than this "
-                             "version draws (the ranges changed?): use another --out")
+                             "run draws (other ranges, or --valve-draws given to one and not "
+                             "the other): use another --out")
 
 
 # --------------------------------------------------------------------------- executors
@@ -447,16 +477,17 @@ def usable_cores() -> int:
 
 def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                  controllers: Sequence[str], jobs: int = 1, scheduler: str | None = None,
-                 progress: bool = True) -> CampaignResult:
+                 progress: bool = True, valve: bool = False) -> CampaignResult:
     """Run the missing (plant, controller) runs and append them to ``out/results.jsonl``.
 
     ``jobs`` = 1 runs in this process, more on a local process pool; ``scheduler`` (an
-    address) sends the runs to a Dask cluster instead.
+    address) sends the runs to a Dask cluster instead. ``valve``: draw each plant's
+    deadband and spool lag too (:data:`VALVE_RANGES`).
     """
     client = connect(scheduler) if scheduler else None
     try:
         return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
-                             client, progress)
+                             client, progress, valve)
     finally:
         if client is not None:
             client.close()
@@ -464,15 +495,15 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
 
 def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                   controllers: Sequence[str], jobs: int, client: Any,
-                  progress: bool) -> CampaignResult:
+                  progress: bool, valve: bool) -> CampaignResult:
     out.mkdir(parents=True, exist_ok=True)
     path = out / RESULTS_FILE
     existing = read_results(path)
-    _check_resumable(existing, path, campaign_seed, duration_s)
+    _check_resumable(existing, path, campaign_seed, duration_s, valve)
     done: dict[tuple[int, str], dict[str, Any]] = {}
     for r in existing:
         done.setdefault((int(r["plant"]), str(r["controller"])), r)
-    wanted = [RunTask(campaign_seed, i, c, duration_s)
+    wanted = [RunTask(campaign_seed, i, c, duration_s, valve)
               for i in range(n_plants) for c in controllers]
     todo = [t for t in wanted if t.key not in done]
 
@@ -569,7 +600,7 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_seed: int,
-                     duration_s: float) -> str:
+                     duration_s: float, valve: bool = False) -> str:
     """``summary.md``: the per-controller table of :func:`summarise`."""
     head = ("| controller | runs | failed | breach rate | "
             + " | ".join(f"{j} max abs error (deg) median / p90 / max" for j in SUMMARY_JOINTS)
@@ -579,7 +610,9 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_
         "",
         f"{n_plants} plants, campaign seed {campaign_seed}, {duration_s:g} s each: repeated "
         "leveling passes with a sandbag-like payload, plant parameters and sensor noise and "
-        "latency drawn from the ranges of docs/campaign.md.",
+        "latency drawn from the ranges of docs/campaign.md"
+        + (", and the valves' deadband and spool lag too (--valve-draws)." if valve else
+           "; deadband and spool lag fixed at the evaluation plant's."),
         "Breach rate: fraction of completed runs with at least one funnel breach (a control "
         "step with |e| >= F1 of C1's funnel on any joint). Failed runs raised an exception "
         "and are left out of the other columns; inf marks a diverged run.",
@@ -671,11 +704,12 @@ def _cmd_campaign(args: Any) -> int:
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
     result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
-                          scheduler=args.scheduler, progress=not args.no_progress)
+                          scheduler=args.scheduler, progress=not args.no_progress,
+                          valve=args.valve_draws)
     print(f"campaign: {result.n_requested} runs requested, {result.n_skipped} already in "
           f"{out / RESULTS_FILE}, {result.n_run} run on {where} in {result.wall_s:.1f} s wall")
     rows = summarise(result.records, names)
-    table = summary_markdown(rows, args.plants, args.seed, args.duration)
+    table = summary_markdown(rows, args.plants, args.seed, args.duration, args.valve_draws)
     (out / SUMMARY_MD).write_text(table, encoding="utf-8")
     print(table)
     print(f"wrote {out / SUMMARY_MD}")
@@ -735,6 +769,10 @@ def register_command(sub: Any) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on a Dask distributed cluster at ADDRESS (e.g. tcp://host:8786) "
                    "instead of the local pool; its workers need this package installed")
+    p.add_argument("--valve-draws", action="store_true",
+                   help="draw each plant's valve deadband (0.05-0.25 V, against the 0.1 V "
+                   "the controllers compensate) and spool lag (0.8-1.6 x the 10 ms) too; by "
+                   "default they are the evaluation plant's (0.15 V, 1.3 x)")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a tqdm bar on stderr)")
     p.set_defaults(func=_cmd_campaign)

@@ -83,6 +83,28 @@ def test_a_draw_becomes_the_plant_and_sensors_it_names() -> None:
     assert campaign.payload_scenario(0.0).payloads == ()
 
 
+def test_valve_draws_come_after_the_others_and_reach_the_plant() -> None:
+    plain, valve = campaign.draw_plant(4, 7), campaign.draw_plant(4, 7, valve=True)
+    # every other draw of the plant is unchanged: the valve draws come last
+    for r in campaign.RANGES:
+        assert getattr(valve, r.name) == getattr(plain, r.name), r.name
+    assert valve.noise_seed == plain.noise_seed
+    assert (plain.deadband_V, plain.spool_tau_scale) == (None, None)
+    assert "deadband_V" not in plain.params() and "spool_tau_scale" not in plain.params()
+    assert valve.params()["deadband_V"] == valve.deadband_V
+    dev = valve.deviation()
+    assert (dev.deadband_V, dev.spool_tau_scale) == (valve.deadband_V, valve.spool_tau_scale)
+    draws = [campaign.draw_plant(0, i, valve=True) for i in range(300)]
+    for r in campaign.VALVE_RANGES:
+        vals = np.array([getattr(d, r.name) for d in draws])
+        span = r.high - r.low
+        assert np.all(vals >= r.low) and np.all(vals <= r.high), r.name
+        assert vals.min() < r.low + 0.05 * span and vals.max() > r.high - 0.05 * span, r.name
+    # both sides of the 0.1 V the controllers compensate occur
+    db = np.array([d.deadband_V for d in draws])
+    assert np.mean(db < 0.1) > 0.15 and np.mean(db > 0.15) > 0.4
+
+
 def test_primed_sensors_deliver_at_t0_a_sample_as_old_as_the_latency_rounded_up() -> None:
     from exca_plant_sim.plant import ExcavatorPlant
     from exca_plant_sim.sensors import SensorSettings, Sensors
@@ -205,6 +227,27 @@ def test_a_failing_run_is_a_record_and_another_campaign_is_refused(tmp_path: Pat
     assert len(_lines(out / "results.jsonl")) == 4
 
 
+def test_valve_draws_run_and_do_not_mix_with_a_default_campaign(tmp_path: Path,
+                                                                  capsys) -> None:
+    out = tmp_path / "v"
+    args = ["campaign", "--plants", "2", "--controllers", "PID", "--duration", "0.3",
+            "--jobs", "1", "--no-progress", "--out", str(out)]
+    assert exca_eval([*args, "--valve-draws"]) == 0
+    lines = _lines(out / "results.jsonl")
+    assert len(lines) == 2
+    for r in lines:
+        d = campaign.draw_plant(0, r["plant"], valve=True)
+        assert r["params"] == d.params()
+        assert (r["deviation"]["deadband_V"], r["deviation"]["spool_tau_scale"]) == (
+            d.deadband_V, d.spool_tau_scale)
+    assert "--valve-draws" in capsys.readouterr().out          # the summary says so
+    assert exca_eval(args) == 2                                # not resumed without it
+    assert "--valve-draws given to one and not the other" in capsys.readouterr().err
+    assert exca_eval([*args, "--valve-draws"]) == 0            # resumed with it
+    assert "2 already in" in capsys.readouterr().out
+    assert len(_lines(out / "results.jsonl")) == 2
+
+
 @pytest.mark.parametrize("bad, text", [(["--plants", "0"], "--plants"),
                                        (["--jobs", "0"], "--jobs"),
                                        (["--seed", "-1"], "--seed"),
@@ -226,7 +269,8 @@ def test_help_and_docs_state_the_ranges(capsys) -> None:
         assert opt in text
     doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(
         encoding="utf-8")
-    for r in campaign.RANGES:
+    assert "--valve-draws" in text
+    for r in campaign.RANGES + campaign.VALVE_RANGES:
         assert f"`{r.name}`" in doc, r.name
         assert r.name in campaign.__doc__
 
