@@ -6,6 +6,7 @@ Subcommands:
 * ``run``: one closed-loop evaluation (a controller on a scenario), metrics as JSON.
 * ``compare``: every controller on one scenario: metrics, the paper's Table 2, figures.
 * ``seeds``: every controller on one scenario over several noise seeds: the spread.
+* ``deadband``: measure the valves' deadband by a slow voltage ramp (simulated or ``--ros``).
 * ``bench``: speed figures (controller step time, DDS latency and jitter, realtime
   factors) as JSON (docs/benchmarks.md).
 * ``soak``: hours of simulated leveling passes with payload changes: drift and memory.
@@ -434,6 +435,124 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
 
 
 _EXTRA_COMMANDS.append(_register_eval_commands)
+
+
+# --------------------------------------------------------------------------- deadband
+
+def _parse_joints(text: str) -> tuple[int, ...]:
+    from exca_funnel_control.monitor import VALVE_NAMES
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in VALVE_NAMES]
+    if not names or bad or len(set(names)) != len(names):
+        raise ValueError(f"--joints = {text!r}: a comma-separated list of "
+                         f"{', '.join(VALVE_NAMES)}, each at most once")
+    return tuple(VALVE_NAMES.index(n) for n in names)
+
+
+def _cmd_deadband(args: argparse.Namespace) -> int:
+    import dataclasses
+    import math
+
+    from exca_funnel_control.deadband_id import RampSettings, estimates_markdown
+    from exca_funnel_control.params import load_machine
+    settings = RampSettings(rate_V_per_s=args.rate, u_limit_V=args.u_limit, hold_s=args.hold,
+                            bias_V=args.bias, joints=_parse_joints(args.joints))
+    configured = load_machine().hydraulics.deadband_V
+    if args.ros:
+        if args.plant_deadband is not None:
+            raise ValueError("--plant-deadband: only for the simulated bench (without --ros)")
+        for name in ("stale_timeout", "start_timeout"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be > 0 s")
+        from exca_funnel_control.ros_identify import run_on_bus
+        print(f"deadband: ramp test over DDS on /joint_states -> /valve_voltages, up to "
+              f"{settings.u_limit_V:g} V at {settings.rate_V_per_s:g} V/s", flush=True)
+        test = run_on_bus(settings, args.stale_timeout, args.start_timeout,
+                          log=lambda m: print(m, flush=True))
+        mode = "ros"
+    else:
+        from exca_funnel_control.closed_loop import PLANT_DEVIATION
+        from exca_funnel_control.deadband_id import identify_offline
+        deviation = PLANT_DEVIATION
+        if args.plant_deadband is not None:
+            if not (math.isfinite(args.plant_deadband) and 0.0 <= args.plant_deadband < 5.0):
+                raise ValueError(f"--plant-deadband = {args.plant_deadband!r}: must be in "
+                                 "[0, 5) V")
+            deviation = dataclasses.replace(PLANT_DEVIATION, deadband_V=args.plant_deadband)
+        print(f"deadband: ramp test on the simulated bench (plant deadband "
+              f"{deviation.deadband_V:g} V, seed {args.seed})", flush=True)
+        test = identify_offline(settings, deviation, args.seed, not args.no_noise)
+        mode = "offline"
+    table = estimates_markdown(test, configured)
+    print(table)
+    est = test.estimates()
+    found = [e["deadband_estimate_V"] for e in est.values() if e["deadband_estimate_V"] is not None]
+    if found:
+        print(f"mean estimate {sum(found) / len(found):.3f} V over {len(found)} valve(s); "
+              f"the controllers compensate hydraulics.deadband_V = {configured:g} V "
+              "(config/excavator.yaml)")
+    if args.json:
+        _write_json(args.json, {
+            "mode": mode, "settings": dataclasses.asdict(settings),
+            "configured_deadband_V": configured, "aborted": test.aborted,
+            "ramps": [dataclasses.asdict(r) for r in test.results], "estimates": est})
+    if test.aborted is not None:
+        print(f"exca_eval deadband: stopped: {test.aborted}", file=sys.stderr)
+        return 1
+    if len(found) < len(est):
+        print("exca_eval deadband: no breakaway below --u-limit on "
+              + ", ".join(k for k, e in est.items() if e["deadband_estimate_V"] is None),
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _register_deadband_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("deadband", help="measure the valves' deadband by a slow voltage ramp "
+                       "(simulated bench, or a machine over DDS with --ros)",
+                       description="The ramp test of exca_funnel_control/deadband_id.py, one "
+                       "valve and direction at a time, the other valves at 0 V: fit the "
+                       "joint's drift at 0 V, ramp the voltage until the joint leaves the drift "
+                       "line by 0.15 deg, take that breakaway voltage [V], rest, next. The "
+                       "estimate is the mean of the two directions minus --bias. Without --ros "
+                       "it runs on the simulated bench (the evaluation plant); with --ros it "
+                       "commands /valve_voltages from /joint_states on this ROS domain and "
+                       "refuses to start while another node publishes /valve_voltages. It "
+                       "sends 0 V at once on an emergency stop, an invalid or stale joint "
+                       "state, a joint moving more than 3 deg, SIGINT or SIGTERM. Exit status "
+                       "0 when every valve was estimated, 1 if the test stopped or a valve did "
+                       "not break away below --u-limit, 2 for bad options.")
+    p.add_argument("--ros", action="store_true",
+                   help="run on the machine (or plant_sim) over DDS instead of the simulator")
+    p.add_argument("--joints", default="boom,arm,bucket", metavar="LIST",
+                   help="valves to test, in this order (default boom,arm,bucket)")
+    p.add_argument("--rate", type=float, default=0.05, metavar="V_PER_S",
+                   help="ramp rate [V/s] (default 0.05)")
+    p.add_argument("--u-limit", type=float, default=1.0, metavar="V",
+                   help="largest voltage applied [V] (default 1.0)")
+    p.add_argument("--hold", type=float, default=2.0, metavar="S",
+                   help="0 V time over which the drift is fitted [s] (default 2)")
+    p.add_argument("--bias", type=float, default=0.03, metavar="V",
+                   help="over-read of the breakaway voltage subtracted from the estimate [V] "
+                   "(default 0.03, measured on the simulator at 0.05 V/s)")
+    p.add_argument("--json", metavar="PATH", help="write settings, ramps and estimates as JSON")
+    p.add_argument("--plant-deadband", type=float, default=None, metavar="V",
+                   help="simulated bench only: the plant's deadband [V] (default the "
+                   "evaluation plant's 0.15 V)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="simulated bench only: sensor noise seed (default 0)")
+    p.add_argument("--no-noise", action="store_true", help="simulated bench only: no noise")
+    p.add_argument("--stale-timeout", type=float, default=0.25, metavar="S",
+                   help="--ros only: stop when no valid joint state came for S [s] (default "
+                   "0.25: at 0.05 V/s the ramp rises by 0.0125 V in that time, and the "
+                   "bridge's own command timeout still applies)")
+    p.add_argument("--start-timeout", type=float, default=10.0, metavar="S",
+                   help="--ros only: give up when no joint state came within S [s] (default 10)")
+    p.set_defaults(func=_cmd_deadband)
+
+
+_EXTRA_COMMANDS.append(_register_deadband_command)
 
 
 def _register_bench_commands(sub: argparse._SubParsersAction) -> None:

@@ -1,0 +1,166 @@
+"""``exca_eval deadband --ros``: the valve ramp test (:mod:`.deadband_id`) on the bus.
+
+A node of its own (``exca_deadband_ramp``, not one of the package's executables), for a
+machine behind a bridge or for ``plant_sim``, on the contract's topics:
+
+* subscribes ``/joint_states`` (best effort, keep last 1) and ``/emergency_stop``;
+* publishes ``/valve_voltages`` (reliable, keep last 1) every 10 ms (wall clock): the
+  test's command, 0 V once it has ended or stopped.
+
+The ramp runs on the samples' own time (``header.stamp``), so a plant on simulated time
+is tested alike. It will not start while another node publishes ``/valve_voltages`` (a
+running controller would fight the ramp). It stops the test with 0 V, for good, on:
+an emergency stop; a joint state that is not valid (names, lengths, NaN: the message
+rules of the controller); no valid joint state for ``stale_timeout_s`` (wall clock); a
+joint that moves too far (:class:`~.deadband_id.RampSettings`); SIGINT or SIGTERM (0 V is
+published before the node goes, and the test ends as stopped). After the end it sends 0 V for another 0.2 s so that a
+lost message cannot leave a valve open.
+"""
+from __future__ import annotations
+
+import signal
+import time
+import types
+from typing import Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+
+from exca_funnel_control.deadband_id import DeadbandRamp, RampSettings
+from exca_funnel_control.ros_common import (
+    QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, MessageError, float_array_msg,
+    joint_state_to_arrays, time_to_seconds)
+
+PERIOD_S = 0.01
+ZERO_TAIL_S = 0.2
+
+
+class DeadbandRampNode(Node):
+    """Runs a :class:`DeadbandRamp` on ``/joint_states`` and ``/valve_voltages``."""
+
+    def __init__(self, context: Context, settings: RampSettings, stale_timeout_s: float,
+                 start_timeout_s: float, log: Callable[[str], None] = print) -> None:
+        super().__init__("exca_deadband_ramp", context=context)
+        self.test = DeadbandRamp(settings)
+        self._log = log
+        self._stale = stale_timeout_s
+        self._t_created = time.monotonic()
+        self._start_timeout = start_timeout_s
+        self._last_rx: float | None = None        # monotonic time of the last valid sample
+        self._u = [0.0, 0.0, 0.0]
+        self._ended_at: float | None = None
+        self._phase = ""
+        self._pub = self.create_publisher(Float64MultiArray, "/valve_voltages", RELIABLE_QOS)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
+                                 event_callbacks=QUIET_SUBSCRIPTION)
+        self.create_subscription(Bool, "/emergency_stop", self._on_estop, RELIABLE_QOS)
+        self.create_timer(PERIOD_S, self._tick)
+
+    @property
+    def finished(self) -> bool:
+        """The test has ended (or stopped) and the 0 V tail has been sent."""
+        return self._ended_at is not None and time.monotonic() - self._ended_at >= ZERO_TAIL_S
+
+    def stop(self, reason: str) -> None:
+        """Stop the test with 0 V (published at once)."""
+        if not self.test.done:
+            self._log(f"deadband: stopped: {reason}")
+        self.test.abort(reason)
+        self._u = [0.0, 0.0, 0.0]
+        self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
+
+    def _on_estop(self, msg: Bool) -> None:
+        if msg.data:
+            self.stop("emergency stop")
+
+    def _on_joints(self, msg: JointState) -> None:
+        if self.test.done:
+            return
+        if self._last_rx is None:
+            # the first sample: nobody else may be commanding the valves
+            others = self.count_publishers("/valve_voltages") - 1
+            if others > 0:
+                self.stop(f"{others} other publisher(s) on /valve_voltages: stop the "
+                          "controller (or bridge mode) that commands the valves first")
+                return
+        try:
+            q, _ = joint_state_to_arrays(msg)
+        except MessageError as exc:
+            self.stop(f"rejected /joint_states: {exc}")
+            return
+        self._last_rx = time.monotonic()
+        self._u = self.test.step(time_to_seconds(msg.header.stamp), q.tolist())
+        phase = self.test.phase
+        if phase != self._phase:
+            self._phase = phase
+            cur = self.test.current
+            what = "" if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
+            self._log(f"deadband: {phase}{what}")
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        if not self.test.done:
+            if self._last_rx is None:
+                if now - self._t_created > self._start_timeout:
+                    self.stop(f"no valid /joint_states within {self._start_timeout:g} s")
+            elif now - self._last_rx > self._stale:
+                self.stop(f"/joint_states stale: none for {now - self._last_rx:.3f} s "
+                          f"(limit {self._stale:g} s)")
+        if self.test.done:
+            self._u = [0.0, 0.0, 0.0]
+            if self._ended_at is None:
+                self._ended_at = now
+        self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
+
+
+def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
+               start_timeout_s: float = 10.0, max_s: float = 600.0,
+               log: Callable[[str], None] = print,
+               domain_id: int | None = None) -> DeadbandRamp:
+    """Run the ramp test over DDS until it ends; ``domain_id`` None: this process's
+    ``ROS_DOMAIN_ID``.
+
+    SIGINT/SIGTERM stop it with 0 V (``aborted`` "interrupted (SIGINT)"). ``max_s`` (wall
+    s) bounds the whole test.
+    """
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    received: list[int] = []
+
+    def interrupt(signum: int, frame: types.FrameType | None) -> None:
+        received.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = DeadbandRampNode(context, settings, stale_timeout_s, start_timeout_s, log)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    t0 = time.monotonic()
+    try:
+        while not node.finished:
+            if time.monotonic() - t0 > max_s:
+                node.stop(f"not finished after {max_s:g} s")
+            executor.spin_once(timeout_sec=PERIOD_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        for s in previous:                 # a second signal must not interrupt the 0 V
+            signal.signal(s, signal.SIG_IGN)
+        names = ", ".join(signal.Signals(n).name for n in received)
+        node.stop(f"interrupted ({names})" if received else "interrupted")
+        tail_end = time.monotonic() + 2.0 * ZERO_TAIL_S
+        while not node.finished and time.monotonic() < tail_end and context.ok():
+            executor.spin_once(timeout_sec=PERIOD_S)      # the 0 V tail
+    finally:
+        for s in previous:
+            signal.signal(s, signal.SIG_IGN)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return node.test
