@@ -36,7 +36,9 @@ test. So does anything the caller reports through :meth:`DeadbandRamp.abort` (st
 invalid input, an emergency stop). After the end or an abort the command is 0 V for good.
 
 Time goes in: :meth:`DeadbandRamp.step` takes the sample time ``t`` (s) and the joint
-angles, and returns the valve command to hold until the next sample. No clock reads.
+angles, and returns the valve command to hold until the next sample. No clock reads. A
+sample with the time of the previous one is checked for travel and otherwise ignored; a
+time that goes back stops the test.
 """
 from __future__ import annotations
 
@@ -115,6 +117,7 @@ class DeadbandRamp:
         self.aborted: str | None = None
         self._test: _Test | None = None
         self._q_start: list[float] | None = None
+        self._t_last = -math.inf
         self._u = [0.0, 0.0, 0.0]
 
     @property
@@ -157,6 +160,10 @@ class DeadbandRamp:
         if len(q) != 3 or not all(map(math.isfinite, q)) or not math.isfinite(t):
             self.abort(f"invalid sample at t = {t!r}: {q!r}")
             return [0.0, 0.0, 0.0]
+        if t < self._t_last:
+            self.abort(f"sample time went back from {self._t_last:.6f} to {t:.6f} s")
+            return [0.0, 0.0, 0.0]
+        repeated, self._t_last = t == self._t_last, t
         s = self.settings
         if self._test is None:
             joint, sign = self._plan.pop(0)
@@ -169,6 +176,8 @@ class DeadbandRamp:
             self.abort(f"{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from the "
                        f"start (limit {math.degrees(s.travel_limit_rad):.2f} deg)")
             return [0.0, 0.0, 0.0]
+        if repeated:                # the same sample time again: nothing new to learn
+            return list(self._u)
         tst = self._test
         j, sign = tst.joint, tst.sign
         age = t - tst.t_start

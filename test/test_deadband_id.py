@@ -100,6 +100,22 @@ def test_an_invalid_sample_stops_the_test(q: list[float]) -> None:
     assert "invalid sample" in test.aborted              # the first reason is kept
 
 
+def test_a_repeated_sample_time_is_ignored_and_one_going_back_stops_the_test() -> None:
+    test = di.DeadbandRamp(di.RampSettings(settle_s=0.0, hold_s=0.1, joints=(0,)))
+    u = [0.0, 0.0, 0.0]
+    for k in range(100):
+        u = test.step(k * DT, [0.3, -1.2, -1.0])
+    assert u[0] > 0.0
+    assert test.step(99 * DT, [0.3, -1.2, -1.0]) == u          # repeated: the same command
+    assert test.step(99 * DT, [0.3 + 0.1, -1.2, -1.0]) == [0.0, 0.0, 0.0]   # but watched
+    assert test.aborted is not None and "boom moved" in test.aborted
+    test = di.DeadbandRamp(di.RampSettings(settle_s=0.0, hold_s=0.1, joints=(0,)))
+    for k in range(100):
+        test.step(k * DT, [0.3, -1.2, -1.0])
+    assert test.step(50 * DT, [0.3, -1.2, -1.0]) == [0.0, 0.0, 0.0]
+    assert test.aborted is not None and "went back" in test.aborted
+
+
 def test_abort_from_the_caller_zeroes_the_command_at_once() -> None:
     test = di.DeadbandRamp(di.RampSettings(settle_s=0.0, hold_s=0.1, joints=(1,)))
     u = [0.0, 0.0, 0.0]
