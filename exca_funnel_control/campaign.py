@@ -244,9 +244,25 @@ def payload_scenario(payload_kg: float) -> Scenario:
                               PayloadEvent(half, t_s=PAYLOAD_SECOND_T_S)], name=SCENARIO_NAME)
 
 
+def commissioned_deadband(draw: "PlantDraw") -> float:
+    """The deadband (V) a user would configure for plant ``draw`` after the ramp test.
+
+    :func:`~exca_funnel_control.deadband_id.identify_offline` on the drawn plant with its
+    own sensors (noise, latency) and noise seed, empty bucket; the mean of the three
+    valves' estimates. Raises RuntimeError if the test stopped or found no breakaway.
+    """
+    from exca_funnel_control.deadband_id import identify_offline, mean_estimate
+    test = identify_offline(deviation=draw.deviation(), seed=draw.noise_seed,
+                            sensor_settings=draw.sensor_settings())
+    est = mean_estimate(test)
+    if test.aborted is not None or est is None:
+        raise RuntimeError(f"ramp test on plant {draw.index}: {test.aborted or 'no breakaway'}")
+    return est
+
+
 def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: float,
                    sensor_settings: SensorSettings, noise_seed: int,
-                   duration_s: float) -> dict[str, Any]:
+                   duration_s: float, deadband_V: float | None = None) -> dict[str, Any]:
     """:func:`~exca_funnel_control.closed_loop.evaluate` on a given plant and sensors.
 
     Parameters
@@ -263,6 +279,9 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
         Seed of the sensors' ``numpy.random.Generator``.
     duration_s
         Simulated time (s).
+    deadband_V
+        The deadband (V) the controller compensates; None: the configured one
+        (``hydraulics.deadband_V`` of ``config/excavator.yaml``).
 
     Returns
     -------
@@ -279,7 +298,13 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
     sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
-    controller = make_controller(controller_name)
+    machine = None
+    if deadband_V is not None:
+        from exca_funnel_control.params import load_machine
+        machine = load_machine()
+        machine = dataclasses.replace(machine, hydraulics=dataclasses.replace(
+            machine.hydraulics, deadband_V=deadband_V))
+    controller = make_controller(controller_name, machine=machine)
     x0 = plant.equilibrium(ref.q_start)        # run_closed_loop primes the sensors
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
@@ -300,6 +325,7 @@ class RunTask:
     controller: str
     duration_s: float
     valve: bool = False        # --valve-draws
+    commission: bool = False   # --commissioned
 
     @property
     def key(self) -> tuple[int, str]:
@@ -320,9 +346,15 @@ def run_one(task: RunTask) -> dict[str, Any]:
         "duration_s": float(task.duration_s), "params": draw.params(),
         "deviation": _as_jsonable(dataclasses.asdict(deviation)),
         "sensors": dataclasses.asdict(sensors), "metrics": None, "error": None}
+    if task.commission:
+        record["commissioned"] = True
+        record["controller_deadband_V"] = None
     try:
+        deadband = None
+        if task.commission:
+            deadband = record["controller_deadband_V"] = commissioned_deadband(draw)
         record["metrics"] = evaluate_plant(task.controller, deviation, draw.payload_kg, sensors,
-                                           draw.noise_seed, task.duration_s)
+                                           draw.noise_seed, task.duration_s, deadband)
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
         record["error"] = f"{type(exc).__name__}: {exc}"
     record["wall_s"] = time.perf_counter() - t0
@@ -378,10 +410,14 @@ def _dumps(record: Mapping[str, Any]) -> str:
 
 
 def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
-                     duration_s: float, valve: bool = False) -> None:
-    """Refuse a results file of another campaign (seed, duration or ranges)."""
+                     duration_s: float, valve: bool = False, commission: bool = False) -> None:
+    """Refuse a results file of another campaign (seed, duration, ranges, commissioning)."""
     draws: dict[int, dict[str, Any]] = {}
     for r in records:
+        if bool(r.get("commissioned", False)) != commission:
+            raise ValueError(f"{path} holds runs {'with' if r.get('commissioned') else 'without'}"
+                             " --commissioned: give the same options to resume it, or "
+                             "another --out")
         if r.get("campaign_seed") != campaign_seed or r.get("duration_s") != duration_s:
             raise ValueError(
                 f"{path} holds runs of --seed {r.get('campaign_seed')} --duration "
@@ -477,17 +513,20 @@ def usable_cores() -> int:
 
 def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                  controllers: Sequence[str], jobs: int = 1, scheduler: str | None = None,
-                 progress: bool = True, valve: bool = False) -> CampaignResult:
+                 progress: bool = True, valve: bool = False,
+                 commission: bool = False) -> CampaignResult:
     """Run the missing (plant, controller) runs and append them to ``out/results.jsonl``.
 
     ``jobs`` = 1 runs in this process, more on a local process pool; ``scheduler`` (an
     address) sends the runs to a Dask cluster instead. ``valve``: draw each plant's
-    deadband and spool lag too (:data:`VALVE_RANGES`).
+    deadband and spool lag too (:data:`VALVE_RANGES`); ``commission``: the controllers
+    compensate the deadband the ramp test measures on each plant
+    (:func:`commissioned_deadband`) instead of the configured one.
     """
     client = connect(scheduler) if scheduler else None
     try:
         return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
-                             client, progress, valve)
+                             client, progress, valve, commission)
     finally:
         if client is not None:
             client.close()
@@ -495,15 +534,15 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
 
 def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                   controllers: Sequence[str], jobs: int, client: Any,
-                  progress: bool, valve: bool) -> CampaignResult:
+                  progress: bool, valve: bool, commission: bool) -> CampaignResult:
     out.mkdir(parents=True, exist_ok=True)
     path = out / RESULTS_FILE
     existing = read_results(path)
-    _check_resumable(existing, path, campaign_seed, duration_s, valve)
+    _check_resumable(existing, path, campaign_seed, duration_s, valve, commission)
     done: dict[tuple[int, str], dict[str, Any]] = {}
     for r in existing:
         done.setdefault((int(r["plant"]), str(r["controller"])), r)
-    wanted = [RunTask(campaign_seed, i, c, duration_s, valve)
+    wanted = [RunTask(campaign_seed, i, c, duration_s, valve, commission)
               for i in range(n_plants) for c in controllers]
     todo = [t for t in wanted if t.key not in done]
 
@@ -600,7 +639,7 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_seed: int,
-                     duration_s: float, valve: bool = False) -> str:
+                     duration_s: float, valve: bool = False, commission: bool = False) -> str:
     """``summary.md``: the per-controller table of :func:`summarise`."""
     head = ("| controller | runs | failed | breach rate | "
             + " | ".join(f"{j} max abs error (deg) median / p90 / max" for j in SUMMARY_JOINTS)
@@ -611,8 +650,10 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_
         f"{n_plants} plants, campaign seed {campaign_seed}, {duration_s:g} s each: repeated "
         "leveling passes with a sandbag-like payload, plant parameters and sensor noise and "
         "latency drawn from the ranges of docs/campaign.md"
-        + (", and the valves' deadband and spool lag too (--valve-draws)." if valve else
-           "; deadband and spool lag fixed at the evaluation plant's."),
+        + (", and the valves' deadband and spool lag too (--valve-draws)" if valve else
+           "; deadband and spool lag fixed at the evaluation plant's")
+        + (". The controllers compensate the deadband the ramp test measured on each "
+           "plant (--commissioned)." if commission else "."),
         "Breach rate: fraction of completed runs with at least one funnel breach (a control "
         "step with |e| >= F1 of C1's funnel on any joint). Failed runs raised an exception "
         "and are left out of the other columns; inf marks a diverged run.",
@@ -705,11 +746,12 @@ def _cmd_campaign(args: Any) -> int:
 
     result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
                           scheduler=args.scheduler, progress=not args.no_progress,
-                          valve=args.valve_draws)
+                          valve=args.valve_draws, commission=args.commissioned)
     print(f"campaign: {result.n_requested} runs requested, {result.n_skipped} already in "
           f"{out / RESULTS_FILE}, {result.n_run} run on {where} in {result.wall_s:.1f} s wall")
     rows = summarise(result.records, names)
-    table = summary_markdown(rows, args.plants, args.seed, args.duration, args.valve_draws)
+    table = summary_markdown(rows, args.plants, args.seed, args.duration, args.valve_draws,
+                             args.commissioned)
     (out / SUMMARY_MD).write_text(table, encoding="utf-8")
     print(table)
     print(f"wrote {out / SUMMARY_MD}")
@@ -773,6 +815,11 @@ def register_command(sub: Any) -> None:
                    help="draw each plant's valve deadband (0.05-0.25 V, against the 0.1 V "
                    "the controllers compensate) and spool lag (0.8-1.6 x the 10 ms) too; by "
                    "default they are the evaluation plant's (0.15 V, 1.3 x)")
+    p.add_argument("--commissioned", action="store_true",
+                   help="before each plant's runs, measure its deadband with the ramp test "
+                   "of exca_eval deadband (on that plant, its sensors, empty bucket) and let "
+                   "the controllers compensate the estimate, as after commissioning on a "
+                   "bench; by default they compensate the configured 0.1 V")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a tqdm bar on stderr)")
     p.set_defaults(func=_cmd_campaign)

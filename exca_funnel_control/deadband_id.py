@@ -227,13 +227,15 @@ class DeadbandRamp:
 
 
 def identify_offline(settings: RampSettings | None = None, deviation: Any = None,
-                     seed: int = 0, noise: bool = True, max_s: float = 120.0) -> DeadbandRamp:
+                     seed: int = 0, noise: bool = True, max_s: float = 120.0,
+                     sensor_settings: Any = None) -> DeadbandRamp:
     """Run the ramp test on the simulated bench (the core plant and its sensors at 200 Hz).
 
     ``deviation``: the plant's :class:`~exca_funnel_control.params.PlantDeviation` (default
-    the evaluation plant's, ``closed_loop.PLANT_DEVIATION``, deadband 0.15 V). The arm rests
-    at the leveling pass's start. Returns the finished test (``aborted`` set if it did not
-    finish within ``max_s`` simulated seconds).
+    the evaluation plant's, ``closed_loop.PLANT_DEVIATION``, deadband 0.15 V);
+    ``sensor_settings``: its :class:`~exca_plant_sim.sensors.SensorSettings` (default the
+    datasheet's, with ``noise``). The arm rests at the leveling pass's start. Returns the
+    finished test (``aborted`` set if it did not finish within ``max_s`` simulated s).
     """
     from exca_funnel_control.closed_loop import PLANT_DEVIATION
     from exca_funnel_control.leveling import LevelingPass
@@ -241,7 +243,8 @@ def identify_offline(settings: RampSettings | None = None, deviation: Any = None
     from exca_plant_sim.sensors import Sensors, SensorSettings
 
     plant = ExcavatorPlant(deviation=PLANT_DEVIATION if deviation is None else deviation)
-    sensors = Sensors(plant.kin, SensorSettings(noise=noise), np.random.default_rng(seed))
+    sensors = Sensors(plant.kin, sensor_settings if sensor_settings is not None else
+                      SensorSettings(noise=noise), np.random.default_rng(seed))
     x = plant.equilibrium(LevelingPass().q_start)
     test = DeadbandRamp(settings)
     dt = sensors.period_s
@@ -255,6 +258,13 @@ def identify_offline(settings: RampSettings | None = None, deviation: Any = None
         x = plant.step(t, x, np.array(u), dt)
         t += dt
     return test
+
+
+def mean_estimate(test: DeadbandRamp) -> float | None:
+    """The mean of the valves' estimates (V), None if none was estimated."""
+    found = [e["deadband_estimate_V"] for e in test.estimates().values()
+             if e["deadband_estimate_V"] is not None]
+    return sum(found) / len(found) if found else None
 
 
 def estimates_markdown(test: DeadbandRamp, configured_V: float | None = None) -> str:

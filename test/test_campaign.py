@@ -248,6 +248,30 @@ def test_valve_draws_run_and_do_not_mix_with_a_default_campaign(tmp_path: Path,
     assert len(_lines(out / "results.jsonl")) == 2
 
 
+def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Path,
+                                                                    capsys) -> None:
+    from exca_funnel_control.closed_loop import PLANT_DEVIATION
+    # the estimate of a drawn plant is near its drawn deadband
+    d = campaign.draw_plant(0, 0, valve=True)
+    assert campaign.commissioned_deadband(d) == pytest.approx(d.deadband_V, abs=0.03)
+    # the controller compensates what it is given: 0.15 V on the 0.15 V evaluation plant
+    # is not the run with the configured 0.1 V
+    from exca_plant_sim.sensors import SensorSettings
+    given = campaign.evaluate_plant("PID", PLANT_DEVIATION, 0.0, SensorSettings(), 3, 0.5, 0.15)
+    default = campaign.evaluate_plant("PID", PLANT_DEVIATION, 0.0, SensorSettings(), 3, 0.5)
+    assert given["joints"] != default["joints"]
+    out = tmp_path / "c"
+    args = ["campaign", "--plants", "1", "--controllers", "PID", "--duration", "0.3",
+            "--jobs", "1", "--no-progress", "--valve-draws", "--out", str(out)]
+    assert exca_eval([*args, "--commissioned"]) == 0
+    (line,) = _lines(out / "results.jsonl")
+    assert line["commissioned"] is True
+    assert line["controller_deadband_V"] == pytest.approx(campaign.commissioned_deadband(d))
+    assert "--commissioned" in capsys.readouterr().out
+    assert exca_eval(args) == 2                   # not resumed without the flag
+    assert "--commissioned" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("bad, text", [(["--plants", "0"], "--plants"),
                                        (["--jobs", "0"], "--jobs"),
                                        (["--seed", "-1"], "--seed"),
@@ -269,7 +293,7 @@ def test_help_and_docs_state_the_ranges(capsys) -> None:
         assert opt in text
     doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(
         encoding="utf-8")
-    assert "--valve-draws" in text
+    assert "--valve-draws" in text and "--commissioned" in text
     for r in campaign.RANGES + campaign.VALVE_RANGES:
         assert f"`{r.name}`" in doc, r.name
         assert r.name in campaign.__doc__
