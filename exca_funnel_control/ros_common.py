@@ -562,6 +562,44 @@ def format_vector(values: ArrayLike, digits: int = 4) -> str:
 CONFIGURATION_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, ParameterException)
 
 
+class StopSignals:
+    """SIGINT and SIGTERM raised as ``KeyboardInterrupt`` in the main thread.
+
+    rclpy's own handlers are not used: its SIGTERM handler ends the process with the
+    signal's status, and a SIGINT that a background shell ignores would not stop it.
+    :meth:`install` sets the handlers, :meth:`ignore` ignores both (a second signal must
+    not interrupt a clean-up), :meth:`restore` puts back what was there; ``received``
+    lists the signals that came.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self._previous: dict[int, Any] = {}
+
+    def _interrupt(self, signum: int, frame: types.FrameType | None) -> None:
+        self.received.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def install(self) -> "StopSignals":
+        self._previous = {s: signal.signal(s, self._interrupt) for s in self.SIGNALS}
+        return self
+
+    def ignore(self) -> None:
+        for s in self.SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+
+    def restore(self) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+    @property
+    def names(self) -> str:
+        """The signals received, e.g. "SIGINT" ("" if none)."""
+        return ", ".join(signal.Signals(n).name for n in self.received)
+
+
 def run_node(make_node: Callable[[Context], Node], name: str,
              args: Sequence[str] | None = None) -> int:
     """Run a node until SIGINT/SIGTERM; the body of both executables' ``main``.
@@ -582,14 +620,7 @@ def run_node(make_node: Callable[[Context], Node], name: str,
     context = Context()
     rclpy.init(args=list(args) if args is not None else None, context=context,
                signal_handler_options=SignalHandlerOptions.NO)
-
-    received: list[int] = []
-
-    def interrupt(signum: int, frame: types.FrameType | None) -> None:
-        received.append(signum)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    signals = StopSignals().install()
     node: Node | None = None
     executor: SingleThreadedExecutor | None = None
     try:
@@ -607,16 +638,14 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         # A signal that lands while rclpy converts a message in C++ surfaces as a
         # RuntimeError ("Unable to convert call argument") instead of KeyboardInterrupt:
         # after a signal, it is the same clean stop.
-        if not received:
+        if not signals.received:
             raise
     finally:
-        for s in previous:                 # a second signal must not interrupt the clean-up
-            signal.signal(s, signal.SIG_IGN)
+        signals.ignore()                   # a second signal must not interrupt the clean-up
         if executor is not None:
             executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        signals.restore()
     return 0

@@ -18,9 +18,7 @@ lost message cannot leave a valve open.
 """
 from __future__ import annotations
 
-import signal
 import time
-import types
 from typing import Callable
 
 import rclpy
@@ -33,8 +31,8 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from exca_funnel_control.deadband_id import DeadbandRamp, RampSettings
 from exca_funnel_control.ros_common import (
-    QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, MessageError, float_array_msg,
-    joint_state_to_arrays, time_to_seconds)
+    QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, MessageError, StopSignals,
+    float_array_msg, joint_state_to_arrays, time_to_seconds)
 
 PERIOD_S = 0.01
 ZERO_TAIL_S = 0.2
@@ -131,13 +129,7 @@ def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
     context = Context()
     rclpy.init(context=context, domain_id=domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
-    received: list[int] = []
-
-    def interrupt(signum: int, frame: types.FrameType | None) -> None:
-        received.append(signum)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    signals = StopSignals().install()
     node = DeadbandRampNode(context, settings, stale_timeout_s, start_timeout_s, log)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -148,19 +140,15 @@ def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
                 node.stop(f"not finished after {max_s:g} s")
             executor.spin_once(timeout_sec=PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
-        for s in previous:                 # a second signal must not interrupt the 0 V
-            signal.signal(s, signal.SIG_IGN)
-        names = ", ".join(signal.Signals(n).name for n in received)
-        node.stop(f"interrupted ({names})" if received else "interrupted")
+        signals.ignore()                   # a second signal must not interrupt the 0 V
+        node.stop(f"interrupted ({signals.names})" if signals.received else "interrupted")
         tail_end = time.monotonic() + 2.0 * ZERO_TAIL_S
         while not node.finished and time.monotonic() < tail_end and context.ok():
             executor.spin_once(timeout_sec=PERIOD_S)      # the 0 V tail
     finally:
-        for s in previous:
-            signal.signal(s, signal.SIG_IGN)
+        signals.ignore()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        signals.restore()
     return node.test
