@@ -451,9 +451,8 @@ def _parse_joints(text: str) -> tuple[int, ...]:
 
 def _cmd_deadband(args: argparse.Namespace) -> int:
     import dataclasses
-    import math
 
-    from exca_funnel_control.deadband_id import RampSettings, estimates_markdown
+    from exca_funnel_control.deadband_id import RampSettings, estimates_markdown, mean_estimate
     from exca_funnel_control.params import load_machine
     settings = RampSettings(rate_V_per_s=args.rate, u_limit_V=args.u_limit, hold_s=args.hold,
                             bias_V=args.bias, joints=_parse_joints(args.joints))
@@ -487,9 +486,10 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     table = estimates_markdown(test, configured)
     print(table)
     est = test.estimates()
-    found = [e["deadband_estimate_V"] for e in est.values() if e["deadband_estimate_V"] is not None]
-    if found:
-        print(f"mean estimate {sum(found) / len(found):.3f} V over {len(found)} valve(s); "
+    missing = [k for k, e in est.items() if e["deadband_estimate_V"] is None]
+    mean = mean_estimate(test)
+    if mean is not None:
+        print(f"mean estimate {mean:.3f} V over {len(est) - len(missing)} valve(s); "
               f"the controllers compensate hydraulics.deadband_V = {configured:g} V "
               "(config/excavator.yaml)")
     if args.json:
@@ -500,9 +500,8 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     if test.aborted is not None:
         print(f"exca_eval deadband: stopped: {test.aborted}", file=sys.stderr)
         return 1
-    if len(found) < len(est):
-        print("exca_eval deadband: no breakaway below --u-limit on "
-              + ", ".join(k for k, e in est.items() if e["deadband_estimate_V"] is None),
+    if missing:
+        print("exca_eval deadband: no breakaway below --u-limit on " + ", ".join(missing),
               file=sys.stderr)
         return 1
     return 0
