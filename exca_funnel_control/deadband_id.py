@@ -57,7 +57,19 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class RampSettings:
-    """Settings of the ramp test (module docstring)."""
+    """Settings of the ramp test (module docstring). Why the defaults:
+
+    * ``rate_V_per_s`` 0.05: slow enough that the over-read stays about 0.03 V (it grows
+      with the square root of the rate), fast enough for a test of about 15 s per valve;
+    * ``u_limit_V`` 1.0: a tenth of the valve's range, several times any plausible
+      deadband (0.1 V nominal), and a slow motion if the valve opens that far;
+    * ``threshold_rad`` 0.15 deg with ``window`` 20 samples (0.1 s at 200 Hz): the 0.5 mm
+      (3 sigma) stroke noise is 0.12-0.25 deg a sample through the linkages at the
+      leveling pose, so the mean of 20 has a standard deviation of at most 0.02 deg;
+    * ``travel_limit_rad`` 3 deg: far more than a ramp moves (0.15 deg plus its stop),
+      and still little for a machine in a pose with room;
+    * ``hold_s`` 2 s: enough samples (400) to fit a drift of a few 0.01 deg/s.
+    """
 
     rate_V_per_s: float = gain_field(0.05, "ramp rate of the valve voltage", "V/s", 1e-3, 2.0)
     u_limit_V: float = gain_field(1.0, "largest voltage the test applies", "V", 0.01, 5.0)
