@@ -590,8 +590,8 @@ SUMMARY_JOINTS = ("boom", "arm")
 
 def _stat(record: Mapping[str, Any], joint: str, key: str) -> float:
     """A joint statistic of a completed run; a null / non-finite one (diverged) is +inf."""
-    v = record["metrics"]["joints"][joint][key]
-    return float(v) if v is not None and math.isfinite(v) else math.inf
+    from exca_funnel_control.report import worst_if_diverged
+    return worst_if_diverged(record["metrics"]["joints"][joint][key])
 
 
 def percentile(values: Sequence[float], p: float) -> float:

@@ -173,8 +173,8 @@ def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None
     ])
 
 
-def _worst_first(value: Any) -> float:
-    """A metric as float for ranking; None or NaN (a run that diverged) as +inf."""
+def worst_if_diverged(value: Any) -> float:
+    """A metric as float for ranking; None, NaN or inf (a run that diverged) as +inf."""
     v = _number(value)
     return math.inf if math.isnan(v) else v
 
@@ -210,8 +210,8 @@ def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | No
     for joint in JOINT_LABELS:
         for name in names:
             runs = [r for r in records if r["controller"] == name]
-            mx = np.array([_worst_first(r["joints"][joint]["max_abs_deg"]) for r in runs])
-            mn = np.array([_worst_first(r["joints"][joint]["mean_abs_deg"]) for r in runs])
+            mx = np.array([worst_if_diverged(r["joints"][joint]["max_abs_deg"]) for r in runs])
+            mn = np.array([worst_if_diverged(r["joints"][joint]["mean_abs_deg"]) for r in runs])
             worst = runs[int(np.argmax(mx))]["seed"]
             breaches = [int(r["funnel_breaches"]) for r in runs]
             lines.append(f"| {joint} | {name} | {len(runs)} | {mx.min():.4f} | "
@@ -231,8 +231,8 @@ def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | No
             cells = []
             for joint in ("boom", "arm"):
                 for key in ("max_abs_deg", "mean_abs_deg"):
-                    below = sum(_worst_first(by[(reference, sd)]["joints"][joint][key])
-                                < _worst_first(by[(other, sd)]["joints"][joint][key])
+                    below = sum(worst_if_diverged(by[(reference, sd)]["joints"][joint][key])
+                                < worst_if_diverged(by[(other, sd)]["joints"][joint][key])
                                 for sd in both)
                     cells.append(f"{below} of {len(both)}")
             lines.append(f"| {other} | " + " | ".join(cells) + " |")
