@@ -112,6 +112,7 @@ class _Test:
     joint: int
     sign: int
     t_start: float
+    q_start: list[float]                        # all joints at the start (travel limit)
     ts: list[float] = field(default_factory=list)
     qs: list[float] = field(default_factory=list)
     fit: tuple[float, float] | None = None      # (slope rad/s, value at t_start rad)
@@ -128,7 +129,6 @@ class DeadbandRamp:
         self.results: list[Breakaway] = []
         self.aborted: str | None = None
         self._test: _Test | None = None
-        self._q_start: list[float] | None = None
         self._t_last = -math.inf
         self._u = [0.0, 0.0, 0.0]
 
@@ -179,10 +179,9 @@ class DeadbandRamp:
         s = self.settings
         if self._test is None:
             joint, sign = self._plan.pop(0)
-            self._test = _Test(joint, sign, t)
-            self._q_start = q
-        assert self._q_start is not None
-        moved = [abs(a - b) for a, b in zip(q, self._q_start)]
+            self._test = _Test(joint, sign, t, q)
+        tst = self._test
+        moved = [abs(a - b) for a, b in zip(q, tst.q_start)]
         if max(moved) > s.travel_limit_rad:
             j = moved.index(max(moved))
             self.abort(f"{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from the "
@@ -190,7 +189,6 @@ class DeadbandRamp:
             return [0.0, 0.0, 0.0]
         if repeated:                # the same sample time again: nothing new to learn
             return list(self._u)
-        tst = self._test
         j, sign = tst.joint, tst.sign
         age = t - tst.t_start
         self._u = [0.0, 0.0, 0.0]
