@@ -15,12 +15,15 @@ funnel_controller:
     publish_signals: true       # publish ~/tracking_error, ~/funnel_bounds, ~/nn_estimates, ... for plots
     machine_file: ""            # machine description YAML; "" = the packaged config/excavator.yaml
     urdf_file: ""               # URDF of the arm; "" = the packaged config/excavator.urdf
+    measured_deadband_V: -1.0   # V: valve deadband measured by `exca_eval deadband --ros`; >= 0: compensated instead of the machine file's deadband_V, with the gains for a measured deadband as defaults (controllers.COMMISSIONED_GAINS; README "Before C1 runs a machine"); negative = not measured
     # use_sim_time: false       # true: run on /clock (e.g. from plant_sim with publish_clock: true)
 
     # Gains: one parameter gains.<field> per field of the controller's gains dataclass
     # (BacksteppingGains for C1/C2/C3, PIDGains for PID). Their defaults depend on the
     # controller (C2 has constant funnels of its own), so they are not set here: the lines
-    # below show the defaults; uncomment the ones to change. Those not marked read-only
+    # below show the defaults; uncomment the ones to change. With measured_deadband_V >= 0
+    # C1/C2/C3 default to deadband_smoothing_V 0.01, k1 [0.6, 0.48, 0.4] and
+    # k3 [800.0, 2000.0, 2400.0] instead. Those not marked read-only
     # may also be changed at run time (ros2 param set): the controller is then rebuilt,
     # its learned state cleared and its funnel restarted. Kept equal to the code by
     # test/test_controller_node.py.
@@ -63,6 +66,7 @@ funnel_controller:
     #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
     #   deadband_compensation: true                  # add the nominal valve deadband to the command
+    #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
     #   adapt: true                                  # run the adaptive laws (false: frozen networks)
     # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], phi_1 = [0.06, 0.08, 0.08], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
@@ -75,6 +79,7 @@ funnel_controller:
     #   integral_limit_V: 3.0        # V: largest integral contribution
     #   observer_bandwidth: 15.0     # rad/s: speed observer bandwidth
     #   deadband_compensation: true  # add the nominal valve deadband to the command
+    #   deadband_smoothing_V: 0.05   # V: width w of the smooth deadband inverse u = v + d tanh(v / w) (as in C1)
 
     # Input plausibility and valve watchdog (exca_funnel_control/monitor.py, read-only;
     # docs/faults.md: which fault each rule catches, and how fast). Flat dotted names, so

@@ -247,17 +247,16 @@ def payload_scenario(payload_kg: float) -> Scenario:
 def commissioned_deadband(draw: "PlantDraw") -> float:
     """The deadband (V) a user would configure for plant ``draw`` after the ramp test.
 
-    :func:`~exca_funnel_control.deadband_id.identify_offline` on the drawn plant with its
-    own sensors (noise, latency) and noise seed, empty bucket; the mean of the three
-    valves' estimates. Raises RuntimeError if the test stopped or found no breakaway.
+    :func:`~exca_funnel_control.deadband_id.measured_deadband` on the drawn plant with its
+    own sensors (noise, latency) and noise seed, empty bucket. Raises RuntimeError if the
+    test stopped or found no breakaway.
     """
-    from exca_funnel_control.deadband_id import identify_offline, mean_estimate
-    test = identify_offline(deviation=draw.deviation(), seed=draw.noise_seed,
-                            sensor_settings=draw.sensor_settings())
-    est = mean_estimate(test)
-    if test.aborted is not None or est is None:
-        raise RuntimeError(f"ramp test on plant {draw.index}: {test.aborted or 'no breakaway'}")
-    return est
+    from exca_funnel_control.deadband_id import measured_deadband
+    try:
+        return measured_deadband(deviation=draw.deviation(), seed=draw.noise_seed,
+                                 sensor_settings=draw.sensor_settings())
+    except RuntimeError as exc:
+        raise RuntimeError(f"plant {draw.index}: {exc}") from None
 
 
 def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: float,
@@ -280,8 +279,9 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     duration_s
         Simulated time (s).
     deadband_V
-        The deadband (V) the controller compensates; None: the configured one
-        (``hydraulics.deadband_V`` of ``config/excavator.yaml``).
+        The measured deadband (V): the controller is commissioned with it
+        (:func:`~exca_funnel_control.controllers.make_controller`). None: it compensates
+        the configured one (``hydraulics.deadband_V`` of ``config/excavator.yaml``).
 
     Returns
     -------
@@ -298,13 +298,7 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
     sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
-    machine = None
-    if deadband_V is not None:
-        from exca_funnel_control.params import load_machine
-        machine = load_machine()
-        machine = dataclasses.replace(machine, hydraulics=dataclasses.replace(
-            machine.hydraulics, deadband_V=deadband_V))
-    controller = make_controller(controller_name, machine=machine)
+    controller = make_controller(controller_name, deadband_V=deadband_V)
     x0 = plant.equilibrium(ref.q_start)        # run_closed_loop primes the sensors
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)

@@ -125,18 +125,27 @@ def _write_metrics_json(path: Path, data: object) -> None:
 
 
 def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
-                  noise: bool, arrays: bool = True
+                  noise: bool, arrays: bool = True, commissioned: bool = False
                   ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
     """One closed-loop run, in a worker process or in-process.
+
+    ``commissioned``: first the ramp test of ``exca_eval deadband`` on the scenario's plant
+    (same seed, empty bucket); the controller is commissioned with its estimate, which the
+    metrics object carries as ``commissioned_deadband_V``.
 
     Returns (controller, metrics object, trace arrays or None if not ``arrays``, None) or,
     if the run raised, (controller, None, None, message): exceptions are turned into text
     here because some (FunnelBreach) do not survive pickling back to the parent.
     """
     from exca_funnel_control.closed_loop import evaluate
+    from exca_funnel_control.deadband_id import measured_deadband
     from exca_funnel_control.report import trace_arrays
     try:
-        record, trace = evaluate(controller, scenario, seed, duration_s, noise)
+        deadband = measured_deadband(seed=seed, noise=noise) if commissioned else None
+        record, trace = evaluate(controller, scenario, seed, duration_s, noise,
+                                 deadband_V=deadband)
+        if commissioned:
+            record["commissioned_deadband_V"] = deadband
         return controller, record, trace_arrays(trace) if arrays else None, None
     except Exception as exc:  # noqa: BLE001 - reported to the user, the others go on
         return controller, None, None, f"{type(exc).__name__}: {exc}"
@@ -151,7 +160,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _check_scenario(args.scenario)
     _check_duration(args.duration)
     _, record, _, failure = _evaluate_one(args.controller, args.scenario, args.seed,
-                                          args.duration, not args.no_noise)
+                                          args.duration, not args.no_noise,
+                                          commissioned=args.commissioned)
     if record is None:
         print(f"exca_eval run: {args.controller} on {args.scenario} failed: {failure}",
               file=sys.stderr)
@@ -175,16 +185,18 @@ Tell = Callable[[str, int, "dict[str, Any] | None", "dict[str, Any] | None", "st
 
 
 def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: float,
-               noise: bool, jobs: int, arrays: bool, tell: Tell) -> None:
+               noise: bool, jobs: int, arrays: bool, tell: Tell,
+               commissioned: bool = False) -> None:
     """Run each (controller, seed) pair once: in this process for ``jobs`` 1, else in a
-    pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends."""
+    pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends.
+    ``commissioned``: as in :func:`_evaluate_one`."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
     if jobs == 1:
         for name, seed in pairs:
             _, record, trace, failure = _evaluate_one(name, scenario, seed, duration_s, noise,
-                                                      arrays)
+                                                      arrays, commissioned)
             tell(name, seed, record, trace, failure)
         return
     # spawn, not fork: the parent may hold threads (a test session, rclpy) that a forked
@@ -192,7 +204,7 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
     with ProcessPoolExecutor(max_workers=min(jobs, len(pairs)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_evaluate_one, name, scenario, seed, duration_s, noise,
-                               arrays): (name, seed) for name, seed in pairs}
+                               arrays, commissioned): (name, seed) for name, seed in pairs}
         for fut in as_completed(futures):
             name, seed = futures[fut]
             _, record, trace, failure = fut.result()
@@ -231,7 +243,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
 
     _run_pairs([(name, args.seed) for name in names], args.scenario, args.duration, noise,
-               jobs, True, tell)
+               jobs, True, tell, args.commissioned)
     t_runs = time.perf_counter() - t0
 
     records = [results[n][0] for n in names if results[n][0] is not None]
@@ -312,7 +324,7 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
             print(f"exca_eval seeds: {name} on {args.scenario}, seed {seed}, failed: {failure}",
                   file=sys.stderr, flush=True)
 
-    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell)
+    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell, args.commissioned)
     t_runs = time.perf_counter() - t0
     records = [results[p][0] for p in pairs if results[p][0] is not None]
     failed = [p for p in pairs if results[p][0] is None]
@@ -342,6 +354,18 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    "back); the controller runs at 100 Hz, the plant at 1 kHz")
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (default: cable-sensor and pressure noise on)")
+    _add_commissioned_option(p)
+
+
+def _add_commissioned_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--commissioned", action="store_true",
+                   help="commission each controller first, as on a machine: run the ramp "
+                   "test of 'exca_eval deadband' on the scenario's plant (same seed, empty "
+                   "bucket), and let the controller compensate the deadband it measured, "
+                   "with the gains that go with a measured deadband "
+                   "(controllers.COMMISSIONED_GAINS). The metrics object then carries "
+                   "commissioned_deadband_V [V]. Default: the configured deadband (0.1 V) "
+                   "on the plant's 0.15 V")
 
 
 def _add_batch_options(p: argparse.ArgumentParser) -> None:
@@ -428,6 +452,7 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                    help="simulated duration of each run [s] (default 20 s)")
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (then every seed gives the same run)")
+    _add_commissioned_option(p)
     _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write fig_seeds.png (default: yes)")

@@ -158,13 +158,19 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
 
 def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s: float = 20.0,
              noise: bool = True, gains_overrides: dict[str, Any] | None = None,
-             deviation: PlantDeviation | None = None) -> tuple[dict[str, Any], Trace]:
-    """One evaluation run: returns the metrics object and the trace."""
+             deviation: PlantDeviation | None = None,
+             deadband_V: float | None = None) -> tuple[dict[str, Any], Trace]:
+    """One evaluation run: returns the metrics object and the trace.
+
+    ``deadband_V``: a measured deadband (V) the controller is commissioned with
+    (:func:`~exca_funnel_control.controllers.make_controller`); None: not commissioned.
+    """
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation if deviation is not None else PLANT_DEVIATION,
                            scenario=make_scenario(scenario_name))
     sensors = Sensors(plant.kin, SensorSettings(noise=noise), np.random.default_rng(seed))
-    controller = make_controller(controller_name, gains_overrides=gains_overrides)
+    controller = make_controller(controller_name, gains_overrides=gains_overrides,
+                                 deadband_V=deadband_V)
     x0 = plant.equilibrium(ref.q_start)
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)

@@ -39,7 +39,8 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from exca_funnel_control.controllers import CONTROLLERS, default_gains, gains_class, make_controller
+from exca_funnel_control.controllers import (CONTROLLERS, MAX_DEADBAND_V, default_gains,
+                                             gains_class, make_controller, with_deadband)
 from exca_funnel_control.controllers.base import Controller, ControllerInput, Reference
 from exca_funnel_control.dynamics import RigidBodyModel
 from exca_funnel_control.monitor import (
@@ -186,7 +187,9 @@ class FunnelControllerNode(Node):
         self.get_logger().info(
             f"controller {self._kind}, {self._rate_hz:g} Hz, step on {self._trigger}, stale_timeout "
             f"{self._stale_timeout * 1e3:g} ms, machine {self._machine_path}, urdf "
-            f"{self._urdf_path}, {'simulated' if self._use_sim_time() else 'system'} clock")
+            f"{self._urdf_path}, {'simulated' if self._use_sim_time() else 'system'} clock, "
+            f"valve deadband {self._machine.hydraulics.deadband_V:g} V "
+            f"({'measured' if self._commissioned else 'from the machine file'})")
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
@@ -228,13 +231,23 @@ class FunnelControllerNode(Node):
             self._machine_path = machine_file or str(config_path("excavator.yaml"))
         except (OSError, ValueError) as exc:
             raise ParameterError(f"parameter machine_file = {machine_file!r}: {exc}") from exc
+        measured = declare_parameter(
+            self, "measured_deadband_V", -1.0, "valve deadband measured on the machine by "
+            "'exca_eval deadband --ros' (README, 'Before C1 runs a machine'): the controller "
+            "compensates it instead of the machine file's deadband_V, and its gains default to "
+            "those for a measured deadband (controllers.COMMISSIONED_GAINS); negative = not "
+            "measured", "V", min=-1.0, max=MAX_DEADBAND_V)
+        self._commissioned = measured >= 0.0
+        if self._commissioned:
+            self._machine = with_deadband(self._machine, measured)
         try:
             self._rigid = RigidBodyModel(urdf_file or None)
             self._urdf_path = urdf_file or str(urdf_path())
         except (OSError, ValueError, RuntimeError) as exc:
             raise ParameterError(f"parameter urdf_file = {urdf_file!r}: {exc}") from exc
         self._gains = declare_dataclass_parameters(
-            self, GAINS_PREFIX, gains_class(kind), defaults=default_gains(kind), fixed=FIXED_GAINS)
+            self, GAINS_PREFIX, gains_class(kind),
+            defaults=default_gains(kind, commissioned=self._commissioned), fixed=FIXED_GAINS)
         self._monitor: MonitorSettings = declare_dataclass_parameters(
             self, MONITOR_PREFIX, MonitorSettings, force_read_only=True)
 
@@ -570,6 +583,8 @@ class FunnelControllerNode(Node):
                  "WAITING" if self._trajectory is None else "RUNNING")
         return {"state": state, "controller": self._kind, "rate_hz": f"{self._rate_hz:g}",
                 "trigger": self._trigger,
+                "deadband_V": f"{self._machine.hydraulics.deadband_V:g}",
+                "deadband_source": "measured" if self._commissioned else "machine file",
                 "fault": self._fault or "", "emergency_stop": str(self._estop_pressed).lower(),
                 **ages, "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if self._trajectory is None

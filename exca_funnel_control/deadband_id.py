@@ -277,6 +277,22 @@ def mean_estimate(test: DeadbandRamp) -> float | None:
     return sum(found) / len(found) if found else None
 
 
+def measured_deadband(deviation: Any = None, seed: int = 0, noise: bool = True,
+                      sensor_settings: Any = None) -> float:
+    """The deadband (V) a user would configure after the ramp test on a simulated plant.
+
+    :func:`identify_offline` on the plant (empty bucket; arguments as there), the mean of
+    the three valves' estimates. Raises RuntimeError if the test stopped or found no
+    breakaway.
+    """
+    test = identify_offline(deviation=deviation, seed=seed, noise=noise,
+                            sensor_settings=sensor_settings)
+    est = mean_estimate(test)
+    if test.aborted is not None or est is None:
+        raise RuntimeError(f"ramp test: {test.aborted or 'no breakaway found'}")
+    return est
+
+
 def estimates_markdown(test: DeadbandRamp, configured_V: float | None = None) -> str:
     """A table of the breakaway voltages and the estimates (V)."""
     lines = ["| valve | breakaway up (V) | breakaway down (V) | deadband estimate (V) |"

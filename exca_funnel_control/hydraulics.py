@@ -64,6 +64,17 @@ def effective_opening(x_v: float, deadband: float) -> float:
     return 0.0
 
 
+def deadband_inverse(v: float, deadband: float, width: float) -> float:
+    """Command (V) for a wanted opening ``v`` past a ``deadband``: v + d tanh(v / width).
+
+    The smooth inverse of :func:`effective_opening`: exact for |v| >> ``width``, and
+    continuous through zero, so an error in the deadband does not turn into a switching
+    command. Inside about ``width`` it still leaves part of the overlap closed; the
+    width is set by how well the deadband is known (BacksteppingGains.deadband_smoothing_V).
+    """
+    return v + deadband * math.tanh(v / width)
+
+
 def valve_flows(x_v: float, p1: float, p2: float, p_s: float, p_r: float,
                 g: float, rod_ratio: float = 1.0) -> tuple[float, float, float, float]:
     """Valve flows Q1 (into the cap side) and Q2 (out of the rod side), m^3/s.

@@ -143,6 +143,18 @@ def run_summary_markdown(records: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def commissioning_note(records: Sequence[Mapping[str, Any]]) -> str:
+    """A sentence on the deadband the controllers compensate (``--commissioned`` or not)."""
+    measured = sorted({float(r["commissioned_deadband_V"]) for r in records
+                       if r.get("commissioned_deadband_V") is not None})
+    if not measured:
+        return ("Not commissioned: the controllers compensate the configured valve deadband "
+                "(config/excavator.yaml).")
+    values = ", ".join(f"{v:.3f}" for v in measured)
+    return (f"Commissioned: the controllers compensate the deadband the ramp test measured "
+            f"on the plant ({values} V), with the gains of controllers.COMMISSIONED_GAINS.")
+
+
 def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None = None) -> str:
     """``table.md`` of ``exca_eval compare``: Table 2 (boom, arm), all joints, run summary.
 
@@ -159,7 +171,8 @@ def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None
         f"{r0['duration_s']:g} s{noise_txt}",
         "",
         "Error = true joint angle minus reference, in degrees, over the whole run. "
-        "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel.",
+        "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel. "
+        + commissioning_note(recs),
         "",
         "## Boom and arm (the paper's Table 2 layout)",
         "",
@@ -202,7 +215,7 @@ def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | No
              f"Seeds: {', '.join(map(str, seeds))}. Error = true joint angle minus reference, "
              "in degrees, over the whole run; each cell is over the seeds of one controller. "
              "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel, summed "
-             "over the seeds.", "",
+             "over the seeds. " + commissioning_note(records), "",
              "## Per controller", "",
              "| joint | controller | runs | max abs error: best seed | median | worst seed "
              "(seed) | mean abs error: median | worst | breaches (runs with any) |",

@@ -207,6 +207,28 @@ def test_compare_writes_metrics_table_and_figures(tmp_path: Path, capsys) -> Non
     assert TABLE_HEADER in stdout and "| arm | PID |" in stdout
 
 
+def test_commissioned_runs_the_ramp_test_first_and_says_so(tmp_path: Path) -> None:
+    """--commissioned: the metrics object carries the deadband the ramp test measured on the
+    scenario's plant (0.15 V), the run is the library's commissioned run, and the table
+    says which deadband the controllers compensated."""
+    from exca_funnel_control.deadband_id import measured_deadband
+    out = tmp_path / "c"
+    rc = exca_eval(["compare", "--scenario", "nominal", "--duration", "1", "--seed", "2",
+                    "--controllers", "C1", "--jobs", "1", "--no-figures", "--commissioned",
+                    "--out", str(out)])
+    assert rc == 0
+    (record,) = json.loads((out / "metrics.json").read_text())
+    assert set(record) == RECORD_KEYS | {"commissioned_deadband_V"}
+    deadband = measured_deadband(seed=2)
+    assert record["commissioned_deadband_V"] == deadband == pytest.approx(0.15, abs=0.01)
+    library, _ = evaluate("C1", "nominal", 2, 1.0, True, deadband_V=deadband)
+    assert record["joints"] == library["joints"]
+    plain, _ = evaluate("C1", "nominal", 2, 1.0, True)
+    assert record["joints"] != plain["joints"]
+    assert f"Commissioned: the controllers compensate the deadband the ramp test measured " \
+           f"on the plant ({deadband:.3f} V)" in (out / "table.md").read_text()
+
+
 def test_compare_no_figures_in_process(tmp_path: Path) -> None:
     out = tmp_path / "nf"
     rc = exca_eval(["compare", "--scenario", "nominal", "--duration", "1", "--no-noise",

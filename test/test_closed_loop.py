@@ -84,3 +84,28 @@ def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
     assert max(m["joints"][j]["max_abs_deg"] for j in ("boom", "arm")) < 1.5   # diverged: 59 deg
     monkeypatch.setattr(nominal, "CAVITATION_RAMP_PA", 0.5e6)
     assert run()["funnel_breaches"] > 0
+
+
+@functools.lru_cache(maxsize=None)
+def run_commissioned(controller: str) -> dict:
+    """20 s of ``sandbag``, seed 0, the controller commissioned with the deadband the ramp
+    test measures on the plant (what ``exca_eval compare --commissioned`` runs)."""
+    from exca_funnel_control.deadband_id import measured_deadband
+    deadband = measured_deadband(seed=0)
+    assert deadband == pytest.approx(0.15, abs=0.01)     # the plant's 0.15 V
+    record, _ = evaluate(controller, "sandbag", seed=0, duration_s=20.0, deadband_V=deadband)
+    return record
+
+
+def test_commissioned_c1_reaches_the_papers_bench_figures_on_the_sandbag_run() -> None:
+    """The paper's bench test (30 kg sandbags, sensor noise): boom max |e| <= 0.17 deg and
+    arm <= 0.33 deg. C1 reaches them once its valve deadband is measured (docs/results.md,
+    "Commissioned"), inside its funnel; C2 and C3, commissioned alike, stay above C1."""
+    c1 = run_commissioned("C1")
+    assert c1["funnel_breaches"] == 0
+    assert c1["joints"]["boom"]["max_abs_deg"] <= 0.17
+    assert c1["joints"]["arm"]["max_abs_deg"] <= 0.33
+    for other in ("C2", "C3"):
+        theirs = run_commissioned(other)
+        for joint in ("boom", "arm"):
+            assert c1["joints"][joint]["max_abs_deg"] < theirs["joints"][joint]["max_abs_deg"]

@@ -41,7 +41,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from exca_funnel_control.controller_node import (  # noqa: E402
     FIXED_GAINS, SIGNAL_TOPICS, FunnelControllerNode)
-from exca_funnel_control.controllers import default_gains  # noqa: E402
+from exca_funnel_control.controllers import COMMISSIONED_GAINS, default_gains  # noqa: E402
 from exca_funnel_control.controllers.base import (  # noqa: E402
     ControllerInput, ControlOutput, FunnelBreach, Reference)
 from exca_funnel_control.params import JOINT_NAMES  # noqa: E402
@@ -571,6 +571,7 @@ def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., H
     ({"machine_file": "/nonexistent/machine.yaml"}, "parameter machine_file = "
                                                     "'/nonexistent/machine.yaml'"),
     ({"rate_hz": 100}, "rate_hz"),              # an integer where a double is declared
+    ({"measured_deadband_V": 2.5}, "measured_deadband_V"),   # beyond 20 % of the valve range
 ])
 def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[str, Any],
                                             names: str) -> None:
@@ -698,6 +699,40 @@ def _shipped() -> tuple[dict[str, Any], str]:
     path = config_path("funnel_controller.yaml")
     text = path.read_text(encoding="utf-8")
     return yaml.safe_load(text)["funnel_controller"]["ros__parameters"], text
+
+
+def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_context: Any) -> None:
+    """measured_deadband_V >= 0: the controller compensates it, its gains default to
+    COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the
+    default): the machine file's deadband and the usual defaults."""
+    plain = FunnelControllerNode(context=ros_context)
+    measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
+        Parameter("measured_deadband_V", value=0.17), Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
+    try:
+        c = plain._build_controller(plain._gains)
+        assert c.model.machine.hydraulics.deadband_V == 0.1
+        assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains("C1").k3
+        assert plain._diagnostic_values()["deadband_source"] == "machine file"
+        c = measured._build_controller(measured._gains)
+        assert c.model.machine.hydraulics.deadband_V == 0.17
+        assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
+        assert c.gains.k3 == COMMISSIONED_GAINS["C1"]["k3"] != default_gains("C1").k3
+        assert c.gains.k1 == (0.5, 0.5, 0.5)
+        assert tuple(measured.get_parameter("gains.k3").value) == COMMISSIONED_GAINS["C1"]["k3"]
+        values = measured._diagnostic_values()
+        assert (values["deadband_V"], values["deadband_source"]) == ("0.17", "measured")
+        assert measured.describe_parameter("measured_deadband_V").read_only
+    finally:
+        plain.destroy_node()
+        measured.destroy_node()
+
+
+def test_shipped_parameter_file_states_the_commissioned_gains() -> None:
+    """The comment under 'Gains' in config/funnel_controller.yaml lists COMMISSIONED_GAINS."""
+    _, text = _shipped()
+    flat = " ".join(line.strip().lstrip("#").strip() for line in text.splitlines())
+    for name, value in COMMISSIONED_GAINS["C1"].items():
+        assert f"{name} {_yaml_value(value)}" in flat, name
 
 
 def test_shipped_parameter_file_holds_the_node_defaults(ros_context: Any) -> None:

@@ -235,3 +235,52 @@ def test_variant_defaults_follow_the_paper() -> None:
     assert c3.s1[:2] == (2.0, 4.0) and c3.s2[:2] == (8.0, 28.0) and c3.s3[:2] == (10.0, 35.0)
     for g in (c1, c2, c3):
         assert dataclasses.replace(g) == g            # frozen and hashable-by-value
+
+
+# ------------------------------------------------------------------ deadband compensation
+@pytest.mark.parametrize("v", [0.0, 0.004, -0.02, 0.3, -2.0])
+def test_deadband_inverse_opens_the_valve_by_the_wanted_amount_outside_its_width(v: float) -> None:
+    """u = v + d tanh(v/w): odd, 0 at 0, and for |v| >> w the plant's opening past the
+    overlap (hydraulics.effective_opening) is v; within w part of the overlap stays shut."""
+    from exca_funnel_control.hydraulics import deadband_inverse, effective_opening
+    d, w = 0.15, 0.01
+    u = deadband_inverse(v, d, w)
+    assert u == pytest.approx(-deadband_inverse(-v, d, w))
+    assert u == pytest.approx(v + d * math.tanh(v / w))
+    if abs(v) >= 10 * w:
+        assert effective_opening(u, d) == pytest.approx(v, abs=1e-8)
+    elif v != 0.0:
+        assert 0.0 <= effective_opening(u, d) / v < 1.0
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
+    """make_controller(kind, deadband_V=...) compensates the measured deadband with
+    COMMISSIONED_GAINS as defaults; gains_overrides still win; without it nothing changes."""
+    from exca_funnel_control.controllers import COMMISSIONED_GAINS
+    plain = make_controller(kind)
+    measured = make_controller(kind, deadband_V=0.18)
+    assert plain.model.machine.hydraulics.deadband_V == 0.1
+    assert measured.model.machine.hydraulics.deadband_V == 0.18
+    assert plain.gains == default_gains(kind)
+    assert measured.gains == default_gains(kind, commissioned=True)
+    for name, value in COMMISSIONED_GAINS[kind].items():
+        assert getattr(measured.gains, name) == value
+    over = make_controller(kind, deadband_V=0.18, gains_overrides={"deadband_smoothing_V": 0.03})
+    assert over.gains.deadband_smoothing_V == 0.03
+    # the compensation follows: at rest with a small wanted opening the command differs
+    q0 = LevelingPass().q_start
+    from exca_plant_sim.plant import ExcavatorPlant
+    x = ExcavatorPlant().equilibrium(q0)
+    ref = Reference.hold(q0 + np.array([0.002, -0.002, 0.002]))
+    outs = []
+    for c in (plain, measured):
+        c.restart_funnel(0.0)
+        outs.append(c.step(0.0, 0.01, ControllerInput(q0, x[6:12]), ref).u)
+    assert not np.allclose(outs[0], outs[1])
+
+
+@pytest.mark.parametrize("bad", [-0.01, 2.5, float("nan"), float("inf")])
+def test_a_measured_deadband_out_of_range_is_refused(bad: float) -> None:
+    with pytest.raises(ValueError, match="measured deadband"):
+        make_controller("C1", deadband_V=bad)

@@ -69,6 +69,7 @@ from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.dynamics import ModelInputError
 from exca_funnel_control.estimation import JointObserver
 from exca_funnel_control.funnel import Funnel, bound1, transform1, widened1
+from exca_funnel_control.hydraulics import deadband_inverse
 from exca_funnel_control.rbf import RBFNetworks
 
 FloatArray = NDArray[np.float64]
@@ -151,6 +152,11 @@ class BacksteppingGains:
                                      "reference (robust to model error) or model (from the "
                                      "measured force)", read_only=True)
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
+    # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more
+    # (README "Before C1 runs a machine"); 0.01 V once the ramp test has measured it
+    # (its estimates scatter by about 0.01 V: docs/campaign.md, "Commissioned").
+    deadband_smoothing_V: float = gain_field(0.05, "width w of the smooth deadband inverse "
+                                             "u = v + d tanh(v / w)", "V", 1e-3, 1.0)
     decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
                                      "torques and the reference's inertial coupling exact",
                                      read_only=True)
@@ -432,7 +438,8 @@ class BacksteppingController:
         H3 = model.H3([v >= 0.0 for v in num], p_m, terms)
         u_max, deadband = self._u_max, self._deadband
         u_raw = [num[j] / H3[j] for j in range(3)]
-        u = [min(max(v + deadband * math.tanh(v / 0.05), -u_max), u_max) for v in u_raw]
+        w = g.deadband_smoothing_V
+        u = [min(max(deadband_inverse(v, deadband, w), -u_max), u_max) for v in u_raw]
         free = [abs(v) < u_max for v in u]      # not saturated: the networks may adapt
         # --- adaptation and filter update (after the command is formed)
         if g.adapt:

@@ -28,7 +28,7 @@ from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.dynamics import ModelInputError
 from exca_funnel_control.estimation import JointObserver
 from exca_funnel_control.funnel import bound1
-from exca_funnel_control.hydraulics import orifice_root
+from exca_funnel_control.hydraulics import deadband_inverse, orifice_root
 
 FloatArray = NDArray[np.float64]
 T3 = tuple[float, float, float]
@@ -47,6 +47,8 @@ class PIDGains:
     integral_limit_V: float = gain_field(3.0, "largest integral contribution", "V", 0.0, 10.0)
     observer_bandwidth: float = gain_field(15.0, "speed observer bandwidth", "rad/s", 1.0, 1e3)
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
+    deadband_smoothing_V: float = gain_field(0.05, "width w of the smooth deadband inverse "
+                                             "u = v + d tanh(v / w) (as in C1)", "V", 1e-3, 1.0)
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
@@ -111,7 +113,7 @@ class PIDController:
             # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
             sgn = 1.0 if J[i] > 0.0 else (-1.0 if J[i] < 0.0 else 0.0)
             u_raw[i] = u_ff[i] + sgn * (g.kp[i] * e + g.kd[i] * ed + g.ki[i] * self._integral[i])
-            ui = u_raw[i] + self._deadband * math.tanh(u_raw[i] / 0.05)
+            ui = deadband_inverse(u_raw[i], self._deadband, g.deadband_smoothing_V)
             u[i] = min(max(ui, -self._u_max), self._u_max)
             # conditional integration: no winding while saturated in the same direction
             push = (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)) * sgn
