@@ -343,6 +343,7 @@ def run_one(task: RunTask) -> dict[str, Any]:
     if task.commission:
         record["commissioned"] = True
         record["controller_deadband_V"] = None
+        record["commissioned_gains"] = _commissioned_gains(task.controller)
     try:
         deadband = None
         if task.commission:
@@ -403,6 +404,12 @@ def _dumps(record: Mapping[str, Any]) -> str:
     return json.dumps(json_safe(record), allow_nan=False)
 
 
+def _commissioned_gains(controller: str) -> dict[str, Any]:
+    """The gains a commissioned ``controller`` takes, as written into ``results.jsonl``."""
+    from exca_funnel_control.controllers import COMMISSIONED_GAINS
+    return _as_jsonable(COMMISSIONED_GAINS.get(controller, {}))
+
+
 def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
                      duration_s: float, valve: bool = False, commission: bool = False) -> None:
     """Refuse a results file of another campaign (seed, duration, ranges, commissioning)."""
@@ -412,6 +419,11 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
             raise ValueError(f"{path} holds runs {'with' if r.get('commissioned') else 'without'}"
                              " --commissioned: give the same options to resume it, or "
                              "another --out")
+        if commission and r.get("commissioned_gains") != _commissioned_gains(r["controller"]):
+            raise ValueError(f"{path} holds commissioned runs with other gains "
+                             f"({r.get('commissioned_gains', 'the deadband alone')} for "
+                             f"{r['controller']}) than controllers.COMMISSIONED_GAINS: "
+                             "resume it with the version that wrote it, or use another --out")
         if r.get("campaign_seed") != campaign_seed or r.get("duration_s") != duration_s:
             raise ValueError(
                 f"{path} holds runs of --seed {r.get('campaign_seed')} --duration "
@@ -813,7 +825,9 @@ def register_command(sub: Any) -> None:
                    help="before each plant's runs, measure its deadband with the ramp test "
                    "of exca_eval deadband (on that plant, its sensors, empty bucket) and let "
                    "the controllers compensate the estimate, as after commissioning on a "
-                   "bench; by default they compensate the configured 0.1 V")
+                   "bench, C1/C2/C3 with the gains for a measured deadband "
+                   "(controllers.COMMISSIONED_GAINS); by default they compensate the "
+                   "configured 0.1 V")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a tqdm bar on stderr)")
     p.set_defaults(func=_cmd_campaign)

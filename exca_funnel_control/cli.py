@@ -516,7 +516,9 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     if mean is not None:
         print(f"mean estimate {mean:.3f} V over {len(est) - len(missing)} valve(s); "
               f"the controllers compensate hydraulics.deadband_V = {configured:g} V "
-              "(config/excavator.yaml)")
+              "(config/excavator.yaml) unless commissioned with the estimate: "
+              f"ros2 run exca_funnel_control funnel_controller --ros-args "
+              f"-p measured_deadband_V:={max(mean, 0.0):.3f}")
     if args.json:
         _write_json(args.json, {
             "mode": mode, "settings": dataclasses.asdict(settings),

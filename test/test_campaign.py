@@ -267,9 +267,24 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
     (line,) = _lines(out / "results.jsonl")
     assert line["commissioned"] is True
     assert line["controller_deadband_V"] == pytest.approx(campaign.commissioned_deadband(d))
+    assert line["commissioned_gains"] == {}       # PID keeps its gains
     assert "--commissioned" in capsys.readouterr().out
     assert exca_eval(args) == 2                   # not resumed without the flag
     assert "--commissioned" in capsys.readouterr().err
+    # nor a file whose commissioned runs had other gains (the fourth session's: none)
+    del line["commissioned_gains"]
+    (out / "results.jsonl").write_text(json.dumps(line) + "\n", encoding="utf-8")
+    assert exca_eval([*args, "--commissioned"]) == 2
+    assert "other gains" in capsys.readouterr().err
+
+
+def test_commissioned_records_name_the_gains_c1_took() -> None:
+    """A commissioned C1 run records COMMISSIONED_GAINS (lists for tuples, as in JSON)."""
+    from exca_funnel_control.controllers import COMMISSIONED_GAINS
+    gains = campaign._commissioned_gains("C1")
+    assert json.loads(json.dumps(gains)) == gains
+    assert gains == {k: list(v) if isinstance(v, tuple) else v
+                     for k, v in COMMISSIONED_GAINS["C1"].items()}
 
 
 @pytest.mark.parametrize("bad, text", [(["--plants", "0"], "--plants"),
