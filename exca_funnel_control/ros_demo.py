@@ -145,7 +145,9 @@ class DemoOptions:
     trajectory starts. ``sim_time`` None: simulated time exactly when
     ``realtime_factor`` is not 1. ``domain_id`` None: ROS_DOMAIN_ID, else one from the
     PID. ``controller_params``: further parameters of ``funnel_controller`` (name ->
-    value), over the shipped file and the demo's own overrides.
+    value), over the shipped file and the demo's own overrides. ``commissioned``: first
+    measure the plant's valve deadband over DDS (:func:`commission`) and start the
+    controller with it (``measured_deadband_V``).
     """
 
     controller: str = "C1"
@@ -168,6 +170,7 @@ class DemoOptions:
     startup_timeout_s: float = 60.0
     quiet: bool = False
     controller_params: dict[str, Any] = field(default_factory=dict)
+    commissioned: bool = False
 
     def __post_init__(self) -> None:
         from exca_funnel_control.controllers import CONTROLLERS
@@ -301,6 +304,52 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
                                       {"funnel_controller": {"ros__parameters": controller}},
                                       note.format("funnel_controller").splitlines()[0]),
         scenario_file=scenario_file)
+
+
+# ---------------------------------------------------------------------------- commissioning
+def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[str]],
+               env: dict[str, str], logs: Path, domain: int) -> dict[str, Any]:
+    """The bench's commissioning step over DDS: the ramp test of ``exca_eval deadband --ros``
+    against a ``plant_sim`` of its own, before the run.
+
+    The plant is the run's (same deviation and seed), with an empty bucket and no scenario
+    (a sandbag landing in the middle of a ramp would spoil the test). It is stopped with
+    SIGINT afterwards; the run then starts a fresh one. Returns what the demo's
+    ``metrics.json`` keeps under ``demo.commissioning``; raises DemoError if the test did
+    not end with an estimate for every valve.
+    """
+    from exca_funnel_control.deadband_id import RampSettings, mean_estimate
+    from exca_funnel_control.ros_identify import run_on_bus
+
+    with open(plan.plant_params, encoding="utf-8") as fh:
+        params = yaml.safe_load(fh)
+    params["plant_sim"]["ros__parameters"]["scenario_file"] = ""
+    plant_file = _write_yaml(plan.plant_params.with_name("plant_sim_commissioning.yaml"), params,
+                             "The run's plant_sim parameters without the scenario: the plant the "
+                             "ramp test\nmeasures before the run (exca_funnel_control/ros_demo.py).")
+    t0 = time.monotonic()
+    child = _Child("plant_sim", argv("plant_sim", plant_file), env,
+                   logs / "plant_sim_commissioning.log")
+    try:
+        test = run_on_bus(RampSettings(), start_timeout_s=opts.startup_timeout_s,
+                          log=lambda m: _say(opts, f"demo: commissioning: {m}"),
+                          domain_id=domain)
+        child.note_shm()
+    finally:
+        _stop_all([child], env)
+    estimate = mean_estimate(test)
+    estimates = test.estimates()
+    missing = [k for k, e in estimates.items() if e["deadband_estimate_V"] is None]
+    if test.aborted is not None or estimate is None or missing:
+        raise DemoError(f"commissioning: the ramp test "
+                        f"{'stopped: ' + test.aborted if test.aborted else 'found no breakaway on ' + ', '.join(missing)}"
+                        f"\n{child.tail()}")
+    if child.returncode != 0:
+        raise DemoError(f"commissioning: plant_sim exited with {child.returncode}\n{child.tail()}")
+    return {"deadband_V": estimate,
+            "estimates_V": {k: e["deadband_estimate_V"] for k, e in estimates.items()},
+            "plant_deadband_V": _plant_deviation().get("deadband_V"),
+            "wall_s": time.monotonic() - t0, "shm_left_behind": left_behind(child.shm)}
 
 
 # ---------------------------------------------------------------------------- processes
@@ -706,6 +755,18 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         return [str(exes[name]), "--ros-args", "--params-file", str(config_path(f"{name}.yaml")),
                 "--params-file", str(extra)]
 
+    commissioning: dict[str, Any] | None = None
+    if opts.commissioned:
+        _say(opts, "demo: commissioning: measuring the valve deadband over DDS (exca_eval "
+             "deadband --ros) on a plant_sim of its own")
+        commissioning = commission(opts, plan, argv, env, logs, domain)
+        measured = round(float(commissioning["deadband_V"]), 4)
+        _say(opts, f"demo: commissioning: measured {measured:g} V in "
+             f"{commissioning['wall_s']:.1f} s; funnel_controller gets measured_deadband_V:="
+             f"{measured:g}")
+        opts = dataclasses.replace(opts, controller_params={**opts.controller_params,
+                                                            "measured_deadband_V": measured})
+        plan = _plan(opts, out)
     rec = Recorder(domain, sim, keep_all=opts.record)
     started: list[_Child] = []       # every child of every attempt, for the checks at the end
     children: dict[str, _Child] = {}
@@ -814,7 +875,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         "samples": int(len(trace["t"])), "exit_codes": exit_codes,
         "earlier_starts": restarts, "earlier_exit_codes_not_0": earlier,
         "shm_left_behind": leftovers, "fault": fault,
-        "message_counts": dict(rec.counts)}
+        "message_counts": dict(rec.counts), "commissioning": commissioning}
     table = _table(record)
     files = write_outputs(out, record, trace, table, opts, rec)
     timings["outputs"] = time.monotonic() - t_an
@@ -983,6 +1044,11 @@ def add_arguments(p: Any) -> None:
                    help="wall seconds from the plant's start to the trajectory's start in a "
                    "scenario with timed events (step, sandbag; their times are shifted by "
                    f"it; default {DemoOptions.start_delay_s:g})")
+    p.add_argument("--commissioned", action="store_true",
+                   help="commission first, as on a bench: run the ramp test of 'exca_eval "
+                   "deadband --ros' over DDS against a plant_sim of its own (the same plant, "
+                   "empty bucket; about 45 s), then start funnel_controller with "
+                   "measured_deadband_V set to the estimate [V]")
 
 
 def options_from_args(args: Any) -> DemoOptions:
@@ -991,7 +1057,8 @@ def options_from_args(args: Any) -> DemoOptions:
                        sim_time=False if args.wall_clock else True, seed=args.seed,
                        out=Path(args.out), record=not args.no_record,
                        figures=not args.no_figures, start_delay_s=args.start_delay,
-                       controller_params={"trigger": args.trigger})
+                       controller_params={"trigger": args.trigger},
+                       commissioned=args.commissioned)
 
 
 def cmd_demo(args: Any) -> int:
@@ -1008,6 +1075,12 @@ def cmd_demo(args: Any) -> int:
     print(f"Tracking error over DDS (true angle - reference, deg; {samples} control instants):")
     print(result.table)
     print(summary_line(result.record))
+    comm = result.record["demo"].get("commissioning")
+    if comm:
+        print(f"commissioned: the ramp test measured {comm['deadband_V']:.3f} V (plant "
+              f"{comm['plant_deadband_V']} V; per valve "
+              + ", ".join(f"{k} {v:.3f}" for k, v in comm["estimates_V"].items())
+              + f") in {comm['wall_s']:.1f} s")
     for path in result.files:
         print(f"wrote {path}")
     t = result.timings_s
@@ -1021,6 +1094,9 @@ def cmd_demo(args: Any) -> int:
         problems.append(f"a node did not exit with 0: {result.exit_codes}")
     if any(result.left_behind.values()):
         problems.append(f"shared-memory files left behind: {result.left_behind}")
+    if comm and comm["shm_left_behind"]:
+        problems.append(f"shared-memory files left behind by the commissioning plant_sim: "
+                        f"{comm['shm_left_behind']}")
     for p in problems:
         print(f"exca_eval demo: {p}", file=sys.stderr)
     return 0 if not problems else 1
