@@ -571,7 +571,7 @@ def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., H
     ({"machine_file": "/nonexistent/machine.yaml"}, "parameter machine_file = "
                                                     "'/nonexistent/machine.yaml'"),
     ({"rate_hz": 100}, "rate_hz"),              # an integer where a double is declared
-    ({"measured_deadband_V": 2.5}, "measured_deadband_V"),   # beyond 20 % of the valve range
+    ({"measured_deadband_V": 1.5}, "measured_deadband_V"),   # beyond the ramp test's 1 V
 ])
 def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[str, Any],
                                             names: str) -> None:

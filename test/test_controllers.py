@@ -280,7 +280,7 @@ def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
     assert not np.allclose(outs[0], outs[1])
 
 
-@pytest.mark.parametrize("bad", [-0.01, 2.5, float("nan"), float("inf")])
+@pytest.mark.parametrize("bad", [-0.01, 1.5, float("nan"), float("inf")])
 def test_a_measured_deadband_out_of_range_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="measured deadband"):
         make_controller("C1", deadband_V=bad)

@@ -47,9 +47,12 @@ COMMISSIONED_GAINS: Mapping[str, Mapping[str, Any]] = {
     "PID": {},
 }
 
-#: largest measured deadband a controller takes (V): 20 % of the valve's 10 V range; a
-#: proportional valve with more overlap than that is a spool-position fault, not a setting
-MAX_DEADBAND_V = 2.0
+#: largest measured deadband a controller takes (V): the ramp test's default limit
+#: (``exca_eval deadband --u-limit``, 1 V = 10 % of the valve's range). A proportional
+#: valve with more overlap than that needs its amplifier's deadband compensation set, not
+#: a controller compensating it; and a typo (1.5 for 0.15) would put a +-1.5 V step into
+#: every command near zero.
+MAX_DEADBAND_V = 1.0
 
 
 def gains_class(kind: str) -> type:
