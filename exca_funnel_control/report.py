@@ -473,7 +473,9 @@ def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     n_seeds = len({int(r["seed"]) for r in records})
-    fig.suptitle(f"Tracking error over {n_seeds} noise seeds (bar: median), scenario {scenario}")
+    commissioned = any(r.get("commissioned_deadband_V") is not None for r in records)
+    fig.suptitle(f"Tracking error over {n_seeds} noise seeds (bar: median), scenario {scenario}"
+                 + (", commissioned (deadband measured)" if commissioned else ""))
     return _save(fig, path)
 
 
