@@ -557,8 +557,13 @@ def _learned_state(controller: Controller) -> dict[str, list[float]]:
 
 def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every: int = 3,
              json_path: Path | None = None, png_path: Path | None = None,
-             progress: Callable[[str], None] = print) -> dict[str, Any]:
-    """The soak (see the module docstring); writes JSON (every 10 % and at the end)."""
+             progress: Callable[[str], None] = print,
+             commissioned: bool = False) -> dict[str, Any]:
+    """The soak (see the module docstring); writes JSON (every 10 % and at the end).
+
+    ``commissioned``: the ramp test on the soak's plant first (same seed, empty bucket),
+    and the controller commissioned with its estimate (``make_controller(deadband_V=)``).
+    """
     from exca_funnel_control.closed_loop import PLANT_DEVIATION
     from exca_funnel_control.leveling import LevelingPass
     from exca_plant_sim.plant import ExcavatorPlant
@@ -576,7 +581,12 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
     n_passes = max(1, int(math.ceil(hours * 3600.0 / pass_s)))
     plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=Scenario(name="soak"))
     sensors = Sensors(plant.kin, SensorSettings(noise=True), np.random.default_rng(seed))
-    ctrl = make_controller(controller)
+    deadband = None
+    if commissioned:
+        from exca_funnel_control.deadband_id import measured_deadband
+        deadband = measured_deadband(PLANT_DEVIATION, seed)
+        progress(f"soak: commissioned, the ramp test measured {deadband:.3f} V")
+    ctrl = make_controller(controller, deadband_V=deadband)
     x = plant.equilibrium(ref.q_start)
     ctrl.restart_funnel(0.0)
     n_sub = int(round(CONTROL_PERIOD_S * SENSOR_RATE_HZ))
@@ -593,6 +603,7 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
         s = _soak_summary(records, controller, seed, payload_every, pass_s, n_passes,
                           time.perf_counter() - t_wall0, rss0, machine)
         s["complete"] = done == n_passes
+        s["commissioned_deadband_V"] = deadband
         if json_path is not None:
             _write_json(json_path, {**s, "passes": records})
         return s
@@ -796,7 +807,7 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     json_path = Path(args.json)
     png = Path(args.png) if args.png else json_path.with_suffix(".png")
     summary = run_soak(args.hours, args.controller, args.seed, args.payload_every, json_path,
-                       png, progress=_progress)
+                       png, progress=_progress, commissioned=args.commissioned)
     print(f"wrote {json_path} and {png}")
     print(f"soak: {summary['passes_done']} passes, {summary['simulated_h']:.3f} h simulated, "
           f"realtime factor {summary['realtime_factor']:.1f}, breaches "
@@ -844,4 +855,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--payload-every", type=int, default=3, metavar="N",
                    help="passes between payload changes (default 3)")
+    p.add_argument("--commissioned", action="store_true",
+                   help="commission the controller first: the ramp test of 'exca_eval "
+                   "deadband' on the soak's plant, and its estimate [V] compensated with the "
+                   "gains for a measured deadband (the JSON keeps it as "
+                   "commissioned_deadband_V)")
     p.set_defaults(func=_cmd_soak)

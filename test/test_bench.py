@@ -89,6 +89,21 @@ def test_soak_one_pass_writes_summary_and_figure(tmp_path: Path) -> None:
     _positive(data["realtime_factor"], "realtime_factor")
     assert data["state_finite"] is True
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert data["commissioned_deadband_V"] is None
+
+
+def test_soak_commissioned_measures_the_deadband_first(tmp_path: Path) -> None:
+    """--commissioned: the summary names the estimate, which is the ramp test's on the
+    soak's plant (seed 0), and the pass differs from the uncommissioned one."""
+    from exca_funnel_control.deadband_id import measured_deadband
+    out = tmp_path / "soak.json"
+    _exca_eval(["soak", "--hours", "0.002", "--commissioned", "--json", str(out)])
+    data = json.loads(out.read_text(encoding="utf-8"))
+    assert data["commissioned_deadband_V"] == measured_deadband(seed=0)
+    plain = tmp_path / "plain.json"
+    _exca_eval(["soak", "--hours", "0.002", "--json", str(plain)])
+    assert (data["passes"][0]["max_abs_error_deg"]
+            != json.loads(plain.read_text(encoding="utf-8"))["passes"][0]["max_abs_error_deg"])
 
 
 def test_soak_refuses_a_bad_duration(tmp_path: Path) -> None:
