@@ -24,7 +24,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -125,30 +125,46 @@ def _write_metrics_json(path: Path, data: object) -> None:
 
 
 def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
-                  noise: bool, arrays: bool = True, commissioned: bool = False
+                  noise: bool, arrays: bool = True, deadband_V: float | None = None
                   ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
     """One closed-loop run, in a worker process or in-process.
 
-    ``commissioned``: first the ramp test of ``exca_eval deadband`` on the scenario's plant
-    (same seed, empty bucket); the controller is commissioned with its estimate, which the
-    metrics object carries as ``commissioned_deadband_V``.
+    ``deadband_V``: the deadband measured on the scenario's plant (:func:`_commission`);
+    the controller is commissioned with it, and the metrics object carries it as
+    ``commissioned_deadband_V``. None: not commissioned.
 
     Returns (controller, metrics object, trace arrays or None if not ``arrays``, None) or,
     if the run raised, (controller, None, None, message): exceptions are turned into text
     here because some (FunnelBreach) do not survive pickling back to the parent.
     """
     from exca_funnel_control.closed_loop import evaluate
-    from exca_funnel_control.deadband_id import measured_deadband
     from exca_funnel_control.report import trace_arrays
     try:
-        deadband = measured_deadband(seed=seed, noise=noise) if commissioned else None
         record, trace = evaluate(controller, scenario, seed, duration_s, noise,
-                                 deadband_V=deadband)
-        if commissioned:
-            record["commissioned_deadband_V"] = deadband
+                                 deadband_V=deadband_V)
+        if deadband_V is not None:
+            record["commissioned_deadband_V"] = deadband_V
         return controller, record, trace_arrays(trace) if arrays else None, None
     except Exception as exc:  # noqa: BLE001 - reported to the user, the others go on
         return controller, None, None, f"{type(exc).__name__}: {exc}"
+
+
+def _commission(seeds: Sequence[int], noise: bool, command: str) -> dict[int, float] | None:
+    """``--commissioned``: the ramp test of ``exca_eval deadband`` on the scenario's plant
+    (the evaluation plant, empty bucket), once per noise seed; the estimate per seed, or
+    None (after a message) if a test did not end with one."""
+    from exca_funnel_control.deadband_id import measured_deadband
+    found = {}
+    for seed in seeds:
+        try:
+            found[seed] = measured_deadband(seed=seed, noise=noise)
+        except RuntimeError as exc:
+            print(f"exca_eval {command}: commissioning (seed {seed}) failed: {exc}",
+                  file=sys.stderr)
+            return None
+        print(f"commissioned: the ramp test measured {found[seed]:.3f} V (seed {seed})",
+              flush=True)
+    return found
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -159,9 +175,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          f"{', '.join(CONTROLLERS)}")
     _check_scenario(args.scenario)
     _check_duration(args.duration)
+    deadband = None
+    if args.commissioned:
+        found = _commission([args.seed], not args.no_noise, "run")
+        if found is None:
+            return 1
+        deadband = found[args.seed]
     _, record, _, failure = _evaluate_one(args.controller, args.scenario, args.seed,
                                           args.duration, not args.no_noise,
-                                          commissioned=args.commissioned)
+                                          deadband_V=deadband)
     if record is None:
         print(f"exca_eval run: {args.controller} on {args.scenario} failed: {failure}",
               file=sys.stderr)
@@ -186,17 +208,21 @@ Tell = Callable[[str, int, "dict[str, Any] | None", "dict[str, Any] | None", "st
 
 def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: float,
                noise: bool, jobs: int, arrays: bool, tell: Tell,
-               commissioned: bool = False) -> None:
+               deadbands: Mapping[int, float] | None = None) -> None:
     """Run each (controller, seed) pair once: in this process for ``jobs`` 1, else in a
     pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends.
-    ``commissioned``: as in :func:`_evaluate_one`."""
+    ``deadbands``: the measured deadband per seed (:func:`_commission`), None: not
+    commissioned."""
+    def deadband(seed: int) -> float | None:
+        return None if deadbands is None else deadbands[seed]
+
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
     if jobs == 1:
         for name, seed in pairs:
             _, record, trace, failure = _evaluate_one(name, scenario, seed, duration_s, noise,
-                                                      arrays, commissioned)
+                                                      arrays, deadband(seed))
             tell(name, seed, record, trace, failure)
         return
     # spawn, not fork: the parent may hold threads (a test session, rclpy) that a forked
@@ -204,7 +230,7 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
     with ProcessPoolExecutor(max_workers=min(jobs, len(pairs)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_evaluate_one, name, scenario, seed, duration_s, noise,
-                               arrays, commissioned): (name, seed) for name, seed in pairs}
+                               arrays, deadband(seed)): (name, seed) for name, seed in pairs}
         for fut in as_completed(futures):
             name, seed = futures[fut]
             _, record, trace, failure = fut.result()
@@ -230,6 +256,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     noise = not args.no_noise
     jobs = min(args.jobs, len(names))
+    deadbands = _commission([args.seed], noise, "compare") if args.commissioned else None
+    if args.commissioned and deadbands is None:
+        return 1
     t0 = time.perf_counter()
     results: dict[str, tuple[dict[str, Any] | None, dict[str, Any] | None, str | None]] = {}
 
@@ -243,7 +272,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
 
     _run_pairs([(name, args.seed) for name in names], args.scenario, args.duration, noise,
-               jobs, True, tell, args.commissioned)
+               jobs, True, tell, deadbands)
     t_runs = time.perf_counter() - t0
 
     records = [results[n][0] for n in names if results[n][0] is not None]
@@ -312,6 +341,9 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     noise = not args.no_noise
     pairs = [(name, seed) for name in names for seed in seeds]
     jobs = min(args.jobs, len(pairs))
+    deadbands = _commission(seeds, noise, "seeds") if args.commissioned else None
+    if args.commissioned and deadbands is None:
+        return 1
     t0 = time.perf_counter()
     results: dict[tuple[str, int], tuple[dict[str, Any] | None, str | None]] = {}
 
@@ -324,7 +356,7 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
             print(f"exca_eval seeds: {name} on {args.scenario}, seed {seed}, failed: {failure}",
                   file=sys.stderr, flush=True)
 
-    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell, args.commissioned)
+    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell, deadbands)
     t_runs = time.perf_counter() - t0
     records = [results[p][0] for p in pairs if results[p][0] is not None]
     failed = [p for p in pairs if results[p][0] is None]

@@ -341,9 +341,9 @@ def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[
     estimates = test.estimates()
     missing = [k for k, e in estimates.items() if e["deadband_estimate_V"] is None]
     if test.aborted is not None or estimate is None or missing:
-        raise DemoError(f"commissioning: the ramp test "
-                        f"{'stopped: ' + test.aborted if test.aborted else 'found no breakaway on ' + ', '.join(missing)}"
-                        f"\n{child.tail()}")
+        why = (f"stopped: {test.aborted}" if test.aborted is not None
+               else f"found no breakaway on {', '.join(missing)}")
+        raise DemoError(f"commissioning: the ramp test {why}\n{child.tail()}")
     if child.returncode != 0:
         raise DemoError(f"commissioning: plant_sim exited with {child.returncode}\n{child.tail()}")
     return {"deadband_V": estimate,

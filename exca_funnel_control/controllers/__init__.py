@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import MappingProxyType
 from typing import Any, Mapping
 
 from exca_funnel_control.controllers.backstepping import BacksteppingController, BacksteppingGains
@@ -33,7 +34,8 @@ CONTROLLERS = ("C1", "C2", "C3", "PID")
 #:   0.15 V valve the sharper inverse is worse (docs/results.md).
 #: * boom ``k1`` 0.6 rad/s (default 0.48; outer loop gain 15 instead of 12 1/s): with the
 #:   valve close to linear the position loop can be stiffer. 0.72 (18 1/s) left the funnel on
-#:   7-10 of the 200 plants (all with 6-9 ms of sensor latency), 0.96 even on the scenarios.
+#:   7-10 of the 200 plants (all with 5.5-9.3 ms of sensor latency), 0.96 even on the
+#:   scenarios.
 #: * arm ``k3`` 2000 kN/s (default 2800; force loop 25 instead of 35 1/s): the arm's force
 #:   loop sets the margin against latency; 2800 left the funnel on 6 plants. With the
 #:   deadband known the arm stays well inside its 0.33 deg bar at the softer loop.
@@ -41,11 +43,11 @@ CONTROLLERS = ("C1", "C2", "C3", "PID")
 #: C2 and C3 take the same gains (C3 ignores k1..k3). PID keeps its own: with the sharper
 #: inverse its boom went from 0.57 to 0.31 deg on ``nominal`` but from 0.61 to 0.83 deg on
 #: ``sandbag`` (seed 0), where its arm oscillates (48 V/s of valve travel) either way.
-COMMISSIONED_GAINS: Mapping[str, Mapping[str, Any]] = {
-    **{kind: {"deadband_smoothing_V": 0.01, "k1": (0.6, 0.48, 0.4), "k3": (800.0, 2000.0, 2400.0)}
-       for kind in ("C1", "C2", "C3")},
-    "PID": {},
-}
+_BACKSTEPPING_COMMISSIONED = MappingProxyType(
+    {"deadband_smoothing_V": 0.01, "k1": (0.6, 0.48, 0.4), "k3": (800.0, 2000.0, 2400.0)})
+COMMISSIONED_GAINS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    "C1": _BACKSTEPPING_COMMISSIONED, "C2": _BACKSTEPPING_COMMISSIONED,
+    "C3": _BACKSTEPPING_COMMISSIONED, "PID": MappingProxyType({})})
 
 #: largest measured deadband a controller takes (V): the ramp test's default limit
 #: (``exca_eval deadband --u-limit``, 1 V = 10 % of the valve's range). A proportional
