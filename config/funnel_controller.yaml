@@ -69,6 +69,7 @@ funnel_controller:
     #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
     #   adapt: true                                  # run the adaptive laws (false: frozen networks)
+    #   sample_age_max_s: 0.02                       # s: largest sample age the state is predicted over, from the sample's time to the step's (0 = use samples as they are)
     # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], phi_1 = [0.06, 0.08, 0.08], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
     # --- PID ---
     # gains:

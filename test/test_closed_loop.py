@@ -109,3 +109,31 @@ def test_commissioned_c1_reaches_the_papers_bench_figures_on_the_sandbag_run() -
         theirs = run_commissioned(other)
         for joint in ("boom", "arm"):
             assert c1["joints"][joint]["max_abs_deg"] < theirs["joints"][joint]["max_abs_deg"]
+
+
+def test_predicting_over_the_sample_age_keeps_the_arm_accurate_with_sensor_latency() -> None:
+    """One sensor period (5 ms) of latency nearly doubles C1's arm error when the samples
+    are used as they are (0.20 -> 0.37 deg, commissioned, nominal); predicted over their
+    age the arm stays near its latency-free error (docs/results.md, "Sample age")."""
+    from exca_funnel_control.closed_loop import PLANT_DEVIATION, make_scenario, run_closed_loop
+    from exca_funnel_control.controllers import make_controller
+    from exca_funnel_control.leveling import LevelingPass
+    from exca_plant_sim.plant import ExcavatorPlant
+    from exca_plant_sim.sensors import SensorSettings, Sensors
+
+    def arm_max(latency_s: float, max_age_s: float) -> float:
+        ref = LevelingPass()
+        plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=make_scenario("nominal"))
+        sensors = Sensors(plant.kin, SensorSettings(latency_s=latency_s),
+                          np.random.default_rng(0))
+        c = make_controller("C1", deadband_V=0.15,
+                            gains_overrides={"sample_age_max_s": max_age_s})
+        trace = run_closed_loop(c, plant, sensors, ref.sample, 10.0,
+                                plant.equilibrium(ref.q_start))
+        assert trace.breaches == 0
+        return float(np.degrees(np.abs(trace.array("q") - trace.array("q_ref"))[:, 1].max()))
+
+    as_they_are = arm_max(0.005, 0.0)
+    predicted = arm_max(0.005, 0.02)
+    assert predicted < 0.75 * as_they_are, (predicted, as_they_are)
+    assert predicted < 1.3 * arm_max(0.0, 0.02)

@@ -284,3 +284,46 @@ def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
 def test_a_measured_deadband_out_of_range_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="measured deadband"):
         make_controller("C1", deadband_V=bad)
+
+
+# ------------------------------------------------------------------ sample age
+def _aged_runs(age: float, **overrides: float) -> tuple[list, list]:
+    """C1 fed the same measurements twice: stamped at the step time, and ``age`` s older."""
+    from exca_plant_sim.plant import ExcavatorPlant
+    x = ExcavatorPlant().equilibrium(LevelingPass().q_start)
+    ref = LevelingPass()
+    outs: tuple[list, list] = ([], [])
+    for c, out, lag in ((make_controller("C1", gains_overrides=overrides), outs[0], 0.0),
+                        (make_controller("C1", gains_overrides=overrides), outs[1], age)):
+        c.restart_funnel(0.0)
+        for k in range(40):
+            t = 1.0 + 0.01 * k          # mid-stroke: the reference moves
+            q = ref.sample(t).q + 0.001 * math.sin(7.0 * t)
+            out.append((c.step(t, 0.01, ControllerInput(q, x[6:12], None, t - lag),
+                               ref.sample(t)), ref.sample(t)))
+    return outs
+
+
+def test_the_state_is_predicted_over_the_samples_age() -> None:
+    """x1 and x2 of a sample `age` old are advanced by age (with the reference
+    acceleration, as the observer is driven), from the same observer state."""
+    age = 0.006
+    plain, aged = _aged_runs(age)
+    for (p, ref), (a, _) in zip(plain[1:], aged[1:]):
+        qd = p.signals["qd_est"]
+        np.testing.assert_allclose(a.signals["q_est"], p.signals["q_est"] + age * qd
+                                   + 0.5 * age * age * ref.qdd, atol=1e-12)
+        np.testing.assert_allclose(a.signals["qd_est"], qd + age * ref.qdd, atol=1e-12)
+    assert not np.allclose(plain[-1][0].u, aged[-1][0].u)
+
+
+@pytest.mark.parametrize("age, max_s, same_as", [(0.05, 0.02, 0.02), (-0.01, 0.02, 0.0),
+                                                 (0.006, 0.0, 0.0)])
+def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
+                                                    same_as: float) -> None:
+    """An age beyond sample_age_max_s counts as the cap; a stamp from the future (negative
+    age), or a cap of 0, leaves the sample as it is."""
+    got = _aged_runs(age, sample_age_max_s=max_s)[1]
+    want = _aged_runs(same_as, sample_age_max_s=max_s)[1]
+    for (a, _), (b, _) in zip(got, want):
+        np.testing.assert_allclose(a.u, b.u, atol=1e-12)

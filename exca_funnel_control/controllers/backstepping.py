@@ -38,6 +38,12 @@ leakage).
 * :math:`x_2` is the observer's estimate (:mod:`exca_funnel_control.estimation`),
   :math:`x_3` the force from the measured pressures (in kN), :math:`x_1` the observer's
   filtered angle.
+* the sample's age :math:`\tau = t - t_{sample}` (``ControllerInput.t_sample``, the joint
+  state's ``header.stamp``; at most ``sample_age_max_s``) is predicted over before the
+  law uses the state: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}\ddot x_{1d}`,
+  :math:`x_2 + \tau\ddot x_{1d}`, and :math:`x_3 + \tau(G_3^{nom} + H_3 u_{k-1})` with
+  the previous command: a sample that is a sensor period old costs the arm's force loop
+  its margin (docs/results.md, "Sample age").
 
 Variants: **C1** exponential funnels on all three errors; **C2** constant funnels
 (:math:`\dot F = 0`); **C3** no funnel at all (:math:`z_j = e_j`, :math:`\rho_j = D_j = 1`,
@@ -161,6 +167,11 @@ class BacksteppingGains:
                                      "torques and the reference's inertial coupling exact",
                                      read_only=True)
     adapt: bool = gain_field(True, "run the adaptive laws (false: frozen networks)")
+    # 20 ms: four sensor periods, two control periods. A joint state is stale (0 V) at the
+    # node's stale_timeout (50 ms) anyway; beyond a few periods the prediction is a guess.
+    sample_age_max_s: float = gain_field(0.02, "largest sample age the state is predicted "
+                                         "over, from the sample's time to the step's "
+                                         "(0 = use samples as they are)", "s", 0.0, 0.1)
 
     def __post_init__(self) -> None:
         if self.variant not in ("C1", "C2", "C3"):
@@ -297,6 +308,7 @@ class BacksteppingController:
         self._t0 = 0.0
         self._restart_pending = True
         self._alpha2_ref_prev: list[float] | None = None
+        self._u_prev: list[float] | None = None
         self._fp = [f.params() for f in self._funnels_nominal]   # per funnel, per joint
 
     def restart_funnel(self, t: float) -> None:
@@ -322,6 +334,13 @@ class BacksteppingController:
         else:
             a_obs = qdd_r
         x1, x2 = self.observer.update(q_m, a_obs, dt, v_m)
+        # the sample's age: predict the state from the sample's time to the step's
+        t_s = measurement.t_sample
+        age = 0.0 if t_s is None else min(max(t - t_s, 0.0), g.sample_age_max_s)
+        if age > 0.0:
+            hh = 0.5 * age * age
+            x1 = [x1[j] + age * x2[j] + hh * a_obs[j] for j in range(3)]
+            x2 = [x2[j] + age * a_obs[j] for j in range(3)]
         x1 = [min(max(x1[j], self._q_lo[j]), self._q_hi[j]) for j in range(3)]
         # Model terms that depend on speed are evaluated at the reference speed (desired
         # compensation, Yao et al. 2000): fed by the estimated speed, the G3 term cancels the
@@ -330,6 +349,10 @@ class BacksteppingController:
         full = g.nn_mode == "full"
         terms = model.terms(x1, qd_r, p_m, qdd_r)
         x3 = terms.force_kN
+        u_prev = self._u_prev
+        if age > 0.0 and u_prev is not None:
+            H3p = model.H3([v >= 0.0 for v in u_prev], p_m, terms)
+            x3 = [x3[j] + age * (terms.G3[j] + H3p[j] * u_prev[j]) for j in range(3)]
         tf = t - self._t0
         c3 = g.variant == "C3"
         sched = g.schedule_gains
@@ -441,6 +464,8 @@ class BacksteppingController:
         w = g.deadband_smoothing_V
         u = [min(max(deadband_inverse(v, deadband, w), -u_max), u_max) for v in u_raw]
         free = [abs(v) < u_max for v in u]      # not saturated: the networks may adapt
+        # the opening this command asks for past the deadband, as the next step predicts it
+        self._u_prev = [min(max(v, -u_max), u_max) for v in u_raw]
         # --- adaptation and filter update (after the command is formed)
         if g.adapt:
             self.nn.adapt(rz2 + rz3, dt, enabled=free + free)
