@@ -26,7 +26,8 @@ CONTROLLERS = ("C1", "C2", "C3", "PID")
 
 #: Gains that replace the defaults once the deadband is measured (docs/results.md,
 #: "Commissioned"; each was measured on 8 seeds x 3 scenarios and on the 200 plants of
-#: ``exca_eval campaign --valve-draws --commissioned``):
+#: ``exca_eval campaign --valve-draws --commissioned``, before the sample-age prediction
+#: of ``sample_age_max_s`` existed):
 #:
 #: * ``deadband_smoothing_V`` 0.01 V (default 0.05): the inverse only needs to be smooth
 #:   over what is not known of the deadband, and the ramp test's estimates scatter by about
