@@ -67,23 +67,32 @@ def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
         plant: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0: C1 follows
     the first out-stroke inside its funnel. With the nominal model's old 0.5 MPa
-    cavitation ramp the same run breaches 1.3-1.8 s into the stroke and diverges
-    (docs/campaign.md): the check that these plants do test the ramp."""
-    from exca_funnel_control import campaign
+    cavitation ramp and the samples used as they are (no prediction over their age, as
+    when the ramp was changed) the same run breaches 1.3-1.8 s into the stroke and
+    diverges (docs/campaign.md): the check that these plants do test the ramp. Each of
+    the two, the ramp and the prediction, keeps C1 inside on its own."""
+    from exca_funnel_control import campaign, controllers
     from exca_funnel_control.controllers import nominal
 
     draw = campaign.draw_plant(0, plant)
     assert draw.latency_s > 0.005
 
-    def run() -> dict:
-        return campaign.evaluate_plant("C1", draw.deviation(), draw.payload_kg,
-                                       draw.sensor_settings(), draw.noise_seed, 4.0)
+    def run(predict: bool = True) -> dict:
+        with monkeypatch.context() as m:
+            if not predict:
+                make = controllers.make_controller
+                m.setattr(controllers, "make_controller", lambda kind, **kw: make(
+                    kind, **kw, gains_overrides={"sample_age_max_s": 0.0}))
+            return campaign.evaluate_plant("C1", draw.deviation(), draw.payload_kg,
+                                           draw.sensor_settings(), draw.noise_seed, 4.0)
 
-    m = run()
-    assert m["funnel_breaches"] == 0
-    assert max(m["joints"][j]["max_abs_deg"] for j in ("boom", "arm")) < 1.5   # diverged: 59 deg
+    for predict in (True, False):
+        m = run(predict)
+        assert m["funnel_breaches"] == 0, predict
+        assert max(m["joints"][j]["max_abs_deg"] for j in ("boom", "arm")) < 1.5  # diverged: 59
     monkeypatch.setattr(nominal, "CAVITATION_RAMP_PA", 0.5e6)
-    assert run()["funnel_breaches"] > 0
+    assert run(predict=False)["funnel_breaches"] > 0
+    assert run(predict=True)["funnel_breaches"] == 0
 
 
 @functools.lru_cache(maxsize=None)

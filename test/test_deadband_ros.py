@@ -32,6 +32,8 @@ from exca_funnel_control.ros_identify import run_on_bus  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 #: short phases: the test is about the bus, not about the estimate's accuracy
 QUICK = RampSettings(joints=(0,), settle_s=0.3, hold_s=1.0, rest_s=0.3)
+#: what plant_sim logs once it is up (exca_plant_sim/plant_node.py)
+STARTED = "[plant_sim]: q0 "
 
 
 @pytest.fixture
@@ -42,6 +44,13 @@ def plant(ros_env: dict[str, str], tmp_path: Path) -> Iterator[int]:
                              "--params-file", str(REPO / "config" / "plant_sim.yaml")],
                             cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
+        # up before the test (and its SIGINT) comes: a SIGINT while the node still imports
+        # ends it with a KeyboardInterrupt traceback, not the exit status 0 checked below
+        deadline = time.monotonic() + 60.0
+        while STARTED not in (tmp_path / "plant.log").read_text(encoding="utf-8"):
+            assert proc.poll() is None and time.monotonic() < deadline, \
+                (tmp_path / "plant.log").read_text(encoding="utf-8")
+            time.sleep(0.05)
         yield int(env["ROS_DOMAIN_ID"])
     finally:
         proc.send_signal(signal.SIGINT)
