@@ -79,13 +79,14 @@ class DeadbandRampNode(Node):
     def _on_joints(self, msg: JointState) -> None:
         if self.test.done:
             return
-        if self._last_rx is None:
-            # the first sample: nobody else may be commanding the valves
-            others = self.count_publishers("/valve_voltages") - 1
-            if others > 0:
-                self.stop(f"{others} other publisher(s) on /valve_voltages: stop the "
-                          "controller (or bridge mode) that commands the valves first")
-                return
+        # nobody else may command the valves: checked at every sample, not only the first,
+        # because on a bus that is already up the first sample can come before discovery
+        # has seen the other publishers (and one may also start mid-test)
+        others = self.count_publishers("/valve_voltages") - 1
+        if others > 0:
+            self.stop(f"{others} other publisher(s) on /valve_voltages: stop the "
+                      "controller (or bridge mode) that commands the valves first")
+            return
         try:
             q, _ = joint_state_to_arrays(msg)
         except MessageError as exc:
