@@ -350,9 +350,11 @@ class BacksteppingController:
         terms = model.terms(x1, qd_r, p_m, qdd_r)
         x3 = terms.force_kN
         u_prev = self._u_prev
+        H3_prev: tuple[list[bool], list[float]] | None = None   # (directions, H3) for reuse
         if age > 0.0 and u_prev is not None:
-            H3p = model.H3([v >= 0.0 for v in u_prev], p_m, terms)
-            x3 = [x3[j] + age * (terms.G3[j] + H3p[j] * u_prev[j]) for j in range(3)]
+            ways = [v >= 0.0 for v in u_prev]
+            H3_prev = (ways, model.H3(ways, p_m, terms))
+            x3 = [x3[j] + age * (terms.G3[j] + H3_prev[1][j] * u_prev[j]) for j in range(3)]
         tf = t - self._t0
         c3 = g.variant == "C3"
         sched = g.schedule_gains
@@ -458,7 +460,10 @@ class BacksteppingController:
             rz3[j] = rho3 * z3
             out3.append((e3, F3, z3))
         # --- the valve command: u = num / H3, the deadband added, within the valve range
-        H3 = model.H3([v >= 0.0 for v in num], p_m, terms)
+        ways = [v >= 0.0 for v in num]
+        # the same directions as the previous command: H3 is the one the prediction used
+        H3 = H3_prev[1] if H3_prev is not None and H3_prev[0] == ways else \
+            model.H3(ways, p_m, terms)
         u_max, deadband = self._u_max, self._deadband
         u_raw = [num[j] / H3[j] for j in range(3)]
         w = g.deadband_smoothing_V
