@@ -111,3 +111,23 @@ def test_soak_refuses_a_bad_duration(tmp_path: Path) -> None:
                            "-1", "--json", str(tmp_path / "x.json")], cwd=REPO,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "--hours" in proc.stderr
+
+
+def test_step_floor_script_times_every_piece(tmp_path: Path) -> None:
+    """scripts/step_floor.py (the floor under the step bar) runs and writes its table."""
+    out = tmp_path / "floor.json"
+    proc = subprocess.run([sys.executable, "scripts/step_floor.py", "--steps", "20",
+                           "--sleep-ms", "1", "--json", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=120.0)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(out.read_text(encoding="utf-8"))["rows"]
+    expected = {"empty call", "np.array(3 floats)", "float loop", "pin.crba",
+                "pin.crba + 2 pin.rnea", "PID step", "C1 step"}
+    assert expected <= set(rows)
+    for name, row in rows.items():
+        for how in ("paced", "back_to_back"):
+            stats = row[how]
+            for key in ("p50", "p99", "max"):
+                _positive(stats[key], f"{name}.{how}.{key}")
+            assert stats["p50"] <= stats["p99"] <= stats["max"]
+        assert name in proc.stdout
