@@ -23,6 +23,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -90,6 +91,36 @@ def _check_duration(duration_s: float) -> None:
         raise ValueError(f"--duration = {duration_s!r}: must be a finite number of seconds > 0")
 
 
+#: largest ``--sensor-latency`` (s): far beyond any stale_timeout, a typo guard
+MAX_SENSOR_LATENCY_S = 1.0
+
+
+@dataclass(frozen=True)
+class Conditions:
+    """What ``--sensor-latency`` and ``--faults`` add to an evaluation run."""
+
+    sensor_latency_s: float = 0.0
+    faults: Any = None                     # exca_plant_sim.faults.FaultSchedule or None
+
+
+def _conditions(args: argparse.Namespace) -> Conditions:
+    """The run conditions of ``run``, ``compare`` and ``seeds``; ValueError names the option."""
+    import yaml
+
+    from exca_plant_sim.files import load_faults
+    latency = args.sensor_latency
+    if not (math.isfinite(latency) and 0.0 <= latency <= MAX_SENSOR_LATENCY_S):
+        raise ValueError(f"--sensor-latency = {latency!r}: must be within [0, "
+                         f"{MAX_SENSOR_LATENCY_S:g}] s")
+    faults = None
+    if args.faults:
+        try:
+            faults = load_faults(args.faults)
+        except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
+            raise ValueError(f"--faults = {args.faults!r}: {exc}") from None
+    return Conditions(latency, faults)
+
+
 def _check_scenario(name: str) -> None:
     from exca_funnel_control.closed_loop import SCENARIOS
     if name not in SCENARIOS:
@@ -125,13 +156,15 @@ def _write_metrics_json(path: Path, data: object) -> None:
 
 
 def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
-                  noise: bool, arrays: bool = True, deadband_V: float | None = None
+                  noise: bool, arrays: bool = True, deadband_V: float | None = None,
+                  conditions: Conditions = Conditions()
                   ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
     """One closed-loop run, in a worker process or in-process.
 
     ``deadband_V``: the deadband measured on the scenario's plant (:func:`_commission`);
     the controller is commissioned with it, and the metrics object carries it as
-    ``commissioned_deadband_V``. None: not commissioned.
+    ``commissioned_deadband_V``. None: not commissioned. ``conditions``: sensor latency
+    and injected faults (``closed_loop.evaluate``).
 
     Returns (controller, metrics object, trace arrays or None if not ``arrays``, None) or,
     if the run raised, (controller, None, None, message): exceptions are turned into text
@@ -141,7 +174,9 @@ def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
     from exca_funnel_control.report import trace_arrays
     try:
         record, trace = evaluate(controller, scenario, seed, duration_s, noise,
-                                 deadband_V=deadband_V)
+                                 deadband_V=deadband_V,
+                                 sensor_latency_s=conditions.sensor_latency_s,
+                                 faults=conditions.faults)
         if deadband_V is not None:
             record["commissioned_deadband_V"] = deadband_V
         return controller, record, trace_arrays(trace) if arrays else None, None
@@ -175,6 +210,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          f"{', '.join(CONTROLLERS)}")
     _check_scenario(args.scenario)
     _check_duration(args.duration)
+    conditions = _conditions(args)
     deadband = None
     if args.commissioned:
         found = _commission([args.seed], not args.no_noise, "run")
@@ -183,7 +219,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         deadband = found[args.seed]
     _, record, _, failure = _evaluate_one(args.controller, args.scenario, args.seed,
                                           args.duration, not args.no_noise,
-                                          deadband_V=deadband)
+                                          deadband_V=deadband, conditions=conditions)
     if record is None:
         print(f"exca_eval run: {args.controller} on {args.scenario} failed: {failure}",
               file=sys.stderr)
@@ -208,11 +244,12 @@ Tell = Callable[[str, int, "dict[str, Any] | None", "dict[str, Any] | None", "st
 
 def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: float,
                noise: bool, jobs: int, arrays: bool, tell: Tell,
-               deadbands: Mapping[int, float] | None = None) -> None:
+               deadbands: Mapping[int, float] | None = None,
+               conditions: Conditions = Conditions()) -> None:
     """Run each (controller, seed) pair once: in this process for ``jobs`` 1, else in a
     pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends.
     ``deadbands``: the measured deadband per seed (:func:`_commission`), None: not
-    commissioned."""
+    commissioned. ``conditions``: sensor latency and faults of every run."""
     def deadband(seed: int) -> float | None:
         return None if deadbands is None else deadbands[seed]
 
@@ -222,7 +259,7 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
     if jobs == 1:
         for name, seed in pairs:
             _, record, trace, failure = _evaluate_one(name, scenario, seed, duration_s, noise,
-                                                      arrays, deadband(seed))
+                                                      arrays, deadband(seed), conditions)
             tell(name, seed, record, trace, failure)
         return
     # spawn, not fork: the parent may hold threads (a test session, rclpy) that a forked
@@ -230,7 +267,8 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
     with ProcessPoolExecutor(max_workers=min(jobs, len(pairs)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_evaluate_one, name, scenario, seed, duration_s, noise,
-                               arrays, deadband(seed)): (name, seed) for name, seed in pairs}
+                               arrays, deadband(seed), conditions): (name, seed)
+                   for name, seed in pairs}
         for fut in as_completed(futures):
             name, seed = futures[fut]
             _, record, trace, failure = fut.result()
@@ -253,6 +291,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     names = _parse_controllers(args.controllers)
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    conditions = _conditions(args)
     out = _out_dir(args.out)
     noise = not args.no_noise
     jobs = min(args.jobs, len(names))
@@ -272,7 +311,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
 
     _run_pairs([(name, args.seed) for name in names], args.scenario, args.duration, noise,
-               jobs, True, tell, deadbands)
+               jobs, True, tell, deadbands, conditions)
     t_runs = time.perf_counter() - t0
 
     records = [results[n][0] for n in names if results[n][0] is not None]
@@ -337,6 +376,7 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     if args.jobs < 1:
         raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    conditions = _conditions(args)
     out = _out_dir(args.out)
     noise = not args.no_noise
     pairs = [(name, seed) for name in names for seed in seeds]
@@ -356,7 +396,8 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
             print(f"exca_eval seeds: {name} on {args.scenario}, seed {seed}, failed: {failure}",
                   file=sys.stderr, flush=True)
 
-    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell, deadbands)
+    _run_pairs(pairs, args.scenario, args.duration, noise, jobs, False, tell, deadbands,
+               conditions)
     t_runs = time.perf_counter() - t0
     records = [results[p][0] for p in pairs if results[p][0] is not None]
     failed = [p for p in pairs if results[p][0] is None]
@@ -387,6 +428,22 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (default: cable-sensor and pressure noise on)")
     _add_commissioned_option(p)
+    _add_conditions_options(p)
+
+
+def _add_conditions_options(p: argparse.ArgumentParser) -> None:
+    """Options ``run``, ``compare`` and ``seeds`` share: latency and faults."""
+    p.add_argument("--sensor-latency", type=float, default=0.0, metavar="S",
+                   help="every sensor sample reaches the controller S seconds after it was "
+                   "taken, stamped with its sample time, as over a link (default 0; at "
+                   f"most {MAX_SENSOR_LATENCY_S:g} s). The metrics object then carries "
+                   "sensor_latency_s")
+    p.add_argument("--faults", default="", metavar="FILE",
+                   help="inject the faults of a fault file (plant_sim's format: a path, or "
+                   "a name under the package's config/ such as faults/clock_offset.yaml; "
+                   "docs/faults.md). The node's fail-safe rules are not in this loop: the "
+                   "controller gets what the faults leave of the samples, and a NaN sample "
+                   "makes the run fail. The metrics object then lists the faults")
 
 
 def _add_commissioned_option(p: argparse.ArgumentParser) -> None:
@@ -485,6 +542,7 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (then every seed gives the same run)")
     _add_commissioned_option(p)
+    _add_conditions_options(p)
     _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write fig_seeds.png (default: yes)")

@@ -28,6 +28,7 @@ from exca_funnel_control.controllers.base import Controller, ControllerInput, Re
 from exca_funnel_control.leveling import LevelingPass
 from exca_funnel_control.metrics import metrics_record
 from exca_funnel_control.params import PlantDeviation
+from exca_plant_sim.faults import FaultInjector, FaultSchedule
 from exca_plant_sim.plant import ExcavatorPlant
 from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
 from exca_plant_sim.sensors import SensorSettings, Sensors
@@ -51,6 +52,9 @@ PLANT_DEVIATION = PlantDeviation(
 STEP_TORQUE_NM = (1000.0, 400.0, 60.0)
 
 SCENARIOS = ("nominal", "step", "sandbag")
+
+#: second word of the seed of an evaluation's fault injector (noise bursts, jitter)
+FAULT_STREAM = 7
 
 
 def make_scenario(name: str) -> Scenario:
@@ -159,23 +163,43 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
 def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s: float = 20.0,
              noise: bool = True, gains_overrides: dict[str, Any] | None = None,
              deviation: PlantDeviation | None = None,
-             deadband_V: float | None = None) -> tuple[dict[str, Any], Trace]:
+             deadband_V: float | None = None, sensor_latency_s: float = 0.0,
+             faults: FaultSchedule | None = None) -> tuple[dict[str, Any], Trace]:
     """One evaluation run: returns the metrics object and the trace.
 
     ``deadband_V``: a measured deadband (V) the controller is commissioned with
     (:func:`~exca_funnel_control.controllers.make_controller`); None: not commissioned.
+    ``sensor_latency_s``: every sample reaches the controller this much later (s), with
+    its sample time as its stamp. ``faults``: injected as by ``plant_sim``
+    (:class:`~exca_plant_sim.faults.FaultInjector`, random numbers from ``seed``). The
+    node's fail-safe rules are not in this loop: the bare controller gets what the
+    faults leave of the samples (a NaN sample makes it raise).
+    Given, both are in the metrics object (``sensor_latency_s``, ``faults``).
     """
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation if deviation is not None else PLANT_DEVIATION,
                            scenario=make_scenario(scenario_name))
-    sensors = Sensors(plant.kin, SensorSettings(noise=noise), np.random.default_rng(seed))
+    sensors = Sensors(plant.kin, SensorSettings(noise=noise, latency_s=sensor_latency_s),
+                      np.random.default_rng(seed))
     controller = make_controller(controller_name, gains_overrides=gains_overrides,
                                  deadband_V=deadband_V)
     x0 = plant.equilibrium(ref.q_start)
+    injector = None
+    if faults is not None and faults.faults:
+        # a stream of its own, so the sensor noise is the same with and without faults
+        injector = FaultInjector(faults, np.random.default_rng([seed, FAULT_STREAM]),
+                                 x_initial=x0)
     t0 = time.perf_counter()
-    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
+    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0,
+                            faults=injector)
     wall = time.perf_counter() - t0
     err = trace.array("q") - trace.array("q_ref")
     record = metrics_record(controller_name, scenario_name, seed, duration_s, err,
                             trace.array("F1_C1"), trace.array("u"), wall)
+    if sensor_latency_s:
+        record["sensor_latency_s"] = sensor_latency_s
+    if injector is not None:
+        record["faults"] = [f"{f.describe()} from {f.start_s:g} s"
+                            + ("" if math.isinf(f.duration_s) else f" for {f.duration_s:g} s")
+                            for f in faults.faults]
     return record, trace

@@ -288,7 +288,7 @@ class FunnelControllerNode(Node):
         except ImplausibleInput as exc:
             self._reject_input(self._joints, str(exc))
             return
-        self._joints.accept(t, fresh, stamp)
+        self._joints.accept(t, fresh, stamp, clock_started=t != 0.0 or not self._use_sim_time())
         if fresh:                        # a repeated stamp is the same sample again
             self._q, self._qd, self._t_sample = q, qd, stamp
             self._new_joints = True
@@ -579,6 +579,7 @@ class FunnelControllerNode(Node):
         t = now_seconds(self)
         ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
                 else f"{inp.age(t):.3f}" for inp in (self._joints, self._pressure_input)}
+        delay = self._joints.take_delay_min()
         state = ("FAULT" if self._fault is not None else
                  "WAITING" if self._trajectory is None else "RUNNING")
         return {"state": state, "controller": self._kind, "rate_hz": f"{self._rate_hz:g}",
@@ -586,7 +587,8 @@ class FunnelControllerNode(Node):
                 "deadband_V": f"{self._machine.hydraulics.deadband_V:g}",
                 "deadband_source": "measured" if self._commissioned else "machine file",
                 "fault": self._fault or "", "emergency_stop": str(self._estop_pressed).lower(),
-                **ages, "valve_voltages_V": format_vector(self._u, 3),
+                **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
+                "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if self._trajectory is None
                 else f"{self._trajectory.end_time:.3f}",
                 "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",

@@ -5,7 +5,7 @@ the reason, latched; docs/ros_interface.md). Arrays in, verdicts out: no ROS, no
 reads (the caller passes the node-clock time ``t`` in s). The rules (docs/faults.md has
 the table of which fault each one catches, and how fast):
 
-1. **Stale, frozen, late** (:class:`InputStream`). With :math:`T` = ``stale_timeout``:
+1. **Stale, frozen, late, ahead** (:class:`InputStream`). With :math:`T` = ``stale_timeout``:
    stale when the last valid message was received more than :math:`T` ago; *frozen* when
    messages keep coming but their content has not changed for more than :math:`T`
    (``header.stamp`` for joint states; for pressures, which carry no stamp, all six
@@ -13,7 +13,9 @@ the table of which fault each one catches, and how fast):
    message repeats a stamp that is older than :math:`T`; *late* when the newest joint
    sample is older than :math:`T` by its stamp, :math:`t - t_{stamp} > T` (added latency
    and jitter; this needs the sender's clock synchronised with the node's, as any use of
-   ``header.stamp`` does).
+   ``header.stamp`` does); *ahead* when it is stamped more than :math:`T` in the future,
+   :math:`t_{stamp} - t > T`: the sender's clock runs ahead of the node's, which would
+   hide a real latency of up to the offset from the late rule.
 2. **Implausible joint sample** (:class:`JointStateCheck`): a position outside the joint
    limits by more than ``joint_limit_margin_rad``, or a jump between two consecutive
    samples larger than the arm can move,
@@ -92,7 +94,8 @@ class MonitorSettings:
         0.0, 10.0)
     check_sample_age: bool = gain_field(
         True, "fail safe when the newest /joint_states sample is older than stale_timeout by "
-        "its header.stamp (needs the sender's clock synchronised)")
+        "its header.stamp, or stamped more than stale_timeout ahead of this node's clock "
+        "(needs the sender's clock synchronised)")
     valve_watchdog_V: float = gain_field(
         3.0, "valve watchdog: commands at least this large (V) must move the joint (0 = off)",
         "V", 0.0, 100.0)
@@ -125,17 +128,35 @@ class InputStream:
     fresh_s: float | None = None       # the last valid message whose content changed
     stamp_s: float | None = None       # sample time (header.stamp) of that message
     error: str | None = None           # why the last message was rejected, if it was
+    #: smallest receive time minus stamp of the fresh samples since :meth:`take_delay_min`
+    delay_min_s: float | None = None
 
-    def accept(self, t: float, fresh: bool = True, stamp_s: float | None = None) -> None:
-        """A valid message came at ``t``; ``fresh``: its content differs from the last one."""
+    def accept(self, t: float, fresh: bool = True, stamp_s: float | None = None,
+               clock_started: bool = True) -> None:
+        """A valid message came at ``t``; ``fresh``: its content differs from the last one.
+
+        ``clock_started`` False: ``t`` is a simulated clock's 0 before its first /clock,
+        which says nothing of the link's delay.
+        """
         self.rx_s, self.error = t, None
         if fresh or self.fresh_s is None:
             self.fresh_s = t
             self.stamp_s = stamp_s
+            if stamp_s is not None and clock_started:
+                d = t - stamp_s
+                self.delay_min_s = d if self.delay_min_s is None else min(self.delay_min_s, d)
+
+    def take_delay_min(self) -> float | None:
+        """The link's delay as the stamps tell it (s): the smallest receive time minus
+        ``header.stamp`` since the last call, then forgotten. Transport cannot be faster
+        than 0 s, so a negative value is the sender's clock running ahead; a value far above
+        the link's known latency, its clock running behind (or a slow link)."""
+        d, self.delay_min_s = self.delay_min_s, None
+        return d
 
     def clear(self) -> None:
         """Forget every time (the clock jumped back: they are from another time line)."""
-        self.rx_s = self.fresh_s = self.stamp_s = None
+        self.rx_s = self.fresh_s = self.stamp_s = self.delay_min_s = None
 
     def age(self, t: float) -> float | None:
         return None if self.rx_s is None else t - self.rx_s
@@ -167,6 +188,9 @@ class InputStream:
         assert self.fresh_s is not None
         unchanged = t - self.fresh_s
         late = check_age and self.stamp_s is not None and t - self.stamp_s > timeout_s
+        # a stamp further ahead than a sample can be old hides the sample's real age (the
+        # rule above): the sender's clock is not this node's
+        ahead = check_age and self.stamp_s is not None and self.stamp_s - t > timeout_s
         # A repeated stamp makes the sample late (by its stamp) a little before it is frozen
         # (by receive time): when the newest message is a repeat, it is the freeze.
         repeating = self.rx_s > self.fresh_s
@@ -182,6 +206,12 @@ class InputStream:
                 return f"{self.topic} is late"
             return (f"{self.topic} is late: its newest sample (header.stamp) is "
                     f"{t - self.stamp_s:.3f} s old (stale_timeout {timeout_s:.3f} s)")
+        if ahead:
+            if not detail:
+                return f"{self.topic} is ahead of this node's clock"
+            return (f"{self.topic} is ahead of this node's clock: its newest sample "
+                    f"(header.stamp) is {self.stamp_s - t:.3f} s in the future (stale_timeout "
+                    f"{timeout_s:.3f} s); are the two clocks synchronised?")
         return None
 
 

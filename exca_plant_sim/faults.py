@@ -14,6 +14,8 @@ sample faults        change the sample at its sample time
 ``nan``              the chosen values (one joint or pressure channel, or all) are NaN
 ``noise``            Gaussian noise of ``sigma`` (rad or Pa) added to the chosen values
 ``pressure_offset``  ``offset_Pa`` added to one pressure channel (a drifted transducer)
+``clock_offset``     the joint states' ``header.stamp`` reads ``offset_s`` more than the
+                     sample time (s): the sender's clock is ahead (> 0) or behind (< 0)
 ``freeze``           the stream repeats the sample taken at the start: values *and*
                      ``header.stamp`` stop changing while messages keep coming
 link faults          change what is delivered, and when
@@ -221,6 +223,20 @@ class PressureOffset(Fault):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ClockOffset(Fault):
+    """The sender's clock is off by ``offset_s`` (s): /joint_states stamps read the sample
+    time plus ``offset_s`` (> 0: ahead, stamps from the future; < 0: behind). The pressures
+    carry no stamp."""
+
+    kind: ClassVar[str] = "clock_offset"
+    offset_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _finite("clock_offset.offset_s", self.offset_s)
+
+
+@dataclass(frozen=True, kw_only=True)
 class SuddenPayload(Fault):
     """``mass_kg`` added to the bucket at (x, z) ``position_in_bucket_m`` (m, bucket frame)."""
 
@@ -245,7 +261,7 @@ class PlantRestart(Fault):
 
 KINDS: dict[str, type[Fault]] = {cls.kind: cls for cls in (
     SensorFreeze, Dropout, NanBurst, NoiseBurst, Latency, StuckValve, PressureOffset,
-    SuddenPayload, PlantRestart)}
+    ClockOffset, SuddenPayload, PlantRestart)}
 
 
 def fault_from_dict(data: Mapping[str, Any]) -> Fault:
@@ -279,7 +295,7 @@ def fault_from_dict(data: Mapping[str, Any]) -> Fault:
     if "position_in_bucket_m" in data:
         data["position_in_bucket_m"] = tuple(float(v) for v in data["position_in_bucket_m"])
     for key in ("start_s", "duration_s", "sigma", "latency_s", "jitter_s", "offset_Pa",
-                "mass_kg"):
+                "offset_s", "mass_kg"):
         if key in data:
             data[key] = float(data[key])
     return cls(**data)
@@ -318,13 +334,20 @@ class FaultSchedule:
 
 @dataclass(frozen=True)
 class Delivery:
-    """What arrives at the controller at one instant: a joint-state message (stamped ``t``,
-    the sample time in s, positions ``q`` in rad) and/or a pressure message (6 values,
-    Pa). ``None``: that message is not sent."""
+    """What arrives at the controller at one instant: a joint-state message (sample time
+    ``t`` in s, positions ``q`` in rad) and/or a pressure message (6 values, Pa). ``None``:
+    that message is not sent. The joint state's ``header.stamp`` is :attr:`stamp`, the
+    sample time plus the sender's clock offset (``clock_offset`` fault; 0 s otherwise)."""
 
     t: float
     q: FloatArray | None
     pressures: FloatArray | None
+    clock_offset_s: float = 0.0
+
+    @property
+    def stamp(self) -> float:
+        """The joint state's header.stamp (s): sample time on the sender's clock."""
+        return self.t + self.clock_offset_s
 
 
 @dataclass
@@ -401,14 +424,18 @@ class FaultInjector:
                 p[f.mask(6)] += self.rng.normal(0.0, f.sigma, np.shape(p[f.mask(6)]))
         for _, f in self._of(PressureOffset, t):
             p[f.pressure] += f.offset_Pa
-        d = Delivery(t, q, p)
+        offset = math.fsum(f.offset_s for _, f in self._of(ClockOffset, t))
+        d = Delivery(t, q, p, offset)
         for k in list(self._frozen):
             if not self.schedule.faults[k].active(t):
                 del self._frozen[k]
         for k, f in self._of(SensorFreeze, t):
             held = self._frozen.setdefault(k, d)
-            d = Delivery(held.t if f.joints else d.t, held.q if f.joints else d.q,
-                         held.pressures if f.pressures else d.pressures)
+            if f.joints:
+                d = Delivery(held.t, held.q, held.pressures if f.pressures else d.pressures,
+                             held.clock_offset_s)
+            else:
+                d = Delivery(d.t, d.q, held.pressures, d.clock_offset_s)
         return d
 
     def _send(self, t: float, d: Delivery) -> None:
@@ -423,10 +450,10 @@ class FaultInjector:
             delay_q += delay if f.joints else 0.0
             delay_p += delay if f.pressures else 0.0
         if q is not None and p is not None and delay_q == delay_p:
-            self._push(t + delay_q, Delivery(d.t, q, p))
+            self._push(t + delay_q, Delivery(d.t, q, p, d.clock_offset_s))
             return
         if q is not None:
-            self._push(t + delay_q, Delivery(d.t, q, None))
+            self._push(t + delay_q, Delivery(d.t, q, None, d.clock_offset_s))
         if p is not None:
             self._push(t + delay_p, Delivery(d.t, None, p))
 
@@ -447,14 +474,15 @@ class FaultInjector:
         self._last_sample_t = m.t
         for d in self.sensor(t, new):
             prev = self._seen
-            self._seen = Delivery(d.t if d.q is not None else (prev.t if prev else d.t),
-                                  d.q if d.q is not None else (prev.q if prev else None),
+            joints = d if d.q is not None or prev is None else prev
+            self._seen = Delivery(joints.t, joints.q,
                                   d.pressures if d.pressures is not None
-                                  else (prev.pressures if prev else None))
+                                  else (prev.pressures if prev else None),
+                                  joints.clock_offset_s)
         s = self._seen
         if s is None or s.q is None or s.pressures is None:
             return None
-        return Measurement(t=s.t, q=s.q, pressures=s.pressures, strokes=m.strokes)
+        return Measurement(t=s.stamp, q=s.q, pressures=s.pressures, strokes=m.strokes)
 
     # ------------------------------------------------------------------ valves, plant
     def command(self, t: float, u: FloatArray, x: FloatArray) -> FloatArray:

@@ -31,7 +31,6 @@ from __future__ import annotations
 import sys
 import time
 import traceback
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,15 +46,14 @@ from std_msgs.msg import Float64MultiArray, String
 
 from exca_funnel_control.leveling import LevelingPass
 from exca_funnel_control.params import ParameterError, PlantDeviation, load_machine
-from exca_funnel_control.resources import config_path
 from exca_funnel_control.ros_common import (
     PRESSURE_LABELS, QUIET_PUBLISHER, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS,
     DiagnosticsReporter, Level, MessageError,
     declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
     joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule
+from exca_plant_sim.files import load_faults, load_scenario  # noqa: F401 - public here too
 from exca_plant_sim.plant import ExcavatorPlant
-from exca_plant_sim.scenario import Scenario
 from exca_plant_sim.sensors import Measurement, SensorSettings, Sensors
 
 FloatArray = NDArray[np.float64]
@@ -90,40 +88,6 @@ SENSOR_DESCRIPTIONS = {
     "latency_s": "delay from sampling to publishing, s",
     "noise": "add sensor noise",
 }
-
-
-def load_scenario(name: str) -> Scenario:
-    """A scenario from a YAML file (see config/scenarios/); '' is no scenario.
-
-    ``name`` is a path, or a file under the package's ``config/`` (``scenarios/step.yaml``).
-    """
-    if not name:
-        return Scenario(name="none")
-    path, data = _load_mapping(name, "a mapping with torque_steps and/or payloads")
-    return Scenario.from_dict(data, name=path.stem)
-
-
-def load_faults(name: str) -> FaultSchedule:
-    """A fault schedule from a YAML file (see config/faults/); '' is no fault.
-
-    ``name`` is a path, or a file under the package's ``config/`` (``faults/freeze.yaml``).
-    """
-    if not name:
-        return FaultSchedule()
-    path, data = _load_mapping(name, "a mapping with a list 'faults'")
-    return FaultSchedule.from_dict(data, name=path.stem)
-
-
-def _load_mapping(name: str, expected: str) -> tuple[Path, dict]:
-    """The YAML mapping in ``name``: a path, or a file under the package's ``config/``."""
-    path = Path(name)
-    if not path.is_file() and not path.is_absolute():
-        path = config_path(name)
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected {expected}")
-    return path, data
 
 
 def faults_from_text(text: str, now_s: float) -> FaultSchedule:
@@ -228,7 +192,8 @@ class PlantSimNode(Node):
             "under the package's config/ such as scenarios/step.yaml ('' = none)")
         faults_file = declare_parameter(
             self, "faults_file", "", "faults to inject (sensor freeze, dropout, NaN and noise "
-            "bursts, latency, stuck valve, pressure offset, payload, restart): a YAML file, or "
+            "bursts, latency, stuck valve, pressure offset, clock offset, payload, restart): a "
+            "YAML file, or "
             "a name under the package's config/ such as faults/freeze.yaml ('' = none)")
         deviation = declare_dataclass_parameters(self, "deviation.", PlantDeviation,
                                                  descriptions=DEVIATION_DESCRIPTIONS,
@@ -369,7 +334,7 @@ class PlantSimNode(Node):
                 velocity = self._velocities.get(d.t)
                 for old in [k for k in self._velocities if k < d.t]:
                     del self._velocities[old]
-            self._pub_joints.publish(joint_state_msg(self._origin + d.t, d.q, velocity))
+            self._pub_joints.publish(joint_state_msg(self._origin + d.stamp, d.q, velocity))
         if d.pressures is not None:
             self._pub_pressures.publish(float_array_msg(d.pressures, PRESSURE_LABELS))
 

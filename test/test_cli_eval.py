@@ -249,6 +249,12 @@ def test_compare_no_figures_in_process(tmp_path: Path) -> None:
     (["seeds", "--scenario", "step", "--seeds", "5-2"], "--seeds"),
     (["seeds", "--scenario", "step", "--seeds", "x"], "--seeds"),
     (["seeds", "--scenario", "dune"], "dune"),
+    (["run", "--controller", "C1", "--scenario", "step", "--sensor-latency", "nan"],
+     "--sensor-latency"),
+    (["compare", "--scenario", "step", "--sensor-latency", "2"], "--sensor-latency"),
+    (["seeds", "--scenario", "step", "--faults", "faults/none_such.yaml"], "--faults"),
+    (["run", "--controller", "C1", "--scenario", "step", "--faults",
+      "scenarios/step.yaml"], "--faults"),
 ])
 def test_bad_input_exits_2_naming_it(tmp_path: Path, capsys, argv: list[str],
                                      needle: str) -> None:
@@ -265,11 +271,34 @@ def test_help_gives_every_option_with_units(command: str, capsys) -> None:
         exca_eval([command, "--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    for opt in ("--scenario", "--seed", "--duration", "--no-noise"):
+    for opt in ("--scenario", "--seed", "--duration", "--no-noise", "--sensor-latency",
+                "--faults"):
         assert opt in text          # "--seed" is also a prefix of "--seeds"
     assert "[s]" in text and "[deg]" in text
     if command in ("compare", "seeds"):
         assert "--jobs" in text and "--no-figures" in text and "--controllers" in text
+
+
+def test_run_with_latency_and_faults_records_them_and_the_controller_sees_them(
+        tmp_path: Path) -> None:
+    """--sensor-latency and --faults reach the in-process loop: the stamps the controller
+    predicts by (a clock 20 ms behind) change its run; the metrics name both."""
+    faults = tmp_path / "behind.yaml"
+    faults.write_text("name: behind\nfaults:\n  - {kind: clock_offset, offset_s: -0.02}\n")
+    runs = {}
+    for name, extra in (("plain", []), ("latency", ["--sensor-latency", "0.005"]),
+                        ("behind", ["--faults", str(faults)])):
+        path = tmp_path / f"{name}.json"
+        assert exca_eval(["run", "--controller", "C1", "--scenario", "nominal", "--duration",
+                          "6", "--json", str(path)] + extra) == 0
+        runs[name] = json.loads(path.read_text())
+    assert "sensor_latency_s" not in runs["plain"] and "faults" not in runs["plain"]
+    assert runs["latency"]["sensor_latency_s"] == 0.005
+    assert runs["behind"]["faults"] == ["clock_offset(offset_s=-0.02) from 0 s"]
+    arm = {k: r["joints"]["arm"]["max_abs_deg"] for k, r in runs.items()}
+    assert len(set(arm.values())) == 3, arm
+    # a stamp 20 ms too old makes the controller predict 20 ms ahead: the arm suffers
+    assert arm["behind"] > 1.5 * arm["plain"], arm
 
 
 def test_report_and_cli_import_without_matplotlib_or_rclpy() -> None:

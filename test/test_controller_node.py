@@ -701,6 +701,26 @@ def _shipped() -> tuple[dict[str, Any], str]:
     return yaml.safe_load(text)["funnel_controller"]["ros__parameters"], text
 
 
+def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
+        harness: Callable[..., Harness]) -> None:
+    """``joint_states_delay_s``: the smallest receive time minus header.stamp since the
+    last status. Here each sample, stamped t, arrives while the node's /clock still reads
+    t - 10 ms (the clock is published after it): -0.0100. Stamps 30 ms old: +0.0200."""
+    h = harness()
+    for stamp_offset, shown in ((0.0, "-0.0100"), (-0.03, "0.0200")):
+        n = len(h.diagnostics)
+        for _ in range(5):
+            h.t = round(h.t + DT, 9)
+            h.publish_inputs(joints=joint_state_msg(h.t + stamp_offset, h.q))
+            h.advance_clock(h.t)
+        h.settle()
+        # the 1 Hz status may have taken the value during the ticks: then it shows it
+        seen = [values["joint_states_delay_s"] for _, _, values in h.diagnostics[n:]]
+        seen.append(h.node._diagnostic_values()["joint_states_delay_s"])
+        assert shown in seen and set(seen) <= {shown, "none"}, seen
+        assert h.node._diagnostic_values()["joint_states_delay_s"] == "none"   # taken
+
+
 def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_context: Any) -> None:
     """measured_deadband_V >= 0: the controller compensates it, its gains default to
     COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the

@@ -90,7 +90,7 @@ def test_names_become_indices_and_describe_shows_names() -> None:
 
 
 def test_every_shipped_fault_file_loads_and_covers_every_kind() -> None:
-    from exca_plant_sim.plant_node import load_faults
+    from exca_plant_sim.files import load_faults
     files = sorted((REPO / "config" / "faults").glob("*.yaml"))
     kinds = set()
     for path in files:
@@ -99,10 +99,35 @@ def test_every_shipped_fault_file_loads_and_covers_every_kind() -> None:
         assert schedule == FaultSchedule.from_dict(yaml.safe_load(path.read_text()), path.stem)
         kinds |= {f.kind for f in schedule.faults}
     assert kinds == {"freeze", "dropout", "nan", "noise", "latency", "stuck_valve",
-                     "pressure_offset", "payload", "restart"}
+                     "pressure_offset", "clock_offset", "payload", "restart"}
 
 
 # ------------------------------------------------------------------ sample and link faults
+def test_clock_offset_shifts_only_the_joint_stamp_and_survives_freeze_and_latency() -> None:
+    inj = injector({"kind": "clock_offset", "start_s": 1.0, "duration_s": 0.1,
+                    "offset_s": -0.03},
+                   {"kind": "latency", "start_s": 1.0, "duration_s": 0.2, "latency_s": 0.01,
+                    "channel": "joint_states"})
+    got = stream(inj, [0.99, 1.0, 1.05, 1.1, 1.12])
+    by_sample = {round(d.t, 3): d for _, d in got if d.q is not None}
+    assert by_sample[0.99].stamp == 0.99                          # before: the sample time
+    assert by_sample[1.0].stamp == pytest.approx(0.97)            # during: 30 ms behind
+    assert by_sample[1.05].stamp == pytest.approx(1.02)
+    assert by_sample[1.1].stamp == 1.1                            # after: back on time
+    assert all(d.clock_offset_s == 0.0 for _, d in got if d.q is None)   # pressures alone
+    # the in-process hook hands the shifted stamp to the controller
+    inj = injector({"kind": "clock_offset", "start_s": 0.0, "offset_s": 0.02})
+    m = Measurement(t=0.5, q=np.zeros(3), strokes=np.zeros(3), pressures=np.ones(6))
+    assert inj.measurement(0.5, m).t == pytest.approx(0.52)
+    # a freeze holds the stamp it froze, offset included
+    inj = injector({"kind": "clock_offset", "start_s": 0.0, "offset_s": 0.05},
+                   {"kind": "freeze", "start_s": 1.0, "duration_s": 0.02})
+    frozen = [d.stamp for _, d in stream(inj, [1.0, 1.01]) if d.q is not None]
+    assert frozen == pytest.approx([1.05, 1.05])
+    with pytest.raises(ValueError, match="clock_offset.offset_s"):
+        fault_from_dict({"kind": "clock_offset", "offset_s": math.nan})
+
+
 def test_freeze_repeats_the_first_sample_values_and_stamp_then_lets_go() -> None:
     inj = injector({"kind": "freeze", "start_s": 1.0, "duration_s": 0.03})
     times = [0.99, 1.0, 1.01, 1.02, 1.03, 1.04, 1.05]
@@ -273,13 +298,13 @@ class Supervised:
             self.joints.error = "position is NaN"
             return self.trip(t, "invalid /joint_states: position is NaN")
         try:
-            fresh = self.jcheck.check(d.t, d.q)
+            fresh = self.jcheck.check(d.stamp, d.q)
         except ImplausibleInput as exc:
             self.joints.error = str(exc)
             return self.trip(t, f"invalid /joint_states: {exc}")
-        self.joints.accept(t, fresh, d.t)
+        self.joints.accept(t, fresh, d.stamp)
         if fresh:
-            self.q, self.t_q = d.q, d.t
+            self.q, self.t_q = d.q, d.stamp
 
     def _pressure_message(self, t: float, d: Delivery) -> None:
         if not np.all(np.isfinite(d.pressures)):
@@ -373,6 +398,8 @@ LOOP_MATRIX = {
               "implausible jump: boom_joint", (1.0, 1.0 + 5 * DT), {}),
     "latency": ({"kind": "latency", "duration_s": 0.5, "latency_s": 0.08, "jitter_s": 0.02},
                 "/joint_states is stale", 1.0 - DT + STALE_S, {}),
+    "clock_offset": ({"kind": "clock_offset", "duration_s": 0.5, "offset_s": 0.08},
+                     "/joint_states is ahead of this node's clock", 1.0, {}),
     "pressure_offset": ({"kind": "pressure_offset", "pressure": "boom_rod",
                          "offset_Pa": -3e6}, "implausible pressure: boom_rod", 1.0, {}),
     "restart": ({"kind": "restart"}, "implausible jump: boom_joint", 1.0,

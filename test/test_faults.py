@@ -152,10 +152,10 @@ class Bench(SimClockDriver):
                             pressures=P0 + self.noise.normal(0.0, 2e4, 6))
             for d in self.inj.sensor(t, m):
                 if d.q is not None:
-                    self.pub_joints.publish(joint_state_msg(d.t, d.q))
+                    self.pub_joints.publish(joint_state_msg(d.stamp, d.q))
                 if d.pressures is not None:
                     self.pub_pressures.publish(float_array_msg(d.pressures, PRESSURE_LABELS))
-                self.delivered.append((t, d.t if d.q is not None else None,
+                self.delivered.append((t, d.stamp if d.q is not None else None,
                                        d.pressures is not None))
             self.advance_clock(t)
         self.settle()
@@ -257,6 +257,16 @@ MATRIX: dict[str, tuple[Any, ...]] = {
           "jitter_s": 0.005}], {},
         "/joint_states is late: its newest sample (header.stamp) is", Bench.t_late, 0.6, True,
         {}),
+    # the sender's clock 80 ms ahead of the node's, then 80 ms behind: judged at the tick
+    # of the first sample stamped so
+    "clock ahead": (
+        [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": 0.08}], {},
+        "/joint_states is ahead of this node's clock: its newest sample (header.stamp) is "
+        "0.080 s in the future", at(T_FAULT), 0.3, True, {}),
+    "clock behind": (
+        [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": -0.08}], {},
+        "/joint_states is late: its newest sample (header.stamp) is 0.080 s old",
+        at(T_FAULT), 0.3, True, {}),
     "pressure offset": (
         [{"kind": "pressure_offset", "pressure": "boom_rod", "offset_Pa": -3e6,
           "duration_s": 0.2}], {},

@@ -33,7 +33,7 @@ def test_bad_settings_are_refused_naming_the_field(kwargs: dict, text: str) -> N
 
 
 # ------------------------------------------------------------------ stale, frozen, late
-def test_stream_problems_in_order_stale_frozen_late() -> None:
+def test_stream_problems_in_order_stale_frozen_late_ahead() -> None:
     s = InputStream("/joint_states", changes="header.stamp has not changed")
     assert s.problem(1.0, T) == "no /joint_states received yet"
     s.accept(1.00, True, 1.00)
@@ -62,11 +62,36 @@ def test_stream_problems_in_order_stale_frozen_late() -> None:
         "/joint_states is late: its newest sample (header.stamp) is 0.080 s old "
         "(stale_timeout 0.050 s)")
     assert s.problem(1.07, T, T, check_age=False) is None
+    # stamped 60 ms in the future: the sender's clock is ahead (needs check_age); 50 ms
+    # ahead is still within the rule, as 50 ms old is
+    s.accept(1.08, True, 1.14)
+    assert s.problem(1.08, T, T, check_age=True) == (
+        "/joint_states is ahead of this node's clock: its newest sample (header.stamp) is "
+        "0.060 s in the future (stale_timeout 0.050 s); are the two clocks synchronised?")
+    assert s.problem(1.08, T, T, check_age=True, detail=False) == (
+        "/joint_states is ahead of this node's clock")
+    assert s.problem(1.08, T, T, check_age=False) is None
+    s.accept(1.09, True, 1.14 - 1e-3)
+    assert s.problem(1.09, T, T, check_age=True) is None
     s.error = "position of arm_joint is nan"
     assert s.problem(1.07, T) == "last /joint_states was invalid (position of arm_joint is nan)"
     s.clear()
     s.error = None
     assert s.problem(1.07, T) == "no /joint_states received yet"
+
+
+def test_stream_delay_is_the_smallest_receive_minus_stamp_since_it_was_taken() -> None:
+    s = InputStream("/joint_states")
+    assert s.take_delay_min() is None
+    for rx, stamp in ((1.003, 1.000), (1.006, 1.005), (1.014, 1.010)):
+        s.accept(rx, True, stamp)
+    s.accept(1.02, False, None)                     # a repeat does not count
+    assert s.take_delay_min() == pytest.approx(0.001)
+    assert s.take_delay_min() is None               # forgotten once taken
+    s.accept(1.03, True, 1.05)                      # stamps from the future: negative
+    assert s.take_delay_min() == pytest.approx(-0.02)
+    s.accept(0.0, True, 100.0, clock_started=False)  # simulated time before its /clock
+    assert s.take_delay_min() is None and s.stamp_s == 100.0
 
 
 # ------------------------------------------------------------------ joint plausibility
