@@ -261,7 +261,8 @@ def commissioned_deadband(draw: "PlantDraw") -> float:
 
 def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: float,
                    sensor_settings: SensorSettings, noise_seed: int,
-                   duration_s: float, deadband_V: float | None = None) -> dict[str, Any]:
+                   duration_s: float, deadband_V: float | None = None,
+                   gains_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """:func:`~exca_funnel_control.closed_loop.evaluate` on a given plant and sensors.
 
     Parameters
@@ -282,6 +283,8 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
         The measured deadband (V): the controller is commissioned with it
         (:func:`~exca_funnel_control.controllers.make_controller`). None: it compensates
         the configured one (``hydraulics.deadband_V`` of ``config/excavator.yaml``).
+    gains_overrides
+        Gains fields set over the controller's defaults (``--gains``); None: none.
 
     Returns
     -------
@@ -298,7 +301,8 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
     sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
-    controller = make_controller(controller_name, deadband_V=deadband_V)
+    controller = make_controller(controller_name, gains_overrides=gains_overrides,
+                                 deadband_V=deadband_V)
     x0 = plant.equilibrium(ref.q_start)        # run_closed_loop primes the sensors
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
@@ -320,6 +324,7 @@ class RunTask:
     duration_s: float
     valve: bool = False        # --valve-draws
     commission: bool = False   # --commissioned
+    gains: tuple[tuple[str, Any], ...] = ()   # --gains, (field, value) pairs
 
     @property
     def key(self) -> tuple[int, str]:
@@ -344,12 +349,15 @@ def run_one(task: RunTask) -> dict[str, Any]:
         record["commissioned"] = True
         record["controller_deadband_V"] = None
         record["commissioned_gains"] = _commissioned_gains(task.controller)
+    if task.gains:
+        record["gains_overrides"] = _as_jsonable(dict(task.gains))
     try:
         deadband = None
         if task.commission:
             deadband = record["controller_deadband_V"] = commissioned_deadband(draw)
         record["metrics"] = evaluate_plant(task.controller, deviation, draw.payload_kg, sensors,
-                                           draw.noise_seed, task.duration_s, deadband)
+                                           draw.noise_seed, task.duration_s, deadband,
+                                           dict(task.gains))
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
         record["error"] = f"{type(exc).__name__}: {exc}"
     record["wall_s"] = time.perf_counter() - t0
@@ -410,11 +418,35 @@ def _commissioned_gains(controller: str) -> dict[str, Any]:
     return _as_jsonable(COMMISSIONED_GAINS.get(controller, {}))
 
 
+def gains_pairs(overrides: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
+    """``--gains`` as sorted (field, value) pairs, lists made tuples (a frozen task's)."""
+    return tuple(sorted((str(k), tuple(v) if isinstance(v, list) else v)
+                        for k, v in (overrides or {}).items()))
+
+
+def check_gains(overrides: Mapping[str, Any], controllers: Sequence[str],
+                commission: bool) -> None:
+    """ValueError naming ``--gains`` unless every controller takes ``overrides``."""
+    from exca_funnel_control.controllers import default_gains
+    for c in controllers:
+        try:
+            default_gains(c, commission, **dict(gains_pairs(overrides)))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"--gains: not for {c}: {exc}") from None
+
+
 def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
-                     duration_s: float, valve: bool = False, commission: bool = False) -> None:
-    """Refuse a results file of another campaign (seed, duration, ranges, commissioning)."""
+                     duration_s: float, valve: bool = False, commission: bool = False,
+                     gains: Mapping[str, Any] | None = None) -> None:
+    """Refuse a results file of another campaign (seed, duration, ranges, commissioning,
+    gains)."""
     draws: dict[int, dict[str, Any]] = {}
+    want = _as_jsonable(dict(gains_pairs(gains)))
     for r in records:
+        if r.get("gains_overrides", {}) != want:
+            raise ValueError(f"{path} holds runs with --gains {r.get('gains_overrides', {})}, "
+                             f"not {want}: give the same options to resume it, or another "
+                             "--out")
         if bool(r.get("commissioned", False)) != commission:
             raise ValueError(f"{path} holds runs {'with' if r.get('commissioned') else 'without'}"
                              " --commissioned: give the same options to resume it, or "
@@ -520,19 +552,23 @@ def usable_cores() -> int:
 def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                  controllers: Sequence[str], jobs: int = 1, scheduler: str | None = None,
                  progress: bool = True, valve: bool = False,
-                 commission: bool = False) -> CampaignResult:
+                 commission: bool = False,
+                 gains: Mapping[str, Any] | None = None) -> CampaignResult:
     """Run the missing (plant, controller) runs and append them to ``out/results.jsonl``.
 
     ``jobs`` = 1 runs in this process, more on a local process pool; ``scheduler`` (an
     address) sends the runs to a Dask cluster instead. ``valve``: draw each plant's
     deadband and spool lag too (:data:`VALVE_RANGES`); ``commission``: the controllers
     compensate the deadband the ramp test measures on each plant
-    (:func:`commissioned_deadband`) instead of the configured one.
+    (:func:`commissioned_deadband`) instead of the configured one. ``gains``: fields
+    set over every controller's default gains (``--gains``).
     """
+    if gains:
+        check_gains(gains, controllers, commission)
     client = connect(scheduler) if scheduler else None
     try:
         return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
-                             client, progress, valve, commission)
+                             client, progress, valve, commission, gains_pairs(gains))
     finally:
         if client is not None:
             client.close()
@@ -540,15 +576,16 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
 
 def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                   controllers: Sequence[str], jobs: int, client: Any,
-                  progress: bool, valve: bool, commission: bool) -> CampaignResult:
+                  progress: bool, valve: bool, commission: bool,
+                  gains: tuple[tuple[str, Any], ...] = ()) -> CampaignResult:
     out.mkdir(parents=True, exist_ok=True)
     path = out / RESULTS_FILE
     existing = read_results(path)
-    _check_resumable(existing, path, campaign_seed, duration_s, valve, commission)
+    _check_resumable(existing, path, campaign_seed, duration_s, valve, commission, dict(gains))
     done: dict[tuple[int, str], dict[str, Any]] = {}
     for r in existing:
         done.setdefault((int(r["plant"]), str(r["controller"])), r)
-    wanted = [RunTask(campaign_seed, i, c, duration_s, valve, commission)
+    wanted = [RunTask(campaign_seed, i, c, duration_s, valve, commission, gains)
               for i in range(n_plants) for c in controllers]
     todo = [t for t in wanted if t.key not in done]
 
@@ -645,7 +682,8 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_seed: int,
-                     duration_s: float, valve: bool = False, commission: bool = False) -> str:
+                     duration_s: float, valve: bool = False, commission: bool = False,
+                     gains: Mapping[str, Any] | None = None) -> str:
     """``summary.md``: the per-controller table of :func:`summarise`."""
     head = ("| controller | runs | failed | breach rate | "
             + " | ".join(f"{j} max abs error (deg) median / p90 / max" for j in SUMMARY_JOINTS)
@@ -659,7 +697,9 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_
         + (", and the valves' deadband and spool lag too (--valve-draws)" if valve else
            "; deadband and spool lag fixed at the evaluation plant's")
         + (". The controllers compensate the deadband the ramp test measured on each "
-           "plant (--commissioned)." if commission else "."),
+           "plant (--commissioned)." if commission else ".")
+        + (f" Gains set over the defaults (--gains): {json.dumps(_as_jsonable(dict(gains_pairs(gains))))}."
+           if gains else ""),
         "Breach rate: fraction of completed runs with at least one funnel breach (a control "
         "step with |e| >= F1 of C1's funnel on any joint). Failed runs raised an exception "
         "and are left out of the other columns; inf marks a diverged run.",
@@ -730,6 +770,19 @@ def write_summary_figure(path: Path, records: Sequence[Mapping[str, Any]],
 
 # --------------------------------------------------------------------------- CLI
 
+def _parse_gains(text: str | None) -> dict[str, Any]:
+    """``--gains``: a JSON object of gains fields; ValueError naming the option."""
+    if not text:
+        return {}
+    try:
+        gains = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--gains = {text!r}: not JSON ({exc})") from None
+    if not isinstance(gains, dict):
+        raise ValueError(f"--gains = {text!r}: must be a JSON object of gains fields")
+    return gains
+
+
 def _cmd_campaign(args: Any) -> int:
     from exca_funnel_control.cli import _check_duration, _parse_controllers
     _check_duration(args.duration)
@@ -750,14 +803,17 @@ def _cmd_campaign(args: Any) -> int:
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
+    gains = _parse_gains(args.gains)
+    if gains:
+        check_gains(gains, names, args.commissioned)
     result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
                           scheduler=args.scheduler, progress=not args.no_progress,
-                          valve=args.valve_draws, commission=args.commissioned)
+                          valve=args.valve_draws, commission=args.commissioned, gains=gains)
     print(f"campaign: {result.n_requested} runs requested, {result.n_skipped} already in "
           f"{out / RESULTS_FILE}, {result.n_run} run on {where} in {result.wall_s:.1f} s wall")
     rows = summarise(result.records, names)
     table = summary_markdown(rows, args.plants, args.seed, args.duration, args.valve_draws,
-                             args.commissioned)
+                             args.commissioned, gains)
     (out / SUMMARY_MD).write_text(table, encoding="utf-8")
     print(table)
     print(f"wrote {out / SUMMARY_MD}")
@@ -828,6 +884,12 @@ def register_command(sub: Any) -> None:
                    "bench, C1/C2/C3 with the gains for a measured deadband "
                    "(controllers.COMMISSIONED_GAINS); by default they compensate the "
                    "configured 0.1 V")
+    p.add_argument("--gains", default=None, metavar="JSON",
+                   help="gains fields set over every listed controller's defaults, as a "
+                   "JSON object, e.g. '{\"k1\": [0.66, 0.48, 0.4]}' with --controllers C1 "
+                   "(fields, units and ranges: config/funnel_controller.yaml; refused at "
+                   "start if a controller does not take one). Written into each record as "
+                   "gains_overrides; a campaign is resumed only with the same --gains")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a tqdm bar on stderr)")
     p.set_defaults(func=_cmd_campaign)

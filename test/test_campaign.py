@@ -278,6 +278,49 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
     assert "other gains" in capsys.readouterr().err
 
 
+def test_gains_reach_the_controller_are_recorded_and_bind_the_campaign(tmp_path: Path,
+                                                                       capsys) -> None:
+    """--gains: every run's controller takes them (its errors change), each record and the
+    summary name them, and the campaign resumes only with the same ones."""
+    args = ["campaign", "--plants", "2", "--controllers", "C1", "--duration", "0.5",
+            "--jobs", "1", "--no-progress"]
+    stiff = '{"k1": [1.2, 0.96, 0.8]}'              # twice the default position loops
+    assert exca_eval([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert exca_eval([*args, "--out", str(tmp_path / "stiff"), "--gains", stiff]) == 0
+    assert '"k1": [1.2, 0.96, 0.8]' in capsys.readouterr().out      # the summary says so
+    plain = _lines(tmp_path / "plain" / "results.jsonl")
+    stiffer = _lines(tmp_path / "stiff" / "results.jsonl")
+    assert all("gains_overrides" not in r for r in plain)
+    assert all(r["gains_overrides"] == {"k1": [1.2, 0.96, 0.8]} for r in stiffer)
+    assert all(r["error"] is None for r in plain + stiffer)
+    for a, b in zip(sorted(plain, key=lambda r: r["plant"]),
+                    sorted(stiffer, key=lambda r: r["plant"])):
+        assert a["params"] == b["params"]                         # the same plant...
+        # ...another controller (its commands: in 0.5 s they may stay inside the deadband)
+        assert a["metrics"]["max_abs_voltage_V"] != b["metrics"]["max_abs_voltage_V"]
+    # the same gains resume it; other gains, or none, do not
+    assert exca_eval([*args, "--out", str(tmp_path / "stiff"), "--gains", stiff]) == 0
+    assert "2 already in" in capsys.readouterr().out
+    for other in ([], ["--gains", '{"k1": [0.6, 0.48, 0.4]}']):
+        assert exca_eval([*args, "--out", str(tmp_path / "stiff"), *other]) == 2
+        assert "holds runs with --gains" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("gains, text", [
+    ('{"k1": [0.6, 0.48, 0.4]}', "not for PID"),          # PID has no k1
+    ('{"k1": [-1, 0.48, 0.4]}', "BacksteppingGains.k1"),   # out of its range
+    ('{"k1": ', "not JSON"),
+    ('[0.6]', "JSON object"),
+])
+def test_bad_gains_are_refused_at_start_naming_the_option(tmp_path: Path, capsys, gains: str,
+                                                          text: str) -> None:
+    assert exca_eval(["campaign", "--plants", "1", "--controllers", "C1,PID", "--gains", gains,
+                      "--out", str(tmp_path / "g"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--gains" in err and text in err
+    assert not (tmp_path / "g" / "results.jsonl").exists()
+
+
 def test_commissioned_records_name_the_gains_c1_took() -> None:
     """A commissioned C1 run records COMMISSIONED_GAINS (lists for tuples, as in JSON)."""
     from exca_funnel_control.controllers import COMMISSIONED_GAINS
@@ -303,7 +346,7 @@ def test_help_and_docs_state_the_ranges(capsys) -> None:
     with pytest.raises(SystemExit):
         exca_eval(["campaign", "--help"])
     text = capsys.readouterr().out
-    for opt in ("--plants", "--seed", "--duration", "--controllers", "--out", "--jobs",
+    for opt in ("--plants", "--seed", "--duration", "--controllers", "--out", "--jobs", "--gains",
                 "--scheduler", "results.jsonl", "summary.md", "summary.png"):
         assert opt in text
     doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(

@@ -71,20 +71,17 @@ def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
     when the ramp was changed) the same run breaches 1.3-1.8 s into the stroke and
     diverges (docs/campaign.md): the check that these plants do test the ramp. Each of
     the two, the ramp and the prediction, keeps C1 inside on its own."""
-    from exca_funnel_control import campaign, controllers
+    from exca_funnel_control import campaign
     from exca_funnel_control.controllers import nominal
 
     draw = campaign.draw_plant(0, plant)
     assert draw.latency_s > 0.005
 
     def run(predict: bool = True) -> dict:
-        with monkeypatch.context() as m:
-            if not predict:
-                make = controllers.make_controller
-                m.setattr(controllers, "make_controller", lambda kind, **kw: make(
-                    kind, **kw, gains_overrides={"sample_age_max_s": 0.0}))
-            return campaign.evaluate_plant("C1", draw.deviation(), draw.payload_kg,
-                                           draw.sensor_settings(), draw.noise_seed, 4.0)
+        return campaign.evaluate_plant("C1", draw.deviation(), draw.payload_kg,
+                                       draw.sensor_settings(), draw.noise_seed, 4.0,
+                                       gains_overrides=None if predict
+                                       else {"sample_age_max_s": 0.0})
 
     for predict in (True, False):
         m = run(predict)
