@@ -804,8 +804,6 @@ def _cmd_campaign(args: Any) -> int:
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
     gains = _parse_gains(args.gains)
-    if gains:
-        check_gains(gains, names, args.commissioned)
     result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
                           scheduler=args.scheduler, progress=not args.no_progress,
                           valve=args.valve_draws, commission=args.commissioned, gains=gains)
