@@ -65,6 +65,10 @@ GAINS_PREFIX = "gains."
 MONITOR_PREFIX = "monitor."
 #: values of the ``trigger`` parameter: what starts a control step
 TRIGGERS = ("timer", "samples")
+#: how often (s) the node counts the other publishers of its valve commands: a second
+#: commander is a set-up error, found within this (plus DDS discovery) rather than at
+#: every tick's cost
+COMMANDERS_CHECK_S = 0.1
 #: gains fields fixed by the ``controller`` parameter, not declared on their own
 FIXED_GAINS = ("variant",)
 
@@ -148,6 +152,12 @@ class FunnelControllerNode(Node):
         self._rejected = 0
 
         self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages", RELIABLE_QOS)
+        # another node publishing the valve commands (a second controller, a ramp test,
+        # a teleop left running): counted every COMMANDERS_CHECK_S, not on every tick
+        self._valve_topic = self._pub_valves.topic_name
+        self._other_commanders = 0
+        self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._rate_hz))
+        self._commanders_countdown = 0
         self._pub_reference = self._pub_compute = None
         self._pub_signals = {}
         if self._publish_signals:
@@ -337,15 +347,33 @@ class FunnelControllerNode(Node):
             self._enter_fault("emergency stop (/emergency_stop true)", always_publish=True)
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
-        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen or late)."""
+        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
+        ahead), or the valves cannot be commanded (another node publishes them)."""
         m = self._monitor
         problems = [p for p in (
+            self._commanders_problem(),
             self._joints.problem(t, self._stale_timeout, freeze_timeout_s=self._stale_timeout,
                                  check_age=m.check_sample_age, detail=detail),
             self._pressure_input.problem(t, self._stale_timeout,
                                          freeze_timeout_s=m.pressure_freeze_timeout_s,
                                          detail=detail)) if p]
         return "; ".join(problems) if problems else None
+
+    def _commanders_problem(self) -> str | None:
+        """Another publisher on the valve command topic: two nodes would drive the valves
+        in turn. Counted by :meth:`_count_commanders`."""
+        if self._other_commanders <= 0:
+            return None
+        return (f"{self._other_commanders} other publisher(s) on {self._valve_topic}: only "
+                "one node may command the valves (a second controller or a test tool running?)")
+
+    def _count_commanders(self) -> None:
+        """Count the other publishers of the valve commands (a graph query, about 15 µs),
+        every ``COMMANDERS_CHECK_S``."""
+        self._commanders_countdown -= 1
+        if self._commanders_countdown <= 0:
+            self._commanders_countdown = self._commanders_every
+            self._other_commanders = self.count_publishers(self._valve_topic) - 1
 
     def _waiting_message(self, t: float) -> str:
         clock = " and /clock" if self._use_sim_time() and t == 0.0 else ""
@@ -434,6 +462,7 @@ class FunnelControllerNode(Node):
             self._clock_jumped_back(t)
         if self._loop_was_late(t):
             return
+        self._count_commanders()
         if self._fault is None:
             problem = self._input_problem(t)
             if self._trajectory is None:
@@ -594,6 +623,7 @@ class FunnelControllerNode(Node):
                 "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",
                 "step_compute_time_max_ms": f"{self._compute_max_s * 1e3:.3f}",
                 "late_ticks": str(self._late_ticks), "rejected_messages": str(self._rejected),
+                "valve_command_publishers": str(self._other_commanders + 1),
                 "tick_phase_moves": "off" if self._phase_lock is None
                 else str(self._phase_lock.moves)}
 

@@ -499,6 +499,43 @@ def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., 
     assert h.last_status()[0] == Level.OK and np.abs(h.commands[-1]).max() > 0.0
 
 
+def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[..., Harness]
+                                                              ) -> None:
+    """Another publisher on /valve_voltages (a second controller, a test tool): 0 V and
+    ERROR within COMMANDERS_CHECK_S, reset refused while it is there, then recovery by the
+    rule. Before any motion it keeps the node waiting."""
+    from exca_funnel_control.controller_node import COMMANDERS_CHECK_S
+    h = harness(double=DoubleController())
+    running(h)
+    h.q = Q0 + 0.05
+    h.tick(2)
+    assert np.abs(h.commands[-1]).max() > 0.0
+    other = h.peer.create_publisher(Float64MultiArray, "/valve_voltages", 10)
+    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 2)
+    checks = int(round(COMMANDERS_CHECK_S / DT))
+    for k in range(checks + 1):
+        h.tick(1)
+        if not h.commands[-1].any():
+            break
+    assert k <= checks, "no fault within COMMANDERS_CHECK_S"
+    level, message, values = h.last_status()
+    assert level == Level.ERROR and message.startswith("fault (0 V): ")
+    assert "1 other publisher(s) on /valve_voltages: only one node may command" in message
+    h.tick(5)
+    assert all(not u.any() for u in h.commands[-5:])             # latched
+    response = h.reset()
+    assert not response.success and "other publisher(s) on /valve_voltages" in response.message
+    assert h.fresh_status()[2]["valve_command_publishers"] == "2"
+    h.peer.destroy_publisher(other)
+    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 1)
+    h.tick(checks + 1)
+    assert all(not u.any() for u in h.commands[-checks:])        # no recovery on its own
+    assert h.reset().success
+    h.q = Q0 + 0.06                                # away from the position it holds
+    h.tick(2)
+    assert h.last_status()[0] == Level.OK and np.abs(h.commands[-1]).max() > 0.0
+
+
 def test_emergency_stop_latches_until_reset(harness: Callable[..., Harness]) -> None:
     double = DoubleController()
     h = harness(double=double)
