@@ -367,11 +367,11 @@ class FunnelControllerNode(Node):
         return (f"{self._other_commanders} other publisher(s) on {self._valve_topic}: only "
                 "one node may command the valves (a second controller or a test tool running?)")
 
-    def _count_commanders(self) -> None:
+    def _count_commanders(self, now: bool = False) -> None:
         """Count the other publishers of the valve commands (a graph query, about 15 µs),
-        every ``COMMANDERS_CHECK_S``."""
+        every ``COMMANDERS_CHECK_S`` or ``now``."""
         self._commanders_countdown -= 1
-        if self._commanders_countdown <= 0:
+        if now or self._commanders_countdown <= 0:
             self._commanders_countdown = self._commanders_every
             self._other_commanders = self.count_publishers(self._valve_topic) - 1
 
@@ -462,8 +462,14 @@ class FunnelControllerNode(Node):
             self._clock_jumped_back(t)
         if self._loop_was_late(t):
             return
-        self._count_commanders()
+        self._tick(t)
+        self._count_commanders()        # after the command is out: the next tick judges it
+
+    def _tick(self, t: float) -> None:
+        """The tick's judgement of the inputs, then its 0 V, its step or its arming."""
         if self._fault is None:
+            if self._trajectory is None:
+                self._count_commanders(now=True)    # a fresh count before any motion
             problem = self._input_problem(t)
             if self._trajectory is None:
                 if problem is not None:

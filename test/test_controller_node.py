@@ -502,11 +502,20 @@ def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., 
 def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[..., Harness]
                                                               ) -> None:
     """Another publisher on /valve_voltages (a second controller, a test tool): 0 V and
-    ERROR within COMMANDERS_CHECK_S, reset refused while it is there, then recovery by the
-    rule. Before any motion it keeps the node waiting."""
+    ERROR within COMMANDERS_CHECK_S and a period, reset refused while it is there, then
+    recovery by the rule. Before any motion it keeps the node waiting."""
     from exca_funnel_control.controller_node import COMMANDERS_CHECK_S
     h = harness(double=DoubleController())
-    running(h)
+    early = h.peer.create_publisher(Float64MultiArray, "/valve_voltages", 10)
+    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 2)
+    h.tick(3)
+    level, message, _ = h.last_status()
+    assert level == Level.WARN and "waiting for valid inputs" in message
+    assert "1 other publisher(s) on /valve_voltages" in message
+    assert all(not u.any() for u in h.commands)
+    h.peer.destroy_publisher(early)
+    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 1)
+    running(h, n=int(round(COMMANDERS_CHECK_S / DT)) + 2)
     h.q = Q0 + 0.05
     h.tick(2)
     assert np.abs(h.commands[-1]).max() > 0.0
