@@ -153,7 +153,8 @@ class FunnelControllerNode(Node):
 
         self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages", RELIABLE_QOS)
         # another node publishing the valve commands (a second controller, a ramp test,
-        # a teleop left running): counted every COMMANDERS_CHECK_S, not on every tick
+        # a teleop left running): counted every COMMANDERS_CHECK_S while running, and on
+        # every tick while waiting to start (_tick)
         self._valve_topic = self._pub_valves.topic_name
         self._other_commanders = 0
         self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._rate_hz))
