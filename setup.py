@@ -25,16 +25,17 @@ package_name = 'exca_funnel_control'
 here = os.path.dirname(os.path.abspath(__file__))
 
 
-def config_data_files() -> list[tuple[str, list[str]]]:
-    """Return data_files entries for every file under config/, keeping subfolders.
+def tree_data_files(folder: str) -> list[tuple[str, list[str]]]:
+    """Return data_files entries for every file under ``folder``, keeping subfolders.
 
-    Globbed when setup.py runs, so a new YAML file or scenario folder is
-    installed without editing this script. Paths are relative to this
-    directory, which both pip and colcon use as the working directory.
+    Globbed when setup.py runs, so a new YAML file, scenario folder or launch file is
+    installed into ``share/exca_funnel_control/<folder>/`` without editing this script.
+    Paths are relative to this directory, which both pip and colcon use as the working
+    directory.
     """
     entries = []
-    for dirpath, dirnames, filenames in os.walk(os.path.join(here, 'config')):
-        # Hidden folders and byte-code caches are not configuration.
+    for dirpath, dirnames, filenames in os.walk(os.path.join(here, folder)):
+        # Hidden folders and byte-code caches are not data.
         dirnames[:] = sorted(
             d for d in dirnames if not d.startswith('.') and d != '__pycache__')
         files = sorted(
@@ -55,7 +56,11 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        *config_data_files(),
+        # config/: URDF, machine file, node parameters, scenarios, faults;
+        # launch/: `ros2 launch exca_funnel_control <file>`; rviz/: RViz configs.
+        *tree_data_files('config'),
+        *tree_data_files('launch'),
+        *tree_data_files('rviz'),
     ],
     # resources.py finds the source checkout through __file__: no zip imports.
     zip_safe=False,
@@ -65,7 +70,10 @@ setup(
                 'with a simulated hydraulic plant',
     license='Apache-2.0',
     python_requires='>=3.10',
-    extras_require={'test': ['pytest', 'hypothesis']},
+    # dask: `exca_eval campaign --scheduler` on a dask.distributed cluster (optional;
+    # campaigns run in local processes without it).
+    extras_require={'test': ['pytest', 'hypothesis'],
+                    'dask': ['dask', 'distributed']},
     entry_points={
         'console_scripts': [
             'funnel_controller = exca_funnel_control.controller_node:main',
