@@ -564,6 +564,14 @@ def _parse_joints(text: str) -> tuple[int, ...]:
     return tuple(VALVE_NAMES.index(n) for n in names)
 
 
+def _add_ros_args_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+                   metavar="ARG", help="--ros only, and last: ROS arguments for the tool's node "
+                   "(exca_deadband_ramp), e.g. --ros-args -r __ns:=/bench "
+                   "-r emergency_stop:=/operator/estop; its topics are the relative "
+                   "joint_states, cylinder_pressures, emergency_stop and valve_voltages")
+
+
 def _cmd_deadband(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -572,6 +580,8 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     settings = RampSettings(rate_V_per_s=args.rate, u_limit_V=args.u_limit, hold_s=args.hold,
                             bias_V=args.bias, joints=_parse_joints(args.joints))
     configured = load_machine().hydraulics.deadband_V
+    if args.ros_args is not None and not args.ros:
+        raise ValueError("--ros-args: only with --ros")
     if args.ros:
         if args.plant_deadband is not None:
             raise ValueError("--plant-deadband: only for the simulated bench (without --ros)")
@@ -583,7 +593,7 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
         print(f"deadband: ramp test over DDS on /joint_states -> /valve_voltages, up to "
               f"{settings.u_limit_V:g} V at {settings.rate_V_per_s:g} V/s", flush=True)
         test = run_on_bus(settings, args.stale_timeout, args.start_timeout,
-                          log=lambda m: print(m, flush=True))
+                          log=lambda m: print(m, flush=True), ros_args=args.ros_args)
         mode = "ros"
     else:
         from exca_funnel_control.closed_loop import PLANT_DEVIATION
@@ -665,6 +675,7 @@ def _register_deadband_command(sub: argparse._SubParsersAction) -> None:
                    "bridge's own command timeout still applies)")
     p.add_argument("--start-timeout", type=float, default=10.0, metavar="S",
                    help="--ros only: give up when no joint state came within S [s] (default 10)")
+    _add_ros_args_option(p)
     p.set_defaults(func=_cmd_deadband)
 
 

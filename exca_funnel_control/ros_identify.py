@@ -3,9 +3,15 @@
 A node of its own (``exca_deadband_ramp``, not one of the package's executables), for a
 machine behind a bridge or for ``plant_sim``, on the contract's topics:
 
-* subscribes ``/joint_states`` (best effort, keep last 1) and ``/emergency_stop``;
-* publishes ``/valve_voltages`` (reliable, keep last 1) every 10 ms (wall clock): the
+* subscribes ``joint_states`` and ``emergency_stop`` (both best effort, keep last 1:
+  :data:`~.ros_common.SENSOR_QOS`, which matches a reliable and a best-effort publisher
+  alike, so an operator's e-stop is heard whatever QoS it is sent with);
+* publishes ``valve_voltages`` (reliable, keep last 1) every 10 ms (wall clock): the
   test's command, 0 V once it has ended or stopped.
+
+The names are relative, so in the root namespace they are the contract's
+``/joint_states``, ``/emergency_stop`` and ``/valve_voltages``, and ROS arguments
+(``--ros-args -r __ns:=/bench -r joint_states:=/bridge/joints``) remap them.
 
 The ramp runs on the samples' own time (``header.stamp``), so a plant on simulated time
 is tested alike. It will not start while another node publishes ``/valve_voltages`` (a
@@ -19,7 +25,7 @@ lost message cannot leave a valve open.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
@@ -38,6 +44,15 @@ PERIOD_S = 0.01
 ZERO_TAIL_S = 0.2
 
 
+def ros_init_args(ros_args: Sequence[str] | None) -> list[str]:
+    """The argument list for ``rclpy.init``: a program name, then ``--ros-args`` and the
+    ROS arguments (``ros_args`` with or without its leading ``--ros-args``; None: none)."""
+    args = list(ros_args or [])
+    if args and args[0] == "--ros-args":
+        args = args[1:]
+    return ["exca_eval"] + (["--ros-args", *args] if args else [])
+
+
 class DeadbandRampNode(Node):
     """Runs a :class:`DeadbandRamp` on ``/joint_states`` and ``/valve_voltages``."""
 
@@ -53,10 +68,12 @@ class DeadbandRampNode(Node):
         self._u = [0.0, 0.0, 0.0]
         self._ended_at: float | None = None
         self._phase = ""
-        self._pub = self.create_publisher(Float64MultiArray, "/valve_voltages", RELIABLE_QOS)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
+        self._pub = self.create_publisher(Float64MultiArray, "valve_voltages", RELIABLE_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joints, SENSOR_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
-        self.create_subscription(Bool, "/emergency_stop", self._on_estop, RELIABLE_QOS)
+        # best effort, keep last 1: matches any e-stop publisher (issue 14, interfaces.md)
+        self.create_subscription(Bool, "emergency_stop", self._on_estop, SENSOR_QOS,
+                                 event_callbacks=QUIET_SUBSCRIPTION)
         self.create_timer(PERIOD_S, self._tick)
 
     @property
@@ -82,9 +99,9 @@ class DeadbandRampNode(Node):
         # nobody else may command the valves: checked at every sample, not only the first,
         # because on a bus that is already up the first sample can come before discovery
         # has seen the other publishers (and one may also start mid-test)
-        others = self.count_publishers("/valve_voltages") - 1
+        others = self.count_publishers(self._pub.topic_name) - 1
         if others > 0:
-            self.stop(f"{others} other publisher(s) on /valve_voltages: stop the "
+            self.stop(f"{others} other publisher(s) on {self._pub.topic_name}: stop the "
                       "controller (or bridge mode) that commands the valves first")
             return
         try:
@@ -120,15 +137,17 @@ class DeadbandRampNode(Node):
 def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
                start_timeout_s: float = 10.0, max_s: float = 600.0,
                log: Callable[[str], None] = print,
-               domain_id: int | None = None) -> DeadbandRamp:
+               domain_id: int | None = None,
+               ros_args: Sequence[str] | None = None) -> DeadbandRamp:
     """Run the ramp test over DDS until it ends; ``domain_id`` None: this process's
-    ``ROS_DOMAIN_ID``.
+    ``ROS_DOMAIN_ID``; ``ros_args``: ROS arguments (remappings, ``__ns``), with or
+    without the leading ``--ros-args``.
 
     SIGINT/SIGTERM stop it with 0 V (``aborted`` "interrupted (SIGINT)"). ``max_s`` (wall
     s) bounds the whole test.
     """
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id,
+    rclpy.init(args=ros_init_args(ros_args), context=context, domain_id=domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     signals = StopSignals().install()
     node = DeadbandRampNode(context, settings, stale_timeout_s, start_timeout_s, log)

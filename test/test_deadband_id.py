@@ -167,7 +167,8 @@ def test_the_command_writes_estimates_and_exits_by_the_result(tmp_path: Path, ca
                                         (["--rate", "-1"], "rate_V_per_s"),
                                         (["--ros", "--plant-deadband", "0.2"], "--plant-deadband"),
                                         (["--ros", "--stale-timeout", "0"], "--stale-timeout"),
-                                        (["--plant-deadband", "nan"], "--plant-deadband")])
+                                        (["--plant-deadband", "nan"], "--plant-deadband"),
+                                        (["--ros-args", "-r", "a:=b"], "--ros-args")])
 def test_bad_options_exit_2(argv: list[str], text: str, capsys) -> None:
     assert exca_eval(["deadband", *argv]) == 2
     assert text in capsys.readouterr().err

@@ -2,7 +2,8 @@
 
 The plant runs in real time on the system clock with its shipped parameters (the
 nominal 0.1 V deadband); the ramp test runs in this process. Checked: the estimate, the
-refusal to start beside another /valve_voltages publisher, and the emergency stop.
+refusal to start beside another /valve_voltages publisher, and the emergency stop from a
+best-effort and from a reliable publisher (also on a remapped topic).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 
 from exca_funnel_control.deadband_id import RampSettings  # noqa: E402
-from exca_funnel_control.ros_common import RELIABLE_QOS  # noqa: E402
+from exca_funnel_control.ros_common import RELIABLE_QOS, SENSOR_QOS  # noqa: E402
 from exca_funnel_control.ros_demo import fastdds_shm_clean  # noqa: E402
 from exca_funnel_control.ros_identify import run_on_bus  # noqa: E402
 
@@ -66,9 +67,11 @@ def plant(ros_env: dict[str, str], tmp_path: Path) -> Iterator[int]:
 
 class Peer:
     """A node in the plant's domain, spun in a thread: records /valve_voltages, can
-    publish /emergency_stop and /valve_voltages itself."""
+    publish an emergency stop (on ``estop_topic``, with ``estop_qos``) and
+    /valve_voltages itself."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, estop_qos: Any = RELIABLE_QOS,
+                 estop_topic: str = "/emergency_stop") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node("deadband_test_peer", context=self.context)
@@ -77,7 +80,7 @@ class Peer:
                                       lambda m: self.commands.append((time.monotonic(),
                                                                       list(m.data))),
                                       RELIABLE_QOS)
-        self.estop = self.node.create_publisher(Bool, "/emergency_stop", RELIABLE_QOS)
+        self.estop = self.node.create_publisher(Bool, estop_topic, estop_qos)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
@@ -96,7 +99,7 @@ class Peer:
         rclpy.try_shutdown(context=self.context)
 
 
-def test_the_ramp_runs_over_dds_and_stops_on_an_emergency_stop(plant: int) -> None:
+def test_the_ramp_runs_over_dds(plant: int) -> None:
     logs: list[str] = []
     test = run_on_bus(QUICK, stale_timeout_s=0.5, start_timeout_s=30.0, log=logs.append,
                       domain_id=plant)
@@ -106,8 +109,19 @@ def test_the_ramp_runs_over_dds_and_stops_on_an_emergency_stop(plant: int) -> No
     assert est["deadband_estimate_V"] == pytest.approx(0.1, abs=0.04), est
     assert "deadband: ramp boom +" in logs and "deadband: done" in logs
 
-    peer = Peer(plant)
+
+@pytest.mark.parametrize("reliability, remapped", [("best_effort", False), ("reliable", False),
+                                                    ("best_effort", True)])
+def test_an_emergency_stop_of_either_qos_stops_the_ramp_within_two_periods(
+        plant: int, reliability: str, remapped: bool) -> None:
+    """Issue 14: an e-stop publisher of either reliability is heard (the tool subscribes
+    best effort, keep last 1), and the tool's relative names take ROS remappings."""
+    qos = SENSOR_QOS if reliability == "best_effort" else RELIABLE_QOS
+    topic = "/operator/estop" if remapped else "/emergency_stop"
+    ros_args = ["--ros-args", "-r", f"emergency_stop:={topic}"] if remapped else None
+    peer = Peer(plant, qos, topic)
     pressed: list[float] = []
+    logs: list[str] = []
 
     def press_when_the_ramp_runs() -> None:
         # press once the boom has had 20 non-zero commands (0.2 s of ramp)
@@ -121,14 +135,18 @@ def test_the_ramp_runs_over_dds_and_stops_on_an_emergency_stop(plant: int) -> No
     try:
         presser.start()
         test = run_on_bus(QUICK, stale_timeout_s=0.5, start_timeout_s=30.0, log=logs.append,
-                          domain_id=plant)
+                          domain_id=plant, ros_args=ros_args)
         presser.join(timeout=5)
         assert test.aborted == "emergency stop", logs
         assert "deadband: stopped: emergency stop" in logs
         time.sleep(0.3)
-        after = [u for t, u in peer.commands if t > pressed[0] + 0.1]
-        # 0 V from the stop on (it keeps sending 0 V for 0.2 s), nothing else
-        assert len(after) >= 5 and all(u == [0.0, 0.0, 0.0] for u in after), after
+        after = [u for t, u in peer.commands if t > pressed[0]]
+        # within two periods (PERIOD_S) of the press: at most two non-zero commands come
+        # after it (counted in messages, not wall time: the VM stalls now and then), then
+        # only 0 V (it keeps sending 0 V for 0.2 s)
+        nonzero = [k for k, u in enumerate(after) if u != [0.0, 0.0, 0.0]]
+        assert not nonzero or max(nonzero) < 2, after
+        assert len(after) >= 5 and all(u == [0.0, 0.0, 0.0] for u in after[2:]), after
         assert test.results == []          # it stopped mid-ramp: no breakaway recorded
     finally:
         peer.close()
