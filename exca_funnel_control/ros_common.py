@@ -23,6 +23,7 @@ import array
 import dataclasses
 import math
 import signal
+import threading
 import types
 import typing
 from collections.abc import Callable, Mapping, Sequence
@@ -65,6 +66,12 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+
+#: The one QoS of /emergency_stop in every node and tool that drives valves: best effort,
+#: keep last 1. It matches a reliable and a best-effort publisher alike (a reliable
+#: subscription never matches a best-effort publisher), and an e-stop source repeats its
+#: state (a heartbeat), so a lost sample is replaced by the next.
+ESTOP_QOS = SENSOR_QOS
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
@@ -489,50 +496,81 @@ class Level(IntEnum):
 
 
 class DiagnosticsReporter:
-    """One DiagnosticStatus for a node on /diagnostics: at once on a change, and periodically.
+    """A node's statuses on /diagnostics: at once on a change, and periodically.
 
-    The period runs on the steady clock (not the node clock), so the status keeps coming
-    while a simulated clock is paused or has not started.
+    Two forms:
+
+    * one status named after the node (``tasks`` empty), as plant_sim reports;
+    * one status per task (``tasks``, e.g. inputs, control, timing), named
+      ``<fully qualified node name>: <task>`` as diagnostic_updater names them, so two
+      controllers under different namespaces never share a status name.
+
+    The period runs on the steady clock (not the node clock), so the statuses keep coming
+    while a simulated clock is paused or has not started. :meth:`update` may be called
+    from any thread (the node's safety thread and watchdog report from their own).
 
     Parameters
     ----------
     node
-        The owning node; the status is named after it.
+        The owning node; the statuses are named after it.
     hardware_id
         ``DiagnosticStatus.hardware_id``.
     values
-        Called at every publication for the key/values (str -> str) of the status.
+        Called at every publication for the key/values (str -> str): of the one status,
+        or, with ``tasks``, a mapping task -> key/values.
     period_s
         Period (s) of the repeated publication (the contract wants at least 1 Hz).
+    tasks
+        The task names, in the order they are published.
+    callback_group
+        The group of the periodic timer (the controller puts it on its safety thread, so
+        the statuses keep coming while the control thread is busy).
     """
 
-    def __init__(self, node: Node, hardware_id: str,
-                 values: Callable[[], Mapping[str, str]], period_s: float = 1.0) -> None:
+    def __init__(self, node: Node, hardware_id: str, values: Callable[[], Mapping[str, Any]],
+                 period_s: float = 1.0, *, tasks: Sequence[str] = (),
+                 callback_group: Any = None) -> None:
         self._node = node
         self._hardware_id = hardware_id
         self._values = values
+        self._tasks = tuple(tasks)
         self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, RELIABLE_QOS)
-        self._level = Level.WARN
-        self._message = "starting"
-        self._timer = node.create_timer(period_s, self._on_timer,
+        keys = self._tasks or ("",)
+        self._state = {task: (Level.WARN, "starting") for task in keys}
+        self._lock = threading.RLock()
+        self._timer = node.create_timer(period_s, self._on_timer, callback_group=callback_group,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._failed = False
 
+    def name(self, task: str = "") -> str:
+        """The status name of ``task`` ("" in the one-status form)."""
+        if not self._tasks:
+            return self._node.get_name()
+        return f"{self._node.get_fully_qualified_name()}: {task}"
+
     @property
     def level(self) -> Level:
-        return self._level
+        """The worst level of all tasks."""
+        return max(level for level, _ in self._state.values())
 
     @property
     def message(self) -> str:
-        return self._message
+        """The message of the one status, or of the first task at the worst level."""
+        worst = self.level
+        return next(m for level, m in self._state.values() if level == worst)
 
-    def update(self, level: Level, message: str) -> bool:
-        """Set the status; publish at once and return True if level or message changed."""
-        if (level, message) == (self._level, self._message):
-            return False
-        self._level, self._message = level, message
-        self.publish()
-        return True
+    def status(self, task: str = "") -> tuple[Level, str]:
+        """The level and message of ``task``."""
+        return self._state[task]
+
+    def update(self, level: Level, message: str, task: str = "") -> bool:
+        """Set a status; publish at once and return True if its level or message changed."""
+        with self._lock:
+            if (level, message) == self._state[task]:
+                return False
+            self._state[task] = (level, message)
+            self.publish()
+            return True
 
     def _on_timer(self) -> None:
         try:
@@ -543,13 +581,27 @@ class DiagnosticsReporter:
             self._failed = True
 
     def publish(self) -> None:
-        """Publish the current status with fresh values."""
-        status = DiagnosticStatus(level=bytes([int(self._level)]), name=self._node.get_name(),
-                                  message=self._message, hardware_id=self._hardware_id)
-        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in self._values().items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
-        self._publisher.publish(msg)
+        """Publish every status with fresh values."""
+        with self._lock:
+            values = self._values()
+            statuses = []
+            for task, (level, message) in self._state.items():
+                status = DiagnosticStatus(level=bytes([int(level)]), name=self.name(task),
+                                          message=message, hardware_id=self._hardware_id)
+                items = values.get(task, {}) if self._tasks else values
+                status.values = [KeyValue(key=str(k), value=str(v)) for k, v in items.items()]
+                statuses.append(status)
+            msg = DiagnosticArray(status=statuses)
+            msg.header.stamp = self._node.get_clock().now().to_msg()
+            self._publisher.publish(msg)
+
+
+def status_source(name: str) -> tuple[str, str]:
+    """The node's base name and the task of a status name: ``"/ns/funnel_controller:
+    control"`` -> ``("funnel_controller", "control")``, ``"plant_sim"`` -> ``("plant_sim",
+    "")`` (for the tools and tests that read /diagnostics)."""
+    node, _, task = name.partition(": ")
+    return node.rstrip("/").rsplit("/", 1)[-1], task
 
 
 def format_vector(values: ArrayLike, digits: int = 4) -> str:
@@ -600,6 +652,78 @@ class StopSignals:
         return ", ".join(signal.Signals(n).name for n in self.received)
 
 
+class GroupExecutor(SingleThreadedExecutor):
+    """A SingleThreadedExecutor that leaves out the callbacks of some callback groups.
+
+    The node's own thread runs everything but its safety group, which
+    :class:`SafetyThread` runs (``can_execute`` keeps those entities out of this wait set).
+    """
+
+    def __init__(self, *, context: Context | None = None, exclude: Sequence[Any] = ()) -> None:
+        super().__init__(context=context)
+        self._exclude = tuple(exclude)
+
+    def can_execute(self, entity: Any) -> bool:
+        group = entity.callback_group
+        return (all(group is not g for g in self._exclude)
+                and super().can_execute(entity))
+
+
+class _OneGroupExecutor(SingleThreadedExecutor):
+    """Waits on the entities of one callback group of one node, without owning the node
+    (the node stays added to its main executor, which wakes on new entities)."""
+
+    def __init__(self, node: Node, group: Any) -> None:
+        super().__init__(context=node.context)
+        self._node, self._group = node, group
+
+    def get_nodes(self) -> list[Node]:
+        return [self._node]
+
+    def can_execute(self, entity: Any) -> bool:
+        return entity.callback_group is self._group and super().can_execute(entity)
+
+
+class SafetyThread:
+    """Runs one callback group of a node (its e-stop, reset and status) in a thread of
+    its own, so they act while the node's main thread is busy in a long callback.
+
+    rclpy's executors take whole nodes; this one waits on the group's entities only
+    (:class:`_OneGroupExecutor`), and the main executor must leave them out
+    (:class:`GroupExecutor` with ``exclude=[group]``). The group's entities must exist
+    before :meth:`start` (this wait set is not woken by new entities). Python's GIL is
+    shared: a callback here waits at most the interpreter's switch interval (5 ms) for a
+    thread that runs Python code; the node's callbacks are all Python.
+    """
+
+    def __init__(self, node: Node, group: Any) -> None:
+        self._node = node
+        self._executor = _OneGroupExecutor(node, group)
+        self._thread = threading.Thread(target=self._spin, daemon=True,
+                                        name=f"{node.get_name()}_safety")
+
+    def start(self) -> "SafetyThread":
+        self._thread.start()
+        return self
+
+    def _spin(self) -> None:
+        while True:
+            try:
+                self._executor.spin()
+                return
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+            except Exception as exc:  # noqa: BLE001 - the safety path must keep running
+                if not self._node.context.ok():
+                    return
+                self._node.get_logger().error(f"safety thread: {exc!r}")
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop spinning and wait (up to ``timeout_s``) for the thread to end."""
+        self._executor.shutdown(timeout_sec=timeout_s)
+        self._thread.join(timeout_s)
+
+
 def run_node(make_node: Callable[[Context], Node], name: str,
              args: Sequence[str] | None = None) -> int:
     """Run a node until SIGINT/SIGTERM; the body of both executables' ``main``.
@@ -610,6 +734,10 @@ def run_node(make_node: Callable[[Context], Node], name: str,
     interrupt leaves the executor between two callbacks' bytecodes, never half-way
     through a publish of a shut-down context; the node is then destroyed and the
     context shut down, which also removes Fast DDS's shared-memory files.
+
+    A node with a ``safety_callback_group`` gets that group run in a
+    :class:`SafetyThread` beside the main executor; a node with a ``stop()`` method has it
+    called before it is destroyed (the controller's lifecycle shutdown: 0 V once).
 
     Returns
     -------
@@ -623,14 +751,18 @@ def run_node(make_node: Callable[[Context], Node], name: str,
     signals = StopSignals().install()
     node: Node | None = None
     executor: SingleThreadedExecutor | None = None
+    safety: SafetyThread | None = None
     try:
         try:
             node = make_node(context)
         except CONFIGURATION_ERRORS as exc:
             rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
             return 2
-        executor = SingleThreadedExecutor(context=context)
+        group = getattr(node, "safety_callback_group", None)
+        executor = GroupExecutor(context=context, exclude=[group] if group is not None else [])
         executor.add_node(node)
+        if group is not None:
+            safety = SafetyThread(node, group).start()
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -642,9 +774,17 @@ def run_node(make_node: Callable[[Context], Node], name: str,
             raise
     finally:
         signals.ignore()                   # a second signal must not interrupt the clean-up
+        if safety is not None:
+            safety.stop()
         if executor is not None:
             executor.shutdown()
         if node is not None:
+            stop = getattr(node, "stop", None)
+            if callable(stop):
+                try:
+                    stop()
+                except Exception as exc:  # noqa: BLE001 - the clean-up goes on
+                    rclpy.logging.get_logger(name).error(f"stop: {exc!r}")
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         signals.restore()
