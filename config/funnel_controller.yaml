@@ -5,8 +5,12 @@
 # Write doubles with a decimal point (100.0, not 100): ROS 2 does not turn an integer
 # into a double parameter. Every parameter is described, with its unit and range, by
 #   ros2 param describe /funnel_controller <name>
-funnel_controller:
+# Keyed /**/funnel_controller (any namespace): a plain "funnel_controller:" key is ignored
+# silently when the node runs under a namespace.
+/**/funnel_controller:
   ros__parameters:
+    autostart: false            # configure and activate at start (simulation, demos); false: start unconfigured, arm with `ros2 lifecycle set /funnel_controller configure` then `activate` (read-only)
+    hardware_id: excavator_arm  # DiagnosticStatus.hardware_id of the /diagnostics statuses (read-only)
     controller: C1              # C1 adaptive funnel backstepping, C2 constant funnels, C3 NN backstepping without funnel, PID baseline (read-only)
     rate_hz: 100.0              # Hz: control loop rate, on the node clock (follows /clock with use_sim_time: true)
     trigger: timer              # what starts a step: timer (each tick, newest samples) or samples (the first /joint_states and /cylinder_pressures samples after each tick: lowest sample-to-command latency) (read-only)
@@ -16,7 +20,14 @@ funnel_controller:
     machine_file: ""            # machine description YAML; "" = the packaged config/excavator.yaml
     urdf_file: ""               # URDF of the arm; "" = the packaged config/excavator.urdf
     measured_deadband_V: -1.0   # V: valve deadband measured by `exca_eval deadband --ros`; >= 0: compensated instead of the machine file's deadband_V, with the gains for a measured deadband as defaults (controllers.COMMISSIONED_GAINS; README "Before C1 runs a machine"); negative = not measured
-    # use_sim_time: false       # true: run on /clock (e.g. from plant_sim with publish_clock: true)
+    # use_sim_time: false       # true: run on /clock (e.g. from plant_sim with publish_clock: true); fixed at start
+    # --- the bridge mapping (checked at configure) ---
+    joints: [boom_joint, arm_joint, bucket_joint]   # names on /joint_states and in trajectories, boom, arm, bucket order (as joint_trajectory_controller's joints) (read-only)
+    pressure_layout: [boom_cap, boom_rod, arm_cap, arm_rod, bucket_cap, bucket_rod]   # what each of the 6 /cylinder_pressures values is, in message order (read-only)
+    valve_sign: [1, 1, 1]       # per valve: -1 when the bridge's positive command retracts the cylinder (read-only)
+    valve_scale: [1.0, 1.0, 1.0]  # per valve: what the bridge takes per volt; /valve_voltages carries valve_sign * valve_scale * u (read-only)
+    stamp_source: header        # header: sample time = header.stamp (clocks synchronised); receive: its arrival on this node's clock, for a bridge that leaves header.stamp zero or constant (read-only)
+    estop_heartbeat_timeout: 0.0  # s: > 0: fail safe when no /emergency_stop message (true or false) came for this long (an operator's dead-man); 0 = off (read-only)
 
     # Gains: one parameter gains.<field> per field of the controller's gains dataclass
     # (BacksteppingGains for C1/C2/C3, PIDGains for PID). Their defaults depend on the
@@ -24,8 +35,9 @@ funnel_controller:
     # below show the defaults; uncomment the ones to change. With measured_deadband_V >= 0
     # C1/C2/C3 default to deadband_smoothing_V 0.01, k1 [0.6, 0.48, 0.4] and
     # k3 [800.0, 2000.0, 2400.0] instead. Those not marked read-only
-    # may also be changed at run time (ros2 param set): the controller is then rebuilt,
-    # its learned state cleared and its funnel restarted. Kept equal to the code by
+    # may also be changed at run time (ros2 param set): the controller keeps its learned
+    # state (weights, observer, integrators), except what the change makes meaningless
+    # (said in the log). Kept equal to the code by
     # test/test_controller_node.py.
     # --- C1, C3 (C3 uses s1..s3 instead of the funnels and k1..k3) ---
     # gains:

@@ -21,7 +21,6 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
-from node_harness import SimClockDriver
 import pytest
 import yaml
 
@@ -49,13 +48,12 @@ from exca_funnel_control.resources import config_path  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
     seconds_to_time)
+from exca_funnel_control.testing import ControllerHarness  # noqa: E402
+from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_funnel_control.trajectory import WaypointTrajectory  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
-Q0 = np.array([0.1656, -0.8577, -1.4024])        # rad, start of the leveling pass
-P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold it there
-T_START = 100.0                                  # s, simulated time of the first tick
-DT = 0.01                                        # s, one tick at the default 100 Hz
+P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold Q0
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -90,119 +88,20 @@ class DoubleController:
                              signals={"e1": e1, "F1": np.full(3, self.bound)}, breach=breach)
 
 
-class Harness(SimClockDriver):
-    """The node under test plus a peer node that feeds it and records what it says."""
+class Harness(ControllerHarness):
+    """The node under test (autostarted, on simulated time) plus a peer node that feeds
+    it and records what it says; ``double``: the core controller's double."""
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
                  double: DoubleController | None = None) -> None:
-        params = {"use_sim_time": True, **(overrides or {})}
         self.factory_calls: list[dict[str, Any]] = []
 
         def factory(kind: str, machine: Any, rigid: Any, gains_overrides: Any) -> Any:
             self.factory_calls.append(dict(gains_overrides))
             return double
 
-        self.node = FunnelControllerNode(
-            context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
-            controller_factory=factory if double is not None else None)
-        self.peer = Node("test_peer", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.peer)
-        self.commands: list[np.ndarray] = []
-        self.references: list[tuple[float, np.ndarray, np.ndarray]] = []
-        self.diagnostics: list[tuple[int, str, dict[str, str]]] = []
-        self.logs: list[str] = []
-        self.t = T_START - DT
-        self.q = Q0.copy()
-        p = self.peer
-        self.pub_clock = p.create_publisher(Clock, "/clock", 10)
-        self.pub_joints = p.create_publisher(JointState, "/joint_states", 10)
-        self.pub_pressures = p.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
-        self.pub_trajectory = p.create_publisher(JointTrajectory,
-                                                 "/funnel_controller/joint_trajectory", 10)
-        self.pub_estop = p.create_publisher(Bool, "/emergency_stop", 10)
-        p.create_subscription(Float64MultiArray, "/valve_voltages",
-                              lambda m: self.commands.append(np.array(m.data)), RECORD_QOS)
-        p.create_subscription(JointState, "/funnel_controller/reference", self._on_reference,
-                              RECORD_QOS)
-        p.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RECORD_QOS)
-        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), RECORD_QOS)
-        self.reset_client = p.create_client(Trigger, "/funnel_controller/reset")
-        self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
-            self.pub_clock, self.pub_joints, self.pub_pressures, self.pub_trajectory,
-            self.pub_estop)) and self.reset_client.service_is_ready()
-            and p.count_publishers("/valve_voltages") > 0
-            and p.count_publishers("/funnel_controller/reference") > 0)
-
-    def _on_reference(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.references.append((stamp, np.array(msg.position), np.array(msg.velocity)))
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for s in msg.status:
-            if s.name == "funnel_controller":
-                self.diagnostics.append((s.level[0], s.message,
-                                         {kv.key: kv.value for kv in s.values}))
-
-    # ---------------------------------------------------------------- driving
-    def spin_for(self, wall_s: float) -> None:
-        deadline = time.monotonic() + wall_s
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def publish_inputs(self, joints: JointState | None = None,
-                       pressures: Float64MultiArray | None = None) -> None:
-        self.pub_joints.publish(joints or joint_state_msg(self.t, self.q))
-        self.pub_pressures.publish(pressures or float_array_msg(P0, ["p"] * 6))
-
-    def tick(self, n: int = 1, joints: bool = True, pressures: bool = True) -> None:
-        """Advance simulated time by n control periods, feeding inputs each period."""
-        for _ in range(n):
-            self.t = round(self.t + DT, 9)
-            if joints:
-                self.pub_joints.publish(joint_state_msg(self.t, self.q))
-            if pressures:
-                self.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
-            self.advance_clock(self.t)
-        self.settle()
-
-    def settle(self, quiet_s: float = 0.02) -> None:
-        """Spin until nothing has arrived for ``quiet_s`` (the outputs of the last tick)."""
-        def sizes() -> tuple[int, ...]:
-            return len(self.commands), len(self.references), len(self.diagnostics), len(self.logs)
-        last, since = sizes(), time.monotonic()
-        while time.monotonic() - since < quiet_s:
-            self.executor.spin_once(timeout_sec=0.002)
-            if sizes() != last:
-                last, since = sizes(), time.monotonic()
-
-    def estop(self, pressed: bool) -> None:
-        n = len(self.commands)
-        self.pub_estop.publish(Bool(data=pressed))
-        if pressed:
-            self.spin_until(lambda: len(self.commands) > n)
-        self.settle()
-
-    # ---------------------------------------------------------------- reading
-    def last_status(self) -> tuple[int, str, dict[str, str]]:
-        """The newest status (published at once on a change of level or message)."""
-        self.settle()
-        self.spin_until(lambda: bool(self.diagnostics))
-        return self.diagnostics[-1]
-
-    def fresh_status(self) -> tuple[int, str, dict[str, str]]:
-        """The next status published (its values are current; the period is 1 s)."""
-        n = len(self.diagnostics)
-        self.spin_until(lambda: len(self.diagnostics) > n, timeout_s=3.0)
-        return self.diagnostics[-1]
-
-    def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        for stamp, q, qd in self.references:
-            if abs(stamp - t) < 1e-6:
-                return q, qd
-        raise AssertionError(f"no reference published for t = {t}")
-
+        super().__init__(context, overrides, factory if double is not None else None,
+                         pressures=P0)
 
 
 @pytest.fixture
@@ -454,7 +353,7 @@ def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Har
 
 
 @pytest.mark.parametrize("silent", ["/joint_states", "/cylinder_pressures"])
-def test_stale_input_fails_safe_logs_once_and_resumes_on_a_new_trajectory(
+def test_stale_input_fails_safe_logs_once_and_resumes_on_reset_not_on_a_trajectory(
         harness: Callable[..., Harness], silent: str) -> None:
     double = DoubleController()
     h = harness(double=double)
@@ -475,16 +374,23 @@ def test_stale_input_fails_safe_logs_once_and_resumes_on_a_new_trajectory(
     assert sum("fail-safe" in m for m in h.logs) == 1       # logged once, not every cycle
     h.q = Q0 + 0.02                                # the arm sank while the valves were shut
     h.tick(2)
-    h.send(joint_trajectory_msg([1.0], [Q0]))
+    n = len(h.logs)
+    h.send(joint_trajectory_msg([1.0], [Q0]))      # since 0.2 a trajectory does not re-arm
+    assert any("rejected: a fault is latched" in m for m in h.logs[n:]), h.logs[n:]
+    h.tick(3)
+    assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-3:])
+    assert h.reset().success
     h.tick(10)
     assert h.last_status()[0] == Level.OK
     assert double.resets == resets + 1
     # resumed from the measured position, not from where the old reference was
-    np.testing.assert_allclose(h.references[-10][1], Q0 + 0.02, atol=2e-4)
+    np.testing.assert_allclose(h.references[-10][1], Q0 + 0.02, atol=1e-9)
+    h.send(joint_trajectory_msg([1.0], [Q0]))      # running again: a trajectory is taken
+    h.tick(10)
     assert np.abs(h.commands[-1]).max() > 0.0
 
 
-def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., Harness]
+def test_funnel_breach_fails_safe_until_reset(harness: Callable[..., Harness]
                                                          ) -> None:
     h = harness(double=DoubleController(bound=0.3))
     running(h)
@@ -495,6 +401,11 @@ def test_funnel_breach_fails_safe_until_a_new_trajectory(harness: Callable[..., 
     level, message, _ = h.last_status()
     assert level == Level.ERROR and "funnel breach" in message and "joint 1" in message
     h.send(joint_trajectory_msg([1.0], [Q0]))
+    h.tick(5)
+    assert h.last_status()[0] == Level.ERROR and not h.commands[-1].any()   # still latched
+    assert h.reset().success
+    h.tick(1)
+    h.q = h.q + [0.0, 0.005, 0.0]                  # away from the position it re-armed at
     h.tick(5)
     assert h.last_status()[0] == Level.OK and np.abs(h.commands[-1]).max() > 0.0
 
@@ -540,6 +451,7 @@ def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[
     h.tick(checks + 1)
     assert all(not u.any() for u in h.commands[-checks:])        # no recovery on its own
     assert h.reset().success
+    h.tick(1)                                      # the tick that re-arms
     h.q = Q0 + 0.06                                # away from the position it holds
     h.tick(2)
     assert h.last_status()[0] == Level.OK and np.abs(h.commands[-1]).max() > 0.0
@@ -623,7 +535,7 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
                                             names: str) -> None:
     with pytest.raises(Exception) as info:
         FunnelControllerNode(context=ros_context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
+            Parameter(k, value=v) for k, v in {"autostart": True, **overrides}.items()])
     assert names in str(info.value)
 
 
@@ -640,9 +552,10 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
     monkeypatch.setattr(cn, "now_seconds", lambda node: clock["t"])
     double = DoubleController(bound=10.0)
     node = FunnelControllerNode(context=ros_context, controller_factory=lambda *a, **k: double,
-                                parameter_overrides=[Parameter("trigger", value="samples")])
+                                parameter_overrides=[Parameter("trigger", value="samples"),
+                                                     Parameter("autostart", value=True)])
     try:
-        assert node._diagnostic_values()["tick_phase_moves"] == "0"
+        assert node.flat_diagnostic_values()["tick_phase_moves"] == "0"
         pressures = float_array_msg(P0, PRESSURE_LABELS)
         t_tick, m = 1000.0, 0
         gaps = []                            # tick -> the first sample after it, s
@@ -666,7 +579,7 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
         assert node._fault is None
         assert periods == {10_000_000, 8_000_000}
         assert node._timer.timer_period_ns == 10_000_000
-        assert node._diagnostic_values()["tick_phase_moves"] == "1"
+        assert node.flat_diagnostic_values()["tick_phase_moves"] == "1"
         np.testing.assert_allclose(gaps[:3], 0.0005, atol=1e-9)     # before the move
         np.testing.assert_allclose(gaps[4:], 0.0025, atol=1e-9)     # after: mid-way
         assert len(double.steps) >= 58                              # one step a tick
@@ -678,7 +591,7 @@ def test_trigger_samples_does_not_lock_the_tick_under_sim_time(
         harness: Callable[..., Harness]) -> None:
     h = harness({"trigger": "samples"})
     assert h.node._phase_lock is None
-    assert h.node._diagnostic_values()["tick_phase_moves"] == "off"
+    assert h.node.flat_diagnostic_values()["tick_phase_moves"] == "off"
 
 
 def test_only_the_command_diagnostics_and_trajectory_keep_qos_event_handlers(
@@ -744,7 +657,7 @@ def test_bad_parameter_stops_the_executable_with_a_message_and_no_traceback(
 def _shipped() -> tuple[dict[str, Any], str]:
     path = config_path("funnel_controller.yaml")
     text = path.read_text(encoding="utf-8")
-    return yaml.safe_load(text)["funnel_controller"]["ros__parameters"], text
+    return yaml.safe_load(text)["/**/funnel_controller"]["ros__parameters"], text
 
 
 def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
@@ -762,30 +675,32 @@ def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
         h.settle()
         # the 1 Hz status may have taken the value during the ticks: then it shows it
         seen = [values["joint_states_delay_s"] for _, _, values in h.diagnostics[n:]]
-        seen.append(h.node._diagnostic_values()["joint_states_delay_s"])
+        seen.append(h.node.flat_diagnostic_values()["joint_states_delay_s"])
         assert shown in seen and set(seen) <= {shown, "none"}, seen
-        assert h.node._diagnostic_values()["joint_states_delay_s"] == "none"   # taken
+        assert h.node.flat_diagnostic_values()["joint_states_delay_s"] == "none"   # taken
 
 
 def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_context: Any) -> None:
     """measured_deadband_V >= 0: the controller compensates it, its gains default to
     COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the
     default): the machine file's deadband and the usual defaults."""
-    plain = FunnelControllerNode(context=ros_context)
+    plain = FunnelControllerNode(context=ros_context, parameter_overrides=[
+        Parameter("autostart", value=True)])
     measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
+        Parameter("autostart", value=True),
         Parameter("measured_deadband_V", value=0.17), Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
     try:
         c = plain._build_controller(plain._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.1
         assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains("C1").k3
-        assert plain._diagnostic_values()["deadband_source"] == "machine file"
+        assert plain.flat_diagnostic_values()["deadband_source"] == "machine file"
         c = measured._build_controller(measured._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.17
         assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
         assert c.gains.k3 == COMMISSIONED_GAINS["C1"]["k3"] != default_gains("C1").k3
         assert c.gains.k1 == (0.5, 0.5, 0.5)
         assert tuple(measured.get_parameter("gains.k3").value) == COMMISSIONED_GAINS["C1"]["k3"]
-        values = measured._diagnostic_values()
+        values = measured.flat_diagnostic_values()
         assert (values["deadband_V"], values["deadband_source"]) == ("0.17", "measured")
         assert measured.describe_parameter("measured_deadband_V").read_only
     finally:

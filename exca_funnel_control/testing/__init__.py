@@ -1,0 +1,27 @@
+"""Test helpers for nodes that talk to ``funnel_controller``: plain pytest, no launch.
+
+Installed with the package, so a bridge, a relay or a wrapper node can be tested the way
+this package tests its own nodes: a private ``rclpy.Context``, the controller in-process
+on a simulated clock that the test publishes, hand-built messages, outputs read back from
+the topics::
+
+    from exca_funnel_control.testing import ControllerHarness, private_context
+
+    def test_my_bridge():
+        with private_context() as context:
+            h = ControllerHarness(context, {"joints": ["j1", "j2", "j3"]})
+            try:
+                h.tick(5)                      # feeds /joint_states, /cylinder_pressures
+                assert h.last_status()[1] == "holding position"
+            finally:
+                h.close()
+
+:class:`SimClockDriver` is the part that drives any node on a simulated clock;
+:func:`status_source` tells which node and task a /diagnostics status is from.
+"""
+from exca_funnel_control.testing.harness import (ControllerHarness, SimClockDriver,
+                                                 change_state, private_context)
+from exca_funnel_control.ros_common import status_source
+
+__all__ = ["ControllerHarness", "SimClockDriver", "change_state", "private_context",
+           "status_source"]

@@ -1,0 +1,288 @@
+"""Drive ``funnel_controller`` (or a node beside it) on a simulated clock, in-process.
+
+:class:`SimClockDriver` owns how a test waits for a node, advances ``/clock``, sends a
+trajectory, calls ``~/reset`` and cleans up; :class:`ControllerHarness` adds the
+controller itself (started with ``autostart``, or driven through its lifecycle), a peer
+node that feeds it joint states and pressures and records the commands, the reference,
+the control status and the log. Simulated time makes ages, timeouts and interpolation
+exact, so a stalled machine cannot make a sample look stale.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+#: the simulated time of the first tick (s) and one control period at 100 Hz (s)
+T_START = 100.0
+DT = 0.01
+#: the start of the leveling pass (rad), a pose inside every joint's range
+Q0 = np.array([0.1656, -0.8577, -1.4024])
+
+
+@contextlib.contextmanager
+def private_context() -> Iterator[Any]:
+    """An initialised ``rclpy.Context`` of the test's own, shut down afterwards."""
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def change_state(node: Any, transition: str) -> bool:
+    """Run a lifecycle ``transition`` (configure, activate, deactivate, cleanup, shutdown)
+    of an in-process managed node; True if it succeeded."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+    return getattr(node, f"trigger_{transition}")() == TransitionCallbackReturn.SUCCESS
+
+
+class SimClockDriver:
+    """Waiting, /clock, trajectories and ``~/reset`` for a node under test.
+
+    A subclass sets ``node``, ``peer``, ``executor``, ``pub_clock``, ``pub_trajectory``,
+    ``reset_client``, ``commands`` and ``logs``.
+    """
+
+    node: Any
+    peer: Any
+    executor: Any
+    pub_clock: Any
+    pub_trajectory: Any
+    reset_client: Any
+    commands: list
+    logs: list
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            assert time.monotonic() < deadline, "timed out waiting for the node"
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def advance_clock(self, t: float) -> None:
+        """Let the inputs published for ``t`` arrive, publish /clock ``t`` and wait for the
+        command of that control tick."""
+        from rosgraph_msgs.msg import Clock
+
+        from exca_funnel_control.ros_common import seconds_to_time
+        for _ in range(3):
+            self.executor.spin_once(timeout_sec=0.0)
+        count = len(self.commands)
+        self.pub_clock.publish(Clock(clock=seconds_to_time(t)))
+        self.spin_until(lambda: len(self.commands) > count)
+
+    def send(self, msg: Any) -> None:
+        """Publish a trajectory and wait until the node has logged its verdict on it."""
+        n = len(self.logs)
+        self.pub_trajectory.publish(msg)
+        self.spin_until(lambda: any("trajectory" in m for m in self.logs[n:]))
+
+    def reset(self) -> Any:
+        from std_srvs.srv import Trigger
+        future = self.reset_client.call_async(Trigger.Request())
+        self.spin_until(future.done)
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+
+
+class ControllerHarness(SimClockDriver):
+    """``funnel_controller`` in-process plus a peer node that feeds and records it.
+
+    Parameters
+    ----------
+    context
+        A private, initialised ``rclpy.Context`` (:func:`private_context`).
+    overrides
+        Parameters of the controller (name -> value) over ``use_sim_time`` and
+        ``autostart`` (both true here).
+    controller_factory
+        Passed to the node (a double of the core controller), or None for the real one.
+    pressures
+        The 6 chamber pressures (Pa, the contract's order) the peer publishes; default
+        those that hold :data:`Q0` on the simulated plant.
+
+    Attributes
+    ----------
+    commands
+        Every /valve_voltages message received, as arrays (V as published).
+    references
+        (stamp s, q, qd) of every ``~/reference`` message.
+    diagnostics
+        (level, message, values) of every control status; values merge all the node's
+        tasks of that message.
+    logs
+        Every /rosout message text.
+    """
+
+    def __init__(self, context: Any, overrides: Mapping[str, Any] | None = None,
+                 controller_factory: Callable[..., Any] | None = None,
+                 pressures: Any = None, q0: Any = Q0) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rcl_interfaces.msg import Log
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Float64MultiArray
+        from std_srvs.srv import Trigger
+        from trajectory_msgs.msg import JointTrajectory
+
+        from exca_funnel_control.controller_node import FunnelControllerNode
+        record = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        params = {"use_sim_time": True, "autostart": True, **(overrides or {})}
+        self.node = FunnelControllerNode(
+            context=context, controller_factory=controller_factory,
+            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.peer = Node("test_peer", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        if pressures is None:
+            from exca_plant_sim.plant import ExcavatorPlant
+            pressures = ExcavatorPlant().equilibrium(np.asarray(q0, dtype=float))[6:12]
+        self.p0 = np.asarray(pressures, dtype=float)
+        self.commands: list[np.ndarray] = []
+        self.references: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.diagnostics: list[tuple[int, str, dict[str, str]]] = []
+        self.logs: list[str] = []
+        self.t = T_START - DT
+        self.q = np.array(q0, dtype=float)
+        p = self.peer
+        self.pub_clock = p.create_publisher(Clock, "/clock", 10)
+        self.pub_joints = p.create_publisher(JointState, "/joint_states", 10)
+        self.pub_pressures = p.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        self.pub_trajectory = p.create_publisher(JointTrajectory,
+                                                 "/funnel_controller/joint_trajectory", 10)
+        self.pub_estop = p.create_publisher(Bool, "/emergency_stop", 10)
+        p.create_subscription(Float64MultiArray, "/valve_voltages",
+                              lambda m: self.commands.append(np.array(m.data)), record)
+        p.create_subscription(JointState, "/funnel_controller/reference", self._on_reference,
+                              record)
+        p.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, record)
+        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), record)
+        self.reset_client = p.create_client(Trigger, "/funnel_controller/reset")
+        self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
+            self.pub_clock, self.pub_estop)) and self.reset_client.service_is_ready())
+        if self.node.lifecycle_state() == "active":
+            self.wait_for_inputs()
+
+    def wait_for_inputs(self) -> None:
+        """Wait until the controller's input and output topics are matched (it creates
+        them at configure and activate)."""
+        p = self.peer
+        self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
+            self.pub_joints, self.pub_pressures, self.pub_trajectory))
+            and p.count_publishers("/valve_voltages") > 0
+            and (not self.node.get_parameter("publish_signals").value
+                 or p.count_publishers("/funnel_controller/reference") > 0))
+
+    def _on_reference(self, msg: Any) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.references.append((stamp, np.array(msg.position), np.array(msg.velocity)))
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        from exca_funnel_control.ros_common import status_source
+        mine = [s for s in msg.status if status_source(s.name)[0] == "funnel_controller"]
+        values = {kv.key: kv.value for s in mine for kv in s.values}
+        for s in mine:
+            if status_source(s.name)[1] == "control":
+                self.diagnostics.append((s.level[0], s.message, values))
+
+    # ---------------------------------------------------------------- driving
+    def transition(self, name: str) -> bool:
+        """A lifecycle transition of the controller, then wait for its topics."""
+        ok = change_state(self.node, name)
+        if ok and name == "activate":
+            self.wait_for_inputs()
+        self.settle()
+        return ok
+
+    def spin_for(self, wall_s: float) -> None:
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def joint_state(self, t: float, q: Any) -> Any:
+        """The /joint_states message the peer publishes for ``q`` at ``t``."""
+        from exca_funnel_control.ros_common import joint_state_msg
+        return joint_state_msg(t, q)
+
+    def pressure_msg(self) -> Any:
+        from exca_funnel_control.ros_common import float_array_msg
+        return float_array_msg(self.p0, ["p"] * 6)
+
+    def publish_inputs(self, joints: Any = None, pressures: Any = None) -> None:
+        self.pub_joints.publish(joints or self.joint_state(self.t, self.q))
+        self.pub_pressures.publish(pressures or self.pressure_msg())
+
+    def tick(self, n: int = 1, joints: bool = True, pressures: bool = True) -> None:
+        """Advance simulated time by n control periods, feeding inputs each period."""
+        for _ in range(n):
+            self.t = round(self.t + DT, 9)
+            if joints:
+                self.pub_joints.publish(self.joint_state(self.t, self.q))
+            if pressures:
+                self.pub_pressures.publish(self.pressure_msg())
+            self.advance_clock(self.t)
+        self.settle()
+
+    def advance_clock(self, t: float) -> None:
+        """As :meth:`SimClockDriver.advance_clock`; a controller that is not active gives
+        no command, so then only the tick is waited for (by the time it needs)."""
+        if self.node.lifecycle_state() == "active":
+            super().advance_clock(t)
+            return
+        from rosgraph_msgs.msg import Clock
+
+        from exca_funnel_control.ros_common import seconds_to_time
+        self.pub_clock.publish(Clock(clock=seconds_to_time(t)))
+        self.spin_for(0.01)
+
+    def settle(self, quiet_s: float = 0.02) -> None:
+        """Spin until nothing has arrived for ``quiet_s`` (the outputs of the last tick)."""
+        def sizes() -> tuple[int, ...]:
+            return len(self.commands), len(self.references), len(self.diagnostics), len(self.logs)
+        last, since = sizes(), time.monotonic()
+        while time.monotonic() - since < quiet_s:
+            self.executor.spin_once(timeout_sec=0.002)
+            if sizes() != last:
+                last, since = sizes(), time.monotonic()
+
+    def estop(self, pressed: bool) -> None:
+        from std_msgs.msg import Bool
+        n = len(self.commands)
+        self.pub_estop.publish(Bool(data=pressed))
+        if pressed and self.node.lifecycle_state() == "active":
+            self.spin_until(lambda: len(self.commands) > n)
+        self.settle()
+
+    # ---------------------------------------------------------------- reading
+    def last_status(self) -> tuple[int, str, dict[str, str]]:
+        """The newest control status (published at once on a change of level or message)."""
+        self.settle()
+        self.spin_until(lambda: bool(self.diagnostics))
+        return self.diagnostics[-1]
+
+    def fresh_status(self) -> tuple[int, str, dict[str, str]]:
+        """A status published now (its values are current)."""
+        n = len(self.diagnostics)
+        self.node.publish_diagnostics()
+        self.spin_until(lambda: len(self.diagnostics) > n, timeout_s=3.0)
+        return self.diagnostics[-1]
+
+    def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        for stamp, q, qd in self.references:
+            if abs(stamp - t) < 1e-6:
+                return q, qd
+        raise AssertionError(f"no reference published for t = {t}")
