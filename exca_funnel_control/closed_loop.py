@@ -15,6 +15,7 @@ the controller's model (:data:`PLANT_DEVIATION`):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -28,6 +29,9 @@ from exca_funnel_control.controllers.base import Controller, ControllerInput, Re
 from exca_funnel_control.leveling import LevelingPass
 from exca_funnel_control.metrics import metrics_record
 from exca_funnel_control.params import PlantDeviation
+from exca_plant_sim.bridge import BridgeSettings, CommandHold, bridge_sensor_settings  # noqa: F401
+from exca_plant_sim.corners import PlantSpec, load_plant
+from exca_plant_sim.effects import PlantEffects  # noqa: F401  (re-exported)
 from exca_plant_sim.faults import FaultInjector, FaultSchedule
 from exca_plant_sim.plant import ExcavatorPlant
 from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
@@ -88,6 +92,33 @@ class Trace:
         return np.asarray(self.signals[name])
 
 
+def resolve_plant(plant: "str | PlantSpec | None") -> "PlantSpec | None":
+    """A :class:`~exca_plant_sim.corners.PlantSpec` from a corner plant's name (or itself)."""
+    if plant is None or isinstance(plant, PlantSpec):
+        return plant
+    return load_plant(str(plant))
+
+
+def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPlant:
+    """The plant of ``spec`` running ``scenario``, with the spec's payload in the bucket
+    from t = 0 (an event at t = 0 before the scenario's own; :func:`start_state` holds it)."""
+    scenario = scenario or Scenario()
+    if spec.payload_kg > 0.0:
+        scenario = Scenario(torque_steps=list(scenario.torque_steps),
+                            payloads=[PayloadEvent(spec.payload_kg, t_s=0.0),
+                                      *scenario.payloads], name=scenario.name)
+    return ExcavatorPlant(deviation=spec.deviation, effects=spec.effects, scenario=scenario)
+
+
+def start_state(plant: ExcavatorPlant, q0: FloatArray) -> FloatArray:
+    """The plant at rest at ``q0`` (rad), holding whatever its scenario loads at t = 0.
+
+    Without a payload due at t = 0 this is ``plant.equilibrium(q0)``."""
+    if any(ev.t_s is not None and ev.t_s <= 0.0 for ev in plant.scenario.payloads):
+        plant.fire_due_events(0.0, np.asarray(q0, dtype=float))
+    return plant.equilibrium(q0)
+
+
 def prime_sensors(sensors: Sensors, x0: FloatArray) -> int:
     """Give the sensors the samples they took of the resting state ``x0`` before t = 0.
 
@@ -108,8 +139,17 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                     control_rate_hz: float = 100.0,
                     record: tuple[str, ...] = ("e1", "F1_C1", "nn2", "nn3", "qd_est", "F2", "F3",
                                                "e2", "e3"),
-                    faults: Any = None) -> Trace:
+                    faults: Any = None, bridge: BridgeSettings | None = None) -> Trace:
     """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``.
+
+    The sensors sample every ``1 / sensors.settings.rate_hz`` s (rounded so that a whole
+    number of samples fits a control period); the controller steps on the first sample of
+    its period. Without ``bridge`` its command acts at once and is held until its next
+    step. With ``bridge`` (:class:`~exca_plant_sim.bridge.BridgeSettings`) the command
+    goes through the bridge's zero-order hold (:class:`~exca_plant_sim.bridge.CommandHold`):
+    it acts from the first bridge tick after it arrives, one bridge period late for any
+    transport in (0, T_b]; the sensors must then sample at the bridge's rate
+    (:func:`~exca_plant_sim.bridge.bridge_sensor_settings`).
 
     ``faults`` (optional): an :class:`exca_plant_sim.faults.FaultInjector`, or anything with
     its methods, applied as in ``plant_sim``: ``state(t, x, plant)`` to the plant state at
@@ -121,6 +161,17 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
     ratio = sensors.period_s
     n_sub = max(1, int(round(dt_c / ratio)))
     dt_s = dt_c / n_sub
+    hold = None
+    if bridge is not None:
+        if abs(sensors.settings.rate_hz - bridge.rate_hz) > 1e-9 * bridge.rate_hz:
+            raise ValueError(f"sensors at {sensors.settings.rate_hz:g} Hz, bridge at "
+                             f"{bridge.rate_hz:g} Hz: the bridge samples the sensors, give "
+                             "them its rate (bridge_sensor_settings)")
+        ticks = bridge.period_s / dt_s
+        if abs(ticks - round(ticks)) > 1e-6 or round(ticks) < 1:
+            raise ValueError(f"bridge period {bridge.period_s:g} s: must be a whole number "
+                             f"of sensor periods ({dt_s:g} s)")
+        hold = CommandHold(bridge)
     trace = Trace(signals={k: [] for k in record})
     x = np.array(x0, dtype=float)
     prime_sensors(sensors, x)
@@ -144,6 +195,8 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                 ref = reference(t)
                 out = controller.step(t, dt_c, ControllerInput(m.q, m.pressures, None, m.t), ref)
                 u = out.u
+                if hold is not None:
+                    hold.issue(t, u)
                 if out.breach is not None:
                     trace.breaches += 1
                     trace.first_breach = trace.first_breach or f"t = {t:.2f} s: {out.breach}"
@@ -156,7 +209,9 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                 for key in record:
                     if key in out.signals:
                         trace.signals[key].append(np.asarray(out.signals[key]).copy())
-            x = plant.step(ts, x, u if faults is None else faults.command(ts, u, x), dt_s)
+            u_valves = u if hold is None else hold.held(ts)
+            x = plant.step(ts, x, u_valves if faults is None else faults.command(ts, u_valves, x),
+                           dt_s)
     return trace
 
 
@@ -164,8 +219,14 @@ def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s
              noise: bool = True, gains_overrides: dict[str, Any] | None = None,
              deviation: PlantDeviation | None = None,
              deadband_V: float | None = None, sensor_latency_s: float = 0.0,
-             faults: FaultSchedule | None = None) -> tuple[dict[str, Any], Trace]:
+             faults: FaultSchedule | None = None,
+             plant: "str | PlantSpec | None" = None) -> tuple[dict[str, Any], Trace]:
     """One evaluation run: returns the metrics object and the trace.
+
+    ``plant``: a named corner plant (``config/plants/corners.yaml``) or a
+    :class:`~exca_plant_sim.corners.PlantSpec`: its deviation, effects, sensors (noise
+    off with ``noise=False``, ``sensor_latency_s`` added to its own), bridge and payload
+    replace the evaluation plant's (:data:`PLANT_DEVIATION`); not with ``deviation``.
 
     ``deadband_V``: a measured deadband (V) the controller is commissioned with
     (:func:`~exca_funnel_control.controllers.make_controller`); None: not commissioned.
@@ -177,25 +238,38 @@ def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s
     Given, both are in the metrics object (``sensor_latency_s``, ``faults``).
     """
     ref = LevelingPass()
-    plant = ExcavatorPlant(deviation=deviation if deviation is not None else PLANT_DEVIATION,
-                           scenario=make_scenario(scenario_name))
-    sensors = Sensors(plant.kin, SensorSettings(noise=noise, latency_s=sensor_latency_s),
-                      np.random.default_rng(seed))
+    spec = resolve_plant(plant)
+    bridge = None
+    if spec is None:
+        sim = ExcavatorPlant(deviation=deviation if deviation is not None else PLANT_DEVIATION,
+                             scenario=make_scenario(scenario_name))
+        sensor_settings = SensorSettings(noise=noise, latency_s=sensor_latency_s)
+    else:
+        if deviation is not None:
+            raise ValueError("evaluate: give plant or deviation, not both")
+        sim = make_plant(spec, make_scenario(scenario_name))
+        sensor_settings = dataclasses.replace(
+            spec.sensors, noise=noise and spec.sensors.noise,
+            latency_s=spec.sensors.latency_s + sensor_latency_s)
+        bridge = spec.bridge
+    sensors = Sensors(sim.kin, sensor_settings, np.random.default_rng(seed))
     controller = make_controller(controller_name, gains_overrides=gains_overrides,
                                  deadband_V=deadband_V)
-    x0 = plant.equilibrium(ref.q_start)
+    x0 = start_state(sim, ref.q_start)
     injector = None
     if faults is not None and faults.faults:
         # a stream of its own, so the sensor noise is the same with and without faults
         injector = FaultInjector(faults, np.random.default_rng([seed, FAULT_STREAM]),
                                  x_initial=x0)
     t0 = time.perf_counter()
-    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0,
-                            faults=injector)
+    trace = run_closed_loop(controller, sim, sensors, ref.sample, duration_s, x0,
+                            faults=injector, bridge=bridge)
     wall = time.perf_counter() - t0
     err = trace.array("q") - trace.array("q_ref")
     record = metrics_record(controller_name, scenario_name, seed, duration_s, err,
                             trace.array("F1_C1"), trace.array("u"), wall)
+    if spec is not None:
+        record["plant"] = spec.summary()
     if sensor_latency_s:
         record["sensor_latency_s"] = sensor_latency_s
     if injector is not None:

@@ -53,6 +53,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from exca_funnel_control.dynamics import RigidBodyModel
@@ -61,6 +62,9 @@ from exca_funnel_control.hydraulics import (
     implicit_pressure_update, relief_flow, valve_flows)
 from exca_funnel_control.kinematics import CylinderKinematics
 from exca_funnel_control.params import Machine, PlantDeviation
+from exca_plant_sim.effects import (
+    LPM, RELIEF_OVERRIDE_PA, BRISTLE_ZETA, PlantEffects, bulk_modulus, lugre_step,
+    second_order_transition, spool_step, supply_update, valve_flows_asym)
 from exca_plant_sim.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -92,6 +96,20 @@ class PlantSettings:
             raise ValueError("stop_stiffness_Nm_per_rad must be > 0 and stop_damping_ratio >= 0")
 
 
+def _shift_centres_of_mass(rigid: RigidBodyModel, dx: tuple[float, float, float],
+                           dz: tuple[float, float, float]) -> None:
+    """Move each link's centre of mass by (dx, dz) m in its own frame, in the plant's own
+    Pinocchio model (mass and rotational inertia about the centre of mass kept). The
+    payload is added to the shifted bucket (``RigidBodyModel.set_payload`` starts from
+    the link inertias it held when built, which this updates too)."""
+    for i, jid in enumerate(range(1, 4)):
+        old = rigid.model.inertias[jid]
+        lever = old.lever.copy() + np.array([dx[i], 0.0, dz[i]])
+        new = pin.Inertia(old.mass, lever, old.inertia.copy())
+        rigid.model.inertias[jid] = new
+        rigid._nominal[i] = pin.Inertia(new)        # noqa: SLF001 - the payload's base
+
+
 class ExcavatorPlant:
     """Simulated arm; see the module docstring for the model and the integrator.
 
@@ -107,25 +125,36 @@ class ExcavatorPlant:
 
     def __init__(self, machine: Machine | None = None, deviation: PlantDeviation | None = None,
                  scenario: Scenario | None = None, urdf_path: str | None = None,
-                 settings: PlantSettings | None = None) -> None:
+                 settings: PlantSettings | None = None,
+                 effects: PlantEffects | None = None) -> None:
         from exca_funnel_control.params import load_machine
         self.nominal = machine if machine is not None else load_machine()
         self.deviation = deviation or PlantDeviation()
+        self.effects = effects or PlantEffects()
         self.machine = self.deviation.apply(self.nominal)
         self.scenario = scenario or Scenario()
         self.settings = settings or PlantSettings()
         self.rigid = RigidBodyModel(urdf_path, self.deviation.mass_scale, self.deviation.inertia_scale)
+        fx = self.effects
+        if any(fx.com_shift_x_m) or any(fx.com_shift_z_m):
+            _shift_centres_of_mass(self.rigid, fx.com_shift_x_m, fx.com_shift_z_m)
         self.kin = CylinderKinematics(self.nominal)
         m, h, c, f = self.machine, self.machine.hydraulics, self.machine.cylinders, self.machine.friction
         self._A1 = c.area_cap_m2
         self._A2 = c.area_rod_m2
-        self._V0 = c.dead_volume_m3
+        self._V0 = tuple(v + dv for v, dv in zip(c.dead_volume_m3, fx.hose_volume_m3))
         self._g = tuple(h.valve_gain * s for s in self.deviation.valve_gain_scale)
-        self._rr = h.rod_edge_ratio
+        # the plant's own valve edges: the machine file's ratio unless the effects set one
+        self._rr = h.rod_edge_ratio if fx.rod_edge_ratio is None else fx.rod_edge_ratio
         self._beta, self._ps, self._pr, self._prel = h.beta_e_Pa, h.p_supply_Pa, h.p_tank_Pa, h.p_relief_Pa
         self._CL = h.leakage_m3_per_s_Pa
         self._tau_v, self._db, self._umax = h.spool_tau_s, h.deadband_V, h.u_max_V
-        self._fric = [(f.a1_Nm[i], f.a2_Nm[i], f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
+        # per valve: an absolute lag from the effects, else the machine's (times the scale)
+        self._tau_vs = tuple(t if t > 0.0 else h.spool_tau_s for t in fx.spool_tau_s)
+        cs = fx.coulomb_scale
+        self._fric = [(f.a1_Nm[i] * cs if cs != 1.0 else f.a1_Nm[i],
+                       f.a2_Nm[i] * cs if cs != 1.0 else f.a2_Nm[i],
+                       f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
                       for i in range(3)]
         self._lmin = tuple(float(v) for v in self.kin.l_retracted_m)
         self._ymax = tuple(float(v) for v in self.kin.stroke_max_m)
@@ -144,13 +173,81 @@ class ExcavatorPlant:
         self._tip_x = self.rigid.tip_x_function()
         self.t_last = 0.0
         self.last_external_torque = np.zeros(3)
+        self._fx_loop = fx.needs_effects_loop
+        if self._fx_loop:
+            self._setup_effects()
+        #: state outside the 15-vector (effects only): spool speeds (V/s, 3), LuGre bristle
+        #: deflections (rad, 3), supply pressure (Pa)
+        self.aux = self._aux_at_rest()
         del m
+
+    def _setup_effects(self) -> None:
+        """Per-valve data of the effects loop (exca_plant_sim.effects)."""
+        fx, rr = self.effects, self._rr
+        # the edge gains, rod-side ones with the edge ratio: (P->A, B->T, A->T, P->B)
+        self._edges = tuple((g * fx.edge_gain_PA[i], g * rr * fx.edge_gain_BT[i],
+                             g * fx.edge_gain_AT[i], g * rr * fx.edge_gain_PB[i])
+                            for i, g in enumerate(self._g))
+        self._dbs = tuple((self._db * fx.deadband_scale[i] * (1.0 + fx.deadband_asymmetry[i]),
+                           self._db * fx.deadband_scale[i] * (1.0 - fx.deadband_asymmetry[i]))
+                          for i in range(3))
+        self._qmax = tuple(q * LPM for q in fx.flow_max_lpm)
+        self._lugre = None
+        if fx.friction_law == "lugre":
+            J = self._smallest_joint_inertias()
+            self._lugre = []
+            for i in range(3):
+                fc, fa3 = self._fric[i][1], self._fric[i][2]   # a2 carries coulomb_scale
+                sigma0 = fc / fx.presliding_rad if fc > 0.0 else 0.0
+                sigma1 = 2.0 * BRISTLE_ZETA * math.sqrt(sigma0 * J[i])
+                self._lugre.append((fc, fx.stiction_ratio * fc, fx.stribeck_speed_rad_s,
+                                    sigma0, sigma1, fa3))
+                # stick mode sqrt(sigma0 / J) must be resolved by the substep (symplectic
+                # Euler: omega h < 2; 0.5 leaves a margin)
+                if math.sqrt(sigma0 / J[i]) * self.settings.substep_s > 0.5:
+                    raise ValueError(f"presliding_rad = {fx.presliding_rad}: the bristle mode "
+                                     f"of joint {i} is too stiff for substep_s = "
+                                     f"{self.settings.substep_s} (raise presliding_rad)")
+            self._lugre = tuple(self._lugre)
+        self._pump = fx.pump_flow_lpm * LPM
+        self._vs = fx.supply_volume_m3
+        self._p_crack = self._ps - RELIEF_OVERRIDE_PA
+        self._k_main = self._pump / RELIEF_OVERRIDE_PA if self._pump > 0.0 else 0.0
+        self._air = (fx.air_fraction, fx.polytropic_n)
+        self._phi_cache: dict[float, tuple[float, ...]] = {}
+
+    def _smallest_joint_inertias(self) -> tuple[float, float, float]:
+        """min over 27 poses of the joint range of each M_ii (kg m^2)."""
+        lo, hi = self.kin.q_lower, self.kin.q_upper
+        best = [math.inf] * 3
+        for a in (0.0, 0.5, 1.0):
+            for b in (0.0, 0.5, 1.0):
+                for c in (0.0, 0.5, 1.0):
+                    q = lo + np.array([a, b, c]) * (hi - lo)
+                    d = np.diag(self.rigid.mass_matrix(q))
+                    best = [min(best[i], float(d[i])) for i in range(3)]
+        return best[0], best[1], best[2]
+
+    def _aux_at_rest(self) -> list[float]:
+        return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self._ps]
+
+    def _phi(self, h: float) -> tuple[float, ...] | None:
+        """The second-order spool's transition over ``h`` (None for a first-order spool)."""
+        if self.effects.spool_model != "second_order":
+            return None
+        phi = self._phi_cache.get(h)
+        if phi is None:
+            fx = self.effects
+            phi = second_order_transition(2.0 * math.pi * fx.spool_wn_hz, fx.spool_zeta, h)
+            self._phi_cache[h] = phi
+        return phi
 
     # ------------------------------------------------------------------ set-up
     def reset(self) -> None:
-        """Clear the scenario's fired payloads and the plant's payload."""
+        """Clear the scenario's fired payloads, the plant's payload and :attr:`aux`."""
         self.scenario.reset()
         self.rigid.set_payload(0.0)
+        self.aux = self._aux_at_rest()
 
     def equilibrium(self, q0: FloatArray, p_low_Pa: float = 2.0e6) -> FloatArray:
         """State at rest at pose ``q0`` (rad) with the valves centred.
@@ -176,6 +273,7 @@ class ExcavatorPlant:
             x[6 + 2 * i], x[7 + 2 * i] = p1, p2
         if np.any(x[P] > self._prel):
             raise ValueError(f"q0 = {q0}: holding it needs more than the relief pressure")
+        self.aux = self._aux_at_rest()
         return x
 
     # ------------------------------------------------------------------ helpers
@@ -199,6 +297,12 @@ class ExcavatorPlant:
         ys = min(max(y, 0.0), self._ymax[i])
         return self._V0[i] + self._A1[i] * ys, self._V0[i] + self._A2[i] * (self._ymax[i] - ys)
 
+    def fire_due_events(self, t: float, q: FloatArray) -> None:
+        """Fire the scenario's payload events due at ``t`` (s) with the arm at ``q`` (rad)
+        and load the bucket with them (e.g. a payload held from t = 0, before
+        :meth:`equilibrium`)."""
+        self._update_environment(t, np.asarray(q, dtype=float))
+
     def _update_environment(self, t: float, q: FloatArray) -> FloatArray:
         if self.scenario.payloads:
             tip_x = self.rigid.tip_position(q)[0]
@@ -215,7 +319,18 @@ class ExcavatorPlant:
 
     # ------------------------------------------------------------------ model
     def derivatives(self, t: float, x: FloatArray, u: FloatArray) -> FloatArray:
-        """Continuous-time state derivative x' = f(t, x, u)."""
+        """Continuous-time state derivative x' = f(t, x, u).
+
+        With :class:`PlantEffects` on, the valve, deadband, rated-flow, air and spool-lag
+        effects are in it; the effects with a state outside ``x`` (second-order spool,
+        LuGre friction, pump-limited supply) and the spool rate limit are not: for those
+        it raises NotImplementedError (:meth:`step` is then the model).
+        """
+        fx = self.effects
+        if self._fx_loop and (fx.spool_model != "first_order" or fx.spool_rate_V_per_s > 0.0
+                              or fx.friction_law != "tanh" or fx.pump_flow_lpm > 0.0):
+            raise NotImplementedError("derivatives(): the second-order or rate-limited spool,"
+                                      " LuGre friction and the pump have state outside x")
         x = np.asarray(x, dtype=float)
         u = self.saturate(u)
         q, v, p, xv = x[Q], x[V], x[P], x[XV]
@@ -229,16 +344,23 @@ class ExcavatorPlant:
             ydot = arm * vi
             v1, v2 = self._volumes(i, y)
             p1, p2 = float(p[2 * i]), float(p[2 * i + 1])
-            q1, q2, _, _ = valve_flows(effective_opening(float(xv[i]), self._db), p1, p2,
-                                       self._ps, self._pr, self._g[i], self._rr)
+            if self._fx_loop:
+                q1, q2 = valve_flows_asym(float(xv[i]), p1, p2, self._ps, self._pr,
+                                          *self._edges[i], *self._dbs[i], self._qmax[i])[0:2]
+                b1 = bulk_modulus(p1, self._beta, fx.air_fraction, fx.polytropic_n)
+                b2 = bulk_modulus(p2, self._beta, fx.air_fraction, fx.polytropic_n)
+            else:
+                q1, q2, _, _ = valve_flows(effective_opening(float(xv[i]), self._db), p1, p2,
+                                           self._ps, self._pr, self._g[i], self._rr)
+                b1 = b2 = self._beta
             ql = self._CL * (p1 - p2)
             r1 = relief_flow(p1, self._pr, self._prel)[0]
             r2 = relief_flow(p2, self._pr, self._prel)[0]
-            dx[6 + 2 * i] = self._beta / v1 * (q1 - self._A1[i] * ydot - ql + r1)
-            dx[7 + 2 * i] = self._beta / v2 * (self._A2[i] * ydot - q2 + ql + r2)
+            dx[6 + 2 * i] = b1 / v1 * (q1 - self._A1[i] * ydot - ql + r1)
+            dx[7 + 2 * i] = b2 / v2 * (self._A2[i] * ydot - q2 + ql + r2)
             force = self._A1[i] * p1 - self._A2[i] * p2
             tau[i] = arm * force - friction_torque(vi, *self._fric[i])
-            dx[12 + i] = (u[i] - float(xv[i])) / self._tau_v
+            dx[12 + i] = (u[i] - float(xv[i])) / self._tau_vs[i]
         pen, k, c = self._stop_terms(q, v, np.diag(self.rigid.mass_matrix(q)))
         dx[Q] = v
         dx[V] = self.rigid.forward_dynamics(q, v, tau - tau_d - k * pen - c * v)
@@ -258,8 +380,11 @@ class ExcavatorPlant:
               for ui in np.asarray(u, dtype=float).reshape(3).tolist()]
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
         h = dt / n
-        decay = math.exp(-h / self._tau_v)
-        tau_d = self._run_substeps(t, s, us, h, n, decay)
+        decays = tuple(math.exp(-h / tv) for tv in self._tau_vs)
+        if self._fx_loop:
+            tau_d = self._run_substeps_effects(t, s, us, h, n, decays)
+        else:
+            tau_d = self._run_substeps(t, s, us, h, n, decays)
         self.t_last = t + dt
         self.last_external_torque = np.array(tau_d)
         return np.array(s)
@@ -272,7 +397,7 @@ class ExcavatorPlant:
         return True
 
     def _run_substeps(self, t: float, s: list[float], us: list[float], h: float, n: int,
-                      decay: float) -> tuple[float, float, float]:
+                      decays: tuple[float, ...]) -> tuple[float, float, float]:
         """``n`` substeps of ``h`` s on the state list ``s`` (changed in place); returns the
         external torque (N m) of the last substep.
 
@@ -317,7 +442,7 @@ class ExcavatorPlant:
             for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
                  fa1, fa2, fa3, fg1, fg2, fg3) in joints:
                 qi, vi, ui = s[i], s[iv], us[i]
-                xv = ui + (s[ix] - ui) * decay
+                xv = ui + (s[ix] - ui) * decays[i]
                 s[ix] = xv
                 length, arm = len_arm(qi)
                 y = length - lmin
@@ -404,6 +529,99 @@ class ExcavatorPlant:
             s[0], s[1], s[2] = q1_ + h * v1_, q2_ + h * v2_, q3_ + h * v3_
         return tau_d
 
+    def _run_substeps_effects(self, t: float, s: list[float], us: list[float], h: float,
+                              n: int, decays: tuple[float, ...]) -> tuple[float, float, float]:
+        """:meth:`_run_substeps` with the effects of :class:`PlantEffects` that need their
+        own laws (asymmetric edges and deadband, rated flow, second-order or rate-limited
+        spool, LuGre friction, air in the oil, pump-limited supply), on the state list
+        ``s`` and :attr:`aux` (both changed in place). The laws are the functions of
+        :mod:`exca_plant_sim.effects`, called, not inlined; the scheme and the order of
+        operations are those of :meth:`_reference_substep_effects`."""
+        scenario, rigid = self.scenario, self.rigid
+        aba, tip_x_of = self._aba, self._tip_x
+        beta, pr, prel, cl = self._beta, self._pr, self._prel, self._CL
+        floor = self.settings.p_floor_Pa
+        inf, tanh = math.inf, math.tanh
+        joints = self._joint_data
+        edges, dbs, qmax, lugre = self._edges, self._dbs, self._qmax, self._lugre
+        a0, npoly = self._air
+        phi, rate = self._phi(h), self.effects.spool_rate_V_per_s
+        pump, vs, p_crack, k_main = self._pump, self._vs, self._p_crack, self._k_main
+        aux = self.aux
+        ps = aux[6] if pump > 0.0 else self._ps
+        lo1, lo2, lo3 = self._q_lo
+        hi1, hi2, hi3 = self._q_hi
+        t_end = t + (n - 1) * h
+        tau_const = self._torque_is_constant(t, t_end)
+        tau_d = tuple(scenario.external_torque(t).tolist()) if tau_const else (0.0, 0.0, 0.0)
+        payloads = scenario.payloads
+        t_due, x_due = inf, -inf
+        for ev in payloads:
+            if ev.t_s is not None and ev.t_s < t_due:
+                t_due = ev.t_s
+            if ev.tip_x_below_m is not None and ev.tip_x_below_m > x_due:
+                x_due = ev.tip_x_below_m
+        tau = [0.0, 0.0, 0.0]
+        for k in range(n):
+            tk = t + k * h
+            if not tau_const:
+                tau_d = tuple(scenario.external_torque(tk).tolist())
+            if payloads:
+                tip_x = tip_x_of(s[0], s[1], s[2]) if x_due > -inf else math.nan
+                if tk >= t_due or tip_x < x_due:
+                    changed, mass = scenario.update_payload(tk, tip_x)
+                    if changed:
+                        rigid.set_payload(mass, scenario.payload_position())
+            q_draw = dq_draw = 0.0
+            for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
+                 fa1, fa2, fa3, fg1, fg2, fg3) in joints:
+                qi, vi = s[i], s[iv]
+                xv, aux[i] = spool_step(s[ix], aux[i], us[i], h, decays[i], phi, rate)
+                s[ix] = xv
+                length, arm = len_arm(qi)
+                y = length - lmin
+                ydot = arm * vi
+                ys = 0.0 if y < 0.0 else (ymax if y > ymax else y)
+                v1, v2 = V0 + a1 * ys, V0 + a2 * (ymax - ys)
+                p1, p2 = s[ip1], s[ip2]
+                gpa, gbt, gat, gpb = edges[i]
+                q1, q2, dq1, dq2, qs, dqs = valve_flows_asym(xv, p1, p2, ps, pr, gpa, gbt, gat,
+                                                             gpb, dbs[i][0], dbs[i][1], qmax[i])
+                q_draw += qs
+                dq_draw += dqs
+                ql = cl * (p1 - p2)
+                if a0 > 0.0:
+                    c1 = bulk_modulus(p1, beta, a0, npoly) / v1
+                    c2 = bulk_modulus(p2, beta, a0, npoly) / v2
+                else:
+                    c1, c2 = beta / v1, beta / v2
+                f1 = c1 * (q1 - a1 * ydot - ql)
+                f2 = c2 * (a2 * ydot - q2 + ql)
+                p1 = implicit_pressure_update(p1, h, f1, c1 * (dq1 - cl), c1, pr, prel)
+                p2 = implicit_pressure_update(p2, h, f2, c2 * (-dq2 - cl), c2, pr, prel)
+                p1 = p1 if p1 > floor else floor
+                p2 = p2 if p2 > floor else floor
+                s[ip1] = p1
+                s[ip2] = p2
+                if lugre is not None:
+                    aux[3 + i], tf = lugre_step(aux[3 + i], vi, h, *lugre[i])
+                else:
+                    tf = fa1 * (tanh(fg1 * vi) - tanh(fg2 * vi)) + fa2 * tanh(fg3 * vi) + fa3 * vi
+                tau[i] = arm * (a1 * p1 - a2 * p2) - tf - tau_d[i]
+            if pump > 0.0:
+                ps = supply_update(ps, h, pump, q_draw, dq_draw,
+                                   bulk_modulus(ps, beta, a0, npoly) / vs, p_crack, k_main)
+                aux[6] = ps
+            q1_, q2_, q3_, v1_, v2_, v3_ = s[0], s[1], s[2], s[3], s[4], s[5]
+            if (lo1 <= q1_ <= hi1) and (lo2 <= q2_ <= hi2) and (lo3 <= q3_ <= hi3):
+                a = aba(q1_, q2_, q3_, v1_, v2_, v3_, tau[0], tau[1], tau[2])
+                v1_, v2_, v3_ = v1_ + h * a[0], v2_ + h * a[1], v3_ + h * a[2]
+            else:
+                v1_, v2_, v3_ = self._stop_velocity((q1_, q2_, q3_), (v1_, v2_, v3_), tau, h)
+            s[3], s[4], s[5] = v1_, v2_, v3_
+            s[0], s[1], s[2] = q1_ + h * v1_, q2_ + h * v2_, q3_ + h * v3_
+        return tau_d
+
     def _stop_velocity(self, q: tuple[float, float, float], v: tuple[float, float, float],
                        tau: list[float], h: float) -> tuple[float, float, float]:
         """v+ (rad/s) of the implicit step with a joint past its limit (module docstring):
@@ -443,14 +661,17 @@ class ExcavatorPlant:
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
         h = dt / n
         x = np.array(x, dtype=float)
-        decay = math.exp(-h / self._tau_v)
+        decays = [math.exp(-h / tv) for tv in self._tau_vs]
         for k in range(n):
-            self._reference_substep(t + k * h, x, u, h, decay)
+            if self._fx_loop:
+                self._reference_substep_effects(t + k * h, x, u, h, decays)
+            else:
+                self._reference_substep(t + k * h, x, u, h, decays)
         self.t_last = t + dt
         return x
 
     def _reference_substep(self, t: float, x: FloatArray, u: FloatArray, h: float,
-                           decay: float) -> None:
+                           decays: list[float]) -> None:
         q = x[Q]
         tau_d = self._update_environment(t, q)
         tau = [0.0, 0.0, 0.0]
@@ -458,7 +679,7 @@ class ExcavatorPlant:
                                          self.settings.p_floor_Pa)
         for i in range(3):
             qi, vi = float(x[i]), float(x[3 + i])
-            xv = float(u[i]) + (float(x[12 + i]) - float(u[i])) * decay
+            xv = float(u[i]) + (float(x[12 + i]) - float(u[i])) * decays[i]
             x[12 + i] = xv
             arm = self._arm[i](qi)
             y = self._len[i](qi) - self._lmin[i]
@@ -488,4 +709,62 @@ class ExcavatorPlant:
             x[V] = np.linalg.solve(M + np.diag(h * c + h * h * k), rhs)
         else:
             x[V] += h * self.rigid.forward_dynamics(q, v, np.array(tau))
+        x[Q] += h * x[V]
+
+    def _reference_substep_effects(self, t: float, x: FloatArray, u: FloatArray, h: float,
+                                   decays: list[float]) -> None:
+        """:meth:`_reference_substep` with the effects (the specification of
+        :meth:`_run_substeps_effects`): numpy state, the scenario every substep, the
+        kinematics functions, the laws of :mod:`exca_plant_sim.effects`."""
+        q = x[Q]
+        tau_d = self._update_environment(t, q)
+        tau = np.zeros(3)
+        fx = self.effects
+        beta, pr, prel, cl, floor = (self._beta, self._pr, self._prel, self._CL,
+                                     self.settings.p_floor_Pa)
+        a0, npoly = fx.air_fraction, fx.polytropic_n
+        aux = self.aux
+        ps = aux[6] if self._pump > 0.0 else self._ps
+        q_draw = dq_draw = 0.0
+        for i in range(3):
+            qi, vi = float(x[i]), float(x[3 + i])
+            xv, aux[i] = spool_step(float(x[12 + i]), aux[i], float(u[i]), h, decays[i],
+                                    self._phi(h), fx.spool_rate_V_per_s)
+            x[12 + i] = xv
+            arm = self._arm[i](qi)
+            y = self._len[i](qi) - self._lmin[i]
+            ydot = arm * vi
+            v1, v2 = self._volumes(i, y)
+            a1, a2 = self._A1[i], self._A2[i]
+            p1, p2 = float(x[6 + 2 * i]), float(x[7 + 2 * i])
+            q1, q2, dq1, dq2, qs, dqs = valve_flows_asym(
+                xv, p1, p2, ps, pr, *self._edges[i], *self._dbs[i], self._qmax[i])
+            q_draw += qs
+            dq_draw += dqs
+            c1 = bulk_modulus(p1, beta, a0, npoly) / v1
+            c2 = bulk_modulus(p2, beta, a0, npoly) / v2
+            ql = cl * (p1 - p2)
+            f1 = c1 * (q1 - a1 * ydot - ql)
+            f2 = c2 * (a2 * ydot - q2 + ql)
+            p1 = max(implicit_pressure_update(p1, h, f1, c1 * (dq1 - cl), c1, pr, prel), floor)
+            p2 = max(implicit_pressure_update(p2, h, f2, c2 * (-dq2 - cl), c2, pr, prel), floor)
+            x[6 + 2 * i], x[7 + 2 * i] = p1, p2
+            if self._lugre is not None:
+                aux[3 + i], tf = lugre_step(aux[3 + i], vi, h, *self._lugre[i])
+            else:
+                tf = friction_torque(vi, *self._fric[i])
+            tau[i] = arm * (a1 * p1 - a2 * p2) - tf - float(tau_d[i])
+        if self._pump > 0.0:
+            aux[6] = supply_update(ps, h, self._pump, q_draw, dq_draw,
+                                   bulk_modulus(ps, beta, a0, npoly) / self._vs,
+                                   self._p_crack, self._k_main)
+        q, v = x[Q], x[V]
+        lo, hi = self.kin.q_lower, self.kin.q_upper
+        if np.any(q < lo) or np.any(q > hi):
+            M = self.rigid.mass_matrix(q)
+            pen, k, c = self._stop_terms(q, v, np.diag(M))
+            rhs = M @ v + h * (tau - self.rigid.nonlinear_effects(q, v) - k * pen)
+            x[V] = np.linalg.solve(M + np.diag(h * c + h * h * k), rhs)
+        else:
+            x[V] += h * self.rigid.forward_dynamics(q, v, tau)
         x[Q] += h * x[V]
