@@ -100,10 +100,19 @@
     monitor.max_joint_speed_rad_s: [5.0, 10.0, 25.0]  # rad/s: fastest joint motion possible; a faster jump between two /joint_states samples -> fault
     monitor.jump_margin_rad: 0.02                     # rad: sensor-noise allowance of the jump check
     monitor.joint_limit_margin_rad: 0.05              # rad: a position further beyond the joint limits (machine_file) -> fault
-    monitor.pressure_min_Pa: 50000.0                  # Pa: lowest plausible chamber pressure (make-up valves hold > 0.2 MPa; 0 Pa = dead transducer)
+    monitor.pressure_min_Pa: -700000.0                # Pa: lowest plausible chamber pressure (gauge): vacuum -0.1 MPa less offset 0.2 and noise 0.4 MPa; cavitation is normal, a dead 4-20 mA loop reads -6 MPa or lower
     monitor.pressure_max_Pa: 25000000.0               # Pa: highest plausible chamber pressure (relief 20 MPa plus margin)
+    monitor.pressure_stuck_timeout_s: 0.0             # s: one pressure bit-identical this long -> stuck transducer; 0 = off (set 0.2 on a bench with noise above one ADC step)
     monitor.pressure_freeze_timeout_s: 0.0            # s: all six pressures bit-identical this long -> frozen; 0 = off (a bench replaying constant pressures would trip it)
     monitor.check_sample_age: true                    # /joint_states header.stamp older than stale_timeout -> late (needs the sender's clock synchronised)
     monitor.valve_watchdog_V: 3.0                     # V: a command this large (one sign) must move its joint; 0 = off
     monitor.valve_watchdog_window_s: 0.25             # s: ... within this time
     monitor.valve_watchdog_progress_rad: 0.01         # rad: ... by at least this much the commanded way
+    monitor.reset_valid_samples: 3                    # after a rejected sample, ~/reset needs this many valid samples of that stream in a row
+    monitor.pose_confirm_samples: 3                   # a position jump becomes the new pose once this many consecutive samples agree (fault stays latched)
+    monitor.trajectory_max_points: 500                # most points of one trajectory; more -> rejected before any conversion
+    monitor.trajectory_max_duration_s: 600.0          # s: largest time_from_start of the last point
+    monitor.trajectory_max_start_ahead_s: 10.0        # s: furthest header.stamp may lie ahead of this node's clock
+    monitor.reference_max_speed_rad_s: [1.5, 1.5, 1.5]     # rad/s: fastest reference speed (the URDF's velocity limits), blends included
+    monitor.reference_max_accel_rad_s2: [20.0, 20.0, 20.0] # rad/s^2: largest reference acceleration (1.5 rad/s within 3 x 25 ms spool lag)
+    monitor.reference_limit_margin_rad: 0.02          # rad: every reference sample stays this far inside the joint limits

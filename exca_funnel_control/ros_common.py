@@ -50,7 +50,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from exca_funnel_control.params import JOINT_NAMES, ParameterError
-from exca_funnel_control.trajectory import WaypointTrajectory
+from exca_funnel_control.trajectory import TrajectoryLimits, WaypointTrajectory
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
@@ -242,21 +242,39 @@ def float_array_msg(values: ArrayLike, labels: Sequence[str]) -> Float64MultiArr
 def _point_field(points: Sequence[JointTrajectoryPoint], field: str, n: int,
                  required: bool) -> FloatArray | None:
     """Stack one field of every point: (N, n), or None when every point leaves it empty."""
-    sizes = [len(getattr(p, field)) for p in points]
-    if not required and all(s == 0 for s in sizes):
+    rows = [getattr(p, field) for p in points]
+    sizes = list(map(len, rows))
+    if not required and not any(sizes):
         return None
-    for k, size in enumerate(sizes):
-        if size != n:
-            rule = "one per joint name" if required else \
-                "one per joint name, on every point or on none"
-            raise MessageError(f"point {k}: {field} has {size} values for {n} joint names "
-                               f"(must be {rule})")
-    return np.array([list(getattr(p, field)) for p in points], dtype=float)
+    if sizes.count(n) != len(sizes):
+        k = next(i for i, size in enumerate(sizes) if size != n)
+        rule = "one per joint name" if required else \
+            "one per joint name, on every point or on none"
+        raise MessageError(f"point {k}: {field} has {sizes[k]} values for {n} joint names "
+                           f"(must be {rule})")
+    try:
+        # rclpy keeps float64[] as array('d'): one copy of their bytes, no float objects
+        # (a quarter of the cost of numpy reading them as sequences)
+        raw = b"".join(rows)
+    except TypeError:                    # plain lists (a message built by hand)
+        raw = b""
+    if len(raw) == 8 * n * len(rows):
+        return np.frombuffer(raw, dtype=np.float64).reshape(len(rows), n).copy()
+    return np.array([list(r) for r in rows], dtype=float)
+
+
+def _times_from_start(points: Sequence[JointTrajectoryPoint]) -> FloatArray:
+    """Every point's ``time_from_start`` (s), shape (N,)."""
+    durations = [p.time_from_start for p in points]
+    sec = np.fromiter((d.sec for d in durations), dtype=np.float64, count=len(durations))
+    nanosec = np.fromiter((d.nanosec for d in durations), dtype=np.float64,
+                          count=len(durations))
+    return sec + nanosec * 1e-9
 
 
 def trajectory_from_msg(msg: JointTrajectory, now_s: float, q_lower: ArrayLike,
-                        q_upper: ArrayLike, names: Sequence[str] = JOINT_NAMES
-                        ) -> WaypointTrajectory:
+                        q_upper: ArrayLike, names: Sequence[str] = JOINT_NAMES,
+                        limits: TrajectoryLimits | None = None) -> WaypointTrajectory:
     """A JointTrajectory as a :class:`WaypointTrajectory`, like joint_trajectory_controller.
 
     ``header.stamp`` zero means "start on receipt" (``now_s``), otherwise the stamp is the
@@ -264,27 +282,37 @@ def trajectory_from_msg(msg: JointTrajectory, now_s: float, q_lower: ArrayLike,
     other; every point needs positions; velocities and accelerations are used when every
     point gives them (a point's effort is ignored).
 
+    With ``limits``, the number of points, the last ``time_from_start`` and the start stamp
+    are checked first, before anything is converted (so a 200,000-point message costs a
+    length check here), and the waypoints' velocities and accelerations before any
+    arithmetic on them. The interpolation is the caller's to check, once spliced
+    (:meth:`WaypointTrajectory.check_limits`).
+
     Raises
     ------
     MessageError
         Joint names or array sizes break the contract.
     exca_funnel_control.trajectory.TrajectoryError
-        Times, values or joint limits are invalid (both are ``ValueError``).
+        Times, values, joint limits or ``limits`` are broken (both are ``ValueError``).
     """
     if not msg.points:
         raise MessageError("the trajectory has no points")
+    stamp = time_to_seconds(msg.header.stamp)
+    if limits is not None:
+        limits.check_size(len(msg.points), time_to_seconds(msg.points[-1].time_from_start),
+                          0.0 if stamp == 0.0 else stamp - now_s)
     index = _name_index(msg.joint_names, names, allow_extra=False)
     n = len(msg.joint_names)
     positions = _point_field(msg.points, "positions", n, required=True)
     velocities = _point_field(msg.points, "velocities", n, required=False)
     accelerations = _point_field(msg.points, "accelerations", n, required=False)
-    stamp = time_to_seconds(msg.header.stamp)
     return WaypointTrajectory(
-        [time_to_seconds(p.time_from_start) for p in msg.points],
+        _times_from_start(msg.points),
         positions[:, index],  # type: ignore[index]
         None if velocities is None else velocities[:, index],
         None if accelerations is None else accelerations[:, index],
-        start_time=now_s if stamp == 0.0 else stamp, q_lower=q_lower, q_upper=q_upper)
+        start_time=now_s if stamp == 0.0 else stamp, q_lower=q_lower, q_upper=q_upper,
+        limits=limits)
 
 
 def joint_trajectory_msg(times_from_start: Sequence[float], positions: ArrayLike,

@@ -53,6 +53,8 @@ Pure core: numpy only, no ROS.
 from __future__ import annotations
 
 import bisect
+import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -70,6 +72,75 @@ DEFAULT_MIN_BLEND_S = 0.1
 
 class TrajectoryError(ValueError):
     """A trajectory cannot be built or started; the message says why."""
+
+
+@dataclass(frozen=True)
+class TrajectoryLimits:
+    """What a trajectory, and every reference sample of it, must keep to.
+
+    Built by :meth:`exca_funnel_control.monitor.MonitorSettings.trajectory_limits` from
+    the ``monitor.*`` parameters and the machine's joint limits (reasons there).
+
+    Attributes
+    ----------
+    q_lower, q_upper
+        The joint limits (rad, boom, arm, bucket): the cylinders' end stops. The clamp of
+        :meth:`WaypointTrajectory.sample` holds the reference inside them.
+    margin_rad
+        Every validated reference sample stays this far inside ``q_lower``, ``q_upper``.
+    qd_max, qdd_max
+        Largest reference speed (rad/s) and acceleration (rad/s^2) per joint.
+    max_points
+        Most waypoints of one trajectory.
+    max_duration_s
+        Largest ``time_from_start`` of the last waypoint (s).
+    max_start_ahead_s
+        Furthest a start stamp may lie ahead of the receiving node's clock (s).
+    """
+
+    q_lower: tuple[float, float, float]
+    q_upper: tuple[float, float, float]
+    margin_rad: float
+    qd_max: tuple[float, float, float]
+    qdd_max: tuple[float, float, float]
+    max_points: int
+    max_duration_s: float
+    max_start_ahead_s: float
+
+    def check_size(self, n_points: int, last_time_from_start_s: float, start_ahead_s: float
+                   ) -> None:
+        """The checks that cost nothing, made before a message is converted.
+
+        Raises
+        ------
+        TrajectoryError
+            More than ``max_points`` points, a last point later than ``max_duration_s``,
+            or a start stamp more than ``max_start_ahead_s`` ahead of the node's clock.
+        """
+        if n_points > self.max_points:
+            raise TrajectoryError(f"the trajectory has {n_points} points, more than "
+                                  f"trajectory_max_points {self.max_points}")
+        if not last_time_from_start_s <= self.max_duration_s:     # also NaN
+            raise TrajectoryError(
+                f"the last point's time_from_start is {last_time_from_start_s:.6g} s, later "
+                f"than trajectory_max_duration {self.max_duration_s:g} s")
+        if not start_ahead_s <= self.max_start_ahead_s:
+            raise TrajectoryError(
+                f"header.stamp lies {start_ahead_s:.6g} s ahead of this node's clock, more "
+                f"than trajectory_max_start_ahead {self.max_start_ahead_s:g} s (a wrong "
+                "clock?)")
+
+    def check_knots(self, name: str, values: FloatArray, order: int) -> None:
+        """Waypoint velocities (``order`` 1) or accelerations (2) within the limits, before
+        any arithmetic on them (a velocity of 1e300 would overflow the quintic)."""
+        bound = np.asarray(self.qd_max if order == 1 else self.qdd_max)
+        bad = np.argwhere(~(np.abs(values) <= bound))
+        if bad.size:
+            i, j = bad[0]
+            unit, limit = (("rad/s", "reference_max_speed") if order == 1
+                           else ("rad/s^2", "reference_max_accel"))
+            raise TrajectoryError(f"{name}[{i}][{j}] = {values[i, j]:.6g} {unit}: beyond "
+                                  f"{limit} {bound[j]:g} {unit}")
 
 
 def _as_knot_array(name: str, value: ArrayLike, n_points: int) -> FloatArray:
@@ -144,6 +215,54 @@ def _quintic_coefficients(h: FloatArray, q: FloatArray, v: FloatArray,
     return c
 
 
+#: Bernstein coefficients of a quintic on s in [0, 1] from its power-basis ones a_i:
+#: b_k = sum_{i <= k} C(k, i) / C(5, i) a_i. A polynomial stays within the range of its
+#: Bernstein coefficients (convex hull property), and its end coefficients are its end
+#: values: the basis of a bound that is sure, not sampled.
+_TO_BERNSTEIN5 = np.array([[math.comb(k, i) / math.comb(5, i) if i <= k else 0.0
+                            for i in range(6)] for k in range(6)])
+#: subdivisions of a segment whose hull crosses a limit while its ends do not: each
+#: halving shrinks the hull's excess over the curve about fourfold
+_SUBDIVISIONS = 20
+_LIMIT_TOL = 1e-9        # rad, rad/s, rad/s^2: excess below this counts as on the limit
+
+
+def _halves(b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """de Casteljau at s = 1/2: the Bernstein coefficients (n+1, m) of both halves of m
+    polynomials (coefficient index first: numpy then works along long rows)."""
+    left, right = [b[0]], [b[-1]]
+    work = b
+    for _ in range(b.shape[0] - 1):
+        work = 0.5 * (work[:-1] + work[1:])
+        left.append(work[0])
+        right.append(work[-1])
+    return np.stack(left), np.stack(right[::-1])
+
+
+def _leaves_range(b: FloatArray, lo: FloatArray, hi: FloatArray) -> NDArray[np.bool_]:
+    """Which of m polynomials (columns of Bernstein coefficients ``b`` (n+1, m) on
+    [0, 1]) leave their [lo, hi] (m,) somewhere by more than ``_LIMIT_TOL``: the hull
+    decides where it can, the ends of the halves (exact values) prove an excess; the
+    undecided ones are halved."""
+    out = np.zeros(b.shape[1], dtype=bool)
+    idx = np.arange(b.shape[1])
+    low, high = lo - _LIMIT_TOL, hi + _LIMIT_TOL
+    for _ in range(_SUBDIVISIONS):
+        if idx.size == 0:
+            break
+        open_ = (b.min(axis=0) < low) | (b.max(axis=0) > high)
+        if not open_.any():
+            break
+        ends = (b[0] < low) | (b[-1] < low) | (b[0] > high) | (b[-1] > high)
+        out[idx[ends]] = True
+        open_ &= ~ends & ~out[idx]
+        b, low, high, idx = b[:, open_], low[open_], high[open_], idx[open_]
+        left, right = _halves(b)
+        b = np.concatenate((left, right), axis=1)
+        low, high, idx = np.tile(low, 2), np.tile(high, 2), np.tile(idx, 2)
+    return out
+
+
 class WaypointTrajectory:
     """A C2 joint reference through waypoints; see the module docstring.
 
@@ -167,13 +286,21 @@ class WaypointTrajectory:
     ------
     TrajectoryError
         Wrong shapes, no point, non-finite values, negative or non-increasing times, or a
-        waypoint outside the joint limits; the message names the offending entry.
+        waypoint outside the joint limits; with ``limits``, a waypoint velocity or
+        acceleration beyond them.
+        The message names the offending entry.
+    limits
+        When given, the waypoint velocities and accelerations given are checked against
+        it before any arithmetic (the interpolation is checked by :meth:`check_limits`,
+        on the trajectory as it will run, after :meth:`splice`; the clamp is
+        :meth:`with_clamp`).
     """
 
     def __init__(self, times_from_start: ArrayLike, positions: ArrayLike,
                  velocities: ArrayLike | None = None, accelerations: ArrayLike | None = None,
                  *, start_time: float = 0.0, q_lower: ArrayLike | None = None,
-                 q_upper: ArrayLike | None = None) -> None:
+                 q_upper: ArrayLike | None = None, limits: TrajectoryLimits | None = None
+                 ) -> None:
         tfs = np.asarray(times_from_start, dtype=float)
         if tfs.ndim != 1 or tfs.size == 0:
             raise TrajectoryError(f"times_from_start: expected shape (N,) with N >= 1, "
@@ -202,24 +329,39 @@ class WaypointTrajectory:
                 raise TrajectoryError(f"positions[{i}][{j}] = {q[i, j]:.6g} rad: outside the "
                                       f"joint limits [{lo[j]:.6g}, {hi[j]:.6g}] rad")
         t = float(start_time) + tfs
+        v_given = a_given = None
         if velocities is not None:
-            v = _as_knot_array("velocities", velocities, n)
-            a_estimate = _estimate_accelerations(t, v)
-        else:
-            v, a_estimate = _estimate_derivatives(t, q)
-        a = (_as_knot_array("accelerations", accelerations, n) if accelerations is not None
-             else a_estimate)
-        self._set_knots(t, q, v, a)
+            v_given = _as_knot_array("velocities", velocities, n)
+        if accelerations is not None:
+            a_given = _as_knot_array("accelerations", accelerations, n)
+        if limits is not None:            # before any arithmetic on the given values
+            if v_given is not None:
+                limits.check_knots("velocities", v_given, 1)
+            if a_given is not None:
+                limits.check_knots("accelerations", a_given, 2)
+        with np.errstate(over="ignore", invalid="ignore"):
+            if v_given is not None:
+                v, a_estimate = v_given, _estimate_accelerations(t, v_given)
+            else:
+                v, a_estimate = _estimate_derivatives(t, q)
+            a = a_given if a_given is not None else a_estimate
+            self._set_knots(t, q, v, a)
 
     # ------------------------------------------------------------------ construction
     def _set_knots(self, t: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
         self._t, self._q, self._v, self._a = t, q, v, a
+        self._clamp: tuple[list[float], list[float], list[float], list[float]] | None = None
+        #: samples that :meth:`sample` had to clamp, and what the last clamp changed
+        self.clamps = 0
+        self.last_clamp: str | None = None
         # for sample(): knot times and, per segment and joint, the six coefficients as
         # floats (the node samples once a step, on its latency path: on arrays of 3 the
-        # numpy version cost 47 µs, 106 µs with cold caches)
+        # numpy version cost 47 µs, 106 µs with cold caches). A segment's floats are
+        # made when it is first sampled: making all of them at once cost 6 ms for 1000
+        # points, in the callback that receives the trajectory.
         self._t_list = t.tolist()
-        self._c_list = [[tuple(c_k[:, j].tolist()) for j in range(c_k.shape[1])]
-                        for c_k in _quintic_coefficients(np.diff(t), q, v, a)]
+        self._c = _quintic_coefficients(np.diff(t), q, v, a)      # (S, 6, joints)
+        self._c_floats: dict[int, list[tuple[float, ...]]] = {}
 
     @classmethod
     def _from_knots(cls, t: FloatArray, q: FloatArray, v: FloatArray,
@@ -292,6 +434,110 @@ class WaypointTrajectory:
         a = np.vstack((a0, target.qdd, self._a[later]))
         return self._from_knots(t, q, v, a)
 
+    # ------------------------------------------------------------------ limits
+    def check_limits(self, limits: TrajectoryLimits, names: tuple[str, ...] = (
+            "boom_joint", "arm_joint", "bucket_joint")) -> None:
+        """Every sample of this reference within ``limits``: position at least
+        ``margin_rad`` inside the joint limits, speed and acceleration within ``qd_max``
+        and ``qdd_max``, over every segment and the held ends.
+
+        A sure bound, not a sampling: each quintic is put in Bernstein form, whose
+        coefficients bound it; where the bound is not decisive the segment is halved
+        (de Casteljau) until it is. The first segment may start where the running
+        reference is (a blend, :meth:`splice`, from a state outside the margin, e.g. the
+        arm held near a stop): it must not go further out than its start. Cost: linear
+        in the points, about 1 µs a point (docs/faults.md, "Hostile inputs").
+
+        Raises
+        ------
+        TrajectoryError
+            Naming the joint, the quantity, the worst value, its time and the limit.
+        """
+        lo = np.asarray(limits.q_lower) + limits.margin_rad
+        hi = np.asarray(limits.q_upper) - limits.margin_rad
+        vmax, amax = np.asarray(limits.qd_max), np.asarray(limits.qdd_max)
+        q, v, a = self._q, self._v, self._a
+        # the knots (the held ends included); the first may be the running state
+        for name, x, low, high, unit in (("position", q, lo, hi, "rad"),
+                                          ("speed", v, -vmax, vmax, "rad/s"),
+                                          ("acceleration", a, -amax, amax, "rad/s^2")):
+            bad = np.argwhere(~((x[1:] >= low) & (x[1:] <= high)))
+            if bad.size:
+                k, j = bad[0]
+                raise TrajectoryError(self._limit_text(
+                    names[j], name, float(x[k + 1, j]), float(self._t[k + 1]), k + 1,
+                    float(low[j]), float(high[j]), unit, limits))
+        if len(self._t) < 2:
+            return
+        h = np.diff(self._t)
+        n_seg = len(h)
+        with np.errstate(over="ignore", invalid="ignore"):
+            powers = np.cumprod(np.vstack((np.ones(n_seg), np.tile(h, (5, 1)))), axis=0)
+            # (6, S, 3) -> Bernstein (6, S * 3) on s in [0, 1], column = segment, joint
+            scaled = np.moveaxis(self._c, 1, 0) * powers[:, :, None]
+            b = (_TO_BERNSTEIN5 @ scaled.reshape(6, -1))
+            h3 = np.repeat(h, 3)
+            db = 5.0 * np.diff(b, axis=0) / h3
+            ddb = 20.0 * np.diff(b, n=2, axis=0) / h3**2
+        for name, coeff, low, high, start, unit in (
+                ("position", b, lo, hi, q[0], "rad"),
+                ("speed", db, -vmax, vmax, v[0], "rad/s"),
+                ("acceleration", ddb, -amax, amax, a[0], "rad/s^2")):
+            lows = np.tile(low, n_seg)
+            highs = np.tile(high, n_seg)
+            lows[:3] = np.minimum(lows[:3], start)            # the blend from where it is
+            highs[:3] = np.maximum(highs[:3], start)
+            finite = np.isfinite(coeff).all(axis=0)
+            out = ~finite
+            if finite.all():
+                out = _leaves_range(coeff, lows, highs)
+            else:
+                out[finite] = _leaves_range(coeff[:, finite], lows[finite], highs[finite])
+            if out.any():
+                k, j = divmod(int(np.argmax(out)), 3)
+                value, t_at = self._worst(k, j, ("position", "speed", "acceleration").index(
+                    name), float(lows[3 * k + j]), float(highs[3 * k + j]))
+                raise TrajectoryError(self._limit_text(
+                    names[j], name, value, t_at, None, float(lows[3 * k + j]),
+                    float(highs[3 * k + j]), unit, limits, segment=k))
+
+    def _worst(self, k: int, j: int, order: int, lo: float, hi: float) -> tuple[float, float]:
+        """The value furthest outside [lo, hi] of derivative ``order`` of joint ``j`` on
+        segment ``k``, and its time (dense samples of that one segment, for the message)."""
+        t0, t1 = float(self._t[k]), float(self._t[k + 1])
+        ts = np.linspace(t0, t1, 257)
+        with np.errstate(over="ignore", invalid="ignore"):
+            values = np.array([(self.sample_unclamped(float(t)).q,
+                                self.sample_unclamped(float(t)).qd,
+                                self.sample_unclamped(float(t)).qdd)[order][j] for t in ts])
+            excess = np.maximum(values - hi, lo - values)
+        excess = np.where(np.isfinite(excess), excess, np.inf)
+        i = int(np.argmax(excess))
+        return float(values[i]), float(ts[i])
+
+    @staticmethod
+    def _limit_text(joint: str, quantity: str, value: float, t: float, knot: int | None,
+                    lo: float, hi: float, unit: str, limits: TrajectoryLimits,
+                    segment: int | None = None) -> str:
+        where = (f"at point {knot}" if knot is not None else
+                 "in the blend from the running reference" if segment == 0 else
+                 f"between points (segment {segment})")
+        rule = {"position": f"the joint limits less reference_limit_margin "
+                            f"{limits.margin_rad:g} rad",
+                "speed": "reference_max_speed", "acceleration": "reference_max_accel"}
+        return (f"the reference leaves {rule[quantity]}: {joint} {quantity} {value:.6g} "
+                f"{unit} at t = {t:.3f} s ({where}), allowed [{lo:.6g}, {hi:.6g}] {unit}")
+
+    def with_clamp(self, limits: TrajectoryLimits) -> "WaypointTrajectory":
+        """Attach the last line of defence: from now on :meth:`sample` holds every joint
+        within the joint limits and its speed and acceleration within ``limits``, counts
+        each clamped sample in ``clamps`` and says what it changed in ``last_clamp``. A
+        trajectory that passed :meth:`check_limits` is never clamped (the node reports
+        a clamp on /diagnostics: it means a check was missed). Returns ``self``."""
+        self._clamp = (list(limits.q_lower), list(limits.q_upper), list(limits.qd_max),
+                       list(limits.qdd_max))
+        return self
+
     # ------------------------------------------------------------------ queries
     @property
     def start_time(self) -> float:
@@ -317,8 +563,38 @@ class WaypointTrajectory:
         """The reference at time ``t`` (s): q (rad), qd (rad/s), qdd (rad/s^2), qddd (rad/s^3).
 
         Before the first knot: the first position, at rest. After the last knot: the last
-        position, at rest.
+        position, at rest. With a clamp (:meth:`with_clamp`), a joint outside the joint
+        limits is held at the limit at rest, a speed or acceleration beyond its limit is
+        cut to it (the higher derivatives then zero), and the clamp is counted.
         """
+        ref = self.sample_unclamped(t)
+        if self._clamp is None:
+            return ref
+        lo, hi, vmax, amax = self._clamp
+        q, qd, qdd, qddd = (ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
+                            ref.qddd.tolist())
+        changed = []
+        for j in range(len(q)):
+            if not lo[j] <= q[j] <= hi[j]:           # also NaN
+                changed.append(f"joint {j} position {q[j]:.6g} rad")
+                q[j] = lo[j] if not q[j] > lo[j] else hi[j]
+                qd[j] = qdd[j] = qddd[j] = 0.0
+            elif not abs(qd[j]) <= vmax[j]:
+                changed.append(f"joint {j} speed {qd[j]:.6g} rad/s")
+                qd[j] = math.copysign(vmax[j], qd[j]) if qd[j] == qd[j] else 0.0
+                qdd[j] = qddd[j] = 0.0
+            elif not abs(qdd[j]) <= amax[j]:
+                changed.append(f"joint {j} acceleration {qdd[j]:.6g} rad/s^2")
+                qdd[j] = math.copysign(amax[j], qdd[j]) if qdd[j] == qdd[j] else 0.0
+                qddd[j] = 0.0
+        if not changed:
+            return ref
+        self.clamps += 1
+        self.last_clamp = f"at t = {t:.3f} s: " + ", ".join(changed)
+        return Reference(np.array(q), np.array(qd), np.array(qdd), np.array(qddd))
+
+    def sample_unclamped(self, t: float) -> Reference:
+        """:meth:`sample` without the clamp."""
         knots = self._t_list
         if not t >= knots[0]:   # also NaN
             return Reference.hold(self._q[0])
@@ -327,7 +603,10 @@ class WaypointTrajectory:
         k = bisect.bisect_right(knots, t) - 1
         tau = float(t) - knots[k]
         q, qd, qdd, qddd = [], [], [], []
-        for c0, c1, c2, c3, c4, c5 in self._c_list[k]:      # joint by joint, Horner
+        coefficients = self._c_floats.get(k)
+        if coefficients is None:
+            coefficients = self._c_floats[k] = [tuple(c) for c in self._c[k].T.tolist()]
+        for c0, c1, c2, c3, c4, c5 in coefficients:         # joint by joint, Horner
             q.append(c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))))
             qd.append(c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5))))
             qdd.append(2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)))

@@ -3,6 +3,8 @@ pure unit tests, hand values, no ROS."""
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,13 +105,107 @@ def test_joint_check_repeat_is_not_fresh_and_a_jump_is_implausible() -> None:
     assert c.check(10.005, Q0 + [0.0, 0.069, 0.0]) is True
     with pytest.raises(ImplausibleInput, match=(
             r"implausible jump: arm_joint moved \+0.0720 rad in 0.0050 s, more than "
-            r"max_joint_speed 10 rad/s x dt \+ jump_margin 0.02 rad = 0.0700 rad")):
+            r"max_joint_speed 10 rad/s x dt \+ jump_margin 0.02 rad = 0.0700 rad from the "
+            r"last accepted sample")):
         c.check(10.010, Q0 + [0.0, 0.141, 0.0])
-    # the jumped-to sample is the reference now: a restart costs one sample, not forever
-    assert c.check(10.015, Q0 + [0.0, 0.141, 0.0]) is True
+    # the rejected sample is not the reference: the next one is judged against 10.005
+    with pytest.raises(ImplausibleInput, match=r"moved \+0.1520 rad in 0.0100 s"):
+        c.check(10.015, Q0 + [0.0, 0.221, 0.0])
+    assert c.check(10.020, Q0 + [0.0, 0.069, 0.0]) is True
     # a long gap allows a long way; a stamp from the past is compared by |dt|
-    assert c.check(11.015, Q0) is True
-    assert c.check(11.010, Q0 + 0.01) is True
+    assert c.check(11.020, Q0) is True
+    assert c.check(11.015, Q0 + 0.01) is True
+
+
+def test_joint_check_a_rejected_sample_never_becomes_the_reference() -> None:
+    """Finding 1 of issue 17 (the rule): a sample stamped far ahead, then a real-time
+    sample 0.08 rad off. Before, the bogus sample was the jump's reference and |dt| huge,
+    so the jump passed. Judged on arrival, the bogus stamp is rejected, and the jump is
+    judged against the last accepted sample."""
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    assert c.check(10.000, Q0, rx_s=10.002, age_limit_s=T) is True
+    with pytest.raises(ImplausibleInput, match=(
+            r"implausible stamp: header.stamp 1000010.000000 s is 999999.993 s ahead of "
+            r"this node's clock on arrival \(limit \+-0.050 s")):
+        c.check(1e6 + 10.0, Q0, rx_s=10.007, age_limit_s=T)
+    with pytest.raises(ImplausibleInput, match=r"boom_joint moved \+0.0800 rad in 0.0100 s"):
+        c.check(10.010, Q0 + [0.08, 0.0, 0.0], rx_s=10.012, age_limit_s=T)
+    # without the age rule (check_sample_age false) the bogus stamp is taken, but the
+    # receive times bound the allowance: 10 ms apart + 50 ms of jitter, not 1e6 s
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    c.check(10.000, Q0, rx_s=10.002, age_limit_s=None)
+    assert c.check(1e6 + 10.0, Q0, rx_s=10.007) is True
+    with pytest.raises(ImplausibleInput, match=r"boom_joint moved \+0.5000 rad in 0.0550 s"):
+        c.check(10.010, Q0 + [0.5, 0.0, 0.0], rx_s=10.012, age_limit_s=T)
+
+
+@pytest.mark.parametrize("stamp, rx, text", [
+    (0.0, 10.0, "header.stamp 0.000000 s is zero (the sender does not stamp its samples)"),
+    (9.9, 10.0, "header.stamp 9.900000 s is 0.100 s old on arrival"),
+    (10.06, 10.0, "is 0.060 s ahead of this node's clock on arrival"),
+])
+def test_joint_check_judges_every_stamp_on_arrival(stamp: float, rx: float, text: str
+                                                   ) -> None:
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    c.check(rx - 0.005, Q0, rx_s=rx - 0.004, age_limit_s=T)
+    with pytest.raises(ImplausibleInput, match=re.escape(text)):
+        c.check(stamp, Q0, rx_s=rx, age_limit_s=T)
+    assert c.check(rx - 0.04, Q0, rx_s=rx, age_limit_s=T) is True    # 40 ms old: fine
+    assert c.check(stamp, Q0) is True               # no age limit given: not judged
+
+
+@pytest.mark.parametrize("qd, shown", [
+    ([0.0, 50.0, 0.0], "arm_joint = 50 rad/s, faster than max_joint_speed 10 rad/s"),
+    ([1e308, 0.0, 0.0], "boom_joint = 1e+308 rad/s, faster than max_joint_speed 5 rad/s"),
+    ([0.0, 0.0, -25.1], "bucket_joint = -25.1 rad/s"),
+])
+def test_joint_check_rejects_impossible_velocities(qd: list[float], shown: str) -> None:
+    """Issue 17, 7b: a finite but impossible JointState.velocity is rejected."""
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    with pytest.raises(ImplausibleInput, match="implausible velocity: " + re.escape(shown)):
+        c.check(1.0, Q0, np.array(qd))
+    assert c.check(1.0, Q0, np.array([4.9, -9.9, 24.9])) is True
+
+
+def test_joint_check_a_new_pose_is_confirmed_by_samples_that_agree() -> None:
+    """A plant restart: the first samples at the new pose are rejected; once
+    pose_confirm_samples (3) consecutive ones agree, the pose is the reference again."""
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    c.check(1.000, Q0)
+    new = Q0 + [0.0, 0.5, 0.0]
+    for k in (1, 2):
+        with pytest.raises(ImplausibleInput, match="implausible jump"):
+            c.check(1.000 + 0.005 * k, new)
+    assert c.check(1.015, new) is True                 # the third agrees: confirmed
+    assert c.check(1.020, new + 0.001) is True
+    # samples that do not agree with each other (noise) never confirm anything
+    c = JointStateCheck(S, Q_LO, Q_HI)
+    c.check(1.000, Q0)
+    for k in range(1, 10):                             # (from 60 ms on 0.3 rad is possible)
+        with pytest.raises(ImplausibleInput, match="implausible jump"):
+            c.check(1.000 + 0.005 * k, Q0 + [0.3 * (-1) ** k, 0.0, 0.0])
+    assert c.check(1.050, Q0) is True                  # the last accepted is still Q0
+
+
+def test_reset_needs_a_run_of_valid_samples_after_a_rejected_one() -> None:
+    """Issue 17, 7c: alternating bad and good samples never let ~/reset through."""
+    s = InputStream("/joint_states")
+    assert s.reset_problem(3) is None                    # nothing rejected: no wait
+    for k in range(10):                                  # bad, good, bad, good, ...
+        s.reject("position of arm_joint is nan")
+        assert s.reset_problem(3) is not None
+        s.accept(1.0 + 0.01 * k, True, 1.0 + 0.01 * k)
+        assert s.reset_problem(3) == ("/joint_states: 1 valid sample(s) since the last "
+                                      "invalid one, a reset needs 3 in a row "
+                                      "(monitor.reset_valid_samples)")
+    s.accept(1.2, False)                                 # a repeat is not a new sample
+    assert s.valid_run == 1
+    s.accept(1.21, True, 1.21)
+    assert s.reset_problem(3) is not None
+    s.accept(1.22, True, 1.22)
+    assert s.reset_problem(3) is None
+    s.clear_rejection()
+    assert s.valid_run is None and s.reset_problem(3) is None
 
 
 @pytest.mark.parametrize("j, value, shown", [
@@ -137,16 +233,102 @@ def test_pressure_check_range_and_change() -> None:
     assert c.check(P0.copy()) is False               # bit-identical: unchanged
     assert c.check(P0 + 1.0) is True
     low = P0.copy()
-    low[1] = -0.6e6
-    with pytest.raises(ImplausibleInput, match=r"boom_rod = -0.6 MPa, outside \[0.05, 25\] MPa"):
+    low[1] = -0.75e6
+    with pytest.raises(ImplausibleInput, match=r"boom_rod = -0.75 MPa, outside \[-0.7, 25\] MPa"):
         c.check(low)
-    dead = np.zeros(6)                               # a dead transducer bus reads 0 Pa
-    with pytest.raises(ImplausibleInput, match="boom_cap = 0 MPa"):
-        c.check(dead)
     high = P0.copy()
     high[4] = 26e6
     with pytest.raises(ImplausibleInput, match="bucket_cap = 26 MPa"):
         c.check(high)
+    # a cavitating chamber reads at or a little below 0 (gauge): plausible
+    cavitating = P0.copy()
+    cavitating[2] = -0.15e6
+    assert c.check(cavitating) is True
+
+
+#: 4-20 mA transducer of a 0-25 MPa span: 0 mA (a broken wire, no supply) reads -25 %
+DEAD_4_20_MA_PA = (0.0 - 4.0) / 16.0 * 25e6
+
+
+def test_a_cavitating_chamber_never_trips_the_pressure_rules() -> None:
+    """Issue 13, item 4: a chamber at tank pressure (0.3 MPa) or at vacuum (-0.1 MPa,
+    gauge), read with the paper's 0.07 MPa transducer noise (as 1 sigma, pessimistic: the
+    paper gives +-0.07 MPa), 200 samples/s for 60 s, on all six channels: no rule fires,
+    the stuck rule on (0.2 s, the paper's bench)."""
+    rng = np.random.default_rng(13)
+    settings = MonitorSettings(pressure_stuck_timeout_s=0.2)
+    for true_Pa in (0.3e6, -0.1e6):
+        c = PressureCheck(settings)
+        samples = true_Pa + rng.normal(0.0, 0.07e6, size=(60 * 200, 6))
+        for k, p in enumerate(samples):
+            c.check(p, t=k * 0.005)
+        assert samples.min() < 0.05e6            # the old 0.05 MPa minimum would trip
+    assert samples.min() > S.pressure_min_Pa + 0.2e6     # margin left for the offset
+
+
+def test_a_dead_or_stuck_transducer_trips_the_pressure_rules() -> None:
+    c = PressureCheck(S)
+    dead = P0.copy()
+    dead[3] = DEAD_4_20_MA_PA                        # -6.25 MPa
+    with pytest.raises(ImplausibleInput, match=r"arm_rod = -6.25 MPa, outside \[-0.7, 25\]"):
+        c.check(dead)
+    # stuck: one channel repeats its value bit for bit (a frozen ADC, a bridge holding a
+    # dead channel at its last value or at 0 Pa) while the others are noisy
+    rng = np.random.default_rng(1)
+    for stuck_value in (0.0, 2.0e6):
+        c = PressureCheck(MonitorSettings(pressure_stuck_timeout_s=0.2))
+        fired = None
+        for k in range(100):
+            p = P0 + rng.normal(0.0, 0.07e6, 6)
+            p[2] = stuck_value
+            try:
+                c.check(p, t=k * 0.005)
+            except ImplausibleInput as exc:
+                fired = (k * 0.005, str(exc))
+                break
+        assert fired is not None and fired[0] == pytest.approx(0.205)
+        assert fired[1].startswith(f"pressure arm_cap stuck at {stuck_value / 1e6:.6g} MPa: "
+                                   "bit-identical for 0.205 s (pressure_stuck_timeout 0.2 s")
+    # off by default: a bench replaying constant pressures does not trip it
+    c = PressureCheck(S)
+    for k in range(1000):
+        c.check(P0, t=k * 0.005)
+
+
+def _faults_md_thresholds() -> dict[str, str]:
+    """The `monitor.*` rows of docs/faults.md's parameter table: name -> default text."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "faults.md").read_text()
+    table = text[text.index("## Controller parameters"):]
+    rows = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 2 and cells[0].startswith("`monitor."):
+            rows[cells[0].strip("`")] = cells[1]
+    return rows
+
+
+def _numbers(text: str) -> list[float]:
+    scale = {"MPa": 1e6, "kPa": 1e3, "ms": 1e-3}
+    out = []
+    for value, unit in re.findall(r"(-?\d+(?:\.\d+)?(?:e-?\d+)?)\s*(MPa|kPa|ms)?", text):
+        out.append(float(value) * scale.get(unit, 1.0))
+    return out
+
+
+def test_faults_md_states_the_monitor_defaults() -> None:
+    """docs/faults.md and MonitorSettings agree: every field has a row, and the row's
+    default is the field's (units MPa, kPa and ms converted)."""
+    import dataclasses
+    rows = _faults_md_thresholds()
+    for f in dataclasses.fields(MonitorSettings):
+        name = f"monitor.{f.name}"
+        assert name in rows, f"docs/faults.md has no row for {name}"
+        default = getattr(S, f.name)
+        if isinstance(default, bool):
+            assert rows[name].lower().startswith(str(default).lower()), (name, rows[name])
+            continue
+        values = list(default) if isinstance(default, tuple) else [default]
+        assert _numbers(rows[name])[:len(values)] == pytest.approx(values), (name, rows[name])
 
 
 # ------------------------------------------------------------------ valve watchdog
