@@ -344,7 +344,8 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     from std_msgs.msg import Float64, Float64MultiArray
 
     from exca_funnel_control.ros_common import (PRESSURE_LABELS, float_array_msg,
-                                                joint_state_msg, time_to_seconds)
+                                                joint_state_msg, status_source,
+                                                time_to_seconds)
     from exca_plant_sim.plant import ExcavatorPlant
 
     q0 = np.array([0.1656, -0.8577, -1.4024])           # rad, plant_sim's default q0
@@ -355,7 +356,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     proc = subprocess.Popen(
         [sys.executable, "-m", "exca_funnel_control.controller_node", "--ros-args",
          "-p", f"controller:={controller}", "-p", "stale_timeout:=0.5",
-         "-p", f"trigger:={trigger}"],
+         "-p", f"trigger:={trigger}", "-p", "autostart:=true"],
         env=env, stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -381,7 +382,8 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         compute_s.append(msg.data)
 
     def on_status(msg: DiagnosticArray) -> None:
-        status.extend(s.level[0] for s in msg.status if s.name == "funnel_controller")
+        status.extend(s.level[0] for s in msg.status
+                      if status_source(s.name) == ("funnel_controller", "control"))
 
     node.create_subscription(Float64MultiArray, "/valve_voltages", on_valves, qos)
     node.create_subscription(JointState, "/funnel_controller/estimated_state", on_estimate, qos)

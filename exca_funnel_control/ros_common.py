@@ -752,6 +752,10 @@ class SafetyThread:
         self._thread.join(timeout_s)
 
 
+#: longest wait (s) of run_node's executor for work before it looks at the signals
+SIGNAL_POLL_S = 0.2
+
+
 def run_node(make_node: Callable[[Context], Node], name: str,
              args: Sequence[str] | None = None) -> int:
     """Run a node until SIGINT/SIGTERM; the body of both executables' ``main``.
@@ -791,7 +795,11 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         executor.add_node(node)
         if group is not None:
             safety = SafetyThread(node, group).start()
-        executor.spin()
+        # a bounded wait: Python runs the signal handler only between bytecodes, and a
+        # node with no timer of its own on this thread (an inactive controller) would
+        # otherwise wait in rcl for ever
+        while context.ok():
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:

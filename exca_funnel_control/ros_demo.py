@@ -292,7 +292,9 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
              "deviation": _plant_deviation()}
     controller = {"controller": opts.controller,
                   "stale_timeout": float(min(opts.stale_timeout_s * f, 10.0)),
-                  "use_sim_time": opts.uses_sim_time, **opts.controller_params}
+                  "use_sim_time": opts.uses_sim_time,
+                  # a simulation arms the controller itself (a bench calls the transitions)
+                  "autostart": True, **opts.controller_params}
     note = ("Overrides the demo layers over the shipped config/{}.yaml (--params-file twice).\n"
             "deviation: exca_eval's evaluation plant (closed_loop.PLANT_DEVIATION).")
     return _Plan(
@@ -585,6 +587,8 @@ class Recorder:
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         from rclpy.serialization import deserialize_message
+
+        from exca_funnel_control.ros_common import status_source
         cls = self.topics[topic]
         keep = self._keep_all or topic in self._ANALYSED
 
@@ -603,10 +607,15 @@ class Recorder:
                 msg = deserialize_message(data, cls)
                 stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
                 for s in msg.status:
+                    # keyed by node: funnel_controller's control task is its state
+                    # ("<fqn>: control"); its inputs and timing tasks are details
+                    node, task = status_source(s.name)
+                    if task not in ("", "control"):
+                        continue
                     st = _Status(s.level[0] if isinstance(s.level, bytes) else int(s.level),
                                  s.message, {kv.key: kv.value for kv in s.values}, stamp)
-                    self.status[s.name] = st
-                    self.history.setdefault(s.name, []).append(st)
+                    self.status[node] = st
+                    self.history.setdefault(node, []).append(st)
         return on_message
 
     def clear(self) -> None:

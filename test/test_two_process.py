@@ -1,10 +1,12 @@
 """Both executables as separate processes over DDS: the arm follows a trajectory.
 
 ``python -m exca_plant_sim.plant_node`` and ``python -m exca_funnel_control.controller_node``
-run with their own ROS domain and log folder, in real time on the system clock. The test
-sends a trajectory for the arm and reads the plant's noise-free joint states. Then SIGINT
-and SIGTERM stop them: they must exit with 0 and leave no Fast DDS shared-memory files
-behind.
+run with their own ROS domain and log folder, in real time on the system clock. The
+controller starts unconfigured (the shipped parameter file): the test arms it through its
+``change_state`` service (configure, activate), sends a trajectory for the arm, reads the
+plant's noise-free joint states, and disarms it (deactivate: 0 V once, then silence).
+Then SIGINT and SIGTERM stop them: they must exit with 0 and leave no Fast DDS
+shared-memory files behind.
 """
 from __future__ import annotations
 
@@ -23,13 +25,17 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from lifecycle_msgs.msg import Transition  # noqa: E402
+from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from exca_funnel_control.ros_common import joint_trajectory_msg, time_to_seconds  # noqa: E402
+from exca_funnel_control.ros_common import (  # noqa: E402
+    joint_trajectory_msg, status_source, time_to_seconds)
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -64,13 +70,35 @@ class Observer:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, 100)
         self.pub = self.node.create_publisher(JointTrajectory,
                                               "/funnel_controller/joint_trajectory", 10)
+        self.commands: list[tuple[float, np.ndarray]] = []     # (monotonic s, V)
+        self.node.create_subscription(
+            Float64MultiArray, "/valve_voltages",
+            lambda m: self.commands.append((time.monotonic(), np.array(m.data))), RECORD_QOS)
+        self.change_state = self.node.create_client(ChangeState,
+                                                    "/funnel_controller/change_state")
+        self.get_state = self.node.create_client(GetState, "/funnel_controller/get_state")
+
+    def call(self, client: Any, request: Any, alive: Callable[[], None]) -> Any:
+        self.spin_until(client.service_is_ready, 20.0, f"{client.srv_name}", alive)
+        future = client.call_async(request)
+        self.spin_until(future.done, 20.0, f"{client.srv_name} answer", alive)
+        return future.result()
+
+    def transition(self, transition_id: int, alive: Callable[[], None]) -> bool:
+        request = ChangeState.Request(transition=Transition(id=transition_id))
+        return self.call(self.change_state, request, alive).success
+
+    def state(self, alive: Callable[[], None]) -> str:
+        return self.call(self.get_state, GetState.Request(), alive).current_state.label
 
     def _on_true(self, msg: JointState) -> None:
         self.true.append((time_to_seconds(msg.header.stamp), np.array(msg.position)))
 
     def _on_status(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
-            self.status[s.name] = (s.level[0], s.message)
+            node, task = status_source(s.name)
+            if task in ("", "control"):
+                self.status[node] = (s.level[0], s.message)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, what: str,
                    alive: Callable[[], None]) -> None:
@@ -131,6 +159,18 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
 
     observer = Observer(domain_id)
     try:
+        # unconfigured, then inactive: it says so and commands nothing
+        assert observer.state(alive) == "unconfigured"
+        observer.spin_until(lambda: observer.status.get("funnel_controller", (None, ""))[1]
+                            .startswith("unconfigured"), 10.0, "unconfigured status", alive)
+        assert observer.transition(Transition.TRANSITION_CONFIGURE, alive)
+        assert observer.state(alive) == "inactive"
+        observer.spin_until(lambda: observer.status["funnel_controller"][1]
+                            .startswith("inactive"), 10.0, "inactive status", alive)
+        observer.executor.spin_once(timeout_sec=0.3)
+        assert observer.commands == []
+        assert observer.node.count_publishers("/valve_voltages") == 0
+        assert observer.transition(Transition.TRANSITION_ACTIVATE, alive)
         observer.spin_until(lambda: observer.status.get("funnel_controller", (None,))[:2]
                             == (0, "holding position") and bool(observer.true), 25.0,
                             "controller holding the plant", alive)
@@ -151,6 +191,15 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
         mid = arm[np.argmin(np.abs(t - (t_sent + MOVE_S / 2)))]
         assert abs((mid - q_start[1]) / ARM_STEP_RAD - 0.5) < 0.25, mid - q_start[1]
         assert abs(arm[-1] - goal[1]) < 0.02
+        # disarm: 0 V once, then silence, and no valve publisher left
+        assert observer.transition(Transition.TRANSITION_DEACTIVATE, alive)
+        t_off = time.monotonic()
+        observer.spin_until(lambda: time.monotonic() > t_off + 0.5, 5.0, "silence", alive)
+        assert observer.state(alive) == "inactive"
+        last = observer.commands[-1]
+        np.testing.assert_array_equal(last[1], 0.0)
+        assert last[0] < t_off + 0.1, "a command came after deactivate's 0 V"
+        assert observer.node.count_publishers("/valve_voltages") == 0
     finally:
         observer.close()
         # SIGINT (Ctrl-C, ros2 launch) for one, SIGTERM (kill, systemd) for the other
