@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -10,7 +11,8 @@ from hypothesis import strategies as st
 
 from exca_funnel_control.controllers.base import Reference
 from exca_funnel_control.trajectory import (
-    DEFAULT_MIN_BLEND_S, TrajectoryError, WaypointTrajectory, _quintic_coefficients)
+    DEFAULT_MIN_BLEND_S, TrajectoryError, TrajectoryLimits, WaypointTrajectory,
+    _quintic_coefficients)
 
 Q_LOWER = np.array([-0.4, -2.8, -3.2])     # rad, the packaged machine's joint range
 Q_UPPER = np.array([1.2, -0.4, 0.6])
@@ -273,3 +275,170 @@ def test_imports_without_rclpy() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+# ------------------------------------------------------------------ limits (issue 17)
+def _limits(**overrides: object) -> TrajectoryLimits:
+    """The node's limits: MonitorSettings' defaults on the packaged machine's range."""
+    from exca_funnel_control.monitor import MonitorSettings
+    return MonitorSettings(**overrides).trajectory_limits(Q_LOWER, Q_UPPER)
+
+
+LIMITS = _limits()
+Q0 = np.array([0.1656, -0.8577, -1.4024])       # rad, start of the leveling pass
+
+
+def _dense_extremes(traj: WaypointTrajectory, n: int = 4001) -> tuple[np.ndarray, ...]:
+    ts = np.linspace(traj.start_time, traj.end_time, n)
+    refs = [traj.sample_unclamped(float(t)) for t in ts]
+    return tuple(np.array([getattr(r, f) for r in refs]) for f in ("q", "qd", "qdd"))
+
+
+def test_a_far_away_point_whose_blend_leaves_the_limits_is_rejected_with_the_reason(
+        ) -> None:
+    """Finding 3: one point at home, 1e9 s away (or stamped in 2038), entered while the
+    arm moves: the blend carries the running speed and acceleration for ever."""
+    moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
+                       qddd=np.zeros(3))
+    far = WaypointTrajectory([1e9], [Q0], start_time=100.0, q_lower=Q_LOWER,
+                             q_upper=Q_UPPER, limits=LIMITS)
+    spliced = far.splice(moving, 100.0)
+    with pytest.raises(TrajectoryError, match=(
+            r"the reference leaves the joint limits less reference_limit_margin 0.02 rad: "
+            r"boom_joint position .* \(in the blend from the running reference\), allowed "
+            r"\[-0.38, 1.18\] rad")):
+        spliced.check_limits(LIMITS)
+    # the same blend over 3 s, as the issue saw it: the reference drifts by 0.5 rad;
+    # a closer point that the blend reaches inside the limits is taken
+    ok = WaypointTrajectory([2.0], [Q0 + [0.05, -0.05, 0.05]], start_time=100.0,
+                            limits=LIMITS).splice(moving, 100.0)
+    ok.check_limits(LIMITS)
+
+
+@pytest.mark.parametrize("kwargs, reason", [
+    ({"n_points": 501, "last_s": 1.0, "ahead_s": 0.0},
+     "the trajectory has 501 points, more than trajectory_max_points 500"),
+    ({"n_points": 1, "last_s": 1e9, "ahead_s": 0.0},
+     "the last point's time_from_start is 1e+09 s, later than trajectory_max_duration 600 s"),
+    ({"n_points": 1, "last_s": math.nan, "ahead_s": 0.0}, "time_from_start is nan s"),
+    ({"n_points": 1, "last_s": 1.0, "ahead_s": 3.6e8},
+     "header.stamp lies 3.6e+08 s ahead of this node's clock, more than "
+     "trajectory_max_start_ahead 10 s"),
+])
+def test_size_duration_and_start_stamp_are_bounded(kwargs: dict, reason: str) -> None:
+    with pytest.raises(TrajectoryError, match=re.escape(reason)):
+        LIMITS.check_size(kwargs["n_points"], kwargs["last_s"], kwargs["ahead_s"])
+    LIMITS.check_size(500, 600.0, 10.0)              # on the limits: taken
+
+
+@pytest.mark.filterwarnings("error")                # no overflow warning, no exception
+@pytest.mark.parametrize("field, value, reason", [
+    ("velocities", 1e300, "velocities[1][1] = 1e+300 rad/s: beyond reference_max_speed 1.5"),
+    ("velocities", -1.6, "velocities[1][1] = -1.6 rad/s: beyond reference_max_speed"),
+    ("accelerations", 1e300, "accelerations[1][1] = 1e+300 rad/s^2: beyond "
+                             "reference_max_accel 20 rad/s^2"),
+])
+def test_waypoint_speeds_and_accelerations_are_validated_before_any_arithmetic(
+        field: str, value: float, reason: str) -> None:
+    """Finding 7a: a waypoint velocity of 1e300 used to reach the controller (a
+    ZeroDivisionError in alpha2); now it is a clean TrajectoryError."""
+    derivatives = {"velocities": np.zeros((3, 3)), "accelerations": np.zeros((3, 3))}
+    derivatives[field][1, 1] = value
+    with pytest.raises(TrajectoryError, match=re.escape(reason)):
+        WaypointTrajectory([1.0, 2.0, 3.0], [Q0, Q0, Q0], **derivatives, limits=LIMITS)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_check_limits_is_a_sure_bound_and_not_more_conservative_than_the_curve(
+        seed: int) -> None:
+    """Against dense sampling: a trajectory the check accepts stays within the limits at
+    every one of 4001 samples; one it rejects leaves them at a sample, or within what
+    4001 samples can miss (the check is exact up to 1e-9, sampling is not)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 6))
+    times = np.cumsum(rng.uniform(0.3, 1.5, n))
+    positions = rng.uniform(Q_LOWER + 0.02, Q_UPPER - 0.02, (n, 3))
+    positions = Q0 + (positions - Q0) * rng.uniform(0.02, 0.5)     # near and far
+    traj = WaypointTrajectory(times, positions, rng.normal(0.0, 0.4, (n, 3)),
+                              rng.normal(0.0, 3.0, (n, 3)), start_time=0.0)
+    q, qd, qdd = _dense_extremes(traj)
+    lo, hi = Q_LOWER + 0.02, Q_UPPER - 0.02
+    worst = max(float(np.max(np.maximum(q - hi, lo - q))),
+                float(np.max(np.abs(qd) - 1.5)), float(np.max(np.abs(qdd) - 20.0)))
+    try:
+        traj.check_limits(LIMITS)
+    except TrajectoryError as exc:
+        # rejected: the dense samples find the excess, or come within the sampling error
+        assert worst > -2e-3, (worst, str(exc))
+    else:
+        assert worst <= 1e-9, worst
+
+
+def test_check_limits_names_the_quantity_the_time_and_the_limit() -> None:
+    fast = WaypointTrajectory([0.2], [Q0 + [0.0, 0.3, 0.0]], start_time=100.0)
+    with pytest.raises(TrajectoryError, match=(
+            r"the reference leaves reference_max_speed: arm_joint speed 2.8125 rad/s at "
+            r"t = 100.100 s \(in the blend from the running reference\), allowed "
+            r"\[-1.5, 1.5\] rad/s")):
+        fast.splice(Reference.hold(Q0), 100.0).check_limits(LIMITS)
+    # a waypoint within the margin of a stop
+    near = WaypointTrajectory([1.0, 2.0], [Q0, [1.19, Q0[1], Q0[2]]], start_time=100.0)
+    with pytest.raises(TrajectoryError, match=r"boom_joint position 1.19 rad at t = 102.000 s "
+                                              r"\(at point 2\)"):
+        near.splice(Reference.hold(Q0), 100.0).check_limits(LIMITS)
+    # a blend from a held position inside the margin, moving away from the stop: taken
+    held = np.array([1.195, Q0[1], Q0[2]])
+    WaypointTrajectory([1.0], [[1.0, Q0[1], Q0[2]]], start_time=100.0).splice(
+        Reference.hold(held), 100.0).check_limits(LIMITS)
+
+
+def test_the_clamp_holds_a_bad_reference_inside_the_limits_and_counts_it() -> None:
+    """The last line: a reference that was never checked (here: the far-away blend) is
+    clamped at every sample the node takes, and each clamp is counted and described."""
+    moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
+                       qddd=np.zeros(3))
+    runaway = WaypointTrajectory([1e9], [Q0], start_time=100.0).splice(moving, 100.0)
+    runaway.with_clamp(LIMITS)
+    refs = [runaway.sample(100.0 + 0.01 * k) for k in range(1000)]          # 10 s
+    q = np.array([r.q for r in refs])
+    qd = np.array([r.qd for r in refs])
+    assert np.all(q >= Q_LOWER) and np.all(q <= Q_UPPER)
+    assert np.all(np.abs(qd) <= 1.5) and np.all(np.abs(np.array([r.qdd for r in refs])) <= 20)
+    assert runaway.clamps > 500 and runaway.last_clamp.startswith("at t = 109.990 s: joint 0 ")
+    assert runaway.sample_unclamped(109.99).q[0] > Q_UPPER[0]        # what it would have been
+    # a checked trajectory is never clamped
+    from exca_funnel_control.leveling import LevelingPass
+    ts, q, qd, qdd = LevelingPass().waypoints(20.0, 0.1)
+    pass_ = WaypointTrajectory(ts, q, qd, qdd, start_time=100.0, limits=LIMITS).splice(
+        Reference.hold(q[0]), 100.0)
+    pass_.check_limits(LIMITS)
+    pass_.with_clamp(LIMITS)
+    for t in np.arange(100.0, 121.0, 0.01):
+        pass_.sample(float(t))
+    assert pass_.clamps == 0 and pass_.last_clamp is None
+
+
+def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
+    """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
+    only: the dearest, the derivatives are estimated) is converted, spliced and checked in
+    a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
+    any conversion. Generous bounds: the VM is shared."""
+    import time
+
+    from exca_funnel_control.ros_common import joint_trajectory_msg, trajectory_from_msg
+    from exca_funnel_control.leveling import LevelingPass
+    ts, q, _, _ = LevelingPass().waypoints(19.96, 0.04)
+    assert len(ts) == LIMITS.max_points
+    msg = joint_trajectory_msg(ts + 0.04, q)
+    costs = []
+    for _ in range(7):
+        start = time.perf_counter()
+        new = trajectory_from_msg(msg, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
+        new.splice(Reference.hold(q[0]), 100.0).check_limits(LIMITS)
+        costs.append(time.perf_counter() - start)
+    assert min(costs) < 8e-3, costs
+    huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(Q0, (200_000, 1)))
+    start = time.perf_counter()
+    with pytest.raises(TrajectoryError, match="the trajectory has 200000 points, more than"):
+        trajectory_from_msg(huge, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
+    assert time.perf_counter() - start < 2e-3
