@@ -3,7 +3,10 @@
 #   ros2 run exca_funnel_control plant_sim --ros-args --params-file config/plant_sim.yaml
 # SI units; per-joint arrays are always [boom, arm, bucket]. Write doubles with a decimal
 # point (1.0, not 1): ROS 2 does not turn an integer into a double parameter.
-plant_sim:
+# Keyed "/**/plant_sim" (any namespace, node name plant_sim), so the file also applies to
+# a namespaced plant (-r __ns:=/bench2, a launch file's namespace); a bare "plant_sim:"
+# matches /plant_sim only and is silently ignored under a namespace.
+/**/plant_sim:
   ros__parameters:
     # Initial pose (rad), at rest with the valves centred: the start of the leveling pass
     # (tooth tip at x = 2.4 m, z = -0.9 m, bucket angle q1 + q2 + q3 = -120 deg).
