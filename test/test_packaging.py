@@ -296,6 +296,9 @@ def test_pip_install_layout_and_scripts(tmp_path: Path) -> None:
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PKG).is_file()
     missing = _config_files(REPO / 'config') - _config_files(share / 'config')
     assert not missing, f'not installed: {sorted(missing)}'
+    for folder in ('launch', 'rviz'):
+        missing = _config_files(REPO / folder) - _config_files(share / folder)
+        assert not missing, f'not installed: {sorted(missing)}'
 
     env['PYTHONPATH'] = str(_site_packages(prefix))
     env['PATH'] = os.pathsep.join([str(prefix / 'bin'), env.get('PATH', '')])
