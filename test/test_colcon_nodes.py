@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_packaging import PKG, _clean_env, _copy_checkout, _in_install, _run  # noqa: E402
 
 from exca_funnel_control.ros_demo import fastdds_shm_clean, left_behind, shm_files  # noqa: E402
-from exca_funnel_control.ros_common import SENSOR_QOS  # noqa: E402
+from exca_funnel_control.ros_common import SENSOR_QOS, status_source  # noqa: E402
 
 NODES = ("plant_sim", "funnel_controller")
 #: The controller the test runs (this test is about the install, not a control law;
@@ -66,7 +66,7 @@ def started(colcon_install: Path, ros_env: dict[str, str], tmp_path: Path
     share = prefix / "share" / PKG
     extra = {"plant_sim": ["-p", "scenario_file:=scenarios/step.yaml"],
              "funnel_controller": ["-p", f"controller:={CONTROLLER}",
-                                   "-p", "stale_timeout:=0.2"]}
+                                   "-p", "stale_timeout:=0.2", "-p", "autostart:=true"]}
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, Path] = {}
     for name in NODES:
@@ -106,7 +106,8 @@ def test_installed_nodes_start_publish_and_stop_on_sigint(started) -> None:
     node.create_subscription(Float64MultiArray, "/valve_voltages", count("/valve_voltages"),
                              SENSOR_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: status.update(
-        {s.name: s.message for s in m.status}), 100)
+        {status_source(s.name)[0]: s.message for s in m.status
+         if status_source(s.name)[1] in ("", "control")}), 100)
     shm: dict[str, dict[str, int]] = {}
     try:
         deadline = time.monotonic() + 60.0

@@ -42,7 +42,7 @@ from exca_funnel_control.controllers.base import ControlOutput, Reference  # noq
 from exca_funnel_control.monitor import DIRECTION  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
-    time_to_seconds)
+    status_source, time_to_seconds)
 from exca_plant_sim.faults import FaultInjector, FaultSchedule  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
@@ -97,7 +97,7 @@ class Bench(SimClockDriver):
                  overrides: dict[str, Any] | None = None, double: Any = None,
                  q_start: Any = Q0, valve_gain: float | None = None) -> None:
         self.double = double or ConstantDouble()
-        params = {"use_sim_time": True, **(overrides or {})}
+        params = {"use_sim_time": True, "autostart": True, **(overrides or {})}
         self.node = FunnelControllerNode(
             context=context, parameter_overrides=[Parameter(k, value=v)
                                                   for k, v in params.items()],
@@ -138,7 +138,7 @@ class Bench(SimClockDriver):
 
     def _on_status(self, msg: DiagnosticArray) -> None:
         self.status += [(s.level[0], s.message) for s in msg.status
-                        if s.name == "funnel_controller"]
+                        if status_source(s.name) == ("funnel_controller", "control")]
 
     def tick(self, n: int = 1) -> None:
         for _ in range(n):
@@ -316,12 +316,16 @@ def test_fault_zero_volts_in_time_error_names_it_and_no_automatic_recovery(
     assert level == Level.ERROR and message.startswith("fault (0 V): ") and reason in message, \
         message
     assert sum("fail-safe" in m for m in b.logs) == 1            # logged once
-    # recovery only by the rule: ~/reset (or a new trajectory) once the inputs are valid
+    # recovery only by the rule: ~/reset once the inputs are valid; since 0.2 a new
+    # trajectory does not re-arm
     resets = b.double.resets
     if name in ("dropout", "plant restart", "pressure offset"):
+        n = len(b.logs)
         b.send(joint_trajectory_msg([1.0], [b.x[0:3]]))
-    else:
-        assert b.reset().success
+        assert any("rejected: a fault is latched" in m for m in b.logs[n:])
+        b.tick(2)
+        assert not b.commands[-1][1].any()
+    assert b.reset().success
     b.tick(3)
     assert b.last_status()[0] == Level.OK and b.double.resets == resets + 1
     if name != "stuck valve":                        # (the P double holds: 0 V is its own)

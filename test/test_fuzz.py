@@ -74,7 +74,7 @@ from exca_funnel_control.params import JOINT_NAMES, load_machine  # noqa: E402
 from exca_funnel_control.ros_demo import stop_process  # noqa: E402
 from exca_funnel_control.ros_common import (  # noqa: E402
     PRESSURE_LABELS, Level, float_array_msg, joint_state_msg, joint_trajectory_msg,
-    seconds_to_time, time_to_seconds)
+    seconds_to_time, status_source, time_to_seconds)
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 from exca_plant_sim import plant_node  # noqa: E402
 from exca_plant_sim.plant_node import PlantSimNode  # noqa: E402
@@ -297,7 +297,7 @@ class DirectController:
     """A funnel_controller whose callbacks the test calls itself, on simulated time."""
 
     def __init__(self, context: Any, **overrides: Any) -> None:
-        params = {"use_sim_time": True, **overrides}
+        params = {"use_sim_time": True, "autostart": True, **overrides}
         self.trigger = params.get("trigger", "timer")
         self.node = FunnelControllerNode(context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
@@ -771,7 +771,7 @@ class FloodPeer:
 
     def _on_status(self, msg: DiagnosticArray, info: Any) -> None:
         for s in msg.status:
-            if s.name == "funnel_controller":
+            if status_source(s.name) == ("funnel_controller", "control"):
                 self.status.append((int(info["source_timestamp"]), s.level[0], s.message))
 
     def now(self) -> float:
@@ -832,7 +832,7 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
     log = open(tmp_path / "controller.log", "w", encoding="utf-8")
     proc = subprocess.Popen(
         [sys.executable, "-m", "exca_funnel_control.controller_node", "--ros-args",
-         "-p", "stale_timeout:=0.5"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+         "-p", "stale_timeout:=0.5", "-p", "autostart:=true"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
     peer = FloodPeer(int(env["ROS_DOMAIN_ID"]))
     rng = np.random.default_rng(20240611)
     sent = 0
