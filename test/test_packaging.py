@@ -979,3 +979,17 @@ def test_a_namespaced_plant_takes_the_shipped_parameter_file(tmp_path: Path) -> 
 def test_a_namespaced_node_takes_the_machine_file() -> None:
     got = _namespaced_parameters(REPO / 'config' / 'excavator.yaml', 'any_node', '/bench2')
     assert got['machine.geometry.L1'] == 1.806   # Table 1, boom A-B (m)
+
+
+def test_every_shipped_parameter_file_is_keyed_for_any_namespace() -> None:
+    import yaml
+    files = sorted((REPO / 'config').glob('*.yaml'))
+    keyed = {}
+    for path in files:
+        doc = yaml.safe_load(path.read_text(encoding='utf-8'))
+        if any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
+            keyed[path.name] = sorted(doc)
+    # A bare `node_name:` key matches that node at the root namespace only.
+    assert keyed == {'excavator.yaml': ['/**'],
+                     'funnel_controller.yaml': ['/**/funnel_controller'],
+                     'plant_sim.yaml': ['/**/plant_sim']}
