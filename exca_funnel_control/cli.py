@@ -682,6 +682,186 @@ def _register_deadband_command(sub: argparse._SubParsersAction) -> None:
 _EXTRA_COMMANDS.append(_register_deadband_command)
 
 
+# --------------------------------------------------------------------------- commission
+
+def _parse_levels(text: str) -> tuple[float, ...]:
+    try:
+        levels = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"--levels = {text!r}: comma-separated openings [V]") from None
+    return levels
+
+
+def _cmd_commission(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from exca_funnel_control import commission as cm
+    from exca_funnel_control.deadband_id import RampSettings
+    from exca_funnel_control.params import PlantDeviation, load_machine
+    if args.ros_args is not None and not args.ros:
+        raise ValueError("--ros-args: only with --ros")
+    if args.ros and args.plant:
+        raise ValueError("--plant: only for the simulated plant (without --ros)")
+    machine = load_machine(args.machine_file or None)
+    joints = _parse_joints(args.joints)
+    io_delay = args.io_delay
+    spec = None
+    if not args.ros and args.plant:
+        from exca_plant_sim.corners import load_plant
+        spec = load_plant(args.plant)
+        if io_delay is None:                # a bridge's tick and the sensors' latency
+            io_delay = (1.0 / spec.bridge.rate_hz if spec.bridge is not None else 0.0) + \
+                spec.sensors.latency_s
+    if io_delay is None:
+        io_delay = 0.0
+    settings = cm.CommissionSettings(
+        levels_V=_parse_levels(args.levels), u_limit_V=args.u_limit, pulse_V=args.pulse,
+        travel_limit_rad=math.radians(args.travel_limit),
+        step_travel_rad=math.radians(args.step_travel), io_delay_s=io_delay, joints=joints,
+        ramp=RampSettings(u_limit_V=args.u_limit, hold_s=args.hold, joints=joints))
+    truth = None
+    if args.truth_deviation:
+        try:
+            truth_dev = PlantDeviation.from_dict(json.loads(args.truth_deviation))
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise ValueError(f"--truth-deviation = {args.truth_deviation!r}: {exc}") from None
+        truth = cm.plant_truth(truth_dev, machine)
+    if args.ros:
+        for name in ("stale_timeout", "start_timeout"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be > 0 s")
+        from exca_funnel_control.ros_identify import run_on_bus
+        print("commission: over DDS on joint_states, cylinder_pressures -> valve_voltages "
+              f"(ramp, then steps {settings.levels_V} V past the deadband and "
+              f"{settings.pulse_V:g} V pulses, at most {settings.u_limit_V:g} V)", flush=True)
+        test = run_on_bus(None, args.stale_timeout, args.start_timeout,
+                          log=lambda m: print(m, flush=True), ros_args=args.ros_args,
+                          test=cm.Commissioning(machine, settings), pressures=True,
+                          name="exca_commission", label="commission", max_s=args.max_time)
+        mode = "ros"
+    else:
+        from exca_funnel_control.closed_loop import PLANT_DEVIATION
+        what = spec.name if spec is not None else "the evaluation plant"
+        print(f"commission: on the simulated plant ({what}, seed {args.seed})", flush=True)
+        test = cm.commission_offline(settings, seed=args.seed, noise=not args.no_noise,
+                                     machine=machine, spec=spec)
+        if truth is None:
+            truth = cm.plant_truth(spec if spec is not None else PLANT_DEVIATION, machine)
+        mode = "offline"
+    if test.aborted is not None:
+        print(f"exca_eval commission: stopped: {test.aborted}", file=sys.stderr)
+        if args.json:
+            _write_json(args.json, {"mode": mode, "aborted": test.aborted,
+                                    "settings": dataclasses.asdict(settings)})
+        return 1
+    est = test.estimates()
+    summ = cm.summary(est, machine)
+    new = cm.commissioned_machine(machine, summ)
+    lines = []
+    for key in ("valve_gain", "rod_edge_ratio", "deadband_V", "spool_tau_s", "beta_e_Pa"):
+        e = summ[key]
+        sd = "" if e["sd"] is None else f" (sd {e['sd']:.3g}, n {e['n']})"
+        lines.append(f"  {key}: {e['value']:.4g}{sd}" + ("" if e["measured"] else
+                                                          " (not measured: the file's)"))
+    for name, pj in summ["per_joint"].items():
+        wh = pj["omega_h_rad_s"]
+        lines.append(f"  {name}: omega_h " + ("not resolved" if wh is None else
+                                              f"{wh:.1f} rad/s, zeta {pj['zeta']:.2f}"))
+    print("measured:\n" + "\n".join(lines))
+    header = (f"Machine file written by exca_eval commission ({mode}"
+              + (f", plant {spec.name}" if spec is not None else "")
+              + f") from {args.machine_file or 'the packaged config/excavator.yaml'}:\n"
+              "hydraulics.valve_gain, rod_edge_ratio, deadband_V, spool_tau_s and "
+              "beta_e_Pa are measured\n(per joint and direction in the JSON report); "
+              "everything else is the input file's.")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(cm.machine_yaml(new, header), encoding="utf-8")
+    load_machine(args.out)                      # it loads as the node will load it
+    print(f"wrote {args.out} (funnel_controller --ros-args -p machine_file:={args.out})")
+    rep = cm.report(test, est, summ, truth)
+    rep["mode"] = mode
+    if truth is not None:
+        print(cm.accuracy_markdown(rep["accuracy"]))
+    if args.json:
+        _write_json(args.json, rep)
+    missing = [k for k in ("valve_gain", "spool_tau_s", "beta_e_Pa") if not summ[k]["measured"]]
+    if missing:
+        print("exca_eval commission: not measured: " + ", ".join(missing), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _register_commission_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("commission", help="measure the machine: deadband, valve flow gains, "
+                       "spool lag, bulk modulus; write a machine file",
+                       description="exca_funnel_control/commission.py (docs/commissioning.md): "
+                       "the deadband ramp test, then per joint two constant-voltage steps each "
+                       "way (--levels V past the deadband, each until the joint has moved "
+                       "--step-travel deg or for 1.5 s) and a short pulse each way, with 0 V "
+                       "between them. From the strokes and the chamber pressures: each "
+                       "direction's valve flow gain and deadband, the rod edge ratio, the spool "
+                       "lag, the hydraulic natural frequency and the bulk modulus. Writes "
+                       "--out, a machine file for funnel_controller's machine_file, and "
+                       "--json, the report with every estimate, its scatter and the raw "
+                       "samples. With --ros it runs over DDS (joint_states, "
+                       "cylinder_pressures in, valve_voltages out, emergency_stop obeyed); "
+                       "without it on the simulated plant. 0 V at once on an emergency stop, "
+                       "stale or invalid input, another valve_voltages publisher, a joint "
+                       "moving more than --travel-limit deg, SIGINT or SIGTERM. Exit status 0 "
+                       "when everything was measured, 1 if the test stopped or a value was "
+                       "not measured, 2 for bad options.")
+    p.add_argument("--ros", action="store_true",
+                   help="run on the machine (or plant_sim) over DDS instead of the simulator")
+    p.add_argument("--out", default="commissioned_machine.yaml", metavar="PATH",
+                   help="machine file to write (default commissioned_machine.yaml)")
+    p.add_argument("--json", metavar="PATH", help="write the report as JSON")
+    p.add_argument("--machine-file", default="", metavar="PATH",
+                   help="the machine file whose geometry, areas, volumes and supply the test "
+                   "uses and whose other values it keeps (default the packaged one)")
+    p.add_argument("--joints", default="boom,arm,bucket", metavar="LIST",
+                   help="joints to test, in this order (default boom,arm,bucket)")
+    p.add_argument("--levels", default="0.1,0.2", metavar="LIST",
+                   help="step openings past the measured deadband [V] (default 0.1,0.2)")
+    p.add_argument("--u-limit", type=float, default=1.0, metavar="V",
+                   help="largest voltage applied, ramp, steps and pulses [V] (default 1.0)")
+    p.add_argument("--pulse", type=float, default=1.0, metavar="V",
+                   help="voltage of the 40 ms pulses that ring the oil [V] (default 1.0)")
+    p.add_argument("--travel-limit", type=float, default=8.0, metavar="DEG",
+                   help="stop when a joint leaves its position at the start of its steps by "
+                   "more [deg] (default 8)")
+    p.add_argument("--step-travel", type=float, default=3.0, metavar="DEG",
+                   help="a step ends when its joint has moved this far [deg] (default 3)")
+    p.add_argument("--hold", type=float, default=2.0, metavar="S",
+                   help="ramp test: 0 V time over which the drift is fitted [s] (default 2)")
+    p.add_argument("--io-delay", type=float, default=None, metavar="S",
+                   help="the bridge's command delay, taken off the measured lag [s] (default "
+                   "0; with --plant the corner plant's bridge tick plus its sensor latency; "
+                   "plant_sim: one sensor period, 0.005)")
+    p.add_argument("--truth-deviation", default="", metavar="JSON",
+                   help="the plant's PlantDeviation as JSON (e.g. plant_sim's deviation "
+                   "parameters) to print and store the accuracy against it; the simulated "
+                   "plant's is known")
+    p.add_argument("--plant", default="", metavar="NAME",
+                   help="simulated only: a corner plant of config/plants/corners.yaml "
+                   "(default the evaluation plant)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="simulated only: sensor noise seed (default 0)")
+    p.add_argument("--no-noise", action="store_true", help="simulated only: no noise")
+    p.add_argument("--stale-timeout", type=float, default=0.25, metavar="S",
+                   help="--ros only: stop when no valid joint state or pressures came for S "
+                   "[s] (default 0.25)")
+    p.add_argument("--start-timeout", type=float, default=10.0, metavar="S",
+                   help="--ros only: give up when no joint state came within S [s] (default 10)")
+    p.add_argument("--max-time", type=float, default=900.0, metavar="S",
+                   help="--ros only: stop the whole test after S wall seconds (default 900)")
+    _add_ros_args_option(p)
+    p.set_defaults(func=_cmd_commission)
+
+
+_EXTRA_COMMANDS.append(_register_commission_command)
+
+
 def _register_bench_commands(sub: argparse._SubParsersAction) -> None:
     """``bench`` and ``soak`` (exca_funnel_control/ros_bench.py)."""
     from exca_funnel_control.ros_bench import register

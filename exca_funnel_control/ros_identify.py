@@ -25,7 +25,7 @@ lost message cannot leave a valve open.
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
@@ -37,8 +37,8 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from exca_funnel_control.deadband_id import DeadbandRamp, RampSettings
 from exca_funnel_control.ros_common import (
-    QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, MessageError, StopSignals,
-    float_array_msg, joint_state_to_arrays, time_to_seconds)
+    ESTOP_QOS, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS, VALVE_LABELS, MessageError,
+    StopSignals, float_array_msg, joint_state_to_arrays, pressures_from_msg, time_to_seconds)
 
 PERIOD_S = 0.01
 ZERO_TAIL_S = 0.2
@@ -54,12 +54,24 @@ def ros_init_args(ros_args: Sequence[str] | None) -> list[str]:
 
 
 class DeadbandRampNode(Node):
-    """Runs a :class:`DeadbandRamp` on ``/joint_states`` and ``/valve_voltages``."""
+    """Runs a :class:`DeadbandRamp` on ``joint_states`` and ``valve_voltages``.
 
-    def __init__(self, context: Context, settings: RampSettings, stale_timeout_s: float,
-                 start_timeout_s: float, log: Callable[[str], None] = print) -> None:
-        super().__init__("exca_deadband_ramp", context=context)
-        self.test = DeadbandRamp(settings)
+    ``test``: another test with the same interface (``step``, ``abort``, ``done``,
+    ``phase``, ``current``, ``aborted``) instead; with ``pressures`` it also takes
+    ``cylinder_pressures`` (best effort) and its ``step`` gets them: a test that needs
+    them does not start before they come, and stops when they are stale or invalid.
+    """
+
+    def __init__(self, context: Context, settings: RampSettings | None, stale_timeout_s: float,
+                 start_timeout_s: float, log: Callable[[str], None] = print,
+                 test: Any = None, pressures: bool = False, name: str = "exca_deadband_ramp",
+                 label: str = "deadband") -> None:
+        super().__init__(name, context=context)
+        self.test = test if test is not None else DeadbandRamp(settings)
+        self._label = label
+        self._pressures = pressures
+        self._p: list[float] | None = None
+        self._p_rx: float | None = None            # monotonic time of the last valid pressures
         self._log = log
         self._stale = stale_timeout_s
         self._t_created = time.monotonic()
@@ -71,8 +83,12 @@ class DeadbandRampNode(Node):
         self._pub = self.create_publisher(Float64MultiArray, "valve_voltages", RELIABLE_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joints, SENSOR_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
+        if pressures:
+            self.create_subscription(Float64MultiArray, "cylinder_pressures",
+                                     self._on_pressures, SENSOR_QOS,
+                                     event_callbacks=QUIET_SUBSCRIPTION)
         # best effort, keep last 1: matches any e-stop publisher (issue 14, interfaces.md)
-        self.create_subscription(Bool, "emergency_stop", self._on_estop, SENSOR_QOS,
+        self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
         self.create_timer(PERIOD_S, self._tick)
 
@@ -84,7 +100,7 @@ class DeadbandRampNode(Node):
     def stop(self, reason: str) -> None:
         """Stop the test with 0 V (published at once)."""
         if not self.test.done:
-            self._log(f"deadband: stopped: {reason}")
+            self._log(f"{self._label}: stopped: {reason}")
         self.test.abort(reason)
         self._u = [0.0, 0.0, 0.0]
         self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
@@ -92,6 +108,20 @@ class DeadbandRampNode(Node):
     def _on_estop(self, msg: Bool) -> None:
         if msg.data:
             self.stop("emergency stop")
+
+    def _on_pressures(self, msg: Float64MultiArray) -> None:
+        if self.test.done:
+            return
+        try:
+            self._p = pressures_from_msg(msg).tolist()
+        except MessageError as exc:
+            self.stop(f"rejected {self._p_topic}: {exc}")
+            return
+        self._p_rx = time.monotonic()
+
+    @property
+    def _p_topic(self) -> str:
+        return self.resolve_topic_name("cylinder_pressures")
 
     def _on_joints(self, msg: JointState) -> None:
         if self.test.done:
@@ -109,14 +139,25 @@ class DeadbandRampNode(Node):
         except MessageError as exc:
             self.stop(f"rejected /joint_states: {exc}")
             return
-        self._last_rx = time.monotonic()
-        self._u = self.test.step(time_to_seconds(msg.header.stamp), q.tolist())
+        now = time.monotonic()
+        if self._pressures:
+            if self._p is None:                 # not started until the pressures come
+                return
+            assert self._p_rx is not None
+            if now - self._p_rx > self._stale:
+                self.stop(f"{self._p_topic} stale: none for {now - self._p_rx:.3f} s "
+                          f"(limit {self._stale:g} s)")
+                return
+        self._last_rx = now
+        t = time_to_seconds(msg.header.stamp)
+        self._u = (self.test.step(t, q.tolist(), self._p) if self._pressures
+                   else self.test.step(t, q.tolist()))
         phase = self.test.phase
         if phase != self._phase:
             self._phase = phase
             cur = self.test.current
             what = "" if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
-            self._log(f"deadband: {phase}{what}")
+            self._log(f"{self._label}: {phase}{what}")
 
     def _tick(self) -> None:
         now = time.monotonic()
@@ -134,14 +175,18 @@ class DeadbandRampNode(Node):
         self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
 
 
-def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
+def run_on_bus(settings: RampSettings | None, stale_timeout_s: float = 0.25,
                start_timeout_s: float = 10.0, max_s: float = 600.0,
                log: Callable[[str], None] = print,
                domain_id: int | None = None,
-               ros_args: Sequence[str] | None = None) -> DeadbandRamp:
+               ros_args: Sequence[str] | None = None, test: Any = None,
+               pressures: bool = False, name: str = "exca_deadband_ramp",
+               label: str = "deadband") -> Any:
     """Run the ramp test over DDS until it ends; ``domain_id`` None: this process's
     ``ROS_DOMAIN_ID``; ``ros_args``: ROS arguments (remappings, ``__ns``), with or
-    without the leading ``--ros-args``.
+    without the leading ``--ros-args``. ``test``, ``pressures``, ``name``, ``label``: as
+    :class:`DeadbandRampNode` (``exca_eval commission`` runs its test so). Returns the
+    test.
 
     SIGINT/SIGTERM stop it with 0 V (``aborted`` "interrupted (SIGINT)"). ``max_s`` (wall
     s) bounds the whole test.
@@ -150,7 +195,8 @@ def run_on_bus(settings: RampSettings, stale_timeout_s: float = 0.25,
     rclpy.init(args=ros_init_args(ros_args), context=context, domain_id=domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     signals = StopSignals().install()
-    node = DeadbandRampNode(context, settings, stale_timeout_s, start_timeout_s, log)
+    node = DeadbandRampNode(context, settings, stale_timeout_s, start_timeout_s, log, test,
+                            pressures, name, label)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     t0 = time.monotonic()

@@ -9,6 +9,7 @@ rely on (interfaces.md, "Package and executables"), then run the installed
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from pathlib import Path
@@ -332,18 +333,22 @@ _TOOLS = {
 }
 
 
-def _imported_top_modules(folders: list[Path]) -> set[str]:
-    """Top-level names of every module imported anywhere (lazy imports too)."""
+@functools.cache
+def _imports_of(file: Path) -> frozenset[str]:
+    """Top-level names of every module ``file`` imports (lazy imports too)."""
     import ast
     names: set[str] = set()
-    for folder in folders:
-        for file in folder.rglob('*.py'):
-            for node in ast.walk(ast.parse(file.read_text(encoding='utf-8'))):
-                if isinstance(node, ast.Import):
-                    names.update(a.name.split('.')[0] for a in node.names)
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names.add(node.module.split('.')[0])
-    return names
+    for node in ast.walk(ast.parse(file.read_text(encoding='utf-8'))):
+        if isinstance(node, ast.Import):
+            names.update(a.name.split('.')[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split('.')[0])
+    return frozenset(names)
+
+
+def _imported_top_modules(folders: list[Path]) -> set[str]:
+    """Top-level names of every module imported anywhere under ``folders``."""
+    return set().union(*(_imports_of(f) for folder in folders for f in folder.rglob('*.py')))
 
 
 def _package_xml() -> tuple[str, dict[str, set[str]]]:
