@@ -1,5 +1,16 @@
 r"""``exca_eval campaign``: a Monte Carlo study over plants and controllers.
 
+Envelopes (``--envelope``): ``wide``, the default, draws :data:`ENVELOPE`: the model's
+parameters widened and the plant effects of :mod:`exca_plant_sim.effects` (valve edges,
+deadbands, spool, friction law, air, hoses, pump, centres of mass), sensor errors and a
+100 Hz bridge (:mod:`exca_plant_sim.bridge`), each plant a
+:class:`~exca_plant_sim.corners.PlantSpec` (:meth:`EnvelopeDraw.spec`). Its plants come
+in a training and a test set (``--set``) from disjoint seed streams
+(:func:`plant_seed_sequence`); ``--corners`` runs the named corner plants instead. The
+reasons of its ranges are in :data:`ENVELOPE` (``why``), and docs/campaign.md's table is
+:func:`envelope_markdown`. ``legacy`` draws the ranges below, whose plants stay as they
+were; the rest of this docstring describes it.
+
 Each of ``--plants`` N plants is drawn from the ranges below; every controller runs on
 every plant, with the same sensor-noise seed, the same reference (repeated leveling passes
 of :class:`~exca_funnel_control.leveling.LevelingPass`) and the same sandbag-like payload.
@@ -110,6 +121,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.params import PlantDeviation
+from exca_plant_sim.corners import PlantSpec
 from exca_plant_sim.scenario import PayloadEvent, Scenario
 from exca_funnel_control.closed_loop import prime_sensors  # noqa: F401  (re-exported)
 from exca_plant_sim.sensors import Sensors, SensorSettings
@@ -131,15 +143,21 @@ PAYLOAD_SECOND_T_S = 13.0
 
 @dataclass(frozen=True)
 class Range:
-    """Where one drawn parameter lies: ``[low, high]``, ``size`` values per plant."""
+    """Where one drawn parameter lies: ``[low, high]``, ``size`` values per plant, or one
+    of ``choices`` (equally likely); ``why`` is its reason (the docs' envelope table)."""
 
     name: str
-    low: float
-    high: float
+    low: float = 0.0
+    high: float = 0.0
     size: int = 1
     log: bool = False      # log-uniform instead of uniform
+    choices: tuple[Any, ...] = ()
+    unit: str = ""
+    why: str = ""
 
-    def draw(self, rng: np.random.Generator) -> float | tuple[float, ...]:
+    def draw(self, rng: np.random.Generator) -> Any:
+        if self.choices:
+            return self.choices[int(rng.integers(len(self.choices)))]
         if self.log:
             v = np.exp(rng.uniform(math.log(self.low), math.log(self.high), self.size))
         else:
@@ -167,16 +185,126 @@ VALVE_RANGES: tuple[Range, ...] = (
 )
 
 
+#: the deadband (V) the wide envelope's per-valve deadbands are scaled from
+#: (``PlantDeviation.deadband_V``; each valve's ``PlantEffects.deadband_scale`` = d_i / it)
+ENVELOPE_DEADBAND_REF_V = 0.3
+
+#: the widened envelope (``--envelope wide``, the default), in draw order; the table of
+#: docs/campaign.md is :func:`envelope_markdown` of it (test_campaign checks). Factors
+#: multiply the nominal value of config/excavator.yaml or of SensorSettings.
+ENVELOPE: tuple[Range, ...] = (
+    Range("mass_scale", 0.8, 1.2, size=3, unit="x, per link",
+          why="hoses, pins, wear plates and weld repairs are not in the CAD masses, and "
+          "one machine series spreads by about this; inertia scaled alike"),
+    Range("payload_kg", 0.0, 100.0, unit="kg",
+          why="empty bucket up to a full one of wet soil on the bench's 0.1 m3 bucket class; "
+          "half picked up as the tip passes x = 1.9 m, half at t = 13 s"),
+    Range("beta_e_scale", 0.6, 1.2, unit="x",
+          why="the nominal 700 MPa is an effective value; entrained air and hose swelling "
+          "can nearly halve it (Jelali & Kroll 2003), a stiff steel-piped circuit is "
+          "stiffer"),
+    Range("air_fraction", 0.0, 0.01, unit="(fraction at 1 atm)",
+          why="entrained air of a working circuit, 0-1 % by volume (Gholizadeh et al. "
+          "2011): the bulk modulus then falls at low chamber pressure"),
+    Range("hose_volume_m3", 0.0, 3.0e-4, size=3, unit="m3, per cylinder",
+          why="hose between valve and cylinder: up to 0.3 L more per chamber (2 m of "
+          "1/2 in hose) than the 0.3 L dead volume"),
+    Range("edge_gain_PA", 0.75, 1.25, size=3, unit="x, per valve",
+          why="flow gain spread between valves, with direction and temperature: +-20 % "
+          "and more (docs/robustness: a loop must keep its margin at 1.25 x)"),
+    Range("edge_gain_BT", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
+    Range("edge_gain_AT", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
+    Range("edge_gain_PB", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
+    Range("rod_edge_ratio", choices=(0.5, 1.0), unit="(either)",
+          why="the 2:1 spool of the machine file or a symmetric spool (the paper's Eq. 9); "
+          "the controller always assumes the file's 0.5"),
+    Range("flow_max_lpm", 25.0, 80.0, size=3, unit="L/min, per valve",
+          why="rated flow of a size-10 proportional valve (about 25-80 L/min at 10 bar "
+          "per edge)"),
+    Range("spool_tau_s", 0.005, 0.025, size=3, unit="s, per valve",
+          why="spool lag of a direct-operated proportional valve, warm to cold oil and "
+          "large steps"),
+    Range("spool_model", choices=("first_order", "second_order"), unit="(either)",
+          why="a spool is a second-order system; the model's first-order lag is its "
+          "low-frequency view"),
+    Range("spool_wn_hz", 8.0, 30.0, unit="Hz",
+          why="-90 deg frequency of such valves at large amplitude (datasheet Bode plots); "
+          "used by the second-order spool only"),
+    Range("deadband_V", 0.0, 0.3, size=3, unit="V, per valve",
+          why="overlap plus amplifier zero, unknown to the controller unless commissioned "
+          "(it compensates the machine file's 0.1 V)"),
+    Range("deadband_asymmetry", -0.3, 0.3, size=3, unit="(fraction)",
+          why="an amplifier zero offset shifts the overlap: d(1 + a) for u > 0, d(1 - a) "
+          "for u < 0"),
+    Range("coulomb_scale", 0.5, 2.0, unit="x",
+          why="seal friction with temperature, wear and seal type"),
+    Range("friction_law", choices=("tanh", "lugre"), unit="(either)",
+          why="the model's tanh law or LuGre stiction with a Stribeck exponential (another "
+          "shape)"),
+    Range("stiction_ratio", 1.0, 2.0, unit="x Coulomb",
+          why="breakaway over Coulomb level of hydraulic seals; LuGre only"),
+    Range("leakage_scale", 0.5, 3.0, log=True, unit="x (log-uniform)",
+          why="piston-seal leakage grows by multiples with wear, new seals leak less"),
+    Range("pump_flow_lpm", 30.0, 90.0, unit="L/min",
+          why="fixed-displacement pump shared by the three valves: the bench's 20 cm3 "
+          "pump at 1500 rpm gives 30 L/min"),
+    Range("com_shift_x_m", -0.05, 0.05, size=3, unit="m, per link",
+          why="where the mass really is: hoses, cylinders and repairs move the centre of "
+          "mass by centimetres"),
+    Range("com_shift_z_m", -0.05, 0.05, size=3, unit="m, per link", why="as com_shift_x_m"),
+    Range("noise_scale", 0.5, 1.5, unit="x",
+          why="the datasheet +- figures (0.5 mm, 0.07 MPa) are bounds: quieter filtered, "
+          "noisier with cable vibration and EMI"),
+    Range("latency_s", 0.0, 0.020, unit="s",
+          why="bus transport, ADC filtering and a bridge's buffering: up to two control "
+          "periods"),
+    Range("pressure_offset_Pa", -5.0e4, 5.0e4, size=6, unit="Pa, per transducer",
+          why="zero error of a 25 MPa transducer, 0.2 % FS"),
+    Range("pressure_gain", 0.99, 1.01, size=6, unit="x, per transducer",
+          why="span error of such a transducer, 1 %"),
+    Range("stroke_resolution_m", choices=(0.0, 5.0e-5), unit="m (either)",
+          why="a continuous stroke reading or one quantized at 0.05 mm (the emulator's)"),
+    Range("bridge", choices=("none", "100hz"), unit="(either)",
+          why="commands at once, or samples and commands through a 100 Hz bridge's "
+          "zero-order hold (one tick late)"),
+)
+
+#: names of the wide envelope's plant sets: disjoint seed streams (see plant_seed_sequence)
+PLANT_SETS = ("train", "test")
+_SET_KEY = {"train": 1, "test": 2, "corners": 3}
+ENVELOPES = ("wide", "legacy")
+
+
+def envelope_markdown() -> str:
+    """The wide envelope as the markdown table of docs/campaign.md."""
+    lines = ["| parameter | range | unit | why |", "|---|---|---|---|"]
+    for r in ENVELOPE:
+        if r.choices:
+            rng = " or ".join(f"{c:g}" if isinstance(c, float) else str(c) for c in r.choices)
+        else:
+            rng = f"{r.low:g} .. {r.high:g}"
+        lines.append(f"| {r.name} | {rng} | {r.unit} | {r.why} |")
+    return "\n".join(lines) + "\n"
+
+
 def _fixed_deviation() -> tuple[float, float | None]:
     from exca_funnel_control.closed_loop import PLANT_DEVIATION
     return PLANT_DEVIATION.spool_tau_scale, PLANT_DEVIATION.deadband_V
 
 
-def plant_seed_sequence(campaign_seed: int, index: int) -> np.random.SeedSequence:
-    """``SeedSequence(campaign_seed).spawn(index + 1)[index]``, without spawning the others."""
+def plant_seed_sequence(campaign_seed: int, index: int,
+                        plant_set: str | None = None) -> np.random.SeedSequence:
+    """``SeedSequence(campaign_seed).spawn(index + 1)[index]``, without spawning the others
+    (the legacy envelope); for a set of the wide envelope (``train``, ``test``) or the
+    corner plants' noise seeds, ``SeedSequence(campaign_seed, spawn_key=(k, index))`` with
+    k = 1, 2, 3: streams disjoint from each other and from the legacy one."""
     if campaign_seed < 0 or index < 0:
         raise ValueError(f"campaign seed {campaign_seed} and plant index {index}: must be >= 0")
-    return np.random.SeedSequence(campaign_seed, spawn_key=(index,))
+    if plant_set is None:
+        return np.random.SeedSequence(campaign_seed, spawn_key=(index,))
+    if plant_set not in _SET_KEY:
+        raise ValueError(f"plant set = {plant_set!r}: must be one of {tuple(_SET_KEY)}")
+    return np.random.SeedSequence(campaign_seed, spawn_key=(_SET_KEY[plant_set], index))
 
 
 @dataclass(frozen=True)
@@ -233,6 +361,81 @@ def draw_plant(campaign_seed: int, index: int, valve: bool = False) -> PlantDraw
     values = {r.name: r.draw(rng) for r in RANGES + (VALVE_RANGES if valve else ())}
     noise_seed = int(noise_seq.generate_state(1, np.uint32)[0])
     return PlantDraw(index=index, noise_seed=noise_seed, **values)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class EnvelopeDraw:
+    """One plant of the wide envelope: the values of :data:`ENVELOPE` and the noise seed."""
+
+    index: int
+    plant_set: str
+    values: tuple[tuple[str, Any], ...]
+    noise_seed: int
+
+    def __getitem__(self, name: str) -> Any:
+        return dict(self.values)[name]
+
+    @property
+    def payload_kg(self) -> float:
+        return float(self["payload_kg"])
+
+    def spec(self) -> PlantSpec:
+        """The plant: deviation, effects, sensors and bridge (payload: :func:`payload_scenario`)."""
+        from exca_plant_sim.bridge import BridgeSettings
+        from exca_plant_sim.effects import PlantEffects
+        v = dict(self.values)
+        d_ref = ENVELOPE_DEADBAND_REF_V
+        deviation = PlantDeviation(mass_scale=v["mass_scale"], inertia_scale=v["mass_scale"],
+                                   beta_e_scale=v["beta_e_scale"],
+                                   leakage_scale=v["leakage_scale"], deadband_V=d_ref)
+        effects = PlantEffects(
+            rod_edge_ratio=v["rod_edge_ratio"], edge_gain_PA=v["edge_gain_PA"],
+            edge_gain_BT=v["edge_gain_BT"], edge_gain_AT=v["edge_gain_AT"],
+            edge_gain_PB=v["edge_gain_PB"],
+            deadband_scale=tuple(d / d_ref for d in v["deadband_V"]),
+            deadband_asymmetry=v["deadband_asymmetry"], flow_max_lpm=v["flow_max_lpm"],
+            spool_tau_s=v["spool_tau_s"], spool_model=v["spool_model"],
+            spool_wn_hz=v["spool_wn_hz"], friction_law=v["friction_law"],
+            coulomb_scale=v["coulomb_scale"], stiction_ratio=v["stiction_ratio"],
+            air_fraction=v["air_fraction"], hose_volume_m3=v["hose_volume_m3"],
+            pump_flow_lpm=v["pump_flow_lpm"], com_shift_x_m=v["com_shift_x_m"],
+            com_shift_z_m=v["com_shift_z_m"])
+        nominal = SensorSettings()
+        bridge = BridgeSettings() if v["bridge"] == "100hz" else None
+        sensors = SensorSettings(
+            rate_hz=bridge.rate_hz if bridge is not None else nominal.rate_hz,
+            stroke_noise_m=nominal.stroke_noise_m * v["noise_scale"],
+            pressure_noise_Pa=nominal.pressure_noise_Pa * v["noise_scale"],
+            latency_s=v["latency_s"], stroke_resolution_m=v["stroke_resolution_m"],
+            pressure_offset_Pa=v["pressure_offset_Pa"], pressure_gain=v["pressure_gain"])
+        return PlantSpec(name=f"{self.plant_set}-{self.index}", deviation=deviation,
+                         effects=effects, sensors=sensors, bridge=bridge)
+
+    def params(self) -> dict[str, Any]:
+        """The draws as written into ``results.jsonl`` (``params``), with ``noise_seed``."""
+        return {**{k: list(v) if isinstance(v, tuple) else v for k, v in self.values},
+                "noise_seed": self.noise_seed}
+
+
+def draw_envelope(campaign_seed: int, index: int, plant_set: str) -> EnvelopeDraw:
+    """Plant ``index`` of set ``plant_set`` (``train`` or ``test``) of the wide envelope."""
+    if plant_set not in PLANT_SETS:
+        raise ValueError(f"--set = {plant_set!r}: must be one of {PLANT_SETS}")
+    draw_seq, noise_seq = plant_seed_sequence(campaign_seed, index, plant_set).spawn(2)
+    rng = np.random.default_rng(draw_seq)
+    values = tuple((r.name, r.draw(rng)) for r in ENVELOPE)
+    noise_seed = int(noise_seq.generate_state(1, np.uint32)[0])
+    return EnvelopeDraw(index, plant_set, values, noise_seed)
+
+
+def corner_draw(campaign_seed: int, index: int) -> tuple[PlantSpec, int]:
+    """Corner plant ``index`` (file order of config/plants/corners.yaml) and its noise seed."""
+    from exca_plant_sim.corners import load_plants
+    specs = list(load_plants().values())
+    if not 0 <= index < len(specs):
+        raise ValueError(f"corner plant index {index}: must be in [0, {len(specs)})")
+    seq = plant_seed_sequence(campaign_seed, index, "corners")
+    return specs[index], int(seq.generate_state(1, np.uint32)[0])
 
 
 def payload_scenario(payload_kg: float) -> Scenario:
@@ -312,6 +515,32 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
                           trace.array("F1_C1"), trace.array("u"), wall)
 
 
+def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, noise_seed: int,
+                  duration_s: float, deadband_V: float | None = None,
+                  gains_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """:func:`evaluate_plant` on the plant of a :class:`~exca_plant_sim.corners.PlantSpec`
+    (its effects, sensors and bridge; its own payload from t = 0 plus the sandbag-like
+    ``payload_kg`` of :func:`payload_scenario`). Same arguments and metrics object."""
+    from exca_funnel_control.closed_loop import make_plant, run_closed_loop, start_state
+    from exca_funnel_control.controllers import make_controller
+    from exca_funnel_control.leveling import LevelingPass
+    from exca_funnel_control.metrics import metrics_record
+
+    ref = LevelingPass()
+    plant = make_plant(spec, payload_scenario(payload_kg))
+    sensors = Sensors(plant.kin, spec.sensors, np.random.default_rng(noise_seed))
+    controller = make_controller(controller_name, gains_overrides=gains_overrides,
+                                 deadband_V=deadband_V)
+    x0 = start_state(plant, ref.q_start)
+    t0 = time.perf_counter()
+    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0,
+                            bridge=spec.bridge)
+    wall = time.perf_counter() - t0
+    err = trace.array("q") - trace.array("q_ref")
+    return metrics_record(controller_name, SCENARIO_NAME, noise_seed, duration_s, err,
+                          trace.array("F1_C1"), trace.array("u"), wall)
+
+
 # --------------------------------------------------------------------------- one run
 
 @dataclass(frozen=True)
@@ -325,6 +554,8 @@ class RunTask:
     valve: bool = False        # --valve-draws
     commission: bool = False   # --commissioned
     gains: tuple[tuple[str, Any], ...] = ()   # --gains, (field, value) pairs
+    envelope: str = "wide"     # --envelope: "wide" or "legacy" (RANGES)
+    plant_set: str = "test"    # --set: "train" or "test" (wide), "corners" (--corners)
 
     @property
     def key(self) -> tuple[int, str]:
@@ -337,6 +568,8 @@ def run_one(task: RunTask) -> dict[str, Any]:
     An exception of the run becomes ``error`` (text: some exceptions, FunnelBreach, do not
     survive pickling back to the parent) with ``metrics`` null.
     """
+    if task.envelope != "legacy":
+        return _run_one_spec(task)
     t0 = time.perf_counter()
     draw = draw_plant(task.campaign_seed, task.plant, task.valve)
     deviation, sensors = draw.deviation(), draw.sensor_settings()
@@ -358,6 +591,47 @@ def run_one(task: RunTask) -> dict[str, Any]:
         record["metrics"] = evaluate_plant(task.controller, deviation, draw.payload_kg, sensors,
                                            draw.noise_seed, task.duration_s, deadband,
                                            dict(task.gains))
+    except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
+        record["error"] = f"{type(exc).__name__}: {exc}"
+    record["wall_s"] = time.perf_counter() - t0
+    return record
+
+
+def task_plant(task: RunTask) -> tuple[Any, PlantSpec, float, int]:
+    """The plant of a wide-envelope or corner task: (draw or None, spec, sandbag payload
+    (kg), noise seed)."""
+    if task.plant_set == "corners":
+        spec, noise_seed = corner_draw(task.campaign_seed, task.plant)
+        return None, spec, 0.0, noise_seed
+    draw = draw_envelope(task.campaign_seed, task.plant, task.plant_set)
+    return draw, draw.spec(), draw.payload_kg, draw.noise_seed
+
+
+def _run_one_spec(task: RunTask) -> dict[str, Any]:
+    """:func:`run_one` for the wide envelope and the corner plants."""
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {
+        "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
+        "duration_s": float(task.duration_s), "envelope": task.envelope, "set": task.plant_set,
+        "params": None, "plant_spec": None, "metrics": None, "error": None}
+    if task.commission:
+        record["commissioned"] = True
+        record["controller_deadband_V"] = None
+        record["commissioned_gains"] = _commissioned_gains(task.controller)
+    if task.gains:
+        record["gains_overrides"] = _as_jsonable(dict(task.gains))
+    try:
+        draw, spec, payload, noise_seed = task_plant(task)
+        record["params"] = (draw.params() if draw is not None
+                            else {"name": spec.name, "noise_seed": noise_seed})
+        record["plant_spec"] = spec.summary()
+        deadband = None
+        if task.commission:
+            raise ValueError("--commissioned is not available for the wide envelope and the "
+                             "corner plants yet: the ramp test (deadband_id.identify_offline) "
+                             "builds its own plant without effects")
+        record["metrics"] = evaluate_spec(task.controller, spec, payload, noise_seed,
+                                          task.duration_s, deadband, dict(task.gains))
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
         record["error"] = f"{type(exc).__name__}: {exc}"
     record["wall_s"] = time.perf_counter() - t0
@@ -437,12 +711,20 @@ def check_gains(overrides: Mapping[str, Any], controllers: Sequence[str],
 
 def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_seed: int,
                      duration_s: float, valve: bool = False, commission: bool = False,
-                     gains: Mapping[str, Any] | None = None) -> None:
-    """Refuse a results file of another campaign (seed, duration, ranges, commissioning,
-    gains)."""
+                     gains: Mapping[str, Any] | None = None, envelope: str = "legacy",
+                     plant_set: str = "test") -> None:
+    """Refuse a results file of another campaign (seed, duration, envelope and set,
+    ranges, commissioning, gains)."""
     draws: dict[int, dict[str, Any]] = {}
     want = _as_jsonable(dict(gains_pairs(gains)))
     for r in records:
+        r_env = r.get("envelope", "legacy")
+        r_set = r.get("set") if r_env != "legacy" else None
+        if r_env != envelope or (envelope != "legacy" and r_set != plant_set):
+            raise ValueError(f"{path} holds runs of --envelope {r_env}"
+                             + (f" --set {r_set}" if r_set else "") + f", not --envelope "
+                             f"{envelope}" + (f" --set {plant_set}" if envelope != "legacy"
+                                               else "") + ": use another --out")
         if r.get("gains_overrides", {}) != want:
             raise ValueError(f"{path} holds runs with --gains {r.get('gains_overrides', {})}, "
                              f"not {want}: give the same options to resume it, or another "
@@ -463,7 +745,14 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
                 "give the same options to resume it, or another --out")
         i = int(r["plant"])
         if i not in draws:
-            draws[i] = draw_plant(campaign_seed, i, valve).params()
+            if envelope == "legacy":
+                draws[i] = draw_plant(campaign_seed, i, valve).params()
+            else:
+                draw, spec, _, seed = task_plant(RunTask(campaign_seed, i, "", duration_s,
+                                                         envelope=envelope,
+                                                         plant_set=plant_set))
+                draws[i] = (json.loads(_dumps(draw.params())) if draw is not None
+                            else {"name": spec.name, "noise_seed": seed})
         if r.get("params") != draws[i]:
             raise ValueError(f"{path}: plant {i} was drawn with other parameters than this "
                              "run draws (other ranges, or --valve-draws given to one and not "
@@ -553,7 +842,8 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
                  controllers: Sequence[str], jobs: int = 1, scheduler: str | None = None,
                  progress: bool = True, valve: bool = False,
                  commission: bool = False,
-                 gains: Mapping[str, Any] | None = None) -> CampaignResult:
+                 gains: Mapping[str, Any] | None = None, envelope: str = "wide",
+                 plant_set: str = "test") -> CampaignResult:
     """Run the missing (plant, controller) runs and append them to ``out/results.jsonl``.
 
     ``jobs`` = 1 runs in this process, more on a local process pool; ``scheduler`` (an
@@ -561,31 +851,55 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
     deadband and spool lag too (:data:`VALVE_RANGES`); ``commission``: the controllers
     compensate the deadband the ramp test measures on each plant
     (:func:`commissioned_deadband`) instead of the configured one. ``gains``: fields
-    set over every controller's default gains (``--gains``).
+    set over every controller's default gains (``--gains``). ``envelope``: ``"wide"``
+    (:data:`ENVELOPE`, plants of ``plant_set`` ``"train"`` or ``"test"``, or the corner
+    plants with ``plant_set="corners"``) or ``"legacy"`` (:data:`RANGES`, and
+    :data:`VALVE_RANGES` with ``valve``).
     """
+    check_envelope(envelope, plant_set, valve, commission)
     if gains:
         check_gains(gains, controllers, commission)
     client = connect(scheduler) if scheduler else None
     try:
         return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
-                             client, progress, valve, commission, gains_pairs(gains))
+                             client, progress, valve, commission, gains_pairs(gains),
+                             envelope, plant_set)
     finally:
         if client is not None:
             client.close()
 
 
+def check_envelope(envelope: str, plant_set: str, valve: bool, commission: bool) -> None:
+    """ValueError naming the option unless the envelope options go together."""
+    if envelope not in ENVELOPES:
+        raise ValueError(f"--envelope = {envelope!r}: must be one of {ENVELOPES}")
+    if envelope == "wide":
+        if plant_set not in PLANT_SETS + ("corners",):
+            raise ValueError(f"--set = {plant_set!r}: must be one of {PLANT_SETS}")
+        if valve:
+            raise ValueError("--valve-draws: only with --envelope legacy (the wide envelope "
+                             "draws the valves)")
+        if commission:
+            raise ValueError("--commissioned: only with --envelope legacy for now (the ramp "
+                             "test, deadband_id.identify_offline, builds a plant without "
+                             "the wide envelope's effects)")
+
+
 def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
                   controllers: Sequence[str], jobs: int, client: Any,
                   progress: bool, valve: bool, commission: bool,
-                  gains: tuple[tuple[str, Any], ...] = ()) -> CampaignResult:
+                  gains: tuple[tuple[str, Any], ...] = (), envelope: str = "wide",
+                  plant_set: str = "test") -> CampaignResult:
     out.mkdir(parents=True, exist_ok=True)
     path = out / RESULTS_FILE
     existing = read_results(path)
-    _check_resumable(existing, path, campaign_seed, duration_s, valve, commission, dict(gains))
+    _check_resumable(existing, path, campaign_seed, duration_s, valve, commission, dict(gains),
+                     envelope, plant_set)
     done: dict[tuple[int, str], dict[str, Any]] = {}
     for r in existing:
         done.setdefault((int(r["plant"]), str(r["controller"])), r)
-    wanted = [RunTask(campaign_seed, i, c, duration_s, valve, commission, gains)
+    wanted = [RunTask(campaign_seed, i, c, duration_s, valve, commission, gains, envelope,
+                      plant_set)
               for i in range(n_plants) for c in controllers]
     todo = [t for t in wanted if t.key not in done]
 
@@ -681,21 +995,40 @@ def _fmt(x: float, digits: int = 3) -> str:
     return "inf" if math.isinf(x) else f"{x:.{digits}f}"
 
 
+def set_label(envelope: str, plant_set: str) -> str:
+    """Which plants a table is about, as its heading says it."""
+    if envelope == "legacy":
+        return "legacy envelope (RANGES), one set: neither a training nor a test set"
+    if plant_set == "corners":
+        return "the corner plants of config/plants/corners.yaml"
+    return (f"{'TRAINING' if plant_set == 'train' else 'TEST'} set of the wide envelope "
+            f"(--set {plant_set})")
+
+
 def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_seed: int,
                      duration_s: float, valve: bool = False, commission: bool = False,
-                     gains: Mapping[str, Any] | None = None) -> str:
-    """``summary.md``: the per-controller table of :func:`summarise`."""
+                     gains: Mapping[str, Any] | None = None, envelope: str = "legacy",
+                     plant_set: str = "test") -> str:
+    """``summary.md``: the per-controller table of :func:`summarise`, headed by the set
+    of plants it is about (:func:`set_label`)."""
     head = ("| controller | runs | failed | breach rate | "
             + " | ".join(f"{j} max abs error (deg) median / p90 / max" for j in SUMMARY_JOINTS)
             + " |")
+    if envelope == "legacy":
+        drawn = ("plant parameters and sensor noise and latency drawn from the legacy ranges "
+                 "of docs/campaign.md"
+                 + (", and the valves' deadband and spool lag too (--valve-draws)" if valve
+                    else "; deadband and spool lag fixed at the evaluation plant's"))
+    elif plant_set == "corners":
+        drawn = "the named corner plants (config/plants/corners.yaml), one run each"
+    else:
+        drawn = ("plants drawn from the wide envelope of docs/campaign.md (plant effects, "
+                 "sensors and bridge included)")
     lines = [
-        "# Campaign summary",
+        f"# Campaign summary: {set_label(envelope, plant_set)}",
         "",
         f"{n_plants} plants, campaign seed {campaign_seed}, {duration_s:g} s each: repeated "
-        "leveling passes with a sandbag-like payload, plant parameters and sensor noise and "
-        "latency drawn from the ranges of docs/campaign.md"
-        + (", and the valves' deadband and spool lag too (--valve-draws)" if valve else
-           "; deadband and spool lag fixed at the evaluation plant's")
+        "leveling passes with a sandbag-like payload, " + drawn
         + (". The controllers compensate the deadband the ramp test measured on each "
            "plant (--commissioned)." if commission else ".")
         + (f" Gains set over the defaults (--gains): {json.dumps(_as_jsonable(dict(gains_pairs(gains))))}."
@@ -804,14 +1137,21 @@ def _cmd_campaign(args: Any) -> int:
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
     gains = _parse_gains(args.gains)
+    plant_set = "corners" if args.corners else args.set
+    if args.corners:
+        if args.envelope != "wide":
+            raise ValueError("--corners: not with --envelope legacy")
+        from exca_plant_sim.corners import plant_names
+        args.plants = len(plant_names())
     result = run_campaign(out, args.plants, args.seed, args.duration, names, jobs=jobs,
                           scheduler=args.scheduler, progress=not args.no_progress,
-                          valve=args.valve_draws, commission=args.commissioned, gains=gains)
+                          valve=args.valve_draws, commission=args.commissioned, gains=gains,
+                          envelope=args.envelope, plant_set=plant_set)
     print(f"campaign: {result.n_requested} runs requested, {result.n_skipped} already in "
           f"{out / RESULTS_FILE}, {result.n_run} run on {where} in {result.wall_s:.1f} s wall")
     rows = summarise(result.records, names)
     table = summary_markdown(rows, args.plants, args.seed, args.duration, args.valve_draws,
-                             args.commissioned, gains)
+                             args.commissioned, gains, args.envelope, plant_set)
     (out / SUMMARY_MD).write_text(table, encoding="utf-8")
     print(table)
     print(f"wrote {out / SUMMARY_MD}")
@@ -888,6 +1228,17 @@ def register_command(sub: Any) -> None:
                    "(fields, units and ranges: config/funnel_controller.yaml; refused at "
                    "start if a controller does not take one). Written into each record as "
                    "gains_overrides; a campaign is resumed only with the same --gains")
+    p.add_argument("--envelope", choices=ENVELOPES, default="wide",
+                   help="wide (default): the widened envelope with the plant effects, "
+                   "sensor errors and the 100 Hz bridge (docs/campaign.md); legacy: the "
+                   "earlier ranges (RANGES), whose plants and figures stay reproducible")
+    p.add_argument("--set", choices=PLANT_SETS, default="test",
+                   help="wide envelope: which plants, drawn from disjoint seed streams: "
+                   "train (tune on these) or test (report these; default). Every summary "
+                   "says which")
+    p.add_argument("--corners", action="store_true",
+                   help="run the named corner plants of config/plants/corners.yaml instead "
+                   "of drawn ones (--plants is then their number)")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a tqdm bar on stderr)")
     p.set_defaults(func=_cmd_campaign)

@@ -101,6 +101,7 @@ class Conditions:
 
     sensor_latency_s: float = 0.0
     faults: Any = None                     # exca_plant_sim.faults.FaultSchedule or None
+    plant: Any = None                      # --plant: exca_plant_sim.corners.PlantSpec or None
 
 
 def _conditions(args: argparse.Namespace) -> Conditions:
@@ -118,7 +119,17 @@ def _conditions(args: argparse.Namespace) -> Conditions:
             faults = load_faults(args.faults)
         except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
             raise ValueError(f"--faults = {args.faults!r}: {exc}") from None
-    return Conditions(latency, faults)
+    plant = None
+    if getattr(args, "plant", ""):
+        from exca_plant_sim.corners import load_plant
+        try:
+            plant = load_plant(args.plant)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--plant = {args.plant!r}: {exc}") from None
+        if getattr(args, "commissioned", False):
+            raise ValueError("--commissioned: not with --plant (the ramp test runs on the "
+                             "evaluation plant, not on a corner plant)")
+    return Conditions(latency, faults, plant)
 
 
 def _check_scenario(name: str) -> None:
@@ -176,7 +187,7 @@ def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
         record, trace = evaluate(controller, scenario, seed, duration_s, noise,
                                  deadband_V=deadband_V,
                                  sensor_latency_s=conditions.sensor_latency_s,
-                                 faults=conditions.faults)
+                                 faults=conditions.faults, plant=conditions.plant)
         if deadband_V is not None:
             record["commissioned_deadband_V"] = deadband_V
         return controller, record, trace_arrays(trace) if arrays else None, None
@@ -444,6 +455,11 @@ def _add_conditions_options(p: argparse.ArgumentParser) -> None:
                    "docs/faults.md). The node's fail-safe rules are not in this loop: the "
                    "controller gets what the faults leave of the samples, and a NaN sample "
                    "makes the run fail. The metrics object then lists the faults")
+    p.add_argument("--plant", default="", metavar="NAME",
+                   help="run on a named corner plant of config/plants/corners.yaml (e.g. "
+                   "emulator, symmetric_valve, worst_stability) instead of the evaluation "
+                   "plant: its deviation, plant effects, sensors, 100 Hz bridge and payload "
+                   "(docs/campaign.md). The metrics object then carries the plant")
 
 
 def _add_commissioned_option(p: argparse.ArgumentParser) -> None:

@@ -23,7 +23,9 @@ METRIC_KEYS = {"controller", "scenario", "seed", "duration_s", "joints", "funnel
                "valve_travel_V_per_s", "max_abs_voltage_V", "wall_s", "realtime_factor"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TINY = ["campaign", "--plants", "3", "--controllers", "C3,PID", "--duration", "1.0",
-        "--seed", "11"]
+        "--seed", "11", "--envelope", "legacy"]
+WIDE_LINE_KEYS = {"campaign_seed", "plant", "controller", "duration_s", "envelope", "set",
+                  "params", "plant_spec", "metrics", "error", "wall_s"}
 
 
 def _lines(path: Path) -> list[dict[str, Any]]:
@@ -207,7 +209,7 @@ def test_a_failing_run_is_a_record_and_another_campaign_is_refused(tmp_path: Pat
     monkeypatch.setattr(campaign, "evaluate_plant", fail_pid)
     out = tmp_path / "f"
     args = ["campaign", "--plants", "2", "--controllers", "C3,PID", "--duration", "0.3",
-            "--jobs", "1", "--no-progress", "--out", str(out)]
+            "--jobs", "1", "--no-progress", "--envelope", "legacy", "--out", str(out)]
     assert exca_eval(args) == 1
     cap = capsys.readouterr()
     lines = _lines(out / "results.jsonl")
@@ -231,7 +233,7 @@ def test_valve_draws_run_and_do_not_mix_with_a_default_campaign(tmp_path: Path,
                                                                   capsys) -> None:
     out = tmp_path / "v"
     args = ["campaign", "--plants", "2", "--controllers", "PID", "--duration", "0.3",
-            "--jobs", "1", "--no-progress", "--out", str(out)]
+            "--jobs", "1", "--no-progress", "--envelope", "legacy", "--out", str(out)]
     assert exca_eval([*args, "--valve-draws"]) == 0
     lines = _lines(out / "results.jsonl")
     assert len(lines) == 2
@@ -262,7 +264,8 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
     assert given["joints"] != default["joints"]
     out = tmp_path / "c"
     args = ["campaign", "--plants", "1", "--controllers", "PID", "--duration", "0.3",
-            "--jobs", "1", "--no-progress", "--valve-draws", "--out", str(out)]
+            "--jobs", "1", "--no-progress", "--valve-draws", "--envelope", "legacy",
+            "--out", str(out)]
     assert exca_eval([*args, "--commissioned"]) == 0
     (line,) = _lines(out / "results.jsonl")
     assert line["commissioned"] is True
@@ -355,6 +358,115 @@ def test_help_and_docs_state_the_ranges(capsys) -> None:
     for r in campaign.RANGES + campaign.VALVE_RANGES:
         assert f"`{r.name}`" in doc, r.name
         assert r.name in campaign.__doc__
+
+
+# --------------------------------------------------------------------------- wide envelope
+
+def test_wide_envelope_covers_the_issue_13_minimum() -> None:
+    """At least: bulk modulus 0.6-1.2 x, valve gain 0.75-1.25 x per edge and direction,
+    spool lag 5-25 ms, deadband 0-0.3 V, Coulomb 0.5-2 x, masses +-20 %, payload 0-100 kg,
+    latency 0-20 ms, either edge ratio."""
+    r = {x.name: x for x in campaign.ENVELOPE}
+    need = {"beta_e_scale": (0.6, 1.2), "spool_tau_s": (0.005, 0.025),
+            "deadband_V": (0.0, 0.3), "coulomb_scale": (0.5, 2.0), "mass_scale": (0.8, 1.2),
+            "payload_kg": (0.0, 100.0), "latency_s": (0.0, 0.020),
+            **{f"edge_gain_{e}": (0.75, 1.25) for e in ("PA", "BT", "AT", "PB")}}
+    for name, (lo, hi) in need.items():
+        assert r[name].low <= lo and r[name].high >= hi, name
+    assert set(r["rod_edge_ratio"].choices) == {0.5, 1.0}
+    assert all(x.why and x.unit for x in campaign.ENVELOPE)
+
+
+def test_train_and_test_sets_are_disjoint_reproducible_and_fill_the_envelope() -> None:
+    train = [campaign.draw_envelope(0, i, "train") for i in range(200)]
+    test = [campaign.draw_envelope(0, i, "test") for i in range(200)]
+    assert campaign.draw_envelope(0, 5, "train") == train[5]            # reproducible
+    # no plant (nor noise seed) of one set is in the other
+    assert not {d.noise_seed for d in train} & {d.noise_seed for d in test}
+    assert {d["beta_e_scale"] for d in train}.isdisjoint(d["beta_e_scale"] for d in test)
+    # nor in the legacy stream
+    legacy = {campaign.draw_plant(0, i).noise_seed for i in range(200)}
+    assert not legacy & {d.noise_seed for d in train + test}
+    for r in campaign.ENVELOPE:
+        vals = [d[r.name] for d in train]
+        if r.choices:
+            assert set(vals) == set(r.choices), r.name                  # both occur
+            continue
+        flat = np.array([v for x in vals for v in (x if isinstance(x, tuple) else (x,))])
+        assert flat.min() >= r.low and flat.max() <= r.high, r.name
+        span = r.high - r.low
+        assert flat.min() < r.low + 0.1 * span and flat.max() > r.high - 0.1 * span, r.name
+    with pytest.raises(ValueError, match="--set"):
+        campaign.draw_envelope(0, 0, "validation")
+
+
+def test_a_wide_draw_becomes_the_plant_it_names() -> None:
+    d = campaign.draw_envelope(3, 1, "train")
+    spec = d.spec()
+    assert spec.deviation.beta_e_scale == d["beta_e_scale"]
+    assert spec.deviation.mass_scale == d["mass_scale"] == spec.deviation.inertia_scale
+    assert spec.effects.edge_gain_PB == d["edge_gain_PB"]
+    assert spec.effects.rod_edge_ratio == d["rod_edge_ratio"]
+    dead = [spec.deviation.deadband_V * s for s in spec.effects.deadband_scale]
+    np.testing.assert_allclose(dead, d["deadband_V"], rtol=1e-12)
+    assert spec.sensors.latency_s == d["latency_s"]
+    assert (spec.bridge is not None) == (d["bridge"] == "100hz")
+    if spec.bridge is not None:
+        assert spec.sensors.rate_hz == 100.0
+    from exca_plant_sim.plant import ExcavatorPlant
+    plant = ExcavatorPlant(deviation=spec.deviation, effects=spec.effects)
+    assert plant._rr == d["rod_edge_ratio"] and plant._fx_loop
+
+
+def test_a_wide_campaign_says_its_set_and_keeps_the_sets_apart(tmp_path: Path,
+                                                               capsys) -> None:
+    out = tmp_path / "w"
+    args = ["campaign", "--plants", "2", "--controllers", "PID", "--duration", "0.3",
+            "--jobs", "1", "--no-progress", "--set", "train", "--out", str(out)]
+    assert exca_eval(args) == 0
+    text = capsys.readouterr().out
+    assert "TRAINING set of the wide envelope" in text
+    assert "TRAINING set" in (out / "summary.md").read_text(encoding="utf-8")
+    lines = _lines(out / "results.jsonl")
+    assert len(lines) == 2
+    for r in lines:
+        assert set(r) == WIDE_LINE_KEYS and r["error"] is None
+        assert (r["envelope"], r["set"]) == ("wide", "train")
+        d = campaign.draw_envelope(0, r["plant"], "train")
+        assert r["params"] == json.loads(campaign._dumps(d.params()))
+        assert r["metrics"]["seed"] == d.noise_seed
+    assert exca_eval(args) == 0 and "2 already in" in capsys.readouterr().out
+    for other in (["--set", "test"], ["--envelope", "legacy"]):
+        assert exca_eval([*args, *other]) == 2
+        assert "use another --out" in capsys.readouterr().err
+    # the test set by default; --valve-draws and --commissioned only with legacy
+    assert exca_eval(["campaign", "--plants", "1", "--controllers", "PID", "--duration",
+                      "0.2", "--jobs", "1", "--no-progress", "--out", str(tmp_path / "t")]) == 0
+    assert "TEST set of the wide envelope" in capsys.readouterr().out
+    for bad in (["--valve-draws"], ["--commissioned"]):
+        assert exca_eval(["campaign", "--out", str(tmp_path / "x"), *bad]) == 2
+        assert bad[0] in capsys.readouterr().err
+
+
+def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:
+    from exca_plant_sim.corners import plant_names
+    names = plant_names()
+    out = tmp_path / "k"
+    assert exca_eval(["campaign", "--corners", "--controllers", "PID", "--duration", "0.1",
+                      "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    assert "corner plants" in capsys.readouterr().out
+    lines = sorted(_lines(out / "results.jsonl"), key=lambda r: r["plant"])
+    assert [r["params"]["name"] for r in lines] == names
+    assert all(r["error"] is None and r["set"] == "corners" for r in lines)
+    emu = lines[names.index("emulator")]
+    assert emu["plant_spec"]["effects"]["rod_edge_ratio"] == 1.0
+    assert emu["plant_spec"]["bridge"]["rate_hz"] == 100.0
+
+
+def test_docs_envelope_table_is_the_codes() -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(
+        encoding="utf-8")
+    assert campaign.envelope_markdown() in doc
 
 
 # --------------------------------------------------------------------------- Dask
