@@ -26,6 +26,10 @@
       pressure_noise_Pa: 70000.0  # Pa: +- bound (3 sigma) of the pressure sensors (RPT8200, 0.07 MPa)
       latency_s: 0.0              # s: delay from sampling to publishing
       noise: true                 # false: noise-free sensors
+      stroke_resolution_m: 0.0    # m: quantization step of the strokes (5.0e-5 = the emulator's 0.05 mm); 0.0 = off
+      # per transducer [boom cap, boom rod, arm cap, arm rod, bucket cap, bucket rod]
+      pressure_offset_Pa: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # Pa: zero error
+      pressure_gain: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]        # span factor
     # How the simulated plant differs from the controller's nominal model (1.0 = identical).
     deviation:
       mass_scale: [1.0, 1.0, 1.0]       # factor on each link's mass
@@ -36,3 +40,34 @@
       leakage_scale: 1.0                # factor on the cross-piston leakage
       spool_tau_scale: 1.0              # factor on the spool time constant
       # deadband_V: 0.15                # V: the plant's valve deadband; unset = the nominal 0.1 V
+    # A named corner plant of config/plants/corners.yaml (e.g. emulator, symmetric_valve):
+    # its deviation, effects, sensors and payload replace deviation.*, effects.* and
+    # sensors.* (which must then stay at these defaults). "" = use the parameters.
+    plant: ""
+    # Structure the controller's model lacks (exca_plant_sim/effects.py); every default is off.
+    effects:
+      # rod_edge_ratio: 1.0             # rod-side edge ratio of the plant's valves (1.0 symmetric); unset = the machine file's
+      edge_gain_PA: [1.0, 1.0, 1.0]     # factor on the P->A edge (u > 0, into the cap side)
+      edge_gain_BT: [1.0, 1.0, 1.0]     # factor on the B->T edge (u > 0, out of the rod side)
+      edge_gain_AT: [1.0, 1.0, 1.0]     # factor on the A->T edge (u < 0, out of the cap side)
+      edge_gain_PB: [1.0, 1.0, 1.0]     # factor on the P->B edge (u < 0, into the rod side)
+      deadband_scale: [1.0, 1.0, 1.0]   # factor on each valve's deadband
+      deadband_asymmetry: [0.0, 0.0, 0.0]  # a in [-1, 1]: d (1 + a) for u > 0, d (1 - a) for u < 0
+      flow_max_lpm: [0.0, 0.0, 0.0]     # L/min: rated flow per edge; 0.0 = no limit
+      spool_tau_s: [0.0, 0.0, 0.0]      # s: first-order spool lag per valve; 0.0 = the machine's x spool_tau_scale
+      spool_model: first_order          # first_order or second_order
+      spool_wn_hz: 20.0                 # Hz: second-order natural frequency
+      spool_zeta: 0.7                   # second-order damping ratio
+      spool_rate_V_per_s: 0.0           # V/s: spool speed limit; 0.0 = off
+      friction_law: tanh                # tanh (the model's, paper Eq. 2) or lugre
+      coulomb_scale: 1.0                # factor on the Coulomb and Stribeck levels
+      stiction_ratio: 1.5               # LuGre: breakaway / Coulomb level
+      stribeck_speed_rad_s: 0.02        # rad/s: LuGre Stribeck speed
+      presliding_rad: 0.001             # rad: LuGre bristle deflection at the Coulomb level
+      air_fraction: 0.0                 # entrained air volume fraction at 1 atm; 0.0 = off
+      polytropic_n: 1.4                 # polytropic exponent of the air (1.0 isothermal .. 1.4 adiabatic)
+      hose_volume_m3: [0.0, 0.0, 0.0]   # m^3: added to both chambers' dead volumes
+      pump_flow_lpm: 0.0                # L/min: fixed-displacement pump; 0.0 = unlimited supply
+      supply_volume_m3: 0.002           # m^3: pump line volume
+      com_shift_x_m: [0.0, 0.0, 0.0]    # m: centre-of-mass shift along each link's x
+      com_shift_z_m: [0.0, 0.0, 0.0]    # m: centre-of-mass shift along each link's z

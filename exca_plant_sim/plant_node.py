@@ -20,6 +20,15 @@ Valve commands older than ``command_timeout`` (simulated time) and malformed one
 finite values) are replaced by 0 V, as a valve amplifier with a watchdog would: a dead
 controller must not leave a valve open.
 
+Plants that are not the model: ``effects.*`` parameters are the fields of
+:class:`~exca_plant_sim.effects.PlantEffects` (valve edges, deadbands, spool, friction
+law, air, hoses, pump, centres of mass; all off by default), and ``plant`` names a corner
+plant of ``config/plants/corners.yaml`` whose deviation, effects, sensors and payload
+replace the ``deviation.*``, ``effects.*`` and ``sensors.*`` parameters (given beside it,
+those are refused). Commands are held from one sensor period to the next, so with
+``sensors.rate_hz: 100.0`` the node is a 100 Hz bridge with a zero-order hold, as the
+bench emulator is.
+
 Fault injection (:mod:`exca_plant_sim.faults`, docs/faults.md): the faults of
 ``faults_file`` and those sent on ``~/inject_fault`` (std_msgs/String holding the same
 YAML; a fault without ``start_s`` starts at once) change the samples before they are
@@ -51,9 +60,12 @@ from exca_funnel_control.ros_common import (
     DiagnosticsReporter, Level, MessageError,
     declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
     joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
+from exca_plant_sim.corners import load_plant
+from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule
 from exca_plant_sim.files import load_faults, load_scenario  # noqa: F401 - public here too
 from exca_plant_sim.plant import ExcavatorPlant
+from exca_plant_sim.scenario import PayloadEvent, Scenario
 from exca_plant_sim.sensors import Measurement, SensorSettings, Sensors
 
 FloatArray = NDArray[np.float64]
@@ -87,6 +99,37 @@ SENSOR_DESCRIPTIONS = {
     "pressure_noise_Pa": "bound (3 sigma) of the pressure sensor noise, Pa",
     "latency_s": "delay from sampling to publishing, s",
     "noise": "add sensor noise",
+    "stroke_resolution_m": "quantization step of the measured strokes, m (0: off)",
+    "pressure_offset_Pa": "zero error of each pressure transducer, Pa (boom cap, boom rod, "
+                          "arm cap, arm rod, bucket cap, bucket rod)",
+    "pressure_gain": "span factor of each pressure transducer (same order)",
+}
+EFFECTS_DESCRIPTIONS = {
+    "rod_edge_ratio": "rod-side edge ratio of the plant's valves (unset: the machine file's)",
+    "edge_gain_PA": "factor on each valve's P->A edge (u > 0)",
+    "edge_gain_BT": "factor on each valve's B->T edge (u > 0)",
+    "edge_gain_AT": "factor on each valve's A->T edge (u < 0)",
+    "edge_gain_PB": "factor on each valve's P->B edge (u < 0)",
+    "deadband_scale": "factor on each valve's deadband",
+    "deadband_asymmetry": "a in [-1, 1]: deadband d(1 + a) for u > 0, d(1 - a) for u < 0",
+    "flow_max_lpm": "rated flow per edge, L/min (0: no limit)",
+    "spool_tau_s": "first-order spool lag per valve, s (0: the machine's times spool_tau_scale)",
+    "spool_model": "first_order or second_order",
+    "spool_wn_hz": "second-order spool natural frequency, Hz",
+    "spool_zeta": "second-order spool damping ratio",
+    "spool_rate_V_per_s": "spool speed limit, V/s (0: off)",
+    "friction_law": "tanh (the model's) or lugre",
+    "coulomb_scale": "factor on the Coulomb and Stribeck friction levels",
+    "stiction_ratio": "LuGre breakaway over Coulomb level",
+    "stribeck_speed_rad_s": "LuGre Stribeck speed, rad/s",
+    "presliding_rad": "LuGre bristle deflection at the Coulomb level, rad",
+    "air_fraction": "entrained air volume fraction at 1 atm (0: off)",
+    "polytropic_n": "polytropic exponent of the air",
+    "hose_volume_m3": "hose volume added to both chambers of each cylinder, m^3",
+    "pump_flow_lpm": "fixed-displacement pump flow, L/min (0: unlimited supply)",
+    "supply_volume_m3": "pump line volume, m^3",
+    "com_shift_x_m": "centre-of-mass shift along each link's x, m",
+    "com_shift_z_m": "centre-of-mass shift along each link's z, m",
 }
 
 
@@ -201,6 +244,25 @@ class PlantSimNode(Node):
         sensor_settings = declare_dataclass_parameters(self, "sensors.", SensorSettings,
                                                        descriptions=SENSOR_DESCRIPTIONS,
                                                        force_read_only=True)
+        effects = declare_dataclass_parameters(self, "effects.", PlantEffects,
+                                               descriptions=EFFECTS_DESCRIPTIONS,
+                                               force_read_only=True)
+        plant_name = declare_parameter(
+            self, "plant", "", "a corner plant of config/plants/corners.yaml (e.g. emulator): "
+            "its deviation, effects, sensors and payload replace deviation.*, effects.* and "
+            "sensors.* ('' = those parameters)")
+        payload_kg = 0.0
+        if plant_name:
+            if (deviation != PlantDeviation() or effects != PlantEffects()
+                    or sensor_settings != SensorSettings()):
+                raise ParameterError(f"parameter plant = {plant_name!r}: not with deviation.*, "
+                                     "effects.* or sensors.* parameters (the plant sets them)")
+            try:
+                spec = load_plant(plant_name)
+            except (OSError, ValueError) as exc:
+                raise ParameterError(f"parameter plant = {plant_name!r}: {exc}") from exc
+            deviation, effects, sensor_settings = spec.deviation, spec.effects, spec.sensors
+            payload_kg = spec.payload_kg
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("parameter use_sim_time = true: plant_sim owns its time "
                                  "(set publish_clock: true to publish /clock instead)")
@@ -215,11 +277,21 @@ class PlantSimNode(Node):
             scenario = load_scenario(scenario_file)
         except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
             raise ParameterError(f"parameter scenario_file = {scenario_file!r}: {exc}") from exc
+        if payload_kg > 0.0:
+            # the corner plant's payload sits in the bucket from t = 0
+            scenario = Scenario(torque_steps=list(scenario.torque_steps),
+                                payloads=[PayloadEvent(payload_kg, t_s=0.0), *scenario.payloads],
+                                name=scenario.name)
         try:
-            self._plant = ExcavatorPlant(machine, deviation, scenario, urdf_file or None)
-        except (OSError, ValueError, RuntimeError) as exc:
+            self._plant = ExcavatorPlant(machine, deviation, scenario, urdf_file or None,
+                                         effects=effects)
+        except (OSError, RuntimeError) as exc:
             raise ParameterError(f"parameter urdf_file = {urdf_file!r}: {exc}") from exc
+        except ValueError as exc:
+            raise ParameterError(f"parameters urdf_file = {urdf_file!r} / effects.*: {exc}") from exc
         try:
+            if payload_kg > 0.0:
+                self._plant.fire_due_events(0.0, np.asarray(q0, dtype=float))
             self._x = self._plant.equilibrium(np.asarray(q0, dtype=float))
         except ValueError as exc:
             raise ParameterError(f"parameter {exc}") from exc

@@ -222,7 +222,8 @@ def test_scenario_files_are_the_evaluation_scenarios() -> None:
 
 def test_shipped_parameter_file_holds_the_node_defaults(plant: Callable[..., Peer]) -> None:
     with open(config_path("plant_sim.yaml"), encoding="utf-8") as fh:
-        shipped = yaml.safe_load(fh)["plant_sim"]["ros__parameters"]
+        doc = yaml.safe_load(fh)
+    shipped = (doc.get("/**/plant_sim") or doc["plant_sim"])["ros__parameters"]
 
     def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -235,9 +236,11 @@ def test_shipped_parameter_file_holds_the_node_defaults(plant: Callable[..., Pee
     assert {k: list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
             for k, v in declared.items()} == flat(shipped)
     names = set(p.node._parameters) - {"use_sim_time", "start_type_description_service"}
-    assert names - set(flat(shipped)) == {"deviation.deadband_V"}   # unset, commented out
-    with pytest.raises(ParameterUninitializedException):
-        p.node.get_parameter("deviation.deadband_V")
+    # unset, commented out
+    assert names - set(flat(shipped)) == {"deviation.deadband_V", "effects.rod_edge_ratio"}
+    for name in ("deviation.deadband_V", "effects.rod_edge_ratio"):
+        with pytest.raises(ParameterUninitializedException):
+            p.node.get_parameter(name)
 
 
 @pytest.mark.parametrize("overrides, names", [
@@ -249,6 +252,11 @@ def test_shipped_parameter_file_holds_the_node_defaults(plant: Callable[..., Pee
     ({"sensors.rate_hz": 0.5}, "parameter sensors.rate_hz"),
     ({"scenario_file": "scenarios/none.yaml"}, "parameter scenario_file = 'scenarios/none.yaml'"),
     ({"command_timeout": 0.0}, "command_timeout"),
+    ({"effects.rod_edge_ratio": 1.5}, "parameter effects.rod_edge_ratio"),
+    ({"effects.spool_model": "third"}, "parameter effects.spool_model"),
+    ({"sensors.pressure_gain": [1.0] * 5}, "parameter sensors.pressure_gain"),
+    ({"plant": "no_such_plant"}, "parameter plant = 'no_such_plant'"),
+    ({"plant": "emulator", "effects.air_fraction": 0.01}, "not with deviation.*, effects.*"),
 ])
 def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[str, Any],
                                             names: str) -> None:
@@ -267,3 +275,35 @@ def test_deviation_parameters_reach_the_plant(ros_context: Any) -> None:
                                                        deadband_V=0.15)
     finally:
         node.destroy_node()
+
+
+def test_effects_parameters_and_a_corner_plant_reach_the_plant(ros_context: Any) -> None:
+    from exca_plant_sim.corners import load_plant
+    from exca_plant_sim.effects import PlantEffects
+    node = PlantSimNode(context=ros_context, parameter_overrides=[
+        Parameter("effects.rod_edge_ratio", value=1.0),
+        Parameter("effects.edge_gain_PA", value=[0.8, 0.9, 1.1]),
+        Parameter("effects.friction_law", value="lugre"),
+        Parameter("sensors.stroke_resolution_m", value=5e-5)])
+    try:
+        assert node._plant.effects == PlantEffects(rod_edge_ratio=1.0,
+                                                   edge_gain_PA=(0.8, 0.9, 1.1),
+                                                   friction_law="lugre")
+        assert node._plant._rr == 1.0 and node._sensors.settings.stroke_resolution_m == 5e-5
+    finally:
+        node.destroy_node()
+    emu = load_plant("emulator")
+    node = PlantSimNode(context=ros_context, parameter_overrides=[
+        Parameter("plant", value="emulator")])
+    try:
+        assert node._plant.effects == emu.effects and node._plant.deviation == emu.deviation
+        assert node._sensors.settings.rate_hz == 100.0 and node._period == pytest.approx(0.01)
+        assert node._plant.rigid.payload_kg == emu.payload_kg > 0.0   # held from t = 0
+        # and at rest: the start state holds the payload (no sag in the first 0.2 s)
+        x = node._x
+        for k in range(20):
+            x = node._plant.step(0.01 * k, x, np.zeros(3), 0.01)
+        assert np.max(np.abs(x[0:3] - node._x[0:3])) < 2e-3
+    finally:
+        node.destroy_node()
+
