@@ -219,6 +219,7 @@ class FunnelControllerNode(LifecycleNode):
         self._estop_latched = False
         self._reset_request: tuple[int, str] | None = None    # (e-stop count, why)
         self._pending_gains: Any = None
+        self._gains_change = ""                 # what the last run-time gains change kept
         self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._tick_wall: float | None = None  # time.monotonic() of the last tick
@@ -631,12 +632,18 @@ class FunnelControllerNode(LifecycleNode):
             return
         # stamp_source receive: the arrival is the sample time (a bridge without stamps)
         stamp = t if self._stamp_receive else time_to_seconds(msg.header.stamp)
+        # every sample judged on arrival, against the last accepted one (monitor.py): its
+        # stamp (ahead, behind, zero) unless the clock has not started, its velocity, jump
+        clock_started = t != 0.0 or not self._use_sim_time()
+        rx = t if clock_started else None
         try:
-            fresh = self._joint_check.check(stamp, q)
+            fresh = self._joint_check.check(
+                stamp, q, qd, rx_s=rx,
+                age_limit_s=self._stale_timeout if self._monitor.check_sample_age else None)
         except ImplausibleInput as exc:
             self._reject_input(self._joints, str(exc))
             return
-        self._joints.accept(t, fresh, stamp, clock_started=t != 0.0 or not self._use_sim_time())
+        self._joints.accept(t, fresh, stamp, clock_started=clock_started)
         if fresh:                        # a repeated stamp is the same sample again
             self._q, self._qd, self._t_sample = q, qd, stamp
             self._new_joints = True
@@ -655,7 +662,7 @@ class FunnelControllerNode(LifecycleNode):
         if self._pressure_index is not None:      # pressure_layout: into the contract's order
             p = p[self._pressure_index]
         try:
-            changed = self._pressure_check.check(p)
+            changed = self._pressure_check.check(p, t)
         except ImplausibleInput as exc:
             self._reject_input(self._pressure_input, str(exc))
             return
@@ -676,7 +683,7 @@ class FunnelControllerNode(LifecycleNode):
 
     def _reject_input(self, source: InputStream, reason: str) -> None:
         self._rejected += 1
-        source.error = reason
+        source.reject(reason)            # invalid, and ~/reset waits for a run of valid ones
         self._enter_fault(f"invalid {source.topic}: {reason}")
 
     @_callback("/emergency_stop")
@@ -762,6 +769,20 @@ class FunnelControllerNode(LifecycleNode):
             log.warn(f"trajectory rejected: a fault is latched ({self._fault}); call ~/reset "
                      "(or deactivate, then activate) once the inputs are valid")
             return
+        # the size, the duration and the start stamp first: they cost nothing, and a
+        # trajectory too large is told so, not that the inputs went stale meanwhile
+        limits = self._monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
+        if msg.points:
+            stamp = time_to_seconds(msg.header.stamp)
+            try:
+                limits.check_size(len(msg.points),
+                                  time_to_seconds(msg.points[-1].time_from_start),
+                                  0.0 if stamp == 0.0 else stamp - t)
+            except TrajectoryError as exc:
+                self._rejected += 1
+                log.warn(f"trajectory rejected: {exc}" + (
+                    "" if self._trajectory is None else "; the running one goes on"))
+                return
         problem = self._input_problem(t)
         if problem is not None:
             log.warn(f"trajectory rejected: inputs not valid: {problem}")
@@ -770,9 +791,13 @@ class FunnelControllerNode(LifecycleNode):
         assert self._q is not None
         try:
             new = trajectory_from_msg(msg, t, self._machine.q_lower, self._machine.q_upper,
-                                      names=self._joint_names)
+                                      names=self._joint_names, limits=limits)
             current = Reference.hold(self._q) if restart else self._trajectory.sample(t)
             spliced = new.splice(current, t, self._min_blend)
+            # every sample the loop will take, the blend included, within the limits; the
+            # clamp in sample() is the last line (counted in spliced.clamps)
+            spliced.check_limits(limits, tuple(self._joint_names))
+            spliced.with_clamp(limits)
         except (MessageError, TrajectoryError) as exc:
             self._rejected += 1
             log.warn(f"trajectory rejected: {exc}" + ("" if restart else
@@ -804,6 +829,9 @@ class FunnelControllerNode(LifecycleNode):
             elif problem is not None:
                 response.success = False
                 response.message = f"cannot reset: {problem}"
+            elif self._reset_wait() is not None:
+                response.success = False
+                response.message = f"cannot reset yet: {self._reset_wait()}"
             else:
                 # the safety thread only asks: the next tick re-arms (one writer of the
                 # control state), unless an e-stop comes first
@@ -820,6 +848,14 @@ class FunnelControllerNode(LifecycleNode):
         else:
             self.get_logger().warn(f"~/reset refused: {response.message}")
         return response
+
+    def _reset_wait(self) -> str | None:
+        """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
+        valid samples in a row of that stream (issue 17, 7c), or None."""
+        n = self._monitor.reset_valid_samples
+        waits = [w for w in (self._joints.reset_problem(n),
+                             self._pressure_input.reset_problem(n)) if w]
+        return "; ".join(waits) if waits else None
 
     def _restart(self, t: float, why: str, estop_presses: int | None = None) -> bool:
         """Clear any fault and hold the measured position with a fresh controller state.
@@ -1039,6 +1075,7 @@ class FunnelControllerNode(LifecycleNode):
             self._controller = self._build_controller(self._gains)
             self._controller.restart_funnel(t)
             kept = "controller rebuilt: its learned state is reset (it cannot keep it)"
+        self._gains_change = kept
         self.get_logger().info(f"gains changed: {kept}; the trajectory goes on")
 
     # ------------------------------------------------------------------ outputs
@@ -1125,7 +1162,8 @@ class FunnelControllerNode(LifecycleNode):
                 "fault": self._fault or "",
                 "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
-                "valve_command_publishers": str(self._other_commanders + 1)},
+                "valve_command_publishers": str(self._other_commanders + 1),
+                "last_gains_change": self._gains_change},
             "timing": {
                 "rate_hz": f"{self._rate_hz:g}", "trigger": self._trigger,
                 "last_tick_age_ms": "none" if tick is None

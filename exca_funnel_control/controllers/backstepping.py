@@ -157,6 +157,14 @@ class BacksteppingGains:
     observer_input: str = gain_field("reference", "acceleration the speed observer is driven by: "
                                      "reference (robust to model error) or model (from the "
                                      "measured force)", read_only=True)
+    observer_model_weight: T3 = gain_field(
+        (0.0, 0.0, 0.0), "per joint, how much of the speed observer's drive is the model's "
+        "acceleration for the measured force (1) rather than the reference acceleration (0); "
+        "observer_input model sets 1 for every joint", "", 0.0, 1.0)
+    cavitation_weight_floor: float = gain_field(
+        0.0, "least weight of a chamber that is being filled at tank pressure (cavitating) in "
+        "G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full", "",
+        0.0, 1.0, read_only=True)
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
     # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more
     # (README "Before C1 runs a machine"); 0.01 V once the ramp test has measured it
@@ -328,9 +336,11 @@ class BacksteppingController:
         model = self.model
         # --- state estimate: observer driven by the reference acceleration, or by the
         # model's acceleration for the measured force
-        if g.observer_input == "model":
-            a_obs = (model.accel_from_force(self.observer.q, self.observer.v, model.force_kN(p_m))
+        w_obs = (1.0, 1.0, 1.0) if g.observer_input == "model" else g.observer_model_weight
+        if any(w_obs):
+            a_mod = (model.accel_from_force(self.observer.q, self.observer.v, model.force_kN(p_m))
                      if self.observer.initialized else [0.0, 0.0, 0.0])
+            a_obs = [w_obs[j] * a_mod[j] + (1.0 - w_obs[j]) * qdd_r[j] for j in range(3)]
         else:
             a_obs = qdd_r
         x1, x2 = self.observer.update(q_m, a_obs, dt, v_m)
@@ -497,3 +507,61 @@ class BacksteppingController:
         phi0, phi, a = fp
         phi0, a = widened1(phi0, phi, a, e)
         return phi0, phi, a
+
+    # ------------------------------------------------------------------ run-time gains
+    #: gains whose change moves the RBF centres: the weights then belong to other inputs
+    NN_LAYOUT_GAINS = ("nn_speed_range", "nn_force_range", "nn_mode")
+    #: gains that shape the funnels: the funnels restart (open around the errors) with them
+    FUNNEL_GAINS = tuple(f"{name}_{j}" for j in (1, 2, 3) for name in ("phi0", "phi", "a"))
+
+    def with_gains(self, gains: BacksteppingGains, t: float
+                   ) -> tuple["BacksteppingController", list[str]]:
+        """A controller with ``gains`` that keeps this one's learned state where it still
+        means something, as control_toolbox's PID keeps its integrator when its gains
+        change (the ROS node calls it on ``ros2 param set``; this one is left as it was).
+
+        Kept: the networks' weights and offsets (learning rates, leaks and norm bounds act
+        from the next step), the speed observer's state (its new bandwidth from the next
+        step), the command filter, the last command and the funnel clock. Reset, and named
+        in the returned list: the weights when :attr:`NN_LAYOUT_GAINS` change (the RBF
+        centres move); the funnels, restarted at ``t`` (s) as at a new trajectory, when
+        :attr:`FUNNEL_GAINS` change.
+
+        Returns
+        -------
+        controller, reset
+            The new controller, and what of the state was reset (empty: all kept).
+        """
+        if gains.variant != self.gains.variant:
+            raise ValueError(f"with_gains: variant {gains.variant!r} differs from "
+                             f"{self.gains.variant!r} (build a new controller instead)")
+        new = BacksteppingController(gains, self.model)
+        reset: list[str] = []
+        if all(getattr(gains, f) == getattr(self.gains, f) for f in self.NN_LAYOUT_GAINS):
+            new.nn.W[:] = self.nn.W
+            new.nn._eps = list(self.nn._eps)
+            new.nn.X[:] = self.nn.X
+        else:
+            reset.append("the network weights (nn_speed_range / nn_force_range move the "
+                         "RBF centres)")
+        new.observer = observer_like(self.observer, gains.observer_bandwidth)
+        new._alpha2_f = None if self._alpha2_f is None else list(self._alpha2_f)
+        new._alpha2_ref_prev = (None if self._alpha2_ref_prev is None
+                                else list(self._alpha2_ref_prev))
+        new._u_prev = None if self._u_prev is None else list(self._u_prev)
+        if all(getattr(gains, f) == getattr(self.gains, f) for f in self.FUNNEL_GAINS):
+            new._t0, new._restart_pending = self._t0, self._restart_pending
+            new._fp = [list(fp) for fp in self._fp]
+        else:
+            new.restart_funnel(t)
+            reset.append(f"the funnels (restarted at t = {t:.3f} s around the errors)")
+        return new, reset
+
+
+def observer_like(old: JointObserver, bandwidth_rad_s: float) -> JointObserver:
+    """A speed observer of ``bandwidth_rad_s`` in ``old``'s state (q, v, d estimates); its
+    gains follow from the bandwidth at the next update. For ``with_gains``."""
+    new = JointObserver(bandwidth_rad_s)
+    new.initialized = old.initialized
+    new._q, new._v, new._d = list(old._q), list(old._v), list(old._d)
+    return new

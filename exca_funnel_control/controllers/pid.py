@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.controllers.base import (
     ControllerInput, ControlOutput, Reference, gain_field, validate_fields)
-from exca_funnel_control.controllers.backstepping import C1_F1, check_inputs
+from exca_funnel_control.controllers.backstepping import C1_F1, check_inputs, observer_like
 from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.dynamics import ModelInputError
 from exca_funnel_control.estimation import JointObserver
@@ -124,3 +124,31 @@ class PIDController:
         F1 = [bound1(p0, p, a, t - self._t0)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e_out, F1, F1, q_hat, v_hat, force, u_ff, u_raw))
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)))
+
+    def with_gains(self, gains: PIDGains, t: float) -> tuple["PIDController", list[str]]:
+        """A controller with ``gains`` that keeps this one's state (the ROS node calls it on
+        ``ros2 param set``; this one is left as it was).
+
+        As control_toolbox's PID: the integral *term* ki * integral(e) is kept, so a new
+        ki gives no bump (the stored integral is rescaled by ki_old / ki_new, then held to
+        the new integral_limit_V); the speed observer keeps its state. ``t`` (s) is not
+        needed here (the interface of ``BacksteppingController.with_gains``).
+
+        Returns
+        -------
+        controller, reset
+            The new controller, and what of the state was reset: the integral of a joint
+            whose ki was 0 or becomes 0 (nothing to carry over).
+        """
+        new = PIDController(gains, self.model)
+        new.observer = observer_like(self.observer, gains.observer_bandwidth)
+        new._t0 = self._t0
+        reset: list[str] = []
+        for i in range(3):
+            ki_old, ki_new = self.gains.ki[i], gains.ki[i]
+            if ki_old > 0.0 and ki_new > 0.0:
+                limit = gains.integral_limit_V / ki_new
+                new._integral[i] = min(max(self._integral[i] * ki_old / ki_new, -limit), limit)
+            elif self._integral[i] != 0.0:
+                reset.append(f"the integral of joint {i} (ki {ki_old:g} -> {ki_new:g})")
+        return new, reset
