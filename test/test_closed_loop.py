@@ -143,3 +143,62 @@ def test_predicting_over_the_sample_age_keeps_the_arm_accurate_with_sensor_laten
     predicted = arm_max(0.005, 0.02)
     assert predicted < 0.75 * as_they_are, (predicted, as_they_are)
     assert predicted < 1.3 * arm_max(0.0, 0.02)
+
+
+# ------------------------------------------------------------------ bridge and plants
+def test_the_bridge_applies_each_command_one_tick_late() -> None:
+    """Through a 100 Hz bridge the plant gets the command of the previous control step."""
+    from exca_funnel_control.closed_loop import run_closed_loop
+    from exca_funnel_control.controllers.base import ControlOutput
+    from exca_plant_sim.bridge import BridgeSettings
+    from exca_plant_sim.plant import ExcavatorPlant
+    from exca_plant_sim.sensors import SensorSettings, Sensors
+
+    class Ramp:
+        """Commands k * 0.1 V on step k, whatever it measures."""
+        def __init__(self) -> None:
+            self.k = 0
+
+        def restart_funnel(self, t: float) -> None:
+            pass
+
+        def step(self, t, dt, meas, ref):  # noqa: ANN001, ANN201
+            self.k += 1
+            return ControlOutput(u=np.full(3, 0.1 * self.k))
+
+    got: list[float] = []
+
+    class Spy(ExcavatorPlant):
+        def step(self, t, x, u, dt):  # noqa: ANN001, ANN201
+            got.append(float(u[0]))
+            return super().step(t, x, u, dt)
+
+    from exca_funnel_control.leveling import LevelingPass
+    ref = LevelingPass()
+    for bridge, rate, want in ((None, 200.0, [0.1, 0.1, 0.2, 0.2, 0.3, 0.3]),
+                               (BridgeSettings(100.0, 0.001), 100.0, [0.0, 0.1, 0.2])):
+        got.clear()
+        plant = Spy()
+        sensors = Sensors(plant.kin, SensorSettings(rate_hz=rate, noise=False))
+        run_closed_loop(Ramp(), plant, sensors, ref.sample, 0.03, plant.equilibrium(ref.q_start),
+                        record=(), bridge=bridge)
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    with pytest.raises(ValueError, match="bridge"):
+        plant = Spy()
+        run_closed_loop(Ramp(), plant, Sensors(plant.kin, SensorSettings(rate_hz=200.0)),
+                        ref.sample, 0.03, plant.equilibrium(ref.q_start), record=(),
+                        bridge=BridgeSettings(100.0))
+
+
+def test_evaluate_on_a_corner_plant_records_it_and_holds_its_payload() -> None:
+    record, trace = evaluate("PID", "nominal", seed=1, duration_s=0.5, plant="heavy")
+    assert record["plant"]["name"] == "heavy" and record["plant"]["payload_kg"] == 100.0
+    # the start state holds the 100 kg: no sag of the boom in the first 0.1 s
+    q = trace.array("q")
+    assert np.max(np.abs(q[:10, 0] - q[0, 0])) < 1e-3
+    with pytest.raises(ValueError, match="not both"):
+        from exca_funnel_control.params import PlantDeviation
+        evaluate("PID", "nominal", duration_s=0.1, plant="heavy", deviation=PlantDeviation())
+    # the evaluation plant without --plant is what it was: no plant key
+    plain, _ = evaluate("PID", "nominal", seed=1, duration_s=0.1)
+    assert "plant" not in plain

@@ -69,6 +69,42 @@ def test_effects_loop_equals_its_reference_with_every_effect_on() -> None:
     assert max(abs(z) for z in fast.aux[3:6]) > 0.0                  # bristles deflected
 
 
+ONE_AT_A_TIME = [
+    PlantEffects(edge_gain_BT=(1.2, 0.8, 1.0)),
+    PlantEffects(deadband_asymmetry=(0.5, -0.5, 0.2)),
+    PlantEffects(flow_max_lpm=(10.0, 10.0, 10.0)),
+    PlantEffects(spool_model="second_order", spool_wn_hz=8.0, spool_zeta=0.3),
+    PlantEffects(spool_rate_V_per_s=50.0),
+    PlantEffects(friction_law="lugre"),
+    PlantEffects(air_fraction=0.02, polytropic_n=1.0),
+    PlantEffects(pump_flow_lpm=15.0),
+]
+
+
+@pytest.mark.parametrize("fx", ONE_AT_A_TIME, ids=lambda fx: next(iter(fx.changed())))
+def test_each_effect_alone_equals_its_reference_also_on_the_stops(fx: PlantEffects) -> None:
+    """Each effect alone (the loop's other branches), under a moving command, then with
+    every cylinder driven into its stop (the implicit stop step of the effects loop)."""
+    fast, ref = ExcavatorPlant(effects=fx), ExcavatorPlant(effects=fx)
+    assert fast._fx_loop
+    x = fast.equilibrium(Q0)
+    ref.equilibrium(Q0)
+    worst, on_stop, left = 0.0, False, 20
+    for k in range(300):
+        t = 0.01 * k
+        u = moving_command(t) if k < 40 else np.array([-10.0, 10.0, -10.0])
+        xr = ref._reference_step(t, x, u, 0.01)
+        x = fast.step(t, x, u, 0.01)
+        worst = max(worst, float(np.max(np.abs(x - xr) / (1.0 + np.abs(xr)))))
+        ref.aux = list(fast.aux)
+        on_stop = on_stop or bool(np.any(x[0:3] < fast.kin.q_lower) or
+                                  np.any(x[0:3] > fast.kin.q_upper))
+        left -= on_stop
+        if left == 0:                        # 20 steps (200 substeps) on a stop suffice
+            break
+    assert worst < 1e-12 and on_stop
+
+
 def test_plant_edge_ratio_is_the_effects_not_the_machine_files() -> None:
     assert ExcavatorPlant()._rr == 0.5
     assert ExcavatorPlant(effects=PlantEffects(rod_edge_ratio=1.0))._rr == 1.0
