@@ -59,8 +59,8 @@ plants:
     effects: {spool_model: second_order, spool_wn_hz: 10.0, spool_zeta: 0.6,
               spool_rate_V_per_s: 400.0}
   flow_limited:
-    description: 30 L/min rated flow per edge
-    effects: {flow_max_lpm: [30.0, 30.0, 30.0]}
+    description: 25 L/min rated flow per edge (the envelope's low end)
+    effects: {flow_max_lpm: [25.0, 25.0, 25.0]}
   deadband:
     description: 0.3 V deadband, the controller compensating 0.1 V
     deviation: {deadband_V: 0.3}
