@@ -312,6 +312,52 @@ class ExcavatorPlant:
         self.last_external_torque = self.scenario.external_torque(t)
         return self.last_external_torque
 
+    def hydraulic_frequencies(self, x: FloatArray) -> FloatArray:
+        r"""This plant's one-joint hydraulic natural frequency per joint (rad/s) at ``x``,
+        the other joints held (see :meth:`hydraulic_modes` for the coupled arm).
+
+        .. math::
+
+            \omega_h^2 = \frac{J_c^2}{M_{ii}} \Big(\frac{\beta(P_1) A_1^2}{V_1}
+                          + \frac{\beta(P_2) A_2^2}{V_2}\Big)
+
+        (docs/robustness: the oil springs of both chambers against the joint's own
+        inertia :math:`M_{ii}`, with the moment arm :math:`J_c` = dy/dq), with this plant's
+        true bulk modulus (air included, at the chamber pressures of ``x``), dead and hose
+        volumes, link masses and payload: the reference against which a rule or an
+        identification of :math:`\omega_h` can be checked.
+        """
+        x = np.asarray(x, dtype=float)
+        M = self.rigid.mass_matrix(x[Q])
+        fx = self.effects
+        out = np.zeros(3)
+        for i in range(3):
+            qi = float(x[i])
+            v1, v2 = self._volumes(i, self._len[i](qi) - self._lmin[i])
+            b1 = bulk_modulus(float(x[6 + 2 * i]), self._beta, fx.air_fraction, fx.polytropic_n)
+            b2 = bulk_modulus(float(x[7 + 2 * i]), self._beta, fx.air_fraction, fx.polytropic_n)
+            k = b1 * self._A1[i] ** 2 / v1 + b2 * self._A2[i] ** 2 / v2     # N/m at the rod
+            out[i] = math.sqrt(k * self._arm[i](qi) ** 2 / M[i, i])
+        return out
+
+    def hydraulic_modes(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        r"""The arm's coupled hydraulic modes at state ``x``: angular frequencies (rad/s,
+        ascending) and mode shapes (columns, joint-velocity directions).
+
+        The eigenvalues of :math:`M(q)^{-1} K` with :math:`K = \mathrm{diag}(k_i J_{c,i}^2)`
+        the chambers' oil springs seen at the joints (:meth:`hydraulic_frequencies`; valves
+        closed, friction and leakage left out). On a 3-joint arm the arm and bucket modes
+        lie well above their one-joint values :math:`\sqrt{K_{ii}/M_{ii}}`; the lowest
+        (boom) mode is close to the boom's. A free oscillation of the simulated arm rings
+        at these frequencies (test_plant_effects.py).
+        """
+        x = np.asarray(x, dtype=float)
+        M = self.rigid.mass_matrix(x[Q])
+        K = np.diag(self.hydraulic_frequencies(x) ** 2 * np.diag(M))
+        vals, vecs = np.linalg.eig(np.linalg.solve(M, K))
+        order = np.argsort(vals.real)
+        return np.sqrt(vals.real[order]), vecs.real[:, order]
+
     def cylinder_forces(self, x: FloatArray) -> FloatArray:
         """Hydraulic forces A1 P1 - A2 P2 (N) of the three cylinders."""
         p = x[P]

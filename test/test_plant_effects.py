@@ -266,3 +266,32 @@ def test_every_corner_plant_loads_and_runs_a_moment() -> None:
     assert emu.effects.rod_edge_ratio == 1.0 and emu.sensors.stroke_resolution_m == 5e-5
     with pytest.raises(ValueError, match="must be one of"):
         load_plant("no_such_plant")
+
+
+def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
+    """Valves closed, no friction or leakage: each mode shape, given as a small velocity,
+    rings at its predicted frequency (within 1 %); softer oil lowers the one-joint
+    frequencies by exactly sqrt(0.6)."""
+    from exca_funnel_control.params import PlantDeviation
+    from exca_funnel_control.leveling import LevelingPass
+    q0 = LevelingPass().q_start
+    plant = ExcavatorPlant(deviation=PlantDeviation(friction_scale=0.0, leakage_scale=0.0))
+    x0 = plant.equilibrium(q0)
+    w, shapes = plant.hydraulic_modes(x0)
+    assert np.all(np.diff(w) > 0.0) and 2 * np.pi * 2.0 < w[0] < 2 * np.pi * 10.0
+    for m in range(3):
+        x = x0.copy()
+        x[3:6] = 0.01 * shapes[:, m] / np.max(np.abs(shapes[:, m]))
+        j = int(np.argmax(np.abs(shapes[:, m])))
+        v = []
+        for k in range(1000 if m else 2000):
+            x = plant.step(k * 1e-3, x, np.zeros(3), 1e-3)
+            v.append(x[3 + j])
+        crossings = np.where(np.diff(np.sign(v)) != 0)[0]
+        period = 2.0 * np.mean(np.diff(crossings)) * 1e-3
+        assert 2 * np.pi / period == pytest.approx(w[m], rel=0.01), m
+    soft = ExcavatorPlant(deviation=PlantDeviation(beta_e_scale=0.6))
+    np.testing.assert_allclose(soft.hydraulic_frequencies(x0),
+                               math.sqrt(0.6) * ExcavatorPlant().hydraulic_frequencies(x0),
+                               rtol=1e-12)
+
