@@ -582,7 +582,8 @@ class ExcavatorPlant:
         spool, LuGre friction, air in the oil, pump-limited supply), on the state list
         ``s`` and :attr:`aux` (both changed in place). The laws are the functions of
         :mod:`exca_plant_sim.effects`, called, not inlined; the scheme and the order of
-        operations are those of :meth:`_reference_substep_effects`."""
+        operations are those of :meth:`_reference_substep_effects` (the chamber update and
+        the first-order spool inlined)."""
         scenario, rigid = self.scenario, self.rigid
         aba, tip_x_of = self._aba, self._tip_x
         beta, pr, prel, cl = self._beta, self._pr, self._prel, self._CL
@@ -622,7 +623,12 @@ class ExcavatorPlant:
             for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
                  fa1, fa2, fa3, fg1, fg2, fg3) in joints:
                 qi, vi = s[i], s[iv]
-                xv, aux[i] = spool_step(s[ix], aux[i], us[i], h, decays[i], phi, rate)
+                if phi is None and rate <= 0.0:       # spool_step's first-order case
+                    ui, xv0 = us[i], s[ix]
+                    xv = ui + (xv0 - ui) * decays[i]
+                    aux[i] = (xv - xv0) / h
+                else:
+                    xv, aux[i] = spool_step(s[ix], aux[i], us[i], h, decays[i], phi, rate)
                 s[ix] = xv
                 length, arm = len_arm(qi)
                 y = length - lmin
@@ -643,10 +649,27 @@ class ExcavatorPlant:
                     c1, c2 = beta / v1, beta / v2
                 f1 = c1 * (q1 - a1 * ydot - ql)
                 f2 = c2 * (a2 * ydot - q2 + ql)
-                p1 = implicit_pressure_update(p1, h, f1, c1 * (dq1 - cl), c1, pr, prel)
-                p2 = implicit_pressure_update(p2, h, f2, c2 * (-dq2 - cl), c2, pr, prel)
-                p1 = p1 if p1 > floor else floor
-                p2 = p2 if p2 > floor else floor
+                # implicit_pressure_update of both chambers, inlined (as in _run_substeps)
+                den = 1.0 - h * (c1 * (dq1 - cl))
+                base = p1 * den + h * f1
+                p_new = base / den
+                if p_new > prel:
+                    hck = h * c1 * K_RELIEF
+                    p_new = (base + hck * prel) / (den + hck)
+                elif p_new < pr:
+                    hck = h * c1 * K_MAKEUP
+                    p_new = (base + hck * pr) / (den + hck)
+                p1 = p_new if p_new > floor else floor
+                den = 1.0 - h * (c2 * (-dq2 - cl))
+                base = p2 * den + h * f2
+                p_new = base / den
+                if p_new > prel:
+                    hck = h * c2 * K_RELIEF
+                    p_new = (base + hck * prel) / (den + hck)
+                elif p_new < pr:
+                    hck = h * c2 * K_MAKEUP
+                    p_new = (base + hck * pr) / (den + hck)
+                p2 = p_new if p_new > floor else floor
                 s[ip1] = p1
                 s[ip2] = p2
                 if lugre is not None:
