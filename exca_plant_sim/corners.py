@@ -123,3 +123,28 @@ def load_plant(name: str, path: str | Path | None = None) -> PlantSpec:
     if name not in plants:
         raise ValueError(f"plant = {name!r}: must be one of {sorted(plants)}")
     return plants[name]
+
+
+def corners_markdown(path: str | Path | None = None) -> str:
+    """The corner plants as the markdown table of docs/campaign.md: name, description and
+    what each changes (deviation, effects, sensors, bridge, payload)."""
+    lines = ["| plant | what it is | changes |", "|---|---|---|"]
+    for name, spec in load_plants(path).items():
+        d = spec.summary()
+        parts = []
+        for key in ("deviation", "effects", "sensors"):
+            if d[key]:
+                parts.append(f"{key}: " + ", ".join(f"{k}={_short(v)}" for k, v in d[key].items()))
+        if d["bridge"]:
+            parts.append(f"bridge: {d['bridge']['rate_hz']:g} Hz")
+        if d["payload_kg"]:
+            parts.append(f"payload {d['payload_kg']:g} kg")
+        lines.append(f"| `{name}` | {spec.description} | {'; '.join(parts) or '-'} |")
+    return "\n".join(lines) + "\n"
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_short(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+

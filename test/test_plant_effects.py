@@ -295,3 +295,11 @@ def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
                                math.sqrt(0.6) * ExcavatorPlant().hydraulic_frequencies(x0),
                                rtol=1e-12)
 
+
+def test_docs_corner_table_is_the_files() -> None:
+    from pathlib import Path
+    from exca_plant_sim.corners import corners_markdown
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text(
+        encoding="utf-8")
+    assert corners_markdown() in doc
+
