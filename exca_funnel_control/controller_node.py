@@ -1054,6 +1054,13 @@ class FunnelControllerNode(LifecycleNode):
         with self._command_lock:
             if self._fault is not None:
                 return              # an e-stop (safety thread) came during the step: 0 V stands
+            # a process stopped mid-step (SIGSTOP, a VM stall) must not send the command it
+            # computed before the stop: its age since the tick, on the steady clock
+            held_s = time.monotonic() - self._tick_wall if self._tick_wall is not None else 0.0
+            if held_s > self._stale_timeout:
+                self._enter_fault(f"control loop stalled: the step's command is "
+                                  f"{held_s * 1e3:.0f} ms old; not sent")
+                return
             self._publish_command(u)
         if self._publish_signals:
             self._publish_outputs(t, reference, out.signals)

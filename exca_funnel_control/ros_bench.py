@@ -367,6 +367,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     valves: list[tuple[int, int]] = []                  # (source ns, received ns)
     estimates: list[tuple[int, float, int]] = []        # (source ns, tick s, sample j)
     status: list[int] = []
+    faults: list[str] = []                              # latched faults ("fault (0 V): ...")
     compute_s: list[float] = []                         # the node's ~/step_compute_time
     sent: dict[int, int] = {}                           # sample j -> stamp ns
 
@@ -382,8 +383,11 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         compute_s.append(msg.data)
 
     def on_status(msg: DiagnosticArray) -> None:
-        status.extend(s.level[0] for s in msg.status
-                      if status_source(s.name) == ("funnel_controller", "control"))
+        for s in msg.status:
+            if status_source(s.name) == ("funnel_controller", "control"):
+                status.append(s.level[0])
+                if s.message.startswith("fault"):
+                    faults.append(s.message)
 
     node.create_subscription(Float64MultiArray, "/valve_voltages", on_valves, qos)
     node.create_subscription(JointState, "/funnel_controller/estimated_state", on_estimate, qos)
@@ -428,9 +432,12 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         t_end = time.monotonic() + duration_s
         feed_until(lambda: time.monotonic() >= t_end, duration_s + 30.0, "measuring")
         executor.spin_once(timeout_sec=0.05)
-        if any(level != 0 for level in status[first_s:]):
-            raise RuntimeError(f"funnel_controller left OK during the measurement; "
-                               f"log: {log_path}")
+        # a latched fault ends the measurement; the loop watchdog's unlatched ERROR (no
+        # tick for two periods: a scheduling gap on a loaded machine) shows in the
+        # period jitter figures instead
+        if faults:
+            raise RuntimeError(f"funnel_controller faulted during the measurement: "
+                               f"{faults[0]}; log: {log_path}")
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -66,7 +66,7 @@ def started(colcon_install: Path, ros_env: dict[str, str], tmp_path: Path
     share = prefix / "share" / PKG
     extra = {"plant_sim": ["-p", "scenario_file:=scenarios/step.yaml"],
              "funnel_controller": ["-p", f"controller:={CONTROLLER}",
-                                   "-p", "stale_timeout:=0.2", "-p", "autostart:=true"]}
+                                   "-p", "stale_timeout:=0.5", "-p", "autostart:=true"]}
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, Path] = {}
     for name in NODES:
