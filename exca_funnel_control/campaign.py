@@ -1182,11 +1182,13 @@ def register_command(sub: Any) -> None:
         f"{' per joint' if r.size > 1 else ''}" for r in RANGES)
     p = sub.add_parser(
         "campaign", help="Monte Carlo over drawn plants x controllers: results, summary",
-        description="Draw --plants plants (mass, friction, bulk modulus, valve gains, "
-        "leakage, payload, sensor noise and latency) and run every controller on each, on "
-        "repeated leveling passes with a sandbag-like payload. Ranges (factors of the "
-        f"nominal value; payload_kg in kg, latency_s in s): {ranges}; their reasons in "
-        "docs/campaign.md. Writes into DIR: results.jsonl (one JSON object per (plant, "
+        description="Draw --plants plants and run every controller on each, on repeated "
+        "leveling passes with a sandbag-like payload. By default (--envelope wide) the "
+        "plants come from the wide envelope (docs/campaign.md: rescaled parameters and "
+        "the plant effects the controllers' model lacks, sensor errors, a 100 Hz bridge), "
+        "in a training or a test set (--set); --corners runs the named corner plants. "
+        "--envelope legacy draws the earlier ranges (factors of the nominal value; "
+        f"payload_kg in kg, latency_s in s): {ranges}. Writes into DIR: results.jsonl (one JSON object per (plant, "
         "controller) run: campaign_seed, plant, controller, duration_s, params, deviation, "
         "sensors, metrics (the metrics object of exca_eval run, or null), error (null or "
         "the exception), wall_s), summary.md (per controller: breach rate, median / p90 / "
