@@ -205,6 +205,8 @@ class PlantSimNode(Node):
             f"{self._sensors.settings.latency_s * 1e3:g} ms), command_timeout "
             f"{self._command_timeout * 1e3:g} ms, scenario {self._plant.scenario.name}, "
             f"faults {self._faults.schedule.name} ({len(self._faults.schedule.faults)}), "
+            f"plant {self._plant_name or 'from the parameters'} (effects: "
+            f"{', '.join(sorted(self._plant.effects.changed())) or 'none'}), "
             + (f"publishes /clock at {self._realtime_factor:g}x real time" if self._publish_clock
                else "real time on the system clock"))
 
@@ -252,6 +254,7 @@ class PlantSimNode(Node):
             "its deviation, effects, sensors and payload replace deviation.*, effects.* and "
             "sensors.* ('' = those parameters)")
         payload_kg = 0.0
+        self._plant_name: str = plant_name
         if plant_name:
             if (deviation != PlantDeviation() or effects != PlantEffects()
                     or sensor_settings != SensorSettings()):
