@@ -34,7 +34,11 @@ step need not reach a steady speed. Two openings give :math:`g` and the directio
 deadband :math:`d` from the line :math:`c(|u|) = g(|u| - d)`; one opening gives
 :math:`g = c / (|u| - \hat d_j)`. The cap edges give ``valve_gain`` per direction, the
 rod edges over the cap edges ``rod_edge_ratio``. :math:`P_s`, :math:`P_r` are the
-machine file's (no supply pressure is on the contract's topics).
+machine file's (no supply pressure is on the contract's topics). An edge whose chamber
+came within ``CAVITATION_MARGIN_PA`` of tank pressure in the window (its make-up valve
+may feed it) or whose drop fell below ``DP_MIN_PA`` is left out. The cross-piston leak
+:math:`C_L` is fitted from the creep at 0 V before each step (median per joint) and its
+flow added back; the volume is taken from its level over the rest.
 
 *Spool lag.* The same line crosses :math:`\mathcal V = 0` at the lag :math:`T` of the
 valve's flow behind the command. For a first-order spool :math:`\tau` under a step
@@ -44,7 +48,9 @@ valve's flow behind the command. For a first-order spool :math:`\tau` under a st
 .. math:: \hat\tau = \frac{T - T_{io}}{1 - \ln(1 - d/|u|)}
 
 with :math:`T_{io}` the command's delay in the bridge (``io_delay_s``; plant_sim applies
-a command from its next sample, one period). :math:`T` comes from a line fit over many
+a command from its next sample, one period). Per joint the steps' estimates (two edges,
+two openings, two directions) are averaged with weights of the flow squared times the
+window (the error goes as the stroke noise over the flow). :math:`T` comes from a line fit over many
 samples, so it is not bound to the sample period: the resolution is the stroke noise
 over the flow (about 5 ms a sample at 200 Hz, averaged over the window's samples, and
 1.4x worse at 100 Hz, which halves the samples); the method reads the flow, not the
@@ -68,6 +74,10 @@ are folded into it, which is what the gain rule needs). The stiffness regression
 stroke by a few stroke-sensor sigmas). ``beta_e_Pa`` in the machine file is the lowest
 joint's estimate that is resolved (a softer oil gives a lower, safer :math:`\omega_h`).
 A frequency above ``0.4`` of the sample rate is not resolved (reported, not used).
+
+A step with a gap between samples longer than ``max_gap_s`` (a stalled bridge or
+process) is left out of the fits and run again (the other way first when the joint has
+no room for it).
 
 Safety (as the ramp test): the voltage never exceeds ``u_limit_V``; a joint that leaves
 its position at the start of its step tests by more than ``travel_limit_rad`` (any joint)
@@ -98,6 +108,12 @@ FloatArray = NDArray[np.float64]
 #: deviation (from the regression) is below this: 30 %, so that a joint whose ringing
 #: barely moves the stroke sensor (the bucket) does not pull the estimate
 BETA_REL_SD_MAX = 0.3
+#: a chamber within this of tank pressure (Pa) may be fed by its make-up valve: its edge's
+#: flow is not the valve's law there (0.5 MPa: 20 sigma of the RPT8200's noise)
+CAVITATION_MARGIN_PA = 0.5e6
+#: an edge with less pressure drop (Pa) is near the laminar zone of the orifice law
+#: (hydraulics.DP_LINEAR_PA = 0.2 MPa), where the square-root law does not hold
+DP_MIN_PA = 0.5e6
 #: the last part of the rest before a step over which the creep at 0 V is fitted (s)
 REST_FIT_S = 0.3
 
@@ -121,7 +137,10 @@ class CommissionSettings:
     * ``ring_s`` 0.5 s of ringing, ``rest_s`` 0.4 s at 0 V before each step (its last
       0.2 s give the rest pressures);
     * ``io_delay_s`` 0: the command's delay in the bridge, subtracted from the lag
-      (one sample period for plant_sim, which applies a command from its next sample).
+      (one sample period for plant_sim, which applies a command from its next sample);
+    * ``max_gap_s`` 30 ms (3 periods at 100 Hz): over a gap the fits have no samples, and
+      a gap near the bridge's command watchdog (100 ms for plant_sim) may have closed the
+      valve unseen; such a step is run again, at most ``retries`` (2) times.
     """
 
     levels_V: tuple[float, ...] = (0.1, 0.2)
@@ -143,6 +162,9 @@ class CommissionSettings:
     pulse_V: float = gain_field(1.0, "command of the pulses that excite the ringing", "V",
                                 0.01, 5.0)
     pulse_s: float = gain_field(0.04, "length of a pulse", "s", 0.005, 0.5)
+    max_gap_s: float = gain_field(0.03, "a longer gap between samples spoils the step, "
+                                  "which is run again", "s", 0.001, 1.0)
+    retries: int = gain_field(2, "how often one step is run again after a gap", "", 0, 10)
     joints: tuple[int, ...] = (0, 1, 2)
     ramp: RampSettings = field(default_factory=RampSettings)
 
@@ -186,6 +208,8 @@ class StepRecord:
     level_V: float
     t_rest: float
     kind: str = "step"                 # "step" (flow, lag, ringing) or "pulse" (ringing)
+    gap_s: float = 0.0                 # the longest gap between its samples (s)
+    tries: int = 0                     # how often it was run again before
     t_step: float | None = None
     t_stop: float | None = None
     t_end: float | None = None
@@ -221,6 +245,8 @@ class Commissioning:
         self._signs: list[int] = []
         self._q_start: list[float] | None = None        # all joints, start of the joint's steps
         self._rec: StepRecord | None = None
+        self._retry: StepRecord | None = None
+        self._retries_left = 0
         self._t_last = -math.inf
         self._u = [0.0, 0.0, 0.0]
         self._lmin = self.kin.l_retracted_m.tolist()
@@ -231,7 +257,7 @@ class Commissioning:
         """True once every step has run or the test stopped (the command is 0 V)."""
         return self.aborted is not None or (
             self.deadband_V is not None and not self._joints and not self._levels
-            and self._rec is None)
+            and self._rec is None and self._retry is None)
 
     @property
     def phase(self) -> str:
@@ -262,6 +288,7 @@ class Commissioning:
             self.ramp.abort(reason)
         self._u = [0.0, 0.0, 0.0]
         self._rec = None
+        self._retry = None
         self._joints, self._levels = [], []
 
     def stroke(self, j: int, q_j: float) -> float:
@@ -287,10 +314,11 @@ class Commissioning:
             return [0.0, 0.0, 0.0]
         repeated, self._t_last = t == self._t_last, t
         s = self.settings
-        if self._rec is None and not self._levels:
+        if self._rec is None and not self._levels and self._retry is None:
             j = self._joints.pop(0)
             self._q_start = q
             self._levels = [lv for lv in s.levels_V for _ in (0, 1)] + [math.nan, math.nan]
+            self._retries_left = s.retries * (len(s.levels_V) + 1)   # per joint, all steps
             self._signs = []
         assert self._q_start is not None
         moved = [abs(a - b) for a, b in zip(q, self._q_start)]
@@ -305,6 +333,8 @@ class Commissioning:
             self._rec = self._next_record(t, q)
         r = self._rec
         j = r.joint
+        if r.t:
+            r.gap_s = max(r.gap_s, t - r.t[-1])
         r.t.append(t)
         r.q.append(q[j])
         r.y.append(self.stroke(j, q[j]))
@@ -326,6 +356,10 @@ class Commissioning:
             r.t_end = t
             self.records.append(r)
             self._rec = None
+            if r.gap_s > s.max_gap_s and r.tries < s.retries and self._retries_left > 0 \
+                    and self._retry is None:
+                self._retry = r
+                self._retries_left -= 1
         return list(self._u)
 
     def _ramp_step(self, t: float, q: list[float]) -> list[float]:
@@ -347,8 +381,22 @@ class Commissioning:
         return u
 
     def _next_record(self, t: float, q: list[float]) -> StepRecord:
-        """The next step: its level, and the direction back towards the joint's start."""
+        """The next step: its level, and the direction back towards the joint's start
+        (or the last one again, after a gap)."""
         assert self._q_start is not None and self.deadband_V is not None
+        if self._retry is not None:
+            old = self._retry
+            j = old.joint
+            ahead = (q[j] - self._q_start[j]) * DIRECTION[j] * old.sign
+            s = self.settings
+            if ahead + 2.0 * s.step_travel_rad > s.travel_limit_rad:
+                # the same step again would run the joint out of its room: the other
+                # way first (a measurement like any other), then the retry
+                return StepRecord(joint=j, sign=-old.sign, u_V=-old.u_V, level_V=old.level_V,
+                                  t_rest=t, q_pose=list(q), kind=old.kind)
+            self._retry = None
+            return StepRecord(joint=j, sign=old.sign, u_V=old.u_V, level_V=old.level_V,
+                              t_rest=t, q_pose=list(q), kind=old.kind, tries=old.tries + 1)
         j = len(self.settings.joints) - len(self._joints) - 1
         j = self.settings.joints[j]
         level = self._levels.pop(0)
@@ -465,8 +513,14 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
         lag = float(np.interp(w_zero, w, ts - r.t_step)) if w_zero >= 0.0 else \
             float(w_zero / max(root[0], 1.0))
         resid = vol[late] - (slope * w[late] + icpt)
+        chamber = p1s[late] if name == "cap" else p2s[late]
+        # the edge's law holds while its chamber stays above tank pressure (below it the
+        # make-up valve feeds it, unmetered) and its drop is turbulent
+        valid = bool(chamber.min() > h.p_tank_Pa + CAVITATION_MARGIN_PA
+                     and root[late].min() ** 2 > DP_MIN_PA)
         out[name] = {"c": float(slope), "lag_s": lag, "root_mean_Pa05": float(root[late].mean()),
-                     "fit_rms_m3": float(np.sqrt(np.mean(resid ** 2)))}
+                     "fit_rms_m3": float(np.sqrt(np.mean(resid ** 2))), "valid": valid,
+                     "p_min_Pa": float(chamber.min())}
     speed = np.polyfit(ts[late], ys[late], 1)[0]
     out["speed_m_per_s"] = float(speed)
     return out
@@ -514,7 +568,7 @@ def fit_ringing(t: FloatArray, f: FloatArray, rate_hz: float) -> dict[str, Any]:
     ``zeta``, the initial amplitude ``ring_N``, the residual's ``noise_N`` and
     ``resolved``: the amplitude at least 5 residual sigmas, :math:`\omega_h` below 0.4
     of the sample rate (2 pi rad/s per Hz; above it 2.5 samples or fewer a period), at
-    least 1.5 periods in the window and :math:`\zeta` < 0.5.
+    least one period in the window and :math:`\zeta` < 0.5.
     """
     t = np.asarray(t, dtype=float)
     f = np.asarray(f, dtype=float)
@@ -553,11 +607,11 @@ def fit_ringing(t: FloatArray, f: FloatArray, rate_hz: float) -> dict[str, Any]:
     amp = float(math.hypot(coef[0], coef[1]))
     noise = math.sqrt(sse / max(len(t) - 6, 1))
     wn = math.hypot(wd, sg)
-    # resolved: 5 noise sigmas, below w_max, 1.5 periods in the window and zeta < 0.5 (a
+    # resolved: 5 noise sigmas, below w_max, a period in the window and zeta < 0.5 (a
     # slower or deader fit is the drift or the friction's stop, not the oil's spring)
     return {"omega_h_rad_s": wn, "zeta": sg / wn, "ring_N": amp, "noise_N": noise,
             "resolved": bool(amp >= 5.0 * noise and wn < w_max and sg / wn < 0.5
-                             and wd * float(t[-1] - t[0]) >= 3.0 * math.pi)}
+                             and wd * float(t[-1] - t[0]) >= 2.0 * math.pi)}
 
 
 def effective_mass(rigid: Any, kin: CylinderKinematics, j: int, q: Sequence[float]) -> float:
@@ -602,11 +656,15 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
         from exca_funnel_control.dynamics import RigidBodyModel
         rigid = RigidBodyModel()
     kin = CylinderKinematics(machine)
+    spoiled = [r for r in records if r.gap_s > settings.max_gap_s]
+    records = [r for r in records if r.gap_s <= settings.max_gap_s]
     if rate_hz is None:
         dts = [np.median(np.diff(r.t)) for r in records if len(r.t) > 2]
         rate_hz = 1.0 / float(np.median(dts)) if dts else 200.0
     beta = machine.hydraulics.beta_e_Pa
-    out: dict[str, Any] = {"deadband_ramp": ramp_estimates, "rate_hz": rate_hz, "joints": {}}
+    out: dict[str, Any] = {"deadband_ramp": ramp_estimates, "rate_hz": rate_hz, "joints": {},
+                           "spoiled_steps": [{"joint": r.joint, "u_V": r.u_V, "kind": r.kind,
+                                              "gap_s": r.gap_s} for r in spoiled]}
     rings = [analyse_ring(r, machine, kin, rigid, settings.ring_start_s, rate_hz)
              for r in records]
     # the effective mass at each ringing's pose (the other joints where they were)
@@ -648,30 +706,45 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
     for j in settings.joints:
         name = VALVE_NAMES[j]
         je: dict[str, Any] = {}
-        lags = []
+        lags: list[float] = []
+        lag_w: list[float] = []
         for sign, dname in ((1, "extend"), (-1, "retract")):
             fl = [f for f in flows if f is not None and f["joint"] == j and f["sign"] == sign]
             de: dict[str, Any] = {"steps": fl}
             if not fl:
                 je[dname] = de
                 continue
-            g_cap, d_cap = _fit_gain([(f["u_V"], f["cap"]["c"]) for f in fl], deadband_V[j])
-            g_rod, d_rod = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fl], deadband_V[j])
-            d_dir = d_cap if d_cap is not None else deadband_V[j]
+            fc = [f for f in fl if f["cap"]["valid"]]
+            fr = [f for f in fl if f["rod"]["valid"]]
+            g_cap, d_cap = _fit_gain([(f["u_V"], f["cap"]["c"]) for f in fc], deadband_V[j]) \
+                if fc else (None, None)
+            g_rod, d_rod = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fr], deadband_V[j]) \
+                if fr else (None, None)
+            d_dir = d_cap if d_cap is not None else (d_rod if d_rod is not None
+                                                     else deadband_V[j])
             d_dir = min(max(d_dir, 0.0), 0.95 * min(f["u_V"] for f in fl))
-            gains_cap = [f["cap"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fl]
-            gains_rod = [f["rod"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fl]
+            gains_cap = [f["cap"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fc]
+            gains_rod = [f["rod"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fr]
             for f in fl:
                 factor = 1.0 - math.log(1.0 - d_dir / f["u_V"])
-                for edge in ("cap", "rod"):
+                for edge in [e for e in ("cap", "rod") if f[e]["valid"]]:
                     f[edge]["tau_s"] = (f[edge]["lag_s"] - settings.io_delay_s) / factor
+                    # the lag's error goes as the stroke noise over the flow: weight by
+                    # the flow squared and the window's samples
+                    flow = f[edge]["c"] * f[edge]["root_mean_Pa05"]
                     lags.append(f[edge]["tau_s"])
-            de.update(valve_gain=g_cap, valve_gain_rod=g_rod, rod_edge_ratio=g_rod / g_cap,
+                    lag_w.append(flow ** 2 * max(f["window_s"], 0.0))
+            de.update(valve_gain=g_cap, valve_gain_rod=g_rod,
+                      rod_edge_ratio=None if g_cap is None or g_rod is None else g_rod / g_cap,
                       deadband_V=d_dir, deadband_rod_fit_V=d_rod,
-                      valve_gain_scatter=float(np.std(gains_cap)),
-                      valve_gain_rod_scatter=float(np.std(gains_rod)))
+                      valve_gain_scatter=float(np.std(gains_cap)) if gains_cap else None,
+                      valve_gain_rod_scatter=float(np.std(gains_rod)) if gains_rod else None)
             je[dname] = de
         je["spool_tau_s"] = _stat(lags)
+        if lags and sum(lag_w) > 0.0:
+            w = np.array(lag_w) / sum(lag_w)
+            je["spool_tau_s"]["value"] = float(max(w @ np.array(lags), 0.0))
+            je["spool_tau_s"]["weights"] = w.tolist()
         je["leakage_m3_per_s_Pa"] = leaks[j]
         rj = [g for g in rings if g is not None and g["joint"] == j]
         je["ringing"] = rj
@@ -748,8 +821,8 @@ def commission_offline(settings: CommissionSettings | None = None, deviation: An
 def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
     """The values a machine file holds, from :meth:`Commissioning.estimates`: the cap-edge
     ``valve_gain`` (mean over joints and directions), ``rod_edge_ratio`` (mean, at most 1),
-    ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of every step's
-    two edges), ``beta_e_Pa``; each with its scatter (sd over what was averaged) and the
+    ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of the joints'
+    flow-weighted means), ``beta_e_Pa``; each with its scatter (sd over what was averaged) and the
     per-joint, per-direction values beside it. A value that was not measured keeps the
     machine file's (``measured`` False)."""
     h = machine.hydraulics
@@ -760,8 +833,10 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
         for dname in ("extend", "retract"):
             de = je.get(dname, {})
             if "valve_gain" in de:
-                gains.append(de["valve_gain"])
-                ratios.append(de["rod_edge_ratio"])
+                if de["valve_gain"] is not None:
+                    gains.append(de["valve_gain"])
+                if de["rod_edge_ratio"] is not None:
+                    ratios.append(de["rod_edge_ratio"])
                 dbs.append(de["deadband_V"])
                 pj[dname] = {k: de[k] for k in ("valve_gain", "valve_gain_rod", "rod_edge_ratio",
                                                 "deadband_V")}
@@ -769,7 +844,8 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
         pj["omega_h_rad_s"] = je["omega_h_rad_s"]["value"]
         pj["zeta"] = je["zeta"]["value"]
         pj["beta_e_Pa"] = je["beta_stiffness_Pa"]["value"]
-        taus += [v for v in je["spool_tau_s"]["all"] if v is not None and math.isfinite(v)]
+        if je["spool_tau_s"]["value"] is not None:
+            taus.append(je["spool_tau_s"]["value"])
         per[name] = pj
 
     def entry(values: list[float], default: float, agg: Any = np.mean,
@@ -868,7 +944,7 @@ def accuracy_rows(summ: dict[str, Any], truth: dict[str, Any]) -> list[dict[str,
                 continue
             for key in ("valve_gain", "rod_edge_ratio", "deadband_V"):
                 tv, ev = tj[dname][key], pj[dname][key]
-                err = ev - tv if key == "deadband_V" else ev / tv - 1.0
+                err = None if ev is None else (ev - tv if key == "deadband_V" else ev / tv - 1.0)
                 rows.append({"joint": name, "what": f"{key} {dname}", "true": tv,
                              "estimate": ev, "error": err,
                              "unit": "V" if key == "deadband_V" else "rel"})

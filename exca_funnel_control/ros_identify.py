@@ -59,7 +59,8 @@ class DeadbandRampNode(Node):
     ``test``: another test with the same interface (``step``, ``abort``, ``done``,
     ``phase``, ``current``, ``aborted``) instead; with ``pressures`` it also takes
     ``cylinder_pressures`` (best effort) and its ``step`` gets them: a test that needs
-    them does not start before they come, and stops when they are stale or invalid.
+    them does not start before they come, and stops when they are stale or invalid;
+    its command is published on each sample as well as on the timer.
     """
 
     def __init__(self, context: Context, settings: RampSettings | None, stale_timeout_s: float,
@@ -152,12 +153,17 @@ class DeadbandRampNode(Node):
         t = time_to_seconds(msg.header.stamp)
         self._u = (self.test.step(t, q.tolist(), self._p) if self._pressures
                    else self.test.step(t, q.tolist()))
-        phase = self.test.phase
-        if phase != self._phase:
+        if self._pressures:
+            # the commissioning test measures the lag from command to flow: its command
+            # goes out on the sample it answers, not on the next timer tick (up to 10 ms
+            # later, a delay that would be read as spool lag)
+            self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
+        cur = self.test.current
+        what = "" if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
+        phase = self.test.phase + what
+        if phase != self._phase:           # a new phase, or the same on another valve
             self._phase = phase
-            cur = self.test.current
-            what = "" if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
-            self._log(f"{self._label}: {phase}{what}")
+            self._log(f"{self._label}: {phase}")
 
     def _tick(self) -> None:
         now = time.monotonic()
