@@ -77,6 +77,8 @@
     #   command_filter_tau_s: 0.02                   # s: command filter time constant for alpha2
     #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
+    #   observer_model_weight: [0.0, 0.0, 0.0]       # per joint, how much of the speed observer's drive is the model's acceleration for the measured force (1) rather than the reference acceleration (0); observer_input model sets 1 for every joint
+    #   cavitation_weight_floor: 0.0                 # least weight of a chamber that is being filled at tank pressure (cavitating) in G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full (read-only)
     #   deadband_compensation: true                  # add the nominal valve deadband to the command
     #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
