@@ -716,9 +716,20 @@ def _cmd_commission(args: argparse.Namespace) -> int:
     from exca_funnel_control.params import PlantDeviation, load_machine
     if args.ros_args is not None and not args.ros:
         raise ValueError("--ros-args: only with --ros")
-    if args.ros and args.plant:
-        raise ValueError("--plant: only for the simulated plant (without --ros)")
+    if args.ros and (args.plant or args.corners):
+        raise ValueError("--plant, --corners: only for the simulated plant (without --ros)")
     machine = load_machine(args.machine_file or None)
+    if args.corners:
+        from exca_plant_sim.corners import plant_names
+        names = plant_names() if args.corners == "all" else \
+            [n.strip() for n in args.corners.split(",") if n.strip()]
+        table, rows = cm.corners_table(names, args.seed, machine,
+                                       log=lambda m: print(m, flush=True))
+        print("largest error per plant over joints and directions (commission.py, "
+              f"seed {args.seed}):\n" + table)
+        if args.json:
+            _write_json(args.json, rows)
+        return 1 if any("aborted" in r for r in rows.values()) else 0
     joints = _parse_joints(args.joints)
     io_delay = args.io_delay
     spec = None
@@ -794,7 +805,10 @@ def _cmd_commission(args: argparse.Namespace) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(cm.machine_yaml(new, header), encoding="utf-8")
     load_machine(args.out)                      # it loads as the node will load it
-    print(f"wrote {args.out} (funnel_controller --ros-args -p machine_file:={args.out})")
+    print(f"wrote {args.out}; start the controller with it, and with the deadband as "
+          "measured (which selects the gains for a measured deadband): ros2 run "
+          f"exca_funnel_control funnel_controller --ros-args -p machine_file:={args.out} "
+          f"-p measured_deadband_V:={new.hydraulics.deadband_V:.3f}")
     rep = cm.report(test, est, summ, truth)
     rep["mode"] = mode
     if truth is not None:
@@ -861,6 +875,10 @@ def _register_commission_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant", default="", metavar="NAME",
                    help="simulated only: a corner plant of config/plants/corners.yaml "
                    "(default the evaluation plant)")
+    p.add_argument("--corners", default="", metavar="LIST",
+                   help="simulated only: commission each corner plant (a comma-separated "
+                   "list, or all) and print the accuracy table of docs/commissioning.md "
+                   "(--json: the rows); no machine file is written")
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="simulated only: sensor noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="simulated only: no noise")

@@ -1006,3 +1006,63 @@ def report(test: Commissioning, est: dict[str, Any], summ: dict[str, Any],
         "per_joint": summ["per_joint"], "estimates": est,
         "accuracy": accuracy_rows(summ, truth) if truth is not None else None,
         "raw_steps": [dataclasses.asdict(r) for r in test.records]})
+
+
+def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None = None,
+                  log: Any = None) -> tuple[str, dict[str, Any]]:
+    """Commission every named corner plant in-process (``io_delay_s`` each plant's bridge
+    tick plus its sensor latency) and tabulate the largest errors per plant: the cap-edge
+    gain and the rod edge ratio (relative), the deadband (V) over joints and directions,
+    the spool lag per joint (ms) and the bulk modulus written (relative). Returns the
+    markdown table and the per-plant accuracy rows."""
+    from exca_funnel_control.params import load_machine
+    from exca_plant_sim.corners import load_plant
+    machine = machine if machine is not None else load_machine()
+    lines = ["| plant | valve gain | rod edge ratio | deadband | spool lag (boom, arm, bucket) "
+             "| bulk modulus written | omega_h (boom, arm, bucket) |",
+             "|---|---|---|---|---|---|---|"]
+    out: dict[str, Any] = {}
+
+    def worst(rows: list[dict[str, Any]], prefix: str) -> float | None:
+        errs = [abs(r["error"]) for r in rows if r["what"].startswith(prefix)
+                and r["error"] is not None]
+        return max(errs) if errs else None
+
+    for name in names:
+        spec = load_plant(name)
+        io = (1.0 / spec.bridge.rate_hz if spec.bridge is not None else 0.0) + \
+            spec.sensors.latency_s
+        test = commission_offline(CommissionSettings(io_delay_s=io), seed=seed,
+                                  machine=machine, spec=spec)
+        if test.aborted is not None:
+            out[name] = {"aborted": test.aborted}
+            lines.append(f"| {name} | stopped: {test.aborted} | | | | | |")
+            continue
+        summ = summary(test.estimates(), machine)
+        truth = plant_truth(spec, machine)
+        rows = accuracy_rows(summ, truth)
+        b_true = truth["boom"]["beta_e_Pa"]
+        b_err = None if b_true is None else summ["beta_e_Pa"]["value"] / b_true - 1.0
+        out[name] = {"rows": rows, "beta_error": b_err,
+                     "beta_e_Pa": summ["beta_e_Pa"]["value"],
+                     "omega_h": {k: v["omega_h_rad_s"] for k, v in summ["per_joint"].items()}}
+
+        def pct(v: float | None) -> str:
+            return "-" if v is None else f"{100 * v:.1f} %"
+
+        taus = []
+        for r in rows:
+            if r["what"] == "spool_tau_s":
+                taus.append("-" if r["error"] is None else f"{1e3 * r['error']:+.1f}")
+        wh = ", ".join("-" if v is None else f"{v:.0f}" for v in out[name]["omega_h"].values())
+        db = worst(rows, "deadband")
+        beta = "-" if b_err is None else f"{100 * b_err:+.1f} %"
+        if b_err is None:
+            beta = f"{summ['beta_e_Pa']['value'] / 1e6:.0f} MPa (no single true value)"
+        lines.append(f"| {name} | {pct(worst(rows, 'valve_gain'))} | "
+                     f"{pct(worst(rows, 'rod_edge_ratio'))} | "
+                     f"{'-' if db is None else f'{db:.3f} V'} | {', '.join(taus)} ms | "
+                     f"{beta} | {wh} rad/s |")
+        if log is not None:
+            log(lines[-1])
+    return "\n".join(lines) + "\n", out

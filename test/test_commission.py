@@ -173,6 +173,8 @@ def test_the_command_writes_a_machine_file_the_controller_loads(tmp_path: Path,
 
 @pytest.mark.parametrize("argv, text", [(["--ros-args", "-r", "a:=b"], "--ros-args"),
                                         (["--ros", "--plant", "nominal"], "--plant"),
+                                        (["--ros", "--corners", "all"], "--corners"),
+                                        (["--corners", "nowhere"], "nowhere"),
                                         (["--levels", "0.1,x"], "--levels"),
                                         (["--levels", "0.1,0.1"], "levels_V"),
                                         (["--joints", "stick"], "--joints"),
