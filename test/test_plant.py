@@ -9,6 +9,7 @@ import pytest
 
 from exca_funnel_control.cli import main as exca_eval
 from exca_funnel_control.params import PlantDeviation, load_machine
+from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.openloop import run_open_loop
 from exca_plant_sim.plant import ExcavatorPlant, PlantSettings
 from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
@@ -94,14 +95,25 @@ def test_non_finite_command_is_treated_as_zero(plant: ExcavatorPlant) -> None:
     np.testing.assert_allclose(plant.saturate(np.array([25.0, -25.0, 3.0])), [10.0, -10.0, 3.0])
 
 
-def test_step_converges_to_rk4_of_derivatives() -> None:
-    """The substepped scheme against a fine RK4 of derivatives(), over 0.3 s of motion."""
-    plant = ExcavatorPlant()
+#: the plant effects derivatives() holds (no state outside x): the effects loop's laws
+STATIC_EFFECTS = PlantEffects(rod_edge_ratio=1.0, edge_gain_PA=(1.2, 0.8, 1.0),
+                              edge_gain_AT=(0.8, 1.2, 0.9), edge_gain_PB=(1.1, 0.9, 1.25),
+                              deadband_asymmetry=(0.3, -0.3, 0.0), flow_max_lpm=(40.0, 8.0, 40.0),
+                              air_fraction=0.01, spool_tau_s=(0.02, 0.01, 0.015),
+                              hose_volume_m3=(1e-4, 2e-4, 1e-4))
+
+
+@pytest.mark.parametrize("effects", [None, STATIC_EFFECTS], ids=["model", "effects"])
+def test_step_converges_to_rk4_of_derivatives(effects: PlantEffects | None) -> None:
+    """The substepped scheme against a fine RK4 of derivatives(), over 0.3 s of motion;
+    also (0.1 s) with the plant effects that derivatives() holds (the effects loop)."""
+    plant = ExcavatorPlant(effects=effects)
     u = np.array([1.5, -1.0, 2.0])
     x0 = plant.equilibrium(Q0)
     xr = x0.copy()
     h = 2.0e-5
-    for k in range(int(round(0.3 / h))):
+    duration = 0.3 if effects is None else 0.1     # the effects' run kept short (RK4 cost)
+    for k in range(int(round(duration / h))):
         t = k * h
         k1 = plant.derivatives(t, xr, u)
         k2 = plant.derivatives(t + h / 2, xr + h / 2 * k1, u)
@@ -110,8 +122,8 @@ def test_step_converges_to_rk4_of_derivatives() -> None:
         xr = xr + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     errors = []
     for substep in (1e-3, 2.5e-4):
-        p = ExcavatorPlant(settings=PlantSettings(substep_s=substep))
-        x, _ = simulate(p, x0, u, 0.3)
+        p = ExcavatorPlant(settings=PlantSettings(substep_s=substep), effects=effects)
+        x, _ = simulate(p, x0, u, duration)
         errors.append(np.abs(x[:3] - xr[:3]).max())
     assert errors[0] < math.radians(0.2)          # 1 kHz: within 0.2 deg after 0.3 s
     assert errors[1] < 0.5 * errors[0]            # and it converges
