@@ -40,7 +40,8 @@
       leakage_scale: 1.0                # factor on the cross-piston leakage
       spool_tau_scale: 1.0              # factor on the spool time constant
       # deadband_V: 0.15                # V: the plant's valve deadband; unset = the nominal 0.1 V
-    # A named corner plant of config/plants/corners.yaml (e.g. emulator, symmetric_valve):
+    # A named corner plant of config/plants/corners.yaml (e.g. emulator, symmetric_valve),
+    # or FILE:NAME for plant NAME of a file in that format:
     # its deviation, effects, sensors and payload replace deviation.*, effects.* and
     # sensors.* (which must then stay at these defaults). "" = use the parameters.
     plant: ""

@@ -459,7 +459,8 @@ def _add_conditions_options(p: argparse.ArgumentParser) -> None:
                    help="run on a named corner plant of config/plants/corners.yaml (e.g. "
                    "emulator, symmetric_valve, worst_stability) instead of the evaluation "
                    "plant: its deviation, plant effects, sensors, 100 Hz bridge and payload "
-                   "(docs/campaign.md). The metrics object then carries the plant")
+                   "(docs/campaign.md); FILE:NAME takes plant NAME of a file of the same "
+                   "format. The metrics object then carries the plant")
 
 
 def _add_commissioned_option(p: argparse.ArgumentParser) -> None:

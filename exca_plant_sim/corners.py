@@ -118,7 +118,15 @@ def plant_names(path: str | Path | None = None) -> list[str]:
 
 
 def load_plant(name: str, path: str | Path | None = None) -> PlantSpec:
-    """The corner plant ``name`` (ValueError listing the names if there is none)."""
+    """The corner plant ``name`` (ValueError listing the names if there is none).
+
+    ``name`` may also be ``FILE:NAME``: plant NAME of another file in the corners file's
+    format (a user's own plants, e.g. variants of the bench emulator)."""
+    if path is None and ":" in name:
+        file, _, inner = name.rpartition(":")
+        if not Path(file).is_file():
+            raise ValueError(f"plant = {name!r}: {file!r} is not a file")
+        path, name = file, inner
     plants = load_plants(path)
     if name not in plants:
         raise ValueError(f"plant = {name!r}: must be one of {sorted(plants)}")

@@ -250,7 +250,8 @@ class PlantSimNode(Node):
                                                descriptions=EFFECTS_DESCRIPTIONS,
                                                force_read_only=True)
         plant_name = declare_parameter(
-            self, "plant", "", "a corner plant of config/plants/corners.yaml (e.g. emulator): "
+            self, "plant", "", "a corner plant of config/plants/corners.yaml (e.g. emulator) "
+            "or FILE:NAME of a file of that format: "
             "its deviation, effects, sensors and payload replace deviation.*, effects.* and "
             "sensors.* ('' = those parameters)")
         payload_kg = 0.0

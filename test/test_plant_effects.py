@@ -303,3 +303,18 @@ def test_docs_corner_table_is_the_files() -> None:
         encoding="utf-8")
     assert corners_markdown() in doc
 
+
+def test_a_plant_from_a_file_of_ones_own(tmp_path) -> None:
+    f = tmp_path / "mine.yaml"
+    f.write_text("plants:\n  soft_symmetric:\n    description: mine\n"
+                 "    deviation: {beta_e_scale: 0.7}\n    effects: {rod_edge_ratio: 1.0}\n"
+                 "    bridge: {rate_hz: 50.0}\n", encoding="utf-8")
+    spec = load_plant(f"{f}:soft_symmetric")
+    assert spec.deviation.beta_e_scale == 0.7 and spec.effects.rod_edge_ratio == 1.0
+    assert spec.sensors.rate_hz == 50.0                     # the bridge's rate
+    with pytest.raises(ValueError, match="not a file"):
+        load_plant(f"{tmp_path / 'none.yaml'}:x")
+    f.write_text("plants:\n  bad:\n    effect: {}\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="unknown key"):
+        load_plant(f"{f}:bad")
+
