@@ -80,7 +80,7 @@ from exca_funnel_control.ros_common import (
     SENSOR_QOS, VALVE_LABELS, DiagnosticsReporter, Level, MessageError,
     build_dataclass, declare_dataclass_parameters, declare_parameter, float_array_msg,
     format_vector, joint_state_msg, joint_state_to_arrays, now_seconds, pressures_from_msg,
-    run_node, time_to_seconds, trajectory_from_msg)
+    run_node, time_to_seconds, trajectory_from_msg, trajectory_msg_from_serialized)
 from exca_funnel_control.trajectory import TrajectoryError, WaypointTrajectory
 
 FloatArray = NDArray[np.float64]
@@ -447,8 +447,10 @@ class FunnelControllerNode(LifecycleNode):
             self.create_subscription(Float64MultiArray, "cylinder_pressures",
                                      self._on_pressures, SENSOR_QOS,
                                      event_callbacks=QUIET_SUBSCRIPTION),
-            self.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_trajectory,
-                                     RELIABLE_QOS)]
+            # raw: _on_trajectory judges the size before the message is converted (a
+            # 200,000-point one would hold the interpreter, the e-stop's thread too, for s)
+            self.create_subscription(JointTrajectory, "~/joint_trajectory",
+                                     self._on_trajectory, RELIABLE_QOS, raw=True)]
         if self._trigger == "samples" and self._use_sim_time():
             # the samples come with stamps ahead of the /clock the step reads: the step
             # would pair a reference with a measurement a sample period newer
@@ -662,7 +664,10 @@ class FunnelControllerNode(LifecycleNode):
         if self._pressure_index is not None:      # pressure_layout: into the contract's order
             p = p[self._pressure_index]
         try:
-            changed = self._pressure_check.check(p, t)
+            # the stuck rule times on the node's clock, once it runs (a simulated clock
+            # reads 0 before its first /clock)
+            changed = self._pressure_check.check(
+                p, t if t != 0.0 or not self._use_sim_time() else None)
         except ImplausibleInput as exc:
             self._reject_input(self._pressure_input, str(exc))
             return
@@ -772,6 +777,15 @@ class FunnelControllerNode(LifecycleNode):
         # the size, the duration and the start stamp first: they cost nothing, and a
         # trajectory too large is told so, not that the inputs went stale meanwhile
         limits = self._monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
+        if isinstance(msg, bytes):
+            # a raw subscription: judged by its size before rclpy builds the message
+            try:
+                msg = trajectory_msg_from_serialized(msg, limits.max_points)
+            except TrajectoryError as exc:
+                self._rejected += 1
+                log.warn(f"trajectory rejected: {exc}" + (
+                    "" if self._trajectory is None else "; the running one goes on"))
+                return
         if msg.points:
             stamp = time_to_seconds(msg.header.stamp)
             try:

@@ -226,7 +226,9 @@ class InputStream:
         which says nothing of the link's delay.
         """
         self.rx_s, self.error = t, None
-        if fresh and self.valid_run is not None:
+        # a valid sample for the reset rule: a new one (a stamped stream's repeat is the
+        # same sample again; an unstamped stream's every valid message counts)
+        if self.valid_run is not None and (fresh or stamp_s is None):
             self.valid_run += 1
         if fresh or self.fresh_s is None:
             self.fresh_s = t

@@ -315,6 +315,40 @@ def trajectory_from_msg(msg: JointTrajectory, now_s: float, q_lower: ArrayLike,
         limits=limits)
 
 
+#: Upper bound of one JointTrajectoryPoint of 3 joints in CDR (bytes): four float64
+#: sequences (length 4, padding 4, 3 x 8) and the Duration (8)
+_POINT_CDR_BYTES = 4 * (4 + 4 + 3 * 8) + 8
+#: ... and of the rest: header, frame_id and the three joint names, with room
+_TRAJECTORY_CDR_SLACK = 4096
+
+
+def max_trajectory_bytes(max_points: int) -> int:
+    """The largest serialized JointTrajectory of ``max_points`` points of 3 joints (bytes):
+    a larger one is rejected unread (:func:`trajectory_msg_from_serialized`)."""
+    return _TRAJECTORY_CDR_SLACK + _POINT_CDR_BYTES * max_points
+
+
+def trajectory_msg_from_serialized(data: bytes, max_points: int) -> JointTrajectory:
+    """A JointTrajectory from the bytes of a raw subscription (``raw=True``), judged by
+    its size before rclpy builds it: building costs about 10 µs a point in Python (a
+    200,000-point message 2 s, with the GIL held), and that happens before any callback
+    of a normal subscription can look at the message.
+
+    Raises
+    ------
+    exca_funnel_control.trajectory.TrajectoryError
+        More bytes than ``max_points`` points can take.
+    """
+    from rclpy.serialization import deserialize_message
+
+    from exca_funnel_control.trajectory import TrajectoryError
+    limit = max_trajectory_bytes(max_points)
+    if len(data) > limit:
+        raise TrajectoryError(f"the trajectory message has {len(data)} bytes, more than "
+                              f"{limit} bytes ({max_points} points, trajectory_max_points)")
+    return deserialize_message(data, JointTrajectory)
+
+
 def joint_trajectory_msg(times_from_start: Sequence[float], positions: ArrayLike,
                          velocities: ArrayLike | None = None,
                          accelerations: ArrayLike | None = None, stamp_s: float = 0.0,

@@ -344,8 +344,12 @@ class DirectController:
         self.in_fault.append(self.level == Level.ERROR)
 
     def _record_status(self, msg: DiagnosticArray) -> None:
-        s = _only(msg.status, "status")
-        self.status.append((s.level[0], s.message, {kv.key: kv.value for kv in s.values}))
+        """The control task's status ('funnel_controller: control'), with the values of
+        every task the message carries."""
+        s = _only([s for s in msg.status if status_source(s.name)[1] == "control"],
+                  "control status")
+        values = {kv.key: kv.value for status in msg.status for kv in status.values}
+        self.status.append((s.level[0], s.message, values))
 
     @property
     def level(self) -> int:
@@ -394,9 +398,11 @@ class DirectController:
                 assert u == [0.0, 0.0, 0.0], u
 
     def assert_recovers(self) -> None:
-        """Valid inputs, e-stop released and ~/reset: RUNNING again with a finite command."""
+        """Valid inputs, e-stop released and ~/reset: RUNNING again with a finite command.
+        After a rejected sample ~/reset needs monitor.reset_valid_samples (3) valid ones in
+        a row, so three periods of valid inputs come first."""
         self.on_estop(Bool(data=False))
-        self.tick(2)
+        self.tick(3)
         response = self.reset()
         assert response.success, response.message
         n = len(self.commands)
