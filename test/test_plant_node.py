@@ -307,3 +307,16 @@ def test_effects_parameters_and_a_corner_plant_reach_the_plant(ros_context: Any)
     finally:
         node.destroy_node()
 
+
+
+def test_a_corner_plant_over_dds_is_a_100_hz_bridge(plant: Callable[..., Peer]) -> None:
+    """plant: emulator publishes every 10 ms (its 100 Hz bridge), no velocity, and a
+    command moves its arm."""
+    p = plant({"plant": "emulator"})
+    p.run(0.3)
+    stamps = np.array([time_to_seconds(m.header.stamp) for m in p.joints])
+    np.testing.assert_allclose(np.diff(stamps), 0.01, atol=1e-6)
+    assert all(len(m.velocity) == 0 for m in p.joints)
+    start = np.array(p.true[-1].position)
+    p.run(0.5, command=[3.0, 0.0, 0.0])
+    assert p.true[-1].position[0] - start[0] > 0.005          # +V raises the boom
