@@ -198,7 +198,7 @@ def test_reset_needs_a_run_of_valid_samples_after_a_rejected_one() -> None:
         assert s.reset_problem(3) == ("/joint_states: 1 valid sample(s) since the last "
                                       "invalid one, a reset needs 3 in a row "
                                       "(monitor.reset_valid_samples)")
-    s.accept(1.2, False)                                 # a repeat is not a new sample
+    s.accept(1.2, False, 1.09)                           # a repeated stamp: not new
     assert s.valid_run == 1
     s.accept(1.21, True, 1.21)
     assert s.reset_problem(3) is not None
@@ -206,6 +206,12 @@ def test_reset_needs_a_run_of_valid_samples_after_a_rejected_one() -> None:
     assert s.reset_problem(3) is None
     s.clear_rejection()
     assert s.valid_run is None and s.reset_problem(3) is None
+    # an unstamped stream (the pressures): every valid message counts, changed or not
+    p = InputStream("/cylinder_pressures")
+    p.reject("pressure: expected 6 values")
+    for k in range(3):
+        p.accept(2.0 + 0.01 * k, False)
+    assert p.reset_problem(3) is None
 
 
 @pytest.mark.parametrize("j, value, shown", [
