@@ -462,6 +462,42 @@ def commissioned_deadband(draw: "PlantDraw") -> float:
         raise RuntimeError(f"plant {draw.index}: {exc}") from None
 
 
+def commissioned_deadband_spec(spec: PlantSpec, noise_seed: int, max_s: float = 120.0) -> float:
+    """:func:`commissioned_deadband` for a :class:`~exca_plant_sim.corners.PlantSpec`: the
+    ramp test of :mod:`~exca_funnel_control.deadband_id` (its
+    :class:`~exca_funnel_control.deadband_id.DeadbandRamp`, fed as
+    :func:`~exca_funnel_control.deadband_id.identify_offline` feeds it) on the spec's plant
+    with its effects, its sensors and, if it has one, through its bridge (each command one
+    tick late); empty bucket. The mean of the valves' estimates (V); RuntimeError if the
+    test stopped or found no breakaway."""
+    from exca_funnel_control.closed_loop import make_plant, start_state
+    from exca_funnel_control.deadband_id import DeadbandRamp, mean_estimate
+    from exca_funnel_control.leveling import LevelingPass
+    from exca_plant_sim.bridge import CommandHold
+
+    plant = make_plant(dataclasses.replace(spec, payload_kg=0.0))
+    sensors = Sensors(plant.kin, spec.sensors, np.random.default_rng(noise_seed))
+    x = start_state(plant, LevelingPass().q_start)
+    test = DeadbandRamp()
+    hold = CommandHold(spec.bridge) if spec.bridge is not None else None
+    dt, t = sensors.period_s, 0.0
+    while not test.done:
+        if t > max_s:
+            test.abort(f"not finished after {max_s:g} s")
+            break
+        m = sensors.sample(t, x)
+        u = np.array(test.step(t, m.q))
+        if hold is not None:
+            hold.issue(t, u)
+            u = hold.held(t)
+        x = plant.step(t, x, u, dt)
+        t += dt
+    est = mean_estimate(test)
+    if test.aborted is not None or est is None:
+        raise RuntimeError(f"{spec.name}: ramp test: {test.aborted or 'no breakaway found'}")
+    return est
+
+
 def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: float,
                    sensor_settings: SensorSettings, noise_seed: int,
                    duration_s: float, deadband_V: float | None = None,
@@ -627,9 +663,8 @@ def _run_one_spec(task: RunTask) -> dict[str, Any]:
         record["plant_spec"] = spec.summary()
         deadband = None
         if task.commission:
-            raise ValueError("--commissioned is not available for the wide envelope and the "
-                             "corner plants yet: the ramp test (deadband_id.identify_offline) "
-                             "builds its own plant without effects")
+            deadband = record["controller_deadband_V"] = commissioned_deadband_spec(
+                spec, noise_seed)
         record["metrics"] = evaluate_spec(task.controller, spec, payload, noise_seed,
                                           task.duration_s, deadband, dict(task.gains))
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
@@ -879,10 +914,6 @@ def check_envelope(envelope: str, plant_set: str, valve: bool, commission: bool)
         if valve:
             raise ValueError("--valve-draws: only with --envelope legacy (the wide envelope "
                              "draws the valves)")
-        if commission:
-            raise ValueError("--commissioned: only with --envelope legacy for now (the ramp "
-                             "test, deadband_id.identify_offline, builds a plant without "
-                             "the wide envelope's effects)")
 
 
 def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,

@@ -439,13 +439,26 @@ def test_a_wide_campaign_says_its_set_and_keeps_the_sets_apart(tmp_path: Path,
     for other in (["--set", "test"], ["--envelope", "legacy"]):
         assert exca_eval([*args, *other]) == 2
         assert "use another --out" in capsys.readouterr().err
-    # the test set by default; --valve-draws and --commissioned only with legacy
+    # the test set by default; --valve-draws only with legacy
     assert exca_eval(["campaign", "--plants", "1", "--controllers", "PID", "--duration",
                       "0.2", "--jobs", "1", "--no-progress", "--out", str(tmp_path / "t")]) == 0
     assert "TEST set of the wide envelope" in capsys.readouterr().out
-    for bad in (["--valve-draws"], ["--commissioned"]):
-        assert exca_eval(["campaign", "--out", str(tmp_path / "x"), *bad]) == 2
-        assert bad[0] in capsys.readouterr().err
+    assert exca_eval(["campaign", "--out", str(tmp_path / "x"), "--valve-draws"]) == 2
+    assert "--valve-draws" in capsys.readouterr().err
+
+
+def test_a_commissioned_wide_campaign_measures_each_plants_deadband(tmp_path: Path,
+                                                                   capsys) -> None:
+    """The ramp test runs on the drawn plant itself (its effects, sensors, bridge): the
+    estimate is near the mean of its three drawn per-valve deadbands."""
+    out = tmp_path / "cw"
+    assert exca_eval(["campaign", "--plants", "1", "--controllers", "PID", "--duration", "0.2",
+                      "--jobs", "1", "--no-progress", "--set", "train", "--commissioned",
+                      "--out", str(out)]) == 0
+    (line,) = _lines(out / "results.jsonl")
+    d = campaign.draw_envelope(0, 0, "train")
+    assert line["commissioned"] is True and line["error"] is None
+    assert line["controller_deadband_V"] == pytest.approx(np.mean(d["deadband_V"]), abs=0.03)
 
 
 def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:
