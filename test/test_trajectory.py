@@ -431,14 +431,14 @@ def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
     assert len(ts) == LIMITS.max_points
     msg = joint_trajectory_msg(ts + 0.04, q)
     costs = []
-    for _ in range(7):
-        start = time.perf_counter()
+    for _ in range(7):                 # CPU time of this thread: the VM's other load aside
+        start = time.thread_time()
         new = trajectory_from_msg(msg, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
         new.splice(Reference.hold(q[0]), 100.0).check_limits(LIMITS)
-        costs.append(time.perf_counter() - start)
+        costs.append(time.thread_time() - start)
     assert min(costs) < 8e-3, costs
     huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(Q0, (200_000, 1)))
-    start = time.perf_counter()
+    start = time.thread_time()
     with pytest.raises(TrajectoryError, match="the trajectory has 200000 points, more than"):
         trajectory_from_msg(huge, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
-    assert time.perf_counter() - start < 2e-3
+    assert time.thread_time() - start < 2e-3
