@@ -33,6 +33,15 @@ Integration (:meth:`ExcavatorPlant.step`): fixed substeps h (default 1 ms) of
 :meth:`derivatives` is the same model in continuous time, for reference integrators and
 tests (``test_plant.py`` checks that :meth:`step` converges to an RK4 solution of it).
 
+Plant effects (:class:`~exca_plant_sim.effects.PlantEffects`, all off by default): the
+plant's own edge ratio, absolute spool lags, the Coulomb scale of the tanh law, hose
+volume and moved centres of mass are parameters of the loop below; the others (edge
+gains per direction, asymmetric deadbands, rated flow, second-order or rate-limited
+spool, LuGre friction, air in the oil, pump-limited supply) run in
+:meth:`_run_substeps_effects`, held to :meth:`_reference_substep_effects`
+(``test_plant_effects.py``), at 1.2-1.8x the default substep's cost
+(``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
+
 Speed (``scripts/bench_plant.py``): :meth:`step` runs its substeps on plain floats
 (the hydraulic laws of :mod:`~exca_funnel_control.hydraulics` written out in the loop,
 in the same order of operations), Pinocchio's ABA on arrays allocated once, and the
@@ -151,11 +160,9 @@ class ExcavatorPlant:
         self._tau_v, self._db, self._umax = h.spool_tau_s, h.deadband_V, h.u_max_V
         # per valve: an absolute lag from the effects, else the machine's (times the scale)
         self._tau_vs = tuple(t if t > 0.0 else h.spool_tau_s for t in fx.spool_tau_s)
-        cs = fx.coulomb_scale
-        self._fric = [(f.a1_Nm[i] * cs if cs != 1.0 else f.a1_Nm[i],
-                       f.a2_Nm[i] * cs if cs != 1.0 else f.a2_Nm[i],
-                       f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
-                      for i in range(3)]
+        cs = fx.coulomb_scale              # x 1.0 is exact: the default plant is unchanged
+        self._fric = [(f.a1_Nm[i] * cs, f.a2_Nm[i] * cs, f.a3_Nms[i], f.g1_s[i], f.g2_s[i],
+                       f.g3_s[i]) for i in range(3)]
         self._lmin = tuple(float(v) for v in self.kin.l_retracted_m)
         self._ymax = tuple(float(v) for v in self.kin.stroke_max_m)
         self._len_arm = self.kin.evaluators(exact=not self.settings.tabulated_kinematics)
