@@ -50,34 +50,33 @@ valve's flow behind the command. For a first-order spool :math:`\tau` under a st
 with :math:`T_{io}` the command's delay in the bridge (``io_delay_s``; plant_sim applies
 a command from its next sample, one period). Per joint the steps' estimates (two edges,
 two openings, two directions) are averaged with weights of the flow squared times the
-window (the error goes as the stroke noise over the flow). :math:`T` comes from a line fit over many
-samples, so it is not bound to the sample period: the resolution is the stroke noise
-over the flow (about 5 ms a sample at 200 Hz, averaged over the window's samples, and
-1.4x worse at 100 Hz, which halves the samples); the method reads the flow, not the
-motion, so the joint's inertia and the oil's spring add no lag to it.
+window (the error goes as the stroke noise over the flow). :math:`T` comes from a line
+fit over many samples, so it is not bound to the sample period: its error is the stroke
+noise as a volume over the flow (5-25 ms a sample at these openings, averaged over the
+window's 100-300 samples at 200 Hz; 1.4x worse at 100 Hz, which halves the samples). The
+method reads the flow, not the motion, so the joint's inertia and the oil's spring add
+no lag to it.
 
-*Oil.* After each step the valve is closed (the command is 0 V, the spool inside its
-overlap after a few :math:`\tau`) and the joint rings on the oil columns: the chambers
-are sealed, so :math:`F = A_1 P_1 - A_2 P_2` and :math:`y` obey
-:math:`dF = -K_h\,dy`, :math:`K_h = \beta (A_1^2/V_1 + A_2^2/V_2)`. The hydraulic
-natural frequency :math:`\omega_h` and damping :math:`\zeta` come from an AR(2) fit of
-the ringing force (the pressures have 30-100 times the signal-to-noise ratio of the
-strokes there), and
-
-.. math:: \hat\beta = \omega_h^2\,m_{eff} \,/\, (A_1^2/V_1 + A_2^2/V_2),
-          \qquad m_{eff} = M_{jj}(q) / r_j(q)^2
-
-with :math:`M_{jj}` from the URDF and :math:`r_j` the moment arm: the bulk modulus that
-makes the model's :math:`\omega_h` the measured one at that pose (hoses and a mass error
-are folded into it, which is what the gain rule needs). The stiffness regression
-:math:`y` on :math:`F` is reported beside it (mass-free, but noisy: the ringing moves the
-stroke by a few stroke-sensor sigmas). ``beta_e_Pa`` in the machine file is the lowest
-joint's estimate that is resolved (a softer oil gives a lower, safer :math:`\omega_h`).
-A frequency above ``0.4`` of the sample rate is not resolved (reported, not used).
+*Oil.* After each step and pulse the valve is closed (the command is 0 V, the spool
+inside its overlap after a few :math:`\tau`) and the joint rings on the oil columns. A
+damped sinusoid fitted to the ringing force :math:`F = A_1 P_1 - A_2 P_2`
+(:func:`fit_ringing`) gives the hydraulic natural frequency :math:`\omega_h` and the
+damping :math:`\zeta` at that pose. The chambers are sealed, so
+:math:`dF = -K_h\,dy` with :math:`K_h = \beta (A_1^2/V_1 + A_2^2/V_2)`: the regression of
+the stroke on the force (the regressor's noise, 0.02 MPa a chamber, is small beside its
+ringing, so the slope is not attenuated) gives :math:`\hat\beta` without the joint's mass. The pulses ring the joints
+hardest; an estimate is used when its relative standard deviation is below
+``BETA_REL_SD_MAX`` (the bucket's ringing moves its stroke by less than the sensor's
+noise), and ``beta_e_Pa`` is the inverse-variance weighted mean over the joints. The
+frequency with the URDF's mass, :math:`\omega_h^2 m_{eff} / (A_1^2/V_1 + A_2^2/V_2)`,
+:math:`m_{eff} = M_{jj}(q) / r_j(q)^2`, is reported beside it but not used: a joint's
+mode is coupled to the others (the arm's to the softer boom), which the locked-joint
+mass does not see.
 
 A step with a gap between samples longer than ``max_gap_s`` (a stalled bridge or
 process) is left out of the fits and run again (the other way first when the joint has
-no room for it).
+no room for it); one with a shorter gap near its start gives no lag (its command may have
+gone out late).
 
 Safety (as the ramp test): the voltage never exceeds ``u_limit_V``; a joint that leaves
 its position at the start of its step tests by more than ``travel_limit_rad`` (any joint)
@@ -114,6 +113,12 @@ CAVITATION_MARGIN_PA = 0.5e6
 #: an edge with less pressure drop (Pa) is near the laminar zone of the orifice law
 #: (hydraulics.DP_LINEAR_PA = 0.2 MPa), where the square-root law does not hold
 DP_MIN_PA = 0.5e6
+#: rod edge ratios a direction's estimate must lie in to be written: the spools made for
+#: differential cylinders pass 0.5-1 of the cap-side flow on the rod side, with margin
+RATIO_RANGE = (0.3, 1.2)
+#: the time either side of a step's start in which a sample gap voids its lag (s): the
+#: flow starts within about 3 lags of 25 ms
+START_WINDOW_S = 0.08
 #: the last part of the rest before a step over which the creep at 0 V is fitted (s)
 REST_FIT_S = 0.3
 
@@ -138,9 +143,11 @@ class CommissionSettings:
       0.2 s give the rest pressures);
     * ``io_delay_s`` 0: the command's delay in the bridge, subtracted from the lag
       (one sample period for plant_sim, which applies a command from its next sample);
-    * ``max_gap_s`` 30 ms (3 periods at 100 Hz): over a gap the fits have no samples, and
-      a gap near the bridge's command watchdog (100 ms for plant_sim) may have closed the
-      valve unseen; such a step is run again, at most ``retries`` (2) times.
+    * ``max_gap_s`` 80 ms: a gap near the bridge's command watchdog (100 ms for
+      plant_sim) may have closed the valve unseen; such a step is run again, at most
+      ``retries`` (2) times. A shorter gap only thins the fits, except at the step's
+      start, where the command may have gone out late: a step with a gap over 2.5 sample
+      periods there (``START_WINDOW_S``) gives no lag.
     """
 
     levels_V: tuple[float, ...] = (0.1, 0.2)
@@ -162,7 +169,7 @@ class CommissionSettings:
     pulse_V: float = gain_field(1.0, "command of the pulses that excite the ringing", "V",
                                 0.01, 5.0)
     pulse_s: float = gain_field(0.04, "length of a pulse", "s", 0.005, 0.5)
-    max_gap_s: float = gain_field(0.03, "a longer gap between samples spoils the step, "
+    max_gap_s: float = gain_field(0.08, "a longer gap between samples spoils the step, "
                                   "which is run again", "s", 0.001, 1.0)
     retries: int = gain_field(2, "how often one step is run again after a gap", "", 0, 10)
     joints: tuple[int, ...] = (0, 1, 2)
@@ -190,8 +197,8 @@ class CommissionSettings:
 
 def _validate_numbers(obj: Any) -> None:
     """:func:`~.controllers.base.validate_fields` on the fields that have a range only."""
-    numeric = dataclasses.make_dataclass("Fields", [(f.name, Any, f) for f in
-                                                    dataclasses.fields(obj) if "min" in f.metadata])
+    numeric = dataclasses.make_dataclass(
+        "Fields", [(f.name, Any, f) for f in dataclasses.fields(obj) if "min" in f.metadata])
     numeric.__name__ = numeric.__qualname__ = type(obj).__name__
     validate_fields(numeric(**{f.name: getattr(obj, f.name) for f in dataclasses.fields(numeric)}))
 
@@ -523,6 +530,10 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
                      "p_min_Pa": float(chamber.min())}
     speed = np.polyfit(ts[late], ys[late], 1)[0]
     out["speed_m_per_s"] = float(speed)
+    # a gap at the step's start may hide a late command: no lag from this step
+    near = t_all[(t_all >= r.t_step - START_WINDOW_S) & (t_all <= r.t_step + START_WINDOW_S)]
+    period = float(np.median(np.diff(t_all)))
+    out["late_start"] = bool(len(near) < 2 or np.diff(near).max() > 2.5 * period)
     return out
 
 
@@ -720,6 +731,12 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
                 if fc else (None, None)
             g_rod, d_rod = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fr], deadband_V[j]) \
                 if fr else (None, None)
+            # an edge with one valid opening takes the direction's deadband from the
+            # other edge's two-opening fit, not from the ramp (which over-reads it)
+            if fc and d_cap is None and d_rod is not None:
+                g_cap, _ = _fit_gain([(f["u_V"], f["cap"]["c"]) for f in fc], d_rod)
+            if fr and d_rod is None and d_cap is not None:
+                g_rod, _ = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fr], d_cap)
             d_dir = d_cap if d_cap is not None else (d_rod if d_rod is not None
                                                      else deadband_V[j])
             d_dir = min(max(d_dir, 0.0), 0.95 * min(f["u_V"] for f in fl))
@@ -727,7 +744,8 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
             gains_rod = [f["rod"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fr]
             for f in fl:
                 factor = 1.0 - math.log(1.0 - d_dir / f["u_V"])
-                for edge in [e for e in ("cap", "rod") if f[e]["valid"]]:
+                for edge in [e for e in ("cap", "rod") if f[e]["valid"]
+                             and not f["late_start"]]:
                     f[edge]["tau_s"] = (f[edge]["lag_s"] - settings.io_delay_s) / factor
                     # the lag's error goes as the stroke noise over the flow: weight by
                     # the flow squared and the window's samples
@@ -833,13 +851,20 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
         for dname in ("extend", "retract"):
             de = je.get(dname, {})
             if "valve_gain" in de:
-                if de["valve_gain"] is not None:
-                    gains.append(de["valve_gain"])
-                if de["rod_edge_ratio"] is not None:
-                    ratios.append(de["rod_edge_ratio"])
-                dbs.append(de["deadband_V"])
+                rr = de["rod_edge_ratio"]
+                # both edges of a spool pass the same opening: a ratio far outside the
+                # spools made (2:1 to 1:1) means an edge's law did not hold in the window
+                # (a chamber at tank pressure, a supply that sagged): not written
+                ok = rr is None or RATIO_RANGE[0] <= rr <= RATIO_RANGE[1]
+                if ok:
+                    if de["valve_gain"] is not None:
+                        gains.append(de["valve_gain"])
+                    if rr is not None:
+                        ratios.append(rr)
+                    dbs.append(de["deadband_V"])
                 pj[dname] = {k: de[k] for k in ("valve_gain", "valve_gain_rod", "rod_edge_ratio",
                                                 "deadband_V")}
+                pj[dname]["consistent"] = ok
         pj["spool_tau_s"] = je["spool_tau_s"]["value"]
         pj["omega_h_rad_s"] = je["omega_h_rad_s"]["value"]
         pj["zeta"] = je["zeta"]["value"]

@@ -19,8 +19,8 @@ running controller would fight the ramp). It stops the test with 0 V, for good, 
 an emergency stop; a joint state that is not valid (names, lengths, NaN: the message
 rules of the controller); no valid joint state for ``stale_timeout_s`` (wall clock); a
 joint that moves too far (:class:`~.deadband_id.RampSettings`); SIGINT or SIGTERM (0 V is
-published before the node goes, and the test ends as stopped). After the end it sends 0 V for another 0.2 s so that a
-lost message cannot leave a valve open.
+published before the node goes, and the test ends as stopped). After the end it sends
+0 V for another 0.2 s so that a lost message cannot leave a valve open.
 """
 from __future__ import annotations
 
