@@ -167,8 +167,9 @@ class MonitorSettings:
     reference_max_accel_rad_s2: tuple[float, float, float] = gain_field(
         (20.0, 20.0, 20.0), "largest reference acceleration (boom, arm, bucket)", "rad/s^2",
         1e-3, 1e4)
-    # the joint limits are the cylinders' end stops: the reference keeps this far from them
-    # (about half C1's final funnel width, 0.04 rad), so tracking errors do not hit them
+    # the joint limits are the cylinders' end stops: the reference keeps 0.02 rad (1.1 deg)
+    # from them, several times the tracking error asked of C1 (the paper's bench: 0.17 deg
+    # boom, 0.33 deg arm), so a tracking error does not run the cylinder into its stop
     reference_limit_margin_rad: float = gain_field(
         0.02, "how far inside the joint limits (machine_file) every reference sample stays",
         "rad", 0.0, 1.0)
