@@ -1028,6 +1028,7 @@ class FunnelControllerNode(LifecycleNode):
             self._report(Level.ERROR, f"fault (0 V): {self._fault}")
 
     def _step(self, t: float) -> None:
+        step_wall = time.monotonic()
         assert self._trajectory is not None and self._q is not None
         assert self._pressures is not None and self._controller is not None
         if (self._t_last_tick is not None
@@ -1069,8 +1070,8 @@ class FunnelControllerNode(LifecycleNode):
             if self._fault is not None:
                 return              # an e-stop (safety thread) came during the step: 0 V stands
             # a process stopped mid-step (SIGSTOP, a VM stall) must not send the command it
-            # computed before the stop: its age since the tick, on the steady clock
-            held_s = time.monotonic() - self._tick_wall if self._tick_wall is not None else 0.0
+            # computed before the stop: the step's own age, on the steady clock
+            held_s = time.monotonic() - step_wall
             if held_s > self._stale_timeout:
                 self._enter_fault(f"control loop stalled: the step's command is "
                                   f"{held_s * 1e3:.0f} ms old; not sent")

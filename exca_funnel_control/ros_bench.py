@@ -427,7 +427,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         feed_until(lambda: bool(status) and status[-1] == 0 and len(estimates) > 50,
                    startup_timeout_s, "controller running (OK on /diagnostics)")
         startup_s = time.monotonic() - t_wall
-        first_v, first_e, first_s = len(valves), len(estimates), len(status)
+        first_v, first_e = len(valves), len(estimates)
         first_c = len(compute_s)
         t_end = time.monotonic() + duration_s
         feed_until(lambda: time.monotonic() >= t_end, duration_s + 30.0, "measuring")

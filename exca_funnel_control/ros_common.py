@@ -598,7 +598,7 @@ class DiagnosticsReporter:
         self._tasks = tuple(tasks)
         self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, RELIABLE_QOS)
         keys = self._tasks or ("",)
-        self._state = {task: (Level.WARN, "starting") for task in keys}
+        self._state = dict.fromkeys(keys, (Level.WARN, "starting"))
         self._lock = threading.RLock()
         self._timer = node.create_timer(period_s, self._on_timer, callback_group=callback_group,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))

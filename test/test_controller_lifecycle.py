@@ -460,7 +460,8 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
         safety.stop()
         main.shutdown()
         node.destroy_node()
-    print(f"e-stop latency while the main thread is busy: {[f'{v * 1e3:.1f}' for v in latencies]} ms")
+    shown = [f"{v * 1e3:.1f}" for v in latencies]
+    print(f"e-stop latency while the main thread is busy: {shown} ms")
     assert float(np.median(latencies)) < 2 * DT, latencies
     assert max(latencies) < 0.1, latencies            # a VM stall at most
 
@@ -532,7 +533,8 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         assert stalled < 0.7, errors                         # during the block, not after
         zeros = [t for t, u in after if not u.any()]
         assert zeros and zeros[0] - t_block < 0.7            # 0 V from the watchdog thread
-        assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u) for t, u in after[:6]]
+        assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u)
+                                                    for t, u in after[:6]]
         assert node._fault is not None and "stalled" in node._fault
     finally:
         spinning = False
@@ -599,7 +601,6 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
     observer_q = list(before.observer._q)
     assert np.abs(weights).max() > 0.0               # it learned something
     assert h.node.set_parameters([Parameter("gains.k1", value=[0.5, 0.5, 0.4])])[0].successful
-    n = len(h.logs)
     h.tick(1)
     after = h.node._controller
     assert after is not before and after.gains.k1 == (0.5, 0.5, 0.4)
@@ -611,7 +612,6 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
     np.testing.assert_allclose(after.observer._q, observer_q, atol=1e-3)
     assert h.node.set_parameters([Parameter("gains.nn_speed_range",
                                             value=[0.6, 1.0, 1.0])])[0].successful
-    n = len(h.logs)
     h.tick(1)
     assert h.fresh_status()[2]["last_gains_change"].startswith(
         "learned state kept except: the network weights")

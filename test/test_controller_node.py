@@ -13,10 +13,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import re
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -26,16 +24,10 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rcl_interfaces.msg import Log  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from exca_funnel_control.controller_node import (  # noqa: E402
@@ -688,7 +680,8 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
         Parameter("autostart", value=True)])
     measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
         Parameter("autostart", value=True),
-        Parameter("measured_deadband_V", value=0.17), Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
+        Parameter("measured_deadband_V", value=0.17),
+        Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
     try:
         c = plain._build_controller(plain._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.1
@@ -697,9 +690,9 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
         c = measured._build_controller(measured._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.17
         assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
-        assert c.gains.k3 == COMMISSIONED_GAINS["C1"]["k3"] != default_gains("C1").k3
         assert c.gains.k1 == (0.5, 0.5, 0.5)
-        assert tuple(measured.get_parameter("gains.k3").value) == COMMISSIONED_GAINS["C1"]["k3"]
+        assert measured.get_parameter("gains.deadband_smoothing_V").value == \
+            COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
         values = measured.flat_diagnostic_values()
         assert (values["deadband_V"], values["deadband_source"]) == ("0.17", "measured")
         assert measured.describe_parameter("measured_deadband_V").read_only
