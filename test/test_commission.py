@@ -183,3 +183,29 @@ def test_the_command_writes_a_machine_file_the_controller_loads(tmp_path: Path,
 def test_bad_options_exit_2(argv: list[str], text: str, capsys) -> None:
     assert exca_eval(["commission", *argv]) == 2
     assert text in capsys.readouterr().err
+
+
+def test_a_direction_whose_edges_disagree_is_not_written() -> None:
+    machine = load_machine()
+    stat = {"value": 0.012, "sd": None, "n": 1, "all": [0.012]}
+
+    def joint(ratio_extend: float) -> dict:
+        return {"extend": {"valve_gain": 9.0e-8, "valve_gain_rod": 9.0e-8 * ratio_extend,
+                           "rod_edge_ratio": ratio_extend, "deadband_V": 0.3},
+                "retract": {"valve_gain": 6.0e-8, "valve_gain_rod": 3.0e-8,
+                            "rod_edge_ratio": 0.5, "deadband_V": 0.1},
+                "spool_tau_s": stat, "omega_h_rad_s": {"value": 25.0}, "zeta": {"value": 0.1},
+                "beta_stiffness_Pa": {"value": 6e8, "sd": 1e7}}
+
+    est = {"joints": {"boom": joint(2.0)}, "beta_e_Pa": {"value": 6e8, "sd": 1e7}}
+    summ = cm.summary(est, machine)
+    # the extend direction (rod edge twice the cap edge: a chamber near tank) is left out
+    assert summ["valve_gain"]["value"] == pytest.approx(6.0e-8)
+    assert summ["rod_edge_ratio"]["value"] == pytest.approx(0.5)
+    assert summ["deadband_V"]["value"] == pytest.approx(0.1)
+    assert summ["per_joint"]["boom"]["extend"]["consistent"] is False
+    summ = cm.summary({"joints": {"boom": joint(0.5)}, "beta_e_Pa": est["beta_e_Pa"]}, machine)
+    assert summ["valve_gain"]["value"] == pytest.approx(7.5e-8)
+    assert summ["deadband_V"]["value"] == pytest.approx(0.2)
+    m = cm.commissioned_machine(machine, summ)
+    assert m.hydraulics.spool_tau_s == pytest.approx(0.012) and m.hydraulics.beta_e_Pa == 6e8
