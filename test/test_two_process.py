@@ -145,9 +145,11 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
     # 0.5 s instead of 50 ms (as the bench): another process on this 2-core machine may
     # hold the CPU for longer than 50 ms, which would be a (correct) fail-safe but not what
     # this test is about. With 0.2 s, 2 of 5 full-suite runs failed on one late sample
-    # (0.200 s old, 3 s after start; the test alone passed 12 of 12)
+    # (0.200 s old, 3 s after start; the test alone passed 12 of 12). Since a loop late or
+    # silent for stale_timeout is a fault too, 2 s: a controller process stalled 1.15 s
+    # with the machine at load 10 on its 2 cores.
     controller = start("exca_funnel_control.controller_node", "--params-file",
-                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=0.5",
+                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=2.0",
                        "-p", f"controller:={CONTROLLER}")
     children = {"plant_sim": plant, "funnel_controller": controller}
 
