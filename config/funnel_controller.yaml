@@ -33,8 +33,8 @@
     # (BacksteppingGains for C1/C2/C3, PIDGains for PID). Their defaults depend on the
     # controller (C2 has constant funnels of its own), so they are not set here: the lines
     # below show the defaults; uncomment the ones to change. With measured_deadband_V >= 0
-    # C1/C2/C3 default to deadband_smoothing_V 0.01, k1 [0.6, 0.48, 0.4] and
-    # k3 [800.0, 2000.0, 2400.0] instead. Those not marked read-only
+    # C1/C2/C3 default to deadband_smoothing_V 0.01 instead, and C1/C2 take k1 from the gain
+    # rule over the commissioned envelope (controllers/tuning.py). Those not marked read-only
     # may also be changed at run time (ros2 param set): the controller keeps its learned
     # state (weights, observer, integrators), except what the change makes meaningless
     # (said in the log). Kept equal to the code by
@@ -42,8 +42,8 @@
     # --- C1, C3 (C3 uses s1..s3 instead of the funnels and k1..k3) ---
     # gains:
     #   nn_mode: residual                            # full: NNs learn all of G2, G3 (paper); residual: NNs learn what the nominal model leaves (read-only)
-    #   phi0_1: [0.1, 0.1, 0.1]                      # rad: funnel 1 opening phi0
-    #   phi_1: [0.04, 0.04, 0.04]                    # rad: funnel 1 final width phi
+    #   phi0_1: [0.15, 0.2, 0.2]                     # rad: funnel 1 opening phi0
+    #   phi_1: [0.06, 0.08, 0.08]                    # rad: funnel 1 final width phi
     #   a_1: [3.2, 3.2, 3.2]                         # 1/s: funnel 1 decay rate
     #   phi0_2: [1.375, 2.0625, 4.125]               # rad/s: funnel 2 opening
     #   phi_2: [1.0, 1.5, 3.0]                       # rad/s: funnel 2 final width
@@ -51,9 +51,9 @@
     #   phi0_3: [152.0, 152.0, 152.0]                # kN: funnel 3 opening
     #   phi_3: [80.0, 80.0, 80.0]                    # kN: funnel 3 final width
     #   a_3: [0.5, 0.5, 0.5]                         # 1/s: funnel 3 decay rate
-    #   k1: [0.48, 0.48, 0.4]                        # rad/s: step-1 gain (loop gain k1/F1)
-    #   k2: [7.0, 42.0, 60.0]                        # rad/s^2: step-2 gain (loop gain k2/F2)
-    #   k3: [800.0, 2800.0, 2400.0]                  # kN/s: step-3 gain (loop gain k3/F3)
+    #   k1: [0.26, 0.23, 1.07]                       # rad/s: step-1 gain (loop gain k1/F1)
+    #   k2: [7.0, 21.0, 60.0]                        # rad/s^2: step-2 gain (loop gain k2/F2)
+    #   k3: [2400.0, 2800.0, 2400.0]                 # kN/s: step-3 gain (loop gain k3/F3)
     #   gamma_b2: [21.0, 189.0, 540.0]               # N2 weight learning rate
     #   gamma_c2: [21.0, 189.0, 540.0]               # N2 offset learning rate
     #   sigma_b2: [0.009524, 0.001058, 0.0003704]    # N2 weight sigma-modification
@@ -75,16 +75,16 @@
     #   schedule_gains: true                         # scale k_j with F_j(t)/phi_j, so the loop gain near zero error stays k_j/phi_j while a funnel is open (read-only)
     #   gain_cap: 0.3                                # smallest distance to the funnel edge used in the transform, as a fraction of F (bounds the gain growth z <= 1/cap; a breach is still flagged at |e| >= F)
     #   command_filter_tau_s: 0.02                   # s: command filter time constant for alpha2
-    #   observer_bandwidth: 15.0                     # rad/s: speed observer bandwidth
+    #   observer_bandwidth: 30.0                     # rad/s: speed observer bandwidth
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
     #   observer_model_weight: [0.0, 0.0, 0.0]       # per joint, how much of the speed observer's drive is the model's acceleration for the measured force (1) rather than the reference acceleration (0); observer_input model sets 1 for every joint
-    #   cavitation_weight_floor: 0.0                 # least weight of a chamber that is being filled at tank pressure (cavitating) in G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full (read-only)
+    #   cavitation_weight_floor: 1.0                 # least weight of a chamber that is being filled at tank pressure (cavitating) in G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full (read-only)
     #   deadband_compensation: true                  # add the nominal valve deadband to the command
     #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
     #   adapt: true                                  # run the adaptive laws (false: frozen networks)
     #   sample_age_max_s: 0.02                       # s: largest sample age the state is predicted over, from the sample's time to the step's (0 = use samples as they are)
-    # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], phi_1 = [0.06, 0.08, 0.08], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
+    # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
     # --- PID ---
     # gains:
     #   kp: [10.0, 20.0, 25.0]       # V/rad: proportional gain

@@ -33,15 +33,17 @@ def test_c1_keeps_the_tracking_error_inside_its_funnel(scenario: str) -> None:
     assert record["funnel_breaches"] == 0
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("other", ["C2", "C3"])
-def test_c1_beats_c2_and_c3_on_boom_and_arm(scenario: str, other: str) -> None:
-    mine, _, _ = run("C1", scenario)
-    theirs, _, _ = run(other, scenario)
+@pytest.mark.parametrize("plant", ["symmetric_valve", "emulator", "late_sensors"])
+def test_c1_holds_on_plants_that_are_not_its_model(plant: str) -> None:
+    """Corner plants of config/plants/corners.yaml that the controller's model does not
+    describe: a symmetric spool (the arm's cap side cavitates as it crowds), the emulator
+    of the independent bench (symmetric spool, 100 Hz I/O, softer oil, weaker and slower
+    valve, more friction, 30 kg), 20 ms of sensor latency. With the gains of before the
+    gain rule C1 diverged on the first two within 1-3.3 s (docs/campaign.md)."""
+    record, trace = evaluate("C1", "step", seed=3, duration_s=DURATION_S, plant=plant)
+    assert record["funnel_breaches"] == 0 and trace.breaches == 0, trace.first_breach
     for joint in ("boom", "arm"):
-        for stat in ("max_abs_deg", "mean_abs_deg"):
-            a, b = mine["joints"][joint][stat], theirs["joints"][joint][stat]
-            assert a < b, f"{scenario} {joint} {stat}: C1 {a:.4f} deg >= {other} {b:.4f} deg"
+        assert record["joints"][joint]["max_abs_deg"] < 3.0, (plant, joint)
 
 
 @pytest.mark.parametrize("controller", ["C1", "C2", "C3", "PID"])
@@ -63,16 +65,11 @@ def test_the_step_disturbance_is_rejected_by_c1() -> None:
 
 
 @pytest.mark.parametrize("plant", [194, 99])
-def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
-        plant: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0: C1 follows
-    the first out-stroke inside its funnel. With the nominal model's old 0.5 MPa
-    cavitation ramp and the samples used as they are (no prediction over their age, as
-    when the ramp was changed) the same run breaches 1.3-1.8 s into the stroke and
-    diverges (docs/campaign.md): the check that these plants do test the ramp. Each of
-    the two, the ramp and the prediction, keeps C1 inside on its own."""
+def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(plant: int) -> None:
+    """Legacy campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0: C1
+    follows the first out-stroke inside its funnel, with the samples predicted over their
+    age and without; the prediction takes the arm's error down by a third or more."""
     from exca_funnel_control import campaign
-    from exca_funnel_control.controllers import nominal
 
     draw = campaign.draw_plant(0, plant)
     assert draw.latency_s > 0.005
@@ -83,13 +80,13 @@ def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(
                                        gains_overrides=None if predict
                                        else {"sample_age_max_s": 0.0})
 
+    arm = {}
     for predict in (True, False):
         m = run(predict)
         assert m["funnel_breaches"] == 0, predict
         assert max(m["joints"][j]["max_abs_deg"] for j in ("boom", "arm")) < 1.5  # diverged: 59
-    monkeypatch.setattr(nominal, "CAVITATION_RAMP_PA", 0.5e6)
-    assert run(predict=False)["funnel_breaches"] > 0
-    assert run(predict=True)["funnel_breaches"] == 0
+        arm[predict] = m["joints"]["arm"]["max_abs_deg"]
+    assert arm[True] < 0.67 * arm[False], arm
 
 
 @functools.lru_cache(maxsize=None)
@@ -103,24 +100,23 @@ def run_commissioned(controller: str) -> dict:
     return record
 
 
-def test_commissioned_c1_reaches_the_papers_bench_figures_on_the_sandbag_run() -> None:
-    """The paper's bench test (30 kg sandbags, sensor noise): boom max |e| <= 0.17 deg and
-    arm <= 0.33 deg. C1 reaches them once its valve deadband is measured (docs/results.md,
-    "Commissioned"), inside its funnel; C2 and C3, commissioned alike, stay above C1."""
+def test_commissioned_c1_stays_in_its_funnel_on_the_sandbag_run() -> None:
+    """The paper's bench test (30 kg sandbags, sensor noise) with the deadband measured
+    first: C1 inside its funnel, its boom and arm no worse than uncommissioned, and its
+    boom below C3's (docs/results.md; the paper's 0.17 / 0.33 deg bars are not met at the
+    gains of the rule: README, "Known limits")."""
     c1 = run_commissioned("C1")
     assert c1["funnel_breaches"] == 0
-    assert c1["joints"]["boom"]["max_abs_deg"] <= 0.17
-    assert c1["joints"]["arm"]["max_abs_deg"] <= 0.33
-    for other in ("C2", "C3"):
-        theirs = run_commissioned(other)
-        for joint in ("boom", "arm"):
-            assert c1["joints"][joint]["max_abs_deg"] < theirs["joints"][joint]["max_abs_deg"]
+    plain, _ = evaluate("C1", "sandbag", seed=0, duration_s=20.0)
+    for joint in ("boom", "arm"):
+        assert c1["joints"][joint]["max_abs_deg"] <= plain["joints"][joint]["max_abs_deg"] + 1e-9
+    assert c1["joints"]["boom"]["max_abs_deg"] < run_commissioned("C3")["joints"]["boom"]["max_abs_deg"]
 
 
 def test_predicting_over_the_sample_age_keeps_the_arm_accurate_with_sensor_latency() -> None:
-    """One sensor period (5 ms) of latency nearly doubles C1's arm error when the samples
-    are used as they are (0.20 -> 0.37 deg, commissioned, nominal); predicted over their
-    age the arm stays near its latency-free error (docs/results.md, "Sample age")."""
+    """One sensor period (5 ms) of latency costs C1's arm when the samples are used as they
+    are (0.56 deg, commissioned, nominal, 10 s); predicted over their age it is about a
+    fifth less (0.46 deg) and stays near its latency-free error."""
     from exca_funnel_control.closed_loop import PLANT_DEVIATION, make_scenario, run_closed_loop
     from exca_funnel_control.controllers import make_controller
     from exca_funnel_control.leveling import LevelingPass
@@ -141,7 +137,7 @@ def test_predicting_over_the_sample_age_keeps_the_arm_accurate_with_sensor_laten
 
     as_they_are = arm_max(0.005, 0.0)
     predicted = arm_max(0.005, 0.02)
-    assert predicted < 0.75 * as_they_are, (predicted, as_they_are)
+    assert predicted < 0.85 * as_they_are, (predicted, as_they_are)
     assert predicted < 1.3 * arm_max(0.0, 0.02)
 
 

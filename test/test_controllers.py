@@ -229,8 +229,11 @@ def test_gains_validation_names_the_field(field: str, value: object, rule: str) 
 
 
 def test_variant_defaults_follow_the_paper() -> None:
+    """C1's F1 has the paper's shape (phi0/phi 2.5, decay 3.2 1/s) and C2's final width (the
+    named deviation of docs/model.md, "gain rule"); C2 and C3 are the paper's."""
     c1, c2, c3 = (default_gains(v) for v in ("C1", "C2", "C3"))
-    assert c1.phi0_1 == (0.1, 0.1, 0.1) and c1.phi_1 == (0.04, 0.04, 0.04) and c1.a_1 == (3.2,) * 3
+    assert c1.phi_1 == c2.phi_1 == (0.06, 0.08, 0.08) and c1.a_1 == (3.2,) * 3
+    assert all(p0 == pytest.approx(2.5 * p) for p0, p in zip(c1.phi0_1, c1.phi_1))
     assert c2.phi_1[:2] == (0.06, 0.08) and c2.a_1 == (0.0,) * 3 and c2.phi0_2 == (0.0,) * 3
     assert c3.s1[:2] == (2.0, 4.0) and c3.s2[:2] == (8.0, 28.0) and c3.s3[:2] == (10.0, 35.0)
     for g in (c1, c2, c3):
@@ -327,3 +330,51 @@ def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
     want = _aged_runs(same_as, sample_age_max_s=max_s)[1]
     for (a, _), (b, _) in zip(got, want):
         np.testing.assert_allclose(a.u, b.u, atol=1e-12)
+
+
+def _observer_run(**overrides: object) -> np.ndarray:
+    """C1's speed estimates over 40 steps of a measured angle that the reference does not
+    predict (a 7 rad/s wobble), with the pressures of the resting arm."""
+    from exca_plant_sim.plant import ExcavatorPlant
+    x = ExcavatorPlant().equilibrium(LevelingPass().q_start)
+    ref = LevelingPass()
+    c = make_controller("C1", gains_overrides=overrides)
+    c.restart_funnel(0.0)
+    est = []
+    for k in range(40):
+        t = 1.0 + 0.01 * k
+        q = ref.sample(t).q + 0.002 * math.sin(7.0 * t)
+        est.append(c.step(t, 0.01, ControllerInput(q, x[6:12]), ref.sample(t)).signals["qd_est"])
+    return np.array(est)
+
+
+def test_the_observer_model_weight_blends_the_two_drives_per_joint() -> None:
+    """observer_model_weight 0 is the reference drive, 1 on every joint is observer_input
+    model, and a weight on one joint changes that joint's estimate only."""
+    ref_drive = _observer_run()
+    np.testing.assert_array_equal(_observer_run(observer_model_weight=(0.0, 0.0, 0.0)), ref_drive)
+    np.testing.assert_array_equal(_observer_run(observer_model_weight=(1.0, 1.0, 1.0)),
+                                  _observer_run(observer_input="model"))
+    arm_only = _observer_run(observer_model_weight=(0.0, 1.0, 0.0))
+    np.testing.assert_array_equal(arm_only[:, [0, 2]], ref_drive[:, [0, 2]])
+    assert np.max(np.abs(arm_only[:, 1] - ref_drive[:, 1])) > 1e-4
+
+
+def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> None:
+    """A cap chamber being filled at tank pressure drops out of H3 with a floor of 0, and
+    counts in full with a floor of 1 (the model then overestimates H3 under cavitation)."""
+    c_on = make_controller("C1", gains_overrides={"cavitation_weight_floor": 0.0})
+    c_off = make_controller("C1", gains_overrides={"cavitation_weight_floor": 1.0})
+    half = make_controller("C1", gains_overrides={"cavitation_weight_floor": 0.5})
+    assert half.model.live1(True, c_on.model.pr, 6e6) == (0.5, 1.0)
+    assert half.model.live1(False, 6e6, c_on.model.pr) == (1.0, 0.5)
+    q = LevelingPass().q_start
+    p = np.array([8e6, 3e6, c_on.model.pr, 6e6, 4e6, 2e6])     # arm cap at tank
+    gains = []
+    for c in (c_on, c_off):
+        terms = c.model.terms(q, [0.0, -0.3, 0.0], p)
+        gains.append(c.model.H3([True, True, True], p, terms))
+    assert c_off.model.live1(True, c_on.model.pr, 6e6) == (1.0, 1.0)
+    assert c_on.model.live1(True, c_on.model.pr, 6e6) == (0.0, 1.0)
+    assert gains[1][1] > 2.0 * gains[0][1]                     # the arm's
+    np.testing.assert_allclose([gains[1][0], gains[1][2]], [gains[0][0], gains[0][2]])

@@ -19,33 +19,24 @@ from exca_funnel_control.controllers.backstepping import BacksteppingController,
 from exca_funnel_control.controllers.base import Controller
 from exca_funnel_control.controllers.nominal import NominalModel
 from exca_funnel_control.controllers.pid import PIDController, PIDGains
+from exca_funnel_control.controllers.tuning import Envelope, position_loop_gains
 from exca_funnel_control.dynamics import RigidBodyModel
 from exca_funnel_control.params import Machine, load_machine
 
 CONTROLLERS = ("C1", "C2", "C3", "PID")
 
-#: Gains that replace the defaults once the deadband is measured (docs/results.md,
-#: "Commissioned"; each was measured on 8 seeds x 3 scenarios and on the 200 plants of
-#: ``exca_eval campaign --valve-draws --commissioned``, before the sample-age prediction
-#: of ``sample_age_max_s`` existed):
+#: Gains that replace the defaults once the deadband is measured:
 #:
 #: * ``deadband_smoothing_V`` 0.01 V (default 0.05): the inverse only needs to be smooth
 #:   over what is not known of the deadband, and the ramp test's estimates scatter by about
-#:   0.01 V (90 % within -0.009..+0.004 V over 200 plants). With the configured 0.1 V on a
-#:   0.15 V valve the sharper inverse is worse (docs/results.md).
-#: * boom ``k1`` 0.6 rad/s (default 0.48; outer loop gain 15 instead of 12 1/s): with the
-#:   valve close to linear the position loop can be stiffer. 0.72 (18 1/s) left the funnel on
-#:   7-10 of the 200 plants (all with 5.5-9.3 ms of sensor latency), 0.96 even on the
-#:   scenarios.
-#: * arm ``k3`` 2000 kN/s (default 2800; force loop 25 instead of 35 1/s): the arm's force
-#:   loop sets the margin against latency; 2800 left the funnel on 6 plants. With the
-#:   deadband known the arm stays well inside its 0.33 deg bar at the softer loop.
+#:   0.01 V (docs/commissioning.md). With the configured 0.1 V on another valve the sharper
+#:   inverse is worse.
+#: * C1 and C2 take k1 from the gain rule over :data:`COMMISSIONED_ENVELOPE` (the machine
+#:   file's bulk modulus measured) instead of the uncommissioned envelope.
 #:
-#: C2 and C3 take the same gains (C3 ignores k1..k3). PID keeps its own: with the sharper
-#: inverse its boom went from 0.57 to 0.31 deg on ``nominal`` but from 0.61 to 0.83 deg on
-#: ``sandbag`` (seed 0), where its arm oscillates (48 V/s of valve travel) either way.
-_BACKSTEPPING_COMMISSIONED = MappingProxyType(
-    {"deadband_smoothing_V": 0.01, "k1": (0.6, 0.48, 0.4), "k3": (800.0, 2000.0, 2400.0)})
+#: C3 takes the same (it ignores k1..k3). PID keeps its own: with the sharper inverse its
+#: arm oscillates on ``sandbag``.
+_BACKSTEPPING_COMMISSIONED = MappingProxyType({"deadband_smoothing_V": 0.01})
 COMMISSIONED_GAINS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "C1": _BACKSTEPPING_COMMISSIONED, "C2": _BACKSTEPPING_COMMISSIONED,
     "C3": _BACKSTEPPING_COMMISSIONED, "PID": MappingProxyType({})})
@@ -67,10 +58,30 @@ def gains_class(kind: str) -> type:
     raise ValueError(f"controller = {kind!r}: must be one of {CONTROLLERS}")
 
 
-def default_gains(kind: str, commissioned: bool = False, **overrides: Any) -> Any:
-    """Default gains of ``kind`` with ``overrides`` applied (validated); ``commissioned``:
-    the defaults are those of a measured deadband (:data:`COMMISSIONED_GAINS`)."""
+#: the machines a commissioned controller must still hold on: its bulk modulus measured,
+#: within 15 % of that (oil temperature), links and payload as uncommissioned
+COMMISSIONED_ENVELOPE = Envelope(beta_scale_min=0.85)
+
+
+def default_gains(kind: str, commissioned: bool = False, machine: Machine | None = None,
+                  rigid: RigidBodyModel | None = None, **overrides: Any) -> Any:
+    """Default gains of ``kind`` with ``overrides`` applied (validated).
+
+    ``commissioned``: the defaults are those of a measured deadband
+    (:data:`COMMISSIONED_GAINS`). C1 and C2 take k1 from the gain rule
+    (:mod:`~exca_funnel_control.controllers.tuning`) for ``machine`` (the packaged one if
+    None) over :class:`~exca_funnel_control.controllers.tuning.Envelope`, or over
+    :data:`COMMISSIONED_ENVELOPE` when commissioned, unless ``overrides`` set k1; for the
+    packaged machine uncommissioned that is the dataclass default (test_tuning).
+    """
     base = dict(COMMISSIONED_GAINS.get(kind, {})) if commissioned else {}
+    if kind in ("C1", "C2") and "k1" not in overrides and (commissioned or machine is not None):
+        g = BacksteppingGains.for_variant(kind, **{**base, **overrides})
+        base["k1"] = position_loop_gains(
+            machine if machine is not None else load_machine(),
+            rigid if rigid is not None else RigidBodyModel(), g.phi_1,
+            tuple(k / p for k, p in zip(g.k2, g.phi_2)),
+            COMMISSIONED_ENVELOPE if commissioned else Envelope())
     overrides = {**base, **overrides}
     if kind in ("C1", "C2", "C3"):
         overrides.pop("variant", None)
@@ -108,12 +119,13 @@ def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyM
     if deadband_V is not None:
         machine = with_deadband(machine, deadband_V)
     rigid = rigid if rigid is not None else RigidBodyModel()
-    gains = default_gains(kind, deadband_V is not None, **dict(gains_overrides or {}))
-    model = NominalModel(machine, rigid)
+    gains = default_gains(kind, deadband_V is not None, machine, rigid,
+                          **dict(gains_overrides or {}))
+    model = NominalModel(machine, rigid, getattr(gains, "cavitation_weight_floor", 0.0))
     if kind == "PID":
         return PIDController(gains, model)
     return BacksteppingController(gains, model)
 
 
-__all__ = ["COMMISSIONED_GAINS", "CONTROLLERS", "Controller", "check_deadband", "default_gains",
+__all__ = ["COMMISSIONED_ENVELOPE", "COMMISSIONED_GAINS", "CONTROLLERS", "Controller", "check_deadband", "default_gains",
            "gains_class", "make_controller", "with_deadband"]

@@ -82,7 +82,7 @@ FloatArray = NDArray[np.float64]
 T3 = tuple[float, float, float]
 
 #: C1's funnel on e1 (rad), used for the breach count of every controller
-C1_F1 = Funnel(phi0=np.array([0.1, 0.1, 0.1]), phi=np.array([0.04, 0.04, 0.04]),
+C1_F1 = Funnel(phi0=np.array([0.15, 0.2, 0.2]), phi=np.array([0.06, 0.08, 0.08]),
                a=np.array([3.2, 3.2, 3.2]))
 
 
@@ -95,12 +95,16 @@ class BacksteppingGains:
     nn_mode: str = gain_field("residual", "full: NNs learn all of G2, G3 (paper); residual: "
                               "NNs learn what the nominal model leaves", read_only=True)
     # --- funnels (C1 exponential; C2 constant) ----------------------------------------
-    # F1 is the paper's. F2 and F3 keep the paper's shape (phi0/phi = 1.375 and 1.9, decay
+    # F1 keeps the paper's shape (phi0/phi = 2.5, decay 3.2 1/s) with the final width of the
+    # paper's C2 funnel, 0.06 / 0.08 rad, instead of its 0.04 rad: the funnel's gain grows as
+    # rho = F / (F - |e|)^2, and on the machines of the envelope the errors reach 0.5-1 deg,
+    # 25-40 % of a 0.04 rad funnel, where that growth (1.8-2.8 x) ate the position loop's
+    # margin (docs/model.md, "gain rule"). F2 and F3 keep the paper's shape (phi0/phi = 1.375 and 1.9, decay
     # 3.2 and 0.5 1/s) with widths sized to this bench: the paper's 0.16 rad/s and 20 kN
     # are inside the errors that the arm's overrunning load and the deviating plant cause,
     # and a discrete funnel near its edge is a high-gain loop (docs/model.md, "funnels").
-    phi0_1: T3 = gain_field((0.1, 0.1, 0.1), "funnel 1 opening phi0", "rad", 0.0, 10.0)
-    phi_1: T3 = gain_field((0.04, 0.04, 0.04), "funnel 1 final width phi", "rad", 1e-4, 10.0)
+    phi0_1: T3 = gain_field((0.15, 0.2, 0.2), "funnel 1 opening phi0", "rad", 0.0, 10.0)
+    phi_1: T3 = gain_field((0.06, 0.08, 0.08), "funnel 1 final width phi", "rad", 1e-4, 10.0)
     a_1: T3 = gain_field((3.2, 3.2, 3.2), "funnel 1 decay rate", "1/s", 0.0, 100.0)
     phi0_2: T3 = gain_field((1.375, 2.0625, 4.125), "funnel 2 opening", "rad/s", 0.0, 100.0)
     phi_2: T3 = gain_field((1.0, 1.5, 3.0), "funnel 2 final width", "rad/s", 1e-4, 100.0)
@@ -109,13 +113,18 @@ class BacksteppingGains:
     phi_3: T3 = gain_field((80.0, 80.0, 80.0), "funnel 3 final width", "kN", 1e-3, 1e4)
     a_3: T3 = gain_field((0.5, 0.5, 0.5), "funnel 3 decay rate", "1/s", 0.0, 100.0)
     # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
-    # Loop gains (12, 12, 10), (7, 28, 20), (10, 35, 30) 1/s: the inner ones at most a third
-    # of the joint's oil-spring frequency (about 28, 66 and 140 rad/s for boom, arm, bucket
-    # on the nominal machine); the boom's sized for its worst case in the campaign's range
-    # (soft oil, 60 kg payload: about 20 rad/s), where 10/16 1/s went unstable.
-    k1: T3 = gain_field((0.48, 0.48, 0.4), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
-    k2: T3 = gain_field((7.0, 42.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
-    k3: T3 = gain_field((800.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0, 1e6)
+    # k1 by the gain rule (controllers/tuning.py): a third of the lowest hydraulic frequency
+    # of the envelope (13.0, 8.8 rad/s for boom and arm: soft oil, heavy links, 100 kg, the
+    # arm's cap cavitating), loop gains 4.3 and 2.9 1/s; the bucket, whose 50 rad/s allows
+    # more, at 2/3 of its speed loop (13.3 1/s). make_controller recomputes k1 for another
+    # machine file; test_tuning holds these to the rule. Speed and force loops (7, 14, 20)
+    # and (30, 35, 30) 1/s, chosen on the training plants (docs/campaign.md, "margin"): a
+    # force loop well above the joint's hydraulic frequency damps it; the boom's at 10 1/s,
+    # just below its 13-28 rad/s, drove it into a growing 2 Hz oscillation on soft oil.
+    k1: T3 = gain_field((0.26, 0.23, 1.07), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
+    k2: T3 = gain_field((7.0, 21.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
+    k3: T3 = gain_field((2400.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0,
+                        1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
     # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
     gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
@@ -153,7 +162,11 @@ class BacksteppingGains:
                                  "z <= 1/cap; a breach is still flagged at |e| >= F)", "", 1e-3, 0.9)
     command_filter_tau_s: float = gain_field(0.02, "command filter time constant for alpha2",
                                              "s", 1e-4, 1.0)
-    observer_bandwidth: float = gain_field(15.0, "speed observer bandwidth", "rad/s", 1.0, 1e3)
+    # 30 rad/s: with the drive of the reference acceleration, the estimate lags any motion
+    # the reference does not predict as a third-order filter of this bandwidth; at 15 rad/s
+    # it lagged the cavitating arm's 2-3 Hz mode by 60-90 deg, which turned the speed loop's
+    # damping into a push (docs/model.md, "gain rule").
+    observer_bandwidth: float = gain_field(30.0, "speed observer bandwidth", "rad/s", 1.0, 1e3)
     observer_input: str = gain_field("reference", "acceleration the speed observer is driven by: "
                                      "reference (robust to model error) or model (from the "
                                      "measured force)", read_only=True)
@@ -161,8 +174,11 @@ class BacksteppingGains:
         (0.0, 0.0, 0.0), "per joint, how much of the speed observer's drive is the model's "
         "acceleration for the measured force (1) rather than the reference acceleration (0); "
         "observer_input model sets 1 for every joint", "", 0.0, 1.0)
+    # 1: the chamber at tank always counts, so H3 is overestimated under cavitation (the
+    # force loop slows there, the safe side); with 0 the weight swung with the 0.07 MPa
+    # pressure noise around tank pressure and the valve command with it (docs/model.md).
     cavitation_weight_floor: float = gain_field(
-        0.0, "least weight of a chamber that is being filled at tank pressure (cavitating) in "
+        1.0, "least weight of a chamber that is being filled at tank pressure (cavitating) in "
         "G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full", "",
         0.0, 1.0, read_only=True)
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")

@@ -111,8 +111,12 @@ class NominalTerms(NamedTuple):
 class NominalModel:
     """Nominal M, C, G, moment arms, friction and hydraulics for the controller."""
 
-    def __init__(self, machine: Machine, rigid: RigidBodyModel) -> None:
+    def __init__(self, machine: Machine, rigid: RigidBodyModel,
+                 cavitation_weight_floor: float = 0.0) -> None:
         self.machine = machine
+        #: the least weight (0..1) of a cavitating chamber in G3 and H3 (:meth:`live1`);
+        #: 1 = every chamber always counts in full
+        self.cavitation_weight_floor = float(cavitation_weight_floor)
         self.rigid = rigid
         self.kin = CylinderKinematics(machine)
         self._length_arm = self.kin.evaluators()
@@ -219,10 +223,14 @@ class NominalModel:
         Its pressure is pinned, so neither its valve flow nor its compression acts on the
         force; only the metering-out edge of the other chamber does. The paper's model has
         no such case; without it the force gain is overestimated about five-fold on the arm.
+        A weight never falls below ``cavitation_weight_floor`` (1: both always count).
         """
+        lo = self.cavitation_weight_floor
+        if lo >= 1.0:
+            return 1.0, 1.0
         if filling_cap:
-            return min(max((p_cap - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0), 1.0
-        return 1.0, min(max((p_rod - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0)
+            return lo + (1.0 - lo) * min(max((p_cap - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0), 1.0
+        return 1.0, lo + (1.0 - lo) * min(max((p_rod - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0)
 
     def H3(self, positive: Sequence[bool], pressures: Sequence[float], terms: NominalTerms,
            floor_fraction: float = 0.05) -> Vec3:
