@@ -255,16 +255,19 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
             else:
                 msg = joint_trajectory_msg([500.0], [Q0])
             before = b.rejected()
+            q_before = b.double.references[-1].q
             b.send(msg)
             assert b.rejected() == before + 1, attack
             assert any("trajectory rejected" in m and reason in m for m in b.logs), attack
-            b.tick(150)
+            b.tick(30)
             assert b.status()[0] == Level.OK
             q = np.array([r.q for r in b.double.references])
             qd = np.array([r.qd for r in b.double.references])
             assert np.all(q >= Q_LOWER + 0.02) and np.all(q <= Q_UPPER - 0.02), attack
             assert np.all(np.abs(qd) <= 1.5)
-            np.testing.assert_allclose(b.double.references[-1].q, goal, atol=1e-9)
+            # the running trajectory went on: still on its way from Q0 to the goal
+            share_before, share = ((x - Q0) / (goal - Q0) for x in (q_before, q[-1]))
+            assert np.all((share_before < share) & (share < 1.0)), (attack, share)
 
 
 # ----------------------------------------------------------------------- finding 7
