@@ -21,7 +21,14 @@ the topics::
 """
 from exca_funnel_control.testing.harness import (ControllerHarness, SimClockDriver,
                                                  change_state, private_context)
-from exca_funnel_control.ros_common import status_source
+
+
+def status_source(name: str) -> tuple[str, str]:
+    """:func:`exca_funnel_control.ros_common.status_source` (imported when called: this
+    package, like its harness, imports rclpy only when it is used)."""
+    from exca_funnel_control.ros_common import status_source as split
+    return split(name)
+
 
 __all__ = ["ControllerHarness", "SimClockDriver", "change_state", "private_context",
            "status_source"]
