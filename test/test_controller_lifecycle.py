@@ -467,20 +467,20 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
 
 
 def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> None:
-    """System clock, real time: a callback that blocks the loop for 0.7 s. The watchdog
-    thread says ERROR (no tick for two periods) and fails safe at stale_timeout (0.3 s
-    here: above the 0.16 s gaps seen on this shared 2-core VM; 0 V from its own thread)
-    while the loop is blocked; when the loop comes back it commands
+    """System clock, real time: a callback that blocks the loop for 1.2 s. The watchdog
+    thread says ERROR (no tick for two periods) and fails safe at stale_timeout (0.5 s
+    here: above the 0.16-0.3 s gaps seen on this shared 2-core VM under load; 0 V from its
+    own thread) while the loop is blocked; when the loop comes back it commands
     nothing but 0 V (no catch-up command) and the fault is latched."""
     node = FunnelControllerNode(
         context=ros_context, controller_factory=lambda *a, **k: Double(),
         parameter_overrides=[Parameter("autostart", value=True),
-                             Parameter("stale_timeout", value=0.3)])
+                             Parameter("stale_timeout", value=0.5)])
     blocked_at: list[float] = []
 
     def blocking(msg: Any) -> None:
         blocked_at.append(time.monotonic())
-        time.sleep(0.7)
+        time.sleep(1.2)
 
     node.create_subscription(Bool, "/busy_work", blocking, 10)
     main = GroupExecutor(context=ros_context, exclude=[node.safety_callback_group])
@@ -522,7 +522,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         assert node._fault is None, f"faulted before the block (a VM stall?): {node._fault}"
         assert rec.commands[-1][1].any()
         trigger.publish(Bool(data=True))
-        feed(0.9, Q0 + 0.003)
+        feed(1.4, Q0 + 0.003)
         assert blocked_at
         t_block = blocked_at[0] + 0.005                      # a tick's command in flight
         after = [(t, u) for t, u in rec.commands if t > t_block]
@@ -530,9 +530,9 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         assert any("control loop not running" in m for _, m in errors), errors
         assert any("control loop stalled" in m for _, m in errors), errors
         stalled = next(t for t, m in errors if "control loop stalled" in m)
-        assert stalled < 0.7, errors                         # during the block, not after
+        assert stalled < 1.2, errors                         # during the block, not after
         zeros = [t for t, u in after if not u.any()]
-        assert zeros and zeros[0] - t_block < 0.7            # 0 V from the watchdog thread
+        assert zeros and zeros[0] - t_block < 1.2            # 0 V from the watchdog thread
         assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u)
                                                     for t, u in after[:6]]
         assert node._fault is not None and "stalled" in node._fault
