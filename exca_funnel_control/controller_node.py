@@ -1080,7 +1080,13 @@ class FunnelControllerNode(LifecycleNode):
         if self._publish_signals:
             self._publish_outputs(t, reference, out.signals)
         finished = t >= self._trajectory.end_time
-        self._report(Level.OK, "holding position" if finished else "following trajectory")
+        what = "holding position" if finished else "following trajectory"
+        if self._trajectory.clamps:
+            # the last line of the trajectory checks clamped the reference (trajectory.py)
+            self._report(Level.WARN, f"{what}; reference clamped {self._trajectory.clamps} "
+                         f"times (last {self._trajectory.last_clamp})")
+        else:
+            self._report(Level.OK, what)
 
     def _apply_gains(self, t: float) -> None:
         """New gains at a step: the controller keeps its learned state (weights, observer,
@@ -1184,6 +1190,7 @@ class FunnelControllerNode(LifecycleNode):
                 "fault": self._fault or "",
                 "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
+                "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
                 "valve_command_publishers": str(self._other_commanders + 1),
                 "last_gains_change": self._gains_change},
             "timing": {
