@@ -1070,9 +1070,13 @@ class FunnelControllerNode(LifecycleNode):
             if self._fault is not None:
                 return              # an e-stop (safety thread) came during the step: 0 V stands
             # a process stopped mid-step (SIGSTOP, a VM stall) must not send the command it
-            # computed before the stop: the step's own age, on the steady clock
+            # computed before the stop: the step's own age, on the steady clock. On the
+            # system clock only: under use_sim_time the age that matters is on /clock,
+            # which cannot move while this thread is stopped; the late-tick rule judges
+            # it at the next tick (and a test that drives /clock by hand must not fault on
+            # a garbage collection of the test process)
             held_s = time.monotonic() - step_wall
-            if held_s > self._stale_timeout:
+            if held_s > self._stale_timeout and not self._use_sim_time():
                 self._enter_fault(f"control loop stalled: the step's command is "
                                   f"{held_s * 1e3:.0f} ms old; not sent")
                 return

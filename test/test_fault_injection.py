@@ -400,8 +400,9 @@ LOOP_MATRIX = {
                 "/joint_states is stale", 1.0 - DT + STALE_S, {}),
     "clock_offset": ({"kind": "clock_offset", "duration_s": 0.5, "offset_s": 0.08},
                      "/joint_states is ahead of this node's clock", 1.0, {}),
+    # -4 MPa on the boom rod's 2-3 MPa (what the hold leaves there): below the -0.7 MPa floor
     "pressure_offset": ({"kind": "pressure_offset", "pressure": "boom_rod",
-                         "offset_Pa": -3e6}, "implausible pressure: boom_rod", 1.0, {}),
+                         "offset_Pa": -4e6}, "implausible pressure: boom_rod", 1.0, {}),
     "restart": ({"kind": "restart"}, "implausible jump: boom_joint", 1.0,
                 {"q_start": Q0 + np.array([0.15, 0.2, 0.3])}),
     "stuck_valve": ({"kind": "stuck_valve", "valve": "arm"},

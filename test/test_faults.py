@@ -257,16 +257,14 @@ MATRIX: dict[str, tuple[Any, ...]] = {
           "jitter_s": 0.005}], {},
         "/joint_states is late: its newest sample (header.stamp) is", Bench.t_late, 0.6, True,
         {}),
-    # the sender's clock 80 ms ahead of the node's, then 80 ms behind: judged at the tick
-    # of the first sample stamped so
+    # the sender's clock 80 ms ahead of the node's, then 80 ms behind: judged on arrival of
+    # the first sample stamped so (monitor.JointStateCheck.check)
     "clock ahead": (
         [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": 0.08}], {},
-        "/joint_states is ahead of this node's clock: its newest sample (header.stamp) is "
-        "0.080 s in the future", at(T_FAULT), 0.3, True, {}),
+        "invalid /joint_states: implausible stamp: header.stamp", at(T_FAULT), 0.3, True, {}),
     "clock behind": (
         [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": -0.08}], {},
-        "/joint_states is late: its newest sample (header.stamp) is 0.080 s old",
-        at(T_FAULT), 0.3, True, {}),
+        "invalid /joint_states: implausible stamp: header.stamp", at(T_FAULT), 0.3, True, {}),
     "pressure offset": (
         [{"kind": "pressure_offset", "pressure": "boom_rod", "offset_Pa": -3e6,
           "duration_s": 0.2}], {},
