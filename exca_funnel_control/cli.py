@@ -547,8 +547,7 @@ def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
                        "and worst, the breaches; then, seed by seed, in how many seeds C1's "
                        "boom and arm errors are below each other controller's; also printed) "
                        "and fig_seeds.png (each seed's max and mean abs error, boom and arm). "
-                       "One seed's maximum can hinge on a single event (docs/results.md, "
-                       "'Spread over seeds'). A run that fails is reported and left out; the "
+                       "One seed's maximum can hinge on a single event. A run that fails is reported and left out; the "
                        "exit status is then 1. " + _METRICS_HELP)
     p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
     p.add_argument("--seeds", default="0-7", metavar="LIST",

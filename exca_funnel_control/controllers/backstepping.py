@@ -43,7 +43,7 @@ leakage).
   law uses the state: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}\ddot x_{1d}`,
   :math:`x_2 + \tau\ddot x_{1d}`, and :math:`x_3 + \tau(G_3^{nom} + H_3 u_{k-1})` with
   the previous command: a sample that is a sensor period old costs the arm's force loop
-  its margin (docs/results.md, "Sample age").
+  its margin (test_closed_loop.py measures what the prediction saves).
 
 Variants: **C1** exponential funnels on all three errors; **C2** constant funnels
 (:math:`\dot F = 0`); **C3** no funnel at all (:math:`z_j = e_j`, :math:`\rho_j = D_j = 1`,
@@ -184,7 +184,7 @@ class BacksteppingGains:
     deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
     # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more
     # (README "Before C1 runs a machine"); 0.01 V once the ramp test has measured it
-    # (its estimates scatter by about 0.01 V: docs/campaign.md, "Commissioned").
+    # (its estimates scatter by about 0.01 V: docs/commissioning.md).
     deadband_smoothing_V: float = gain_field(0.05, "width w of the smooth deadband inverse "
                                              "u = v + d tanh(v / w)", "V", 1e-3, 1.0)
     decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
