@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""``exca_eval campaign``: a Monte Carlo study over plants and controllers.
 
 Envelopes (``--envelope``): ``wide``, the default, draws :data:`ENVELOPE`: the model's

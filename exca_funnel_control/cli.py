@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval``: offline studies of the plant and the controllers.
 
 Subcommands:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The in-process closed loop: a core controller against the core plant.
 
 The controller runs at ``control_rate_hz`` (100) and its command is held (zero-order

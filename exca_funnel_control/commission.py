@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Commissioning that measures the machine: deadband, valve flow gains, spool lag, oil.
 
 ``exca_eval commission`` runs this test on a machine (over DDS: :mod:`.ros_identify`) or on

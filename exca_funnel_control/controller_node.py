@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS 2 node ``funnel_controller``: runs a core controller on the ROS contract.
 
 The node converts messages to arrays and back, owns the timer, the parameters, the QoS

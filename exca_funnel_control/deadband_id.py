@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Valve deadband identification by a slow voltage ramp (a commissioning test).
 
 The controllers compensate the deadband :math:`d` of ``hydraulics.deadband_V``. On drawn

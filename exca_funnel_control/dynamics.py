@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Rigid-body dynamics of the arm from the package URDF, with Pinocchio.
 
 .. math::

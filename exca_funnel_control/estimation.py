@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""State estimation from the bench's sensors: joint speed from noisy stroke angles.
 
 The bench measures strokes (+-0.5 mm: up to 0.1 deg of angle noise on the boom) and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The exponential funnel and its error transform (paper Eqs. 13-14).
 
 .. math::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Valve, chamber and friction laws of the hydraulic drive (paper Eqs. 2, 7-9).
 
 Per cylinder i (1 = cap side, 2 = rod side), with the spool at ``x_v`` (V):

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Planar kinematics of the excavator arm and its three cylinder linkages.
 
 Frames (docs/model.md, "reference bench"): x forward, z up (written (x, y) in this

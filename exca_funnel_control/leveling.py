@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The leveling ("flat ground") reference of the paper's experiments.
 
 The bucket tip moves along a straight line at constant height with a constant bucket

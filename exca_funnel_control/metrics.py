@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tracking metrics in the layout of the paper's Table 2 (degrees).
 
 Errors are the *true* joint angle minus the reference (never the controller's estimate),

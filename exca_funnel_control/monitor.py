@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Input plausibility and the valve watchdog of ``funnel_controller``: pure rules.
 
 The node turns every rule that fires into its fail-safe (0 V, ERROR on /diagnostics with

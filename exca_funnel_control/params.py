@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Machine parameters of the excavator arm, as frozen dataclasses.
 
 Every number has a home in ``config/excavator.yaml`` (ROS 2 parameter-file form,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Keeping the control tick between two sensor samples (``trigger: samples``).
 
 With ``trigger: samples`` each tick of the node's timer arms one step, which runs as soon

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Radial-basis-function networks with sigma-modification (paper Eqs. 15-17, 35, 46).
 
 .. math::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Tables and figures of ``exca_eval compare`` (the paper's Table 2 and Figs. 4-11).
 
 Inputs are plain data, so the same functions serve a live comparison and a unit test on a

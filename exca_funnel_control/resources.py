@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Find the package's shared files: ``share/exca_funnel_control/{package.xml, config/}``.
 
 The same code runs from a colcon install, a pip install and a source

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""``exca_eval bench`` and ``exca_eval soak``: how fast the loop runs and how long it lasts.
 
 ``bench`` measures, on this machine (docs/benchmarks.md gives the numbers and the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS 2 glue shared by the two nodes: messages <-> arrays, QoS, parameters, diagnostics.
 
 Everything here converts or declares; nothing computes a control law or a model. The

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The hardware-in-the-loop demo: ``plant_sim`` and ``funnel_controller`` over DDS.
 
 ``exca_eval demo`` (``bash scripts/demo.sh`` on a fresh machine) runs the leveling

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval deadband --ros``: the valve ramp test (:mod:`.deadband_id`) on the bus.
 
 A node of its own (``exca_deadband_ramp``, not one of the package's executables), for a

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Joint reference from waypoints: piecewise quintic, twice continuously differentiable.
 
 A trajectory is a list of *knots* :math:`(t_k, q_k, \dot q_k, \ddot q_k)`, absolute times

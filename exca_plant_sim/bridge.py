@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""A machine bridge that exchanges samples and commands at its own rate.
 
 A real machine (or a bench emulator) is reached through a bridge: a fieldbus or a

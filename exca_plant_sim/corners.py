@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Named plants: a deviation, effects, sensors, a bridge and a payload, as one value.
 
 :class:`PlantSpec` is everything that makes a simulated machine differ from the

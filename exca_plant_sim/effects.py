@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Plant effects the controller's model leaves out: each switchable, all off by default.
 
 :class:`PlantEffects` is held by :class:`~exca_plant_sim.plant.ExcavatorPlant` beside

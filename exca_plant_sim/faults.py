@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Fault injection: a schedule of sensor, link, valve and plant faults, and how each one
 changes a sensor sample, a valve command or the plant state.
 

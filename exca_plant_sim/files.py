@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The scenario and fault files of ``config/`` (plain YAML data, not ROS parameter files).
 
 Pure (no ROS): ``plant_sim`` reads them through its parameters ``scenario_file`` and

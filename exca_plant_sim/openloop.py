@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Open-loop runs of the plant alone (``exca_eval open-loop``)."""
 from __future__ import annotations
 

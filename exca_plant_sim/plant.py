@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The simulated excavator: rigid body, friction, cylinders, chambers and valves.
 
 State ``x`` (15,): ``q`` (rad, 0:3), ``v`` = q' (rad/s, 3:6), chamber pressures

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS 2 node ``plant_sim``: paces the simulated excavator and publishes its sensors.
 
 The model is :class:`exca_plant_sim.plant.ExcavatorPlant` (which integrates with its own

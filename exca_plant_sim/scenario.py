@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Disturbance and load events that a scenario applies to the simulated plant.
 
 A :class:`Scenario` is data: external joint torque steps (the paper's Fig. 9 step

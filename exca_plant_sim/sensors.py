@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Bench sensors: cable stroke sensors turned into joint angles, and pressure sensors.
 
 The bench measures cylinder strokes (NS-WY06 cable sensors, +-0.5 mm) and chamber

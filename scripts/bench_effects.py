@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
 """Cost of each plant effect (exca_plant_sim.effects): plant substep time, effect by effect.
 
     python scripts/bench_effects.py [--repeats 5]

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark of the plant side of the closed loop: plant substeps and sensor samples.
 
     python scripts/bench_plant.py [--repeats 7] [--duration 20]

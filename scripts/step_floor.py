@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
 """What a controller step costs on this machine at the least: the floor under the 0.2 ms bar.
 
     python scripts/step_floor.py [--steps 400] [--json PATH]

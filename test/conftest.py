@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared pytest fixtures; also isolates ROS 2 for the whole test session.
 
 The environment is set at import time, before any test module imports

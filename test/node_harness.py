@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The node harness now lives in the installed package (exca_funnel_control.testing);
 this name stays for the test modules that import it from here."""
 from exca_funnel_control.testing.harness import SimClockDriver

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Adversarial tests of ``funnel_controller``: the attacks of issue 17, through its topics.
 
 Each finding of the issue (a safety review's attack on the node) has a test named after

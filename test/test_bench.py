@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval bench --quick`` and a one-pass ``exca_eval soak``: the commands work.
 
 A benchmark is not a timed test: these check the JSON's shape and that every figure is

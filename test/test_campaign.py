@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval campaign``: plant draws, the results file, resume, the summary, Dask.
 
 The campaigns here are tiny (2-3 plants, C3 and PID, 1 s or less): they check the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval run`` / ``compare`` / ``seeds`` and the report module: CLI contract, file
 formats, and values computed from a hand-built trace or hand-built metrics objects.
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Closed-loop tests: each controller against the plant simulator, with sensor noise and a
 plant that is not the controller's model (closed_loop.PLANT_DEVIATION).
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The "ros2 run" layout: the colcon-installed executables start, talk and stop.
 
 ``test_packaging.py`` builds the package with colcon and checks the install tree; here the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Commissioning (exca_funnel_control/commission.py) and ``exca_eval commission``.
 
 A hand-made joint first (the safety rules, exactly), then the simulated plant with

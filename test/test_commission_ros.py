@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval commission --ros`` against ``plant_sim`` in its own process, over DDS.
 
 The plant runs in real time with its shipped parameters (the nominal machine: valve gain

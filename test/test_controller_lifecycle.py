@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """funnel_controller as a managed node, its bridge mapping and its operator safety.
 
 In-process on simulated time (the harness in exca_funnel_control.testing), except where

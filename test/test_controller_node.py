@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The funnel_controller node against the ROS contract (docs/ros_interface.md).
 
 Every test runs the node in a private context on simulated time that the test itself

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Unit tests of the controller building blocks and of each controller's step."""
 from __future__ import annotations
 

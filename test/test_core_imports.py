@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The pure core imports without ROS: every module but the nodes and the ``ros_`` ones.
 
 style.md: the maths lives in modules that import numpy and Pinocchio only, and a test

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The valve ramp test (exca_funnel_control/deadband_id.py) and ``exca_eval deadband``.
 
 A hand-made joint first (the breakaway voltage is known exactly), then the simulated

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval deadband --ros`` against ``plant_sim`` in its own process, over DDS.
 
 The plant runs in real time on the system clock with its shipped parameters (the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``exca_eval demo``: the two nodes over DDS on a short leveling run, and its outputs.
 
 Short runs (3-4 s of reference, about 15 s wall each): the command line on the system

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fault injection in the core (exca_plant_sim.faults) and in the in-process closed loop.
 
 Two layers, no ROS:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The fault matrix over ROS: each fault, the controller node's detection, 0 V in time, the
 ERROR that names it, no automatic recovery; and plant_sim's fault injection.
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fuzzing every subscription of ``funnel_controller`` and ``plant_sim`` (hypothesis).
 
 What is fed: random and adversarial messages on /joint_states, /cylinder_pressures,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Issue 17, finding 6: oversized messages do not make the controller's memory grow
 without bound (docs/faults.md, "Hostile inputs").
 

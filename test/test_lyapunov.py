@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The paper's Lyapunov argument, checked along simulated C1 runs.
 
 The proof (paper Eqs. 47-52) gives V' <= -psi V + theta, so V decreases whenever it is

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Identity tests of the excavator model: rigid body, linkages, URDF against Table 1."""
 from __future__ import annotations
 

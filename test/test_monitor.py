@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The controller's plausibility rules and valve watchdog (exca_funnel_control.monitor):
 pure unit tests, hand values, no ROS."""
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Packaging: where resources.py finds config/, and what colcon and pip install.
 
 The lookup tests run in-process against the checkout. The install tests
@@ -998,3 +999,10 @@ def test_every_shipped_parameter_file_is_keyed_for_any_namespace() -> None:
     assert keyed == {'excavator.yaml': ['/**'],
                      'funnel_controller.yaml': ['/**/funnel_controller'],
                      'plant_sim.yaml': ['/**/plant_sim']}
+
+
+def test_every_tracked_python_file_has_the_spdx_header() -> None:
+    """The whole tree, as `python scripts/spdx_headers.py --check` judges it."""
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'spdx_headers.py'), '--check'],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parity: the same run in-process and over DDS gives the same metrics, within what DDS adds.
 
 The in-process run is ``closed_loop.evaluate`` (controller, scenario, seed, duration); the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The tick's phase lock of ``trigger: samples`` (exca_funnel_control.phase_lock).
 
 A model of the node's timer as rcl runs it (the next call time moves by the period in

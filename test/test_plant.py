@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Physical behaviour of the plant simulator core."""
 from __future__ import annotations
 

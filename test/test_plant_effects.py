@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Plant effects (exca_plant_sim.effects): off by default, each one acting as stated, the
 fast effects loop held to its reference, the bridge's hold, the sensors' installation
 errors and the corner plants' file."""

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The plant_sim node: what it publishes, its command watchdog, its parameters.
 
 The node paces itself on the wall clock, so these tests read its output over short wall

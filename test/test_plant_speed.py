@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The plant's accelerated paths against the exact ones they replace.
 
 Kinematics tables against the exact linkage formulas (over the whole joint range and

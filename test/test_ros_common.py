@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Message <-> array helpers, QoS, parameter declaration and diagnostics (ros_common)."""
 from __future__ import annotations
 

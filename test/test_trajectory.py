@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Waypoint trajectories: interpolation, smoothness, validation and splicing."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The gain rule (controllers/tuning.py): hydraulic frequencies and the k1 it sets."""
 from __future__ import annotations
 

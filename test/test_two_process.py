@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Both executables as separate processes over DDS: the arm follows a trajectory.
 
 ``python -m exca_plant_sim.plant_node`` and ``python -m exca_funnel_control.controller_node``

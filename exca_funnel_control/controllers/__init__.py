@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Joint-space controllers: backstepping funnel variants C1/C2/C3 and the PID baseline.
 
 :func:`make_controller` builds one by name with its nominal model; :func:`gains_class`

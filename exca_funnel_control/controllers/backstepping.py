@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Adaptive funnel backstepping (Li & Qi 2025, section 3) and its two comparisons.
 
 Per joint, with errors :math:`e_1 = x_1 - x_{1d}`, :math:`e_2 = x_2 - \alpha_1`,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The interface every controller of this package implements.
 
 A controller step is a pure function of its inputs and its own state::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The controller's nominal model: what it knows of the machine.
 
 Built from the URDF (Pinocchio) and config/excavator.yaml (linkages, cylinders,

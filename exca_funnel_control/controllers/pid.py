@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""Industrial baseline: per-joint PID on the joint angle with flow feed-forward.
 
 .. math::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 r"""The gain rule: C1's position loop from the machine's lowest hydraulic frequency.
 
 Each cylinder holding its joint is a mass on an oil spring (Merritt 1967, ch. 5; Jelali &

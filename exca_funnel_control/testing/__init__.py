@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Test helpers for nodes that talk to ``funnel_controller``: plain pytest, no launch.
 
 Installed with the package, so a bridge, a relay or a wrapper node can be tested the way

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Drive ``funnel_controller`` (or a node beside it) on a simulated clock, in-process.
 
 :class:`SimClockDriver` owns how a test waits for a node, advances ``/clock``, sends a
