@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Build script of the ament_python package exca_funnel_control.
 
 The same file serves two installers:
