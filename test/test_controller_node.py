@@ -677,17 +677,22 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
     """measured_deadband_V >= 0: the controller compensates it, its gains default to
     COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the
     default): the machine file's deadband and the usual defaults."""
+    # one node at a time: two nodes of one name in a process share one /rosout publisher,
+    # and destroying either leaves the other's logs (and later nodes') unpublished
     plain = FunnelControllerNode(context=ros_context, parameter_overrides=[
         Parameter("autostart", value=True)])
-    measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
-        Parameter("autostart", value=True),
-        Parameter("measured_deadband_V", value=0.17),
-        Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
     try:
         c = plain._build_controller(plain._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.1
         assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains("C1").k3
         assert plain.flat_diagnostic_values()["deadband_source"] == "machine file"
+    finally:
+        plain.destroy_node()
+    measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
+        Parameter("autostart", value=True),
+        Parameter("measured_deadband_V", value=0.17),
+        Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
+    try:
         c = measured._build_controller(measured._gains)
         assert c.model.machine.hydraulics.deadband_V == 0.17
         assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
@@ -698,7 +703,6 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
         assert (values["deadband_V"], values["deadband_source"]) == ("0.17", "measured")
         assert measured.describe_parameter("measured_deadband_V").read_only
     finally:
-        plain.destroy_node()
         measured.destroy_node()
 
 
@@ -715,11 +719,12 @@ def test_shipped_parameter_file_holds_the_node_defaults(ros_context: Any) -> Non
     node = FunnelControllerNode(context=ros_context)
     try:
         assert {name: node.get_parameter(name).value for name in shipped} == shipped
-        loaded = FunnelControllerNode(context=ros_context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in shipped.items()])
-        loaded.destroy_node()
     finally:
         node.destroy_node()
+    # the file's values load (one node at a time: see the test above)
+    loaded = FunnelControllerNode(context=ros_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in shipped.items()])
+    loaded.destroy_node()
 
 
 def _yaml_value(v: Any) -> str:

@@ -242,6 +242,7 @@ def test_commissioned_demo_measures_the_deadband_over_dds_and_starts_the_control
     values = [{kv.key: kv.value for kv in st.values}
               for _, m in msgs["/diagnostics"] for st in m.status if st.name.endswith("excavator_arm")
               or "funnel_controller" in st.name]
-    values = [v for v in values if "deadband_source" in v]
+    # before configure the controller has no machine yet: deadband_V is empty then
+    values = [v for v in values if "deadband_source" in v and v.get("deadband_V")]
     assert values and all(v["deadband_source"] == "measured" for v in values)
     assert {float(v["deadband_V"]) for v in values} == {measured}
