@@ -11,6 +11,7 @@ exact, so a stalled machine cannot make a sample look stale.
 from __future__ import annotations
 
 import contextlib
+import gc
 import time
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
@@ -90,9 +91,17 @@ class SimClockDriver:
         return future.result()
 
     def close(self) -> None:
+        # out of the executor first: a node it still holds is destroyed only when rclpy
+        # next finds it unused, and until then its /rosout publisher stays registered,
+        # so the logs of the next node of the same name would be lost
+        for node in (self.node, self.peer):
+            self.executor.remove_node(node)
         self.executor.shutdown()
         self.node.destroy_node()
         self.peer.destroy_node()
+        # entities still referencing the destroyed nodes (in cycles) keep their rcl handles
+        # and that publisher registration alive until collected
+        gc.collect()
 
 
 class ControllerHarness(SimClockDriver):
