@@ -77,9 +77,9 @@ setup(
                     'dask': ['dask', 'distributed']},
     entry_points={
         'console_scripts': [
-            'funnel_controller = exca_funnel_control.controller_node:main',
+            'funnel_controller = exca_funnel_control.ros.controller_node:main',
             'plant_sim = exca_plant_sim.plant_node:main',
-            'exca_eval = exca_funnel_control.cli:main',
+            'exca_eval = exca_funnel_control.evaluation.cli:main',
         ],
     },
 )

@@ -1,6 +1,6 @@
 # Machine description of the reference bench (Li & Qi 2025, Table 1, as resolved in
 # docs/model.md). ROS 2 parameter-file form under "/**" so that any node may load it
-# with --params-file; the core reads the same file with exca_funnel_control.params.
+# with --params-file; the core reads the same file with exca_funnel_control.model.params.
 # Per-joint arrays are always [boom, arm, bucket]. SI units unless a name says otherwise.
 /**:
   ros__parameters:

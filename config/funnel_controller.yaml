@@ -1,4 +1,4 @@
-# Defaults of the funnel_controller node (exca_funnel_control/controller_node.py).
+# Defaults of the funnel_controller node (exca_funnel_control/ros/controller_node.py).
 # ROS 2 parameter-file form:
 #   ros2 run exca_funnel_control funnel_controller --ros-args --params-file config/funnel_controller.yaml
 # SI units unless a name says otherwise; per-joint arrays are always [boom, arm, bucket].
@@ -34,11 +34,11 @@
     # controller (C2 has constant funnels of its own), so they are not set here: the lines
     # below show the defaults; uncomment the ones to change. With measured_deadband_V >= 0
     # C1/C2/C3 default to deadband_smoothing_V 0.01 instead, and C1/C2 take k1 from the gain
-    # rule over the commissioned envelope (controllers/tuning.py). Those not marked read-only
+    # rule over the commissioned envelope (control/tuning.py). Those not marked read-only
     # may also be changed at run time (ros2 param set): the controller keeps its learned
     # state (weights, observer, integrators), except what the change makes meaningless
     # (said in the log). Kept equal to the code by
-    # test/test_controller_node.py.
+    # test/node/test_controller_node.py.
     # --- C1, C3 (C3 uses s1..s3 instead of the funnels and k1..k3) ---
     # gains:
     #   nn_mode: residual                            # full: NNs learn all of G2, G3 (paper); residual: NNs learn what the nominal model leaves (read-only)
@@ -96,7 +96,7 @@
     #   deadband_compensation: true  # add the nominal valve deadband to the command
     #   deadband_smoothing_V: 0.05   # V: width w of the smooth deadband inverse u = v + d tanh(v / w) (as in C1)
 
-    # Input plausibility and valve watchdog (exca_funnel_control/monitor.py, read-only;
+    # Input plausibility and valve watchdog (exca_funnel_control/safety/monitor.py, read-only;
     # docs/faults.md: which fault each rule catches, and how fast). Flat dotted names, so
     # that the file stays one level deep (rcl reads them like a nested monitor: block).
     monitor.max_joint_speed_rad_s: [5.0, 10.0, 25.0]  # rad/s: fastest joint motion possible; a faster jump between two /joint_states samples -> fault

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import NDArray

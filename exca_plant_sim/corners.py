@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from exca_funnel_control.params import PlantDeviation
+from exca_funnel_control.model.params import PlantDeviation
 from exca_plant_sim.bridge import BridgeSettings
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.sensors import SensorSettings
@@ -99,7 +99,7 @@ def spec_from_dict(name: str, data: Mapping[str, Any] | None) -> PlantSpec:
 def _corners_path(path: str | Path | None) -> Path:
     if path is not None:
         return Path(path)
-    from exca_funnel_control.resources import config_path
+    from exca_funnel_control.model.resources import config_path
     return Path(config_path(CORNERS_FILE))
 
 

@@ -2,7 +2,7 @@
 r"""Plant effects the controller's model leaves out: each switchable, all off by default.
 
 :class:`PlantEffects` is held by :class:`~exca_plant_sim.plant.ExcavatorPlant` beside
-:class:`~exca_funnel_control.params.PlantDeviation`. The deviation rescales the model's
+:class:`~exca_funnel_control.model.params.PlantDeviation`. The deviation rescales the model's
 own parameters; the effects change the *structure* of the plant, so that a closed-loop
 study does not run a rescaled copy of the controller's model. With every field at its
 default the plant is bit-identical to the plant without effects.
@@ -26,7 +26,7 @@ each edge flow then limited to :math:`|Q| \le Q_{max}` (the valve's rated flow).
 a_i)`, :math:`d_r = d\,s_i (1 - a_i)` with d the plant's deadband (machine or
 ``PlantDeviation.deadband_V``), :math:`s_i` = ``deadband_scale``, :math:`a_i` =
 ``deadband_asymmetry``. The square roots are guarded as in
-:func:`~exca_funnel_control.hydraulics.orifice_root`.
+:func:`~exca_funnel_control.model.hydraulics.orifice_root`.
 
 Spool: first order :math:`\tau \dot x_v = u - x_v` (exact under a held command), or
 second order :math:`\ddot x_v = \omega_n^2 (u - x_v) - 2\zeta\omega_n \dot x_v` (exact
@@ -96,14 +96,14 @@ the supply pressure) is held by the plant (``ExcavatorPlant.aux``), reset by
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.hydraulics import DP_LINEAR_PA
+from exca_funnel_control.model.hydraulics import DP_LINEAR_PA
 
 FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -270,7 +270,7 @@ _D_LIN = 1.0 / _SQRT_DP_LIN
 
 
 def _root(dp: float) -> tuple[float, float]:
-    """:func:`~exca_funnel_control.hydraulics.orifice_root` (the same guarded root)."""
+    """:func:`~exca_funnel_control.model.hydraulics.orifice_root` (the same guarded root)."""
     if dp >= DP_LINEAR_PA:
         if dp < math.inf:
             r = math.sqrt(dp)
@@ -305,7 +305,7 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
     tuple
         ``(Q1, Q2, dQ1/dP1, dQ2/dP2, Q_P, dQ_P/dPs)``: Q1 into the cap side, Q2 out of
         the rod side (m^3/s, signed as in
-        :func:`~exca_funnel_control.hydraulics.valve_flows`), their derivatives, the flow
+        :func:`~exca_funnel_control.model.hydraulics.valve_flows`), their derivatives, the flow
         drawn from the supply through the P edge (>= 0) and its derivative in Ps.
     """
     if xv > d_ext:
@@ -404,7 +404,7 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float,
 def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: float,
                   c: float, p_crack: float, k_relief: float) -> float:
     """Linearly implicit Euler step of the supply pressure (Pa), main relief exact
-    (as :func:`~exca_funnel_control.hydraulics.implicit_pressure_update`); ``c`` =
+    (as :func:`~exca_funnel_control.model.hydraulics.implicit_pressure_update`); ``c`` =
     beta / V_s, ``q_draw`` the summed P-edge flows and ``dq_draw`` their derivative in
     Ps (>= 0)."""
     den = 1.0 + h * c * dq_draw

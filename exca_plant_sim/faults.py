@@ -3,7 +3,7 @@ r"""Fault injection: a schedule of sensor, link, valve and plant faults, and how
 changes a sensor sample, a valve command or the plant state.
 
 Pure core (numpy only, no ROS): the ``plant_sim`` node and the in-process loop
-(:func:`exca_funnel_control.closed_loop.run_closed_loop`, argument ``faults``) run the same
+(:func:`exca_funnel_control.evaluation.closed_loop.run_closed_loop`, argument ``faults``) run the same
 :class:`FaultInjector`, so a fault looks the same to the controller either way. All
 randomness (noise bursts, jitter) comes from the ``numpy.random.Generator`` handed in.
 
@@ -38,10 +38,10 @@ frozen sample, the stuck spool, the messages in flight, which restarts have fire
 """
 from __future__ import annotations
 
-import heapq
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
+import heapq
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -465,7 +465,7 @@ class FaultInjector:
     def measurement(self, t: float, m: Measurement) -> Measurement | None:
         """What a controller reading the newest message of each stream sees at ``t``.
 
-        The in-process loop's hook (:func:`~exca_funnel_control.closed_loop.run_closed_loop`):
+        The in-process loop's hook (:func:`~exca_funnel_control.evaluation.closed_loop.run_closed_loop`):
         ``m`` is the newest sensor sample (passed again unchanged when there is no new
         one). Returns None when nothing has arrived yet, else the newest joint positions
         and stamp and the newest pressures that have arrived (NaN included: checking them

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import yaml
 
-from exca_funnel_control.resources import config_path
+from exca_funnel_control.model.resources import config_path
 from exca_plant_sim.faults import FaultSchedule
 from exca_plant_sim.scenario import Scenario
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from exca_plant_sim.plant import ExcavatorPlant
-from exca_plant_sim.sensors import SensorSettings, Sensors
+from exca_plant_sim.sensors import Sensors, SensorSettings
 
 
 def run_open_loop(q0: np.ndarray, volts: np.ndarray, duration_s: float, seed: int = 0,

@@ -9,7 +9,7 @@ spool positions ``x_v`` (V, 12:15). Input ``u`` (3,): valve command voltages.
 
     M(q)\dot v + C(q,v) v + G(q) + T_f(v) + T_d(t) = J(q)\,(A_1 P_1 - A_2 P_2 + f_{stop})
 
-with the chamber laws of :mod:`exca_funnel_control.hydraulics`, a first-order spool
+with the chamber laws of :mod:`exca_funnel_control.model.hydraulics`, a first-order spool
 :math:`\tau_v \dot x_v = \mathrm{sat}(u) - x_v`, and the cylinder end stops. Each stroke
 is monotonic in its own joint and its ends sit at the joint limits, so a stop is a stiff
 spring-damper on the joint past its limit (:math:`\tau_{stop}` added to the right-hand
@@ -21,7 +21,7 @@ Integration (:meth:`ExcavatorPlant.step`): fixed substeps h (default 1 ms) of
 2. each chamber pressure by *linearly implicit* Euler,
    :math:`P^+ = P + h f(P) / (1 - h\,\partial f/\partial P)`, with the piecewise-linear
    relief and anti-cavitation flows solved exactly in the same step
-   (:func:`~exca_funnel_control.hydraulics.implicit_pressure_update`); stable for any h
+   (:func:`~exca_funnel_control.model.hydraulics.implicit_pressure_update`); stable for any h
    in the stiff self-modes (orifice near zero drop, relief conductances: eigenvalues
    up to about 1e5 1/s);
 3. the mechanics by symplectic Euler (v first, with the new pressures, then q). For
@@ -44,37 +44,53 @@ spool, LuGre friction, air in the oil, pump-limited supply) run in
 (``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
 
 Speed (``scripts/bench_plant.py``): :meth:`step` runs its substeps on plain floats
-(the hydraulic laws of :mod:`~exca_funnel_control.hydraulics` written out in the loop,
+(the hydraulic laws of :mod:`~exca_funnel_control.model.hydraulics` written out in the loop,
 in the same order of operations), Pinocchio's ABA on arrays allocated once, and the
 cylinder kinematics from the tables of
-:class:`~exca_funnel_control.kinematics.CylinderKinematics` (within 1e-12 m and 1e-9
+:class:`~exca_funnel_control.model.kinematics.CylinderKinematics` (within 1e-12 m and 1e-9
 m/rad of the exact formulas; ``PlantSettings(tabulated_kinematics=False)`` selects the
 exact ones). :meth:`_reference_step` is the same scheme written plainly with those
 functions and numpy; ``test_plant_speed.py`` holds the two together. Within a step,
 the scenario's external torque is evaluated once unless a torque step starts or ends
 inside it (it is piecewise constant in t), and payload events are checked at every
 substep with the tip from the planar forward kinematics
-(:meth:`~exca_funnel_control.dynamics.RigidBodyModel.tip_xz`), so event timing keeps
+(:meth:`~exca_funnel_control.model.dynamics.RigidBodyModel.tip_xz`), so event timing keeps
 its 1-substep resolution.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
+import pinocchio as pin
 
-from exca_funnel_control.dynamics import RigidBodyModel
-from exca_funnel_control.hydraulics import (
-    DP_LINEAR_PA, K_MAKEUP, K_RELIEF, effective_opening, friction_torque,
-    implicit_pressure_update, relief_flow, valve_flows)
-from exca_funnel_control.kinematics import CylinderKinematics
-from exca_funnel_control.params import Machine, PlantDeviation
+from exca_funnel_control.model.dynamics import RigidBodyModel
+from exca_funnel_control.model.hydraulics import (
+    DP_LINEAR_PA,
+    effective_opening,
+    friction_torque,
+    implicit_pressure_update,
+    K_MAKEUP,
+    K_RELIEF,
+    relief_flow,
+    valve_flows,
+)
+from exca_funnel_control.model.kinematics import CylinderKinematics
+from exca_funnel_control.model.params import Machine, PlantDeviation
 from exca_plant_sim.effects import (
-    LPM, RELIEF_OVERRIDE_PA, BRISTLE_ZETA, PlantEffects, bulk_modulus, lugre_step,
-    second_order_transition, spool_step, supply_update, valve_flows_asym)
+    BRISTLE_ZETA,
+    bulk_modulus,
+    LPM,
+    lugre_step,
+    PlantEffects,
+    RELIEF_OVERRIDE_PA,
+    second_order_transition,
+    spool_step,
+    supply_update,
+    valve_flows_asym,
+)
 from exca_plant_sim.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -137,7 +153,7 @@ class ExcavatorPlant:
                  scenario: Scenario | None = None, urdf_path: str | None = None,
                  settings: PlantSettings | None = None,
                  effects: PlantEffects | None = None) -> None:
-        from exca_funnel_control.params import load_machine
+        from exca_funnel_control.model.params import load_machine
         self.nominal = machine if machine is not None else load_machine()
         self.deviation = deviation or PlantDeviation()
         self.effects = effects or PlantEffects()

@@ -44,30 +44,45 @@ import traceback
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
+import yaml
 
-from exca_funnel_control.leveling import LevelingPass
-from exca_funnel_control.params import ParameterError, PlantDeviation, load_machine
-from exca_funnel_control.ros_common import (
-    PRESSURE_LABELS, QUIET_PUBLISHER, QUIET_SUBSCRIPTION, RELIABLE_QOS, SENSOR_QOS,
-    DiagnosticsReporter, Level, MessageError,
-    declare_dataclass_parameters, declare_parameter, float_array_msg, format_vector,
-    joint_state_msg, now_seconds, run_node, seconds_to_time, voltages_from_msg)
+from exca_funnel_control.model.params import load_machine, ParameterError, PlantDeviation
+from exca_funnel_control.reference.leveling import LevelingPass
+from exca_funnel_control.ros.common import (
+    declare_dataclass_parameters,
+    declare_parameter,
+    DiagnosticsReporter,
+    float_array_msg,
+    format_vector,
+    joint_state_msg,
+    Level,
+    MessageError,
+    now_seconds,
+    PRESSURE_LABELS,
+    QUIET_PUBLISHER,
+    QUIET_SUBSCRIPTION,
+    RELIABLE_QOS,
+    run_node,
+    seconds_to_time,
+    SENSOR_QOS,
+    voltages_from_msg,
+)
 from exca_plant_sim.corners import load_plant
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule
 from exca_plant_sim.files import load_faults, load_scenario  # noqa: F401 - public here too
+from exca_plant_sim.pacing import Pacer
 from exca_plant_sim.plant import ExcavatorPlant
 from exca_plant_sim.scenario import PayloadEvent, Scenario
-from exca_plant_sim.sensors import Measurement, SensorSettings, Sensors
+from exca_plant_sim.sensors import Measurement, Sensors, SensorSettings
 
 FloatArray = NDArray[np.float64]
 
@@ -178,9 +193,9 @@ class PlantSimNode(Node):
         self._rejected_faults = 0
         self._velocities: dict[float, FloatArray] = {}   # true speeds of queued samples
         self._steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
-        self._wall_start = time.monotonic()              # anchor of the pacing
-        self._sim_start = 0.0
-        self._wall_t0 = self._wall_start                 # for the factor reached
+        self._wall_t0 = time.monotonic()                 # for the factor reached
+        self._pacer = Pacer(self._realtime_factor, self._period, MAX_CATCH_UP_S,
+                            wall_anchor_s=self._wall_t0)
 
         self._pub_clock = (self.create_publisher(Clock, "/clock", RELIABLE_QOS)
                            if self._publish_clock else None)
@@ -362,15 +377,11 @@ class PlantSimNode(Node):
 
     def _advance(self) -> None:
         """Run every sensor period that is due on the wall clock (at the real-time factor)."""
-        target = self._sim_start + (time.monotonic() - self._wall_start) * self._realtime_factor
-        if target - self._t > MAX_CATCH_UP_S:
-            # behind: slow down rather than skip integration (the factor reached drops)
-            if not self._publish_clock:
-                # stamps stay on the system clock (the controller checks their age): the
-                # simulated time not run becomes a gap in the stamps
-                self._origin += target - self._t - self._period
-            self._sim_start, self._wall_start = self._t, time.monotonic()
-            target = self._t + self._period
+        target, skipped = self._pacer.due(self._t, time.monotonic())
+        if skipped and not self._publish_clock:
+            # behind: stamps stay on the system clock (the controller checks their age),
+            # so the simulated time not run becomes a gap in the stamps
+            self._origin += skipped
         while self._t + self._period <= target + 1e-9:
             self._report_faults()
             self._x = self._faults.state(self._t, self._x, self._plant)

@@ -8,8 +8,8 @@ plant; its only mutable part is which payload events have fired (:meth:`reset`).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np

@@ -15,7 +15,7 @@ transducer's datasheet gives its zero and span errors separately, e.g. +-0.5 % F
 All randomness comes from the ``numpy.random.Generator`` handed in.
 
 The true strokes and their inversion to angles use the kinematics tables
-(:meth:`~exca_funnel_control.kinematics.CylinderKinematics.length_and_arm`): within
+(:meth:`~exca_funnel_control.model.kinematics.CylinderKinematics.length_and_arm`): within
 1e-12 m and 1e-10 rad of the exact formulas, far below the sensor noise. The noise is
 drawn as one standard-normal vector per sample (strokes first, then pressures), the
 same numbers ``Generator.normal`` would give.
@@ -23,13 +23,13 @@ same numbers ``Generator.normal`` would give.
 from __future__ import annotations
 
 import collections
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.kinematics import CylinderKinematics
+from exca_funnel_control.model.kinematics import CylinderKinematics
 
 FloatArray = NDArray[np.float64]
 

@@ -5,7 +5,7 @@ r"""The simulated bench: plant_sim and funnel_controller, armed at start.
     ros2 launch exca_funnel_control sim.launch.py controller:=PID \
         scenario_file:=scenarios/step.yaml realtime_factor:=2.0 rviz:=true
 
-The wiring of ``exca_eval demo`` (exca_funnel_control/ros_demo.py): the plant owns time
+The wiring of ``exca_eval demo`` (exca_funnel_control/evaluation/demo.py): the plant owns time
 (``publish_clock``: /clock at ``realtime_factor`` x real time) and the controller runs
 on it (``use_sim_time``); both read their shipped parameter files, with the overrides
 below on top. The controller has ``autostart`` true, so it configures and activates
@@ -25,7 +25,7 @@ from launch_ros.substitutions import FindPackageShare
 
 PACKAGE = 'exca_funnel_control'
 
-#: s: the controller's stale_timeout in the demo (ros_demo.DEFAULT_STALE_TIMEOUT_S): on a
+#: s: the controller's stale_timeout in the demo (evaluation/demo.py DEFAULT_STALE_TIMEOUT_S): on a
 #: loaded 2-core machine the other process may hold the CPU longer than the shipped
 #: 50 ms, a correct fail-safe but not what a simulation is for.
 SIM_STALE_TIMEOUT_S = '0.2'

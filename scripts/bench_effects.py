@@ -12,15 +12,15 @@ only the medians mean anything. No assertion.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_plant import Q0, command  # noqa: E402
+from bench_plant import command, Q0  # noqa: E402
 
 from exca_plant_sim.effects import PlantEffects  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

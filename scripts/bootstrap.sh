@@ -7,10 +7,10 @@
 # 2. installs requirements.txt with the exact versions of constraints.txt,
 # 3. installs the project itself, editable (pip install -e): tests and tools
 #    then run the checkout's code and find config/ through the real lookup in
-#    exca_funnel_control/resources.py (its source-checkout branch; editable
+#    exca_funnel_control/model/resources.py (its source-checkout branch; editable
 #    installs install no data files, so no stale copy of config/ can shadow
 #    the checkout). The installed layouts (colcon, pip) are built and checked
-#    by test/test_packaging.py.
+#    by test/system/test_packaging.py.
 # Steps 2-3 are skipped while a stamp in the venv matches the hash of the
 # files that define them and the project is still installed.
 set -euo pipefail

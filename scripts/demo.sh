@@ -8,7 +8,7 @@
 #    package (its console scripts plant_sim and funnel_controller land on PATH);
 # 2. scripts/env.sh: loopback-only DDS discovery, a ROS_DOMAIN_ID of this shell's own,
 #    a temporary ROS_LOG_DIR;
-# 3. exca_eval demo (exca_funnel_control/ros_demo.py): both nodes as separate processes,
+# 3. exca_eval demo (exca_funnel_control/evaluation/demo.py): both nodes as separate processes,
 #    a leveling trajectory, metrics, figures and a rosbag2/MCAP recording in out/demo/.
 #
 # Relative --out paths are taken from the repository root. Exits with the demo's

@@ -23,7 +23,7 @@ def publish(points: int) -> None:
     import rclpy
     from trajectory_msgs.msg import JointTrajectory
 
-    from exca_funnel_control.ros_common import joint_trajectory_msg
+    from exca_funnel_control.ros.common import joint_trajectory_msg
     rclpy.init()
     node = rclpy.create_node("estop_latency_big_trajectory")
     pub = node.create_publisher(JointTrajectory, "/funnel_controller/joint_trajectory", 10)
@@ -49,9 +49,14 @@ def main(points: int) -> None:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Float64MultiArray
 
-    from exca_funnel_control.controller_node import FunnelControllerNode
-    from exca_funnel_control.ros_common import (PRESSURE_LABELS, GroupExecutor, SafetyThread,
-                                                float_array_msg, joint_state_msg)
+    from exca_funnel_control.ros.common import (
+        float_array_msg,
+        GroupExecutor,
+        joint_state_msg,
+        PRESSURE_LABELS,
+        SafetyThread,
+    )
+    from exca_funnel_control.ros.controller_node import FunnelControllerNode
     from exca_plant_sim.plant import ExcavatorPlant
     q0 = np.array([0.1656, -0.8577, -1.4024])
     p0 = ExcavatorPlant().equilibrium(q0)[6:12]

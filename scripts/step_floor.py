@@ -16,7 +16,7 @@ ways, so the figure a step cannot go below is measured rather than argued:
 * ``pin.crba`` and ``pin.crba + 2 pin.rnea``: Pinocchio's mass matrix and inverse
   dynamics of the packaged URDF, the calls C1's model terms make;
 * ``PID step`` and ``C1 step``: the real controllers, on the inputs of a recorded
-  closed-loop run (``ros_bench.record_closed_loop``), as the bench times them.
+  closed-loop run (``evaluation.bench.record_closed_loop``), as the bench times them.
 
 With numba importable (it is not a dependency: ``pip install numba`` in another
 virtual environment, with this checkout on ``PYTHONPATH``), two more rows show what a
@@ -38,19 +38,24 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
-from exca_funnel_control.controllers import make_controller
-from exca_funnel_control.resources import urdf_path
-from exca_funnel_control.ros_bench import (WARMUP_STEPS, machine_info, percentiles,
-                                           record_closed_loop, time_controller)
+from exca_funnel_control.control.factory import make_controller
+from exca_funnel_control.evaluation.bench import (
+    machine_info,
+    percentiles,
+    record_closed_loop,
+    time_controller,
+    WARMUP_STEPS,
+)
+from exca_funnel_control.model.resources import urdf_path
 
 
 def time_call(fn: Callable[[], object], steps: int, sleep_s: float) -> dict[str, float]:

@@ -10,10 +10,12 @@ imported only inside the fixture: core tests run with rclpy unimportable.
 
 from __future__ import annotations
 
+import atexit
+from collections.abc import Iterator
 import itertools
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -23,6 +25,7 @@ _DOMAIN_COUNT = 101  # usable ids 1..101 (0 is everybody's default)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % _DOMAIN_COUNT + 1))
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='exca_ros_log_')
+atexit.register(shutil.rmtree, os.environ['ROS_LOG_DIR'], ignore_errors=True)
 
 SESSION_DOMAIN_ID = int(os.environ['ROS_DOMAIN_ID'])
 _calls = itertools.count()

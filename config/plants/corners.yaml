@@ -1,12 +1,12 @@
-# Corner plants: each factor of the campaign's envelope (exca_funnel_control/campaign.py,
+# Corner plants: each factor of the campaign's envelope (exca_funnel_control/evaluation/campaign.py,
 # ENVELOPE) at its pessimistic end alone, then the worst combinations together, and two
 # plants that mimic the independent bench emulator of issue 13. Loaded by name:
 #   exca_eval run --plant NAME ...,  exca_eval compare --plant NAME ...,
-#   exca_funnel_control.closed_loop.evaluate(..., plant="NAME"),
+#   exca_funnel_control.evaluation.closed_loop.evaluate(..., plant="NAME"),
 #   exca_plant_sim.corners.load_plant("NAME").
 # Every plant starts from the nominal machine (config/excavator.yaml, the controller's own
 # model) and changes only what it lists. Keys per plant (all optional):
-#   deviation:  exca_funnel_control.params.PlantDeviation fields (factors on the model)
+#   deviation:  exca_funnel_control.model.params.PlantDeviation fields (factors on the model)
 #   effects:    exca_plant_sim.effects.PlantEffects fields (structure the model lacks)
 #   sensors:    exca_plant_sim.sensors.SensorSettings fields over the defaults
 #   bridge:     exca_plant_sim.bridge.BridgeSettings fields (a 100 Hz I/O bridge); absent: none

@@ -2,7 +2,7 @@
 # Plain YAML data read by exca_plant_sim.plant_node.load_scenario (Scenario.from_dict),
 # not a ROS parameter file: ROS parameters cannot hold a list of events.
 #   ros2 run exca_funnel_control plant_sim --ros-args -p scenario_file:=scenarios/step.yaml
-# Same events as exca_eval's "step" scenario (exca_funnel_control/closed_loop.py).
+# Same events as exca_eval's "step" scenario (exca_funnel_control/evaluation/closed_loop.py).
 name: step
 torque_steps:
   - t_start_s: 3.0                     # s, simulated time

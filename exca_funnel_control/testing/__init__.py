@@ -20,14 +20,18 @@ the topics::
 :class:`SimClockDriver` is the part that drives any node on a simulated clock;
 :func:`status_source` tells which node and task a /diagnostics status is from.
 """
-from exca_funnel_control.testing.harness import (ControllerHarness, SimClockDriver,
-                                                 change_state, private_context)
+from exca_funnel_control.testing.harness import (
+    change_state,
+    ControllerHarness,
+    private_context,
+    SimClockDriver,
+)
 
 
 def status_source(name: str) -> tuple[str, str]:
-    """:func:`exca_funnel_control.ros_common.status_source` (imported when called: this
+    """:func:`exca_funnel_control.ros.common.status_source` (imported when called: this
     package, like its harness, imports rclpy only when it is used)."""
-    from exca_funnel_control.ros_common import status_source as split
+    from exca_funnel_control.ros.common import status_source as split
     return split(name)
 
 

@@ -10,10 +10,10 @@ exact, so a stalled machine cannot make a sample look stale.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 import contextlib
 import gc
 import time
-from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -71,7 +71,7 @@ class SimClockDriver:
         command of that control tick."""
         from rosgraph_msgs.msg import Clock
 
-        from exca_funnel_control.ros_common import seconds_to_time
+        from exca_funnel_control.ros.common import seconds_to_time
         for _ in range(3):
             self.executor.spin_once(timeout_sec=0.0)
         count = len(self.commands)
@@ -148,7 +148,7 @@ class ControllerHarness(SimClockDriver):
         from std_srvs.srv import Trigger
         from trajectory_msgs.msg import JointTrajectory
 
-        from exca_funnel_control.controller_node import FunnelControllerNode
+        from exca_funnel_control.ros.controller_node import FunnelControllerNode
         record = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         params = {"use_sim_time": True, "autostart": True, **(overrides or {})}
         self.node = FunnelControllerNode(
@@ -202,7 +202,7 @@ class ControllerHarness(SimClockDriver):
         self.references.append((stamp, np.array(msg.position), np.array(msg.velocity)))
 
     def _on_diagnostics(self, msg: Any) -> None:
-        from exca_funnel_control.ros_common import status_source
+        from exca_funnel_control.ros.common import status_source
         mine = [s for s in msg.status if status_source(s.name)[0] == "funnel_controller"]
         values = {kv.key: kv.value for s in mine for kv in s.values}
         for s in mine:
@@ -225,11 +225,11 @@ class ControllerHarness(SimClockDriver):
 
     def joint_state(self, t: float, q: Any) -> Any:
         """The /joint_states message the peer publishes for ``q`` at ``t``."""
-        from exca_funnel_control.ros_common import joint_state_msg
+        from exca_funnel_control.ros.common import joint_state_msg
         return joint_state_msg(t, q)
 
     def pressure_msg(self) -> Any:
-        from exca_funnel_control.ros_common import float_array_msg
+        from exca_funnel_control.ros.common import float_array_msg
         return float_array_msg(self.p0, ["p"] * 6)
 
     def publish_inputs(self, joints: Any = None, pressures: Any = None) -> None:
@@ -255,7 +255,7 @@ class ControllerHarness(SimClockDriver):
             return
         from rosgraph_msgs.msg import Clock
 
-        from exca_funnel_control.ros_common import seconds_to_time
+        from exca_funnel_control.ros.common import seconds_to_time
         self.pub_clock.publish(Clock(clock=seconds_to_time(t)))
         self.spin_for(0.01)
 

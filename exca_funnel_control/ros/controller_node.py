@@ -1,0 +1,1256 @@
+# SPDX-License-Identifier: Apache-2.0
+"""ROS 2 node ``funnel_controller``: runs a core controller on the ROS contract.
+
+The node converts messages to arrays and back, owns the timer, the parameters, the QoS
+and the logging; the control law is :mod:`exca_funnel_control.control.factory` and the
+reference :mod:`exca_funnel_control.reference.trajectory`. Topics, parameters and behaviour are
+listed in ``docs/ros_interface.md``.
+
+It is a managed (lifecycle) node, as ros2_control's controllers are::
+
+    unconfigured --configure--> inactive --activate--> active --deactivate--> inactive
+    inactive --cleanup--> unconfigured;  any --shutdown--> finalized
+
+``configure`` loads the machine file, the URDF and the gains, checks the bridge mapping
+and warms up (the first Pinocchio calls, one dry controller step); unconfigured and
+inactive it commands nothing (it has no /valve_voltages publisher then, so it does not
+count as a commander). ``activate`` arms it; ``deactivate`` publishes 0 V once, then
+stays silent. ``autostart`` configures and activates at start (simulation, demos).
+
+States while active::
+
+    WAITING --(fresh, valid /joint_states and /cylinder_pressures)--> RUNNING
+    RUNNING --(stale or invalid input, funnel breach, /emergency_stop, heartbeat lost,
+               a late or stalled loop, error)--> FAULT
+    FAULT   --(~/reset while the inputs are valid and the e-stop is released, or
+               deactivate then activate)--> RUNNING
+
+RUNNING follows the current trajectory, which at first and after every reset or fault is
+a hold of the measured position (no jump at start-up). In WAITING and FAULT the valves get
+0 V; a fault is logged once, reported as ERROR on /diagnostics and latched. A new
+trajectory never clears a fault. The input plausibility rules (frozen or late streams,
+impossible jumps and values) and the valve watchdog are
+:mod:`exca_funnel_control.safety.monitor` (table: docs/faults.md).
+
+Threads. The main thread runs the control loop, the inputs, the trajectory, the
+parameters and the lifecycle services. The e-stop, ``~/reset`` and the periodic status
+are in :attr:`FunnelControllerNode.safety_callback_group`, which ``run_node`` runs in a
+thread of its own (:class:`~exca_funnel_control.ros.common.SafetyThread`), so an e-stop
+acts while the main thread is busy (a long trajectory). A third thread, the loop
+watchdog, says ERROR when the loop has not ticked for two periods and fails safe when it
+has not for ``stale_timeout``. ``_command_lock`` orders every valve command against the
+fault latch: once an e-stop (or any fault) has published 0 V, no step's command follows
+it. ``~/reset`` only asks; the next tick re-arms (the control state has one writer).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+import dataclasses
+import functools
+import math
+import sys
+import threading
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from exca_funnel_control.control.factory import (
+    CONTROLLERS,
+    default_gains,
+    gains_class,
+    make_controller,
+    MAX_DEADBAND_V,
+    with_deadband,
+)
+from exca_funnel_control.model.dynamics import RigidBodyModel
+from exca_funnel_control.model.params import JOINT_NAMES, load_machine, ParameterError
+from exca_funnel_control.model.resources import config_path, urdf_path
+from exca_funnel_control.model.types import Controller, ControllerInput, Reference
+from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
+from exca_funnel_control.ros.common import (
+    build_dataclass,
+    declare_dataclass_parameters,
+    declare_parameter,
+    DiagnosticsReporter,
+    ESTOP_QOS,
+    float_array_msg,
+    format_vector,
+    joint_state_msg,
+    joint_state_to_arrays,
+    Level,
+    MessageError,
+    now_seconds,
+    PRESSURE_LABELS,
+    pressures_from_msg,
+    QUIET_PUBLISHER,
+    QUIET_SUBSCRIPTION,
+    RELIABLE_QOS,
+    run_node,
+    SENSOR_QOS,
+    time_to_seconds,
+    trajectory_from_msg,
+    trajectory_msg_from_serialized,
+    VALVE_LABELS,
+)
+from exca_funnel_control.safety.monitor import (
+    ImplausibleInput,
+    InputStream,
+    JointStateCheck,
+    MonitorSettings,
+    PressureCheck,
+    ValveWatchdog,
+)
+from exca_funnel_control.safety.phase_lock import TickPhaseLock
+
+FloatArray = NDArray[np.float64]
+ControllerFactory = Callable[..., Controller]
+
+NODE_NAME = "funnel_controller"
+GAINS_PREFIX = "gains."
+MONITOR_PREFIX = "monitor."
+#: values of the ``trigger`` parameter: what starts a control step
+TRIGGERS = ("timer", "samples")
+#: values of the ``stamp_source`` parameter: what a sample's time is
+STAMP_SOURCES = ("header", "receive")
+#: how often (s) the node counts the other publishers of its valve commands: a second
+#: commander is a set-up error, found within this (plus DDS discovery) rather than at
+#: every tick's cost
+COMMANDERS_CHECK_S = 0.1
+#: gains fields fixed by the ``controller`` parameter, not declared on their own
+FIXED_GAINS = ("variant",)
+#: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
+TASKS = ("inputs", "control", "timing")
+#: the loop watchdog: no tick for this many periods is ERROR on /diagnostics ("never OK
+#: while the loop does not run"); for stale_timeout, a latched fault (0 V)
+WATCHDOG_PERIODS = 2
+#: under use_sim_time the loop follows /clock, which a paused or slow simulation holds:
+#: the watchdog then reports ERROR after this much wall time (s) without a tick and
+#: clears it when /clock moves again (the plant stands still too: not a latched fault).
+#: One second: the status period, so a test or a simulation stepping slower than real
+#: time by less than that does not flicker.
+SIM_CLOCK_SILENCE_S = 1.0
+#: how long (s) deactivate waits for the subscribers to acknowledge its 0 V before the
+#: valve publisher is destroyed
+DEACTIVATE_ACK_S = 0.2
+
+#: Plot topics (``~/<name>``, sensor_msgs/JointState): the ControlOutput signal (and its
+#: factor to SI) in the position, velocity and effort field. The fields follow the
+#: backstepping steps: position = step 1 (angle), velocity = step 2 (speed), effort =
+#: step 3 (cylinder force, N). A signal the running controller does not give stays empty.
+SIGNAL_TOPICS: dict[str, tuple[tuple[str, float] | None, ...]] = {
+    "tracking_error": (("e1", 1.0), ("e2", 1.0), ("e3", 1e3)),
+    "funnel_bounds": (("F1", 1.0), ("F2", 1.0), ("F3", 1e3)),
+    "transformed_errors": (("z1", 1.0), ("z2", 1.0), ("z3", 1.0)),
+    "virtual_controls": (None, ("alpha1", 1.0), ("alpha2", 1e3)),
+    "nn_estimates": (None, ("nn2", 1.0), ("nn3", 1e3)),
+    "estimated_state": (("q_est", 1.0), ("qd_est", 1.0), ("force_kN", 1e3)),
+}
+
+
+def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Wrap a subscription or timer callback: an exception goes to the fail-safe, never out."""
+    def wrap(method: Callable[..., None]) -> Callable[..., None]:
+        @functools.wraps(method)
+        def guarded(self: "FunnelControllerNode", *args: Any) -> None:
+            try:
+                method(self, *args)
+            except Exception as exc:  # noqa: BLE001 - a callback must not raise into rclpy
+                self._internal_error(what, exc)
+        return guarded
+    return wrap
+
+
+def _transition(what: str) -> Callable[[Callable[..., TransitionCallbackReturn]],
+                                       Callable[..., TransitionCallbackReturn]]:
+    """Wrap a lifecycle transition: a ParameterError or any exception is logged with the
+    reason and fails the transition (rclpy would turn it into ERROR without a word)."""
+    def wrap(method: Callable[..., TransitionCallbackReturn]
+             ) -> Callable[..., TransitionCallbackReturn]:
+        @functools.wraps(method)
+        def guarded(self: "FunnelControllerNode", state: LifecycleState
+                    ) -> TransitionCallbackReturn:
+            try:
+                result = method(self, state)
+            except (ParameterError, ValueError, OSError) as exc:
+                self._transition_error = f"{what} failed: {exc}"
+                self.get_logger().error(self._transition_error)
+                return TransitionCallbackReturn.FAILURE
+            except Exception as exc:  # noqa: BLE001 - reported, then the transition fails
+                self._transition_error = f"{what} failed: {exc!r}"
+                self.get_logger().error(f"{self._transition_error}\n{traceback.format_exc()}")
+                return TransitionCallbackReturn.ERROR
+            if result == TransitionCallbackReturn.SUCCESS:
+                self._transition_error = None
+            return result
+        return guarded
+    return wrap
+
+
+class FunnelControllerNode(LifecycleNode):
+    """The ``funnel_controller`` node; see the module docstring and docs/ros_interface.md.
+
+    Parameters
+    ----------
+    controller_factory
+        Builds the core controller, called like
+        :func:`exca_funnel_control.control.factory.make_controller` (the default); tests pass
+        a double here.
+    **node_kwargs
+        Passed to ``rclpy.lifecycle.LifecycleNode`` (``context``, ``parameter_overrides``,
+        ...).
+
+    Raises
+    ------
+    ParameterError, rclpy.exceptions.ParameterException
+        A parameter breaks its rule; with ``autostart``, also when configure or activate
+        fails (the message says why).
+    """
+
+    def __init__(self, *, controller_factory: ControllerFactory | None = None,
+                 **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self._factory = controller_factory or make_controller
+        self._transition_error: str | None = None
+        self._declare_parameters()
+        self._period = 1.0 / self._rate_hz
+        # the safety path: e-stop, reset and the periodic status run here, in a thread of
+        # their own under run_node (see the module docstring)
+        self.safety_callback_group = MutuallyExclusiveCallbackGroup()
+        self._command_lock = threading.RLock()
+        self._controller: Controller | None = None
+        self._machine: Any = None
+        self._active = False
+        self._configured = False
+        # inputs
+        self._joints = InputStream("/joint_states", changes="header.stamp has not changed")
+        self._pressure_input = InputStream("/cylinder_pressures",
+                                           changes="none of the 6 values has changed")
+        self._q: FloatArray | None = None
+        self._qd: FloatArray | None = None
+        self._t_sample: float | None = None
+        self._pressures: FloatArray | None = None
+        self._estop_pressed = False          # the last /emergency_stop value
+        self._estop_rx_s: float | None = None   # node-clock time of the last one
+        self._estop_presses = 0              # e-stops so far (a reset asked before one is void)
+        # state
+        self._trajectory: WaypointTrajectory | None = None   # None: WAITING
+        self._fault: str | None = None
+        self._estop_latched = False
+        self._reset_request: tuple[int, str] | None = None    # (e-stop count, why)
+        self._pending_gains: Any = None
+        self._gains_change = ""                 # what the last run-time gains change kept
+        self._t_last_step: float | None = None
+        self._t_last_tick: float | None = None
+        self._tick_wall: float | None = None  # time.monotonic() of the last tick
+        self._loop_silent = False            # the watchdog's ERROR is out
+        self._step_armed = False             # trigger samples: a tick wants a step
+        self._t_armed = 0.0                  # ... armed at this node-clock time
+        self._new_joints = self._new_pressures = False   # ... and these came since it
+        self._u: FloatArray | list[float] = np.zeros(3)
+        self._compute_s = 0.0
+        self._compute_max_s = 0.0
+        self._late_ticks = 0
+        self._rejected = 0
+        self._timer: Any = None
+        self._phase_lock: TickPhaseLock | None = None
+        self._pub_valves: Any = None
+        self._valve_topic = "/valve_voltages"
+        self._other_commanders = 0
+        self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._rate_hz))
+        self._commanders_countdown = 0
+        self._pub_reference = self._pub_compute = None
+        self._pub_signals: dict[str, Any] = {}
+        self._inputs: list[Any] = []         # what configure creates and cleanup destroys
+
+        self._diagnostics = DiagnosticsReporter(
+            self, self._hardware_id, self._diagnostic_values, tasks=TASKS,
+            callback_group=self.safety_callback_group)
+        self._report_lifecycle("unconfigured: call configure, then activate (or start with "
+                               "autostart:=true)")
+        # the operator's path exists in every state: the e-stop's value decides whether
+        # activate may arm, and ~/reset answers why it cannot
+        self.create_subscription(Bool, "emergency_stop", self._on_emergency_stop, ESTOP_QOS,
+                                 event_callbacks=QUIET_SUBSCRIPTION,
+                                 callback_group=self.safety_callback_group)
+        self.create_service(Trigger, "~/reset", self._on_reset,
+                            callback_group=self.safety_callback_group)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._watchdog_stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch_loop, daemon=True,
+                                          name=f"{NODE_NAME}_watchdog")
+        self._watchdog.start()
+        if self._autostart:
+            for step in (self.trigger_configure, self.trigger_activate):
+                if step() != TransitionCallbackReturn.SUCCESS:
+                    self._stop_watchdog()
+                    raise ParameterError(self._transition_error or
+                                         f"autostart: {step.__name__} failed")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        """Declare every parameter (cheap: loading the files is configure's work)."""
+        kind = declare_parameter(
+            self, "controller", "C1", "core controller: C1 adaptive funnel backstepping, C2 "
+            "constant funnels, C3 adaptive NN backstepping without funnel, PID baseline",
+            constraints="one of " + ", ".join(CONTROLLERS))
+        if kind not in CONTROLLERS:
+            raise ParameterError(f"parameter controller = {kind!r}: must be one of "
+                                 f"{', '.join(CONTROLLERS)}")
+        self._kind: str = kind
+        self._autostart: bool = declare_parameter(
+            self, "autostart", False, "configure and activate at start (simulation and "
+            "demos); false: start unconfigured and wait for the lifecycle transitions, as a "
+            "real bench does")
+        self._hardware_id: str = declare_parameter(
+            self, "hardware_id", "excavator_arm", "DiagnosticStatus.hardware_id of the "
+            "statuses (the machine this controller drives)")
+        self._rate_hz: float = declare_parameter(self, "rate_hz", 100.0, "control loop rate",
+                                                 "Hz", min=1.0, max=1000.0)
+        self._trigger: str = declare_parameter(
+            self, "trigger", "timer", "what starts a control step: timer = each tick of the "
+            "rate_hz timer, with the newest samples; samples = the first /joint_states and "
+            "/cylinder_pressures samples that have both arrived after each tick, so the "
+            "command follows the samples by the step time alone (the tick still judges the "
+            "inputs and the faults)",
+            constraints="timer or samples")
+        if self._trigger not in TRIGGERS:
+            raise ParameterError(f"parameter trigger = {self._trigger!r}: must be one of "
+                                 f"{', '.join(TRIGGERS)}")
+        self._stale_timeout: float = declare_parameter(
+            self, "stale_timeout", 0.05, "largest age of /joint_states and /cylinder_pressures "
+            "(by receive time) before the controller fails safe; also the longest the control "
+            "loop may be late or silent", "s", min=1e-3, max=10.0)
+        self._min_blend: float = declare_parameter(
+            self, "min_blend_time", 0.1, "shortest blend from the running reference into a "
+            "new trajectory whose first point is due sooner", "s", min=1e-3, max=10.0)
+        self._publish_signals: bool = declare_parameter(
+            self, "publish_signals", True, "publish the reference and the controller's "
+            "internals on ~/reference, ~/tracking_error, ~/funnel_bounds, ... (for plots)")
+        self._machine_file: str = declare_parameter(
+            self, "machine_file", "", "machine description YAML ('' = the packaged "
+            "config/excavator.yaml)")
+        self._urdf_file: str = declare_parameter(
+            self, "urdf_file", "", "URDF of the arm ('' = the packaged config/excavator.urdf)")
+        self._measured_deadband: float = declare_parameter(
+            self, "measured_deadband_V", -1.0, "valve deadband measured on the machine by "
+            "'exca_eval deadband --ros' (README, 'Before C1 runs a machine'): the controller "
+            "compensates it instead of the machine file's deadband_V, and its gains default to "
+            "those for a measured deadband (controllers.COMMISSIONED_GAINS); negative = not "
+            "measured", "V", min=-1.0, max=MAX_DEADBAND_V)
+        self._commissioned = self._measured_deadband >= 0.0
+        # --- the bridge mapping (checked at configure)
+        self._joint_names: list[str] = declare_parameter(
+            self, "joints", list(JOINT_NAMES), "names of the boom, arm and bucket joints on "
+            "/joint_states and in trajectories, in that order (as joint_trajectory_controller's "
+            "joints)", constraints="3 distinct non-empty names")
+        self._pressure_layout: list[str] = declare_parameter(
+            self, "pressure_layout", list(PRESSURE_LABELS), "what each of the 6 values of "
+            "/cylinder_pressures is, in message order", constraints="an order of "
+            + ", ".join(PRESSURE_LABELS))
+        self._valve_sign: list[int] = declare_parameter(
+            self, "valve_sign", [1, 1, 1], "polarity of each valve (boom, arm, bucket): -1 "
+            "when the bridge's positive command retracts the cylinder", constraints="each "
+            "1 or -1")
+        self._valve_scale: list[float] = declare_parameter(
+            self, "valve_scale", [1.0, 1.0, 1.0], "what the bridge takes per volt of command "
+            "(boom, arm, bucket): /valve_voltages carries valve_sign * valve_scale * u",
+            min=1e-3, max=1e3)
+        self._stamp_source: str = declare_parameter(
+            self, "stamp_source", "header", "what a sample's time is: header = header.stamp "
+            "(needs the clocks synchronised); receive = its arrival on this node's clock, for "
+            "a bridge that leaves header.stamp zero or constant",
+            constraints="header or receive")
+        if self._stamp_source not in STAMP_SOURCES:
+            raise ParameterError(f"parameter stamp_source = {self._stamp_source!r}: must be "
+                                 f"one of {', '.join(STAMP_SOURCES)}")
+        self._stamp_receive = self._stamp_source == "receive"
+        self._heartbeat_s: float = declare_parameter(
+            self, "estop_heartbeat_timeout", 0.0, "operator dead-man: with a value > 0, fail "
+            "safe when no /emergency_stop message (of either value) has arrived for this "
+            "long; 0 = off", "s", min=0.0, max=60.0)
+        self._gains = declare_dataclass_parameters(
+            self, GAINS_PREFIX, gains_class(kind),
+            defaults=default_gains(kind, commissioned=self._commissioned), fixed=FIXED_GAINS)
+        self._monitor: MonitorSettings = declare_dataclass_parameters(
+            self, MONITOR_PREFIX, MonitorSettings, force_read_only=True)
+
+    def _check_mapping(self) -> None:
+        """The bridge mapping's rules (configure); raises ParameterError naming the rule."""
+        names = [str(n) for n in self._joint_names]
+        if len(names) != 3 or len(set(names)) != 3 or not all(names):
+            raise ParameterError(f"parameter joints = {names!r}: must be 3 distinct non-empty "
+                                 "names (boom, arm, bucket)")
+        layout = [str(n) for n in self._pressure_layout]
+        if sorted(layout) != sorted(PRESSURE_LABELS):
+            raise ParameterError(f"parameter pressure_layout = {layout!r}: must name each of "
+                                 f"{', '.join(PRESSURE_LABELS)} once")
+        signs = list(self._valve_sign)
+        if len(signs) != 3 or any(s not in (1, -1) for s in signs):
+            raise ParameterError(f"parameter valve_sign = {signs!r}: must be 3 values, each "
+                                 "1 or -1 (boom, arm, bucket)")
+        if len(self._valve_scale) != 3:
+            raise ParameterError(f"parameter valve_scale = {self._valve_scale!r}: must be 3 "
+                                 "values (boom, arm, bucket)")
+        # the contract's order from the message's: None when they agree (no copy per sample)
+        index = [layout.index(label) for label in PRESSURE_LABELS]
+        self._pressure_index = None if index == list(range(6)) else np.array(index)
+        factor = [float(s) * float(k) for s, k in zip(signs, self._valve_scale)]
+        self._valve_factor = None if factor == [1.0, 1.0, 1.0] else factor
+
+    def _build_controller(self, gains: Any) -> Controller:
+        return self._factory(self._kind, machine=self._machine, rigid=self._rigid,
+                             gains_overrides=dataclasses.asdict(gains))
+
+    def _use_sim_time(self) -> bool:
+        return bool(self.get_parameter("use_sim_time").value)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse use_sim_time at run time; validate a change of gains (the next control
+        step applies it, keeping the learned state where it still means something)."""
+        for p in parameters:
+            if p.name == "use_sim_time" and bool(p.value) != self._use_sim_time():
+                return SetParametersResult(successful=False, reason=(
+                    "use_sim_time is fixed at start (like rate_hz): the loop's clock cannot "
+                    "change under a running controller; restart the node with it"))
+        changes = {p.name[len(GAINS_PREFIX):]: p.value for p in parameters
+                   if p.name.startswith(GAINS_PREFIX)}
+        if not changes:
+            return SetParametersResult(successful=True)
+        current = self._pending_gains or self._gains
+        try:
+            gains = build_dataclass(type(current), GAINS_PREFIX,
+                                    {**dataclasses.asdict(current), **changes})
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending_gains = gains
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ lifecycle
+    @_transition("configure")
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load the machine, the URDF and the gains, check the mapping, create the inputs
+        and the plot publishers, and warm up (first Pinocchio calls, one dry step)."""
+        self._check_mapping()
+        try:
+            machine = load_machine(self._machine_file or None)
+            self._machine_path = self._machine_file or str(config_path("excavator.yaml"))
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f"parameter machine_file = {self._machine_file!r}: {exc}"
+                                 ) from exc
+        if self._commissioned:
+            machine = with_deadband(machine, self._measured_deadband)
+        try:
+            self._rigid = RigidBodyModel(self._urdf_file or None)
+            self._urdf_path = self._urdf_file or str(urdf_path())
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise ParameterError(f"parameter urdf_file = {self._urdf_file!r}: {exc}") from exc
+        self._machine = machine
+        self._u_max = float(machine.hydraulics.u_max_V)
+        self._controller = self._build_controller(self._gains)
+        if self._factory is make_controller:      # a test's double has nothing to warm
+            self._warm_up()
+        self._joint_check = JointStateCheck(self._monitor, machine.q_lower, machine.q_upper)
+        self._pressure_check = PressureCheck(self._monitor)
+        self._valve_watchdog = ValveWatchdog(self._monitor)
+        if self._publish_signals:
+            self._pub_reference = self.create_lifecycle_publisher(
+                JointState, "~/reference", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
+            self._pub_signals = {name: self.create_lifecycle_publisher(
+                JointState, f"~/{name}", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
+                for name in SIGNAL_TOPICS}
+            self._pub_compute = self.create_lifecycle_publisher(
+                Float64, "~/step_compute_time", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
+        self._inputs = [
+            self.create_subscription(JointState, "joint_states", self._on_joint_states,
+                                     SENSOR_QOS, event_callbacks=QUIET_SUBSCRIPTION),
+            self.create_subscription(Float64MultiArray, "cylinder_pressures",
+                                     self._on_pressures, SENSOR_QOS,
+                                     event_callbacks=QUIET_SUBSCRIPTION),
+            # raw: _on_trajectory judges the size before the message is converted (a
+            # 200,000-point one would hold the interpreter, the e-stop's thread too, for s)
+            self.create_subscription(JointTrajectory, "~/joint_trajectory",
+                                     self._on_trajectory, RELIABLE_QOS, raw=True)]
+        if self._trigger == "samples" and self._use_sim_time():
+            # the samples come with stamps ahead of the /clock the step reads: the step
+            # would pair a reference with a measurement a sample period newer
+            self.get_logger().warn("trigger samples is meant for the system clock; under "
+                                   "use_sim_time the step pairs the reference of the last "
+                                   "/clock with newer samples (use trigger timer)")
+        self._configured = True
+        self.get_logger().info(
+            f"configured: controller {self._kind}, {self._rate_hz:g} Hz, step on "
+            f"{self._trigger}, stale_timeout {self._stale_timeout * 1e3:g} ms, machine "
+            f"{self._machine_path}, urdf {self._urdf_path}, "
+            f"{'simulated' if self._use_sim_time() else 'system'} clock, valve deadband "
+            f"{machine.hydraulics.deadband_V:g} V "
+            f"({'measured' if self._commissioned else 'from the machine file'}), joints "
+            f"{list(self._joint_names)}, stamps from {self._stamp_source}")
+        self._report_lifecycle("inactive: configured, not commanding (call activate)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _warm_up(self) -> None:
+        """The first Pinocchio calls and one dry step at the machine's home, then reset: the
+        first real step does not pay for lazy set-up (caches, compilation)."""
+        assert self._controller is not None and self._machine is not None
+        q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
+        p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
+        self._rigid.mass_matrix(q)
+        self._rigid.gravity(q)
+        self._controller.restart_funnel(0.0)
+        self._controller.step(self._period, self._period, ControllerInput(q, p, np.zeros(3)),
+                              Reference.hold(q))
+        self._controller.reset()
+
+    @_transition("activate")
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Arm: WAITING until the inputs are valid, then hold the first valid position."""
+        if self._estop_pressed:
+            self._transition_error = ("activate refused: the emergency stop is active "
+                                      "(publish false on /emergency_stop first)")
+            self.get_logger().error(self._transition_error)
+            return TransitionCallbackReturn.FAILURE
+        with self._command_lock:
+            self._fault = None
+            self._estop_latched = False
+            self._reset_request = None
+            self._trajectory = None
+            self._t_last_step = self._t_last_tick = self._tick_wall = None
+            self._loop_silent = False
+            self._step_armed = False
+            assert self._controller is not None
+            self._controller.reset()
+            self._valve_watchdog.reset()
+            self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages",
+                                                     RELIABLE_QOS)
+            self._valve_topic = self._pub_valves.topic_name
+            self._other_commanders = 0
+            self._commanders_countdown = 0
+            self._timer = self.create_timer(self._period, self._on_tick)
+            # trigger samples on the system clock: keep the tick between two samples
+            locked = self._trigger == "samples" and not self._use_sim_time()
+            self._phase_lock = TickPhaseLock(self._period) if locked else None
+            self._active = True
+        result = super().on_activate(state)          # enables the lifecycle publishers
+        t = now_seconds(self)
+        self._report(Level.WARN, self._waiting_message(t))
+        self._report_timing(Level.OK, f"loop at {self._rate_hz:g} Hz")
+        self.get_logger().info("activated: holds the first valid position, then follows "
+                               "trajectories")
+        return result
+
+    @_transition("deactivate")
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """0 V once, then silence (no timer, no valve publisher)."""
+        self._disarm("deactivated")
+        result = super().on_deactivate(state)
+        self._report_lifecycle("inactive: deactivated, not commanding (call activate)")
+        return result
+
+    def _disarm(self, why: str) -> None:
+        """Stop the loop, publish 0 V once and let the valve publisher go."""
+        with self._command_lock:
+            self._active = False
+            if self._timer is not None:
+                self.destroy_timer(self._timer)
+                self._timer = None
+            publisher, self._pub_valves = self._pub_valves, None
+            if publisher is not None:
+                self._u = np.zeros(3)
+                publisher.publish(float_array_msg(np.zeros(3), VALVE_LABELS))
+        if publisher is not None:
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(DEACTIVATE_ACK_S * 1e9)))
+            self.destroy_publisher(publisher)
+            self.get_logger().info(f"{why}: valves at 0 V, no further commands")
+
+    @_transition("cleanup")
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release what configure made."""
+        self._release()
+        self._report_lifecycle("unconfigured: cleaned up (call configure)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        for sub in self._inputs:
+            self.destroy_subscription(sub)
+        self._inputs = []
+        for pub in [self._pub_reference, self._pub_compute, *self._pub_signals.values()]:
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        self._pub_reference = self._pub_compute = None
+        self._pub_signals = {}
+        self._controller = None
+        self._configured = False
+
+    @_transition("shutdown")
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From any state: 0 V once if active, then release everything."""
+        if self._active:
+            self._disarm("shutting down")
+            super().on_deactivate(state)
+        self._release()
+        self._report_lifecycle("finalized: shut down")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: 0 V if armed, release, and go back to unconfigured."""
+        try:
+            if self._active:
+                self._disarm("error in a transition")
+            self._release()
+        except Exception as exc:  # noqa: BLE001 - on_error must answer
+            self.get_logger().error(f"on_error: {exc!r}")
+        self._report_lifecycle(f"unconfigured after an error: {self._transition_error}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def lifecycle_state(self) -> str:
+        """The current lifecycle state's label (unconfigured, inactive, active, ...)."""
+        return self._state_machine.current_state[1]
+
+    def stop(self) -> None:
+        """The executable's exit (run_node): the shutdown transition, so an armed
+        controller's last word is 0 V."""
+        self._stop_watchdog()
+        if self.lifecycle_state() not in ("finalized",):
+            self.trigger_shutdown()
+
+    def _stop_watchdog(self) -> None:
+        self._watchdog_stop.set()
+        if self._watchdog.is_alive() and threading.current_thread() is not self._watchdog:
+            self._watchdog.join(1.0)
+
+    def destroy_node(self) -> None:
+        self._stop_watchdog()
+        super().destroy_node()
+
+    # ------------------------------------------------------------------ status
+    def _report(self, level: Level, message: str) -> None:
+        """The control task's status (the state machine)."""
+        self._diagnostics.update(level, message, "control")
+
+    def _report_timing(self, level: Level, message: str) -> None:
+        self._diagnostics.update(level, message, "timing")
+
+    def _report_lifecycle(self, message: str) -> None:
+        """Not active: no task is OK (the node commands nothing)."""
+        for task in TASKS:
+            self._diagnostics.update(Level.WARN, message, task)
+
+    def _report_inputs(self, problem: str | None) -> None:
+        if problem is None:
+            self._diagnostics.update(Level.OK, "inputs valid", "inputs")
+        else:
+            level = Level.ERROR if self._fault is not None else Level.WARN
+            self._diagnostics.update(level, problem, "inputs")
+
+    # ------------------------------------------------------------------ inputs
+    @_callback("/joint_states")
+    def _on_joint_states(self, msg: JointState) -> None:
+        t = now_seconds(self)
+        try:
+            q, qd = joint_state_to_arrays(msg, self._joint_names)
+        except MessageError as exc:
+            self._reject_input(self._joints, str(exc))
+            return
+        # stamp_source receive: the arrival is the sample time (a bridge without stamps)
+        stamp = t if self._stamp_receive else time_to_seconds(msg.header.stamp)
+        # every sample judged on arrival, against the last accepted one (monitor.py): its
+        # stamp (ahead, behind, zero) unless the clock has not started, its velocity, jump
+        clock_started = t != 0.0 or not self._use_sim_time()
+        rx = t if clock_started else None
+        try:
+            fresh = self._joint_check.check(
+                stamp, q, qd, rx_s=rx,
+                age_limit_s=self._stale_timeout if self._monitor.check_sample_age else None)
+        except ImplausibleInput as exc:
+            self._reject_input(self._joints, str(exc))
+            return
+        self._joints.accept(t, fresh, stamp, clock_started=clock_started)
+        if fresh:                        # a repeated stamp is the same sample again
+            self._q, self._qd, self._t_sample = q, qd, stamp
+            self._new_joints = True
+            if self._phase_lock is not None:
+                self._phase_lock.on_sample(stamp)
+            self._step_on_samples(t)
+
+    @_callback("/cylinder_pressures")
+    def _on_pressures(self, msg: Float64MultiArray) -> None:
+        t = now_seconds(self)
+        try:
+            p = pressures_from_msg(msg)
+        except MessageError as exc:
+            self._reject_input(self._pressure_input, str(exc))
+            return
+        if self._pressure_index is not None:      # pressure_layout: into the contract's order
+            p = p[self._pressure_index]
+        try:
+            # the stuck rule times on the node's clock, once it runs (a simulated clock
+            # reads 0 before its first /clock)
+            changed = self._pressure_check.check(
+                p, t if t != 0.0 or not self._use_sim_time() else None)
+        except ImplausibleInput as exc:
+            self._reject_input(self._pressure_input, str(exc))
+            return
+        self._pressures = p
+        self._pressure_input.accept(t, changed)
+        self._new_pressures = True
+        self._step_on_samples(t)
+
+    def _step_on_samples(self, t: float) -> None:
+        """Trigger samples: the armed step runs once a joint and a pressure sample have
+        both arrived since the tick (the bridge's pair, whichever comes second)."""
+        if self._step_armed and self._new_joints and self._new_pressures:
+            self._step_armed = False
+            if self._fault is None and self._trajectory is not None:
+                self._step(t)
+                if self._phase_lock is not None:
+                    self._set_timer_period(self._phase_lock.on_step(self._t_armed, t))
+
+    def _reject_input(self, source: InputStream, reason: str) -> None:
+        self._rejected += 1
+        source.reject(reason)            # invalid, and ~/reset waits for a run of valid ones
+        self._enter_fault(f"invalid {source.topic}: {reason}")
+
+    @_callback("/emergency_stop")
+    def _on_emergency_stop(self, msg: Bool) -> None:
+        """On the safety thread: true publishes 0 V itself and latches, whatever the main
+        thread is doing; either value feeds the heartbeat (estop_heartbeat_timeout)."""
+        self._estop_rx_s = now_seconds(self)
+        pressed = bool(msg.data)
+        with self._command_lock:
+            self._estop_pressed = pressed
+            if pressed:
+                self._estop_presses += 1
+                if self._active:
+                    self._estop_latched = True
+                    self._enter_fault("emergency stop (/emergency_stop true)",
+                                      always_publish=True)
+
+    def _input_problem(self, t: float, detail: bool = True) -> str | None:
+        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
+        ahead), or the valves cannot be commanded (another node publishes them)."""
+        m = self._monitor
+        problems = [p for p in (
+            self._commanders_problem(),
+            self._heartbeat_problem(t, detail),
+            self._joints.problem(t, self._stale_timeout, freeze_timeout_s=self._stale_timeout,
+                                 check_age=m.check_sample_age, detail=detail),
+            self._pressure_input.problem(t, self._stale_timeout,
+                                         freeze_timeout_s=m.pressure_freeze_timeout_s,
+                                         detail=detail)) if p]
+        return "; ".join(problems) if problems else None
+
+    def _heartbeat_problem(self, t: float, detail: bool = True) -> str | None:
+        """The operator's dead-man (estop_heartbeat_timeout > 0): no /emergency_stop
+        message of either value for longer than the timeout."""
+        if self._heartbeat_s <= 0.0:
+            return None
+        if self._estop_rx_s is None:
+            return (f"no /emergency_stop heartbeat received yet (estop_heartbeat_timeout "
+                    f"{self._heartbeat_s:g} s)")
+        age = t - self._estop_rx_s
+        if age > self._heartbeat_s:
+            if not detail:
+                return "/emergency_stop heartbeat lost"
+            return (f"/emergency_stop heartbeat lost: last message {age:.3f} s ago "
+                    f"(estop_heartbeat_timeout {self._heartbeat_s:g} s)")
+        return None
+
+    def _commanders_problem(self) -> str | None:
+        """Another publisher on the valve command topic: two nodes would drive the valves
+        in turn. Counted by :meth:`_count_commanders`."""
+        if self._other_commanders <= 0:
+            return None
+        return (f"{self._other_commanders} other publisher(s) on {self._valve_topic}: only "
+                "one node may command the valves (a second controller or a test tool running?)")
+
+    def _count_commanders(self, now: bool = False) -> None:
+        """Count the other publishers of the valve commands (a graph query, about 15 µs),
+        every ``COMMANDERS_CHECK_S`` or ``now``."""
+        self._commanders_countdown -= 1
+        if now or self._commanders_countdown <= 0:
+            self._commanders_countdown = self._commanders_every
+            self._other_commanders = self.count_publishers(self._valve_topic) - 1
+
+    def _waiting_message(self, t: float) -> str:
+        clock = " and /clock" if self._use_sim_time() and t == 0.0 else ""
+        return f"waiting for valid inputs{clock}: {self._input_problem(t, detail=False)}"
+
+    # ------------------------------------------------------------------ trajectory, reset
+    @_callback("~/joint_trajectory")
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        t = now_seconds(self)
+        log = self.get_logger()
+        if not self._active:
+            log.warn(f"trajectory rejected: the controller is {self.lifecycle_state()}, not "
+                     "active (activate arms it)")
+            return
+        if self._estop_latched:
+            log.warn("trajectory rejected: the emergency stop is latched; call "
+                     "~/reset once /emergency_stop is false")
+            return
+        if self._fault is not None:
+            # since 0.2 a trajectory, which any node may publish, never re-arms
+            log.warn(f"trajectory rejected: a fault is latched ({self._fault}); call ~/reset "
+                     "(or deactivate, then activate) once the inputs are valid")
+            return
+        # the size, the duration and the start stamp first: they cost nothing, and a
+        # trajectory too large is told so, not that the inputs went stale meanwhile
+        limits = self._monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
+        if isinstance(msg, bytes):
+            # a raw subscription: judged by its size before rclpy builds the message
+            try:
+                msg = trajectory_msg_from_serialized(msg, limits.max_points)
+            except TrajectoryError as exc:
+                self._rejected += 1
+                log.warn(f"trajectory rejected: {exc}" + (
+                    "" if self._trajectory is None else "; the running one goes on"))
+                return
+        if msg.points:
+            stamp = time_to_seconds(msg.header.stamp)
+            try:
+                limits.check_size(len(msg.points),
+                                  time_to_seconds(msg.points[-1].time_from_start),
+                                  0.0 if stamp == 0.0 else stamp - t)
+            except TrajectoryError as exc:
+                self._rejected += 1
+                log.warn(f"trajectory rejected: {exc}" + (
+                    "" if self._trajectory is None else "; the running one goes on"))
+                return
+        problem = self._input_problem(t)
+        if problem is not None:
+            log.warn(f"trajectory rejected: inputs not valid: {problem}")
+            return
+        restart = self._trajectory is None
+        assert self._q is not None
+        try:
+            new = trajectory_from_msg(msg, t, self._machine.q_lower, self._machine.q_upper,
+                                      names=self._joint_names, limits=limits)
+            current = Reference.hold(self._q) if restart else self._trajectory.sample(t)
+            spliced = new.splice(current, t, self._min_blend)
+            # every sample the loop will take, the blend included, within the limits; the
+            # clamp in sample() is the last line (counted in spliced.clamps)
+            spliced.check_limits(limits, tuple(self._joint_names))
+            spliced.with_clamp(limits)
+        except (MessageError, TrajectoryError) as exc:
+            self._rejected += 1
+            log.warn(f"trajectory rejected: {exc}" + ("" if restart else
+                                                      "; the running one goes on"))
+            return
+        if restart and not self._restart(t, "first trajectory"):
+            return
+        self._trajectory = spliced
+        # the funnel's time starts with the trajectory: at its stamp when that lies ahead
+        # (until then the funnel stays at its opening width F(0))
+        self._controller.restart_funnel(max(t, new.start_time))
+        log.info(f"trajectory accepted: {len(msg.points)} points, reaches "
+                 f"{format_vector(new.final_position)} rad at t = {spliced.end_time:.3f} s "
+                 f"(in {spliced.end_time - t:.3f} s)")
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        try:
+            t = now_seconds(self)
+            problem = self._input_problem(t)
+            if not self._active:
+                response.success = False
+                response.message = (f"the controller is {self.lifecycle_state()}, not active: "
+                                    "activate arms it")
+            elif self._estop_pressed:
+                response.success = False
+                response.message = ("emergency stop still active: publish false on "
+                                    "/emergency_stop first")
+            elif problem is not None:
+                response.success = False
+                response.message = f"cannot reset: {problem}"
+            elif self._reset_wait() is not None:
+                response.success = False
+                response.message = f"cannot reset yet: {self._reset_wait()}"
+            else:
+                # the safety thread only asks: the next tick re-arms (one writer of the
+                # control state), unless an e-stop comes first
+                self._reset_request = (self._estop_presses, "reset service")
+                response.success = True
+                response.message = (f"reset: holding {format_vector(self._q)} rad from the "
+                                    "next control tick")
+        except Exception as exc:  # noqa: BLE001 - a service callback must not raise
+            self._internal_error("~/reset", exc)
+            response.success = False
+            response.message = f"internal error: {exc}"
+        if response.success:
+            self.get_logger().info(f"~/reset: {response.message}")
+        else:
+            self.get_logger().warn(f"~/reset refused: {response.message}")
+        return response
+
+    def _reset_wait(self) -> str | None:
+        """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
+        valid samples in a row of that stream (issue 17, 7c), or None."""
+        n = self._monitor.reset_valid_samples
+        waits = [w for w in (self._joints.reset_problem(n),
+                             self._pressure_input.reset_problem(n)) if w]
+        return "; ".join(waits) if waits else None
+
+    def _restart(self, t: float, why: str, estop_presses: int | None = None) -> bool:
+        """Clear any fault and hold the measured position with a fresh controller state.
+
+        Refused (False, logged) while the e-stop is pressed, or when one came after the
+        request (``estop_presses``: the count when it was made).
+        """
+        assert self._q is not None and self._controller is not None
+        with self._command_lock:
+            if self._estop_pressed or (estop_presses is not None
+                                       and estop_presses != self._estop_presses):
+                self.get_logger().warn(f"not re-armed ({why}): an emergency stop came")
+                return False
+            self._fault = None
+            self._estop_latched = False
+        self._trajectory = WaypointTrajectory.hold(self._q, t)
+        self._controller.reset()
+        self._controller.restart_funnel(t)
+        self._valve_watchdog.reset()
+        self._t_last_step = None
+        self.get_logger().info(f"running ({why}): holding {format_vector(self._q)} rad")
+        return True
+
+    # ------------------------------------------------------------------ control loop
+    @_callback("control loop")
+    def _on_tick(self) -> None:
+        if not self._active:
+            return
+        t = now_seconds(self)
+        self._tick_wall = time.monotonic()
+        if self._loop_silent:
+            self._loop_resumed()
+        if self._phase_lock is not None:
+            self._set_timer_period(self._phase_lock.on_tick())
+        if self._t_last_tick is not None and t < self._t_last_tick:
+            self._clock_jumped_back(t)
+        if self._loop_was_late(t):
+            return
+        self._tick(t)
+        self._count_commanders()        # after the command is out: the next tick judges it
+
+    def _tick(self, t: float) -> None:
+        """The tick's judgement of the inputs, then its 0 V, its step or its arming."""
+        request, self._reset_request = self._reset_request, None
+        if request is not None:
+            self._count_commanders(now=True)
+            problem = self._input_problem(t)
+            if problem is not None:
+                self.get_logger().warn(f"~/reset not carried out: {problem}")
+            else:
+                self._restart(t, request[1], estop_presses=request[0])
+        problem = None
+        if self._fault is None:
+            if self._trajectory is None:
+                self._count_commanders(now=True)    # a fresh count before any motion
+            problem = self._input_problem(t)
+            if self._trajectory is None:
+                self._report_inputs(None if problem is None
+                                    else self._input_problem(t, detail=False))
+                if problem is not None:
+                    self._publish_command(np.zeros(3))
+                    self._report(Level.WARN, self._waiting_message(t))
+                    return
+                if not self._restart(t, "inputs valid"):
+                    return
+            elif problem is not None:
+                self._enter_fault(problem)
+        if self._fault is not None:
+            self._publish_command(np.zeros(3))
+            return
+        self._report_inputs(None)
+        if self._trigger == "timer":
+            self._step(t)
+        else:
+            # the step runs once the next joint and pressure samples are in (within one
+            # sample period); a stream that stops is judged stale by a later tick as usual
+            self._step_armed = True
+            self._t_armed = t
+            self._new_joints = self._new_pressures = False
+
+    def _set_timer_period(self, period_s: float | None) -> None:
+        """Change the timer's period (the tick phase lock's move and its undo); rcl keeps
+        the next call time, so the change acts from the tick after next."""
+        if period_s is not None:
+            self._timer.timer_period_ns = int(round(period_s * 1e9))
+
+    def _clock_jumped_back(self, t: float) -> None:
+        """A simulated clock restarted: every time held is from the old time line."""
+        self._enter_fault(f"the clock jumped back from {self._t_last_tick:.3f} s to "
+                          f"{t:.3f} s")
+        self._joints.clear()
+        self._pressure_input.clear()
+        self._joint_check.reset()
+        self._pressure_check.reset()
+        self._t_last_tick = self._t_last_step = None
+
+    def _loop_was_late(self, t: float) -> bool:
+        """True when this tick comes more than stale_timeout late: the fail-safe, said
+        before anything is commanded, so the stall's end gives no catch-up command.
+
+        The process was stopped or starved (the loop watchdog may have latched it
+        already); the inputs are not judged on this tick, whose callbacks are still queued
+        behind it: the reason is the loop's, not the sensors'.
+        """
+        last, self._t_last_tick = self._t_last_tick, t
+        if last is None or t - last <= self._period + self._stale_timeout:
+            return False
+        self._late_ticks += 1
+        self._enter_fault(f"control loop late: {(t - last) * 1e3:.0f} ms since the last tick "
+                          f"(period {self._period * 1e3:g} ms, stale_timeout "
+                          f"{self._stale_timeout * 1e3:g} ms); no catch-up command")
+        return True
+
+    # ------------------------------------------------------------------ loop watchdog
+    def _watch_loop(self) -> None:
+        """The watchdog thread: every period, judge the time since the last tick."""
+        while not self._watchdog_stop.wait(self._period):
+            try:
+                self._check_loop(time.monotonic())
+            except Exception as exc:  # noqa: BLE001 - the watchdog must keep watching
+                if not self.context.ok():
+                    return
+                self.get_logger().error(f"loop watchdog: {exc!r}", throttle_duration_sec=10.0)
+
+    def _check_loop(self, now: float) -> None:
+        """No tick for WATCHDOG_PERIODS periods: ERROR (never OK while the loop does not
+        run); for stale_timeout (system clock): a latched fault, 0 V from this thread.
+        Under use_sim_time, SIM_CLOCK_SILENCE_S of wall time: ERROR until /clock moves."""
+        last = self._tick_wall
+        if not self._active or last is None:
+            return
+        silent_s = now - last
+        if self._use_sim_time():
+            if silent_s > SIM_CLOCK_SILENCE_S and not self._loop_silent:
+                self._loop_silent = True
+                why = (f"control loop not running: no tick for {silent_s:.1f} s of wall time "
+                       "(no /clock?)")
+                self._report_timing(Level.ERROR, why)
+                self._report(Level.ERROR, why)
+            return
+        if silent_s > WATCHDOG_PERIODS * self._period and not self._loop_silent:
+            self._loop_silent = True
+            why = (f"control loop not running: no tick for {silent_s * 1e3:.0f} ms (period "
+                   f"{self._period * 1e3:g} ms)")
+            self._report_timing(Level.ERROR, why)
+            self._report(Level.ERROR, why)
+        if silent_s > self._stale_timeout and self._fault is None:
+            self._enter_fault(f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
+                              f"(stale_timeout {self._stale_timeout * 1e3:g} ms)")
+
+    def _loop_resumed(self) -> None:
+        """The first tick after the watchdog's ERROR: the statuses say the state again."""
+        self._loop_silent = False
+        self._report_timing(Level.OK, f"loop at {self._rate_hz:g} Hz")
+        if self._fault is not None:
+            self._report(Level.ERROR, f"fault (0 V): {self._fault}")
+
+    def _step(self, t: float) -> None:
+        step_wall = time.monotonic()
+        assert self._trajectory is not None and self._q is not None
+        assert self._pressures is not None and self._controller is not None
+        if (self._t_last_tick is not None
+                and t - self._t_last_tick > self._period + self._stale_timeout):
+            # trigger samples: a sample queued behind a stall must not step before the
+            # tick that judges the stall
+            self._enter_fault(f"control loop late: a step {(t - self._t_last_tick) * 1e3:.0f} "
+                              "ms after its tick; no catch-up command")
+            return
+        if self._pending_gains is not None:
+            self._apply_gains(t)
+        dt = self._period if self._t_last_step is None else t - self._t_last_step
+        if dt <= 0.0:
+            return                      # the clock has not advanced (simulated time)
+        reference = self._trajectory.sample(t)
+        measurement = ControllerInput(self._q, self._pressures, self._qd, self._t_sample)
+        start = time.perf_counter()
+        out = self._controller.step(t, dt, measurement, reference)
+        self._compute_s = time.perf_counter() - start
+        self._compute_max_s = max(self._compute_max_s, self._compute_s)
+        self._t_last_step = t
+        if out.breach is not None:
+            self._enter_fault(str(out.breach))
+            return
+        # from here to the publish is the latency path: floats, not numpy calls on 3 values
+        u_arr = np.asarray(out.u, dtype=float)
+        u = u_arr.tolist() if u_arr.shape == (3,) else []
+        if len(u) != 3 or not all(map(math.isfinite, u)):
+            self._enter_fault(f"controller {self._kind} returned the command {u_arr}: not 3 "
+                              "finite values")
+            return
+        u_max = self._u_max
+        u = [min(max(v, -u_max), u_max) for v in u]
+        unresponsive = self._valve_watchdog.update(t, self._q, u)
+        if unresponsive is not None:
+            self._enter_fault(unresponsive)
+            return
+        with self._command_lock:
+            if self._fault is not None:
+                return              # an e-stop (safety thread) came during the step: 0 V stands
+            # a process stopped mid-step (SIGSTOP, a VM stall) must not send the command it
+            # computed before the stop: the step's own age, on the steady clock. On the
+            # system clock only: under use_sim_time the age that matters is on /clock,
+            # which cannot move while this thread is stopped; the late-tick rule judges
+            # it at the next tick (and a test that drives /clock by hand must not fault on
+            # a garbage collection of the test process)
+            held_s = time.monotonic() - step_wall
+            if held_s > self._stale_timeout and not self._use_sim_time():
+                self._enter_fault(f"control loop stalled: the step's command is "
+                                  f"{held_s * 1e3:.0f} ms old; not sent")
+                return
+            self._publish_command(u)
+        if self._publish_signals:
+            self._publish_outputs(t, reference, out.signals)
+        finished = t >= self._trajectory.end_time
+        what = "holding position" if finished else "following trajectory"
+        if self._trajectory.clamps:
+            # the last line of the trajectory checks clamped the reference (trajectory.py)
+            self._report(Level.WARN, f"{what}; reference clamped {self._trajectory.clamps} "
+                         f"times (last {self._trajectory.last_clamp})")
+        else:
+            self._report(Level.OK, what)
+
+    def _apply_gains(self, t: float) -> None:
+        """New gains at a step: the controller keeps its learned state (weights, observer,
+        integrators, filters) where it still means something (``with_gains``, as
+        control_toolbox's PID keeps its integrator); what the change resets is logged."""
+        self._gains, self._pending_gains = self._pending_gains, None
+        assert self._controller is not None
+        with_gains = getattr(self._controller, "with_gains", None)
+        if callable(with_gains):
+            self._controller, reset = with_gains(self._gains, t)
+            kept = ("learned state kept" if not reset else
+                    "learned state kept except: " + "; ".join(reset))
+        else:
+            self._controller = self._build_controller(self._gains)
+            self._controller.restart_funnel(t)
+            kept = "controller rebuilt: its learned state is reset (it cannot keep it)"
+        self._gains_change = kept
+        self.get_logger().info(f"gains changed: {kept}; the trajectory goes on")
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_command(self, u: FloatArray | list[float]) -> None:
+        """``u`` (V, the contract's sense) on /valve_voltages, through the bridge mapping
+        (valve_sign * valve_scale); nothing while not active (no publisher)."""
+        with self._command_lock:
+            publisher = self._pub_valves
+            if publisher is None:
+                return
+            self._u = u
+            factor = self._valve_factor
+            wire = u if factor is None else [f * float(v) for f, v in zip(factor, u)]
+            publisher.publish(float_array_msg(wire, VALVE_LABELS))
+
+    def _publish_outputs(self, t: float, reference: Reference,
+                         signals: Mapping[str, FloatArray]) -> None:
+        """The ~/ plot topics (docs/ros_interface.md; the field rule at SIGNAL_TOPICS)."""
+        assert self._pub_reference is not None and self._pub_compute is not None
+        self._pub_reference.publish(joint_state_msg(t, reference.q, reference.qd))
+        self._pub_compute.publish(Float64(data=self._compute_s))
+        for name, publisher in self._pub_signals.items():
+            fields = [None if spec is None or spec[0] not in signals
+                      else np.asarray(signals[spec[0]], dtype=float) * spec[1]
+                      for spec in SIGNAL_TOPICS[name]]
+            publisher.publish(joint_state_msg(t, *(f if f is not None else () for f in fields)))
+
+    def _enter_fault(self, reason: str, always_publish: bool = False) -> None:
+        """Fail safe: 0 V now, ERROR on /diagnostics, log once; latched until cleared.
+
+        Already in FAULT, nothing more is published unless ``always_publish`` (an
+        emergency stop): the last command was 0 V and every tick repeats it, so a flood of
+        bad messages does not become a flood of commands. Not active: nothing to latch
+        (the input's rejection is on the inputs status). Any thread may call it.
+        """
+        with self._command_lock:
+            self._step_armed = False
+            if not self._active:
+                return
+            if self._fault is not None:
+                if always_publish:
+                    self._publish_command(np.zeros(3))
+                return
+            self._publish_command(np.zeros(3))
+            self._fault = reason
+        self.get_logger().error(f"fail-safe, valves at 0 V: {reason}. Resumes on ~/reset (or "
+                                "deactivate, then activate) once the inputs are valid")
+        self._report(Level.ERROR, f"fault (0 V): {reason}")
+
+    def _internal_error(self, what: str, exc: Exception) -> None:
+        if self._fault is None:
+            self.get_logger().error(f"error in {what}:\n{traceback.format_exc()}")
+        try:
+            self._enter_fault(f"error in {what}: {exc!r}")
+        except Exception:  # noqa: BLE001 - e.g. the context is shutting down
+            pass
+
+    def _diagnostic_values(self) -> dict[str, dict[str, str]]:
+        """The key/values of each diagnostic task (called at every publication, from any
+        thread: reads only, except the delay minimum it takes)."""
+        t = now_seconds(self)
+        ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
+                else f"{inp.age(t):.3f}" for inp in (self._joints, self._pressure_input)}
+        delay = self._joints.take_delay_min()
+        trajectory = self._trajectory
+        state = ("UNCONFIGURED" if not self._configured else "INACTIVE" if not self._active
+                 else "FAULT" if self._fault is not None
+                 else "WAITING" if trajectory is None else "RUNNING")
+        machine = self._machine
+        tick = self._tick_wall
+        return {
+            "inputs": {
+                "emergency_stop": str(self._estop_pressed).lower(),
+                "estop_heartbeat_age_s": "none" if self._estop_rx_s is None
+                else f"{t - self._estop_rx_s:.3f}",
+                "estop_heartbeat_timeout_s": f"{self._heartbeat_s:g}",
+                **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
+                "stamp_source": self._stamp_source, "joints": ",".join(self._joint_names),
+                "rejected_messages": str(self._rejected)},
+            "control": {
+                "state": state, "lifecycle": self.lifecycle_state(), "controller": self._kind,
+                "deadband_V": "" if machine is None else f"{machine.hydraulics.deadband_V:g}",
+                "deadband_source": "measured" if self._commissioned else "machine file",
+                "fault": self._fault or "",
+                "valve_voltages_V": format_vector(self._u, 3),
+                "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
+                "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
+                "valve_command_publishers": str(self._other_commanders + 1),
+                "last_gains_change": self._gains_change},
+            "timing": {
+                "rate_hz": f"{self._rate_hz:g}", "trigger": self._trigger,
+                "last_tick_age_ms": "none" if tick is None
+                else f"{(time.monotonic() - tick) * 1e3:.1f}",
+                "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",
+                "step_compute_time_max_ms": f"{self._compute_max_s * 1e3:.3f}",
+                "late_ticks": str(self._late_ticks),
+                "tick_phase_moves": "off" if self._phase_lock is None
+                else str(self._phase_lock.moves)}}
+
+    def publish_diagnostics(self) -> None:
+        """Publish the statuses now, with fresh values (besides the periodic ones)."""
+        self._diagnostics.publish()
+
+    def flat_diagnostic_values(self) -> dict[str, str]:
+        """Every task's key/values in one mapping (for tests and tools)."""
+        return {k: v for values in self._diagnostic_values().values() for k, v in values.items()}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run exca_funnel_control funnel_controller``."""
+    return run_node(lambda context: FunnelControllerNode(context=context), NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
