@@ -20,7 +20,7 @@ from exca_funnel_control.evaluation.deadband_id import RampSettings  # noqa: E40
 from exca_funnel_control.evaluation.identify import run_on_bus  # noqa: E402
 from exca_funnel_control.model.params import load_machine  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_deadband_ros import plant  # noqa: E402,F401  (the plant_sim fixture)
 
 
