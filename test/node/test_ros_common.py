@@ -326,3 +326,33 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
     assert [(v.key, v.value) for v in status.values] == [("answer", "42")]
     assert received[1].status[0].level == b"\x00"
     executor.shutdown()
+
+
+def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
+    """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
+    only: the dearest, the derivatives are estimated) is converted, spliced and checked in
+    a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
+    any conversion. Generous bounds: the VM is shared."""
+    from exca_funnel_control.model.types import Reference
+    from exca_funnel_control.reference.leveling import LevelingPass
+    from exca_funnel_control.reference.trajectory import TrajectoryLimits
+    from exca_funnel_control.ros.common import joint_trajectory_msg, trajectory_from_msg
+    from exca_funnel_control.safety.monitor import MonitorSettings
+    q_lower, q_upper = np.array([-0.4, -2.8, -3.2]), np.array([1.2, -0.4, 0.6])   # rad
+    limits: TrajectoryLimits = MonitorSettings().trajectory_limits(q_lower, q_upper)
+    q0 = np.array([0.1656, -0.8577, -1.4024])       # rad, start of the leveling pass
+    ts, q, _, _ = LevelingPass().waypoints(19.96, 0.04)
+    assert len(ts) == limits.max_points
+    msg = joint_trajectory_msg(ts + 0.04, q)
+    costs = []
+    for _ in range(7):                 # CPU time of this thread: the VM's other load aside
+        start = time.thread_time()
+        new = trajectory_from_msg(msg, 100.0, q_lower, q_upper, limits=limits)
+        new.splice(Reference.hold(q[0]), 100.0).check_limits(limits)
+        costs.append(time.thread_time() - start)
+    assert min(costs) < 8e-3, costs
+    huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(q0, (200_000, 1)))
+    start = time.thread_time()
+    with pytest.raises(TrajectoryError, match="the trajectory has 200000 points, more than"):
+        trajectory_from_msg(huge, 100.0, q_lower, q_upper, limits=limits)
+    assert time.thread_time() - start < 2e-3

@@ -26,6 +26,7 @@ import yaml
 from exca_funnel_control.evaluation.closed_loop import run_closed_loop
 from exca_funnel_control.model.params import load_machine
 from exca_funnel_control.model.types import ControlOutput, FunnelBreach, Reference
+from exca_funnel_control.reference.leveling import LevelingPass
 from exca_funnel_control.safety.monitor import (
     DIRECTION,
     ImplausibleInput,
@@ -37,11 +38,10 @@ from exca_funnel_control.safety.monitor import (
 )
 from exca_plant_sim.faults import Delivery, fault_from_dict, FaultInjector, FaultSchedule
 from exca_plant_sim.plant import ExcavatorPlant
-from exca_plant_sim.plant_node import DEFAULT_Q0
 from exca_plant_sim.sensors import Measurement, Sensors, SensorSettings
 
 REPO = Path(__file__).resolve().parents[2]
-Q0 = np.array(DEFAULT_Q0)                               # rad
+Q0 = np.round(LevelingPass().q_start, 4)                # rad, plant_sim's default q0
 P0 = np.array([5.8e6, 2.0e6, 2.0e6, 9.8e6, 0.9e6, 2.0e6])   # Pa
 STALE_S = 0.05                                          # s, stale_timeout
 DT = 0.01                                               # s, control period

@@ -421,29 +421,3 @@ def test_the_clamp_holds_a_bad_reference_inside_the_limits_and_counts_it() -> No
     for t in np.arange(100.0, 121.0, 0.01):
         pass_.sample(float(t))
     assert pass_.clamps == 0 and pass_.last_clamp is None
-
-
-def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
-    """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
-    only: the dearest, the derivatives are estimated) is converted, spliced and checked in
-    a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
-    any conversion. Generous bounds: the VM is shared."""
-    import time
-
-    from exca_funnel_control.reference.leveling import LevelingPass
-    from exca_funnel_control.ros.common import joint_trajectory_msg, trajectory_from_msg
-    ts, q, _, _ = LevelingPass().waypoints(19.96, 0.04)
-    assert len(ts) == LIMITS.max_points
-    msg = joint_trajectory_msg(ts + 0.04, q)
-    costs = []
-    for _ in range(7):                 # CPU time of this thread: the VM's other load aside
-        start = time.thread_time()
-        new = trajectory_from_msg(msg, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
-        new.splice(Reference.hold(q[0]), 100.0).check_limits(LIMITS)
-        costs.append(time.thread_time() - start)
-    assert min(costs) < 8e-3, costs
-    huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(Q0, (200_000, 1)))
-    start = time.thread_time()
-    with pytest.raises(TrajectoryError, match="the trajectory has 200000 points, more than"):
-        trajectory_from_msg(huge, 100.0, Q_LOWER, Q_UPPER, limits=LIMITS)
-    assert time.thread_time() - start < 2e-3
