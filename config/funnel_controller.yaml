@@ -19,7 +19,7 @@
     publish_signals: true       # publish ~/tracking_error, ~/funnel_bounds, ~/nn_estimates, ... for plots
     machine_file: ""            # machine description YAML; "" = the packaged config/excavator.yaml
     urdf_file: ""               # URDF of the arm; "" = the packaged config/excavator.urdf
-    measured_deadband_V: -1.0   # V: valve deadband measured by `exca_eval deadband --ros`; >= 0: compensated instead of the machine file's deadband_V, with the gains for a measured deadband as defaults (controllers.COMMISSIONED_GAINS; README "Before C1 runs a machine"); negative = not measured
+    measured_deadband_V: -1.0   # V: valve deadband measured by `exca_eval deadband --ros`; >= 0: compensated instead of the machine file's deadband_V, with the gains for a measured deadband as defaults (control.factory.COMMISSIONED_GAINS; docs/running.md, "Before C1 runs a machine"); negative = not measured
     # use_sim_time: false       # true: run on /clock (e.g. from plant_sim with publish_clock: true); fixed at start
     # --- the bridge mapping (checked at configure) ---
     joints: [boom_joint, arm_joint, bucket_joint]   # names on /joint_states and in trajectories, boom, arm, bucket order (as joint_trajectory_controller's joints) (read-only)

@@ -345,7 +345,7 @@ class ExcavatorPlant:
             \omega_h^2 = \frac{J_c^2}{M_{ii}} \Big(\frac{\beta(P_1) A_1^2}{V_1}
                           + \frac{\beta(P_2) A_2^2}{V_2}\Big)
 
-        (docs/robustness: the oil springs of both chambers against the joint's own
+        (the design's robustness notes: the oil springs of both chambers against the joint's own
         inertia :math:`M_{ii}`, with the moment arm :math:`J_c` = dy/dq), with this plant's
         true bulk modulus (air included, at the chamber pressures of ``x``), dead and hose
         volumes, link masses and payload: the reference against which a rule or an

@@ -95,7 +95,7 @@ def _controller(context, *args, **kwargs):
 
     overrides = {name: typed(name, arg(name), kind)
                  for name, (kind, _) in CONTROLLER_PARAMETER_ARGS.items() if arg(name) != ''}
-    # Not armed: an operator configures and activates it (interfaces.md, Lifecycle).
+    # Not armed: an operator configures and activates it (docs/ros_interface.md, Lifecycle).
     controller = {'autostart': False,
                   'use_sim_time': arg('use_sim_time') == 'true',
                   **overrides}

@@ -288,7 +288,7 @@ SIGNALS = ("e1", "F1", "F1_C1", "e2", "F2", "e3", "F3", "z1", "z2", "z3", "alpha
 
 
 class BacksteppingController:
-    """C1 / C2 / C3; see the module docstring. Implements controllers.base.Controller.
+    """C1 / C2 / C3; see the module docstring. Implements model.types.Controller.
 
     The step is scalar code, joint by joint, on lists of three floats: on 3-vectors numpy
     costs more than it saves (docs/benchmarks.md). The networks stay numpy, one bank of

@@ -6,7 +6,7 @@ r"""The exponential funnel and its error transform (paper Eqs. 13-14).
     F(t) = \varphi_0 e^{-a t} + \varphi, \qquad z = \frac{e}{F - |e|}
 
 With :math:`D = F - |e| > 0` the derivative is (derived in docs/model.md and checked by
-a finite difference in ``test_funnel.py``)
+a finite difference in ``test/unit/test_controllers.py``)
 
 .. math::
 

@@ -67,7 +67,7 @@ SIGNALS = ("e1", "F1", "F1_C1", "q_est", "qd_est", "force_kN", "u_ff", "u_raw")
 
 
 class PIDController:
-    """See the module docstring. Implements controllers.base.Controller."""
+    """See the module docstring. Implements model.types.Controller."""
 
     name = "PID"
 

@@ -40,7 +40,7 @@ from exca_plant_sim.sensors import Sensors, SensorSettings
 
 FloatArray = NDArray[np.float64]
 
-#: how the evaluation plant differs from the nominal model (stated in the README)
+#: how the evaluation plant differs from the nominal model (stated in docs/results.md)
 PLANT_DEVIATION = PlantDeviation(
     mass_scale=(1.10, 1.10, 1.15),      # +10 % boom and arm (hoses, pins), +15 % bucket (soil)
     inertia_scale=(1.10, 1.10, 1.15),

@@ -197,7 +197,7 @@ class CommissionSettings:
 
 
 def _validate_numbers(obj: Any) -> None:
-    """:func:`~.controllers.base.validate_fields` on the fields that have a range only."""
+    """:func:`~.model.types.validate_fields` on the fields that have a range only."""
     numeric = dataclasses.make_dataclass(
         "Fields", [(f.name, Any, f) for f in dataclasses.fields(obj) if "min" in f.metadata])
     numeric.__name__ = numeric.__qualname__ = type(obj).__name__

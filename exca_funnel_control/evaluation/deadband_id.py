@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 r"""Valve deadband identification by a slow voltage ramp (a commissioning test).
 
-The controllers compensate the deadband :math:`d` of ``hydraulics.deadband_V``. On drawn
-plants whose real deadband is twice the configured one or more, C1 left its funnel on 7 of
-45 (docs/campaign.md, "With the valve drawn too"), so :math:`d` should be measured on the
+The controllers compensate the deadband :math:`d` of ``hydraulics.deadband_V``. On
+plants whose real deadband is larger, C1 tracks worse and can leave its funnel (the
+`deadband`, `emulator_hard` corners, docs/campaign.md), so :math:`d` should be measured on the
 machine. This test measures it, one joint and one direction at a time, with the other
 valves at 0 V:
 

@@ -99,7 +99,7 @@ class DeadbandRampNode(Node):
             self.create_subscription(Float64MultiArray, "cylinder_pressures",
                                      self._on_pressures, SENSOR_QOS,
                                      event_callbacks=QUIET_SUBSCRIPTION)
-        # best effort, keep last 1: matches any e-stop publisher (issue 14, interfaces.md)
+        # best effort, keep last 1: matches any e-stop publisher (docs/ros_interface.md, QoS)
         self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
         self.create_timer(PERIOD_S, self._tick)

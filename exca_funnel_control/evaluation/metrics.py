@@ -32,7 +32,7 @@ def joint_error_stats(err_rad: FloatArray) -> dict[str, dict[str, float]]:
 
 def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
                    err_rad: FloatArray, F1_rad: FloatArray, volts: FloatArray, wall_s: float) -> dict[str, Any]:
-    """The metrics object of ``exca_eval run`` / ``compare`` (see the README).
+    """The metrics object of ``exca_eval run`` / ``compare`` (docs/results.md).
 
     ``funnel_breaches`` counts control steps in which any joint's |e1| >= F1 of C1's funnel
     (or e1 is not finite).
