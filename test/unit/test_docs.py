@@ -9,6 +9,7 @@ no page outside CHANGELOG.md tells history ("session").
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 import re
 
@@ -16,6 +17,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+SOURCE_DIRS = ("exca_funnel_control", "exca_plant_sim", "scripts", "launch", "test")
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)")
 #: a path from the repository's root, ending in a file suffix or a folder's slash
 REPO_PATH = re.compile(r"(?<![\w/.$<-])((?:exca_funnel_control|exca_plant_sim|config|scripts|"
@@ -24,6 +26,13 @@ PY_FILE = re.compile(r"`([\w/]+\.py)(?:::\w+)?`")
 #: "run G", "runs C and D", "commit 9d11f66", "b401149-dirty"
 HISTORY = re.compile(r"(?i:\bruns?) [A-Z]\b|\bcommit [0-9a-f]{7,40}\b|\b[0-9a-f]{7}-dirty\b")
 MODULE = re.compile(r"(?<![\w/.])((?:exca_funnel_control|exca_plant_sim)(?:\.\w+)+)")
+
+
+@functools.cache
+def python_files() -> tuple[str, ...]:
+    """Every Python file of the repository, as a path from its root."""
+    return tuple(p.relative_to(REPO).as_posix() for top in SOURCE_DIRS
+                 for p in (REPO / top).rglob("*.py"))
 
 
 def prose(path: Path) -> str:
@@ -76,8 +85,7 @@ def test_every_relative_link_resolves(page: Path) -> None:
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
 def test_every_repository_path_and_module_named_exists(page: Path) -> None:
     text = page.read_text(encoding="utf-8")
-    files = [p.relative_to(REPO).as_posix() for p in REPO.rglob("*.py")
-             if ".venv" not in p.parts and "build" not in p.parts]
+    files = python_files()
     missing = [p for p in REPO_PATH.findall(text) if not (REPO / p).exists()]
     missing += [f for f in PY_FILE.findall(text)
                 if not any(x == f or x.endswith("/" + f) for x in files)]
