@@ -243,7 +243,9 @@ def test_colcon_install_layout(colcon_ws: Path) -> None:
         missing = _config_files(REPO / folder) - _config_files(share / folder)
         assert not missing, f'not installed: {sorted(missing)}'
     assert {'sim.launch.py', 'bench.launch.py'} <= _config_files(share / 'launch')
-    for package in (PKG, 'exca_plant_sim', f'{PKG}/controllers'):
+    subpackages = [str(p.parent.relative_to(REPO)) for p in (REPO / PKG).glob('*/__init__.py')]
+    assert len(subpackages) >= 7                       # model, control, ..., testing
+    for package in (PKG, 'exca_plant_sim', *subpackages):
         assert (_site_packages(prefix) / package / '__init__.py').is_file()
 
 
