@@ -2,7 +2,7 @@
 r"""Adaptive funnel backstepping (Li & Qi 2025, section 3) and its two comparisons.
 
 Per joint, with errors :math:`e_1 = x_1 - x_{1d}`, :math:`e_2 = x_2 - \alpha_1`,
-:math:`e_3 = x_3 - \bar\alpha_2` and the funnel transform :math:`z_j = e_j/(F_j - |e_j|)`,
+:math:`e_3 = x_3 - \alpha_2` and the funnel transform :math:`z_j = e_j/(F_j - |e_j|)`,
 :math:`\rho_j = F_j/D_j^2`, :math:`D_j = F_j - |e_j|` (:mod:`exca_funnel_control.control.funnel`):
 
 .. math::
@@ -10,7 +10,7 @@ Per joint, with errors :math:`e_1 = x_1 - x_{1d}`, :math:`e_2 = x_2 - \alpha_1`,
     \alpha_1 &= \dot x_{1d} + \frac{\dot F_1}{F_1} e_1 - k_1 z_1 \\
     H_2\alpha_2 &= -k_2 z_2 - \hat N_2 - G_2^{nom} + \dot\alpha_1 + \frac{\dot F_2}{F_2} e_2
                   - \frac{\rho_1 D_2}{c_2 \rho_2} z_1 \\
-    H_3 u &= -k_3 z_3 - \hat N_3 - G_3^{nom} + \dot{\bar\alpha}_2 + \frac{\dot F_3}{F_3} e_3
+    H_3 u &= -k_3 z_3 - \hat N_3 - G_3^{nom} + \dot\alpha_2 + \frac{\dot F_3}{F_3} e_3
              - \frac{c_2 D_3}{c_3 \rho_3} \odot H_2^T(\rho_2 \odot z_2)
 
 with :math:`\hat N_j = \hat W_j^T X_j + \hat\varepsilon_j` and the laws
@@ -33,18 +33,32 @@ lets the networks learn only what is left (friction error, payload, disturbance,
 leakage).
 
 * :math:`\dot\alpha_1` is analytic (chain rule, with the observer's speed);
-* :math:`\dot{\bar\alpha}_2` comes from a first-order command filter
-  :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 - \bar\alpha_2` (dynamic surface control),
-  exact under a zero-order hold; :math:`e_3` uses the filtered :math:`\bar\alpha_2`;
+* :math:`\dot\alpha_2` by desired compensation (``alpha2_dot = "reference"``, the default):
+  the derivative of :math:`\alpha_2` with every error zero, i.e. of the forces the model
+  needs for the reference motion, differenced over the period; :math:`\alpha_2`'s feedback
+  parts enter :math:`e_3 = x_3 - \alpha_2` but are not differentiated (differentiated,
+  they reach the valve directly and excite the bucket's oil-spring mode: docs/model.md).
+  With ``alpha2_dot = "filter"`` a first-order command filter
+  :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 - \bar\alpha_2` (dynamic surface control,
+  :math:`\tau_c` = ``command_filter_tau_s``, exact under a zero-order hold) gives
+  :math:`\dot{\bar\alpha}_2`, and :math:`e_3 = x_3 - \bar\alpha_2`;
 * :math:`x_2` is the observer's estimate (:mod:`exca_funnel_control.control.observer`),
   :math:`x_3` the force from the measured pressures (in kN), :math:`x_1` the observer's
   filtered angle.
 * the sample's age :math:`\tau = t - t_{sample}` (``ControllerInput.t_sample``, the joint
   state's ``header.stamp``; at most ``sample_age_max_s``) is predicted over before the
-  law uses the state: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}\ddot x_{1d}`,
-  :math:`x_2 + \tau\ddot x_{1d}`, and :math:`x_3 + \tau(G_3^{nom} + H_3 u_{k-1})` with
+  law uses the state: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}a`,
+  :math:`x_2 + \tau a` with the observer's drive :math:`a` (:math:`\ddot x_{1d}` by
+  default), and :math:`x_3 + \tau(G_3^{nom} + H_3 u_{k-1})` with
   the previous command: a sample that is a sensor period old costs the arm's force loop
   its margin (test_closed_loop.py measures what the prediction saves).
+
+The code reads as the paper's three steps: :func:`step1` (:math:`\alpha_1`, Eq. (26)),
+:func:`step2` (:math:`\alpha_2`, Eq. (34)) and :func:`step3` (:math:`u`, Eq. (45)) are
+plain functions of one joint's floats, each with its equations; ``step`` composes them
+with the state estimate, the valve command and the adaptive laws (Eqs. (35), (46),
+:mod:`exca_funnel_control.control.rbf`). The funnels are those of
+:mod:`exca_funnel_control.control.funnel` (``bound1``, ``transform1``).
 
 Variants: **C1** exponential funnels on all three errors; **C2** constant funnels
 (:math:`\dot F = 0`); **C3** no funnel at all (:math:`z_j = e_j`, :math:`\rho_j = D_j = 1`,
@@ -63,15 +77,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-import itertools
 import math
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.control.funnel import bound1, Funnel, transform1, widened1
-from exca_funnel_control.control.nominal import NominalModel
+from exca_funnel_control.control.common import C1_F1, check_inputs
+from exca_funnel_control.control.funnel import bound1, bound_at, Funnel, transform1
+from exca_funnel_control.control.nominal import NominalModel, NominalTerms
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.control.rbf import RBFNetworks
 from exca_funnel_control.model.dynamics import ModelInputError
@@ -87,11 +101,6 @@ from exca_funnel_control.model.types import (
 
 FloatArray = NDArray[np.float64]
 T3 = tuple[float, float, float]
-
-#: C1's funnel on e1 (rad), used for the breach count of every controller
-C1_F1 = Funnel(phi0=np.array([0.15, 0.2, 0.2]), phi=np.array([0.06, 0.08, 0.08]),
-               a=np.array([3.2, 3.2, 3.2]))
-
 
 @dataclass(frozen=True)
 class BacksteppingGains:
@@ -252,29 +261,6 @@ class BacksteppingGains:
                 Funnel(np.array(self.phi0_3), np.array(self.phi_3), np.array(self.a_3)))
 
 
-def _floats(name: str, value: FloatArray, n: int) -> list[float]:
-    arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else \
-        np.asarray(value, dtype=float)
-    if arr.shape != (n,):
-        raise ModelInputError(f"{name}: expected {n} values, got shape {arr.shape}")
-    return arr.tolist()
-
-
-def check_inputs(q: FloatArray, pressures: FloatArray,
-                 reference: Reference) -> tuple[list[float], list[float], list[list[float]]]:
-    """The measurement and reference as lists of floats (q, pressures, [q_r, qd_r, qdd_r]).
-
-    Raises ModelInputError unless every one is finite and has its length.
-    """
-    named = (("q", q, 3), ("pressures", pressures, 6), ("reference.q", reference.q, 3),
-             ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3))
-    lists = [_floats(name, arr, n) for name, arr, n in named]
-    if not all(map(math.isfinite, itertools.chain.from_iterable(lists))):
-        bad = [nm for (nm, _, _), vals in zip(named, lists) if not all(map(math.isfinite, vals))]
-        raise ModelInputError(f"{', '.join(bad)}: not finite")
-    return lists[0], lists[1], lists[2:]
-
-
 class NetworkView(NamedTuple):
     """One law's three networks: weights (3, 36) and offsets (3,)."""
 
@@ -287,12 +273,214 @@ SIGNALS = ("e1", "F1", "F1_C1", "e2", "F2", "e3", "F3", "z1", "z2", "z3", "alpha
            "nn2", "nn3", "q_est", "qd_est", "force_kN", "u_raw")
 
 
+# ------------------------------------------------------------------ the three steps
+# One joint each, plain functions of floats. Equation numbers are those of the paper's
+# text (section 3.1: alpha1 is Eq. (26), alpha2 Eq. (34), u Eq. (45), the adaptive laws
+# Eqs. (35) and (46)); docs/model.md says where this law departs from them and why.
+
+def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: float,
+          k1: float, phi1: float, speed_limit: float, s1: float,
+          funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, float, bool]:
+    r"""Step 1 of one joint: the virtual speed :math:`\alpha_1` and the feedback part of its
+    derivative (paper Eqs. (21)-(27)).
+
+    With a funnel (C1, C2), Eq. (26) with the transform's derivative of
+    :mod:`~exca_funnel_control.control.funnel` and the scheduled gain
+    :math:`k_1(t) = k_1 F_1/\varphi_1` (:math:`k_1` when ``sched`` is off):
+
+    .. math::
+
+        z_1 = \frac{e_1}{F_1 - |e_1|}, \qquad
+        \alpha_1 = \mathrm{sat}\Bigl(\dot x_{1d} + \frac{\dot F_1}{F_1} e_1 - k_1(t)\,z_1\Bigr)
+
+        \dot\alpha_1 - \ddot x_{1d} = \frac{d}{dt}\Bigl(\frac{\dot F_1}{F_1}\Bigr) e_1
+            + \frac{\dot F_1}{F_1}\dot e_1 - k_1(t)\,\dot z_1 - \dot k_1(t)\,z_1, \qquad
+        \dot z_1 = \rho_1\Bigl(\dot e_1 - \frac{\dot F_1}{F_1} e_1\Bigr)
+
+    (sat: within :math:`\pm` ``speed_limit``; the derivative is that of the unsaturated law).
+    Without a funnel (C3, the paper's section 4.1): :math:`\alpha_1 = \dot x_{1d} - S_1 e_1`,
+    :math:`\dot\alpha_1 - \ddot x_{1d} = -S_1\dot e_1`, :math:`z_1 = e_1`, :math:`\rho_1 = 1`.
+
+    Parameters
+    ----------
+    e1, e1dot : tracking error x1 - x1d (rad) and its rate x2 - x1d' (rad/s)
+    qd_r : reference speed x1d' (rad/s)
+    F1, dF1, ddF1 : the funnel and its derivatives (rad, rad/s, rad/s^2)
+    k1, phi1, speed_limit, s1 : the joint's gains (rad/s, rad, rad/s, 1/s)
+    funnel, sched, cap : a funnel law (C1, C2) or none (C3); gain scheduling; the
+        transform's least distance to the edge as a fraction of F (``gain_cap``)
+
+    Returns
+    -------
+    alpha1 (rad/s), alpha1' - x1d'' (rad/s^2), z1, rho1 (1/rad), breached (|e1| >= F1)
+    """
+    if not funnel:
+        return qd_r - s1 * e1, -s1 * e1dot, e1, 1.0, False
+    z1, rho1, _, breached = transform1(e1, F1, cap)
+    r1 = dF1 / F1
+    k1_t = k1 * (F1 / phi1 if sched else 1.0)
+    k1_dot = k1 * dF1 / phi1 if sched else 0.0
+    alpha1 = min(max(qd_r + r1 * e1 - k1_t * z1, -speed_limit), speed_limit)
+    z1dot = rho1 * (e1dot - r1 * e1)
+    r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
+    return alpha1, r1dot * e1 + r1 * e1dot - k1_t * z1dot - k1_dot * z1, z1, rho1, breached
+
+
+def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_fb: float,
+          N2: float, k2: float, phi2: float, c2: float, s2: float,
+          funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
+    r"""Step 2 of one joint: the acceleration :math:`a_2` that :math:`\alpha_2` adds to the
+    reference motion (paper Eqs. (28)-(38)).
+
+    :math:`\alpha_2` is then :math:`H_2\alpha_2 = \ddot x_{1d} - G_2^{nom} + a_2`
+    (:meth:`~exca_funnel_control.control.nominal.NominalTerms.H2_solve`: the model part as
+    the inverse dynamics of the reference motion, :math:`a_2` through the joint's inertia).
+    With a funnel (C1, C2), Eq. (34) with the weighted Lyapunov function of the module
+    docstring:
+
+    .. math::
+
+        z_2 = \frac{e_2}{F_2 - |e_2|}, \qquad
+        a_2 = -k_2(t)\,z_2 + \frac{\dot F_2}{F_2} e_2 - \frac{\rho_1 D_2}{c_2 \rho_2} z_1
+              - \hat N_2 + (\dot\alpha_1 - \ddot x_{1d})
+
+    with :math:`D_2 = F_2 - |e_2|` and :math:`k_2(t) = k_2 F_2/\varphi_2`. Without (C3):
+    :math:`a_2 = -S_2 z_2 - z_1 - \hat N_2 + (\dot\alpha_1 - \ddot x_{1d})`,
+    :math:`z_2 = e_2`, :math:`\rho_2 = 1`. :math:`\rho_2 z_2` excites N2 (Eq. (35)).
+
+    Parameters
+    ----------
+    e2 : x2 - alpha1 (rad/s); F2, dF2 : its funnel and rate (rad/s, rad/s^2)
+    z1, rho1 : step 1's; alpha1_dot_fb : alpha1' - x1d'' (rad/s^2)
+    N2 : the network's estimate N2_hat (rad/s^2)
+    k2, phi2, c2, s2 : gains (rad/s^2, rad/s, Lyapunov weight, 1/s)
+    funnel, sched, cap : as :func:`step1`
+
+    Returns
+    -------
+    a2 (rad/s^2), z2, rho2 (s/rad), breached (|e2| >= F2)
+    """
+    if not funnel:
+        z2, rho2, breached = e2, 1.0, False
+        fb2 = -s2 * z2 - z1
+    else:
+        z2, rho2, D2, breached = transform1(e2, F2, cap)
+        k2_t = k2 * (F2 / phi2 if sched else 1.0)
+        fb2 = -k2_t * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (c2 * rho2)) * z1
+    return fb2 - N2 + alpha1_dot_fb, z2, rho2, breached
+
+
+def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
+          alpha2_dot: float, k3: float, phi3: float, c2: float, c3: float, kappa: float,
+          s3: float, funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
+    r"""Step 3 of one joint: :math:`H_3 u`, the force rate the valve command must give
+    (paper Eqs. (39)-(47)); u is this over :math:`H_3`.
+
+    With a funnel (C1, C2), Eq. (45) with the weighted Lyapunov function:
+
+    .. math::
+
+        z_3 = \frac{e_3}{F_3 - |e_3|}, \qquad
+        H_3 u = -k_3(t)\,z_3 + \frac{\dot F_3}{F_3} e_3
+                - \kappa\,\frac{c_2 D_3}{c_3 \rho_3}\,[H_2^T(\rho_2 z_2)]
+                - \hat N_3 - G_3^{nom} + \dot\alpha_2
+
+    with :math:`D_3 = F_3 - |e_3|`, :math:`k_3(t) = k_3 F_3/\varphi_3` and
+    :math:`\kappa` = ``cross_term_3``. Without (C3):
+    :math:`H_3 u = -S_3 z_3 - [H_2^T z_2] - \hat N_3 - G_3^{nom} + \dot\alpha_2`,
+    :math:`z_3 = e_3`, :math:`\rho_3 = 1`. :math:`\rho_3 z_3` excites N3 (Eq. (46)).
+
+    Parameters
+    ----------
+    e3 : x3 - alpha2 (kN); F3, dF3 : its funnel and rate (kN, kN/s)
+    cross : this joint's element of H2^T (rho2 z2) (``NominalTerms.H2_T``)
+    N3 : the network's estimate N3_hat (kN/s); G3 : the nominal G3 (kN/s), 0 with
+        ``nn_mode = "full"``; alpha2_dot : alpha2' (kN/s)
+    k3, phi3, c2, c3, kappa, s3 : gains (kN/s, kN, the Lyapunov weights, cross-term scale,
+        1/s)
+    funnel, sched, cap : as :func:`step1`
+
+    Returns
+    -------
+    H3 u (kN/s), z3, rho3 (1/kN), breached (|e3| >= F3)
+    """
+    if not funnel:
+        z3, rho3, breached = e3, 1.0, False
+        fb3 = -s3 * z3 - cross
+    else:
+        z3, rho3, D3, breached = transform1(e3, F3, cap)
+        k3_t = k3 * (F3 / phi3 if sched else 1.0)
+        fb3 = -k3_t * z3 + (dF3 / F3) * e3 - kappa * (c2 * D3 / (c3 * rho3)) * cross
+    return fb3 - N3 - G3 + alpha2_dot, z3, rho3, breached
+
+
+# ------------------------------------------------------------------ around the steps
+def sample_age(t: float, t_sample: float | None, age_max_s: float) -> float:
+    """The sample's age t - t_sample (s) within [0, age_max_s]; 0 without a sample time."""
+    return 0.0 if t_sample is None else min(max(t - t_sample, 0.0), age_max_s)
+
+
+def predict_motion(x1: list[float], x2: list[float], acc: list[float], age: float,
+                   q_lo: list[float], q_hi: list[float]) -> tuple[list[float], list[float]]:
+    r"""Angle and speed (rad, rad/s) advanced over the sample's ``age`` (s) with the
+    acceleration ``acc`` that drives the observer: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}a`,
+    :math:`x_2 + \tau a`; the angle within the joint limits."""
+    if age > 0.0:
+        hh = 0.5 * age * age
+        x1 = [x1[j] + age * x2[j] + hh * acc[j] for j in range(3)]
+        x2 = [x2[j] + age * acc[j] for j in range(3)]
+    return [min(max(x1[j], q_lo[j]), q_hi[j]) for j in range(3)], x2
+
+
+def predict_force(x3: list[float], G3: list[float], H3: list[float], u_prev: list[float],
+                  age: float) -> list[float]:
+    r"""Cylinder forces (kN) advanced over the sample's ``age`` (s) with the previous
+    command: :math:`x_3 + \tau(G_3 + H_3 u_{k-1})`."""
+    return [x3[j] + age * (G3[j] + H3[j] * u_prev[j]) for j in range(3)]
+
+
+def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
+                   dt: float) -> tuple[list[float], list[float]]:
+    r"""The first-order command filter :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 -
+    \bar\alpha_2` (dynamic surface control): its rate now (kN/s) and its state after
+    ``dt`` s under a zero-order hold of :math:`\alpha_2` (exact)."""
+    rate = [(alpha2[j] - alpha2_f[j]) / tau_c for j in range(3)]
+    f = 1.0 - math.exp(-dt / tau_c)
+    return rate, [alpha2_f[j] + f * (alpha2[j] - alpha2_f[j]) for j in range(3)]
+
+
+def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V: float,
+                  u_max_V: float) -> tuple[list[float], list[float], list[float]]:
+    """The valve command from step 3's H3 u (kN/s) and H3 (kN/s per V).
+
+    Returns (u, u_raw, u_open), V: u_raw = H3 u / H3, the law's output; u, with the smooth
+    deadband inverse (:func:`~exca_funnel_control.model.hydraulics.deadband_inverse`) and
+    within the valve range; u_open, u_raw within the range: the opening past the deadband
+    that the next step's force prediction assumes.
+    """
+    u_raw = [h3u[j] / H3[j] for j in range(3)]
+    u = [min(max(deadband_inverse(v, deadband_V, width_V), -u_max_V), u_max_V) for v in u_raw]
+    return u, u_raw, [min(max(v, -u_max_V), u_max_V) for v in u_raw]
+
+
+def first_breach(flags: tuple[tuple[bool, ...], ...], errors: tuple[tuple[float, ...], ...],
+                 bounds: tuple[tuple[float, ...], ...]) -> FunnelBreach | None:
+    """The first breached funnel, by step and then joint (None: none); per step j = 1..3
+    ``flags[j-1]``, ``errors[j-1]`` and ``bounds[j-1]`` hold the three joints'."""
+    for step_no, (f, e, F) in enumerate(zip(flags, errors, bounds), start=1):
+        if True in f:
+            j = f.index(True)
+            return FunnelBreach(step_no, j, e[j], F[j])
+    return None
+
+
 class BacksteppingController:
     """C1 / C2 / C3; see the module docstring. Implements controllers.base.Controller.
 
-    The step is scalar code, joint by joint, on lists of three floats: on 3-vectors numpy
-    costs more than it saves (docs/benchmarks.md). The networks stay numpy, one bank of
-    six (N2 and N3 of the three joints, 6 x 36 weights).
+    :meth:`step` composes :func:`step1`, :func:`step2` and :func:`step3`, joint by joint,
+    on lists of three floats: on 3-vectors numpy costs more than it saves
+    (docs/benchmarks.md). The networks stay numpy, one bank of six (N2 and N3 of the three
+    joints, 6 x 36 weights).
     """
 
     def __init__(self, gains: BacksteppingGains, model: NominalModel) -> None:
@@ -304,6 +492,11 @@ class BacksteppingController:
         # Lyapunov weights c_j = c_{j-1} (phi_j / phi_{j-1})^2 (see the module docstring)
         self._c2 = [(p2 / p1) ** 2 for p1, p2 in zip(g.phi_1, g.phi_2)]
         self._c3 = [c2 * (p3 / p2) ** 2 for c2, p2, p3 in zip(self._c2, g.phi_2, g.phi_3)]
+        # each step's per-joint gains, in the order of its arguments, and the law's switches
+        self._gains1 = list(zip(g.k1, g.phi_1, g.speed_limit, g.s1))
+        self._gains2 = list(zip(g.k2, g.phi_2, self._c2, g.s2))
+        self._gains3 = list(zip(g.k3, g.phi_3, self._c2, self._c3, g.cross_term_3, g.s3))
+        self._law = (g.variant != "C3", g.schedule_gains, g.gain_cap)
         m = model.machine
         lo, hi = m.q_lower, m.q_upper
         spd = np.array(g.nn_speed_range)
@@ -350,186 +543,140 @@ class BacksteppingController:
     # ------------------------------------------------------------------ step
     def step(self, t: float, dt: float, measurement: ControllerInput,
              reference: Reference) -> ControlOutput:
-        g = self.gains
+        """One period: the state, :func:`step1` to :func:`step3` per joint, the valve command,
+        then the adaptive laws (Eqs. (35), (46)) with the command formed."""
+        g, model = self.gains, self.model
         if not (math.isfinite(dt) and dt > 0.0):
             raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
         q_m, p_m, (q_r, qd_r, qdd_r) = check_inputs(measurement.q, measurement.pressures,
                                                     reference)
-        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float).tolist()
-        model = self.model
-        # --- state estimate: observer driven by the reference acceleration, or by the
-        # model's acceleration for the measured force
-        w_obs = (1.0, 1.0, 1.0) if g.observer_input == "model" else g.observer_model_weight
-        if any(w_obs):
-            a_mod = (model.accel_from_force(self.observer.q, self.observer.v, model.force_kN(p_m))
-                     if self.observer.initialized else [0.0, 0.0, 0.0])
-            a_obs = [w_obs[j] * a_mod[j] + (1.0 - w_obs[j]) * qdd_r[j] for j in range(3)]
-        else:
-            a_obs = qdd_r
-        x1, x2 = self.observer.update(q_m, a_obs, dt, v_m)
-        # the sample's age: predict the state from the sample's time to the step's
-        t_s = measurement.t_sample
-        age = 0.0 if t_s is None else min(max(t - t_s, 0.0), g.sample_age_max_s)
-        if age > 0.0:
-            hh = 0.5 * age * age
-            x1 = [x1[j] + age * x2[j] + hh * a_obs[j] for j in range(3)]
-            x2 = [x2[j] + age * a_obs[j] for j in range(3)]
-        x1 = [min(max(x1[j], self._q_lo[j]), self._q_hi[j]) for j in range(3)]
-        # Model terms that depend on speed are evaluated at the reference speed (desired
-        # compensation, Yao et al. 2000): fed by the estimated speed, the G3 term cancels the
-        # oil spring's own feedback with a delayed signal and excites the bucket's hydraulic
-        # mode (about 50 Hz, at the Nyquist rate of a 100 Hz loop).
-        full = g.nn_mode == "full"
+        x1, x2, age = self._motion_estimate(t, dt, measurement, q_m, p_m, qdd_r)
+        # at the reference speed (desired compensation, Yao et al. 2000): fed by the
+        # estimated speed, G3 excites the bucket's hydraulic mode (docs/model.md)
         terms = model.terms(x1, qd_r, p_m, qdd_r)
-        x3 = terms.force_kN
-        u_prev = self._u_prev
-        H3_prev: tuple[list[bool], list[float]] | None = None   # (directions, H3) for reuse
-        if age > 0.0 and u_prev is not None:
-            ways = [v >= 0.0 for v in u_prev]
-            H3_prev = (ways, model.H3(ways, p_m, terms))
-            x3 = [x3[j] + age * (terms.G3[j] + H3_prev[1][j] * u_prev[j]) for j in range(3)]
-        tf = t - self._t0
-        c3 = g.variant == "C3"
-        sched = g.schedule_gains
-        cap = g.gain_cap
-        if self._restart_pending:
-            # contract: "if the error at that moment is outside F(0), the funnel opens
-            # wider": each funnel opens around its error as the step first forms it
-            self._restart_pending = False
-            widen = True
-            self._fp = [f.params() for f in self._funnels_nominal]
-            self._alpha2_f = None
-            self._alpha2_ref_prev = None
-        else:
-            widen = False
+        x3, H3_prev = self._force_estimate(age, p_m, terms)
+        tf, restart, full, law = t - self._t0, self._take_restart(), g.nn_mode == "full", self._law
         fp1, fp2, fp3 = self._fp
-        exp = math.exp
         N = self.nn.evaluate(list(zip(x1 + x2, x2 + x3)))   # rows: (x1, x2) x 3, (x2, x3) x 3
-        N2, N3 = N[:3], N[3:]
-        breached = [[False] * 3 for _ in range(3)]
-        # --- steps 1 and 2, joint by joint
-        acc_fb = [0.0, 0.0, 0.0]        # H2 alpha2 - (reference acceleration - G2), rad/s^2
-        rz2 = [0.0, 0.0, 0.0]           # rho2 z2: N2's excitation and the step-3 cross term
-        out12 = []                      # (e1, F1, e2, F2, z1, z2, alpha1) per joint
+        a2, rz2, out12 = [0.0] * 3, [0.0] * 3, []
         for j in range(3):
             e1 = x1[j] - q_r[j]
-            e1dot = x2[j] - qd_r[j]
-            if widen:
-                fp1[j] = self._opened(fp1[j], e1)
-            phi0, phi, a = fp1[j]
-            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
-            # F1 = phi0 e^{-a t} + phi: funnel.bound1, inlined here and for F2, F3 (nine
-            # calls a step would cost more than the formula)
-            F1, dF1, ddF1 = ex + phi, -a * ex, a * a * ex
-            if c3:
-                s1 = g.s1[j]
-                z1, rho1 = e1, 1.0
-                alpha1 = qd_r[j] - s1 * e1
-                a1dot_fb = -s1 * e1dot                   # alpha1' - qdd_r
-            else:
-                z1, rho1, D1, breached[0][j] = transform1(e1, F1, cap)
-                r1 = dF1 / F1
-                k1 = g.k1[j] * (F1 / g.phi_1[j] if sched else 1.0)
-                k1dot = g.k1[j] * dF1 / g.phi_1[j] if sched else 0.0
-                alpha1 = min(max(qd_r[j] + r1 * e1 - k1 * z1, -g.speed_limit[j]), g.speed_limit[j])
-                z1dot = rho1 * (e1dot - r1 * e1)
-                r1dot = (ddF1 * F1 - dF1 * dF1) / (F1 * F1)
-                a1dot_fb = r1dot * e1 + r1 * e1dot - k1 * z1dot - k1dot * z1
+            F1 = bound_at(fp1, j, e1, tf, restart)
+            alpha1, a1dot_fb, z1, rho1, b1 = step1(e1, x2[j] - qd_r[j], qd_r[j], *F1,
+                                                   *self._gains1[j], *law)
             e2 = x2[j] - alpha1
-            if widen:
-                fp2[j] = self._opened(fp2[j], e2)
-            phi0, phi, a = fp2[j]
-            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
-            F2, dF2 = ex + phi, -a * ex
-            if c3:
-                z2, rho2 = e2, 1.0
-                fb2 = -g.s2[j] * z2 - z1
-            else:
-                z2, rho2, D2, breached[1][j] = transform1(e2, F2, cap)
-                k2 = g.k2[j] * (F2 / g.phi_2[j] if sched else 1.0)
-                fb2 = -k2 * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (self._c2[j] * rho2)) * z1
-            acc_fb[j] = fb2 - N2[j] + a1dot_fb
+            F2, dF2, _ = bound_at(fp2, j, e2, tf, restart)
+            a2[j], z2, rho2, b2 = step2(e2, F2, dF2, z1, rho1, a1dot_fb, N[j],
+                                        *self._gains2[j], *law)
             rz2[j] = rho2 * z2
-            out12.append((e1, F1, e2, F2, z1, z2, alpha1))
-        # alpha1' = qdd_ref + its feedback part; the model part is coupled exactly
-        alpha2 = terms.H2_solve(acc_fb, g.decentralized, full, qdd_r)
-        tau_c = g.command_filter_tau_s
-        if g.alpha2_dot == "filter":
-            # command filter (exact under a zero-order hold) for alpha2 and its derivative
-            if self._alpha2_f is None:
-                self._alpha2_f = list(alpha2)
-            alpha2_f = self._alpha2_f
-            alpha2_f_dot = [(alpha2[j] - alpha2_f[j]) / tau_c for j in range(3)]
-        else:
-            # desired compensation: differentiate alpha2 along the reference (smooth,
-            # noise-free); its feedback parts enter e3 but are not differentiated
-            a2_ref = model.reference_force_kN(q_r, qd_r, qdd_r, full)
-            prev = self._alpha2_ref_prev
-            alpha2_f_dot = ([0.0, 0.0, 0.0] if prev is None
-                            else [(a2_ref[j] - prev[j]) / dt for j in range(3)])
-            self._alpha2_ref_prev = a2_ref
-            alpha2_f = alpha2
-        cross3 = terms.H2_T(rz2, decoupled=g.decentralized)
-        # --- step 3, joint by joint
-        num = [0.0, 0.0, 0.0]           # H3 u (kN/s)
-        rz3 = [0.0, 0.0, 0.0]
-        out3 = []                       # (e3, F3, z3) per joint
+            out12.append((e1, F1[0], e2, F2, z1, z2, alpha1, b1, b2))
+        alpha2 = terms.H2_solve(a2, g.decentralized, full, qdd_r)
+        alpha2, alpha2_dot = self._alpha2_and_rate(alpha2, q_r, qd_r, qdd_r, dt, full)
+        cross = terms.H2_T(rz2, decoupled=g.decentralized)
+        h3u, rz3, out3 = [0.0] * 3, [0.0] * 3, []
         for j in range(3):
-            e3 = x3[j] - alpha2_f[j]
-            if widen:
-                fp3[j] = self._opened(fp3[j], e3)
-            phi0, phi, a = fp3[j]
-            ex = phi0 * exp(-a * tf) if tf > 0.0 else phi0
-            F3, dF3 = ex + phi, -a * ex
-            if c3:
-                z3, rho3 = e3, 1.0
-                fb3 = -g.s3[j] * z3 - cross3[j]
-            else:
-                z3, rho3, D3, breached[2][j] = transform1(e3, F3, cap)
-                k3 = g.k3[j] * (F3 / g.phi_3[j] if sched else 1.0)
-                fb3 = (-k3 * z3 + (dF3 / F3) * e3
-                       - g.cross_term_3[j] * (self._c2[j] * D3 / (self._c3[j] * rho3)) * cross3[j])
-            num[j] = fb3 - N3[j] - (0.0 if full else terms.G3[j]) + alpha2_f_dot[j]
+            e3 = x3[j] - alpha2[j]
+            F3, dF3, _ = bound_at(fp3, j, e3, tf, restart)
+            h3u[j], z3, rho3, b3 = step3(e3, F3, dF3, cross[j], N[3 + j],
+                                         0.0 if full else terms.G3[j], alpha2_dot[j],
+                                         *self._gains3[j], *law)
             rz3[j] = rho3 * z3
-            out3.append((e3, F3, z3))
-        # --- the valve command: u = num / H3, the deadband added, within the valve range
-        ways = [v >= 0.0 for v in num]
-        # the same directions as the previous command: H3 is the one the prediction used
-        H3 = H3_prev[1] if H3_prev is not None and H3_prev[0] == ways else \
-            model.H3(ways, p_m, terms)
-        u_max, deadband = self._u_max, self._deadband
-        u_raw = [num[j] / H3[j] for j in range(3)]
-        w = g.deadband_smoothing_V
-        u = [min(max(deadband_inverse(v, deadband, w), -u_max), u_max) for v in u_raw]
-        free = [abs(v) < u_max for v in u]      # not saturated: the networks may adapt
-        # the opening this command asks for past the deadband, as the next step predicts it
-        self._u_prev = [min(max(v, -u_max), u_max) for v in u_raw]
-        # --- adaptation and filter update (after the command is formed)
+            out3.append((e3, F3, z3, b3))
+        u, u_raw = self._valve_command(h3u, p_m, terms, H3_prev)
         if g.adapt:
+            free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
             self.nn.adapt(rz2 + rz3, dt, enabled=free + free)
-        if g.alpha2_dot == "filter":
-            f = 1.0 - math.exp(-dt / tau_c)
-            self._alpha2_f = [alpha2_f[j] + f * (alpha2[j] - alpha2_f[j]) for j in range(3)]
-        # --- breach of the controller's own funnels (C1/C2); C1's e1 funnel for the stats
-        e1s, F1s, e2s, F2s, z1s, z2s, alpha1s = zip(*out12)
-        e3s, F3s, z3s = zip(*out3)
-        breach = None
-        for step_no, flags, err, bound in ((1, breached[0], e1s, F1s), (2, breached[1], e2s, F2s),
-                                           (3, breached[2], e3s, F3s)):
-            if True in flags:
-                j = flags.index(True)
-                breach = FunnelBreach(step_no, j, err[j], bound[j])
-                break
-        F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
-        rows = np.array((e1s, F1_c1 if c3 else F1s, F1_c1, e2s, F2s, e3s, F3s, z1s, z2s, z3s,
-                         alpha1s, alpha2_f, N2, N3, x1, x2, x3, u_raw))
-        return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)), breach=breach)
+        return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw)
 
-    def _opened(self, fp: tuple[float, float, float], e: float) -> tuple[float, float, float]:
-        """One joint's funnel (phi0, phi, a) opened around the error e (a restart)."""
-        phi0, phi, a = fp
-        phi0, a = widened1(phi0, phi, a, e)
-        return phi0, phi, a
+    def _motion_estimate(self, t: float, dt: float, measurement: ControllerInput,
+                         q_m: list[float], p_m: list[float], qdd_r: list[float]
+                         ) -> tuple[list[float], list[float], float]:
+        """x1, x2 (rad, rad/s) at the step's time, and the sample's age (s).
+
+        The speed observer is driven by the reference acceleration, or per joint by the
+        model's acceleration for the measured force (``observer_model_weight``; all of it
+        with ``observer_input = "model"``); its estimate is advanced over the age.
+        """
+        g, model, obs = self.gains, self.model, self.observer
+        w = (1.0, 1.0, 1.0) if g.observer_input == "model" else g.observer_model_weight
+        if any(w):
+            a_mod = (model.accel_from_force(obs.q, obs.v, model.force_kN(p_m))
+                     if obs.initialized else [0.0, 0.0, 0.0])
+            acc = [w[j] * a_mod[j] + (1.0 - w[j]) * qdd_r[j] for j in range(3)]
+        else:
+            acc = qdd_r
+        v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float).tolist()
+        x1, x2 = obs.update(q_m, acc, dt, v_m)
+        age = sample_age(t, measurement.t_sample, g.sample_age_max_s)
+        x1, x2 = predict_motion(x1, x2, acc, age, self._q_lo, self._q_hi)
+        return x1, x2, age
+
+    def _force_estimate(self, age: float, p_m: list[float], terms: NominalTerms
+                        ) -> tuple[list[float], tuple[list[bool], list[float]] | None]:
+        """x3 (kN): the measured force, advanced over the sample's age with the previous
+        command; and (directions, H3) of that prediction, for the command to reuse."""
+        u_prev = self._u_prev
+        if age > 0.0 and u_prev is not None:
+            ways = [v >= 0.0 for v in u_prev]
+            H3 = self.model.H3(ways, p_m, terms)
+            return predict_force(terms.force_kN, terms.G3, H3, u_prev, age), (ways, H3)
+        return terms.force_kN, None
+
+    def _take_restart(self) -> bool:
+        """True once after :meth:`restart_funnel`: the funnels are then the nominal ones,
+        to be opened around this step's errors, and the alpha2 filters start over."""
+        if not self._restart_pending:
+            return False
+        self._restart_pending = False
+        self._fp = [f.params() for f in self._funnels_nominal]
+        self._alpha2_f = None
+        self._alpha2_ref_prev = None
+        return True
+
+    def _alpha2_and_rate(self, alpha2: list[float], q_r: list[float], qd_r: list[float],
+                         qdd_r: list[float], dt: float, full: bool
+                         ) -> tuple[list[float], list[float]]:
+        """alpha2 as e3 uses it, and its derivative (kN, kN/s).
+
+        ``alpha2_dot = "reference"`` (desired compensation): alpha2 itself, and the
+        derivative of alpha2 with every error zero (the forces of the reference motion,
+        :meth:`~exca_funnel_control.control.nominal.NominalModel.reference_force_kN`)
+        differenced over the period. ``"filter"``: :func:`command_filter`'s state and rate.
+        """
+        g = self.gains
+        if g.alpha2_dot == "filter":
+            alpha2_f = list(alpha2) if self._alpha2_f is None else self._alpha2_f
+            rate, self._alpha2_f = command_filter(alpha2, alpha2_f, g.command_filter_tau_s, dt)
+            return alpha2_f, rate
+        a2_ref = self.model.reference_force_kN(q_r, qd_r, qdd_r, full)
+        prev, self._alpha2_ref_prev = self._alpha2_ref_prev, a2_ref
+        return alpha2, ([0.0, 0.0, 0.0] if prev is None
+                        else [(a2_ref[j] - prev[j]) / dt for j in range(3)])
+
+    def _valve_command(self, h3u: list[float], p_m: list[float], terms: NominalTerms,
+                       H3_prev: tuple[list[bool], list[float]] | None
+                       ) -> tuple[list[float], list[float]]:
+        """(u, u_raw), V (:func:`valve_command`); keeps the opening for the next prediction."""
+        ways = [v >= 0.0 for v in h3u]
+        # the same directions as the previous command: H3 is the one the prediction used
+        H3 = (H3_prev[1] if H3_prev is not None and H3_prev[0] == ways
+              else self.model.H3(ways, p_m, terms))
+        u, u_raw, self._u_prev = valve_command(h3u, H3, self._deadband,
+                                               self.gains.deadband_smoothing_V, self._u_max)
+        return u, u_raw
+
+    def _output(self, tf: float, out12: list[tuple], out3: list[tuple], alpha2: list[float],
+                N: list[float], x1: list[float], x2: list[float], x3: list[float],
+                u: list[float], u_raw: list[float]) -> ControlOutput:
+        """The command, the signals (:data:`SIGNALS`) and the first breach of the step's own
+        funnels (C1, C2); every controller reports C1's e1 funnel for the statistics."""
+        e1, F1, e2, F2, z1, z2, alpha1, b1, b2 = zip(*out12)
+        e3, F3, z3, b3 = zip(*out3)
+        breach = first_breach((b1, b2, b3), (e1, e2, e3), (F1, F2, F3))
+        F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
+        rows = np.array((e1, F1 if self._law[0] else F1_c1, F1_c1, e2, F2, e3, F3, z1, z2, z3,
+                         alpha1, alpha2, N[:3], N[3:], x1, x2, x3, u_raw))
+        return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)), breach=breach)
 
     # ------------------------------------------------------------------ run-time gains
     #: gains whose change moves the RBF centres: the weights then belong to other inputs
@@ -567,7 +714,7 @@ class BacksteppingController:
         else:
             reset.append("the network weights (nn_speed_range / nn_force_range move the "
                          "RBF centres)")
-        new.observer = observer_like(self.observer, gains.observer_bandwidth)
+        new.observer = self.observer.with_bandwidth(gains.observer_bandwidth)
         new._alpha2_f = None if self._alpha2_f is None else list(self._alpha2_f)
         new._alpha2_ref_prev = (None if self._alpha2_ref_prev is None
                                 else list(self._alpha2_ref_prev))
@@ -579,12 +726,3 @@ class BacksteppingController:
             new.restart_funnel(t)
             reset.append(f"the funnels (restarted at t = {t:.3f} s around the errors)")
         return new, reset
-
-
-def observer_like(old: JointObserver, bandwidth_rad_s: float) -> JointObserver:
-    """A speed observer of ``bandwidth_rad_s`` in ``old``'s state (q, v, d estimates); its
-    gains follow from the bandwidth at the next update. For ``with_gains``."""
-    new = JointObserver(bandwidth_rad_s)
-    new.initialized = old.initialized
-    new._q, new._v, new._d = list(old._q), list(old._v), list(old._d)
-    return new

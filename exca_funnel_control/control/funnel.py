@@ -6,7 +6,7 @@ r"""The exponential funnel and its error transform (paper Eqs. 13-14).
     F(t) = \varphi_0 e^{-a t} + \varphi, \qquad z = \frac{e}{F - |e|}
 
 With :math:`D = F - |e| > 0` the derivative is (derived in docs/model.md and checked by
-a finite difference in ``test_funnel.py``)
+a finite difference in ``test/unit/test_controllers.py``)
 
 .. math::
 
@@ -91,6 +91,19 @@ def widened1(phi0: float, phi: float, a: float, e0: float,
     funnel that had to open decays at 1/s."""
     phi0 = max(phi0, margin * abs(e0) - phi)
     return phi0, (1.0 if phi0 > 0.0 and a == 0.0 else a)
+
+
+def bound_at(params: list[tuple[float, float, float]], j: int, e: float, t: float,
+             restart: bool) -> tuple[float, float, float]:
+    """F, F' and F'' (:func:`bound1`) of joint ``j``'s funnel ``params[j]`` = (phi0, phi, a)
+    at ``t`` s after its start. On a ``restart`` the funnel first opens around the error
+    ``e`` (:func:`widened1`; contract: "if the error at that moment is outside F(0), the
+    funnel opens wider"), and ``params[j]`` keeps the opened funnel."""
+    phi0, phi, a = params[j]
+    if restart:
+        phi0, a = widened1(phi0, phi, a, e)
+        params[j] = (phi0, phi, a)
+    return bound1(phi0, phi, a, t)
 
 
 @dataclass(frozen=True)

@@ -78,6 +78,14 @@ class JointObserver:
     def d(self) -> FloatArray:
         return np.array(self._d)
 
+    def with_bandwidth(self, omega_rad_s: float) -> "JointObserver":
+        """An observer of bandwidth ``omega_rad_s`` in this one's state (q, v, d); its gains
+        follow from the bandwidth at the next update. For a controller's ``with_gains``."""
+        new = JointObserver(omega_rad_s)
+        new.initialized = self.initialized
+        new._q, new._v, new._d = list(self._q), list(self._v), list(self._d)
+        return new
+
     def reset(self, q: Sequence[float] | None = None) -> None:
         self.initialized = q is not None
         self._q = [0.0, 0.0, 0.0] if q is None else [float(x) for x in q]

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.control.backstepping import C1_F1, check_inputs, observer_like
+from exca_funnel_control.control.common import C1_F1, check_inputs
 from exca_funnel_control.control.funnel import bound1
 from exca_funnel_control.control.nominal import NominalModel
 from exca_funnel_control.control.observer import JointObserver
@@ -147,7 +147,7 @@ class PIDController:
             whose ki was 0 or becomes 0 (nothing to carry over).
         """
         new = PIDController(gains, self.model)
-        new.observer = observer_like(self.observer, gains.observer_bandwidth)
+        new.observer = self.observer.with_bandwidth(gains.observer_bandwidth)
         new._t0 = self._t0
         reset: list[str] = []
         for i in range(3):
