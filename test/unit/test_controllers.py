@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from exca_funnel_control.control.backstepping import BacksteppingGains
+from exca_funnel_control.control.common import C1_F1
 from exca_funnel_control.control.factory import CONTROLLERS, default_gains, make_controller
-from exca_funnel_control.control.funnel import Funnel, transform
+from exca_funnel_control.control.funnel import bound_at, Funnel, transform
 from exca_funnel_control.control.observer import observer_gains
 from exca_funnel_control.control.pid import PIDGains
 from exca_funnel_control.control.rbf import activation, grid_centres, RBFNetworks
@@ -61,6 +62,26 @@ def test_funnel_widens_to_contain_a_large_initial_error() -> None:
     assert wide.bound(10.0)[0][0] == pytest.approx(0.04, abs=1e-9)   # same final width
     const = Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3)).widened_to_contain(e0)
     assert const.bound(0.0)[0][0] >= 0.45 - 1e-12 and const.bound(30.0)[0][0] == pytest.approx(0.06)
+
+
+def test_bound_at_opens_a_restarted_funnel_as_widened_to_contain() -> None:
+    """The step's per-joint funnel (bound_at) is Funnel.bound of the funnel opened by
+    widened_to_contain on a restart, and the plain funnel otherwise."""
+    e = np.array([0.3, -0.01, 0.5])
+    for nominal in (PAPER_F1, Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3))):
+        wide = nominal.widened_to_contain(e)
+        params = nominal.params()
+        for t, restart in ((0.0, True), (0.4, False), (2.0, False)):
+            got = [bound_at(params, j, float(e[j]), t, restart) for j in range(3)]
+            np.testing.assert_array_equal(np.array(got).T, np.array(wide.bound(t)))
+        assert params[0] != nominal.params()[0] and params[1] == nominal.params()[1]
+
+
+def test_the_statistics_funnel_is_c1s_e1_funnel() -> None:
+    """C1_F1, the funnel every controller's breach count uses, is C1's default F1."""
+    f1 = BacksteppingGains.for_variant("C1").funnels()[0]
+    for name in ("phi0", "phi", "a"):
+        np.testing.assert_array_equal(getattr(C1_F1, name), getattr(f1, name))
 
 
 # ------------------------------------------------------------------ RBF
