@@ -22,6 +22,12 @@ the law is integrated implicitly in the leak and explicitly in the excitation,
 which is the exact fixed point of the continuous law for frozen excitation and stable for
 every h. A norm bound (projection onto :math:`\|\hat W\| \le W_{max}`) keeps the weights
 bounded in a long run, as sigma-modification does only in theory.
+
+:func:`activation` is the definition. :meth:`RBFNetworks.evaluate`, which the controllers
+run, is a second form for speed: the Gaussian of a grid node factors into one per input
+(12 exponentials a network instead of 36; the bank of six in a third of the time of
+:func:`activation` vectorized over it). The parity tests hold the two together
+(test_controllers.py, test_backstepping_reference.py).
 """
 from __future__ import annotations
 
