@@ -400,3 +400,30 @@ def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> N
     assert c_on.model.live1(True, c_on.model.pr, 6e6) == (0.0, 1.0)
     assert gains[1][1] > 2.0 * gains[0][1]                     # the arm's
     np.testing.assert_allclose([gains[1][0], gains[1][2]], [gains[0][0], gains[0][2]])
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> None:
+    """with_gains(gains) keeps every state the step reads (observer, networks, filters,
+    last command, funnels, integral): the copy's steps equal the original's to the bit."""
+    from exca_plant_sim.plant import ExcavatorPlant
+    ref = LevelingPass()
+    p = ExcavatorPlant().equilibrium(ref.q_start)[6:12]
+    c = make_controller(kind, gains_overrides={"alpha2_dot": "filter"} if kind == "C2" else None)
+    c.restart_funnel(0.5)
+
+    def sample(k: int) -> tuple[float, ControllerInput, Reference]:
+        t = 0.5 + 0.01 * k
+        q = ref.sample(t).q + 0.003 * math.sin(9.0 * t)
+        return t, ControllerInput(q, p, None, t - 0.004), ref.sample(t)
+
+    for k in range(30):
+        t, m, r = sample(k)
+        c.step(t, 0.01, m, r)
+    new, reset = c.with_gains(c.gains, 0.8)
+    assert reset == []
+    for k in range(30, 40):
+        t, m, r = sample(k)
+        a, b = c.step(t, 0.01, m, r), new.step(t, 0.01, m, r)
+        np.testing.assert_array_equal(a.u, b.u)
+        assert np.max(np.abs(a.u)) > 0.01
