@@ -415,6 +415,13 @@ def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
 
 
 # ------------------------------------------------------------------ around the steps
+def lyapunov_weights(gains: BacksteppingGains) -> tuple[list[float], list[float]]:
+    r"""The weights :math:`c_2 = (\varphi_2/\varphi_1)^2`, :math:`c_3 = c_2(\varphi_3/\varphi_2)^2`
+    of :math:`V_3 = \sum_j \tfrac{c_j}{2} z_j^2 + \ldots` per joint (module docstring)."""
+    c2 = [(p2 / p1) ** 2 for p1, p2 in zip(gains.phi_1, gains.phi_2)]
+    return c2, [c * (p3 / p2) ** 2 for c, p2, p3 in zip(c2, gains.phi_2, gains.phi_3)]
+
+
 def sample_age(t: float, t_sample: float | None, age_max_s: float) -> float:
     """The sample's age t - t_sample (s) within [0, age_max_s]; 0 without a sample time."""
     return 0.0 if t_sample is None else min(max(t - t_sample, 0.0), age_max_s)
@@ -489,9 +496,7 @@ class BacksteppingController:
         self.model = model
         g = gains
         self._funnels_nominal = g.funnels()
-        # Lyapunov weights c_j = c_{j-1} (phi_j / phi_{j-1})^2 (see the module docstring)
-        self._c2 = [(p2 / p1) ** 2 for p1, p2 in zip(g.phi_1, g.phi_2)]
-        self._c3 = [c2 * (p3 / p2) ** 2 for c2, p2, p3 in zip(self._c2, g.phi_2, g.phi_3)]
+        self._c2, self._c3 = lyapunov_weights(g)
         # each step's per-joint gains, in the order of its arguments, and the law's switches
         self._gains1 = list(zip(g.k1, g.phi_1, g.speed_limit, g.s1))
         self._gains2 = list(zip(g.k2, g.phi_2, self._c2, g.s2))

@@ -15,6 +15,7 @@ import functools
 import numpy as np
 import pytest
 
+from exca_funnel_control.control.backstepping import lyapunov_weights
 from exca_funnel_control.control.factory import make_controller
 from exca_funnel_control.evaluation.closed_loop import (
     make_scenario,
@@ -34,7 +35,7 @@ def lyapunov_trace(scenario: str) -> tuple[np.ndarray, np.ndarray]:
     c = make_controller("C1")
     trace = run_closed_loop(c, plant, sensors, ref.sample, 8.0, plant.equilibrium(ref.q_start),
                             record=("z1", "z2", "z3", "F1_C1"))
-    c2, c3 = c._c2, c._c3
+    c2, c3 = (np.array(c) for c in lyapunov_weights(c.gains))
     z1, z2, z3 = (trace.array(k) for k in ("z1", "z2", "z3"))
     V = 0.5 * (z1 ** 2 + c2 * z2 ** 2 + c3 * z3 ** 2).sum(axis=1)
     return trace.array("t"), V
