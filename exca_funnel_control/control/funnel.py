@@ -93,6 +93,19 @@ def widened1(phi0: float, phi: float, a: float, e0: float,
     return phi0, (1.0 if phi0 > 0.0 and a == 0.0 else a)
 
 
+def bound_at(params: list[tuple[float, float, float]], j: int, e: float, t: float,
+             restart: bool) -> tuple[float, float, float]:
+    """F, F' and F'' (:func:`bound1`) of joint ``j``'s funnel ``params[j]`` = (phi0, phi, a)
+    at ``t`` s after its start. On a ``restart`` the funnel first opens around the error
+    ``e`` (:func:`widened1`; contract: "if the error at that moment is outside F(0), the
+    funnel opens wider"), and ``params[j]`` keeps the opened funnel."""
+    phi0, phi, a = params[j]
+    if restart:
+        phi0, a = widened1(phi0, phi, a, e)
+        params[j] = (phi0, phi, a)
+    return bound1(phi0, phi, a, t)
+
+
 @dataclass(frozen=True)
 class FunnelState:
     """The transform at one instant (all 3-vectors)."""
