@@ -113,6 +113,7 @@ from exca_funnel_control.safety.monitor import (
     ValveWatchdog,
 )
 from exca_funnel_control.safety.phase_lock import TickPhaseLock
+from exca_funnel_control.safety.supervisor import Command, State, Supervisor
 
 FloatArray = NDArray[np.float64]
 ControllerFactory = Callable[..., Controller]
@@ -231,8 +232,8 @@ class FunnelControllerNode(LifecycleNode):
         self._command_lock = threading.RLock()
         self._controller: Controller | None = None
         self._machine: Any = None
-        self._active = False
-        self._configured = False
+        # every state decision: WAITING, RUNNING, FAULT, the e-stop and the reset latch
+        self._sup = Supervisor()
         # inputs
         self._joints = InputStream("/joint_states", changes="header.stamp has not changed")
         self._pressure_input = InputStream("/cylinder_pressures",
@@ -241,14 +242,9 @@ class FunnelControllerNode(LifecycleNode):
         self._qd: FloatArray | None = None
         self._t_sample: float | None = None
         self._pressures: FloatArray | None = None
-        self._estop_pressed = False          # the last /emergency_stop value
-        self._estop_rx_s: float | None = None   # node-clock time of the last one
-        self._estop_presses = 0              # e-stops so far (a reset asked before one is void)
-        # state
-        self._trajectory: WaypointTrajectory | None = None   # None: WAITING
-        self._fault: str | None = None
-        self._estop_latched = False
-        self._reset_request: tuple[int, str] | None = None    # (e-stop count, why)
+        self._estop_rx_s: float | None = None   # node-clock time of the last /emergency_stop
+        # the reference: a hold of the measured position from each re-arm, or a trajectory
+        self._trajectory: WaypointTrajectory | None = None
         self._pending_gains: Any = None
         self._gains_change = ""                 # what the last run-time gains change kept
         self._t_last_step: float | None = None
@@ -488,7 +484,7 @@ class FunnelControllerNode(LifecycleNode):
             self.get_logger().warn("trigger samples is meant for the system clock; under "
                                    "use_sim_time the step pairs the reference of the last "
                                    "/clock with newer samples (use trigger timer)")
-        self._configured = True
+        self._sup.configure()
         self.get_logger().info(
             f"configured: controller {self._kind}, {self._rate_hz:g} Hz, step on "
             f"{self._trigger}, stale_timeout {self._stale_timeout * 1e3:g} ms, machine "
@@ -516,15 +512,12 @@ class FunnelControllerNode(LifecycleNode):
     @_transition("activate")
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Arm: WAITING until the inputs are valid, then hold the first valid position."""
-        if self._estop_pressed:
-            self._transition_error = ("activate refused: the emergency stop is active "
-                                      "(publish false on /emergency_stop first)")
-            self.get_logger().error(self._transition_error)
-            return TransitionCallbackReturn.FAILURE
         with self._command_lock:
-            self._fault = None
-            self._estop_latched = False
-            self._reset_request = None
+            refusal = self._sup.activate()
+            if refusal is not None:
+                self._transition_error = refusal
+                self.get_logger().error(refusal)
+                return TransitionCallbackReturn.FAILURE
             self._trajectory = None
             self._t_last_step = self._t_last_tick = self._tick_wall = None
             self._loop_silent = False
@@ -541,7 +534,6 @@ class FunnelControllerNode(LifecycleNode):
             # trigger samples on the system clock: keep the tick between two samples
             locked = self._trigger == "samples" and not self._use_sim_time()
             self._phase_lock = TickPhaseLock(self._period) if locked else None
-            self._active = True
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
         self._report(Level.WARN, self._waiting_message(t))
@@ -561,7 +553,7 @@ class FunnelControllerNode(LifecycleNode):
     def _disarm(self, why: str) -> None:
         """Stop the loop, publish 0 V once and let the valve publisher go."""
         with self._command_lock:
-            self._active = False
+            self._sup.deactivate()
             if self._timer is not None:
                 self.destroy_timer(self._timer)
                 self._timer = None
@@ -591,12 +583,12 @@ class FunnelControllerNode(LifecycleNode):
         self._pub_reference = self._pub_compute = None
         self._pub_signals = {}
         self._controller = None
-        self._configured = False
+        self._sup.release()
 
     @_transition("shutdown")
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """From any state: 0 V once if active, then release everything."""
-        if self._active:
+        if self._sup.active:
             self._disarm("shutting down")
             super().on_deactivate(state)
         self._release()
@@ -606,7 +598,7 @@ class FunnelControllerNode(LifecycleNode):
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A transition raised: 0 V if armed, release, and go back to unconfigured."""
         try:
-            if self._active:
+            if self._sup.active:
                 self._disarm("error in a transition")
             self._release()
         except Exception as exc:  # noqa: BLE001 - on_error must answer
@@ -651,7 +643,7 @@ class FunnelControllerNode(LifecycleNode):
         if problem is None:
             self._diagnostics.update(Level.OK, "inputs valid", "inputs")
         else:
-            level = Level.ERROR if self._fault is not None else Level.WARN
+            level = Level.ERROR if self._sup.fault is not None else Level.WARN
             self._diagnostics.update(level, problem, "inputs")
 
     # ------------------------------------------------------------------ inputs
@@ -712,7 +704,7 @@ class FunnelControllerNode(LifecycleNode):
         both arrived since the tick (the bridge's pair, whichever comes second)."""
         if self._step_armed and self._new_joints and self._new_pressures:
             self._step_armed = False
-            if self._fault is None and self._trajectory is not None:
+            if self._sup.running:
                 self._step(t)
                 if self._phase_lock is not None:
                     self._set_timer_period(self._phase_lock.on_step(self._t_armed, t))
@@ -729,13 +721,12 @@ class FunnelControllerNode(LifecycleNode):
         self._estop_rx_s = now_seconds(self)
         pressed = bool(msg.data)
         with self._command_lock:
-            self._estop_pressed = pressed
-            if pressed:
-                self._estop_presses += 1
-                if self._active:
-                    self._estop_latched = True
-                    self._enter_fault("emergency stop (/emergency_stop true)",
-                                      always_publish=True)
+            outcome = self._sup.emergency_stop(pressed)
+            if outcome.publish_zero:
+                self._step_armed = False
+                self._publish_command(np.zeros(3))
+            if outcome.latched:
+                self._fault_latched(self._sup.fault or "")
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
         """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
@@ -792,19 +783,13 @@ class FunnelControllerNode(LifecycleNode):
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         t = now_seconds(self)
         log = self.get_logger()
-        if not self._active:
-            log.warn(f"trajectory rejected: the controller is {self.lifecycle_state()}, not "
-                     "active (activate arms it)")
+        refusal = self._sup.trajectory_refusal(self.lifecycle_state())
+        if refusal is not None:
+            log.warn(f"trajectory rejected: {refusal}")
             return
-        if self._estop_latched:
-            log.warn("trajectory rejected: the emergency stop is latched; call "
-                     "~/reset once /emergency_stop is false")
-            return
-        if self._fault is not None:
-            # since 0.2 a trajectory, which any node may publish, never re-arms
-            log.warn(f"trajectory rejected: a fault is latched ({self._fault}); call ~/reset "
-                     "(or deactivate, then activate) once the inputs are valid")
-            return
+        # RUNNING has a reference to blend from and to keep on a rejection; WAITING not
+        waiting = self._sup.state is State.WAITING
+        goes_on = "" if waiting else "; the running one goes on"
         # the size, the duration and the start stamp first: they cost nothing, and a
         # trajectory too large is told so, not that the inputs went stale meanwhile
         limits = self._monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
@@ -814,8 +799,7 @@ class FunnelControllerNode(LifecycleNode):
                 msg = trajectory_msg_from_serialized(msg, limits.max_points)
             except TrajectoryError as exc:
                 self._rejected += 1
-                log.warn(f"trajectory rejected: {exc}" + (
-                    "" if self._trajectory is None else "; the running one goes on"))
+                log.warn(f"trajectory rejected: {exc}{goes_on}")
                 return
         if msg.points:
             stamp = time_to_seconds(msg.header.stamp)
@@ -825,19 +809,18 @@ class FunnelControllerNode(LifecycleNode):
                                   0.0 if stamp == 0.0 else stamp - t)
             except TrajectoryError as exc:
                 self._rejected += 1
-                log.warn(f"trajectory rejected: {exc}" + (
-                    "" if self._trajectory is None else "; the running one goes on"))
+                log.warn(f"trajectory rejected: {exc}{goes_on}")
                 return
         problem = self._input_problem(t)
         if problem is not None:
             log.warn(f"trajectory rejected: inputs not valid: {problem}")
             return
-        restart = self._trajectory is None
         assert self._q is not None
         try:
             new = trajectory_from_msg(msg, t, self._machine.q_lower, self._machine.q_upper,
                                       names=self._joint_names, limits=limits)
-            current = Reference.hold(self._q) if restart else self._trajectory.sample(t)
+            current = (Reference.hold(self._q) if waiting or self._trajectory is None
+                       else self._trajectory.sample(t))
             spliced = new.splice(current, t, self._min_blend)
             # every sample the loop will take, the blend included, within the limits; the
             # clamp in sample() is the last line (counted in spliced.clamps)
@@ -845,11 +828,15 @@ class FunnelControllerNode(LifecycleNode):
             spliced.with_clamp(limits)
         except (MessageError, TrajectoryError) as exc:
             self._rejected += 1
-            log.warn(f"trajectory rejected: {exc}" + ("" if restart else
-                                                      "; the running one goes on"))
+            log.warn(f"trajectory rejected: {exc}{goes_on}")
             return
-        if restart and not self._restart(t, "first trajectory"):
+        with self._command_lock:
+            rearm, refusal = self._sup.trajectory_accepted()
+        if refusal is not None:
+            log.warn(refusal)
             return
+        if rearm is not None:
+            self._rearm(t, rearm)
         self._trajectory = spliced
         # the funnel's time starts with the trajectory: at its stamp when that lies ahead
         # (until then the funnel stays at its opening width F(0))
@@ -863,25 +850,16 @@ class FunnelControllerNode(LifecycleNode):
         try:
             t = now_seconds(self)
             problem = self._input_problem(t)
-            if not self._active:
-                response.success = False
-                response.message = (f"the controller is {self.lifecycle_state()}, not active: "
-                                    "activate arms it")
-            elif self._estop_pressed:
-                response.success = False
-                response.message = ("emergency stop still active: publish false on "
-                                    "/emergency_stop first")
-            elif problem is not None:
-                response.success = False
-                response.message = f"cannot reset: {problem}"
-            elif self._reset_wait() is not None:
-                response.success = False
-                response.message = f"cannot reset yet: {self._reset_wait()}"
+            # the safety thread only asks: the next tick re-arms (one writer of the
+            # control state), unless an e-stop comes first
+            with self._command_lock:
+                refusal = self._sup.request_reset(
+                    self.lifecycle_state(), problem,
+                    self._reset_wait() if problem is None else None)
+            response.success = refusal is None
+            if refusal is not None:
+                response.message = refusal
             else:
-                # the safety thread only asks: the next tick re-arms (one writer of the
-                # control state), unless an e-stop comes first
-                self._reset_request = (self._estop_presses, "reset service")
-                response.success = True
                 response.message = (f"reset: holding {format_vector(self._q)} rad from the "
                                     "next control tick")
         except Exception as exc:  # noqa: BLE001 - a service callback must not raise
@@ -902,32 +880,21 @@ class FunnelControllerNode(LifecycleNode):
                              self._pressure_input.reset_problem(n)) if w]
         return "; ".join(waits) if waits else None
 
-    def _restart(self, t: float, why: str, estop_presses: int | None = None) -> bool:
-        """Clear any fault and hold the measured position with a fresh controller state.
-
-        Refused (False, logged) while the e-stop is pressed, or when one came after the
-        request (``estop_presses``: the count when it was made).
-        """
+    def _rearm(self, t: float, why: str) -> None:
+        """The Supervisor re-armed: hold the measured position with a fresh controller
+        state."""
         assert self._q is not None and self._controller is not None
-        with self._command_lock:
-            if self._estop_pressed or (estop_presses is not None
-                                       and estop_presses != self._estop_presses):
-                self.get_logger().warn(f"not re-armed ({why}): an emergency stop came")
-                return False
-            self._fault = None
-            self._estop_latched = False
         self._trajectory = WaypointTrajectory.hold(self._q, t)
         self._controller.reset()
         self._controller.restart_funnel(t)
         self._valve_watchdog.reset()
         self._t_last_step = None
         self.get_logger().info(f"running ({why}): holding {format_vector(self._q)} rad")
-        return True
 
     # ------------------------------------------------------------------ control loop
     @_callback("control loop")
     def _on_tick(self) -> None:
-        if not self._active:
+        if not self._sup.active:
             return
         t = now_seconds(self)
         self._tick_wall = time.monotonic()
@@ -943,33 +910,29 @@ class FunnelControllerNode(LifecycleNode):
         self._count_commanders()        # after the command is out: the next tick judges it
 
     def _tick(self, t: float) -> None:
-        """The tick's judgement of the inputs, then its 0 V, its step or its arming."""
-        request, self._reset_request = self._reset_request, None
-        if request is not None:
-            self._count_commanders(now=True)
-            problem = self._input_problem(t)
-            if problem is not None:
-                self.get_logger().warn(f"~/reset not carried out: {problem}")
+        """The Supervisor's decision on this tick, then its 0 V, its step or its arming."""
+        if self._sup.wants_fresh_inputs:
+            self._count_commanders(now=True)    # a fresh count before any re-arm
+        with self._command_lock:
+            decision = self._sup.tick(lambda: self._input_problem(t))
+        for warning in decision.warnings:
+            self.get_logger().warn(warning)
+        if decision.rearm is not None:
+            self._rearm(t, decision.rearm)
+        if decision.latched is not None:
+            with self._command_lock:
+                self._step_armed = False
+                self._publish_command(np.zeros(3))
+            self._fault_latched(decision.latched)
+        if decision.command is Command.ZERO:
+            if self._sup.state is State.WAITING:
+                self._report_inputs(self._input_problem(t, detail=False))
+                self._publish_command(np.zeros(3))
+                self._report(Level.WARN, self._waiting_message(t))
             else:
-                self._restart(t, request[1], estop_presses=request[0])
-        problem = None
-        if self._fault is None:
-            if self._trajectory is None:
-                self._count_commanders(now=True)    # a fresh count before any motion
-            problem = self._input_problem(t)
-            if self._trajectory is None:
-                self._report_inputs(None if problem is None
-                                    else self._input_problem(t, detail=False))
-                if problem is not None:
-                    self._publish_command(np.zeros(3))
-                    self._report(Level.WARN, self._waiting_message(t))
-                    return
-                if not self._restart(t, "inputs valid"):
-                    return
-            elif problem is not None:
-                self._enter_fault(problem)
-        if self._fault is not None:
-            self._publish_command(np.zeros(3))
+                self._publish_command(np.zeros(3))
+            return
+        if decision.command is Command.NOTHING:
             return
         self._report_inputs(None)
         if self._trigger == "timer":
@@ -1030,7 +993,7 @@ class FunnelControllerNode(LifecycleNode):
         run); for stale_timeout (system clock): a latched fault, 0 V from this thread.
         Under use_sim_time, SIM_CLOCK_SILENCE_S of wall time: ERROR until /clock moves."""
         last = self._tick_wall
-        if not self._active or last is None:
+        if not self._sup.active or last is None:
             return
         silent_s = now - last
         if self._use_sim_time():
@@ -1047,7 +1010,7 @@ class FunnelControllerNode(LifecycleNode):
                    f"{self._period * 1e3:g} ms)")
             self._report_timing(Level.ERROR, why)
             self._report(Level.ERROR, why)
-        if silent_s > self._stale_timeout and self._fault is None:
+        if silent_s > self._stale_timeout and not self._sup.faulted:
             self._enter_fault(f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
                               f"(stale_timeout {self._stale_timeout * 1e3:g} ms)")
 
@@ -1055,8 +1018,8 @@ class FunnelControllerNode(LifecycleNode):
         """The first tick after the watchdog's ERROR: the statuses say the state again."""
         self._loop_silent = False
         self._report_timing(Level.OK, f"loop at {self._rate_hz:g} Hz")
-        if self._fault is not None:
-            self._report(Level.ERROR, f"fault (0 V): {self._fault}")
+        if self._sup.fault is not None:
+            self._report(Level.ERROR, f"fault (0 V): {self._sup.fault}")
 
     def _step(self, t: float) -> None:
         step_wall = time.monotonic()
@@ -1098,7 +1061,7 @@ class FunnelControllerNode(LifecycleNode):
             self._enter_fault(unresponsive)
             return
         with self._command_lock:
-            if self._fault is not None:
+            if not self._sup.running:
                 return              # an e-stop (safety thread) came during the step: 0 V stands
             # a process stopped mid-step (SIGSTOP, a VM stall) must not send the command it
             # computed before the stop: the step's own age, on the steady clock. On the
@@ -1166,30 +1129,29 @@ class FunnelControllerNode(LifecycleNode):
                       for spec in SIGNAL_TOPICS[name]]
             publisher.publish(joint_state_msg(t, *(f if f is not None else () for f in fields)))
 
-    def _enter_fault(self, reason: str, always_publish: bool = False) -> None:
-        """Fail safe: 0 V now, ERROR on /diagnostics, log once; latched until cleared.
+    def _enter_fault(self, reason: str) -> None:
+        """Fail safe: a fault for the Supervisor; latched, 0 V now, ERROR, logged once.
 
-        Already in FAULT, nothing more is published unless ``always_publish`` (an
-        emergency stop): the last command was 0 V and every tick repeats it, so a flood of
-        bad messages does not become a flood of commands. Not active: nothing to latch
-        (the input's rejection is on the inputs status). Any thread may call it.
+        Already in FAULT, nothing more is published: the last command was 0 V and every
+        tick repeats it, so a flood of bad messages does not become a flood of commands.
+        Not active: nothing to latch (the input's rejection is on the inputs status). Any
+        thread may call it.
         """
         with self._command_lock:
             self._step_armed = False
-            if not self._active:
-                return
-            if self._fault is not None:
-                if always_publish:
-                    self._publish_command(np.zeros(3))
-                return
-            self._publish_command(np.zeros(3))
-            self._fault = reason
+            outcome = self._sup.fault_detected(reason)
+            if outcome.publish_zero:
+                self._publish_command(np.zeros(3))
+        if outcome.latched:
+            self._fault_latched(reason)
+
+    def _fault_latched(self, reason: str) -> None:
         self.get_logger().error(f"fail-safe, valves at 0 V: {reason}. Resumes on ~/reset (or "
                                 "deactivate, then activate) once the inputs are valid")
         self._report(Level.ERROR, f"fault (0 V): {reason}")
 
     def _internal_error(self, what: str, exc: Exception) -> None:
-        if self._fault is None:
+        if self._sup.fault is None:
             self.get_logger().error(f"error in {what}:\n{traceback.format_exc()}")
         try:
             self._enter_fault(f"error in {what}: {exc!r}")
@@ -1204,14 +1166,11 @@ class FunnelControllerNode(LifecycleNode):
                 else f"{inp.age(t):.3f}" for inp in (self._joints, self._pressure_input)}
         delay = self._joints.take_delay_min()
         trajectory = self._trajectory
-        state = ("UNCONFIGURED" if not self._configured else "INACTIVE" if not self._active
-                 else "FAULT" if self._fault is not None
-                 else "WAITING" if trajectory is None else "RUNNING")
         machine = self._machine
         tick = self._tick_wall
         return {
             "inputs": {
-                "emergency_stop": str(self._estop_pressed).lower(),
+                "emergency_stop": str(self._sup.estop_pressed).lower(),
                 "estop_heartbeat_age_s": "none" if self._estop_rx_s is None
                 else f"{t - self._estop_rx_s:.3f}",
                 "estop_heartbeat_timeout_s": f"{self._heartbeat_s:g}",
@@ -1219,10 +1178,10 @@ class FunnelControllerNode(LifecycleNode):
                 "stamp_source": self._stamp_source, "joints": ",".join(self._joint_names),
                 "rejected_messages": str(self._rejected)},
             "control": {
-                "state": state, "lifecycle": self.lifecycle_state(), "controller": self._kind,
+                "state": self._sup.state.value, "lifecycle": self.lifecycle_state(), "controller": self._kind,
                 "deadband_V": "" if machine is None else f"{machine.hydraulics.deadband_V:g}",
                 "deadband_source": "measured" if self._commissioned else "machine file",
-                "fault": self._fault or "",
+                "fault": self._sup.fault or "",
                 "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
                 "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),

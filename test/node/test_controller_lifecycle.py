@@ -528,7 +528,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         feed(0.5)
         assert any(level == 0 for _, level, _ in statuses), statuses
         feed(0.2, Q0 + 0.003)                                # the hold now commands
-        assert node._fault is None, f"faulted before the block (a VM stall?): {node._fault}"
+        assert node._sup.fault is None, f"faulted before the block (a VM stall?): {node._sup.fault}"
         assert rec.commands[-1][1].any()
         trigger.publish(Bool(data=True))
         feed(1.4, Q0 + 0.003)
@@ -544,7 +544,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         assert zeros and zeros[0] - t_block < 1.2            # 0 V from the watchdog thread
         assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u)
                                                     for t, u in after[:6]]
-        assert node._fault is not None and "stalled" in node._fault
+        assert node._sup.fault is not None and "stalled" in node._sup.fault
     finally:
         spinning = False
         main_thread.join(3.0)

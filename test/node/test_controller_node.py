@@ -576,7 +576,7 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
             gaps.append(first - t_tick)
             periods.add(node._timer.timer_period_ns)
             t_tick = t_next
-        assert node._fault is None
+        assert node._sup.fault is None
         assert periods == {10_000_000, 8_000_000}
         assert node._timer.timer_period_ns == 10_000_000
         assert node.flat_diagnostic_values()["tick_phase_moves"] == "1"
