@@ -66,23 +66,13 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from exca_funnel_control.control.factory import (
-    CONTROLLERS,
-    default_gains,
-    gains_class,
-    make_controller,
-    MAX_DEADBAND_V,
-    with_deadband,
-)
+from exca_funnel_control.control.factory import make_controller, with_deadband
 from exca_funnel_control.model.dynamics import RigidBodyModel
-from exca_funnel_control.model.params import JOINT_NAMES, load_machine, ParameterError
+from exca_funnel_control.model.params import load_machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
 from exca_funnel_control.model.types import Controller, ControllerInput, Reference
 from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
 from exca_funnel_control.ros.common import (
-    build_dataclass,
-    declare_dataclass_parameters,
-    declare_parameter,
     DiagnosticsReporter,
     ESTOP_QOS,
     float_array_msg,
@@ -92,7 +82,6 @@ from exca_funnel_control.ros.common import (
     Level,
     MessageError,
     now_seconds,
-    PRESSURE_LABELS,
     pressures_from_msg,
     QUIET_PUBLISHER,
     QUIET_SUBSCRIPTION,
@@ -108,9 +97,13 @@ from exca_funnel_control.safety.monitor import (
     ImplausibleInput,
     InputStream,
     JointStateCheck,
-    MonitorSettings,
     PressureCheck,
     ValveWatchdog,
+)
+from exca_funnel_control.ros.parameters import (
+    check_mapping,
+    declare_controller_parameters,
+    parameter_change,
 )
 from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Command, State, Supervisor
@@ -119,18 +112,10 @@ FloatArray = NDArray[np.float64]
 ControllerFactory = Callable[..., Controller]
 
 NODE_NAME = "funnel_controller"
-GAINS_PREFIX = "gains."
-MONITOR_PREFIX = "monitor."
-#: values of the ``trigger`` parameter: what starts a control step
-TRIGGERS = ("timer", "samples")
-#: values of the ``stamp_source`` parameter: what a sample's time is
-STAMP_SOURCES = ("header", "receive")
 #: how often (s) the node counts the other publishers of its valve commands: a second
 #: commander is a set-up error, found within this (plus DDS discovery) rather than at
 #: every tick's cost
 COMMANDERS_CHECK_S = 0.1
-#: gains fields fixed by the ``controller`` parameter, not declared on their own
-FIXED_GAINS = ("variant",)
 #: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
 TASKS = ("inputs", "control", "timing")
 #: the loop watchdog: no tick for this many periods is ERROR on /diagnostics ("never OK
@@ -225,7 +210,7 @@ class FunnelControllerNode(LifecycleNode):
         self._factory = controller_factory or make_controller
         self._transition_error: str | None = None
         self._declare_parameters()
-        self._period = 1.0 / self._rate_hz
+        self._period = 1.0 / self._params.rate_hz
         # the safety path: e-stop, reset and the periodic status run here, in a thread of
         # their own under run_node (see the module docstring)
         self.safety_callback_group = MutuallyExclusiveCallbackGroup()
@@ -264,14 +249,14 @@ class FunnelControllerNode(LifecycleNode):
         self._pub_valves: Any = None
         self._valve_topic = "/valve_voltages"
         self._other_commanders = 0
-        self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._rate_hz))
+        self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._params.rate_hz))
         self._commanders_countdown = 0
         self._pub_reference = self._pub_compute = None
         self._pub_signals: dict[str, Any] = {}
         self._inputs: list[Any] = []         # what configure creates and cleanup destroys
 
         self._diagnostics = DiagnosticsReporter(
-            self, self._hardware_id, self._diagnostic_values, tasks=TASKS,
+            self, self._params.hardware_id, self._diagnostic_values, tasks=TASKS,
             callback_group=self.safety_callback_group)
         self._report_lifecycle("unconfigured: call configure, then activate (or start with "
                                "autostart:=true)")
@@ -287,7 +272,7 @@ class FunnelControllerNode(LifecycleNode):
         self._watchdog = threading.Thread(target=self._watch_loop, daemon=True,
                                           name=f"{NODE_NAME}_watchdog")
         self._watchdog.start()
-        if self._autostart:
+        if self._params.autostart:
             for step in (self.trigger_configure, self.trigger_activate):
                 if step() != TransitionCallbackReturn.SUCCESS:
                     self._stop_watchdog()
@@ -297,116 +282,11 @@ class FunnelControllerNode(LifecycleNode):
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         """Declare every parameter (cheap: loading the files is configure's work)."""
-        kind = declare_parameter(
-            self, "controller", "C1", "core controller: C1 adaptive funnel backstepping, C2 "
-            "constant funnels, C3 adaptive NN backstepping without funnel, PID baseline",
-            constraints="one of " + ", ".join(CONTROLLERS))
-        if kind not in CONTROLLERS:
-            raise ParameterError(f"parameter controller = {kind!r}: must be one of "
-                                 f"{', '.join(CONTROLLERS)}")
-        self._kind: str = kind
-        self._autostart: bool = declare_parameter(
-            self, "autostart", False, "configure and activate at start (simulation and "
-            "demos); false: start unconfigured and wait for the lifecycle transitions, as a "
-            "real bench does")
-        self._hardware_id: str = declare_parameter(
-            self, "hardware_id", "excavator_arm", "DiagnosticStatus.hardware_id of the "
-            "statuses (the machine this controller drives)")
-        self._rate_hz: float = declare_parameter(self, "rate_hz", 100.0, "control loop rate",
-                                                 "Hz", min=1.0, max=1000.0)
-        self._trigger: str = declare_parameter(
-            self, "trigger", "timer", "what starts a control step: timer = each tick of the "
-            "rate_hz timer, with the newest samples; samples = the first /joint_states and "
-            "/cylinder_pressures samples that have both arrived after each tick, so the "
-            "command follows the samples by the step time alone (the tick still judges the "
-            "inputs and the faults)",
-            constraints="timer or samples")
-        if self._trigger not in TRIGGERS:
-            raise ParameterError(f"parameter trigger = {self._trigger!r}: must be one of "
-                                 f"{', '.join(TRIGGERS)}")
-        self._stale_timeout: float = declare_parameter(
-            self, "stale_timeout", 0.05, "largest age of /joint_states and /cylinder_pressures "
-            "(by receive time) before the controller fails safe; also the longest the control "
-            "loop may be late or silent", "s", min=1e-3, max=10.0)
-        self._min_blend: float = declare_parameter(
-            self, "min_blend_time", 0.1, "shortest blend from the running reference into a "
-            "new trajectory whose first point is due sooner", "s", min=1e-3, max=10.0)
-        self._publish_signals: bool = declare_parameter(
-            self, "publish_signals", True, "publish the reference and the controller's "
-            "internals on ~/reference, ~/tracking_error, ~/funnel_bounds, ... (for plots)")
-        self._machine_file: str = declare_parameter(
-            self, "machine_file", "", "machine description YAML ('' = the packaged "
-            "config/excavator.yaml)")
-        self._urdf_file: str = declare_parameter(
-            self, "urdf_file", "", "URDF of the arm ('' = the packaged config/excavator.urdf)")
-        self._measured_deadband: float = declare_parameter(
-            self, "measured_deadband_V", -1.0, "valve deadband measured on the machine by "
-            "'exca_eval deadband --ros' (README, 'Before C1 runs a machine'): the controller "
-            "compensates it instead of the machine file's deadband_V, and its gains default to "
-            "those for a measured deadband (controllers.COMMISSIONED_GAINS); negative = not "
-            "measured", "V", min=-1.0, max=MAX_DEADBAND_V)
-        self._commissioned = self._measured_deadband >= 0.0
-        # --- the bridge mapping (checked at configure)
-        self._joint_names: list[str] = declare_parameter(
-            self, "joints", list(JOINT_NAMES), "names of the boom, arm and bucket joints on "
-            "/joint_states and in trajectories, in that order (as joint_trajectory_controller's "
-            "joints)", constraints="3 distinct non-empty names")
-        self._pressure_layout: list[str] = declare_parameter(
-            self, "pressure_layout", list(PRESSURE_LABELS), "what each of the 6 values of "
-            "/cylinder_pressures is, in message order", constraints="an order of "
-            + ", ".join(PRESSURE_LABELS))
-        self._valve_sign: list[int] = declare_parameter(
-            self, "valve_sign", [1, 1, 1], "polarity of each valve (boom, arm, bucket): -1 "
-            "when the bridge's positive command retracts the cylinder", constraints="each "
-            "1 or -1")
-        self._valve_scale: list[float] = declare_parameter(
-            self, "valve_scale", [1.0, 1.0, 1.0], "what the bridge takes per volt of command "
-            "(boom, arm, bucket): /valve_voltages carries valve_sign * valve_scale * u",
-            min=1e-3, max=1e3)
-        self._stamp_source: str = declare_parameter(
-            self, "stamp_source", "header", "what a sample's time is: header = header.stamp "
-            "(needs the clocks synchronised); receive = its arrival on this node's clock, for "
-            "a bridge that leaves header.stamp zero or constant",
-            constraints="header or receive")
-        if self._stamp_source not in STAMP_SOURCES:
-            raise ParameterError(f"parameter stamp_source = {self._stamp_source!r}: must be "
-                                 f"one of {', '.join(STAMP_SOURCES)}")
-        self._stamp_receive = self._stamp_source == "receive"
-        self._heartbeat_s: float = declare_parameter(
-            self, "estop_heartbeat_timeout", 0.0, "operator dead-man: with a value > 0, fail "
-            "safe when no /emergency_stop message (of either value) has arrived for this "
-            "long; 0 = off", "s", min=0.0, max=60.0)
-        self._gains = declare_dataclass_parameters(
-            self, GAINS_PREFIX, gains_class(kind),
-            defaults=default_gains(kind, commissioned=self._commissioned), fixed=FIXED_GAINS)
-        self._monitor: MonitorSettings = declare_dataclass_parameters(
-            self, MONITOR_PREFIX, MonitorSettings, force_read_only=True)
-
-    def _check_mapping(self) -> None:
-        """The bridge mapping's rules (configure); raises ParameterError naming the rule."""
-        names = [str(n) for n in self._joint_names]
-        if len(names) != 3 or len(set(names)) != 3 or not all(names):
-            raise ParameterError(f"parameter joints = {names!r}: must be 3 distinct non-empty "
-                                 "names (boom, arm, bucket)")
-        layout = [str(n) for n in self._pressure_layout]
-        if sorted(layout) != sorted(PRESSURE_LABELS):
-            raise ParameterError(f"parameter pressure_layout = {layout!r}: must name each of "
-                                 f"{', '.join(PRESSURE_LABELS)} once")
-        signs = list(self._valve_sign)
-        if len(signs) != 3 or any(s not in (1, -1) for s in signs):
-            raise ParameterError(f"parameter valve_sign = {signs!r}: must be 3 values, each "
-                                 "1 or -1 (boom, arm, bucket)")
-        if len(self._valve_scale) != 3:
-            raise ParameterError(f"parameter valve_scale = {self._valve_scale!r}: must be 3 "
-                                 "values (boom, arm, bucket)")
-        # the contract's order from the message's: None when they agree (no copy per sample)
-        index = [layout.index(label) for label in PRESSURE_LABELS]
-        self._pressure_index = None if index == list(range(6)) else np.array(index)
-        factor = [float(s) * float(k) for s, k in zip(signs, self._valve_scale)]
-        self._valve_factor = None if factor == [1.0, 1.0, 1.0] else factor
+        self._params = p = declare_controller_parameters(self)
+        self._gains = p.gains               # changes at run time (gains.* parameters)
 
     def _build_controller(self, gains: Any) -> Controller:
-        return self._factory(self._kind, machine=self._machine, rigid=self._rigid,
+        return self._factory(self._params.controller, machine=self._machine, rigid=self._rigid,
                              gains_overrides=dataclasses.asdict(gains))
 
     def _use_sim_time(self) -> bool:
@@ -415,22 +295,12 @@ class FunnelControllerNode(LifecycleNode):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse use_sim_time at run time; validate a change of gains (the next control
         step applies it, keeping the learned state where it still means something)."""
-        for p in parameters:
-            if p.name == "use_sim_time" and bool(p.value) != self._use_sim_time():
-                return SetParametersResult(successful=False, reason=(
-                    "use_sim_time is fixed at start (like rate_hz): the loop's clock cannot "
-                    "change under a running controller; restart the node with it"))
-        changes = {p.name[len(GAINS_PREFIX):]: p.value for p in parameters
-                   if p.name.startswith(GAINS_PREFIX)}
-        if not changes:
-            return SetParametersResult(successful=True)
-        current = self._pending_gains or self._gains
-        try:
-            gains = build_dataclass(type(current), GAINS_PREFIX,
-                                    {**dataclasses.asdict(current), **changes})
-        except ParameterError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._pending_gains = gains
+        gains, refusal = parameter_change(parameters, self._use_sim_time(),
+                                          self._pending_gains or self._gains)
+        if refusal is not None:
+            return SetParametersResult(successful=False, reason=refusal)
+        if gains is not None:
+            self._pending_gains = gains
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ lifecycle
@@ -438,29 +308,30 @@ class FunnelControllerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load the machine, the URDF and the gains, check the mapping, create the inputs
         and the plot publishers, and warm up (first Pinocchio calls, one dry step)."""
-        self._check_mapping()
+        mapping = check_mapping(self._params)
+        self._pressure_index, self._valve_factor = mapping.pressure_index, mapping.valve_factor
         try:
-            machine = load_machine(self._machine_file or None)
-            self._machine_path = self._machine_file or str(config_path("excavator.yaml"))
+            machine = load_machine(self._params.machine_file or None)
+            self._machine_path = self._params.machine_file or str(config_path("excavator.yaml"))
         except (OSError, ValueError) as exc:
-            raise ParameterError(f"parameter machine_file = {self._machine_file!r}: {exc}"
+            raise ParameterError(f"parameter machine_file = {self._params.machine_file!r}: {exc}"
                                  ) from exc
-        if self._commissioned:
-            machine = with_deadband(machine, self._measured_deadband)
+        if self._params.commissioned:
+            machine = with_deadband(machine, self._params.measured_deadband_V)
         try:
-            self._rigid = RigidBodyModel(self._urdf_file or None)
-            self._urdf_path = self._urdf_file or str(urdf_path())
+            self._rigid = RigidBodyModel(self._params.urdf_file or None)
+            self._urdf_path = self._params.urdf_file or str(urdf_path())
         except (OSError, ValueError, RuntimeError) as exc:
-            raise ParameterError(f"parameter urdf_file = {self._urdf_file!r}: {exc}") from exc
+            raise ParameterError(f"parameter urdf_file = {self._params.urdf_file!r}: {exc}") from exc
         self._machine = machine
         self._u_max = float(machine.hydraulics.u_max_V)
         self._controller = self._build_controller(self._gains)
         if self._factory is make_controller:      # a test's double has nothing to warm
             self._warm_up()
-        self._joint_check = JointStateCheck(self._monitor, machine.q_lower, machine.q_upper)
-        self._pressure_check = PressureCheck(self._monitor)
-        self._valve_watchdog = ValveWatchdog(self._monitor)
-        if self._publish_signals:
+        self._joint_check = JointStateCheck(self._params.monitor, machine.q_lower, machine.q_upper)
+        self._pressure_check = PressureCheck(self._params.monitor)
+        self._valve_watchdog = ValveWatchdog(self._params.monitor)
+        if self._params.publish_signals:
             self._pub_reference = self.create_lifecycle_publisher(
                 JointState, "~/reference", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
             self._pub_signals = {name: self.create_lifecycle_publisher(
@@ -478,7 +349,7 @@ class FunnelControllerNode(LifecycleNode):
             # 200,000-point one would hold the interpreter, the e-stop's thread too, for s)
             self.create_subscription(JointTrajectory, "~/joint_trajectory",
                                      self._on_trajectory, RELIABLE_QOS, raw=True)]
-        if self._trigger == "samples" and self._use_sim_time():
+        if self._params.trigger == "samples" and self._use_sim_time():
             # the samples come with stamps ahead of the /clock the step reads: the step
             # would pair a reference with a measurement a sample period newer
             self.get_logger().warn("trigger samples is meant for the system clock; under "
@@ -486,13 +357,13 @@ class FunnelControllerNode(LifecycleNode):
                                    "/clock with newer samples (use trigger timer)")
         self._sup.configure()
         self.get_logger().info(
-            f"configured: controller {self._kind}, {self._rate_hz:g} Hz, step on "
-            f"{self._trigger}, stale_timeout {self._stale_timeout * 1e3:g} ms, machine "
+            f"configured: controller {self._params.controller}, {self._params.rate_hz:g} Hz, step on "
+            f"{self._params.trigger}, stale_timeout {self._params.stale_timeout * 1e3:g} ms, machine "
             f"{self._machine_path}, urdf {self._urdf_path}, "
             f"{'simulated' if self._use_sim_time() else 'system'} clock, valve deadband "
             f"{machine.hydraulics.deadband_V:g} V "
-            f"({'measured' if self._commissioned else 'from the machine file'}), joints "
-            f"{list(self._joint_names)}, stamps from {self._stamp_source}")
+            f"({'measured' if self._params.commissioned else 'from the machine file'}), joints "
+            f"{list(self._params.joints)}, stamps from {self._params.stamp_source}")
         self._report_lifecycle("inactive: configured, not commanding (call activate)")
         return TransitionCallbackReturn.SUCCESS
 
@@ -532,12 +403,12 @@ class FunnelControllerNode(LifecycleNode):
             self._commanders_countdown = 0
             self._timer = self.create_timer(self._period, self._on_tick)
             # trigger samples on the system clock: keep the tick between two samples
-            locked = self._trigger == "samples" and not self._use_sim_time()
+            locked = self._params.trigger == "samples" and not self._use_sim_time()
             self._phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
         self._report(Level.WARN, self._waiting_message(t))
-        self._report_timing(Level.OK, f"loop at {self._rate_hz:g} Hz")
+        self._report_timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
         self.get_logger().info("activated: holds the first valid position, then follows "
                                "trajectories")
         return result
@@ -651,12 +522,12 @@ class FunnelControllerNode(LifecycleNode):
     def _on_joint_states(self, msg: JointState) -> None:
         t = now_seconds(self)
         try:
-            q, qd = joint_state_to_arrays(msg, self._joint_names)
+            q, qd = joint_state_to_arrays(msg, self._params.joints)
         except MessageError as exc:
             self._reject_input(self._joints, str(exc))
             return
         # stamp_source receive: the arrival is the sample time (a bridge without stamps)
-        stamp = t if self._stamp_receive else time_to_seconds(msg.header.stamp)
+        stamp = t if (self._params.stamp_source == "receive") else time_to_seconds(msg.header.stamp)
         # every sample judged on arrival, against the last accepted one (monitor.py): its
         # stamp (ahead, behind, zero) unless the clock has not started, its velocity, jump
         clock_started = t != 0.0 or not self._use_sim_time()
@@ -664,7 +535,7 @@ class FunnelControllerNode(LifecycleNode):
         try:
             fresh = self._joint_check.check(
                 stamp, q, qd, rx_s=rx,
-                age_limit_s=self._stale_timeout if self._monitor.check_sample_age else None)
+                age_limit_s=self._params.stale_timeout if self._params.monitor.check_sample_age else None)
         except ImplausibleInput as exc:
             self._reject_input(self._joints, str(exc))
             return
@@ -731,13 +602,13 @@ class FunnelControllerNode(LifecycleNode):
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
         """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
         ahead), or the valves cannot be commanded (another node publishes them)."""
-        m = self._monitor
+        m = self._params.monitor
         problems = [p for p in (
             self._commanders_problem(),
             self._heartbeat_problem(t, detail),
-            self._joints.problem(t, self._stale_timeout, freeze_timeout_s=self._stale_timeout,
+            self._joints.problem(t, self._params.stale_timeout, freeze_timeout_s=self._params.stale_timeout,
                                  check_age=m.check_sample_age, detail=detail),
-            self._pressure_input.problem(t, self._stale_timeout,
+            self._pressure_input.problem(t, self._params.stale_timeout,
                                          freeze_timeout_s=m.pressure_freeze_timeout_s,
                                          detail=detail)) if p]
         return "; ".join(problems) if problems else None
@@ -745,17 +616,17 @@ class FunnelControllerNode(LifecycleNode):
     def _heartbeat_problem(self, t: float, detail: bool = True) -> str | None:
         """The operator's dead-man (estop_heartbeat_timeout > 0): no /emergency_stop
         message of either value for longer than the timeout."""
-        if self._heartbeat_s <= 0.0:
+        if self._params.estop_heartbeat_timeout <= 0.0:
             return None
         if self._estop_rx_s is None:
             return (f"no /emergency_stop heartbeat received yet (estop_heartbeat_timeout "
-                    f"{self._heartbeat_s:g} s)")
+                    f"{self._params.estop_heartbeat_timeout:g} s)")
         age = t - self._estop_rx_s
-        if age > self._heartbeat_s:
+        if age > self._params.estop_heartbeat_timeout:
             if not detail:
                 return "/emergency_stop heartbeat lost"
             return (f"/emergency_stop heartbeat lost: last message {age:.3f} s ago "
-                    f"(estop_heartbeat_timeout {self._heartbeat_s:g} s)")
+                    f"(estop_heartbeat_timeout {self._params.estop_heartbeat_timeout:g} s)")
         return None
 
     def _commanders_problem(self) -> str | None:
@@ -792,7 +663,7 @@ class FunnelControllerNode(LifecycleNode):
         goes_on = "" if waiting else "; the running one goes on"
         # the size, the duration and the start stamp first: they cost nothing, and a
         # trajectory too large is told so, not that the inputs went stale meanwhile
-        limits = self._monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
+        limits = self._params.monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
         if isinstance(msg, bytes):
             # a raw subscription: judged by its size before rclpy builds the message
             try:
@@ -818,13 +689,13 @@ class FunnelControllerNode(LifecycleNode):
         assert self._q is not None
         try:
             new = trajectory_from_msg(msg, t, self._machine.q_lower, self._machine.q_upper,
-                                      names=self._joint_names, limits=limits)
+                                      names=self._params.joints, limits=limits)
             current = (Reference.hold(self._q) if waiting or self._trajectory is None
                        else self._trajectory.sample(t))
-            spliced = new.splice(current, t, self._min_blend)
+            spliced = new.splice(current, t, self._params.min_blend_time)
             # every sample the loop will take, the blend included, within the limits; the
             # clamp in sample() is the last line (counted in spliced.clamps)
-            spliced.check_limits(limits, tuple(self._joint_names))
+            spliced.check_limits(limits, tuple(self._params.joints))
             spliced.with_clamp(limits)
         except (MessageError, TrajectoryError) as exc:
             self._rejected += 1
@@ -875,7 +746,7 @@ class FunnelControllerNode(LifecycleNode):
     def _reset_wait(self) -> str | None:
         """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
         valid samples in a row of that stream (issue 17, 7c), or None."""
-        n = self._monitor.reset_valid_samples
+        n = self._params.monitor.reset_valid_samples
         waits = [w for w in (self._joints.reset_problem(n),
                              self._pressure_input.reset_problem(n)) if w]
         return "; ".join(waits) if waits else None
@@ -935,7 +806,7 @@ class FunnelControllerNode(LifecycleNode):
         if decision.command is Command.NOTHING:
             return
         self._report_inputs(None)
-        if self._trigger == "timer":
+        if self._params.trigger == "timer":
             self._step(t)
         else:
             # the step runs once the next joint and pressure samples are in (within one
@@ -969,12 +840,12 @@ class FunnelControllerNode(LifecycleNode):
         behind it: the reason is the loop's, not the sensors'.
         """
         last, self._t_last_tick = self._t_last_tick, t
-        if last is None or t - last <= self._period + self._stale_timeout:
+        if last is None or t - last <= self._period + self._params.stale_timeout:
             return False
         self._late_ticks += 1
         self._enter_fault(f"control loop late: {(t - last) * 1e3:.0f} ms since the last tick "
                           f"(period {self._period * 1e3:g} ms, stale_timeout "
-                          f"{self._stale_timeout * 1e3:g} ms); no catch-up command")
+                          f"{self._params.stale_timeout * 1e3:g} ms); no catch-up command")
         return True
 
     # ------------------------------------------------------------------ loop watchdog
@@ -1010,14 +881,14 @@ class FunnelControllerNode(LifecycleNode):
                    f"{self._period * 1e3:g} ms)")
             self._report_timing(Level.ERROR, why)
             self._report(Level.ERROR, why)
-        if silent_s > self._stale_timeout and not self._sup.faulted:
+        if silent_s > self._params.stale_timeout and not self._sup.faulted:
             self._enter_fault(f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
-                              f"(stale_timeout {self._stale_timeout * 1e3:g} ms)")
+                              f"(stale_timeout {self._params.stale_timeout * 1e3:g} ms)")
 
     def _loop_resumed(self) -> None:
         """The first tick after the watchdog's ERROR: the statuses say the state again."""
         self._loop_silent = False
-        self._report_timing(Level.OK, f"loop at {self._rate_hz:g} Hz")
+        self._report_timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
         if self._sup.fault is not None:
             self._report(Level.ERROR, f"fault (0 V): {self._sup.fault}")
 
@@ -1026,7 +897,7 @@ class FunnelControllerNode(LifecycleNode):
         assert self._trajectory is not None and self._q is not None
         assert self._pressures is not None and self._controller is not None
         if (self._t_last_tick is not None
-                and t - self._t_last_tick > self._period + self._stale_timeout):
+                and t - self._t_last_tick > self._period + self._params.stale_timeout):
             # trigger samples: a sample queued behind a stall must not step before the
             # tick that judges the stall
             self._enter_fault(f"control loop late: a step {(t - self._t_last_tick) * 1e3:.0f} "
@@ -1051,7 +922,7 @@ class FunnelControllerNode(LifecycleNode):
         u_arr = np.asarray(out.u, dtype=float)
         u = u_arr.tolist() if u_arr.shape == (3,) else []
         if len(u) != 3 or not all(map(math.isfinite, u)):
-            self._enter_fault(f"controller {self._kind} returned the command {u_arr}: not 3 "
+            self._enter_fault(f"controller {self._params.controller} returned the command {u_arr}: not 3 "
                               "finite values")
             return
         u_max = self._u_max
@@ -1070,12 +941,12 @@ class FunnelControllerNode(LifecycleNode):
             # it at the next tick (and a test that drives /clock by hand must not fault on
             # a garbage collection of the test process)
             held_s = time.monotonic() - step_wall
-            if held_s > self._stale_timeout and not self._use_sim_time():
+            if held_s > self._params.stale_timeout and not self._use_sim_time():
                 self._enter_fault(f"control loop stalled: the step's command is "
                                   f"{held_s * 1e3:.0f} ms old; not sent")
                 return
             self._publish_command(u)
-        if self._publish_signals:
+        if self._params.publish_signals:
             self._publish_outputs(t, reference, out.signals)
         finished = t >= self._trajectory.end_time
         what = "holding position" if finished else "following trajectory"
@@ -1173,14 +1044,14 @@ class FunnelControllerNode(LifecycleNode):
                 "emergency_stop": str(self._sup.estop_pressed).lower(),
                 "estop_heartbeat_age_s": "none" if self._estop_rx_s is None
                 else f"{t - self._estop_rx_s:.3f}",
-                "estop_heartbeat_timeout_s": f"{self._heartbeat_s:g}",
+                "estop_heartbeat_timeout_s": f"{self._params.estop_heartbeat_timeout:g}",
                 **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
-                "stamp_source": self._stamp_source, "joints": ",".join(self._joint_names),
+                "stamp_source": self._params.stamp_source, "joints": ",".join(self._params.joints),
                 "rejected_messages": str(self._rejected)},
             "control": {
-                "state": self._sup.state.value, "lifecycle": self.lifecycle_state(), "controller": self._kind,
+                "state": self._sup.state.value, "lifecycle": self.lifecycle_state(), "controller": self._params.controller,
                 "deadband_V": "" if machine is None else f"{machine.hydraulics.deadband_V:g}",
-                "deadband_source": "measured" if self._commissioned else "machine file",
+                "deadband_source": "measured" if self._params.commissioned else "machine file",
                 "fault": self._sup.fault or "",
                 "valve_voltages_V": format_vector(self._u, 3),
                 "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
@@ -1188,7 +1059,7 @@ class FunnelControllerNode(LifecycleNode):
                 "valve_command_publishers": str(self._other_commanders + 1),
                 "last_gains_change": self._gains_change},
             "timing": {
-                "rate_hz": f"{self._rate_hz:g}", "trigger": self._trigger,
+                "rate_hz": f"{self._params.rate_hz:g}", "trigger": self._params.trigger,
                 "last_tick_age_ms": "none" if tick is None
                 else f"{(time.monotonic() - tick) * 1e3:.1f}",
                 "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",

@@ -45,10 +45,10 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     seconds_to_time,
 )
 from exca_funnel_control.ros.controller_node import (  # noqa: E402
-    FIXED_GAINS,
     FunnelControllerNode,
     SIGNAL_TOPICS,
 )
+from exca_funnel_control.ros.parameters import FIXED_GAINS  # noqa: E402
 from exca_funnel_control.testing import ControllerHarness  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

@@ -1,0 +1,240 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The parameters of ``funnel_controller``: their declaration, their rules, a gains change.
+
+Each parameter is declared with a descriptor (description, unit, range, read-only where
+a change at run time is unsafe) through :func:`~exca_funnel_control.ros.common.
+declare_parameter`; a value that breaks its rule raises :class:`ParameterError` naming the
+parameter and the rule. The gains and the input monitor are declared from their
+dataclasses (``gains.*``, ``monitor.*``). The list with defaults: docs/ros_interface.md.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import dataclasses
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from exca_funnel_control.control.factory import (
+    CONTROLLERS,
+    default_gains,
+    gains_class,
+    MAX_DEADBAND_V,
+)
+from exca_funnel_control.model.params import JOINT_NAMES, ParameterError
+from exca_funnel_control.ros.common import (
+    build_dataclass,
+    declare_dataclass_parameters,
+    declare_parameter,
+    PRESSURE_LABELS,
+)
+from exca_funnel_control.safety.monitor import MonitorSettings
+
+GAINS_PREFIX = "gains."
+MONITOR_PREFIX = "monitor."
+#: values of the ``trigger`` parameter: what starts a control step
+TRIGGERS = ("timer", "samples")
+#: values of the ``stamp_source`` parameter: what a sample's time is
+STAMP_SOURCES = ("header", "receive")
+#: gains fields fixed by the ``controller`` parameter, not declared on their own
+FIXED_GAINS = ("variant",)
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerParameters:
+    """The declared values (descriptions: :func:`declare_controller_parameters`)."""
+
+    controller: str
+    autostart: bool
+    hardware_id: str
+    rate_hz: float
+    trigger: str
+    stale_timeout: float            # s
+    min_blend_time: float           # s
+    publish_signals: bool
+    machine_file: str
+    urdf_file: str
+    measured_deadband_V: float      # V; negative: not measured
+    joints: tuple[str, ...]
+    pressure_layout: tuple[str, ...]
+    valve_sign: tuple[int, ...]
+    valve_scale: tuple[float, ...]
+    stamp_source: str
+    estop_heartbeat_timeout: float  # s; 0: off
+    gains: Any                      # the controller's gains dataclass
+    monitor: MonitorSettings
+
+    @property
+    def commissioned(self) -> bool:
+        """A measured deadband was given: the gains default to the commissioned ones."""
+        return self.measured_deadband_V >= 0.0
+
+    @property
+    def period(self) -> float:
+        """The control period (s)."""
+        return 1.0 / self.rate_hz
+
+
+def _one_of(name: str, value: str, allowed: Sequence[str]) -> str:
+    if value not in allowed:
+        raise ParameterError(f"parameter {name} = {value!r}: must be one of "
+                             f"{', '.join(allowed)}")
+    return value
+
+
+def declare_controller_parameters(node: Node) -> ControllerParameters:
+    """Declare every parameter of ``node`` and check the rules that need no file.
+
+    Cheap: loading the files is configure's work (:func:`check_mapping` too).
+
+    Raises
+    ------
+    ParameterError, rclpy.exceptions.ParameterException
+        A value breaks its rule.
+    """
+    def declare(name: str, default: Any, description: str, unit: str = "", **kw: Any) -> Any:
+        return declare_parameter(node, name, default, description, unit, **kw)
+
+    kind = _one_of("controller", declare(
+        "controller", "C1", "core controller: C1 adaptive funnel backstepping, C2 "
+        "constant funnels, C3 adaptive NN backstepping without funnel, PID baseline",
+        constraints="one of " + ", ".join(CONTROLLERS)), CONTROLLERS)
+    autostart = declare(
+        "autostart", False, "configure and activate at start (simulation and demos); "
+        "false: start unconfigured and wait for the lifecycle transitions, as a real bench "
+        "does")
+    hardware_id = declare(
+        "hardware_id", "excavator_arm", "DiagnosticStatus.hardware_id of the statuses (the "
+        "machine this controller drives)")
+    rate_hz = declare("rate_hz", 100.0, "control loop rate", "Hz", min=1.0, max=1000.0)
+    trigger = _one_of("trigger", declare(
+        "trigger", "timer", "what starts a control step: timer = each tick of the rate_hz "
+        "timer, with the newest samples; samples = the first /joint_states and "
+        "/cylinder_pressures samples that have both arrived after each tick, so the command "
+        "follows the samples by the step time alone (the tick still judges the inputs and "
+        "the faults)", constraints="timer or samples"), TRIGGERS)
+    stale_timeout = declare(
+        "stale_timeout", 0.05, "largest age of /joint_states and /cylinder_pressures (by "
+        "receive time) before the controller fails safe; also the longest the control loop "
+        "may be late or silent", "s", min=1e-3, max=10.0)
+    min_blend = declare(
+        "min_blend_time", 0.1, "shortest blend from the running reference into a new "
+        "trajectory whose first point is due sooner", "s", min=1e-3, max=10.0)
+    publish_signals = declare(
+        "publish_signals", True, "publish the reference and the controller's internals on "
+        "~/reference, ~/tracking_error, ~/funnel_bounds, ... (for plots)")
+    machine_file = declare(
+        "machine_file", "", "machine description YAML ('' = the packaged "
+        "config/excavator.yaml)")
+    urdf_file = declare(
+        "urdf_file", "", "URDF of the arm ('' = the packaged config/excavator.urdf)")
+    measured_deadband = declare(
+        "measured_deadband_V", -1.0, "valve deadband measured on the machine by 'exca_eval "
+        "deadband --ros' (README, 'Before C1 runs a machine'): the controller compensates it "
+        "instead of the machine file's deadband_V, and its gains default to those for a "
+        "measured deadband (controllers.COMMISSIONED_GAINS); negative = not measured", "V",
+        min=-1.0, max=MAX_DEADBAND_V)
+    # --- the bridge mapping (its rules: check_mapping, at configure)
+    joints = declare(
+        "joints", list(JOINT_NAMES), "names of the boom, arm and bucket joints on "
+        "/joint_states and in trajectories, in that order (as joint_trajectory_controller's "
+        "joints)", constraints="3 distinct non-empty names")
+    pressure_layout = declare(
+        "pressure_layout", list(PRESSURE_LABELS), "what each of the 6 values of "
+        "/cylinder_pressures is, in message order", constraints="an order of "
+        + ", ".join(PRESSURE_LABELS))
+    valve_sign = declare(
+        "valve_sign", [1, 1, 1], "polarity of each valve (boom, arm, bucket): -1 when the "
+        "bridge's positive command retracts the cylinder", constraints="each 1 or -1")
+    valve_scale = declare(
+        "valve_scale", [1.0, 1.0, 1.0], "what the bridge takes per volt of command (boom, "
+        "arm, bucket): /valve_voltages carries valve_sign * valve_scale * u",
+        min=1e-3, max=1e3)
+    stamp_source = _one_of("stamp_source", declare(
+        "stamp_source", "header", "what a sample's time is: header = header.stamp (needs "
+        "the clocks synchronised); receive = its arrival on this node's clock, for a bridge "
+        "that leaves header.stamp zero or constant", constraints="header or receive"),
+        STAMP_SOURCES)
+    heartbeat = declare(
+        "estop_heartbeat_timeout", 0.0, "operator dead-man: with a value > 0, fail safe when "
+        "no /emergency_stop message (of either value) has arrived for this long; 0 = off",
+        "s", min=0.0, max=60.0)
+    gains = declare_dataclass_parameters(
+        node, GAINS_PREFIX, gains_class(kind),
+        defaults=default_gains(kind, commissioned=measured_deadband >= 0.0), fixed=FIXED_GAINS)
+    monitor = declare_dataclass_parameters(node, MONITOR_PREFIX, MonitorSettings,
+                                           force_read_only=True)
+    return ControllerParameters(
+        controller=kind, autostart=autostart, hardware_id=hardware_id, rate_hz=rate_hz,
+        trigger=trigger, stale_timeout=stale_timeout, min_blend_time=min_blend,
+        publish_signals=publish_signals, machine_file=machine_file, urdf_file=urdf_file,
+        measured_deadband_V=measured_deadband, joints=tuple(str(n) for n in joints),
+        pressure_layout=tuple(str(n) for n in pressure_layout),
+        valve_sign=tuple(valve_sign), valve_scale=tuple(valve_scale),
+        stamp_source=stamp_source, estop_heartbeat_timeout=heartbeat, gains=gains,
+        monitor=monitor)
+
+
+@dataclasses.dataclass(frozen=True)
+class BridgeMapping:
+    """The bridge mapping in the form the node applies per message.
+
+    Attributes
+    ----------
+    pressure_index
+        The contract's pressure order from the message's, or None when they agree (no
+        copy per sample).
+    valve_factor
+        valve_sign * valve_scale per valve, or None when all are 1.
+    """
+
+    pressure_index: np.ndarray | None
+    valve_factor: list[float] | None
+
+
+def check_mapping(p: ControllerParameters) -> BridgeMapping:
+    """The bridge mapping's rules (configure); raises ParameterError naming the rule."""
+    names = list(p.joints)
+    if len(names) != 3 or len(set(names)) != 3 or not all(names):
+        raise ParameterError(f"parameter joints = {names!r}: must be 3 distinct non-empty "
+                             "names (boom, arm, bucket)")
+    layout = list(p.pressure_layout)
+    if sorted(layout) != sorted(PRESSURE_LABELS):
+        raise ParameterError(f"parameter pressure_layout = {layout!r}: must name each of "
+                             f"{', '.join(PRESSURE_LABELS)} once")
+    signs = list(p.valve_sign)
+    if len(signs) != 3 or any(s not in (1, -1) for s in signs):
+        raise ParameterError(f"parameter valve_sign = {signs!r}: must be 3 values, each "
+                             "1 or -1 (boom, arm, bucket)")
+    if len(p.valve_scale) != 3:
+        raise ParameterError(f"parameter valve_scale = {list(p.valve_scale)!r}: must be 3 "
+                             "values (boom, arm, bucket)")
+    index = [layout.index(label) for label in PRESSURE_LABELS]
+    factor = [float(s) * float(k) for s, k in zip(signs, p.valve_scale)]
+    return BridgeMapping(None if index == list(range(6)) else np.array(index),
+                         None if factor == [1.0, 1.0, 1.0] else factor)
+
+
+def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,
+                     current_gains: Any) -> tuple[Any, str | None]:
+    """Judge a parameter change at run time: ``(new gains or None, refusal or None)``.
+
+    use_sim_time is fixed at start; a change of ``gains.*`` is validated against the
+    gains' rules (the node applies it at its next control step).
+    """
+    for p in parameters:
+        if p.name == "use_sim_time" and bool(p.value) != use_sim_time:
+            return None, ("use_sim_time is fixed at start (like rate_hz): the loop's clock "
+                          "cannot change under a running controller; restart the node "
+                          "with it")
+    changes = {p.name[len(GAINS_PREFIX):]: p.value for p in parameters
+               if p.name.startswith(GAINS_PREFIX)}
+    if not changes:
+        return None, None
+    try:
+        return build_dataclass(type(current_gains), GAINS_PREFIX,
+                               {**dataclasses.asdict(current_gains), **changes}), None
+    except ParameterError as exc:
+        return None, str(exc)
