@@ -44,7 +44,7 @@ it. ``~/reset`` only asks; the next tick re-arms (the control state has one writ
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 import dataclasses
 import functools
 import math
@@ -62,7 +62,7 @@ from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -73,17 +73,14 @@ from exca_funnel_control.model.resources import config_path, urdf_path
 from exca_funnel_control.model.types import Controller, ControllerInput, Reference
 from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
 from exca_funnel_control.ros.common import (
-    DiagnosticsReporter,
     ESTOP_QOS,
     float_array_msg,
     format_vector,
-    joint_state_msg,
     joint_state_to_arrays,
     Level,
     MessageError,
     now_seconds,
     pressures_from_msg,
-    QUIET_PUBLISHER,
     QUIET_SUBSCRIPTION,
     RELIABLE_QOS,
     run_node,
@@ -100,6 +97,8 @@ from exca_funnel_control.safety.monitor import (
     PressureCheck,
     ValveWatchdog,
 )
+from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values, LoopCounters
+from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS
 from exca_funnel_control.ros.parameters import (
     check_mapping,
     declare_controller_parameters,
@@ -107,6 +106,9 @@ from exca_funnel_control.ros.parameters import (
 )
 from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Command, State, Supervisor
+
+#: SIGNAL_TOPICS: the plot topics' field rule, importable from here as before
+__all__ = ["FunnelControllerNode", "main", "NODE_NAME", "SIGNAL_TOPICS"]
 
 FloatArray = NDArray[np.float64]
 ControllerFactory = Callable[..., Controller]
@@ -116,8 +118,6 @@ NODE_NAME = "funnel_controller"
 #: commander is a set-up error, found within this (plus DDS discovery) rather than at
 #: every tick's cost
 COMMANDERS_CHECK_S = 0.1
-#: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
-TASKS = ("inputs", "control", "timing")
 #: the loop watchdog: no tick for this many periods is ERROR on /diagnostics ("never OK
 #: while the loop does not run"); for stale_timeout, a latched fault (0 V)
 WATCHDOG_PERIODS = 2
@@ -130,20 +130,6 @@ SIM_CLOCK_SILENCE_S = 1.0
 #: how long (s) deactivate waits for the subscribers to acknowledge its 0 V before the
 #: valve publisher is destroyed
 DEACTIVATE_ACK_S = 0.2
-
-#: Plot topics (``~/<name>``, sensor_msgs/JointState): the ControlOutput signal (and its
-#: factor to SI) in the position, velocity and effort field. The fields follow the
-#: backstepping steps: position = step 1 (angle), velocity = step 2 (speed), effort =
-#: step 3 (cylinder force, N). A signal the running controller does not give stays empty.
-SIGNAL_TOPICS: dict[str, tuple[tuple[str, float] | None, ...]] = {
-    "tracking_error": (("e1", 1.0), ("e2", 1.0), ("e3", 1e3)),
-    "funnel_bounds": (("F1", 1.0), ("F2", 1.0), ("F3", 1e3)),
-    "transformed_errors": (("z1", 1.0), ("z2", 1.0), ("z3", 1.0)),
-    "virtual_controls": (None, ("alpha1", 1.0), ("alpha2", 1e3)),
-    "nn_estimates": (None, ("nn2", 1.0), ("nn3", 1e3)),
-    "estimated_state": (("q_est", 1.0), ("qd_est", 1.0), ("force_kN", 1e3)),
-}
-
 
 def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
     """Wrap a subscription or timer callback: an exception goes to the fail-safe, never out."""
@@ -231,7 +217,6 @@ class FunnelControllerNode(LifecycleNode):
         # the reference: a hold of the measured position from each re-arm, or a trajectory
         self._trajectory: WaypointTrajectory | None = None
         self._pending_gains: Any = None
-        self._gains_change = ""                 # what the last run-time gains change kept
         self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._tick_wall: float | None = None  # time.monotonic() of the last tick
@@ -240,25 +225,19 @@ class FunnelControllerNode(LifecycleNode):
         self._t_armed = 0.0                  # ... armed at this node-clock time
         self._new_joints = self._new_pressures = False   # ... and these came since it
         self._u: FloatArray | list[float] = np.zeros(3)
-        self._compute_s = 0.0
-        self._compute_max_s = 0.0
-        self._late_ticks = 0
-        self._rejected = 0
+        self._counters = LoopCounters()
         self._timer: Any = None
         self._phase_lock: TickPhaseLock | None = None
         self._pub_valves: Any = None
         self._valve_topic = "/valve_voltages"
-        self._other_commanders = 0
         self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._params.rate_hz))
         self._commanders_countdown = 0
-        self._pub_reference = self._pub_compute = None
-        self._pub_signals: dict[str, Any] = {}
+        self._plots: PlotPublishers | None = None
         self._inputs: list[Any] = []         # what configure creates and cleanup destroys
 
-        self._diagnostics = DiagnosticsReporter(
-            self, self._params.hardware_id, self._diagnostic_values, tasks=TASKS,
-            callback_group=self.safety_callback_group)
-        self._report_lifecycle("unconfigured: call configure, then activate (or start with "
+        self._status = ControllerStatus(self, self._params.hardware_id, self._diagnostic_values,
+                                        self.safety_callback_group)
+        self._status.lifecycle("unconfigured: call configure, then activate (or start with "
                                "autostart:=true)")
         # the operator's path exists in every state: the e-stop's value decides whether
         # activate may arm, and ~/reset answers why it cannot
@@ -332,13 +311,7 @@ class FunnelControllerNode(LifecycleNode):
         self._pressure_check = PressureCheck(self._params.monitor)
         self._valve_watchdog = ValveWatchdog(self._params.monitor)
         if self._params.publish_signals:
-            self._pub_reference = self.create_lifecycle_publisher(
-                JointState, "~/reference", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
-            self._pub_signals = {name: self.create_lifecycle_publisher(
-                JointState, f"~/{name}", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
-                for name in SIGNAL_TOPICS}
-            self._pub_compute = self.create_lifecycle_publisher(
-                Float64, "~/step_compute_time", RELIABLE_QOS, event_callbacks=QUIET_PUBLISHER)
+            self._plots = PlotPublishers(self)
         self._inputs = [
             self.create_subscription(JointState, "joint_states", self._on_joint_states,
                                      SENSOR_QOS, event_callbacks=QUIET_SUBSCRIPTION),
@@ -364,7 +337,7 @@ class FunnelControllerNode(LifecycleNode):
             f"{machine.hydraulics.deadband_V:g} V "
             f"({'measured' if self._params.commissioned else 'from the machine file'}), joints "
             f"{list(self._params.joints)}, stamps from {self._params.stamp_source}")
-        self._report_lifecycle("inactive: configured, not commanding (call activate)")
+        self._status.lifecycle("inactive: configured, not commanding (call activate)")
         return TransitionCallbackReturn.SUCCESS
 
     def _warm_up(self) -> None:
@@ -399,7 +372,7 @@ class FunnelControllerNode(LifecycleNode):
             self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages",
                                                      RELIABLE_QOS)
             self._valve_topic = self._pub_valves.topic_name
-            self._other_commanders = 0
+            self._counters.other_commanders = 0
             self._commanders_countdown = 0
             self._timer = self.create_timer(self._period, self._on_tick)
             # trigger samples on the system clock: keep the tick between two samples
@@ -407,8 +380,8 @@ class FunnelControllerNode(LifecycleNode):
             self._phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
-        self._report(Level.WARN, self._waiting_message(t))
-        self._report_timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
+        self._status.control(Level.WARN, self._waiting_message(t))
+        self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
         self.get_logger().info("activated: holds the first valid position, then follows "
                                "trajectories")
         return result
@@ -418,7 +391,7 @@ class FunnelControllerNode(LifecycleNode):
         """0 V once, then silence (no timer, no valve publisher)."""
         self._disarm("deactivated")
         result = super().on_deactivate(state)
-        self._report_lifecycle("inactive: deactivated, not commanding (call activate)")
+        self._status.lifecycle("inactive: deactivated, not commanding (call activate)")
         return result
 
     def _disarm(self, why: str) -> None:
@@ -441,18 +414,16 @@ class FunnelControllerNode(LifecycleNode):
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Release what configure made."""
         self._release()
-        self._report_lifecycle("unconfigured: cleaned up (call configure)")
+        self._status.lifecycle("unconfigured: cleaned up (call configure)")
         return TransitionCallbackReturn.SUCCESS
 
     def _release(self) -> None:
         for sub in self._inputs:
             self.destroy_subscription(sub)
         self._inputs = []
-        for pub in [self._pub_reference, self._pub_compute, *self._pub_signals.values()]:
-            if pub is not None:
-                self.destroy_lifecycle_publisher(pub)
-        self._pub_reference = self._pub_compute = None
-        self._pub_signals = {}
+        if self._plots is not None:
+            self._plots.destroy()
+            self._plots = None
         self._controller = None
         self._sup.release()
 
@@ -463,7 +434,7 @@ class FunnelControllerNode(LifecycleNode):
             self._disarm("shutting down")
             super().on_deactivate(state)
         self._release()
-        self._report_lifecycle("finalized: shut down")
+        self._status.lifecycle("finalized: shut down")
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -474,7 +445,7 @@ class FunnelControllerNode(LifecycleNode):
             self._release()
         except Exception as exc:  # noqa: BLE001 - on_error must answer
             self.get_logger().error(f"on_error: {exc!r}")
-        self._report_lifecycle(f"unconfigured after an error: {self._transition_error}")
+        self._status.lifecycle(f"unconfigured after an error: {self._transition_error}")
         return TransitionCallbackReturn.SUCCESS
 
     def lifecycle_state(self) -> str:
@@ -498,25 +469,6 @@ class FunnelControllerNode(LifecycleNode):
         super().destroy_node()
 
     # ------------------------------------------------------------------ status
-    def _report(self, level: Level, message: str) -> None:
-        """The control task's status (the state machine)."""
-        self._diagnostics.update(level, message, "control")
-
-    def _report_timing(self, level: Level, message: str) -> None:
-        self._diagnostics.update(level, message, "timing")
-
-    def _report_lifecycle(self, message: str) -> None:
-        """Not active: no task is OK (the node commands nothing)."""
-        for task in TASKS:
-            self._diagnostics.update(Level.WARN, message, task)
-
-    def _report_inputs(self, problem: str | None) -> None:
-        if problem is None:
-            self._diagnostics.update(Level.OK, "inputs valid", "inputs")
-        else:
-            level = Level.ERROR if self._sup.fault is not None else Level.WARN
-            self._diagnostics.update(level, problem, "inputs")
-
     # ------------------------------------------------------------------ inputs
     @_callback("/joint_states")
     def _on_joint_states(self, msg: JointState) -> None:
@@ -581,7 +533,7 @@ class FunnelControllerNode(LifecycleNode):
                     self._set_timer_period(self._phase_lock.on_step(self._t_armed, t))
 
     def _reject_input(self, source: InputStream, reason: str) -> None:
-        self._rejected += 1
+        self._counters.rejected += 1
         source.reject(reason)            # invalid, and ~/reset waits for a run of valid ones
         self._enter_fault(f"invalid {source.topic}: {reason}")
 
@@ -632,9 +584,9 @@ class FunnelControllerNode(LifecycleNode):
     def _commanders_problem(self) -> str | None:
         """Another publisher on the valve command topic: two nodes would drive the valves
         in turn. Counted by :meth:`_count_commanders`."""
-        if self._other_commanders <= 0:
+        if self._counters.other_commanders <= 0:
             return None
-        return (f"{self._other_commanders} other publisher(s) on {self._valve_topic}: only "
+        return (f"{self._counters.other_commanders} other publisher(s) on {self._valve_topic}: only "
                 "one node may command the valves (a second controller or a test tool running?)")
 
     def _count_commanders(self, now: bool = False) -> None:
@@ -643,7 +595,7 @@ class FunnelControllerNode(LifecycleNode):
         self._commanders_countdown -= 1
         if now or self._commanders_countdown <= 0:
             self._commanders_countdown = self._commanders_every
-            self._other_commanders = self.count_publishers(self._valve_topic) - 1
+            self._counters.other_commanders = self.count_publishers(self._valve_topic) - 1
 
     def _waiting_message(self, t: float) -> str:
         clock = " and /clock" if self._use_sim_time() and t == 0.0 else ""
@@ -669,7 +621,7 @@ class FunnelControllerNode(LifecycleNode):
             try:
                 msg = trajectory_msg_from_serialized(msg, limits.max_points)
             except TrajectoryError as exc:
-                self._rejected += 1
+                self._counters.rejected += 1
                 log.warn(f"trajectory rejected: {exc}{goes_on}")
                 return
         if msg.points:
@@ -679,7 +631,7 @@ class FunnelControllerNode(LifecycleNode):
                                   time_to_seconds(msg.points[-1].time_from_start),
                                   0.0 if stamp == 0.0 else stamp - t)
             except TrajectoryError as exc:
-                self._rejected += 1
+                self._counters.rejected += 1
                 log.warn(f"trajectory rejected: {exc}{goes_on}")
                 return
         problem = self._input_problem(t)
@@ -698,7 +650,7 @@ class FunnelControllerNode(LifecycleNode):
             spliced.check_limits(limits, tuple(self._params.joints))
             spliced.with_clamp(limits)
         except (MessageError, TrajectoryError) as exc:
-            self._rejected += 1
+            self._counters.rejected += 1
             log.warn(f"trajectory rejected: {exc}{goes_on}")
             return
         with self._command_lock:
@@ -797,15 +749,15 @@ class FunnelControllerNode(LifecycleNode):
             self._fault_latched(decision.latched)
         if decision.command is Command.ZERO:
             if self._sup.state is State.WAITING:
-                self._report_inputs(self._input_problem(t, detail=False))
+                self._status.inputs(self._input_problem(t, detail=False))
                 self._publish_command(np.zeros(3))
-                self._report(Level.WARN, self._waiting_message(t))
+                self._status.control(Level.WARN, self._waiting_message(t))
             else:
                 self._publish_command(np.zeros(3))
             return
         if decision.command is Command.NOTHING:
             return
-        self._report_inputs(None)
+        self._status.inputs(None)
         if self._params.trigger == "timer":
             self._step(t)
         else:
@@ -842,7 +794,7 @@ class FunnelControllerNode(LifecycleNode):
         last, self._t_last_tick = self._t_last_tick, t
         if last is None or t - last <= self._period + self._params.stale_timeout:
             return False
-        self._late_ticks += 1
+        self._counters.late_ticks += 1
         self._enter_fault(f"control loop late: {(t - last) * 1e3:.0f} ms since the last tick "
                           f"(period {self._period * 1e3:g} ms, stale_timeout "
                           f"{self._params.stale_timeout * 1e3:g} ms); no catch-up command")
@@ -872,15 +824,15 @@ class FunnelControllerNode(LifecycleNode):
                 self._loop_silent = True
                 why = (f"control loop not running: no tick for {silent_s:.1f} s of wall time "
                        "(no /clock?)")
-                self._report_timing(Level.ERROR, why)
-                self._report(Level.ERROR, why)
+                self._status.timing(Level.ERROR, why)
+                self._status.control(Level.ERROR, why)
             return
         if silent_s > WATCHDOG_PERIODS * self._period and not self._loop_silent:
             self._loop_silent = True
             why = (f"control loop not running: no tick for {silent_s * 1e3:.0f} ms (period "
                    f"{self._period * 1e3:g} ms)")
-            self._report_timing(Level.ERROR, why)
-            self._report(Level.ERROR, why)
+            self._status.timing(Level.ERROR, why)
+            self._status.control(Level.ERROR, why)
         if silent_s > self._params.stale_timeout and not self._sup.faulted:
             self._enter_fault(f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
                               f"(stale_timeout {self._params.stale_timeout * 1e3:g} ms)")
@@ -888,9 +840,9 @@ class FunnelControllerNode(LifecycleNode):
     def _loop_resumed(self) -> None:
         """The first tick after the watchdog's ERROR: the statuses say the state again."""
         self._loop_silent = False
-        self._report_timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
+        self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
         if self._sup.fault is not None:
-            self._report(Level.ERROR, f"fault (0 V): {self._sup.fault}")
+            self._status.control(Level.ERROR, f"fault (0 V): {self._sup.fault}")
 
     def _step(self, t: float) -> None:
         step_wall = time.monotonic()
@@ -912,8 +864,8 @@ class FunnelControllerNode(LifecycleNode):
         measurement = ControllerInput(self._q, self._pressures, self._qd, self._t_sample)
         start = time.perf_counter()
         out = self._controller.step(t, dt, measurement, reference)
-        self._compute_s = time.perf_counter() - start
-        self._compute_max_s = max(self._compute_max_s, self._compute_s)
+        self._counters.compute_s = time.perf_counter() - start
+        self._counters.compute_max_s = max(self._counters.compute_max_s, self._counters.compute_s)
         self._t_last_step = t
         if out.breach is not None:
             self._enter_fault(str(out.breach))
@@ -946,16 +898,16 @@ class FunnelControllerNode(LifecycleNode):
                                   f"{held_s * 1e3:.0f} ms old; not sent")
                 return
             self._publish_command(u)
-        if self._params.publish_signals:
-            self._publish_outputs(t, reference, out.signals)
+        if self._plots is not None:
+            self._plots.publish(t, reference, out.signals, self._counters.compute_s)
         finished = t >= self._trajectory.end_time
         what = "holding position" if finished else "following trajectory"
         if self._trajectory.clamps:
             # the last line of the trajectory checks clamped the reference (trajectory.py)
-            self._report(Level.WARN, f"{what}; reference clamped {self._trajectory.clamps} "
+            self._status.control(Level.WARN, f"{what}; reference clamped {self._trajectory.clamps} "
                          f"times (last {self._trajectory.last_clamp})")
         else:
-            self._report(Level.OK, what)
+            self._status.control(Level.OK, what)
 
     def _apply_gains(self, t: float) -> None:
         """New gains at a step: the controller keeps its learned state (weights, observer,
@@ -972,7 +924,7 @@ class FunnelControllerNode(LifecycleNode):
             self._controller = self._build_controller(self._gains)
             self._controller.restart_funnel(t)
             kept = "controller rebuilt: its learned state is reset (it cannot keep it)"
-        self._gains_change = kept
+        self._counters.gains_change = kept
         self.get_logger().info(f"gains changed: {kept}; the trajectory goes on")
 
     # ------------------------------------------------------------------ outputs
@@ -987,18 +939,6 @@ class FunnelControllerNode(LifecycleNode):
             factor = self._valve_factor
             wire = u if factor is None else [f * float(v) for f, v in zip(factor, u)]
             publisher.publish(float_array_msg(wire, VALVE_LABELS))
-
-    def _publish_outputs(self, t: float, reference: Reference,
-                         signals: Mapping[str, FloatArray]) -> None:
-        """The ~/ plot topics (docs/ros_interface.md; the field rule at SIGNAL_TOPICS)."""
-        assert self._pub_reference is not None and self._pub_compute is not None
-        self._pub_reference.publish(joint_state_msg(t, reference.q, reference.qd))
-        self._pub_compute.publish(Float64(data=self._compute_s))
-        for name, publisher in self._pub_signals.items():
-            fields = [None if spec is None or spec[0] not in signals
-                      else np.asarray(signals[spec[0]], dtype=float) * spec[1]
-                      for spec in SIGNAL_TOPICS[name]]
-            publisher.publish(joint_state_msg(t, *(f if f is not None else () for f in fields)))
 
     def _enter_fault(self, reason: str) -> None:
         """Fail safe: a fault for the Supervisor; latched, 0 V now, ERROR, logged once.
@@ -1019,7 +959,7 @@ class FunnelControllerNode(LifecycleNode):
     def _fault_latched(self, reason: str) -> None:
         self.get_logger().error(f"fail-safe, valves at 0 V: {reason}. Resumes on ~/reset (or "
                                 "deactivate, then activate) once the inputs are valid")
-        self._report(Level.ERROR, f"fault (0 V): {reason}")
+        self._status.control(Level.ERROR, f"fault (0 V): {reason}")
 
     def _internal_error(self, what: str, exc: Exception) -> None:
         if self._sup.fault is None:
@@ -1032,45 +972,19 @@ class FunnelControllerNode(LifecycleNode):
     def _diagnostic_values(self) -> dict[str, dict[str, str]]:
         """The key/values of each diagnostic task (called at every publication, from any
         thread: reads only, except the delay minimum it takes)."""
-        t = now_seconds(self)
-        ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
-                else f"{inp.age(t):.3f}" for inp in (self._joints, self._pressure_input)}
-        delay = self._joints.take_delay_min()
-        trajectory = self._trajectory
-        machine = self._machine
         tick = self._tick_wall
-        return {
-            "inputs": {
-                "emergency_stop": str(self._sup.estop_pressed).lower(),
-                "estop_heartbeat_age_s": "none" if self._estop_rx_s is None
-                else f"{t - self._estop_rx_s:.3f}",
-                "estop_heartbeat_timeout_s": f"{self._params.estop_heartbeat_timeout:g}",
-                **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
-                "stamp_source": self._params.stamp_source, "joints": ",".join(self._params.joints),
-                "rejected_messages": str(self._rejected)},
-            "control": {
-                "state": self._sup.state.value, "lifecycle": self.lifecycle_state(), "controller": self._params.controller,
-                "deadband_V": "" if machine is None else f"{machine.hydraulics.deadband_V:g}",
-                "deadband_source": "measured" if self._params.commissioned else "machine file",
-                "fault": self._sup.fault or "",
-                "valve_voltages_V": format_vector(self._u, 3),
-                "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
-                "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
-                "valve_command_publishers": str(self._other_commanders + 1),
-                "last_gains_change": self._gains_change},
-            "timing": {
-                "rate_hz": f"{self._params.rate_hz:g}", "trigger": self._params.trigger,
-                "last_tick_age_ms": "none" if tick is None
-                else f"{(time.monotonic() - tick) * 1e3:.1f}",
-                "step_compute_time_ms": f"{self._compute_s * 1e3:.3f}",
-                "step_compute_time_max_ms": f"{self._compute_max_s * 1e3:.3f}",
-                "late_ticks": str(self._late_ticks),
-                "tick_phase_moves": "off" if self._phase_lock is None
-                else str(self._phase_lock.moves)}}
+        return diagnostic_values(
+            t=now_seconds(self), params=self._params, sup=self._sup,
+            lifecycle=self.lifecycle_state(), joints=self._joints,
+            pressures=self._pressure_input, estop_rx_s=self._estop_rx_s,
+            deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
+            trajectory=self._trajectory, u=self._u, counters=self._counters,
+            tick_age_s=None if tick is None else time.monotonic() - tick,
+            phase_moves=None if self._phase_lock is None else self._phase_lock.moves)
 
     def publish_diagnostics(self) -> None:
         """Publish the statuses now, with fresh values (besides the periodic ones)."""
-        self._diagnostics.publish()
+        self._status.publish()
 
     def flat_diagnostic_values(self) -> dict[str, str]:
         """Every task's key/values in one mapping (for tests and tools)."""

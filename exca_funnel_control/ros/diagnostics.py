@@ -1,0 +1,113 @@
+# SPDX-License-Identifier: Apache-2.0
+"""What ``funnel_controller`` says on /diagnostics: its three tasks and their key/values.
+
+The tasks (``<node>: inputs``, ``<node>: control``, ``<node>: timing``) and each key are
+listed in docs/ros_interface.md. The control task's ``state`` is the Supervisor's state
+(:mod:`exca_funnel_control.safety.supervisor`).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+import dataclasses
+from typing import Any
+
+from rclpy.node import Node
+
+from exca_funnel_control.ros.common import DiagnosticsReporter, format_vector, Level
+from exca_funnel_control.ros.parameters import ControllerParameters
+from exca_funnel_control.safety.monitor import InputStream
+from exca_funnel_control.safety.supervisor import Supervisor
+
+#: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
+TASKS = ("inputs", "control", "timing")
+
+
+class ControllerStatus:
+    """The three statuses of the controller (any thread may update them)."""
+
+    def __init__(self, node: Node, hardware_id: str,
+                 values: Callable[[], Mapping[str, Any]], callback_group: Any) -> None:
+        self._reporter = DiagnosticsReporter(node, hardware_id, values, tasks=TASKS,
+                                             callback_group=callback_group)
+
+    def control(self, level: Level, message: str) -> None:
+        """The control task's status (the Supervisor's state and what it does)."""
+        self._reporter.update(level, message, "control")
+
+    def timing(self, level: Level, message: str) -> None:
+        self._reporter.update(level, message, "timing")
+
+    def lifecycle(self, message: str) -> None:
+        """Not active: no task is OK (the node commands nothing)."""
+        for task in TASKS:
+            self._reporter.update(Level.WARN, message, task)
+
+    def inputs(self, problem: str | None) -> None:
+        """OK with no problem, else WARN (the node judges them in WAITING and RUNNING; a
+        fault's ERROR is the control task's)."""
+        if problem is None:
+            self._reporter.update(Level.OK, "inputs valid", "inputs")
+        else:
+            self._reporter.update(Level.WARN, problem, "inputs")
+
+    def publish(self) -> None:
+        """Publish the statuses now, with fresh values."""
+        self._reporter.publish()
+
+
+@dataclasses.dataclass
+class LoopCounters:
+    """What the loop counts for the statuses."""
+
+    compute_s: float = 0.0         # the last step's compute time (s)
+    compute_max_s: float = 0.0     # the longest so far (s)
+    late_ticks: int = 0
+    rejected: int = 0              # messages rejected (inputs, trajectories)
+    gains_change: str = ""         # what the last run-time gains change kept
+    other_commanders: int = 0      # other publishers of the valve commands
+
+
+def _age(t: float, since: float | None, fmt: str = ".3f") -> str:
+    return "none" if since is None else format(t - since, fmt)
+
+
+def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor,
+                      lifecycle: str, joints: InputStream, pressures: InputStream,
+                      estop_rx_s: float | None, deadband_V: float | None, trajectory: Any,
+                      u: Any, counters: LoopCounters, tick_age_s: float | None,
+                      phase_moves: int | None) -> dict[str, dict[str, str]]:
+    """The key/values of each task at node-clock time ``t`` (s).
+
+    Reads only, except the delay minimum it takes from ``joints``. ``trajectory`` is the
+    running reference (or None); ``tick_age_s`` the wall time since the last tick;
+    ``phase_moves`` the tick phase lock's moves (None: off).
+    """
+    ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
+            else f"{inp.age(t):.3f}" for inp in (joints, pressures)}
+    delay = joints.take_delay_min()
+    return {
+        "inputs": {
+            "emergency_stop": str(sup.estop_pressed).lower(),
+            "estop_heartbeat_age_s": _age(t, estop_rx_s),
+            "estop_heartbeat_timeout_s": f"{params.estop_heartbeat_timeout:g}",
+            **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
+            "stamp_source": params.stamp_source, "joints": ",".join(params.joints),
+            "rejected_messages": str(counters.rejected)},
+        "control": {
+            "state": sup.state.value, "lifecycle": lifecycle,
+            "controller": params.controller,
+            "deadband_V": "" if deadband_V is None else f"{deadband_V:g}",
+            "deadband_source": "measured" if params.commissioned else "machine file",
+            "fault": sup.fault or "",
+            "valve_voltages_V": format_vector(u, 3),
+            "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
+            "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
+            "valve_command_publishers": str(counters.other_commanders + 1),
+            "last_gains_change": counters.gains_change},
+        "timing": {
+            "rate_hz": f"{params.rate_hz:g}", "trigger": params.trigger,
+            "last_tick_age_ms": "none" if tick_age_s is None else f"{tick_age_s * 1e3:.1f}",
+            "step_compute_time_ms": f"{counters.compute_s * 1e3:.3f}",
+            "step_compute_time_max_ms": f"{counters.compute_max_s * 1e3:.3f}",
+            "late_ticks": str(counters.late_ticks),
+            "tick_phase_moves": "off" if phase_moves is None else str(phase_moves)}}
