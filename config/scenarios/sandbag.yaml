@@ -1,7 +1,8 @@
 # Two 30 kg sandbags, as on the paper's bench (Table 2). Plain YAML data read by
-# exca_plant_sim.plant_node.load_scenario (Scenario.from_dict), not a ROS parameter file.
+# exca_plant_sim.files.load_scenario (Scenario.from_dict), not a ROS parameter file.
+# exca_eval's "sandbag" scenario is this file (evaluation/closed_loop.py, make_scenario).
 #   ros2 run exca_funnel_control plant_sim --ros-args -p scenario_file:=scenarios/sandbag.yaml
-# Same events as exca_eval's "sandbag" scenario (exca_funnel_control/evaluation/closed_loop.py).
+#   exca_eval run --controller C1 --scenario sandbag --json sandbag.json
 name: sandbag
 payloads:
   - mass_kg: 30.0                      # kg, added to what the bucket carries

@@ -1,8 +1,9 @@
 # Step disturbance (the paper's Fig. 9): external joint torques from t = 3 s on, for ever.
-# Plain YAML data read by exca_plant_sim.plant_node.load_scenario (Scenario.from_dict),
-# not a ROS parameter file: ROS parameters cannot hold a list of events.
+# Plain YAML data read by exca_plant_sim.files.load_scenario (Scenario.from_dict), not a
+# ROS parameter file: ROS parameters cannot hold a list of events. exca_eval's "step"
+# scenario is this file (exca_funnel_control/evaluation/closed_loop.py, make_scenario).
 #   ros2 run exca_funnel_control plant_sim --ros-args -p scenario_file:=scenarios/step.yaml
-# Same events as exca_eval's "step" scenario (exca_funnel_control/evaluation/closed_loop.py).
+#   exca_eval run --controller C1 --scenario step --json step.json
 name: step
 torque_steps:
   - t_start_s: 3.0                     # s, simulated time

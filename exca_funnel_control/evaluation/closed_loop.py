@@ -6,13 +6,11 @@ hold) between steps; the plant integrates at its own substep (1 kHz) and the sen
 sample at their rate (200 Hz), so the controller sees the newest delivered sample, with
 noise and any latency. Same code, same numbers as the two ROS nodes (parity: test_parity).
 
-Evaluation scenarios (``exca_eval run --scenario``): every one runs a plant that is *not*
-the controller's model (:data:`PLANT_DEVIATION`):
-
-* ``nominal``: repeated leveling passes, sensor noise on;
-* ``step``: plus a step disturbance torque at t = 3 s (the paper's Fig. 9);
-* ``sandbag``: plus two 30 kg sandbags, the first picked up as the tip passes x = 1.9 m
-  on the first stroke, the second at t = 13 s (the paper's bench test).
+Evaluation scenarios (``exca_eval run --scenario``, :data:`SCENARIOS`) are the files
+``config/scenarios/<name>.yaml`` (:func:`make_scenario`), the same files ``plant_sim``
+reads: ``nominal`` (repeated leveling passes), ``step`` (plus the paper's Fig. 9 step
+disturbance) and ``sandbag`` (plus the paper's two 30 kg sandbags). Every one runs a
+plant that is *not* the controller's model (:data:`PLANT_DEVIATION`).
 """
 from __future__ import annotations
 
@@ -34,8 +32,9 @@ from exca_plant_sim.bridge import bridge_sensor_settings, BridgeSettings, Comman
 from exca_plant_sim.corners import load_plant, PlantSpec
 from exca_plant_sim.effects import PlantEffects  # noqa: F401  (re-exported)
 from exca_plant_sim.faults import FaultInjector, FaultSchedule
+from exca_plant_sim.files import load_scenario
 from exca_plant_sim.plant import ExcavatorPlant
-from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
+from exca_plant_sim.scenario import PayloadEvent, Scenario
 from exca_plant_sim.sensors import Sensors, SensorSettings
 
 FloatArray = NDArray[np.float64]
@@ -52,25 +51,24 @@ PLANT_DEVIATION = PlantDeviation(
     deadband_V=0.15,                    # 1.5 % overlap instead of the compensated 1 %
 )
 
-#: the step disturbance (N m, boom/arm/bucket): about 35 % of the boom's and 45 % of the
-#: arm's gravity torque on the leveling path
-STEP_TORQUE_NM = (1000.0, 400.0, 60.0)
-
+#: the scenarios ``exca_eval`` offers, each a file ``config/scenarios/<name>.yaml``
 SCENARIOS = ("nominal", "step", "sandbag")
 
 #: second word of the seed of an evaluation's fault injector (noise bursts, jitter)
 FAULT_STREAM = 7
 
 
+def scenario_file(name: str) -> str:
+    """The file of scenario ``name`` under the package's ``config/`` (``scenarios/step.yaml``);
+    ValueError unless ``name`` is one of :data:`SCENARIOS`."""
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario = {name!r}: must be one of {SCENARIOS}")
+    return f"scenarios/{name}.yaml"
+
+
 def make_scenario(name: str) -> Scenario:
-    if name == "nominal":
-        return Scenario(name=name)
-    if name == "step":
-        return Scenario(torque_steps=[TorqueStep(3.0, STEP_TORQUE_NM)], name=name)
-    if name == "sandbag":
-        return Scenario(payloads=[PayloadEvent(30.0, tip_x_below_m=1.9),
-                                  PayloadEvent(30.0, t_s=13.0)], name=name)
-    raise ValueError(f"scenario = {name!r}: must be one of {SCENARIOS}")
+    """Scenario ``name`` of :data:`SCENARIOS`, read from its file (:func:`scenario_file`)."""
+    return load_scenario(scenario_file(name))
 
 
 @dataclass

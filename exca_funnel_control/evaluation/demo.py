@@ -108,13 +108,11 @@ import numpy as np
 from numpy.typing import NDArray
 import yaml
 
+from exca_funnel_control.evaluation.closed_loop import make_scenario, scenario_file, SCENARIOS
 from exca_funnel_control.model.params import JOINT_LABELS
 
 FloatArray = NDArray[np.float64]
 
-#: scenario name -> the plant's scenario file under config/ ("" = none)
-SCENARIO_FILES = {"nominal": "", "step": "scenarios/step.yaml",
-                  "sandbag": "scenarios/sandbag.yaml"}
 EXECUTABLES = ("funnel_controller", "plant_sim")
 CONTROL_PERIOD_S = 0.01          # the controller's rate_hz 100 (config/funnel_controller.yaml)
 #: wall time (s) the nodes' stale and command timeouts allow a late process on a loaded
@@ -178,9 +176,9 @@ class DemoOptions:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"--controller = {self.controller!r}: must be one of "
                              f"{', '.join(CONTROLLERS)}")
-        if self.scenario not in SCENARIO_FILES:
+        if self.scenario not in SCENARIOS:
             raise ValueError(f"--scenario = {self.scenario!r}: must be one of "
-                             f"{', '.join(SCENARIO_FILES)}")
+                             f"{', '.join(SCENARIOS)}")
         if self.passes < 1:
             raise ValueError(f"--passes = {self.passes}: must be >= 1")
         if self.duration_s is not None and not (math.isfinite(self.duration_s)
@@ -230,14 +228,13 @@ def _plant_deviation() -> dict[str, Any]:
 def shifted_scenario(name: str, shift_s: float) -> dict[str, Any] | None:
     """The shipped scenario file of ``name`` with every event time moved by ``shift_s``.
 
-    None for a scenario without a file (``nominal``).
+    None for a scenario without events (``nominal``): the plant then runs none.
     """
     from exca_funnel_control.model.resources import config_path
-    rel = SCENARIO_FILES[name]
-    if not rel:
-        return None
-    with open(config_path(rel), encoding="utf-8") as fh:
+    with open(config_path(scenario_file(name)), encoding="utf-8") as fh:
         data = yaml.safe_load(fh) or {}
+    if not data.get("torque_steps") and not data.get("payloads"):
+        return None
     for step in data.get("torque_steps", []):
         step["t_start_s"] = float(step["t_start_s"]) + shift_s
     for load in data.get("payloads", []):
@@ -282,7 +279,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
     if scenario is not None:
         scenario_file = _write_yaml(
             params / f"scenario_{opts.scenario}.yaml", scenario,
-            f"config/{SCENARIO_FILES[opts.scenario]} with every event time shifted by "
+            f"config/{scenario_file(opts.scenario)} with every event time shifted by "
             f"{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory "
             "(exca_funnel_control/evaluation/demo.py).")
     plant = {"seed": int(opts.seed),
@@ -995,7 +992,6 @@ def write_bag(path: Path, rec: Recorder) -> Path:
 
 def write_outputs(out: Path, record: dict[str, Any], trace: dict[str, FloatArray], table: str,
                   opts: DemoOptions, rec: Recorder) -> list[Path]:
-    from exca_funnel_control.evaluation.closed_loop import make_scenario
     from exca_funnel_control.evaluation.report import json_safe, write_figures
 
     files = []
@@ -1023,7 +1019,7 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--controller", default="C1", metavar="NAME",
                    help=f"controller: {', '.join(CONTROLLERS)} (default C1)")
     p.add_argument("--scenario", default="nominal", metavar="NAME",
-                   help=f"{', '.join(SCENARIO_FILES)} (the plant's scenario file under "
+                   help=f"{', '.join(SCENARIOS)} (the plant's scenario file under "
                    "config/scenarios, event times shifted to the trajectory's start; "
                    "default nominal)")
     p.add_argument("--passes", type=int, default=2, metavar="N",

@@ -28,11 +28,10 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from exca_funnel_control.evaluation.closed_loop import make_scenario  # noqa: E402
 from exca_funnel_control.model.params import JOINT_NAMES, PlantDeviation  # noqa: E402
 from exca_funnel_control.model.resources import config_path  # noqa: E402
 from exca_funnel_control.ros.common import float_array_msg, Level, time_to_seconds  # noqa: E402
-from exca_plant_sim.plant_node import DEFAULT_Q0, load_scenario, PlantSimNode  # noqa: E402
+from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
 
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -202,14 +201,6 @@ def test_publish_velocity_with_latency(plant: Callable[..., Peer]) -> None:
     for msg, stamp in zip(p.joints[-20:], stamps[-20:]):
         np.testing.assert_allclose(msg.velocity, true[stamp], atol=1e-12)
     assert abs(p.joints[-1].velocity[0]) > 0.01
-
-
-def test_scenario_files_are_the_evaluation_scenarios() -> None:
-    for name in ("step", "sandbag"):
-        shipped, evaluated = load_scenario(f"scenarios/{name}.yaml"), make_scenario(name)
-        assert shipped.name == name
-        assert list(shipped.torque_steps) == list(evaluated.torque_steps)
-        assert list(shipped.payloads) == list(evaluated.payloads)
 
 
 def test_shipped_parameter_file_holds_the_node_defaults(plant: Callable[..., Peer]) -> None:

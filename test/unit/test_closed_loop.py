@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 
 from exca_funnel_control.control.backstepping import C1_F1
-from exca_funnel_control.evaluation.closed_loop import evaluate, SCENARIOS
+from exca_funnel_control.evaluation.closed_loop import (
+    evaluate,
+    make_scenario,
+    scenario_file,
+    SCENARIOS,
+)
+from exca_funnel_control.model.resources import config_path
 
 DURATION_S = 14.0
 
@@ -24,6 +30,21 @@ def run(controller: str, scenario: str) -> tuple[dict, np.ndarray, np.ndarray]:
     record, trace = evaluate(controller, scenario, seed=3, duration_s=DURATION_S)
     err = trace.array("q") - trace.array("q_ref")
     return record, err, trace.array("t")
+
+
+def test_every_scenario_the_cli_offers_is_a_shipped_file(capsys) -> None:
+    from exca_funnel_control.evaluation.cli import main
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    shipped = sorted(p.stem for p in config_path("scenarios").glob("*.yaml"))
+    assert sorted(SCENARIOS) == shipped
+    for name in SCENARIOS:
+        assert name in help_text
+        assert config_path(scenario_file(name)).is_file()
+        assert make_scenario(name).name == name
+    with pytest.raises(ValueError, match="must be one of"):
+        scenario_file("windy")
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
