@@ -87,6 +87,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.control.factory import CONTROLLERS, make_controller
+from exca_funnel_control.evaluation import options as opt
 from exca_funnel_control.model.types import Controller, ControllerInput, ControlOutput, Reference
 
 FloatArray = NDArray[np.float64]
@@ -800,9 +801,7 @@ def _progress(text: str) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    if args.dds_controller not in CONTROLLERS:
-        raise ValueError(f"--dds-controller = {args.dds_controller!r}: must be one of "
-                         f"{', '.join(CONTROLLERS)}")
+    opt.check_controller(args.dds_controller, "--dds-controller")
     if args.domain_id is not None and not 1 <= args.domain_id <= 232:
         raise ValueError(f"--domain-id = {args.domain_id}: must be in [1, 232]")
     result = run_bench(args.quick, dds=not args.no_dds, domain_id=args.domain_id,
@@ -814,9 +813,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_soak(args: argparse.Namespace) -> int:
-    if args.controller not in CONTROLLERS:
-        raise ValueError(f"--controller = {args.controller!r}: must be one of "
-                         f"{', '.join(CONTROLLERS)}")
+    opt.check_controller(args.controller)
     json_path = Path(args.json)
     png = Path(args.png) if args.png else json_path.with_suffix(".png")
     summary = run_soak(args.hours, args.controller, args.seed, args.payload_every, json_path,
@@ -829,48 +826,45 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``bench`` and ``soak`` to exca_eval (cli._EXTRA_COMMANDS)."""
-    p = sub.add_parser(
-        "bench", help="speed figures: controller step time, DDS latency and jitter, realtime "
-        "factors", description=__doc__.split("``soak`` runs")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--json", required=True, metavar="PATH", help="output JSON file")
+def configure_bench(p: argparse.ArgumentParser) -> None:
+    """``exca_eval bench`` (cli.COMMANDS)."""
+    p.description = __doc__.split("``soak`` runs")[0]
+    p.epilog = "example:\n  exca_eval bench --json bench.json\n  exca_eval bench --quick --no-dds --json bench_quick.json"
+    opt.add_json(p)
     p.add_argument("--quick", action="store_true",
                    help="short runs (2 s recording, 2 s closed loop, 2 s of DDS): for a "
                    "smoke test, not for figures")
     p.add_argument("--no-dds", action="store_true",
                    help="leave out the DDS measurement (no ROS subprocess)")
-    p.add_argument("--dds-controller", default="C1", metavar="NAME",
-                   help="controller of the funnel_controller subprocess (default C1)")
+    opt.add_controller(p, option="--dds-controller",
+                       what="controller of the funnel_controller subprocess")
     p.add_argument("--domain-id", type=int, default=None, metavar="N",
                    help="ROS_DOMAIN_ID of the DDS measurement (default: from the process "
                    "id, not this shell's ROS_DOMAIN_ID)")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser(
-        "soak", help="hours of simulated leveling passes with payload changes: drift and "
-        "memory", description="Run the in-process closed loop for --hours of simulated time "
-        "(leveling passes of 10 s, the payload cycling through "
+
+def configure_soak(p: argparse.ArgumentParser) -> None:
+    """``exca_eval soak`` (cli.COMMANDS)."""
+    p.description = (
+        "Run the in-process closed loop for --hours of simulated time (leveling passes of "
+        "10 s, the payload cycling through "
         f"{', '.join(f'{m:g}' for m in SOAK_PAYLOADS_KG)} kg every --payload-every passes) "
         "and record once per pass: max and RMS tracking error per joint [deg], funnel "
         "breaches, max |u| [V], NN weight norms and offsets, observer states, RSS [MB], "
         "live Python objects, wall time. Writes the summary and the per-pass records as "
         "JSON (also every 10 % of the run) and a PNG figure. Not part of CI: an hour "
         "takes several minutes of wall time.")
+    p.epilog = "example:\n  exca_eval soak --hours 1 --json soak/soak.json"
     p.add_argument("--hours", type=float, required=True, metavar="H",
                    help="simulated hours (at least one pass of 10 s is run)")
-    p.add_argument("--json", required=True, metavar="PATH", help="output JSON file")
+    opt.add_json(p)
     p.add_argument("--png", default=None, metavar="PATH",
                    help="output figure (default: the JSON path with .png)")
-    p.add_argument("--controller", default="C1", metavar="NAME",
-                   help=f"controller: {', '.join(CONTROLLERS)} (default C1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    opt.add_controller(p)
+    opt.add_seed(p)
     p.add_argument("--payload-every", type=int, default=3, metavar="N",
                    help="passes between payload changes (default 3)")
-    p.add_argument("--commissioned", action="store_true",
-                   help="commission the controller first: the ramp test of 'exca_eval "
-                   "deadband' on the soak's plant, and its estimate [V] compensated with the "
-                   "gains for a measured deadband (the JSON keeps it as "
-                   "commissioned_deadband_V)")
+    opt.add_commissioned(p, "the soak's plant",
+                         "The JSON keeps the estimate as commissioned_deadband_V")
     p.set_defaults(func=_cmd_soak)

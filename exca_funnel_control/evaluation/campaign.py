@@ -7,62 +7,19 @@ deadbands, spool, friction law, air, hoses, pump, centres of mass), sensor error
 100 Hz bridge (:mod:`exca_plant_sim.bridge`), each plant a
 :class:`~exca_plant_sim.corners.PlantSpec` (:meth:`EnvelopeDraw.spec`). Its plants come
 in a training and a test set (``--set``) from disjoint seed streams
-(:func:`plant_seed_sequence`); ``--corners`` runs the named corner plants instead. The
-reasons of its ranges are in :data:`ENVELOPE` (``why``), and docs/campaign.md's table is
-:func:`envelope_markdown`. ``legacy`` draws the ranges below, whose plants stay as they
-were; the rest of this docstring describes it.
+(:func:`plant_seed_sequence`); ``--corners`` runs the named corner plants instead.
+``legacy`` draws :data:`RANGES` (and :data:`VALVE_RANGES` with ``--valve-draws``), whose
+plants stay as they were; the seeds below are its.
 
-Each of ``--plants`` N plants is drawn from the ranges below; every controller runs on
-every plant, with the same sensor-noise seed, the same reference (repeated leveling passes
-of :class:`~exca_funnel_control.reference.leveling.LevelingPass`) and the same sandbag-like payload.
-The controllers always use the nominal model; only the plant and the sensors vary.
+Each of ``--plants`` N plants is drawn from the envelope; every controller runs on every
+plant, with the same sensor-noise seed, the same reference (repeated leveling passes of
+:class:`~exca_funnel_control.reference.leveling.LevelingPass`) and the same sandbag-like
+payload. The controllers always use the nominal model; only the plant and the sensors vary.
 
-Ranges (factors multiply the nominal value of ``config/excavator.yaml`` or of
-:class:`~exca_plant_sim.sensors.SensorSettings`; uniform unless marked log-uniform):
-
-===================  ================  =========================================================
-parameter            range             why
-===================  ================  =========================================================
-mass_scale           0.85-1.15 x,      hoses, pins, wear plates and weld repairs are not in the
-(boom, arm, bucket)  per link          CAD masses, and one machine series spreads by about this;
-                                       the link's inertia is scaled by the same factor (same
-                                       shape, heavier)
-friction_scale       0.7-1.5 x         seal friction changes by tens of per cent between cold
-                                       oil and working temperature and with seal wear; stickier
-                                       than modelled is the likelier and harder side
-beta_e_scale         0.7-1.1 x         entrained air and hose swelling only soften the oil; the
-                                       nominal 700 MPa is already an effective value, so little
-                                       room above it and more below
-valve_gain_scale     0.9-1.1 x,        flow tolerance of proportional valves of one type
-(boom, arm, bucket)  per valve         (datasheets give about +-10 % of nominal flow)
-leakage_scale        0.5-3 x,          piston-seal leakage grows by multiples with wear and new
-                     log-uniform       seals leak less; a factor range, so halving and doubling
-                                       are equally likely
-payload_kg           0-60 kg           an empty bucket up to two of the bench's 30 kg sandbags;
-                                       half is picked up as the tip passes x = 1.9 m on the
-                                       first stroke, half at t = 13 s (the ``sandbag`` scenario)
-noise_scale          0.5-1.5 x         the datasheet +- figures (0.5 mm stroke, 0.07 MPa) are
-                                       bounds: filtering can make an installation quieter,
-                                       cable vibration and EMI noisier; one factor for both
-latency_s            0-10 ms           bus transport and ADC filtering, up to one control
-                                       period (10 ms at 100 Hz)
-===================  ================  =========================================================
-
-Not drawn by default, held at the evaluation plant's values
-(:data:`~exca_funnel_control.evaluation.closed_loop.PLANT_DEVIATION`), so that no run has the
-controller's own spool: ``spool_tau_scale`` 1.3 and ``deadband_V`` 0.15 V. With
-``--valve-draws`` they are drawn too, after the others (so every other draw of a plant
-stays the same), from :data:`VALVE_RANGES`:
-
-===================  ================  =========================================================
-deadband_V           0.05-0.25 V       the spool's overlap as the command sees it: the machined
-                                       overlap plus the amplifier's zero point, rarely measured
-                                       on a bench; half to 2.5 x the 0.1 V the controllers
-                                       compensate, so both over- and under-compensation occur
-spool_tau_scale      0.8-1.6 x         the spool's time constant (nominal 10 ms) grows with cold
-                                       oil, low pilot pressure and large steps; a little faster
-                                       than nominal for a warm valve
-===================  ================  =========================================================
+The ranges and their reasons are data, here only: :data:`ENVELOPE` (wide), :data:`RANGES`
+(legacy) and :data:`VALVE_RANGES` (legacy, ``--valve-draws``), each a tuple of
+:class:`Range` in draw order; docs/campaign.md's tables are :func:`envelope_markdown` of
+them (test_campaign checks).
 
 The sensors sample at 200 Hz and the controller reads the newest *delivered* sample, so
 a latency L ages the sample it uses by L rounded up to the 5 ms sample period. Before
@@ -74,7 +31,7 @@ Seeds: plant ``i`` of campaign seed ``s`` is drawn from
 ``SeedSequence(s, spawn_key=(i,))``), whose two children seed the parameter draws and the
 sensor noise. A plant depends on (s, i) only: not on ``--plants``, the controllers or
 the order in which runs finish; a run is reproducible on its own. The draws are taken in
-the order of the table above (new parameters go at the end, so old plants stay the same).
+the order of :data:`RANGES` (new parameters go at the end, so old plants stay the same).
 Every controller of a plant sees the same noise sequence (common random numbers: the
 differences between controllers are not noise-draw luck).
 
@@ -96,10 +53,11 @@ Output (``--out`` DIR):
 * ``summary.png``: box plots of max |e| and mean |e| (boom, arm; deg, log scale) per
   controller and the breach and failure rates.
 
-Execution: a local process pool (:class:`concurrent.futures.ProcessPoolExecutor`,
-``--jobs``, default the usable cores) or, with ``--scheduler ADDRESS``, a running Dask
-distributed cluster (``dask.distributed.Client(address)``, ``client.map``,
-``as_completed``), whose workers must have this package installed. Dask rather than Ray:
+Execution: :func:`~exca_funnel_control.evaluation.runner.run_all`, on a local process
+pool (``--jobs``, default the usable cores) or, with ``--scheduler ADDRESS``, a running
+Dask distributed cluster (``dask.distributed.Client(address)``), whose workers must have
+this package installed; a run whose worker died is not written (a resume runs it again).
+Dask rather than Ray:
 it is a pinned dependency of this project already (requirements.txt) and Ray is not, it
 runs plain picklable functions on a cluster a lab can start with ``dask scheduler`` /
 ``dask worker`` and no extra runtime, and the runs here are independent and coarse (about
@@ -116,11 +74,12 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
+from exca_funnel_control.evaluation import runner
 from exca_funnel_control.evaluation.closed_loop import prime_sensors  # noqa: F401  (re-exported)
 from exca_funnel_control.model.params import PlantDeviation
 from exca_plant_sim.corners import PlantSpec
@@ -167,22 +126,51 @@ class Range:
         return vals if self.size > 1 else vals[0]
 
 
-#: the ranges of the module docstring, in draw order
+#: the legacy envelope (``--envelope legacy``), in draw order: new parameters go at the
+#: end, so old plants stay the same. Factors multiply the nominal value of
+#: config/excavator.yaml or of SensorSettings. docs/campaign.md's table is
+#: :func:`envelope_markdown` of it (test_campaign checks).
 RANGES: tuple[Range, ...] = (
-    Range("mass_scale", 0.85, 1.15, size=3),
-    Range("friction_scale", 0.7, 1.5),
-    Range("beta_e_scale", 0.7, 1.1),
-    Range("valve_gain_scale", 0.9, 1.1, size=3),
-    Range("leakage_scale", 0.5, 3.0, log=True),
-    Range("payload_kg", 0.0, 60.0),
-    Range("noise_scale", 0.5, 1.5),
-    Range("latency_s", 0.0, 0.010),
+    Range("mass_scale", 0.85, 1.15, size=3, unit="x, per link",
+          why="hoses, pins, wear plates and weld repairs are not in the CAD masses, and "
+          "machines of one series spread by about this much; each link's inertia is scaled "
+          "by the same factor (same shape, heavier)"),
+    Range("friction_scale", 0.7, 1.5, unit="x",
+          why="seal friction changes by tens of per cent between cold oil and working "
+          "temperature, and with seal wear; more sticking than modelled is the likelier and "
+          "the harder case, so the range reaches further up"),
+    Range("beta_e_scale", 0.7, 1.1, unit="x",
+          why="entrained air and hose swelling only make the oil softer; the nominal 700 MPa "
+          "is already an effective value, so there is little room above it and more below"),
+    Range("valve_gain_scale", 0.9, 1.1, size=3, unit="x, per valve",
+          why="flow tolerance of proportional valves of one type (datasheets give about "
+          "+-10 % of nominal flow)"),
+    Range("leakage_scale", 0.5, 3.0, log=True, unit="x (log-uniform)",
+          why="piston-seal leakage grows by multiples with wear, and new seals leak less; "
+          "a range of factors, so halving and doubling are equally likely"),
+    Range("payload_kg", 0.0, 60.0, unit="kg",
+          why="from an empty bucket up to two of the bench's 30 kg sandbags; half is picked "
+          "up as the tip passes x = 1.9 m on the first stroke and half at t = 13 s, as in "
+          "the sandbag scenario"),
+    Range("noise_scale", 0.5, 1.5, unit="x datasheet",
+          why="the datasheet +- figures (0.5 mm stroke, 0.07 MPa pressure) are bounds; "
+          "filtering can make an installation quieter, and cable vibration and EMI noisier; "
+          "one factor scales both"),
+    Range("latency_s", 0.0, 0.010, unit="s",
+          why="bus transport and ADC filtering, up to one control period (10 ms at 100 Hz)"),
 )
 
-#: drawn after :data:`RANGES` with ``--valve-draws`` (module docstring)
+#: drawn after :data:`RANGES` with ``--valve-draws`` (legacy envelope); without it they are
+#: the evaluation plant's (closed_loop.PLANT_DEVIATION), so that no run has the
+#: controller's own spool. docs/campaign.md's table is :func:`envelope_markdown` of it.
 VALVE_RANGES: tuple[Range, ...] = (
-    Range("deadband_V", 0.05, 0.25),
-    Range("spool_tau_scale", 0.8, 1.6),
+    Range("deadband_V", 0.05, 0.25, unit="V",
+          why="the spool's overlap as the command sees it: the machined overlap plus the "
+          "amplifier's zero point, which a bench rarely measures. Half to 2.5 x the 0.1 V "
+          "the controllers compensate, so both over- and under-compensation occur"),
+    Range("spool_tau_scale", 0.8, 1.6, unit="x",
+          why="the spool's time constant (nominal 10 ms) grows with cold oil, low pilot "
+          "pressure and large steps; a warm valve can be a little faster than nominal"),
 )
 
 
@@ -276,16 +264,22 @@ _SET_KEY = {"train": 1, "test": 2, "corners": 3}
 ENVELOPES = ("wide", "legacy")
 
 
-def envelope_markdown() -> str:
-    """The wide envelope as the markdown table of docs/campaign.md."""
+def envelope_markdown(ranges: Sequence[Range] | None = None) -> str:
+    """``ranges`` (default the wide :data:`ENVELOPE`) as a markdown table of
+    docs/campaign.md (test_campaign checks the docs hold each)."""
     lines = ["| parameter | range | unit | why |", "|---|---|---|---|"]
-    for r in ENVELOPE:
+    for r in ENVELOPE if ranges is None else ranges:
         if r.choices:
             rng = " or ".join(f"{c:g}" if isinstance(c, float) else str(c) for c in r.choices)
         else:
             rng = f"{r.low:g} .. {r.high:g}"
         lines.append(f"| {r.name} | {rng} | {r.unit} | {r.why} |")
     return "\n".join(lines) + "\n"
+
+
+def range_list(ranges: Sequence[Range]) -> str:
+    """``ranges`` in one line, for a ``--help`` text: ``name low-high unit; ...``."""
+    return "; ".join(f"{r.name} {r.low:g}-{r.high:g} {r.unit}" for r in ranges)
 
 
 def _fixed_deviation() -> tuple[float, float | None]:
@@ -532,24 +526,10 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
         The metrics object (:func:`~exca_funnel_control.evaluation.metrics.metrics_record`), scenario
         ``"campaign"``, seed ``noise_seed``.
     """
-    from exca_funnel_control.control.factory import make_controller
-    from exca_funnel_control.evaluation.closed_loop import run_closed_loop
-    from exca_funnel_control.evaluation.metrics import metrics_record
-    from exca_funnel_control.reference.leveling import LevelingPass
     from exca_plant_sim.plant import ExcavatorPlant
-
-    ref = LevelingPass()
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
-    sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
-    controller = make_controller(controller_name, gains_overrides=gains_overrides,
-                                 deadband_V=deadband_V)
-    x0 = plant.equilibrium(ref.q_start)        # run_closed_loop primes the sensors
-    t0 = time.perf_counter()
-    trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0)
-    wall = time.perf_counter() - t0
-    err = trace.array("q") - trace.array("q_ref")
-    return metrics_record(controller_name, SCENARIO_NAME, noise_seed, duration_s, err,
-                          trace.array("F1_C1"), trace.array("u"), wall)
+    return _run_metrics(controller_name, plant, sensor_settings, None, noise_seed, duration_s,
+                        deadband_V, gains_overrides)
 
 
 def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, noise_seed: int,
@@ -558,20 +538,30 @@ def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, nois
     """:func:`evaluate_plant` on the plant of a :class:`~exca_plant_sim.corners.PlantSpec`
     (its effects, sensors and bridge; its own payload from t = 0 plus the sandbag-like
     ``payload_kg`` of :func:`payload_scenario`). Same arguments and metrics object."""
+    from exca_funnel_control.evaluation.closed_loop import make_plant
+    plant = make_plant(spec, payload_scenario(payload_kg))
+    return _run_metrics(controller_name, plant, spec.sensors, spec.bridge, noise_seed,
+                        duration_s, deadband_V, gains_overrides)
+
+
+def _run_metrics(controller_name: str, plant: Any, sensor_settings: SensorSettings,
+                 bridge: Any, noise_seed: int, duration_s: float, deadband_V: float | None,
+                 gains_overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The closed loop of :func:`evaluate_plant` and :func:`evaluate_spec` on ``plant``
+    from rest at the leveling start, and its metrics object."""
     from exca_funnel_control.control.factory import make_controller
-    from exca_funnel_control.evaluation.closed_loop import make_plant, run_closed_loop, start_state
+    from exca_funnel_control.evaluation.closed_loop import run_closed_loop, start_state
     from exca_funnel_control.evaluation.metrics import metrics_record
     from exca_funnel_control.reference.leveling import LevelingPass
 
     ref = LevelingPass()
-    plant = make_plant(spec, payload_scenario(payload_kg))
-    sensors = Sensors(plant.kin, spec.sensors, np.random.default_rng(noise_seed))
+    sensors = Sensors(plant.kin, sensor_settings, np.random.default_rng(noise_seed))
     controller = make_controller(controller_name, gains_overrides=gains_overrides,
                                  deadband_V=deadband_V)
-    x0 = start_state(plant, ref.q_start)
+    x0 = start_state(plant, ref.q_start)       # run_closed_loop primes the sensors
     t0 = time.perf_counter()
     trace = run_closed_loop(controller, plant, sensors, ref.sample, duration_s, x0,
-                            bridge=spec.bridge)
+                            bridge=bridge)
     wall = time.perf_counter() - t0
     err = trace.array("q") - trace.array("q_ref")
     return metrics_record(controller_name, SCENARIO_NAME, noise_seed, duration_s, err,
@@ -610,17 +600,9 @@ def run_one(task: RunTask) -> dict[str, Any]:
     t0 = time.perf_counter()
     draw = draw_plant(task.campaign_seed, task.plant, task.valve)
     deviation, sensors = draw.deviation(), draw.sensor_settings()
-    record: dict[str, Any] = {
-        "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
-        "duration_s": float(task.duration_s), "params": draw.params(),
-        "deviation": _as_jsonable(dataclasses.asdict(deviation)),
-        "sensors": dataclasses.asdict(sensors), "metrics": None, "error": None}
-    if task.commission:
-        record["commissioned"] = True
-        record["controller_deadband_V"] = None
-        record["commissioned_gains"] = _commissioned_gains(task.controller)
-    if task.gains:
-        record["gains_overrides"] = _as_jsonable(dict(task.gains))
+    record = _record_head(task, {
+        "params": draw.params(), "deviation": _as_jsonable(dataclasses.asdict(deviation)),
+        "sensors": dataclasses.asdict(sensors)})
     try:
         deadband = None
         if task.commission:
@@ -647,16 +629,8 @@ def task_plant(task: RunTask) -> tuple[Any, PlantSpec, float, int]:
 def _run_one_spec(task: RunTask) -> dict[str, Any]:
     """:func:`run_one` for the wide envelope and the corner plants."""
     t0 = time.perf_counter()
-    record: dict[str, Any] = {
-        "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
-        "duration_s": float(task.duration_s), "envelope": task.envelope, "set": task.plant_set,
-        "params": None, "plant_spec": None, "metrics": None, "error": None}
-    if task.commission:
-        record["commissioned"] = True
-        record["controller_deadband_V"] = None
-        record["commissioned_gains"] = _commissioned_gains(task.controller)
-    if task.gains:
-        record["gains_overrides"] = _as_jsonable(dict(task.gains))
+    record = _record_head(task, {"envelope": task.envelope, "set": task.plant_set,
+                                 "params": None, "plant_spec": None})
     try:
         draw, spec, payload, noise_seed = task_plant(task)
         record["params"] = (draw.params() if draw is not None
@@ -671,6 +645,21 @@ def _run_one_spec(task: RunTask) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
         record["error"] = f"{type(exc).__name__}: {exc}"
     record["wall_s"] = time.perf_counter() - t0
+    return record
+
+
+def _record_head(task: RunTask, fields: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``results.jsonl`` record before its run: the task, ``fields``, no metrics or
+    error yet, and the commissioning and gains entries the task's options add."""
+    record: dict[str, Any] = {
+        "campaign_seed": task.campaign_seed, "plant": task.plant, "controller": task.controller,
+        "duration_s": float(task.duration_s), **fields, "metrics": None, "error": None}
+    if task.commission:
+        record["commissioned"] = True
+        record["controller_deadband_V"] = None
+        record["commissioned_gains"] = _commissioned_gains(task.controller)
+    if task.gains:
+        record["gains_overrides"] = _as_jsonable(dict(task.gains))
     return record
 
 
@@ -795,64 +784,6 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
                              "the other): use another --out")
 
 
-# --------------------------------------------------------------------------- executors
-
-Outcome = tuple[RunTask, dict[str, Any] | None, str | None]
-
-
-def _run_in_process(tasks: Sequence[RunTask]) -> Iterator[Outcome]:
-    for t in tasks:
-        yield t, run_one(t), None
-
-
-def _run_on_pool(tasks: Sequence[RunTask], jobs: int) -> Iterator[Outcome]:
-    from concurrent.futures import as_completed, ProcessPoolExecutor
-    import multiprocessing
-
-    # spawn, not fork: the parent may hold threads (a test session, rclpy, tqdm's monitor)
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        futures = {pool.submit(run_one, t): t for t in tasks}
-        for fut in as_completed(futures):
-            try:
-                yield futures[fut], fut.result(), None
-            except Exception as exc:  # noqa: BLE001 - the worker died (BrokenProcessPool)
-                yield futures[fut], None, f"{type(exc).__name__}: {exc}"
-    finally:
-        # on Ctrl-C: queued runs are dropped, the running ones (at most --jobs) finish
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def connect(address: str) -> Any:
-    """A ``dask.distributed.Client`` of the scheduler at ``address`` (ValueError if none)."""
-    try:
-        from dask.distributed import Client
-    except ImportError as exc:  # pragma: no cover - installed with the project
-        raise ValueError(f"--scheduler needs dask.distributed: {exc}") from exc
-    try:
-        return Client(address, timeout="20s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise ValueError(f"--scheduler = {address!r}: cannot connect: {exc}") from exc
-
-
-def _run_on_dask(tasks: Sequence[RunTask], client: Any) -> Iterator[Outcome]:
-    from dask.distributed import as_completed
-
-    # pure=False: a fresh key per run, so two campaigns on one cluster never share results
-    futures = client.map(run_one, list(tasks), pure=False)
-    task_of = {f.key: t for f, t in zip(futures, tasks)}
-    try:
-        for fut in as_completed(futures):
-            task = task_of[fut.key]
-            try:
-                yield task, fut.result(), None
-            except Exception as exc:  # noqa: BLE001 - a lost worker (KilledWorker)
-                yield task, None, f"{type(exc).__name__}: {exc}"
-            fut.release()
-    finally:
-        client.cancel(futures)    # on Ctrl-C: nothing left running for nobody
-
-
 # --------------------------------------------------------------------------- campaign
 
 @dataclass
@@ -865,13 +796,6 @@ class CampaignResult:
     n_run: int
     lost: list[str]          # runs whose worker died: not written, run again on resume
     wall_s: float
-
-
-def usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float,
@@ -895,7 +819,7 @@ def run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: float
     check_envelope(envelope, plant_set, valve, commission)
     if gains:
         check_gains(gains, controllers, commission)
-    client = connect(scheduler) if scheduler else None
+    client = runner.connect(scheduler) if scheduler else None
     try:
         return _run_campaign(out, n_plants, campaign_seed, duration_s, controllers, jobs,
                              client, progress, valve, commission, gains_pairs(gains),
@@ -938,21 +862,19 @@ def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: floa
     t0 = time.perf_counter()
     lost: list[str] = []
     if todo:
-        if client is not None:
-            outcomes = _run_on_dask(todo, client)
-        elif jobs > 1 and len(todo) > 1:
-            outcomes = _run_on_pool(todo, min(jobs, len(todo)))
-        else:
-            outcomes = _run_in_process(todo)
-        _consume(outcomes, path, done, lost, len(todo), progress)
+        _consume(runner.run_all(run_one, todo, jobs, client), path, done, lost, len(todo),
+                 progress)
     wall = time.perf_counter() - t0
     records = [done[t.key] for t in wanted if t.key in done]
     return CampaignResult(records, len(wanted), len(wanted) - len(todo), len(todo) - len(lost),
                           lost, wall)
 
 
-def _consume(outcomes: Iterable[Outcome], path: Path, done: dict[tuple[int, str], dict[str, Any]],
-             lost: list[str], total: int, progress: bool) -> None:
+def _consume(outcomes: Iterable[runner.Outcome], path: Path,
+             done: dict[tuple[int, str], dict[str, Any]], lost: list[str], total: int,
+             progress: bool) -> None:
+    """Append each run's record as it ends; a run without one (its worker died, or
+    :func:`run_one` raised) is ``lost``: not written, so a resume runs it again."""
     from tqdm import tqdm
 
     failed = 0
@@ -1005,13 +927,19 @@ def _quantiles(values: Sequence[float]) -> tuple[float, float, float]:
     return percentile(values, 50.0), percentile(values, 90.0), percentile(values, 100.0)
 
 
+def completed(records: Sequence[Mapping[str, Any]], controller: str) -> list[Mapping[str, Any]]:
+    """The runs of ``controller`` that ended with a metrics object (did not raise)."""
+    return [r for r in records if r["controller"] == controller and r.get("error") is None
+            and r.get("metrics") is not None]
+
+
 def summarise(records: Sequence[Mapping[str, Any]],
               controllers: Sequence[str]) -> list[dict[str, Any]]:
     """One row per controller: runs, failed, breach rate, quantiles of max |e| (deg)."""
     rows = []
     for c in controllers:
         mine = [r for r in records if r["controller"] == c]
-        ok = [r for r in mine if r.get("error") is None and r.get("metrics") is not None]
+        ok = completed(mine, c)
         breached = sum(1 for r in ok if (r["metrics"]["funnel_breaches"] or 0) > 0)
         row: dict[str, Any] = {"controller": c, "runs": len(mine), "failed": len(mine) - len(ok),
                                "breach_rate": breached / len(ok) if ok else math.nan}
@@ -1095,7 +1023,7 @@ def write_summary_figure(path: Path, records: Sequence[Mapping[str, Any]],
             ax = axes[f"{joint}_{what}"]
             data, labels = [], []
             for c in controllers:
-                ok = [r for r in records if r["controller"] == c and r.get("metrics")]
+                ok = completed(records, c)
                 vals = np.array([_stat(r, joint, key) for r in ok])
                 fin = vals[np.isfinite(vals) & (vals > 0.0)]
                 data.append(fin)
@@ -1149,22 +1077,20 @@ def _parse_gains(text: str | None) -> dict[str, Any]:
 
 
 def _cmd_campaign(args: Any) -> int:
-    from exca_funnel_control.evaluation.options import check_duration, parse_controllers
-    check_duration(args.duration)
-    names = parse_controllers(args.controllers)
+    from exca_funnel_control.evaluation import options as opt
+    opt.check_duration(args.duration)
+    names = opt.parse_controllers(args.controllers)
     if args.plants < 1:
         raise ValueError(f"--plants = {args.plants}: must be >= 1")
     if args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be >= 0")
-    if args.jobs is not None and args.jobs < 1:
-        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    jobs = opt.jobs(args.jobs)
     if args.scheduler and args.jobs is not None:
         print("note: --jobs is ignored with --scheduler (the cluster's workers run the runs)",
               file=sys.stderr)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out = {str(out)!r}: exists and is not a directory")
-    jobs = args.jobs if args.jobs is not None else usable_cores()
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
@@ -1206,56 +1132,40 @@ def _cmd_campaign(args: Any) -> int:
     return 1 if failed or result.lost else 0
 
 
-def register_command(sub: Any) -> None:
-    """Add ``campaign`` to the ``exca_eval`` subcommands."""
-    from exca_funnel_control.control.factory import CONTROLLERS
-    ranges = "; ".join(
-        f"{r.name} {r.low:g}-{r.high:g}{' (log-uniform)' if r.log else ''}"
-        f"{' per joint' if r.size > 1 else ''}" for r in RANGES)
-    p = sub.add_parser(
-        "campaign", help="Monte Carlo over drawn plants x controllers: results, summary",
-        description="Draw --plants plants and run every controller on each, on repeated "
-        "leveling passes with a sandbag-like payload. By default (--envelope wide) the "
-        "plants come from the wide envelope (docs/campaign.md: rescaled parameters and "
-        "the plant effects the controllers' model lacks, sensor errors, a 100 Hz bridge), "
-        "in a training or a test set (--set); --corners runs the named corner plants. "
-        "--envelope legacy draws the earlier ranges (factors of the nominal value; "
-        f"payload_kg in kg, latency_s in s): {ranges}. Writes into DIR: results.jsonl (one JSON object per (plant, "
-        "controller) run: campaign_seed, plant, controller, duration_s, params, deviation, "
-        "sensors, metrics (the metrics object of exca_eval run, or null), error (null or "
-        "the exception), wall_s), summary.md (per controller: breach rate, median / p90 / "
-        "max of boom and arm max |e| [deg]; also printed) and summary.png. An existing "
-        "results.jsonl is resumed: runs already in it are skipped. Exit status 1 if a run "
-        "failed (recorded with its error).")
+def configure(p: Any) -> None:
+    """``exca_eval campaign`` (cli.COMMANDS)."""
+    from exca_funnel_control.evaluation import options as opt
+    p.description = (
+        "Draw --plants plants and run every controller on each, on repeated leveling passes "
+        "with a sandbag-like payload. By default (--envelope wide) the plants come from the "
+        "wide envelope (docs/campaign.md: rescaled parameters and the plant effects the "
+        "controllers' model lacks, sensor errors, a 100 Hz bridge), in a training or a test "
+        "set (--set); --corners runs the named corner plants. --envelope legacy draws the "
+        f"earlier ranges: {range_list(RANGES)}. Writes into DIR: results.jsonl (one JSON "
+        "object per (plant, controller) run: campaign_seed, plant, controller, duration_s, "
+        "params, deviation, sensors, metrics (the metrics object of exca_eval run, or null), "
+        "error (null or the exception), wall_s), summary.md (per controller: breach rate, "
+        "median / p90 / max of boom and arm max |e| [deg]; also printed) and summary.png. "
+        "An existing results.jsonl is resumed: runs already in it are skipped. Exit status "
+        "1 if a run failed (recorded with its error).")
+    p.epilog = ("example:\n  exca_eval campaign --plants 20 --set train --out campaign_train"
+                "\n  exca_eval campaign --corners --out campaign_corners")
     p.add_argument("--plants", type=int, default=DEFAULT_PLANTS, metavar="N",
                    help=f"number of plants drawn (default {DEFAULT_PLANTS})")
-    p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="campaign seed: plant i is drawn from SeedSequence(seed).spawn()[i] "
-                   "(default 0)")
-    p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
-                   help=f"simulated duration of each run [s] (default {DEFAULT_DURATION_S:g} s: "
-                   "two leveling passes out and back, both payload halves picked up)")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
-                   help=f"comma-separated controllers (default {','.join(CONTROLLERS)})")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder (created); an existing results.jsonl in it is resumed")
-    p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="local worker processes (default: the usable cores; 1 runs in this "
-                   "process); ignored with --scheduler")
+    opt.add_seed(p, "campaign seed: plant i is drawn from SeedSequence(seed).spawn()[i]")
+    opt.add_duration(p, DEFAULT_DURATION_S, "two leveling passes out and back, both payload "
+                     "halves picked up")
+    opt.add_controllers(p)
+    opt.add_out_dir(p, holds="an existing results.jsonl in it is resumed")
+    opt.add_jobs(p, "ignored with --scheduler")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on a Dask distributed cluster at ADDRESS (e.g. tcp://host:8786) "
                    "instead of the local pool; its workers need this package installed")
     p.add_argument("--valve-draws", action="store_true",
-                   help="draw each plant's valve deadband (0.05-0.25 V, against the 0.1 V "
-                   "the controllers compensate) and spool lag (0.8-1.6 x the 10 ms) too; by "
-                   "default they are the evaluation plant's (0.15 V, 1.3 x)")
-    p.add_argument("--commissioned", action="store_true",
-                   help="before each plant's runs, measure its deadband with the ramp test "
-                   "of exca_eval deadband (on that plant, its sensors, empty bucket) and let "
-                   "the controllers compensate the estimate, as after commissioning on a "
-                   "bench, C1/C2/C3 with the gains for a measured deadband "
-                   "(controllers.COMMISSIONED_GAINS); by default they compensate the "
-                   "configured 0.1 V")
+                   help=f"--envelope legacy: draw each plant's {range_list(VALVE_RANGES)} too "
+                   "(against the 0.1 V the controllers compensate and the nominal 10 ms "
+                   "spool); by default they are the evaluation plant's (0.15 V, 1.3 x)")
+    opt.add_commissioned(p, "each plant before its runs (its sensors, empty bucket)")
     p.add_argument("--gains", default=None, metavar="JSON",
                    help="gains fields set over every listed controller's defaults, as a "
                    "JSON object, e.g. '{\"k1\": [0.66, 0.48, 0.4]}' with --controllers C1 "

@@ -1,21 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """``exca_eval``: offline studies of the plant and the controllers.
 
-Subcommands:
-
-* ``open-loop``: the plant alone under constant valve voltages.
-* ``run``: one closed-loop evaluation (a controller on a scenario), metrics as JSON.
-* ``compare``: every controller on one scenario: metrics, the paper's Table 2, figures.
-* ``seeds``: every controller on one scenario over several noise seeds: the spread.
-* ``deadband``: measure the valves' deadband by a slow voltage ramp (simulated or ``--ros``).
-* ``bench``: speed figures (controller step time, DDS latency and jitter, realtime
-  factors) as JSON (docs/benchmarks.md).
-* ``soak``: hours of simulated leveling passes with payload changes: drift and memory.
-* ``campaign``: a Monte Carlo over drawn plants x controllers (:mod:`.campaign`).
-
-Exit status: 0 success, 1 a closed-loop run failed (message on stderr), 2 bad input.
-
-Every subcommand documents its options and units in ``--help``.
+The subcommands are the table :data:`COMMANDS`: a name, the line ``exca_eval --help``
+shows, and the function (in the module that runs the subcommand) that adds its options,
+description, example and handler to its parser. Options several subcommands share are
+declared once, in :mod:`.options`; runs of ``compare``, ``seeds`` and ``campaign`` go
+through :mod:`.runner`. Exit status: 0 success, 1 a run failed (message on stderr),
+2 bad input.
 """
 from __future__ import annotations
 
@@ -30,7 +21,10 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from exca_funnel_control.evaluation import closed_loop
+from exca_funnel_control.evaluation import options as opt
 from exca_funnel_control.evaluation.options import check_duration, parse_controllers
+from exca_funnel_control.evaluation.runner import run_all
 
 
 def _write_json(path: str, data: object) -> None:
@@ -52,42 +46,103 @@ def _cmd_open_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="exca_eval", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("open-loop", help="run the plant alone under constant valve voltages",
-                       description="Start the simulated plant at rest (hydrostatic equilibrium, "
-                       "valves centred) at pose q0, apply constant valve voltages from t = 0 and "
-                       "write the response sampled at the sensor rate (200 Hz) as JSON with keys "
-                       "t [s], q [rad], qd [rad/s], q_measured [rad], pressures_Pa [Pa: boom cap, "
-                       "boom rod, arm cap, arm rod, bucket cap, bucket rod], volts [V]. Values are "
-                       "true plant values unless the key says measured.")
+def _configure_open_loop(p: argparse.ArgumentParser) -> None:
+    p.description = ("Start the simulated plant at rest (hydrostatic equilibrium, valves "
+                     "centred) at pose q0, apply constant valve voltages from t = 0 and write "
+                     "the response sampled at the sensor rate (200 Hz) as JSON with keys t "
+                     "[s], q [rad], qd [rad/s], q_measured [rad], pressures_Pa [Pa: boom cap, "
+                     "boom rod, arm cap, arm rod, bucket cap, bucket rod], volts [V]. Values "
+                     "are true plant values unless the key says measured.")
+    p.epilog = _example("open-loop --q0 0.5 -1.0 -1.0 --volts 1 0 0 --duration 2 "
+                        "--json open_loop.json")
     p.add_argument("--q0", nargs=3, type=float, required=True, metavar=("Q1", "Q2", "Q3"),
                    help="initial joint angles boom, arm, bucket [rad]")
     p.add_argument("--volts", nargs=3, type=float, required=True, metavar=("U1", "U2", "U3"),
                    help="valve voltages boom, arm, bucket [V], limited to +-10 V")
-    p.add_argument("--duration", type=float, required=True, metavar="S", help="duration [s]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
-    p.add_argument("--no-noise", action="store_true", help="noise-free sensors")
-    p.add_argument("--json", required=True, metavar="PATH", help="output JSON file")
+    opt.add_duration(p, required=True)
+    opt.add_seed(p)
+    opt.add_no_noise(p)
+    opt.add_json(p)
     p.set_defaults(func=_cmd_open_loop)
 
-    for register in _EXTRA_COMMANDS:
-        register(sub)
+
+@dataclass(frozen=True)
+class Command:
+    """One ``exca_eval`` subcommand: its name, its line in ``exca_eval --help`` and
+    ``configure`` (``module:function``), which gets the subcommand's parser and adds the
+    options, description, example (``epilog``) and handler (``func``). Imported only
+    when the parser is built, so that ``--help`` needs no ROS."""
+
+    name: str
+    summary: str
+    configure: str
+
+
+_HERE = "exca_funnel_control.evaluation"
+
+#: the subcommands of ``exca_eval``, in the order ``--help`` lists them
+COMMANDS: tuple[Command, ...] = (
+    Command("open-loop", "the plant alone under constant valve voltages",
+            f"{_HERE}.cli:_configure_open_loop"),
+    Command("run", "one controller on one scenario: metrics as JSON",
+            f"{_HERE}.cli:_configure_run"),
+    Command("compare", "every controller on one scenario: metrics, table, figures",
+            f"{_HERE}.cli:_configure_compare"),
+    Command("seeds", "every controller over several noise seeds: the spread",
+            f"{_HERE}.cli:_configure_seeds"),
+    Command("deadband", "the valves' deadband by a slow ramp (simulated or --ros)",
+            f"{_HERE}.cli:_configure_deadband"),
+    Command("commission", "measure the machine and write a machine file",
+            f"{_HERE}.cli:_configure_commission"),
+    Command("bench", "speed: step time, DDS latency and jitter, realtime factors",
+            f"{_HERE}.bench:configure_bench"),
+    Command("soak", "hours of simulated leveling passes: drift and memory",
+            f"{_HERE}.bench:configure_soak"),
+    Command("demo", "the two ROS 2 nodes over DDS: metrics, figures, a bag",
+            f"{_HERE}.demo:configure"),
+    Command("campaign", "Monte Carlo over drawn plants x controllers",
+            f"{_HERE}.campaign:configure"),
+)
+
+
+def _example(*commands: str) -> str:
+    """A subcommand's epilog: the example commands, as typed."""
+    return "example:\n" + "\n".join(f"  exca_eval {c}" for c in commands)
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Descriptions wrapped to the terminal; text with line breaks (the examples, bench's
+    description) kept as written."""
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if isinstance(action, argparse._SubParsersAction):
+            # argparse measures the command names without the indent it prints them with
+            self._action_max_length += 2
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    import importlib
+
+    parser = argparse.ArgumentParser(
+        prog="exca_eval", formatter_class=lambda prog: _Formatter(prog, max_help_position=18),
+        description="Offline studies of the excavator plant and its controllers.",
+        epilog="exit status: 0 success, 1 a run failed (message on stderr), 2 bad input\n"
+               "each command's options, units and an example: exca_eval COMMAND --help")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for c in COMMANDS:
+        p = sub.add_parser(c.name, help=c.summary, formatter_class=_Formatter)
+        module, function = c.configure.split(":")
+        getattr(importlib.import_module(module), function)(p)
     return parser
 
 
-#: later modules add subcommands here (run, compare, bench, campaign)
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
-
-
 # --------------------------------------------------------------------------- run, compare
-
-#: default worker processes of ``compare`` (the machines this runs on have 2 cores)
-COMPARE_JOBS = 2
-
 
 #: largest ``--sensor-latency`` (s): far beyond any stale_timeout, a typo guard
 MAX_SENSOR_LATENCY_S = 1.0
@@ -152,33 +207,39 @@ def _write_metrics_json(path: Path, data: object) -> None:
     print(f"wrote {path}")
 
 
-def _evaluate_one(controller: str, scenario: str, seed: int, duration_s: float,
-                  noise: bool, arrays: bool = True, deadband_V: float | None = None,
-                  conditions: Conditions = Conditions()
-                  ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None, str | None]:
-    """One closed-loop run, in a worker process or in-process.
+@dataclass(frozen=True)
+class EvalTask:
+    """One closed-loop run of ``run``, ``compare`` or ``seeds``: all a worker needs.
 
     ``deadband_V``: the deadband measured on the scenario's plant (:func:`_commission`);
     the controller is commissioned with it, and the metrics object carries it as
-    ``commissioned_deadband_V``. None: not commissioned. ``conditions``: sensor latency
-    and injected faults (``closed_loop.evaluate``).
-
-    Returns (controller, metrics object, trace arrays or None if not ``arrays``, None) or,
-    if the run raised, (controller, None, None, message): exceptions are turned into text
-    here because some (FunnelBreach) do not survive pickling back to the parent.
+    ``commissioned_deadband_V``. None: not commissioned. ``conditions``: sensor latency,
+    faults and plant (``closed_loop.evaluate``). ``arrays``: return the trace arrays.
     """
-    from exca_funnel_control.evaluation.closed_loop import evaluate
+
+    controller: str
+    seed: int
+    scenario: str
+    duration_s: float
+    noise: bool
+    arrays: bool = True
+    deadband_V: float | None = None
+    conditions: Conditions = Conditions()
+
+
+def evaluate_task(task: EvalTask) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """The metrics object and (if ``task.arrays``) the trace arrays of one run; it raises
+    what the run raises (:func:`~exca_funnel_control.evaluation.runner.run_all` makes that
+    a failure)."""
     from exca_funnel_control.evaluation.report import trace_arrays
-    try:
-        record, trace = evaluate(controller, scenario, seed, duration_s, noise,
-                                 deadband_V=deadband_V,
-                                 sensor_latency_s=conditions.sensor_latency_s,
-                                 faults=conditions.faults, plant=conditions.plant)
-        if deadband_V is not None:
-            record["commissioned_deadband_V"] = deadband_V
-        return controller, record, trace_arrays(trace) if arrays else None, None
-    except Exception as exc:  # noqa: BLE001 - reported to the user, the others go on
-        return controller, None, None, f"{type(exc).__name__}: {exc}"
+    c = task.conditions
+    record, trace = closed_loop.evaluate(task.controller, task.scenario, task.seed,
+                                         task.duration_s, task.noise, deadband_V=task.deadband_V,
+                                         sensor_latency_s=c.sensor_latency_s, faults=c.faults,
+                                         plant=c.plant)
+    if task.deadband_V is not None:
+        record["commissioned_deadband_V"] = task.deadband_V
+    return record, trace_arrays(trace) if task.arrays else None
 
 
 def _commission(seeds: Sequence[int], noise: bool, command: str) -> dict[int, float] | None:
@@ -200,11 +261,8 @@ def _commission(seeds: Sequence[int], noise: bool, command: str) -> dict[int, fl
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from exca_funnel_control.control.factory import CONTROLLERS
     from exca_funnel_control.evaluation.report import summary_line
-    if args.controller not in CONTROLLERS:
-        raise ValueError(f"--controller = {args.controller!r}: must be one of "
-                         f"{', '.join(CONTROLLERS)}")
+    opt.check_controller(args.controller)
     _check_scenario(args.scenario)
     check_duration(args.duration)
     conditions = _conditions(args)
@@ -214,13 +272,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if found is None:
             return 1
         deadband = found[args.seed]
-    _, record, _, failure = _evaluate_one(args.controller, args.scenario, args.seed,
-                                          args.duration, not args.no_noise,
-                                          deadband_V=deadband, conditions=conditions)
-    if record is None:
+    task = EvalTask(args.controller, args.seed, args.scenario, args.duration,
+                    not args.no_noise, False, deadband, conditions)
+    (_, result, failure), = run_all(evaluate_task, [task])
+    if result is None:
         print(f"exca_eval run: {args.controller} on {args.scenario} failed: {failure}",
               file=sys.stderr)
         return 1
+    record = result[0]
     _write_metrics_json(Path(args.json), record)
     print(summary_line(record))
     return 0
@@ -243,33 +302,16 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
                noise: bool, jobs: int, arrays: bool, tell: Tell,
                deadbands: Mapping[int, float] | None = None,
                conditions: Conditions = Conditions()) -> None:
-    """Run each (controller, seed) pair once: in this process for ``jobs`` 1, else in a
-    pool of ``jobs`` worker processes; ``tell`` hears of each run as it ends.
-    ``deadbands``: the measured deadband per seed (:func:`_commission`), None: not
-    commissioned. ``conditions``: sensor latency and faults of every run."""
-    def deadband(seed: int) -> float | None:
-        return None if deadbands is None else deadbands[seed]
-
-    from concurrent.futures import as_completed, ProcessPoolExecutor
-    import multiprocessing
-
-    if jobs == 1:
-        for name, seed in pairs:
-            _, record, trace, failure = _evaluate_one(name, scenario, seed, duration_s, noise,
-                                                      arrays, deadband(seed), conditions)
-            tell(name, seed, record, trace, failure)
-        return
-    # spawn, not fork: the parent may hold threads (a test session, rclpy) that a forked
-    # child would inherit in an undefined state
-    with ProcessPoolExecutor(max_workers=min(jobs, len(pairs)),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_evaluate_one, name, scenario, seed, duration_s, noise,
-                               arrays, deadband(seed), conditions): (name, seed)
-                   for name, seed in pairs}
-        for fut in as_completed(futures):
-            name, seed = futures[fut]
-            _, record, trace, failure = fut.result()
-            tell(name, seed, record, trace, failure)
+    """Run each (controller, seed) pair once on :func:`~.runner.run_all` with ``jobs``
+    workers; ``tell`` hears of each run as it ends. ``deadbands``: the measured deadband
+    per seed (:func:`_commission`), None: not commissioned. ``conditions``: sensor latency,
+    faults and plant of every run."""
+    tasks = [EvalTask(name, seed, scenario, duration_s, noise, arrays,
+                      None if deadbands is None else deadbands[seed], conditions)
+             for name, seed in pairs]
+    for task, result, failure in run_all(evaluate_task, tasks, jobs):
+        record, trace = result if result is not None else (None, None)
+        tell(task.controller, task.seed, record, trace, failure)
 
 
 def _write_outputs(out: Path, records: list[dict[str, Any]], table: str) -> None:
@@ -290,12 +332,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     _check_scenario(args.scenario)
     check_duration(args.duration)
     names = parse_controllers(args.controllers)
-    if args.jobs < 1:
-        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    jobs = min(opt.jobs(args.jobs), len(names))
     conditions = _conditions(args)
     out = _out_dir(args.out)
     noise = not args.no_noise
-    jobs = min(args.jobs, len(names))
     deadbands = _commission([args.seed], noise, "compare") if args.commissioned else None
     if args.commissioned and deadbands is None:
         return 1
@@ -379,13 +419,11 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     check_duration(args.duration)
     names = parse_controllers(args.controllers)
     seeds = parse_seeds(args.seeds)
-    if args.jobs < 1:
-        raise ValueError(f"--jobs = {args.jobs}: must be >= 1")
+    pairs = [(name, seed) for name in names for seed in seeds]
+    jobs = min(opt.jobs(args.jobs), len(pairs))
     conditions = _conditions(args)
     out = _out_dir(args.out)
     noise = not args.no_noise
-    pairs = [(name, seed) for name in names for seed in seeds]
-    jobs = min(args.jobs, len(pairs))
     deadbands = _commission(seeds, noise, "seeds") if args.commissioned else None
     if args.commissioned and deadbands is None:
         return 1
@@ -423,21 +461,12 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    """Options ``run`` and ``compare`` share."""
-    p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="seed of the sensor noise generator (default 0)")
-    p.add_argument("--duration", type=float, default=20.0, metavar="S",
-                   help="simulated duration [s] (default 20 s: two leveling passes out and "
-                   "back); the controller runs at 100 Hz, the plant at 1 kHz")
-    p.add_argument("--no-noise", action="store_true",
-                   help="noise-free sensors (default: cable-sensor and pressure noise on)")
-    _add_commissioned_option(p)
-    _add_conditions_options(p)
-
-
-def _add_conditions_options(p: argparse.ArgumentParser) -> None:
-    """Options ``run``, ``compare`` and ``seeds`` share: latency and faults."""
+def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
+    """What ``run``, ``compare`` and ``seeds`` share: noise, commissioning, latency, faults
+    and plant."""
+    opt.add_no_noise(p, "default: cable-sensor and pressure noise on")
+    opt.add_commissioned(p, "the scenario's plant (same seed, empty bucket)",
+                         "The metrics object then carries commissioned_deadband_V [V]")
     p.add_argument("--sensor-latency", type=float, default=0.0, metavar="S",
                    help="every sensor sample reaches the controller S seconds after it was "
                    "taken, stamped with its sample time, as over a link (default 0; at "
@@ -457,28 +486,11 @@ def _add_conditions_options(p: argparse.ArgumentParser) -> None:
                    "format. The metrics object then carries the plant")
 
 
-def _add_commissioned_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--commissioned", action="store_true",
-                   help="commission each controller first, as on a machine: run the ramp "
-                   "test of 'exca_eval deadband' on the scenario's plant (same seed, empty "
-                   "bucket), and let the controller compensate the deadband it measured, "
-                   "with the gains that go with a measured deadband "
-                   "(controllers.COMMISSIONED_GAINS). The metrics object then carries "
-                   "commissioned_deadband_V [V]. Default: the configured deadband (0.1 V) "
-                   "on the plant's 0.15 V")
-
-
 def _add_batch_options(p: argparse.ArgumentParser) -> None:
-    """Options ``compare`` and ``seeds`` share: the output folder, controllers, workers."""
-    from exca_funnel_control.control.factory import CONTROLLERS
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder (created; existing files of the same name are "
-                   "overwritten)")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
-                   help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
-    p.add_argument("--jobs", type=int, default=COMPARE_JOBS, metavar="N",
-                   help=f"worker processes, one run each at a time (default {COMPARE_JOBS}; "
-                   "1 runs everything in this process)")
+    """What ``compare`` and ``seeds`` add: the output folder, controllers, workers."""
+    opt.add_out_dir(p)
+    opt.add_controllers(p)
+    opt.add_jobs(p)
 
 
 _METRICS_HELP = ("The metrics object (JSON): controller, scenario, seed, duration_s [s], "
@@ -490,97 +502,68 @@ _METRICS_HELP = ("The metrics object (JSON): controller, scenario, seed, duratio
                  "realtime_factor [simulated s per wall s].")
 
 
-def _register_eval_commands(sub: argparse._SubParsersAction) -> None:
-    from exca_funnel_control.control.factory import CONTROLLERS
-    from exca_funnel_control.evaluation.closed_loop import SCENARIOS
-    scen = ", ".join(SCENARIOS)
-    scen_help = (f"evaluation scenario: {scen}. nominal = repeated leveling passes on a "
-                 "plant that deviates from the controller's model; step = plus a step "
-                 "disturbance torque from t = 3 s; sandbag = plus two 30 kg payloads")
-
-    p = sub.add_parser("run", help="one closed-loop evaluation, metrics as JSON",
-                       description="Run one controller on one scenario in-process "
-                       "(controller at 100 Hz against the simulated plant), write the "
-                       "metrics object as JSON and print a one-line summary with the "
-                       "realtime factor. " + _METRICS_HELP)
-    p.add_argument("--controller", required=True, metavar="NAME",
-                   help=f"controller: {', '.join(CONTROLLERS)} (C1 the paper's adaptive "
-                   "funnel controller, C2 constant funnels, C3 no funnel, PID the baseline)")
-    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
-    _add_run_options(p)
-    p.add_argument("--json", required=True, metavar="PATH", help="output JSON file "
-                   "(parent folders are created)")
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run one controller on one scenario in-process (controller at 100 Hz "
+                     "against the simulated plant at 1 kHz), write the metrics object as "
+                     "JSON and print a one-line summary with the realtime factor. "
+                     + _METRICS_HELP)
+    p.epilog = _example("run --controller C1 --scenario step --json results/step_C1.json")
+    opt.add_controller(p, required=True)
+    opt.add_scenario(p)
+    opt.add_seed(p)
+    opt.add_duration(p)
+    _add_evaluation_options(p)
+    opt.add_json(p)
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("compare", help="every controller on one scenario: metrics, table, "
-                       "figures",
-                       description="Run each controller on the same scenario, seed and "
-                       "duration (in parallel worker processes) and write into DIR: "
-                       "metrics.json (a list of metrics objects, one per controller, in "
-                       "--controllers order), table.md (the paper's Table 2 layout, also "
-                       "printed) and the PNG figures fig4_tracking, fig5_boom_error, "
-                       "fig6_arm_error, fig7_metrics, fig8_nn, and for the step scenario "
-                       "fig10_boom_error_step, fig11_arm_error_step (docs/results.md). A run "
-                       "that fails is reported and left out; the exit status is then 1. "
-                       + _METRICS_HELP)
-    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
-    _add_run_options(p)
+
+def _configure_compare(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run each controller on the same scenario, seed and duration (in "
+                     "parallel worker processes) and write into DIR: metrics.json (a list of "
+                     "metrics objects, one per controller, in --controllers order), table.md "
+                     "(the paper's Table 2 layout, also printed) and the PNG figures "
+                     "fig4_tracking, fig5_boom_error, fig6_arm_error, fig7_metrics, fig8_nn, "
+                     "and for the step scenario fig10_boom_error_step, fig11_arm_error_step "
+                     "(docs/results.md). A run that fails is reported and left out; the exit "
+                     "status is then 1. " + _METRICS_HELP)
+    p.epilog = _example("compare --scenario step --out results/step")
+    opt.add_scenario(p)
+    opt.add_seed(p)
+    opt.add_duration(p)
+    _add_evaluation_options(p)
     _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write the PNG figures (default: yes; --no-figures for metrics and "
                    "table only)")
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("seeds", help="every controller on one scenario over several noise "
-                       "seeds: the spread of the errors",
-                       description="Run each controller on the same scenario once per sensor "
-                       "noise seed (in parallel worker processes) and write into DIR: "
-                       "metrics.json (a list of metrics objects, controller by controller, "
-                       "seeds in rising order), table.md (per joint and controller: the max "
-                       "abs error's best, median and worst seed, the mean abs error's median "
-                       "and worst, the breaches; then, seed by seed, in how many seeds C1's "
-                       "boom and arm errors are below each other controller's; also printed) "
-                       "and fig_seeds.png (each seed's max and mean abs error, boom and arm). "
-                       "One seed's maximum can hinge on a single event. A run that fails is reported and left out; the "
-                       "exit status is then 1. " + _METRICS_HELP)
-    p.add_argument("--scenario", required=True, metavar="NAME", help=scen_help)
+
+def _configure_seeds(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run each controller on the same scenario once per sensor noise seed "
+                     "(in parallel worker processes) and write into DIR: metrics.json (a list "
+                     "of metrics objects, controller by controller, seeds in rising order), "
+                     "table.md (per joint and controller: the max abs error's best, median "
+                     "and worst seed, the mean abs error's median and worst, the breaches; "
+                     "then, seed by seed, in how many seeds C1's boom and arm errors are "
+                     "below each other controller's; also printed) and fig_seeds.png (each "
+                     "seed's max and mean abs error, boom and arm). One seed's maximum can "
+                     "hinge on a single event. A run that fails is reported and left out; "
+                     "the exit status is then 1. " + _METRICS_HELP)
+    p.epilog = _example("seeds --scenario nominal --seeds 0-7 --out results/seeds")
+    opt.add_scenario(p)
     p.add_argument("--seeds", default="0-7", metavar="LIST",
                    help="sensor noise seeds: N, N-M (inclusive) or a comma-separated mix, "
-                   f"at most {MAX_SEEDS} (default 0-7)")
-    p.add_argument("--duration", type=float, default=20.0, metavar="S",
-                   help="simulated duration of each run [s] (default 20 s)")
-    p.add_argument("--no-noise", action="store_true",
-                   help="noise-free sensors (then every seed gives the same run)")
-    _add_commissioned_option(p)
-    _add_conditions_options(p)
+                   f"at most {MAX_SEEDS} (default 0-7); with --no-noise every seed gives "
+                   "the same run")
+    opt.add_duration(p)
+    _add_evaluation_options(p)
     _add_batch_options(p)
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
                    help="write fig_seeds.png (default: yes)")
     p.set_defaults(func=_cmd_seeds)
 
 
-_EXTRA_COMMANDS.append(_register_eval_commands)
-
-
 # --------------------------------------------------------------------------- deadband
-
-def _parse_joints(text: str) -> tuple[int, ...]:
-    from exca_funnel_control.safety.monitor import VALVE_NAMES
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    bad = [n for n in names if n not in VALVE_NAMES]
-    if not names or bad or len(set(names)) != len(names):
-        raise ValueError(f"--joints = {text!r}: a comma-separated list of "
-                         f"{', '.join(VALVE_NAMES)}, each at most once")
-    return tuple(VALVE_NAMES.index(n) for n in names)
-
-
-def _add_ros_args_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
-                   metavar="ARG", help="--ros only, and last: ROS arguments for the tool's node "
-                   "(exca_deadband_ramp), e.g. --ros-args -r __ns:=/bench "
-                   "-r emergency_stop:=/operator/estop; its topics are the relative "
-                   "joint_states, cylinder_pressures, emergency_stop and valve_voltages")
-
 
 def _cmd_deadband(args: argparse.Namespace) -> int:
     import dataclasses
@@ -592,17 +575,14 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     )
     from exca_funnel_control.model.params import load_machine
     settings = RampSettings(rate_V_per_s=args.rate, u_limit_V=args.u_limit, hold_s=args.hold,
-                            bias_V=args.bias, joints=_parse_joints(args.joints))
+                            bias_V=args.bias, joints=opt.parse_joints(args.joints))
     configured = load_machine().hydraulics.deadband_V
     if args.ros_args is not None and not args.ros:
         raise ValueError("--ros-args: only with --ros")
     if args.ros:
         if args.plant_deadband is not None:
             raise ValueError("--plant-deadband: only for the simulated bench (without --ros)")
-        for name in ("stale_timeout", "start_timeout"):
-            v = getattr(args, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be > 0 s")
+        opt.check_timeouts(args.stale_timeout, args.start_timeout)
         from exca_funnel_control.evaluation.identify import run_on_bus
         print(f"deadband: ramp test over DDS on /joint_states -> /valve_voltages, up to "
               f"{settings.u_limit_V:g} V at {settings.rate_V_per_s:g} V/s", flush=True)
@@ -648,52 +628,37 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
     return 0
 
 
-def _register_deadband_command(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("deadband", help="measure the valves' deadband by a slow voltage ramp "
-                       "(simulated bench, or a machine over DDS with --ros)",
-                       description="The ramp test of exca_funnel_control/evaluation/deadband_id.py, one "
-                       "valve and direction at a time, the other valves at 0 V: fit the "
-                       "joint's drift at 0 V, ramp the voltage until the joint leaves the drift "
-                       "line by 0.15 deg, take that breakaway voltage [V], rest, next. The "
-                       "estimate is the mean of the two directions minus --bias. Without --ros "
-                       "it runs on the simulated bench (the evaluation plant); with --ros it "
-                       "commands /valve_voltages from /joint_states on this ROS domain and "
-                       "refuses to start while another node publishes /valve_voltages. It "
-                       "sends 0 V at once on an emergency stop, an invalid or stale joint "
-                       "state, a joint moving more than 3 deg, SIGINT or SIGTERM. Exit status "
-                       "0 when every valve was estimated, 1 if the test stopped or a valve did "
-                       "not break away below --u-limit, 2 for bad options.")
-    p.add_argument("--ros", action="store_true",
-                   help="run on the machine (or plant_sim) over DDS instead of the simulator")
-    p.add_argument("--joints", default="boom,arm,bucket", metavar="LIST",
-                   help="valves to test, in this order (default boom,arm,bucket)")
+def _configure_deadband(p: argparse.ArgumentParser) -> None:
+    p.description = ("The ramp test of exca_funnel_control/evaluation/deadband_id.py, one "
+                     "valve and direction at a time, the other valves at 0 V: fit the joint's "
+                     "drift at 0 V, ramp the voltage until the joint leaves the drift line by "
+                     "0.15 deg, take that breakaway voltage [V], rest, next. The estimate is "
+                     "the mean of the two directions minus --bias. Without --ros it runs on "
+                     "the simulated bench (the evaluation plant); with --ros it commands "
+                     "/valve_voltages from /joint_states on this ROS domain and refuses to "
+                     "start while another node publishes /valve_voltages. It sends 0 V at "
+                     "once on an emergency stop, an invalid or stale joint state, a joint "
+                     "moving more than 3 deg, SIGINT or SIGTERM. Exit status 0 when every "
+                     "valve was estimated, 1 if the test stopped or a valve did not break "
+                     "away below --u-limit, 2 for bad options.")
+    p.epilog = _example("deadband --json deadband.json",
+                        "deadband --ros --json deadband_machine.json")
+    opt.add_ramp(p)
     p.add_argument("--rate", type=float, default=0.05, metavar="V_PER_S",
                    help="ramp rate [V/s] (default 0.05)")
-    p.add_argument("--u-limit", type=float, default=1.0, metavar="V",
-                   help="largest voltage applied [V] (default 1.0)")
-    p.add_argument("--hold", type=float, default=2.0, metavar="S",
-                   help="0 V time over which the drift is fitted [s] (default 2)")
     p.add_argument("--bias", type=float, default=0.03, metavar="V",
                    help="over-read of the breakaway voltage subtracted from the estimate [V] "
                    "(default 0.03, measured on the simulator at 0.05 V/s)")
-    p.add_argument("--json", metavar="PATH", help="write settings, ramps and estimates as JSON")
+    opt.add_json(p, "write settings, ramps and estimates as JSON", required=False)
     p.add_argument("--plant-deadband", type=float, default=None, metavar="V",
                    help="simulated bench only: the plant's deadband [V] (default the "
                    "evaluation plant's 0.15 V)")
-    p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="simulated bench only: sensor noise seed (default 0)")
-    p.add_argument("--no-noise", action="store_true", help="simulated bench only: no noise")
-    p.add_argument("--stale-timeout", type=float, default=0.25, metavar="S",
-                   help="--ros only: stop when no valid joint state came for S [s] (default "
-                   "0.25: at 0.05 V/s the ramp rises by 0.0125 V in that time, and the "
-                   "bridge's own command timeout still applies)")
-    p.add_argument("--start-timeout", type=float, default=10.0, metavar="S",
-                   help="--ros only: give up when no joint state came within S [s] (default 10)")
-    _add_ros_args_option(p)
+    opt.add_seed(p, "simulated bench only: sensor noise seed")
+    opt.add_no_noise(p, "simulated bench only")
+    opt.add_ros_bus(p, "exca_deadband_ramp", "joint state",
+                    ": at 0.05 V/s the ramp rises by 0.0125 V in that time, and the bridge's "
+                    "own command timeout still applies")
     p.set_defaults(func=_cmd_deadband)
-
-
-_EXTRA_COMMANDS.append(_register_deadband_command)
 
 
 # --------------------------------------------------------------------------- commission
@@ -728,7 +693,7 @@ def _cmd_commission(args: argparse.Namespace) -> int:
         if args.json:
             _write_json(args.json, rows)
         return 1 if any("aborted" in r for r in rows.values()) else 0
-    joints = _parse_joints(args.joints)
+    joints = opt.parse_joints(args.joints)
     io_delay = args.io_delay
     spec = None
     if not args.ros and args.plant:
@@ -752,10 +717,7 @@ def _cmd_commission(args: argparse.Namespace) -> int:
             raise ValueError(f"--truth-deviation = {args.truth_deviation!r}: {exc}") from None
         truth = cm.plant_truth(truth_dev, machine)
     if args.ros:
-        for name in ("stale_timeout", "start_timeout"):
-            v = getattr(args, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be > 0 s")
+        opt.check_timeouts(args.stale_timeout, args.start_timeout)
         from exca_funnel_control.evaluation.identify import run_on_bus
         print("commission: over DDS on joint_states, cylinder_pressures -> valve_voltages "
               f"(ramp, then steps {settings.levels_V} V past the deadband and "
@@ -820,39 +782,34 @@ def _cmd_commission(args: argparse.Namespace) -> int:
     return 0
 
 
-def _register_commission_command(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("commission", help="measure the machine: deadband, valve flow gains, "
-                       "spool lag, bulk modulus; write a machine file",
-                       description="exca_funnel_control/evaluation/commission.py (docs/commissioning.md): "
-                       "the deadband ramp test, then per joint two constant-voltage steps each "
-                       "way (--levels V past the deadband, each until the joint has moved "
-                       "--step-travel deg or for 1.5 s) and a short pulse each way, with 0 V "
-                       "between them. From the strokes and the chamber pressures: each "
-                       "direction's valve flow gain and deadband, the rod edge ratio, the spool "
-                       "lag, the hydraulic natural frequency and the bulk modulus. Writes "
-                       "--out, a machine file for funnel_controller's machine_file, and "
-                       "--json, the report with every estimate, its scatter and the raw "
-                       "samples. With --ros it runs over DDS (joint_states, "
-                       "cylinder_pressures in, valve_voltages out, emergency_stop obeyed); "
-                       "without it on the simulated plant. 0 V at once on an emergency stop, "
-                       "stale or invalid input, another valve_voltages publisher, a joint "
-                       "moving more than --travel-limit deg, SIGINT or SIGTERM. Exit status 0 "
-                       "when everything was measured, 1 if the test stopped or a value was "
-                       "not measured, 2 for bad options.")
-    p.add_argument("--ros", action="store_true",
-                   help="run on the machine (or plant_sim) over DDS instead of the simulator")
+def _configure_commission(p: argparse.ArgumentParser) -> None:
+    p.description = ("exca_funnel_control/evaluation/commission.py (docs/commissioning.md): "
+                     "the deadband ramp test, then per joint two constant-voltage steps each "
+                     "way (--levels V past the deadband, each until the joint has moved "
+                     "--step-travel deg or for 1.5 s) and a short pulse each way, with 0 V "
+                     "between them. From the strokes and the chamber pressures: each "
+                     "direction's valve flow gain and deadband, the rod edge ratio, the spool "
+                     "lag, the hydraulic natural frequency and the bulk modulus. Writes "
+                     "--out, a machine file for funnel_controller's machine_file, and --json, "
+                     "the report with every estimate, its scatter and the raw samples. With "
+                     "--ros it runs over DDS (joint_states, cylinder_pressures in, "
+                     "valve_voltages out, emergency_stop obeyed); without it on the simulated "
+                     "plant. 0 V at once on an emergency stop, stale or invalid input, "
+                     "another valve_voltages publisher, a joint moving more than "
+                     "--travel-limit deg, SIGINT or SIGTERM. Exit status 0 when everything "
+                     "was measured, 1 if the test stopped or a value was not measured, 2 for "
+                     "bad options.")
+    p.epilog = _example("commission --out commissioned_machine.yaml --json commission.json",
+                        "commission --corners all --json corners.json")
     p.add_argument("--out", default="commissioned_machine.yaml", metavar="PATH",
                    help="machine file to write (default commissioned_machine.yaml)")
-    p.add_argument("--json", metavar="PATH", help="write the report as JSON")
+    opt.add_json(p, "write the report as JSON", required=False)
     p.add_argument("--machine-file", default="", metavar="PATH",
                    help="the machine file whose geometry, areas, volumes and supply the test "
                    "uses and whose other values it keeps (default the packaged one)")
-    p.add_argument("--joints", default="boom,arm,bucket", metavar="LIST",
-                   help="joints to test, in this order (default boom,arm,bucket)")
+    opt.add_ramp(p, "largest voltage applied, ramp, steps and pulses")
     p.add_argument("--levels", default="0.1,0.2", metavar="LIST",
                    help="step openings past the measured deadband [V] (default 0.1,0.2)")
-    p.add_argument("--u-limit", type=float, default=1.0, metavar="V",
-                   help="largest voltage applied, ramp, steps and pulses [V] (default 1.0)")
     p.add_argument("--pulse", type=float, default=1.0, metavar="V",
                    help="voltage of the 40 ms pulses that ring the oil [V] (default 1.0)")
     p.add_argument("--travel-limit", type=float, default=8.0, metavar="DEG",
@@ -860,8 +817,6 @@ def _register_commission_command(sub: argparse._SubParsersAction) -> None:
                    "more [deg] (default 8)")
     p.add_argument("--step-travel", type=float, default=3.0, metavar="DEG",
                    help="a step ends when its joint has moved this far [deg] (default 3)")
-    p.add_argument("--hold", type=float, default=2.0, metavar="S",
-                   help="ramp test: 0 V time over which the drift is fitted [s] (default 2)")
     p.add_argument("--io-delay", type=float, default=None, metavar="S",
                    help="the bridge's command delay, taken off the measured lag [s] (default "
                    "0; with --plant the corner plant's bridge tick plus its sensor latency; "
@@ -877,49 +832,12 @@ def _register_commission_command(sub: argparse._SubParsersAction) -> None:
                    help="simulated only: commission each corner plant (a comma-separated "
                    "list, or all) and print the accuracy table of docs/commissioning.md "
                    "(--json: the rows); no machine file is written")
-    p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="simulated only: sensor noise seed (default 0)")
-    p.add_argument("--no-noise", action="store_true", help="simulated only: no noise")
-    p.add_argument("--stale-timeout", type=float, default=0.25, metavar="S",
-                   help="--ros only: stop when no valid joint state or pressures came for S "
-                   "[s] (default 0.25)")
-    p.add_argument("--start-timeout", type=float, default=10.0, metavar="S",
-                   help="--ros only: give up when no joint state came within S [s] (default 10)")
+    opt.add_seed(p, "simulated only: sensor noise seed")
+    opt.add_no_noise(p, "simulated only")
     p.add_argument("--max-time", type=float, default=900.0, metavar="S",
                    help="--ros only: stop the whole test after S wall seconds (default 900)")
-    _add_ros_args_option(p)
+    opt.add_ros_bus(p, "exca_commission", "joint state or pressures")
     p.set_defaults(func=_cmd_commission)
-
-
-_EXTRA_COMMANDS.append(_register_commission_command)
-
-
-def _register_bench_commands(sub: argparse._SubParsersAction) -> None:
-    """``bench`` and ``soak`` (exca_funnel_control/evaluation/bench.py)."""
-    from exca_funnel_control.evaluation.bench import register
-    register(sub)
-
-
-_EXTRA_COMMANDS.append(_register_bench_commands)
-
-
-def _register_demo_command(sub: argparse._SubParsersAction) -> None:
-    # evaluation/demo.py imports rclpy only when the demo runs: --help stays free of ROS
-    from exca_funnel_control.evaluation.demo import register
-    register(sub)
-
-
-_EXTRA_COMMANDS.append(_register_demo_command)
-
-
-def _register_campaign(sub: argparse._SubParsersAction) -> None:
-    from exca_funnel_control.evaluation.campaign import (
-        register_command,  # its docstring: ranges, outputs
-    )
-    register_command(sub)
-
-
-_EXTRA_COMMANDS.append(_register_campaign)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -108,6 +108,7 @@ import numpy as np
 from numpy.typing import NDArray
 import yaml
 
+from exca_funnel_control.evaluation import options as opt
 from exca_funnel_control.evaluation.closed_loop import make_scenario, scenario_file, SCENARIOS
 from exca_funnel_control.model.params import JOINT_LABELS
 
@@ -1015,34 +1016,27 @@ def write_outputs(out: Path, record: dict[str, Any], trace: dict[str, FloatArray
 
 # ---------------------------------------------------------------------------- command line
 def add_arguments(p: Any) -> None:
-    from exca_funnel_control.control.factory import CONTROLLERS
-    p.add_argument("--controller", default="C1", metavar="NAME",
-                   help=f"controller: {', '.join(CONTROLLERS)} (default C1)")
-    p.add_argument("--scenario", default="nominal", metavar="NAME",
-                   help=f"{', '.join(SCENARIOS)} (the plant's scenario file under "
-                   "config/scenarios, event times shifted to the trajectory's start; "
-                   "default nominal)")
+    opt.add_controller(p)
+    opt.add_scenario(p, required=False, note="the plant's scenario_file, event times shifted "
+                     "to the trajectory's start")
     p.add_argument("--passes", type=int, default=2, metavar="N",
                    help="leveling passes of 10 s each (default 2)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="seconds of leveling reference instead of --passes (for short runs)")
+    opt.add_duration(p, None, "seconds of leveling reference instead of --passes, for "
+                     "short runs")
     p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
                    help="speed of the plant's /clock against real time (default 1.0)")
-    p.add_argument("--sim-time", action="store_true",
-                   help="the plant owns time: it publishes /clock and the controller runs with "
-                   "use_sim_time (the default)")
     p.add_argument("--wall-clock", action="store_true",
-                   help="both nodes on the system clock instead, as against a real bench "
-                   "(realtime factor 1 only). On a loaded 2-core machine the Python nodes' "
-                   "timers then jitter by 15-30 ms, which C1 does not tolerate well")
+                   help="both nodes on the system clock, as against a real bench (realtime "
+                   "factor 1 only), instead of the default: the plant owns time, publishes "
+                   "/clock and the controller runs with use_sim_time. On a loaded 2-core "
+                   "machine the Python nodes' timers then jitter by 15-30 ms, which C1 does "
+                   "not tolerate well")
     p.add_argument("--trigger", default="timer", choices=("timer", "samples"),
                    help="funnel_controller's step trigger: each tick of its timer (default) "
                    "or the first joint and pressure samples after each tick (docs/ros_interface.md)")
-    p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="seed of the plant's sensor noise (default 0)")
-    p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
-                   help=f"output folder (default {DEFAULT_OUT}; files of the same name are "
-                   "overwritten)")
+    opt.add_seed(p, "seed of the plant's sensor noise")
+    opt.add_out_dir(p, required=False, default=str(DEFAULT_OUT),
+                    holds=f"default {DEFAULT_OUT}; files of the same name are overwritten")
     p.add_argument("--no-record", action="store_true",
                    help="no rosbag2/MCAP recording (metrics and figures only)")
     p.add_argument("--no-figures", action="store_true", help="no PNG figures")
@@ -1050,11 +1044,9 @@ def add_arguments(p: Any) -> None:
                    help="wall seconds from the plant's start to the trajectory's start in a "
                    "scenario with timed events (step, sandbag; their times are shifted by "
                    f"it; default {DemoOptions.start_delay_s:g})")
-    p.add_argument("--commissioned", action="store_true",
-                   help="commission first, as on a bench: run the ramp test of 'exca_eval "
-                   "deadband --ros' over DDS against a plant_sim of its own (the same plant, "
-                   "empty bucket; about 45 s), then start funnel_controller with "
-                   "measured_deadband_V set to the estimate [V]")
+    opt.add_commissioned(p, "a plant_sim of its own over DDS ('exca_eval deadband --ros'; the "
+                         "same plant, empty bucket; about 45 s)", "funnel_controller then "
+                         "starts with measured_deadband_V set to the estimate")
 
 
 def options_from_args(args: Any) -> DemoOptions:
@@ -1108,16 +1100,16 @@ def cmd_demo(args: Any) -> int:
     return 0 if not problems else 1
 
 
-def register(sub: Any) -> None:
-    """Add ``demo`` to ``exca_eval`` (cli._EXTRA_COMMANDS)."""
-    p = sub.add_parser(
-        "demo", help="the two ROS 2 nodes over DDS on a leveling pass: metrics, figures, bag",
-        description="Start plant_sim and funnel_controller as two processes (loopback DDS, "
-        "own ROS domain), send the leveling trajectory, record every topic, stop both with "
-        "SIGINT and write into DIR: metrics.json (the metrics object of exca_eval run from "
+def configure(p: Any) -> None:
+    """``exca_eval demo`` (cli.COMMANDS)."""
+    p.description = (
+        "Start plant_sim and funnel_controller as two processes (loopback DDS, own ROS "
+        "domain), send the leveling trajectory, record every topic, stop both with SIGINT "
+        "and write into DIR: metrics.json (the metrics object of exca_eval run from "
         "/plant_sim/true_joint_states, plus a 'demo' section), table.md (the paper's Table 2 "
         "layout, also printed), the figures of exca_eval compare and run/ (a rosbag2 folder "
-        "with run.mcap). Exit status 0 when both nodes exited with 0, left no shared "
-        "memory and reported no fault; 1 otherwise; 2 on bad options.")
+        "with run.mcap). Exit status 0 when both nodes exited with 0, left no shared memory "
+        "and reported no fault; 1 otherwise; 2 on bad options.")
+    p.epilog = "example:\n  exca_eval demo --controller C1 --scenario step --out demo_step"
     add_arguments(p)
     p.set_defaults(func=cmd_demo)

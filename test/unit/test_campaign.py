@@ -346,19 +346,18 @@ def test_bad_options_exit_2_naming_the_option(tmp_path: Path, capsys, bad: list[
     assert not (tmp_path / "x" / "results.jsonl").exists()
 
 
-def test_help_and_docs_state_the_ranges(capsys) -> None:
+def test_help_states_the_options_and_the_legacy_ranges(capsys) -> None:
     with pytest.raises(SystemExit):
         exca_eval(["campaign", "--help"])
-    text = capsys.readouterr().out
+    text = " ".join(capsys.readouterr().out.split())
     for opt in ("--plants", "--seed", "--duration", "--controllers", "--out", "--jobs", "--gains",
-                "--scheduler", "results.jsonl", "summary.md", "summary.png"):
+                "--scheduler", "--valve-draws", "--commissioned", "results.jsonl", "summary.md",
+                "summary.png"):
         assert opt in text
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "campaign.md").read_text(
-        encoding="utf-8")
-    assert "--valve-draws" in text and "--commissioned" in text
-    for r in campaign.RANGES + campaign.VALVE_RANGES:
-        assert f"`{r.name}`" in doc, r.name
-        assert r.name in campaign.__doc__
+    # generated from the code: the help cannot drift from the draws
+    assert "mass_scale 0.85-1.15 x, per link" in text
+    assert "latency_s 0-0.01 s" in text
+    assert "deadband_V 0.05-0.25 V; spool_tau_scale 0.8-1.6 x" in text
 
 
 # --------------------------------------------------------------------------- wide envelope
@@ -477,10 +476,27 @@ def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:
     assert emu["plant_spec"]["bridge"]["rate_hz"] == 100.0
 
 
-def test_docs_envelope_table_is_the_codes() -> None:
+def test_docs_campaign_tables_are_the_codes() -> None:
+    """docs/campaign.md's tables of ranges and plants are generated from the code: the
+    wide envelope, the legacy envelope and its valve draws, and the corner plants."""
+    from exca_plant_sim.corners import corners_markdown
     doc = (Path(__file__).resolve().parents[2] / "docs" / "campaign.md").read_text(
         encoding="utf-8")
-    assert campaign.envelope_markdown() in doc
+    tables = {"wide": campaign.envelope_markdown(),
+              "legacy": campaign.envelope_markdown(campaign.RANGES),
+              "valve": campaign.envelope_markdown(campaign.VALVE_RANGES),
+              "corners": corners_markdown()}
+    for name, table in tables.items():
+        assert table in doc, name
+    # and no other table lists a drawn parameter: every row of a parameter table is one
+    # of these
+    rows = {line for t in tables.values() for line in t.splitlines()}
+    names = {r.name for r in campaign.ENVELOPE + campaign.RANGES + campaign.VALVE_RANGES}
+    for line in doc.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")] if line.startswith("|") else []
+        if cells and cells[0].strip("`") in names:
+            assert line in rows, line
+    assert campaign.envelope_markdown() == campaign.envelope_markdown(campaign.ENVELOPE)
 
 
 # --------------------------------------------------------------------------- Dask

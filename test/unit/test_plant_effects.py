@@ -304,15 +304,6 @@ def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
                                rtol=1e-12)
 
 
-def test_docs_corner_table_is_the_files() -> None:
-    from pathlib import Path
-
-    from exca_plant_sim.corners import corners_markdown
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "campaign.md").read_text(
-        encoding="utf-8")
-    assert corners_markdown() in doc
-
-
 def test_a_plant_from_a_file_of_ones_own(tmp_path) -> None:
     f = tmp_path / "mine.yaml"
     f.write_text("plants:\n  soft_symmetric:\n    description: mine\n"
