@@ -36,26 +36,31 @@ tests (``test_plant.py`` checks that :meth:`step` converges to an RK4 solution o
 
 Plant effects (:class:`~exca_plant_sim.effects.PlantEffects`, all off by default): the
 plant's own edge ratio, absolute spool lags, the Coulomb scale of the tanh law, hose
-volume and moved centres of mass are parameters of the loop below; the others (edge
+volume and moved centres of mass are parameters of the default substep; the others (edge
 gains per direction, asymmetric deadbands, rated flow, second-order or rate-limited
 spool, LuGre friction, air in the oil, pump-limited supply) run in
-:meth:`_run_substeps_effects`, held to :meth:`_reference_substep_effects`
-(``test_plant_effects.py``), at 1.2-1.8x the default substep's cost
-(``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
+:func:`~exca_plant_sim.kernels.hydraulics_effects`, held to
+:meth:`_reference_substep_effects` (``test_plant_effects.py``; their cost:
+``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
 
-Speed (``scripts/bench_plant.py``): :meth:`step` runs its substeps on plain floats
-(the hydraulic laws of :mod:`~exca_funnel_control.model.hydraulics` written out in the loop,
-in the same order of operations), Pinocchio's ABA on arrays allocated once, and the
+Speed (``scripts/bench_plant.py``): :meth:`step` runs each substep's arithmetic (spool,
 cylinder kinematics from the tables of
-:class:`~exca_funnel_control.model.kinematics.CylinderKinematics` (within 1e-12 m and 1e-9
-m/rad of the exact formulas; ``PlantSettings(tabulated_kinematics=False)`` selects the
-exact ones). :meth:`_reference_step` is the same scheme written plainly with those
-functions and numpy; ``test_plant_speed.py`` holds the two together. Within a step,
-the scenario's external torque is evaluated once unless a torque step starts or ends
-inside it (it is piecewise constant in t), and payload events are checked at every
-substep with the tip from the planar forward kinematics
-(:meth:`~exca_funnel_control.model.dynamics.RigidBodyModel.tip_xz`), so event timing keeps
-its 1-substep resolution.
+:class:`~exca_funnel_control.model.kinematics.CylinderKinematics`, valve flows, chamber
+pressures, friction, integration) in the numba-compiled functions of
+:mod:`exca_plant_sim.kernels`, and the rigid body in Pinocchio (ABA in free motion, CRBA
+and the bias torques on a stop), called from the substep loop here. The tables are
+within 1e-12 m and 1e-9 m/rad of the exact formulas;
+``PlantSettings(tabulated_kinematics=False)`` evaluates the exact ones in Python and
+passes them in. :meth:`_reference_step` is the same scheme written plainly with the
+functions of :mod:`~exca_funnel_control.model.hydraulics` and numpy;
+``test_plant_speed.py`` holds the two together, ``test_plant_kernels.py`` the compiled
+kernels and their uncompiled source. Within a step, the scenario's external torque is
+evaluated once unless a torque step starts or ends inside it (it is piecewise constant in
+t), and payload events are checked at every substep with the tip from the planar forward
+kinematics (:meth:`~exca_funnel_control.model.dynamics.RigidBodyModel.tip_xz`), so event
+timing keeps its 1-substep resolution. Building a plant compiles the kernels, or loads
+them from numba's cache, once per process (:func:`~exca_plant_sim.kernels.warm_up`), so
+that no compilation happens inside a step.
 """
 from __future__ import annotations
 
@@ -68,12 +73,9 @@ import pinocchio as pin
 
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.hydraulics import (
-    DP_LINEAR_PA,
     effective_opening,
     friction_torque,
     implicit_pressure_update,
-    K_MAKEUP,
-    K_RELIEF,
     relief_flow,
     valve_flows,
 )
@@ -91,6 +93,7 @@ from exca_plant_sim.effects import (
     supply_update,
     valve_flows_asym,
 )
+from exca_plant_sim import kernels
 from exca_plant_sim.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -185,25 +188,44 @@ class ExcavatorPlant:
         self._len_arm = self.kin.evaluators(exact=not self.settings.tabulated_kinematics)
         self._len = tuple((lambda q, f=f: f(q)[0]) for f in self._len_arm)
         self._arm = tuple((lambda q, f=f: f(q)[1]) for f in self._len_arm)
-        # per joint, everything the substep loop needs, in the order it unpacks it: the
-        # indices of q_i, v_i, P1_i, P2_i, x_v,i in the state, then the data
-        self._joint_data = tuple(
-            (i, 3 + i, 6 + 2 * i, 7 + 2 * i, 12 + i, self._len_arm[i], self._lmin[i],
-             self._ymax[i], self._V0[i], self._A1[i], self._A2[i], self._g[i], *self._fric[i])
-            for i in range(3))
         self._q_lo = tuple(float(v) for v in self.kin.q_lower)
         self._q_hi = tuple(float(v) for v in self.kin.q_upper)
-        self._aba = self.rigid.forward_dynamics_function()
         self._tip_x = self.rigid.tip_x_function()
         self.t_last = 0.0
         self.last_external_torque = np.zeros(3)
         self._fx_loop = fx.needs_effects_loop
+        self._setup_kernel_data()
         if self._fx_loop:
             self._setup_effects()
+        kernels.warm_up()
         #: state outside the 15-vector (effects only): spool speeds (V/s, 3), LuGre bristle
         #: deflections (rad, 3), supply pressure (Pa)
         self.aux = self._aux_at_rest()
         del m
+
+    def _setup_kernel_data(self) -> None:
+        """The arrays of :mod:`exca_plant_sim.kernels` (its layouts): plant-wide data, per
+        joint data, the kinematics tables."""
+        gp = np.zeros(kernels.N_GP)
+        gp[kernels.G_BETA], gp[kernels.G_PS], gp[kernels.G_PR] = self._beta, self._ps, self._pr
+        gp[kernels.G_PREL], gp[kernels.G_CL] = self._prel, self._CL
+        gp[kernels.G_FLOOR], gp[kernels.G_DB] = self.settings.p_floor_Pa, self._db
+        gp[kernels.G_RR] = self._rr
+        jp = np.zeros((3, kernels.N_JP))
+        for i in range(3):
+            jp[i, kernels.J_LMIN], jp[i, kernels.J_YMAX] = self._lmin[i], self._ymax[i]
+            jp[i, kernels.J_V0], jp[i, kernels.J_A1] = self._V0[i], self._A1[i]
+            jp[i, kernels.J_A2], jp[i, kernels.J_G] = self._A2[i], self._g[i]
+            jp[i, kernels.J_FA1:kernels.J_FG3 + 1] = self._fric[i]
+            jp[i, kernels.J_QLO], jp[i, kernels.J_QHI] = self._q_lo[i], self._q_hi[i]
+        tables = [self.kin.hermite_table(i) for i in range(3)]
+        cells = np.zeros((3, max(len(c) for c, _ in tables), 7))
+        for i, (c, _) in enumerate(tables):
+            cells[i, :len(c)] = c
+        self._gp, self._jp, self._cells = gp, jp, cells
+        self._tab = np.array([ends for _, ends in tables])
+        self._ep = np.zeros((3, kernels.N_EP))
+        self._eg = np.zeros(kernels.N_EG)
 
     def _setup_effects(self) -> None:
         """Per-valve data of the effects loop (exca_plant_sim.effects)."""
@@ -239,6 +261,19 @@ class ExcavatorPlant:
         self._k_main = self._pump / RELIEF_OVERRIDE_PA if self._pump > 0.0 else 0.0
         self._air = (fx.air_fraction, fx.polytropic_n)
         self._phi_cache: dict[float, tuple[float, ...]] = {}
+        ep, eg, k = self._ep, self._eg, kernels
+        for i in range(3):
+            ep[i, k.E_GPA:k.E_GPB + 1] = self._edges[i]
+            ep[i, k.E_DEXT], ep[i, k.E_DRET] = self._dbs[i]
+            ep[i, k.E_QMAX] = self._qmax[i]
+            if self._lugre is not None:
+                ep[i, k.E_FC:k.E_SIGMA2 + 1] = self._lugre[i]
+        eg[k.EG_AIR], eg[k.EG_NPOLY] = self._air
+        eg[k.EG_RATE] = fx.spool_rate_V_per_s
+        eg[k.EG_SECOND_ORDER] = 1.0 if fx.spool_model == "second_order" else 0.0
+        eg[k.EG_LUGRE] = 1.0 if self._lugre is not None else 0.0
+        eg[k.EG_PUMP], eg[k.EG_VS] = self._pump, self._vs
+        eg[k.EG_PCRACK], eg[k.EG_KMAIN] = self._p_crack, self._k_main
 
     def _smallest_joint_inertias(self) -> tuple[float, float, float]:
         """min over 27 poses of the joint range of each M_ii (kg m^2)."""
@@ -444,20 +479,25 @@ class ExcavatorPlant:
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r}: must be finite and > 0")
-        s = np.asarray(x, dtype=float).reshape(N_STATE).tolist()   # a copy, as floats
+        s = np.array(x, dtype=float).reshape(N_STATE)          # a copy
         umax = self._umax
-        us = [min(max(ui, -umax), umax) if math.isfinite(ui) else 0.0
-              for ui in np.asarray(u, dtype=float).reshape(3).tolist()]
+        io = np.zeros((kernels.N_IO, 3))
+        io[kernels.IO_U] = [min(max(ui, -umax), umax) if math.isfinite(ui) else 0.0
+                            for ui in np.asarray(u, dtype=float).reshape(3).tolist()]
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
         h = dt / n
-        decays = tuple(math.exp(-h / tv) for tv in self._tau_vs)
+        io[kernels.IO_DECAY] = [math.exp(-h / tv) for tv in self._tau_vs]
         if self._fx_loop:
-            tau_d = self._run_substeps_effects(t, s, us, h, n, decays)
-        else:
-            tau_d = self._run_substeps(t, s, us, h, n, decays)
+            self._phi_into_eg(h)
+        self._run_substeps(t, s, io, h, n)
         self.t_last = t + dt
-        self.last_external_torque = np.array(tau_d)
-        return np.array(s)
+        self.last_external_torque = io[kernels.IO_TAU_D].copy()
+        return s
+
+    def _phi_into_eg(self, h: float) -> None:
+        phi = self._phi(h)
+        if phi is not None:
+            self._eg[kernels.EG_PHI0:kernels.EG_PHI3 + 1] = phi
 
     def _torque_is_constant(self, t0: float, t1: float) -> bool:
         """True if no torque step of the scenario starts or ends in (t0, t1] s."""
@@ -466,29 +506,36 @@ class ExcavatorPlant:
                 return False
         return True
 
-    def _run_substeps(self, t: float, s: list[float], us: list[float], h: float, n: int,
-                      decays: tuple[float, ...]) -> tuple[float, float, float]:
-        """``n`` substeps of ``h`` s on the state list ``s`` (changed in place); returns the
-        external torque (N m) of the last substep.
+    def _run_substeps(self, t: float, s: FloatArray, io: FloatArray, h: float, n: int) -> None:
+        """``n`` substeps of ``h`` s on the state ``s`` (and :attr:`aux`, with the effects),
+        changed in place; ``io`` as :mod:`exca_plant_sim.kernels` lays it out (its
+        ``IO_TAU_D`` row ends as the external torque of the last substep).
 
-        The laws and the order of operations are those of :meth:`_reference_step` (the
-        hydraulics functions inlined: a Python call costs more than the arithmetic).
+        Per substep: the scenario's events (here), the hydraulics (compiled kernel), the
+        rigid body (Pinocchio), the integration (compiled kernel). The laws and the order of
+        operations are those of :meth:`_reference_step`.
         """
         scenario, rigid = self.scenario, self.rigid
-        aba, tip_x_of = self._aba, self._tip_x
-        beta, ps, pr, prel, cl = self._beta, self._ps, self._pr, self._prel, self._CL
-        floor, db = self.settings.p_floor_Pa, self._db
-        dp_lin, sqrt_dp_lin, inf = DP_LINEAR_PA, math.sqrt(DP_LINEAR_PA), math.inf
-        d_lin = 1.0 / sqrt_dp_lin
-        rr = self._rr                      # rod-side edge ratio of the spool
-        tanh, sqrt = math.tanh, math.sqrt
-        joints = self._joint_data
-        lo1, lo2, lo3 = self._q_lo
-        hi1, hi2, hi3 = self._q_hi
+        model, data = rigid.model, rigid.data
+        aba, crba, nle = pin.aba, pin.crba, pin.nonLinearEffects
+        tip_x_of, inf = self._tip_x, math.inf
+        gp, jp, cells, tab = self._gp, self._jp, self._cells, self._tab
+        tabulated = self.settings.tabulated_kinematics
+        len_arm = self._len_arm
+        effects = self._fx_loop
+        if effects:
+            ep, eg = self._ep, self._eg
+            aux = np.array(self.aux, dtype=float)
+        hydraulics, hydraulics_effects = kernels.hydraulics, kernels.hydraulics_effects
+        integrate, stop_step = kernels.integrate, kernels.stop_step
+        k_stop = self.settings.stop_stiffness_Nm_per_rad
+        zeta = self.settings.stop_damping_ratio
+        q, v, tau, tau_d = s[Q], s[V], io[kernels.IO_TAU], io[kernels.IO_TAU_D]
         # external torque: once for the step unless a torque step switches inside it
         t_end = t + (n - 1) * h
         tau_const = self._torque_is_constant(t, t_end)
-        tau_d = tuple(scenario.external_torque(t).tolist()) if tau_const else (0.0, 0.0, 0.0)
+        if tau_const:
+            tau_d[:] = scenario.external_torque(t)
         # payload events: the earliest time trigger, the largest tip-x trigger
         payloads = scenario.payloads
         t_due, x_due = inf, -inf
@@ -497,253 +544,32 @@ class ExcavatorPlant:
                 t_due = ev.t_s
             if ev.tip_x_below_m is not None and ev.tip_x_below_m > x_due:
                 x_due = ev.tip_x_below_m
-        tau = [0.0, 0.0, 0.0]
         for k in range(n):
             tk = t + k * h
             if not tau_const:
-                tau_d = tuple(scenario.external_torque(tk).tolist())
+                tau_d[:] = scenario.external_torque(tk)
             if payloads:
                 # update_payload fires whatever is due; skip the call when nothing can be
-                tip_x = tip_x_of(s[0], s[1], s[2]) if x_due > -inf else math.nan
+                tip_x = tip_x_of(*q.tolist()) if x_due > -inf else math.nan
                 if tk >= t_due or tip_x < x_due:
                     changed, mass = scenario.update_payload(tk, tip_x)
                     if changed:
                         rigid.set_payload(mass, scenario.payload_position())
-            for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
-                 fa1, fa2, fa3, fg1, fg2, fg3) in joints:
-                qi, vi, ui = s[i], s[iv], us[i]
-                xv = ui + (s[ix] - ui) * decays[i]
-                s[ix] = xv
-                length, arm = len_arm(qi)
-                y = length - lmin
-                ydot = arm * vi
-                ys = 0.0 if y < 0.0 else (ymax if y > ymax else y)
-                v1, v2 = V0 + a1 * ys, V0 + a2 * (ymax - ys)
-                p1, p2 = s[ip1], s[ip2]
-                # effective_opening, valve_flows and orifice_root: the edge P_s -> 1, 2 -> P_r
-                # for an opening above the deadband, 1 -> P_r, P_s -> 2 below it
-                if xv > db or xv < -db:
-                    if xv > 0.0:
-                        gx = g * (xv - db)
-                        dpa, dpb = ps - p1, p2 - pr
-                    else:
-                        gx = g * (xv + db)
-                        dpa, dpb = p1 - pr, ps - p2
-                    if dpa >= dp_lin:
-                        if dpa < inf:
-                            ra = sqrt(dpa)
-                            da = 0.5 / ra
-                        else:
-                            ra = da = 0.0
-                    elif dpa > 0.0:
-                        ra, da = dpa / sqrt_dp_lin, d_lin
-                    else:
-                        ra = da = 0.0
-                    if dpb >= dp_lin:
-                        if dpb < inf:
-                            rb = sqrt(dpb)
-                            dbb = 0.5 / rb
-                        else:
-                            rb = dbb = 0.0
-                    elif dpb > 0.0:
-                        rb, dbb = dpb / sqrt_dp_lin, d_lin
-                    else:
-                        rb = dbb = 0.0
-                    gr = gx * rr
-                    q1, q2 = gx * ra, gr * rb
-                    if xv > 0.0:
-                        dq1, dq2 = -gx * da, gr * dbb
-                    else:
-                        dq1, dq2 = gx * da, -gr * dbb
-                else:
-                    q1 = q2 = dq1 = dq2 = 0.0
-                ql = cl * (p1 - p2)
-                c1, c2 = beta / v1, beta / v2
-                f1 = c1 * (q1 - a1 * ydot - ql)
-                f2 = c2 * (a2 * ydot - q2 + ql)
-                # implicit_pressure_update of both chambers; f' = c (dQ/dP - C_L) <= 0
-                den = 1.0 - h * (c1 * (dq1 - cl))
-                base = p1 * den + h * f1
-                p_new = base / den
-                if p_new > prel:
-                    hck = h * c1 * K_RELIEF
-                    p_new = (base + hck * prel) / (den + hck)
-                elif p_new < pr:
-                    hck = h * c1 * K_MAKEUP
-                    p_new = (base + hck * pr) / (den + hck)
-                p1 = p_new if p_new > floor else floor
-                den = 1.0 - h * (c2 * (-dq2 - cl))
-                base = p2 * den + h * f2
-                p_new = base / den
-                if p_new > prel:
-                    hck = h * c2 * K_RELIEF
-                    p_new = (base + hck * prel) / (den + hck)
-                elif p_new < pr:
-                    hck = h * c2 * K_MAKEUP
-                    p_new = (base + hck * pr) / (den + hck)
-                p2 = p_new if p_new > floor else floor
-                s[ip1] = p1
-                s[ip2] = p2
-                # friction_torque
-                tau[i] = (arm * (a1 * p1 - a2 * p2)
-                          - (fa1 * (tanh(fg1 * vi) - tanh(fg2 * vi)) + fa2 * tanh(fg3 * vi)
-                             + fa3 * vi)
-                          - tau_d[i])
-            q1_, q2_, q3_, v1_, v2_, v3_ = s[0], s[1], s[2], s[3], s[4], s[5]
-            if (lo1 <= q1_ <= hi1) and (lo2 <= q2_ <= hi2) and (lo3 <= q3_ <= hi3):
-                a = aba(q1_, q2_, q3_, v1_, v2_, v3_, tau[0], tau[1], tau[2])
-                v1_, v2_, v3_ = v1_ + h * a[0], v2_ + h * a[1], v3_ + h * a[2]
+            if not tabulated:
+                for i, qi in enumerate(q.tolist()):
+                    io[kernels.IO_LEN, i], io[kernels.IO_ARM, i] = len_arm[i](qi)
+            if effects:
+                inside = hydraulics_effects(s, aux, io, h, gp, jp, ep, eg, cells, tab,
+                                            tabulated)
             else:
-                v1_, v2_, v3_ = self._stop_velocity((q1_, q2_, q3_), (v1_, v2_, v3_), tau, h)
-            s[3], s[4], s[5] = v1_, v2_, v3_
-            s[0], s[1], s[2] = q1_ + h * v1_, q2_ + h * v2_, q3_ + h * v3_
-        return tau_d
-
-    def _run_substeps_effects(self, t: float, s: list[float], us: list[float], h: float,
-                              n: int, decays: tuple[float, ...]) -> tuple[float, float, float]:
-        """:meth:`_run_substeps` with the effects of :class:`PlantEffects` that need their
-        own laws (asymmetric edges and deadband, rated flow, second-order or rate-limited
-        spool, LuGre friction, air in the oil, pump-limited supply), on the state list
-        ``s`` and :attr:`aux` (both changed in place). The laws are the functions of
-        :mod:`exca_plant_sim.effects`, called, not inlined; the scheme and the order of
-        operations are those of :meth:`_reference_substep_effects` (the chamber update and
-        the first-order spool inlined)."""
-        scenario, rigid = self.scenario, self.rigid
-        aba, tip_x_of = self._aba, self._tip_x
-        beta, pr, prel, cl = self._beta, self._pr, self._prel, self._CL
-        floor = self.settings.p_floor_Pa
-        inf, tanh = math.inf, math.tanh
-        joints = self._joint_data
-        edges, dbs, qmax, lugre = self._edges, self._dbs, self._qmax, self._lugre
-        a0, npoly = self._air
-        phi, rate = self._phi(h), self.effects.spool_rate_V_per_s
-        pump, vs, p_crack, k_main = self._pump, self._vs, self._p_crack, self._k_main
-        aux = self.aux
-        ps = aux[6] if pump > 0.0 else self._ps
-        lo1, lo2, lo3 = self._q_lo
-        hi1, hi2, hi3 = self._q_hi
-        t_end = t + (n - 1) * h
-        tau_const = self._torque_is_constant(t, t_end)
-        tau_d = tuple(scenario.external_torque(t).tolist()) if tau_const else (0.0, 0.0, 0.0)
-        payloads = scenario.payloads
-        t_due, x_due = inf, -inf
-        for ev in payloads:
-            if ev.t_s is not None and ev.t_s < t_due:
-                t_due = ev.t_s
-            if ev.tip_x_below_m is not None and ev.tip_x_below_m > x_due:
-                x_due = ev.tip_x_below_m
-        tau = [0.0, 0.0, 0.0]
-        for k in range(n):
-            tk = t + k * h
-            if not tau_const:
-                tau_d = tuple(scenario.external_torque(tk).tolist())
-            if payloads:
-                tip_x = tip_x_of(s[0], s[1], s[2]) if x_due > -inf else math.nan
-                if tk >= t_due or tip_x < x_due:
-                    changed, mass = scenario.update_payload(tk, tip_x)
-                    if changed:
-                        rigid.set_payload(mass, scenario.payload_position())
-            q_draw = dq_draw = 0.0
-            for (i, iv, ip1, ip2, ix, len_arm, lmin, ymax, V0, a1, a2, g,
-                 fa1, fa2, fa3, fg1, fg2, fg3) in joints:
-                qi, vi = s[i], s[iv]
-                if phi is None and rate <= 0.0:       # spool_step's first-order case
-                    ui, xv0 = us[i], s[ix]
-                    xv = ui + (xv0 - ui) * decays[i]
-                    aux[i] = (xv - xv0) / h
-                else:
-                    xv, aux[i] = spool_step(s[ix], aux[i], us[i], h, decays[i], phi, rate)
-                s[ix] = xv
-                length, arm = len_arm(qi)
-                y = length - lmin
-                ydot = arm * vi
-                ys = 0.0 if y < 0.0 else (ymax if y > ymax else y)
-                v1, v2 = V0 + a1 * ys, V0 + a2 * (ymax - ys)
-                p1, p2 = s[ip1], s[ip2]
-                gpa, gbt, gat, gpb = edges[i]
-                q1, q2, dq1, dq2, qs, dqs = valve_flows_asym(xv, p1, p2, ps, pr, gpa, gbt, gat,
-                                                             gpb, dbs[i][0], dbs[i][1], qmax[i])
-                q_draw += qs
-                dq_draw += dqs
-                ql = cl * (p1 - p2)
-                if a0 > 0.0:
-                    c1 = bulk_modulus(p1, beta, a0, npoly) / v1
-                    c2 = bulk_modulus(p2, beta, a0, npoly) / v2
-                else:
-                    c1, c2 = beta / v1, beta / v2
-                f1 = c1 * (q1 - a1 * ydot - ql)
-                f2 = c2 * (a2 * ydot - q2 + ql)
-                # implicit_pressure_update of both chambers, inlined (as in _run_substeps)
-                den = 1.0 - h * (c1 * (dq1 - cl))
-                base = p1 * den + h * f1
-                p_new = base / den
-                if p_new > prel:
-                    hck = h * c1 * K_RELIEF
-                    p_new = (base + hck * prel) / (den + hck)
-                elif p_new < pr:
-                    hck = h * c1 * K_MAKEUP
-                    p_new = (base + hck * pr) / (den + hck)
-                p1 = p_new if p_new > floor else floor
-                den = 1.0 - h * (c2 * (-dq2 - cl))
-                base = p2 * den + h * f2
-                p_new = base / den
-                if p_new > prel:
-                    hck = h * c2 * K_RELIEF
-                    p_new = (base + hck * prel) / (den + hck)
-                elif p_new < pr:
-                    hck = h * c2 * K_MAKEUP
-                    p_new = (base + hck * pr) / (den + hck)
-                p2 = p_new if p_new > floor else floor
-                s[ip1] = p1
-                s[ip2] = p2
-                if lugre is not None:
-                    aux[3 + i], tf = lugre_step(aux[3 + i], vi, h, *lugre[i])
-                else:
-                    tf = fa1 * (tanh(fg1 * vi) - tanh(fg2 * vi)) + fa2 * tanh(fg3 * vi) + fa3 * vi
-                tau[i] = arm * (a1 * p1 - a2 * p2) - tf - tau_d[i]
-            if pump > 0.0:
-                ps = supply_update(ps, h, pump, q_draw, dq_draw,
-                                   bulk_modulus(ps, beta, a0, npoly) / vs, p_crack, k_main)
-                aux[6] = ps
-            q1_, q2_, q3_, v1_, v2_, v3_ = s[0], s[1], s[2], s[3], s[4], s[5]
-            if (lo1 <= q1_ <= hi1) and (lo2 <= q2_ <= hi2) and (lo3 <= q3_ <= hi3):
-                a = aba(q1_, q2_, q3_, v1_, v2_, v3_, tau[0], tau[1], tau[2])
-                v1_, v2_, v3_ = v1_ + h * a[0], v2_ + h * a[1], v3_ + h * a[2]
+                inside = hydraulics(s, io, h, gp, jp, cells, tab, tabulated)
+            if inside:
+                integrate(s, aba(model, data, q, v, tau), h)
             else:
-                v1_, v2_, v3_ = self._stop_velocity((q1_, q2_, q3_), (v1_, v2_, v3_), tau, h)
-            s[3], s[4], s[5] = v1_, v2_, v3_
-            s[0], s[1], s[2] = q1_ + h * v1_, q2_ + h * v2_, q3_ + h * v3_
-        return tau_d
-
-    def _stop_velocity(self, q: tuple[float, float, float], v: tuple[float, float, float],
-                       tau: list[float], h: float) -> tuple[float, float, float]:
-        """v+ (rad/s) of the implicit step with a joint past its limit (module docstring):
-        (M + h D + h^2 K) v+ = M v + h (tau - b - K pen), solved by Gaussian elimination
-        (the matrix is symmetric positive definite: no pivoting)."""
-        M, b = self.rigid.mass_matrix_and_bias_scalars(q, v)
-        kstop = self.settings.stop_stiffness_Nm_per_rad
-        zeta2 = 2.0 * self.settings.stop_damping_ratio
-        A = [row[:] for row in M]
-        r = [0.0, 0.0, 0.0]
-        for i in range(3):
-            qi, vi = q[i], v[i]
-            pen = qi - self._q_lo[i] if qi < self._q_lo[i] else (
-                qi - self._q_hi[i] if qi > self._q_hi[i] else 0.0)
-            k = kstop if pen != 0.0 else 0.0
-            c = zeta2 * math.sqrt(k * M[i][i]) if pen * vi > 0.0 else 0.0
-            A[i][i] += h * c + h * h * k
-            r[i] = (M[i][0] * v[0] + M[i][1] * v[1] + M[i][2] * v[2]
-                    + h * (tau[i] - b[i] - k * pen))
-        for j in range(3):
-            for i in range(j + 1, 3):
-                f = A[i][j] / A[j][j]
-                for c_ in range(j, 3):
-                    A[i][c_] -= f * A[j][c_]
-                r[i] -= f * r[j]
-        v3 = r[2] / A[2][2]
-        v2 = (r[1] - A[1][2] * v3) / A[1][1]
-        v1 = (r[0] - A[0][1] * v2 - A[0][2] * v3) / A[0][0]
-        return v1, v2, v3
+                stop_step(s, crba(model, data, q), nle(model, data, q, v), io, h, jp,
+                          k_stop, zeta)
+        if effects:
+            self.aux = aux.tolist()
 
     # ------------------------------------------------------------------ reference
     def _reference_step(self, t: float, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
@@ -807,7 +633,7 @@ class ExcavatorPlant:
     def _reference_substep_effects(self, t: float, x: FloatArray, u: FloatArray, h: float,
                                    decays: list[float]) -> None:
         """:meth:`_reference_substep` with the effects (the specification of
-        :meth:`_run_substeps_effects`): numpy state, the scenario every substep, the
+        :func:`~exca_plant_sim.kernels.hydraulics_effects`): numpy state, the scenario every substep, the
         kinematics functions, the laws of :mod:`exca_plant_sim.effects`."""
         q = x[Q]
         tau_d = self._update_environment(t, q)

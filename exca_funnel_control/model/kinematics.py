@@ -230,6 +230,14 @@ class CylinderKinematics:
         less where the linkage stops assembling); linear extrapolation outside."""
         return self._table[i].q_first, self._table[i].q_last
 
+    def hermite_table(self, i: int) -> tuple[FloatArray, FloatArray]:
+        """Joint ``i``'s table as arrays, for a compiled evaluator (exca_plant_sim.kernels):
+        the cells (n, 7) ``(c0, c1, c2, c3, b1, b2, b3)`` of :class:`_LinkageTable` and
+        ``(q_first, 1/h, n, l_first, J_first, l_last, J_last, q_last)``, the numbers that
+        :meth:`evaluators` uses."""
+        tab = self._table[i]
+        return np.array(tab.cells, dtype=float), np.array(tab.ends, dtype=float)
+
     def evaluators(self, exact: bool = False) -> tuple[LengthArmFn, LengthArmFn, LengthArmFn]:
         """The three per-joint functions q_i -> (l_i, J_i): tabulated, or ``exact``.
 
@@ -409,6 +417,9 @@ class _LinkageTable:
         q_first, inv_h = self._q_first, self._inv_h
         q_last = q_first + n * self._h
         (l_first, j_first), (l_last, j_last) = knots[0], knots[-1]
+        #: the cells and end data as plain numbers (CylinderKinematics.hermite_table)
+        self.cells = tuple(cells)
+        self.ends = (q_first, inv_h, float(n), l_first, j_first, l_last, j_last, q_last)
 
         def length_and_arm(q: float) -> tuple[float, float]:
             s = (q - q_first) * inv_h
