@@ -29,9 +29,11 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
 
-  <!-- Maths, model and configuration (ros-jazzy-pinocchio is the ROS release of pin). -->
+  <!-- Maths, model and configuration (ros-jazzy-pinocchio is the ROS release of pin;
+       python3-numba compiles the plant's substeps, exca_plant_sim/kernels.py). -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <!-- exca_eval: figures, progress bars, machine figures of the bench, the demo's rosbag2

@@ -319,7 +319,7 @@ def test_pip_install_layout_and_scripts(tmp_path: Path) -> None:
 _ROSDEP_KEY = {
     'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
     'tqdm': 'python3-tqdm', 'psutil': 'python3-psutil', 'rosbags': 'python3-rosbags-pip',
-    'pinocchio': 'pinocchio',
+    'pinocchio': 'pinocchio', 'numba': 'python3-numba',
 }
 #: Imported only by optional features: setup.py's extras, not package.xml.
 _OPTIONAL_IMPORTS = {'dask': 'dask', 'distributed': 'dask'}
