@@ -1,6 +1,6 @@
 # Corner plants: each factor of the campaign's envelope (exca_funnel_control/evaluation/campaign.py,
 # ENVELOPE) at its pessimistic end alone, then the worst combinations together, and two
-# plants that mimic the independent bench emulator of issue 13. Loaded by name:
+# plants that mimic an independent bench emulator. Loaded by name:
 #   exca_eval run --plant NAME ...,  exca_eval compare --plant NAME ...,
 #   exca_funnel_control.evaluation.closed_loop.evaluate(..., plant="NAME"),
 #   exca_plant_sim.corners.load_plant("NAME").
@@ -92,7 +92,7 @@ plants:
     bridge: {rate_hz: 100.0, transport_s: 0.001}
   # ---------------------------------------------------------------- the bench emulator
   emulator:
-    description: like the independent emulator of issue 13 - symmetric valve, 100 Hz I/O,
+    description: like a bench emulator written from the paper's model - symmetric valve, 100 Hz I/O,
       0.05 mm strokes, no velocity, softer oil, weaker and slower valve, more friction,
       heavier load
     deviation: {beta_e_scale: 0.8, friction_scale: 1.3, mass_scale: [1.1, 1.1, 1.15],

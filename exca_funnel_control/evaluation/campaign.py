@@ -200,7 +200,7 @@ ENVELOPE: tuple[Range, ...] = (
           "1/2 in hose) than the 0.3 L dead volume"),
     Range("edge_gain_PA", 0.75, 1.25, size=3, unit="x, per valve",
           why="flow gain spread between valves, with direction and temperature: +-20 % "
-          "and more (docs/robustness: a loop must keep its margin at 1.25 x)"),
+          "and more: a loop must keep its margin at 1.25 x"),
     Range("edge_gain_BT", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
     Range("edge_gain_AT", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
     Range("edge_gain_PB", 0.75, 1.25, size=3, unit="x, per valve", why="as edge_gain_PA"),
@@ -761,7 +761,7 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
         if commission and r.get("commissioned_gains") != _commissioned_gains(r["controller"]):
             raise ValueError(f"{path} holds commissioned runs with other gains "
                              f"({r.get('commissioned_gains', 'the deadband alone')} for "
-                             f"{r['controller']}) than controllers.COMMISSIONED_GAINS: "
+                             f"{r['controller']}) than control.factory.COMMISSIONED_GAINS: "
                              "resume it with the version that wrote it, or use another --out")
         if r.get("campaign_seed") != campaign_seed or r.get("duration_s") != duration_s:
             raise ValueError(

@@ -153,7 +153,7 @@ def commissioning_note(records: Sequence[Mapping[str, Any]]) -> str:
                 "(config/excavator.yaml).")
     values = ", ".join(f"{v:.3f}" for v in measured)
     return (f"Commissioned: the controllers compensate the deadband the ramp test measured "
-            f"on the plant ({values} V), with the gains of controllers.COMMISSIONED_GAINS.")
+            f"on the plant ({values} V), with the gains of control.factory.COMMISSIONED_GAINS.")
 
 
 def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None = None) -> str:

@@ -134,7 +134,7 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
         "measured_deadband_V", -1.0, "valve deadband measured on the machine by 'exca_eval "
         "deadband --ros' (README, 'Before C1 runs a machine'): the controller compensates it "
         "instead of the machine file's deadband_V, and its gains default to those for a "
-        "measured deadband (controllers.COMMISSIONED_GAINS); negative = not measured", "V",
+        "measured deadband (control.factory.COMMISSIONED_GAINS); negative = not measured", "V",
         min=-1.0, max=MAX_DEADBAND_V)
     # --- the bridge mapping (its rules: check_mapping, at configure)
     joints = declare(
