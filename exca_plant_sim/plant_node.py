@@ -38,6 +38,7 @@ too) and the plant state (a restart, a payload) before each sensor period.
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 import traceback
@@ -299,9 +300,8 @@ class PlantSimNode(Node):
             raise ParameterError(f"parameter scenario_file = {scenario_file!r}: {exc}") from exc
         if payload_kg > 0.0:
             # the corner plant's payload sits in the bucket from t = 0
-            scenario = Scenario(torque_steps=list(scenario.torque_steps),
-                                payloads=[PayloadEvent(payload_kg, t_s=0.0), *scenario.payloads],
-                                name=scenario.name)
+            scenario = dataclasses.replace(
+                scenario, payloads=[PayloadEvent(payload_kg, t_s=0.0), *scenario.payloads])
         try:
             self._plant = ExcavatorPlant(machine, deviation, scenario, urdf_file or None,
                                          effects=effects)
@@ -309,10 +309,12 @@ class PlantSimNode(Node):
             raise ParameterError(f"parameter urdf_file = {urdf_file!r}: {exc}") from exc
         except ValueError as exc:
             raise ParameterError(f"parameters urdf_file = {urdf_file!r} / effects.*: {exc}") from exc
+        # a scenario's initial offset: the arm starts that far from q0 (rad)
+        q0 = np.asarray(q0, dtype=float) + np.asarray(scenario.initial_offset_rad)
         try:
             if payload_kg > 0.0:
-                self._plant.fire_due_events(0.0, np.asarray(q0, dtype=float))
-            self._x = self._plant.equilibrium(np.asarray(q0, dtype=float))
+                self._plant.fire_due_events(0.0, q0)
+            self._x = self._plant.equilibrium(q0)
         except ValueError as exc:
             raise ParameterError(f"parameter {exc}") from exc
         self._sensors = Sensors(self._plant.kin, sensor_settings, np.random.default_rng(seed))

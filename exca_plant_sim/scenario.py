@@ -65,6 +65,11 @@ class PayloadEvent:
             raise ValueError("PayloadEvent: give exactly one of t_s and tip_x_below_m")
 
 
+#: rad: the largest initial offset a scenario may ask (about 6 deg): C1's initial funnel
+#: width is 0.15-0.2 rad (control.common.C1_F1), and the start must lie inside it
+MAX_INITIAL_OFFSET_RAD = 0.1
+
+
 @dataclass
 class Scenario:
     """Events applied to the plant; see the module docstring."""
@@ -72,9 +77,18 @@ class Scenario:
     torque_steps: Sequence[TorqueStep] = ()
     payloads: Sequence[PayloadEvent] = ()
     name: str = "custom"
+    #: rad (boom, arm, bucket): the plant starts this far from the reference's start, so
+    #: the run begins with a tracking error (the funnel's transient; at most
+    #: MAX_INITIAL_OFFSET_RAD a joint)
+    initial_offset_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     _fired: list[bool] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
+        offset = tuple(self.initial_offset_rad)
+        if len(offset) != 3 or not all(math.isfinite(v) and abs(v) <= MAX_INITIAL_OFFSET_RAD
+                                       for v in offset):
+            raise ValueError(f"scenario initial_offset_rad = {offset!r}: must be 3 numbers "
+                             f"of at most {MAX_INITIAL_OFFSET_RAD} rad")
         self.reset()
 
     def reset(self) -> None:
@@ -110,7 +124,7 @@ class Scenario:
     def from_dict(data: Mapping[str, Any] | None, name: str = "custom") -> "Scenario":
         """Build from ``{"torque_steps": [{t_start_s, torque_Nm, duration_s}], "payloads": [...]}``."""
         data = dict(data or {})
-        unknown = set(data) - {"torque_steps", "payloads", "name"}
+        unknown = set(data) - {"torque_steps", "payloads", "name", "initial_offset_rad"}
         if unknown:
             raise ValueError(f"scenario: unknown key(s) {sorted(unknown)}")
         steps = [TorqueStep(float(s["t_start_s"]), tuple(float(v) for v in s["torque_Nm"]),  # type: ignore[arg-type]
@@ -122,4 +136,6 @@ class Scenario:
                                       None if p.get("t_s") is None else float(p["t_s"]),
                                       None if p.get("tip_x_below_m") is None else float(p["tip_x_below_m"]),
                                       pos))  # type: ignore[arg-type]
-        return Scenario(steps, loads, name=str(data.get("name", name)))
+        offset = tuple(float(v) for v in data.get("initial_offset_rad", (0.0, 0.0, 0.0)))
+        return Scenario(steps, loads, name=str(data.get("name", name)),
+                        initial_offset_rad=offset)  # type: ignore[arg-type]

@@ -52,7 +52,7 @@ PLANT_DEVIATION = PlantDeviation(
 )
 
 #: the scenarios ``exca_eval`` offers, each a file ``config/scenarios/<name>.yaml``
-SCENARIOS = ("nominal", "step", "sandbag")
+SCENARIOS = ("nominal", "step", "sandbag", "initial_error")
 
 #: second word of the seed of an evaluation's fault injector (noise bursts, jitter)
 FAULT_STREAM = 7
@@ -103,9 +103,8 @@ def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPl
     from t = 0 (an event at t = 0 before the scenario's own; :func:`start_state` holds it)."""
     scenario = scenario or Scenario()
     if spec.payload_kg > 0.0:
-        scenario = Scenario(torque_steps=list(scenario.torque_steps),
-                            payloads=[PayloadEvent(spec.payload_kg, t_s=0.0),
-                                      *scenario.payloads], name=scenario.name)
+        scenario = dataclasses.replace(
+            scenario, payloads=[PayloadEvent(spec.payload_kg, t_s=0.0), *scenario.payloads])
     return ExcavatorPlant(deviation=spec.deviation, effects=spec.effects, scenario=scenario)
 
 
@@ -254,7 +253,7 @@ def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s
     sensors = Sensors(sim.kin, sensor_settings, np.random.default_rng(seed))
     controller = make_controller(controller_name, gains_overrides=gains_overrides,
                                  deadband_V=deadband_V)
-    x0 = start_state(sim, ref.q_start)
+    x0 = start_state(sim, ref.q_start + np.asarray(sim.scenario.initial_offset_rad))
     injector = None
     if faults is not None and faults.faults:
         # a stream of its own, so the sensor noise is the same with and without faults
