@@ -326,6 +326,17 @@ def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: flo
     return alpha1, r1dot * e1 + r1 * e1dot - k1_t * z1dot - k1_dot * z1, z1, rho1, breached
 
 
+def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: bool,
+                    cap: float) -> tuple[float, float, float, bool, float]:
+    r"""The funnel part of steps 2 and 3: the transform of ``e`` in ``F``
+    (:func:`~exca_funnel_control.control.funnel.transform1`: z, rho, D, breached) and the
+    feedback :math:`-k(t)\,z + \frac{\dot F}{F} e`, :math:`k(t) = k F/\varphi` (k without
+    ``sched``)."""
+    z, rho, D, breached = transform1(e, F, cap)
+    k_t = k * (F / phi if sched else 1.0)
+    return z, rho, D, breached, -k_t * z + (dF / F) * e
+
+
 def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_fb: float,
           N2: float, k2: float, phi2: float, c2: float, s2: float,
           funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
@@ -364,9 +375,8 @@ def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_f
         z2, rho2, breached = e2, 1.0, False
         fb2 = -s2 * z2 - z1
     else:
-        z2, rho2, D2, breached = transform1(e2, F2, cap)
-        k2_t = k2 * (F2 / phi2 if sched else 1.0)
-        fb2 = -k2_t * z2 + (dF2 / F2) * e2 - (rho1 * D2 / (c2 * rho2)) * z1
+        z2, rho2, D2, breached, fb2 = funnel_feedback(e2, F2, dF2, k2, phi2, sched, cap)
+        fb2 = fb2 - (rho1 * D2 / (c2 * rho2)) * z1
     return fb2 - N2 + alpha1_dot_fb, z2, rho2, breached
 
 
@@ -408,9 +418,8 @@ def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
         z3, rho3, breached = e3, 1.0, False
         fb3 = -s3 * z3 - cross
     else:
-        z3, rho3, D3, breached = transform1(e3, F3, cap)
-        k3_t = k3 * (F3 / phi3 if sched else 1.0)
-        fb3 = -k3_t * z3 + (dF3 / F3) * e3 - kappa * (c2 * D3 / (c3 * rho3)) * cross
+        z3, rho3, D3, breached, fb3 = funnel_feedback(e3, F3, dF3, k3, phi3, sched, cap)
+        fb3 = fb3 - kappa * (c2 * D3 / (c3 * rho3)) * cross
     return fb3 - N3 - G3 + alpha2_dot, z3, rho3, breached
 
 
