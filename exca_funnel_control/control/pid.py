@@ -79,6 +79,7 @@ class PIDController:
         self._u_max, self._g = h.u_max_V, h.valve_gain
         self._deadband = h.deadband_V if gains.deadband_compensation else 0.0
         self._q_lo, self._q_hi = model.machine.q_lower.tolist(), model.machine.q_upper.tolist()
+        self._cap_area, self._rod_area = model.A1.tolist(), model.A2.tolist()   # m^2
         self._c1_f1 = C1_F1.params()
         self.reset()
 
@@ -111,9 +112,10 @@ class PIDController:
             # flow feed-forward through the edge that feeds the moving side
             ydot = J[i] * qd_r[i]
             if ydot >= 0.0:
-                area, dp, gain = model._A1[i], model.ps - p_m[2 * i], self._g
+                area, dp, gain = self._cap_area[i], model.ps - p_m[2 * i], self._g
             else:
-                area, dp, gain = model._A2[i], model.ps - p_m[2 * i + 1], self._g * model.rod_ratio
+                area, dp, gain = (self._rod_area[i], model.ps - p_m[2 * i + 1],
+                                  self._g * model.rod_ratio)
             root = max(orifice_root(dp)[0], 300.0)   # >= 0.09 MPa equivalent: bounded gain
             u_ff[i] = g.feedforward * area * ydot / (gain * root)
             # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
