@@ -17,20 +17,13 @@ inactive it commands nothing (it has no /valve_voltages publisher then, so it do
 count as a commander). ``activate`` arms it; ``deactivate`` publishes 0 V once, then
 stays silent. ``autostart`` configures and activates at start (simulation, demos).
 
-States while active::
-
-    WAITING --(fresh, valid /joint_states and /cylinder_pressures)--> RUNNING
-    RUNNING --(stale or invalid input, funnel breach, /emergency_stop, heartbeat lost,
-               a late or stalled loop, error)--> FAULT
-    FAULT   --(~/reset while the inputs are valid and the e-stop is released, or
-               deactivate then activate)--> RUNNING
-
-RUNNING follows the current trajectory, which at first and after every reset or fault is
-a hold of the measured position (no jump at start-up). In WAITING and FAULT the valves get
-0 V; a fault is logged once, reported as ERROR on /diagnostics and latched. A new
-trajectory never clears a fault. The input plausibility rules (frozen or late streams,
-impossible jumps and values) and the valve watchdog are
-:mod:`exca_funnel_control.safety.monitor` (table: docs/faults.md).
+Every state decision (WAITING, RUNNING, FAULT, the e-stop latch, when ``~/reset`` is
+accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table and
+latch rule); the node feeds it events and does what it answers. The parameters are
+:mod:`~exca_funnel_control.ros.parameters`, the input rules
+:mod:`~exca_funnel_control.ros.inputs` (on :mod:`exca_funnel_control.safety.monitor`,
+table: docs/faults.md), the statuses :mod:`~exca_funnel_control.ros.diagnostics`, the plot
+topics :mod:`~exca_funnel_control.ros.outputs`.
 
 Threads. The main thread runs the control loop, the inputs, the trajectory, the
 parameters and the lifecycle services. The e-stop, ``~/reset`` and the periodic status
@@ -72,37 +65,31 @@ from exca_funnel_control.model.params import load_machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
 from exca_funnel_control.model.types import Controller, ControllerInput, Reference
 from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
+from exca_funnel_control.ros import joint_trajectory
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
     float_array_msg,
     format_vector,
-    joint_state_to_arrays,
     Level,
     MessageError,
     now_seconds,
-    pressures_from_msg,
     QUIET_SUBSCRIPTION,
     RELIABLE_QOS,
     run_node,
     SENSOR_QOS,
-    time_to_seconds,
-    trajectory_from_msg,
-    trajectory_msg_from_serialized,
     VALVE_LABELS,
 )
-from exca_funnel_control.safety.monitor import (
-    ImplausibleInput,
-    InputStream,
-    JointStateCheck,
-    PressureCheck,
-    ValveWatchdog,
-)
 from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values, LoopCounters
+from exca_funnel_control.ros.inputs import ControllerInputs, InputRejected
+from exca_funnel_control.ros.loop_watchdog import LoopWatch, WatchdogThread
 from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS
 from exca_funnel_control.ros.parameters import (
     check_mapping,
     declare_controller_parameters,
     parameter_change,
+)
+from exca_funnel_control.safety.monitor import (
+    ValveWatchdog,
 )
 from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Command, State, Supervisor
@@ -118,15 +105,6 @@ NODE_NAME = "funnel_controller"
 #: commander is a set-up error, found within this (plus DDS discovery) rather than at
 #: every tick's cost
 COMMANDERS_CHECK_S = 0.1
-#: the loop watchdog: no tick for this many periods is ERROR on /diagnostics ("never OK
-#: while the loop does not run"); for stale_timeout, a latched fault (0 V)
-WATCHDOG_PERIODS = 2
-#: under use_sim_time the loop follows /clock, which a paused or slow simulation holds:
-#: the watchdog then reports ERROR after this much wall time (s) without a tick and
-#: clears it when /clock moves again (the plant stands still too: not a latched fault).
-#: One second: the status period, so a test or a simulation stepping slower than real
-#: time by less than that does not flicker.
-SIM_CLOCK_SILENCE_S = 1.0
 #: how long (s) deactivate waits for the subscribers to acknowledge its 0 V before the
 #: valve publisher is destroyed
 DEACTIVATE_ACK_S = 0.2
@@ -206,21 +184,14 @@ class FunnelControllerNode(LifecycleNode):
         # every state decision: WAITING, RUNNING, FAULT, the e-stop and the reset latch
         self._sup = Supervisor()
         # inputs
-        self._joints = InputStream("/joint_states", changes="header.stamp has not changed")
-        self._pressure_input = InputStream("/cylinder_pressures",
-                                           changes="none of the 6 values has changed")
-        self._q: FloatArray | None = None
-        self._qd: FloatArray | None = None
-        self._t_sample: float | None = None
-        self._pressures: FloatArray | None = None
-        self._estop_rx_s: float | None = None   # node-clock time of the last /emergency_stop
+        self._in = ControllerInputs(self._params)
         # the reference: a hold of the measured position from each re-arm, or a trajectory
         self._trajectory: WaypointTrajectory | None = None
         self._pending_gains: Any = None
         self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._tick_wall: float | None = None  # time.monotonic() of the last tick
-        self._loop_silent = False            # the watchdog's ERROR is out
+        self._loop = LoopWatch(self._period, self._params.stale_timeout, self._use_sim_time())
         self._step_armed = False             # trigger samples: a tick wants a step
         self._t_armed = 0.0                  # ... armed at this node-clock time
         self._new_joints = self._new_pressures = False   # ... and these came since it
@@ -229,7 +200,6 @@ class FunnelControllerNode(LifecycleNode):
         self._timer: Any = None
         self._phase_lock: TickPhaseLock | None = None
         self._pub_valves: Any = None
-        self._valve_topic = "/valve_voltages"
         self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._params.rate_hz))
         self._commanders_countdown = 0
         self._plots: PlotPublishers | None = None
@@ -247,14 +217,12 @@ class FunnelControllerNode(LifecycleNode):
         self.create_service(Trigger, "~/reset", self._on_reset,
                             callback_group=self.safety_callback_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._watchdog_stop = threading.Event()
-        self._watchdog = threading.Thread(target=self._watch_loop, daemon=True,
-                                          name=f"{NODE_NAME}_watchdog")
-        self._watchdog.start()
+        self._watchdog = WatchdogThread(self._period, self._check_loop, self._watchdog_error,
+                                        name=f"{NODE_NAME}_watchdog")
         if self._params.autostart:
             for step in (self.trigger_configure, self.trigger_activate):
                 if step() != TransitionCallbackReturn.SUCCESS:
-                    self._stop_watchdog()
+                    self._watchdog.stop()
                     raise ParameterError(self._transition_error or
                                          f"autostart: {step.__name__} failed")
 
@@ -288,7 +256,7 @@ class FunnelControllerNode(LifecycleNode):
         """Load the machine, the URDF and the gains, check the mapping, create the inputs
         and the plot publishers, and warm up (first Pinocchio calls, one dry step)."""
         mapping = check_mapping(self._params)
-        self._pressure_index, self._valve_factor = mapping.pressure_index, mapping.valve_factor
+        self._valve_factor = mapping.valve_factor
         try:
             machine = load_machine(self._params.machine_file or None)
             self._machine_path = self._params.machine_file or str(config_path("excavator.yaml"))
@@ -301,14 +269,14 @@ class FunnelControllerNode(LifecycleNode):
             self._rigid = RigidBodyModel(self._params.urdf_file or None)
             self._urdf_path = self._params.urdf_file or str(urdf_path())
         except (OSError, ValueError, RuntimeError) as exc:
-            raise ParameterError(f"parameter urdf_file = {self._params.urdf_file!r}: {exc}") from exc
+            raise ParameterError(f"parameter urdf_file = {self._params.urdf_file!r}: {exc}"
+                                 ) from exc
         self._machine = machine
         self._u_max = float(machine.hydraulics.u_max_V)
         self._controller = self._build_controller(self._gains)
         if self._factory is make_controller:      # a test's double has nothing to warm
             self._warm_up()
-        self._joint_check = JointStateCheck(self._params.monitor, machine.q_lower, machine.q_upper)
-        self._pressure_check = PressureCheck(self._params.monitor)
+        self._in.configure(machine.q_lower, machine.q_upper, mapping.pressure_index)
         self._valve_watchdog = ValveWatchdog(self._params.monitor)
         if self._params.publish_signals:
             self._plots = PlotPublishers(self)
@@ -329,14 +297,15 @@ class FunnelControllerNode(LifecycleNode):
                                    "use_sim_time the step pairs the reference of the last "
                                    "/clock with newer samples (use trigger timer)")
         self._sup.configure()
+        p = self._params
         self.get_logger().info(
-            f"configured: controller {self._params.controller}, {self._params.rate_hz:g} Hz, step on "
-            f"{self._params.trigger}, stale_timeout {self._params.stale_timeout * 1e3:g} ms, machine "
+            f"configured: controller {p.controller}, {p.rate_hz:g} Hz, step on "
+            f"{p.trigger}, stale_timeout {p.stale_timeout * 1e3:g} ms, machine "
             f"{self._machine_path}, urdf {self._urdf_path}, "
             f"{'simulated' if self._use_sim_time() else 'system'} clock, valve deadband "
             f"{machine.hydraulics.deadband_V:g} V "
-            f"({'measured' if self._params.commissioned else 'from the machine file'}), joints "
-            f"{list(self._params.joints)}, stamps from {self._params.stamp_source}")
+            f"({'measured' if p.commissioned else 'from the machine file'}), joints "
+            f"{list(p.joints)}, stamps from {p.stamp_source}")
         self._status.lifecycle("inactive: configured, not commanding (call activate)")
         return TransitionCallbackReturn.SUCCESS
 
@@ -364,15 +333,15 @@ class FunnelControllerNode(LifecycleNode):
                 return TransitionCallbackReturn.FAILURE
             self._trajectory = None
             self._t_last_step = self._t_last_tick = self._tick_wall = None
-            self._loop_silent = False
+            self._loop.silent = False
             self._step_armed = False
             assert self._controller is not None
             self._controller.reset()
             self._valve_watchdog.reset()
             self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages",
                                                      RELIABLE_QOS)
-            self._valve_topic = self._pub_valves.topic_name
-            self._counters.other_commanders = 0
+            self._in.valve_topic = self._pub_valves.topic_name
+            self._in.other_commanders = 0
             self._commanders_countdown = 0
             self._timer = self.create_timer(self._period, self._on_tick)
             # trigger samples on the system clock: keep the tick between two samples
@@ -455,17 +424,12 @@ class FunnelControllerNode(LifecycleNode):
     def stop(self) -> None:
         """The executable's exit (run_node): the shutdown transition, so an armed
         controller's last word is 0 V."""
-        self._stop_watchdog()
+        self._watchdog.stop()
         if self.lifecycle_state() not in ("finalized",):
             self.trigger_shutdown()
 
-    def _stop_watchdog(self) -> None:
-        self._watchdog_stop.set()
-        if self._watchdog.is_alive() and threading.current_thread() is not self._watchdog:
-            self._watchdog.join(1.0)
-
     def destroy_node(self) -> None:
-        self._stop_watchdog()
+        self._watchdog.stop()
         super().destroy_node()
 
     # ------------------------------------------------------------------ status
@@ -474,51 +438,24 @@ class FunnelControllerNode(LifecycleNode):
     def _on_joint_states(self, msg: JointState) -> None:
         t = now_seconds(self)
         try:
-            q, qd = joint_state_to_arrays(msg, self._params.joints)
-        except MessageError as exc:
-            self._reject_input(self._joints, str(exc))
+            fresh = self._in.joint_state(t, msg, self._use_sim_time())
+        except InputRejected as exc:
+            self._reject_input(exc)
             return
-        # stamp_source receive: the arrival is the sample time (a bridge without stamps)
-        stamp = t if (self._params.stamp_source == "receive") else time_to_seconds(msg.header.stamp)
-        # every sample judged on arrival, against the last accepted one (monitor.py): its
-        # stamp (ahead, behind, zero) unless the clock has not started, its velocity, jump
-        clock_started = t != 0.0 or not self._use_sim_time()
-        rx = t if clock_started else None
-        try:
-            fresh = self._joint_check.check(
-                stamp, q, qd, rx_s=rx,
-                age_limit_s=self._params.stale_timeout if self._params.monitor.check_sample_age else None)
-        except ImplausibleInput as exc:
-            self._reject_input(self._joints, str(exc))
-            return
-        self._joints.accept(t, fresh, stamp, clock_started=clock_started)
         if fresh:                        # a repeated stamp is the same sample again
-            self._q, self._qd, self._t_sample = q, qd, stamp
             self._new_joints = True
             if self._phase_lock is not None:
-                self._phase_lock.on_sample(stamp)
+                self._phase_lock.on_sample(self._in.t_sample)
             self._step_on_samples(t)
 
     @_callback("/cylinder_pressures")
     def _on_pressures(self, msg: Float64MultiArray) -> None:
         t = now_seconds(self)
         try:
-            p = pressures_from_msg(msg)
-        except MessageError as exc:
-            self._reject_input(self._pressure_input, str(exc))
+            self._in.pressure_sample(t, msg, self._use_sim_time())
+        except InputRejected as exc:
+            self._reject_input(exc)
             return
-        if self._pressure_index is not None:      # pressure_layout: into the contract's order
-            p = p[self._pressure_index]
-        try:
-            # the stuck rule times on the node's clock, once it runs (a simulated clock
-            # reads 0 before its first /clock)
-            changed = self._pressure_check.check(
-                p, t if t != 0.0 or not self._use_sim_time() else None)
-        except ImplausibleInput as exc:
-            self._reject_input(self._pressure_input, str(exc))
-            return
-        self._pressures = p
-        self._pressure_input.accept(t, changed)
         self._new_pressures = True
         self._step_on_samples(t)
 
@@ -532,16 +469,15 @@ class FunnelControllerNode(LifecycleNode):
                 if self._phase_lock is not None:
                     self._set_timer_period(self._phase_lock.on_step(self._t_armed, t))
 
-    def _reject_input(self, source: InputStream, reason: str) -> None:
+    def _reject_input(self, exc: InputRejected) -> None:
         self._counters.rejected += 1
-        source.reject(reason)            # invalid, and ~/reset waits for a run of valid ones
-        self._enter_fault(f"invalid {source.topic}: {reason}")
+        self._enter_fault(f"invalid {exc.topic}: {exc}")
 
     @_callback("/emergency_stop")
     def _on_emergency_stop(self, msg: Bool) -> None:
         """On the safety thread: true publishes 0 V itself and latches, whatever the main
         thread is doing; either value feeds the heartbeat (estop_heartbeat_timeout)."""
-        self._estop_rx_s = now_seconds(self)
+        self._in.estop_rx_s = now_seconds(self)
         pressed = bool(msg.data)
         with self._command_lock:
             outcome = self._sup.emergency_stop(pressed)
@@ -552,42 +488,7 @@ class FunnelControllerNode(LifecycleNode):
                 self._fault_latched(self._sup.fault or "")
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
-        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
-        ahead), or the valves cannot be commanded (another node publishes them)."""
-        m = self._params.monitor
-        problems = [p for p in (
-            self._commanders_problem(),
-            self._heartbeat_problem(t, detail),
-            self._joints.problem(t, self._params.stale_timeout, freeze_timeout_s=self._params.stale_timeout,
-                                 check_age=m.check_sample_age, detail=detail),
-            self._pressure_input.problem(t, self._params.stale_timeout,
-                                         freeze_timeout_s=m.pressure_freeze_timeout_s,
-                                         detail=detail)) if p]
-        return "; ".join(problems) if problems else None
-
-    def _heartbeat_problem(self, t: float, detail: bool = True) -> str | None:
-        """The operator's dead-man (estop_heartbeat_timeout > 0): no /emergency_stop
-        message of either value for longer than the timeout."""
-        if self._params.estop_heartbeat_timeout <= 0.0:
-            return None
-        if self._estop_rx_s is None:
-            return (f"no /emergency_stop heartbeat received yet (estop_heartbeat_timeout "
-                    f"{self._params.estop_heartbeat_timeout:g} s)")
-        age = t - self._estop_rx_s
-        if age > self._params.estop_heartbeat_timeout:
-            if not detail:
-                return "/emergency_stop heartbeat lost"
-            return (f"/emergency_stop heartbeat lost: last message {age:.3f} s ago "
-                    f"(estop_heartbeat_timeout {self._params.estop_heartbeat_timeout:g} s)")
-        return None
-
-    def _commanders_problem(self) -> str | None:
-        """Another publisher on the valve command topic: two nodes would drive the valves
-        in turn. Counted by :meth:`_count_commanders`."""
-        if self._counters.other_commanders <= 0:
-            return None
-        return (f"{self._counters.other_commanders} other publisher(s) on {self._valve_topic}: only "
-                "one node may command the valves (a second controller or a test tool running?)")
+        return self._in.problem(t, detail)
 
     def _count_commanders(self, now: bool = False) -> None:
         """Count the other publishers of the valve commands (a graph query, about 15 µs),
@@ -595,7 +496,7 @@ class FunnelControllerNode(LifecycleNode):
         self._commanders_countdown -= 1
         if now or self._commanders_countdown <= 0:
             self._commanders_countdown = self._commanders_every
-            self._counters.other_commanders = self.count_publishers(self._valve_topic) - 1
+            self._in.other_commanders = self.count_publishers(self._in.valve_topic) - 1
 
     def _waiting_message(self, t: float) -> str:
         clock = " and /clock" if self._use_sim_time() and t == 0.0 else ""
@@ -615,40 +516,23 @@ class FunnelControllerNode(LifecycleNode):
         goes_on = "" if waiting else "; the running one goes on"
         # the size, the duration and the start stamp first: they cost nothing, and a
         # trajectory too large is told so, not that the inputs went stale meanwhile
-        limits = self._params.monitor.trajectory_limits(self._machine.q_lower, self._machine.q_upper)
-        if isinstance(msg, bytes):
-            # a raw subscription: judged by its size before rclpy builds the message
-            try:
-                msg = trajectory_msg_from_serialized(msg, limits.max_points)
-            except TrajectoryError as exc:
-                self._counters.rejected += 1
-                log.warn(f"trajectory rejected: {exc}{goes_on}")
-                return
-        if msg.points:
-            stamp = time_to_seconds(msg.header.stamp)
-            try:
-                limits.check_size(len(msg.points),
-                                  time_to_seconds(msg.points[-1].time_from_start),
-                                  0.0 if stamp == 0.0 else stamp - t)
-            except TrajectoryError as exc:
-                self._counters.rejected += 1
-                log.warn(f"trajectory rejected: {exc}{goes_on}")
-                return
+        m = self._machine
+        limits = self._params.monitor.trajectory_limits(m.q_lower, m.q_upper)
+        try:
+            msg = joint_trajectory.screen(msg, t, limits)
+        except TrajectoryError as exc:
+            self._counters.rejected += 1
+            log.warn(f"trajectory rejected: {exc}{goes_on}")
+            return
         problem = self._input_problem(t)
         if problem is not None:
             log.warn(f"trajectory rejected: inputs not valid: {problem}")
             return
-        assert self._q is not None
+        assert self._in.q is not None
         try:
-            new = trajectory_from_msg(msg, t, self._machine.q_lower, self._machine.q_upper,
-                                      names=self._params.joints, limits=limits)
-            current = (Reference.hold(self._q) if waiting or self._trajectory is None
-                       else self._trajectory.sample(t))
-            spliced = new.splice(current, t, self._params.min_blend_time)
-            # every sample the loop will take, the blend included, within the limits; the
-            # clamp in sample() is the last line (counted in spliced.clamps)
-            spliced.check_limits(limits, tuple(self._params.joints))
-            spliced.with_clamp(limits)
+            new, spliced = joint_trajectory.build(
+                msg, t, self._in.q, None if waiting else self._trajectory, m.q_lower,
+                m.q_upper, self._params.joints, limits, self._params.min_blend_time)
         except (MessageError, TrajectoryError) as exc:
             self._counters.rejected += 1
             log.warn(f"trajectory rejected: {exc}{goes_on}")
@@ -678,12 +562,12 @@ class FunnelControllerNode(LifecycleNode):
             with self._command_lock:
                 refusal = self._sup.request_reset(
                     self.lifecycle_state(), problem,
-                    self._reset_wait() if problem is None else None)
+                    self._in.reset_wait() if problem is None else None)
             response.success = refusal is None
             if refusal is not None:
                 response.message = refusal
             else:
-                response.message = (f"reset: holding {format_vector(self._q)} rad from the "
+                response.message = (f"reset: holding {format_vector(self._in.q)} rad from the "
                                     "next control tick")
         except Exception as exc:  # noqa: BLE001 - a service callback must not raise
             self._internal_error("~/reset", exc)
@@ -695,24 +579,16 @@ class FunnelControllerNode(LifecycleNode):
             self.get_logger().warn(f"~/reset refused: {response.message}")
         return response
 
-    def _reset_wait(self) -> str | None:
-        """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
-        valid samples in a row of that stream (issue 17, 7c), or None."""
-        n = self._params.monitor.reset_valid_samples
-        waits = [w for w in (self._joints.reset_problem(n),
-                             self._pressure_input.reset_problem(n)) if w]
-        return "; ".join(waits) if waits else None
-
     def _rearm(self, t: float, why: str) -> None:
         """The Supervisor re-armed: hold the measured position with a fresh controller
         state."""
-        assert self._q is not None and self._controller is not None
-        self._trajectory = WaypointTrajectory.hold(self._q, t)
+        assert self._in.q is not None and self._controller is not None
+        self._trajectory = WaypointTrajectory.hold(self._in.q, t)
         self._controller.reset()
         self._controller.restart_funnel(t)
         self._valve_watchdog.reset()
         self._t_last_step = None
-        self.get_logger().info(f"running ({why}): holding {format_vector(self._q)} rad")
+        self.get_logger().info(f"running ({why}): holding {format_vector(self._in.q)} rad")
 
     # ------------------------------------------------------------------ control loop
     @_callback("control loop")
@@ -721,8 +597,11 @@ class FunnelControllerNode(LifecycleNode):
             return
         t = now_seconds(self)
         self._tick_wall = time.monotonic()
-        if self._loop_silent:
-            self._loop_resumed()
+        if self._loop.resumed():
+            # the first tick after the watchdog's ERROR: the statuses say the state again
+            self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
+            if self._sup.fault is not None:
+                self._status.control(Level.ERROR, f"fault (0 V): {self._sup.fault}")
         if self._phase_lock is not None:
             self._set_timer_period(self._phase_lock.on_tick())
         if self._t_last_tick is not None and t < self._t_last_tick:
@@ -777,77 +656,43 @@ class FunnelControllerNode(LifecycleNode):
         """A simulated clock restarted: every time held is from the old time line."""
         self._enter_fault(f"the clock jumped back from {self._t_last_tick:.3f} s to "
                           f"{t:.3f} s")
-        self._joints.clear()
-        self._pressure_input.clear()
-        self._joint_check.reset()
-        self._pressure_check.reset()
+        self._in.clear()
         self._t_last_tick = self._t_last_step = None
 
     def _loop_was_late(self, t: float) -> bool:
-        """True when this tick comes more than stale_timeout late: the fail-safe, said
-        before anything is commanded, so the stall's end gives no catch-up command.
-
-        The process was stopped or starved (the loop watchdog may have latched it
-        already); the inputs are not judged on this tick, whose callbacks are still queued
-        behind it: the reason is the loop's, not the sensors'.
-        """
+        """True when this tick comes late (the late-tick rule, loop_watchdog.py): a fault
+        said before anything is commanded. The inputs are not judged on this tick, whose
+        callbacks are still queued behind it: the reason is the loop's, not the sensors'."""
         last, self._t_last_tick = self._t_last_tick, t
-        if last is None or t - last <= self._period + self._params.stale_timeout:
+        late = self._loop.late(last, t)
+        if late is None:
             return False
         self._counters.late_ticks += 1
-        self._enter_fault(f"control loop late: {(t - last) * 1e3:.0f} ms since the last tick "
-                          f"(period {self._period * 1e3:g} ms, stale_timeout "
-                          f"{self._params.stale_timeout * 1e3:g} ms); no catch-up command")
+        self._enter_fault(late)
         return True
 
-    # ------------------------------------------------------------------ loop watchdog
-    def _watch_loop(self) -> None:
-        """The watchdog thread: every period, judge the time since the last tick."""
-        while not self._watchdog_stop.wait(self._period):
-            try:
-                self._check_loop(time.monotonic())
-            except Exception as exc:  # noqa: BLE001 - the watchdog must keep watching
-                if not self.context.ok():
-                    return
-                self.get_logger().error(f"loop watchdog: {exc!r}", throttle_duration_sec=10.0)
+    def _watchdog_error(self, exc: Exception) -> bool:
+        if not self.context.ok():
+            return False
+        self.get_logger().error(f"loop watchdog: {exc!r}", throttle_duration_sec=10.0)
+        return True
 
     def _check_loop(self, now: float) -> None:
-        """No tick for WATCHDOG_PERIODS periods: ERROR (never OK while the loop does not
-        run); for stale_timeout (system clock): a latched fault, 0 V from this thread.
-        Under use_sim_time, SIM_CLOCK_SILENCE_S of wall time: ERROR until /clock moves."""
+        """The watchdog thread's check (``now``: time.monotonic(), s)."""
         last = self._tick_wall
         if not self._sup.active or last is None:
             return
-        silent_s = now - last
-        if self._use_sim_time():
-            if silent_s > SIM_CLOCK_SILENCE_S and not self._loop_silent:
-                self._loop_silent = True
-                why = (f"control loop not running: no tick for {silent_s:.1f} s of wall time "
-                       "(no /clock?)")
-                self._status.timing(Level.ERROR, why)
-                self._status.control(Level.ERROR, why)
-            return
-        if silent_s > WATCHDOG_PERIODS * self._period and not self._loop_silent:
-            self._loop_silent = True
-            why = (f"control loop not running: no tick for {silent_s * 1e3:.0f} ms (period "
-                   f"{self._period * 1e3:g} ms)")
-            self._status.timing(Level.ERROR, why)
-            self._status.control(Level.ERROR, why)
-        if silent_s > self._params.stale_timeout and not self._sup.faulted:
-            self._enter_fault(f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
-                              f"(stale_timeout {self._params.stale_timeout * 1e3:g} ms)")
-
-    def _loop_resumed(self) -> None:
-        """The first tick after the watchdog's ERROR: the statuses say the state again."""
-        self._loop_silent = False
-        self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
-        if self._sup.fault is not None:
-            self._status.control(Level.ERROR, f"fault (0 V): {self._sup.fault}")
+        verdict = self._loop.judge_silence(now - last, self._sup.faulted)
+        if verdict.silent is not None:
+            self._status.timing(Level.ERROR, verdict.silent)
+            self._status.control(Level.ERROR, verdict.silent)
+        if verdict.stalled is not None:
+            self._enter_fault(verdict.stalled)
 
     def _step(self, t: float) -> None:
         step_wall = time.monotonic()
-        assert self._trajectory is not None and self._q is not None
-        assert self._pressures is not None and self._controller is not None
+        assert self._trajectory is not None and self._in.q is not None
+        assert self._in.pressures is not None and self._controller is not None
         if (self._t_last_tick is not None
                 and t - self._t_last_tick > self._period + self._params.stale_timeout):
             # trigger samples: a sample queued behind a stall must not step before the
@@ -861,7 +706,8 @@ class FunnelControllerNode(LifecycleNode):
         if dt <= 0.0:
             return                      # the clock has not advanced (simulated time)
         reference = self._trajectory.sample(t)
-        measurement = ControllerInput(self._q, self._pressures, self._qd, self._t_sample)
+        inp = self._in
+        measurement = ControllerInput(inp.q, inp.pressures, inp.qd, inp.t_sample)
         start = time.perf_counter()
         out = self._controller.step(t, dt, measurement, reference)
         self._counters.compute_s = time.perf_counter() - start
@@ -874,12 +720,13 @@ class FunnelControllerNode(LifecycleNode):
         u_arr = np.asarray(out.u, dtype=float)
         u = u_arr.tolist() if u_arr.shape == (3,) else []
         if len(u) != 3 or not all(map(math.isfinite, u)):
-            self._enter_fault(f"controller {self._params.controller} returned the command {u_arr}: not 3 "
+            self._enter_fault(f"controller {self._params.controller} returned the command "
+                              f"{u_arr}: not 3 "
                               "finite values")
             return
         u_max = self._u_max
         u = [min(max(v, -u_max), u_max) for v in u]
-        unresponsive = self._valve_watchdog.update(t, self._q, u)
+        unresponsive = self._valve_watchdog.update(t, self._in.q, u)
         if unresponsive is not None:
             self._enter_fault(unresponsive)
             return
@@ -904,7 +751,8 @@ class FunnelControllerNode(LifecycleNode):
         what = "holding position" if finished else "following trajectory"
         if self._trajectory.clamps:
             # the last line of the trajectory checks clamped the reference (trajectory.py)
-            self._status.control(Level.WARN, f"{what}; reference clamped {self._trajectory.clamps} "
+            self._status.control(Level.WARN, f"{what}; reference clamped "
+                                 f"{self._trajectory.clamps} "
                          f"times (last {self._trajectory.last_clamp})")
         else:
             self._status.control(Level.OK, what)
@@ -975,8 +823,7 @@ class FunnelControllerNode(LifecycleNode):
         tick = self._tick_wall
         return diagnostic_values(
             t=now_seconds(self), params=self._params, sup=self._sup,
-            lifecycle=self.lifecycle_state(), joints=self._joints,
-            pressures=self._pressure_input, estop_rx_s=self._estop_rx_s,
+            lifecycle=self.lifecycle_state(), inputs=self._in,
             deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
             trajectory=self._trajectory, u=self._u, counters=self._counters,
             tick_age_s=None if tick is None else time.monotonic() - tick,

@@ -14,8 +14,8 @@ from typing import Any
 from rclpy.node import Node
 
 from exca_funnel_control.ros.common import DiagnosticsReporter, format_vector, Level
+from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.parameters import ControllerParameters
-from exca_funnel_control.safety.monitor import InputStream
 from exca_funnel_control.safety.supervisor import Supervisor
 
 #: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
@@ -64,7 +64,6 @@ class LoopCounters:
     late_ticks: int = 0
     rejected: int = 0              # messages rejected (inputs, trajectories)
     gains_change: str = ""         # what the last run-time gains change kept
-    other_commanders: int = 0      # other publishers of the valve commands
 
 
 def _age(t: float, since: float | None, fmt: str = ".3f") -> str:
@@ -72,23 +71,23 @@ def _age(t: float, since: float | None, fmt: str = ".3f") -> str:
 
 
 def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor,
-                      lifecycle: str, joints: InputStream, pressures: InputStream,
-                      estop_rx_s: float | None, deadband_V: float | None, trajectory: Any,
+                      lifecycle: str, inputs: ControllerInputs, deadband_V: float | None,
+                      trajectory: Any,
                       u: Any, counters: LoopCounters, tick_age_s: float | None,
                       phase_moves: int | None) -> dict[str, dict[str, str]]:
     """The key/values of each task at node-clock time ``t`` (s).
 
-    Reads only, except the delay minimum it takes from ``joints``. ``trajectory`` is the
+    Reads only, except the delay minimum it takes from the joint stream. ``trajectory`` is the
     running reference (or None); ``tick_age_s`` the wall time since the last tick;
     ``phase_moves`` the tick phase lock's moves (None: off).
     """
     ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
-            else f"{inp.age(t):.3f}" for inp in (joints, pressures)}
-    delay = joints.take_delay_min()
+            else f"{inp.age(t):.3f}" for inp in (inputs.joints, inputs.pressure_stream)}
+    delay = inputs.joints.take_delay_min()
     return {
         "inputs": {
             "emergency_stop": str(sup.estop_pressed).lower(),
-            "estop_heartbeat_age_s": _age(t, estop_rx_s),
+            "estop_heartbeat_age_s": _age(t, inputs.estop_rx_s),
             "estop_heartbeat_timeout_s": f"{params.estop_heartbeat_timeout:g}",
             **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
             "stamp_source": params.stamp_source, "joints": ",".join(params.joints),
@@ -102,7 +101,7 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
             "valve_voltages_V": format_vector(u, 3),
             "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
             "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
-            "valve_command_publishers": str(counters.other_commanders + 1),
+            "valve_command_publishers": str(inputs.other_commanders + 1),
             "last_gains_change": counters.gains_change},
         "timing": {
             "rate_hz": f"{params.rate_hz:g}", "trigger": params.trigger,

@@ -17,12 +17,15 @@ the topics::
             finally:
                 h.close()
 
+:class:`ControllerProbe` is the one door into the controller's internals a test may
+need (its callbacks driven by hand, its core controller's learned state).
 :class:`SimClockDriver` is the part that drives any node on a simulated clock;
 :func:`status_source` tells which node and task a /diagnostics status is from.
 """
 from exca_funnel_control.testing.harness import (
     change_state,
     ControllerHarness,
+    ControllerProbe,
     private_context,
     SimClockDriver,
 )
@@ -35,5 +38,5 @@ def status_source(name: str) -> tuple[str, str]:
     return split(name)
 
 
-__all__ = ["ControllerHarness", "SimClockDriver", "change_state", "private_context",
-           "status_source"]
+__all__ = ["ControllerHarness", "ControllerProbe", "SimClockDriver", "change_state",
+           "private_context", "status_source"]

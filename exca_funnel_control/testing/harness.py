@@ -44,6 +44,51 @@ def change_state(node: Any, transition: str) -> bool:
     return getattr(node, f"trigger_{transition}")() == TransitionCallbackReturn.SUCCESS
 
 
+class ControllerProbe:
+    """The one door into an in-process ``funnel_controller``'s internals, for tests.
+
+    For what no topic, service or /diagnostics value shows: driving the node's callbacks
+    by hand without an executor (a test that patches the node's clock), the timer period
+    the tick phase lock set, the core controller's learned state, and the reason of a
+    failed transition. Everything else goes through the ROS interface. The node's private
+    names are read here only, so a change of them is fixed in this one place.
+    """
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+
+    @property
+    def controller(self) -> Any:
+        """The core controller running now (None when unconfigured)."""
+        return self.node._controller
+
+    @property
+    def timer_period_ns(self) -> int:
+        """The control timer's period in force (ns)."""
+        return self.node._timer.timer_period_ns
+
+    @property
+    def transition_error(self) -> str | None:
+        """Why the last lifecycle transition failed (also logged), or None."""
+        return self.node._transition_error
+
+    def tick(self) -> None:
+        """Run the control timer's callback now."""
+        self.node._on_tick()
+
+    def joint_states(self, msg: Any) -> None:
+        """Deliver a /joint_states message now."""
+        self.node._on_joint_states(msg)
+
+    def cylinder_pressures(self, msg: Any) -> None:
+        """Deliver a /cylinder_pressures message now."""
+        self.node._on_pressures(msg)
+
+    def apply_pending_gains(self, t: float) -> None:
+        """Apply a gains change at ``t`` (s) as the next step would, without the step."""
+        self.node._apply_gains(t)
+
+
 class SimClockDriver:
     """Waiting, /clock, trajectories and ``~/reset`` for a node under test.
 
@@ -208,6 +253,11 @@ class ControllerHarness(SimClockDriver):
         for s in mine:
             if status_source(s.name)[1] == "control":
                 self.diagnostics.append((s.level[0], s.message, values))
+
+    @property
+    def probe(self) -> ControllerProbe:
+        """:class:`ControllerProbe` of the controller under test."""
+        return ControllerProbe(self.node)
 
     # ---------------------------------------------------------------- driving
     def transition(self, name: str) -> bool:

@@ -48,7 +48,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     status_source,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
-from exca_funnel_control.testing import ControllerHarness  # noqa: E402
+from exca_funnel_control.testing import ControllerHarness, ControllerProbe  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
@@ -210,7 +210,7 @@ def test_autostart_with_a_bad_mapping_stops_with_the_rule(ros_context: Any) -> N
     try:
         assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
         assert node.lifecycle_state() == "unconfigured"
-        assert "parameter joints" in (node._transition_error or "")
+        assert "parameter joints" in (ControllerProbe(node).transition_error or "")
     finally:
         node.destroy_node()
 
@@ -528,7 +528,8 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         feed(0.5)
         assert any(level == 0 for _, level, _ in statuses), statuses
         feed(0.2, Q0 + 0.003)                                # the hold now commands
-        assert node._sup.fault is None, f"faulted before the block (a VM stall?): {node._sup.fault}"
+        fault = node.flat_diagnostic_values()["fault"]
+        assert fault == "", f"faulted before the block (a VM stall?): {fault}"
         assert rec.commands[-1][1].any()
         trigger.publish(Bool(data=True))
         feed(1.4, Q0 + 0.003)
@@ -544,7 +545,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         assert zeros and zeros[0] - t_block < 1.2            # 0 V from the watchdog thread
         assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u)
                                                     for t, u in after[:6]]
-        assert node._sup.fault is not None and "stalled" in node._sup.fault
+        assert "stalled" in node.flat_diagnostic_values()["fault"]
     finally:
         spinning = False
         main_thread.join(3.0)
@@ -576,7 +577,7 @@ def test_no_clock_under_sim_time_is_an_error_not_ok(harness: Callable[..., Contr
                                                     ) -> None:
     """use_sim_time and /clock stops: after SIM_CLOCK_SILENCE_S of wall time the control
     and timing statuses say ERROR (never OK while the loop is silent); /clock again: OK."""
-    from exca_funnel_control.ros.controller_node import SIM_CLOCK_SILENCE_S
+    from exca_funnel_control.ros.loop_watchdog import SIM_CLOCK_SILENCE_S
     h = harness()
     h.tick(5)
     assert h.last_status()[:2] == (Level.OK, "holding position")
@@ -605,13 +606,13 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
     h.tick(5)
     h.q = Q0 + [0.004, -0.004, 0.004]
     h.tick(30)
-    before = h.node._controller
+    before = h.probe.controller
     weights = before.nn.W.copy()
     observer_q = list(before.observer._q)
     assert np.abs(weights).max() > 0.0               # it learned something
     assert h.node.set_parameters([Parameter("gains.k1", value=[0.5, 0.5, 0.4])])[0].successful
     h.tick(1)
-    after = h.node._controller
+    after = h.probe.controller
     assert after is not before and after.gains.k1 == (0.5, 0.5, 0.4)
     # said in the log and on /diagnostics (the log is asserted by the test's /rosout only
     # when rcl's process-wide rosout publisher for this name is still there)
@@ -624,7 +625,7 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
     h.tick(1)
     assert h.fresh_status()[2]["last_gains_change"].startswith(
         "learned state kept except: the network weights")
-    assert not h.node._controller.nn.W.any() or np.abs(h.node._controller.nn.W).max() < \
+    assert not h.probe.controller.nn.W.any() or np.abs(h.probe.controller.nn.W).max() < \
         0.1 * np.abs(weights).max()                   # reset (one step of learning since)
     assert h.last_status()[0] == Level.OK
 
@@ -637,18 +638,18 @@ def test_gains_changed_at_run_time_keep_the_learned_state_pid(
     p.tick(5)
     p.q = Q0 + [0.003, -0.003, 0.003]
     p.tick(20)
-    integral = list(p.node._controller._integral)
+    integral = list(p.probe.controller._integral)
     assert min(abs(v) for v in integral) > 0.0
-    ki = p.node._controller.gains.ki
+    ki = p.probe.controller.gains.ki
     assert p.node.set_parameters([Parameter("gains.kp", value=[12.0, 20.0, 25.0])])[0].successful
     p.tick(1)
-    kept = p.node._controller._integral
-    assert p.node._controller.gains.kp == (12.0, 20.0, 25.0)
+    kept = p.probe.controller._integral
+    assert p.probe.controller.gains.kp == (12.0, 20.0, 25.0)
     np.testing.assert_allclose(kept, integral, atol=3 * DT * 0.01)   # one more step of e dt
     term = [k * v for k, v in zip(ki, kept)]
     assert p.node.set_parameters([Parameter("gains.ki", value=[30.0, 60.0, 120.0])])[0].successful
-    p.node._apply_gains(p.t)                   # the pending gains, without another step
-    new = p.node._controller
+    p.probe.apply_pending_gains(p.t)           # the pending gains, without another step
+    new = p.probe.controller
     np.testing.assert_allclose([k * v for k, v in zip(new.gains.ki, new._integral)], term,
                                rtol=1e-12)
 

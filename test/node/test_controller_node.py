@@ -49,7 +49,7 @@ from exca_funnel_control.ros.controller_node import (  # noqa: E402
     SIGNAL_TOPICS,
 )
 from exca_funnel_control.ros.parameters import FIXED_GAINS  # noqa: E402
-from exca_funnel_control.testing import ControllerHarness  # noqa: E402
+from exca_funnel_control.testing import ControllerHarness, ControllerProbe  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
@@ -554,6 +554,7 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
     node = FunnelControllerNode(context=ros_context, controller_factory=lambda *a, **k: double,
                                 parameter_overrides=[Parameter("trigger", value="samples"),
                                                      Parameter("autostart", value=True)])
+    probe = ControllerProbe(node)
     try:
         assert node.flat_diagnostic_values()["tick_phase_moves"] == "0"
         pressures = float_array_msg(P0, PRESSURE_LABELS)
@@ -562,23 +563,24 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
         periods = set()
         for _ in range(60):
             clock["t"] = t_tick
-            period = node._timer.timer_period_ns * 1e-9    # in force as rcl calls it
-            periods.add(node._timer.timer_period_ns)
-            node._on_tick()
+            period = probe.timer_period_ns * 1e-9    # in force as rcl calls it
+            periods.add(probe.timer_period_ns)
+            probe.tick()
             t_next = t_tick + period
             first = None
             while 1000.0005 + 0.005 * m < t_next:          # the samples before the next tick
                 clock["t"] = 1000.0005 + 0.005 * m
                 first = clock["t"] if first is None else first
-                node._on_joint_states(joint_state_msg(clock["t"] - 0.0002, Q0))
-                node._on_pressures(pressures)
+                probe.joint_states(joint_state_msg(clock["t"] - 0.0002, Q0))
+                probe.cylinder_pressures(pressures)
                 m += 1
             gaps.append(first - t_tick)
-            periods.add(node._timer.timer_period_ns)
+            periods.add(probe.timer_period_ns)
             t_tick = t_next
-        assert node._sup.fault is None
+        assert (node.flat_diagnostic_values()["state"], node.flat_diagnostic_values()["fault"]
+                ) == ("RUNNING", "")
         assert periods == {10_000_000, 8_000_000}
-        assert node._timer.timer_period_ns == 10_000_000
+        assert probe.timer_period_ns == 10_000_000
         assert node.flat_diagnostic_values()["tick_phase_moves"] == "1"
         np.testing.assert_allclose(gaps[:3], 0.0005, atol=1e-9)     # before the move
         np.testing.assert_allclose(gaps[4:], 0.0025, atol=1e-9)     # after: mid-way
@@ -590,7 +592,6 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
 def test_trigger_samples_does_not_lock_the_tick_under_sim_time(
         harness: Callable[..., Harness]) -> None:
     h = harness({"trigger": "samples"})
-    assert h.node._phase_lock is None
     assert h.node.flat_diagnostic_values()["tick_phase_moves"] == "off"
 
 
@@ -689,7 +690,7 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
     plain = FunnelControllerNode(context=ros_context, parameter_overrides=[
         Parameter("autostart", value=True)])
     try:
-        c = plain._build_controller(plain._gains)
+        c = ControllerProbe(plain).controller
         assert c.model.machine.hydraulics.deadband_V == 0.1
         assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains("C1").k3
         assert plain.flat_diagnostic_values()["deadband_source"] == "machine file"
@@ -700,7 +701,7 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
         Parameter("measured_deadband_V", value=0.17),
         Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
     try:
-        c = measured._build_controller(measured._gains)
+        c = ControllerProbe(measured).controller
         assert c.model.machine.hydraulics.deadband_V == 0.17
         assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
         assert c.gains.k1 == (0.5, 0.5, 0.5)
