@@ -81,13 +81,13 @@ from exca_funnel_control.ros.common import (
 )
 from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values, LoopCounters
 from exca_funnel_control.ros.inputs import ControllerInputs, InputRejected
-from exca_funnel_control.ros.loop_watchdog import LoopWatch, WatchdogThread
 from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS
 from exca_funnel_control.ros.parameters import (
     check_mapping,
     declare_controller_parameters,
     parameter_change,
 )
+from exca_funnel_control.safety.loop_watchdog import LoopWatch, WatchdogThread
 from exca_funnel_control.safety.monitor import (
     ValveWatchdog,
 )

@@ -577,7 +577,7 @@ def test_no_clock_under_sim_time_is_an_error_not_ok(harness: Callable[..., Contr
                                                     ) -> None:
     """use_sim_time and /clock stops: after SIM_CLOCK_SILENCE_S of wall time the control
     and timing statuses say ERROR (never OK while the loop is silent); /clock again: OK."""
-    from exca_funnel_control.ros.loop_watchdog import SIM_CLOCK_SILENCE_S
+    from exca_funnel_control.safety.loop_watchdog import SIM_CLOCK_SILENCE_S
     h = harness()
     h.tick(5)
     assert h.last_status()[:2] == (Level.OK, "holding position")

@@ -1,11 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The control loop's rules (ros/loop_watchdog.py, pure): the watchdog's verdicts and the
+"""The control loop's rules (safety/loop_watchdog.py, pure): the watchdog's verdicts and the
 late-tick rule, as tables; no rclpy (the module imports none)."""
 from __future__ import annotations
 
 import pytest
 
-from exca_funnel_control.ros.loop_watchdog import LoopVerdict, LoopWatch, SIM_CLOCK_SILENCE_S
+from exca_funnel_control.safety.loop_watchdog import LoopVerdict, LoopWatch, SIM_CLOCK_SILENCE_S
 
 PERIOD, STALE = 0.01, 0.05          # s: 100 Hz, the shipped stale_timeout
 
