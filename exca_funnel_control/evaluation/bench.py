@@ -829,7 +829,8 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 def configure_bench(p: argparse.ArgumentParser) -> None:
     """``exca_eval bench`` (cli.COMMANDS)."""
     p.description = __doc__.split("``soak`` runs")[0]
-    p.epilog = "example:\n  exca_eval bench --json bench.json\n  exca_eval bench --quick --no-dds --json bench_quick.json"
+    p.epilog = ("example:\n  exca_eval bench --json bench.json\n"
+                "  exca_eval bench --quick --no-dds --json bench_quick.json")
     opt.add_json(p)
     p.add_argument("--quick", action="store_true",
                    help="short runs (2 s recording, 2 s closed loop, 2 s of DDS): for a "

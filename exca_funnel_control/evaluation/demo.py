@@ -1033,7 +1033,8 @@ def add_arguments(p: Any) -> None:
                    "not tolerate well")
     p.add_argument("--trigger", default="timer", choices=("timer", "samples"),
                    help="funnel_controller's step trigger: each tick of its timer (default) "
-                   "or the first joint and pressure samples after each tick (docs/ros_interface.md)")
+                   "or the first joint and pressure samples after each tick "
+                   "(docs/ros_interface.md)")
     opt.add_seed(p, "seed of the plant's sensor noise")
     opt.add_out_dir(p, required=False, default=str(DEFAULT_OUT),
                     holds=f"default {DEFAULT_OUT}; files of the same name are overwritten")

@@ -196,12 +196,9 @@ def test_step_scenario_event_comes_3_s_into_the_trajectory(own_domain: int,
 def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Path) -> None:
     """``exca_eval demo --trigger samples`` sets funnel_controller's ``trigger`` in the
     parameter file the demo starts it with (the default leaves it at timer)."""
-    import argparse
-
     from exca_funnel_control.evaluation import demo as ros_demo
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers(dest="command")
-    ros_demo.register(sub)
+    from exca_funnel_control.evaluation.cli import build_parser
+    parser = build_parser()
     for argv, expected in ((["demo"], "timer"), (["demo", "--trigger", "samples"], "samples")):
         opts = ros_demo.options_from_args(parser.parse_args(argv))
         plan = ros_demo._plan(opts, tmp_path / expected)

@@ -430,3 +430,107 @@ def test_seeds_command_runs_every_pair(tmp_path: Path, capsys) -> None:
     assert (out / "fig_seeds.png").stat().st_size > 5000
     stdout = capsys.readouterr().out
     assert "[4/4]" in stdout and "| arm | C3 |" in stdout
+
+
+# --------------------------------------------------------------------------- the CLI as a table
+
+def _subparsers() -> dict:
+    import argparse
+
+    from exca_funnel_control.evaluation.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices
+
+
+def test_top_help_is_the_command_table_and_short(capsys) -> None:
+    from exca_funnel_control.evaluation.cli import COMMANDS
+    with pytest.raises(SystemExit) as exc:
+        exca_eval(["--help"])
+    assert exc.value.code == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) <= 25, "\n".join(lines)
+    assert list(_subparsers()) == [c.name for c in COMMANDS]
+    for c in COMMANDS:
+        # one line per command: its name, then its summary
+        assert any(line.split() == [c.name, *c.summary.split()] for line in lines), c.name
+
+
+def test_every_subcommand_help_ends_with_an_example_of_itself(capsys) -> None:
+    for name, p in _subparsers().items():
+        text = p.format_help().rstrip().splitlines()
+        start = max(i for i, line in enumerate(text) if line == "example:")
+        examples = [line.strip() for line in text[start + 1:]]
+        assert examples and all(e.startswith(f"exca_eval {name} ") for e in examples), name
+        # the example parses (a typo in an option would exit 2)
+        for e in examples:
+            p.parse_args(e.split()[2:])
+
+
+def test_every_option_is_read_by_some_handler() -> None:
+    """A flag that is parsed and never read (a dead flag) fails here."""
+    import re
+
+    src = "\n".join(p.read_text(encoding="utf-8") for p in
+                    (Path(__file__).resolve().parents[2] / "exca_funnel_control" /
+                     "evaluation").glob("*.py"))
+    for name, p in _subparsers().items():
+        for action in p._actions:
+            if action.dest in ("help", "func"):
+                continue
+            assert re.search(rf"args\.{action.dest}\b|getattr\(args, \"{action.dest}\"", src), \
+                f"{name} {action.option_strings}: parsed but never read"
+    with pytest.raises(SystemExit) as exc:
+        exca_eval(["demo", "--sim-time"])              # removed: it was never read
+    assert exc.value.code == 2
+
+
+def test_shared_options_have_one_text_and_one_default() -> None:
+    """--commissioned, --jobs, --controllers: declared once (options.py), so every
+    subcommand that has one says the same, save for where the ramp test runs."""
+    seen: dict[str, dict] = {"--commissioned": {}, "--jobs": {}, "--controllers": {}}
+    for name, p in _subparsers().items():
+        for action in p._actions:
+            for opt in set(action.option_strings) & set(seen):
+                seen[opt][name] = (action.default, action.help)
+    assert sorted(seen["--commissioned"]) == ["campaign", "compare", "demo", "run", "seeds",
+                                              "soak"]
+    assert sorted(seen["--jobs"]) == sorted(seen["--controllers"]) == ["campaign", "compare",
+                                                                        "seeds"]
+    for name, (default, text) in seen["--commissioned"].items():
+        assert default is False
+        assert text.startswith("commission first, as on a machine: run the ramp test of "
+                               "'exca_eval deadband' on "), name
+        assert "and let the controllers compensate the deadband it measured [V], C1/C2/C3 " \
+            "with the gains that go with a measured deadband" in text, name
+        assert text.endswith("Default: the configured deadband (0.1 V, config/excavator.yaml)")
+    for opt in ("--jobs", "--controllers"):
+        assert len({(d, t.split(";")[0]) for d, t in seen[opt].values()}) == 1, opt
+    assert _subparsers()["compare"].parse_args(["--scenario", "step", "--out", "x"]).jobs is None
+
+
+def test_jobs_default_to_the_usable_cores_and_refuse_zero() -> None:
+    from exca_funnel_control.evaluation import options, runner
+    assert options.jobs(None) == runner.usable_cores() >= 1
+    assert options.jobs(3) == 3
+    with pytest.raises(ValueError, match="--jobs = 0"):
+        options.jobs(0)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_runner_makes_a_failing_run_a_record(jobs: int) -> None:
+    from exca_funnel_control.evaluation.options import check_duration
+    from exca_funnel_control.evaluation.runner import run_all
+    outcomes = sorted(run_all(check_duration, [1.0, -1.0, 2.0], jobs), key=lambda o: o.task)
+    assert [(o.task, o.failure) for o in outcomes] == [
+        (-1.0, "ValueError: --duration = -1.0: must be a finite number of seconds > 0"),
+        (1.0, None), (2.0, None)]
+
+
+def test_runner_makes_a_dead_worker_a_record() -> None:
+    import os
+
+    from exca_funnel_control.evaluation.runner import run_all
+    outcomes = list(run_all(os._exit, [3, 3], jobs=2))      # each worker dies at once
+    assert len(outcomes) == 2
+    assert all(o.result is None and o.failure.startswith("BrokenProcessPool") for o in outcomes)
