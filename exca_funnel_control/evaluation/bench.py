@@ -829,8 +829,8 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 def configure_bench(p: argparse.ArgumentParser) -> None:
     """``exca_eval bench`` (cli.COMMANDS)."""
     p.description = __doc__.split("``soak`` runs")[0]
-    p.epilog = ("example:\n  exca_eval bench --json bench.json\n"
-                "  exca_eval bench --quick --no-dds --json bench_quick.json")
+    p.epilog = opt.example("bench --json bench.json",
+                           "bench --quick --no-dds --json bench_quick.json")
     opt.add_json(p)
     p.add_argument("--quick", action="store_true",
                    help="short runs (2 s recording, 2 s closed loop, 2 s of DDS): for a "
@@ -856,7 +856,7 @@ def configure_soak(p: argparse.ArgumentParser) -> None:
         "live Python objects, wall time. Writes the summary and the per-pass records as "
         "JSON (also every 10 % of the run) and a PNG figure. Not part of CI: an hour "
         "takes several minutes of wall time.")
-    p.epilog = "example:\n  exca_eval soak --hours 1 --json soak/soak.json"
+    p.epilog = opt.example("soak --hours 1 --json soak/soak.json")
     p.add_argument("--hours", type=float, required=True, metavar="H",
                    help="simulated hours (at least one pass of 10 s is run)")
     opt.add_json(p)

@@ -1148,8 +1148,8 @@ def configure(p: Any) -> None:
         "median / p90 / max of boom and arm max |e| [deg]; also printed) and summary.png. "
         "An existing results.jsonl is resumed: runs already in it are skipped. Exit status "
         "1 if a run failed (recorded with its error).")
-    p.epilog = ("example:\n  exca_eval campaign --plants 20 --set train --out campaign_train"
-                "\n  exca_eval campaign --corners --out campaign_corners")
+    p.epilog = opt.example("campaign --plants 20 --set train --out campaign_train",
+                           "campaign --corners --out campaign_corners")
     p.add_argument("--plants", type=int, default=DEFAULT_PLANTS, metavar="N",
                    help=f"number of plants drawn (default {DEFAULT_PLANTS})")
     opt.add_seed(p, "campaign seed: plant i is drawn from SeedSequence(seed).spawn()[i]")

@@ -27,20 +27,11 @@ from exca_funnel_control.evaluation.options import check_duration, parse_control
 from exca_funnel_control.evaluation.runner import run_all
 
 
-def _write_json(path: str, data: object) -> None:
-    p = Path(path)
-    if p.parent and not p.parent.exists():
-        p.parent.mkdir(parents=True, exist_ok=True)
-    with open(p, "w", encoding="utf-8") as fh:
-        json.dump(data, fh)
-    print(f"wrote {p}")
-
-
 def _cmd_open_loop(args: argparse.Namespace) -> int:
     from exca_plant_sim.openloop import run_open_loop
     data = run_open_loop(np.array(args.q0), np.array(args.volts), args.duration, seed=args.seed,
                          noise=not args.no_noise)
-    _write_json(args.json, data)
+    opt.write_json(args.json, data)
     q_end = np.degrees(np.array(data["q"][-1]))
     print(f"t = {data['t'][-1]:.3f} s: q = [{q_end[0]:.3f}, {q_end[1]:.3f}, {q_end[2]:.3f}] deg")
     return 0
@@ -53,7 +44,7 @@ def _configure_open_loop(p: argparse.ArgumentParser) -> None:
                      "[s], q [rad], qd [rad/s], q_measured [rad], pressures_Pa [Pa: boom cap, "
                      "boom rod, arm cap, arm rod, bucket cap, bucket rod], volts [V]. Values "
                      "are true plant values unless the key says measured.")
-    p.epilog = _example("open-loop --q0 0.5 -1.0 -1.0 --volts 1 0 0 --duration 2 "
+    p.epilog = opt.example("open-loop --q0 0.5 -1.0 -1.0 --volts 1 0 0 --duration 2 "
                         "--json open_loop.json")
     p.add_argument("--q0", nargs=3, type=float, required=True, metavar=("Q1", "Q2", "Q3"),
                    help="initial joint angles boom, arm, bucket [rad]")
@@ -103,11 +94,6 @@ COMMANDS: tuple[Command, ...] = (
     Command("campaign", "Monte Carlo over drawn plants x controllers",
             f"{_HERE}.campaign:configure"),
 )
-
-
-def _example(*commands: str) -> str:
-    """A subcommand's epilog: the example commands, as typed."""
-    return "example:\n" + "\n".join(f"  exca_eval {c}" for c in commands)
 
 
 class _Formatter(argparse.HelpFormatter):
@@ -507,7 +493,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                      "against the simulated plant at 1 kHz), write the metrics object as "
                      "JSON and print a one-line summary with the realtime factor. "
                      + _METRICS_HELP)
-    p.epilog = _example("run --controller C1 --scenario step --json results/step_C1.json")
+    p.epilog = opt.example("run --controller C1 --scenario step --json results/step_C1.json")
     opt.add_controller(p, required=True)
     opt.add_scenario(p)
     opt.add_seed(p)
@@ -526,7 +512,7 @@ def _configure_compare(p: argparse.ArgumentParser) -> None:
                      "and for the step scenario fig10_boom_error_step, fig11_arm_error_step "
                      "(docs/results.md). A run that fails is reported and left out; the exit "
                      "status is then 1. " + _METRICS_HELP)
-    p.epilog = _example("compare --scenario step --out results/step")
+    p.epilog = opt.example("compare --scenario step --out results/step")
     opt.add_scenario(p)
     opt.add_seed(p)
     opt.add_duration(p)
@@ -549,7 +535,7 @@ def _configure_seeds(p: argparse.ArgumentParser) -> None:
                      "seed's max and mean abs error, boom and arm). One seed's maximum can "
                      "hinge on a single event. A run that fails is reported and left out; "
                      "the exit status is then 1. " + _METRICS_HELP)
-    p.epilog = _example("seeds --scenario nominal --seeds 0-7 --out results/seeds")
+    p.epilog = opt.example("seeds --scenario nominal --seeds 0-7 --out results/seeds")
     opt.add_scenario(p)
     p.add_argument("--seeds", default="0-7", metavar="LIST",
                    help="sensor noise seeds: N, N-M (inclusive) or a comma-separated mix, "
@@ -614,7 +600,7 @@ def _cmd_deadband(args: argparse.Namespace) -> int:
               f"ros2 run exca_funnel_control funnel_controller --ros-args "
               f"-p measured_deadband_V:={max(mean, 0.0):.3f}")
     if args.json:
-        _write_json(args.json, {
+        opt.write_json(args.json, {
             "mode": mode, "settings": dataclasses.asdict(settings),
             "configured_deadband_V": configured, "aborted": test.aborted,
             "ramps": [dataclasses.asdict(r) for r in test.results], "estimates": est})
@@ -641,7 +627,7 @@ def _configure_deadband(p: argparse.ArgumentParser) -> None:
                      "moving more than 3 deg, SIGINT or SIGTERM. Exit status 0 when every "
                      "valve was estimated, 1 if the test stopped or a valve did not break "
                      "away below --u-limit, 2 for bad options.")
-    p.epilog = _example("deadband --json deadband.json",
+    p.epilog = opt.example("deadband --json deadband.json",
                         "deadband --ros --json deadband_machine.json")
     opt.add_ramp(p)
     p.add_argument("--rate", type=float, default=0.05, metavar="V_PER_S",
@@ -691,7 +677,7 @@ def _cmd_commission(args: argparse.Namespace) -> int:
         print("largest error per plant over joints and directions (commission.py, "
               f"seed {args.seed}):\n" + table)
         if args.json:
-            _write_json(args.json, rows)
+            opt.write_json(args.json, rows)
         return 1 if any("aborted" in r for r in rows.values()) else 0
     joints = opt.parse_joints(args.joints)
     io_delay = args.io_delay
@@ -739,7 +725,7 @@ def _cmd_commission(args: argparse.Namespace) -> int:
     if test.aborted is not None:
         print(f"exca_eval commission: stopped: {test.aborted}", file=sys.stderr)
         if args.json:
-            _write_json(args.json, {"mode": mode, "aborted": test.aborted,
+            opt.write_json(args.json, {"mode": mode, "aborted": test.aborted,
                                     "settings": dataclasses.asdict(settings)})
         return 1
     est = test.estimates()
@@ -774,7 +760,7 @@ def _cmd_commission(args: argparse.Namespace) -> int:
     if truth is not None:
         print(cm.accuracy_markdown(rep["accuracy"]))
     if args.json:
-        _write_json(args.json, rep)
+        opt.write_json(args.json, rep)
     missing = [k for k in ("valve_gain", "spool_tau_s", "beta_e_Pa") if not summ[k]["measured"]]
     if missing:
         print("exca_eval commission: not measured: " + ", ".join(missing), file=sys.stderr)
@@ -799,7 +785,7 @@ def _configure_commission(p: argparse.ArgumentParser) -> None:
                      "--travel-limit deg, SIGINT or SIGTERM. Exit status 0 when everything "
                      "was measured, 1 if the test stopped or a value was not measured, 2 for "
                      "bad options.")
-    p.epilog = _example("commission --out commissioned_machine.yaml --json commission.json",
+    p.epilog = opt.example("commission --out commissioned_machine.yaml --json commission.json",
                         "commission --corners all --json corners.json")
     p.add_argument("--out", default="commissioned_machine.yaml", metavar="PATH",
                    help="machine file to write (default commissioned_machine.yaml)")

@@ -1111,6 +1111,6 @@ def configure(p: Any) -> None:
         "layout, also printed), the figures of exca_eval compare and run/ (a rosbag2 folder "
         "with run.mcap). Exit status 0 when both nodes exited with 0, left no shared memory "
         "and reported no fault; 1 otherwise; 2 on bad options.")
-    p.epilog = "example:\n  exca_eval demo --controller C1 --scenario step --out demo_step"
+    p.epilog = opt.example("demo --controller C1 --scenario step --out demo_step")
     add_arguments(p)
     p.set_defaults(func=cmd_demo)

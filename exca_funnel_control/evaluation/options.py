@@ -11,7 +11,9 @@ exit status 2.
 from __future__ import annotations
 
 import argparse
+import json
 import math
+from pathlib import Path
 
 
 def check_duration(duration_s: float) -> None:
@@ -66,6 +68,21 @@ def check_timeouts(stale_s: float, start_s: float) -> None:
     for name, v in (("stale-timeout", stale_s), ("start-timeout", start_s)):
         if not (math.isfinite(v) and v > 0.0):
             raise ValueError(f"--{name} = {v!r}: must be > 0 s")
+
+
+def write_json(path: str | Path, data: object) -> None:
+    """``--json PATH``: ``data`` as JSON (parent folders created), and say so."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open(p, "w", encoding="utf-8") as fh:
+        json.dump(data, fh)
+    print(f"wrote {p}")
+
+
+def example(*commands: str) -> str:
+    """A subcommand's epilog, the last thing its ``--help`` shows: example commands, as
+    typed (``example("run --controller C1 ...")``)."""
+    return "example:\n" + "\n".join(f"  exca_eval {c}" for c in commands)
 
 
 # --------------------------------------------------------------------------- builders
