@@ -276,9 +276,9 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
     t0 = round(opts.start_delay_s * f / CONTROL_PERIOD_S) * CONTROL_PERIOD_S
     params = out / "params"
     scenario = shifted_scenario(opts.scenario, t0)
-    scenario_file = None
+    shifted_file = None
     if scenario is not None:
-        scenario_file = _write_yaml(
+        shifted_file = _write_yaml(
             params / f"scenario_{opts.scenario}.yaml", scenario,
             f"config/{scenario_file(opts.scenario)} with every event time shifted by "
             f"{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory "
@@ -287,7 +287,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
              "publish_clock": opts.uses_sim_time,
              "realtime_factor": float(opts.realtime_factor if opts.uses_sim_time else 1.0),
              "command_timeout": float(min(DEFAULT_COMMAND_TIMEOUT_S * f, 10.0)),
-             "scenario_file": str(scenario_file.resolve()) if scenario_file else "",
+             "scenario_file": str(shifted_file.resolve()) if shifted_file else "",
              "deviation": _plant_deviation()}
     controller = {"controller": opts.controller,
                   "stale_timeout": float(min(opts.stale_timeout_s * f, 10.0)),
@@ -304,7 +304,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
         controller_params=_write_yaml(params / "funnel_controller.yaml",
                                       {"funnel_controller": {"ros__parameters": controller}},
                                       note.format("funnel_controller").splitlines()[0]),
-        scenario_file=scenario_file)
+        scenario_file=shifted_file)
 
 
 # ---------------------------------------------------------------------------- commissioning
