@@ -2,8 +2,10 @@
 """The scenario and fault files of ``config/`` (plain YAML data, not ROS parameter files).
 
 Pure (no ROS): ``plant_sim`` reads them through its parameters ``scenario_file`` and
-``faults_file``, and ``exca_eval run`` / ``compare`` / ``seeds`` through ``--faults``. A
-name is a path, or a file under the package's ``config/`` (``faults/freeze.yaml``).
+``faults_file``; ``exca_eval`` reads its scenarios (``--scenario NAME`` is the file
+``scenarios/NAME.yaml``, exca_funnel_control.evaluation.closed_loop.make_scenario) and
+``--faults`` through them. A name is a path, or a file under the package's ``config/``
+(``faults/freeze.yaml``).
 """
 from __future__ import annotations
 
