@@ -276,9 +276,9 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
     t0 = round(opts.start_delay_s * f / CONTROL_PERIOD_S) * CONTROL_PERIOD_S
     params = out / "params"
     scenario = shifted_scenario(opts.scenario, t0)
-    scenario_file = None
+    shifted_file = None
     if scenario is not None:
-        scenario_file = _write_yaml(
+        shifted_file = _write_yaml(
             params / f"scenario_{opts.scenario}.yaml", scenario,
             f"config/{scenario_file(opts.scenario)} with every event time shifted by "
             f"{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory "
@@ -287,7 +287,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
              "publish_clock": opts.uses_sim_time,
              "realtime_factor": float(opts.realtime_factor if opts.uses_sim_time else 1.0),
              "command_timeout": float(min(DEFAULT_COMMAND_TIMEOUT_S * f, 10.0)),
-             "scenario_file": str(scenario_file.resolve()) if scenario_file else "",
+             "scenario_file": str(shifted_file.resolve()) if shifted_file else "",
              "deviation": _plant_deviation()}
     controller = {"controller": opts.controller,
                   "stale_timeout": float(min(opts.stale_timeout_s * f, 10.0)),
@@ -304,7 +304,7 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
         controller_params=_write_yaml(params / "funnel_controller.yaml",
                                       {"funnel_controller": {"ros__parameters": controller}},
                                       note.format("funnel_controller").splitlines()[0]),
-        scenario_file=scenario_file)
+        scenario_file=shifted_file)
 
 
 # ---------------------------------------------------------------------------- commissioning
@@ -1033,7 +1033,8 @@ def add_arguments(p: Any) -> None:
                    "not tolerate well")
     p.add_argument("--trigger", default="timer", choices=("timer", "samples"),
                    help="funnel_controller's step trigger: each tick of its timer (default) "
-                   "or the first joint and pressure samples after each tick (docs/ros_interface.md)")
+                   "or the first joint and pressure samples after each tick "
+                   "(docs/ros_interface.md)")
     opt.add_seed(p, "seed of the plant's sensor noise")
     opt.add_out_dir(p, required=False, default=str(DEFAULT_OUT),
                     holds=f"default {DEFAULT_OUT}; files of the same name are overwritten")
@@ -1110,6 +1111,6 @@ def configure(p: Any) -> None:
         "layout, also printed), the figures of exca_eval compare and run/ (a rosbag2 folder "
         "with run.mcap). Exit status 0 when both nodes exited with 0, left no shared memory "
         "and reported no fault; 1 otherwise; 2 on bad options.")
-    p.epilog = "example:\n  exca_eval demo --controller C1 --scenario step --out demo_step"
+    p.epilog = opt.example("demo --controller C1 --scenario step --out demo_step")
     add_arguments(p)
     p.set_defaults(func=cmd_demo)
