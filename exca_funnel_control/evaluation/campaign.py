@@ -1063,19 +1063,6 @@ def write_summary_figure(path: Path, records: Sequence[Mapping[str, Any]],
 
 # --------------------------------------------------------------------------- CLI
 
-def _parse_gains(text: str | None) -> dict[str, Any]:
-    """``--gains``: a JSON object of gains fields; ValueError naming the option."""
-    if not text:
-        return {}
-    try:
-        gains = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--gains = {text!r}: not JSON ({exc})") from None
-    if not isinstance(gains, dict):
-        raise ValueError(f"--gains = {text!r}: must be a JSON object of gains fields")
-    return gains
-
-
 def _cmd_campaign(args: Any) -> int:
     from exca_funnel_control.evaluation import options as opt
     opt.check_duration(args.duration)
@@ -1094,7 +1081,7 @@ def _cmd_campaign(args: Any) -> int:
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
         f"{jobs} local worker process(es)" if jobs > 1 else "this process")
 
-    gains = _parse_gains(args.gains)
+    gains = opt.parse_gains(args.gains)
     plant_set = "corners" if args.corners else args.set
     if args.corners:
         if args.envelope != "wide":
@@ -1166,12 +1153,8 @@ def configure(p: Any) -> None:
                    "(against the 0.1 V the controllers compensate and the nominal 10 ms "
                    "spool); by default they are the evaluation plant's (0.15 V, 1.3 x)")
     opt.add_commissioned(p, "each plant before its runs (its sensors, empty bucket)")
-    p.add_argument("--gains", default=None, metavar="JSON",
-                   help="gains fields set over every listed controller's defaults, as a "
-                   "JSON object, e.g. '{\"k1\": [0.66, 0.48, 0.4]}' with --controllers C1 "
-                   "(fields, units and ranges: config/funnel_controller.yaml; refused at "
-                   "start if a controller does not take one). Written into each record as "
-                   "gains_overrides; a campaign is resumed only with the same --gains")
+    opt.add_gains(p, "Written into each record as gains_overrides; a campaign is "
+                  "resumed only with the same --gains")
     p.add_argument("--envelope", choices=ENVELOPES, default="wide",
                    help="wide (default): the widened envelope with the plant effects, "
                    "sensor errors and the 100 Hz bridge (docs/campaign.md); legacy: the "

@@ -141,6 +141,7 @@ class Conditions:
     sensor_latency_s: float = 0.0
     faults: Any = None                     # exca_plant_sim.faults.FaultSchedule or None
     plant: Any = None                      # --plant: exca_plant_sim.corners.PlantSpec or None
+    gains: Any = None                      # --gains: a dict of gains fields, or None
 
 
 def _conditions(args: argparse.Namespace) -> Conditions:
@@ -168,7 +169,13 @@ def _conditions(args: argparse.Namespace) -> Conditions:
         if getattr(args, "commissioned", False):
             raise ValueError("--commissioned: not with --plant (the ramp test runs on the "
                              "evaluation plant, not on a corner plant)")
-    return Conditions(latency, faults, plant)
+    gains = opt.parse_gains(getattr(args, "gains", None)) or None
+    if gains:
+        from exca_funnel_control.evaluation.campaign import check_gains
+        controllers = ([args.controller] if getattr(args, "controller", None)
+                       else opt.parse_controllers(args.controllers))
+        check_gains(gains, controllers, bool(getattr(args, "commissioned", False)))
+    return Conditions(latency, faults, plant, gains)
 
 
 def _check_scenario(name: str) -> None:
@@ -222,7 +229,9 @@ def evaluate_task(task: EvalTask) -> tuple[dict[str, Any], dict[str, Any] | None
     record, trace = closed_loop.evaluate(task.controller, task.scenario, task.seed,
                                          task.duration_s, task.noise, deadband_V=task.deadband_V,
                                          sensor_latency_s=c.sensor_latency_s, faults=c.faults,
-                                         plant=c.plant)
+                                         plant=c.plant, gains_overrides=c.gains)
+    if c.gains:
+        record["gains_overrides"] = dict(c.gains)
     if task.deadband_V is not None:
         record["commissioned_deadband_V"] = task.deadband_V
     return record, trace_arrays(trace) if task.arrays else None
@@ -470,6 +479,7 @@ def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
                    "plant: its deviation, plant effects, sensors, 100 Hz bridge and payload "
                    "(docs/campaign.md); FILE:NAME takes plant NAME of a file of the same "
                    "format. The metrics object then carries the plant")
+    opt.add_gains(p, "The metrics object then carries gains_overrides")
 
 
 def _add_batch_options(p: argparse.ArgumentParser) -> None:

@@ -14,6 +14,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 
 def check_duration(duration_s: float) -> None:
@@ -198,3 +199,26 @@ def add_ramp(p: argparse.ArgumentParser, what: str = "largest voltage applied") 
                    help=f"{what} [V] (default 1.0)")
     p.add_argument("--hold", type=float, default=2.0, metavar="S",
                    help="ramp test: 0 V time over which the drift is fitted [s] (default 2)")
+
+
+def parse_gains(text: str | None) -> dict[str, Any]:
+    """``--gains``: a JSON object of gains fields; ValueError naming the option."""
+    if not text:
+        return {}
+    try:
+        gains = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--gains = {text!r}: not JSON ({exc})") from None
+    if not isinstance(gains, dict):
+        raise ValueError(f"--gains = {text!r}: must be a JSON object of gains fields")
+    return gains
+
+
+def add_gains(p: argparse.ArgumentParser, then: str) -> None:
+    """``--gains JSON``: gains fields set over the controllers' defaults."""
+    p.add_argument("--gains", default=None, metavar="JSON",
+                   help="gains fields set over every listed controller's defaults, as a "
+                   "JSON object, e.g. '{\"nn_mode\": \"full\"}' or '{\"k1\": [0.66, 0.48, "
+                   "0.4]}' (fields, units and ranges: config/funnel_controller.yaml; "
+                   "refused at start if a controller does not take one). " + then)
+

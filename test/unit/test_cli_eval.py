@@ -534,3 +534,21 @@ def test_runner_makes_a_dead_worker_a_record() -> None:
     outcomes = list(run_all(os._exit, [3, 3], jobs=2))      # each worker dies at once
     assert len(outcomes) == 2
     assert all(o.result is None and o.failure.startswith("BrokenProcessPool") for o in outcomes)
+
+
+def test_run_with_gains_sets_them_over_the_defaults_and_records_them(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out_default, out_full = tmp_path / "default.json", tmp_path / "full.json"
+    common = ["run", "--controller", "C1", "--scenario", "nominal", "--duration", "0.5",
+              "--no-noise"]
+    assert exca_eval([*common, "--json", str(out_default)]) == 0
+    assert exca_eval([*common, "--gains", '{"nn_mode": "full"}', "--json", str(out_full)]) == 0
+    default, full = (json.loads(p.read_text()) for p in (out_default, out_full))
+    assert full["gains_overrides"] == {"nn_mode": "full"} and "gains_overrides" not in default
+    # the paper's network mode has no model feed-forward: the arm drops further at first
+    assert full["joints"]["arm"]["max_abs_deg"] > default["joints"]["arm"]["max_abs_deg"]
+    capsys.readouterr()
+    assert exca_eval(["run", "--controller", "PID", "--scenario", "nominal", "--gains",
+                      '{"nn_mode": "full"}', "--json", str(tmp_path / "x.json")]) == 2
+    assert "--gains: not for PID" in capsys.readouterr().err
+    assert exca_eval([*common, "--gains", "[1]", "--json", str(tmp_path / "y.json")]) == 2
