@@ -18,9 +18,10 @@ are written out here as small functions, the ones of
 same operations in the same order, so that the compiled plant gives the numbers of the
 plain one.
 
-Every function is ``numba.njit(cache=True)``: compiled on first use, the machine code
-kept in numba's cache (``__pycache__`` beside this file where that is writable, else
-the user's cache folder; ``NUMBA_CACHE_DIR`` overrides both). With
+Every function is ``numba.njit(cache=True)`` (:func:`compiled`): compiled on first use,
+the machine code kept in numba's cache: ``NUMBA_CACHE_DIR`` if set, else ``__pycache__``
+beside this file where that is writable, else the user's cache folder
+(``~/.cache/numba``); the cache is keyed by the source's content, so an edit recompiles. With
 ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python: that is the readable
 reference the compiled form is tested against (``test/unit/test_plant_kernels.py``).
 :func:`warm_up` compiles (or loads) every kernel with the argument types the plant
@@ -46,11 +47,15 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, Callable, TypeVar
+import warnings
 
 from numba import njit
 import numpy as np
 
 from exca_funnel_control.model.hydraulics import DP_LINEAR_PA, K_MAKEUP, K_RELIEF
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 # ------------------------------------------------------------------ layouts
 IO_U, IO_DECAY, IO_TAU_D, IO_TAU, IO_LEN, IO_ARM = range(6)
@@ -78,8 +83,27 @@ _SQRT_DP_LIN = math.sqrt(DP_LINEAR_PA)
 _D_LIN = 1.0 / _SQRT_DP_LIN
 
 
+_NO_CACHE: list[str] = []
+
+
+def compiled(func: F) -> F:
+    """``numba.njit(cache=True)(func)``; without a cache where numba finds no writable
+    folder for one (a read-only package, no writable home, no ``NUMBA_CACHE_DIR``):
+    numba would refuse to import the module, here each process compiles (a warning says
+    so)."""
+    try:
+        return njit(cache=True)(func)
+    except RuntimeError as exc:          # numba: "cannot cache function ...: no locator"
+        if not _NO_CACHE:
+            _NO_CACHE.append(str(exc))
+            warnings.warn(f"exca_plant_sim.kernels: no numba cache ({exc}); every process "
+                          "compiles the plant kernels: set NUMBA_CACHE_DIR to a writable "
+                          "folder", RuntimeWarning, stacklevel=2)
+        return njit(func)
+
+
 # ------------------------------------------------------------------ laws
-@njit(cache=True)
+@compiled
 def orifice_root(dp: float) -> tuple[float, float]:
     """Guarded sqrt(dp) and its derivative (model.hydraulics.orifice_root)."""
     if dp >= DP_LINEAR_PA:
@@ -92,7 +116,7 @@ def orifice_root(dp: float) -> tuple[float, float]:
     return 0.0, 0.0
 
 
-@njit(cache=True)
+@compiled
 def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank: float,
                     p_relief: float, floor: float) -> float:
     """Linearly implicit Euler step of a chamber pressure, relief and make-up exact,
@@ -109,7 +133,7 @@ def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank:
     return p_new if p_new > floor else floor
 
 
-@njit(cache=True)
+@compiled
 def valve_flows(xv: float, p1: float, p2: float, ps: float, pr: float, g: float,
                 db: float, rr: float) -> tuple[float, float, float, float]:
     """(Q1, Q2, dQ1/dP1, dQ2/dP2) of the model's valve at spool ``xv`` (V) with deadband
@@ -130,14 +154,14 @@ def valve_flows(xv: float, p1: float, p2: float, ps: float, pr: float, g: float,
     return gx * ra, gr * rb, gx * da, -gr * dbb
 
 
-@njit(cache=True)
+@compiled
 def friction_torque(v: float, a1: float, a2: float, a3: float, g1: float, g2: float,
                     g3: float) -> float:
     """Joint friction (N m), paper Eq. (2) (model.hydraulics.friction_torque)."""
     return a1 * (math.tanh(g1 * v) - math.tanh(g2 * v)) + a2 * math.tanh(g3 * v) + a3 * v
 
 
-@njit(cache=True)
+@compiled
 def table_length_and_arm(q: float, cells: np.ndarray, tab: np.ndarray) -> tuple[float, float]:
     """Cylinder length (m) and moment arm (m/rad) at ``q`` (rad) from one joint's Hermite
     table (``cells`` (n, 7), ``tab`` (``N_TAB``,)); linear past its ends."""
@@ -153,7 +177,7 @@ def table_length_and_arm(q: float, cells: np.ndarray, tab: np.ndarray) -> tuple[
     return tab[T_LFIRST] + tab[T_JFIRST] * (q - tab[T_QFIRST]), tab[T_JFIRST]
 
 
-@njit(cache=True)
+@compiled
 def chamber_volumes(y: float, ymax: float, v0: float, a1: float,
                     a2: float) -> tuple[float, float]:
     """Cap and rod chamber volumes (m^3) at stroke ``y`` (m, clipped to [0, ymax])."""
@@ -161,7 +185,7 @@ def chamber_volumes(y: float, ymax: float, v0: float, a1: float,
     return v0 + a1 * ys, v0 + a2 * (ymax - ys)
 
 
-@njit(cache=True)
+@compiled
 def inside_limits(s: np.ndarray, jp: np.ndarray) -> bool:
     """True if every joint angle of ``s`` is within its limits (no end stop acts)."""
     for i in range(3):
@@ -171,7 +195,7 @@ def inside_limits(s: np.ndarray, jp: np.ndarray) -> bool:
 
 
 # ------------------------------------------------------------------ substep
-@njit(cache=True)
+@compiled
 def hydraulics(s: np.ndarray, io: np.ndarray, h: float, gp: np.ndarray, jp: np.ndarray,
                cells: np.ndarray, tab: np.ndarray, tabulated: bool) -> bool:
     """The spools, chambers and joint torques of one substep of ``h`` s (default plant).
@@ -209,7 +233,7 @@ def hydraulics(s: np.ndarray, io: np.ndarray, h: float, gp: np.ndarray, jp: np.n
     return inside_limits(s, jp)
 
 
-@njit(cache=True)
+@compiled
 def integrate(s: np.ndarray, a: np.ndarray, h: float) -> None:
     """Symplectic Euler of the mechanics: v += h a (rad/s^2), then q += h v."""
     for i in range(3):
@@ -218,7 +242,7 @@ def integrate(s: np.ndarray, a: np.ndarray, h: float) -> None:
         s[i] = s[i] + h * s[3 + i]
 
 
-@njit(cache=True)
+@compiled
 def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray, h: float,
               jp: np.ndarray, k_stop: float, zeta: float) -> None:
     """The implicit step with a joint past its limit (plant module docstring):
@@ -258,7 +282,7 @@ def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray,
 
 
 # ------------------------------------------------------------------ effects
-@njit(cache=True)
+@compiled
 def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float, g_pa: float,
                      g_bt: float, g_at: float, g_pb: float, d_ext: float, d_ret: float,
                      q_max: float) -> tuple[float, float, float, float, float, float]:
@@ -291,7 +315,7 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float, g_pa
     return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
-@njit(cache=True)
+@compiled
 def bulk_modulus(p: float, beta0: float, a0: float, n: float) -> float:
     """Effective bulk modulus (Pa) with entrained air (effects.bulk_modulus)."""
     if a0 <= 0.0:
@@ -301,7 +325,7 @@ def bulk_modulus(p: float, beta0: float, a0: float, n: float) -> float:
     return beta0 * (1.0 + r) / (1.0 + r * beta0 / (n * pa))
 
 
-@njit(cache=True)
+@compiled
 def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
                sigma0: float, sigma1: float, sigma2: float) -> tuple[float, float]:
     """(z+, T_f): one implicit step of the LuGre bristle state (effects.lugre_step)."""
@@ -314,7 +338,7 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
     return z_new, sigma0 * z_new + sigma1 * e * zdot + sigma2 * v
 
 
-@njit(cache=True)
+@compiled
 def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.ndarray
                ) -> tuple[float, float]:
     """(x_v+, speed+): the first- or second-order spool, rate-limited if ``eg[EG_RATE]``
@@ -337,7 +361,7 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.nda
     return x_new, w_new
 
 
-@njit(cache=True)
+@compiled
 def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: float,
                   c: float, p_crack: float, k_relief: float) -> float:
     """Linearly implicit step of the supply pressure (Pa), main relief exact
@@ -351,7 +375,7 @@ def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: fl
     return p_new if p_new > 0.0 else 0.0
 
 
-@njit(cache=True)
+@compiled
 def hydraulics_effects(s: np.ndarray, aux: np.ndarray, io: np.ndarray, h: float,
                        gp: np.ndarray, jp: np.ndarray, ep: np.ndarray, eg: np.ndarray,
                        cells: np.ndarray, tab: np.ndarray, tabulated: bool) -> bool:

@@ -16,7 +16,11 @@ Prints, over ``--repeats`` runs, the median and the spread of
 * the cost of one substep with all three joints pressed into their end stops (µs);
 * the cost of one sensor sample (µs);
 * the plant realtime factor: simulated seconds per wall second of the plant and the
-  sensors together, for a ``--duration`` s run.
+  sensors together, for a ``--duration`` s run;
+* with ``--startup``: the start-up of the compiled kernels (exca_plant_sim/kernels.py) in
+  fresh processes with an empty numba cache of their own (``NUMBA_CACHE_DIR``, a temporary
+  folder): ``import numba``, the first compile of every kernel, then a second process
+  loading them from that cache (the start-up of every later process).
 
 The machine may be shared: only the median means anything. No assertion: speed
 targets live here, not in the tests.
@@ -24,8 +28,13 @@ targets live here, not in the tests.
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -121,6 +130,29 @@ def realtime_factor(duration_s: float) -> float:
     return duration_s / wall
 
 
+STARTUP = """
+import json, time
+t0 = time.perf_counter()
+import numba
+t1 = time.perf_counter()
+from exca_plant_sim import kernels
+print(json.dumps({"import_numba_s": t1 - t0, "warm_up_s": kernels.warm_up()}))
+"""
+
+
+def startup_times() -> tuple[dict, dict]:
+    """(cold, warm): ``import numba`` and :func:`kernels.warm_up` seconds in a process with
+    an empty numba cache, then in one with the cache the first wrote."""
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for _ in range(2):
+            proc = subprocess.run([sys.executable, "-c", STARTUP], env=env, check=True,
+                                  capture_output=True, text=True)
+            out.append(json.loads(proc.stdout))
+    return out[0], out[1]
+
+
 def summary(name: str, values: list[float], unit: str) -> str:
     return (f"{name:<28s} median {statistics.median(values):9.2f} {unit}   "
             f"(min {min(values):.2f}, max {max(values):.2f}, n = {len(values)})")
@@ -130,6 +162,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per realtime run")
+    ap.add_argument("--startup", action="store_true",
+                    help="also time the kernels' first compile and cached start-up")
     args = ap.parse_args()
     sub = [time_substeps() for _ in range(args.repeats)]
     stop = [time_substeps_on_stops() for _ in range(args.repeats)]
@@ -140,6 +174,12 @@ def main() -> None:
     print(summary("sensor sample", sen, "µs"))
     print(summary(f"plant+sensors RTF ({args.duration:g} s)", rtf, "x real time"))
     print(f"{'wall for the run':<28s} median {args.duration / statistics.median(rtf):9.3f} s")
+    if args.startup:
+        cold, warm = startup_times()
+        print(f"{'import numba':<28s} {cold['import_numba_s']:9.2f} s (cached: "
+              f"{warm['import_numba_s']:.2f} s)")
+        print(f"{'kernels: first compile':<28s} {cold['warm_up_s']:9.2f} s")
+        print(f"{'kernels: from the cache':<28s} {warm['warm_up_s']:9.2f} s")
 
 
 if __name__ == "__main__":
