@@ -21,8 +21,8 @@ import sys
 import numpy as np
 import pytest
 
-from exca_plant_sim import kernels
 from exca_funnel_control.model.params import load_machine
+from exca_plant_sim import kernels
 from exca_plant_sim.corners import load_plants
 from exca_plant_sim.plant import ExcavatorPlant, PlantSettings
 from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
