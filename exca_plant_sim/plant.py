@@ -40,8 +40,8 @@ volume and moved centres of mass are parameters of the default substep; the othe
 gains per direction, asymmetric deadbands, rated flow, second-order or rate-limited
 spool, LuGre friction, air in the oil, pump-limited supply) run in
 :func:`~exca_plant_sim.kernels.hydraulics_effects`, held to
-:meth:`_reference_substep_effects` (``test_plant_effects.py``; their cost:
-``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
+:meth:`_reference_substep_effects` (``test_plant_effects.py``), at 1.1-1.15x the default
+substep's cost (``scripts/bench_effects.py``). Their state outside ``x`` is :attr:`aux`.
 
 Speed (``scripts/bench_plant.py``): :meth:`step` runs each substep's arithmetic (spool,
 cylinder kinematics from the tables of
