@@ -204,3 +204,19 @@ def test_warm_up_compiles_every_signature_the_plant_uses(
     for name in KERNELS:
         assert len(getattr(kernels, name).signatures) == 1, name
     assert kernels.first_warm_up_s() is not None and kernels.warm_up() == 0.0
+
+
+@pytest.mark.parametrize("i", [0, 1, 2])
+def test_compiled_table_equals_the_kinematics_table(i: int) -> None:
+    """kernels.table_length_and_arm on CylinderKinematics.hermite_table gives the numbers
+    of the table's own evaluator, bit for bit: in the cells, on the knots and past both
+    ends (linear), and for a NaN angle (a NaN length, the first knot's arm)."""
+    plant = ExcavatorPlant(load_machine())
+    cells, ends = plant.kin.hermite_table(i)
+    q_first, q_last = plant.kin.table_limits(i)
+    qs = np.concatenate([np.linspace(q_first - 0.3, q_last + 0.3, 2001),
+                         q_first + (q_last - q_first) * np.arange(len(cells) + 1) / len(cells)])
+    for q in qs.tolist():
+        assert kernels.table_length_and_arm(q, cells, ends) == plant.kin.length_and_arm(i, q)
+    length, arm = kernels.table_length_and_arm(math.nan, cells, ends)
+    assert math.isnan(length) and arm == plant.kin.length_and_arm(i, math.nan)[1]
