@@ -38,9 +38,9 @@ class BridgeSettings:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 1000.0):
-            raise ValueError(f"rate_hz = {self.rate_hz!r}: must be in [1, 1000] Hz")
+            raise ValueError(f'rate_hz = {self.rate_hz!r}: must be in [1, 1000] Hz')
         if not (math.isfinite(self.transport_s) and 0.0 <= self.transport_s <= 1.0):
-            raise ValueError(f"transport_s = {self.transport_s!r}: must be in [0, 1] s")
+            raise ValueError(f'transport_s = {self.transport_s!r}: must be in [0, 1] s')
 
     @property
     def period_s(self) -> float:
@@ -70,7 +70,8 @@ class CommandHold:
 
     def held(self, t: float) -> FloatArray:
         """The command the valves get at ``t`` (s): the newest one that had arrived at the
-        last tick at or before ``t``."""
+        last tick at or before ``t``.
+        """
         period = self.settings.period_s
         while self._next_tick <= t + 1e-9:
             tick = self._next_tick

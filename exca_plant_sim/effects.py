@@ -120,8 +120,8 @@ RELIEF_OVERRIDE_PA = 0.5e6
 BRISTLE_ZETA = 0.5
 LPM = 1.0e-3 / 60.0          # m^3/s per L/min
 
-SPOOL_MODELS = ("first_order", "second_order")
-FRICTION_LAWS = ("tanh", "lugre")
+SPOOL_MODELS = ('first_order', 'second_order')
+FRICTION_LAWS = ('tanh', 'lugre')
 
 _ONES: Vec3 = (1.0, 1.0, 1.0)
 _ZEROS: Vec3 = (0.0, 0.0, 0.0)
@@ -131,9 +131,9 @@ def _vec3(name: str, value: Any) -> Vec3:
     try:
         v = tuple(float(x) for x in value)
     except TypeError as exc:
-        raise ValueError(f"{name} = {value!r}: must be 3 numbers (boom, arm, bucket)") from exc
+        raise ValueError(f'{name} = {value!r}: must be 3 numbers (boom, arm, bucket)') from exc
     if len(v) != 3 or not all(math.isfinite(x) for x in v):
-        raise ValueError(f"{name} = {value!r}: must be 3 finite numbers (boom, arm, bucket)")
+        raise ValueError(f'{name} = {value!r}: must be 3 finite numbers (boom, arm, bucket)')
     return v  # type: ignore[return-value]
 
 
@@ -156,12 +156,12 @@ class PlantEffects:
     flow_max_lpm: Vec3 = _ZEROS            # L/min: rated flow per edge; 0: off
     # --- spool
     spool_tau_s: Vec3 = _ZEROS             # s: first-order lag per valve; 0: the machine's x scale
-    spool_model: str = "first_order"       # "first_order" or "second_order"
+    spool_model: str = 'first_order'       # "first_order" or "second_order"
     spool_wn_hz: float = 20.0              # Hz: second-order natural frequency
     spool_zeta: float = 0.7                # second-order damping ratio
     spool_rate_V_per_s: float = 0.0        # V/s: spool speed limit; 0: off
     # --- friction
-    friction_law: str = "tanh"             # "tanh" (the model's) or "lugre"
+    friction_law: str = 'tanh'             # "tanh" (the model's) or "lugre"
     coulomb_scale: float = 1.0             # factor on the Coulomb and Stribeck levels
     stiction_ratio: float = 1.5            # LuGre: breakaway / Coulomb level
     stribeck_speed_rad_s: float = 0.02     # LuGre: Stribeck speed v_s
@@ -179,53 +179,53 @@ class PlantEffects:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            if f.type in ("Vec3",) or isinstance(getattr(self, f.name), (list, tuple)):
+            if f.type in ('Vec3',) or isinstance(getattr(self, f.name), (list, tuple)):
                 object.__setattr__(self, f.name, _vec3(f.name, getattr(self, f.name)))
         if self.rod_edge_ratio is not None:
             r = float(self.rod_edge_ratio)
-            _check(0.0 < r <= 1.0, "rod_edge_ratio", r, "in (0, 1] or None")
-            object.__setattr__(self, "rod_edge_ratio", r)
-        for name in ("edge_gain_PA", "edge_gain_BT", "edge_gain_AT", "edge_gain_PB"):
+            _check(0.0 < r <= 1.0, 'rod_edge_ratio', r, 'in (0, 1] or None')
+            object.__setattr__(self, 'rod_edge_ratio', r)
+        for name in ('edge_gain_PA', 'edge_gain_BT', 'edge_gain_AT', 'edge_gain_PB'):
             _check(all(0.0 < g <= 10.0 for g in getattr(self, name)), name,
-                   getattr(self, name), "in (0, 10] for every valve")
-        _check(all(0.0 <= s <= 10.0 for s in self.deadband_scale), "deadband_scale",
-               self.deadband_scale, "in [0, 10] for every valve")
-        _check(all(-1.0 <= a <= 1.0 for a in self.deadband_asymmetry), "deadband_asymmetry",
-               self.deadband_asymmetry, "in [-1, 1] for every valve")
-        for name in ("flow_max_lpm", "hose_volume_m3"):
+                   getattr(self, name), 'in (0, 10] for every valve')
+        _check(all(0.0 <= s <= 10.0 for s in self.deadband_scale), 'deadband_scale',
+               self.deadband_scale, 'in [0, 10] for every valve')
+        _check(all(-1.0 <= a <= 1.0 for a in self.deadband_asymmetry), 'deadband_asymmetry',
+               self.deadband_asymmetry, 'in [-1, 1] for every valve')
+        for name in ('flow_max_lpm', 'hose_volume_m3'):
             _check(all(v >= 0.0 for v in getattr(self, name)), name, getattr(self, name),
-                   ">= 0 for every valve")
-        _check(all(t == 0.0 or 1e-4 <= t <= 1.0 for t in self.spool_tau_s), "spool_tau_s",
+                   '>= 0 for every valve')
+        _check(all(t == 0.0 or 1e-4 <= t <= 1.0 for t in self.spool_tau_s), 'spool_tau_s',
                self.spool_tau_s, "0 (the machine's) or in [1e-4, 1] s for every valve")
-        _check(self.spool_model in SPOOL_MODELS, "spool_model", self.spool_model,
-               f"one of {SPOOL_MODELS}")
+        _check(self.spool_model in SPOOL_MODELS, 'spool_model', self.spool_model,
+               f'one of {SPOOL_MODELS}')
         _check(math.isfinite(self.spool_wn_hz) and 1.0 <= self.spool_wn_hz <= 200.0,
-               "spool_wn_hz", self.spool_wn_hz, "in [1, 200] Hz (the 1 ms substep resolves it)")
-        _check(math.isfinite(self.spool_zeta) and 0.05 <= self.spool_zeta <= 5.0, "spool_zeta",
-               self.spool_zeta, "in [0.05, 5]")
+               'spool_wn_hz', self.spool_wn_hz, 'in [1, 200] Hz (the 1 ms substep resolves it)')
+        _check(math.isfinite(self.spool_zeta) and 0.05 <= self.spool_zeta <= 5.0, 'spool_zeta',
+               self.spool_zeta, 'in [0.05, 5]')
         _check(math.isfinite(self.spool_rate_V_per_s) and self.spool_rate_V_per_s >= 0.0,
-               "spool_rate_V_per_s", self.spool_rate_V_per_s, "finite and >= 0 (0: off)")
-        _check(self.friction_law in FRICTION_LAWS, "friction_law", self.friction_law,
-               f"one of {FRICTION_LAWS}")
+               'spool_rate_V_per_s', self.spool_rate_V_per_s, 'finite and >= 0 (0: off)')
+        _check(self.friction_law in FRICTION_LAWS, 'friction_law', self.friction_law,
+               f'one of {FRICTION_LAWS}')
         _check(math.isfinite(self.coulomb_scale) and 0.0 <= self.coulomb_scale <= 10.0,
-               "coulomb_scale", self.coulomb_scale, "in [0, 10]")
+               'coulomb_scale', self.coulomb_scale, 'in [0, 10]')
         _check(math.isfinite(self.stiction_ratio) and 1.0 <= self.stiction_ratio <= 5.0,
-               "stiction_ratio", self.stiction_ratio, "in [1, 5]")
+               'stiction_ratio', self.stiction_ratio, 'in [1, 5]')
         _check(math.isfinite(self.stribeck_speed_rad_s) and self.stribeck_speed_rad_s > 0.0,
-               "stribeck_speed_rad_s", self.stribeck_speed_rad_s, "finite and > 0")
+               'stribeck_speed_rad_s', self.stribeck_speed_rad_s, 'finite and > 0')
         _check(math.isfinite(self.presliding_rad) and 1e-5 <= self.presliding_rad <= 0.1,
-               "presliding_rad", self.presliding_rad, "in [1e-5, 0.1] rad")
+               'presliding_rad', self.presliding_rad, 'in [1e-5, 0.1] rad')
         _check(math.isfinite(self.air_fraction) and 0.0 <= self.air_fraction <= 0.2,
-               "air_fraction", self.air_fraction, "in [0, 0.2]")
+               'air_fraction', self.air_fraction, 'in [0, 0.2]')
         _check(math.isfinite(self.polytropic_n) and 1.0 <= self.polytropic_n <= 1.4,
-               "polytropic_n", self.polytropic_n, "in [1, 1.4]")
+               'polytropic_n', self.polytropic_n, 'in [1, 1.4]')
         _check(math.isfinite(self.pump_flow_lpm) and self.pump_flow_lpm >= 0.0,
-               "pump_flow_lpm", self.pump_flow_lpm, "finite and >= 0 (0: unlimited)")
+               'pump_flow_lpm', self.pump_flow_lpm, 'finite and >= 0 (0: unlimited)')
         _check(math.isfinite(self.supply_volume_m3) and self.supply_volume_m3 > 0.0,
-               "supply_volume_m3", self.supply_volume_m3, "finite and > 0")
-        for name in ("com_shift_x_m", "com_shift_z_m"):
+               'supply_volume_m3', self.supply_volume_m3, 'finite and > 0')
+        for name in ('com_shift_x_m', 'com_shift_z_m'):
             _check(all(abs(v) <= 1.0 for v in getattr(self, name)), name, getattr(self, name),
-                   "within +-1 m for every link")
+                   'within +-1 m for every link')
 
     @staticmethod
     def from_dict(data: Mapping[str, Any] | None) -> "PlantEffects":
@@ -233,7 +233,7 @@ class PlantEffects:
         names = {f.name for f in dataclasses.fields(PlantEffects)}
         unknown = sorted(set(data) - names)
         if unknown:
-            raise ValueError(f"plant effects: unknown key(s) {unknown}; known: {sorted(names)}")
+            raise ValueError(f'plant effects: unknown key(s) {unknown}; known: {sorted(names)}')
         return PlantEffects(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
     # ---------------------------------------------------------------- which paths
@@ -241,14 +241,15 @@ class PlantEffects:
     def needs_effects_loop(self) -> bool:
         """True if an effect needs :meth:`ExcavatorPlant` 's effects substep loop; the
         others (edge ratio, spool lag, Coulomb scale of the tanh law, hose volume, centres
-        of mass) are parameters of the default loop."""
-        return (any(g != 1.0 for name in ("edge_gain_PA", "edge_gain_BT", "edge_gain_AT",
-                                          "edge_gain_PB") for g in getattr(self, name))
+        of mass) are parameters of the default loop.
+        """
+        return (any(g != 1.0 for name in ('edge_gain_PA', 'edge_gain_BT', 'edge_gain_AT',
+                                          'edge_gain_PB') for g in getattr(self, name))
                 or any(a != 0.0 for a in self.deadband_asymmetry)
                 or any(s != 1.0 for s in self.deadband_scale)
                 or any(q > 0.0 for q in self.flow_max_lpm)
-                or self.spool_model != "first_order" or self.spool_rate_V_per_s > 0.0
-                or self.friction_law != "tanh" or self.air_fraction > 0.0
+                or self.spool_model != 'first_order' or self.spool_rate_V_per_s > 0.0
+                or self.friction_law != 'tanh' or self.air_fraction > 0.0
                 or self.pump_flow_lpm > 0.0)
 
     def changed(self) -> dict[str, Any]:
@@ -260,7 +261,7 @@ class PlantEffects:
 
 def _check(ok: bool, name: str, value: Any, rule: str) -> None:
     if not ok:
-        raise ValueError(f"{name} = {value!r}: must be {rule}")
+        raise ValueError(f'{name} = {value!r}: must be {rule}')
 
 
 # ------------------------------------------------------------------------ laws
@@ -337,7 +338,8 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
 
 def bulk_modulus(p: float, beta0: float, a0: float, n: float) -> float:
     """Effective bulk modulus (Pa) at absolute pressure ``p`` (Pa) with air fraction ``a0``
-    at 1 atm and polytropic exponent ``n`` (module docstring); ``beta0`` for ``a0`` = 0."""
+    at 1 atm and polytropic exponent ``n`` (module docstring); ``beta0`` for ``a0`` = 0.
+    """
     if a0 <= 0.0:
         return beta0
     pa = p if p > P_ABS_MIN_PA else P_ABS_MIN_PA
@@ -351,7 +353,8 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
 
     :math:`z^+ = (z + h v) / (1 + h \\sigma_0 |v| / g(v))`, the friction torque from
     :math:`z^+` and :math:`\\dot z = (z^+ - z)/h` (module docstring). A zero Coulomb level
-    leaves the viscous term alone."""
+    leaves the viscous term alone.
+    """
     if fc <= 0.0:
         return 0.0, sigma2 * v
     e = math.exp(-(v / vs) ** 2)
@@ -364,7 +367,8 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
 def second_order_transition(wn: float, zeta: float, h: float) -> tuple[float, ...]:
     """Transition matrix of :math:`\\ddot e = -\\omega_n^2 e - 2\\zeta\\omega_n \\dot e`
     over ``h`` s, row-major ``(a11, a12, a21, a22)``, by scaling and squaring of a 12-term
-    Taylor series (exact to rounding for :math:`\\omega_n h` < 2)."""
+    Taylor series (exact to rounding for :math:`\\omega_n h` < 2).
+    """
     A = np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]]) * h
     k = max(0, int(math.ceil(math.log2(max(np.abs(A).sum(axis=1).max(), 1e-300)))) + 1)
     As = A / 2.0 ** k
@@ -383,7 +387,8 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float,
 
     First order (``phi`` None): :math:`x_v^+ = u + (x_v - u)\\,e^{-h/\\tau}` (``decay``);
     second order: the transition ``phi`` on :math:`(x_v - u, \\dot x_v)`. With ``rate``
-    > 0 the change is limited to ``rate * h`` V (and the speed to ``rate``)."""
+    > 0 the change is limited to ``rate * h`` V (and the speed to ``rate``).
+    """
     if phi is None:
         x_new = u + (xv - u) * decay
         w_new = (x_new - xv) / h
@@ -406,7 +411,8 @@ def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: fl
     """Linearly implicit Euler step of the supply pressure (Pa), main relief exact
     (as :func:`~exca_funnel_control.model.hydraulics.implicit_pressure_update`); ``c`` =
     beta / V_s, ``q_draw`` the summed P-edge flows and ``dq_draw`` their derivative in
-    Ps (>= 0)."""
+    Ps (>= 0).
+    """
     den = 1.0 + h * c * dq_draw
     base = ps * den + h * c * (q_pump - q_draw)
     p_new = base / den

@@ -51,16 +51,16 @@ from exca_plant_sim.sensors import Measurement
 
 FloatArray = NDArray[np.float64]
 
-JOINTS = ("boom", "arm", "bucket")
-PRESSURES = ("boom_cap", "boom_rod", "arm_cap", "arm_rod", "bucket_cap", "bucket_rod")
-CHANNELS = ("joint_states", "cylinder_pressures", "all")
+JOINTS = ('boom', 'arm', 'bucket')
+PRESSURES = ('boom_cap', 'boom_rod', 'arm_cap', 'arm_rod', 'bucket_cap', 'bucket_rod')
+CHANNELS = ('joint_states', 'cylinder_pressures', 'all')
 XV0 = 12            # index of the first spool position in the plant state (V)
 
 
 def _index(what: str, value: Any, names: Sequence[str]) -> int:
     """A name (``arm``, ``arm_joint``, ``arm_rod``) or an index as an index into ``names``."""
     if isinstance(value, str):
-        key = value[:-len("_joint")] if value.endswith("_joint") else value
+        key = value[:-len('_joint')] if value.endswith('_joint') else value
         if key in names:
             return names.index(key)
     elif isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
@@ -72,8 +72,8 @@ def _index(what: str, value: Any, names: Sequence[str]) -> int:
 def _finite(what: str, value: float, minimum: float = -math.inf) -> float:
     v = float(value)
     if not (math.isfinite(v) and v >= minimum):
-        raise ValueError(f"{what} = {value!r}: must be finite" + (
-            f" and >= {minimum:g}" if math.isfinite(minimum) else ""))
+        raise ValueError(f'{what} = {value!r}: must be finite' + (
+            f' and >= {minimum:g}' if math.isfinite(minimum) else ''))
     return v
 
 
@@ -81,14 +81,14 @@ def _finite(what: str, value: float, minimum: float = -math.inf) -> float:
 class Fault:
     """A fault's window: from ``start_s`` for ``duration_s`` (s, plant time; inf = to the end)."""
 
-    kind: ClassVar[str] = ""
+    kind: ClassVar[str] = ''
     start_s: float = 0.0
     duration_s: float = math.inf
 
     def __post_init__(self) -> None:
-        _finite(f"{self.kind}.start_s", self.start_s, 0.0)
+        _finite(f'{self.kind}.start_s', self.start_s, 0.0)
         if not (self.duration_s > 0.0):             # inf allowed, NaN not
-            raise ValueError(f"{self.kind}.duration_s = {self.duration_s!r}: must be > 0")
+            raise ValueError(f'{self.kind}.duration_s = {self.duration_s!r}: must be > 0')
 
     def active(self, t: float) -> bool:
         return self.start_s <= t < self.start_s + self.duration_s
@@ -96,22 +96,22 @@ class Fault:
     def describe(self) -> str:
         """One line for logs and /diagnostics: ``freeze(joint_states)``."""
         def shown(name: str, value: Any) -> Any:
-            if name == "valve":
+            if name == 'valve':
                 return JOINTS[value]
-            if name == "pressure":
+            if name == 'pressure':
                 return PRESSURES[value]
-            if name == "target" and value is not None:
-                return (PRESSURES if getattr(self, "channel", "") == "cylinder_pressures"
+            if name == 'target' and value is not None:
+                return (PRESSURES if getattr(self, 'channel', '') == 'cylinder_pressures'
                         else JOINTS)[value]
             return value
-        extra = ", ".join(f"{f.name}={shown(f.name, getattr(self, f.name))}"
-                          for f in fields(self) if f.name not in ("start_s", "duration_s"))
-        return f"{self.kind}({extra})"
+        extra = ', '.join(f'{f.name}={shown(f.name, getattr(self, f.name))}'
+                          for f in fields(self) if f.name not in ('start_s', 'duration_s'))
+        return f'{self.kind}({extra})'
 
 
 @dataclass(frozen=True, kw_only=True)
 class _ChannelFault(Fault):
-    channel: str = "joint_states"
+    channel: str = 'joint_states'
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -121,25 +121,26 @@ class _ChannelFault(Fault):
 
     @property
     def joints(self) -> bool:
-        return self.channel in ("joint_states", "all")
+        return self.channel in ('joint_states', 'all')
 
     @property
     def pressures(self) -> bool:
-        return self.channel in ("cylinder_pressures", "all")
+        return self.channel in ('cylinder_pressures', 'all')
 
 
 @dataclass(frozen=True, kw_only=True)
 class _ValueFault(_ChannelFault):
     """A fault on some values of a channel: ``target`` a joint (``arm``) on joint_states, a
-    pressure (``arm_rod``) on cylinder_pressures, None = every value of the channel(s)."""
+    pressure (``arm_rod``) on cylinder_pressures, None = every value of the channel(s).
+    """
 
     target: int | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.target is not None and self.channel == "all":
-            raise ValueError(f"{self.kind}.target needs channel joint_states or "
-                             "cylinder_pressures, not all")
+        if self.target is not None and self.channel == 'all':
+            raise ValueError(f'{self.kind}.target needs channel joint_states or '
+                             'cylinder_pressures, not all')
 
     def mask(self, n: int) -> slice | int:
         return slice(0, n) if self.target is None else self.target
@@ -149,35 +150,35 @@ class _ValueFault(_ChannelFault):
 class SensorFreeze(_ChannelFault):
     """The stream repeats the sample taken at ``start_s`` (values and header.stamp)."""
 
-    kind: ClassVar[str] = "freeze"
+    kind: ClassVar[str] = 'freeze'
 
 
 @dataclass(frozen=True, kw_only=True)
 class Dropout(_ChannelFault):
     """No messages on the channel(s)."""
 
-    kind: ClassVar[str] = "dropout"
-    channel: str = "all"
+    kind: ClassVar[str] = 'dropout'
+    channel: str = 'all'
 
 
 @dataclass(frozen=True, kw_only=True)
 class NanBurst(_ValueFault):
     """The target values are NaN."""
 
-    kind: ClassVar[str] = "nan"
+    kind: ClassVar[str] = 'nan'
 
 
 @dataclass(frozen=True, kw_only=True)
 class NoiseBurst(_ValueFault):
     """Gaussian noise of standard deviation ``sigma`` (rad on joints, Pa on pressures)."""
 
-    kind: ClassVar[str] = "noise"
+    kind: ClassVar[str] = 'noise'
     sigma: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _finite("noise.sigma", self.sigma, 0.0)
-        if self.channel == "all":
+        _finite('noise.sigma', self.sigma, 0.0)
+        if self.channel == 'all':
             raise ValueError("noise.channel = 'all': sigma has one unit; give joint_states "
                              "(rad) or cylinder_pressures (Pa)")
 
@@ -186,78 +187,79 @@ class NoiseBurst(_ValueFault):
 class Latency(_ChannelFault):
     """Messages arrive ``latency_s + U(0, jitter_s)`` s after they were due."""
 
-    kind: ClassVar[str] = "latency"
-    channel: str = "all"
+    kind: ClassVar[str] = 'latency'
+    channel: str = 'all'
     latency_s: float = 0.0
     jitter_s: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _finite("latency.latency_s", self.latency_s, 0.0)
-        _finite("latency.jitter_s", self.jitter_s, 0.0)
+        _finite('latency.latency_s', self.latency_s, 0.0)
+        _finite('latency.jitter_s', self.jitter_s, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
 class StuckValve(Fault):
     """Valve ``valve`` (0 boom, 1 arm, 2 bucket) ignores its command: spool held."""
 
-    kind: ClassVar[str] = "stuck_valve"
+    kind: ClassVar[str] = 'stuck_valve'
     valve: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _index("stuck_valve.valve", self.valve, JOINTS)
+        _index('stuck_valve.valve', self.valve, JOINTS)
 
 
 @dataclass(frozen=True, kw_only=True)
 class PressureOffset(Fault):
     """``offset_Pa`` added to pressure channel ``pressure`` (0..5, order of PRESSURES)."""
 
-    kind: ClassVar[str] = "pressure_offset"
+    kind: ClassVar[str] = 'pressure_offset'
     pressure: int = 0
     offset_Pa: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _index("pressure_offset.pressure", self.pressure, PRESSURES)
-        _finite("pressure_offset.offset_Pa", self.offset_Pa)
+        _index('pressure_offset.pressure', self.pressure, PRESSURES)
+        _finite('pressure_offset.offset_Pa', self.offset_Pa)
 
 
 @dataclass(frozen=True, kw_only=True)
 class ClockOffset(Fault):
     """The sender's clock is off by ``offset_s`` (s): /joint_states stamps read the sample
     time plus ``offset_s`` (> 0: ahead, stamps from the future; < 0: behind). The pressures
-    carry no stamp."""
+    carry no stamp.
+    """
 
-    kind: ClassVar[str] = "clock_offset"
+    kind: ClassVar[str] = 'clock_offset'
     offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _finite("clock_offset.offset_s", self.offset_s)
+        _finite('clock_offset.offset_s', self.offset_s)
 
 
 @dataclass(frozen=True, kw_only=True)
 class SuddenPayload(Fault):
     """``mass_kg`` added to the bucket at (x, z) ``position_in_bucket_m`` (m, bucket frame)."""
 
-    kind: ClassVar[str] = "payload"
+    kind: ClassVar[str] = 'payload'
     mass_kg: float = 0.0
     position_in_bucket_m: tuple[float, float] = (0.30, 0.05)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _finite("payload.mass_kg", self.mass_kg, 0.0)
+        _finite('payload.mass_kg', self.mass_kg, 0.0)
         if len(self.position_in_bucket_m) != 2:
-            raise ValueError(f"payload.position_in_bucket_m = {self.position_in_bucket_m!r}: "
-                             "must be (x, z) in m")
+            raise ValueError(f'payload.position_in_bucket_m = {self.position_in_bucket_m!r}: '
+                             'must be (x, z) in m')
 
 
 @dataclass(frozen=True, kw_only=True)
 class PlantRestart(Fault):
     """At ``start_s`` the plant state jumps back to its initial state (once)."""
 
-    kind: ClassVar[str] = "restart"
+    kind: ClassVar[str] = 'restart'
 
 
 KINDS: dict[str, type[Fault]] = {cls.kind: cls for cls in (
@@ -277,26 +279,26 @@ def fault_from_dict(data: Mapping[str, Any]) -> Fault:
         Unknown kind or key, or a value that breaks its rule (the message names it).
     """
     data = dict(data)
-    kind = data.pop("kind", None)
+    kind = data.pop('kind', None)
     if kind not in KINDS:
         raise ValueError(f"fault kind = {kind!r}: must be one of {', '.join(KINDS)}")
     cls = KINDS[kind]
     allowed = {f.name for f in fields(cls)}
     unknown = set(data) - allowed
     if unknown:
-        raise ValueError(f"{kind}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-    if "valve" in data:
-        data["valve"] = _index(f"{kind}.valve", data["valve"], JOINTS)
-    if "pressure" in data:
-        data["pressure"] = _index(f"{kind}.pressure", data["pressure"], PRESSURES)
-    if data.get("target") is not None:
-        channel = data.get("channel", "joint_states")
-        names = PRESSURES if channel == "cylinder_pressures" else JOINTS
-        data["target"] = _index(f"{kind}.target", data["target"], names)
-    if "position_in_bucket_m" in data:
-        data["position_in_bucket_m"] = tuple(float(v) for v in data["position_in_bucket_m"])
-    for key in ("start_s", "duration_s", "sigma", "latency_s", "jitter_s", "offset_Pa",
-                "offset_s", "mass_kg"):
+        raise ValueError(f'{kind}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}')
+    if 'valve' in data:
+        data['valve'] = _index(f'{kind}.valve', data['valve'], JOINTS)
+    if 'pressure' in data:
+        data['pressure'] = _index(f'{kind}.pressure', data['pressure'], PRESSURES)
+    if data.get('target') is not None:
+        channel = data.get('channel', 'joint_states')
+        names = PRESSURES if channel == 'cylinder_pressures' else JOINTS
+        data['target'] = _index(f'{kind}.target', data['target'], names)
+    if 'position_in_bucket_m' in data:
+        data['position_in_bucket_m'] = tuple(float(v) for v in data['position_in_bucket_m'])
+    for key in ('start_s', 'duration_s', 'sigma', 'latency_s', 'jitter_s', 'offset_Pa',
+                'offset_s', 'mass_kg'):
         if key in data:
             data[key] = float(data[key])
     return cls(**data)
@@ -307,27 +309,27 @@ class FaultSchedule:
     """The faults of one run, in the order they are applied within a kind."""
 
     faults: tuple[Fault, ...] = ()
-    name: str = "none"
+    name: str = 'none'
 
     @staticmethod
-    def from_dict(data: Mapping[str, Any] | None, name: str = "custom") -> "FaultSchedule":
+    def from_dict(data: Mapping[str, Any] | None, name: str = 'custom') -> "FaultSchedule":
         """``{name: ..., faults: [{kind: ..., ...}, ...]}`` (the format of config/faults/)."""
         data = dict(data or {})
-        unknown = set(data) - {"name", "faults"}
+        unknown = set(data) - {'name', 'faults'}
         if unknown:
-            raise ValueError(f"fault schedule: unknown key(s) {sorted(unknown)}")
-        items = data.get("faults") or []
+            raise ValueError(f'fault schedule: unknown key(s) {sorted(unknown)}')
+        items = data.get('faults') or []
         if not isinstance(items, list):
             raise ValueError("fault schedule: 'faults' must be a list")
         faults = []
         for k, item in enumerate(items):
             if not isinstance(item, Mapping):
-                raise ValueError(f"faults[{k}]: expected a mapping with a kind")
+                raise ValueError(f'faults[{k}]: expected a mapping with a kind')
             try:
                 faults.append(fault_from_dict(item))
             except (ValueError, TypeError) as exc:
-                raise ValueError(f"faults[{k}]: {exc}") from exc
-        return FaultSchedule(tuple(faults), str(data.get("name", name)))
+                raise ValueError(f'faults[{k}]: {exc}') from exc
+        return FaultSchedule(tuple(faults), str(data.get('name', name)))
 
     def __add__(self, other: "FaultSchedule") -> "FaultSchedule":
         return FaultSchedule(self.faults + other.faults, self.name)
@@ -338,7 +340,8 @@ class Delivery:
     """What arrives at the controller at one instant: a joint-state message (sample time
     ``t`` in s, positions ``q`` in rad) and/or a pressure message (6 values, Pa). ``None``:
     that message is not sent. The joint state's ``header.stamp`` is :attr:`stamp`, the
-    sample time plus the sender's clock offset (``clock_offset`` fault; 0 s otherwise)."""
+    sample time plus the sender's clock offset (``clock_offset`` fault; 0 s otherwise).
+    """
 
     t: float
     q: FloatArray | None

@@ -21,8 +21,8 @@ from exca_plant_sim.scenario import Scenario
 def load_scenario(name: str) -> Scenario:
     """A scenario from a YAML file (see config/scenarios/); '' is no scenario."""
     if not name:
-        return Scenario(name="none")
-    path, data = _load_mapping(name, "a mapping with torque_steps and/or payloads")
+        return Scenario(name='none')
+    path, data = _load_mapping(name, 'a mapping with torque_steps and/or payloads')
     return Scenario.from_dict(data, name=path.stem)
 
 
@@ -39,8 +39,8 @@ def _load_mapping(name: str, expected: str) -> tuple[Path, dict]:
     path = Path(name)
     if not path.is_file() and not path.is_absolute():
         path = config_path(name)
-    with open(path, encoding="utf-8") as fh:
+    with open(path, encoding='utf-8') as fh:
         data = yaml.safe_load(fh) or {}
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected {expected}")
+        raise ValueError(f'{path}: expected {expected}')
     return path, data

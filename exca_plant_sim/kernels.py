@@ -55,7 +55,7 @@ import numpy as np
 
 from exca_funnel_control.model.hydraulics import DP_LINEAR_PA, K_MAKEUP, K_RELIEF
 
-F = TypeVar("F", bound=Callable[..., Any])
+F = TypeVar('F', bound=Callable[..., Any])
 
 # ------------------------------------------------------------------ layouts
 IO_U, IO_DECAY, IO_TAU_D, IO_TAU, IO_LEN, IO_ARM = range(6)
@@ -90,15 +90,16 @@ def compiled(func: F) -> F:
     """``numba.njit(cache=True)(func)``; without a cache where numba finds no writable
     folder for one (a read-only package, no writable home, no ``NUMBA_CACHE_DIR``):
     numba would refuse to import the module, here each process compiles (a warning says
-    so)."""
+    so).
+    """
     try:
         return njit(cache=True)(func)
     except RuntimeError as exc:          # numba: "cannot cache function ...: no locator"
         if not _NO_CACHE:
             _NO_CACHE.append(str(exc))
-            warnings.warn(f"exca_plant_sim.kernels: no numba cache ({exc}); every process "
-                          "compiles the plant kernels: set NUMBA_CACHE_DIR to a writable "
-                          "folder", RuntimeWarning, stacklevel=2)
+            warnings.warn(f'exca_plant_sim.kernels: no numba cache ({exc}); every process '
+                          'compiles the plant kernels: set NUMBA_CACHE_DIR to a writable '
+                          'folder', RuntimeWarning, stacklevel=2)
         return njit(func)
 
 
@@ -120,7 +121,8 @@ def orifice_root(dp: float) -> tuple[float, float]:
 def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank: float,
                     p_relief: float, floor: float) -> float:
     """Linearly implicit Euler step of a chamber pressure, relief and make-up exact,
-    floored (model.hydraulics.implicit_pressure_update)."""
+    floored (model.hydraulics.implicit_pressure_update).
+    """
     den = 1.0 - h * dfdp
     base = p * den + h * f
     p_new = base / den
@@ -137,7 +139,8 @@ def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank:
 def valve_flows(xv: float, p1: float, p2: float, ps: float, pr: float, g: float,
                 db: float, rr: float) -> tuple[float, float, float, float]:
     """(Q1, Q2, dQ1/dP1, dQ2/dP2) of the model's valve at spool ``xv`` (V) with deadband
-    ``db`` (model.hydraulics.effective_opening and valve_flows)."""
+    ``db`` (model.hydraulics.effective_opening and valve_flows).
+    """
     if not (xv > db or xv < -db):
         return 0.0, 0.0, 0.0, 0.0
     if xv > 0.0:
@@ -164,7 +167,8 @@ def friction_torque(v: float, a1: float, a2: float, a3: float, g1: float, g2: fl
 @compiled
 def table_length_and_arm(q: float, cells: np.ndarray, tab: np.ndarray) -> tuple[float, float]:
     """Cylinder length (m) and moment arm (m/rad) at ``q`` (rad) from one joint's Hermite
-    table (``cells`` (n, 7), ``tab`` (``N_TAB``,)); linear past its ends."""
+    table (``cells`` (n, 7), ``tab`` (``N_TAB``,)); linear past its ends.
+    """
     n = tab[T_NCELLS]
     s = (q - tab[T_QFIRST]) * tab[T_INVH]
     if 0.0 <= s < n:
@@ -202,7 +206,8 @@ def hydraulics(s: np.ndarray, io: np.ndarray, h: float, gp: np.ndarray, jp: np.n
 
     Updates the spools and pressures of ``s``, writes the joint torques (N m) into
     ``io[IO_TAU]`` (and, ``tabulated``, the kinematics into ``io[IO_LEN]``,
-    ``io[IO_ARM]``); returns :func:`inside_limits` of ``s``."""
+    ``io[IO_ARM]``); returns :func:`inside_limits` of ``s``.
+    """
     beta, ps, pr, prel = gp[G_BETA], gp[G_PS], gp[G_PR], gp[G_PREL]
     cl, floor, db, rr = gp[G_CL], gp[G_FLOOR], gp[G_DB], gp[G_RR]
     for i in range(3):
@@ -250,7 +255,8 @@ def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray,
     symmetric positive definite: no pivoting), then q += h v+.
 
     ``m_upper``: M(q) (kg m^2) as CRBA gives it (upper triangle); ``b``: C(q, v) v +
-    G(q) (N m); ``zeta``: the stops' damping ratio."""
+    G(q) (N m); ``zeta``: the stops' damping ratio.
+    """
     M = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -287,7 +293,8 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float, g_pa
                      g_bt: float, g_at: float, g_pb: float, d_ext: float, d_ret: float,
                      q_max: float) -> tuple[float, float, float, float, float, float]:
     """(Q1, Q2, dQ1/dP1, dQ2/dP2, Q_P, dQ_P/dPs) of a valve with four edge gains, an
-    asymmetric deadband and a rated flow (effects.valve_flows_asym)."""
+    asymmetric deadband and a rated flow (effects.valve_flows_asym).
+    """
     if xv > d_ext:
         xe = xv - d_ext
         ra, da = orifice_root(ps - p1)
@@ -342,7 +349,8 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
 def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.ndarray
                ) -> tuple[float, float]:
     """(x_v+, speed+): the first- or second-order spool, rate-limited if ``eg[EG_RATE]``
-    > 0 (effects.spool_step; the transition matrix in ``eg[EG_PHI0:EG_PHI3 + 1]``)."""
+    > 0 (effects.spool_step; the transition matrix in ``eg[EG_PHI0:EG_PHI3 + 1]``).
+    """
     if eg[EG_SECOND_ORDER] == 0.0:
         x_new = u + (xv - u) * decay
         w_new = (x_new - xv) / h
@@ -365,7 +373,8 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.nda
 def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: float,
                   c: float, p_crack: float, k_relief: float) -> float:
     """Linearly implicit step of the supply pressure (Pa), main relief exact
-    (effects.supply_update)."""
+    (effects.supply_update).
+    """
     den = 1.0 + h * c * dq_draw
     base = ps * den + h * c * (q_pump - q_draw)
     p_new = base / den
@@ -381,7 +390,8 @@ def hydraulics_effects(s: np.ndarray, aux: np.ndarray, io: np.ndarray, h: float,
                        cells: np.ndarray, tab: np.ndarray, tabulated: bool) -> bool:
     """:func:`hydraulics` with the plant effects (effects module docstring): asymmetric
     edges and deadband, rated flow, second-order or rate-limited spool, LuGre friction,
-    air in the oil, pump-limited supply; updates ``s`` and ``aux``."""
+    air in the oil, pump-limited supply; updates ``s`` and ``aux``.
+    """
     beta, pr, prel = gp[G_BETA], gp[G_PR], gp[G_PREL]
     cl, floor = gp[G_CL], gp[G_FLOOR]
     a0, npoly, pump = eg[EG_AIR], eg[EG_NPOLY], eg[EG_PUMP]
@@ -444,7 +454,8 @@ _WARM: list[float] = []
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel with the plant's argument types,
-    once per process; returns the seconds the first call took (0 afterwards)."""
+    once per process; returns the seconds the first call took (0 afterwards).
+    """
     if _WARM:
         return 0.0
     t0 = time.perf_counter()

@@ -81,6 +81,7 @@ from exca_funnel_control.model.hydraulics import (
 )
 from exca_funnel_control.model.kinematics import CylinderKinematics
 from exca_funnel_control.model.params import Machine, PlantDeviation
+from exca_plant_sim import kernels
 from exca_plant_sim.effects import (
     BRISTLE_ZETA,
     bulk_modulus,
@@ -93,7 +94,6 @@ from exca_plant_sim.effects import (
     supply_update,
     valve_flows_asym,
 )
-from exca_plant_sim import kernels
 from exca_plant_sim.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -119,10 +119,10 @@ class PlantSettings:
 
     def __post_init__(self) -> None:
         if not (0.0 < self.substep_s <= 2.0e-3):
-            raise ValueError(f"substep_s = {self.substep_s!r}: must be in (0, 2e-3] s "
-                             "(the stability bound in the module docstring)")
+            raise ValueError(f'substep_s = {self.substep_s!r}: must be in (0, 2e-3] s '
+                             '(the stability bound in the module docstring)')
         if not (self.stop_stiffness_Nm_per_rad > 0.0 and self.stop_damping_ratio >= 0.0):
-            raise ValueError("stop_stiffness_Nm_per_rad must be > 0 and stop_damping_ratio >= 0")
+            raise ValueError('stop_stiffness_Nm_per_rad must be > 0 and stop_damping_ratio >= 0')
 
 
 def _shift_centres_of_mass(rigid: RigidBodyModel, dx: tuple[float, float, float],
@@ -130,7 +130,8 @@ def _shift_centres_of_mass(rigid: RigidBodyModel, dx: tuple[float, float, float]
     """Move each link's centre of mass by (dx, dz) m in its own frame, in the plant's own
     Pinocchio model (mass and rotational inertia about the centre of mass kept). The
     payload is added to the shifted bucket (``RigidBodyModel.set_payload`` starts from
-    the link inertias it held when built, which this updates too)."""
+    the link inertias it held when built, which this updates too).
+    """
     for i, jid in enumerate(range(1, 4)):
         old = rigid.model.inertias[jid]
         lever = old.lever.copy() + np.array([dx[i], 0.0, dz[i]])
@@ -205,7 +206,8 @@ class ExcavatorPlant:
 
     def _setup_kernel_data(self) -> None:
         """The arrays of :mod:`exca_plant_sim.kernels` (its layouts): plant-wide data, per
-        joint data, the kinematics tables."""
+        joint data, the kinematics tables.
+        """
         gp = np.zeros(kernels.N_GP)
         gp[kernels.G_BETA], gp[kernels.G_PS], gp[kernels.G_PR] = self._beta, self._ps, self._pr
         gp[kernels.G_PREL], gp[kernels.G_CL] = self._prel, self._CL
@@ -239,7 +241,7 @@ class ExcavatorPlant:
                           for i in range(3))
         self._qmax = tuple(q * LPM for q in fx.flow_max_lpm)
         self._lugre = None
-        if fx.friction_law == "lugre":
+        if fx.friction_law == 'lugre':
             J = self._smallest_joint_inertias()
             self._lugre = []
             for i in range(3):
@@ -251,9 +253,9 @@ class ExcavatorPlant:
                 # stick mode sqrt(sigma0 / J) must be resolved by the substep (symplectic
                 # Euler: omega h < 2; 0.5 leaves a margin)
                 if math.sqrt(sigma0 / J[i]) * self.settings.substep_s > 0.5:
-                    raise ValueError(f"presliding_rad = {fx.presliding_rad}: the bristle mode "
-                                     f"of joint {i} is too stiff for substep_s = "
-                                     f"{self.settings.substep_s} (raise presliding_rad)")
+                    raise ValueError(f'presliding_rad = {fx.presliding_rad}: the bristle mode '
+                                     f'of joint {i} is too stiff for substep_s = '
+                                     f'{self.settings.substep_s} (raise presliding_rad)')
             self._lugre = tuple(self._lugre)
         self._pump = fx.pump_flow_lpm * LPM
         self._vs = fx.supply_volume_m3
@@ -270,13 +272,13 @@ class ExcavatorPlant:
                 ep[i, k.E_FC:k.E_SIGMA2 + 1] = self._lugre[i]
         eg[k.EG_AIR], eg[k.EG_NPOLY] = self._air
         eg[k.EG_RATE] = fx.spool_rate_V_per_s
-        eg[k.EG_SECOND_ORDER] = 1.0 if fx.spool_model == "second_order" else 0.0
+        eg[k.EG_SECOND_ORDER] = 1.0 if fx.spool_model == 'second_order' else 0.0
         eg[k.EG_LUGRE] = 1.0 if self._lugre is not None else 0.0
         eg[k.EG_PUMP], eg[k.EG_VS] = self._pump, self._vs
         eg[k.EG_PCRACK], eg[k.EG_KMAIN] = self._p_crack, self._k_main
 
     def _smallest_joint_inertias(self) -> tuple[float, float, float]:
-        """min over 27 poses of the joint range of each M_ii (kg m^2)."""
+        """Min over 27 poses of the joint range of each M_ii (kg m^2)."""
         lo, hi = self.kin.q_lower, self.kin.q_upper
         best = [math.inf] * 3
         for a in (0.0, 0.5, 1.0):
@@ -292,7 +294,7 @@ class ExcavatorPlant:
 
     def _phi(self, h: float) -> tuple[float, ...] | None:
         """The second-order spool's transition over ``h`` (None for a first-order spool)."""
-        if self.effects.spool_model != "second_order":
+        if self.effects.spool_model != 'second_order':
             return None
         phi = self._phi_cache.get(h)
         if phi is None:
@@ -317,7 +319,7 @@ class ExcavatorPlant:
         q0 = np.asarray(q0, dtype=float)
         lo, hi = self.kin.q_lower, self.kin.q_upper
         if q0.shape != (3,) or not np.all(np.isfinite(q0)) or np.any(q0 < lo) or np.any(q0 > hi):
-            raise ValueError(f"q0 = {q0}: must be 3 finite angles within {lo} .. {hi} rad")
+            raise ValueError(f'q0 = {q0}: must be 3 finite angles within {lo} .. {hi} rad')
         grav = self.rigid.gravity(q0)
         x = np.zeros(N_STATE)
         x[Q] = q0
@@ -331,7 +333,7 @@ class ExcavatorPlant:
                 p2 = (self._A1[i] * p1 - force) / self._A2[i]
             x[6 + 2 * i], x[7 + 2 * i] = p1, p2
         if np.any(x[P] > self._prel):
-            raise ValueError(f"q0 = {q0}: holding it needs more than the relief pressure")
+            raise ValueError(f'q0 = {q0}: holding it needs more than the relief pressure')
         self.aux = self._aux_at_rest()
         return x
 
@@ -359,7 +361,8 @@ class ExcavatorPlant:
     def fire_due_events(self, t: float, q: FloatArray) -> None:
         """Fire the scenario's payload events due at ``t`` (s) with the arm at ``q`` (rad)
         and load the bucket with them (e.g. a payload held from t = 0, before
-        :meth:`equilibrium`)."""
+        :meth:`equilibrium`).
+        """
         self._update_environment(t, np.asarray(q, dtype=float))
 
     def _update_environment(self, t: float, q: FloatArray) -> FloatArray:
@@ -432,10 +435,10 @@ class ExcavatorPlant:
         it raises NotImplementedError (:meth:`step` is then the model).
         """
         fx = self.effects
-        if self._fx_loop and (fx.spool_model != "first_order" or fx.spool_rate_V_per_s > 0.0
-                              or fx.friction_law != "tanh" or fx.pump_flow_lpm > 0.0):
-            raise NotImplementedError("derivatives(): the second-order or rate-limited spool,"
-                                      " LuGre friction and the pump have state outside x")
+        if self._fx_loop and (fx.spool_model != 'first_order' or fx.spool_rate_V_per_s > 0.0
+                              or fx.friction_law != 'tanh' or fx.pump_flow_lpm > 0.0):
+            raise NotImplementedError('derivatives(): the second-order or rate-limited spool,'
+                                      ' LuGre friction and the pump have state outside x')
         x = np.asarray(x, dtype=float)
         u = self.saturate(u)
         q, v, p, xv = x[Q], x[V], x[P], x[XV]
@@ -478,7 +481,7 @@ class ExcavatorPlant:
         Returns the new state; ``x`` is not modified.
         """
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt = {dt!r}: must be finite and > 0")
+            raise ValueError(f'dt = {dt!r}: must be finite and > 0')
         s = np.array(x, dtype=float).reshape(N_STATE)          # a copy
         umax = self._umax
         io = np.zeros((kernels.N_IO, 3))
@@ -575,7 +578,8 @@ class ExcavatorPlant:
     def _reference_step(self, t: float, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
         """:meth:`step` written plainly: numpy, the hydraulics functions, the kinematics
         the settings select, Pinocchio FK for the tip, the scenario every substep. The
-        specification that the fast loop is tested against; not used by the simulator."""
+        specification that the fast loop is tested against; not used by the simulator.
+        """
         u = self.saturate(u)
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))
         h = dt / n
@@ -634,7 +638,8 @@ class ExcavatorPlant:
                                    decays: list[float]) -> None:
         """:meth:`_reference_substep` with the effects (the specification of
         :func:`~exca_plant_sim.kernels.hydraulics_effects`): numpy state, the scenario every substep, the
-        kinematics functions, the laws of :mod:`exca_plant_sim.effects`."""
+        kinematics functions, the laws of :mod:`exca_plant_sim.effects`.
+        """
         q = x[Q]
         tau_d = self._update_environment(t, q)
         tau = np.zeros(3)

@@ -32,11 +32,11 @@ class TorqueStep:
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.t_start_s) or self.t_start_s < 0.0:
-            raise ValueError(f"TorqueStep.t_start_s = {self.t_start_s!r}: must be finite and >= 0")
+            raise ValueError(f'TorqueStep.t_start_s = {self.t_start_s!r}: must be finite and >= 0')
         if len(self.torque_Nm) != 3 or not all(math.isfinite(v) for v in self.torque_Nm):
-            raise ValueError(f"TorqueStep.torque_Nm = {self.torque_Nm!r}: must be 3 finite numbers")
+            raise ValueError(f'TorqueStep.torque_Nm = {self.torque_Nm!r}: must be 3 finite numbers')
         if not self.duration_s > 0.0:
-            raise ValueError(f"TorqueStep.duration_s = {self.duration_s!r}: must be > 0")
+            raise ValueError(f'TorqueStep.duration_s = {self.duration_s!r}: must be > 0')
 
     def torque(self, t: float) -> FloatArray:
         if self.t_start_s <= t < self.t_start_s + self.duration_s:
@@ -60,9 +60,9 @@ class PayloadEvent:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mass_kg) and self.mass_kg >= 0.0):
-            raise ValueError(f"PayloadEvent.mass_kg = {self.mass_kg!r}: must be finite and >= 0")
+            raise ValueError(f'PayloadEvent.mass_kg = {self.mass_kg!r}: must be finite and >= 0')
         if (self.t_s is None) == (self.tip_x_below_m is None):
-            raise ValueError("PayloadEvent: give exactly one of t_s and tip_x_below_m")
+            raise ValueError('PayloadEvent: give exactly one of t_s and tip_x_below_m')
 
 
 #: rad: the largest initial offset a scenario may ask (about 6 deg): C1's initial funnel
@@ -76,7 +76,7 @@ class Scenario:
 
     torque_steps: Sequence[TorqueStep] = ()
     payloads: Sequence[PayloadEvent] = ()
-    name: str = "custom"
+    name: str = 'custom'
     #: rad (boom, arm, bucket): the plant starts this far from the reference's start, so
     #: the run begins with a tracking error (the funnel's transient; at most
     #: MAX_INITIAL_OFFSET_RAD a joint)
@@ -87,8 +87,8 @@ class Scenario:
         offset = tuple(self.initial_offset_rad)
         if len(offset) != 3 or not all(math.isfinite(v) and abs(v) <= MAX_INITIAL_OFFSET_RAD
                                        for v in offset):
-            raise ValueError(f"scenario initial_offset_rad = {offset!r}: must be 3 numbers "
-                             f"of at most {MAX_INITIAL_OFFSET_RAD} rad")
+            raise ValueError(f'scenario initial_offset_rad = {offset!r}: must be 3 numbers '
+                             f'of at most {MAX_INITIAL_OFFSET_RAD} rad')
         self.reset()
 
     def reset(self) -> None:
@@ -121,21 +121,21 @@ class Scenario:
         return fired[-1].position_in_bucket_m if fired else (0.30, 0.05)
 
     @staticmethod
-    def from_dict(data: Mapping[str, Any] | None, name: str = "custom") -> "Scenario":
+    def from_dict(data: Mapping[str, Any] | None, name: str = 'custom') -> "Scenario":
         """Build from ``{"torque_steps": [{t_start_s, torque_Nm, duration_s}], "payloads": [...]}``."""
         data = dict(data or {})
-        unknown = set(data) - {"torque_steps", "payloads", "name", "initial_offset_rad"}
+        unknown = set(data) - {'torque_steps', 'payloads', 'name', 'initial_offset_rad'}
         if unknown:
-            raise ValueError(f"scenario: unknown key(s) {sorted(unknown)}")
-        steps = [TorqueStep(float(s["t_start_s"]), tuple(float(v) for v in s["torque_Nm"]),  # type: ignore[arg-type]
-                            float(s.get("duration_s", math.inf))) for s in data.get("torque_steps", [])]
+            raise ValueError(f'scenario: unknown key(s) {sorted(unknown)}')
+        steps = [TorqueStep(float(s['t_start_s']), tuple(float(v) for v in s['torque_Nm']),  # type: ignore[arg-type]
+                            float(s.get('duration_s', math.inf))) for s in data.get('torque_steps', [])]
         loads = []
-        for p in data.get("payloads", []):
-            pos = tuple(float(v) for v in p.get("position_in_bucket_m", (0.30, 0.05)))
-            loads.append(PayloadEvent(float(p["mass_kg"]),
-                                      None if p.get("t_s") is None else float(p["t_s"]),
-                                      None if p.get("tip_x_below_m") is None else float(p["tip_x_below_m"]),
+        for p in data.get('payloads', []):
+            pos = tuple(float(v) for v in p.get('position_in_bucket_m', (0.30, 0.05)))
+            loads.append(PayloadEvent(float(p['mass_kg']),
+                                      None if p.get('t_s') is None else float(p['t_s']),
+                                      None if p.get('tip_x_below_m') is None else float(p['tip_x_below_m']),
                                       pos))  # type: ignore[arg-type]
-        offset = tuple(float(v) for v in data.get("initial_offset_rad", (0.0, 0.0, 0.0)))
-        return Scenario(steps, loads, name=str(data.get("name", name)),
+        offset = tuple(float(v) for v in data.get('initial_offset_rad', (0.0, 0.0, 0.0)))
+        return Scenario(steps, loads, name=str(data.get('name', name)),
                         initial_offset_rad=offset)  # type: ignore[arg-type]

@@ -50,18 +50,18 @@ class SensorSettings:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10000.0):
-            raise ValueError(f"rate_hz = {self.rate_hz!r}: must be in [1, 10000]")
-        for name in ("stroke_noise_m", "pressure_noise_Pa", "latency_s", "stroke_resolution_m"):
+            raise ValueError(f'rate_hz = {self.rate_hz!r}: must be in [1, 10000]')
+        for name in ('stroke_noise_m', 'pressure_noise_Pa', 'latency_s', 'stroke_resolution_m'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name} = {v!r}: must be finite and >= 0")
-        for name, lo, hi in (("pressure_offset_Pa", -5.0e6, 5.0e6), ("pressure_gain", 0.5, 1.5)):
+                raise ValueError(f'{name} = {v!r}: must be finite and >= 0')
+        for name, lo, hi in (('pressure_offset_Pa', -5.0e6, 5.0e6), ('pressure_gain', 0.5, 1.5)):
             try:
                 v = tuple(float(x) for x in getattr(self, name))
             except TypeError as exc:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be 6 numbers") from exc
+                raise ValueError(f'{name} = {getattr(self, name)!r}: must be 6 numbers') from exc
             if len(v) != 6 or not all(math.isfinite(x) and lo <= x <= hi for x in v):
-                raise ValueError(f"{name} = {v!r}: must be 6 numbers in [{lo:g}, {hi:g}]")
+                raise ValueError(f'{name} = {v!r}: must be 6 numbers in [{lo:g}, {hi:g}]')
             object.__setattr__(self, name, v)
 
 

@@ -126,7 +126,7 @@ def realtime_factor(duration_s: float) -> float:
         x = plant.step(t, x, u, dt)
     wall = time.perf_counter() - t0
     if not np.all(np.isfinite(x)):
-        raise RuntimeError("the benchmark run diverged")
+        raise RuntimeError('the benchmark run diverged')
     return duration_s / wall
 
 
@@ -142,37 +142,38 @@ print(json.dumps({"import_numba_s": t1 - t0, "warm_up_s": kernels.warm_up()}))
 
 def startup_times() -> tuple[dict, dict]:
     """(cold, warm): ``import numba`` and :func:`kernels.warm_up` seconds in a process with
-    an empty numba cache, then in one with the cache the first wrote."""
+    an empty numba cache, then in one with the cache the first wrote.
+    """
     out = []
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for _ in range(2):
-            proc = subprocess.run([sys.executable, "-c", STARTUP], env=env, check=True,
+            proc = subprocess.run([sys.executable, '-c', STARTUP], env=env, check=True,
                                   capture_output=True, text=True)
             out.append(json.loads(proc.stdout))
     return out[0], out[1]
 
 
 def summary(name: str, values: list[float], unit: str) -> str:
-    return (f"{name:<28s} median {statistics.median(values):9.2f} {unit}   "
-            f"(min {min(values):.2f}, max {max(values):.2f}, n = {len(values)})")
+    return (f'{name:<28s} median {statistics.median(values):9.2f} {unit}   '
+            f'(min {min(values):.2f}, max {max(values):.2f}, n = {len(values)})')
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated s per realtime run")
-    ap.add_argument("--startup", action="store_true",
+    ap.add_argument('--repeats', type=int, default=7)
+    ap.add_argument('--duration', type=float, default=20.0, help='simulated s per realtime run')
+    ap.add_argument('--startup', action='store_true',
                     help="also time the kernels' first compile and cached start-up")
     args = ap.parse_args()
     sub = [time_substeps() for _ in range(args.repeats)]
     stop = [time_substeps_on_stops() for _ in range(args.repeats)]
     sen = [time_sensors() for _ in range(args.repeats)]
     rtf = [realtime_factor(args.duration) for _ in range(args.repeats)]
-    print(summary("plant substep", sub, "µs"))
-    print(summary("plant substep on the stops", stop, "µs"))
-    print(summary("sensor sample", sen, "µs"))
-    print(summary(f"plant+sensors RTF ({args.duration:g} s)", rtf, "x real time"))
+    print(summary('plant substep', sub, 'µs'))
+    print(summary('plant substep on the stops', stop, 'µs'))
+    print(summary('sensor sample', sen, 'µs'))
+    print(summary(f'plant+sensors RTF ({args.duration:g} s)', rtf, 'x real time'))
     print(f"{'wall for the run':<28s} median {args.duration / statistics.median(rtf):9.3f} s")
     if args.startup:
         cold, warm = startup_times()
@@ -182,5 +183,5 @@ def main() -> None:
         print(f"{'kernels: from the cache':<28s} {warm['warm_up_s']:9.2f} s")
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -25,15 +25,15 @@ def publish(points: int) -> None:
 
     from exca_funnel_control.ros.common import joint_trajectory_msg
     rclpy.init()
-    node = rclpy.create_node("estop_latency_big_trajectory")
-    pub = node.create_publisher(JointTrajectory, "/funnel_controller/joint_trajectory", 10)
+    node = rclpy.create_node('estop_latency_big_trajectory')
+    pub = node.create_publisher(JointTrajectory, '/funnel_controller/joint_trajectory', 10)
     msg = joint_trajectory_msg(np.arange(1, points + 1) * 1e-3,
                                np.tile([0.1656, -0.8577, -1.4024], (points, 1)))
     deadline = time.time() + 10.0
     while pub.get_subscription_count() == 0 and time.time() < deadline:
         time.sleep(0.01)
     time.sleep(0.3)
-    print("PUBLISH", time.monotonic(), flush=True)
+    print('PUBLISH', time.monotonic(), flush=True)
     pub.publish(msg)
     time.sleep(1.0)
     node.destroy_node()
@@ -64,24 +64,24 @@ def main(points: int) -> None:
     rclpy.init(context=ctx)
     # stale_timeout 5 s: this measures the e-stop, not this VM's scheduling gaps
     node = FunnelControllerNode(context=ctx, parameter_overrides=[
-        Parameter("autostart", value=True), Parameter("controller", value="PID"),
-        Parameter("stale_timeout", value=5.0)])
+        Parameter('autostart', value=True), Parameter('controller', value='PID'),
+        Parameter('stale_timeout', value=5.0)])
     main_ex = GroupExecutor(context=ctx, exclude=[node.safety_callback_group])
     main_ex.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
     ticks: list[float] = []
     tick = node._timer.callback
     node._timer.callback = lambda: (ticks.append(time.monotonic()), tick())
-    peer = Node("estop_latency_peer", context=ctx)
+    peer = Node('estop_latency_peer', context=ctx)
     peer_ex = SingleThreadedExecutor(context=ctx)
     peer_ex.add_node(peer)
     commands: list[float] = []
-    peer.create_subscription(Float64MultiArray, "/valve_voltages",
+    peer.create_subscription(Float64MultiArray, '/valve_voltages',
                              lambda m: commands.append(time.monotonic()),
                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    pub_joints = peer.create_publisher(JointState, "/joint_states", 10)
-    pub_pressures = peer.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
-    pub_estop = peer.create_publisher(Bool, "/emergency_stop", 10)
+    pub_joints = peer.create_publisher(JointState, '/joint_states', 10)
+    pub_pressures = peer.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
+    pub_estop = peer.create_publisher(Bool, '/emergency_stop', 10)
     running = True
 
     def spin(executor: object) -> None:
@@ -100,7 +100,7 @@ def main(points: int) -> None:
     while time.monotonic() < end:
         feed()
         time.sleep(0.005)
-    child = subprocess.Popen([sys.executable, __file__, "--publish", str(points)],
+    child = subprocess.Popen([sys.executable, __file__, '--publish', str(points)],
                              stdout=subprocess.PIPE, text=True)
     t_pub = float(child.stdout.readline().split()[1])
     latencies = []
@@ -129,8 +129,8 @@ def main(points: int) -> None:
     rclpy.try_shutdown(context=ctx)
 
 
-if __name__ == "__main__":
-    if len(sys.argv) > 2 and sys.argv[1] == "--publish":
+if __name__ == '__main__':
+    if len(sys.argv) > 2 and sys.argv[1] == '--publish':
         publish(int(sys.argv[2]))
     else:
         main(int(sys.argv[1]) if len(sys.argv) > 1 else 200000)

@@ -47,7 +47,6 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from exca_funnel_control.control.factory import make_controller
 from exca_funnel_control.evaluation.bench import (
     machine_info,
     percentiles,
@@ -89,21 +88,21 @@ def _pieces() -> dict[str, Callable[[], object]]:
         pin.rnea(model, data, q, v, a)
 
     pieces: dict[str, Callable[[], object]] = {
-        "empty call": lambda: None,
-        "np.array(3 floats)": lambda: np.array(values),
-        "float loop": float_loop,
-        "pin.crba": lambda: pin.crba(model, data, q),
-        "pin.crba + 2 pin.rnea": pin_three,
+        'empty call': lambda: None,
+        'np.array(3 floats)': lambda: np.array(values),
+        'float loop': float_loop,
+        'pin.crba': lambda: pin.crba(model, data, q),
+        'pin.crba + 2 pin.rnea': pin_three,
     }
     kernel = _compiled_kernel()
     if kernel is not None:
-        pieces["compiled kernel"] = kernel
+        pieces['compiled kernel'] = kernel
 
         def compiled_step() -> np.ndarray:
             pin_three()
             kernel()
             return np.array(values)
-        pieces["compiled kernel + pin + output"] = compiled_step
+        pieces['compiled kernel + pin + output'] = compiled_step
     return pieces
 
 
@@ -154,34 +153,34 @@ def _compiled_kernel() -> Callable[[], object] | None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="timed calls per row")
-    parser.add_argument("--sleep-ms", type=float, default=9.0,
-                        help="asleep before each paced call (ms)")
-    parser.add_argument("--json", type=Path, help="also write the table here")
+    parser.add_argument('--steps', type=int, default=400, help='timed calls per row')
+    parser.add_argument('--sleep-ms', type=float, default=9.0,
+                        help='asleep before each paced call (ms)')
+    parser.add_argument('--json', type=Path, help='also write the table here')
     args = parser.parse_args(argv)
     sleep_s = args.sleep_ms * 1e-3
     rows: dict[str, dict[str, dict[str, float]]] = {}
     for name, fn in _pieces().items():
-        rows[name] = {"paced": time_call(fn, args.steps, sleep_s),
-                      "back_to_back": time_call(fn, 10 * args.steps, 0.0)}
+        rows[name] = {'paced': time_call(fn, args.steps, sleep_s),
+                      'back_to_back': time_call(fn, 10 * args.steps, 0.0)}
     recording = record_closed_loop(args.steps * 0.01 + 0.1)
-    for kind in ("PID", "C1"):
-        rows[f"{kind} step"] = {"paced": time_controller(kind, recording, paced=True),
-                                "back_to_back": time_controller(kind, recording, paced=False)}
+    for kind in ('PID', 'C1'):
+        rows[f'{kind} step'] = {'paced': time_controller(kind, recording, paced=True),
+                                'back_to_back': time_controller(kind, recording, paced=False)}
     width = max(map(len, rows))
     print(f"{'piece':{width}}  paced p50 / p99 (µs)   back to back p50 / p99 (µs)")
     for name, r in rows.items():
-        p, h = r["paced"], r["back_to_back"]
+        p, h = r['paced'], r['back_to_back']
         print(f"{name:{width}}  {p['p50']:8.1f} / {p['p99']:7.1f}     "
               f"{h['p50']:8.1f} / {h['p99']:7.1f}")
     if args.json:
         machine = machine_info()
-        machine["python_implementation"] = platform.python_implementation()
+        machine['python_implementation'] = platform.python_implementation()
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rows": rows, "sleep_ms": args.sleep_ms,
-                                         "machine": machine}, indent=2) + "\n")
+        args.json.write_text(json.dumps({'rows': rows, 'sleep_ms': args.sleep_ms,
+                                         'machine': machine}, indent=2) + '\n')
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

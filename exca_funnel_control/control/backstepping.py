@@ -102,14 +102,15 @@ from exca_funnel_control.model.types import (
 FloatArray = NDArray[np.float64]
 T3 = tuple[float, float, float]
 
+
 @dataclass(frozen=True)
 class BacksteppingGains:
     """Gains of C1/C2/C3 (per joint: boom, arm, bucket). Defaults: docs/model.md, "gains"."""
 
-    variant: str = gain_field("C1", "C1 (exponential funnels), C2 (constant), C3 (none)",
+    variant: str = gain_field('C1', 'C1 (exponential funnels), C2 (constant), C3 (none)',
                               read_only=True)
-    nn_mode: str = gain_field("residual", "full: NNs learn all of G2, G3 (paper); residual: "
-                              "NNs learn what the nominal model leaves", read_only=True)
+    nn_mode: str = gain_field('residual', 'full: NNs learn all of G2, G3 (paper); residual: '
+                              'NNs learn what the nominal model leaves', read_only=True)
     # --- funnels (C1 exponential; C2 constant) ----------------------------------------
     # F1 keeps the paper's shape (phi0/phi = 2.5, decay 3.2 1/s) with the final width of the
     # paper's C2 funnel, 0.06 / 0.08 rad, instead of its 0.04 rad: the funnel's gain grows as
@@ -119,15 +120,15 @@ class BacksteppingGains:
     # 3.2 and 0.5 1/s) with widths sized to this bench: the paper's 0.16 rad/s and 20 kN
     # are inside the errors that the arm's overrunning load and the deviating plant cause,
     # and a discrete funnel near its edge is a high-gain loop (docs/model.md, "funnels").
-    phi0_1: T3 = gain_field((0.15, 0.2, 0.2), "funnel 1 opening phi0", "rad", 0.0, 10.0)
-    phi_1: T3 = gain_field((0.06, 0.08, 0.08), "funnel 1 final width phi", "rad", 1e-4, 10.0)
-    a_1: T3 = gain_field((3.2, 3.2, 3.2), "funnel 1 decay rate", "1/s", 0.0, 100.0)
-    phi0_2: T3 = gain_field((1.375, 2.0625, 4.125), "funnel 2 opening", "rad/s", 0.0, 100.0)
-    phi_2: T3 = gain_field((1.0, 1.5, 3.0), "funnel 2 final width", "rad/s", 1e-4, 100.0)
-    a_2: T3 = gain_field((3.2, 3.2, 3.2), "funnel 2 decay rate", "1/s", 0.0, 100.0)
-    phi0_3: T3 = gain_field((152.0, 152.0, 152.0), "funnel 3 opening", "kN", 0.0, 1e4)
-    phi_3: T3 = gain_field((80.0, 80.0, 80.0), "funnel 3 final width", "kN", 1e-3, 1e4)
-    a_3: T3 = gain_field((0.5, 0.5, 0.5), "funnel 3 decay rate", "1/s", 0.0, 100.0)
+    phi0_1: T3 = gain_field((0.15, 0.2, 0.2), 'funnel 1 opening phi0', 'rad', 0.0, 10.0)
+    phi_1: T3 = gain_field((0.06, 0.08, 0.08), 'funnel 1 final width phi', 'rad', 1e-4, 10.0)
+    a_1: T3 = gain_field((3.2, 3.2, 3.2), 'funnel 1 decay rate', '1/s', 0.0, 100.0)
+    phi0_2: T3 = gain_field((1.375, 2.0625, 4.125), 'funnel 2 opening', 'rad/s', 0.0, 100.0)
+    phi_2: T3 = gain_field((1.0, 1.5, 3.0), 'funnel 2 final width', 'rad/s', 1e-4, 100.0)
+    a_2: T3 = gain_field((3.2, 3.2, 3.2), 'funnel 2 decay rate', '1/s', 0.0, 100.0)
+    phi0_3: T3 = gain_field((152.0, 152.0, 152.0), 'funnel 3 opening', 'kN', 0.0, 1e4)
+    phi_3: T3 = gain_field((80.0, 80.0, 80.0), 'funnel 3 final width', 'kN', 1e-3, 1e4)
+    a_3: T3 = gain_field((0.5, 0.5, 0.5), 'funnel 3 decay rate', '1/s', 0.0, 100.0)
     # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
     # k1 by the gain rule (control/tuning.py): a third of the lowest hydraulic frequency
     # of the envelope (13.0, 8.8 rad/s for boom and arm: soft oil, heavy links, 100 kg, the
@@ -137,99 +138,99 @@ class BacksteppingGains:
     # and (30, 35, 30) 1/s, chosen on the training plants (docs/campaign.md, "margin"): a
     # force loop well above the joint's hydraulic frequency damps it; the boom's at 10 1/s,
     # just below its 13-28 rad/s, drove it into a growing 2 Hz oscillation on soft oil.
-    k1: T3 = gain_field((0.26, 0.23, 1.07), "step-1 gain (loop gain k1/F1)", "rad/s", 0.0, 1e3)
-    k2: T3 = gain_field((7.0, 21.0, 60.0), "step-2 gain (loop gain k2/F2)", "rad/s^2", 0.0, 1e4)
-    k3: T3 = gain_field((2400.0, 2800.0, 2400.0), "step-3 gain (loop gain k3/F3)", "kN/s", 0.0,
+    k1: T3 = gain_field((0.26, 0.23, 1.07), 'step-1 gain (loop gain k1/F1)', 'rad/s', 0.0, 1e3)
+    k2: T3 = gain_field((7.0, 21.0, 60.0), 'step-2 gain (loop gain k2/F2)', 'rad/s^2', 0.0, 1e4)
+    k3: T3 = gain_field((2400.0, 2800.0, 2400.0), 'step-3 gain (loop gain k3/F3)', 'kN/s', 0.0,
                         1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
     # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
-    gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), "N2 weight learning rate", "", 0.0, 1e7)
-    gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), "N2 offset learning rate", "", 0.0, 1e7)
-    sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), "N2 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), "N2 offset sigma-modification", "", 0.0, 1e4)
-    gamma_b3: T3 = gain_field((64000.0, 224000.0, 192000.0), "N3 weight learning rate", "", 0.0, 1e7)
-    gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), "N3 offset learning rate", "", 0.0, 1e7)
-    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), "N3 weight sigma-modification", "", 0.0, 1e4)
-    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), "N3 offset sigma-modification", "", 0.0, 1e4)
-    w_max2: T3 = gain_field((20.0, 20.0, 20.0), "N2 weight norm bound", "rad/s^2", 0.0, 1e6)
-    w_max3: T3 = gain_field((1e4, 1e4, 1e4), "N3 weight norm bound", "kN/s", 0.0, 1e8)
-    nn_speed_range: T3 = gain_field((0.5, 1.0, 1.0), "NN input range of joint speed (+-)",
-                                    "rad/s", 1e-3, 100.0)
-    nn_force_range: T3 = gain_field((60.0, 40.0, 40.0), "N3 input range of cylinder force (+-)",
-                                    "kN", 1e-3, 1e4)
+    gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 weight learning rate', '', 0.0, 1e7)
+    gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 offset learning rate', '', 0.0, 1e7)
+    sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 weight sigma-modification', '', 0.0, 1e4)
+    sigma_c2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 offset sigma-modification', '', 0.0, 1e4)
+    gamma_b3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 weight learning rate', '', 0.0, 1e7)
+    gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 offset learning rate', '', 0.0, 1e7)
+    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 weight sigma-modification', '', 0.0, 1e4)
+    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 offset sigma-modification', '', 0.0, 1e4)
+    w_max2: T3 = gain_field((20.0, 20.0, 20.0), 'N2 weight norm bound', 'rad/s^2', 0.0, 1e6)
+    w_max3: T3 = gain_field((1e4, 1e4, 1e4), 'N3 weight norm bound', 'kN/s', 0.0, 1e8)
+    nn_speed_range: T3 = gain_field((0.5, 1.0, 1.0), 'NN input range of joint speed (+-)',
+                                    'rad/s', 1e-3, 100.0)
+    nn_force_range: T3 = gain_field((60.0, 40.0, 40.0), 'N3 input range of cylinder force (+-)',
+                                    'kN', 1e-3, 1e4)
     # --- C3 (no funnel) gains, the paper's S1..S3 ----------------------------------------
-    s1: T3 = gain_field((2.0, 4.0, 4.0), "C3 step-1 gain S1", "1/s", 0.0, 1e3)
-    s2: T3 = gain_field((8.0, 28.0, 28.0), "C3 step-2 gain S2", "1/s", 0.0, 1e4)
-    s3: T3 = gain_field((10.0, 35.0, 35.0), "C3 step-3 gain S3", "1/s", 0.0, 1e4)
+    s1: T3 = gain_field((2.0, 4.0, 4.0), 'C3 step-1 gain S1', '1/s', 0.0, 1e3)
+    s2: T3 = gain_field((8.0, 28.0, 28.0), 'C3 step-2 gain S2', '1/s', 0.0, 1e4)
+    s3: T3 = gain_field((10.0, 35.0, 35.0), 'C3 step-3 gain S3', '1/s', 0.0, 1e4)
     # --- filters -------------------------------------------------------------------------
-    alpha2_dot: str = gain_field("reference", "how alpha2' is obtained: reference (derivative of "
+    alpha2_dot: str = gain_field('reference', "how alpha2' is obtained: reference (derivative of "
                                  "alpha2 along the reference, desired compensation) or filter "
                                  "(first-order command filter, dynamic surface control)", read_only=True)
     cross_term_3: T3 = gain_field((1.0, 1.0, 1.0), "scale of the step-3 cross term (1 = exact "
                                   "cancellation as in the proof, 0 = bounded by Young's "
-                                  "inequality instead)", "", 0.0, 1.0)
-    speed_limit: T3 = gain_field((1.0, 1.0, 1.5), "limit of the virtual speed command alpha1",
-                                 "rad/s", 0.01, 10.0)
-    schedule_gains: bool = gain_field(True, "scale k_j with F_j(t)/phi_j, so the loop gain near "
-                                      "zero error stays k_j/phi_j while a funnel is open",
+                                  "inequality instead)", '', 0.0, 1.0)
+    speed_limit: T3 = gain_field((1.0, 1.0, 1.5), 'limit of the virtual speed command alpha1',
+                                 'rad/s', 0.01, 10.0)
+    schedule_gains: bool = gain_field(True, 'scale k_j with F_j(t)/phi_j, so the loop gain near '
+                                      'zero error stays k_j/phi_j while a funnel is open',
                                       read_only=True)
-    gain_cap: float = gain_field(0.3, "smallest distance to the funnel edge used in the "
-                                 "transform, as a fraction of F (bounds the gain growth "
-                                 "z <= 1/cap; a breach is still flagged at |e| >= F)", "", 1e-3, 0.9)
-    command_filter_tau_s: float = gain_field(0.02, "command filter time constant for alpha2",
-                                             "s", 1e-4, 1.0)
+    gain_cap: float = gain_field(0.3, 'smallest distance to the funnel edge used in the '
+                                 'transform, as a fraction of F (bounds the gain growth '
+                                 'z <= 1/cap; a breach is still flagged at |e| >= F)', '', 1e-3, 0.9)
+    command_filter_tau_s: float = gain_field(0.02, 'command filter time constant for alpha2',
+                                             's', 1e-4, 1.0)
     # 30 rad/s: with the drive of the reference acceleration, the estimate lags any motion
     # the reference does not predict as a third-order filter of this bandwidth; at 15 rad/s
     # it lagged the cavitating arm's 2-3 Hz mode by 60-90 deg, which turned the speed loop's
     # damping into a push (docs/model.md, "gain rule").
-    observer_bandwidth: float = gain_field(30.0, "speed observer bandwidth", "rad/s", 1.0, 1e3)
-    observer_input: str = gain_field("reference", "acceleration the speed observer is driven by: "
-                                     "reference (robust to model error) or model (from the "
-                                     "measured force)", read_only=True)
+    observer_bandwidth: float = gain_field(30.0, 'speed observer bandwidth', 'rad/s', 1.0, 1e3)
+    observer_input: str = gain_field('reference', 'acceleration the speed observer is driven by: '
+                                     'reference (robust to model error) or model (from the '
+                                     'measured force)', read_only=True)
     observer_model_weight: T3 = gain_field(
         (0.0, 0.0, 0.0), "per joint, how much of the speed observer's drive is the model's "
         "acceleration for the measured force (1) rather than the reference acceleration (0); "
-        "observer_input model sets 1 for every joint", "", 0.0, 1.0)
+        "observer_input model sets 1 for every joint", '', 0.0, 1.0)
     # 1: the chamber at tank always counts, so H3 is overestimated under cavitation (the
     # force loop slows there, the safe side); with 0 the weight swung with the 0.07 MPa
     # pressure noise around tank pressure and the valve command with it (docs/model.md).
     cavitation_weight_floor: float = gain_field(
-        1.0, "least weight of a chamber that is being filled at tank pressure (cavitating) in "
-        "G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full", "",
+        1.0, 'least weight of a chamber that is being filled at tank pressure (cavitating) in '
+        'G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full', '',
         0.0, 1.0, read_only=True)
-    deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
+    deadband_compensation: bool = gain_field(True, 'add the nominal valve deadband to the command')
     # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more
     # (README "Before C1 runs a machine"); 0.01 V once the ramp test has measured it
     # (its estimates scatter by about 0.01 V: docs/commissioning.md).
-    deadband_smoothing_V: float = gain_field(0.05, "width w of the smooth deadband inverse "
-                                             "u = v + d tanh(v / w)", "V", 1e-3, 1.0)
+    deadband_smoothing_V: float = gain_field(0.05, 'width w of the smooth deadband inverse '
+                                             'u = v + d tanh(v / w)', 'V', 1e-3, 1.0)
     decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
                                      "torques and the reference's inertial coupling exact",
                                      read_only=True)
-    adapt: bool = gain_field(True, "run the adaptive laws (false: frozen networks)")
+    adapt: bool = gain_field(True, 'run the adaptive laws (false: frozen networks)')
     # 20 ms: four sensor periods, two control periods. A joint state is stale (0 V) at the
     # node's stale_timeout (50 ms) anyway; beyond a few periods the prediction is a guess.
     sample_age_max_s: float = gain_field(0.02, "largest sample age the state is predicted "
                                          "over, from the sample's time to the step's "
-                                         "(0 = use samples as they are)", "s", 0.0, 0.1)
+                                         "(0 = use samples as they are)", 's', 0.0, 0.1)
 
     def __post_init__(self) -> None:
-        if self.variant not in ("C1", "C2", "C3"):
-            raise ValueError(f"BacksteppingGains.variant = {self.variant!r}: must be C1, C2 or C3")
-        if self.alpha2_dot not in ("reference", "filter"):
-            raise ValueError(f"BacksteppingGains.alpha2_dot = {self.alpha2_dot!r}: must be "
-                             "reference or filter")
-        if self.observer_input not in ("reference", "model"):
-            raise ValueError(f"BacksteppingGains.observer_input = {self.observer_input!r}: must be "
-                             "reference or model")
-        if self.nn_mode not in ("full", "residual"):
-            raise ValueError(f"BacksteppingGains.nn_mode = {self.nn_mode!r}: must be full or residual")
+        if self.variant not in ('C1', 'C2', 'C3'):
+            raise ValueError(f'BacksteppingGains.variant = {self.variant!r}: must be C1, C2 or C3')
+        if self.alpha2_dot not in ('reference', 'filter'):
+            raise ValueError(f'BacksteppingGains.alpha2_dot = {self.alpha2_dot!r}: must be '
+                             'reference or filter')
+        if self.observer_input not in ('reference', 'model'):
+            raise ValueError(f'BacksteppingGains.observer_input = {self.observer_input!r}: must be '
+                             'reference or model')
+        if self.nn_mode not in ('full', 'residual'):
+            raise ValueError(f'BacksteppingGains.nn_mode = {self.nn_mode!r}: must be full or residual')
         for f in dataclasses.fields(self):
             if isinstance(f.default, tuple):
                 object.__setattr__(self, f.name, tuple(float(v) for v in getattr(self, f.name)))
                 if len(getattr(self, f.name)) != 3:
-                    raise ValueError(f"BacksteppingGains.{f.name} = {getattr(self, f.name)!r}: "
-                                     "must have 3 values (boom, arm, bucket)")
+                    raise ValueError(f'BacksteppingGains.{f.name} = {getattr(self, f.name)!r}: '
+                                     'must have 3 values (boom, arm, bucket)')
         validate_fields(self)
 
     @staticmethod
@@ -241,12 +242,12 @@ class BacksteppingGains:
         (the arm's for the bucket), with learning rates by the same rule as C1's
         (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s).
         """
-        base: dict[str, object] = {"variant": variant}
-        if variant == "C2":
+        base: dict[str, object] = {'variant': variant}
+        if variant == 'C2':
             base.update(phi0_1=(0.0, 0.0, 0.0), phi_1=(0.06, 0.08, 0.08), a_1=(0.0, 0.0, 0.0),
                         phi0_2=(0.0, 0.0, 0.0), a_2=(0.0, 0.0, 0.0),
                         phi0_3=(0.0, 0.0, 0.0), a_3=(0.0, 0.0, 0.0))
-        if variant == "C3":
+        if variant == 'C3':
             s2, s3 = np.array([8.0, 28.0, 28.0]), np.array([10.0, 35.0, 35.0])
             g2, g3 = tuple(3.0 * s2), tuple(1.0 * s3)
             base.update(gamma_b2=g2, gamma_c2=g2, sigma_b2=tuple(0.2 / np.array(g2)),
@@ -269,8 +270,8 @@ class NetworkView(NamedTuple):
 
 
 #: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
-SIGNALS = ("e1", "F1", "F1_C1", "e2", "F2", "e3", "F3", "z1", "z2", "z3", "alpha1", "alpha2",
-           "nn2", "nn3", "q_est", "qd_est", "force_kN", "u_raw")
+SIGNALS = ('e1', 'F1', 'F1_C1', 'e2', 'F2', 'e3', 'F3', 'z1', 'z2', 'z3', 'alpha1', 'alpha2',
+           'nn2', 'nn3', 'q_est', 'qd_est', 'force_kN', 'u_raw')
 
 
 # ------------------------------------------------------------------ the three steps
@@ -331,7 +332,8 @@ def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: 
     r"""The funnel part of steps 2 and 3: the transform of ``e`` in ``F``
     (:func:`~exca_funnel_control.control.funnel.transform1`: z, rho, D, breached) and the
     feedback :math:`-k(t)\,z + \frac{\dot F}{F} e`, :math:`k(t) = k F/\varphi` (k without
-    ``sched``)."""
+    ``sched``).
+    """
     z, rho, D, breached = transform1(e, F, cap)
     k_t = k * (F / phi if sched else 1.0)
     return z, rho, D, breached, -k_t * z + (dF / F) * e
@@ -426,7 +428,8 @@ def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
 # ------------------------------------------------------------------ around the steps
 def lyapunov_weights(gains: BacksteppingGains) -> tuple[list[float], list[float]]:
     r"""The weights :math:`c_2 = (\varphi_2/\varphi_1)^2`, :math:`c_3 = c_2(\varphi_3/\varphi_2)^2`
-    of :math:`V_3 = \sum_j \tfrac{c_j}{2} z_j^2 + \ldots` per joint (module docstring)."""
+    of :math:`V_3 = \sum_j \tfrac{c_j}{2} z_j^2 + \ldots` per joint (module docstring).
+    """
     c2 = [(p2 / p1) ** 2 for p1, p2 in zip(gains.phi_1, gains.phi_2)]
     return c2, [c * (p3 / p2) ** 2 for c, p2, p3 in zip(c2, gains.phi_2, gains.phi_3)]
 
@@ -440,7 +443,8 @@ def predict_motion(x1: list[float], x2: list[float], acc: list[float], age: floa
                    q_lo: list[float], q_hi: list[float]) -> tuple[list[float], list[float]]:
     r"""Angle and speed (rad, rad/s) advanced over the sample's ``age`` (s) with the
     acceleration ``acc`` that drives the observer: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}a`,
-    :math:`x_2 + \tau a`; the angle within the joint limits."""
+    :math:`x_2 + \tau a`; the angle within the joint limits.
+    """
     if age > 0.0:
         hh = 0.5 * age * age
         x1 = [x1[j] + age * x2[j] + hh * acc[j] for j in range(3)]
@@ -451,7 +455,8 @@ def predict_motion(x1: list[float], x2: list[float], acc: list[float], age: floa
 def predict_force(x3: list[float], G3: list[float], H3: list[float], u_prev: list[float],
                   age: float) -> list[float]:
     r"""Cylinder forces (kN) advanced over the sample's ``age`` (s) with the previous
-    command: :math:`x_3 + \tau(G_3 + H_3 u_{k-1})`."""
+    command: :math:`x_3 + \tau(G_3 + H_3 u_{k-1})`.
+    """
     return [x3[j] + age * (G3[j] + H3[j] * u_prev[j]) for j in range(3)]
 
 
@@ -459,7 +464,8 @@ def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
                    dt: float) -> tuple[list[float], list[float]]:
     r"""The first-order command filter :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 -
     \bar\alpha_2` (dynamic surface control): its rate now (kN/s) and its state after
-    ``dt`` s under a zero-order hold of :math:`\alpha_2` (exact)."""
+    ``dt`` s under a zero-order hold of :math:`\alpha_2` (exact).
+    """
     rate = [(alpha2[j] - alpha2_f[j]) / tau_c for j in range(3)]
     f = 1.0 - math.exp(-dt / tau_c)
     return rate, [alpha2_f[j] + f * (alpha2[j] - alpha2_f[j]) for j in range(3)]
@@ -482,7 +488,8 @@ def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V:
 def first_breach(flags: tuple[tuple[bool, ...], ...], errors: tuple[tuple[float, ...], ...],
                  bounds: tuple[tuple[float, ...], ...]) -> FunnelBreach | None:
     """The first breached funnel, by step and then joint (None: none); per step j = 1..3
-    ``flags[j-1]``, ``errors[j-1]`` and ``bounds[j-1]`` hold the three joints'."""
+    ``flags[j-1]``, ``errors[j-1]`` and ``bounds[j-1]`` hold the three joints'.
+    """
     for step_no, (f, e, F) in enumerate(zip(flags, errors, bounds), start=1):
         if True in f:
             j = f.index(True)
@@ -510,7 +517,7 @@ class BacksteppingController:
         self._gains1 = list(zip(g.k1, g.phi_1, g.speed_limit, g.s1))
         self._gains2 = list(zip(g.k2, g.phi_2, self._c2, g.s2))
         self._gains3 = list(zip(g.k3, g.phi_3, self._c2, self._c3, g.cross_term_3, g.s3))
-        self._law = (g.variant != "C3", g.schedule_gains, g.gain_cap)
+        self._law = (g.variant != 'C3', g.schedule_gains, g.gain_cap)
         m = model.machine
         lo, hi = m.q_lower, m.q_upper
         spd = np.array(g.nn_speed_range)
@@ -558,10 +565,11 @@ class BacksteppingController:
     def step(self, t: float, dt: float, measurement: ControllerInput,
              reference: Reference) -> ControlOutput:
         """One period: the state, :func:`step1` to :func:`step3` per joint, the valve command,
-        then the adaptive laws (Eqs. (35), (46)) with the command formed."""
+        then the adaptive laws (Eqs. (35), (46)) with the command formed.
+        """
         g, model = self.gains, self.model
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
+            raise ModelInputError(f'dt = {dt!r}: must be finite and > 0')
         q_m, p_m, (q_r, qd_r, qdd_r) = check_inputs(measurement.q, measurement.pressures,
                                                     reference)
         x1, x2, age = self._motion_estimate(t, dt, measurement, q_m, p_m, qdd_r)
@@ -569,7 +577,7 @@ class BacksteppingController:
         # estimated speed, G3 excites the bucket's hydraulic mode (docs/model.md)
         terms = model.terms(x1, qd_r, p_m, qdd_r)
         x3, H3_prev = self._force_estimate(age, p_m, terms)
-        tf, restart, full, law = t - self._t0, self._take_restart(), g.nn_mode == "full", self._law
+        tf, restart, full, law = t - self._t0, self._take_restart(), g.nn_mode == 'full', self._law
         fp1, fp2, fp3 = self._fp
         N = self.nn.evaluate(list(zip(x1 + x2, x2 + x3)))   # rows: (x1, x2) x 3, (x2, x3) x 3
         a2, rz2, out12 = [0.0] * 3, [0.0] * 3, []
@@ -612,7 +620,7 @@ class BacksteppingController:
         with ``observer_input = "model"``); its estimate is advanced over the age.
         """
         g, model, obs = self.gains, self.model, self.observer
-        w = (1.0, 1.0, 1.0) if g.observer_input == "model" else g.observer_model_weight
+        w = (1.0, 1.0, 1.0) if g.observer_input == 'model' else g.observer_model_weight
         if any(w):
             a_mod = (model.accel_from_force(obs.q, obs.v, model.force_kN(p_m))
                      if obs.initialized else [0.0, 0.0, 0.0])
@@ -628,7 +636,8 @@ class BacksteppingController:
     def _force_estimate(self, age: float, p_m: list[float], terms: NominalTerms
                         ) -> tuple[list[float], tuple[list[bool], list[float]] | None]:
         """x3 (kN): the measured force, advanced over the sample's age with the previous
-        command; and (directions, H3) of that prediction, for the command to reuse."""
+        command; and (directions, H3) of that prediction, for the command to reuse.
+        """
         u_prev = self._u_prev
         if age > 0.0 and u_prev is not None:
             ways = [v >= 0.0 for v in u_prev]
@@ -638,7 +647,8 @@ class BacksteppingController:
 
     def _take_restart(self) -> bool:
         """True once after :meth:`restart_funnel`: the funnels are then the nominal ones,
-        to be opened around this step's errors, and the alpha2 filters start over."""
+        to be opened around this step's errors, and the alpha2 filters start over.
+        """
         if not self._restart_pending:
             return False
         self._restart_pending = False
@@ -658,7 +668,7 @@ class BacksteppingController:
         differenced over the period. ``"filter"``: :func:`command_filter`'s state and rate.
         """
         g = self.gains
-        if g.alpha2_dot == "filter":
+        if g.alpha2_dot == 'filter':
             alpha2_f = list(alpha2) if self._alpha2_f is None else self._alpha2_f
             rate, self._alpha2_f = command_filter(alpha2, alpha2_f, g.command_filter_tau_s, dt)
             return alpha2_f, rate
@@ -683,7 +693,8 @@ class BacksteppingController:
                 N: list[float], x1: list[float], x2: list[float], x3: list[float],
                 u: list[float], u_raw: list[float]) -> ControlOutput:
         """The command, the signals (:data:`SIGNALS`) and the first breach of the step's own
-        funnels (C1, C2); every controller reports C1's e1 funnel for the statistics."""
+        funnels (C1, C2); every controller reports C1's e1 funnel for the statistics.
+        """
         e1, F1, e2, F2, z1, z2, alpha1, b1, b2 = zip(*out12)
         e3, F3, z3, b3 = zip(*out3)
         breach = first_breach((b1, b2, b3), (e1, e2, e3), (F1, F2, F3))
@@ -694,12 +705,12 @@ class BacksteppingController:
 
     # ------------------------------------------------------------------ run-time gains
     #: gains whose change moves the RBF centres: the weights then belong to other inputs
-    NN_LAYOUT_GAINS = ("nn_speed_range", "nn_force_range", "nn_mode")
+    NN_LAYOUT_GAINS = ('nn_speed_range', 'nn_force_range', 'nn_mode')
     #: gains that shape the funnels: the funnels restart (open around the errors) with them
-    FUNNEL_GAINS = tuple(f"{name}_{j}" for j in (1, 2, 3) for name in ("phi0", "phi", "a"))
+    FUNNEL_GAINS = tuple(f'{name}_{j}' for j in (1, 2, 3) for name in ('phi0', 'phi', 'a'))
 
     def with_gains(self, gains: BacksteppingGains, t: float
-                   ) -> tuple["BacksteppingController", list[str]]:
+                   ) -> tuple['BacksteppingController', list[str]]:
         """A controller with ``gains`` that keeps this one's learned state where it still
         means something, as control_toolbox's PID keeps its integrator when its gains
         change (the ROS node calls it on ``ros2 param set``; this one is left as it was).
@@ -717,8 +728,8 @@ class BacksteppingController:
             The new controller, and what of the state was reset (empty: all kept).
         """
         if gains.variant != self.gains.variant:
-            raise ValueError(f"with_gains: variant {gains.variant!r} differs from "
-                             f"{self.gains.variant!r} (build a new controller instead)")
+            raise ValueError(f'with_gains: variant {gains.variant!r} differs from '
+                             f'{self.gains.variant!r} (build a new controller instead)')
         new = BacksteppingController(gains, self.model)
         reset: list[str] = []
         if all(getattr(gains, f) == getattr(self.gains, f) for f in self.NN_LAYOUT_GAINS):
@@ -726,8 +737,8 @@ class BacksteppingController:
             new.nn._eps = list(self.nn._eps)
             new.nn.X[:] = self.nn.X
         else:
-            reset.append("the network weights (nn_speed_range / nn_force_range move the "
-                         "RBF centres)")
+            reset.append('the network weights (nn_speed_range / nn_force_range move the '
+                         'RBF centres)')
         new.observer = self.observer.with_bandwidth(gains.observer_bandwidth)
         new._alpha2_f = None if self._alpha2_f is None else list(self._alpha2_f)
         new._alpha2_ref_prev = (None if self._alpha2_ref_prev is None
@@ -738,5 +749,5 @@ class BacksteppingController:
             new._fp = [list(fp) for fp in self._fp]
         else:
             new.restart_funnel(t)
-            reset.append(f"the funnels (restarted at t = {t:.3f} s around the errors)")
+            reset.append(f'the funnels (restarted at t = {t:.3f} s around the errors)')
         return new, reset

@@ -29,11 +29,12 @@ C1_F1 = Funnel(phi0=np.array([0.15, 0.2, 0.2]), phi=np.array([0.06, 0.08, 0.08])
 
 def floats(name: str, value: FloatArray, n: int) -> list[float]:
     """``value`` as a list of ``n`` floats; ModelInputError naming ``name`` if its shape is
-    not (n,)."""
+    not (n,).
+    """
     arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else \
         np.asarray(value, dtype=float)
     if arr.shape != (n,):
-        raise ModelInputError(f"{name}: expected {n} values, got shape {arr.shape}")
+        raise ModelInputError(f'{name}: expected {n} values, got shape {arr.shape}')
     return arr.tolist()
 
 
@@ -49,8 +50,8 @@ def check_inputs(q: FloatArray, pressures: FloatArray,
 
     Raises ModelInputError unless every one is finite and has its length.
     """
-    named = (("q", q, 3), ("pressures", pressures, 6), ("reference.q", reference.q, 3),
-             ("reference.qd", reference.qd, 3), ("reference.qdd", reference.qdd, 3))
+    named = (('q', q, 3), ('pressures', pressures, 6), ('reference.q', reference.q, 3),
+             ('reference.qd', reference.qd, 3), ('reference.qdd', reference.qdd, 3))
     lists = [floats(name, arr, n) for name, arr, n in named]
     if not all(map(math.isfinite, itertools.chain.from_iterable(lists))):
         bad = [nm for (nm, _, _), vals in zip(named, lists) if not all(map(math.isfinite, vals))]

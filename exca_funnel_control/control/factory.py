@@ -24,7 +24,7 @@ from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import load_machine, Machine
 from exca_funnel_control.model.types import Controller
 
-CONTROLLERS = ("C1", "C2", "C3", "PID")
+CONTROLLERS = ('C1', 'C2', 'C3', 'PID')
 
 #: Gains that replace the defaults once the deadband is measured:
 #:
@@ -37,10 +37,10 @@ CONTROLLERS = ("C1", "C2", "C3", "PID")
 #:
 #: C3 takes the same (it ignores k1..k3). PID keeps its own: with the sharper inverse its
 #: arm oscillates on ``sandbag``.
-_BACKSTEPPING_COMMISSIONED = MappingProxyType({"deadband_smoothing_V": 0.01})
+_BACKSTEPPING_COMMISSIONED = MappingProxyType({'deadband_smoothing_V': 0.01})
 COMMISSIONED_GAINS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "C1": _BACKSTEPPING_COMMISSIONED, "C2": _BACKSTEPPING_COMMISSIONED,
-    "C3": _BACKSTEPPING_COMMISSIONED, "PID": MappingProxyType({})})
+    'C1': _BACKSTEPPING_COMMISSIONED, 'C2': _BACKSTEPPING_COMMISSIONED,
+    'C3': _BACKSTEPPING_COMMISSIONED, 'PID': MappingProxyType({})})
 
 #: largest measured deadband a controller takes (V): the ramp test's default limit
 #: (``exca_eval deadband --u-limit``, 1 V = 10 % of the valve's range). A proportional
@@ -52,11 +52,11 @@ MAX_DEADBAND_V = 1.0
 
 def gains_class(kind: str) -> type:
     """The gains dataclass of controller ``kind`` (C1, C2, C3 or PID)."""
-    if kind in ("C1", "C2", "C3"):
+    if kind in ('C1', 'C2', 'C3'):
         return BacksteppingGains
-    if kind == "PID":
+    if kind == 'PID':
         return PIDGains
-    raise ValueError(f"controller = {kind!r}: must be one of {CONTROLLERS}")
+    raise ValueError(f'controller = {kind!r}: must be one of {CONTROLLERS}')
 
 
 #: the machines a commissioned controller must still hold on: its bulk modulus measured,
@@ -76,16 +76,16 @@ def default_gains(kind: str, commissioned: bool = False, machine: Machine | None
     packaged machine uncommissioned that is the dataclass default (test_tuning).
     """
     base = dict(COMMISSIONED_GAINS.get(kind, {})) if commissioned else {}
-    if kind in ("C1", "C2") and "k1" not in overrides and (commissioned or machine is not None):
+    if kind in ('C1', 'C2') and 'k1' not in overrides and (commissioned or machine is not None):
         g = BacksteppingGains.for_variant(kind, **{**base, **overrides})
-        base["k1"] = position_loop_gains(
+        base['k1'] = position_loop_gains(
             machine if machine is not None else load_machine(),
             rigid if rigid is not None else RigidBodyModel(), g.phi_1,
             tuple(k / p for k, p in zip(g.k2, g.phi_2)),
             COMMISSIONED_ENVELOPE if commissioned else Envelope())
     overrides = {**base, **overrides}
-    if kind in ("C1", "C2", "C3"):
-        overrides.pop("variant", None)
+    if kind in ('C1', 'C2', 'C3'):
+        overrides.pop('variant', None)
         return BacksteppingGains.for_variant(kind, **overrides)
     return gains_class(kind)(**overrides)
 
@@ -94,8 +94,8 @@ def check_deadband(deadband_V: float) -> float:
     """A measured deadband (V) as a float; ValueError unless finite and 0..MAX_DEADBAND_V."""
     v = float(deadband_V)
     if not (math.isfinite(v) and 0.0 <= v <= MAX_DEADBAND_V):
-        raise ValueError(f"measured deadband {deadband_V!r} V: must be finite and within "
-                         f"0..{MAX_DEADBAND_V:g} V")
+        raise ValueError(f'measured deadband {deadband_V!r} V: must be finite and within '
+                         f'0..{MAX_DEADBAND_V:g} V')
     return v
 
 
@@ -115,18 +115,18 @@ def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyM
     (``gains_overrides`` still apply on top). None: not commissioned.
     """
     if kind not in CONTROLLERS:
-        raise ValueError(f"controller = {kind!r}: must be one of {CONTROLLERS}")
+        raise ValueError(f'controller = {kind!r}: must be one of {CONTROLLERS}')
     machine = machine if machine is not None else load_machine()
     if deadband_V is not None:
         machine = with_deadband(machine, deadband_V)
     rigid = rigid if rigid is not None else RigidBodyModel()
     gains = default_gains(kind, deadband_V is not None, machine, rigid,
                           **dict(gains_overrides or {}))
-    model = NominalModel(machine, rigid, getattr(gains, "cavitation_weight_floor", 0.0))
-    if kind == "PID":
+    model = NominalModel(machine, rigid, getattr(gains, 'cavitation_weight_floor', 0.0))
+    if kind == 'PID':
         return PIDController(gains, model)
     return BacksteppingController(gains, model)
 
 
-__all__ = ["COMMISSIONED_ENVELOPE", "COMMISSIONED_GAINS", "CONTROLLERS", "Controller", "check_deadband", "default_gains",
-           "gains_class", "make_controller", "with_deadband"]
+__all__ = ['COMMISSIONED_ENVELOPE', 'COMMISSIONED_GAINS', 'CONTROLLERS', 'Controller', 'check_deadband', 'default_gains',
+           'gains_class', 'make_controller', 'with_deadband']

@@ -49,14 +49,14 @@ class Funnel:
     a: FloatArray
 
     def __post_init__(self) -> None:
-        for name in ("phi0", "phi", "a"):
+        for name in ('phi0', 'phi', 'a'):
             arr = np.asarray(getattr(self, name), dtype=float).reshape(3)
             if not np.all(np.isfinite(arr)):
-                raise ValueError(f"Funnel.{name} = {arr}: must be finite")
+                raise ValueError(f'Funnel.{name} = {arr}: must be finite')
             object.__setattr__(self, name, arr)
         if np.any(self.phi <= 0.0) or np.any(self.phi0 < 0.0) or np.any(self.a < 0.0):
-            raise ValueError(f"Funnel: need phi > 0, phi0 >= 0, a >= 0; got phi={self.phi}, "
-                             f"phi0={self.phi0}, a={self.a}")
+            raise ValueError(f'Funnel: need phi > 0, phi0 >= 0, a >= 0; got phi={self.phi}, '
+                             f'phi0={self.phi0}, a={self.a}')
 
     def bound(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """F, F' and F'' (3-vectors) at time ``t`` (s) since the funnel started (:func:`bound1`)."""
@@ -67,7 +67,8 @@ class Funnel:
     def widened_to_contain(self, e0: FloatArray, margin: float = WIDEN_MARGIN) -> "Funnel":
         """This funnel, opened at t = 0 so that ``|e0| < F(0)/margin`` (contract: "if the
         error at that moment is outside F(0), the funnel opens wider"); per joint
-        :func:`widened1`."""
+        :func:`widened1`.
+        """
         cols = [widened1(p0, p, a, e, margin) for p0, p, a, e in
                 zip(self.phi0.tolist(), self.phi.tolist(), self.a.tolist(),
                     np.asarray(e0, dtype=float).reshape(3).tolist())]
@@ -80,7 +81,8 @@ class Funnel:
 
 def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, float]:
     """F, F' and F'' of one funnel :math:`\\varphi_0 e^{-a t} + \\varphi` at ``t`` s after
-    its start (held at F(0) before it)."""
+    its start (held at F(0) before it).
+    """
     ex = phi0 * math.exp(-a * (t if t > 0.0 else 0.0))
     return ex + phi, -a * ex, a * a * ex
 
@@ -88,7 +90,8 @@ def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, f
 def widened1(phi0: float, phi: float, a: float, e0: float,
              margin: float = WIDEN_MARGIN) -> tuple[float, float]:
     """(phi0, a) of one joint's funnel opened so that ``|e0| < F(0)/margin``; a constant
-    funnel that had to open decays at 1/s."""
+    funnel that had to open decays at 1/s.
+    """
     phi0 = max(phi0, margin * abs(e0) - phi)
     return phi0, (1.0 if phi0 > 0.0 and a == 0.0 else a)
 
@@ -98,7 +101,8 @@ def bound_at(params: list[tuple[float, float, float]], j: int, e: float, t: floa
     """F, F' and F'' (:func:`bound1`) of joint ``j``'s funnel ``params[j]`` = (phi0, phi, a)
     at ``t`` s after its start. On a ``restart`` the funnel first opens around the error
     ``e`` (:func:`widened1`; contract: "if the error at that moment is outside F(0), the
-    funnel opens wider"), and ``params[j]`` keeps the opened funnel."""
+    funnel opens wider"), and ``params[j]`` keeps the opened funnel.
+    """
     phi0, phi, a = params[j]
     if restart:
         phi0, a = widened1(phi0, phi, a, e)

@@ -51,9 +51,10 @@ CAVITATION_RAMP_PA = 0.2e6
 
 
 def solve3(M: list[list[float]], b: Sequence[float]) -> Vec3:
-    """x with M x = b for a 3x3 M (nested lists) by Cramer's rule; M is the mass matrix,
+    """X with M x = b for a 3x3 M (nested lists) by Cramer's rule; M is the mass matrix,
     symmetric positive definite and well conditioned (its smallest eigenvalue is the
-    bucket's inertia), so the cofactor form is as accurate as a factorization here."""
+    bucket's inertia), so the cofactor form is as accurate as a factorization here.
+    """
     (a, b_, c), (d, e, f), (g, h, k) = M
     A, B, C = e * k - f * h, f * g - d * k, d * h - e * g      # cofactors of the first row
     det = a * A + b_ * B + c * C
@@ -143,7 +144,8 @@ class NominalModel:
     def reference_force_kN(self, q: Sequence[float], qd: Sequence[float],
                            qdd: Sequence[float], full_mode: bool = False) -> Vec3:
         """Cylinder forces (kN) the model needs for the motion (q, qd, qdd): alpha2 with
-        every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode)."""
+        every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode).
+        """
         J = self.lengths_and_arms(q)[1]
         if full_mode:
             M = self.rigid.mass_matrix(np.asarray(q, dtype=float))

@@ -60,7 +60,7 @@ class JointObserver:
 
     def __init__(self, omega_rad_s: float) -> None:
         if not (math.isfinite(omega_rad_s) and omega_rad_s > 0.0):
-            raise ValueError(f"observer bandwidth {omega_rad_s!r} rad/s: must be finite and > 0")
+            raise ValueError(f'observer bandwidth {omega_rad_s!r} rad/s: must be finite and > 0')
         self.omega = float(omega_rad_s)
         self._h = -1.0
         self._L = (0.0, 0.0, 0.0)
@@ -80,7 +80,8 @@ class JointObserver:
 
     def with_bandwidth(self, omega_rad_s: float) -> "JointObserver":
         """An observer of bandwidth ``omega_rad_s`` in this one's state (q, v, d); its gains
-        follow from the bandwidth at the next update. For a controller's ``with_gains``."""
+        follow from the bandwidth at the next update. For a controller's ``with_gains``.
+        """
         new = JointObserver(omega_rad_s)
         new.initialized = self.initialized
         new._q, new._v, new._d = list(self._q), list(self._v), list(self._d)

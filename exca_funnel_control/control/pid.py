@@ -46,30 +46,30 @@ class PIDGains:
 
     # Grid search on the nominal leveling scenario (docs/results.md): kp in 5..40 and
     # ki in 0..100 per joint; the boom wants the softest loop (its oil spring is lowest).
-    kp: T3 = gain_field((10.0, 20.0, 25.0), "proportional gain", "V/rad", 0.0, 1e4)
-    ki: T3 = gain_field((60.0, 60.0, 60.0), "integral gain", "V/(rad s)", 0.0, 1e5)
-    kd: T3 = gain_field((0.0, 0.0, 0.0), "derivative gain", "V s/rad", 0.0, 1e3)
-    feedforward: float = gain_field(1.0, "scale of the flow feed-forward (0 = off)", "", 0.0, 2.0)
-    integral_limit_V: float = gain_field(3.0, "largest integral contribution", "V", 0.0, 10.0)
-    observer_bandwidth: float = gain_field(15.0, "speed observer bandwidth", "rad/s", 1.0, 1e3)
-    deadband_compensation: bool = gain_field(True, "add the nominal valve deadband to the command")
-    deadband_smoothing_V: float = gain_field(0.05, "width w of the smooth deadband inverse "
-                                             "u = v + d tanh(v / w) (as in C1)", "V", 1e-3, 1.0)
+    kp: T3 = gain_field((10.0, 20.0, 25.0), 'proportional gain', 'V/rad', 0.0, 1e4)
+    ki: T3 = gain_field((60.0, 60.0, 60.0), 'integral gain', 'V/(rad s)', 0.0, 1e5)
+    kd: T3 = gain_field((0.0, 0.0, 0.0), 'derivative gain', 'V s/rad', 0.0, 1e3)
+    feedforward: float = gain_field(1.0, 'scale of the flow feed-forward (0 = off)', '', 0.0, 2.0)
+    integral_limit_V: float = gain_field(3.0, 'largest integral contribution', 'V', 0.0, 10.0)
+    observer_bandwidth: float = gain_field(15.0, 'speed observer bandwidth', 'rad/s', 1.0, 1e3)
+    deadband_compensation: bool = gain_field(True, 'add the nominal valve deadband to the command')
+    deadband_smoothing_V: float = gain_field(0.05, 'width w of the smooth deadband inverse '
+                                             'u = v + d tanh(v / w) (as in C1)', 'V', 1e-3, 1.0)
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
+        for name in ('kp', 'ki', 'kd'):
             object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         validate_fields(self)
 
 
 #: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
-SIGNALS = ("e1", "F1", "F1_C1", "q_est", "qd_est", "force_kN", "u_ff", "u_raw")
+SIGNALS = ('e1', 'F1', 'F1_C1', 'q_est', 'qd_est', 'force_kN', 'u_ff', 'u_raw')
 
 
 class PIDController:
     """See the module docstring. Implements model.types.Controller."""
 
-    name = "PID"
+    name = 'PID'
 
     def __init__(self, gains: PIDGains, model: NominalModel) -> None:
         self.gains = gains
@@ -96,7 +96,7 @@ class PIDController:
         """One PID step (scalar code per joint, as in C1: numpy does not pay on 3-vectors)."""
         g, model = self.gains, self.model
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ModelInputError(f"dt = {dt!r}: must be finite and > 0")
+            raise ModelInputError(f'dt = {dt!r}: must be finite and > 0')
         q_m, p_m, (q_r, qd_r, _) = check_inputs(measurement.q, measurement.pressures, reference)
         v_m = None if measurement.qd is None else np.asarray(measurement.qd, dtype=float).tolist()
         force = model.force_kN(p_m)
@@ -133,7 +133,7 @@ class PIDController:
         rows = np.array((e_out, F1, F1, q_hat, v_hat, force, u_ff, u_raw))
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)))
 
-    def with_gains(self, gains: PIDGains, t: float) -> tuple["PIDController", list[str]]:
+    def with_gains(self, gains: PIDGains, t: float) -> tuple['PIDController', list[str]]:
         """A controller with ``gains`` that keeps this one's state (the ROS node calls it on
         ``ros2 param set``; this one is left as it was).
 
@@ -158,5 +158,5 @@ class PIDController:
                 limit = gains.integral_limit_V / ki_new
                 new._integral[i] = min(max(self._integral[i] * ki_old / ki_new, -limit), limit)
             elif self._integral[i] != 0.0:
-                reset.append(f"the integral of joint {i} (ki {ki_old:g} -> {ki_new:g})")
+                reset.append(f'the integral of joint {i} (ki {ki_old:g} -> {ki_new:g})')
         return new, reset

@@ -79,7 +79,7 @@ class RBFNetworks:
         self.upper = np.asarray(upper, dtype=float).reshape(-1, 2)
         self.n = n = len(self.lower)
         if self.upper.shape != (n, 2) or np.any(self.upper <= self.lower):
-            raise ValueError("RBFNetworks: every input range needs upper > lower, (n, 2) each")
+            raise ValueError('RBFNetworks: every input range needs upper > lower, (n, 2) each')
         self.centres = grid_centres()
         self.width = 2.0 / (GRID - 1)
         rates = [np.asarray(r, dtype=float).reshape(n) for r in
@@ -134,7 +134,8 @@ class RBFNetworks:
 
     def adapt(self, rho_z: Sequence[float], h: float, enabled: Sequence[bool] | None = None) -> None:
         """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
-        networks whose ``enabled`` is False only leak."""
+        networks whose ``enabled`` is False only leak.
+        """
         if h != self._h:
             # in floats: the node measures its period, so h changes every step
             self._h = h

@@ -73,18 +73,19 @@ class Envelope:
     cavitation: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("beta_scale_min", "mass_scale_max"):
+        for name in ('beta_scale_min', 'mass_scale_max'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"Envelope.{name} = {v!r}: must be finite and > 0")
+                raise ValueError(f'Envelope.{name} = {v!r}: must be finite and > 0')
         if not (math.isfinite(self.payload_max_kg) and self.payload_max_kg >= 0.0):
-            raise ValueError(f"Envelope.payload_max_kg = {self.payload_max_kg!r}: must be "
-                             "finite and >= 0")
+            raise ValueError(f'Envelope.payload_max_kg = {self.payload_max_kg!r}: must be '
+                             'finite and >= 0')
 
 
 def work_poses(n: int = 201) -> FloatArray:
     """Joint angles (rad), shape (n, 3), along two leveling passes (the work the rule is
-    for; a machine with another task passes its own poses to :func:`hydraulic_frequencies`)."""
+    for; a machine with another task passes its own poses to :func:`hydraulic_frequencies`).
+    """
     # imported here: leveling imports controllers.base, and so this package's __init__
     from exca_funnel_control.reference.leveling import LevelingPass
     ref = LevelingPass()

@@ -110,9 +110,9 @@ def percentiles(values: Sequence[float] | FloatArray) -> dict[str, float]:
     """p50, p99 and max of ``values`` (same unit), and how many there were."""
     a = np.asarray(values, dtype=float)
     if a.size == 0:
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan, "n": 0}
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "n": int(a.size)}
+        return {'p50': math.nan, 'p99': math.nan, 'max': math.nan, 'n': 0}
+    return {'p50': float(np.percentile(a, 50)), 'p99': float(np.percentile(a, 99)),
+            'max': float(a.max()), 'n': int(a.size)}
 
 
 def _version(module: str) -> str | None:
@@ -120,7 +120,7 @@ def _version(module: str) -> str | None:
         mod = __import__(module)
     except Exception:  # noqa: BLE001 - a missing library is reported as null
         return None
-    return str(getattr(mod, "__version__", None))
+    return str(getattr(mod, '__version__', None))
 
 
 def _distribution_version(name: str) -> str | None:
@@ -133,10 +133,10 @@ def _distribution_version(name: str) -> str | None:
 
 def _cpu_model() -> str:
     try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+        with open('/proc/cpuinfo', encoding='utf-8') as fh:
             for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                if line.lower().startswith('model name'):
+                    return line.split(':', 1)[1].strip()
     except OSError:
         pass
     return platform.processor() or platform.machine()
@@ -145,44 +145,44 @@ def _cpu_model() -> str:
 def _git_commit() -> str | None:
     here = Path(__file__).resolve().parents[2]
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, text=True,
+        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=here, text=True,
                               capture_output=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
                                cwd=here, text=True, capture_output=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
     if head.returncode != 0:
         return None
-    return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    return head.stdout.strip() + ('-dirty' if dirty.stdout.strip() else '')
 
 
 def machine_info() -> dict[str, Any]:
     """What the figures were measured on."""
     import psutil
     return {
-        "cpu_model": _cpu_model(),
-        "cores_logical": os.cpu_count(),
-        "cores_physical": psutil.cpu_count(logical=False),
-        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+        'cpu_model': _cpu_model(),
+        'cores_logical': os.cpu_count(),
+        'cores_physical': psutil.cpu_count(logical=False),
+        'cores_usable': len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity')
         else os.cpu_count(),
-        "memory_total_GB": round(psutil.virtual_memory().total / 1e9, 2),
-        "os": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": _version("numpy"),
-        "pinocchio": _version("pinocchio"),
-        "rclpy": _distribution_version("ros-jazzy-rclpy"),
-        "load_average": [round(v, 2) for v in os.getloadavg()],
-        "git_commit": _git_commit(),
+        'memory_total_GB': round(psutil.virtual_memory().total / 1e9, 2),
+        'os': platform.platform(),
+        'python': platform.python_version(),
+        'numpy': _version('numpy'),
+        'pinocchio': _version('pinocchio'),
+        'rclpy': _distribution_version('ros-jazzy-rclpy'),
+        'load_average': [round(v, 2) for v in os.getloadavg()],
+        'git_commit': _git_commit(),
     }
 
 
 def _write_json(path: Path, data: Any) -> None:
     from exca_funnel_control.evaluation.report import json_safe
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'w', encoding='utf-8') as fh:
         json.dump(json_safe(data), fh, indent=2, allow_nan=False)
-        fh.write("\n")
+        fh.write('\n')
     tmp.replace(path)
 
 
@@ -243,8 +243,8 @@ def _evaluation_setup(scenario: str, seed: int) -> tuple[Any, Any, Any, FloatArr
     return plant, sensors, ref, plant.equilibrium(ref.q_start)
 
 
-def record_closed_loop(duration_s: float, seed: int = 0, scenario: str = "nominal",
-                       controller: str = "C1") -> Recording:
+def record_closed_loop(duration_s: float, seed: int = 0, scenario: str = 'nominal',
+                       controller: str = 'C1') -> Recording:
     """Run ``controller`` in the evaluation closed loop and record what it was given."""
     from exca_funnel_control.evaluation.closed_loop import run_closed_loop
     plant, sensors, ref, x0 = _evaluation_setup(scenario, seed)
@@ -300,29 +300,29 @@ def plant_realtime_factor(recording: Recording) -> dict[str, float]:
             x = plant.step(ts, x, u, dt_s)
     wall = time.perf_counter() - t0
     sim = len(recording.commands) * CONTROL_PERIOD_S
-    return {"realtime_factor": sim / wall, "simulated_s": sim, "wall_s": wall}
+    return {'realtime_factor': sim / wall, 'simulated_s': sim, 'wall_s': wall}
 
 
-def closed_loop_realtime_factor(duration_s: float, controller: str = "C1") -> dict[str, Any]:
+def closed_loop_realtime_factor(duration_s: float, controller: str = 'C1') -> dict[str, Any]:
     from exca_funnel_control.evaluation.closed_loop import evaluate
-    record, trace = evaluate(controller, "nominal", seed=0, duration_s=duration_s)
-    return {"realtime_factor": float(record["realtime_factor"]), "simulated_s": duration_s,
-            "wall_s": float(record["wall_s"]), "controller": controller,
-            "funnel_breaches": int(record["funnel_breaches"])}
+    record, trace = evaluate(controller, 'nominal', seed=0, duration_s=duration_s)
+    return {'realtime_factor': float(record['realtime_factor']), 'simulated_s': duration_s,
+            'wall_s': float(record['wall_s']), 'controller': controller,
+            'funnel_breaches': int(record['funnel_breaches'])}
 
 
 # --------------------------------------------------------------------------- DDS
 def _pick_domain_id() -> int:
     """1..101, not this shell's ROS_DOMAIN_ID (whatever else runs there is left alone)."""
-    taken = os.environ.get("ROS_DOMAIN_ID", "")
+    taken = os.environ.get('ROS_DOMAIN_ID', '')
     d = os.getpid() % 101 + 1
     if taken.isdigit() and int(taken) == d:
         d = d % 101 + 1
     return d
 
 
-def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None = None,
-                startup_timeout_s: float = 60.0, trigger: str = "timer") -> dict[str, Any]:
+def dds_latency(duration_s: float, controller: str = 'C1', domain_id: int | None = None,
+                startup_timeout_s: float = 60.0, trigger: str = 'timer') -> dict[str, Any]:
     """Sensor-to-command latency and period jitter of a funnel_controller subprocess
     running with the given ``trigger`` parameter (timer or samples).
 
@@ -330,13 +330,13 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     does not start or leaves RUNNING during the measurement.
     """
     domain_id = _pick_domain_id() if domain_id is None else domain_id
-    log_dir = Path(tempfile.mkdtemp(prefix="exca_bench_"))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(log_dir / "ros"),
-           "PYTHONUNBUFFERED": "1"}
+    log_dir = Path(tempfile.mkdtemp(prefix='exca_bench_'))
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOG_DIR': str(log_dir / 'ros'),
+           'PYTHONUNBUFFERED': '1'}
     # this process is a ROS process too: loopback discovery, and its logs out of ~/.ros
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_LOG_DIR', str(log_dir / 'ros'))
     from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -355,17 +355,17 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
 
     q0 = np.array([0.1656, -0.8577, -1.4024])           # rad, plant_sim's default q0
     p0 = ExcavatorPlant().equilibrium(q0)[6:12]         # Pa, the pressures holding it
-    log_path = log_dir / "funnel_controller.log"
-    log = open(log_path, "w", encoding="utf-8")
+    log_path = log_dir / 'funnel_controller.log'
+    log = open(log_path, 'w', encoding='utf-8')
     # stale_timeout 0.5 s: a VM stall must not end the measurement with a fail-safe
     proc = subprocess.Popen(
-        [sys.executable, "-m", "exca_funnel_control.ros.controller_node", "--ros-args",
-         "-p", f"controller:={controller}", "-p", "stale_timeout:=0.5",
-         "-p", f"trigger:={trigger}", "-p", "autostart:=true"],
+        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+         '-p', f'controller:={controller}', '-p', 'stale_timeout:=0.5',
+         '-p', f'trigger:={trigger}', '-p', 'autostart:=true'],
         env=env, stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = rclpy.create_node("exca_bench", context=context)
+    node = rclpy.create_node('exca_bench', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
@@ -377,11 +377,11 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     sent: dict[int, int] = {}                           # sample j -> stamp ns
 
     def on_valves(msg: Float64MultiArray, info: Any) -> None:
-        valves.append((int(info["source_timestamp"]), int(info["received_timestamp"])))
+        valves.append((int(info['source_timestamp']), int(info['received_timestamp'])))
 
     def on_estimate(msg: JointState, info: Any) -> None:
         if len(msg.velocity) == 3:
-            estimates.append((int(info["source_timestamp"]), time_to_seconds(msg.header.stamp),
+            estimates.append((int(info['source_timestamp']), time_to_seconds(msg.header.stamp),
                               int(round(msg.velocity[2] / ID_SCALE))))
 
     def on_compute(msg: Float64) -> None:
@@ -389,17 +389,17 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
 
     def on_status(msg: DiagnosticArray) -> None:
         for s in msg.status:
-            if status_source(s.name) == ("funnel_controller", "control"):
+            if status_source(s.name) == ('funnel_controller', 'control'):
                 status.append(s.level[0])
-                if s.message.startswith("fault"):
+                if s.message.startswith('fault'):
                     faults.append(s.message)
 
-    node.create_subscription(Float64MultiArray, "/valve_voltages", on_valves, qos)
-    node.create_subscription(JointState, "/funnel_controller/estimated_state", on_estimate, qos)
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_status, qos)
-    node.create_subscription(Float64, "/funnel_controller/step_compute_time", on_compute, qos)
-    pub_joints = node.create_publisher(JointState, "/joint_states", 10)
-    pub_pressures = node.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+    node.create_subscription(Float64MultiArray, '/valve_voltages', on_valves, qos)
+    node.create_subscription(JointState, '/funnel_controller/estimated_state', on_estimate, qos)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_status, qos)
+    node.create_subscription(Float64, '/funnel_controller/step_compute_time', on_compute, qos)
+    pub_joints = node.create_publisher(JointState, '/joint_states', 10)
+    pub_pressures = node.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
     pressures = float_array_msg(p0, PRESSURE_LABELS)
     period_ns = int(round(1e9 / BENCH_SAMPLE_RATE_HZ))
 
@@ -409,10 +409,10 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
         j = len(sent) + 1
         while not done():
             if proc.poll() is not None:
-                raise RuntimeError(f"funnel_controller exited with {proc.returncode} "
-                                   f"({what}); log: {log_path}")
+                raise RuntimeError(f'funnel_controller exited with {proc.returncode} '
+                                   f'({what}); log: {log_path}')
             if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out: {what}; log: {log_path}")
+                raise RuntimeError(f'timed out: {what}; log: {log_path}')
             now = time.monotonic_ns()
             if now >= next_ns:
                 msg = joint_state_msg(0.0, q0, [0.0, 0.0, j * ID_SCALE])
@@ -430,19 +430,19 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     t_wall = time.monotonic()
     try:
         feed_until(lambda: bool(status) and status[-1] == 0 and len(estimates) > 50,
-                   startup_timeout_s, "controller running (OK on /diagnostics)")
+                   startup_timeout_s, 'controller running (OK on /diagnostics)')
         startup_s = time.monotonic() - t_wall
         first_v, first_e = len(valves), len(estimates)
         first_c = len(compute_s)
         t_end = time.monotonic() + duration_s
-        feed_until(lambda: time.monotonic() >= t_end, duration_s + 30.0, "measuring")
+        feed_until(lambda: time.monotonic() >= t_end, duration_s + 30.0, 'measuring')
         executor.spin_once(timeout_sec=0.05)
         # a latched fault ends the measurement; the loop watchdog's unlatched ERROR (no
         # tick for two periods: a scheduling gap on a loaded machine) shows in the
         # period jitter figures instead
         if faults:
-            raise RuntimeError(f"funnel_controller faulted during the measurement: "
-                               f"{faults[0]}; log: {log_path}")
+            raise RuntimeError(f'funnel_controller faulted during the measurement: '
+                               f'{faults[0]}; log: {log_path}')
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -456,7 +456,7 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     latency, age, tick_to_pub, unpaired = [], [], [], 0
     used = set()
     for src_e, tick_s, j in estimates[first_e:]:
-        i = int(np.searchsorted(v_src, src_e, side="right")) - 1
+        i = int(np.searchsorted(v_src, src_e, side='right')) - 1
         if i < 0 or i in used or src_e - v_src[i] > 10_000_000 or j not in sent:
             unpaired += 1
             continue
@@ -469,30 +469,30 @@ def dds_latency(duration_s: float, controller: str = "C1", domain_id: int | None
     lat = percentiles(latency)
     jit = percentiles(jitter)
     return {
-        "dds_latency_ms": lat, "period_jitter_ms": jit,
-        "sample_age_at_tick_ms": percentiles(age),
-        "tick_to_publish_ms": percentiles(tick_to_pub),
-        "transport_ms": percentiles((v_rx - v_src) * 1e-6),
-        "node_step_compute_us": percentiles(np.asarray(compute_s[first_c:]) * 1e6),
-        "period_ms": percentiles(intervals_ms),
-        "ticks_paired": len(latency), "ticks_unpaired": unpaired,
-        "samples_sent_per_s": BENCH_SAMPLE_RATE_HZ, "controller": controller, "trigger": trigger,
-        "measured_s": duration_s, "startup_s": round(startup_s, 2), "domain_id": domain_id,
-        "controller_exit_code": code, "log_dir": str(log_dir),
+        'dds_latency_ms': lat, 'period_jitter_ms': jit,
+        'sample_age_at_tick_ms': percentiles(age),
+        'tick_to_publish_ms': percentiles(tick_to_pub),
+        'transport_ms': percentiles((v_rx - v_src) * 1e-6),
+        'node_step_compute_us': percentiles(np.asarray(compute_s[first_c:]) * 1e6),
+        'period_ms': percentiles(intervals_ms),
+        'ticks_paired': len(latency), 'ticks_unpaired': unpaired,
+        'samples_sent_per_s': BENCH_SAMPLE_RATE_HZ, 'controller': controller, 'trigger': trigger,
+        'measured_s': duration_s, 'startup_s': round(startup_s, 2), 'domain_id': domain_id,
+        'controller_exit_code': code, 'log_dir': str(log_dir),
     }
 
 
 # --------------------------------------------------------------------------- bench
 def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = None,
-              dds_controller: str = "C1", progress: Callable[[str], None] = print
+              dds_controller: str = 'C1', progress: Callable[[str], None] = print
               ) -> dict[str, Any]:
     """All bench figures as one JSON-able dict (see the module docstring)."""
     record_s = 2.0 if quick else 20.0
     loop_s = 2.0 if quick else 20.0
     dds_s = 2.0 if quick else 30.0
-    result: dict[str, Any] = {"quick": quick, "machine": machine_info(),
-                              "control_period_ms": CONTROL_PERIOD_S * 1e3}
-    progress(f"bench: recording {record_s:g} s of C1 in the closed loop")
+    result: dict[str, Any] = {'quick': quick, 'machine': machine_info(),
+                              'control_period_ms': CONTROL_PERIOD_S * 1e3}
+    progress(f'bench: recording {record_s:g} s of C1 in the closed loop')
     recording = record_closed_loop(record_s)
     steps: dict[str, Any] = {}
     hot: dict[str, Any] = {}
@@ -503,48 +503,48 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
                  f"{steps[kind]['p99']:.0f} us, max {steps[kind]['max']:.0f} us (one per "
                  f"period); back to back p50 {hot[kind]['p50']:.0f} us, p99 "
                  f"{hot[kind]['p99']:.0f} us")
-    result["controller_step_us"] = steps
-    result["controller_step_us_back_to_back"] = hot
-    result["controller_step_input"] = (f"{len(recording.inputs)} steps recorded from C1 on "
+    result['controller_step_us'] = steps
+    result['controller_step_us_back_to_back'] = hot
+    result['controller_step_input'] = (f"{len(recording.inputs)} steps recorded from C1 on "
                                        f"the '{recording.scenario}' scenario, {record_s:g} s")
     plant = plant_realtime_factor(recording)
-    result["plant_realtime_factor"] = plant["realtime_factor"]
-    result["plant"] = plant
+    result['plant_realtime_factor'] = plant['realtime_factor']
+    result['plant'] = plant
     progress(f"bench: plant realtime factor {plant['realtime_factor']:.1f}")
     loop = closed_loop_realtime_factor(loop_s)
-    result["closed_loop_realtime_factor"] = loop["realtime_factor"]
-    result["closed_loop"] = loop
+    result['closed_loop_realtime_factor'] = loop['realtime_factor']
+    result['closed_loop'] = loop
     progress(f"bench: closed loop (C1, {loop_s:g} s) realtime factor "
              f"{loop['realtime_factor']:.1f}")
     period_ms = CONTROL_PERIOD_S * 1e3
     fraction: dict[str, Any] = {
-        "controller_step_p99": {k: v["p99"] * 1e-3 / period_ms for k, v in steps.items()},
-        "controller_step_p99_back_to_back": {k: v["p99"] * 1e-3 / period_ms
+        'controller_step_p99': {k: v['p99'] * 1e-3 / period_ms for k, v in steps.items()},
+        'controller_step_p99_back_to_back': {k: v['p99'] * 1e-3 / period_ms
                                              for k, v in hot.items()},
-        "plant_wall_per_period": 1.0 / plant["realtime_factor"],
-        "closed_loop_wall_per_period": 1.0 / loop["realtime_factor"],
+        'plant_wall_per_period': 1.0 / plant['realtime_factor'],
+        'closed_loop_wall_per_period': 1.0 / loop['realtime_factor'],
     }
     if dds:
-        for trigger in ("timer", "samples"):
-            measure_s = dds_s if trigger == "timer" else dds_s * 2.0 / 3.0
-            progress(f"bench: DDS latency, {dds_controller} subprocess, trigger {trigger}, "
-                     f"{measure_s:g} s")
+        for trigger in ('timer', 'samples'):
+            measure_s = dds_s if trigger == 'timer' else dds_s * 2.0 / 3.0
+            progress(f'bench: DDS latency, {dds_controller} subprocess, trigger {trigger}, '
+                     f'{measure_s:g} s')
             d = dds_latency(measure_s, dds_controller, domain_id, trigger=trigger)
-            lat, jit = d.pop("dds_latency_ms"), d.pop("period_jitter_ms")
-            if trigger == "timer":          # the node's default: the headline figures
-                result["dds_latency_ms"], result["period_jitter_ms"], result["dds"] = lat, jit, d
-                suffix = ""
+            lat, jit = d.pop('dds_latency_ms'), d.pop('period_jitter_ms')
+            if trigger == 'timer':          # the node's default: the headline figures
+                result['dds_latency_ms'], result['period_jitter_ms'], result['dds'] = lat, jit, d
+                suffix = ''
             else:
-                result[f"dds_trigger_{trigger}"] = {"dds_latency_ms": lat,
-                                                    "period_jitter_ms": jit, **d}
-                suffix = f"_trigger_{trigger}"
-            fraction[f"dds_latency_p99{suffix}"] = lat["p99"] / period_ms
-            fraction[f"period_jitter_p99{suffix}"] = jit["p99"] / period_ms
+                result[f'dds_trigger_{trigger}'] = {'dds_latency_ms': lat,
+                                                    'period_jitter_ms': jit, **d}
+                suffix = f'_trigger_{trigger}'
+            fraction[f'dds_latency_p99{suffix}'] = lat['p99'] / period_ms
+            fraction[f'period_jitter_p99{suffix}'] = jit['p99'] / period_ms
             progress(f"bench: trigger {trigger}: DDS latency p50 {lat['p50']:.2f} ms, p99 "
                      f"{lat['p99']:.2f} ms; jitter p50 {jit['p50']:.3f} ms, p99 "
                      f"{jit['p99']:.3f} ms")
-    result["period_fraction"] = fraction
-    result["machine"]["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
+    result['period_fraction'] = fraction
+    result['machine']['load_average_end'] = [round(v, 2) for v in os.getloadavg()]
     return result
 
 
@@ -557,19 +557,19 @@ def _rss_bytes() -> int:
 def _learned_state(controller: Controller) -> dict[str, list[float]]:
     """Norms of the learned state a controller exposes (NN weights, observer)."""
     out: dict[str, list[float]] = {}
-    for name in ("nn2", "nn3"):
+    for name in ('nn2', 'nn3'):
         nn = getattr(controller, name, None)
         if nn is not None:
-            out[f"{name}_W_norm"] = np.sqrt((nn.W * nn.W).sum(axis=1)).tolist()
-            out[f"{name}_eps"] = np.asarray(nn.eps, dtype=float).tolist()
-    observer = getattr(controller, "observer", None)
+            out[f'{name}_W_norm'] = np.sqrt((nn.W * nn.W).sum(axis=1)).tolist()
+            out[f'{name}_eps'] = np.asarray(nn.eps, dtype=float).tolist()
+    observer = getattr(controller, 'observer', None)
     if observer is not None:
-        out["observer_d"] = np.asarray(observer.d, dtype=float).tolist()   # rad/s^2
-        out["observer_v"] = np.asarray(observer.v, dtype=float).tolist()   # rad/s
+        out['observer_d'] = np.asarray(observer.d, dtype=float).tolist()   # rad/s^2
+        out['observer_v'] = np.asarray(observer.v, dtype=float).tolist()   # rad/s
     return out
 
 
-def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every: int = 3,
+def run_soak(hours: float, controller: str = 'C1', seed: int = 0, payload_every: int = 3,
              json_path: Path | None = None, png_path: Path | None = None,
              progress: Callable[[str], None] = print,
              commissioned: bool = False) -> dict[str, Any]:
@@ -585,21 +585,21 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
     from exca_plant_sim.sensors import Sensors, SensorSettings
 
     if not (math.isfinite(hours) and hours > 0.0):
-        raise ValueError(f"--hours = {hours!r}: must be a finite number > 0")
+        raise ValueError(f'--hours = {hours!r}: must be a finite number > 0')
     if payload_every < 1:
-        raise ValueError(f"--payload-every = {payload_every}: must be >= 1")
+        raise ValueError(f'--payload-every = {payload_every}: must be >= 1')
     from exca_funnel_control.evaluation.report import json_safe  # noqa: F401 - imported before the
     machine = machine_info()                              # loop, not counted as growth
     ref = LevelingPass()
     pass_s = 2.0 * (ref.dwell_s + ref.stroke_s)
     n_passes = max(1, int(math.ceil(hours * 3600.0 / pass_s)))
-    plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=Scenario(name="soak"))
+    plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=Scenario(name='soak'))
     sensors = Sensors(plant.kin, SensorSettings(noise=True), np.random.default_rng(seed))
     deadband = None
     if commissioned:
         from exca_funnel_control.evaluation.deadband_id import measured_deadband
         deadband = measured_deadband(PLANT_DEVIATION, seed)
-        progress(f"soak: commissioned, the ramp test measured {deadband:.3f} V")
+        progress(f'soak: commissioned, the ramp test measured {deadband:.3f} V')
     ctrl = make_controller(controller, deadband_V=deadband)
     x = plant.equilibrium(ref.q_start)
     ctrl.restart_funnel(0.0)
@@ -616,10 +616,10 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
     def finish(done: int) -> dict[str, Any]:
         s = _soak_summary(records, controller, seed, payload_every, pass_s, n_passes,
                           time.perf_counter() - t_wall0, rss0, machine)
-        s["complete"] = done == n_passes
-        s["commissioned_deadband_V"] = deadband
+        s['complete'] = done == n_passes
+        s['commissioned_deadband_V'] = deadband
         if json_path is not None:
-            _write_json(json_path, {**s, "passes": records})
+            _write_json(json_path, {**s, 'passes': records})
         return s
 
     k = 0
@@ -628,7 +628,7 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
         if p % payload_every == 0:
             # a payload event at the start of the pass (bucket at rest at x_start)
             plant.scenario = Scenario(payloads=[PayloadEvent(mass, t_s=k * CONTROL_PERIOD_S)],
-                                      name="soak")
+                                      name='soak')
         err_max = np.zeros(3)
         err_sq = np.zeros(3)
         u_max = 0.0
@@ -655,18 +655,18 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
             k += 1
         applied = float(plant.rigid.payload_kg)
         if abs(applied - mass) > 1e-9:
-            raise RuntimeError(f"soak: the plant carries {applied} kg, the schedule says "
-                               f"{mass} kg: the payload event was not applied")
+            raise RuntimeError(f'soak: the plant carries {applied} kg, the schedule says '
+                               f'{mass} kg: the payload event was not applied')
         wall = time.perf_counter() - t_pass
         records.append({
-            "pass": p, "t_end_s": k * CONTROL_PERIOD_S, "payload_kg": mass,
-            "max_abs_error_deg": np.degrees(err_max).tolist(),
-            "rms_error_deg": np.degrees(np.sqrt(err_sq / steps_per_pass)).tolist(),
-            "funnel_breaches": breaches, "max_abs_u_V": u_max,
+            'pass': p, 't_end_s': k * CONTROL_PERIOD_S, 'payload_kg': mass,
+            'max_abs_error_deg': np.degrees(err_max).tolist(),
+            'rms_error_deg': np.degrees(np.sqrt(err_sq / steps_per_pass)).tolist(),
+            'funnel_breaches': breaches, 'max_abs_u_V': u_max,
             **_learned_state(ctrl),
-            "state_finite": bool(np.all(np.isfinite(x))),
-            "rss_MB": _rss_bytes() / 1e6, "python_objects": len(gc.get_objects()),
-            "wall_s": wall, "realtime_factor": pass_s / wall,
+            'state_finite': bool(np.all(np.isfinite(x))),
+            'rss_MB': _rss_bytes() / 1e6, 'python_objects': len(gc.get_objects()),
+            'wall_s': wall, 'realtime_factor': pass_s / wall,
         })
         if (p + 1) / n_passes >= next_save or p + 1 == n_passes:
             next_save += 0.1
@@ -677,9 +677,9 @@ def run_soak(hours: float, controller: str = "C1", seed: int = 0, payload_every:
                      f"{records[-1]['rss_MB']:.1f} MB")
     if png_path is not None:
         soak_figure(summary, records, png_path)
-        summary["figure"] = str(png_path)
+        summary['figure'] = str(png_path)
         if json_path is not None:
-            _write_json(json_path, {**summary, "passes": records})
+            _write_json(json_path, {**summary, 'passes': records})
     return summary
 
 
@@ -692,99 +692,99 @@ def _slope_per_hour(t_s: FloatArray, y: FloatArray) -> float:
 def _soak_summary(records: list[dict[str, Any]], controller: str, seed: int,
                   payload_every: int, pass_s: float, n_passes: int, wall_s: float,
                   rss0: int, machine: dict[str, Any]) -> dict[str, Any]:
-    t = np.array([r["t_end_s"] for r in records])
-    err = np.array([r["max_abs_error_deg"] for r in records])          # (passes, 3)
-    rss = np.array([r["rss_MB"] for r in records])
-    objects = np.array([r["python_objects"] for r in records], dtype=float)
+    t = np.array([r['t_end_s'] for r in records])
+    err = np.array([r['max_abs_error_deg'] for r in records])          # (passes, 3)
+    rss = np.array([r['rss_MB'] for r in records])
+    objects = np.array([r['python_objects'] for r in records], dtype=float)
     tenth = max(1, len(records) // 10)
     half = len(records) // 2
     per_load: dict[str, Any] = {}
-    for mass in sorted({r["payload_kg"] for r in records}):
-        idx = [i for i, r in enumerate(records) if r["payload_kg"] == mass]
-        per_load[f"{mass:g}"] = {
-            "passes": len(idx),
-            "first_pass_max_abs_error_deg": err[idx[0]].tolist(),
-            "last_pass_max_abs_error_deg": err[idx[-1]].tolist(),
+    for mass in sorted({r['payload_kg'] for r in records}):
+        idx = [i for i, r in enumerate(records) if r['payload_kg'] == mass]
+        per_load[f'{mass:g}'] = {
+            'passes': len(idx),
+            'first_pass_max_abs_error_deg': err[idx[0]].tolist(),
+            'last_pass_max_abs_error_deg': err[idx[-1]].tolist(),
         }
     learned: dict[str, Any] = {}
-    for key in ("nn2_W_norm", "nn3_W_norm", "nn2_eps", "nn3_eps", "observer_d"):
+    for key in ('nn2_W_norm', 'nn3_W_norm', 'nn2_eps', 'nn3_eps', 'observer_d'):
         if key in records[0]:
             a = np.array([r[key] for r in records])
-            learned[key] = {"first": a[0].tolist(), "last": a[-1].tolist(),
-                            "max_abs": np.abs(a).max(axis=0).tolist()}
+            learned[key] = {'first': a[0].tolist(), 'last': a[-1].tolist(),
+                            'max_abs': np.abs(a).max(axis=0).tolist()}
     return {
-        "controller": controller, "seed": seed, "scenario": "nominal plant deviation, "
-        f"leveling passes of {pass_s:g} s, payload {list(SOAK_PAYLOADS_KG)} kg changing every "
-        f"{payload_every} passes",
-        "passes_planned": n_passes, "passes_done": len(records),
-        "simulated_h": float(t[-1] / 3600.0), "wall_s": wall_s,
-        "realtime_factor": float(t[-1] / wall_s),
-        "funnel_breaches": int(sum(r["funnel_breaches"] for r in records)),
-        "state_finite": all(r["state_finite"] for r in records),
-        "max_abs_error_deg": {
-            "first_tenth_mean": err[:tenth].mean(axis=0).tolist(),
-            "last_tenth_mean": err[-tenth:].mean(axis=0).tolist(),
-            "max": err.max(axis=0).tolist(),
-            "slope_deg_per_h": [_slope_per_hour(t, err[:, j]) for j in range(3)],
-            "by_payload_kg": per_load,
+        'controller': controller, 'seed': seed, 'scenario': 'nominal plant deviation, '
+        f'leveling passes of {pass_s:g} s, payload {list(SOAK_PAYLOADS_KG)} kg changing every '
+        f'{payload_every} passes',
+        'passes_planned': n_passes, 'passes_done': len(records),
+        'simulated_h': float(t[-1] / 3600.0), 'wall_s': wall_s,
+        'realtime_factor': float(t[-1] / wall_s),
+        'funnel_breaches': int(sum(r['funnel_breaches'] for r in records)),
+        'state_finite': all(r['state_finite'] for r in records),
+        'max_abs_error_deg': {
+            'first_tenth_mean': err[:tenth].mean(axis=0).tolist(),
+            'last_tenth_mean': err[-tenth:].mean(axis=0).tolist(),
+            'max': err.max(axis=0).tolist(),
+            'slope_deg_per_h': [_slope_per_hour(t, err[:, j]) for j in range(3)],
+            'by_payload_kg': per_load,
         },
-        "learned_state": learned,
+        'learned_state': learned,
         # the second half's slope leaves out the first passes' warm-up (allocator pools,
         # caches); the per-pass records kept for the JSON grow it by ~11 objects a pass
-        "rss_MB": {"before": rss0 / 1e6, "first_pass": float(rss[0]), "last_pass": float(rss[-1]),
-                   "max": float(rss.max()), "growth_after_first_pass": float(rss[-1] - rss[0]),
-                   "slope_MB_per_h": _slope_per_hour(t, rss),
-                   "slope_MB_per_h_second_half": _slope_per_hour(t[half:], rss[half:])},
-        "python_objects": {"first_pass": records[0]["python_objects"],
-                           "last_pass": records[-1]["python_objects"],
-                           "slope_per_h_second_half": _slope_per_hour(t[half:], objects[half:])},
-        "machine": machine,
+        'rss_MB': {'before': rss0 / 1e6, 'first_pass': float(rss[0]), 'last_pass': float(rss[-1]),
+                   'max': float(rss.max()), 'growth_after_first_pass': float(rss[-1] - rss[0]),
+                   'slope_MB_per_h': _slope_per_hour(t, rss),
+                   'slope_MB_per_h_second_half': _slope_per_hour(t[half:], rss[half:])},
+        'python_objects': {'first_pass': records[0]['python_objects'],
+                           'last_pass': records[-1]['python_objects'],
+                           'slope_per_h_second_half': _slope_per_hour(t[half:], objects[half:])},
+        'machine': machine,
     }
 
 
 def soak_figure(summary: dict[str, Any], records: list[dict[str, Any]], path: Path) -> None:
     """Four panels against simulated time: errors and payload, NN norms, observer, RSS."""
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    h = np.array([r["t_end_s"] for r in records]) / 3600.0
-    joints = ("boom", "arm", "bucket")
+    h = np.array([r['t_end_s'] for r in records]) / 3600.0
+    joints = ('boom', 'arm', 'bucket')
     fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
     ax = axes[0, 0]
-    err = np.array([r["max_abs_error_deg"] for r in records])
+    err = np.array([r['max_abs_error_deg'] for r in records])
     for j in range(3):
-        ax.plot(h, err[:, j], ".-", ms=3, lw=0.8, label=joints[j])
-    ax.set_ylabel("max |e1| per pass [deg]")
+        ax.plot(h, err[:, j], '.-', ms=3, lw=0.8, label=joints[j])
+    ax.set_ylabel('max |e1| per pass [deg]')
     ax.set_ylim(0.0, 1.35 * float(err.max()) if err.size and err.max() > 0 else 1.0)
-    ax.legend(loc="upper left", ncol=3, fontsize=8)
+    ax.legend(loc='upper left', ncol=3, fontsize=8)
     twin = ax.twinx()
-    twin.step(h, [r["payload_kg"] for r in records], where="pre", color="grey", lw=0.8)
-    twin.set_ylabel("payload [kg]", color="grey")
-    ax.set_title("tracking error (true angle - reference)")
+    twin.step(h, [r['payload_kg'] for r in records], where='pre', color='grey', lw=0.8)
+    twin.set_ylabel('payload [kg]', color='grey')
+    ax.set_title('tracking error (true angle - reference)')
     ax = axes[0, 1]
-    for key, style in (("nn2_W_norm", "-"), ("nn3_W_norm", "--")):
+    for key, style in (('nn2_W_norm', '-'), ('nn3_W_norm', '--')):
         if key in records[0]:
             a = np.array([r[key] for r in records])
             for j in range(3):
-                ax.plot(h, a[:, j], style, lw=0.9, label=f"{key[:3]} {joints[j]}")
-    ax.set_yscale("symlog", linthresh=1e-3)
-    ax.set_ylabel("||W_hat|| (N2 rad/s^2, N3 kN/s)")
-    ax.set_title("NN weight norms at the end of each pass")
+                ax.plot(h, a[:, j], style, lw=0.9, label=f'{key[:3]} {joints[j]}')
+    ax.set_yscale('symlog', linthresh=1e-3)
+    ax.set_ylabel('||W_hat|| (N2 rad/s^2, N3 kN/s)')
+    ax.set_title('NN weight norms at the end of each pass')
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, ncol=2)
     ax = axes[1, 0]
-    if "observer_d" in records[0]:
-        d = np.array([r["observer_d"] for r in records])
+    if 'observer_d' in records[0]:
+        d = np.array([r['observer_d'] for r in records])
         for j in range(3):
             ax.plot(h, d[:, j], lw=0.9, label=joints[j])
         ax.legend()
-    ax.set_ylabel("observer disturbance d [rad/s^2]")
-    ax.set_xlabel("simulated time [h]")
-    ax.set_title("observer state at the end of each pass")
+    ax.set_ylabel('observer disturbance d [rad/s^2]')
+    ax.set_xlabel('simulated time [h]')
+    ax.set_title('observer state at the end of each pass')
     ax = axes[1, 1]
-    ax.plot(h, [r["rss_MB"] for r in records], ".-", ms=3, lw=0.8)
-    ax.set_ylabel("process RSS [MB]")
-    ax.set_xlabel("simulated time [h]")
+    ax.plot(h, [r['rss_MB'] for r in records], '.-', ms=3, lw=0.8)
+    ax.set_ylabel('process RSS [MB]')
+    ax.set_xlabel('simulated time [h]')
     ax.set_title(f"memory (growth after pass 1: "
                  f"{summary['rss_MB']['growth_after_first_pass']:+.1f} MB)")
     fig.suptitle(f"soak: {summary['controller']}, {summary['passes_done']} passes, "
@@ -801,24 +801,24 @@ def _progress(text: str) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    opt.check_controller(args.dds_controller, "--dds-controller")
+    opt.check_controller(args.dds_controller, '--dds-controller')
     if args.domain_id is not None and not 1 <= args.domain_id <= 232:
-        raise ValueError(f"--domain-id = {args.domain_id}: must be in [1, 232]")
+        raise ValueError(f'--domain-id = {args.domain_id}: must be in [1, 232]')
     result = run_bench(args.quick, dds=not args.no_dds, domain_id=args.domain_id,
                        dds_controller=args.dds_controller, progress=_progress)
-    result["command"] = "exca_eval " + " ".join(sys.argv[1:]) if sys.argv else "bench"
+    result['command'] = 'exca_eval ' + ' '.join(sys.argv[1:]) if sys.argv else 'bench'
     _write_json(Path(args.json), result)
-    print(f"wrote {args.json}")
+    print(f'wrote {args.json}')
     return 0
 
 
 def _cmd_soak(args: argparse.Namespace) -> int:
     opt.check_controller(args.controller)
     json_path = Path(args.json)
-    png = Path(args.png) if args.png else json_path.with_suffix(".png")
+    png = Path(args.png) if args.png else json_path.with_suffix('.png')
     summary = run_soak(args.hours, args.controller, args.seed, args.payload_every, json_path,
                        png, progress=_progress, commissioned=args.commissioned)
-    print(f"wrote {json_path} and {png}")
+    print(f'wrote {json_path} and {png}')
     print(f"soak: {summary['passes_done']} passes, {summary['simulated_h']:.3f} h simulated, "
           f"realtime factor {summary['realtime_factor']:.1f}, breaches "
           f"{summary['funnel_breaches']}, RSS growth "
@@ -828,18 +828,18 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 
 def configure_bench(p: argparse.ArgumentParser) -> None:
     """``exca_eval bench`` (cli.COMMANDS)."""
-    p.description = __doc__.split("``soak`` runs")[0]
-    p.epilog = opt.example("bench --json bench.json",
-                           "bench --quick --no-dds --json bench_quick.json")
+    p.description = __doc__.split('``soak`` runs')[0]
+    p.epilog = opt.example('bench --json bench.json',
+                           'bench --quick --no-dds --json bench_quick.json')
     opt.add_json(p)
-    p.add_argument("--quick", action="store_true",
-                   help="short runs (2 s recording, 2 s closed loop, 2 s of DDS): for a "
-                   "smoke test, not for figures")
-    p.add_argument("--no-dds", action="store_true",
-                   help="leave out the DDS measurement (no ROS subprocess)")
-    opt.add_controller(p, option="--dds-controller",
-                       what="controller of the funnel_controller subprocess")
-    p.add_argument("--domain-id", type=int, default=None, metavar="N",
+    p.add_argument('--quick', action='store_true',
+                   help='short runs (2 s recording, 2 s closed loop, 2 s of DDS): for a '
+                   'smoke test, not for figures')
+    p.add_argument('--no-dds', action='store_true',
+                   help='leave out the DDS measurement (no ROS subprocess)')
+    opt.add_controller(p, option='--dds-controller',
+                       what='controller of the funnel_controller subprocess')
+    p.add_argument('--domain-id', type=int, default=None, metavar='N',
                    help="ROS_DOMAIN_ID of the DDS measurement (default: from the process "
                    "id, not this shell's ROS_DOMAIN_ID)")
     p.set_defaults(func=_cmd_bench)
@@ -856,16 +856,16 @@ def configure_soak(p: argparse.ArgumentParser) -> None:
         "live Python objects, wall time. Writes the summary and the per-pass records as "
         "JSON (also every 10 % of the run) and a PNG figure. Not part of CI: an hour "
         "takes several minutes of wall time.")
-    p.epilog = opt.example("soak --hours 1 --json soak/soak.json")
-    p.add_argument("--hours", type=float, required=True, metavar="H",
-                   help="simulated hours (at least one pass of 10 s is run)")
+    p.epilog = opt.example('soak --hours 1 --json soak/soak.json')
+    p.add_argument('--hours', type=float, required=True, metavar='H',
+                   help='simulated hours (at least one pass of 10 s is run)')
     opt.add_json(p)
-    p.add_argument("--png", default=None, metavar="PATH",
-                   help="output figure (default: the JSON path with .png)")
+    p.add_argument('--png', default=None, metavar='PATH',
+                   help='output figure (default: the JSON path with .png)')
     opt.add_controller(p)
     opt.add_seed(p)
-    p.add_argument("--payload-every", type=int, default=3, metavar="N",
-                   help="passes between payload changes (default 3)")
+    p.add_argument('--payload-every', type=int, default=3, metavar='N',
+                   help='passes between payload changes (default 3)')
     opt.add_commissioned(p, "the soak's plant",
-                         "The JSON keeps the estimate as commissioned_deadband_V")
+                         'The JSON keeps the estimate as commissioned_deadband_V')
     p.set_defaults(func=_cmd_soak)

@@ -52,7 +52,7 @@ PLANT_DEVIATION = PlantDeviation(
 )
 
 #: the scenarios ``exca_eval`` offers, each a file ``config/scenarios/<name>.yaml``
-SCENARIOS = ("nominal", "step", "sandbag", "initial_error")
+SCENARIOS = ('nominal', 'step', 'sandbag', 'initial_error')
 
 #: second word of the seed of an evaluation's fault injector (noise bursts, jitter)
 FAULT_STREAM = 7
@@ -60,10 +60,11 @@ FAULT_STREAM = 7
 
 def scenario_file(name: str) -> str:
     """The file of scenario ``name`` under the package's ``config/`` (``scenarios/step.yaml``);
-    ValueError unless ``name`` is one of :data:`SCENARIOS`."""
+    ValueError unless ``name`` is one of :data:`SCENARIOS`.
+    """
     if name not in SCENARIOS:
-        raise ValueError(f"scenario = {name!r}: must be one of {SCENARIOS}")
-    return f"scenarios/{name}.yaml"
+        raise ValueError(f'scenario = {name!r}: must be one of {SCENARIOS}')
+    return f'scenarios/{name}.yaml'
 
 
 def make_scenario(name: str) -> Scenario:
@@ -86,7 +87,7 @@ class Trace:
     first_breach: str | None = None
 
     def array(self, name: str) -> FloatArray:
-        if name in ("t", "q", "qd", "q_ref", "u", "pressures"):
+        if name in ('t', 'q', 'qd', 'q_ref', 'u', 'pressures'):
             return np.asarray(getattr(self, name))
         return np.asarray(self.signals[name])
 
@@ -100,7 +101,8 @@ def resolve_plant(plant: "str | PlantSpec | None") -> "PlantSpec | None":
 
 def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPlant:
     """The plant of ``spec`` running ``scenario``, with the spec's payload in the bucket
-    from t = 0 (an event at t = 0 before the scenario's own; :func:`start_state` holds it)."""
+    from t = 0 (an event at t = 0 before the scenario's own; :func:`start_state` holds it).
+    """
     scenario = scenario or Scenario()
     if spec.payload_kg > 0.0:
         scenario = dataclasses.replace(
@@ -111,7 +113,8 @@ def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPl
 def start_state(plant: ExcavatorPlant, q0: FloatArray) -> FloatArray:
     """The plant at rest at ``q0`` (rad), holding whatever its scenario loads at t = 0.
 
-    Without a payload due at t = 0 this is ``plant.equilibrium(q0)``."""
+    Without a payload due at t = 0 this is ``plant.equilibrium(q0)``.
+    """
     if any(ev.t_s is not None and ev.t_s <= 0.0 for ev in plant.scenario.payloads):
         plant.fire_due_events(0.0, np.asarray(q0, dtype=float))
     return plant.equilibrium(q0)
@@ -135,8 +138,8 @@ def prime_sensors(sensors: Sensors, x0: FloatArray) -> int:
 def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sensors,
                     reference: Callable[[float], Reference], duration_s: float, x0: FloatArray,
                     control_rate_hz: float = 100.0,
-                    record: tuple[str, ...] = ("e1", "F1_C1", "nn2", "nn3", "qd_est", "F2", "F3",
-                                               "e2", "e3"),
+                    record: tuple[str, ...] = ('e1', 'F1_C1', 'nn2', 'nn3', 'qd_est', 'F2', 'F3',
+                                               'e2', 'e3'),
                     faults: Any = None, bridge: BridgeSettings | None = None) -> Trace:
     """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``.
 
@@ -162,13 +165,13 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
     hold = None
     if bridge is not None:
         if abs(sensors.settings.rate_hz - bridge.rate_hz) > 1e-9 * bridge.rate_hz:
-            raise ValueError(f"sensors at {sensors.settings.rate_hz:g} Hz, bridge at "
-                             f"{bridge.rate_hz:g} Hz: the bridge samples the sensors, give "
-                             "them its rate (bridge_sensor_settings)")
+            raise ValueError(f'sensors at {sensors.settings.rate_hz:g} Hz, bridge at '
+                             f'{bridge.rate_hz:g} Hz: the bridge samples the sensors, give '
+                             'them its rate (bridge_sensor_settings)')
         ticks = bridge.period_s / dt_s
         if abs(ticks - round(ticks)) > 1e-6 or round(ticks) < 1:
-            raise ValueError(f"bridge period {bridge.period_s:g} s: must be a whole number "
-                             f"of sensor periods ({dt_s:g} s)")
+            raise ValueError(f'bridge period {bridge.period_s:g} s: must be a whole number '
+                             f'of sensor periods ({dt_s:g} s)')
         hold = CommandHold(bridge)
     trace = Trace(signals={k: [] for k in record})
     x = np.array(x0, dtype=float)
@@ -197,7 +200,7 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                     hold.issue(t, u)
                 if out.breach is not None:
                     trace.breaches += 1
-                    trace.first_breach = trace.first_breach or f"t = {t:.2f} s: {out.breach}"
+                    trace.first_breach = trace.first_breach or f't = {t:.2f} s: {out.breach}'
                 trace.t.append(t)
                 trace.q.append(x[0:3].copy())
                 trace.qd.append(x[3:6].copy())
@@ -244,7 +247,7 @@ def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s
         sensor_settings = SensorSettings(noise=noise, latency_s=sensor_latency_s)
     else:
         if deviation is not None:
-            raise ValueError("evaluate: give plant or deviation, not both")
+            raise ValueError('evaluate: give plant or deviation, not both')
         sim = make_plant(spec, make_scenario(scenario_name))
         sensor_settings = dataclasses.replace(
             spec.sensors, noise=noise and spec.sensors.noise,
@@ -263,15 +266,15 @@ def evaluate(controller_name: str, scenario_name: str, seed: int = 0, duration_s
     trace = run_closed_loop(controller, sim, sensors, ref.sample, duration_s, x0,
                             faults=injector, bridge=bridge)
     wall = time.perf_counter() - t0
-    err = trace.array("q") - trace.array("q_ref")
+    err = trace.array('q') - trace.array('q_ref')
     record = metrics_record(controller_name, scenario_name, seed, duration_s, err,
-                            trace.array("F1_C1"), trace.array("u"), wall)
+                            trace.array('F1_C1'), trace.array('u'), wall)
     if spec is not None:
-        record["plant"] = spec.summary()
+        record['plant'] = spec.summary()
     if sensor_latency_s:
-        record["sensor_latency_s"] = sensor_latency_s
+        record['sensor_latency_s'] = sensor_latency_s
     if injector is not None:
-        record["faults"] = [f"{f.describe()} from {f.start_s:g} s"
-                            + ("" if math.isinf(f.duration_s) else f" for {f.duration_s:g} s")
+        record['faults'] = [f'{f.describe()} from {f.start_s:g} s'
+                            + ('' if math.isinf(f.duration_s) else f' for {f.duration_s:g} s')
                             for f in faults.faults]
     return record, trace

@@ -152,54 +152,54 @@ class CommissionSettings:
     """
 
     levels_V: tuple[float, ...] = (0.1, 0.2)
-    u_limit_V: float = gain_field(1.0, "largest voltage the steps apply", "V", 0.01, 5.0)
-    step_travel_rad: float = gain_field(math.radians(3.0), "a step ends when its joint has "
-                                        "moved this far", "rad", 1e-3, 0.5)
-    step_max_s: float = gain_field(1.5, "longest step", "s", 0.2, 20.0)
+    u_limit_V: float = gain_field(1.0, 'largest voltage the steps apply', 'V', 0.01, 5.0)
+    step_travel_rad: float = gain_field(math.radians(3.0), 'a step ends when its joint has '
+                                        'moved this far', 'rad', 1e-3, 0.5)
+    step_max_s: float = gain_field(1.5, 'longest step', 's', 0.2, 20.0)
     travel_limit_rad: float = gain_field(math.radians(8.0), "largest departure of any joint "
                                          "from its position at the start of a joint's "
-                                         "steps", "rad", 1e-3, 1.0)
-    rest_s: float = gain_field(0.4, "0 V before each step", "s", 0.25, 60.0)
-    ring_s: float = gain_field(0.5, "0 V after each step (the ringing)", "s", 0.1, 60.0)
-    fit_start_s: float = gain_field(0.1, "start of the flow fit after the step", "s",
+                                         "steps", 'rad', 1e-3, 1.0)
+    rest_s: float = gain_field(0.4, '0 V before each step', 's', 0.25, 60.0)
+    ring_s: float = gain_field(0.5, '0 V after each step (the ringing)', 's', 0.1, 60.0)
+    fit_start_s: float = gain_field(0.1, 'start of the flow fit after the step', 's',
                                     0.0, 5.0)
-    ring_start_s: float = gain_field(0.05, "start of the ringing fit after the stop", "s",
+    ring_start_s: float = gain_field(0.05, 'start of the ringing fit after the stop', 's',
                                      0.0, 5.0)
-    io_delay_s: float = gain_field(0.0, "command delay of the bridge, taken off the lag",
-                                   "s", 0.0, 0.5)
-    pulse_V: float = gain_field(1.0, "command of the pulses that excite the ringing", "V",
+    io_delay_s: float = gain_field(0.0, 'command delay of the bridge, taken off the lag',
+                                   's', 0.0, 0.5)
+    pulse_V: float = gain_field(1.0, 'command of the pulses that excite the ringing', 'V',
                                 0.01, 5.0)
-    pulse_s: float = gain_field(0.04, "length of a pulse", "s", 0.005, 0.5)
-    max_gap_s: float = gain_field(0.08, "a longer gap between samples spoils the step, "
-                                  "which is run again", "s", 0.001, 1.0)
-    retries: int = gain_field(2, "how often one step is run again after a gap", "", 0, 10)
+    pulse_s: float = gain_field(0.04, 'length of a pulse', 's', 0.005, 0.5)
+    max_gap_s: float = gain_field(0.08, 'a longer gap between samples spoils the step, '
+                                  'which is run again', 's', 0.001, 1.0)
+    retries: int = gain_field(2, 'how often one step is run again after a gap', '', 0, 10)
     joints: tuple[int, ...] = (0, 1, 2)
     ramp: RampSettings = field(default_factory=RampSettings)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "joints", tuple(int(j) for j in self.joints))
-        object.__setattr__(self, "levels_V", tuple(float(v) for v in self.levels_V))
+        object.__setattr__(self, 'joints', tuple(int(j) for j in self.joints))
+        object.__setattr__(self, 'levels_V', tuple(float(v) for v in self.levels_V))
         if not self.joints or any(j not in (0, 1, 2) for j in self.joints) or \
                 len(set(self.joints)) != len(self.joints):
-            raise ValueError(f"CommissionSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), "
-                             "2 (bucket), each at most once")
+            raise ValueError(f'CommissionSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), '
+                             '2 (bucket), each at most once')
         if not self.levels_V or not all(math.isfinite(v) and 0.01 <= v <= 2.0
                                         for v in self.levels_V) or \
                 len(set(self.levels_V)) != len(self.levels_V):
-            raise ValueError(f"CommissionSettings.levels_V = {self.levels_V!r}: distinct "
-                             "openings in [0.01, 2] V past the deadband")
+            raise ValueError(f'CommissionSettings.levels_V = {self.levels_V!r}: distinct '
+                             'openings in [0.01, 2] V past the deadband')
         if not isinstance(self.ramp, RampSettings):
-            raise ValueError(f"CommissionSettings.ramp = {self.ramp!r}: a RampSettings")
+            raise ValueError(f'CommissionSettings.ramp = {self.ramp!r}: a RampSettings')
         if self.ring_start_s >= self.ring_s:
-            raise ValueError(f"CommissionSettings.ring_start_s = {self.ring_start_s!r}: must "
-                             f"be < ring_s = {self.ring_s!r}")
+            raise ValueError(f'CommissionSettings.ring_start_s = {self.ring_start_s!r}: must '
+                             f'be < ring_s = {self.ring_s!r}')
         _validate_numbers(self)
 
 
 def _validate_numbers(obj: Any) -> None:
     """:func:`~.model.types.validate_fields` on the fields that have a range only."""
     numeric = dataclasses.make_dataclass(
-        "Fields", [(f.name, Any, f) for f in dataclasses.fields(obj) if "min" in f.metadata])
+        'Fields', [(f.name, Any, f) for f in dataclasses.fields(obj) if 'min' in f.metadata])
     numeric.__name__ = numeric.__qualname__ = type(obj).__name__
     validate_fields(numeric(**{f.name: getattr(obj, f.name) for f in dataclasses.fields(numeric)}))
 
@@ -208,14 +208,15 @@ def _validate_numbers(obj: Any) -> None:
 class StepRecord:
     """One step test's samples: the joint, direction, command (V, signed), the times of
     the step and the stop (s), and the samples (t s, q_j rad, stroke m, P1 Pa, P2 Pa)
-    from the rest before it to the end of the ringing."""
+    from the rest before it to the end of the ringing.
+    """
 
     joint: int
     sign: int
     u_V: float
     level_V: float
     t_rest: float
-    kind: str = "step"                 # "step" (flow, lag, ringing) or "pulse" (ringing)
+    kind: str = 'step'                 # "step" (flow, lag, ringing) or "pulse" (ringing)
     gap_s: float = 0.0                 # the longest gap between its samples (s)
     tries: int = 0                     # how often it was run again before
     t_step: float | None = None
@@ -269,17 +270,17 @@ class Commissioning:
 
     @property
     def phase(self) -> str:
-        """deadband (the ramp test), rest, step, ring, done or aborted."""
+        """Deadband (the ramp test), rest, step, ring, done or aborted."""
         if self.aborted is not None:
-            return "aborted"
+            return 'aborted'
         if self.done:
-            return "done"
+            return 'done'
         if self.deadband_V is None:
-            return "deadband"
+            return 'deadband'
         r = self._rec
         if r is None or r.t_step is None:
-            return "rest"
-        return "step" if r.t_stop is None else "ring"
+            return 'rest'
+        return 'step' if r.t_stop is None else 'ring'
 
     @property
     def current(self) -> tuple[int, int] | None:
@@ -306,19 +307,20 @@ class Commissioning:
     # ------------------------------------------------------------------ step
     def step(self, t: float, q: Sequence[float], p: Sequence[float] | None) -> list[float]:
         """Feed the joint angles ``q`` (rad) and pressures ``p`` (Pa, 6) sampled at ``t`` (s);
-        returns the command (V)."""
+        returns the command (V).
+        """
         if self.done:
             return [0.0, 0.0, 0.0]
         q = [float(v) for v in q]
         pl = [] if p is None else [float(v) for v in p]
         if len(q) != 3 or len(pl) != 6 or not all(map(math.isfinite, q + pl)) or \
                 not math.isfinite(t):
-            self.abort(f"invalid sample at t = {t!r}: q = {q!r}, p = {p!r}")
+            self.abort(f'invalid sample at t = {t!r}: q = {q!r}, p = {p!r}')
             return [0.0, 0.0, 0.0]
         if self.deadband_V is None:
             return self._ramp_step(t, q)
         if t < self._t_last:
-            self.abort(f"sample time went back from {self._t_last:.6f} to {t:.6f} s")
+            self.abort(f'sample time went back from {self._t_last:.6f} to {t:.6f} s')
             return [0.0, 0.0, 0.0]
         repeated, self._t_last = t == self._t_last, t
         s = self.settings
@@ -332,8 +334,8 @@ class Commissioning:
         moved = [abs(a - b) for a, b in zip(q, self._q_start)]
         if max(moved) > s.travel_limit_rad:
             k = moved.index(max(moved))
-            self.abort(f"{VALVE_NAMES[k]} moved {math.degrees(moved[k]):.2f} deg from the "
-                       f"start of its steps (limit {math.degrees(s.travel_limit_rad):.2f} deg)")
+            self.abort(f'{VALVE_NAMES[k]} moved {math.degrees(moved[k]):.2f} deg from the '
+                       f'start of its steps (limit {math.degrees(s.travel_limit_rad):.2f} deg)')
             return [0.0, 0.0, 0.0]
         if repeated:
             return list(self._u)
@@ -356,7 +358,7 @@ class Commissioning:
         elif r.t_stop is None:                                 # step
             i0 = r.t.index(r.t_step)
             if abs(q[j] - r.q[i0]) >= s.step_travel_rad or t - r.t_step >= (
-                    s.pulse_s if r.kind == "pulse" else s.step_max_s):
+                    s.pulse_s if r.kind == 'pulse' else s.step_max_s):
                 r.t_stop = t
             else:
                 self._u[j] = r.u_V
@@ -374,15 +376,15 @@ class Commissioning:
         assert self.ramp is not None
         u = self.ramp.step(t, q)
         if self.ramp.aborted is not None:
-            self.abort(f"deadband ramp: {self.ramp.aborted}")
+            self.abort(f'deadband ramp: {self.ramp.aborted}')
             return [0.0, 0.0, 0.0]
         if self.ramp.done:
             est = self.ramp.estimates()
-            found = {j: est[VALVE_NAMES[j]]["deadband_estimate_V"] for j in self.settings.joints}
+            found = {j: est[VALVE_NAMES[j]]['deadband_estimate_V'] for j in self.settings.joints}
             missing = [VALVE_NAMES[j] for j, v in found.items() if v is None]
             if missing:
-                self.abort("deadband ramp: no breakaway below the limit on "
-                           + ", ".join(missing))
+                self.abort('deadband ramp: no breakaway below the limit on '
+                           + ', '.join(missing))
                 return [0.0, 0.0, 0.0]
             self.deadband_V = [float(found.get(j) or 0.0) for j in range(3)]
             self._t_last = t
@@ -390,7 +392,8 @@ class Commissioning:
 
     def _next_record(self, t: float, q: list[float]) -> StepRecord:
         """The next step: its level, and the direction back towards the joint's start
-        (or the last one again, after a gap)."""
+        (or the last one again, after a gap).
+        """
         assert self._q_start is not None and self.deadband_V is not None
         if self._retry is not None:
             old = self._retry
@@ -418,7 +421,7 @@ class Commissioning:
         u = min(self.settings.pulse_V if pulse else self.deadband_V[j] + level,
                 self.settings.u_limit_V)
         return StepRecord(joint=j, sign=sign, u_V=sign * u, level_V=level, t_rest=t,
-                          q_pose=list(q), kind="pulse" if pulse else "step")
+                          q_pose=list(q), kind='pulse' if pulse else 'step')
 
     # ------------------------------------------------------------------ analysis
     def estimates(self, rigid: Any = None) -> dict[str, Any]:
@@ -442,8 +445,9 @@ def _step_volumes(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: f
                   ) -> tuple[FloatArray, ...] | None:
     """Samples from ``REST_FIT_S`` before the step to its stop: t, y, P1, P2, the volumes
     through the cap and the rod edges without the leak (m^3, the direction's sign), the
-    integral of P1 - P2 (Pa s), and the mask of the rest."""
-    if r.t_step is None or r.t_stop is None or r.kind != "step":
+    integral of P1 - P2 (Pa s), and the mask of the rest.
+    """
+    if r.t_step is None or r.t_stop is None or r.kind != 'step':
         return None
     c = m.cylinders
     j, s = r.joint, r.sign
@@ -469,7 +473,8 @@ def rest_leak(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: float
               ) -> float | None:
     """The cross-piston leak coefficient C_L (m^3/(s Pa)) from the creep at 0 V before a
     step: both edges are closed, so A1 y' + V1 P1'/beta = A2 y' - V2 P2'/beta = -C_L (P1 - P2).
-    None without a rest or with less than 0.5 MPa across the piston."""
+    None without a rest or with less than 0.5 MPa across the piston.
+    """
     out = _step_volumes(r, m, kin, beta_Pa)
     if out is None:
         return None
@@ -485,7 +490,8 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
                  fit_start_s: float, leak: float = 0.0) -> dict[str, Any] | None:
     """Flow coefficient ``c`` = g (|u| - d) (m^3/(s Pa^0.5)) and lag T (s) of both edges
     of one step (module docstring), with the cross-piston ``leak`` C_L (m^3/(s Pa)) added
-    back; None if the step's window holds fewer than 10 samples after ``fit_start_s``."""
+    back; None if the step's window holds fewer than 10 samples after ``fit_start_s``.
+    """
     vols = _step_volumes(r, m, kin, beta_Pa)
     if vols is None:
         return None
@@ -508,12 +514,12 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
     else:
         r1 = [orifice_root(p - h.p_tank_Pa)[0] for p in p1s]
         r2 = [orifice_root(h.p_supply_Pa - p)[0] for p in p2s]
-    out: dict[str, Any] = {"joint": j, "sign": s, "u_V": abs(r.u_V),
-                           "window_s": float(r.t_stop - r.t_step - fit_start_s)}
+    out: dict[str, Any] = {'joint': j, 'sign': s, 'u_V': abs(r.u_V),
+                           'window_s': float(r.t_stop - r.t_step - fit_start_s)}
     late = ts >= r.t_step + fit_start_s
     if late.sum() < 10:
         return None
-    for name, vol, root in (("cap", vol1, np.array(r1)), ("rod", vol2, np.array(r2))):
+    for name, vol, root in (('cap', vol1, np.array(r1)), ('rod', vol2, np.array(r2))):
         w = np.concatenate([[0.0], np.cumsum(0.5 * (root[1:] + root[:-1]) * np.diff(ts))])
         slope, icpt = np.polyfit(w[late], vol[late], 1)
         # where the line reaches V = 0: W(T) = -icpt / slope, W interpolated in time
@@ -521,27 +527,28 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
         lag = float(np.interp(w_zero, w, ts - r.t_step)) if w_zero >= 0.0 else \
             float(w_zero / max(root[0], 1.0))
         resid = vol[late] - (slope * w[late] + icpt)
-        chamber = p1s[late] if name == "cap" else p2s[late]
+        chamber = p1s[late] if name == 'cap' else p2s[late]
         # the edge's law holds while its chamber stays above tank pressure (below it the
         # make-up valve feeds it, unmetered) and its drop is turbulent
         valid = bool(chamber.min() > h.p_tank_Pa + CAVITATION_MARGIN_PA
                      and root[late].min() ** 2 > DP_MIN_PA)
-        out[name] = {"c": float(slope), "lag_s": lag, "root_mean_Pa05": float(root[late].mean()),
-                     "fit_rms_m3": float(np.sqrt(np.mean(resid ** 2))), "valid": valid,
-                     "p_min_Pa": float(chamber.min())}
+        out[name] = {'c': float(slope), 'lag_s': lag, 'root_mean_Pa05': float(root[late].mean()),
+                     'fit_rms_m3': float(np.sqrt(np.mean(resid ** 2))), 'valid': valid,
+                     'p_min_Pa': float(chamber.min())}
     speed = np.polyfit(ts[late], ys[late], 1)[0]
-    out["speed_m_per_s"] = float(speed)
+    out['speed_m_per_s'] = float(speed)
     # a gap at the step's start may hide a late command: no lag from this step
     near = t_all[(t_all >= r.t_step - START_WINDOW_S) & (t_all <= r.t_step + START_WINDOW_S)]
     period = float(np.median(np.diff(t_all)))
-    out["late_start"] = bool(len(near) < 2 or np.diff(near).max() > 2.5 * period)
+    out['late_start'] = bool(len(near) < 2 or np.diff(near).max() > 2.5 * period)
     return out
 
 
 def analyse_ring(r: StepRecord, m: Machine, kin: CylinderKinematics, rigid: Any,
                  ring_start_s: float, rate_hz: float) -> dict[str, Any] | None:
     """Hydraulic natural frequency, damping and the bulk modulus from the ringing after
-    one step (module docstring); None without enough samples."""
+    one step (module docstring); None without enough samples.
+    """
     if r.t_stop is None:
         return None
     c = m.cylinders
@@ -564,10 +571,10 @@ def analyse_ring(r: StepRecord, m: Machine, kin: CylinderKinematics, rigid: Any,
     b, sb = float(coef[1]), float(math.sqrt(max(cov[1, 1], 0.0)))
     beta_stiff = -1.0 / (b * geo) if b < 0.0 else math.nan
     fit = fit_ringing(tw - tw[0], f, rate_hz)
-    out: dict[str, Any] = {"joint": j, "sign": r.sign, "kind": r.kind, "geometry_m": geo,
-                           "beta_stiffness_Pa": beta_stiff,
-                           "beta_stiffness_rel_sd": abs(sb / b) if b != 0.0 else math.inf,
-                           "q_rad": float(np.mean(np.array(r.q)[win])), **fit}
+    out: dict[str, Any] = {'joint': j, 'sign': r.sign, 'kind': r.kind, 'geometry_m': geo,
+                           'beta_stiffness_Pa': beta_stiff,
+                           'beta_stiffness_rel_sd': abs(sb / b) if b != 0.0 else math.inf,
+                           'q_rad': float(np.mean(np.array(r.q)[win])), **fit}
     return out
 
 
@@ -591,7 +598,7 @@ def fit_ringing(t: FloatArray, f: FloatArray, rate_hz: float) -> dict[str, Any]:
     w_grid = 2.0 * math.pi * np.fft.rfftfreq(n, float(np.median(np.diff(t))))
     band = (w_grid > 3.0) & (w_grid < 1.25 * w_max)
     if not band.any():
-        return {"resolved": False}
+        return {'resolved': False}
     w0 = float(w_grid[band][np.argmax(spec[band])])
 
     def residual(w: float, sg: float) -> tuple[float, FloatArray]:
@@ -621,8 +628,8 @@ def fit_ringing(t: FloatArray, f: FloatArray, rate_hz: float) -> dict[str, Any]:
     wn = math.hypot(wd, sg)
     # resolved: 5 noise sigmas, below w_max, a period in the window and zeta < 0.5 (a
     # slower or deader fit is the drift or the friction's stop, not the oil's spring)
-    return {"omega_h_rad_s": wn, "zeta": sg / wn, "ring_N": amp, "noise_N": noise,
-            "resolved": bool(amp >= 5.0 * noise and wn < w_max and sg / wn < 0.5
+    return {'omega_h_rad_s': wn, 'zeta': sg / wn, 'ring_N': amp, 'noise_N': noise,
+            'resolved': bool(amp >= 5.0 * noise and wn < w_max and sg / wn < 0.5
                              and wd * float(t[-1] - t[0]) >= 2.0 * math.pi)}
 
 
@@ -634,8 +641,9 @@ def effective_mass(rigid: Any, kin: CylinderKinematics, j: int, q: Sequence[floa
 
 
 def _fit_gain(points: list[tuple[float, float]], d_ramp: float) -> tuple[float, float | None]:
-    """g and d from c = g (|u| - d) over the openings ``points`` (|u|, c); with one
-    opening, g = c / (|u| - d_ramp) and d None."""
+    """G and d from c = g (|u| - d) over the openings ``points`` (|u|, c); with one
+    opening, g = c / (|u| - d_ramp) and d None.
+    """
     if len(points) >= 2 and len({u for u, _ in points}) >= 2:
         u = np.array([p[0] for p in points])
         cc = np.array([p[1] for p in points])
@@ -649,9 +657,9 @@ def _fit_gain(points: list[tuple[float, float]], d_ramp: float) -> tuple[float, 
 def _stat(values: list[float]) -> dict[str, Any]:
     v = [x for x in values if x is not None and math.isfinite(x)]
     if not v:
-        return {"value": None, "sd": None, "n": 0, "all": values}
-    return {"value": float(np.median(v)), "sd": float(np.std(v)) if len(v) > 1 else None,
-            "n": len(v), "all": [float(x) for x in values]}
+        return {'value': None, 'sd': None, 'n': 0, 'all': values}
+    return {'value': float(np.median(v)), 'sd': float(np.std(v)) if len(v) > 1 else None,
+            'n': len(v), 'all': [float(x) for x in values]}
 
 
 def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequence[float],
@@ -674,32 +682,32 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
         dts = [np.median(np.diff(r.t)) for r in records if len(r.t) > 2]
         rate_hz = 1.0 / float(np.median(dts)) if dts else 200.0
     beta = machine.hydraulics.beta_e_Pa
-    out: dict[str, Any] = {"deadband_ramp": ramp_estimates, "rate_hz": rate_hz, "joints": {},
-                           "spoiled_steps": [{"joint": r.joint, "u_V": r.u_V, "kind": r.kind,
-                                              "gap_s": r.gap_s} for r in spoiled]}
+    out: dict[str, Any] = {'deadband_ramp': ramp_estimates, 'rate_hz': rate_hz, 'joints': {},
+                           'spoiled_steps': [{'joint': r.joint, 'u_V': r.u_V, 'kind': r.kind,
+                                              'gap_s': r.gap_s} for r in spoiled]}
     rings = [analyse_ring(r, machine, kin, rigid, settings.ring_start_s, rate_hz)
              for r in records]
     # the effective mass at each ringing's pose (the other joints where they were)
     for r, ring in zip(records, rings):
-        if ring is not None and "omega_h_rad_s" in ring:
+        if ring is not None and 'omega_h_rad_s' in ring:
             q = list(r.q_pose)
             if len(q) == 3:
-                q[r.joint] = ring["q_rad"]
+                q[r.joint] = ring['q_rad']
                 m_eff = effective_mass(rigid, kin, r.joint, q)
-                ring["m_eff_kg"] = m_eff
-                ring["beta_frequency_Pa"] = ring["omega_h_rad_s"] ** 2 * m_eff / \
-                    ring["geometry_m"]
+                ring['m_eff_kg'] = m_eff
+                ring['beta_frequency_Pa'] = ring['omega_h_rad_s'] ** 2 * m_eff / \
+                    ring['geometry_m']
     # the bulk modulus: per joint, the inverse-variance weighted mean of the stiffness
     # estimates that are resolved (relative sd below BETA_REL_SD_MAX), then over joints
     per_joint: dict[int, tuple[float, float]] = {}
     for j in settings.joints:
-        ok = [g for g in rings if g is not None and g["joint"] == j
-              and math.isfinite(g["beta_stiffness_Pa"])
-              and g["beta_stiffness_rel_sd"] < BETA_REL_SD_MAX]
+        ok = [g for g in rings if g is not None and g['joint'] == j
+              and math.isfinite(g['beta_stiffness_Pa'])
+              and g['beta_stiffness_rel_sd'] < BETA_REL_SD_MAX]
         if ok:
-            w = np.array([1.0 / (g["beta_stiffness_rel_sd"] * g["beta_stiffness_Pa"]) ** 2
+            w = np.array([1.0 / (g['beta_stiffness_rel_sd'] * g['beta_stiffness_Pa']) ** 2
                           for g in ok])
-            vals = np.array([g["beta_stiffness_Pa"] for g in ok])
+            vals = np.array([g['beta_stiffness_Pa'] for g in ok])
             per_joint[j] = (float(w @ vals / w.sum()), float(1.0 / math.sqrt(w.sum())))
     if per_joint:
         w = np.array([1.0 / sd ** 2 for _, sd in per_joint.values()])
@@ -720,64 +728,64 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
         je: dict[str, Any] = {}
         lags: list[float] = []
         lag_w: list[float] = []
-        for sign, dname in ((1, "extend"), (-1, "retract")):
-            fl = [f for f in flows if f is not None and f["joint"] == j and f["sign"] == sign]
-            de: dict[str, Any] = {"steps": fl}
+        for sign, dname in ((1, 'extend'), (-1, 'retract')):
+            fl = [f for f in flows if f is not None and f['joint'] == j and f['sign'] == sign]
+            de: dict[str, Any] = {'steps': fl}
             if not fl:
                 je[dname] = de
                 continue
-            fc = [f for f in fl if f["cap"]["valid"]]
-            fr = [f for f in fl if f["rod"]["valid"]]
-            g_cap, d_cap = _fit_gain([(f["u_V"], f["cap"]["c"]) for f in fc], deadband_V[j]) \
+            fc = [f for f in fl if f['cap']['valid']]
+            fr = [f for f in fl if f['rod']['valid']]
+            g_cap, d_cap = _fit_gain([(f['u_V'], f['cap']['c']) for f in fc], deadband_V[j]) \
                 if fc else (None, None)
-            g_rod, d_rod = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fr], deadband_V[j]) \
+            g_rod, d_rod = _fit_gain([(f['u_V'], f['rod']['c']) for f in fr], deadband_V[j]) \
                 if fr else (None, None)
             # an edge with one valid opening takes the direction's deadband from the
             # other edge's two-opening fit, not from the ramp (which over-reads it)
             if fc and d_cap is None and d_rod is not None:
-                g_cap, _ = _fit_gain([(f["u_V"], f["cap"]["c"]) for f in fc], d_rod)
+                g_cap, _ = _fit_gain([(f['u_V'], f['cap']['c']) for f in fc], d_rod)
             if fr and d_rod is None and d_cap is not None:
-                g_rod, _ = _fit_gain([(f["u_V"], f["rod"]["c"]) for f in fr], d_cap)
+                g_rod, _ = _fit_gain([(f['u_V'], f['rod']['c']) for f in fr], d_cap)
             d_dir = d_cap if d_cap is not None else (d_rod if d_rod is not None
                                                      else deadband_V[j])
-            d_dir = min(max(d_dir, 0.0), 0.95 * min(f["u_V"] for f in fl))
-            gains_cap = [f["cap"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fc]
-            gains_rod = [f["rod"]["c"] / max(f["u_V"] - d_dir, 1e-3) for f in fr]
+            d_dir = min(max(d_dir, 0.0), 0.95 * min(f['u_V'] for f in fl))
+            gains_cap = [f['cap']['c'] / max(f['u_V'] - d_dir, 1e-3) for f in fc]
+            gains_rod = [f['rod']['c'] / max(f['u_V'] - d_dir, 1e-3) for f in fr]
             for f in fl:
-                factor = 1.0 - math.log(1.0 - d_dir / f["u_V"])
-                for edge in [e for e in ("cap", "rod") if f[e]["valid"]
-                             and not f["late_start"]]:
-                    f[edge]["tau_s"] = (f[edge]["lag_s"] - settings.io_delay_s) / factor
+                factor = 1.0 - math.log(1.0 - d_dir / f['u_V'])
+                for edge in [e for e in ('cap', 'rod') if f[e]['valid']
+                             and not f['late_start']]:
+                    f[edge]['tau_s'] = (f[edge]['lag_s'] - settings.io_delay_s) / factor
                     # the lag's error goes as the stroke noise over the flow: weight by
                     # the flow squared and the window's samples
-                    flow = f[edge]["c"] * f[edge]["root_mean_Pa05"]
-                    lags.append(f[edge]["tau_s"])
-                    lag_w.append(flow ** 2 * max(f["window_s"], 0.0))
+                    flow = f[edge]['c'] * f[edge]['root_mean_Pa05']
+                    lags.append(f[edge]['tau_s'])
+                    lag_w.append(flow ** 2 * max(f['window_s'], 0.0))
             de.update(valve_gain=g_cap, valve_gain_rod=g_rod,
                       rod_edge_ratio=None if g_cap is None or g_rod is None else g_rod / g_cap,
                       deadband_V=d_dir, deadband_rod_fit_V=d_rod,
                       valve_gain_scatter=float(np.std(gains_cap)) if gains_cap else None,
                       valve_gain_rod_scatter=float(np.std(gains_rod)) if gains_rod else None)
             je[dname] = de
-        je["spool_tau_s"] = _stat(lags)
+        je['spool_tau_s'] = _stat(lags)
         if lags and sum(lag_w) > 0.0:
             w = np.array(lag_w) / sum(lag_w)
-            je["spool_tau_s"]["value"] = float(max(w @ np.array(lags), 0.0))
-            je["spool_tau_s"]["weights"] = w.tolist()
-        je["leakage_m3_per_s_Pa"] = leaks[j]
-        rj = [g for g in rings if g is not None and g["joint"] == j]
-        je["ringing"] = rj
-        pulses = [g for g in rj if g.get("resolved") and g["kind"] == "pulse"]
-        je["omega_h_rad_s"] = _stat([g["omega_h_rad_s"] for g in pulses])
-        je["zeta"] = _stat([g["zeta"] for g in pulses])
-        je["beta_frequency_Pa"] = _stat([g.get("beta_frequency_Pa") for g in rj
-                                         if g.get("resolved")])
-        je["beta_stiffness_Pa"] = {"value": per_joint.get(j, (None, None))[0],
-                                   "sd": per_joint.get(j, (None, None))[1],
-                                   "all": [g["beta_stiffness_Pa"] for g in rj]}
-        out["joints"][name] = je
-    out["beta_e_Pa"] = {"value": beta_used if per_joint else None, "sd": beta_sd,
-                        "used_in_flow_Pa": beta_used}
+            je['spool_tau_s']['value'] = float(max(w @ np.array(lags), 0.0))
+            je['spool_tau_s']['weights'] = w.tolist()
+        je['leakage_m3_per_s_Pa'] = leaks[j]
+        rj = [g for g in rings if g is not None and g['joint'] == j]
+        je['ringing'] = rj
+        pulses = [g for g in rj if g.get('resolved') and g['kind'] == 'pulse']
+        je['omega_h_rad_s'] = _stat([g['omega_h_rad_s'] for g in pulses])
+        je['zeta'] = _stat([g['zeta'] for g in pulses])
+        je['beta_frequency_Pa'] = _stat([g.get('beta_frequency_Pa') for g in rj
+                                         if g.get('resolved')])
+        je['beta_stiffness_Pa'] = {'value': per_joint.get(j, (None, None))[0],
+                                   'sd': per_joint.get(j, (None, None))[1],
+                                   'all': [g['beta_stiffness_Pa'] for g in rj]}
+        out['joints'][name] = je
+    out['beta_e_Pa'] = {'value': beta_used if per_joint else None, 'sd': beta_sd,
+                        'used_in_flow_Pa': beta_used}
     return out
 
 
@@ -805,7 +813,7 @@ def commission_offline(settings: CommissionSettings | None = None, deviation: An
 
     machine = machine if machine is not None else load_machine()
     if spec is None:
-        spec = PlantSpec(name="deviation",
+        spec = PlantSpec(name='deviation',
                          deviation=PLANT_DEVIATION if deviation is None else deviation,
                          sensors=SensorSettings(noise=noise))
     elif isinstance(spec, str):
@@ -822,7 +830,7 @@ def commission_offline(settings: CommissionSettings | None = None, deviation: An
     t = 0.0
     while not test.done:
         if t > max_s:
-            test.abort(f"not finished after {max_s:g} s")
+            test.abort(f'not finished after {max_s:g} s')
             break
         m = sensors.sample(t, x)
         got = sensors.delivered(t)
@@ -843,65 +851,66 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
     ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of the joints'
     flow-weighted means), ``beta_e_Pa``; each with its scatter (sd over what was averaged) and the
     per-joint, per-direction values beside it. A value that was not measured keeps the
-    machine file's (``measured`` False)."""
+    machine file's (``measured`` False).
+    """
     h = machine.hydraulics
     gains, ratios, dbs, taus = [], [], [], []
     per: dict[str, Any] = {}
-    for name, je in est["joints"].items():
+    for name, je in est['joints'].items():
         pj: dict[str, Any] = {}
-        for dname in ("extend", "retract"):
+        for dname in ('extend', 'retract'):
             de = je.get(dname, {})
-            if "valve_gain" in de:
-                rr = de["rod_edge_ratio"]
+            if 'valve_gain' in de:
+                rr = de['rod_edge_ratio']
                 # both edges of a spool pass the same opening: a ratio far outside the
                 # spools made (2:1 to 1:1) means an edge's law did not hold in the window
                 # (a chamber at tank pressure, a supply that sagged): not written
                 ok = rr is None or RATIO_RANGE[0] <= rr <= RATIO_RANGE[1]
                 if ok:
-                    if de["valve_gain"] is not None:
-                        gains.append(de["valve_gain"])
+                    if de['valve_gain'] is not None:
+                        gains.append(de['valve_gain'])
                     if rr is not None:
                         ratios.append(rr)
-                    dbs.append(de["deadband_V"])
-                pj[dname] = {k: de[k] for k in ("valve_gain", "valve_gain_rod", "rod_edge_ratio",
-                                                "deadband_V")}
-                pj[dname]["consistent"] = ok
-        pj["spool_tau_s"] = je["spool_tau_s"]["value"]
-        pj["omega_h_rad_s"] = je["omega_h_rad_s"]["value"]
-        pj["zeta"] = je["zeta"]["value"]
-        pj["beta_e_Pa"] = je["beta_stiffness_Pa"]["value"]
-        if je["spool_tau_s"]["value"] is not None:
-            taus.append(je["spool_tau_s"]["value"])
+                    dbs.append(de['deadband_V'])
+                pj[dname] = {k: de[k] for k in ('valve_gain', 'valve_gain_rod', 'rod_edge_ratio',
+                                                'deadband_V')}
+                pj[dname]['consistent'] = ok
+        pj['spool_tau_s'] = je['spool_tau_s']['value']
+        pj['omega_h_rad_s'] = je['omega_h_rad_s']['value']
+        pj['zeta'] = je['zeta']['value']
+        pj['beta_e_Pa'] = je['beta_stiffness_Pa']['value']
+        if je['spool_tau_s']['value'] is not None:
+            taus.append(je['spool_tau_s']['value'])
         per[name] = pj
 
     def entry(values: list[float], default: float, agg: Any = np.mean,
               hi: float = math.inf) -> dict[str, Any]:
         if not values:
-            return {"value": default, "sd": None, "n": 0, "measured": False}
-        return {"value": float(min(max(agg(values), 0.0), hi)),
-                "sd": float(np.std(values)) if len(values) > 1 else None,
-                "n": len(values), "measured": True}
+            return {'value': default, 'sd': None, 'n': 0, 'measured': False}
+        return {'value': float(min(max(agg(values), 0.0), hi)),
+                'sd': float(np.std(values)) if len(values) > 1 else None,
+                'n': len(values), 'measured': True}
 
-    beta = est["beta_e_Pa"]
+    beta = est['beta_e_Pa']
     return {
-        "valve_gain": entry(gains, h.valve_gain),
-        "rod_edge_ratio": entry(ratios, h.rod_edge_ratio, hi=1.0),
-        "deadband_V": entry(dbs, h.deadband_V),
-        "spool_tau_s": entry(taus, h.spool_tau_s, np.median),
-        "beta_e_Pa": ({"value": beta["value"], "sd": beta["sd"], "n": len(per),
-                       "measured": True} if beta["value"] is not None else
-                      {"value": h.beta_e_Pa, "sd": None, "n": 0, "measured": False}),
-        "per_joint": per,
+        'valve_gain': entry(gains, h.valve_gain),
+        'rod_edge_ratio': entry(ratios, h.rod_edge_ratio, hi=1.0),
+        'deadband_V': entry(dbs, h.deadband_V),
+        'spool_tau_s': entry(taus, h.spool_tau_s, np.median),
+        'beta_e_Pa': ({'value': beta['value'], 'sd': beta['sd'], 'n': len(per),
+                       'measured': True} if beta['value'] is not None else
+                      {'value': h.beta_e_Pa, 'sd': None, 'n': 0, 'measured': False}),
+        'per_joint': per,
     }
 
 
 def commissioned_machine(machine: Machine, summ: dict[str, Any]) -> Machine:
     """``machine`` with the measured hydraulics of :func:`summary`."""
     h = machine.hydraulics
-    new = {k: summ[k]["value"] for k in ("valve_gain", "rod_edge_ratio", "deadband_V",
-                                         "spool_tau_s", "beta_e_Pa") if summ[k]["measured"]}
-    if "spool_tau_s" in new:
-        new["spool_tau_s"] = max(new["spool_tau_s"], 1e-4)    # the file's rule: > 0
+    new = {k: summ[k]['value'] for k in ('valve_gain', 'rod_edge_ratio', 'deadband_V',
+                                         'spool_tau_s', 'beta_e_Pa') if summ[k]['measured']}
+    if 'spool_tau_s' in new:
+        new['spool_tau_s'] = max(new['spool_tau_s'], 1e-4)    # the file's rule: > 0
     return dataclasses.replace(machine, hydraulics=dataclasses.replace(h, **new))
 
 
@@ -912,14 +921,14 @@ def machine_yaml(machine: Machine, header: str) -> str:
     def plain(v: Any) -> Any:
         return [float(x) for x in v] if isinstance(v, tuple) else v
 
-    data = {"geometry": {k: plain(v) for k, v in dataclasses.asdict(machine.geometry).items()},
-            "joint_lower_rad": plain(machine.joint_lower_rad),
-            "joint_upper_rad": plain(machine.joint_upper_rad),
-            "cylinders": {k: plain(v) for k, v in dataclasses.asdict(machine.cylinders).items()},
-            "hydraulics": dict(dataclasses.asdict(machine.hydraulics)),
-            "friction": {k: plain(v) for k, v in dataclasses.asdict(machine.friction).items()}}
-    body = yaml.safe_dump({"/**": {"ros__parameters": {"machine": data}}}, sort_keys=False)
-    return "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines()) + body
+    data = {'geometry': {k: plain(v) for k, v in dataclasses.asdict(machine.geometry).items()},
+            'joint_lower_rad': plain(machine.joint_lower_rad),
+            'joint_upper_rad': plain(machine.joint_upper_rad),
+            'cylinders': {k: plain(v) for k, v in dataclasses.asdict(machine.cylinders).items()},
+            'hydraulics': dict(dataclasses.asdict(machine.hydraulics)),
+            'friction': {k: plain(v) for k, v in dataclasses.asdict(machine.friction).items()}}
+    body = yaml.safe_dump({'/**': {'ros__parameters': {'machine': data}}}, sort_keys=False)
+    return ''.join(f'# {line}\n' if line else '#\n' for line in header.splitlines()) + body
 
 
 def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
@@ -927,7 +936,8 @@ def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
     cap-edge gains per direction, rod edge ratio, deadband per direction, spool lag and
     bulk modulus. ``None`` where the plant's structure has no such single number (a
     second-order spool; air in the oil; extra hose volume, which the machine file's
-    volumes do not hold)."""
+    volumes do not hold).
+    """
     from exca_plant_sim.corners import load_plant, PlantSpec
     if isinstance(spec, str):
         spec = load_plant(spec)
@@ -937,7 +947,7 @@ def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
     plant_m = dev.apply(machine)
     h = plant_m.hydraulics
     rr = eff.rod_edge_ratio if eff.rod_edge_ratio is not None else h.rod_edge_ratio
-    second = getattr(eff, "spool_model", "first_order") != "first_order"
+    second = getattr(eff, 'spool_model', 'first_order') != 'first_order'
     out: dict[str, Any] = {}
     for j, name in enumerate(VALVE_NAMES):
         g = h.valve_gain * dev.valve_gain_scale[j]
@@ -945,40 +955,41 @@ def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
         a = eff.deadband_asymmetry[j]
         tau = eff.spool_tau_s[j] if eff.spool_tau_s[j] > 0.0 else h.spool_tau_s
         out[name] = {
-            "extend": {"valve_gain": g * eff.edge_gain_PA[j],
-                       "rod_edge_ratio": rr * eff.edge_gain_BT[j] / eff.edge_gain_PA[j],
-                       "deadband_V": d * (1.0 + a)},
-            "retract": {"valve_gain": g * eff.edge_gain_AT[j],
-                        "rod_edge_ratio": rr * eff.edge_gain_PB[j] / eff.edge_gain_AT[j],
-                        "deadband_V": d * (1.0 - a)},
-            "spool_tau_s": None if second else tau,
-            "beta_e_Pa": None if (eff.air_fraction > 0.0 or any(eff.hose_volume_m3))
+            'extend': {'valve_gain': g * eff.edge_gain_PA[j],
+                       'rod_edge_ratio': rr * eff.edge_gain_BT[j] / eff.edge_gain_PA[j],
+                       'deadband_V': d * (1.0 + a)},
+            'retract': {'valve_gain': g * eff.edge_gain_AT[j],
+                        'rod_edge_ratio': rr * eff.edge_gain_PB[j] / eff.edge_gain_AT[j],
+                        'deadband_V': d * (1.0 - a)},
+            'spool_tau_s': None if second else tau,
+            'beta_e_Pa': None if (eff.air_fraction > 0.0 or any(eff.hose_volume_m3))
             else h.beta_e_Pa}
     return out
 
 
 def accuracy_rows(summ: dict[str, Any], truth: dict[str, Any]) -> list[dict[str, Any]]:
     """Per joint and quantity: the true value, the estimate and the error (relative for
-    gains and the bulk modulus, absolute for the deadband V and the lag s)."""
+    gains and the bulk modulus, absolute for the deadband V and the lag s).
+    """
     rows: list[dict[str, Any]] = []
     for name, tj in truth.items():
-        pj = summ["per_joint"].get(name)
+        pj = summ['per_joint'].get(name)
         if pj is None:
             continue
-        for dname in ("extend", "retract"):
+        for dname in ('extend', 'retract'):
             if dname not in pj:
                 continue
-            for key in ("valve_gain", "rod_edge_ratio", "deadband_V"):
+            for key in ('valve_gain', 'rod_edge_ratio', 'deadband_V'):
                 tv, ev = tj[dname][key], pj[dname][key]
-                err = None if ev is None else (ev - tv if key == "deadband_V" else ev / tv - 1.0)
-                rows.append({"joint": name, "what": f"{key} {dname}", "true": tv,
-                             "estimate": ev, "error": err,
-                             "unit": "V" if key == "deadband_V" else "rel"})
-        for key, unit in (("spool_tau_s", "s"), ("beta_e_Pa", "rel")):
+                err = None if ev is None else (ev - tv if key == 'deadband_V' else ev / tv - 1.0)
+                rows.append({'joint': name, 'what': f'{key} {dname}', 'true': tv,
+                             'estimate': ev, 'error': err,
+                             'unit': 'V' if key == 'deadband_V' else 'rel'})
+        for key, unit in (('spool_tau_s', 's'), ('beta_e_Pa', 'rel')):
             tv, ev = tj[key], pj[key]
-            err = None if tv is None or ev is None else (ev - tv if unit == "s" else ev / tv - 1)
-            rows.append({"joint": name, "what": key, "true": tv, "estimate": ev, "error": err,
-                         "unit": unit})
+            err = None if tv is None or ev is None else (ev - tv if unit == 's' else ev / tv - 1)
+            rows.append({'joint': name, 'what': key, 'true': tv, 'estimate': ev, 'error': err,
+                         'unit': unit})
     return rows
 
 
@@ -986,30 +997,31 @@ def accuracy_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`accuracy_rows` as a markdown table."""
     def fmt(v: Any, key: str) -> str:
         if v is None:
-            return "-"
-        if key.startswith("valve_gain"):
-            return f"{v:.3e}"
-        if key.startswith("beta"):
-            return f"{v / 1e6:.0f} MPa"
-        if key.startswith("spool"):
-            return f"{1e3 * v:.1f} ms"
-        return f"{v:.3f}"
+            return '-'
+        if key.startswith('valve_gain'):
+            return f'{v:.3e}'
+        if key.startswith('beta'):
+            return f'{v / 1e6:.0f} MPa'
+        if key.startswith('spool'):
+            return f'{1e3 * v:.1f} ms'
+        return f'{v:.3f}'
 
-    out = ["| joint | quantity | true | estimate | error |", "|---|---|---|---|---|"]
+    out = ['| joint | quantity | true | estimate | error |', '|---|---|---|---|---|']
     for r in rows:
-        e = r["error"]
-        err = "-" if e is None else (f"{100 * e:+.1f} %" if r["unit"] == "rel" else
-                                     (f"{1e3 * e:+.1f} ms" if r["unit"] == "s" else f"{e:+.3f} V"))
+        e = r['error']
+        err = '-' if e is None else (f'{100 * e:+.1f} %' if r['unit'] == 'rel' else
+                                     (f'{1e3 * e:+.1f} ms' if r['unit'] == 's' else f'{e:+.3f} V'))
         out.append(f"| {r['joint']} | {r['what']} | {fmt(r['true'], r['what'])} | "
                    f"{fmt(r['estimate'], r['what'])} | {err} |")
-    return "\n".join(out) + "\n"
+    return '\n'.join(out) + '\n'
 
 
 def report(test: Commissioning, est: dict[str, Any], summ: dict[str, Any],
            truth: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON report: settings, the deadband ramps, every estimate with its scatter,
     the values written, the accuracy against ``truth`` (a simulated plant's) and the raw
-    samples of every step."""
+    samples of every step.
+    """
     def clean(v: Any) -> Any:
         if isinstance(v, dict):
             return {str(k): clean(x) for k, x in v.items()}
@@ -1024,14 +1036,14 @@ def report(test: Commissioning, est: dict[str, Any], summ: dict[str, Any],
         return v
 
     return clean({
-        "settings": dataclasses.asdict(test.settings), "aborted": test.aborted,
-        "deadband_ramps": [dataclasses.asdict(r) for r in test.ramp.results]
+        'settings': dataclasses.asdict(test.settings), 'aborted': test.aborted,
+        'deadband_ramps': [dataclasses.asdict(r) for r in test.ramp.results]
         if test.ramp is not None else None,
-        "deadband_per_valve_V": test.deadband_V,
-        "written": {k: v for k, v in summ.items() if k != "per_joint"},
-        "per_joint": summ["per_joint"], "estimates": est,
-        "accuracy": accuracy_rows(summ, truth) if truth is not None else None,
-        "raw_steps": [dataclasses.asdict(r) for r in test.records]})
+        'deadband_per_valve_V': test.deadband_V,
+        'written': {k: v for k, v in summ.items() if k != 'per_joint'},
+        'per_joint': summ['per_joint'], 'estimates': est,
+        'accuracy': accuracy_rows(summ, truth) if truth is not None else None,
+        'raw_steps': [dataclasses.asdict(r) for r in test.records]})
 
 
 def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None = None,
@@ -1040,18 +1052,19 @@ def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None =
     tick plus its sensor latency) and tabulate the largest errors per plant: the cap-edge
     gain and the rod edge ratio (relative), the deadband (V) over joints and directions,
     the spool lag per joint (ms) and the bulk modulus written (relative). Returns the
-    markdown table and the per-plant accuracy rows."""
+    markdown table and the per-plant accuracy rows.
+    """
     from exca_funnel_control.model.params import load_machine
     from exca_plant_sim.corners import load_plant
     machine = machine if machine is not None else load_machine()
-    lines = ["| plant | valve gain | rod edge ratio | deadband | spool lag (boom, arm, bucket) "
-             "| bulk modulus written | omega_h (boom, arm, bucket) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ['| plant | valve gain | rod edge ratio | deadband | spool lag (boom, arm, bucket) '
+             '| bulk modulus written | omega_h (boom, arm, bucket) |',
+             '|---|---|---|---|---|---|---|']
     out: dict[str, Any] = {}
 
     def worst(rows: list[dict[str, Any]], prefix: str) -> float | None:
-        errs = [abs(r["error"]) for r in rows if r["what"].startswith(prefix)
-                and r["error"] is not None]
+        errs = [abs(r['error']) for r in rows if r['what'].startswith(prefix)
+                and r['error'] is not None]
         return max(errs) if errs else None
 
     for name in names:
@@ -1061,28 +1074,28 @@ def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None =
         test = commission_offline(CommissionSettings(io_delay_s=io), seed=seed,
                                   machine=machine, spec=spec)
         if test.aborted is not None:
-            out[name] = {"aborted": test.aborted}
-            lines.append(f"| {name} | stopped: {test.aborted} | | | | | |")
+            out[name] = {'aborted': test.aborted}
+            lines.append(f'| {name} | stopped: {test.aborted} | | | | | |')
             continue
         summ = summary(test.estimates(), machine)
         truth = plant_truth(spec, machine)
         rows = accuracy_rows(summ, truth)
-        b_true = truth["boom"]["beta_e_Pa"]
-        b_err = None if b_true is None else summ["beta_e_Pa"]["value"] / b_true - 1.0
-        out[name] = {"rows": rows, "beta_error": b_err,
-                     "beta_e_Pa": summ["beta_e_Pa"]["value"],
-                     "omega_h": {k: v["omega_h_rad_s"] for k, v in summ["per_joint"].items()}}
+        b_true = truth['boom']['beta_e_Pa']
+        b_err = None if b_true is None else summ['beta_e_Pa']['value'] / b_true - 1.0
+        out[name] = {'rows': rows, 'beta_error': b_err,
+                     'beta_e_Pa': summ['beta_e_Pa']['value'],
+                     'omega_h': {k: v['omega_h_rad_s'] for k, v in summ['per_joint'].items()}}
 
         def pct(v: float | None) -> str:
-            return "-" if v is None else f"{100 * v:.1f} %"
+            return '-' if v is None else f'{100 * v:.1f} %'
 
         taus = []
         for r in rows:
-            if r["what"] == "spool_tau_s":
-                taus.append("-" if r["error"] is None else f"{1e3 * r['error']:+.1f}")
-        wh = ", ".join("-" if v is None else f"{v:.0f}" for v in out[name]["omega_h"].values())
-        db = worst(rows, "deadband")
-        beta = "-" if b_err is None else f"{100 * b_err:+.1f} %"
+            if r['what'] == 'spool_tau_s':
+                taus.append('-' if r['error'] is None else f"{1e3 * r['error']:+.1f}")
+        wh = ', '.join('-' if v is None else f'{v:.0f}' for v in out[name]['omega_h'].values())
+        db = worst(rows, 'deadband')
+        beta = '-' if b_err is None else f'{100 * b_err:+.1f} %'
         if b_err is None:
             beta = f"{summ['beta_e_Pa']['value'] / 1e6:.0f} MPa (no single true value)"
         lines.append(f"| {name} | {pct(worst(rows, 'valve_gain'))} | "
@@ -1091,4 +1104,4 @@ def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None =
                      f"{beta} | {wh} rad/s |")
         if log is not None:
             log(lines[-1])
-    return "\n".join(lines) + "\n", out
+    return '\n'.join(lines) + '\n', out

@@ -72,34 +72,35 @@ class RampSettings:
     * ``hold_s`` 2 s: enough samples (400) to fit a drift of a few 0.01 deg/s.
     """
 
-    rate_V_per_s: float = gain_field(0.05, "ramp rate of the valve voltage", "V/s", 1e-3, 2.0)
-    u_limit_V: float = gain_field(1.0, "largest voltage the test applies", "V", 0.01, 5.0)
-    settle_s: float = gain_field(1.0, "0 V before the drift is measured", "s", 0.0, 60.0)
-    hold_s: float = gain_field(2.0, "0 V over which the drift is fitted", "s", 0.1, 60.0)
-    rest_s: float = gain_field(1.0, "0 V after each ramp", "s", 0.0, 60.0)
-    window: int = gain_field(20, "samples averaged for the breakaway test", "", 1, 1000)
-    threshold_rad: float = gain_field(math.radians(0.15), "departure from the drift line "
-                                      "that counts as breakaway", "rad", 1e-5, 0.1)
+    rate_V_per_s: float = gain_field(0.05, 'ramp rate of the valve voltage', 'V/s', 1e-3, 2.0)
+    u_limit_V: float = gain_field(1.0, 'largest voltage the test applies', 'V', 0.01, 5.0)
+    settle_s: float = gain_field(1.0, '0 V before the drift is measured', 's', 0.0, 60.0)
+    hold_s: float = gain_field(2.0, '0 V over which the drift is fitted', 's', 0.1, 60.0)
+    rest_s: float = gain_field(1.0, '0 V after each ramp', 's', 0.0, 60.0)
+    window: int = gain_field(20, 'samples averaged for the breakaway test', '', 1, 1000)
+    threshold_rad: float = gain_field(math.radians(0.15), 'departure from the drift line '
+                                      'that counts as breakaway', 'rad', 1e-5, 0.1)
     travel_limit_rad: float = gain_field(math.radians(3.0), "largest departure of any joint "
                                          "from its position at the start of a ramp's test "
-                                         "(settle, hold, ramp, rest)", "rad", 1e-3, 1.0)
-    bias_V: float = gain_field(0.03, "over-read of the breakaway voltage, subtracted from "
-                               "the estimate", "V", 0.0, 1.0)
+                                         "(settle, hold, ramp, rest)", 'rad', 1e-3, 1.0)
+    bias_V: float = gain_field(0.03, 'over-read of the breakaway voltage, subtracted from '
+                               'the estimate', 'V', 0.0, 1.0)
     joints: tuple[int, ...] = (0, 1, 2)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "joints", tuple(int(j) for j in self.joints))
+        object.__setattr__(self, 'joints', tuple(int(j) for j in self.joints))
         if not self.joints or any(j not in (0, 1, 2) for j in self.joints) or \
                 len(set(self.joints)) != len(self.joints):
-            raise ValueError(f"RampSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), "
-                             "2 (bucket), each at most once")
+            raise ValueError(f'RampSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), '
+                             '2 (bucket), each at most once')
         validate_fields(self)
 
 
 @dataclass
 class Breakaway:
     """One ramp: joint (0-2), sign (+1 or -1), breakaway voltage (V, magnitude; None if
-    none below ``u_limit_V``), when (s, on the caller's clock) and the fitted drift (rad/s)."""
+    none below ``u_limit_V``), when (s, on the caller's clock) and the fitted drift (rad/s).
+    """
 
     joint: int
     sign: int
@@ -142,15 +143,15 @@ class DeadbandRamp:
     def phase(self) -> str:
         """What the test is doing: settle, hold, ramp, rest, done or aborted."""
         if self.aborted is not None:
-            return "aborted"
+            return 'aborted'
         if self.done:
-            return "done"
+            return 'done'
         tst = self._test
         if tst is None:
-            return "settle"
+            return 'settle'
         if tst.t_rest is not None:
-            return "rest"
-        return "ramp" if tst.fit is not None else ("hold" if tst.ts else "settle")
+            return 'rest'
+        return 'ramp' if tst.fit is not None else ('hold' if tst.ts else 'settle')
 
     @property
     def current(self) -> tuple[int, int] | None:
@@ -171,10 +172,10 @@ class DeadbandRamp:
             return [0.0, 0.0, 0.0]
         q = [float(v) for v in q]
         if len(q) != 3 or not all(map(math.isfinite, q)) or not math.isfinite(t):
-            self.abort(f"invalid sample at t = {t!r}: {q!r}")
+            self.abort(f'invalid sample at t = {t!r}: {q!r}')
             return [0.0, 0.0, 0.0]
         if t < self._t_last:
-            self.abort(f"sample time went back from {self._t_last:.6f} to {t:.6f} s")
+            self.abort(f'sample time went back from {self._t_last:.6f} to {t:.6f} s')
             return [0.0, 0.0, 0.0]
         repeated, self._t_last = t == self._t_last, t
         s = self.settings
@@ -185,8 +186,8 @@ class DeadbandRamp:
         moved = [abs(a - b) for a, b in zip(q, tst.q_start)]
         if max(moved) > s.travel_limit_rad:
             j = moved.index(max(moved))
-            self.abort(f"{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from the "
-                       f"start (limit {math.degrees(s.travel_limit_rad):.2f} deg)")
+            self.abort(f'{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from the '
+                       f'start (limit {math.degrees(s.travel_limit_rad):.2f} deg)')
             return [0.0, 0.0, 0.0]
         if repeated:                # the same sample time again: nothing new to learn
             return list(self._u)
@@ -225,15 +226,16 @@ class DeadbandRamp:
 
     def estimates(self) -> dict[str, dict[str, Any]]:
         """Per joint tested: breakaway voltages up and down (V), and the deadband estimate
-        :math:`\\hat d` (V; None unless both directions broke away)."""
+        :math:`\\hat d` (V; None unless both directions broke away).
+        """
         out: dict[str, dict[str, Any]] = {}
         for j in self.settings.joints:
             up = next((r.u_V for r in self.results if r.joint == j and r.sign > 0), None)
             down = next((r.u_V for r in self.results if r.joint == j and r.sign < 0), None)
             est = None if up is None or down is None else \
                 max(0.0, 0.5 * (up + down) - self.settings.bias_V)
-            out[VALVE_NAMES[j]] = {"breakaway_up_V": up, "breakaway_down_V": down,
-                                   "deadband_estimate_V": est}
+            out[VALVE_NAMES[j]] = {'breakaway_up_V': up, 'breakaway_down_V': down,
+                                   'deadband_estimate_V': est}
         return out
 
 
@@ -262,7 +264,7 @@ def identify_offline(settings: RampSettings | None = None, deviation: Any = None
     t = 0.0
     while not test.done:
         if t > max_s:
-            test.abort(f"not finished after {max_s:g} s")
+            test.abort(f'not finished after {max_s:g} s')
             break
         m = sensors.sample(t, x)
         u = test.step(t, m.q)
@@ -273,8 +275,8 @@ def identify_offline(settings: RampSettings | None = None, deviation: Any = None
 
 def mean_estimate(test: DeadbandRamp) -> float | None:
     """The mean of the valves' estimates (V), None if none was estimated."""
-    found = [e["deadband_estimate_V"] for e in test.estimates().values()
-             if e["deadband_estimate_V"] is not None]
+    found = [e['deadband_estimate_V'] for e in test.estimates().values()
+             if e['deadband_estimate_V'] is not None]
     return sum(found) / len(found) if found else None
 
 
@@ -296,15 +298,15 @@ def measured_deadband(deviation: Any = None, seed: int = 0, noise: bool = True,
 
 def estimates_markdown(test: DeadbandRamp, configured_V: float | None = None) -> str:
     """A table of the breakaway voltages and the estimates (V)."""
-    lines = ["| valve | breakaway up (V) | breakaway down (V) | deadband estimate (V) |"
-             + (" configured deadband_V (V) |" if configured_V is not None else ""),
-             "|---|---|---|---|" + ("---|" if configured_V is not None else "")]
+    lines = ['| valve | breakaway up (V) | breakaway down (V) | deadband estimate (V) |'
+             + (' configured deadband_V (V) |' if configured_V is not None else ''),
+             '|---|---|---|---|' + ('---|' if configured_V is not None else '')]
 
     def fmt(v: float | None) -> str:
-        return "none below the limit" if v is None else f"{v:.3f}"
+        return 'none below the limit' if v is None else f'{v:.3f}'
 
     for name, e in test.estimates().items():
         lines.append(f"| {name} | {fmt(e['breakaway_up_V'])} | {fmt(e['breakaway_down_V'])} | "
                      f"{'-' if e['deadband_estimate_V'] is None else format(e['deadband_estimate_V'], '.3f')} |"
-                     + (f" {configured_V:.3f} |" if configured_V is not None else ""))
-    return "\n".join(lines) + "\n"
+                     + (f' {configured_V:.3f} |' if configured_V is not None else ''))
+    return '\n'.join(lines) + '\n'

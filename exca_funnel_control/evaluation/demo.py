@@ -114,20 +114,20 @@ from exca_funnel_control.model.params import JOINT_LABELS
 
 FloatArray = NDArray[np.float64]
 
-EXECUTABLES = ("funnel_controller", "plant_sim")
+EXECUTABLES = ('funnel_controller', 'plant_sim')
 CONTROL_PERIOD_S = 0.01          # the controller's rate_hz 100 (config/funnel_controller.yaml)
 #: wall time (s) the nodes' stale and command timeouts allow a late process on a loaded
 #: 2-core machine; the shipped 50 ms stale_timeout would be a (correct) fail-safe there
 #: but not what the demo shows
 DEFAULT_STALE_TIMEOUT_S = 0.2
 DEFAULT_COMMAND_TIMEOUT_S = 0.1  # the plant's own default
-BAG_NAME = "run"
+BAG_NAME = 'run'
 #: wall seconds the trajectory is sent before its start: more than the controller's
 #: min_blend_time (0.1 s) plus the delivery, so it blends into the first point at the start
 LEAD_S = 0.25
 #: wall seconds the controller takes to bring the plant back to the pass's start pose
 APPROACH_S = 0.5
-DEFAULT_OUT = Path("out/demo")
+DEFAULT_OUT = Path('out/demo')
 
 
 class DemoError(RuntimeError):
@@ -150,8 +150,8 @@ class DemoOptions:
     controller with it (``measured_deadband_V``).
     """
 
-    controller: str = "C1"
-    scenario: str = "nominal"
+    controller: str = 'C1'
+    scenario: str = 'nominal'
     passes: int = 2
     duration_s: float | None = None
     realtime_factor: float = 1.0
@@ -181,19 +181,19 @@ class DemoOptions:
             raise ValueError(f"--scenario = {self.scenario!r}: must be one of "
                              f"{', '.join(SCENARIOS)}")
         if self.passes < 1:
-            raise ValueError(f"--passes = {self.passes}: must be >= 1")
+            raise ValueError(f'--passes = {self.passes}: must be >= 1')
         if self.duration_s is not None and not (math.isfinite(self.duration_s)
                                                 and self.duration_s >= 0.5):
-            raise ValueError(f"--duration = {self.duration_s!r}: must be >= 0.5 s")
+            raise ValueError(f'--duration = {self.duration_s!r}: must be >= 0.5 s')
         if not (math.isfinite(self.realtime_factor) and 0.1 <= self.realtime_factor <= 20.0):
-            raise ValueError(f"--realtime-factor = {self.realtime_factor!r}: must be in "
-                             "[0.1, 20]")
+            raise ValueError(f'--realtime-factor = {self.realtime_factor!r}: must be in '
+                             '[0.1, 20]')
         if self.realtime_factor != 1.0 and self.sim_time is False:
-            raise ValueError("a realtime factor other than 1 needs simulated time")
+            raise ValueError('a realtime factor other than 1 needs simulated time')
         if self.domain_id is not None and not 0 <= self.domain_id <= 232:
-            raise ValueError(f"domain id {self.domain_id}: must be in 0..232")
+            raise ValueError(f'domain id {self.domain_id}: must be in 0..232')
         if self.out.exists() and not self.out.is_dir():
-            raise ValueError(f"--out = {str(self.out)!r}: exists and is not a directory")
+            raise ValueError(f'--out = {str(self.out)!r}: exists and is not a directory')
 
     @property
     def duration(self) -> float:
@@ -232,29 +232,29 @@ def shifted_scenario(name: str, shift_s: float) -> dict[str, Any] | None:
     None for a scenario without events (``nominal``): the plant then runs none.
     """
     from exca_funnel_control.model.resources import config_path
-    with open(config_path(scenario_file(name)), encoding="utf-8") as fh:
+    with open(config_path(scenario_file(name)), encoding='utf-8') as fh:
         data = yaml.safe_load(fh) or {}
-    if not data.get("torque_steps") and not data.get("payloads"):
+    if not data.get('torque_steps') and not data.get('payloads'):
         return None
-    for step in data.get("torque_steps", []):
-        step["t_start_s"] = float(step["t_start_s"]) + shift_s
-    for load in data.get("payloads", []):
-        if load.get("t_s") is not None:
-            load["t_s"] = float(load["t_s"]) + shift_s
-    data.setdefault("name", name)
+    for step in data.get('torque_steps', []):
+        step['t_start_s'] = float(step['t_start_s']) + shift_s
+    for load in data.get('payloads', []):
+        if load.get('t_s') is not None:
+            load['t_s'] = float(load['t_s']) + shift_s
+    data.setdefault('name', name)
     return data
 
 
 def _has_timed_events(name: str) -> bool:
     data = shifted_scenario(name, 0.0) or {}
-    return bool(data.get("torque_steps")) or any(p.get("t_s") is not None
-                                                 for p in data.get("payloads", []))
+    return bool(data.get('torque_steps')) or any(p.get('t_s') is not None
+                                                 for p in data.get('payloads', []))
 
 
 def _write_yaml(path: Path, data: Any, header: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("".join(f"# {line}\n" for line in header.splitlines()))
+    with open(path, 'w', encoding='utf-8') as fh:
+        fh.write(''.join(f'# {line}\n' for line in header.splitlines()))
         yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None)
     return path
 
@@ -274,36 +274,36 @@ class _Plan:
 def _plan(opts: DemoOptions, out: Path) -> _Plan:
     f = opts.time_scale
     t0 = round(opts.start_delay_s * f / CONTROL_PERIOD_S) * CONTROL_PERIOD_S
-    params = out / "params"
+    params = out / 'params'
     scenario = shifted_scenario(opts.scenario, t0)
     shifted_file = None
     if scenario is not None:
         shifted_file = _write_yaml(
-            params / f"scenario_{opts.scenario}.yaml", scenario,
-            f"config/{scenario_file(opts.scenario)} with every event time shifted by "
-            f"{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory "
-            "(exca_funnel_control/evaluation/demo.py).")
-    plant = {"seed": int(opts.seed),
-             "publish_clock": opts.uses_sim_time,
-             "realtime_factor": float(opts.realtime_factor if opts.uses_sim_time else 1.0),
-             "command_timeout": float(min(DEFAULT_COMMAND_TIMEOUT_S * f, 10.0)),
-             "scenario_file": str(shifted_file.resolve()) if shifted_file else "",
-             "deviation": _plant_deviation()}
-    controller = {"controller": opts.controller,
-                  "stale_timeout": float(min(opts.stale_timeout_s * f, 10.0)),
-                  "use_sim_time": opts.uses_sim_time,
+            params / f'scenario_{opts.scenario}.yaml', scenario,
+            f'config/{scenario_file(opts.scenario)} with every event time shifted by '
+            f'{t0:g} s,\nthe plant time at which the demo starts the leveling trajectory '
+            '(exca_funnel_control/evaluation/demo.py).')
+    plant = {'seed': int(opts.seed),
+             'publish_clock': opts.uses_sim_time,
+             'realtime_factor': float(opts.realtime_factor if opts.uses_sim_time else 1.0),
+             'command_timeout': float(min(DEFAULT_COMMAND_TIMEOUT_S * f, 10.0)),
+             'scenario_file': str(shifted_file.resolve()) if shifted_file else '',
+             'deviation': _plant_deviation()}
+    controller = {'controller': opts.controller,
+                  'stale_timeout': float(min(opts.stale_timeout_s * f, 10.0)),
+                  'use_sim_time': opts.uses_sim_time,
                   # a simulation arms the controller itself (a bench calls the transitions)
-                  "autostart": True, **opts.controller_params}
+                  'autostart': True, **opts.controller_params}
     note = ("Overrides the demo layers over the shipped config/{}.yaml (--params-file twice).\n"
             "deviation: exca_eval's evaluation plant (closed_loop.PLANT_DEVIATION).")
     return _Plan(
         duration_s=opts.duration, t0_plant_s=t0, lead_s=LEAD_S * f,
-        plant_params=_write_yaml(params / "plant_sim.yaml",
-                                 {"plant_sim": {"ros__parameters": plant}},
-                                 note.format("plant_sim")),
-        controller_params=_write_yaml(params / "funnel_controller.yaml",
-                                      {"funnel_controller": {"ros__parameters": controller}},
-                                      note.format("funnel_controller").splitlines()[0]),
+        plant_params=_write_yaml(params / 'plant_sim.yaml',
+                                 {'plant_sim': {'ros__parameters': plant}},
+                                 note.format('plant_sim')),
+        controller_params=_write_yaml(params / 'funnel_controller.yaml',
+                                      {'funnel_controller': {'ros__parameters': controller}},
+                                      note.format('funnel_controller').splitlines()[0]),
         scenario_file=shifted_file)
 
 
@@ -322,46 +322,47 @@ def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[
     from exca_funnel_control.evaluation.deadband_id import mean_estimate, RampSettings
     from exca_funnel_control.evaluation.identify import run_on_bus
 
-    with open(plan.plant_params, encoding="utf-8") as fh:
+    with open(plan.plant_params, encoding='utf-8') as fh:
         params = yaml.safe_load(fh)
-    params["plant_sim"]["ros__parameters"]["scenario_file"] = ""
-    plant_file = _write_yaml(plan.plant_params.with_name("plant_sim_commissioning.yaml"), params,
+    params['plant_sim']['ros__parameters']['scenario_file'] = ''
+    plant_file = _write_yaml(plan.plant_params.with_name('plant_sim_commissioning.yaml'), params,
                              "The run's plant_sim parameters without the scenario: the plant the "
                              "ramp test\nmeasures before the run (exca_funnel_control/evaluation/demo.py).")
     t0 = time.monotonic()
-    child = _Child("plant_sim", argv("plant_sim", plant_file), env,
-                   logs / "plant_sim_commissioning.log")
+    child = _Child('plant_sim', argv('plant_sim', plant_file), env,
+                   logs / 'plant_sim_commissioning.log')
     try:
         test = run_on_bus(RampSettings(), start_timeout_s=opts.startup_timeout_s,
-                          log=lambda m: _say(opts, f"demo: commissioning: {m}"),
+                          log=lambda m: _say(opts, f'demo: commissioning: {m}'),
                           domain_id=domain)
         child.note_shm()
     finally:
         _stop_all([child], env)
     estimate = mean_estimate(test)
     estimates = test.estimates()
-    missing = [k for k, e in estimates.items() if e["deadband_estimate_V"] is None]
+    missing = [k for k, e in estimates.items() if e['deadband_estimate_V'] is None]
     if test.aborted is not None or estimate is None or missing:
-        why = (f"stopped: {test.aborted}" if test.aborted is not None
+        why = (f'stopped: {test.aborted}' if test.aborted is not None
                else f"found no breakaway on {', '.join(missing)}")
-        raise DemoError(f"commissioning: the ramp test {why}\n{child.tail()}")
+        raise DemoError(f'commissioning: the ramp test {why}\n{child.tail()}')
     if child.returncode != 0:
-        raise DemoError(f"commissioning: plant_sim exited with {child.returncode}\n{child.tail()}")
-    return {"deadband_V": estimate,
-            "estimates_V": {k: e["deadband_estimate_V"] for k, e in estimates.items()},
-            "plant_deadband_V": _plant_deviation().get("deadband_V"),
-            "wall_s": time.monotonic() - t0, "shm_left_behind": left_behind(child.shm)}
+        raise DemoError(f'commissioning: plant_sim exited with {child.returncode}\n{child.tail()}')
+    return {'deadband_V': estimate,
+            'estimates_V': {k: e['deadband_estimate_V'] for k, e in estimates.items()},
+            'plant_deadband_V': _plant_deviation().get('deadband_V'),
+            'wall_s': time.monotonic() - t0, 'shm_left_behind': left_behind(child.shm)}
 
 
 # ---------------------------------------------------------------------------- processes
 def find_executable(name: str) -> Path:
     """The installed console script ``name``: on PATH, else next to this Python, else in
     ``<prefix>/lib/exca_funnel_control`` (where the editable install of scripts/bootstrap.sh
-    and colcon put the executables, the layout ``ros2 run`` expects)."""
+    and colcon put the executables, the layout ``ros2 run`` expects).
+    """
     found = shutil.which(name)
     if found:
         return Path(found)
-    places = [Path(sys.executable).parent, Path(sys.prefix) / "lib" / "exca_funnel_control"]
+    places = [Path(sys.executable).parent, Path(sys.prefix) / 'lib' / 'exca_funnel_control']
     for place in places:
         candidate = place / name
         if candidate.is_file() and os.access(candidate, os.X_OK):
@@ -373,7 +374,7 @@ def find_executable(name: str) -> Path:
 
 def default_domain_id() -> int:
     """ROS_DOMAIN_ID if set (scripts/env.sh sets one per shell), else 1..101 from the PID."""
-    value = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    value = os.environ.get('ROS_DOMAIN_ID', '').strip()
     return int(value) if value else os.getpid() % 101 + 1
 
 
@@ -381,9 +382,9 @@ def shm_files(pid: int) -> dict[str, int]:
     """Fast DDS shared-memory files process ``pid`` has mapped or open: path -> inode."""
     paths: set[str] = set()
     try:
-        with open(f"/proc/{pid}/maps", encoding="utf-8") as fh:
-            paths.update(line.split()[5] for line in fh if " /dev/shm/" in line)
-        fds = list(Path(f"/proc/{pid}/fd").iterdir())
+        with open(f'/proc/{pid}/maps', encoding='utf-8') as fh:
+            paths.update(line.split()[5] for line in fh if ' /dev/shm/' in line)
+        fds = list(Path(f'/proc/{pid}/fd').iterdir())
     except OSError:
         return {}
     for fd in fds:
@@ -393,7 +394,7 @@ def shm_files(pid: int) -> dict[str, int]:
             continue
     found = {}
     for path in paths:
-        if path.startswith("/dev/shm/") and "fastrtps_" in path:
+        if path.startswith('/dev/shm/') and 'fastrtps_' in path:
             try:
                 found[path] = os.stat(path).st_ino
             except FileNotFoundError:
@@ -418,7 +419,7 @@ class _Child:
 
     def __init__(self, name: str, argv: list[str], env: dict[str, str], log: Path) -> None:
         self.name, self.log = name, log
-        self._fh = open(log, "w", encoding="utf-8")
+        self._fh = open(log, 'w', encoding='utf-8')
         self.proc = subprocess.Popen(argv, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL)
         self.shm: dict[str, int] = {}
@@ -426,15 +427,15 @@ class _Child:
 
     def check_alive(self) -> None:
         if self.proc.poll() is not None:
-            raise DemoError(f"{self.name} exited with {self.proc.returncode}:\n{self.tail()}")
+            raise DemoError(f'{self.name} exited with {self.proc.returncode}:\n{self.tail()}')
 
     def tail(self, lines: int = 15) -> str:
         self._fh.flush()
         try:
-            text = self.log.read_text(encoding="utf-8", errors="replace").splitlines()
+            text = self.log.read_text(encoding='utf-8', errors='replace').splitlines()
         except OSError:
-            return ""
-        return "\n".join(text[-lines:])
+            return ''
+        return '\n'.join(text[-lines:])
 
     def note_shm(self) -> None:
         if self.proc.poll() is None:
@@ -469,7 +470,7 @@ def _stop_all(children: Sequence[_Child], env: dict[str, str]) -> None:
     second, the controller up to 600.
     """
     killed = False
-    for child in sorted(children, key=lambda c: c.name != "plant_sim"):
+    for child in sorted(children, key=lambda c: c.name != 'plant_sim'):
         child.interrupt()
         killed |= child.wait()
     if killed:
@@ -478,9 +479,9 @@ def _stop_all(children: Sequence[_Child], env: dict[str, str]) -> None:
 
 def fastdds_shm_clean(env: dict[str, str]) -> None:
     """After a SIGKILL: remove the shared memory Fast DDS could not clean itself."""
-    exe = shutil.which("fastdds") or str(Path(sys.executable).with_name("fastdds"))
+    exe = shutil.which('fastdds') or str(Path(sys.executable).with_name('fastdds'))
     try:
-        subprocess.run([exe, "shm", "clean"], env=env, capture_output=True, timeout=30,
+        subprocess.run([exe, 'shm', 'clean'], env=env, capture_output=True, timeout=30,
                        check=False)
     except (OSError, subprocess.TimeoutExpired):
         pass
@@ -488,7 +489,8 @@ def fastdds_shm_clean(env: dict[str, str]) -> None:
 
 def stop_process(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
     """Stop a node process: SIGINT, then SIGKILL (and :func:`fastdds_shm_clean`) if it is
-    still running after 15 s. Returns its exit code."""
+    still running after 15 s. Returns its exit code.
+    """
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -503,7 +505,7 @@ def stop_process(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
 # ---------------------------------------------------------------------------- recorder
 def _signal_topics() -> list[str]:
     from exca_funnel_control.ros.controller_node import SIGNAL_TOPICS
-    return ["reference", *SIGNAL_TOPICS, "step_compute_time"]
+    return ['reference', *SIGNAL_TOPICS, 'step_compute_time']
 
 
 def recorded_topics(sim_time: bool) -> dict[str, type]:
@@ -514,14 +516,14 @@ def recorded_topics(sim_time: bool) -> dict[str, type]:
     from std_msgs.msg import Float64, Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
     topics: dict[str, type] = {
-        "/joint_states": JointState, "/cylinder_pressures": Float64MultiArray,
-        "/valve_voltages": Float64MultiArray, "/plant_sim/true_joint_states": JointState,
-        "/diagnostics": DiagnosticArray, "/funnel_controller/joint_trajectory": JointTrajectory}
+        '/joint_states': JointState, '/cylinder_pressures': Float64MultiArray,
+        '/valve_voltages': Float64MultiArray, '/plant_sim/true_joint_states': JointState,
+        '/diagnostics': DiagnosticArray, '/funnel_controller/joint_trajectory': JointTrajectory}
     for name in _signal_topics():
-        cls = Float64 if name == "step_compute_time" else JointState
-        topics[f"/funnel_controller/{name}"] = cls
+        cls = Float64 if name == 'step_compute_time' else JointState
+        topics[f'/funnel_controller/{name}'] = cls
     if sim_time:
-        topics["/clock"] = Clock
+        topics['/clock'] = Clock
     return topics
 
 
@@ -558,13 +560,13 @@ class Recorder:
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("exca_demo_recorder", context=self.context,
-                         parameter_overrides=[Parameter("use_sim_time", value=sim_time)])
+        self.node = Node('exca_demo_recorder', context=self.context,
+                         parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.topics = recorded_topics(sim_time)
         self.messages: list[tuple[str, int, bytes]] = []
-        self.counts = {t: 0 for t in self.topics}
+        self.counts = dict.fromkeys(self.topics, 0)
         # true states: stamp (s), q (rad), qd (rad/s), monotonic receive time (s)
         self.true_t: list[float] = []
         self.true_q: list[list[float]] = []
@@ -579,10 +581,10 @@ class Recorder:
         for topic, cls in self.topics.items():
             self.node.create_subscription(cls, topic, self._callback(topic), qos, raw=True)
         self.trajectory_pub = self.node.create_publisher(
-            JointTrajectory, "/funnel_controller/joint_trajectory", RELIABLE_QOS)
+            JointTrajectory, '/funnel_controller/joint_trajectory', RELIABLE_QOS)
 
-    _ANALYSED = ("/valve_voltages", "/funnel_controller/nn_estimates",
-                 "/funnel_controller/joint_trajectory")
+    _ANALYSED = ('/valve_voltages', '/funnel_controller/nn_estimates',
+                 '/funnel_controller/joint_trajectory')
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         from rclpy.serialization import deserialize_message
@@ -596,20 +598,20 @@ class Recorder:
             self.counts[topic] += 1
             if keep:
                 self.messages.append((topic, t_ns, data))
-            if topic == "/plant_sim/true_joint_states":
+            if topic == '/plant_sim/true_joint_states':
                 msg = deserialize_message(data, cls)
                 self.true_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
                 self.true_q.append(list(msg.position))
                 self.true_qd.append(list(msg.velocity))
                 self.true_wall.append(time.monotonic())
-            elif topic == "/diagnostics":
+            elif topic == '/diagnostics':
                 msg = deserialize_message(data, cls)
                 stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
                 for s in msg.status:
                     # keyed by node: funnel_controller's control task is its state
                     # ("<fqn>: control"); its inputs and timing tasks are details
                     node, task = status_source(s.name)
-                    if task not in ("", "control"):
+                    if task not in ('', 'control'):
                         continue
                     st = _Status(s.level[0] if isinstance(s.level, bytes) else int(s.level),
                                  s.message, {kv.key: kv.value for kv in s.values}, stamp)
@@ -620,7 +622,7 @@ class Recorder:
     def clear(self) -> None:
         """Forget everything received (before a new start of the nodes)."""
         self.messages.clear()
-        self.counts = {t: 0 for t in self.topics}
+        self.counts = dict.fromkeys(self.topics, 0)
         for rows in (self.true_t, self.true_q, self.true_qd, self.true_wall):
             rows.clear()
         self.status.clear()
@@ -638,8 +640,8 @@ class Recorder:
             alive()
             if time.monotonic() > deadline:
                 status = {k: (v.level, v.message) for k, v in self.status.items()}
-                raise DemoError(f"timed out after {timeout_s:g} s waiting for {what}; "
-                                f"status: {status}")
+                raise DemoError(f'timed out after {timeout_s:g} s waiting for {what}; '
+                                f'status: {status}')
             self.executor.spin_once(timeout_sec=0.02)
 
     def spin_for(self, seconds: float) -> None:
@@ -687,8 +689,8 @@ def _plant_origin(rec: Recorder) -> float | None:
     multiple of the 5 ms sensor period, so printed exactly) and is stamped with the
     system time a little (<= one period) after it: the smallest difference is the origin.
     """
-    diffs = [s.stamp_s - float(s.values["sim_time_s"]) for s in rec.history.get("plant_sim", [])
-             if "sim_time_s" in s.values]
+    diffs = [s.stamp_s - float(s.values['sim_time_s']) for s in rec.history.get('plant_sim', [])
+             if 'sim_time_s' in s.values]
     return min(diffs) if diffs else None
 
 
@@ -702,7 +704,7 @@ def _start_nodes(rec: Recorder, opts: DemoOptions, plan: _Plan,
     """
     sim = opts.uses_sim_time
     children: dict[str, _Child] = {}
-    suffix = "" if attempt == 1 else f".{attempt}"
+    suffix = '' if attempt == 1 else f'.{attempt}'
 
     def alive() -> None:
         for child in children.values():
@@ -711,17 +713,17 @@ def _start_nodes(rec: Recorder, opts: DemoOptions, plan: _Plan,
     try:
         # the controller first: it waits for inputs, so the plant's wait at 0 V before the
         # controller takes over is only the discovery, not the controller's start-up
-        children["funnel_controller"] = _Child(
-            "funnel_controller", argv("funnel_controller", plan.controller_params), env,
-            logs / f"funnel_controller{suffix}.log")
-        rec.spin_until(lambda: "funnel_controller" in rec.status, opts.startup_timeout_s,
+        children['funnel_controller'] = _Child(
+            'funnel_controller', argv('funnel_controller', plan.controller_params), env,
+            logs / f'funnel_controller{suffix}.log')
+        rec.spin_until(lambda: 'funnel_controller' in rec.status, opts.startup_timeout_s,
                        "funnel_controller's first /diagnostics", alive)
-        children["plant_sim"] = _Child("plant_sim", argv("plant_sim", plan.plant_params), env,
-                                       logs / f"plant_sim{suffix}.log")
-        rec.spin_until(lambda: (rec.first("funnel_controller", 0, "holding position") is not None
+        children['plant_sim'] = _Child('plant_sim', argv('plant_sim', plan.plant_params), env,
+                                       logs / f'plant_sim{suffix}.log')
+        rec.spin_until(lambda: (rec.first('funnel_controller', 0, 'holding position') is not None
                                 and bool(rec.true_t)
                                 and (sim or _plant_origin(rec) is not None)),
-                       opts.startup_timeout_s, "the controller holding the plant", alive)
+                       opts.startup_timeout_s, 'the controller holding the plant', alive)
         for child in children.values():
             child.note_shm()
     except BaseException:
@@ -744,36 +746,36 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     plan = _plan(opts, out)
     exes = {name: find_executable(name) for name in EXECUTABLES}
     domain = opts.domain_id if opts.domain_id is not None else default_domain_id()
-    log_dir = Path(tempfile.mkdtemp(prefix="exca_demo_ros_log_"))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the demo's own node too
-    os.environ.setdefault("ROS_LOG_DIR", str(log_dir))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE":
-           "LOCALHOST", "ROS_LOG_DIR": str(log_dir), "PYTHONUNBUFFERED": "1"}
-    logs = out / "logs"
+    log_dir = Path(tempfile.mkdtemp(prefix='exca_demo_ros_log_'))
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # the demo's own node too
+    os.environ.setdefault('ROS_LOG_DIR', str(log_dir))
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE':
+           'LOCALHOST', 'ROS_LOG_DIR': str(log_dir), 'PYTHONUNBUFFERED': '1'}
+    logs = out / 'logs'
     logs.mkdir(exist_ok=True)
-    for old in logs.glob("*.log"):
+    for old in logs.glob('*.log'):
         old.unlink()
     sim = opts.uses_sim_time
     f = opts.time_scale
-    _say(opts, f"demo: {opts.controller} on {opts.scenario}, {plan.duration_s:g} s of "
-         f"leveling, seed {opts.seed}, ROS_DOMAIN_ID {domain}, "
-         + (f"simulated time at {opts.realtime_factor:g}x" if sim else "real time (system clock)"))
+    _say(opts, f'demo: {opts.controller} on {opts.scenario}, {plan.duration_s:g} s of '
+         f'leveling, seed {opts.seed}, ROS_DOMAIN_ID {domain}, '
+         + (f'simulated time at {opts.realtime_factor:g}x' if sim else 'real time (system clock)'))
 
     def argv(name: str, extra: Path) -> list[str]:
-        return [str(exes[name]), "--ros-args", "--params-file", str(config_path(f"{name}.yaml")),
-                "--params-file", str(extra)]
+        return [str(exes[name]), '--ros-args', '--params-file', str(config_path(f'{name}.yaml')),
+                '--params-file', str(extra)]
 
     commissioning: dict[str, Any] | None = None
     if opts.commissioned:
-        _say(opts, "demo: commissioning: measuring the valve deadband over DDS (exca_eval "
-             "deadband --ros) on a plant_sim of its own")
+        _say(opts, 'demo: commissioning: measuring the valve deadband over DDS (exca_eval '
+             'deadband --ros) on a plant_sim of its own')
         commissioning = commission(opts, plan, argv, env, logs, domain)
-        measured = round(float(commissioning["deadband_V"]), 4)
+        measured = round(float(commissioning['deadband_V']), 4)
         _say(opts, f"demo: commissioning: measured {measured:g} V in "
              f"{commissioning['wall_s']:.1f} s; funnel_controller gets measured_deadband_V:="
              f"{measured:g}")
         opts = dataclasses.replace(opts, controller_params={**opts.controller_params,
-                                                            "measured_deadband_V": measured})
+                                                            'measured_deadband_V': measured})
         plan = _plan(opts, out)
     rec = Recorder(domain, sim, keep_all=opts.record)
     started: list[_Child] = []       # every child of every attempt, for the checks at the end
@@ -792,14 +794,14 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         for attempt in range(1, opts.start_attempts + 1):
             children, origin = _start_nodes(rec, opts, plan, argv, env, logs, attempt)
             started += children.values()
-            held = rec.first("funnel_controller", 0, "holding position")
+            held = rec.first('funnel_controller', 0, 'holding position')
             assert held is not None
             takeover = held.stamp_s - origin        # plant time the controller took over
             # The plant sat at 0 V (leaking down a little) until the controller took over;
             # take it back to the pass's start pose, where the in-process run starts, and
             # let it settle there (min_hold_s) before the leveling begins.
             rec.spin_until(lambda: rec.trajectory_pub.get_subscription_count() >= 2, 10.0,
-                           "the trajectory subscription", alive)
+                           'the trajectory subscription', alive)
             rec.trajectory_pub.publish(joint_trajectory_msg(
                 [APPROACH_S * f], [LevelingPass().q_start]))
             earliest = max(held.stamp_s + opts.min_hold_s * f, rec.true_t[-1] + plan.lead_s)
@@ -816,14 +818,14 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                     "shifted: raise --start-delay")
             # Fast DDS sometimes misses the first discovery announcements and waits for
             # the next round (seconds, on a loaded machine): start both again
-            restarts.append(f"the controller took over {takeover:.2f} s (plant time) after "
-                            "the plant started")
+            restarts.append(f'the controller took over {takeover:.2f} s (plant time) after '
+                            'the plant started')
             _say(opts, f"demo: {restarts[-1]} (slow discovery), too late for the "
                  f"scenario's events: starting both again")
             _stop_all(list(children.values()), env)
             rec.spin_for(0.5)       # what the stopped nodes sent is still queued: drop it
             rec.clear()
-        timings["start_up"] = time.monotonic() - t_begin
+        timings['start_up'] = time.monotonic() - t_begin
         # Send the pass only lead_s before its start: the controller restarts its funnel on
         # receipt, so the funnel time then matches the in-process run's (0 at the start)
         # to within lead_s, rather than running on through the hold.
@@ -831,14 +833,14 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                        (t_start - rec.true_t[-1]) / f * 2.0 + 10.0, "the trajectory's send time",
                        alive)
         ts, q, qd, qdd = LevelingPass().waypoints(plan.duration_s, opts.waypoint_dt_s)
-        n_before = len(rec.history["funnel_controller"])
+        n_before = len(rec.history['funnel_controller'])
         rec.trajectory_pub.publish(joint_trajectory_msg(ts, q, qd, qdd, stamp_s=t_start))
         # accepted: the status turns from "holding position" (the approach is over by
         # now) to "following trajectory", published at once on the change
-        rec.spin_until(lambda: any(st.message == "following trajectory" or st.level != 0
-                                   for st in rec.history["funnel_controller"][n_before:]),
-                       10.0, "the controller to accept the trajectory", alive)
-        if rec.status["funnel_controller"].level != 0:
+        rec.spin_until(lambda: any(st.message == 'following trajectory' or st.level != 0
+                                   for st in rec.history['funnel_controller'][n_before:]),
+                       10.0, 'the controller to accept the trajectory', alive)
+        if rec.status['funnel_controller'].level != 0:
             raise DemoError(f"controller: {rec.status['funnel_controller'].message}\n"
                             f"{children['funnel_controller'].tail()}")
         _say(opts, f"demo: both nodes up after {timings['start_up']:.1f} s wall, the controller "
@@ -847,12 +849,12 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         t_rec = time.monotonic()
         t_end = t_start + plan.duration_s + opts.margin_s
         wall_budget = (t_end - rec.true_t[-1]) / f * 3.0 + 30.0
-        rec.spin_until(lambda: rec.true_t[-1] >= t_end, wall_budget, "the end of the run", alive)
-        timings["recording"] = time.monotonic() - t_rec
-        for name in ("funnel_controller", "plant_sim"):
+        rec.spin_until(lambda: rec.true_t[-1] >= t_end, wall_budget, 'the end of the run', alive)
+        timings['recording'] = time.monotonic() - t_rec
+        for name in ('funnel_controller', 'plant_sim'):
             errors = [s.message for s in rec.history.get(name, []) if s.level == 2]
             if errors:
-                fault = f"{name}: {errors[0]}"
+                fault = f'{name}: {errors[0]}'
                 break
         for child in children.values():
             child.note_shm()
@@ -860,10 +862,10 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         rec.close()          # first: nothing of the children's may stay mapped by the demo
         t_stop = time.monotonic()
         _stop_all(list(children.values()), env)
-        timings["stop"] = time.monotonic() - t_stop
+        timings['stop'] = time.monotonic() - t_stop
         shutil.rmtree(log_dir, ignore_errors=True)
     exit_codes = {c.name: c.returncode for c in children.values()}
-    earlier = [f"{c.name} (start {i + 1}): {c.returncode}" for i, c in enumerate(started)
+    earlier = [f'{c.name} (start {i + 1}): {c.returncode}' for i, c in enumerate(started)
                if c not in children.values() and c.returncode != 0]
     leftovers: dict[str, list[str]] = {}
     for c in started:
@@ -871,23 +873,23 @@ def run_demo(opts: DemoOptions) -> DemoResult:
 
     t_an = time.monotonic()
     record, trace = analyse(rec, opts, plan.duration_s, t_start)
-    record["demo"] = {
-        "transport": "DDS, two processes (plant_sim, funnel_controller)",
-        "clock": f"simulated /clock at {opts.realtime_factor:g}x" if sim else "system",
-        "trajectory_start_s": t_start,
-        "scenario_shift_s": plan.t0_plant_s if timed else None,
-        "controller_takeover_plant_time_s": takeover,
-        "reference_sampling": "q_ref = LevelingPass().sample(stamp - trajectory_start_s) at "
-                              "the /plant_sim/true_joint_states stamp nearest each 100 Hz "
-                              "control instant",
-        "samples": int(len(trace["t"])), "exit_codes": exit_codes,
-        "earlier_starts": restarts, "earlier_exit_codes_not_0": earlier,
-        "shm_left_behind": leftovers, "fault": fault,
-        "message_counts": dict(rec.counts), "commissioning": commissioning}
+    record['demo'] = {
+        'transport': 'DDS, two processes (plant_sim, funnel_controller)',
+        'clock': f'simulated /clock at {opts.realtime_factor:g}x' if sim else 'system',
+        'trajectory_start_s': t_start,
+        'scenario_shift_s': plan.t0_plant_s if timed else None,
+        'controller_takeover_plant_time_s': takeover,
+        'reference_sampling': 'q_ref = LevelingPass().sample(stamp - trajectory_start_s) at '
+                              'the /plant_sim/true_joint_states stamp nearest each 100 Hz '
+                              'control instant',
+        'samples': int(len(trace['t'])), 'exit_codes': exit_codes,
+        'earlier_starts': restarts, 'earlier_exit_codes_not_0': earlier,
+        'shm_left_behind': leftovers, 'fault': fault,
+        'message_counts': dict(rec.counts), 'commissioning': commissioning}
     table = _table(record)
     files = write_outputs(out, record, trace, table, opts, rec)
-    timings["outputs"] = time.monotonic() - t_an
-    timings["total"] = time.monotonic() - t_begin
+    timings['outputs'] = time.monotonic() - t_an
+    timings['total'] = time.monotonic() - t_begin
     return DemoResult(record, table, out, files, exit_codes, leftovers, fault, t_start, timings,
                       dict(rec.counts))
 
@@ -926,7 +928,7 @@ def analyse(rec: Recorder, opts: DemoOptions, duration_s: float, t_start: float
     from exca_funnel_control.reference.leveling import LevelingPass
 
     stamps = np.asarray(rec.true_t, dtype=float)
-    order = np.argsort(stamps, kind="stable")
+    order = np.argsort(stamps, kind='stable')
     stamps = stamps[order]
     q_all = np.asarray(rec.true_q, dtype=float).reshape(-1, 3)[order]
     wall_all = np.asarray(rec.true_wall, dtype=float)[order]
@@ -941,7 +943,7 @@ def analyse(rec: Recorder, opts: DemoOptions, duration_s: float, t_start: float
     F1 = np.array([C1_F1.bound(float(x))[0] for x in tau])
     # commands received during the window, by receive time on the demo node's clock
     volts_msgs = [(t * 1e-9, np.asarray(m.data, dtype=float))
-                  for t, m in _deserialized(rec, "/valve_voltages") if len(m.data) == 3]
+                  for t, m in _deserialized(rec, '/valve_voltages') if len(m.data) == 3]
     vt = np.array([t for t, _ in volts_msgs])
     vv = np.array([v for _, v in volts_msgs]).reshape(-1, 3)
     in_window = (vt >= t_start) & (vt < t_start + duration_s)
@@ -949,21 +951,21 @@ def analyse(rec: Recorder, opts: DemoOptions, duration_s: float, t_start: float
     wall = float(wall_all[idx[-1]] - wall_all[idx[0]]) * duration_s / max(tau[-1] - tau[0], 1e-9)
     record = metrics_record(opts.controller, opts.scenario, opts.seed, duration_s, err, F1,
                             volts, wall)
-    trace: dict[str, FloatArray] = {"t": tau, "q": q, "q_ref": q_ref, "err": err, "F1_C1": F1}
+    trace: dict[str, FloatArray] = {'t': tau, 'q': q, 'q_ref': q_ref, 'err': err, 'F1_C1': F1}
     # the command in force at each instant (the newest received), for the figures
     if vt.size:
-        k = np.clip(np.searchsorted(vt, stamps[idx], side="right") - 1, 0, vt.size - 1)
-        trace["u"] = vv[k]
+        k = np.clip(np.searchsorted(vt, stamps[idx], side='right') - 1, 0, vt.size - 1)
+        trace['u'] = vv[k]
     else:
-        trace["u"] = np.zeros_like(q)
+        trace['u'] = np.zeros_like(q)
     nn = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, np.asarray(m.velocity),
-           np.asarray(m.effort)) for _, m in _deserialized(rec, "/funnel_controller/nn_estimates")]
+           np.asarray(m.effort)) for _, m in _deserialized(rec, '/funnel_controller/nn_estimates')]
     nn = [x for x in nn if x[1].size == 3 and x[2].size == 3]
     if nn:
         nt = np.array([x[0] for x in nn])
-        k = np.clip(np.searchsorted(nt, stamps[idx], side="right") - 1, 0, nt.size - 1)
-        trace["nn2"] = np.array([x[1] for x in nn])[k]             # rad/s^2
-        trace["nn3"] = np.array([x[2] for x in nn])[k] * 1e-3      # N/s on the wire -> kN/s
+        k = np.clip(np.searchsorted(nt, stamps[idx], side='right') - 1, 0, nt.size - 1)
+        trace['nn2'] = np.array([x[1] for x in nn])[k]             # rad/s^2
+        trace['nn3'] = np.array([x[2] for x in nn])[k] * 1e-3      # N/s on the wire -> kN/s
     return record, trace
 
 
@@ -979,8 +981,8 @@ def write_bag(path: Path, rec: Recorder) -> Path:
     from rosbags.typesys import get_typestore, Stores
 
     if path.exists():
-        if not (path / "metadata.yaml").is_file():
-            raise DemoError(f"{path} exists and is no rosbag2 folder: not overwriting it")
+        if not (path / 'metadata.yaml').is_file():
+            raise DemoError(f'{path} exists and is no rosbag2 folder: not overwriting it')
         shutil.rmtree(path)
     store = get_typestore(Stores.ROS2_JAZZY)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
@@ -996,14 +998,14 @@ def write_outputs(out: Path, record: dict[str, Any], trace: dict[str, FloatArray
     from exca_funnel_control.evaluation.report import json_safe, write_figures
 
     files = []
-    path = out / "metrics.json"
-    with open(path, "w", encoding="utf-8") as fh:
+    path = out / 'metrics.json'
+    with open(path, 'w', encoding='utf-8') as fh:
         json.dump(json_safe(record), fh, indent=2, allow_nan=False)
-        fh.write("\n")
+        fh.write('\n')
     files.append(path)
-    path = out / "table.md"
-    path.write_text(f"# {opts.controller} on {opts.scenario} over DDS (exca_eval demo)\n\n"
-                    + table, encoding="utf-8")
+    path = out / 'table.md'
+    path.write_text(f'# {opts.controller} on {opts.scenario} over DDS (exca_eval demo)\n\n'
+                    + table, encoding='utf-8')
     files.append(path)
     if opts.figures:
         steps = make_scenario(opts.scenario).torque_steps
@@ -1019,35 +1021,35 @@ def add_arguments(p: Any) -> None:
     opt.add_controller(p)
     opt.add_scenario(p, required=False, note="the plant's scenario_file, event times shifted "
                      "to the trajectory's start")
-    p.add_argument("--passes", type=int, default=2, metavar="N",
-                   help="leveling passes of 10 s each (default 2)")
-    opt.add_duration(p, None, "seconds of leveling reference instead of --passes, for "
-                     "short runs")
-    p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
+    p.add_argument('--passes', type=int, default=2, metavar='N',
+                   help='leveling passes of 10 s each (default 2)')
+    opt.add_duration(p, None, 'seconds of leveling reference instead of --passes, for '
+                     'short runs')
+    p.add_argument('--realtime-factor', type=float, default=1.0, metavar='F',
                    help="speed of the plant's /clock against real time (default 1.0)")
-    p.add_argument("--wall-clock", action="store_true",
+    p.add_argument('--wall-clock', action='store_true',
                    help="both nodes on the system clock, as against a real bench (realtime "
                    "factor 1 only), instead of the default: the plant owns time, publishes "
                    "/clock and the controller runs with use_sim_time. On a loaded 2-core "
                    "machine the Python nodes' timers then jitter by 15-30 ms, which C1 does "
                    "not tolerate well")
-    p.add_argument("--trigger", default="timer", choices=("timer", "samples"),
+    p.add_argument('--trigger', default='timer', choices=('timer', 'samples'),
                    help="funnel_controller's step trigger: each tick of its timer (default) "
                    "or the first joint and pressure samples after each tick "
                    "(docs/ros_interface.md)")
     opt.add_seed(p, "seed of the plant's sensor noise")
     opt.add_out_dir(p, required=False, default=str(DEFAULT_OUT),
-                    holds=f"default {DEFAULT_OUT}; files of the same name are overwritten")
-    p.add_argument("--no-record", action="store_true",
-                   help="no rosbag2/MCAP recording (metrics and figures only)")
-    p.add_argument("--no-figures", action="store_true", help="no PNG figures")
-    p.add_argument("--start-delay", type=float, default=DemoOptions.start_delay_s, metavar="S",
+                    holds=f'default {DEFAULT_OUT}; files of the same name are overwritten')
+    p.add_argument('--no-record', action='store_true',
+                   help='no rosbag2/MCAP recording (metrics and figures only)')
+    p.add_argument('--no-figures', action='store_true', help='no PNG figures')
+    p.add_argument('--start-delay', type=float, default=DemoOptions.start_delay_s, metavar='S',
                    help="wall seconds from the plant's start to the trajectory's start in a "
                    "scenario with timed events (step, sandbag; their times are shifted by "
                    f"it; default {DemoOptions.start_delay_s:g})")
     opt.add_commissioned(p, "a plant_sim of its own over DDS ('exca_eval deadband --ros'; the "
-                         "same plant, empty bucket; about 45 s)", "funnel_controller then "
-                         "starts with measured_deadband_V set to the estimate")
+                         "same plant, empty bucket; about 45 s)", 'funnel_controller then '
+                         'starts with measured_deadband_V set to the estimate')
 
 
 def options_from_args(args: Any) -> DemoOptions:
@@ -1056,7 +1058,7 @@ def options_from_args(args: Any) -> DemoOptions:
                        sim_time=False if args.wall_clock else True, seed=args.seed,
                        out=Path(args.out), record=not args.no_record,
                        figures=not args.no_figures, start_delay_s=args.start_delay,
-                       controller_params={"trigger": args.trigger},
+                       controller_params={'trigger': args.trigger},
                        commissioned=args.commissioned)
 
 
@@ -1067,37 +1069,37 @@ def cmd_demo(args: Any) -> int:
     try:
         result = run_demo(opts)
     except DemoError as exc:
-        print(f"exca_eval demo: failed: {exc}", file=sys.stderr)
+        print(f'exca_eval demo: failed: {exc}', file=sys.stderr)
         return 1
     print()
-    samples = result.record["demo"]["samples"]
-    print(f"Tracking error over DDS (true angle - reference, deg; {samples} control instants):")
+    samples = result.record['demo']['samples']
+    print(f'Tracking error over DDS (true angle - reference, deg; {samples} control instants):')
     print(result.table)
     print(summary_line(result.record))
-    comm = result.record["demo"].get("commissioning")
+    comm = result.record['demo'].get('commissioning')
     if comm:
         print(f"commissioned: the ramp test measured {comm['deadband_V']:.3f} V (plant "
               f"{comm['plant_deadband_V']} V; per valve "
-              + ", ".join(f"{k} {v:.3f}" for k, v in comm["estimates_V"].items())
+              + ', '.join(f'{k} {v:.3f}' for k, v in comm['estimates_V'].items())
               + f") in {comm['wall_s']:.1f} s")
     for path in result.files:
-        print(f"wrote {path}")
+        print(f'wrote {path}')
     t = result.timings_s
     print(f"demo: {t['total']:.1f} s wall (start-up {t.get('start_up', math.nan):.1f} s, "
           f"recording {t.get('recording', math.nan):.1f} s, stop {t.get('stop', math.nan):.1f} s"
           f", outputs {t.get('outputs', math.nan):.1f} s); exit codes {result.exit_codes}")
     problems = []
     if result.fault:
-        problems.append(f"fault reported: {result.fault}")
+        problems.append(f'fault reported: {result.fault}')
     if any(c != 0 for c in result.exit_codes.values()):
-        problems.append(f"a node did not exit with 0: {result.exit_codes}")
+        problems.append(f'a node did not exit with 0: {result.exit_codes}')
     if any(result.left_behind.values()):
-        problems.append(f"shared-memory files left behind: {result.left_behind}")
-    if comm and comm["shm_left_behind"]:
+        problems.append(f'shared-memory files left behind: {result.left_behind}')
+    if comm and comm['shm_left_behind']:
         problems.append(f"shared-memory files left behind by the commissioning plant_sim: "
                         f"{comm['shm_left_behind']}")
     for p in problems:
-        print(f"exca_eval demo: {p}", file=sys.stderr)
+        print(f'exca_eval demo: {p}', file=sys.stderr)
     return 0 if not problems else 1
 
 
@@ -1111,6 +1113,6 @@ def configure(p: Any) -> None:
         "layout, also printed), the figures of exca_eval compare and run/ (a rosbag2 folder "
         "with run.mcap). Exit status 0 when both nodes exited with 0, left no shared memory "
         "and reported no fault; 1 otherwise; 2 on bad options.")
-    p.epilog = opt.example("demo --controller C1 --scenario step --out demo_step")
+    p.epilog = opt.example('demo --controller C1 --scenario step --out demo_step')
     add_arguments(p)
     p.set_defaults(func=cmd_demo)

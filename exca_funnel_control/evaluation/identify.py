@@ -57,11 +57,12 @@ ZERO_TAIL_S = 0.2
 
 def ros_init_args(ros_args: Sequence[str] | None) -> list[str]:
     """The argument list for ``rclpy.init``: a program name, then ``--ros-args`` and the
-    ROS arguments (``ros_args`` with or without its leading ``--ros-args``; None: none)."""
+    ROS arguments (``ros_args`` with or without its leading ``--ros-args``; None: none).
+    """
     args = list(ros_args or [])
-    if args and args[0] == "--ros-args":
+    if args and args[0] == '--ros-args':
         args = args[1:]
-    return ["exca_eval"] + (["--ros-args", *args] if args else [])
+    return ['exca_eval'] + (['--ros-args', *args] if args else [])
 
 
 class DeadbandRampNode(Node):
@@ -76,8 +77,8 @@ class DeadbandRampNode(Node):
 
     def __init__(self, context: Context, settings: RampSettings | None, stale_timeout_s: float,
                  start_timeout_s: float, log: Callable[[str], None] = print,
-                 test: Any = None, pressures: bool = False, name: str = "exca_deadband_ramp",
-                 label: str = "deadband") -> None:
+                 test: Any = None, pressures: bool = False, name: str = 'exca_deadband_ramp',
+                 label: str = 'deadband') -> None:
         super().__init__(name, context=context)
         self.test = test if test is not None else DeadbandRamp(settings)
         self._label = label
@@ -91,16 +92,16 @@ class DeadbandRampNode(Node):
         self._last_rx: float | None = None        # monotonic time of the last valid sample
         self._u = [0.0, 0.0, 0.0]
         self._ended_at: float | None = None
-        self._phase = ""
-        self._pub = self.create_publisher(Float64MultiArray, "valve_voltages", RELIABLE_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joints, SENSOR_QOS,
+        self._phase = ''
+        self._pub = self.create_publisher(Float64MultiArray, 'valve_voltages', RELIABLE_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
         if pressures:
-            self.create_subscription(Float64MultiArray, "cylinder_pressures",
+            self.create_subscription(Float64MultiArray, 'cylinder_pressures',
                                      self._on_pressures, SENSOR_QOS,
                                      event_callbacks=QUIET_SUBSCRIPTION)
         # best effort, keep last 1: matches any e-stop publisher (docs/ros_interface.md, QoS)
-        self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS,
+        self.create_subscription(Bool, 'emergency_stop', self._on_estop, ESTOP_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION)
         self.create_timer(PERIOD_S, self._tick)
 
@@ -112,14 +113,14 @@ class DeadbandRampNode(Node):
     def stop(self, reason: str) -> None:
         """Stop the test with 0 V (published at once)."""
         if not self.test.done:
-            self._log(f"{self._label}: stopped: {reason}")
+            self._log(f'{self._label}: stopped: {reason}')
         self.test.abort(reason)
         self._u = [0.0, 0.0, 0.0]
         self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
 
     def _on_estop(self, msg: Bool) -> None:
         if msg.data:
-            self.stop("emergency stop")
+            self.stop('emergency stop')
 
     def _on_pressures(self, msg: Float64MultiArray) -> None:
         if self.test.done:
@@ -127,13 +128,13 @@ class DeadbandRampNode(Node):
         try:
             self._p = pressures_from_msg(msg).tolist()
         except MessageError as exc:
-            self.stop(f"rejected {self._p_topic}: {exc}")
+            self.stop(f'rejected {self._p_topic}: {exc}')
             return
         self._p_rx = time.monotonic()
 
     @property
     def _p_topic(self) -> str:
-        return self.resolve_topic_name("cylinder_pressures")
+        return self.resolve_topic_name('cylinder_pressures')
 
     def _on_joints(self, msg: JointState) -> None:
         if self.test.done:
@@ -143,13 +144,13 @@ class DeadbandRampNode(Node):
         # has seen the other publishers (and one may also start mid-test)
         others = self.count_publishers(self._pub.topic_name) - 1
         if others > 0:
-            self.stop(f"{others} other publisher(s) on {self._pub.topic_name}: stop the "
-                      "controller (or bridge mode) that commands the valves first")
+            self.stop(f'{others} other publisher(s) on {self._pub.topic_name}: stop the '
+                      'controller (or bridge mode) that commands the valves first')
             return
         try:
             q, _ = joint_state_to_arrays(msg)
         except MessageError as exc:
-            self.stop(f"rejected /joint_states: {exc}")
+            self.stop(f'rejected /joint_states: {exc}')
             return
         now = time.monotonic()
         if self._pressures:
@@ -157,8 +158,8 @@ class DeadbandRampNode(Node):
                 return
             assert self._p_rx is not None
             if now - self._p_rx > self._stale:
-                self.stop(f"{self._p_topic} stale: none for {now - self._p_rx:.3f} s "
-                          f"(limit {self._stale:g} s)")
+                self.stop(f'{self._p_topic} stale: none for {now - self._p_rx:.3f} s '
+                          f'(limit {self._stale:g} s)')
                 return
         self._last_rx = now
         t = time_to_seconds(msg.header.stamp)
@@ -170,21 +171,21 @@ class DeadbandRampNode(Node):
             # later, a delay that would be read as spool lag)
             self._pub.publish(float_array_msg(self._u, VALVE_LABELS))
         cur = self.test.current
-        what = "" if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
+        what = '' if cur is None else f" {VALVE_LABELS[cur[0]]} {'+' if cur[1] > 0 else '-'}"
         phase = self.test.phase + what
         if phase != self._phase:           # a new phase, or the same on another valve
             self._phase = phase
-            self._log(f"{self._label}: {phase}")
+            self._log(f'{self._label}: {phase}')
 
     def _tick(self) -> None:
         now = time.monotonic()
         if not self.test.done:
             if self._last_rx is None:
                 if now - self._t_created > self._start_timeout:
-                    self.stop(f"no valid /joint_states within {self._start_timeout:g} s")
+                    self.stop(f'no valid /joint_states within {self._start_timeout:g} s')
             elif now - self._last_rx > self._stale:
-                self.stop(f"/joint_states stale: none for {now - self._last_rx:.3f} s "
-                          f"(limit {self._stale:g} s)")
+                self.stop(f'/joint_states stale: none for {now - self._last_rx:.3f} s '
+                          f'(limit {self._stale:g} s)')
         if self.test.done:
             self._u = [0.0, 0.0, 0.0]
             if self._ended_at is None:
@@ -197,8 +198,8 @@ def run_on_bus(settings: RampSettings | None, stale_timeout_s: float = 0.25,
                log: Callable[[str], None] = print,
                domain_id: int | None = None,
                ros_args: Sequence[str] | None = None, test: Any = None,
-               pressures: bool = False, name: str = "exca_deadband_ramp",
-               label: str = "deadband") -> Any:
+               pressures: bool = False, name: str = 'exca_deadband_ramp',
+               label: str = 'deadband') -> Any:
     """Run the ramp test over DDS until it ends; ``domain_id`` None: this process's
     ``ROS_DOMAIN_ID``; ``ros_args``: ROS arguments (remappings, ``__ns``), with or
     without the leading ``--ros-args``. ``test``, ``pressures``, ``name``, ``label``: as
@@ -220,11 +221,11 @@ def run_on_bus(settings: RampSettings | None, stale_timeout_s: float = 0.25,
     try:
         while not node.finished:
             if time.monotonic() - t0 > max_s:
-                node.stop(f"not finished after {max_s:g} s")
+                node.stop(f'not finished after {max_s:g} s')
             executor.spin_once(timeout_sec=PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         signals.ignore()                   # a second signal must not interrupt the 0 V
-        node.stop(f"interrupted ({signals.names})" if signals.received else "interrupted")
+        node.stop(f'interrupted ({signals.names})' if signals.received else 'interrupted')
         tail_end = time.monotonic() + 2.0 * ZERO_TAIL_S
         while not node.finished and time.monotonic() < tail_end and context.ok():
             executor.spin_once(timeout_sec=PERIOD_S)      # the 0 V tail

@@ -42,26 +42,26 @@ FloatArray = NDArray[np.float64]
 TraceDict = Mapping[str, FloatArray]
 
 #: one colour per controller in every figure (C1, the proposed design, in red as in the paper)
-CONTROLLER_COLOURS: dict[str, str] = {"C1": "tab:red", "C2": "tab:blue", "C3": "tab:green",
-                                      "PID": "tab:purple"}
-_SPARE_COLOURS = ("tab:orange", "tab:brown", "tab:olive", "tab:cyan")
-FUNNEL_COLOUR = "0.45"
-REFERENCE_COLOUR = "black"
+CONTROLLER_COLOURS: dict[str, str] = {'C1': 'tab:red', 'C2': 'tab:blue', 'C3': 'tab:green',
+                                      'PID': 'tab:purple'}
+_SPARE_COLOURS = ('tab:orange', 'tab:brown', 'tab:olive', 'tab:cyan')
+FUNNEL_COLOUR = '0.45'
+REFERENCE_COLOUR = 'black'
 
 #: PNG files and what they show; ``compare`` writes the step-scenario ones only for ``step``
 FIGURES: dict[str, str] = {
-    "fig4_tracking.png": "joint angles of C1 and the reference",
-    "fig5_boom_error.png": "boom tracking error per controller, C1's funnel",
-    "fig6_arm_error.png": "arm tracking error per controller, C1's funnel",
-    "fig7_metrics.png": "max / mean / std of the error per controller, boom and arm",
-    "fig8_nn.png": "C1's network estimates nn2, nn3 per joint",
+    'fig4_tracking.png': 'joint angles of C1 and the reference',
+    'fig5_boom_error.png': "boom tracking error per controller, C1's funnel",
+    'fig6_arm_error.png': "arm tracking error per controller, C1's funnel",
+    'fig7_metrics.png': 'max / mean / std of the error per controller, boom and arm',
+    'fig8_nn.png': "C1's network estimates nn2, nn3 per joint",
 }
 STEP_FIGURES: dict[str, str] = {
-    "fig10_boom_error_step.png": "C1 boom error under the step disturbance, funnel, onset",
-    "fig11_arm_error_step.png": "C1 arm error under the step disturbance, funnel, onset",
+    'fig10_boom_error_step.png': 'C1 boom error under the step disturbance, funnel, onset',
+    'fig11_arm_error_step.png': 'C1 arm error under the step disturbance, funnel, onset',
 }
 
-_TRACE_FIELDS = ("t", "q", "q_ref", "u")
+_TRACE_FIELDS = ('t', 'q', 'q_ref', 'u')
 _DPI = 120
 
 
@@ -83,23 +83,23 @@ def trace_arrays(trace: "Trace") -> dict[str, FloatArray]:
     controller does not give (PID: ``nn2``) or gives only sometimes is left out.
     """
     out = {name: np.asarray(trace.array(name), dtype=float) for name in _TRACE_FIELDS}
-    n = len(out["t"])
+    n = len(out['t'])
     for name, rows in trace.signals.items():
         if len(rows) == n and n > 0:
             arr = np.asarray(rows, dtype=float)
             if arr.ndim == 2 and arr.shape[1] == 3:
                 out[name] = arr
-    out["err"] = out["q"] - out["q_ref"] if n else np.zeros((0, 3))
+    out['err'] = out['q'] - out['q_ref'] if n else np.zeros((0, 3))
     return out
 
 
-def nonfinite_fields(record: Mapping[str, Any], prefix: str = "") -> list[str]:
+def nonfinite_fields(record: Mapping[str, Any], prefix: str = '') -> list[str]:
     """Dotted names of the numbers in a metrics object that are NaN or infinite."""
     bad = []
     for key, value in record.items():
-        name = f"{prefix}{key}"
+        name = f'{prefix}{key}'
         if isinstance(value, Mapping):
-            bad += nonfinite_fields(value, name + ".")
+            bad += nonfinite_fields(value, name + '.')
         elif isinstance(value, float) and not math.isfinite(value):
             bad.append(name)
     return bad
@@ -123,9 +123,9 @@ def json_safe(value: Any) -> Any:
 
 def summary_line(record: Mapping[str, Any]) -> str:
     """One line: controller, scenario, max |e| and RMS per joint (deg), breaches, speed."""
-    j = record["joints"]
-    maxes = " ".join(f"{k} {j[k]['max_abs_deg']:.3f}" for k in JOINT_LABELS if k in j)
-    rms = " ".join(f"{k} {j[k]['rms_deg']:.3f}" for k in JOINT_LABELS if k in j)
+    j = record['joints']
+    maxes = ' '.join(f"{k} {j[k]['max_abs_deg']:.3f}" for k in JOINT_LABELS if k in j)
+    rms = ' '.join(f"{k} {j[k]['rms_deg']:.3f}" for k in JOINT_LABELS if k in j)
     return (f"{record['controller']} on {record['scenario']} (seed {record['seed']}, "
             f"{record['duration_s']:g} s): max |e| [deg] {maxes}; RMS [deg] {rms}; "
             f"breaches {record['funnel_breaches']}; max |u| {record['max_abs_voltage_V']:.2f} V; "
@@ -134,26 +134,26 @@ def summary_line(record: Mapping[str, Any]) -> str:
 
 def run_summary_markdown(records: Sequence[Mapping[str, Any]]) -> str:
     """Per controller: breaches, valve travel (V/s), max |u| (V), wall time (s), speed."""
-    lines = ["| controller | breaches (steps) | valve travel (V/s) | max abs voltage (V) | "
-             "wall time (s) | realtime factor |",
-             "|---|---|---|---|---|---|"]
+    lines = ['| controller | breaches (steps) | valve travel (V/s) | max abs voltage (V) | '
+             'wall time (s) | realtime factor |',
+             '|---|---|---|---|---|---|']
     for r in records:
         lines.append(f"| {r['controller']} | {r['funnel_breaches']} | "
                      f"{r['valve_travel_V_per_s']:.3f} | {r['max_abs_voltage_V']:.3f} | "
                      f"{r['wall_s']:.2f} | {r['realtime_factor']:.2f} |")
-    return "\n".join(lines) + "\n"
+    return '\n'.join(lines) + '\n'
 
 
 def commissioning_note(records: Sequence[Mapping[str, Any]]) -> str:
     """A sentence on the deadband the controllers compensate (``--commissioned`` or not)."""
-    measured = sorted({float(r["commissioned_deadband_V"]) for r in records
-                       if r.get("commissioned_deadband_V") is not None})
+    measured = sorted({float(r['commissioned_deadband_V']) for r in records
+                       if r.get('commissioned_deadband_V') is not None})
     if not measured:
-        return ("Not commissioned: the controllers compensate the configured valve deadband "
-                "(config/excavator.yaml).")
-    values = ", ".join(f"{v:.3f}" for v in measured)
-    return (f"Commissioned: the controllers compensate the deadband the ramp test measured "
-            f"on the plant ({values} V), with the gains of control.factory.COMMISSIONED_GAINS.")
+        return ('Not commissioned: the controllers compensate the configured valve deadband '
+                '(config/excavator.yaml).')
+    values = ', '.join(f'{v:.3f}' for v in measured)
+    return (f'Commissioned: the controllers compensate the deadband the ramp test measured '
+            f'on the plant ({values} V), with the gains of control.factory.COMMISSIONED_GAINS.')
 
 
 def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None = None) -> str:
@@ -163,26 +163,26 @@ def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None
     first); ``noise`` only goes into the heading (None: not stated).
     """
     if not records:
-        raise ValueError("comparison_markdown: no metrics objects")
+        raise ValueError('comparison_markdown: no metrics objects')
     r0 = records[0]
-    noise_txt = "" if noise is None else (", sensor noise on" if noise else ", no sensor noise")
+    noise_txt = '' if noise is None else (', sensor noise on' if noise else ', no sensor noise')
     recs = [dict(r) for r in records]
-    return "\n".join([
+    return '\n'.join([
         f"# Tracking errors: scenario {r0['scenario']}, seed {r0['seed']}, "
         f"{r0['duration_s']:g} s{noise_txt}",
-        "",
+        '',
         "Error = true joint angle minus reference, in degrees, over the whole run. "
         "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel. "
         + commissioning_note(recs),
-        "",
+        '',
         "## Boom and arm (the paper's Table 2 layout)",
-        "",
-        table_markdown(recs, ("boom", "arm")),
-        "## All joints",
-        "",
+        '',
+        table_markdown(recs, ('boom', 'arm')),
+        '## All joints',
+        '',
         table_markdown(recs, JOINT_LABELS),
-        "## Runs",
-        "",
+        '## Runs',
+        '',
         run_summary_markdown(recs),
     ])
 
@@ -194,7 +194,7 @@ def worst_if_diverged(value: Any) -> float:
 
 
 def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None = None,
-                          reference: str = "C1") -> str:
+                          reference: str = 'C1') -> str:
     """``table.md`` of ``exca_eval seeds``: each controller's errors over the noise seeds.
 
     ``records`` are metrics objects of one scenario and duration, several seeds per
@@ -205,62 +205,62 @@ def seed_summary_markdown(records: Sequence[Mapping[str, Any]], noise: bool | No
     counts as the worst (inf).
     """
     if not records:
-        raise ValueError("seed_summary_markdown: no metrics objects")
+        raise ValueError('seed_summary_markdown: no metrics objects')
     r0 = records[0]
-    names = list(dict.fromkeys(r["controller"] for r in records))
-    seeds = sorted({int(r["seed"]) for r in records})
-    by = {(r["controller"], int(r["seed"])): r for r in records}
-    noise_txt = "" if noise is None else (", sensor noise on" if noise else ", no sensor noise")
+    names = list(dict.fromkeys(r['controller'] for r in records))
+    seeds = sorted({int(r['seed']) for r in records})
+    by = {(r['controller'], int(r['seed'])): r for r in records}
+    noise_txt = '' if noise is None else (', sensor noise on' if noise else ', no sensor noise')
     lines = [f"# Tracking errors over {len(seeds)} noise seeds: scenario {r0['scenario']}, "
-             f"{r0['duration_s']:g} s{noise_txt}", "",
+             f"{r0['duration_s']:g} s{noise_txt}", '',
              f"Seeds: {', '.join(map(str, seeds))}. Error = true joint angle minus reference, "
              "in degrees, over the whole run; each cell is over the seeds of one controller. "
              "Breaches: control steps in which any joint's |e| >= F1 of C1's funnel, summed "
-             "over the seeds. " + commissioning_note(records), "",
-             "## Per controller", "",
-             "| joint | controller | runs | max abs error: best seed | median | worst seed "
-             "(seed) | mean abs error: median | worst | breaches (runs with any) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "over the seeds. " + commissioning_note(records), '',
+             '## Per controller', '',
+             '| joint | controller | runs | max abs error: best seed | median | worst seed '
+             '(seed) | mean abs error: median | worst | breaches (runs with any) |',
+             '|---|---|---|---|---|---|---|---|---|']
     for joint in JOINT_LABELS:
         for name in names:
-            runs = [r for r in records if r["controller"] == name]
-            mx = np.array([worst_if_diverged(r["joints"][joint]["max_abs_deg"]) for r in runs])
-            mn = np.array([worst_if_diverged(r["joints"][joint]["mean_abs_deg"]) for r in runs])
-            worst = runs[int(np.argmax(mx))]["seed"]
-            breaches = [int(r["funnel_breaches"]) for r in runs]
-            lines.append(f"| {joint} | {name} | {len(runs)} | {mx.min():.4f} | "
-                         f"{np.median(mx):.4f} | {mx.max():.4f} ({worst}) | "
-                         f"{np.median(mn):.4f} | {mn.max():.4f} | "
-                         f"{sum(breaches)} ({sum(b > 0 for b in breaches)}) |")
-    lines.append("")
+            runs = [r for r in records if r['controller'] == name]
+            mx = np.array([worst_if_diverged(r['joints'][joint]['max_abs_deg']) for r in runs])
+            mn = np.array([worst_if_diverged(r['joints'][joint]['mean_abs_deg']) for r in runs])
+            worst = runs[int(np.argmax(mx))]['seed']
+            breaches = [int(r['funnel_breaches']) for r in runs]
+            lines.append(f'| {joint} | {name} | {len(runs)} | {mx.min():.4f} | '
+                         f'{np.median(mx):.4f} | {mx.max():.4f} ({worst}) | '
+                         f'{np.median(mn):.4f} | {mn.max():.4f} | '
+                         f'{sum(breaches)} ({sum(b > 0 for b in breaches)}) |')
+    lines.append('')
     others = [n for n in names if n != reference]
     if reference in names and others:
-        lines += [f"## {reference} against the others, seed by seed", "",
+        lines += [f'## {reference} against the others, seed by seed', '',
                   f"Seeds in which {reference}'s error is below the other controller's "
-                  "(of the seeds both ran).", "",
-                  "| against | boom max | boom mean | arm max | arm mean |",
-                  "|---|---|---|---|---|"]
+                  "(of the seeds both ran).", '',
+                  '| against | boom max | boom mean | arm max | arm mean |',
+                  '|---|---|---|---|---|']
         for other in others:
             both = [sd for sd in seeds if (reference, sd) in by and (other, sd) in by]
             cells = []
-            for joint in ("boom", "arm"):
-                for key in ("max_abs_deg", "mean_abs_deg"):
-                    below = sum(worst_if_diverged(by[(reference, sd)]["joints"][joint][key])
-                                < worst_if_diverged(by[(other, sd)]["joints"][joint][key])
+            for joint in ('boom', 'arm'):
+                for key in ('max_abs_deg', 'mean_abs_deg'):
+                    below = sum(worst_if_diverged(by[(reference, sd)]['joints'][joint][key])
+                                < worst_if_diverged(by[(other, sd)]['joints'][joint][key])
                                 for sd in both)
-                    cells.append(f"{below} of {len(both)}")
-            lines.append(f"| {other} | " + " | ".join(cells) + " |")
-        lines.append("")
-    return "\n".join(lines)
+                    cells.append(f'{below} of {len(both)}')
+            lines.append(f'| {other} | ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    return '\n'.join(lines)
 
 
 # --------------------------------------------------------------------------- figures
 
 def _figure(nrows: int, ncols: int = 1, height_per_row: float = 2.3, width: float = 10.0,
-            sharex: bool = True) -> tuple["Figure", NDArray[Any]]:
+            sharex: bool = True) -> tuple['Figure', NDArray[Any]]:
     from matplotlib.figure import Figure  # lazy: the core does not need matplotlib
 
-    fig = Figure(figsize=(width, 1.0 + height_per_row * nrows), dpi=_DPI, layout="constrained")
+    fig = Figure(figsize=(width, 1.0 + height_per_row * nrows), dpi=_DPI, layout='constrained')
     axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
     return fig, axes
 
@@ -283,13 +283,14 @@ def _funnel_band(ax: "Axes", t: FloatArray, F1_deg: FloatArray | None, label: st
         return
     ax.fill_between(t, -F1_deg, F1_deg, color=FUNNEL_COLOUR, alpha=0.15, linewidth=0,
                     label=label)
-    ax.plot(t, F1_deg, color=FUNNEL_COLOUR, linestyle="--", linewidth=1.0)
-    ax.plot(t, -F1_deg, color=FUNNEL_COLOUR, linestyle="--", linewidth=1.0)
+    ax.plot(t, F1_deg, color=FUNNEL_COLOUR, linestyle='--', linewidth=1.0)
+    ax.plot(t, -F1_deg, color=FUNNEL_COLOUR, linestyle='--', linewidth=1.0)
 
 
 def _error_ylim(ax: "Axes", e_deg: FloatArray, F1_deg: FloatArray | None) -> None:
     """Show the whole error and the funnel's final width; the funnel's wide start may be
-    cut off (it is many times the error of a good controller)."""
+    cut off (it is many times the error of a good controller).
+    """
     top = _finite_max(e_deg)
     if F1_deg is not None and F1_deg.size and np.isfinite(F1_deg[-1]):
         top = max(top, float(F1_deg[-1]))
@@ -299,14 +300,14 @@ def _error_ylim(ax: "Axes", e_deg: FloatArray, F1_deg: FloatArray | None) -> Non
 
 def _legend_right(ax: "Axes") -> None:
     """Legend outside the axes on the right, so it never hides a curve."""
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 
 
 def _funnel_source(traces: Mapping[str, TraceDict]) -> TraceDict | None:
     """The trace whose ``F1_C1`` is drawn: C1's if present, else any that has it."""
-    order = (["C1"] if "C1" in traces else []) + [c for c in traces if c != "C1"]
+    order = (['C1'] if 'C1' in traces else []) + [c for c in traces if c != 'C1']
     for c in order:
-        if "F1_C1" in traces[c]:
+        if 'F1_C1' in traces[c]:
             return traces[c]
     return None
 
@@ -321,24 +322,24 @@ def _pick(traces: Mapping[str, TraceDict], want: str, needs: Sequence[str] = ())
 
 
 def fig_tracking(path: Path, traces: Mapping[str, TraceDict], scenario: str,
-                 controller: str = "C1") -> Path | None:
+                 controller: str = 'C1') -> Path | None:
     """Fig. 4: joint angles (deg) of ``controller`` (or the first one run) and the reference."""
-    name = _pick(traces, controller, ("t", "q", "q_ref"))
+    name = _pick(traces, controller, ('t', 'q', 'q_ref'))
     if name is None:
         return None
     tr = traces[name]
     fig, axes = _figure(3)
     for j, label in enumerate(JOINT_LABELS):
         ax = axes[j, 0]
-        ax.plot(tr["t"], np.degrees(tr["q_ref"][:, j]), color=REFERENCE_COLOUR, linestyle="--",
-                linewidth=1.2, label="reference")
-        ax.plot(tr["t"], np.degrees(tr["q"][:, j]), color=colour(name, list(traces)),
-                linewidth=1.2, label=f"{name} (true angle)")
-        ax.set_ylabel(f"{label} angle [deg]")
+        ax.plot(tr['t'], np.degrees(tr['q_ref'][:, j]), color=REFERENCE_COLOUR, linestyle='--',
+                linewidth=1.2, label='reference')
+        ax.plot(tr['t'], np.degrees(tr['q'][:, j]), color=colour(name, list(traces)),
+                linewidth=1.2, label=f'{name} (true angle)')
+        ax.set_ylabel(f'{label} angle [deg]')
         ax.grid(True, alpha=0.3)
         _legend_right(ax)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(f"Joint tracking of {name}, scenario {scenario}")
+    axes[-1, 0].set_xlabel('time [s]')
+    fig.suptitle(f'Joint tracking of {name}, scenario {scenario}')
     return _save(fig, path)
 
 
@@ -346,9 +347,10 @@ def fig_joint_error(path: Path, traces: Mapping[str, TraceDict], joint: int, sce
                     onset_s: float | None = None, controllers: Sequence[str] | None = None,
                     title: str | None = None) -> Path | None:
     """Figs. 5, 6, 10, 11: error of ``joint`` (deg) per controller, one panel each, inside
-    C1's funnel band; ``onset_s`` marks a disturbance onset (s)."""
+    C1's funnel band; ``onset_s`` marks a disturbance onset (s).
+    """
     names = [c for c in (controllers if controllers is not None else traces)
-             if c in traces and "err" in traces[c]]
+             if c in traces and 'err' in traces[c]]
     if not names:
         return None
     src = _funnel_source(traces)
@@ -357,28 +359,28 @@ def fig_joint_error(path: Path, traces: Mapping[str, TraceDict], joint: int, sce
     order = list(traces)
     for ax, name in zip(axes[:, 0], names):
         tr = traces[name]
-        e_deg = np.degrees(tr["err"][:, joint])
+        e_deg = np.degrees(tr['err'][:, joint])
         F1_deg = None
         if src is not None:
-            F1_deg = np.degrees(src["F1_C1"][:, joint])
-            _funnel_band(ax, src["t"], F1_deg, "C1 funnel ±F1")
-        ax.plot(tr["t"], e_deg, color=colour(name, order), linewidth=1.1,
-                label=f"{name}\nmax |e| = {_finite_max(e_deg):.3g} deg")
-        ax.axhline(0.0, color="black", linewidth=0.6)
+            F1_deg = np.degrees(src['F1_C1'][:, joint])
+            _funnel_band(ax, src['t'], F1_deg, 'C1 funnel ±F1')
+        ax.plot(tr['t'], e_deg, color=colour(name, order), linewidth=1.1,
+                label=f'{name}\nmax |e| = {_finite_max(e_deg):.3g} deg')
+        ax.axhline(0.0, color='black', linewidth=0.6)
         if onset_s is not None:
-            if tr["t"].size and onset_s <= tr["t"][-1]:
-                ax.axvline(onset_s, color="black", linestyle=":", linewidth=1.5,
-                           label=f"disturbance onset\nt = {onset_s:g} s")
+            if tr['t'].size and onset_s <= tr['t'][-1]:
+                ax.axvline(onset_s, color='black', linestyle=':', linewidth=1.5,
+                           label=f'disturbance onset\nt = {onset_s:g} s')
             else:   # a short run: say so rather than stretch the time axis
-                ax.plot([], [], " ", label=f"disturbance onset\nt = {onset_s:g} s is\n"
-                        "after the run")
+                ax.plot([], [], ' ', label=f'disturbance onset\nt = {onset_s:g} s is\n'
+                        'after the run')
         _error_ylim(ax, e_deg, F1_deg)
-        ax.set_ylabel(f"{label} error [deg]")
+        ax.set_ylabel(f'{label} error [deg]')
         ax.grid(True, alpha=0.3)
         _legend_right(ax)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(title or f"{label.capitalize()} tracking error (true - reference), "
-                 f"scenario {scenario}")
+    axes[-1, 0].set_xlabel('time [s]')
+    fig.suptitle(title or f'{label.capitalize()} tracking error (true - reference), '
+                 f'scenario {scenario}')
     return _save(fig, path)
 
 
@@ -388,7 +390,7 @@ def _number(value: Any) -> float:
 
 
 def fig_metrics(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
-                joints: Sequence[str] = ("boom", "arm")) -> Path | None:
+                joints: Sequence[str] = ('boom', 'arm')) -> Path | None:
     """Fig. 7: grouped bars of max |e|, mean |e| and std (deg) per controller, per joint.
 
     The axis turns logarithmic when the bars span more than two decades, so a small error
@@ -396,13 +398,13 @@ def fig_metrics(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
     """
     if not records:
         return None
-    stats = (("max_abs_deg", "max |e|"), ("mean_abs_deg", "mean |e|"), ("std_deg", "std of e"))
-    names = [r["controller"] for r in records]
+    stats = (('max_abs_deg', 'max |e|'), ('mean_abs_deg', 'mean |e|'), ('std_deg', 'std of e'))
+    names = [r['controller'] for r in records]
     fig, axes = _figure(1, len(joints), height_per_row=3.6, width=5.0 * len(joints),
                         sharex=False)
     width = 0.8 / len(records)
     x = np.arange(len(stats))
-    table = {joint: np.array([[_number(r["joints"][joint][k]) for k, _ in stats]
+    table = {joint: np.array([[_number(r['joints'][joint][k]) for k, _ in stats]
                               for r in records]) for joint in joints}
     every = np.concatenate([v.ravel() for v in table.values()])
     every = every[np.isfinite(every) & (every > 0.0)]
@@ -414,24 +416,24 @@ def fig_metrics(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
         for i, (name, row) in enumerate(zip(names, vals)):
             bars = ax.bar(x + (i - (len(records) - 1) / 2) * width, np.nan_to_num(row),
                           width, color=colour(name, names), label=name)
-            ax.bar_label(bars, labels=[f"{v:.3g}" for v in row], fontsize=7, padding=1,
+            ax.bar_label(bars, labels=[f'{v:.3g}' for v in row], fontsize=7, padding=1,
                          rotation=90 if len(records) > 2 else 0)
         if log and pos.size:
-            ax.set_yscale("log")
+            ax.set_yscale('log')
             ax.set_ylim(pos.min() / 3.0, pos.max() * 6.0)
         elif pos.size:
             ax.set_ylim(0.0, pos.max() * 1.3)
         ax.set_xticks(x, [s for _, s in stats])
-        ax.set_ylabel("error [deg]" + (" (log scale)" if log else ""))
+        ax.set_ylabel('error [deg]' + (' (log scale)' if log else ''))
         ax.set_title(joint)
-        ax.grid(True, axis="y", alpha=0.3)
+        ax.grid(True, axis='y', alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"Tracking error statistics, scenario {scenario}")
+    fig.suptitle(f'Tracking error statistics, scenario {scenario}')
     return _save(fig, path)
 
 
 def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
-              joints: Sequence[str] = ("boom", "arm")) -> Path | None:
+              joints: Sequence[str] = ('boom', 'arm')) -> Path | None:
     """Max |e| (filled) and mean |e| (open) of every seed, per controller, boom and arm.
 
     A bar marks each controller's median over the seeds. The axis turns logarithmic when
@@ -439,18 +441,18 @@ def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
     """
     if not records:
         return None
-    names = list(dict.fromkeys(r["controller"] for r in records))
+    names = list(dict.fromkeys(r['controller'] for r in records))
     fig, axes = _figure(1, len(joints), height_per_row=3.6, width=5.0 * len(joints),
                         sharex=False)
-    values = {(j, k): {n: np.array([_number(r["joints"][j][k]) for r in records
-                                    if r["controller"] == n]) for n in names}
-              for j in joints for k in ("max_abs_deg", "mean_abs_deg")}
+    values = {(j, k): {n: np.array([_number(r['joints'][j][k]) for r in records
+                                    if r['controller'] == n]) for n in names}
+              for j in joints for k in ('max_abs_deg', 'mean_abs_deg')}
     every = np.concatenate([v for d in values.values() for v in d.values()])
     every = every[np.isfinite(every) & (every > 0.0)]
     log = every.size > 0 and every.max() / every.min() > 100.0
     for ax, joint in zip(axes[0, :], joints):
         for i, name in enumerate(names):
-            for key, offset, face in (("max_abs_deg", -0.12, None), ("mean_abs_deg", 0.12, "none")):
+            for key, offset, face in (('max_abs_deg', -0.12, None), ('mean_abs_deg', 0.12, 'none')):
                 v = values[(joint, key)][name]
                 v = v[np.isfinite(v)]
                 if not v.size:
@@ -459,47 +461,47 @@ def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
                 x = i + offset + np.linspace(-0.05, 0.05, v.size)
                 ax.scatter(x, v, s=14, color=colour(name, names),
                            facecolors=face if face else colour(name, names))
-                ax.hlines(np.median(v), i + offset - 0.09, i + offset + 0.09, color="black",
+                ax.hlines(np.median(v), i + offset - 0.09, i + offset + 0.09, color='black',
                           linewidth=1.2)
         # legend entries in black: the colour says the controller, the fill the statistic
-        ax.scatter([], [], s=14, color="black", label="max |e| of a seed")
-        ax.scatter([], [], s=14, color="black", facecolors="none", label="mean |e| of a seed")
+        ax.scatter([], [], s=14, color='black', label='max |e| of a seed')
+        ax.scatter([], [], s=14, color='black', facecolors='none', label='mean |e| of a seed')
         if log:
-            ax.set_yscale("log")
+            ax.set_yscale('log')
         elif every.size:
             ax.set_ylim(0.0, every.max() * 1.15)
         ax.set_xticks(np.arange(len(names)), names)
-        ax.set_ylabel("error [deg]" + (" (log scale)" if log else ""))
+        ax.set_ylabel('error [deg]' + (' (log scale)' if log else ''))
         ax.set_title(joint)
-        ax.grid(True, axis="y", alpha=0.3)
+        ax.grid(True, axis='y', alpha=0.3)
         ax.legend(fontsize=8)
-    n_seeds = len({int(r["seed"]) for r in records})
-    commissioned = any(r.get("commissioned_deadband_V") is not None for r in records)
-    fig.suptitle(f"Tracking error over {n_seeds} noise seeds (bar: median), scenario {scenario}"
-                 + (", commissioned (deadband measured)" if commissioned else ""))
+    n_seeds = len({int(r['seed']) for r in records})
+    commissioned = any(r.get('commissioned_deadband_V') is not None for r in records)
+    fig.suptitle(f'Tracking error over {n_seeds} noise seeds (bar: median), scenario {scenario}'
+                 + (', commissioned (deadband measured)' if commissioned else ''))
     return _save(fig, path)
 
 
 def fig_nn(path: Path, traces: Mapping[str, TraceDict], scenario: str,
-           controller: str = "C1") -> Path | None:
+           controller: str = 'C1') -> Path | None:
     """Fig. 8: network estimates nn2 (rad/s^2) and nn3 (kN/s) per joint over time."""
-    name = _pick(traces, controller, ("nn2",)) or _pick(traces, controller, ("nn3",))
+    name = _pick(traces, controller, ('nn2',)) or _pick(traces, controller, ('nn3',))
     if name is None:
         return None
     tr = traces[name]
-    cols = [(k, unit) for k, unit in (("nn2", "rad/s²"), ("nn3", "kN/s")) if k in tr]
+    cols = [(k, unit) for k, unit in (('nn2', 'rad/s²'), ('nn3', 'kN/s')) if k in tr]
     fig, axes = _figure(3, len(cols), height_per_row=2.2, width=5.0 * len(cols))
     for c, (key, unit) in enumerate(cols):
         for j, label in enumerate(JOINT_LABELS):
             ax = axes[j, c]
             # one curve per panel: the title names the controller, the label the signal
-            ax.plot(tr["t"], tr[key][:, j], color=colour(name, list(traces)), linewidth=1.1)
-            ax.set_ylabel(f"{label} {key} [{unit}]")
+            ax.plot(tr['t'], tr[key][:, j], color=colour(name, list(traces)), linewidth=1.1)
+            ax.set_ylabel(f'{label} {key} [{unit}]')
             ax.grid(True, alpha=0.3)
-        axes[0, c].set_title({"nn2": "N̂2 (step 2, acceleration)",
-                              "nn3": "N̂3 (step 3, force rate)"}[key])
-        axes[-1, c].set_xlabel("time [s]")
-    fig.suptitle(f"Neural-network estimates of {name}, scenario {scenario}")
+        axes[0, c].set_title({'nn2': 'N̂2 (step 2, acceleration)',
+                              'nn3': 'N̂3 (step 3, force rate)'}[key])
+        axes[-1, c].set_xlabel('time [s]')
+    fig.suptitle(f'Neural-network estimates of {name}, scenario {scenario}')
     return _save(fig, path)
 
 
@@ -514,19 +516,19 @@ def write_figures(out_dir: Path | str, traces: Mapping[str, TraceDict],
     """
     out = Path(out_dir)
     written = [
-        fig_tracking(out / "fig4_tracking.png", traces, scenario),
-        fig_joint_error(out / "fig5_boom_error.png", traces, 0, scenario),
-        fig_joint_error(out / "fig6_arm_error.png", traces, 1, scenario),
-        fig_metrics(out / "fig7_metrics.png", records, scenario),
-        fig_nn(out / "fig8_nn.png", traces, scenario),
+        fig_tracking(out / 'fig4_tracking.png', traces, scenario),
+        fig_joint_error(out / 'fig5_boom_error.png', traces, 0, scenario),
+        fig_joint_error(out / 'fig6_arm_error.png', traces, 1, scenario),
+        fig_metrics(out / 'fig7_metrics.png', records, scenario),
+        fig_nn(out / 'fig8_nn.png', traces, scenario),
     ]
     if step_onset_s is not None:
-        name = _pick(traces, "C1", ("err",))
+        name = _pick(traces, 'C1', ('err',))
         if name is not None:
-            for fname, joint in (("fig10_boom_error_step.png", 0), ("fig11_arm_error_step.png", 1)):
+            for fname, joint in (('fig10_boom_error_step.png', 0), ('fig11_arm_error_step.png', 1)):
                 written.append(fig_joint_error(
                     out / fname, traces, joint, scenario, onset_s=step_onset_s,
                     controllers=[name],
-                    title=f"{JOINT_LABELS[joint].capitalize()} error of {name} under the step "
-                          f"disturbance, scenario {scenario}"))
+                    title=f'{JOINT_LABELS[joint].capitalize()} error of {name} under the step '
+                          f'disturbance, scenario {scenario}'))
     return [p for p in written if p is not None]

@@ -24,8 +24,8 @@ import functools
 import os
 from typing import Any, Callable, Iterator, NamedTuple, Sequence, TypeVar
 
-T = TypeVar("T")
-R = TypeVar("R")
+T = TypeVar('T')
+R = TypeVar('R')
 
 
 class Outcome(NamedTuple):
@@ -46,7 +46,7 @@ def usable_cores() -> int:
 
 def describe(exc: BaseException) -> str:
     """``"ExceptionType: message"``, the failure text of a run."""
-    return f"{type(exc).__name__}: {exc}"
+    return f'{type(exc).__name__}: {exc}'
 
 
 def _guarded(fn: Callable[[T], R], task: T) -> tuple[R | None, str | None]:
@@ -60,7 +60,8 @@ def _guarded(fn: Callable[[T], R], task: T) -> tuple[R | None, str | None]:
 def run_all(fn: Callable[[T], R], tasks: Sequence[T], jobs: int = 1,
             client: Any = None) -> Iterator[Outcome]:
     """Run ``fn(task)`` for each of ``tasks``; an :class:`Outcome` as each ends (module
-    docstring: where they run, and the failure rule)."""
+    docstring: where they run, and the failure rule).
+    """
     guarded = functools.partial(_guarded, fn)
     if client is not None:
         yield from _on_dask(guarded, tasks, client)
@@ -76,7 +77,7 @@ def _on_pool(guarded: Callable[[T], tuple[Any, str | None]], tasks: Sequence[T],
     from concurrent.futures import as_completed, ProcessPoolExecutor
     import multiprocessing
 
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context('spawn'))
     try:
         futures = {pool.submit(guarded, t): t for t in tasks}
         for fut in as_completed(futures):
@@ -112,8 +113,8 @@ def connect(address: str) -> Any:
     try:
         from dask.distributed import Client
     except ImportError as exc:  # pragma: no cover - installed with the project
-        raise ValueError(f"--scheduler needs dask.distributed: {exc}") from exc
+        raise ValueError(f'--scheduler needs dask.distributed: {exc}') from exc
     try:
-        return Client(address, timeout="20s")
+        return Client(address, timeout='20s')
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ValueError(f"--scheduler = {address!r}: cannot connect: {exc}") from exc
+        raise ValueError(f'--scheduler = {address!r}: cannot connect: {exc}') from exc

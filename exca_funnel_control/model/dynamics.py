@@ -31,7 +31,7 @@ from exca_funnel_control.model.params import JOINT_NAMES
 
 FloatArray = NDArray[np.float64]
 
-LINK_NAMES = ("boom_link", "arm_link", "bucket_link")
+LINK_NAMES = ('boom_link', 'arm_link', 'bucket_link')
 
 
 class ModelInputError(ValueError):
@@ -42,9 +42,9 @@ def check_vector(name: str, value: FloatArray, size: int = 3) -> FloatArray:
     """Return ``value`` as a float array of ``size`` after checking it is finite."""
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
-        raise ModelInputError(f"{name}: expected shape ({size},), got {arr.shape}")
+        raise ModelInputError(f'{name}: expected shape ({size},), got {arr.shape}')
     if not np.all(np.isfinite(arr)):
-        raise ModelInputError(f"{name}: not finite: {arr}")
+        raise ModelInputError(f'{name}: not finite: {arr}')
     return arr
 
 
@@ -70,7 +70,7 @@ class RigidBodyModel:
         self.model = pin.buildModelFromUrdf(str(self.urdf_path))
         names = tuple(self.model.names[1:])
         if names != JOINT_NAMES:
-            raise ModelInputError(f"{self.urdf_path}: joints {names}, expected {JOINT_NAMES}")
+            raise ModelInputError(f'{self.urdf_path}: joints {names}, expected {JOINT_NAMES}')
         for i, jid in enumerate(range(1, 4)):
             inertia = self.model.inertias[jid]
             self.model.inertias[jid] = pin.Inertia(inertia.mass * mass_scale[i], inertia.lever.copy(),
@@ -78,14 +78,15 @@ class RigidBodyModel:
         self._nominal = [pin.Inertia(self.model.inertias[j]) for j in range(1, 4)]
         self.data = self.model.createData()
         self.payload_kg = 0.0
-        self.tip_frame = self.model.getFrameId("bucket_tip")
+        self.tip_frame = self.model.getFrameId('bucket_tip')
         self._q_buf, self._v_buf, self._tau_buf = np.zeros(3), np.zeros(3), np.zeros(3)
         self._planar = self._planar_chain()
 
     def _planar_chain(self) -> tuple[float, ...] | None:
         """(x, z) offsets (m) of joint 1, joint 2, joint 3 and the tip, each in its parent's
         frame, if the chain is planar (every axis -y, no rotated placement): checked by
-        comparing the planar tip with Pinocchio's at a few poses. None otherwise."""
+        comparing the planar tip with Pinocchio's at a few poses. None otherwise.
+        """
         joints = [self.model.jointPlacements[j].translation for j in range(1, 4)]
         frame = self.model.frames[self.tip_frame]
         if frame.parentJoint != 3:
@@ -106,7 +107,7 @@ class RigidBodyModel:
     def set_payload(self, mass_kg: float, position_in_bucket: tuple[float, float] = (0.30, 0.05)) -> None:
         """Add a point mass (kg) at (x, z) m in the bucket frame (replaces any earlier one)."""
         if not (math.isfinite(mass_kg) and mass_kg >= 0.0):
-            raise ModelInputError(f"payload mass {mass_kg!r} kg must be finite and >= 0")
+            raise ModelInputError(f'payload mass {mass_kg!r} kg must be finite and >= 0')
         base = pin.Inertia(self._nominal[2])
         if mass_kg > 0.0:
             x, z = position_in_bucket
@@ -152,7 +153,8 @@ class RigidBodyModel:
         r"""Tooth tip (x, z) in m for joint angles in rad, by the planar formula
         :math:`p = p_1 + R(q_1)\,(p_2 + R(q_2)\,(p_3 + R(q_3)\,p_{tip}))` when the model
         is planar (checked at construction), else by Pinocchio. Equal to
-        :meth:`tip_position` to rounding."""
+        :meth:`tip_position` to rounding.
+        """
         off = self._planar
         if off is None:
             pin.framesForwardKinematics(self.model, self.data, np.array([q1, q2, q3]))
@@ -170,7 +172,8 @@ class RigidBodyModel:
 
     def tip_x_function(self) -> Callable[[float, float, float], float]:
         """A plain function (q1, q2, q3) (rad) -> tip x (m), the x of :meth:`tip_xz`
-        (for a loop that calls it every substep)."""
+        (for a loop that calls it every substep).
+        """
         off = self._planar
         if off is None:
             return lambda q1, q2, q3: self.tip_xz(q1, q2, q3)[0]
@@ -203,7 +206,8 @@ class RigidBodyModel:
                                  v3: float, tau1: float, tau2: float,
                                  tau3: float) -> list[float]:
         """:meth:`forward_dynamics` (ABA) with floats in (rad, rad/s, N m) and the three
-        accelerations (rad/s^2) out as a list."""
+        accelerations (rad/s^2) out as a list.
+        """
         qb, vb, tb = self._q_buf, self._v_buf, self._tau_buf
         qb[0], qb[1], qb[2] = q1, q2, q3
         vb[0], vb[1], vb[2] = v1, v2, v3
@@ -225,7 +229,8 @@ class RigidBodyModel:
     def mass_matrix_and_rnea_scalars(self, q: Sequence[float], v: Sequence[float],
                                      a: Sequence[float]) -> tuple[list[list[float]], list[float]]:
         """M(q) (kg m^2, full, nested lists) and the inverse dynamics M a + C v + G (N m,
-        list) for angles, speeds and accelerations given as three floats each."""
+        list) for angles, speeds and accelerations given as three floats each.
+        """
         qb, vb, ab = self._q_buf, self._v_buf, self._tau_buf
         qb[0], qb[1], qb[2] = q
         vb[0], vb[1], vb[2] = v

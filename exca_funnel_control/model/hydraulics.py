@@ -104,7 +104,8 @@ def valve_coefficients(sign_u: float, p1: float, p2: float, p_s: float,
 
 def relief_flow(p: float, p_tank: float, p_relief: float) -> tuple[float, float]:
     """Net flow (m^3/s) into a chamber through its relief and anti-cavitation valves,
-    and its derivative with respect to the chamber pressure."""
+    and its derivative with respect to the chamber pressure.
+    """
     if p > p_relief:
         return -K_RELIEF * (p - p_relief), -K_RELIEF
     if p < p_tank:

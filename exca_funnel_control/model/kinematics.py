@@ -181,7 +181,7 @@ class CylinderKinematics:
         ux, uy = mx - kx, my - ky
         dist = math.hypot(ux, uy)
         if dist <= abs(self._KJ - self._MJ) or dist >= self._KJ + self._MJ:
-            raise KinematicsError(f"bucket linkage does not assemble at q3 = {q3:.4f} rad")
+            raise KinematicsError(f'bucket linkage does not assemble at q3 = {q3:.4f} rad')
         along = (self._KJ ** 2 - self._MJ ** 2 + dist ** 2) / (2.0 * dist)
         h = math.sqrt(max(self._KJ ** 2 - along ** 2, 0.0))
         ux, uy = ux / dist, uy / dist
@@ -193,7 +193,7 @@ class CylinderKinematics:
         b2 = a21 * dmx + a22 * dmy
         det = a11 * a22 - a12 * a21
         if abs(det) < 1e-12:
-            raise KinematicsError(f"bucket linkage is singular at q3 = {q3:.4f} rad")
+            raise KinematicsError(f'bucket linkage is singular at q3 = {q3:.4f} rad')
         djx = (-a12 * b2) / det
         djy = (a11 * b2) / det
         return jx, jy, djx, djy
@@ -213,7 +213,8 @@ class CylinderKinematics:
     # ----------------------------------------------------------------- scalar pairs
     def length_and_arm_exact(self, i: int, q_i: float) -> tuple[float, float]:
         """Exact cylinder length l_i (m) and moment arm J_i (m/rad) of joint ``i`` at
-        ``q_i`` (rad), from one evaluation of the linkage."""
+        ``q_i`` (rad), from one evaluation of the linkage.
+        """
         return self._exact[i](q_i)
 
     def length_and_arm(self, i: int, q_i: float) -> tuple[float, float]:
@@ -227,14 +228,16 @@ class CylinderKinematics:
 
     def table_limits(self, i: int) -> tuple[float, float]:
         """Angles (rad) between which joint ``i`` is tabulated (the range plus the margin,
-        less where the linkage stops assembling); linear extrapolation outside."""
+        less where the linkage stops assembling); linear extrapolation outside.
+        """
         return self._table[i].q_first, self._table[i].q_last
 
     def hermite_table(self, i: int) -> tuple[FloatArray, FloatArray]:
         """Joint ``i``'s table as arrays, for a compiled evaluator (exca_plant_sim.kernels):
         the cells (n, 7) ``(c0, c1, c2, c3, b1, b2, b3)`` of :class:`_LinkageTable` and
         ``(q_first, 1/h, n, l_first, J_first, l_last, J_last, q_last)``, the numbers that
-        :meth:`evaluators` uses."""
+        :meth:`evaluators` uses.
+        """
         tab = self._table[i]
         return np.array(tab.cells, dtype=float), np.array(tab.ends, dtype=float)
 
@@ -303,14 +306,16 @@ class CylinderKinematics:
 
     def angles_from_strokes_fast(self, y: FloatArray) -> FloatArray:
         """:meth:`angles_from_strokes` from the tables only (rad), within
-        ``TABLE_ANGLE_ERROR_RAD`` of it; same clipping."""
+        ``TABLE_ANGLE_ERROR_RAD`` of it; same clipping.
+        """
         y1, y2, y3 = y[0:3].tolist() if isinstance(y, np.ndarray) else (float(v) for v in y)
         t1, t2, t3 = self._table
         return np.array([t1.angle_of_stroke(y1), t2.angle_of_stroke(y2), t3.angle_of_stroke(y3)])
 
     def angle_of_stroke_fns(self) -> tuple[Callable[[float], float], ...]:
         """Per-joint functions stroke y_i (m) -> q_i (rad), tabulated, clipping as
-        :meth:`angles_from_strokes_fast` does."""
+        :meth:`angles_from_strokes_fast` does.
+        """
         return tuple(t.angle_of_stroke for t in self._table)
 
     def paper_moment_arm(self, i: int, q_i: float) -> float:
@@ -325,13 +330,14 @@ class CylinderKinematics:
         elif i == 1:
             r, other, length = g.BH, g.BG, self.length_2(q_i)
         else:
-            raise ValueError("the law-of-cosines form covers the boom (0) and the arm (1)")
+            raise ValueError('the law-of-cosines form covers the boom (0) and the arm (1)')
         cos_a = (r ** 2 + length ** 2 - other ** 2) / (2.0 * r * length)
         return r * math.sin(math.acos(max(-1.0, min(1.0, cos_a))))
 
     def hinge_points(self, q: FloatArray) -> dict[str, tuple[float, float]]:
         """World (x, z) of every hinge, for drawing and checks."""
         q1, q2, q3 = (float(v) for v in q)
+
         def to_world(p: tuple[float, float], origin: tuple[float, float], ang: float):
             c, s = math.cos(ang), math.sin(ang)
             return origin[0] + c * p[0] - s * p[1], origin[1] + s * p[0] + c * p[1]
@@ -343,15 +349,15 @@ class CylinderKinematics:
         jx, jy, _, _ = self._bucket_J(q3)
         a3 = q3 + self._M_ang
         m_arm = (self._C[0] + self._CM * math.cos(a3), self._C[1] + self._CM * math.sin(a3))
-        return {"A": A, "B": B, "C": C, "E": self._E, "F": (fx, fy),
-                "G": to_world((self._G[0] - self._L1, self._G[1]), B, q1),
-                "H": to_world((hx - self._L1, hy), B, q1),
-                "I": to_world(self._I, B, q1 + q2), "K": to_world(self._K, B, q1 + q2),
-                "J": to_world((jx, jy), B, q1 + q2), "M": to_world(m_arm, B, q1 + q2)}
+        return {'A': A, 'B': B, 'C': C, 'E': self._E, 'F': (fx, fy),
+                'G': to_world((self._G[0] - self._L1, self._G[1]), B, q1),
+                'H': to_world((hx - self._L1, hy), B, q1),
+                'I': to_world(self._I, B, q1 + q2), 'K': to_world(self._K, B, q1 + q2),
+                'J': to_world((jx, jy), B, q1 + q2), 'M': to_world(m_arm, B, q1 + q2)}
 
 
 # ------------------------------------------------------------------ tables
-_TABLE_CACHE: dict[tuple, tuple["_LinkageTable", ...]] = {}
+_TABLE_CACHE: dict[tuple, tuple['_LinkageTable', ...]] = {}
 
 
 class _LinkageTable:
@@ -372,7 +378,7 @@ class _LinkageTable:
         ls_in = [p[0] for p in inside]
         if not (all(b > a for a, b in zip(ls_in, ls_in[1:])) or
                 all(b < a for a, b in zip(ls_in, ls_in[1:]))):
-            raise KinematicsError(f"cylinder {index}: length is not monotonic over the joint range")
+            raise KinematicsError(f'cylinder {index}: length is not monotonic over the joint range')
         self.l_min, self.l_max = min(ls_in[0], ls_in[-1]), max(ls_in[0], ls_in[-1])
         n_margin = int(math.ceil(margin_rad / h))
         below: list[tuple[float, float]] = []
@@ -489,7 +495,7 @@ def inverse_kinematics(x: float, z: float, phi: float,
     r2 = cx * cx + cz * cz
     cos_q2 = (r2 - L[0] ** 2 - L[1] ** 2) / (2.0 * L[0] * L[1])
     if not -1.0 <= cos_q2 <= 1.0:
-        raise KinematicsError(f"tip ({x:.3f}, {z:.3f}) m is out of reach")
+        raise KinematicsError(f'tip ({x:.3f}, {z:.3f}) m is out of reach')
     q2 = -math.acos(cos_q2)
     q1 = math.atan2(cz, cx) - math.atan2(L[1] * math.sin(q2), L[0] + L[1] * math.cos(q2))
     return np.array([q1, q2, phi - q1 - q2])

@@ -19,8 +19,8 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-JOINT_NAMES: tuple[str, str, str] = ("boom_joint", "arm_joint", "bucket_joint")
-JOINT_LABELS: tuple[str, str, str] = ("boom", "arm", "bucket")
+JOINT_NAMES: tuple[str, str, str] = ('boom_joint', 'arm_joint', 'bucket_joint')
+JOINT_LABELS: tuple[str, str, str] = ('boom', 'arm', 'bucket')
 N_JOINTS = 3
 
 Vec3 = tuple[float, float, float]
@@ -32,21 +32,21 @@ class ParameterError(ValueError):
 
 def _require(ok: bool, name: str, value: Any, rule: str) -> None:
     if not ok:
-        raise ParameterError(f"{name} = {value!r}: must be {rule}")
+        raise ParameterError(f'{name} = {value!r}: must be {rule}')
 
 
-def _vec3(name: str, value: Any, rule: str = "finite", positive: bool = False,
+def _vec3(name: str, value: Any, rule: str = 'finite', positive: bool = False,
           nonneg: bool = False) -> Vec3:
     try:
         arr = tuple(float(v) for v in value)
     except TypeError as exc:
-        raise ParameterError(f"{name} = {value!r}: must be a list of 3 numbers") from exc
-    _require(len(arr) == N_JOINTS, name, value, "a list of 3 numbers (boom, arm, bucket)")
-    _require(all(math.isfinite(v) for v in arr), name, value, "finite")
+        raise ParameterError(f'{name} = {value!r}: must be a list of 3 numbers') from exc
+    _require(len(arr) == N_JOINTS, name, value, 'a list of 3 numbers (boom, arm, bucket)')
+    _require(all(math.isfinite(v) for v in arr), name, value, 'finite')
     if positive:
-        _require(all(v > 0.0 for v in arr), name, value, "> 0 for every joint")
+        _require(all(v > 0.0 for v in arr), name, value, '> 0 for every joint')
     if nonneg:
-        _require(all(v >= 0.0 for v in arr), name, value, ">= 0 for every joint")
+        _require(all(v >= 0.0 for v in arr), name, value, '>= 0 for every joint')
     return arr  # type: ignore[return-value]
 
 
@@ -54,12 +54,12 @@ def _float(name: str, value: Any) -> float:
     try:
         return float(value)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} = {value!r}: must be a number") from exc
+        raise ParameterError(f'{name} = {value!r}: must be a number') from exc
 
 
 def _positive(name: str, value: Any) -> float:
     value = _float(name, value)
-    _require(math.isfinite(value) and value > 0.0, name, value, "finite and > 0")
+    _require(math.isfinite(value) and value > 0.0, name, value, 'finite and > 0')
     return value
 
 
@@ -89,13 +89,13 @@ class Geometry:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = _float(f"geometry.{f.name}", getattr(self, f.name))
+            value = _float(f'geometry.{f.name}', getattr(self, f.name))
             object.__setattr__(self, f.name, value)
-            if f.name.endswith("_deg"):
+            if f.name.endswith('_deg'):
                 _require(math.isfinite(value) and -360.0 <= value <= 360.0,
-                         f"geometry.{f.name}", value, "an angle in [-360, 360] deg")
+                         f'geometry.{f.name}', value, 'an angle in [-360, 360] deg')
             else:
-                _positive(f"geometry.{f.name}", value)
+                _positive(f'geometry.{f.name}', value)
 
 
 @dataclass(frozen=True)
@@ -107,15 +107,15 @@ class Cylinders:
     dead_volume_m3: Vec3 = (3.0e-4, 3.0e-4, 3.0e-4)
 
     def __post_init__(self) -> None:
-        cap = _vec3("cylinders.area_cap_m2", self.area_cap_m2, positive=True)
-        rod = _vec3("cylinders.area_rod_m2", self.area_rod_m2, positive=True)
+        cap = _vec3('cylinders.area_cap_m2', self.area_cap_m2, positive=True)
+        rod = _vec3('cylinders.area_rod_m2', self.area_rod_m2, positive=True)
         for i in range(N_JOINTS):
-            _require(rod[i] < cap[i], f"cylinders.area_rod_m2[{i}]", rod[i],
-                     f"< area_cap_m2[{i}] = {cap[i]} (annulus smaller than the bore)")
-        object.__setattr__(self, "area_cap_m2", cap)
-        object.__setattr__(self, "area_rod_m2", rod)
-        object.__setattr__(self, "dead_volume_m3",
-                           _vec3("cylinders.dead_volume_m3", self.dead_volume_m3, positive=True))
+            _require(rod[i] < cap[i], f'cylinders.area_rod_m2[{i}]', rod[i],
+                     f'< area_cap_m2[{i}] = {cap[i]} (annulus smaller than the bore)')
+        object.__setattr__(self, 'area_cap_m2', cap)
+        object.__setattr__(self, 'area_rod_m2', rod)
+        object.__setattr__(self, 'dead_volume_m3',
+                           _vec3('cylinders.dead_volume_m3', self.dead_volume_m3, positive=True))
 
 
 @dataclass(frozen=True)
@@ -134,23 +134,24 @@ class Hydraulics:
     rod_edge_ratio: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("beta_e_Pa", "p_supply_Pa", "p_tank_Pa", "p_relief_Pa", "valve_gain",
-                     "spool_tau_s", "u_max_V", "rod_edge_ratio"):
-            object.__setattr__(self, name, _positive(f"hydraulics.{name}", getattr(self, name)))
-        for name in ("deadband_V", "leakage_m3_per_s_Pa"):
-            object.__setattr__(self, name, _float(f"hydraulics.{name}", getattr(self, name)))
-        _require(self.p_tank_Pa < self.p_supply_Pa <= self.p_relief_Pa, "hydraulics.p_supply_Pa",
-                 self.p_supply_Pa, f"in (p_tank_Pa, p_relief_Pa] = ({self.p_tank_Pa}, {self.p_relief_Pa}]")
-        _require(0.0 <= self.deadband_V < self.u_max_V, "hydraulics.deadband_V", self.deadband_V,
-                 f"in [0, u_max_V = {self.u_max_V})")
+        for name in ('beta_e_Pa', 'p_supply_Pa', 'p_tank_Pa', 'p_relief_Pa', 'valve_gain',
+                     'spool_tau_s', 'u_max_V', 'rod_edge_ratio'):
+            object.__setattr__(self, name, _positive(f'hydraulics.{name}', getattr(self, name)))
+        for name in ('deadband_V', 'leakage_m3_per_s_Pa'):
+            object.__setattr__(self, name, _float(f'hydraulics.{name}', getattr(self, name)))
+        _require(self.p_tank_Pa < self.p_supply_Pa <= self.p_relief_Pa, 'hydraulics.p_supply_Pa',
+                 self.p_supply_Pa, f'in (p_tank_Pa, p_relief_Pa] = ({self.p_tank_Pa}, {self.p_relief_Pa}]')
+        _require(0.0 <= self.deadband_V < self.u_max_V, 'hydraulics.deadband_V', self.deadband_V,
+                 f'in [0, u_max_V = {self.u_max_V})')
         _require(math.isfinite(self.leakage_m3_per_s_Pa) and self.leakage_m3_per_s_Pa >= 0.0,
-                 "hydraulics.leakage_m3_per_s_Pa", self.leakage_m3_per_s_Pa, "finite and >= 0")
-        _require(self.rod_edge_ratio <= 1.0, "hydraulics.rod_edge_ratio", self.rod_edge_ratio,
-                 "in (0, 1]")
+                 'hydraulics.leakage_m3_per_s_Pa', self.leakage_m3_per_s_Pa, 'finite and >= 0')
+        _require(self.rod_edge_ratio <= 1.0, 'hydraulics.rod_edge_ratio', self.rod_edge_ratio,
+                 'in (0, 1]')
 
     def edge_gains(self) -> tuple[float, float]:
         """Flow gains (m^3/(s V Pa^0.5)) of the cap-side edges (P->A, A->T) and the rod-side
-        edges (P->B, B->T)."""
+        edges (P->B, B->T).
+        """
         return self.valve_gain, self.valve_gain * self.rod_edge_ratio
 
 
@@ -167,7 +168,7 @@ class Friction:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _vec3(f"friction.{f.name}", getattr(self, f.name),
+            object.__setattr__(self, f.name, _vec3(f'friction.{f.name}', getattr(self, f.name),
                                                    nonneg=True))
 
     def scaled(self, factor: float) -> "Friction":
@@ -189,12 +190,12 @@ class Machine:
     joint_upper_rad: Vec3 = (1.2, -0.4, 0.6)
 
     def __post_init__(self) -> None:
-        lo = _vec3("joint_lower_rad", self.joint_lower_rad)
-        hi = _vec3("joint_upper_rad", self.joint_upper_rad)
+        lo = _vec3('joint_lower_rad', self.joint_lower_rad)
+        hi = _vec3('joint_upper_rad', self.joint_upper_rad)
         for i in range(N_JOINTS):
-            _require(lo[i] < hi[i], f"joint_lower_rad[{i}]", lo[i], f"< joint_upper_rad[{i}] = {hi[i]}")
-        object.__setattr__(self, "joint_lower_rad", lo)
-        object.__setattr__(self, "joint_upper_rad", hi)
+            _require(lo[i] < hi[i], f'joint_lower_rad[{i}]', lo[i], f'< joint_upper_rad[{i}] = {hi[i]}')
+        object.__setattr__(self, 'joint_lower_rad', lo)
+        object.__setattr__(self, 'joint_upper_rad', hi)
 
     @property
     def q_lower(self) -> np.ndarray:
@@ -210,7 +211,7 @@ def _build(cls: type, data: Mapping[str, Any] | None, where: str) -> Any:
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ParameterError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
+        raise ParameterError(f'{where}: unknown key(s) {unknown}; known: {sorted(names)}')
     return cls(**data)
 
 
@@ -218,23 +219,23 @@ def machine_from_dict(data: Mapping[str, Any]) -> Machine:
     """Build a :class:`Machine` from the ``machine:`` mapping of the YAML file."""
     data = dict(data)
     parts = {
-        "geometry": _build(Geometry, data.pop("geometry", None), "machine.geometry"),
-        "cylinders": _build(Cylinders, data.pop("cylinders", None), "machine.cylinders"),
-        "hydraulics": _build(Hydraulics, data.pop("hydraulics", None), "machine.hydraulics"),
-        "friction": _build(Friction, data.pop("friction", None), "machine.friction"),
+        'geometry': _build(Geometry, data.pop('geometry', None), 'machine.geometry'),
+        'cylinders': _build(Cylinders, data.pop('cylinders', None), 'machine.cylinders'),
+        'hydraulics': _build(Hydraulics, data.pop('hydraulics', None), 'machine.hydraulics'),
+        'friction': _build(Friction, data.pop('friction', None), 'machine.friction'),
     }
-    return _build(Machine, {**data, **parts}, "machine")
+    return _build(Machine, {**data, **parts}, 'machine')
 
 
 def load_machine(path: str | Path | None = None) -> Machine:
     """Load the machine description (default: the packaged ``config/excavator.yaml``)."""
-    if path is None or str(path) == "":
+    if path is None or str(path) == '':
         from exca_funnel_control.model.resources import config_path
-        path = config_path("excavator.yaml")
-    with open(path, encoding="utf-8") as fh:
+        path = config_path('excavator.yaml')
+    with open(path, encoding='utf-8') as fh:
         doc = yaml.safe_load(fh)
     try:
-        data = doc["/**"]["ros__parameters"]["machine"]
+        data = doc['/**']['ros__parameters']['machine']
     except (KeyError, TypeError) as exc:
         raise ParameterError(f"{path}: expected '/**: ros__parameters: machine: ...'") from exc
     return machine_from_dict(data)
@@ -258,23 +259,23 @@ class PlantDeviation:
     deadband_V: float | None = None   # None: keep the nominal deadband
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mass_scale", _vec3("mass_scale", self.mass_scale, positive=True))
-        object.__setattr__(self, "inertia_scale",
-                           _vec3("inertia_scale", self.inertia_scale, positive=True))
-        object.__setattr__(self, "valve_gain_scale",
-                           _vec3("valve_gain_scale", self.valve_gain_scale, positive=True))
-        for name in ("friction_scale", "leakage_scale"):
+        object.__setattr__(self, 'mass_scale', _vec3('mass_scale', self.mass_scale, positive=True))
+        object.__setattr__(self, 'inertia_scale',
+                           _vec3('inertia_scale', self.inertia_scale, positive=True))
+        object.__setattr__(self, 'valve_gain_scale',
+                           _vec3('valve_gain_scale', self.valve_gain_scale, positive=True))
+        for name in ('friction_scale', 'leakage_scale'):
             v = float(getattr(self, name))
-            _require(math.isfinite(v) and v >= 0.0, name, v, "finite and >= 0")
-        for name in ("beta_e_scale", "spool_tau_scale"):
+            _require(math.isfinite(v) and v >= 0.0, name, v, 'finite and >= 0')
+        for name in ('beta_e_scale', 'spool_tau_scale'):
             _positive(name, getattr(self, name))
         if self.deadband_V is not None:
-            _require(math.isfinite(self.deadband_V) and self.deadband_V >= 0.0, "deadband_V",
-                     self.deadband_V, "finite and >= 0, or None")
+            _require(math.isfinite(self.deadband_V) and self.deadband_V >= 0.0, 'deadband_V',
+                     self.deadband_V, 'finite and >= 0, or None')
 
     @staticmethod
     def from_dict(data: Mapping[str, Any] | None) -> "PlantDeviation":
-        return _build(PlantDeviation, data, "plant deviation")
+        return _build(PlantDeviation, data, 'plant deviation')
 
     def apply(self, m: Machine) -> Machine:
         """The hydraulics and friction the plant simulates: ``m`` with these factors applied.

@@ -32,19 +32,19 @@ class FunnelBreach(RuntimeError):
 
     def __init__(self, step: int, joint: int, error: float, bound: float) -> None:
         self.step, self.joint, self.error, self.bound = step, joint, error, bound
-        super().__init__(f"funnel breach: |e{step}| = {abs(error):.6g} >= F{step} = {bound:.6g} "
-                         f"on joint {joint}")
+        super().__init__(f'funnel breach: |e{step}| = {abs(error):.6g} >= F{step} = {bound:.6g} '
+                         f'on joint {joint}')
 
 
-def gain_field(default: Any, description: str, unit: str = "", min: float = -math.inf,
+def gain_field(default: Any, description: str, unit: str = '', min: float = -math.inf,
                max: float = math.inf, read_only: bool = False) -> Any:
     """A dataclass field with the metadata the ROS node needs to declare a parameter.
 
     Tuples (per-joint gains, boom/arm/bucket) use a default factory-free tuple default.
     ``min``/``max`` bound every element.
     """
-    return field(default=default, metadata={"description": description, "unit": unit,
-                                            "min": min, "max": max, "read_only": read_only})
+    return field(default=default, metadata={'description': description, 'unit': unit,
+                                            'min': min, 'max': max, 'read_only': read_only})
 
 
 def validate_fields(obj: Any) -> None:
@@ -53,16 +53,16 @@ def validate_fields(obj: Any) -> None:
     Raises ``ValueError`` naming the field, the value and the rule it breaks.
     """
     for f in dataclasses.fields(obj):
-        lo, hi = f.metadata.get("min", -math.inf), f.metadata.get("max", math.inf)
+        lo, hi = f.metadata.get('min', -math.inf), f.metadata.get('max', math.inf)
         value = getattr(obj, f.name)
         values = value if isinstance(value, tuple) else (value,)
         for v in values:
             if isinstance(v, bool) or isinstance(v, str):
                 continue
             if not (math.isfinite(float(v)) and lo <= float(v) <= hi):
-                raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r}: every value must be "
-                                 f"finite and in [{lo}, {hi}]" + (f" {f.metadata['unit']}"
-                                                                  if f.metadata.get("unit") else ""))
+                raise ValueError(f'{type(obj).__name__}.{f.name} = {value!r}: every value must be '
+                                 f'finite and in [{lo}, {hi}]' + (f" {f.metadata['unit']}"
+                                                                  if f.metadata.get('unit') else ''))
 
 
 @dataclass(frozen=True)
@@ -123,4 +123,5 @@ class Controller(Protocol):
 
     def restart_funnel(self, t: float) -> None:
         """Restart the funnel clock at ``t`` (a new trajectory); widen it if the error at
-        that moment lies outside F(0)."""
+        that moment lies outside F(0).
+        """

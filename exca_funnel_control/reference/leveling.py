@@ -59,7 +59,7 @@ class LevelingPass:
 
     def __post_init__(self) -> None:
         if not (self.stroke_s > 0.0 and self.dwell_s >= 0.0):
-            raise ValueError("LevelingPass: stroke_s must be > 0 and dwell_s >= 0")
+            raise ValueError('LevelingPass: stroke_s must be > 0 and dwell_s >= 0')
         for x in (self.x_start_m, self.x_end_m):
             inverse_kinematics(x, self.z_m, self.bucket_angle_rad, self.link_lengths)
 

@@ -119,8 +119,8 @@ class TrajectoryLimits:
             or a start stamp more than ``max_start_ahead_s`` ahead of the node's clock.
         """
         if n_points > self.max_points:
-            raise TrajectoryError(f"the trajectory has {n_points} points, more than "
-                                  f"trajectory_max_points {self.max_points}")
+            raise TrajectoryError(f'the trajectory has {n_points} points, more than '
+                                  f'trajectory_max_points {self.max_points}')
         if not last_time_from_start_s <= self.max_duration_s:     # also NaN
             raise TrajectoryError(
                 f"the last point's time_from_start is {last_time_from_start_s:.6g} s, later "
@@ -133,26 +133,27 @@ class TrajectoryLimits:
 
     def check_knots(self, name: str, values: FloatArray, order: int) -> None:
         """Waypoint velocities (``order`` 1) or accelerations (2) within the limits, before
-        any arithmetic on them (a velocity of 1e300 would overflow the quintic)."""
+        any arithmetic on them (a velocity of 1e300 would overflow the quintic).
+        """
         bound = np.asarray(self.qd_max if order == 1 else self.qdd_max)
         bad = np.argwhere(~(np.abs(values) <= bound))
         if bad.size:
             i, j = bad[0]
-            unit, limit = (("rad/s", "reference_max_speed") if order == 1
-                           else ("rad/s^2", "reference_max_accel"))
-            raise TrajectoryError(f"{name}[{i}][{j}] = {values[i, j]:.6g} {unit}: beyond "
-                                  f"{limit} {bound[j]:g} {unit}")
+            unit, limit = (('rad/s', 'reference_max_speed') if order == 1
+                           else ('rad/s^2', 'reference_max_accel'))
+            raise TrajectoryError(f'{name}[{i}][{j}] = {values[i, j]:.6g} {unit}: beyond '
+                                  f'{limit} {bound[j]:g} {unit}')
 
 
 def _as_knot_array(name: str, value: ArrayLike, n_points: int) -> FloatArray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n_points, N_JOINTS):
-        raise TrajectoryError(f"{name}: expected shape ({n_points}, {N_JOINTS}) "
-                              f"(one row per point: boom, arm, bucket), got {arr.shape}")
+        raise TrajectoryError(f'{name}: expected shape ({n_points}, {N_JOINTS}) '
+                              f'(one row per point: boom, arm, bucket), got {arr.shape}')
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         i, j = bad[0]
-        raise TrajectoryError(f"{name}[{i}][{j}] = {arr[i, j]}: every value must be finite")
+        raise TrajectoryError(f'{name}[{i}][{j}] = {arr[i, j]}: every value must be finite')
     return arr
 
 
@@ -229,8 +230,9 @@ _LIMIT_TOL = 1e-9        # rad, rad/s, rad/s^2: excess below this counts as on t
 
 
 def _halves(b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """de Casteljau at s = 1/2: the Bernstein coefficients (n+1, m) of both halves of m
-    polynomials (coefficient index first: numpy then works along long rows)."""
+    """De Casteljau at s = 1/2: the Bernstein coefficients (n+1, m) of both halves of m
+    polynomials (coefficient index first: numpy then works along long rows).
+    """
     left, right = [b[0]], [b[-1]]
     work = b
     for _ in range(b.shape[0] - 1):
@@ -244,7 +246,8 @@ def _leaves_range(b: FloatArray, lo: FloatArray, hi: FloatArray) -> NDArray[np.b
     """Which of m polynomials (columns of Bernstein coefficients ``b`` (n+1, m) on
     [0, 1]) leave their [lo, hi] (m,) somewhere by more than ``_LIMIT_TOL``: the hull
     decides where it can, the ends of the halves (exact values) prove an excess; the
-    undecided ones are halved."""
+    undecided ones are halved.
+    """
     out = np.zeros(b.shape[1], dtype=bool)
     idx = np.arange(b.shape[1])
     low, high = lo - _LIMIT_TOL, hi + _LIMIT_TOL
@@ -304,43 +307,43 @@ class WaypointTrajectory:
                  ) -> None:
         tfs = np.asarray(times_from_start, dtype=float)
         if tfs.ndim != 1 or tfs.size == 0:
-            raise TrajectoryError(f"times_from_start: expected shape (N,) with N >= 1, "
-                                  f"got {tfs.shape}")
+            raise TrajectoryError(f'times_from_start: expected shape (N,) with N >= 1, '
+                                  f'got {tfs.shape}')
         if not np.all(np.isfinite(tfs)):
-            raise TrajectoryError(f"times_from_start = {tfs.tolist()}: must be finite")
+            raise TrajectoryError(f'times_from_start = {tfs.tolist()}: must be finite')
         if tfs[0] < 0.0:
-            raise TrajectoryError(f"times_from_start[0] = {tfs[0]} s: must be >= 0")
+            raise TrajectoryError(f'times_from_start[0] = {tfs[0]} s: must be >= 0')
         steps = np.diff(tfs)
         if np.any(steps <= 0.0):
             k = int(np.argmax(steps <= 0.0))
-            raise TrajectoryError(f"times_from_start must increase strictly: point {k + 1} at "
-                                  f"{tfs[k + 1]} s is not after point {k} at {tfs[k]} s")
+            raise TrajectoryError(f'times_from_start must increase strictly: point {k + 1} at '
+                                  f'{tfs[k + 1]} s is not after point {k} at {tfs[k]} s')
         if not np.isfinite(start_time):
-            raise TrajectoryError(f"start_time = {start_time}: must be finite")
+            raise TrajectoryError(f'start_time = {start_time}: must be finite')
         n = tfs.size
-        q = _as_knot_array("positions", positions, n)
+        q = _as_knot_array('positions', positions, n)
         if (q_lower is None) != (q_upper is None):
-            raise TrajectoryError("give both q_lower and q_upper, or neither")
+            raise TrajectoryError('give both q_lower and q_upper, or neither')
         if q_lower is not None:
             lo = np.asarray(q_lower, dtype=float).reshape(N_JOINTS)
             hi = np.asarray(q_upper, dtype=float).reshape(N_JOINTS)
             outside = np.argwhere((q < lo) | (q > hi))
             if outside.size:
                 i, j = outside[0]
-                raise TrajectoryError(f"positions[{i}][{j}] = {q[i, j]:.6g} rad: outside the "
-                                      f"joint limits [{lo[j]:.6g}, {hi[j]:.6g}] rad")
+                raise TrajectoryError(f'positions[{i}][{j}] = {q[i, j]:.6g} rad: outside the '
+                                      f'joint limits [{lo[j]:.6g}, {hi[j]:.6g}] rad')
         t = float(start_time) + tfs
         v_given = a_given = None
         if velocities is not None:
-            v_given = _as_knot_array("velocities", velocities, n)
+            v_given = _as_knot_array('velocities', velocities, n)
         if accelerations is not None:
-            a_given = _as_knot_array("accelerations", accelerations, n)
+            a_given = _as_knot_array('accelerations', accelerations, n)
         if limits is not None:            # before any arithmetic on the given values
             if v_given is not None:
-                limits.check_knots("velocities", v_given, 1)
+                limits.check_knots('velocities', v_given, 1)
             if a_given is not None:
-                limits.check_knots("accelerations", a_given, 2)
-        with np.errstate(over="ignore", invalid="ignore"):
+                limits.check_knots('accelerations', a_given, 2)
+        with np.errstate(over='ignore', invalid='ignore'):
             if v_given is not None:
                 v, a_estimate = v_given, _estimate_accelerations(t, v_given)
             else:
@@ -377,7 +380,7 @@ class WaypointTrajectory:
 
         ``t`` (s) is its one knot's time; it matters only as the start of a splice.
         """
-        q = _as_knot_array("q", np.reshape(np.asarray(q, dtype=float), (1, -1)), 1)
+        q = _as_knot_array('q', np.reshape(np.asarray(q, dtype=float), (1, -1)), 1)
         z = np.zeros((1, N_JOINTS))
         return cls._from_knots(np.array([float(t)]), q, z, z.copy())
 
@@ -418,14 +421,14 @@ class WaypointTrajectory:
             joint_trajectory_controller rejects it too), or the inputs are not finite.
         """
         if not (np.isfinite(t0) and np.isfinite(min_blend_s) and min_blend_s > 0.0):
-            raise TrajectoryError(f"splice at t0 = {t0} s with min_blend_s = {min_blend_s} s: "
-                                  "t0 must be finite and min_blend_s finite and > 0")
+            raise TrajectoryError(f'splice at t0 = {t0} s with min_blend_s = {min_blend_s} s: '
+                                  't0 must be finite and min_blend_s finite and > 0')
         if self.end_time < t0:
-            raise TrajectoryError(f"the trajectory ends at t = {self.end_time:.6f} s, before "
-                                  f"now (t = {t0:.6f} s): it lies in the past")
+            raise TrajectoryError(f'the trajectory ends at t = {self.end_time:.6f} s, before '
+                                  f'now (t = {t0:.6f} s): it lies in the past')
         q0, v0, a0 = (_as_knot_array(name, np.reshape(np.asarray(x, dtype=float), (1, -1)), 1)
-                      for name, x in (("current.q", current.q), ("current.qd", current.qd),
-                                      ("current.qdd", current.qdd)))
+                      for name, x in (('current.q', current.q), ('current.qd', current.qd),
+                                      ('current.qdd', current.qdd)))
         t_blend = max(self.start_time, t0 + min_blend_s)
         target = self.sample(t_blend)
         later = self._t > t_blend
@@ -437,7 +440,7 @@ class WaypointTrajectory:
 
     # ------------------------------------------------------------------ limits
     def check_limits(self, limits: TrajectoryLimits, names: tuple[str, ...] = (
-            "boom_joint", "arm_joint", "bucket_joint")) -> None:
+            'boom_joint', 'arm_joint', 'bucket_joint')) -> None:
         """Every sample of this reference within ``limits``: position at least
         ``margin_rad`` inside the joint limits, speed and acceleration within ``qd_max``
         and ``qdd_max``, over every segment and the held ends.
@@ -459,9 +462,9 @@ class WaypointTrajectory:
         vmax, amax = np.asarray(limits.qd_max), np.asarray(limits.qdd_max)
         q, v, a = self._q, self._v, self._a
         # the knots (the held ends included); the first may be the running state
-        for name, x, low, high, unit in (("position", q, lo, hi, "rad"),
-                                          ("speed", v, -vmax, vmax, "rad/s"),
-                                          ("acceleration", a, -amax, amax, "rad/s^2")):
+        for name, x, low, high, unit in (('position', q, lo, hi, 'rad'),
+                                          ('speed', v, -vmax, vmax, 'rad/s'),
+                                          ('acceleration', a, -amax, amax, 'rad/s^2')):
             bad = np.argwhere(~((x[1:] >= low) & (x[1:] <= high)))
             if bad.size:
                 k, j = bad[0]
@@ -472,7 +475,7 @@ class WaypointTrajectory:
             return
         h = np.diff(self._t)
         n_seg = len(h)
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over='ignore', invalid='ignore'):
             powers = np.cumprod(np.vstack((np.ones(n_seg), np.tile(h, (5, 1)))), axis=0)
             # (6, S, 3) -> Bernstein (6, S * 3) on s in [0, 1], column = segment, joint
             scaled = np.moveaxis(self._c, 1, 0) * powers[:, :, None]
@@ -481,9 +484,9 @@ class WaypointTrajectory:
             db = 5.0 * np.diff(b, axis=0) / h3
             ddb = 20.0 * np.diff(b, n=2, axis=0) / h3**2
         for name, coeff, low, high, start, unit in (
-                ("position", b, lo, hi, q[0], "rad"),
-                ("speed", db, -vmax, vmax, v[0], "rad/s"),
-                ("acceleration", ddb, -amax, amax, a[0], "rad/s^2")):
+                ('position', b, lo, hi, q[0], 'rad'),
+                ('speed', db, -vmax, vmax, v[0], 'rad/s'),
+                ('acceleration', ddb, -amax, amax, a[0], 'rad/s^2')):
             lows = np.tile(low, n_seg)
             highs = np.tile(high, n_seg)
             lows[:3] = np.minimum(lows[:3], start)            # the blend from where it is
@@ -496,7 +499,7 @@ class WaypointTrajectory:
                 out[finite] = _leaves_range(coeff[:, finite], lows[finite], highs[finite])
             if out.any():
                 k, j = divmod(int(np.argmax(out)), 3)
-                value, t_at = self._worst(k, j, ("position", "speed", "acceleration").index(
+                value, t_at = self._worst(k, j, ('position', 'speed', 'acceleration').index(
                     name), float(lows[3 * k + j]), float(highs[3 * k + j]))
                 raise TrajectoryError(self._limit_text(
                     names[j], name, value, t_at, None, float(lows[3 * k + j]),
@@ -504,10 +507,11 @@ class WaypointTrajectory:
 
     def _worst(self, k: int, j: int, order: int, lo: float, hi: float) -> tuple[float, float]:
         """The value furthest outside [lo, hi] of derivative ``order`` of joint ``j`` on
-        segment ``k``, and its time (dense samples of that one segment, for the message)."""
+        segment ``k``, and its time (dense samples of that one segment, for the message).
+        """
         t0, t1 = float(self._t[k]), float(self._t[k + 1])
         ts = np.linspace(t0, t1, 257)
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over='ignore', invalid='ignore'):
             values = np.array([(self.sample_unclamped(float(t)).q,
                                 self.sample_unclamped(float(t)).qd,
                                 self.sample_unclamped(float(t)).qdd)[order][j] for t in ts])
@@ -520,21 +524,22 @@ class WaypointTrajectory:
     def _limit_text(joint: str, quantity: str, value: float, t: float, knot: int | None,
                     lo: float, hi: float, unit: str, limits: TrajectoryLimits,
                     segment: int | None = None) -> str:
-        where = (f"at point {knot}" if knot is not None else
-                 "in the blend from the running reference" if segment == 0 else
-                 f"between points (segment {segment})")
-        rule = {"position": f"the joint limits less reference_limit_margin "
-                            f"{limits.margin_rad:g} rad",
-                "speed": "reference_max_speed", "acceleration": "reference_max_accel"}
-        return (f"the reference leaves {rule[quantity]}: {joint} {quantity} {value:.6g} "
-                f"{unit} at t = {t:.3f} s ({where}), allowed [{lo:.6g}, {hi:.6g}] {unit}")
+        where = (f'at point {knot}' if knot is not None else
+                 'in the blend from the running reference' if segment == 0 else
+                 f'between points (segment {segment})')
+        rule = {'position': f'the joint limits less reference_limit_margin '
+                            f'{limits.margin_rad:g} rad',
+                'speed': 'reference_max_speed', 'acceleration': 'reference_max_accel'}
+        return (f'the reference leaves {rule[quantity]}: {joint} {quantity} {value:.6g} '
+                f'{unit} at t = {t:.3f} s ({where}), allowed [{lo:.6g}, {hi:.6g}] {unit}')
 
     def with_clamp(self, limits: TrajectoryLimits) -> "WaypointTrajectory":
         """Attach the last line of defence: from now on :meth:`sample` holds every joint
         within the joint limits and its speed and acceleration within ``limits``, counts
         each clamped sample in ``clamps`` and says what it changed in ``last_clamp``. A
         trajectory that passed :meth:`check_limits` is never clamped (the node reports
-        a clamp on /diagnostics: it means a check was missed). Returns ``self``."""
+        a clamp on /diagnostics: it means a check was missed). Returns ``self``.
+        """
         self._clamp = (list(limits.q_lower), list(limits.q_upper), list(limits.qd_max),
                        list(limits.qdd_max))
         return self
@@ -577,21 +582,21 @@ class WaypointTrajectory:
         changed = []
         for j in range(len(q)):
             if not lo[j] <= q[j] <= hi[j]:           # also NaN
-                changed.append(f"joint {j} position {q[j]:.6g} rad")
+                changed.append(f'joint {j} position {q[j]:.6g} rad')
                 q[j] = lo[j] if not q[j] > lo[j] else hi[j]
                 qd[j] = qdd[j] = qddd[j] = 0.0
             elif not abs(qd[j]) <= vmax[j]:
-                changed.append(f"joint {j} speed {qd[j]:.6g} rad/s")
+                changed.append(f'joint {j} speed {qd[j]:.6g} rad/s')
                 qd[j] = math.copysign(vmax[j], qd[j]) if qd[j] == qd[j] else 0.0
                 qdd[j] = qddd[j] = 0.0
             elif not abs(qdd[j]) <= amax[j]:
-                changed.append(f"joint {j} acceleration {qdd[j]:.6g} rad/s^2")
+                changed.append(f'joint {j} acceleration {qdd[j]:.6g} rad/s^2')
                 qdd[j] = math.copysign(amax[j], qdd[j]) if qdd[j] == qdd[j] else 0.0
                 qddd[j] = 0.0
         if not changed:
             return ref
         self.clamps += 1
-        self.last_clamp = f"at t = {t:.3f} s: " + ", ".join(changed)
+        self.last_clamp = f'at t = {t:.3f} s: ' + ', '.join(changed)
         return Reference(np.array(q), np.array(qd), np.array(qdd), np.array(qddd))
 
     def sample_unclamped(self, t: float) -> Reference:

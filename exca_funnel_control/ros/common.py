@@ -54,12 +54,12 @@ from exca_funnel_control.model.params import JOINT_NAMES, ParameterError
 from exca_funnel_control.reference.trajectory import TrajectoryLimits, WaypointTrajectory
 
 FloatArray = NDArray[np.float64]
-T = TypeVar("T")
+T = TypeVar('T')
 
 #: Order of the 6 chamber pressures on /cylinder_pressures (Pa).
-PRESSURE_LABELS = ("boom_cap", "boom_rod", "arm_cap", "arm_rod", "bucket_cap", "bucket_rod")
+PRESSURE_LABELS = ('boom_cap', 'boom_rod', 'arm_cap', 'arm_rod', 'bucket_cap', 'bucket_rod')
 #: Order of the 3 valve voltages on /valve_voltages (V).
-VALVE_LABELS = ("boom", "arm", "bucket")
+VALVE_LABELS = ('boom', 'arm', 'bucket')
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -74,7 +74,7 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: state (a heartbeat), so a lost sample is replaced by the next.
 ESTOP_QOS = SENSOR_QOS
 
-DIAGNOSTICS_TOPIC = "/diagnostics"
+DIAGNOSTICS_TOPIC = '/diagnostics'
 
 
 #: Event callbacks for publishers and subscriptions that need no QoS event handlers.
@@ -129,7 +129,7 @@ def _finite(what: str, values: list[float], labels: Sequence[str]) -> list[float
     """
     if not all(map(math.isfinite, values)):
         i = next(k for k, v in enumerate(values) if not math.isfinite(v))
-        raise MessageError(f"{what} of {labels[i]} is {values[i]}: must be finite")
+        raise MessageError(f'{what} of {labels[i]} is {values[i]}: must be finite')
     return values
 
 
@@ -138,14 +138,14 @@ def _name_index(names: Sequence[str], required: Sequence[str], allow_extra: bool
     seen: dict[str, int] = {}
     for i, name in enumerate(names):
         if name in seen:
-            raise MessageError(f"joint name {name!r} appears twice")
+            raise MessageError(f'joint name {name!r} appears twice')
         seen[name] = i
     missing = [n for n in required if n not in seen]
     if missing:
-        raise MessageError(f"missing joint(s) {missing}; required: {list(required)}")
+        raise MessageError(f'missing joint(s) {missing}; required: {list(required)}')
     extra = [n for n in names if n not in required]
     if extra and not allow_extra:
-        raise MessageError(f"unknown joint(s) {extra}; this controller drives {list(required)}")
+        raise MessageError(f'unknown joint(s) {extra}; this controller drives {list(required)}')
     return [seen[n] for n in required]
 
 
@@ -174,16 +174,16 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str] = JOINT_NAMES
     index = _name_index(msg.name, names, allow_extra=True)
     n = len(msg.name)
     if len(msg.position) != n:
-        raise MessageError(f"position has {len(msg.position)} values for {n} names")
+        raise MessageError(f'position has {len(msg.position)} values for {n} names')
     position = msg.position
-    q = _finite("position", [float(position[i]) for i in index], names)
+    q = _finite('position', [float(position[i]) for i in index], names)
     velocity = msg.velocity
     if len(velocity) == 0:
         return np.array(q), None
     if len(velocity) != n:
-        raise MessageError(f"velocity has {len(velocity)} values for {n} names "
-                           "(must be one per name, or empty)")
-    qd = _finite("velocity", [float(velocity[i]) for i in index], names)
+        raise MessageError(f'velocity has {len(velocity)} values for {n} names '
+                           '(must be one per name, or empty)')
+    qd = _finite('velocity', [float(velocity[i]) for i in index], names)
     return np.array(q), np.array(qd)
 
 
@@ -220,12 +220,12 @@ def float_array_values(msg: Float64MultiArray, labels: Sequence[str], what: str)
 
 def pressures_from_msg(msg: Float64MultiArray) -> FloatArray:
     """The 6 chamber pressures (Pa, order :data:`PRESSURE_LABELS`) of /cylinder_pressures."""
-    return float_array_values(msg, PRESSURE_LABELS, "pressure")
+    return float_array_values(msg, PRESSURE_LABELS, 'pressure')
 
 
 def voltages_from_msg(msg: Float64MultiArray) -> FloatArray:
     """The 3 valve voltages (V, boom, arm, bucket) of /valve_voltages."""
-    return float_array_values(msg, VALVE_LABELS, "voltage")
+    return float_array_values(msg, VALVE_LABELS, 'voltage')
 
 
 def float_array_msg(values: ArrayLike, labels: Sequence[str]) -> Float64MultiArray:
@@ -233,7 +233,7 @@ def float_array_msg(values: ArrayLike, labels: Sequence[str]) -> Float64MultiArr
     data = ([float(v) for v in values] if isinstance(values, (list, tuple))
             else np.asarray(values, dtype=float).reshape(-1).tolist())
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(data),
+    msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(data),
                                           stride=len(data))]
     msg.data = data
     return msg
@@ -249,16 +249,16 @@ def _point_field(points: Sequence[JointTrajectoryPoint], field: str, n: int,
         return None
     if sizes.count(n) != len(sizes):
         k = next(i for i, size in enumerate(sizes) if size != n)
-        rule = "one per joint name" if required else \
-            "one per joint name, on every point or on none"
-        raise MessageError(f"point {k}: {field} has {sizes[k]} values for {n} joint names "
-                           f"(must be {rule})")
+        rule = 'one per joint name' if required else \
+            'one per joint name, on every point or on none'
+        raise MessageError(f'point {k}: {field} has {sizes[k]} values for {n} joint names '
+                           f'(must be {rule})')
     try:
         # rclpy keeps float64[] as array('d'): one copy of their bytes, no float objects
         # (a quarter of the cost of numpy reading them as sequences)
-        raw = b"".join(rows)
+        raw = b''.join(rows)
     except TypeError:                    # plain lists (a message built by hand)
-        raw = b""
+        raw = b''
     if len(raw) == 8 * n * len(rows):
         return np.frombuffer(raw, dtype=np.float64).reshape(len(rows), n).copy()
     return np.array([list(r) for r in rows], dtype=float)
@@ -297,16 +297,16 @@ def trajectory_from_msg(msg: JointTrajectory, now_s: float, q_lower: ArrayLike,
         Times, values, joint limits or ``limits`` are broken (both are ``ValueError``).
     """
     if not msg.points:
-        raise MessageError("the trajectory has no points")
+        raise MessageError('the trajectory has no points')
     stamp = time_to_seconds(msg.header.stamp)
     if limits is not None:
         limits.check_size(len(msg.points), time_to_seconds(msg.points[-1].time_from_start),
                           0.0 if stamp == 0.0 else stamp - now_s)
     index = _name_index(msg.joint_names, names, allow_extra=False)
     n = len(msg.joint_names)
-    positions = _point_field(msg.points, "positions", n, required=True)
-    velocities = _point_field(msg.points, "velocities", n, required=False)
-    accelerations = _point_field(msg.points, "accelerations", n, required=False)
+    positions = _point_field(msg.points, 'positions', n, required=True)
+    velocities = _point_field(msg.points, 'velocities', n, required=False)
+    accelerations = _point_field(msg.points, 'accelerations', n, required=False)
     return WaypointTrajectory(
         _times_from_start(msg.points),
         positions[:, index],  # type: ignore[index]
@@ -325,7 +325,8 @@ _TRAJECTORY_CDR_SLACK = 4096
 
 def max_trajectory_bytes(max_points: int) -> int:
     """The largest serialized JointTrajectory of ``max_points`` points of 3 joints (bytes):
-    a larger one is rejected unread (:func:`trajectory_msg_from_serialized`)."""
+    a larger one is rejected unread (:func:`trajectory_msg_from_serialized`).
+    """
     return _TRAJECTORY_CDR_SLACK + _POINT_CDR_BYTES * max_points
 
 
@@ -345,8 +346,8 @@ def trajectory_msg_from_serialized(data: bytes, max_points: int) -> JointTraject
     from exca_funnel_control.reference.trajectory import TrajectoryError
     limit = max_trajectory_bytes(max_points)
     if len(data) > limit:
-        raise TrajectoryError(f"the trajectory message has {len(data)} bytes, more than "
-                              f"{limit} bytes ({max_points} points, trajectory_max_points)")
+        raise TrajectoryError(f'the trajectory message has {len(data)} bytes, more than '
+                              f'{limit} bytes ({max_points} points, trajectory_max_points)')
     return deserialize_message(data, JointTrajectory)
 
 
@@ -355,7 +356,8 @@ def joint_trajectory_msg(times_from_start: Sequence[float], positions: ArrayLike
                          accelerations: ArrayLike | None = None, stamp_s: float = 0.0,
                          names: Sequence[str] = JOINT_NAMES) -> JointTrajectory:
     """A JointTrajectory (for clients and tests): rows of ``positions`` (N, 3) in ``names``
-    order; ``stamp_s`` 0 means "start on receipt"."""
+    order; ``stamp_s`` 0 means "start on receipt".
+    """
     msg = JointTrajectory()
     msg.header.stamp = seconds_to_time(stamp_s)
     msg.joint_names = list(names)
@@ -376,14 +378,14 @@ def joint_trajectory_msg(times_from_start: Sequence[float], positions: ArrayLike
 
 # ---------------------------------------------------------------------------- parameters
 def _range_text(lo: float, hi: float, unit: str) -> str:
-    unit = f" {unit}" if unit else ""
+    unit = f' {unit}' if unit else ''
     if math.isfinite(lo) and math.isfinite(hi):
-        return f"finite and in [{lo:g}, {hi:g}]{unit}"
+        return f'finite and in [{lo:g}, {hi:g}]{unit}'
     if math.isfinite(lo):
-        return f"finite and >= {lo:g}{unit}"
+        return f'finite and >= {lo:g}{unit}'
     if math.isfinite(hi):
-        return f"finite and <= {hi:g}{unit}"
-    return "finite"
+        return f'finite and <= {hi:g}{unit}'
+    return 'finite'
 
 
 def _check_range(name: str, value: Any, lo: float, hi: float, unit: str) -> None:
@@ -393,13 +395,13 @@ def _check_range(name: str, value: Any, lo: float, hi: float, unit: str) -> None
         if isinstance(v, (bool, str)) or v is None:
             continue
         if not (math.isfinite(float(v)) and lo <= float(v) <= hi):
-            raise ParameterError(f"parameter {name} = {value!r}: every value must be "
-                                 f"{_range_text(lo, hi, unit)}")
+            raise ParameterError(f'parameter {name} = {value!r}: every value must be '
+                                 f'{_range_text(lo, hi, unit)}')
 
 
-def declare_parameter(node: Node, name: str, default: Any, description: str, unit: str = "",
+def declare_parameter(node: Node, name: str, default: Any, description: str, unit: str = '',
                       *, read_only: bool = True, min: float = -math.inf, max: float = math.inf,
-                      constraints: str = "", param_type: Parameter.Type | None = None) -> Any:
+                      constraints: str = '', param_type: Parameter.Type | None = None) -> Any:
     """Declare one parameter with a full descriptor and return its value.
 
     The description gets the unit appended (``"... [s]"``); ``min``/``max`` become a
@@ -423,9 +425,9 @@ def declare_parameter(node: Node, name: str, default: Any, description: str, uni
     rclpy.exceptions.ParameterException
         ROS rejected it (wrong type, out of a declared range); the message names it.
     """
-    text = f"{description} [{unit}]" if unit else description
+    text = f'{description} [{unit}]' if unit else description
     rule = constraints or (_range_text(min, max, unit) if (math.isfinite(min)
-                                                          or math.isfinite(max)) else "")
+                                                          or math.isfinite(max)) else '')
     descriptor = ParameterDescriptor(description=text, read_only=read_only,
                                      additional_constraints=rule)
     if isinstance(default, tuple):
@@ -452,7 +454,7 @@ def _parameter_type(annotation: Any) -> Parameter.Type:
     table = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
              bool: Parameter.Type.BOOL, str: Parameter.Type.STRING}
     if base not in table:
-        raise TypeError(f"cannot declare a ROS parameter for a field of type {annotation}")
+        raise TypeError(f'cannot declare a ROS parameter for a field of type {annotation}')
     return table[base]
 
 
@@ -461,7 +463,7 @@ def _field_default(f: dataclasses.Field) -> Any:
         return f.default
     if f.default_factory is not dataclasses.MISSING:
         return f.default_factory()
-    raise TypeError(f"field {f.name} has no default: cannot declare it as a parameter")
+    raise TypeError(f'field {f.name} has no default: cannot declare it as a parameter')
 
 
 def _ros_value(default: Any) -> Any:
@@ -471,10 +473,10 @@ def _ros_value(default: Any) -> Any:
             return list(default)
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in default):
             return [float(v) for v in default]
-        raise TypeError(f"cannot declare a ROS parameter for the tuple {default!r}")
+        raise TypeError(f'cannot declare a ROS parameter for the tuple {default!r}')
     if isinstance(default, (bool, int, float, str)) or default is None:
         return default
-    raise TypeError(f"cannot declare a ROS parameter for the value {default!r}")
+    raise TypeError(f'cannot declare a ROS parameter for the value {default!r}')
 
 
 def declare_dataclass_parameters(node: Node, prefix: str, cls: type[T], *,
@@ -521,9 +523,9 @@ def declare_dataclass_parameters(node: Node, prefix: str, cls: type[T], *,
         default = _ros_value(default)
         values[f.name] = declare_parameter(
             node, prefix + f.name, default,
-            meta.get("description") or (descriptions or {}).get(f.name, f.name),
-            meta.get("unit", ""), read_only=force_read_only or bool(meta.get("read_only", False)),
-            min=meta.get("min", -math.inf), max=meta.get("max", math.inf),
+            meta.get('description') or (descriptions or {}).get(f.name, f.name),
+            meta.get('unit', ''), read_only=force_read_only or bool(meta.get('read_only', False)),
+            min=meta.get('min', -math.inf), max=meta.get('max', math.inf),
             param_type=_parameter_type(hints[f.name]) if default is None else None)
     return build_dataclass(cls, prefix, values)
 
@@ -542,11 +544,11 @@ def build_dataclass(cls: type[T], prefix: str, values: Mapping[str, Any]) -> T:
     except ValueError as exc:
         text = str(exc)
         for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-            for written in (f"{cls.__name__}.{f.name}", f.name):
-                if text.startswith(written + " ") or text.startswith(written + "["):
+            for written in (f'{cls.__name__}.{f.name}', f.name):
+                if text.startswith(written + ' ') or text.startswith(written + '['):
                     text = prefix + f.name + text[len(written):]
-                    raise ParameterError(f"parameter {text}") from exc
-        raise ParameterError(f"parameters {prefix}*: {text}") from exc
+                    raise ParameterError(f'parameter {text}') from exc
+        raise ParameterError(f'parameters {prefix}*: {text}') from exc
 
 
 # ---------------------------------------------------------------------------- diagnostics
@@ -598,18 +600,18 @@ class DiagnosticsReporter:
         self._values = values
         self._tasks = tuple(tasks)
         self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, RELIABLE_QOS)
-        keys = self._tasks or ("",)
-        self._state = dict.fromkeys(keys, (Level.WARN, "starting"))
+        keys = self._tasks or ('',)
+        self._state = dict.fromkeys(keys, (Level.WARN, 'starting'))
         self._lock = threading.RLock()
         self._timer = node.create_timer(period_s, self._on_timer, callback_group=callback_group,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._failed = False
 
-    def name(self, task: str = "") -> str:
+    def name(self, task: str = '') -> str:
         """The status name of ``task`` ("" in the one-status form)."""
         if not self._tasks:
             return self._node.get_name()
-        return f"{self._node.get_fully_qualified_name()}: {task}"
+        return f'{self._node.get_fully_qualified_name()}: {task}'
 
     @property
     def level(self) -> Level:
@@ -622,11 +624,11 @@ class DiagnosticsReporter:
         worst = self.level
         return next(m for level, m in self._state.values() if level == worst)
 
-    def status(self, task: str = "") -> tuple[Level, str]:
+    def status(self, task: str = '') -> tuple[Level, str]:
         """The level and message of ``task``."""
         return self._state[task]
 
-    def update(self, level: Level, message: str, task: str = "") -> bool:
+    def update(self, level: Level, message: str, task: str = '') -> bool:
         """Set a status; publish at once and return True if its level or message changed."""
         with self._lock:
             if (level, message) == self._state[task]:
@@ -640,7 +642,7 @@ class DiagnosticsReporter:
             self.publish()
         except Exception as exc:  # noqa: BLE001 - a timer callback must not raise into rclpy
             if not self._failed:
-                self._node.get_logger().error(f"cannot publish /diagnostics: {exc!r}")
+                self._node.get_logger().error(f'cannot publish /diagnostics: {exc!r}')
             self._failed = True
 
     def publish(self) -> None:
@@ -662,14 +664,15 @@ class DiagnosticsReporter:
 def status_source(name: str) -> tuple[str, str]:
     """The node's base name and the task of a status name: ``"/ns/funnel_controller:
     control"`` -> ``("funnel_controller", "control")``, ``"plant_sim"`` -> ``("plant_sim",
-    "")`` (for the tools and tests that read /diagnostics)."""
-    node, _, task = name.partition(": ")
-    return node.rstrip("/").rsplit("/", 1)[-1], task
+    "")`` (for the tools and tests that read /diagnostics).
+    """
+    node, _, task = name.partition(': ')
+    return node.rstrip('/').rsplit('/', 1)[-1], task
 
 
 def format_vector(values: ArrayLike, digits: int = 4) -> str:
     """``[a, b, c]`` with ``digits`` decimals, for log lines and diagnostic values."""
-    return "[" + ", ".join(f"{float(v):.{digits}f}" for v in np.asarray(values).reshape(-1)) + "]"
+    return '[' + ', '.join(f'{float(v):.{digits}f}' for v in np.asarray(values).reshape(-1)) + ']'
 
 
 # ---------------------------------------------------------------------------- main
@@ -712,7 +715,7 @@ class StopSignals:
     @property
     def names(self) -> str:
         """The signals received, e.g. "SIGINT" ("" if none)."""
-        return ", ".join(signal.Signals(n).name for n in self.received)
+        return ', '.join(signal.Signals(n).name for n in self.received)
 
 
 class GroupExecutor(SingleThreadedExecutor):
@@ -734,7 +737,8 @@ class GroupExecutor(SingleThreadedExecutor):
 
 class _OneGroupExecutor(SingleThreadedExecutor):
     """Waits on the entities of one callback group of one node, without owning the node
-    (the node stays added to its main executor, which wakes on new entities)."""
+    (the node stays added to its main executor, which wakes on new entities).
+    """
 
     def __init__(self, node: Node, group: Any) -> None:
         super().__init__(context=node.context)
@@ -763,7 +767,7 @@ class SafetyThread:
         self._node = node
         self._executor = _OneGroupExecutor(node, group)
         self._thread = threading.Thread(target=self._spin, daemon=True,
-                                        name=f"{node.get_name()}_safety")
+                                        name=f'{node.get_name()}_safety')
 
     def start(self) -> "SafetyThread":
         self._thread.start()
@@ -779,7 +783,7 @@ class SafetyThread:
             except Exception as exc:  # noqa: BLE001 - the safety path must keep running
                 if not self._node.context.ok():
                     return
-                self._node.get_logger().error(f"safety thread: {exc!r}")
+                self._node.get_logger().error(f'safety thread: {exc!r}')
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Stop spinning and wait (up to ``timeout_s``) for the thread to end."""
@@ -823,9 +827,9 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         try:
             node = make_node(context)
         except CONFIGURATION_ERRORS as exc:
-            rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
+            rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
             return 2
-        group = getattr(node, "safety_callback_group", None)
+        group = getattr(node, 'safety_callback_group', None)
         executor = GroupExecutor(context=context, exclude=[group] if group is not None else [])
         executor.add_node(node)
         if group is not None:
@@ -850,12 +854,12 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         if executor is not None:
             executor.shutdown()
         if node is not None:
-            stop = getattr(node, "stop", None)
+            stop = getattr(node, 'stop', None)
             if callable(stop):
                 try:
                     stop()
                 except Exception as exc:  # noqa: BLE001 - the clean-up goes on
-                    rclpy.logging.get_logger(name).error(f"stop: {exc!r}")
+                    rclpy.logging.get_logger(name).error(f'stop: {exc!r}')
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         signals.restore()

@@ -95,12 +95,12 @@ from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Command, State, Supervisor
 
 #: SIGNAL_TOPICS: the plot topics' field rule, importable from here as before
-__all__ = ["FunnelControllerNode", "main", "NODE_NAME", "SIGNAL_TOPICS"]
+__all__ = ['FunnelControllerNode', 'main', 'NODE_NAME', 'SIGNAL_TOPICS']
 
 FloatArray = NDArray[np.float64]
 ControllerFactory = Callable[..., Controller]
 
-NODE_NAME = "funnel_controller"
+NODE_NAME = 'funnel_controller'
 #: how often (s) the node counts the other publishers of its valve commands: a second
 #: commander is a set-up error, found within this (plus DDS discovery) rather than at
 #: every tick's cost
@@ -108,6 +108,7 @@ COMMANDERS_CHECK_S = 0.1
 #: how long (s) deactivate waits for the subscribers to acknowledge its 0 V before the
 #: valve publisher is destroyed
 DEACTIVATE_ACK_S = 0.2
+
 
 def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
     """Wrap a subscription or timer callback: an exception goes to the fail-safe, never out."""
@@ -125,7 +126,8 @@ def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]
 def _transition(what: str) -> Callable[[Callable[..., TransitionCallbackReturn]],
                                        Callable[..., TransitionCallbackReturn]]:
     """Wrap a lifecycle transition: a ParameterError or any exception is logged with the
-    reason and fails the transition (rclpy would turn it into ERROR without a word)."""
+    reason and fails the transition (rclpy would turn it into ERROR without a word).
+    """
     def wrap(method: Callable[..., TransitionCallbackReturn]
              ) -> Callable[..., TransitionCallbackReturn]:
         @functools.wraps(method)
@@ -134,12 +136,12 @@ def _transition(what: str) -> Callable[[Callable[..., TransitionCallbackReturn]]
             try:
                 result = method(self, state)
             except (ParameterError, ValueError, OSError) as exc:
-                self._transition_error = f"{what} failed: {exc}"
+                self._transition_error = f'{what} failed: {exc}'
                 self.get_logger().error(self._transition_error)
                 return TransitionCallbackReturn.FAILURE
             except Exception as exc:  # noqa: BLE001 - reported, then the transition fails
-                self._transition_error = f"{what} failed: {exc!r}"
-                self.get_logger().error(f"{self._transition_error}\n{traceback.format_exc()}")
+                self._transition_error = f'{what} failed: {exc!r}'
+                self.get_logger().error(f'{self._transition_error}\n{traceback.format_exc()}')
                 return TransitionCallbackReturn.ERROR
             if result == TransitionCallbackReturn.SUCCESS:
                 self._transition_error = None
@@ -207,24 +209,24 @@ class FunnelControllerNode(LifecycleNode):
 
         self._status = ControllerStatus(self, self._params.hardware_id, self._diagnostic_values,
                                         self.safety_callback_group)
-        self._status.lifecycle("unconfigured: call configure, then activate (or start with "
-                               "autostart:=true)")
+        self._status.lifecycle('unconfigured: call configure, then activate (or start with '
+                               'autostart:=true)')
         # the operator's path exists in every state: the e-stop's value decides whether
         # activate may arm, and ~/reset answers why it cannot
-        self.create_subscription(Bool, "emergency_stop", self._on_emergency_stop, ESTOP_QOS,
+        self.create_subscription(Bool, 'emergency_stop', self._on_emergency_stop, ESTOP_QOS,
                                  event_callbacks=QUIET_SUBSCRIPTION,
                                  callback_group=self.safety_callback_group)
-        self.create_service(Trigger, "~/reset", self._on_reset,
+        self.create_service(Trigger, '~/reset', self._on_reset,
                             callback_group=self.safety_callback_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._watchdog = WatchdogThread(self._period, self._check_loop, self._watchdog_error,
-                                        name=f"{NODE_NAME}_watchdog")
+                                        name=f'{NODE_NAME}_watchdog')
         if self._params.autostart:
             for step in (self.trigger_configure, self.trigger_activate):
                 if step() != TransitionCallbackReturn.SUCCESS:
                     self._watchdog.stop()
                     raise ParameterError(self._transition_error or
-                                         f"autostart: {step.__name__} failed")
+                                         f'autostart: {step.__name__} failed')
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
@@ -237,11 +239,12 @@ class FunnelControllerNode(LifecycleNode):
                              gains_overrides=dataclasses.asdict(gains))
 
     def _use_sim_time(self) -> bool:
-        return bool(self.get_parameter("use_sim_time").value)
+        return bool(self.get_parameter('use_sim_time').value)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse use_sim_time at run time; validate a change of gains (the next control
-        step applies it, keeping the learned state where it still means something)."""
+        step applies it, keeping the learned state where it still means something).
+        """
         gains, refusal = parameter_change(parameters, self._use_sim_time(),
                                           self._pending_gains or self._gains)
         if refusal is not None:
@@ -251,17 +254,18 @@ class FunnelControllerNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ lifecycle
-    @_transition("configure")
+    @_transition('configure')
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load the machine, the URDF and the gains, check the mapping, create the inputs
-        and the plot publishers, and warm up (first Pinocchio calls, one dry step)."""
+        and the plot publishers, and warm up (first Pinocchio calls, one dry step).
+        """
         mapping = check_mapping(self._params)
         self._valve_factor = mapping.valve_factor
         try:
             machine = load_machine(self._params.machine_file or None)
-            self._machine_path = self._params.machine_file or str(config_path("excavator.yaml"))
+            self._machine_path = self._params.machine_file or str(config_path('excavator.yaml'))
         except (OSError, ValueError) as exc:
-            raise ParameterError(f"parameter machine_file = {self._params.machine_file!r}: {exc}"
+            raise ParameterError(f'parameter machine_file = {self._params.machine_file!r}: {exc}'
                                  ) from exc
         if self._params.commissioned:
             machine = with_deadband(machine, self._params.measured_deadband_V)
@@ -269,7 +273,7 @@ class FunnelControllerNode(LifecycleNode):
             self._rigid = RigidBodyModel(self._params.urdf_file or None)
             self._urdf_path = self._params.urdf_file or str(urdf_path())
         except (OSError, ValueError, RuntimeError) as exc:
-            raise ParameterError(f"parameter urdf_file = {self._params.urdf_file!r}: {exc}"
+            raise ParameterError(f'parameter urdf_file = {self._params.urdf_file!r}: {exc}'
                                  ) from exc
         self._machine = machine
         self._u_max = float(machine.hydraulics.u_max_V)
@@ -281,21 +285,21 @@ class FunnelControllerNode(LifecycleNode):
         if self._params.publish_signals:
             self._plots = PlotPublishers(self)
         self._inputs = [
-            self.create_subscription(JointState, "joint_states", self._on_joint_states,
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                      SENSOR_QOS, event_callbacks=QUIET_SUBSCRIPTION),
-            self.create_subscription(Float64MultiArray, "cylinder_pressures",
+            self.create_subscription(Float64MultiArray, 'cylinder_pressures',
                                      self._on_pressures, SENSOR_QOS,
                                      event_callbacks=QUIET_SUBSCRIPTION),
             # raw: _on_trajectory judges the size before the message is converted (a
             # 200,000-point one would hold the interpreter, the e-stop's thread too, for s)
-            self.create_subscription(JointTrajectory, "~/joint_trajectory",
+            self.create_subscription(JointTrajectory, '~/joint_trajectory',
                                      self._on_trajectory, RELIABLE_QOS, raw=True)]
-        if self._params.trigger == "samples" and self._use_sim_time():
+        if self._params.trigger == 'samples' and self._use_sim_time():
             # the samples come with stamps ahead of the /clock the step reads: the step
             # would pair a reference with a measurement a sample period newer
-            self.get_logger().warn("trigger samples is meant for the system clock; under "
-                                   "use_sim_time the step pairs the reference of the last "
-                                   "/clock with newer samples (use trigger timer)")
+            self.get_logger().warn('trigger samples is meant for the system clock; under '
+                                   'use_sim_time the step pairs the reference of the last '
+                                   '/clock with newer samples (use trigger timer)')
         self._sup.configure()
         p = self._params
         self.get_logger().info(
@@ -306,12 +310,13 @@ class FunnelControllerNode(LifecycleNode):
             f"{machine.hydraulics.deadband_V:g} V "
             f"({'measured' if p.commissioned else 'from the machine file'}), joints "
             f"{list(p.joints)}, stamps from {p.stamp_source}")
-        self._status.lifecycle("inactive: configured, not commanding (call activate)")
+        self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
 
     def _warm_up(self) -> None:
         """The first Pinocchio calls and one dry step at the machine's home, then reset: the
-        first real step does not pay for lazy set-up (caches, compilation)."""
+        first real step does not pay for lazy set-up (caches, compilation).
+        """
         assert self._controller is not None and self._machine is not None
         q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
         p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
@@ -322,7 +327,7 @@ class FunnelControllerNode(LifecycleNode):
                               Reference.hold(q))
         self._controller.reset()
 
-    @_transition("activate")
+    @_transition('activate')
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Arm: WAITING until the inputs are valid, then hold the first valid position."""
         with self._command_lock:
@@ -338,29 +343,29 @@ class FunnelControllerNode(LifecycleNode):
             assert self._controller is not None
             self._controller.reset()
             self._valve_watchdog.reset()
-            self._pub_valves = self.create_publisher(Float64MultiArray, "valve_voltages",
+            self._pub_valves = self.create_publisher(Float64MultiArray, 'valve_voltages',
                                                      RELIABLE_QOS)
             self._in.valve_topic = self._pub_valves.topic_name
             self._in.other_commanders = 0
             self._commanders_countdown = 0
             self._timer = self.create_timer(self._period, self._on_tick)
             # trigger samples on the system clock: keep the tick between two samples
-            locked = self._params.trigger == "samples" and not self._use_sim_time()
+            locked = self._params.trigger == 'samples' and not self._use_sim_time()
             self._phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
         self._status.control(Level.WARN, self._waiting_message(t))
-        self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
-        self.get_logger().info("activated: holds the first valid position, then follows "
-                               "trajectories")
+        self._status.timing(Level.OK, f'loop at {self._params.rate_hz:g} Hz')
+        self.get_logger().info('activated: holds the first valid position, then follows '
+                               'trajectories')
         return result
 
-    @_transition("deactivate")
+    @_transition('deactivate')
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """0 V once, then silence (no timer, no valve publisher)."""
-        self._disarm("deactivated")
+        self._disarm('deactivated')
         result = super().on_deactivate(state)
-        self._status.lifecycle("inactive: deactivated, not commanding (call activate)")
+        self._status.lifecycle('inactive: deactivated, not commanding (call activate)')
         return result
 
     def _disarm(self, why: str) -> None:
@@ -377,13 +382,13 @@ class FunnelControllerNode(LifecycleNode):
         if publisher is not None:
             publisher.wait_for_all_acked(Duration(nanoseconds=int(DEACTIVATE_ACK_S * 1e9)))
             self.destroy_publisher(publisher)
-            self.get_logger().info(f"{why}: valves at 0 V, no further commands")
+            self.get_logger().info(f'{why}: valves at 0 V, no further commands')
 
-    @_transition("cleanup")
+    @_transition('cleanup')
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Release what configure made."""
         self._release()
-        self._status.lifecycle("unconfigured: cleaned up (call configure)")
+        self._status.lifecycle('unconfigured: cleaned up (call configure)')
         return TransitionCallbackReturn.SUCCESS
 
     def _release(self) -> None:
@@ -396,25 +401,25 @@ class FunnelControllerNode(LifecycleNode):
         self._controller = None
         self._sup.release()
 
-    @_transition("shutdown")
+    @_transition('shutdown')
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """From any state: 0 V once if active, then release everything."""
         if self._sup.active:
-            self._disarm("shutting down")
+            self._disarm('shutting down')
             super().on_deactivate(state)
         self._release()
-        self._status.lifecycle("finalized: shut down")
+        self._status.lifecycle('finalized: shut down')
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A transition raised: 0 V if armed, release, and go back to unconfigured."""
         try:
             if self._sup.active:
-                self._disarm("error in a transition")
+                self._disarm('error in a transition')
             self._release()
         except Exception as exc:  # noqa: BLE001 - on_error must answer
-            self.get_logger().error(f"on_error: {exc!r}")
-        self._status.lifecycle(f"unconfigured after an error: {self._transition_error}")
+            self.get_logger().error(f'on_error: {exc!r}')
+        self._status.lifecycle(f'unconfigured after an error: {self._transition_error}')
         return TransitionCallbackReturn.SUCCESS
 
     def lifecycle_state(self) -> str:
@@ -423,9 +428,10 @@ class FunnelControllerNode(LifecycleNode):
 
     def stop(self) -> None:
         """The executable's exit (run_node): the shutdown transition, so an armed
-        controller's last word is 0 V."""
+        controller's last word is 0 V.
+        """
         self._watchdog.stop()
-        if self.lifecycle_state() not in ("finalized",):
+        if self.lifecycle_state() not in ('finalized',):
             self.trigger_shutdown()
 
     def destroy_node(self) -> None:
@@ -434,7 +440,7 @@ class FunnelControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ status
     # ------------------------------------------------------------------ inputs
-    @_callback("/joint_states")
+    @_callback('/joint_states')
     def _on_joint_states(self, msg: JointState) -> None:
         t = now_seconds(self)
         try:
@@ -448,7 +454,7 @@ class FunnelControllerNode(LifecycleNode):
                 self._phase_lock.on_sample(self._in.t_sample)
             self._step_on_samples(t)
 
-    @_callback("/cylinder_pressures")
+    @_callback('/cylinder_pressures')
     def _on_pressures(self, msg: Float64MultiArray) -> None:
         t = now_seconds(self)
         try:
@@ -461,7 +467,8 @@ class FunnelControllerNode(LifecycleNode):
 
     def _step_on_samples(self, t: float) -> None:
         """Trigger samples: the armed step runs once a joint and a pressure sample have
-        both arrived since the tick (the bridge's pair, whichever comes second)."""
+        both arrived since the tick (the bridge's pair, whichever comes second).
+        """
         if self._step_armed and self._new_joints and self._new_pressures:
             self._step_armed = False
             if self._sup.running:
@@ -471,12 +478,13 @@ class FunnelControllerNode(LifecycleNode):
 
     def _reject_input(self, exc: InputRejected) -> None:
         self._counters.rejected += 1
-        self._enter_fault(f"invalid {exc.topic}: {exc}")
+        self._enter_fault(f'invalid {exc.topic}: {exc}')
 
-    @_callback("/emergency_stop")
+    @_callback('/emergency_stop')
     def _on_emergency_stop(self, msg: Bool) -> None:
         """On the safety thread: true publishes 0 V itself and latches, whatever the main
-        thread is doing; either value feeds the heartbeat (estop_heartbeat_timeout)."""
+        thread is doing; either value feeds the heartbeat (estop_heartbeat_timeout).
+        """
         self._in.estop_rx_s = now_seconds(self)
         pressed = bool(msg.data)
         with self._command_lock:
@@ -485,35 +493,36 @@ class FunnelControllerNode(LifecycleNode):
                 self._step_armed = False
                 self._publish_command(np.zeros(3))
             if outcome.latched:
-                self._fault_latched(self._sup.fault or "")
+                self._fault_latched(self._sup.fault or '')
 
     def _input_problem(self, t: float, detail: bool = True) -> str | None:
         return self._in.problem(t, detail)
 
     def _count_commanders(self, now: bool = False) -> None:
         """Count the other publishers of the valve commands (a graph query, about 15 µs),
-        every ``COMMANDERS_CHECK_S`` or ``now``."""
+        every ``COMMANDERS_CHECK_S`` or ``now``.
+        """
         self._commanders_countdown -= 1
         if now or self._commanders_countdown <= 0:
             self._commanders_countdown = self._commanders_every
             self._in.other_commanders = self.count_publishers(self._in.valve_topic) - 1
 
     def _waiting_message(self, t: float) -> str:
-        clock = " and /clock" if self._use_sim_time() and t == 0.0 else ""
-        return f"waiting for valid inputs{clock}: {self._input_problem(t, detail=False)}"
+        clock = ' and /clock' if self._use_sim_time() and t == 0.0 else ''
+        return f'waiting for valid inputs{clock}: {self._input_problem(t, detail=False)}'
 
     # ------------------------------------------------------------------ trajectory, reset
-    @_callback("~/joint_trajectory")
+    @_callback('~/joint_trajectory')
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         t = now_seconds(self)
         log = self.get_logger()
         refusal = self._sup.trajectory_refusal(self.lifecycle_state())
         if refusal is not None:
-            log.warn(f"trajectory rejected: {refusal}")
+            log.warn(f'trajectory rejected: {refusal}')
             return
         # RUNNING has a reference to blend from and to keep on a rejection; WAITING not
         waiting = self._sup.state is State.WAITING
-        goes_on = "" if waiting else "; the running one goes on"
+        goes_on = '' if waiting else '; the running one goes on'
         # the size, the duration and the start stamp first: they cost nothing, and a
         # trajectory too large is told so, not that the inputs went stale meanwhile
         m = self._machine
@@ -522,11 +531,11 @@ class FunnelControllerNode(LifecycleNode):
             msg = joint_trajectory.screen(msg, t, limits)
         except TrajectoryError as exc:
             self._counters.rejected += 1
-            log.warn(f"trajectory rejected: {exc}{goes_on}")
+            log.warn(f'trajectory rejected: {exc}{goes_on}')
             return
         problem = self._input_problem(t)
         if problem is not None:
-            log.warn(f"trajectory rejected: inputs not valid: {problem}")
+            log.warn(f'trajectory rejected: inputs not valid: {problem}')
             return
         assert self._in.q is not None
         try:
@@ -535,7 +544,7 @@ class FunnelControllerNode(LifecycleNode):
                 m.q_upper, self._params.joints, limits, self._params.min_blend_time)
         except (MessageError, TrajectoryError) as exc:
             self._counters.rejected += 1
-            log.warn(f"trajectory rejected: {exc}{goes_on}")
+            log.warn(f'trajectory rejected: {exc}{goes_on}')
             return
         with self._command_lock:
             rearm, refusal = self._sup.trajectory_accepted()
@@ -548,9 +557,9 @@ class FunnelControllerNode(LifecycleNode):
         # the funnel's time starts with the trajectory: at its stamp when that lies ahead
         # (until then the funnel stays at its opening width F(0))
         self._controller.restart_funnel(max(t, new.start_time))
-        log.info(f"trajectory accepted: {len(msg.points)} points, reaches "
-                 f"{format_vector(new.final_position)} rad at t = {spliced.end_time:.3f} s "
-                 f"(in {spliced.end_time - t:.3f} s)")
+        log.info(f'trajectory accepted: {len(msg.points)} points, reaches '
+                 f'{format_vector(new.final_position)} rad at t = {spliced.end_time:.3f} s '
+                 f'(in {spliced.end_time - t:.3f} s)')
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
@@ -567,31 +576,32 @@ class FunnelControllerNode(LifecycleNode):
             if refusal is not None:
                 response.message = refusal
             else:
-                response.message = (f"reset: holding {format_vector(self._in.q)} rad from the "
-                                    "next control tick")
+                response.message = (f'reset: holding {format_vector(self._in.q)} rad from the '
+                                    'next control tick')
         except Exception as exc:  # noqa: BLE001 - a service callback must not raise
-            self._internal_error("~/reset", exc)
+            self._internal_error('~/reset', exc)
             response.success = False
-            response.message = f"internal error: {exc}"
+            response.message = f'internal error: {exc}'
         if response.success:
-            self.get_logger().info(f"~/reset: {response.message}")
+            self.get_logger().info(f'~/reset: {response.message}')
         else:
-            self.get_logger().warn(f"~/reset refused: {response.message}")
+            self.get_logger().warn(f'~/reset refused: {response.message}')
         return response
 
     def _rearm(self, t: float, why: str) -> None:
         """The Supervisor re-armed: hold the measured position with a fresh controller
-        state."""
+        state.
+        """
         assert self._in.q is not None and self._controller is not None
         self._trajectory = WaypointTrajectory.hold(self._in.q, t)
         self._controller.reset()
         self._controller.restart_funnel(t)
         self._valve_watchdog.reset()
         self._t_last_step = None
-        self.get_logger().info(f"running ({why}): holding {format_vector(self._in.q)} rad")
+        self.get_logger().info(f'running ({why}): holding {format_vector(self._in.q)} rad')
 
     # ------------------------------------------------------------------ control loop
-    @_callback("control loop")
+    @_callback('control loop')
     def _on_tick(self) -> None:
         if not self._sup.active:
             return
@@ -599,9 +609,9 @@ class FunnelControllerNode(LifecycleNode):
         self._tick_wall = time.monotonic()
         if self._loop.resumed():
             # the first tick after the watchdog's ERROR: the statuses say the state again
-            self._status.timing(Level.OK, f"loop at {self._params.rate_hz:g} Hz")
+            self._status.timing(Level.OK, f'loop at {self._params.rate_hz:g} Hz')
             if self._sup.fault is not None:
-                self._status.control(Level.ERROR, f"fault (0 V): {self._sup.fault}")
+                self._status.control(Level.ERROR, f'fault (0 V): {self._sup.fault}')
         if self._phase_lock is not None:
             self._set_timer_period(self._phase_lock.on_tick())
         if self._t_last_tick is not None and t < self._t_last_tick:
@@ -637,7 +647,7 @@ class FunnelControllerNode(LifecycleNode):
         if decision.command is Command.NOTHING:
             return
         self._status.inputs(None)
-        if self._params.trigger == "timer":
+        if self._params.trigger == 'timer':
             self._step(t)
         else:
             # the step runs once the next joint and pressure samples are in (within one
@@ -648,21 +658,23 @@ class FunnelControllerNode(LifecycleNode):
 
     def _set_timer_period(self, period_s: float | None) -> None:
         """Change the timer's period (the tick phase lock's move and its undo); rcl keeps
-        the next call time, so the change acts from the tick after next."""
+        the next call time, so the change acts from the tick after next.
+        """
         if period_s is not None:
             self._timer.timer_period_ns = int(round(period_s * 1e9))
 
     def _clock_jumped_back(self, t: float) -> None:
         """A simulated clock restarted: every time held is from the old time line."""
-        self._enter_fault(f"the clock jumped back from {self._t_last_tick:.3f} s to "
-                          f"{t:.3f} s")
+        self._enter_fault(f'the clock jumped back from {self._t_last_tick:.3f} s to '
+                          f'{t:.3f} s')
         self._in.clear()
         self._t_last_tick = self._t_last_step = None
 
     def _loop_was_late(self, t: float) -> bool:
         """True when this tick comes late (the late-tick rule, loop_watchdog.py): a fault
         said before anything is commanded. The inputs are not judged on this tick, whose
-        callbacks are still queued behind it: the reason is the loop's, not the sensors'."""
+        callbacks are still queued behind it: the reason is the loop's, not the sensors'.
+        """
         last, self._t_last_tick = self._t_last_tick, t
         late = self._loop.late(last, t)
         if late is None:
@@ -674,7 +686,7 @@ class FunnelControllerNode(LifecycleNode):
     def _watchdog_error(self, exc: Exception) -> bool:
         if not self.context.ok():
             return False
-        self.get_logger().error(f"loop watchdog: {exc!r}", throttle_duration_sec=10.0)
+        self.get_logger().error(f'loop watchdog: {exc!r}', throttle_duration_sec=10.0)
         return True
 
     def _check_loop(self, now: float) -> None:
@@ -697,8 +709,8 @@ class FunnelControllerNode(LifecycleNode):
                 and t - self._t_last_tick > self._period + self._params.stale_timeout):
             # trigger samples: a sample queued behind a stall must not step before the
             # tick that judges the stall
-            self._enter_fault(f"control loop late: a step {(t - self._t_last_tick) * 1e3:.0f} "
-                              "ms after its tick; no catch-up command")
+            self._enter_fault(f'control loop late: a step {(t - self._t_last_tick) * 1e3:.0f} '
+                              'ms after its tick; no catch-up command')
             return
         if self._pending_gains is not None:
             self._apply_gains(t)
@@ -720,9 +732,9 @@ class FunnelControllerNode(LifecycleNode):
         u_arr = np.asarray(out.u, dtype=float)
         u = u_arr.tolist() if u_arr.shape == (3,) else []
         if len(u) != 3 or not all(map(math.isfinite, u)):
-            self._enter_fault(f"controller {self._params.controller} returned the command "
-                              f"{u_arr}: not 3 "
-                              "finite values")
+            self._enter_fault(f'controller {self._params.controller} returned the command '
+                              f'{u_arr}: not 3 '
+                              'finite values')
             return
         u_max = self._u_max
         u = [min(max(v, -u_max), u_max) for v in u]
@@ -748,37 +760,39 @@ class FunnelControllerNode(LifecycleNode):
         if self._plots is not None:
             self._plots.publish(t, reference, out.signals, self._counters.compute_s)
         finished = t >= self._trajectory.end_time
-        what = "holding position" if finished else "following trajectory"
+        what = 'holding position' if finished else 'following trajectory'
         if self._trajectory.clamps:
             # the last line of the trajectory checks clamped the reference (trajectory.py)
-            self._status.control(Level.WARN, f"{what}; reference clamped "
-                                 f"{self._trajectory.clamps} "
-                         f"times (last {self._trajectory.last_clamp})")
+            self._status.control(Level.WARN, f'{what}; reference clamped '
+                                 f'{self._trajectory.clamps} '
+                         f'times (last {self._trajectory.last_clamp})')
         else:
             self._status.control(Level.OK, what)
 
     def _apply_gains(self, t: float) -> None:
         """New gains at a step: the controller keeps its learned state (weights, observer,
         integrators, filters) where it still means something (``with_gains``, as
-        control_toolbox's PID keeps its integrator); what the change resets is logged."""
+        control_toolbox's PID keeps its integrator); what the change resets is logged.
+        """
         self._gains, self._pending_gains = self._pending_gains, None
         assert self._controller is not None
-        with_gains = getattr(self._controller, "with_gains", None)
+        with_gains = getattr(self._controller, 'with_gains', None)
         if callable(with_gains):
             self._controller, reset = with_gains(self._gains, t)
-            kept = ("learned state kept" if not reset else
-                    "learned state kept except: " + "; ".join(reset))
+            kept = ('learned state kept' if not reset else
+                    'learned state kept except: ' + '; '.join(reset))
         else:
             self._controller = self._build_controller(self._gains)
             self._controller.restart_funnel(t)
-            kept = "controller rebuilt: its learned state is reset (it cannot keep it)"
+            kept = 'controller rebuilt: its learned state is reset (it cannot keep it)'
         self._counters.gains_change = kept
-        self.get_logger().info(f"gains changed: {kept}; the trajectory goes on")
+        self.get_logger().info(f'gains changed: {kept}; the trajectory goes on')
 
     # ------------------------------------------------------------------ outputs
     def _publish_command(self, u: FloatArray | list[float]) -> None:
         """``u`` (V, the contract's sense) on /valve_voltages, through the bridge mapping
-        (valve_sign * valve_scale); nothing while not active (no publisher)."""
+        (valve_sign * valve_scale); nothing while not active (no publisher).
+        """
         with self._command_lock:
             publisher = self._pub_valves
             if publisher is None:
@@ -805,21 +819,22 @@ class FunnelControllerNode(LifecycleNode):
             self._fault_latched(reason)
 
     def _fault_latched(self, reason: str) -> None:
-        self.get_logger().error(f"fail-safe, valves at 0 V: {reason}. Resumes on ~/reset (or "
-                                "deactivate, then activate) once the inputs are valid")
-        self._status.control(Level.ERROR, f"fault (0 V): {reason}")
+        self.get_logger().error(f'fail-safe, valves at 0 V: {reason}. Resumes on ~/reset (or '
+                                'deactivate, then activate) once the inputs are valid')
+        self._status.control(Level.ERROR, f'fault (0 V): {reason}')
 
     def _internal_error(self, what: str, exc: Exception) -> None:
         if self._sup.fault is None:
-            self.get_logger().error(f"error in {what}:\n{traceback.format_exc()}")
+            self.get_logger().error(f'error in {what}:\n{traceback.format_exc()}')
         try:
-            self._enter_fault(f"error in {what}: {exc!r}")
+            self._enter_fault(f'error in {what}: {exc!r}')
         except Exception:  # noqa: BLE001 - e.g. the context is shutting down
             pass
 
     def _diagnostic_values(self) -> dict[str, dict[str, str]]:
         """The key/values of each diagnostic task (called at every publication, from any
-        thread: reads only, except the delay minimum it takes)."""
+        thread: reads only, except the delay minimum it takes).
+        """
         tick = self._tick_wall
         return diagnostic_values(
             t=now_seconds(self), params=self._params, sup=self._sup,
@@ -843,5 +858,5 @@ def main(args: list[str] | None = None) -> int:
     return run_node(lambda context: FunnelControllerNode(context=context), NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -19,7 +19,7 @@ from exca_funnel_control.ros.parameters import ControllerParameters
 from exca_funnel_control.safety.supervisor import Supervisor
 
 #: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
-TASKS = ("inputs", "control", "timing")
+TASKS = ('inputs', 'control', 'timing')
 
 
 class ControllerStatus:
@@ -32,10 +32,10 @@ class ControllerStatus:
 
     def control(self, level: Level, message: str) -> None:
         """The control task's status (the Supervisor's state and what it does)."""
-        self._reporter.update(level, message, "control")
+        self._reporter.update(level, message, 'control')
 
     def timing(self, level: Level, message: str) -> None:
-        self._reporter.update(level, message, "timing")
+        self._reporter.update(level, message, 'timing')
 
     def lifecycle(self, message: str) -> None:
         """Not active: no task is OK (the node commands nothing)."""
@@ -44,11 +44,12 @@ class ControllerStatus:
 
     def inputs(self, problem: str | None) -> None:
         """OK with no problem, else WARN (the node judges them in WAITING and RUNNING; a
-        fault's ERROR is the control task's)."""
+        fault's ERROR is the control task's).
+        """
         if problem is None:
-            self._reporter.update(Level.OK, "inputs valid", "inputs")
+            self._reporter.update(Level.OK, 'inputs valid', 'inputs')
         else:
-            self._reporter.update(Level.WARN, problem, "inputs")
+            self._reporter.update(Level.WARN, problem, 'inputs')
 
     def publish(self) -> None:
         """Publish the statuses now, with fresh values."""
@@ -63,11 +64,11 @@ class LoopCounters:
     compute_max_s: float = 0.0     # the longest so far (s)
     late_ticks: int = 0
     rejected: int = 0              # messages rejected (inputs, trajectories)
-    gains_change: str = ""         # what the last run-time gains change kept
+    gains_change: str = ''         # what the last run-time gains change kept
 
 
-def _age(t: float, since: float | None, fmt: str = ".3f") -> str:
-    return "none" if since is None else format(t - since, fmt)
+def _age(t: float, since: float | None, fmt: str = '.3f') -> str:
+    return 'none' if since is None else format(t - since, fmt)
 
 
 def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor,
@@ -81,32 +82,32 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
     running reference (or None); ``tick_age_s`` the wall time since the last tick;
     ``phase_moves`` the tick phase lock's moves (None: off).
     """
-    ages = {f"{inp.topic.strip('/')}_age_s": "none" if inp.age(t) is None
-            else f"{inp.age(t):.3f}" for inp in (inputs.joints, inputs.pressure_stream)}
+    ages = {f"{inp.topic.strip('/')}_age_s": 'none' if inp.age(t) is None
+            else f'{inp.age(t):.3f}' for inp in (inputs.joints, inputs.pressure_stream)}
     delay = inputs.joints.take_delay_min()
     return {
-        "inputs": {
-            "emergency_stop": str(sup.estop_pressed).lower(),
-            "estop_heartbeat_age_s": _age(t, inputs.estop_rx_s),
-            "estop_heartbeat_timeout_s": f"{params.estop_heartbeat_timeout:g}",
-            **ages, "joint_states_delay_s": "none" if delay is None else f"{delay:.4f}",
-            "stamp_source": params.stamp_source, "joints": ",".join(params.joints),
-            "rejected_messages": str(counters.rejected)},
-        "control": {
-            "state": sup.state.value, "lifecycle": lifecycle,
-            "controller": params.controller,
-            "deadband_V": "" if deadband_V is None else f"{deadband_V:g}",
-            "deadband_source": "measured" if params.commissioned else "machine file",
-            "fault": sup.fault or "",
-            "valve_voltages_V": format_vector(u, 3),
-            "trajectory_end_s": "" if trajectory is None else f"{trajectory.end_time:.3f}",
-            "reference_clamps": "0" if trajectory is None else str(trajectory.clamps),
-            "valve_command_publishers": str(inputs.other_commanders + 1),
-            "last_gains_change": counters.gains_change},
-        "timing": {
-            "rate_hz": f"{params.rate_hz:g}", "trigger": params.trigger,
-            "last_tick_age_ms": "none" if tick_age_s is None else f"{tick_age_s * 1e3:.1f}",
-            "step_compute_time_ms": f"{counters.compute_s * 1e3:.3f}",
-            "step_compute_time_max_ms": f"{counters.compute_max_s * 1e3:.3f}",
-            "late_ticks": str(counters.late_ticks),
-            "tick_phase_moves": "off" if phase_moves is None else str(phase_moves)}}
+        'inputs': {
+            'emergency_stop': str(sup.estop_pressed).lower(),
+            'estop_heartbeat_age_s': _age(t, inputs.estop_rx_s),
+            'estop_heartbeat_timeout_s': f'{params.estop_heartbeat_timeout:g}',
+            **ages, 'joint_states_delay_s': 'none' if delay is None else f'{delay:.4f}',
+            'stamp_source': params.stamp_source, 'joints': ','.join(params.joints),
+            'rejected_messages': str(counters.rejected)},
+        'control': {
+            'state': sup.state.value, 'lifecycle': lifecycle,
+            'controller': params.controller,
+            'deadband_V': '' if deadband_V is None else f'{deadband_V:g}',
+            'deadband_source': 'measured' if params.commissioned else 'machine file',
+            'fault': sup.fault or '',
+            'valve_voltages_V': format_vector(u, 3),
+            'trajectory_end_s': '' if trajectory is None else f'{trajectory.end_time:.3f}',
+            'reference_clamps': '0' if trajectory is None else str(trajectory.clamps),
+            'valve_command_publishers': str(inputs.other_commanders + 1),
+            'last_gains_change': counters.gains_change},
+        'timing': {
+            'rate_hz': f'{params.rate_hz:g}', 'trigger': params.trigger,
+            'last_tick_age_ms': 'none' if tick_age_s is None else f'{tick_age_s * 1e3:.1f}',
+            'step_compute_time_ms': f'{counters.compute_s * 1e3:.3f}',
+            'step_compute_time_max_ms': f'{counters.compute_max_s * 1e3:.3f}',
+            'late_ticks': str(counters.late_ticks),
+            'tick_phase_moves': 'off' if phase_moves is None else str(phase_moves)}}

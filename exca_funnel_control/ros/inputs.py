@@ -59,16 +59,16 @@ class ControllerInputs:
 
     def __init__(self, params: ControllerParameters) -> None:
         self._p = params
-        self.joints = InputStream("/joint_states", changes="header.stamp has not changed")
-        self.pressure_stream = InputStream("/cylinder_pressures",
-                                           changes="none of the 6 values has changed")
+        self.joints = InputStream('/joint_states', changes='header.stamp has not changed')
+        self.pressure_stream = InputStream('/cylinder_pressures',
+                                           changes='none of the 6 values has changed')
         self.q: FloatArray | None = None
         self.qd: FloatArray | None = None
         self.t_sample: float | None = None
         self.pressures: FloatArray | None = None
         self.estop_rx_s: float | None = None
         self.other_commanders = 0
-        self.valve_topic = "/valve_voltages"
+        self.valve_topic = '/valve_voltages'
         self._joint_check: JointStateCheck | None = None
         self._pressure_check: PressureCheck | None = None
         self._pressure_index: Any = None
@@ -82,12 +82,13 @@ class ControllerInputs:
     # ------------------------------------------------------------------ samples
     def joint_state(self, t: float, msg: JointState, sim_time: bool) -> bool:
         """A /joint_states message received at ``t`` (s): True if it is a new valid sample
-        (a repeated stamp is the same sample again); raises :class:`InputRejected`."""
+        (a repeated stamp is the same sample again); raises :class:`InputRejected`.
+        """
         assert self._joint_check is not None
         try:
             q, qd = joint_state_to_arrays(msg, self._p.joints)
             # stamp_source receive: the arrival is the sample time (a bridge without stamps)
-            stamp = (t if self._p.stamp_source == "receive"
+            stamp = (t if self._p.stamp_source == 'receive'
                      else time_to_seconds(msg.header.stamp))
             # every sample judged on arrival, against the last accepted one (monitor.py):
             # its stamp (ahead, behind, zero) unless the clock has not started, its
@@ -105,7 +106,8 @@ class ControllerInputs:
 
     def pressure_sample(self, t: float, msg: Float64MultiArray, sim_time: bool) -> None:
         """A /cylinder_pressures message received at ``t`` (s); raises
-        :class:`InputRejected`."""
+        :class:`InputRejected`.
+        """
         assert self._pressure_check is not None
         try:
             p = pressures_from_msg(msg)
@@ -134,7 +136,8 @@ class ControllerInputs:
     # ------------------------------------------------------------------ judgement
     def problem(self, t: float, detail: bool = True) -> str | None:
         """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
-        ahead), or the valves cannot be commanded (another node publishes them)."""
+        ahead), or the valves cannot be commanded (another node publishes them).
+        """
         m, timeout = self._p.monitor, self._p.stale_timeout
         problems = [p for p in (
             self.commanders_problem(),
@@ -144,37 +147,40 @@ class ControllerInputs:
             self.pressure_stream.problem(t, timeout,
                                          freeze_timeout_s=m.pressure_freeze_timeout_s,
                                          detail=detail)) if p]
-        return "; ".join(problems) if problems else None
+        return '; '.join(problems) if problems else None
 
     def heartbeat_problem(self, t: float, detail: bool = True) -> str | None:
         """The operator's dead-man (estop_heartbeat_timeout > 0): no /emergency_stop
-        message of either value for longer than the timeout."""
+        message of either value for longer than the timeout.
+        """
         timeout = self._p.estop_heartbeat_timeout
         if timeout <= 0.0:
             return None
         if self.estop_rx_s is None:
-            return (f"no /emergency_stop heartbeat received yet (estop_heartbeat_timeout "
-                    f"{timeout:g} s)")
+            return (f'no /emergency_stop heartbeat received yet (estop_heartbeat_timeout '
+                    f'{timeout:g} s)')
         age = t - self.estop_rx_s
         if age > timeout:
             if not detail:
-                return "/emergency_stop heartbeat lost"
-            return (f"/emergency_stop heartbeat lost: last message {age:.3f} s ago "
-                    f"(estop_heartbeat_timeout {timeout:g} s)")
+                return '/emergency_stop heartbeat lost'
+            return (f'/emergency_stop heartbeat lost: last message {age:.3f} s ago '
+                    f'(estop_heartbeat_timeout {timeout:g} s)')
         return None
 
     def commanders_problem(self) -> str | None:
         """Another publisher on the valve command topic: two nodes would drive the valves
-        in turn."""
+        in turn.
+        """
         if self.other_commanders <= 0:
             return None
-        return (f"{self.other_commanders} other publisher(s) on {self.valve_topic}: only one "
-                "node may command the valves (a second controller or a test tool running?)")
+        return (f'{self.other_commanders} other publisher(s) on {self.valve_topic}: only one '
+                'node may command the valves (a second controller or a test tool running?)')
 
     def reset_wait(self) -> str | None:
         """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
-        valid samples in a row of that stream (issue 17, 7c), or None."""
+        valid samples in a row of that stream (issue 17, 7c), or None.
+        """
         n = self._p.monitor.reset_valid_samples
         waits = [w for w in (self.joints.reset_problem(n),
                              self.pressure_stream.reset_problem(n)) if w]
-        return "; ".join(waits) if waits else None
+        return '; '.join(waits) if waits else None

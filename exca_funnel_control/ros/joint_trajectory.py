@@ -26,7 +26,8 @@ from exca_funnel_control.ros.common import (
 
 def screen(msg: JointTrajectory | bytes, t: float, limits: Any) -> JointTrajectory:
     """The cheap checks at node-clock time ``t`` (s); ``msg`` raw (bytes: judged by its
-    size before rclpy builds the message) or built. Returns the message."""
+    size before rclpy builds the message) or built. Returns the message.
+    """
     if isinstance(msg, bytes):
         msg = trajectory_msg_from_serialized(msg, limits.max_points)
     if msg.points:
@@ -42,7 +43,8 @@ def build(msg: JointTrajectory, t: float, q: Any, running: WaypointTrajectory | 
     """``(new, spliced)``: the trajectory of ``msg`` received at ``t`` (s), and the
     reference to follow: ``new`` blended (over at least ``min_blend_s``) from the running
     reference at ``t``, or from a hold of the measured ``q`` (rad) when none runs; every
-    sample within the limits, clamped as the last line (counted in its clamps)."""
+    sample within the limits, clamped as the last line (counted in its clamps).
+    """
     new = trajectory_from_msg(msg, t, q_lower, q_upper, names=joints, limits=limits)
     current = Reference.hold(q) if running is None else running.sample(t)
     spliced = new.splice(current, t, min_blend_s)

@@ -24,28 +24,29 @@ FloatArray = NDArray[np.float64]
 #: Plot topics (``~/<name>``, sensor_msgs/JointState): the ControlOutput signal (and its
 #: factor to SI) in the position, velocity and effort field.
 SIGNAL_TOPICS: dict[str, tuple[tuple[str, float] | None, ...]] = {
-    "tracking_error": (("e1", 1.0), ("e2", 1.0), ("e3", 1e3)),
-    "funnel_bounds": (("F1", 1.0), ("F2", 1.0), ("F3", 1e3)),
-    "transformed_errors": (("z1", 1.0), ("z2", 1.0), ("z3", 1.0)),
-    "virtual_controls": (None, ("alpha1", 1.0), ("alpha2", 1e3)),
-    "nn_estimates": (None, ("nn2", 1.0), ("nn3", 1e3)),
-    "estimated_state": (("q_est", 1.0), ("qd_est", 1.0), ("force_kN", 1e3)),
+    'tracking_error': (('e1', 1.0), ('e2', 1.0), ('e3', 1e3)),
+    'funnel_bounds': (('F1', 1.0), ('F2', 1.0), ('F3', 1e3)),
+    'transformed_errors': (('z1', 1.0), ('z2', 1.0), ('z3', 1.0)),
+    'virtual_controls': (None, ('alpha1', 1.0), ('alpha2', 1e3)),
+    'nn_estimates': (None, ('nn2', 1.0), ('nn3', 1e3)),
+    'estimated_state': (('q_est', 1.0), ('qd_est', 1.0), ('force_kN', 1e3)),
 }
 
 
 class PlotPublishers:
     """``~/reference``, the :data:`SIGNAL_TOPICS` and ``~/step_compute_time``, as lifecycle
-    publishers of ``node`` (they publish only while it is active)."""
+    publishers of ``node`` (they publish only while it is active).
+    """
 
     def __init__(self, node: LifecycleNode) -> None:
         self._node = node
 
         def create(kind: Any, name: str) -> Any:
-            return node.create_lifecycle_publisher(kind, f"~/{name}", RELIABLE_QOS,
+            return node.create_lifecycle_publisher(kind, f'~/{name}', RELIABLE_QOS,
                                                    event_callbacks=QUIET_PUBLISHER)
-        self._reference = create(JointState, "reference")
+        self._reference = create(JointState, 'reference')
         self._signals = {name: create(JointState, name) for name in SIGNAL_TOPICS}
-        self._compute = create(Float64, "step_compute_time")
+        self._compute = create(Float64, 'step_compute_time')
 
     def publish(self, t: float, reference: Reference, signals: Mapping[str, FloatArray],
                 compute_s: float) -> None:

@@ -32,14 +32,14 @@ from exca_funnel_control.ros.common import (
 )
 from exca_funnel_control.safety.monitor import MonitorSettings
 
-GAINS_PREFIX = "gains."
-MONITOR_PREFIX = "monitor."
+GAINS_PREFIX = 'gains.'
+MONITOR_PREFIX = 'monitor.'
 #: values of the ``trigger`` parameter: what starts a control step
-TRIGGERS = ("timer", "samples")
+TRIGGERS = ('timer', 'samples')
 #: values of the ``stamp_source`` parameter: what a sample's time is
-STAMP_SOURCES = ("header", "receive")
+STAMP_SOURCES = ('header', 'receive')
 #: gains fields fixed by the ``controller`` parameter, not declared on their own
-FIXED_GAINS = ("variant",)
+FIXED_GAINS = ('variant',)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,73 +94,73 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
     ParameterError, rclpy.exceptions.ParameterException
         A value breaks its rule.
     """
-    def declare(name: str, default: Any, description: str, unit: str = "", **kw: Any) -> Any:
+    def declare(name: str, default: Any, description: str, unit: str = '', **kw: Any) -> Any:
         return declare_parameter(node, name, default, description, unit, **kw)
 
-    kind = _one_of("controller", declare(
-        "controller", "C1", "core controller: C1 adaptive funnel backstepping, C2 "
-        "constant funnels, C3 adaptive NN backstepping without funnel, PID baseline",
-        constraints="one of " + ", ".join(CONTROLLERS)), CONTROLLERS)
+    kind = _one_of('controller', declare(
+        'controller', 'C1', 'core controller: C1 adaptive funnel backstepping, C2 '
+        'constant funnels, C3 adaptive NN backstepping without funnel, PID baseline',
+        constraints='one of ' + ', '.join(CONTROLLERS)), CONTROLLERS)
     autostart = declare(
-        "autostart", False, "configure and activate at start (simulation and demos); "
-        "false: start unconfigured and wait for the lifecycle transitions, as a real bench "
-        "does")
+        'autostart', False, 'configure and activate at start (simulation and demos); '
+        'false: start unconfigured and wait for the lifecycle transitions, as a real bench '
+        'does')
     hardware_id = declare(
-        "hardware_id", "excavator_arm", "DiagnosticStatus.hardware_id of the statuses (the "
-        "machine this controller drives)")
-    rate_hz = declare("rate_hz", 100.0, "control loop rate", "Hz", min=1.0, max=1000.0)
-    trigger = _one_of("trigger", declare(
-        "trigger", "timer", "what starts a control step: timer = each tick of the rate_hz "
-        "timer, with the newest samples; samples = the first /joint_states and "
-        "/cylinder_pressures samples that have both arrived after each tick, so the command "
-        "follows the samples by the step time alone (the tick still judges the inputs and "
-        "the faults)", constraints="timer or samples"), TRIGGERS)
+        'hardware_id', 'excavator_arm', 'DiagnosticStatus.hardware_id of the statuses (the '
+        'machine this controller drives)')
+    rate_hz = declare('rate_hz', 100.0, 'control loop rate', 'Hz', min=1.0, max=1000.0)
+    trigger = _one_of('trigger', declare(
+        'trigger', 'timer', 'what starts a control step: timer = each tick of the rate_hz '
+        'timer, with the newest samples; samples = the first /joint_states and '
+        '/cylinder_pressures samples that have both arrived after each tick, so the command '
+        'follows the samples by the step time alone (the tick still judges the inputs and '
+        'the faults)', constraints='timer or samples'), TRIGGERS)
     stale_timeout = declare(
-        "stale_timeout", 0.05, "largest age of /joint_states and /cylinder_pressures (by "
-        "receive time) before the controller fails safe; also the longest the control loop "
-        "may be late or silent", "s", min=1e-3, max=10.0)
+        'stale_timeout', 0.05, 'largest age of /joint_states and /cylinder_pressures (by '
+        'receive time) before the controller fails safe; also the longest the control loop '
+        'may be late or silent', 's', min=1e-3, max=10.0)
     min_blend = declare(
-        "min_blend_time", 0.1, "shortest blend from the running reference into a new "
-        "trajectory whose first point is due sooner", "s", min=1e-3, max=10.0)
+        'min_blend_time', 0.1, 'shortest blend from the running reference into a new '
+        'trajectory whose first point is due sooner', 's', min=1e-3, max=10.0)
     publish_signals = declare(
-        "publish_signals", True, "publish the reference and the controller's internals on "
+        'publish_signals', True, "publish the reference and the controller's internals on "
         "~/reference, ~/tracking_error, ~/funnel_bounds, ... (for plots)")
     machine_file = declare(
-        "machine_file", "", "machine description YAML ('' = the packaged "
+        'machine_file', '', "machine description YAML ('' = the packaged "
         "config/excavator.yaml)")
     urdf_file = declare(
-        "urdf_file", "", "URDF of the arm ('' = the packaged config/excavator.urdf)")
+        'urdf_file', '', "URDF of the arm ('' = the packaged config/excavator.urdf)")
     measured_deadband = declare(
-        "measured_deadband_V", -1.0, "valve deadband measured on the machine by 'exca_eval "
+        'measured_deadband_V', -1.0, "valve deadband measured on the machine by 'exca_eval "
         "deadband --ros' (README, 'Before C1 runs a machine'): the controller compensates it "
         "instead of the machine file's deadband_V, and its gains default to those for a "
-        "measured deadband (control.factory.COMMISSIONED_GAINS); negative = not measured", "V",
+        "measured deadband (control.factory.COMMISSIONED_GAINS); negative = not measured", 'V',
         min=-1.0, max=MAX_DEADBAND_V)
     # --- the bridge mapping (its rules: check_mapping, at configure)
     joints = declare(
-        "joints", list(JOINT_NAMES), "names of the boom, arm and bucket joints on "
+        'joints', list(JOINT_NAMES), "names of the boom, arm and bucket joints on "
         "/joint_states and in trajectories, in that order (as joint_trajectory_controller's "
-        "joints)", constraints="3 distinct non-empty names")
+        "joints)", constraints='3 distinct non-empty names')
     pressure_layout = declare(
-        "pressure_layout", list(PRESSURE_LABELS), "what each of the 6 values of "
-        "/cylinder_pressures is, in message order", constraints="an order of "
-        + ", ".join(PRESSURE_LABELS))
+        'pressure_layout', list(PRESSURE_LABELS), 'what each of the 6 values of '
+        '/cylinder_pressures is, in message order', constraints='an order of '
+        + ', '.join(PRESSURE_LABELS))
     valve_sign = declare(
-        "valve_sign", [1, 1, 1], "polarity of each valve (boom, arm, bucket): -1 when the "
-        "bridge's positive command retracts the cylinder", constraints="each 1 or -1")
+        'valve_sign', [1, 1, 1], "polarity of each valve (boom, arm, bucket): -1 when the "
+        "bridge's positive command retracts the cylinder", constraints='each 1 or -1')
     valve_scale = declare(
-        "valve_scale", [1.0, 1.0, 1.0], "what the bridge takes per volt of command (boom, "
-        "arm, bucket): /valve_voltages carries valve_sign * valve_scale * u",
+        'valve_scale', [1.0, 1.0, 1.0], 'what the bridge takes per volt of command (boom, '
+        'arm, bucket): /valve_voltages carries valve_sign * valve_scale * u',
         min=1e-3, max=1e3)
-    stamp_source = _one_of("stamp_source", declare(
-        "stamp_source", "header", "what a sample's time is: header = header.stamp (needs "
+    stamp_source = _one_of('stamp_source', declare(
+        'stamp_source', 'header', "what a sample's time is: header = header.stamp (needs "
         "the clocks synchronised); receive = its arrival on this node's clock, for a bridge "
-        "that leaves header.stamp zero or constant", constraints="header or receive"),
+        "that leaves header.stamp zero or constant", constraints='header or receive'),
         STAMP_SOURCES)
     heartbeat = declare(
-        "estop_heartbeat_timeout", 0.0, "operator dead-man: with a value > 0, fail safe when "
-        "no /emergency_stop message (of either value) has arrived for this long; 0 = off",
-        "s", min=0.0, max=60.0)
+        'estop_heartbeat_timeout', 0.0, 'operator dead-man: with a value > 0, fail safe when '
+        'no /emergency_stop message (of either value) has arrived for this long; 0 = off',
+        's', min=0.0, max=60.0)
     gains = declare_dataclass_parameters(
         node, GAINS_PREFIX, gains_class(kind),
         defaults=default_gains(kind, commissioned=measured_deadband >= 0.0), fixed=FIXED_GAINS)
@@ -198,19 +198,19 @@ def check_mapping(p: ControllerParameters) -> BridgeMapping:
     """The bridge mapping's rules (configure); raises ParameterError naming the rule."""
     names = list(p.joints)
     if len(names) != 3 or len(set(names)) != 3 or not all(names):
-        raise ParameterError(f"parameter joints = {names!r}: must be 3 distinct non-empty "
-                             "names (boom, arm, bucket)")
+        raise ParameterError(f'parameter joints = {names!r}: must be 3 distinct non-empty '
+                             'names (boom, arm, bucket)')
     layout = list(p.pressure_layout)
     if sorted(layout) != sorted(PRESSURE_LABELS):
         raise ParameterError(f"parameter pressure_layout = {layout!r}: must name each of "
                              f"{', '.join(PRESSURE_LABELS)} once")
     signs = list(p.valve_sign)
     if len(signs) != 3 or any(s not in (1, -1) for s in signs):
-        raise ParameterError(f"parameter valve_sign = {signs!r}: must be 3 values, each "
-                             "1 or -1 (boom, arm, bucket)")
+        raise ParameterError(f'parameter valve_sign = {signs!r}: must be 3 values, each '
+                             '1 or -1 (boom, arm, bucket)')
     if len(p.valve_scale) != 3:
-        raise ParameterError(f"parameter valve_scale = {list(p.valve_scale)!r}: must be 3 "
-                             "values (boom, arm, bucket)")
+        raise ParameterError(f'parameter valve_scale = {list(p.valve_scale)!r}: must be 3 '
+                             'values (boom, arm, bucket)')
     index = [layout.index(label) for label in PRESSURE_LABELS]
     factor = [float(s) * float(k) for s, k in zip(signs, p.valve_scale)]
     return BridgeMapping(None if index == list(range(6)) else np.array(index),
@@ -225,7 +225,7 @@ def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,
     gains' rules (the node applies it at its next control step).
     """
     for p in parameters:
-        if p.name == "use_sim_time" and bool(p.value) != use_sim_time:
+        if p.name == 'use_sim_time' and bool(p.value) != use_sim_time:
             return None, ("use_sim_time is fixed at start (like rate_hz): the loop's clock "
                           "cannot change under a running controller; restart the node "
                           "with it")

@@ -31,7 +31,8 @@ SIM_CLOCK_SILENCE_S = 1.0
 @dataclasses.dataclass(frozen=True)
 class LoopVerdict:
     """``silent``: the ERROR to report now (once per silence); ``stalled``: the fault to
-    latch (None: none)."""
+    latch (None: none).
+    """
 
     silent: str | None = None
     stalled: str | None = None
@@ -52,17 +53,17 @@ class LoopWatch:
         if self.sim_time:
             if silent_s > SIM_CLOCK_SILENCE_S and not self.silent:
                 self.silent = True
-                return LoopVerdict(silent=f"control loop not running: no tick for "
-                                   f"{silent_s:.1f} s of wall time (no /clock?)")
+                return LoopVerdict(silent=f'control loop not running: no tick for '
+                                   f'{silent_s:.1f} s of wall time (no /clock?)')
             return LoopVerdict()
         silent = stalled = None
         if silent_s > WATCHDOG_PERIODS * self.period_s and not self.silent:
             self.silent = True
-            silent = (f"control loop not running: no tick for {silent_s * 1e3:.0f} ms "
-                      f"(period {self.period_s * 1e3:g} ms)")
+            silent = (f'control loop not running: no tick for {silent_s * 1e3:.0f} ms '
+                      f'(period {self.period_s * 1e3:g} ms)')
         if silent_s > self.stale_timeout_s and not faulted:
-            stalled = (f"control loop stalled: no tick for {silent_s * 1e3:.0f} ms "
-                       f"(stale_timeout {self.stale_timeout_s * 1e3:g} ms)")
+            stalled = (f'control loop stalled: no tick for {silent_s * 1e3:.0f} ms '
+                       f'(stale_timeout {self.stale_timeout_s * 1e3:g} ms)')
         return LoopVerdict(silent, stalled)
 
     def resumed(self) -> bool:
@@ -72,17 +73,19 @@ class LoopWatch:
 
     def late(self, t_last: float | None, t: float) -> str | None:
         """The late-tick rule: the fault if the tick at ``t`` (s, node clock) comes more
-        than one period plus ``stale_timeout`` after the one at ``t_last``, else None."""
+        than one period plus ``stale_timeout`` after the one at ``t_last``, else None.
+        """
         if t_last is None or t - t_last <= self.period_s + self.stale_timeout_s:
             return None
-        return (f"control loop late: {(t - t_last) * 1e3:.0f} ms since the last tick "
-                f"(period {self.period_s * 1e3:g} ms, stale_timeout "
-                f"{self.stale_timeout_s * 1e3:g} ms); no catch-up command")
+        return (f'control loop late: {(t - t_last) * 1e3:.0f} ms since the last tick '
+                f'(period {self.period_s * 1e3:g} ms, stale_timeout '
+                f'{self.stale_timeout_s * 1e3:g} ms); no catch-up command')
 
 
 class WatchdogThread:
     """Calls ``check(time.monotonic())`` every ``period_s`` in a daemon thread; an
-    exception goes to ``on_error`` (which returns False to end the thread)."""
+    exception goes to ``on_error`` (which returns False to end the thread).
+    """
 
     def __init__(self, period_s: float, check: Callable[[float], None],
                  on_error: Callable[[Exception], bool], name: str) -> None:

@@ -64,8 +64,8 @@ FloatArray = NDArray[np.float64]
 
 #: sign of the joint motion for a positive valve voltage (the contract's physics)
 DIRECTION = (1.0, -1.0, -1.0)
-PRESSURE_NAMES = ("boom_cap", "boom_rod", "arm_cap", "arm_rod", "bucket_cap", "bucket_rod")
-VALVE_NAMES = ("boom", "arm", "bucket")
+PRESSURE_NAMES = ('boom_cap', 'boom_rod', 'arm_cap', 'arm_rod', 'bucket_cap', 'bucket_rod')
+VALVE_NAMES = ('boom', 'arm', 'bucket')
 
 
 class ImplausibleInput(ValueError):
@@ -80,13 +80,13 @@ class MonitorSettings:
     """
 
     max_joint_speed_rad_s: tuple[float, float, float] = gain_field(
-        (5.0, 10.0, 25.0), "largest joint speed the arm can reach (boom, arm, bucket); a "
-        "faster jump between two samples is implausible", "rad/s", 1e-3, 1e4)
+        (5.0, 10.0, 25.0), 'largest joint speed the arm can reach (boom, arm, bucket); a '
+        'faster jump between two samples is implausible', 'rad/s', 1e-3, 1e4)
     jump_margin_rad: float = gain_field(
-        0.02, "allowance for sensor noise in the jump check", "rad", 0.0, 10.0)
+        0.02, 'allowance for sensor noise in the jump check', 'rad', 0.0, 10.0)
     joint_limit_margin_rad: float = gain_field(
-        0.05, "how far beyond the joint limits (machine_file) a position is still plausible",
-        "rad", 0.0, 10.0)
+        0.05, 'how far beyond the joint limits (machine_file) a position is still plausible',
+        'rad', 0.0, 10.0)
     # Pressure range, from physics and the transducer's data, not from the simulator: a
     # gauge pressure cannot fall below vacuum, -0.1 MPa (a cavitating chamber, the load
     # overrunning the flow, reads 0 .. -0.1 MPa: normal operation, docs/faults.md); to it
@@ -99,10 +99,10 @@ class MonitorSettings:
     # a 4-20 mA high alarm (>= 21 mA, 106 % of a 25 MPa span: 26.6 MPa) is above it.
     pressure_min_Pa: float = gain_field(
         -0.7e6, "lowest plausible chamber pressure (gauge): vacuum (-0.1 MPa) less the "
-        "transducer's offset (0.2 MPa) and noise (0.4 MPa)", "Pa", -1e8, 1e8)
+        "transducer's offset (0.2 MPa) and noise (0.4 MPa)", 'Pa', -1e8, 1e8)
     pressure_max_Pa: float = gain_field(
-        25.0e6, "highest plausible chamber pressure (relief 20 MPa, its overshoot, offset "
-        "and noise)", "Pa", -1e8, 1e9)
+        25.0e6, 'highest plausible chamber pressure (relief 20 MPa, its overshoot, offset '
+        'and noise)', 'Pa', -1e8, 1e9)
     # A transducer that sticks (a frozen ADC channel, a bridge that holds a dead channel's
     # last value or clamps it to 0 Pa) repeats one value bit for bit. A live transducer
     # with noise well above one ADC step never does for more than a few samples; a quiet
@@ -111,86 +111,87 @@ class MonitorSettings:
     # MPa of noise). Off by default: a bench that replays constant pressures (the node
     # tests) would trip it.
     pressure_stuck_timeout_s: float = gain_field(
-        0.0, "one pressure bit-identical for longer than this: its transducer is stuck "
-        "(0 = off; set it on a bench whose pressure noise is above one ADC step)", "s",
+        0.0, 'one pressure bit-identical for longer than this: its transducer is stuck '
+        '(0 = off; set it on a bench whose pressure noise is above one ADC step)', 's',
         0.0, 10.0)
     pressure_freeze_timeout_s: float = gain_field(
-        0.0, "all six pressures bit-identical for longer than this: /cylinder_pressures is "
-        "frozen (0 = off: a test bench that replays constant pressures would trip it)", "s",
+        0.0, 'all six pressures bit-identical for longer than this: /cylinder_pressures is '
+        'frozen (0 = off: a test bench that replays constant pressures would trip it)', 's',
         0.0, 10.0)
     check_sample_age: bool = gain_field(
         True, "fail safe when the newest /joint_states sample is older than stale_timeout by "
         "its header.stamp, or stamped more than stale_timeout ahead of this node's clock "
         "(needs the sender's clock synchronised)")
     valve_watchdog_V: float = gain_field(
-        3.0, "valve watchdog: commands at least this large (V) must move the joint (0 = off)",
-        "V", 0.0, 100.0)
+        3.0, 'valve watchdog: commands at least this large (V) must move the joint (0 = off)',
+        'V', 0.0, 100.0)
     valve_watchdog_window_s: float = gain_field(
-        0.25, "valve watchdog: how long such a command may go without progress", "s",
+        0.25, 'valve watchdog: how long such a command may go without progress', 's',
         0.01, 10.0)
     valve_watchdog_progress_rad: float = gain_field(
-        0.01, "valve watchdog: the least progress the commanded way within the window",
-        "rad", 0.0, 10.0)
+        0.01, 'valve watchdog: the least progress the commanded way within the window',
+        'rad', 0.0, 10.0)
 
     # ~/reset and a re-based pose: a rejected sample makes its stream invalid until this
     # many valid samples have come in a row (3 samples = 15 ms at plant_sim's 200 Hz, 30 ms
     # at a 100 Hz bridge): a reset needs the inputs valid for a short while, not one good
     # sample between bad ones.
     reset_valid_samples: int = gain_field(
-        3, "after a rejected /joint_states or /cylinder_pressures sample, ~/reset needs this "
-        "many valid samples of that stream in a row", "", 1, 1000)
+        3, 'after a rejected /joint_states or /cylinder_pressures sample, ~/reset needs this '
+        'many valid samples of that stream in a row', '', 1, 1000)
     pose_confirm_samples: int = gain_field(
         3, "a position jump is taken as the arm's new pose (after a plant restart) once this "
         "many consecutive samples agree with each other; the fault stays latched until "
-        "~/reset", "", 2, 1000)
+        "~/reset", '', 2, 1000)
     # Trajectory limits (exca_funnel_control.reference.trajectory.TrajectoryLimits). Points: a
     # leveling pass of 20 s with a waypoint every 0.1 s (exca_eval's) is 201 points, every
     # 40 ms 500. The limit bounds the callback's conversion and validation: 500 points
     # cost 2.5 ms (positions, velocities, accelerations) to 3.7 ms (positions only) on the
     # 2-core VM, 10 points 1.2 ms (docs/faults.md, "Hostile inputs").
     trajectory_max_points: int = gain_field(
-        500, "most points a JointTrajectory may have (more: rejected before any work)", "",
+        500, 'most points a JointTrajectory may have (more: rejected before any work)', '',
         1, 100000)
     trajectory_max_duration_s: float = gain_field(
         600.0, "largest time_from_start of a trajectory's last point (a pass lasts tens of "
-        "seconds; 1e9 s is a bad client)", "s", 1e-3, 1e6)
+        "seconds; 1e9 s is a bad client)", 's', 1e-3, 1e6)
     trajectory_max_start_ahead_s: float = gain_field(
         10.0, "furthest a trajectory's header.stamp may lie ahead of this node's clock (a "
-        "planned start allows for transport; a stamp years ahead is a wrong clock)", "s",
+        "planned start allows for transport; a stamp years ahead is a wrong clock)", 's',
         0.0, 1e6)
     # the packaged URDF's <limit velocity="1.5"> of every joint, as joint_limits reads it
     reference_max_speed_rad_s: tuple[float, float, float] = gain_field(
         (1.5, 1.5, 1.5), "fastest reference speed (boom, arm, bucket): the URDF's velocity "
-        "limits; a trajectory or blend that asks more is rejected", "rad/s", 1e-3, 100.0)
+        "limits; a trajectory or blend that asks more is rejected", 'rad/s', 1e-3, 100.0)
     # the speed limit reached in 75 ms, three spool time constants of 25 ms (the slowest
     # spool of the robustness envelope): a hydraulic joint cannot change its flow faster.
     # The fastest test move, 0.3 rad in a 0.4 s quintic, needs 10.8 rad/s^2.
     reference_max_accel_rad_s2: tuple[float, float, float] = gain_field(
-        (20.0, 20.0, 20.0), "largest reference acceleration (boom, arm, bucket)", "rad/s^2",
+        (20.0, 20.0, 20.0), 'largest reference acceleration (boom, arm, bucket)', 'rad/s^2',
         1e-3, 1e4)
     # the joint limits are the cylinders' end stops: the reference keeps 0.02 rad (1.1 deg)
     # from them, several times the tracking error asked of C1 (the paper's bench: 0.17 deg
     # boom, 0.33 deg arm), so a tracking error does not run the cylinder into its stop
     reference_limit_margin_rad: float = gain_field(
-        0.02, "how far inside the joint limits (machine_file) every reference sample stays",
-        "rad", 0.0, 1.0)
+        0.02, 'how far inside the joint limits (machine_file) every reference sample stays',
+        'rad', 0.0, 1.0)
 
     def __post_init__(self) -> None:
         validate_fields(self)
         if len(self.max_joint_speed_rad_s) != 3:
-            raise ValueError(f"MonitorSettings.max_joint_speed_rad_s = "
-                             f"{self.max_joint_speed_rad_s!r}: must be 3 speeds")
+            raise ValueError(f'MonitorSettings.max_joint_speed_rad_s = '
+                             f'{self.max_joint_speed_rad_s!r}: must be 3 speeds')
         if not self.pressure_min_Pa < self.pressure_max_Pa:
-            raise ValueError(f"MonitorSettings.pressure_min_Pa = {self.pressure_min_Pa!r}: "
-                             f"must be < pressure_max_Pa = {self.pressure_max_Pa!r}")
-        for name in ("reference_max_speed_rad_s", "reference_max_accel_rad_s2"):
+            raise ValueError(f'MonitorSettings.pressure_min_Pa = {self.pressure_min_Pa!r}: '
+                             f'must be < pressure_max_Pa = {self.pressure_max_Pa!r}')
+        for name in ('reference_max_speed_rad_s', 'reference_max_accel_rad_s2'):
             if len(getattr(self, name)) != 3:
-                raise ValueError(f"MonitorSettings.{name} = {getattr(self, name)!r}: must be "
-                                 "3 values")
+                raise ValueError(f'MonitorSettings.{name} = {getattr(self, name)!r}: must be '
+                                 '3 values')
 
     def trajectory_limits(self, q_lower: ArrayLike, q_upper: ArrayLike) -> TrajectoryLimits:
         """The limits every trajectory and every reference sample keeps, for the joint
-        limits ``q_lower``, ``q_upper`` (rad, shape (3,), the machine file's)."""
+        limits ``q_lower``, ``q_upper`` (rad, shape (3,), the machine file's).
+        """
         return TrajectoryLimits(
             q_lower=tuple(float(v) for v in np.reshape(q_lower, 3)),
             q_upper=tuple(float(v) for v in np.reshape(q_upper, 3)),
@@ -205,11 +206,12 @@ class MonitorSettings:
 @dataclass
 class InputStream:
     """Book-keeping of one input topic: when it last came, changed and was sampled, or why
-    it was rejected. ``t`` values are node-clock times (s)."""
+    it was rejected. ``t`` values are node-clock times (s).
+    """
 
     topic: str
     #: what stays the same when it is frozen, for the message
-    changes: str = "its values have not changed"
+    changes: str = 'its values have not changed'
     rx_s: float | None = None          # the last valid message
     fresh_s: float | None = None       # the last valid message whose content changed
     stamp_s: float | None = None       # sample time (header.stamp) of that message
@@ -241,18 +243,20 @@ class InputStream:
 
     def reject(self, reason: str) -> None:
         """A message was rejected (malformed or implausible): the stream is invalid until
-        the next valid one, and a reset needs a run of valid ones (:meth:`reset_problem`)."""
+        the next valid one, and a reset needs a run of valid ones (:meth:`reset_problem`).
+        """
         self.error = reason
         self.valid_run = 0
 
     def reset_problem(self, samples: int) -> str | None:
         """Why ``~/reset`` must wait for this stream, or None: after a rejected message,
         ``samples`` valid fresh ones in a row (``monitor.reset_valid_samples``), so that a
-        good sample between bad ones does not re-arm the controller."""
+        good sample between bad ones does not re-arm the controller.
+        """
         if self.valid_run is None or self.valid_run >= samples:
             return None
-        return (f"{self.topic}: {self.valid_run} valid sample(s) since the last invalid one, "
-                f"a reset needs {samples} in a row (monitor.reset_valid_samples)")
+        return (f'{self.topic}: {self.valid_run} valid sample(s) since the last invalid one, '
+                f'a reset needs {samples} in a row (monitor.reset_valid_samples)')
 
     def clear_rejection(self) -> None:
         """A reset went through: the run of valid samples is no longer needed."""
@@ -262,7 +266,8 @@ class InputStream:
         """The link's delay as the stamps tell it (s): the smallest receive time minus
         ``header.stamp`` since the last call, then forgotten. Transport cannot be faster
         than 0 s, so a negative value is the sender's clock running ahead; a value far above
-        the link's known latency, its clock running behind (or a slow link)."""
+        the link's known latency, its clock running behind (or a slow link).
+        """
         d, self.delay_min_s = self.delay_min_s, None
         return d
 
@@ -288,15 +293,15 @@ class InputStream:
             state does not.
         """
         if self.error is not None:
-            return f"last {self.topic} was invalid ({self.error})"
+            return f'last {self.topic} was invalid ({self.error})'
         if self.rx_s is None:
-            return f"no {self.topic} received yet"
+            return f'no {self.topic} received yet'
         age = t - self.rx_s
         if age > timeout_s:
             if not detail:
-                return f"{self.topic} is stale"
-            return (f"{self.topic} is stale: last received {age:.3f} s ago "
-                    f"(stale_timeout {timeout_s:.3f} s)")
+                return f'{self.topic} is stale'
+            return (f'{self.topic} is stale: last received {age:.3f} s ago '
+                    f'(stale_timeout {timeout_s:.3f} s)')
         assert self.fresh_s is not None
         unchanged = t - self.fresh_s
         late = check_age and self.stamp_s is not None and t - self.stamp_s > timeout_s
@@ -308,16 +313,16 @@ class InputStream:
         repeating = self.rx_s > self.fresh_s
         if (freeze_timeout_s > 0.0 and unchanged > freeze_timeout_s) or (late and repeating):
             if not detail:
-                return f"{self.topic} is frozen"
-            old = "" if self.stamp_s is None else f", sample {t - self.stamp_s:.3f} s old"
+                return f'{self.topic} is frozen'
+            old = '' if self.stamp_s is None else f', sample {t - self.stamp_s:.3f} s old'
             limit = freeze_timeout_s if freeze_timeout_s > 0.0 else timeout_s
-            return (f"{self.topic} is frozen: messages come but {self.changes} for "
-                    f"{unchanged:.3f} s{old} (limit {limit:.3f} s)")
+            return (f'{self.topic} is frozen: messages come but {self.changes} for '
+                    f'{unchanged:.3f} s{old} (limit {limit:.3f} s)')
         if late:
             if not detail:
-                return f"{self.topic} is late"
-            return (f"{self.topic} is late: its newest sample (header.stamp) is "
-                    f"{t - self.stamp_s:.3f} s old (stale_timeout {timeout_s:.3f} s)")
+                return f'{self.topic} is late'
+            return (f'{self.topic} is late: its newest sample (header.stamp) is '
+                    f'{t - self.stamp_s:.3f} s old (stale_timeout {timeout_s:.3f} s)')
         if ahead:
             if not detail:
                 return f"{self.topic} is ahead of this node's clock"
@@ -394,10 +399,10 @@ class JointStateCheck:
         if not bad:
             return None
         j = max(bad, key=lambda i: jump[i] / limit[i])
-        return (f"implausible jump: {self._names[j]} moved {q[j] - q0[j]:+.4f} rad in "
-                f"{dt:.4f} s, more than max_joint_speed {self._v_max[j]:g} rad/s x dt + "
-                f"jump_margin {margin:g} rad = {limit[j]:.4f} rad from the last accepted "
-                "sample (sensor fault or plant restart?)")
+        return (f'implausible jump: {self._names[j]} moved {q[j] - q0[j]:+.4f} rad in '
+                f'{dt:.4f} s, more than max_joint_speed {self._v_max[j]:g} rad/s x dt + '
+                f'jump_margin {margin:g} rad = {limit[j]:.4f} rad from the last accepted '
+                'sample (sensor fault or plant restart?)')
 
     def check(self, stamp_s: float, q: FloatArray | Sequence[float],
               qd: FloatArray | Sequence[float] | None = None, rx_s: float | None = None,
@@ -435,9 +440,9 @@ class JointStateCheck:
             j = outside[0]
             m = self.settings.joint_limit_margin_rad
             raise ImplausibleInput(
-                f"implausible position: {self._names[j]} = {q[j]:.6g} rad, outside its "
-                f"limits [{lo[j] + m:.4f}, {hi[j] - m:.4f}] rad by more than "
-                f"joint_limit_margin {m:g} rad")
+                f'implausible position: {self._names[j]} = {q[j]:.6g} rad, outside its '
+                f'limits [{lo[j] + m:.4f}, {hi[j] - m:.4f}] rad by more than '
+                f'joint_limit_margin {m:g} rad')
         if qd is not None:
             qd = qd.tolist() if isinstance(qd, np.ndarray) else [float(v) for v in qd]
             fast = [j for j, v in enumerate(qd) if abs(v) > self._v_max[j]]
@@ -445,19 +450,19 @@ class JointStateCheck:
                 self._candidate = []
                 j = fast[0]
                 raise ImplausibleInput(
-                    f"implausible velocity: {self._names[j]} = {qd[j]:.6g} rad/s, faster "
-                    f"than max_joint_speed {self._v_max[j]:g} rad/s")
+                    f'implausible velocity: {self._names[j]} = {qd[j]:.6g} rad/s, faster '
+                    f'than max_joint_speed {self._v_max[j]:g} rad/s')
         if rx_s is not None and age_limit_s is not None:
             age = rx_s - stamp_s
             if age > age_limit_s or -age > age_limit_s:
                 self._candidate = []
-                what = ("zero (the sender does not stamp its samples)" if stamp_s == 0.0
-                        else f"{age:.3f} s old" if age > 0.0
+                what = ('zero (the sender does not stamp its samples)' if stamp_s == 0.0
+                        else f'{age:.3f} s old' if age > 0.0
                         else f"{-age:.3f} s ahead of this node's clock")
                 raise ImplausibleInput(
-                    f"implausible stamp: header.stamp {stamp_s:.6f} s is {what} on arrival "
-                    f"(limit +-{age_limit_s:.3f} s, stale_timeout; are the clocks "
-                    "synchronised?)")
+                    f'implausible stamp: header.stamp {stamp_s:.6f} s is {what} on arrival '
+                    f'(limit +-{age_limit_s:.3f} s, stale_timeout; are the clocks '
+                    'synchronised?)')
         sample = (stamp_s, rx_s, q)
         last = self._last
         if last is None:
@@ -512,9 +517,9 @@ class PressureCheck:
         if bad:
             i = bad[0]
             raise ImplausibleInput(
-                f"implausible pressure: {self._names[i]} = {p[i] / 1e6:.4g} MPa, outside "
-                f"[{s.pressure_min_Pa / 1e6:g}, {s.pressure_max_Pa / 1e6:g}] MPa "
-                "(dead transducer, broken wire or offset?)")
+                f'implausible pressure: {self._names[i]} = {p[i] / 1e6:.4g} MPa, outside '
+                f'[{s.pressure_min_Pa / 1e6:g}, {s.pressure_max_Pa / 1e6:g}] MPa '
+                '(dead transducer, broken wire or offset?)')
         timeout = s.pressure_stuck_timeout_s
         if timeout > 0.0 and t is not None:
             held = self._held
@@ -527,9 +532,9 @@ class PressureCheck:
             if stuck:
                 i = stuck[0]
                 raise ImplausibleInput(
-                    f"pressure {self._names[i]} stuck at {p[i] / 1e6:.6g} MPa: bit-identical "
-                    f"for {t - held[i][1]:.3f} s (pressure_stuck_timeout {timeout:g} s; a "
-                    "frozen or dead transducer)")
+                    f'pressure {self._names[i]} stuck at {p[i] / 1e6:.6g} MPa: bit-identical '
+                    f'for {t - held[i][1]:.3f} s (pressure_stuck_timeout {timeout:g} s; a '
+                    'frozen or dead transducer)')
         changed = self._last is None or p != self._last
         self._last = p
         return changed
@@ -585,10 +590,10 @@ class ValveWatchdog:
                 lowest = min(lowest, d * qj)
                 progress = max(progress, d * qj - lowest)
             if progress < s.valve_watchdog_progress_rad:
-                way = ("extend" if sign > 0 else "retract")
-                return (f"{self._valves[j]} valve not responding (stuck valve?): "
-                        f"{u[j]:+.2f} V ({way}) for {t - run.since_s:.3f} s, but "
-                        f"{self._names[j]} moved only {progress:.4f} rad the commanded way "
-                        f"(valve_watchdog: >= {s.valve_watchdog_V:g} V for {window:g} s needs "
-                        f"{s.valve_watchdog_progress_rad:g} rad)")
+                way = ('extend' if sign > 0 else 'retract')
+                return (f'{self._valves[j]} valve not responding (stuck valve?): '
+                        f'{u[j]:+.2f} V ({way}) for {t - run.since_s:.3f} s, but '
+                        f'{self._names[j]} moved only {progress:.4f} rad the commanded way '
+                        f'(valve_watchdog: >= {s.valve_watchdog_V:g} V for {window:g} s needs '
+                        f'{s.valve_watchdog_progress_rad:g} rad)')
         return None

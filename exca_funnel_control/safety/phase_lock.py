@@ -43,7 +43,7 @@ class TickPhaseLock:
 
     def __init__(self, period_s: float) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f"period_s = {period_s!r}: must be finite and > 0")
+            raise ValueError(f'period_s = {period_s!r}: must be finite and > 0')
         self.period_s = float(period_s)
         self.moves = 0                  # how often the tick was moved
         self._restore = False           # a move is in progress: undo it at the next tick

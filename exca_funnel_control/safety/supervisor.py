@@ -42,17 +42,17 @@ import dataclasses
 import enum
 
 #: the fault reason of a pressed e-stop
-ESTOP_REASON = "emergency stop (/emergency_stop true)"
+ESTOP_REASON = 'emergency stop (/emergency_stop true)'
 
 
 class State(str, enum.Enum):
     """The supervisor's states; the value is the name /diagnostics reports."""
 
-    UNCONFIGURED = "UNCONFIGURED"
-    INACTIVE = "INACTIVE"
-    WAITING = "WAITING"
-    RUNNING = "RUNNING"
-    FAULT = "FAULT"
+    UNCONFIGURED = 'UNCONFIGURED'
+    INACTIVE = 'INACTIVE'
+    WAITING = 'WAITING'
+    RUNNING = 'RUNNING'
+    FAULT = 'FAULT'
 
 
 #: the states of an active (armed) controller
@@ -62,9 +62,9 @@ ACTIVE_STATES = frozenset({State.WAITING, State.RUNNING, State.FAULT})
 class Command(enum.Enum):
     """What a control tick sends to the valves."""
 
-    NOTHING = "nothing"   #: publish nothing this tick
-    ZERO = "zero"         #: 0 V
-    RUN = "run"           #: the controller's command
+    NOTHING = 'nothing'   #: publish nothing this tick
+    ZERO = 'zero'         #: 0 V
+    RUN = 'run'           #: the controller's command
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,7 +149,8 @@ class Supervisor:
     @property
     def wants_fresh_inputs(self) -> bool:
         """The next tick may re-arm: the node recounts the valve commanders before it
-        judges the inputs (a second commander must be seen before any motion)."""
+        judges the inputs (a second commander must be seen before any motion).
+        """
         return self._reset_request is not None or self.state is State.WAITING
 
     # ------------------------------------------------------------------ lifecycle
@@ -162,10 +163,11 @@ class Supervisor:
 
     def activate(self) -> str | None:
         """Arm (WAITING, any fault cleared); the refusal's text instead while the e-stop
-        is pressed."""
+        is pressed.
+        """
         if self.estop_pressed:
-            return ("activate refused: the emergency stop is active (publish false on "
-                    "/emergency_stop first)")
+            return ('activate refused: the emergency stop is active (publish false on '
+                    '/emergency_stop first)')
         self.fault = None
         self.estop_latched = False
         self._reset_request = None
@@ -180,7 +182,8 @@ class Supervisor:
     # ------------------------------------------------------------------ faults, e-stop
     def fault_detected(self, reason: str, always_publish: bool = False) -> FaultOutcome:
         """A fault (stale or invalid input, breach, late loop, error...): latches while
-        active; already latched, nothing changes (0 V again only if ``always_publish``)."""
+        active; already latched, nothing changes (0 V again only if ``always_publish``).
+        """
         if not self.active:
             return FaultOutcome(latched=False, publish_zero=False)
         if self.state is State.FAULT:
@@ -215,42 +218,45 @@ class Supervisor:
             What the reset still waits for after a rejected sample, or None.
         """
         if not self.active:
-            return f"the controller is {lifecycle}, not active: activate arms it"
+            return f'the controller is {lifecycle}, not active: activate arms it'
         if self.estop_pressed:
-            return "emergency stop still active: publish false on /emergency_stop first"
+            return 'emergency stop still active: publish false on /emergency_stop first'
         if inputs_problem is not None:
-            return f"cannot reset: {inputs_problem}"
+            return f'cannot reset: {inputs_problem}'
         if reset_wait is not None:
-            return f"cannot reset yet: {reset_wait}"
-        self._reset_request = _ResetRequest(self.estop_presses, "reset service")
+            return f'cannot reset yet: {reset_wait}'
+        self._reset_request = _ResetRequest(self.estop_presses, 'reset service')
         return None
 
     def trajectory_refusal(self, lifecycle: str) -> str | None:
         """Why a trajectory is rejected whatever it holds, or None (then the node judges
-        the trajectory and the inputs)."""
+        the trajectory and the inputs).
+        """
         if not self.active:
-            return f"the controller is {lifecycle}, not active (activate arms it)"
+            return f'the controller is {lifecycle}, not active (activate arms it)'
         if self.estop_latched:
-            return ("the emergency stop is latched; call ~/reset once /emergency_stop is "
-                    "false")
+            return ('the emergency stop is latched; call ~/reset once /emergency_stop is '
+                    'false')
         if self.fault is not None:
             # since 0.2 a trajectory, which any node may publish, never re-arms
-            return (f"a fault is latched ({self.fault}); call ~/reset (or deactivate, then "
-                    "activate) once the inputs are valid")
+            return (f'a fault is latched ({self.fault}); call ~/reset (or deactivate, then '
+                    'activate) once the inputs are valid')
         return None
 
     def trajectory_accepted(self) -> tuple[str | None, str | None]:
         """A valid trajectory with valid inputs: ``(rearm, refusal)``; WAITING re-arms
-        first (``rearm`` says why), refused if an e-stop is pressed (``refusal``)."""
+        first (``rearm`` says why), refused if an e-stop is pressed (``refusal``).
+        """
         if self.state is not State.WAITING:
             return None, None
-        refusal = self._rearm("first trajectory")
-        return (None, refusal) if refusal else ("first trajectory", None)
+        refusal = self._rearm('first trajectory')
+        return (None, refusal) if refusal else ('first trajectory', None)
 
     # ------------------------------------------------------------------ the loop
     def tick(self, inputs_problem: Callable[[], str | None]) -> TickDecision:
         """A control tick; ``inputs_problem()`` says why the inputs are not valid now (or
-        None), asked only when the decision depends on it."""
+        None), asked only when the decision depends on it.
+        """
         warnings: list[str] = []
         rearm = latched = None
         cache: list[str | None] = []
@@ -263,7 +269,7 @@ class Supervisor:
         request, self._reset_request = self._reset_request, None
         if request is not None:
             if problem() is not None:
-                warnings.append(f"~/reset not carried out: {problem()}")
+                warnings.append(f'~/reset not carried out: {problem()}')
             else:
                 refusal = self._rearm(request.why, request.estop_presses)
                 if refusal:
@@ -273,11 +279,11 @@ class Supervisor:
         if self.state is State.WAITING:
             if problem() is not None:
                 return TickDecision(Command.ZERO, rearm, None, tuple(warnings))
-            refusal = self._rearm("inputs valid")
+            refusal = self._rearm('inputs valid')
             if refusal:
                 # an e-stop came meanwhile: it has published its 0 V itself
                 return TickDecision(Command.NOTHING, rearm, None, (*warnings, refusal))
-            rearm = "inputs valid"
+            rearm = 'inputs valid'
         elif self.state is State.RUNNING:
             reason = problem()
             if reason is not None and self.fault_detected(reason).latched:
@@ -287,10 +293,11 @@ class Supervisor:
 
     def _rearm(self, why: str, estop_presses: int | None = None) -> str | None:
         """Clear any fault and run (the node holds the measured position); refused while
-        the e-stop is pressed or when one came after the request (``estop_presses``)."""
+        the e-stop is pressed or when one came after the request (``estop_presses``).
+        """
         if self.estop_pressed or (estop_presses is not None
                                   and estop_presses != self.estop_presses):
-            return f"not re-armed ({why}): an emergency stop came"
+            return f'not re-armed ({why}): an emergency stop came'
         self.fault = None
         self.estop_latched = False
         self.state = State.RUNNING

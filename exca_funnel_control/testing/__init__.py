@@ -33,10 +33,11 @@ from exca_funnel_control.testing.harness import (
 
 def status_source(name: str) -> tuple[str, str]:
     """:func:`exca_funnel_control.ros.common.status_source` (imported when called: this
-    package, like its harness, imports rclpy only when it is used)."""
+    package, like its harness, imports rclpy only when it is used).
+    """
     from exca_funnel_control.ros.common import status_source as split
     return split(name)
 
 
-__all__ = ["ControllerHarness", "ControllerProbe", "SimClockDriver", "change_state",
-           "private_context", "status_source"]
+__all__ = ['ControllerHarness', 'ControllerProbe', 'SimClockDriver', 'change_state',
+           'private_context', 'status_source']

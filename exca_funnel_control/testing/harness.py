@@ -39,9 +39,10 @@ def private_context() -> Iterator[Any]:
 
 def change_state(node: Any, transition: str) -> bool:
     """Run a lifecycle ``transition`` (configure, activate, deactivate, cleanup, shutdown)
-    of an in-process managed node; True if it succeeded."""
+    of an in-process managed node; True if it succeeded.
+    """
     from rclpy.lifecycle import TransitionCallbackReturn
-    return getattr(node, f"trigger_{transition}")() == TransitionCallbackReturn.SUCCESS
+    return getattr(node, f'trigger_{transition}')() == TransitionCallbackReturn.SUCCESS
 
 
 class ControllerProbe:
@@ -108,12 +109,13 @@ class SimClockDriver:
     def spin_until(self, done: Callable[[], bool], timeout_s: float = 5.0) -> None:
         deadline = time.monotonic() + timeout_s
         while not done():
-            assert time.monotonic() < deadline, "timed out waiting for the node"
+            assert time.monotonic() < deadline, 'timed out waiting for the node'
             self.executor.spin_once(timeout_sec=0.005)
 
     def advance_clock(self, t: float) -> None:
         """Let the inputs published for ``t`` arrive, publish /clock ``t`` and wait for the
-        command of that control tick."""
+        command of that control tick.
+        """
         from rosgraph_msgs.msg import Clock
 
         from exca_funnel_control.ros.common import seconds_to_time
@@ -127,7 +129,7 @@ class SimClockDriver:
         """Publish a trajectory and wait until the node has logged its verdict on it."""
         n = len(self.logs)
         self.pub_trajectory.publish(msg)
-        self.spin_until(lambda: any("trajectory" in m for m in self.logs[n:]))
+        self.spin_until(lambda: any('trajectory' in m for m in self.logs[n:]))
 
     def reset(self) -> Any:
         from std_srvs.srv import Trigger
@@ -195,11 +197,11 @@ class ControllerHarness(SimClockDriver):
 
         from exca_funnel_control.ros.controller_node import FunnelControllerNode
         record = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        params = {"use_sim_time": True, "autostart": True, **(overrides or {})}
+        params = {'use_sim_time': True, 'autostart': True, **(overrides or {})}
         self.node = FunnelControllerNode(
             context=context, controller_factory=controller_factory,
             parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-        self.peer = Node("test_peer", context=context)
+        self.peer = Node('test_peer', context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
@@ -214,33 +216,34 @@ class ControllerHarness(SimClockDriver):
         self.t = T_START - DT
         self.q = np.array(q0, dtype=float)
         p = self.peer
-        self.pub_clock = p.create_publisher(Clock, "/clock", 10)
-        self.pub_joints = p.create_publisher(JointState, "/joint_states", 10)
-        self.pub_pressures = p.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        self.pub_clock = p.create_publisher(Clock, '/clock', 10)
+        self.pub_joints = p.create_publisher(JointState, '/joint_states', 10)
+        self.pub_pressures = p.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
         self.pub_trajectory = p.create_publisher(JointTrajectory,
-                                                 "/funnel_controller/joint_trajectory", 10)
-        self.pub_estop = p.create_publisher(Bool, "/emergency_stop", 10)
-        p.create_subscription(Float64MultiArray, "/valve_voltages",
+                                                 '/funnel_controller/joint_trajectory', 10)
+        self.pub_estop = p.create_publisher(Bool, '/emergency_stop', 10)
+        p.create_subscription(Float64MultiArray, '/valve_voltages',
                               lambda m: self.commands.append(np.array(m.data)), record)
-        p.create_subscription(JointState, "/funnel_controller/reference", self._on_reference,
+        p.create_subscription(JointState, '/funnel_controller/reference', self._on_reference,
                               record)
-        p.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, record)
-        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), record)
-        self.reset_client = p.create_client(Trigger, "/funnel_controller/reset")
+        p.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, record)
+        p.create_subscription(Log, '/rosout', lambda m: self.logs.append(m.msg), record)
+        self.reset_client = p.create_client(Trigger, '/funnel_controller/reset')
         self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
             self.pub_clock, self.pub_estop)) and self.reset_client.service_is_ready())
-        if self.node.lifecycle_state() == "active":
+        if self.node.lifecycle_state() == 'active':
             self.wait_for_inputs()
 
     def wait_for_inputs(self) -> None:
         """Wait until the controller's input and output topics are matched (it creates
-        them at configure and activate)."""
+        them at configure and activate).
+        """
         p = self.peer
         self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
             self.pub_joints, self.pub_pressures, self.pub_trajectory))
-            and p.count_publishers("/valve_voltages") > 0
-            and (not self.node.get_parameter("publish_signals").value
-                 or p.count_publishers("/funnel_controller/reference") > 0))
+            and p.count_publishers('/valve_voltages') > 0
+            and (not self.node.get_parameter('publish_signals').value
+                 or p.count_publishers('/funnel_controller/reference') > 0))
 
     def _on_reference(self, msg: Any) -> None:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -248,10 +251,10 @@ class ControllerHarness(SimClockDriver):
 
     def _on_diagnostics(self, msg: Any) -> None:
         from exca_funnel_control.ros.common import status_source
-        mine = [s for s in msg.status if status_source(s.name)[0] == "funnel_controller"]
+        mine = [s for s in msg.status if status_source(s.name)[0] == 'funnel_controller']
         values = {kv.key: kv.value for s in mine for kv in s.values}
         for s in mine:
-            if status_source(s.name)[1] == "control":
+            if status_source(s.name)[1] == 'control':
                 self.diagnostics.append((s.level[0], s.message, values))
 
     @property
@@ -263,7 +266,7 @@ class ControllerHarness(SimClockDriver):
     def transition(self, name: str) -> bool:
         """A lifecycle transition of the controller, then wait for its topics."""
         ok = change_state(self.node, name)
-        if ok and name == "activate":
+        if ok and name == 'activate':
             self.wait_for_inputs()
         self.settle()
         return ok
@@ -280,7 +283,7 @@ class ControllerHarness(SimClockDriver):
 
     def pressure_msg(self) -> Any:
         from exca_funnel_control.ros.common import float_array_msg
-        return float_array_msg(self.p0, ["p"] * 6)
+        return float_array_msg(self.p0, ['p'] * 6)
 
     def publish_inputs(self, joints: Any = None, pressures: Any = None) -> None:
         self.pub_joints.publish(joints or self.joint_state(self.t, self.q))
@@ -299,8 +302,9 @@ class ControllerHarness(SimClockDriver):
 
     def advance_clock(self, t: float) -> None:
         """As :meth:`SimClockDriver.advance_clock`; a controller that is not active gives
-        no command, so then only the tick is waited for (by the time it needs)."""
-        if self.node.lifecycle_state() == "active":
+        no command, so then only the tick is waited for (by the time it needs).
+        """
+        if self.node.lifecycle_state() == 'active':
             super().advance_clock(t)
             return
         from rosgraph_msgs.msg import Clock
@@ -323,7 +327,7 @@ class ControllerHarness(SimClockDriver):
         from std_msgs.msg import Bool
         n = len(self.commands)
         self.pub_estop.publish(Bool(data=pressed))
-        if pressed and self.node.lifecycle_state() == "active":
+        if pressed and self.node.lifecycle_state() == 'active':
             self.spin_until(lambda: len(self.commands) > n)
         self.settle()
 
@@ -345,4 +349,4 @@ class ControllerHarness(SimClockDriver):
         for stamp, q, qd in self.references:
             if abs(stamp - t) < 1e-6:
                 return q, qd
-        raise AssertionError(f"no reference published for t = {t}")
+        raise AssertionError(f'no reference published for t = {t}')

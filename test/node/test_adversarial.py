@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from exca_funnel_control.model.types import ControllerInput, ControlOutput, FunnelBreach, Reference  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
@@ -36,7 +36,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
 )
 from exca_funnel_control.testing.harness import ControllerHarness, private_context, Q0  # noqa: E402
 
-SCALE = max(1, int(os.environ.get("EXCA_ADVERSARIAL_SCALE", "1")))
+SCALE = max(1, int(os.environ.get('EXCA_ADVERSARIAL_SCALE', '1')))
 #: variants tried per test, printed at the end of the module
 VARIANTS: collections.Counter[str] = collections.Counter()
 Q_LOWER, Q_UPPER = np.array([-0.4, -2.8, -3.2]), np.array([1.2, -0.4, 0.6])   # rad
@@ -45,7 +45,7 @@ Q_LOWER, Q_UPPER = np.array([-0.4, -2.8, -3.2]), np.array([1.2, -0.4, 0.6])   # 
 class Double:
     """u = -kp e1 (V); a funnel breach only beyond ``bound`` (rad), i.e. never here."""
 
-    name = "double"
+    name = 'double'
 
     def __init__(self, kp: float = 10.0, bound: float = 10.0) -> None:
         self.kp, self.bound = kp, bound
@@ -68,18 +68,18 @@ class Double:
         return ControlOutput(u=np.clip(-self.kp * e1, -10.0, 10.0), signals={}, breach=breach)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def context() -> Iterator[Any]:
     with private_context() as ctx:
         yield ctx
 
 
-@pytest.fixture(scope="module", autouse=True)
+@pytest.fixture(scope='module', autouse=True)
 def variant_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
-    lines = [f"  {name}: {n} variants" for name, n in sorted(VARIANTS.items())]
-    text = "\ntest_adversarial: variants tried per test\n" + "\n".join(lines)
-    capture = request.config.pluginmanager.get_plugin("capturemanager")
+    lines = [f'  {name}: {n} variants' for name, n in sorted(VARIANTS.items())]
+    text = '\ntest_adversarial: variants tried per test\n' + '\n'.join(lines)
+    capture = request.config.pluginmanager.get_plugin('capturemanager')
     if capture is not None:
         with capture.global_and_fixture_disabled():
             print(text, flush=True)
@@ -89,7 +89,7 @@ def variant_report(request: pytest.FixtureRequest) -> Iterator[None]:
 
 @pytest.fixture
 def node(context: Any, request: pytest.FixtureRequest,
-         record_property: Callable[[str, Any], None]) -> Iterator[Callable[..., "Bench"]]:
+         record_property: Callable[[str, Any], None]) -> Iterator[Callable[..., 'Bench']]:
     made: list[Bench] = []
     name = request.node.name
 
@@ -103,7 +103,7 @@ def node(context: Any, request: pytest.FixtureRequest,
     yield make
     for b in made:
         b.close()
-    record_property("variants", VARIANTS[name])
+    record_property('variants', VARIANTS[name])
 
 
 class Bench(ControllerHarness):
@@ -128,7 +128,8 @@ class Bench(ControllerHarness):
         """Publish attack messages inside the current period (before the next tick), and
         wait for the node's answer (``answer``: a command comes, the fail-safe's 0 V, or
         the node stays silent until the next tick); returns the number of commands
-        before them."""
+        before them.
+        """
         n, logs = len(self.commands), len(self.logs)
         if joints is not None:
             self.pub_joints.publish(joints)
@@ -148,7 +149,7 @@ class Bench(ControllerHarness):
         return level == Level.ERROR and text in message
 
     def rejected(self) -> int:
-        return int(self.fresh_status()[2]["rejected_messages"])
+        return int(self.fresh_status()[2]['rejected_messages'])
 
 
 def _rng(name: str) -> np.random.Generator:
@@ -156,55 +157,57 @@ def _rng(name: str) -> np.random.Generator:
 
 
 # ----------------------------------------------------------------------- finding 1
-@pytest.mark.parametrize("stamp_kind", ["far future", "zero", "far past"])
+@pytest.mark.parametrize('stamp_kind', ['far future', 'zero', 'far past'])
 def test_finding1_future_stamp_does_not_launder_a_jump(
         node: Callable[..., Bench], stamp_kind: str) -> None:
     """One sample with a bogus stamp, then a real-time sample whose boom jumps 0.06-0.1
     rad. Before: the jump was judged against the bogus sample (|dt| huge) and passed,
     and the bogus stamp was seen only if a tick landed on it. Now: the bogus sample is
     rejected on arrival (0 V at once), the jump is judged against the last accepted
-    sample and rejected too, and ~/reset waits until the inputs are valid again."""
+    sample and rejected too, and ~/reset waits until the inputs are valid again.
+    """
     rng = _rng(stamp_kind)
     for _ in range(2 * SCALE):
         b = node()
         b.run()
         jump = float(rng.uniform(0.06, 0.1))
         t = b.t + 0.005                        # between two ticks
-        stamp = {"far future": t + float(rng.uniform(10.0, 1e6)), "zero": 0.0,
-                 "far past": t - float(rng.uniform(1.0, 99.0))}[stamp_kind]
+        stamp = {'far future': t + float(rng.uniform(10.0, 1e6)), 'zero': 0.0,
+                 'far past': t - float(rng.uniform(1.0, 99.0))}[stamp_kind]
         n = b.inject(joints=joint_state_msg(stamp, b.q))
         assert [u.tolist() for u in b.commands[n:]] == [[0.0, 0.0, 0.0]]   # at once
-        assert b.in_fault("invalid /joint_states: implausible stamp")
+        assert b.in_fault('invalid /joint_states: implausible stamp')
         jumped = b.q + [jump, 0.0, 0.0]
         b.inject(joints=joint_state_msg(t + 0.001, jumped), answer=False)
         response = b.reset()
         assert not response.success
-        assert "implausible jump: boom_joint moved" in response.message, response.message
-        assert "from the last accepted sample" in response.message
+        assert 'implausible jump: boom_joint moved' in response.message, response.message
+        assert 'from the last accepted sample' in response.message
         # the arm is where it was: valid samples again, then (after a run of them) reset
         b.tick(4)
         assert all(not u.any() for u in b.commands[n:])                    # latched
         assert b.reset().success
 
 
-@pytest.mark.parametrize("stamp_kind", ["far future", "zero", "far past"])
+@pytest.mark.parametrize('stamp_kind', ['far future', 'zero', 'far past'])
 def test_finding1_every_sample_is_judged_not_only_the_one_a_tick_uses(
         node: Callable[..., Bench], stamp_kind: str) -> None:
     """A bogus stamp followed by a good sample within the same period: before, the tick
-    saw only the good one (24 of 60 caught); now every sample is judged on arrival."""
-    rng = _rng("every " + stamp_kind)
+    saw only the good one (24 of 60 caught); now every sample is judged on arrival.
+    """
+    rng = _rng('every ' + stamp_kind)
     for _ in range(2 * SCALE):
         b = node()
         b.run()
         t = b.t + 0.002
-        stamp = {"far future": t + float(rng.uniform(1.0, 1e6)), "zero": 0.0,
-                 "far past": t - float(rng.uniform(1.0, 99.0))}[stamp_kind]
+        stamp = {'far future': t + float(rng.uniform(1.0, 1e6)), 'zero': 0.0,
+                 'far past': t - float(rng.uniform(1.0, 99.0))}[stamp_kind]
         # each taken by the node before the next comes (a keep-last-1 reader would
         # otherwise drop the first, which then is never used either)
         b.inject(joints=joint_state_msg(stamp, b.q), answer=False)
         b.inject(joints=joint_state_msg(t + 0.003, b.q), answer=False)
         b.tick(1)
-        assert b.in_fault("implausible stamp"), b.status()
+        assert b.in_fault('implausible stamp'), b.status()
         assert not b.commands[-1].any()
 
 
@@ -214,7 +217,8 @@ def test_finding2_a_trajectory_beyond_the_point_limit_is_rejected_with_its_reaso
     """The point limit (monitor.trajectory_max_points, 500) is checked before any
     conversion, and its reason is the size (before: "/joint_states is stale", the
     callback having blocked the loop for 2 s). 5,000 points here (rclpy's own
-    deserialization, before the callback, costs about 10 µs a point: docs/faults.md)."""
+    deserialization, before the callback, costs about 10 µs a point: docs/faults.md).
+    """
     b = node()
     b.run()
     for n_points in (501, 5_000):
@@ -222,15 +226,15 @@ def test_finding2_a_trajectory_beyond_the_point_limit_is_rejected_with_its_reaso
         times = np.arange(1, n_points + 1) * 0.01
         # the node's subscription is raw: a message larger than 500 points can be is
         # rejected by its byte count, before rclpy builds it; one of 501 points, by count
-        reason = (f"the trajectory has {n_points} points, more than trajectory_max_points 500"
-                  if n_points == 501 else "bytes (500 points, trajectory_max_points)")
+        reason = (f'the trajectory has {n_points} points, more than trajectory_max_points 500'
+                  if n_points == 501 else 'bytes (500 points, trajectory_max_points)')
         n_logs = len(b.logs)
         b.pub_trajectory.publish(joint_trajectory_msg(times, np.tile(Q0, (n_points, 1))))
         b.spin_until(lambda: any(reason in m for m in b.logs[n_logs:]), timeout_s=30.0)
         assert b.rejected() == before + 1
         b.tick(2)
         assert b.status()[0] == Level.OK                  # the running one goes on
-    assert not any("stale" in m for m in b.logs)
+    assert not any('stale' in m for m in b.logs)
 
 
 # ----------------------------------------------------------------------- finding 3
@@ -239,11 +243,12 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
     """While the arm moves, one point at home with time_from_start 1e9 s, a stamp in 2036,
     or 500 s away (within the duration limit, but its blend carries the running speed
     and acceleration out of the joint limits): rejected with the reason, the running
-    trajectory goes on, and no reference sample leaves the limits."""
-    rng = _rng("finding3")
-    attacks = [("time_from_start 1e9 s", "later than trajectory_max_duration 600 s"),
-               ("stamp in 2036", "more than trajectory_max_start_ahead 10 s"),
-               ("500 s away", "in the blend from the running reference")]
+    trajectory goes on, and no reference sample leaves the limits.
+    """
+    rng = _rng('finding3')
+    attacks = [('time_from_start 1e9 s', 'later than trajectory_max_duration 600 s'),
+               ('stamp in 2036', 'more than trajectory_max_start_ahead 10 s'),
+               ('500 s away', 'in the blend from the running reference')]
     for _ in range(SCALE):
         for attack, reason in attacks:
             b = node()
@@ -251,9 +256,9 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
             goal = Q0 + rng.uniform([0.1, -0.3, 0.1], [0.2, -0.2, 0.3])
             b.send(joint_trajectory_msg([0.0, 2.0], [Q0, goal]))
             b.tick(50)                                          # mid-motion
-            if attack == "time_from_start 1e9 s":
+            if attack == 'time_from_start 1e9 s':
                 msg = joint_trajectory_msg([1e9], [Q0])
-            elif attack == "stamp in 2036":
+            elif attack == 'stamp in 2036':
                 msg = joint_trajectory_msg([1.0], [Q0], stamp_s=2.1e9)     # 2036
             else:
                 msg = joint_trajectory_msg([500.0], [Q0])
@@ -261,7 +266,7 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
             q_before = b.double.references[-1].q
             b.send(msg)
             assert b.rejected() == before + 1, attack
-            assert any("trajectory rejected" in m and reason in m for m in b.logs), attack
+            assert any('trajectory rejected' in m and reason in m for m in b.logs), attack
             b.tick(30)
             assert b.status()[0] == Level.OK
             q = np.array([r.q for r in b.double.references])
@@ -274,55 +279,58 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
 
 
 # ----------------------------------------------------------------------- finding 7
-@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@pytest.mark.filterwarnings('ignore:overflow encountered:RuntimeWarning')
 def test_finding7a_a_huge_waypoint_velocity_is_rejected_not_a_crash_of_c1(
         node: Callable[..., Bench]) -> None:
     """Waypoint velocities and accelerations of 1e300 used to reach C1 (a
     ZeroDivisionError in alpha2 faulted the node); now the trajectory is rejected with
-    the reason and the real C1 keeps holding."""
+    the reason and the real C1 keeps holding.
+    """
     b = node(real=True)
     b.run()
-    for field in ("velocities", "accelerations"):
+    for field in ('velocities', 'accelerations'):
         values = np.zeros((2, 3))
         values[1, 0] = 1e300
         msg = joint_trajectory_msg([1.0, 2.0], [Q0, Q0 + 0.01], **{field: values})
         before = b.rejected()
         b.send(msg)
         assert b.rejected() == before + 1
-        assert any(f"{field}[1][0] = 1e+300" in m for m in b.logs), field
+        assert any(f'{field}[1][0] = 1e+300' in m for m in b.logs), field
     b.tick(5)
     level, message = b.status()
-    assert level == Level.OK and "error in" not in message, message
+    assert level == Level.OK and 'error in' not in message, message
     assert all(np.all(np.isfinite(u)) for u in b.commands)
 
 
-@pytest.mark.parametrize("velocity", [50.0, 1e308])
+@pytest.mark.parametrize('velocity', [50.0, 1e308])
 def test_finding7b_an_impossible_joint_velocity_is_rejected(
         node: Callable[..., Bench], velocity: float) -> None:
     """A finite but impossible JointState.velocity (the arm's limit is 10 rad/s) was used
-    as is; now the sample is rejected (0 V, ERROR naming it)."""
+    as is; now the sample is rejected (0 V, ERROR naming it).
+    """
     b = node()
     b.run()
     msg = joint_state_msg(b.t + 0.005, b.q, velocity=[0.0, velocity, 0.0])
     n = b.inject(joints=msg)
     assert [u.tolist() for u in b.commands[n:]] == [[0.0, 0.0, 0.0]]
-    assert b.in_fault(f"implausible velocity: arm_joint = {velocity:.6g} rad/s, faster than "
-                      "max_joint_speed 10 rad/s")
+    assert b.in_fault(f'implausible velocity: arm_joint = {velocity:.6g} rad/s, faster than '
+                      'max_joint_speed 10 rad/s')
 
 
 def test_finding7c_reset_spam_between_bad_and_good_samples_never_rearms(
         node: Callable[..., Bench]) -> None:
     """~/reset called after every good sample of a stream that alternates bad and good
     (before: re-armed 151-224 times in 300 calls). Now a reset needs 3 valid samples in
-    a row of each stream that had a rejected one."""
-    rng = _rng("finding7c")
+    a row of each stream that had a rejected one.
+    """
+    rng = _rng('finding7c')
     b = node()
     b.run()
     bad_joints = [lambda t: joint_state_msg(t, [math.nan, Q0[1], Q0[2]]),
                   lambda t: joint_state_msg(t, Q0 + [0.5, 0.0, 0.0]),
                   lambda t: joint_state_msg(0.0, Q0)]
-    bad_pressures = [float_array_msg([math.nan] * 6, ["p"] * 6),
-                     float_array_msg([-6.25e6] * 6, ["p"] * 6)]
+    bad_pressures = [float_array_msg([math.nan] * 6, ['p'] * 6),
+                     float_array_msg([-6.25e6] * 6, ['p'] * 6)]
     successes = 0
     for k in range(30 * SCALE):
         t = b.t + 0.001 * (k % 9 + 1)
@@ -335,7 +343,7 @@ def test_finding7c_reset_spam_between_bad_and_good_samples_never_rearms(
     assert successes == 0
     b.tick(1)                                       # 2 valid samples in a row
     response = b.reset()
-    assert not response.success and "a reset needs 3 in a row" in response.message
+    assert not response.success and 'a reset needs 3 in a row' in response.message
     b.tick(1)                                       # 3
     assert b.reset().success
 
@@ -344,31 +352,32 @@ def test_finding7c_reset_spam_between_bad_and_good_samples_never_rearms(
 def test_issue13_a_cavitating_chamber_does_not_stop_the_machine(
         node: Callable[..., Bench]) -> None:
     """The reading that stopped an independent bench (arm_cap = 0.0215 MPa) and a chamber
-    at vacuum with the transducer's noise are normal; a dead 4-20 mA loop is not."""
+    at vacuum with the transducer's noise are normal; a dead 4-20 mA loop is not.
+    """
     b = node()
     b.run()
-    rng = _rng("cavitation")
+    rng = _rng('cavitation')
     for _ in range(20 * SCALE):
         p = b.p0.copy()
         p[2] = float(rng.choice([0.0215e6, -0.1e6, 0.3e6])) + float(rng.normal(0, 0.07e6))
-        b.pressure_msg = lambda p=p: float_array_msg(p, ["p"] * 6)       # type: ignore
+        b.pressure_msg = lambda p=p: float_array_msg(p, ['p'] * 6)       # type: ignore
         b.tick(1)
     assert b.status()[0] == Level.OK
     dead = b.p0.copy()
     dead[2] = -6.25e6                                # 0 mA on a 0-25 MPa 4-20 mA loop
-    b.inject(pressures=float_array_msg(dead, ["p"] * 6))
-    assert b.in_fault("implausible pressure: arm_cap = -6.25 MPa, outside [-0.7, 25] MPa")
+    b.inject(pressures=float_array_msg(dead, ['p'] * 6))
+    assert b.in_fault('implausible pressure: arm_cap = -6.25 MPa, outside [-0.7, 25] MPa')
 
 
 def test_issue13_a_stuck_transducer_stops_the_machine_when_the_rule_is_on(
         node: Callable[..., Bench]) -> None:
-    b = node({"monitor.pressure_stuck_timeout_s": 0.05})
-    rng = _rng("stuck")
+    b = node({'monitor.pressure_stuck_timeout_s': 0.05})
+    rng = _rng('stuck')
 
     def noisy() -> Any:
         p = b.p0 + rng.normal(0.0, 0.07e6, 6)
         p[4] = 0.0                                    # bucket_cap held at 0 Pa
-        return float_array_msg(p, ["p"] * 6)
+        return float_array_msg(p, ['p'] * 6)
     b.pressure_msg = noisy                            # type: ignore[method-assign]
     b.tick(3)
     assert b.status()[0] == Level.OK
@@ -377,7 +386,6 @@ def test_issue13_a_stuck_transducer_stops_the_machine_when_the_rule_is_on(
         if b.status()[0] == Level.ERROR:
             break
     # first held at the first sample on the running clock: stuck 0.05 s later
-    assert b.in_fault("invalid /cylinder_pressures: pressure bucket_cap stuck at 0 MPa: "
-                      "bit-identical for 0.050 s (pressure_stuck_timeout 0.05 s")
+    assert b.in_fault('invalid /cylinder_pressures: pressure bucket_cap stuck at 0 MPa: '
+                      'bit-identical for 0.050 s (pressure_stuck_timeout 0.05 s')
     assert b.t == pytest.approx(100.06)
-

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -58,7 +58,7 @@ P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold Q
 class Double:
     """u = -kp (q - q_ref), never a breach: a command that shows what the node does."""
 
-    name = "double"
+    name = 'double'
 
     def __init__(self) -> None:
         self.resets = 0
@@ -72,7 +72,7 @@ class Double:
     def step(self, t: float, dt: float, m: ControllerInput, ref: Any) -> ControlOutput:
         e1 = m.q - ref.q
         return ControlOutput(u=np.clip(-10.0 * e1, -10.0, 10.0),
-                             signals={"e1": e1, "F1": np.full(3, 1.0)})
+                             signals={'e1': e1, 'F1': np.full(3, 1.0)})
 
 
 @pytest.fixture
@@ -93,76 +93,76 @@ def harness(ros_context: Any) -> Iterator[Callable[..., ControllerHarness]]:
 
 def valve_publishers(h: ControllerHarness) -> int:
     h.spin_for(0.05)
-    return h.peer.count_publishers("/valve_voltages")
+    return h.peer.count_publishers('/valve_voltages')
 
 
 # ------------------------------------------------------------------ lifecycle
 def test_lifecycle_commands_nothing_until_active_holds_on_activate_and_gives_0V_once_on_deactivate(
         harness: Callable[..., ControllerHarness]) -> None:
-    h = harness({"autostart": False})
-    assert h.node.lifecycle_state() == "unconfigured"
+    h = harness({'autostart': False})
+    assert h.node.lifecycle_state() == 'unconfigured'
     h.tick(5)                                     # inputs and /clock: nobody listens yet
     assert h.commands == [] and valve_publishers(h) == 0
     level, message, values = h.fresh_status()
-    assert level == Level.WARN and message.startswith("unconfigured")
-    assert values["state"] == "UNCONFIGURED"
-    assert h.transition("configure") and h.node.lifecycle_state() == "inactive"
+    assert level == Level.WARN and message.startswith('unconfigured')
+    assert values['state'] == 'UNCONFIGURED'
+    assert h.transition('configure') and h.node.lifecycle_state() == 'inactive'
     h.spin_until(lambda: h.pub_joints.get_subscription_count() > 0)
     h.tick(5)
     assert h.commands == [] and valve_publishers(h) == 0        # inactive: silent
     level, message, values = h.fresh_status()
-    assert (level, values["state"]) == (Level.WARN, "INACTIVE") and "inactive" in message
+    assert (level, values['state']) == (Level.WARN, 'INACTIVE') and 'inactive' in message
     h.q = Q0 + [0.0, 0.01, 0.0]                   # where the arm is when it is armed
-    assert h.transition("activate") and h.node.lifecycle_state() == "active"
+    assert h.transition('activate') and h.node.lifecycle_state() == 'active'
     h.tick(10)
     level, message, _ = h.last_status()
-    assert (level, message) == (Level.OK, "holding position")
+    assert (level, message) == (Level.OK, 'holding position')
     np.testing.assert_allclose(h.references[-1][1], Q0 + [0.0, 0.01, 0.0], atol=1e-12)
     assert all(not u.any() for u in h.commands)   # holds where it found the arm: 0 error
     h.q = Q0 + [0.0, 0.015, 0.0]                  # the arm sags: the hold commands
     h.tick(3)
     assert np.abs(h.commands[-1]).max() > 0.01
     n = len(h.commands)
-    assert h.transition("deactivate") and h.node.lifecycle_state() == "inactive"
+    assert h.transition('deactivate') and h.node.lifecycle_state() == 'inactive'
     h.tick(10)
     assert len(h.commands) == n + 1 and not h.commands[-1].any()     # 0 V once
     assert valve_publishers(h) == 0
     # activate again: the hold of the position it finds now, not of the old reference
-    assert h.transition("activate")
+    assert h.transition('activate')
     h.tick(5)
     np.testing.assert_allclose(h.references[-1][1], Q0 + [0.0, 0.015, 0.0], atol=1e-12)
-    assert h.transition("deactivate") and h.transition("cleanup")
-    assert h.node.lifecycle_state() == "unconfigured"
+    assert h.transition('deactivate') and h.transition('cleanup')
+    assert h.node.lifecycle_state() == 'unconfigured'
     h.spin_for(0.05)
     assert h.pub_joints.get_subscription_count() == 0              # inputs released
-    assert h.transition("shutdown") and h.node.lifecycle_state() == "finalized"
+    assert h.transition('shutdown') and h.node.lifecycle_state() == 'finalized'
 
 
 def test_trajectory_and_reset_are_refused_while_not_active(
         harness: Callable[..., ControllerHarness]) -> None:
-    h = harness({"autostart": False})
-    assert h.transition("configure")
+    h = harness({'autostart': False})
+    assert h.transition('configure')
     h.spin_until(lambda: h.pub_trajectory.get_subscription_count() > 0)
     h.tick(3)
     h.send(joint_trajectory_msg([1.0], [Q0]))
-    assert any("trajectory rejected: the controller is inactive" in m for m in h.logs)
+    assert any('trajectory rejected: the controller is inactive' in m for m in h.logs)
     response = h.reset()
-    assert not response.success and "not active: activate arms it" in response.message
+    assert not response.success and 'not active: activate arms it' in response.message
     assert h.commands == []
 
 
 def test_activate_is_refused_while_the_emergency_stop_is_pressed(
         harness: Callable[..., ControllerHarness]) -> None:
-    h = harness({"autostart": False})
-    assert h.transition("configure")
+    h = harness({'autostart': False})
+    assert h.transition('configure')
     h.estop(True)
-    assert not h.transition("activate") and h.node.lifecycle_state() == "inactive"
-    assert any("activate refused: the emergency stop is active" in m for m in h.logs)
+    assert not h.transition('activate') and h.node.lifecycle_state() == 'inactive'
+    assert any('activate refused: the emergency stop is active' in m for m in h.logs)
     assert valve_publishers(h) == 0
     h.estop(False)                                # released while inactive: nothing latched
-    assert h.transition("activate")
+    assert h.transition('activate')
     h.tick(5)
-    assert h.last_status()[:2] == (Level.OK, "holding position")
+    assert h.last_status()[:2] == (Level.OK, 'holding position')
 
 
 def test_deactivate_then_activate_rearms_a_latched_fault(
@@ -171,12 +171,12 @@ def test_deactivate_then_activate_rearms_a_latched_fault(
     h.tick(5)
     h.tick(10, joints=False)                      # stale: latched
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "/joint_states is stale" in message
+    assert level == Level.ERROR and '/joint_states is stale' in message
     h.tick(3)
     assert h.last_status()[0] == Level.ERROR      # still latched with valid inputs
-    assert h.transition("deactivate") and h.transition("activate")
+    assert h.transition('deactivate') and h.transition('activate')
     h.tick(5)
-    assert h.last_status()[:2] == (Level.OK, "holding position")
+    assert h.last_status()[:2] == (Level.OK, 'holding position')
 
 
 def test_stop_of_an_active_controller_gives_0V(harness: Callable[..., ControllerHarness]
@@ -190,41 +190,42 @@ def test_stop_of_an_active_controller_gives_0V(harness: Callable[..., Controller
     n = len(h.commands)
     h.node.stop()
     h.settle()
-    assert h.node.lifecycle_state() == "finalized"
+    assert h.node.lifecycle_state() == 'finalized'
     assert len(h.commands) == n + 1 and not h.commands[-1].any()
 
 
 def test_autostart_with_a_bad_mapping_stops_with_the_rule(ros_context: Any) -> None:
-    cases = {"joints": (["a", "a", "b"], "must be 3 distinct non-empty names"),
-             "pressure_layout": (list(PRESSURE_LABELS[:5]) + ["boom_cap"],
-                                 "must name each of boom_cap"),
-             "valve_sign": ([1, 0, -1], "each 1 or -1"),
-             "valve_scale": ([1.0, 1.0], "must be 3 values")}
+    cases = {'joints': (['a', 'a', 'b'], 'must be 3 distinct non-empty names'),
+             'pressure_layout': (list(PRESSURE_LABELS[:5]) + ['boom_cap'],
+                                 'must name each of boom_cap'),
+             'valve_sign': ([1, 0, -1], 'each 1 or -1'),
+             'valve_scale': ([1.0, 1.0], 'must be 3 values')}
     for name, (value, rule) in cases.items():
         with pytest.raises(Exception) as info:
             FunnelControllerNode(context=ros_context, parameter_overrides=[
-                Parameter("autostart", value=True), Parameter(name, value=value)])
-        assert f"parameter {name}" in str(info.value) and rule in str(info.value), info.value
+                Parameter('autostart', value=True), Parameter(name, value=value)])
+        assert f'parameter {name}' in str(info.value) and rule in str(info.value), info.value
     node = FunnelControllerNode(context=ros_context, parameter_overrides=[
-        Parameter("joints", value=["a", "a", "b"])])     # not autostarted: configure fails
+        Parameter('joints', value=['a', 'a', 'b'])])     # not autostarted: configure fails
     try:
         assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
-        assert node.lifecycle_state() == "unconfigured"
-        assert "parameter joints" in (ControllerProbe(node).transition_error or "")
+        assert node.lifecycle_state() == 'unconfigured'
+        assert 'parameter joints' in (ControllerProbe(node).transition_error or '')
     finally:
         node.destroy_node()
 
 
 # ------------------------------------------------------------------ bridge mapping
-BRIDGE_JOINTS = ["bridge/bucket", "bridge/boom", "bridge/arm"]   # in the bridge's order
-BRIDGE_LAYOUT = ["bucket_rod", "arm_cap", "boom_rod", "bucket_cap", "boom_cap", "arm_rod"]
+BRIDGE_JOINTS = ['bridge/bucket', 'bridge/boom', 'bridge/arm']   # in the bridge's order
+BRIDGE_LAYOUT = ['bucket_rod', 'arm_cap', 'boom_rod', 'bucket_cap', 'boom_cap', 'arm_rod']
 VALVE_SIGN = [-1, 1, -1]                          # boom and bucket wired the other way
 VALVE_SCALE = [2.0, 0.5, 1.0]                     # and two valves in other units
 
 
 class MappedBridge(ControllerHarness):
     """The controller on a bridge with other names, another pressure order and other valve
-    polarity and scale; the test's plant sees the contract's values."""
+    polarity and scale; the test's plant sees the contract's values.
+    """
 
     def joint_state(self, t: float, q: Any) -> Any:
         names = [BRIDGE_JOINTS[1], BRIDGE_JOINTS[2], BRIDGE_JOINTS[0]]   # boom, arm, bucket
@@ -244,7 +245,7 @@ def closed_loop(make: Callable[..., ControllerHarness], mapped: bool) -> tuple[A
     plant = ExcavatorPlant()
     x = plant.equilibrium(Q0)
     boom_arm_bucket = [BRIDGE_JOINTS[1], BRIDGE_JOINTS[2], BRIDGE_JOINTS[0]]
-    overrides = {"controller": "C1"}
+    overrides = {'controller': 'C1'}
     if mapped:
         overrides.update(joints=boom_arm_bucket, pressure_layout=BRIDGE_LAYOUT,
                          valve_sign=VALVE_SIGN, valve_scale=VALVE_SCALE)
@@ -274,7 +275,8 @@ def closed_loop(make: Callable[..., ControllerHarness], mapped: bool) -> tuple[A
 
 def test_bridge_mapping_gives_the_same_closed_loop(ros_context: Any) -> None:
     """Other joint names (in another order), another pressure order and inverted, scaled
-    valves: the same positions and commands to the last bit, and the arm got there."""
+    valves: the same positions and commands to the last bit, and the arm got there.
+    """
     made: list[ControllerHarness] = []
 
     def make(overrides: dict[str, Any], double: bool, cls: type = ControllerHarness
@@ -299,25 +301,26 @@ def test_bridge_mapping_gives_the_same_closed_loop(ros_context: Any) -> None:
 def test_stamp_source_receive_takes_arrival_times_for_a_bridge_without_stamps(
         harness: Callable[..., ControllerHarness]) -> None:
     """header.stamp zero on every sample: with header (the default) the second sample is a
-    frozen repeat; with receive it runs on arrival times."""
-    for source, runs in (("receive", True), ("header", False)):
-        h = harness({"stamp_source": source})
+    frozen repeat; with receive it runs on arrival times.
+    """
+    for source, runs in (('receive', True), ('header', False)):
+        h = harness({'stamp_source': source})
         h.joint_state = lambda t, q: joint_state_msg(0.0, q)     # the bridge's zero stamp
         h.tick(20)
         level, message, values = h.last_status()
         assert (level == Level.OK) == runs, (source, message)
-        assert values["stamp_source"] == source
+        assert values['stamp_source'] == source
 
 
 # ------------------------------------------------------------------ operator safety
-@pytest.mark.parametrize("reliability", [ReliabilityPolicy.BEST_EFFORT,
+@pytest.mark.parametrize('reliability', [ReliabilityPolicy.BEST_EFFORT,
                                          ReliabilityPolicy.RELIABLE])
 def test_emergency_stop_from_a_best_effort_or_reliable_publisher_stops_within_two_periods(
         harness: Callable[..., ControllerHarness], reliability: ReliabilityPolicy) -> None:
     h = harness()
-    sub = next(s for s in h.node.subscriptions if s.topic_name == "/emergency_stop")
+    sub = next(s for s in h.node.subscriptions if s.topic_name == '/emergency_stop')
     assert sub.qos_profile.reliability == ESTOP_QOS.reliability == ReliabilityPolicy.BEST_EFFORT
-    pub = h.peer.create_publisher(Bool, "/emergency_stop", QoSProfile(depth=1,
+    pub = h.peer.create_publisher(Bool, '/emergency_stop', QoSProfile(depth=1,
                                                                       reliability=reliability))
     h.spin_until(lambda: pub.get_subscription_count() > 0)       # it matches
     h.tick(5)
@@ -330,20 +333,21 @@ def test_emergency_stop_from_a_best_effort_or_reliable_publisher_stops_within_tw
         h.tick(1)
         if not h.commands[-1].any():
             break
-    assert not h.commands[-1].any(), "no 0 V within two periods"
+    assert not h.commands[-1].any(), 'no 0 V within two periods'
     assert h.t - t_press <= 2 * DT + 1e-9
-    assert "emergency stop" in h.last_status()[1]
+    assert 'emergency stop' in h.last_status()[1]
 
 
 def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
         harness: Callable[..., ControllerHarness]) -> None:
     """estop_heartbeat_timeout 0.1 s: no message yet keeps it waiting; false every period
     lets it run; silence for more than 0.1 s is a fault (within a period of it), and a
-    reset needs the heartbeat back."""
-    h = harness({"estop_heartbeat_timeout": 0.1})
+    reset needs the heartbeat back.
+    """
+    h = harness({'estop_heartbeat_timeout': 0.1})
     h.tick(5)
     level, message, _ = h.last_status()
-    assert level == Level.WARN and "no /emergency_stop heartbeat received yet" in message
+    assert level == Level.WARN and 'no /emergency_stop heartbeat received yet' in message
     beat = h.pub_estop
 
     def tick_beating(n: int) -> None:
@@ -352,7 +356,7 @@ def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
             h.tick(1)
 
     tick_beating(5)
-    assert h.last_status()[:2] == (Level.OK, "holding position")
+    assert h.last_status()[:2] == (Level.OK, 'holding position')
     h.q = Q0 + [0.0, 0.01, 0.0]
     tick_beating(2)
     t_last = h.t
@@ -365,9 +369,9 @@ def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
     # the last beat arrived while /clock read t_last - DT: lost after 0.1 s of node time
     assert zero is not None and 0.1 - 1e-9 <= zero - (t_last - DT) <= 0.1 + DT + 1e-9, zero
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "/emergency_stop heartbeat lost" in message
+    assert level == Level.ERROR and '/emergency_stop heartbeat lost' in message
     response = h.reset()
-    assert not response.success and "heartbeat lost" in response.message
+    assert not response.success and 'heartbeat lost' in response.message
     tick_beating(2)
     assert h.reset().success
     tick_beating(3)
@@ -378,17 +382,17 @@ class Recorder:
     """A node of the test on its own thread: records /valve_voltages with arrival times."""
 
     def __init__(self, context: Any) -> None:
-        self.node = Node("estop_recorder", context=context)
+        self.node = Node('estop_recorder', context=context)
         self.commands: list[tuple[float, np.ndarray]] = []
         self.sent_ns: list[int] = []                 # source timestamps (system clock, ns)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
         def on_command(msg: Float64MultiArray, info: Any) -> None:
             self.commands.append((time.monotonic(), np.array(msg.data)))
-            self.sent_ns.append(int(info["source_timestamp"]))
+            self.sent_ns.append(int(info['source_timestamp']))
 
-        self.node.create_subscription(Float64MultiArray, "/valve_voltages", on_command, qos)
-        self.pub_estop = self.node.create_publisher(Bool, "/emergency_stop", 10)
+        self.node.create_subscription(Float64MultiArray, '/valve_voltages', on_command, qos)
+        self.pub_estop = self.node.create_publisher(Bool, '/emergency_stop', 10)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -412,11 +416,12 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
     the main thread works for 0.8 s (a stand-in for a huge trajectory being converted and
     checked), each e-stop press is answered with 0 V within two periods (20 ms).
     Simulated time, held still: the loop watchdog only reports, so every 0 V is the
-    e-stop's. Five presses; the median and the worst latency are asserted."""
+    e-stop's. Five presses; the median and the worst latency are asserted.
+    """
     node = FunnelControllerNode(
         context=ros_context, controller_factory=lambda *a, **k: Double(),
-        parameter_overrides=[Parameter("use_sim_time", value=True),
-                             Parameter("autostart", value=True)])
+        parameter_overrides=[Parameter('use_sim_time', value=True),
+                             Parameter('autostart', value=True)])
     busy = threading.Event()
 
     def slow_callback(msg: Any) -> None:
@@ -427,7 +432,7 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
             x += 1
         busy.clear()
 
-    node.create_subscription(Bool, "/busy_work", slow_callback, 10)
+    node.create_subscription(Bool, '/busy_work', slow_callback, 10)
     main = GroupExecutor(context=ros_context, exclude=[node.safety_callback_group])
     main.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
@@ -442,10 +447,10 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
     rec = Recorder(ros_context)
     latencies: list[float] = []
     try:
-        trigger = rec.node.create_publisher(Bool, "/busy_work", 10)
+        trigger = rec.node.create_publisher(Bool, '/busy_work', 10)
         deadline = time.monotonic() + 10.0
         while not (trigger.get_subscription_count() and rec.pub_estop.get_subscription_count()
-                   and rec.node.count_publishers("/valve_voltages")):
+                   and rec.node.count_publishers('/valve_voltages')):
             assert time.monotonic() < deadline
             time.sleep(0.01)
         time.sleep(0.2)
@@ -457,8 +462,8 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
             rec.pub_estop.publish(Bool(data=True))
             while len(rec.commands) == n and time.monotonic() < t0 + 1.0:
                 time.sleep(0.0005)
-            assert len(rec.commands) > n, "no 0 V within 1 s"
-            assert busy.is_set(), "the busy callback ended before the e-stop was answered"
+            assert len(rec.commands) > n, 'no 0 V within 1 s'
+            assert busy.is_set(), 'the busy callback ended before the e-stop was answered'
             latencies.append(rec.commands[n][0] - t0)
             assert not rec.commands[n][1].any()
             time.sleep(0.05)
@@ -469,8 +474,8 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
         safety.stop()
         main.shutdown()
         node.destroy_node()
-    shown = [f"{v * 1e3:.1f}" for v in latencies]
-    print(f"e-stop latency while the main thread is busy: {shown} ms")
+    shown = [f'{v * 1e3:.1f}' for v in latencies]
+    print(f'e-stop latency while the main thread is busy: {shown} ms')
     assert float(np.median(latencies)) < 2 * DT, latencies
     assert max(latencies) < 0.1, latencies            # a VM stall at most
 
@@ -480,29 +485,30 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
     thread says ERROR (no tick for two periods) and fails safe at stale_timeout (0.5 s
     here: above the 0.16-0.3 s gaps seen on this shared 2-core VM under load; 0 V from its
     own thread) while the loop is blocked; when the loop comes back it commands
-    nothing but 0 V (no catch-up command) and the fault is latched."""
+    nothing but 0 V (no catch-up command) and the fault is latched.
+    """
     node = FunnelControllerNode(
         context=ros_context, controller_factory=lambda *a, **k: Double(),
-        parameter_overrides=[Parameter("autostart", value=True),
-                             Parameter("stale_timeout", value=0.5)])
+        parameter_overrides=[Parameter('autostart', value=True),
+                             Parameter('stale_timeout', value=0.5)])
     blocked_at: list[float] = []
 
     def blocking(msg: Any) -> None:
         blocked_at.append(time.monotonic())
         time.sleep(1.2)
 
-    node.create_subscription(Bool, "/busy_work", blocking, 10)
+    node.create_subscription(Bool, '/busy_work', blocking, 10)
     main = GroupExecutor(context=ros_context, exclude=[node.safety_callback_group])
     main.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
     spinning = True
     rec = Recorder(ros_context)
     statuses: list[tuple[float, int, str]] = []
-    rec.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+    rec.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
         (time.monotonic(), s.level[0], s.message) for s in m.status
-        if status_source(s.name) == ("funnel_controller", "control")), 100)
-    pub_joints = rec.node.create_publisher(JointState, "/joint_states", 10)
-    pub_pressures = rec.node.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        if status_source(s.name) == ('funnel_controller', 'control')), 100)
+    pub_joints = rec.node.create_publisher(JointState, '/joint_states', 10)
+    pub_pressures = rec.node.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
 
     def spin_main() -> None:
         while spinning:
@@ -511,7 +517,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
     main_thread = threading.Thread(target=spin_main, daemon=True)
     main_thread.start()
     try:
-        trigger = rec.node.create_publisher(Bool, "/busy_work", 10)
+        trigger = rec.node.create_publisher(Bool, '/busy_work', 10)
         deadline = time.monotonic() + 10.0
 
         def feed(seconds: float, q: Any = Q0) -> None:
@@ -528,8 +534,8 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         feed(0.5)
         assert any(level == 0 for _, level, _ in statuses), statuses
         feed(0.2, Q0 + 0.003)                                # the hold now commands
-        fault = node.flat_diagnostic_values()["fault"]
-        assert fault == "", f"faulted before the block (a VM stall?): {fault}"
+        fault = node.flat_diagnostic_values()['fault']
+        assert fault == '', f'faulted before the block (a VM stall?): {fault}'
         assert rec.commands[-1][1].any()
         trigger.publish(Bool(data=True))
         feed(1.4, Q0 + 0.003)
@@ -537,15 +543,15 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
         t_block = blocked_at[0] + 0.005                      # a tick's command in flight
         after = [(t, u) for t, u in rec.commands if t > t_block]
         errors = [(t - t_block, m) for t, level, m in statuses if t > t_block and level == 2]
-        assert any("control loop not running" in m for _, m in errors), errors
-        assert any("control loop stalled" in m for _, m in errors), errors
-        stalled = next(t for t, m in errors if "control loop stalled" in m)
+        assert any('control loop not running' in m for _, m in errors), errors
+        assert any('control loop stalled' in m for _, m in errors), errors
+        stalled = next(t for t, m in errors if 'control loop stalled' in m)
         assert stalled < 1.2, errors                         # during the block, not after
         zeros = [t for t, u in after if not u.any()]
         assert zeros and zeros[0] - t_block < 1.2            # 0 V from the watchdog thread
         assert all(not u.any() for _, u in after), [(round(t - t_block, 4), u)
                                                     for t, u in after[:6]]
-        assert "stalled" in node.flat_diagnostic_values()["fault"]
+        assert 'stalled' in node.flat_diagnostic_values()['fault']
     finally:
         spinning = False
         main_thread.join(3.0)
@@ -558,7 +564,8 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
 def test_a_tick_late_by_more_than_stale_timeout_fails_safe_before_commanding(
         harness: Callable[..., ControllerHarness]) -> None:
     """A stall (the process stopped for 0.3 s): the first tick after it is 0.3 s late on
-    the node's clock. It fails safe and says so, with no catch-up command."""
+    the node's clock. It fails safe and says so, with no catch-up command.
+    """
     h = harness()
     h.tick(5)
     h.q = Q0 + [0.0, 0.01, 0.0]
@@ -569,30 +576,31 @@ def test_a_tick_late_by_more_than_stale_timeout_fails_safe_before_commanding(
     h.tick(1, joints=False, pressures=False)       # the first tick after it
     assert len(h.commands) == n + 1 and not h.commands[-1].any()
     level, message, values = h.last_status()
-    assert level == Level.ERROR and "control loop late: 310 ms since the last tick" in message
-    assert values["late_ticks"] == "1"
+    assert level == Level.ERROR and 'control loop late: 310 ms since the last tick' in message
+    assert values['late_ticks'] == '1'
 
 
 def test_no_clock_under_sim_time_is_an_error_not_ok(harness: Callable[..., ControllerHarness]
                                                     ) -> None:
     """use_sim_time and /clock stops: after SIM_CLOCK_SILENCE_S of wall time the control
-    and timing statuses say ERROR (never OK while the loop is silent); /clock again: OK."""
+    and timing statuses say ERROR (never OK while the loop is silent); /clock again: OK.
+    """
     from exca_funnel_control.safety.loop_watchdog import SIM_CLOCK_SILENCE_S
     h = harness()
     h.tick(5)
-    assert h.last_status()[:2] == (Level.OK, "holding position")
+    assert h.last_status()[:2] == (Level.OK, 'holding position')
     h.spin_for(SIM_CLOCK_SILENCE_S + 0.3)
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "control loop not running" in message
+    assert level == Level.ERROR and 'control loop not running' in message
     h.tick(2)
-    assert h.last_status()[:2] == (Level.OK, "holding position")
+    assert h.last_status()[:2] == (Level.OK, 'holding position')
 
 
 def test_use_sim_time_is_refused_at_run_time(harness: Callable[..., ControllerHarness]) -> None:
     h = harness()
-    result = h.node.set_parameters([Parameter("use_sim_time", value=False)])[0]
-    assert not result.successful and "fixed at start" in result.reason
-    assert h.node.get_parameter("use_sim_time").value is True
+    result = h.node.set_parameters([Parameter('use_sim_time', value=False)])[0]
+    assert not result.successful and 'fixed at start' in result.reason
+    assert h.node.get_parameter('use_sim_time').value is True
     h.tick(3)
     assert h.last_status()[0] == Level.OK
 
@@ -601,8 +609,9 @@ def test_use_sim_time_is_refused_at_run_time(harness: Callable[..., ControllerHa
 def test_gains_changed_at_run_time_keep_the_learned_state_c1(
         harness: Callable[..., ControllerHarness]) -> None:
     """C1: a new k1 keeps the network weights and the observer; a new NN input range resets
-    the weights and the log says so."""
-    h = harness({"controller": "C1"}, double=False)
+    the weights and the log says so.
+    """
+    h = harness({'controller': 'C1'}, double=False)
     h.tick(5)
     h.q = Q0 + [0.004, -0.004, 0.004]
     h.tick(30)
@@ -610,21 +619,21 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
     weights = before.nn.W.copy()
     observer_q = list(before.observer._q)
     assert np.abs(weights).max() > 0.0               # it learned something
-    assert h.node.set_parameters([Parameter("gains.k1", value=[0.5, 0.5, 0.4])])[0].successful
+    assert h.node.set_parameters([Parameter('gains.k1', value=[0.5, 0.5, 0.4])])[0].successful
     h.tick(1)
     after = h.probe.controller
     assert after is not before and after.gains.k1 == (0.5, 0.5, 0.4)
     # said in the log and on /diagnostics (the log is asserted by the test's /rosout only
     # when rcl's process-wide rosout publisher for this name is still there)
-    assert h.fresh_status()[2]["last_gains_change"] == "learned state kept"
+    assert h.fresh_status()[2]['last_gains_change'] == 'learned state kept'
     # the one step since moved them a little: compare with the step's own learning
     assert np.abs(after.nn.W - weights).max() < 0.1 * np.abs(weights).max()
     np.testing.assert_allclose(after.observer._q, observer_q, atol=1e-3)
-    assert h.node.set_parameters([Parameter("gains.nn_speed_range",
+    assert h.node.set_parameters([Parameter('gains.nn_speed_range',
                                             value=[0.6, 1.0, 1.0])])[0].successful
     h.tick(1)
-    assert h.fresh_status()[2]["last_gains_change"].startswith(
-        "learned state kept except: the network weights")
+    assert h.fresh_status()[2]['last_gains_change'].startswith(
+        'learned state kept except: the network weights')
     assert not h.probe.controller.nn.W.any() or np.abs(h.probe.controller.nn.W).max() < \
         0.1 * np.abs(weights).max()                   # reset (one step of learning since)
     assert h.last_status()[0] == Level.OK
@@ -633,21 +642,22 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
 def test_gains_changed_at_run_time_keep_the_learned_state_pid(
         harness: Callable[..., ControllerHarness]) -> None:
     """PID: a new kp keeps the integral, a new ki rescales it so that the integral term
-    ki * integral does not jump (control_toolbox's PID integrates ki e)."""
-    p = harness({"controller": "PID"}, double=False)
+    ki * integral does not jump (control_toolbox's PID integrates ki e).
+    """
+    p = harness({'controller': 'PID'}, double=False)
     p.tick(5)
     p.q = Q0 + [0.003, -0.003, 0.003]
     p.tick(20)
     integral = list(p.probe.controller._integral)
     assert min(abs(v) for v in integral) > 0.0
     ki = p.probe.controller.gains.ki
-    assert p.node.set_parameters([Parameter("gains.kp", value=[12.0, 20.0, 25.0])])[0].successful
+    assert p.node.set_parameters([Parameter('gains.kp', value=[12.0, 20.0, 25.0])])[0].successful
     p.tick(1)
     kept = p.probe.controller._integral
     assert p.probe.controller.gains.kp == (12.0, 20.0, 25.0)
     np.testing.assert_allclose(kept, integral, atol=3 * DT * 0.01)   # one more step of e dt
     term = [k * v for k, v in zip(ki, kept)]
-    assert p.node.set_parameters([Parameter("gains.ki", value=[30.0, 60.0, 120.0])])[0].successful
+    assert p.node.set_parameters([Parameter('gains.ki', value=[30.0, 60.0, 120.0])])[0].successful
     p.probe.apply_pending_gains(p.t)           # the pending gains, without another step
     new = p.probe.controller
     np.testing.assert_allclose([k * v for k, v in zip(new.gains.ki, new._integral)], term,
@@ -657,19 +667,20 @@ def test_gains_changed_at_run_time_keep_the_learned_state_pid(
 # ------------------------------------------------------------------ files and names
 def test_parameter_file_applies_under_a_namespace(tmp_path: Path) -> None:
     """config/funnel_controller.yaml is keyed /**/funnel_controller; a copy with one value
-    changed, loaded with --params-file, reaches a controller under /excavator_1."""
-    shipped = yaml.safe_load(config_path("funnel_controller.yaml").read_text())
-    assert list(shipped) == ["/**/funnel_controller"]
-    shipped["/**/funnel_controller"]["ros__parameters"]["rate_hz"] = 50.0
-    path = tmp_path / "funnel_controller.yaml"
+    changed, loaded with --params-file, reaches a controller under /excavator_1.
+    """
+    shipped = yaml.safe_load(config_path('funnel_controller.yaml').read_text())
+    assert list(shipped) == ['/**/funnel_controller']
+    shipped['/**/funnel_controller']['ros__parameters']['rate_hz'] = 50.0
+    path = tmp_path / 'funnel_controller.yaml'
     path.write_text(yaml.safe_dump(shipped))
     context = rclpy.Context()
-    rclpy.init(context=context, args=["--ros-args", "--params-file", str(path)])
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(path)])
     try:
-        node = FunnelControllerNode(context=context, namespace="excavator_1")
+        node = FunnelControllerNode(context=context, namespace='excavator_1')
         try:
-            assert node.get_fully_qualified_name() == "/excavator_1/funnel_controller"
-            assert node.get_parameter("rate_hz").value == 50.0
+            assert node.get_fully_qualified_name() == '/excavator_1/funnel_controller'
+            assert node.get_parameter('rate_hz').value == 50.0
         finally:
             node.destroy_node()
     finally:
@@ -677,14 +688,14 @@ def test_parameter_file_applies_under_a_namespace(tmp_path: Path) -> None:
 
 
 def test_diagnostics_are_named_by_node_and_task_with_the_hardware_id(ros_context: Any) -> None:
-    node = FunnelControllerNode(context=ros_context, namespace="excavator_1",
-                                parameter_overrides=[Parameter("hardware_id", value="rig_7")])
-    peer = Node("diag_peer", context=ros_context)
+    node = FunnelControllerNode(context=ros_context, namespace='excavator_1',
+                                parameter_overrides=[Parameter('hardware_id', value='rig_7')])
+    peer = Node('diag_peer', context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(peer)
     seen: dict[str, tuple[int, str]] = {}
-    peer.create_subscription(DiagnosticArray, "/diagnostics", lambda m: seen.update(
+    peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: seen.update(
         {s.name: (s.level[0], s.hardware_id) for s in m.status}), 10)
     try:
         deadline = time.monotonic() + 5.0
@@ -692,10 +703,10 @@ def test_diagnostics_are_named_by_node_and_task_with_the_hardware_id(ros_context
             assert time.monotonic() < deadline, seen
             node.publish_diagnostics()
             executor.spin_once(timeout_sec=0.05)
-        assert seen == {f"/excavator_1/funnel_controller: {task}": (int(Level.WARN), "rig_7")
-                        for task in ("inputs", "control", "timing")}
-        assert status_source("/excavator_1/funnel_controller: timing") == (
-            "funnel_controller", "timing")
+        assert seen == {f'/excavator_1/funnel_controller: {task}': (int(Level.WARN), 'rig_7')
+                        for task in ('inputs', 'control', 'timing')}
+        assert status_source('/excavator_1/funnel_controller: timing') == (
+            'funnel_controller', 'timing')
     finally:
         executor.shutdown()
         peer.destroy_node()
@@ -707,27 +718,28 @@ def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[st
     """The attack of issue 17 (item 5) on the executable: the controller (PID, system
     clock, stale_timeout 0.2 s, above this VM's scheduling gaps) fed at 200 Hz by the
     test; SIGSTOP for 0.3 s while the samples keep coming, then SIGCONT. Every command
-    after the resume is 0 V, and the status says why (late or stalled loop)."""
+    after the resume is 0 V, and the status says why (late or stalled loop).
+    """
     import os
     import signal
     import subprocess
     import sys
-    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
-    log_path = tmp_path / "controller.log"
-    with open(log_path, "w", encoding="utf-8") as log:
+    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
+    log_path = tmp_path / 'controller.log'
+    with open(log_path, 'w', encoding='utf-8') as log:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "exca_funnel_control.ros.controller_node", "--ros-args",
-             "-p", "autostart:=true", "-p", "controller:=PID", "-p", "stale_timeout:=0.2"],
+            [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+             '-p', 'autostart:=true', '-p', 'controller:=PID', '-p', 'stale_timeout:=0.2'],
             env=env, stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     rec = Recorder(context)
     statuses: list[tuple[float, int, str]] = []
-    rec.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+    rec.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
         (time.monotonic(), s.level[0], s.message) for s in m.status
-        if status_source(s.name) == ("funnel_controller", "control")), 100)
-    pub_joints = rec.node.create_publisher(JointState, "/joint_states", 10)
-    pub_pressures = rec.node.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        if status_source(s.name) == ('funnel_controller', 'control')), 100)
+    pub_joints = rec.node.create_publisher(JointState, '/joint_states', 10)
+    pub_pressures = rec.node.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
 
     def feed(seconds: float, q: Any) -> None:
         end = time.monotonic() + seconds
@@ -744,7 +756,7 @@ def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[st
             feed(0.1, Q0)
         feed(0.3, Q0 + 0.003)                          # the hold now commands
         assert rec.commands[-1][1].any(), rec.commands[-3:]
-        assert not any(m.startswith("fault") for _, _, m in statuses), statuses[-3:]
+        assert not any(m.startswith('fault') for _, _, m in statuses), statuses[-3:]
         os.kill(proc.pid, signal.SIGSTOP)
         feed(0.3, Q0 + 0.003)
         t_cont, t_cont_ns = time.monotonic(), time.time_ns()
@@ -754,7 +766,7 @@ def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[st
         after = [u for (_, u), sent in zip(rec.commands, rec.sent_ns) if sent > t_cont_ns]
         assert after and all(not u.any() for u in after), after[:3]
         said = [m for t, level, m in statuses if t > t_cont and level == 2]
-        assert any("control loop late" in m or "control loop stalled" in m for m in said), said
+        assert any('control loop late' in m or 'control loop stalled' in m for m in said), said
     finally:
         rec.close()
         rclpy.try_shutdown(context=context)

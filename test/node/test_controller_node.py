@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import yaml
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -60,7 +60,7 @@ RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 class DoubleController:
     """Proportional law u = -kp e1 that reports a funnel breach once |e1| >= bound."""
 
-    name = "double"
+    name = 'double'
 
     def __init__(self, kp: float = 10.0, bound: float = 0.3) -> None:
         self.kp, self.bound = kp, bound
@@ -85,12 +85,13 @@ class DoubleController:
             j = int(np.argmax(np.abs(e1)))
             breach = FunnelBreach(1, j, float(e1[j]), self.bound)
         return ControlOutput(u=np.clip(-self.kp * e1, -10.0, 10.0),
-                             signals={"e1": e1, "F1": np.full(3, self.bound)}, breach=breach)
+                             signals={'e1': e1, 'F1': np.full(3, self.bound)}, breach=breach)
 
 
 class Harness(ControllerHarness):
     """The node under test (autostarted, on simulated time) plus a peer node that feeds
-    it and records what it says; ``double``: the core controller's double."""
+    it and records what it says; ``double``: the core controller's double.
+    """
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
                  double: DoubleController | None = None) -> None:
@@ -133,17 +134,17 @@ def test_waits_with_zero_volts_and_warns_until_inputs_arrive(harness: Callable[.
     # no /clock yet: the status still comes, paced by the steady clock
     h.spin_until(lambda: bool(h.diagnostics), timeout_s=3.0)
     level, message, _ = h.diagnostics[-1]
-    assert level == Level.WARN and "waiting for valid inputs and /clock" in message
+    assert level == Level.WARN and 'waiting for valid inputs and /clock' in message
     h.tick(5, joints=False, pressures=False)
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands)
     level, message, values = h.last_status()
     assert level == Level.WARN
-    assert "no /joint_states received yet" in message
-    assert "no /cylinder_pressures received yet" in message
-    assert values["state"] == "WAITING"
+    assert 'no /joint_states received yet' in message
+    assert 'no /cylinder_pressures received yet' in message
+    assert values['state'] == 'WAITING'
     h.tick(5, pressures=False)                 # half the inputs are not enough
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands)
-    assert "no /cylinder_pressures received yet" in h.last_status()[1]
+    assert 'no /cylinder_pressures received yet' in h.last_status()[1]
 
 
 def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[..., Harness]
@@ -153,7 +154,7 @@ def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[.
     first = h.t + DT
     h.tick(50)
     level, message, values = h.last_status()
-    assert (level, message, values["state"]) == (Level.OK, "holding position", "RUNNING")
+    assert (level, message, values['state']) == (Level.OK, 'holding position', 'RUNNING')
     stamps = [s for s, _, _ in h.references]
     # the loop runs on the published simulated clock: one step per 10 ms of /clock
     assert stamps[0] >= first - 1e-9 and stamps[-1] == pytest.approx(h.t)
@@ -172,9 +173,10 @@ def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
     the command follows them by the step time alone). A joint sample alone does not step;
     samples at 200 Hz give one step per 10 ms tick, not two; with no samples after a tick
     there is no step, and a stream that stops is judged stale by the ticks as in timer
-    mode."""
+    mode.
+    """
     double = DoubleController()
-    h = harness({"trigger": "samples"}, double=double)
+    h = harness({'trigger': 'samples'}, double=double)
     from rosgraph_msgs.msg import Clock
 
     from exca_funnel_control.ros.common import seconds_to_time
@@ -189,13 +191,13 @@ def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
             h.settle()
             assert len(double.steps) == steps        # half a pair: no step
             n = len(h.commands)
-            h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
+            h.pub_pressures.publish(float_array_msg(P0, ['p'] * 6))
             h.settle()
             if i == 0 and k > 0:                     # the pair completes: the step, now
                 assert len(double.steps) == steps + 1 and len(h.commands) > n
 
     h.pub_joints.publish(joint_state_msg(T_START - 0.004, h.q))   # first samples
-    h.pub_pressures.publish(float_array_msg(P0, ["p"] * 6))
+    h.pub_pressures.publish(float_array_msg(P0, ['p'] * 6))
     h.settle()
     for k in range(12):
         period(k)
@@ -213,17 +215,18 @@ def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
     for k in range(13, 20):                          # the streams have stopped: stale
         period(k, samples=0)
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "/joint_states" in message
+    assert level == Level.ERROR and '/joint_states' in message
     assert np.array_equal(h.commands[-1], np.zeros(3))
 
 
-@pytest.mark.parametrize("stamp_offset_s", [0.0, 0.5])
+@pytest.mark.parametrize('stamp_offset_s', [0.0, 0.5])
 def test_trajectory_is_interpolated_from_the_running_reference(
         harness: Callable[..., Harness], stamp_offset_s: float) -> None:
     """Stamp zero starts on receipt, a later stamp at that time; the reference is the
     quintic through the points, entered from the hold without a jump. (The measured
     position stands still, so the real controllers would breach their funnels: a double
-    that never breaches runs here.)"""
+    that never breaches runs here.)
+    """
     double = DoubleController(bound=10.0)
     h = harness(double=double)
     running(h)
@@ -245,7 +248,7 @@ def test_trajectory_is_interpolated_from_the_running_reference(
         np.testing.assert_allclose(q, ref.q, atol=1e-9)
         np.testing.assert_allclose(qd, ref.qd, atol=1e-9)
     np.testing.assert_allclose(h.references[-1][1], goal, atol=1e-12)
-    assert h.last_status()[1] == "holding position"
+    assert h.last_status()[1] == 'holding position'
     if stamp_offset_s:
         # nothing moves before the stamp: the first point is the current position
         q, _ = h.reference_at(round(t0 + 0.4, 9))
@@ -284,33 +287,33 @@ def test_invalid_trajectories_are_rejected_and_the_running_one_goes_on(
         Reference.hold(Q0), t0, 0.1)
     far = Q0 + [0.0, 0.0, 5.0]
     unknown = joint_trajectory_msg([1.0], [list(Q0) + [0.0]],
-                                   names=list(JOINT_NAMES) + ["stick_joint"])
+                                   names=list(JOINT_NAMES) + ['stick_joint'])
     missing = joint_trajectory_msg([1.0], [Q0[:2]], names=JOINT_NAMES[:2])
     mixed = joint_trajectory_msg([1.0, 2.0], [Q0, goal], velocities=[[0.0] * 3, [0.0] * 3])
     mixed.points[1].velocities = []
     cases = {
         "unknown joint(s) ['stick_joint']": unknown,
         "missing joint(s) ['bucket_joint']": missing,
-        "must increase strictly": joint_trajectory_msg([1.0, 1.0], [Q0, goal]),
-        "must be finite": joint_trajectory_msg([1.0], [[Q0[0], math.nan, Q0[2]]]),
-        "outside the joint limits": joint_trajectory_msg([1.0], [far]),
-        "lies in the past": joint_trajectory_msg([0.5], [goal], stamp_s=h.t - 5.0),
-        "on every point or on none": mixed,
-        "has no points": JointTrajectory(joint_names=list(JOINT_NAMES)),
+        'must increase strictly': joint_trajectory_msg([1.0, 1.0], [Q0, goal]),
+        'must be finite': joint_trajectory_msg([1.0], [[Q0[0], math.nan, Q0[2]]]),
+        'outside the joint limits': joint_trajectory_msg([1.0], [far]),
+        'lies in the past': joint_trajectory_msg([0.5], [goal], stamp_s=h.t - 5.0),
+        'on every point or on none': mixed,
+        'has no points': JointTrajectory(joint_names=list(JOINT_NAMES)),
     }
     for reason, msg in cases.items():
         n = len(h.logs)
         h.send(msg)
-        rejection = [m for m in h.logs[n:] if "rejected" in m]
+        rejection = [m for m in h.logs[n:] if 'rejected' in m]
         assert rejection and reason in rejection[0], (reason, h.logs[n:])
-        assert "the running one goes on" in rejection[0]
+        assert 'the running one goes on' in rejection[0]
         h.tick(5)
     h.tick(150)
     for t in np.arange(t0 + DT, h.t, 0.25):
         np.testing.assert_allclose(h.reference_at(round(t, 9))[0],
                                    expected.sample(round(t, 9)).q, atol=1e-9)
     level, message, values = h.fresh_status()
-    assert level == Level.OK and values["rejected_messages"] == str(len(cases))
+    assert level == Level.OK and values['rejected_messages'] == str(len(cases))
 
 
 # ------------------------------------------------------------------ fail-safe
@@ -318,21 +321,21 @@ INVALID_INPUTS = {
     "missing joint(s) ['bucket_joint']":
         lambda t: (joint_state_msg(t, Q0[:2], names=JOINT_NAMES[:2]), None),
     "joint name 'arm_joint' appears twice":
-        lambda t: (joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, "arm_joint"]), None),
-    "position has 2 values for 3 names":
+        lambda t: (joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, 'arm_joint']), None),
+    'position has 2 values for 3 names':
         lambda t: (joint_state_msg(t, Q0[:2]), None),
-    "position of arm_joint is nan":
+    'position of arm_joint is nan':
         lambda t: (joint_state_msg(t, [Q0[0], math.nan, Q0[2]]), None),
-    "velocity of boom_joint is inf":
+    'velocity of boom_joint is inf':
         lambda t: (joint_state_msg(t, Q0, [math.inf, 0.0, 0.0]), None),
-    "pressure: expected 6 values":
-        lambda t: (None, float_array_msg(P0[:5], ["p"] * 5)),
-    "pressure of arm_rod is nan":
-        lambda t: (None, float_array_msg([*P0[:3], math.nan, *P0[4:]], ["p"] * 6)),
+    'pressure: expected 6 values':
+        lambda t: (None, float_array_msg(P0[:5], ['p'] * 5)),
+    'pressure of arm_rod is nan':
+        lambda t: (None, float_array_msg([*P0[:3], math.nan, *P0[4:]], ['p'] * 6)),
 }
 
 
-@pytest.mark.parametrize("reason", list(INVALID_INPUTS))
+@pytest.mark.parametrize('reason', list(INVALID_INPUTS))
 def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Harness],
                                                       reason: str) -> None:
     h = harness(double=DoubleController())
@@ -346,13 +349,13 @@ def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Har
     h.spin_until(lambda: len(h.commands) > n)  # 0 V at once, not at the next tick
     np.testing.assert_array_equal(h.commands[-1], 0.0)
     level, message, values = h.last_status()
-    assert level == Level.ERROR and reason in message and values["state"] == "FAULT"
+    assert level == Level.ERROR and reason in message and values['state'] == 'FAULT'
     h.tick(20)                               # valid again: still latched
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[n:])
     assert h.last_status()[0] == Level.ERROR
 
 
-@pytest.mark.parametrize("silent", ["/joint_states", "/cylinder_pressures"])
+@pytest.mark.parametrize('silent', ['/joint_states', '/cylinder_pressures'])
 def test_stale_input_fails_safe_logs_once_and_resumes_on_reset_not_on_a_trajectory(
         harness: Callable[..., Harness], silent: str) -> None:
     double = DoubleController()
@@ -362,21 +365,21 @@ def test_stale_input_fails_safe_logs_once_and_resumes_on_reset_not_on_a_trajecto
     h.tick(2)
     resets = double.resets
     n = len(h.commands)
-    h.tick(10, joints=silent != "/joint_states", pressures=silent != "/cylinder_pressures")
+    h.tick(10, joints=silent != '/joint_states', pressures=silent != '/cylinder_pressures')
     zeros = [k for k, u in enumerate(h.commands[n:]) if np.array_equal(u, np.zeros(3))]
     # stale after 50 ms: the last sample was received 10 ms before its own tick (it came
     # before that tick's /clock), so the 5th silent tick (index 4) sees it 60 ms old
     assert zeros and zeros[0] in (4, 5), zeros
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and f"{silent} is stale" in message
+    assert level == Level.ERROR and f'{silent} is stale' in message
     h.tick(20)                                     # fresh again: still latched
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-20:])
-    assert sum("fail-safe" in m for m in h.logs) == 1       # logged once, not every cycle
+    assert sum('fail-safe' in m for m in h.logs) == 1       # logged once, not every cycle
     h.q = Q0 + 0.02                                # the arm sank while the valves were shut
     h.tick(2)
     n = len(h.logs)
     h.send(joint_trajectory_msg([1.0], [Q0]))      # since 0.2 a trajectory does not re-arm
-    assert any("rejected: a fault is latched" in m for m in h.logs[n:]), h.logs[n:]
+    assert any('rejected: a fault is latched' in m for m in h.logs[n:]), h.logs[n:]
     h.tick(3)
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-3:])
     assert h.reset().success
@@ -399,7 +402,7 @@ def test_funnel_breach_fails_safe_until_reset(harness: Callable[..., Harness]
         h.tick(1)
     np.testing.assert_array_equal(h.commands[-1], 0.0)
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "funnel breach" in message and "joint 1" in message
+    assert level == Level.ERROR and 'funnel breach' in message and 'joint 1' in message
     h.send(joint_trajectory_msg([1.0], [Q0]))
     h.tick(5)
     assert h.last_status()[0] == Level.ERROR and not h.commands[-1].any()   # still latched
@@ -414,40 +417,41 @@ def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[
                                                               ) -> None:
     """Another publisher on /valve_voltages (a second controller, a test tool): 0 V and
     ERROR within COMMANDERS_CHECK_S and a period, reset refused while it is there, then
-    recovery by the rule. Before any motion it keeps the node waiting."""
+    recovery by the rule. Before any motion it keeps the node waiting.
+    """
     from exca_funnel_control.ros.controller_node import COMMANDERS_CHECK_S
     h = harness(double=DoubleController())
-    early = h.peer.create_publisher(Float64MultiArray, "/valve_voltages", 10)
-    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 2)
+    early = h.peer.create_publisher(Float64MultiArray, '/valve_voltages', 10)
+    h.spin_until(lambda: h.peer.count_publishers('/valve_voltages') == 2)
     h.tick(3)
     level, message, _ = h.last_status()
-    assert level == Level.WARN and "waiting for valid inputs" in message
-    assert "1 other publisher(s) on /valve_voltages" in message
+    assert level == Level.WARN and 'waiting for valid inputs' in message
+    assert '1 other publisher(s) on /valve_voltages' in message
     assert all(not u.any() for u in h.commands)
     h.peer.destroy_publisher(early)
-    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 1)
+    h.spin_until(lambda: h.peer.count_publishers('/valve_voltages') == 1)
     running(h, n=int(round(COMMANDERS_CHECK_S / DT)) + 2)
     h.q = Q0 + 0.05
     h.tick(2)
     assert np.abs(h.commands[-1]).max() > 0.0
-    other = h.peer.create_publisher(Float64MultiArray, "/valve_voltages", 10)
-    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 2)
+    other = h.peer.create_publisher(Float64MultiArray, '/valve_voltages', 10)
+    h.spin_until(lambda: h.peer.count_publishers('/valve_voltages') == 2)
     checks = int(round(COMMANDERS_CHECK_S / DT))
     for k in range(checks + 1):
         h.tick(1)
         if not h.commands[-1].any():
             break
-    assert k <= checks, "no fault within COMMANDERS_CHECK_S"
+    assert k <= checks, 'no fault within COMMANDERS_CHECK_S'
     level, message, values = h.last_status()
-    assert level == Level.ERROR and message.startswith("fault (0 V): ")
-    assert "1 other publisher(s) on /valve_voltages: only one node may command" in message
+    assert level == Level.ERROR and message.startswith('fault (0 V): ')
+    assert '1 other publisher(s) on /valve_voltages: only one node may command' in message
     h.tick(5)
     assert all(not u.any() for u in h.commands[-5:])             # latched
     response = h.reset()
-    assert not response.success and "other publisher(s) on /valve_voltages" in response.message
-    assert h.fresh_status()[2]["valve_command_publishers"] == "2"
+    assert not response.success and 'other publisher(s) on /valve_voltages' in response.message
+    assert h.fresh_status()[2]['valve_command_publishers'] == '2'
     h.peer.destroy_publisher(other)
-    h.spin_until(lambda: h.peer.count_publishers("/valve_voltages") == 1)
+    h.spin_until(lambda: h.peer.count_publishers('/valve_voltages') == 1)
     h.tick(checks + 1)
     assert all(not u.any() for u in h.commands[-checks:])        # no recovery on its own
     assert h.reset().success
@@ -465,24 +469,24 @@ def test_emergency_stop_latches_until_reset(harness: Callable[..., Harness]) -> 
     h.tick(2)
     h.estop(True)
     np.testing.assert_array_equal(h.commands[-1], 0.0)
-    assert "emergency stop" in h.last_status()[1]
+    assert 'emergency stop' in h.last_status()[1]
     response = h.reset()
-    assert not response.success and "emergency stop still active" in response.message
+    assert not response.success and 'emergency stop still active' in response.message
     h.estop(False)
     h.tick(10)
     assert all(np.array_equal(u, np.zeros(3)) for u in h.commands[-10:])   # still latched
     n = len(h.logs)
     h.send(joint_trajectory_msg([1.0], [Q0]))
-    assert any("emergency stop is latched" in m for m in h.logs[n:])
+    assert any('emergency stop is latched' in m for m in h.logs[n:])
     h.tick(5)
     np.testing.assert_array_equal(h.commands[-1], 0.0)
     resets, steps = double.resets, len(double.steps)
     response = h.reset()
-    assert response.success and "holding" in response.message
+    assert response.success and 'holding' in response.message
     h.tick(5)
     assert double.resets == resets + 1 and len(double.steps) == steps + 5
     level, message, _ = h.last_status()
-    assert (level, message) == (Level.OK, "holding position")
+    assert (level, message) == (Level.OK, 'holding position')
     np.testing.assert_allclose(h.references[-1][1], Q0 + 0.05)   # the position it found
 
 
@@ -491,7 +495,7 @@ def test_reset_is_refused_while_the_inputs_are_stale(harness: Callable[..., Harn
     running(h)
     h.tick(10, joints=False)
     response = h.reset()
-    assert not response.success and "/joint_states is stale" in response.message
+    assert not response.success and '/joint_states is stale' in response.message
     h.tick(1)
     response = h.reset()
     assert response.success
@@ -509,33 +513,33 @@ def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., H
     h.tick(3)
     np.testing.assert_array_equal(h.commands[-1], 0.0)
     level, message, _ = h.last_status()
-    assert level == Level.ERROR and "the clock jumped back from 100.040 s" in message
+    assert level == Level.ERROR and 'the clock jumped back from 100.040 s' in message
     assert h.reset().success
     h.tick(3)
     assert h.last_status()[0] == Level.OK and h.references[-1][0] == pytest.approx(h.t)
 
 
 # ------------------------------------------------------------------ parameters
-@pytest.mark.parametrize("overrides, names", [
-    ({"rate_hz": 0.5}, "rate_hz"),
-    ({"stale_timeout": 0.0}, "stale_timeout"),
-    ({"controller": "C9"}, "parameter controller = 'C9': must be one of C1, C2, C3, PID"),
-    ({"trigger": "sample"}, "parameter trigger = 'sample': must be one of timer, samples"),
-    ({"gains.k1": [0.8, -1.0, 0.3]}, "parameter gains.k1 = [0.8, -1.0, 0.3]: every value "
-                                     "must be finite and in [0, 1000] rad/s"),
-    ({"gains.k1": [0.8, 0.3]}, "gains.k1"),
-    ({"controller": "PID", "gains.kp": [1.0, 2.0, 1e9]}, "parameter gains.kp"),
-    ({"gains.gain_cap": 2.0}, "gains.gain_cap"),
-    ({"machine_file": "/nonexistent/machine.yaml"}, "parameter machine_file = "
+@pytest.mark.parametrize('overrides, names', [
+    ({'rate_hz': 0.5}, 'rate_hz'),
+    ({'stale_timeout': 0.0}, 'stale_timeout'),
+    ({'controller': 'C9'}, "parameter controller = 'C9': must be one of C1, C2, C3, PID"),
+    ({'trigger': 'sample'}, "parameter trigger = 'sample': must be one of timer, samples"),
+    ({'gains.k1': [0.8, -1.0, 0.3]}, 'parameter gains.k1 = [0.8, -1.0, 0.3]: every value '
+                                     'must be finite and in [0, 1000] rad/s'),
+    ({'gains.k1': [0.8, 0.3]}, 'gains.k1'),
+    ({'controller': 'PID', 'gains.kp': [1.0, 2.0, 1e9]}, 'parameter gains.kp'),
+    ({'gains.gain_cap': 2.0}, 'gains.gain_cap'),
+    ({'machine_file': '/nonexistent/machine.yaml'}, "parameter machine_file = "
                                                     "'/nonexistent/machine.yaml'"),
-    ({"rate_hz": 100}, "rate_hz"),              # an integer where a double is declared
-    ({"measured_deadband_V": 1.5}, "measured_deadband_V"),   # beyond the ramp test's 1 V
+    ({'rate_hz': 100}, 'rate_hz'),              # an integer where a double is declared
+    ({'measured_deadband_V': 1.5}, 'measured_deadband_V'),   # beyond the ramp test's 1 V
 ])
 def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[str, Any],
                                             names: str) -> None:
     with pytest.raises(Exception) as info:
         FunnelControllerNode(context=ros_context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in {"autostart": True, **overrides}.items()])
+            Parameter(k, value=v) for k, v in {'autostart': True, **overrides}.items()])
     assert names in str(info.value)
 
 
@@ -546,42 +550,43 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
     time order, and the ticks come as rcl times them (the next call moves by the period
     in force when the timer is called). A 200 Hz stream whose samples arrive 0.5 ms after
     the ticks: the node moves the tick once, by one period of 8 ms, gives the period back
-    at the next tick, and from then on the samples arrive mid-way between the ticks."""
+    at the next tick, and from then on the samples arrive mid-way between the ticks.
+    """
     import exca_funnel_control.ros.controller_node as cn
-    clock = {"t": 0.0}
-    monkeypatch.setattr(cn, "now_seconds", lambda node: clock["t"])
+    clock = {'t': 0.0}
+    monkeypatch.setattr(cn, 'now_seconds', lambda node: clock['t'])
     double = DoubleController(bound=10.0)
     node = FunnelControllerNode(context=ros_context, controller_factory=lambda *a, **k: double,
-                                parameter_overrides=[Parameter("trigger", value="samples"),
-                                                     Parameter("autostart", value=True)])
+                                parameter_overrides=[Parameter('trigger', value='samples'),
+                                                     Parameter('autostart', value=True)])
     probe = ControllerProbe(node)
     try:
-        assert node.flat_diagnostic_values()["tick_phase_moves"] == "0"
+        assert node.flat_diagnostic_values()['tick_phase_moves'] == '0'
         pressures = float_array_msg(P0, PRESSURE_LABELS)
         t_tick, m = 1000.0, 0
         gaps = []                            # tick -> the first sample after it, s
         periods = set()
         for _ in range(60):
-            clock["t"] = t_tick
+            clock['t'] = t_tick
             period = probe.timer_period_ns * 1e-9    # in force as rcl calls it
             periods.add(probe.timer_period_ns)
             probe.tick()
             t_next = t_tick + period
             first = None
             while 1000.0005 + 0.005 * m < t_next:          # the samples before the next tick
-                clock["t"] = 1000.0005 + 0.005 * m
-                first = clock["t"] if first is None else first
-                probe.joint_states(joint_state_msg(clock["t"] - 0.0002, Q0))
+                clock['t'] = 1000.0005 + 0.005 * m
+                first = clock['t'] if first is None else first
+                probe.joint_states(joint_state_msg(clock['t'] - 0.0002, Q0))
                 probe.cylinder_pressures(pressures)
                 m += 1
             gaps.append(first - t_tick)
             periods.add(probe.timer_period_ns)
             t_tick = t_next
-        assert (node.flat_diagnostic_values()["state"], node.flat_diagnostic_values()["fault"]
-                ) == ("RUNNING", "")
+        assert (node.flat_diagnostic_values()['state'], node.flat_diagnostic_values()['fault']
+                ) == ('RUNNING', '')
         assert periods == {10_000_000, 8_000_000}
         assert probe.timer_period_ns == 10_000_000
-        assert node.flat_diagnostic_values()["tick_phase_moves"] == "1"
+        assert node.flat_diagnostic_values()['tick_phase_moves'] == '1'
         np.testing.assert_allclose(gaps[:3], 0.0005, atol=1e-9)     # before the move
         np.testing.assert_allclose(gaps[4:], 0.0025, atol=1e-9)     # after: mid-way
         assert len(double.steps) >= 58                              # one step a tick
@@ -591,83 +596,85 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
 
 def test_trigger_samples_does_not_lock_the_tick_under_sim_time(
         harness: Callable[..., Harness]) -> None:
-    h = harness({"trigger": "samples"})
-    assert h.node.flat_diagnostic_values()["tick_phase_moves"] == "off"
+    h = harness({'trigger': 'samples'})
+    assert h.node.flat_diagnostic_values()['tick_phase_moves'] == 'off'
 
 
 def test_only_the_command_diagnostics_and_trajectory_keep_qos_event_handlers(
         harness: Callable[..., Harness]) -> None:
-    """rclpy's executor visits every QoS event handler in Python on every wake-up (two per
+    """Rclpy's executor visits every QoS event handler in Python on every wake-up (two per
     publisher and subscription by default: 30 in this node, 0.1-0.3 ms a wake-up on the
     sample-to-command path). The plot topics and the best-effort sensor inputs have none;
-    the command, the diagnostics, /parameter_events and the trajectory input keep theirs."""
+    the command, the diagnostics, /parameter_events and the trajectory input keep theirs.
+    """
     node = harness().node
     handlers = {e.topic_name: len(e.event_handlers)
                 for e in [*node.publishers, *node.subscriptions]}
     quiet = [topic for topic, n in handlers.items() if n == 0]
-    assert sorted(quiet) == sorted(["/joint_states", "/cylinder_pressures", "/emergency_stop",
-                                    "/funnel_controller/reference",
-                                    "/funnel_controller/step_compute_time",
-                                    *(f"/funnel_controller/{name}" for name in SIGNAL_TOPICS)])
-    for topic in ("/valve_voltages", "/diagnostics", "/funnel_controller/joint_trajectory"):
+    assert sorted(quiet) == sorted(['/joint_states', '/cylinder_pressures', '/emergency_stop',
+                                    '/funnel_controller/reference',
+                                    '/funnel_controller/step_compute_time',
+                                    *(f'/funnel_controller/{name}' for name in SIGNAL_TOPICS)])
+    for topic in ('/valve_voltages', '/diagnostics', '/funnel_controller/joint_trajectory'):
         assert handlers[topic] == 2, (topic, handlers)
 
 
 def test_parameters_are_declared_with_descriptors(harness: Callable[..., Harness]) -> None:
     h = harness()
     node = h.node
-    rate = node.describe_parameter("rate_hz")
-    assert rate.read_only and "[Hz]" in rate.description
+    rate = node.describe_parameter('rate_hz')
+    assert rate.read_only and '[Hz]' in rate.description
     assert (rate.floating_point_range[0].from_value, rate.floating_point_range[0].to_value) == \
         (1.0, 1000.0)
-    k1 = node.describe_parameter("gains.k1")
-    assert "[rad/s]" in k1.description and not k1.read_only
-    assert k1.additional_constraints == "finite and in [0, 1000] rad/s"
-    assert node.describe_parameter("gains.nn_mode").read_only
-    assert not node.has_parameter("gains.variant")      # the controller parameter decides
-    assert tuple(node.get_parameter("gains.k1").value) == default_gains("C1").k1
+    k1 = node.describe_parameter('gains.k1')
+    assert '[rad/s]' in k1.description and not k1.read_only
+    assert k1.additional_constraints == 'finite and in [0, 1000] rad/s'
+    assert node.describe_parameter('gains.nn_mode').read_only
+    assert not node.has_parameter('gains.variant')      # the controller parameter decides
+    assert tuple(node.get_parameter('gains.k1').value) == default_gains('C1').k1
 
 
 def test_gains_change_at_run_time_rebuilds_the_controller_or_is_refused(
         harness: Callable[..., Harness]) -> None:
-    h = harness({"controller": "PID"}, double=DoubleController())
+    h = harness({'controller': 'PID'}, double=DoubleController())
     running(h)
-    bad = h.node.set_parameters([Parameter("gains.kp", value=[1.0, -2.0, 3.0])])[0]
-    assert not bad.successful and "gains.kp" in bad.reason
-    ro = h.node.set_parameters([Parameter("rate_hz", value=50.0)])[0]
+    bad = h.node.set_parameters([Parameter('gains.kp', value=[1.0, -2.0, 3.0])])[0]
+    assert not bad.successful and 'gains.kp' in bad.reason
+    ro = h.node.set_parameters([Parameter('rate_hz', value=50.0)])[0]
     assert not ro.successful
     assert len(h.factory_calls) == 1
-    ok = h.node.set_parameters([Parameter("gains.kp", value=[1.0, 2.0, 3.0])])[0]
+    ok = h.node.set_parameters([Parameter('gains.kp', value=[1.0, 2.0, 3.0])])[0]
     assert ok.successful
     h.tick(2)
-    assert len(h.factory_calls) == 2 and h.factory_calls[-1]["kp"] == (1.0, 2.0, 3.0)
+    assert len(h.factory_calls) == 2 and h.factory_calls[-1]['kp'] == (1.0, 2.0, 3.0)
     assert h.last_status()[0] == Level.OK
 
 
 def test_bad_parameter_stops_the_executable_with_a_message_and_no_traceback(
         ros_env: dict[str, str]) -> None:
-    env = {**ros_env, "ROS_LOG_DIR": os.environ["ROS_LOG_DIR"]}
+    env = {**ros_env, 'ROS_LOG_DIR': os.environ['ROS_LOG_DIR']}
     proc = subprocess.run(
-        [sys.executable, "-m", "exca_funnel_control.ros.controller_node", "--ros-args",
-         "-p", "stale_timeout:=-1.0"], env=env, capture_output=True, text=True, timeout=60)
+        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+         '-p', 'stale_timeout:=-1.0'], env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert "stale_timeout" in proc.stderr and "Traceback" not in proc.stderr + proc.stdout
+    assert 'stale_timeout' in proc.stderr and 'Traceback' not in proc.stderr + proc.stdout
 
 
 # ------------------------------------------------------------------ shipped parameter file
 def _shipped() -> tuple[dict[str, Any], str]:
-    path = config_path("funnel_controller.yaml")
-    text = path.read_text(encoding="utf-8")
-    return yaml.safe_load(text)["/**/funnel_controller"]["ros__parameters"], text
+    path = config_path('funnel_controller.yaml')
+    text = path.read_text(encoding='utf-8')
+    return yaml.safe_load(text)['/**/funnel_controller']['ros__parameters'], text
 
 
 def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
         harness: Callable[..., Harness]) -> None:
     """``joint_states_delay_s``: the smallest receive time minus header.stamp since the
     last status. Here each sample, stamped t, arrives while the node's /clock still reads
-    t - 10 ms (the clock is published after it): -0.0100. Stamps 30 ms old: +0.0200."""
+    t - 10 ms (the clock is published after it): -0.0100. Stamps 30 ms old: +0.0200.
+    """
     h = harness()
-    for stamp_offset, shown in ((0.0, "-0.0100"), (-0.03, "0.0200")):
+    for stamp_offset, shown in ((0.0, '-0.0100'), (-0.03, '0.0200')):
         n = len(h.diagnostics)
         for _ in range(5):
             h.t = round(h.t + DT, 9)
@@ -675,41 +682,42 @@ def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
             h.advance_clock(h.t)
         h.settle()
         # the 1 Hz status may have taken the value during the ticks: then it shows it
-        seen = [values["joint_states_delay_s"] for _, _, values in h.diagnostics[n:]]
-        seen.append(h.node.flat_diagnostic_values()["joint_states_delay_s"])
-        assert shown in seen and set(seen) <= {shown, "none"}, seen
-        assert h.node.flat_diagnostic_values()["joint_states_delay_s"] == "none"   # taken
+        seen = [values['joint_states_delay_s'] for _, _, values in h.diagnostics[n:]]
+        seen.append(h.node.flat_diagnostic_values()['joint_states_delay_s'])
+        assert shown in seen and set(seen) <= {shown, 'none'}, seen
+        assert h.node.flat_diagnostic_values()['joint_states_delay_s'] == 'none'   # taken
 
 
 def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_context: Any) -> None:
     """measured_deadband_V >= 0: the controller compensates it, its gains default to
     COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the
-    default): the machine file's deadband and the usual defaults."""
+    default): the machine file's deadband and the usual defaults.
+    """
     # one node at a time: two nodes of one name in a process share one /rosout publisher,
     # and destroying either leaves the other's logs (and later nodes') unpublished
     plain = FunnelControllerNode(context=ros_context, parameter_overrides=[
-        Parameter("autostart", value=True)])
+        Parameter('autostart', value=True)])
     try:
         c = ControllerProbe(plain).controller
         assert c.model.machine.hydraulics.deadband_V == 0.1
-        assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains("C1").k3
-        assert plain.flat_diagnostic_values()["deadband_source"] == "machine file"
+        assert c.gains.deadband_smoothing_V == 0.05 and c.gains.k3 == default_gains('C1').k3
+        assert plain.flat_diagnostic_values()['deadband_source'] == 'machine file'
     finally:
         plain.destroy_node()
     measured = FunnelControllerNode(context=ros_context, parameter_overrides=[
-        Parameter("autostart", value=True),
-        Parameter("measured_deadband_V", value=0.17),
-        Parameter("gains.k1", value=[0.5, 0.5, 0.5])])
+        Parameter('autostart', value=True),
+        Parameter('measured_deadband_V', value=0.17),
+        Parameter('gains.k1', value=[0.5, 0.5, 0.5])])
     try:
         c = ControllerProbe(measured).controller
         assert c.model.machine.hydraulics.deadband_V == 0.17
-        assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
+        assert c.gains.deadband_smoothing_V == COMMISSIONED_GAINS['C1']['deadband_smoothing_V']
         assert c.gains.k1 == (0.5, 0.5, 0.5)
-        assert measured.get_parameter("gains.deadband_smoothing_V").value == \
-            COMMISSIONED_GAINS["C1"]["deadband_smoothing_V"]
+        assert measured.get_parameter('gains.deadband_smoothing_V').value == \
+            COMMISSIONED_GAINS['C1']['deadband_smoothing_V']
         values = measured.flat_diagnostic_values()
-        assert (values["deadband_V"], values["deadband_source"]) == ("0.17", "measured")
-        assert measured.describe_parameter("measured_deadband_V").read_only
+        assert (values['deadband_V'], values['deadband_source']) == ('0.17', 'measured')
+        assert measured.describe_parameter('measured_deadband_V').read_only
     finally:
         measured.destroy_node()
 
@@ -717,9 +725,9 @@ def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_cont
 def test_shipped_parameter_file_states_the_commissioned_gains() -> None:
     """The comment under 'Gains' in config/funnel_controller.yaml lists COMMISSIONED_GAINS."""
     _, text = _shipped()
-    flat = " ".join(line.strip().lstrip("#").strip() for line in text.splitlines())
-    for name, value in COMMISSIONED_GAINS["C1"].items():
-        assert f"{name} {_yaml_value(value)}" in flat, name
+    flat = ' '.join(line.strip().lstrip('#').strip() for line in text.splitlines())
+    for name, value in COMMISSIONED_GAINS['C1'].items():
+        assert f'{name} {_yaml_value(value)}' in flat, name
 
 
 def test_shipped_parameter_file_holds_the_node_defaults(ros_context: Any) -> None:
@@ -737,22 +745,23 @@ def test_shipped_parameter_file_holds_the_node_defaults(ros_context: Any) -> Non
 
 def _yaml_value(v: Any) -> str:
     if isinstance(v, tuple):
-        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+        return '[' + ', '.join(repr(float(x)) for x in v) + ']'
     return str(v).lower() if isinstance(v, bool) else v if isinstance(v, str) else repr(float(v))
 
 
 def c2_line() -> str:
     """The line of config/funnel_controller.yaml that lists C2's own defaults."""
-    c1, c2 = default_gains("C1"), default_gains("C2")
+    c1, c2 = default_gains('C1'), default_gains('C2')
     own = [f.name for f in dataclasses.fields(c1)
            if f.name not in FIXED_GAINS and getattr(c1, f.name) != getattr(c2, f.name)]
-    return "    # C2 differs from C1 in: " + ", ".join(
-        f"{name} = {_yaml_value(getattr(c2, name))}" for name in own)
+    return '    # C2 differs from C1 in: ' + ', '.join(
+        f'{name} = {_yaml_value(getattr(c2, name))}' for name in own)
 
 
 def gains_block(kind: str) -> list[str]:
     """The commented ``gains:`` block config/funnel_controller.yaml shows for ``kind``:
-    one line per declared field, its default, unit and description."""
+    one line per declared field, its default, unit and description.
+    """
     gains = default_gains(kind)
     rows = []
     for f in dataclasses.fields(gains):
@@ -760,23 +769,23 @@ def gains_block(kind: str) -> list[str]:
             continue
         value = _yaml_value(getattr(gains, f.name))
         meta = f.metadata
-        note = (f"{meta['unit']}: " if meta.get("unit") else "") + meta["description"] + (
-            " (read-only)" if meta.get("read_only") else "")
-        rows.append((f"    #   {f.name}: {value}", note))
+        note = (f"{meta['unit']}: " if meta.get('unit') else '') + meta['description'] + (
+            ' (read-only)' if meta.get('read_only') else '')
+        rows.append((f'    #   {f.name}: {value}', note))
     width = max(len(code) for code, _ in rows) + 2
-    return ["    # gains:"] + [code.ljust(width) + "# " + note for code, note in rows]
+    return ['    # gains:'] + [code.ljust(width) + '# ' + note for code, note in rows]
 
 
-@pytest.mark.parametrize("kind", ["C1", "PID"])
+@pytest.mark.parametrize('kind', ['C1', 'PID'])
 def test_the_gains_documented_in_the_parameter_file_are_the_code_defaults(kind: str) -> None:
     _, text = _shipped()
     lines = text.splitlines()
-    head = next(i for i, line in enumerate(lines) if line.startswith(f"    # --- {kind}"))
+    head = next(i for i, line in enumerate(lines) if line.startswith(f'    # --- {kind}'))
     end = next(i for i in range(head + 2, len(lines) + 1)
-               if i == len(lines) or not lines[i].startswith("    #   "))
+               if i == len(lines) or not lines[i].startswith('    #   '))
     expected = gains_block(kind)
     assert lines[head + 1:end] == expected, (
-        f"config/funnel_controller.yaml: replace the {kind} gains block with\n"
-        + "\n".join(expected))
-    if kind == "C1":
-        assert lines[end] == c2_line(), f"replace the C2 line with\n{c2_line()}"
+        f'config/funnel_controller.yaml: replace the {kind} gains block with\n'
+        + '\n'.join(expected))
+    if kind == 'C1':
+        assert lines[end] == c2_line(), f'replace the C2 line with\n{c2_line()}'

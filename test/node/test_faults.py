@@ -24,7 +24,7 @@ from node_harness import SimClockDriver
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.msg import Log  # noqa: E402
@@ -68,7 +68,7 @@ U_CONST = np.array([1.0, -1.0, 0.5])             # V, the constant double's comm
 class ConstantDouble:
     """Commands U_CONST whatever it measures (so 0 V is the node's, not the law's)."""
 
-    name = "constant"
+    name = 'constant'
 
     def __init__(self) -> None:
         self.resets = 0
@@ -80,7 +80,7 @@ class ConstantDouble:
         pass
 
     def step(self, t: float, dt: float, m: Any, ref: Reference) -> ControlOutput:
-        return ControlOutput(u=U_CONST.copy(), signals={"e1": m.q - ref.q})
+        return ControlOutput(u=U_CONST.copy(), signals={'e1': m.q - ref.q})
 
 
 class DirectionalP(ConstantDouble):
@@ -89,7 +89,7 @@ class DirectionalP(ConstantDouble):
     def step(self, t: float, dt: float, m: Any, ref: Reference) -> ControlOutput:
         e1 = m.q - ref.q
         return ControlOutput(u=np.clip(-20.0 * np.asarray(DIRECTION) * e1, -10.0, 10.0),
-                             signals={"e1": e1})
+                             signals={'e1': e1})
 
 
 class Bench(SimClockDriver):
@@ -104,18 +104,18 @@ class Bench(SimClockDriver):
                  overrides: dict[str, Any] | None = None, double: Any = None,
                  q_start: Any = Q0, valve_gain: float | None = None) -> None:
         self.double = double or ConstantDouble()
-        params = {"use_sim_time": True, "autostart": True, **(overrides or {})}
+        params = {'use_sim_time': True, 'autostart': True, **(overrides or {})}
         self.node = FunnelControllerNode(
             context=context, parameter_overrides=[Parameter(k, value=v)
                                                   for k, v in params.items()],
             controller_factory=lambda *a, **k: self.double)
-        self.peer = Node("fault_bench", context=context)
+        self.peer = Node('fault_bench', context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
         x_initial = np.zeros(15)
         x_initial[0:3] = Q0
-        self.inj = FaultInjector(FaultSchedule.from_dict({"faults": faults}),
+        self.inj = FaultInjector(FaultSchedule.from_dict({'faults': faults}),
                                  np.random.default_rng(5), x_initial=x_initial)
         self.x = x_initial.copy()
         self.x[0:3] = q_start
@@ -127,25 +127,25 @@ class Bench(SimClockDriver):
         self.status: list[tuple[int, str]] = []
         self.logs: list[str] = []
         p = self.peer
-        self.pub_clock = p.create_publisher(Clock, "/clock", 10)
-        self.pub_joints = p.create_publisher(JointState, "/joint_states", 10)
-        self.pub_pressures = p.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        self.pub_clock = p.create_publisher(Clock, '/clock', 10)
+        self.pub_joints = p.create_publisher(JointState, '/joint_states', 10)
+        self.pub_pressures = p.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
         self.pub_trajectory = p.create_publisher(JointTrajectory,
-                                                 "/funnel_controller/joint_trajectory", 10)
-        p.create_subscription(Float64MultiArray, "/valve_voltages",
+                                                 '/funnel_controller/joint_trajectory', 10)
+        p.create_subscription(Float64MultiArray, '/valve_voltages',
                               lambda m: self.commands.append((self.t, np.array(m.data))),
                               RECORD_QOS)
-        p.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, RECORD_QOS)
-        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), RECORD_QOS)
-        self.reset_client = p.create_client(Trigger, "/funnel_controller/reset")
+        p.create_subscription(DiagnosticArray, '/diagnostics', self._on_status, RECORD_QOS)
+        p.create_subscription(Log, '/rosout', lambda m: self.logs.append(m.msg), RECORD_QOS)
+        self.reset_client = p.create_client(Trigger, '/funnel_controller/reset')
         self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
             self.pub_clock, self.pub_joints, self.pub_pressures, self.pub_trajectory))
             and self.reset_client.service_is_ready()
-            and p.count_publishers("/valve_voltages") > 0)
+            and p.count_publishers('/valve_voltages') > 0)
 
     def _on_status(self, msg: DiagnosticArray) -> None:
         self.status += [(s.level[0], s.message) for s in msg.status
-                        if status_source(s.name) == ("funnel_controller", "control")]
+                        if status_source(s.name) == ('funnel_controller', 'control')]
 
     def tick(self, n: int = 1) -> None:
         for _ in range(n):
@@ -212,7 +212,6 @@ class Bench(SimClockDriver):
         return next(t for t, u in self.commands if np.abs(u).max() >= volts)
 
 
-
 @pytest.fixture
 def bench(ros_context: Any) -> Iterator[Callable[..., Bench]]:
     made: list[Bench] = []
@@ -233,71 +232,71 @@ def at(t: float) -> Callable[[Bench], float]:
 #: name: (faults from T_FAULT, node overrides, reason in the ERROR, when the rule fires,
 #:        end of the fault (s after T_FAULT), reset refused while it lasts, bench kwargs)
 MATRIX: dict[str, tuple[Any, ...]] = {
-    "freeze joint_states": (
-        [{"kind": "freeze", "duration_s": 0.3}], {},
-        "/joint_states is frozen: messages come but header.stamp has not changed",
+    'freeze joint_states': (
+        [{'kind': 'freeze', 'duration_s': 0.3}], {},
+        '/joint_states is frozen: messages come but header.stamp has not changed',
         Bench.t_frozen, 0.3, True, {}),
-    "freeze cylinder_pressures": (
-        [{"kind": "freeze", "duration_s": 0.3, "channel": "cylinder_pressures"}],
-        {"monitor.pressure_freeze_timeout_s": 0.05},
-        "/cylinder_pressures is frozen: messages come but none of the 6 values has changed",
+    'freeze cylinder_pressures': (
+        [{'kind': 'freeze', 'duration_s': 0.3, 'channel': 'cylinder_pressures'}],
+        {'monitor.pressure_freeze_timeout_s': 0.05},
+        '/cylinder_pressures is frozen: messages come but none of the 6 values has changed',
         lambda b: T_FAULT - DT + STALE_S, 0.3, True, {}),
-    "dropout": (
-        [{"kind": "dropout", "duration_s": 0.3}], {}, "/joint_states is stale",
+    'dropout': (
+        [{'kind': 'dropout', 'duration_s': 0.3}], {}, '/joint_states is stale',
         Bench.t_stale, 0.3, True, {}),
-    "nan burst joint": (
-        [{"kind": "nan", "duration_s": 0.05, "target": "arm"}], {},
-        "invalid /joint_states: position of arm_joint is nan", at(T_FAULT), 0.05, True, {}),
-    "nan burst pressure": (
-        [{"kind": "nan", "duration_s": 0.05, "channel": "cylinder_pressures",
-          "target": "arm_rod"}], {},
-        "invalid /cylinder_pressures: pressure of arm_rod is nan", at(T_FAULT), 0.05, True, {}),
-    "noise burst": (
-        [{"kind": "noise", "duration_s": 0.2, "target": "boom", "sigma": 0.1}], {},
-        "implausible jump: boom_joint moved", None, 0.2, False, {}),
-    "latency step": (
-        [{"kind": "latency", "duration_s": 0.3, "latency_s": 0.08, "jitter_s": 0.02}], {},
-        "/joint_states is stale", Bench.t_stale, 0.4, True, {}),
-    "latency creeping": (
-        [{"kind": "latency", "duration_s": 0.5, "latency_s": 0.03},
-         {"kind": "latency", "start_s": T_FAULT + 0.2, "duration_s": 0.3, "latency_s": 0.03,
-          "jitter_s": 0.005}], {},
-        "/joint_states is late: its newest sample (header.stamp) is", Bench.t_late, 0.6, True,
+    'nan burst joint': (
+        [{'kind': 'nan', 'duration_s': 0.05, 'target': 'arm'}], {},
+        'invalid /joint_states: position of arm_joint is nan', at(T_FAULT), 0.05, True, {}),
+    'nan burst pressure': (
+        [{'kind': 'nan', 'duration_s': 0.05, 'channel': 'cylinder_pressures',
+          'target': 'arm_rod'}], {},
+        'invalid /cylinder_pressures: pressure of arm_rod is nan', at(T_FAULT), 0.05, True, {}),
+    'noise burst': (
+        [{'kind': 'noise', 'duration_s': 0.2, 'target': 'boom', 'sigma': 0.1}], {},
+        'implausible jump: boom_joint moved', None, 0.2, False, {}),
+    'latency step': (
+        [{'kind': 'latency', 'duration_s': 0.3, 'latency_s': 0.08, 'jitter_s': 0.02}], {},
+        '/joint_states is stale', Bench.t_stale, 0.4, True, {}),
+    'latency creeping': (
+        [{'kind': 'latency', 'duration_s': 0.5, 'latency_s': 0.03},
+         {'kind': 'latency', 'start_s': T_FAULT + 0.2, 'duration_s': 0.3, 'latency_s': 0.03,
+          'jitter_s': 0.005}], {},
+        '/joint_states is late: its newest sample (header.stamp) is', Bench.t_late, 0.6, True,
         {}),
     # the sender's clock 80 ms ahead of the node's, then 80 ms behind: judged on arrival of
     # the first sample stamped so (monitor.JointStateCheck.check)
-    "clock ahead": (
-        [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": 0.08}], {},
-        "invalid /joint_states: implausible stamp: header.stamp", at(T_FAULT), 0.3, True, {}),
-    "clock behind": (
-        [{"kind": "clock_offset", "duration_s": 0.3, "offset_s": -0.08}], {},
-        "invalid /joint_states: implausible stamp: header.stamp", at(T_FAULT), 0.3, True, {}),
-    "pressure offset": (
-        [{"kind": "pressure_offset", "pressure": "boom_rod", "offset_Pa": -3e6,
-          "duration_s": 0.2}], {},
-        "invalid /cylinder_pressures: implausible pressure: boom_rod", at(T_FAULT), 0.2, True,
+    'clock ahead': (
+        [{'kind': 'clock_offset', 'duration_s': 0.3, 'offset_s': 0.08}], {},
+        'invalid /joint_states: implausible stamp: header.stamp', at(T_FAULT), 0.3, True, {}),
+    'clock behind': (
+        [{'kind': 'clock_offset', 'duration_s': 0.3, 'offset_s': -0.08}], {},
+        'invalid /joint_states: implausible stamp: header.stamp', at(T_FAULT), 0.3, True, {}),
+    'pressure offset': (
+        [{'kind': 'pressure_offset', 'pressure': 'boom_rod', 'offset_Pa': -3e6,
+          'duration_s': 0.2}], {},
+        'invalid /cylinder_pressures: implausible pressure: boom_rod', at(T_FAULT), 0.2, True,
         {}),
-    "plant restart": (
-        [{"kind": "restart"}], {}, "invalid /joint_states: implausible jump", at(T_FAULT), 0.0,
-        False, {"q_start": Q0 + np.array([0.15, 0.2, 0.3])}),
-    "stuck valve": (
-        [{"kind": "stuck_valve", "valve": "arm"}], {},
-        "arm valve not responding (stuck valve?)",
+    'plant restart': (
+        [{'kind': 'restart'}], {}, 'invalid /joint_states: implausible jump', at(T_FAULT), 0.0,
+        False, {'q_start': Q0 + np.array([0.15, 0.2, 0.3])}),
+    'stuck valve': (
+        [{'kind': 'stuck_valve', 'valve': 'arm'}], {},
+        'arm valve not responding (stuck valve?)',
         lambda b: b.t_command_at_least(3.0) + 0.25, 0.6, False,
-        {"double": DirectionalP(), "valve_gain": 0.2}),
+        {'double': DirectionalP(), 'valve_gain': 0.2}),
 }
 
 
-@pytest.mark.parametrize("name", list(MATRIX))
+@pytest.mark.parametrize('name', list(MATRIX))
 def test_fault_zero_volts_in_time_error_names_it_and_no_automatic_recovery(
         bench: Callable[..., Bench], name: str) -> None:
     faults, overrides, reason, t_rule_of, length, refuse, kwargs = MATRIX[name]
-    faults = [{"start_s": T_FAULT, **f} for f in faults]
+    faults = [{'start_s': T_FAULT, **f} for f in faults]
     b = bench(faults, overrides, **kwargs)
     b.tick_until(T_FAULT - DT)
     level, message = b.last_status()
     assert level == Level.OK, message
-    if name == "stuck valve":                       # the arm is to move 0.2 rad in 0.5 s
+    if name == 'stuck valve':                       # the arm is to move 0.2 rad in 0.5 s
         b.send(joint_trajectory_msg([0.5], [Q0 + [0.0, 0.2, 0.0]]))
     else:
         assert np.abs(b.commands[-1][1]).max() > 0.0
@@ -305,10 +304,10 @@ def test_fault_zero_volts_in_time_error_names_it_and_no_automatic_recovery(
     if refuse:                                       # during the fault: reset is refused
         b.tick_until(T_FAULT + 0.5 * length)
         response = b.reset()
-        assert not response.success and "cannot reset" in response.message
+        assert not response.success and 'cannot reset' in response.message
     b.tick_until(t_end + 0.2)                        # the fault is over, inputs valid
     zeros = [t for t, u in b.commands if t >= T_FAULT - 1e-9 and not u.any()]
-    assert zeros, f"{name}: never 0 V"
+    assert zeros, f'{name}: never 0 V'
     t_zero = zeros[0]
     if t_rule_of is None:                            # random (noise): at a sample that jumps
         assert T_FAULT <= t_zero <= T_FAULT + 5 * DT, t_zero
@@ -318,29 +317,29 @@ def test_fault_zero_volts_in_time_error_names_it_and_no_automatic_recovery(
     # latched: 0 V on every tick since, although the inputs are valid again
     assert all(not u.any() for t, u in b.commands if t >= t_zero)
     level, message = b.last_status()
-    assert level == Level.ERROR and message.startswith("fault (0 V): ") and reason in message, \
+    assert level == Level.ERROR and message.startswith('fault (0 V): ') and reason in message, \
         message
-    assert sum("fail-safe" in m for m in b.logs) == 1            # logged once
+    assert sum('fail-safe' in m for m in b.logs) == 1            # logged once
     # recovery only by the rule: ~/reset once the inputs are valid; since 0.2 a new
     # trajectory does not re-arm
     resets = b.double.resets
-    if name in ("dropout", "plant restart", "pressure offset"):
+    if name in ('dropout', 'plant restart', 'pressure offset'):
         n = len(b.logs)
         b.send(joint_trajectory_msg([1.0], [b.x[0:3]]))
-        assert any("rejected: a fault is latched" in m for m in b.logs[n:])
+        assert any('rejected: a fault is latched' in m for m in b.logs[n:])
         b.tick(2)
         assert not b.commands[-1][1].any()
     assert b.reset().success
     b.tick(3)
     assert b.last_status()[0] == Level.OK and b.double.resets == resets + 1
-    if name != "stuck valve":                        # (the P double holds: 0 V is its own)
+    if name != 'stuck valve':                        # (the P double holds: 0 V is its own)
         assert np.abs(b.commands[-1][1]).max() > 0.0
 
 
 def test_without_faults_nothing_fires_noise_and_a_moving_arm(bench: Callable[..., Bench]
                                                              ) -> None:
     """No false alarm from the new rules: pressure noise, a move with 3+ V commands."""
-    b = bench([], {"monitor.pressure_freeze_timeout_s": 0.05}, double=DirectionalP(),
+    b = bench([], {'monitor.pressure_freeze_timeout_s': 0.05}, double=DirectionalP(),
               valve_gain=0.2)
     b.tick(5)
     b.send(joint_trajectory_msg([0.4], [Q0 + [0.0, 0.3, 0.0]]))
@@ -354,13 +353,13 @@ def test_without_faults_nothing_fires_noise_and_a_moving_arm(bench: Callable[...
 def test_monitor_parameters_are_declared_read_only_with_their_rules(
         bench: Callable[..., Bench], ros_context: Any) -> None:
     node = bench([]).node
-    d = node.describe_parameter("monitor.valve_watchdog_V")
-    assert d.read_only and "[V]" in d.description
-    assert d.additional_constraints == "finite and in [0, 100] V"
-    assert tuple(node.get_parameter("monitor.max_joint_speed_rad_s").value) == (5.0, 10.0, 25.0)
-    with pytest.raises(Exception, match="monitor.pressure_min_Pa"):
+    d = node.describe_parameter('monitor.valve_watchdog_V')
+    assert d.read_only and '[V]' in d.description
+    assert d.additional_constraints == 'finite and in [0, 100] V'
+    assert tuple(node.get_parameter('monitor.max_joint_speed_rad_s').value) == (5.0, 10.0, 25.0)
+    with pytest.raises(Exception, match='monitor.pressure_min_Pa'):
         FunnelControllerNode(context=ros_context, parameter_overrides=[
-            Parameter("monitor.pressure_min_Pa", value=3e7)])
+            Parameter('monitor.pressure_min_Pa', value=3e7)])
 
 
 # ------------------------------------------------------------------ plant_sim
@@ -368,10 +367,10 @@ class PlantPeer:
     """plant_sim (simulated clock, no noise) and a node that commands and records it."""
 
     def __init__(self, context: Any, overrides: dict[str, Any]) -> None:
-        params = {"publish_clock": True, "sensors.noise": False, **overrides}
+        params = {'publish_clock': True, 'sensors.noise': False, **overrides}
         self.node = PlantSimNode(context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
-        self.peer = Node("fault_peer", context=context)
+        self.peer = Node('fault_peer', context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
@@ -380,17 +379,17 @@ class PlantPeer:
         self.status: list[dict[str, str]] = []
         self.logs: list[str] = []
         p = self.peer
-        p.create_subscription(JointState, "/joint_states", lambda m: self.joints.append(
+        p.create_subscription(JointState, '/joint_states', lambda m: self.joints.append(
             (time_to_seconds(m.header.stamp), np.array(m.position))), RECORD_QOS)
-        p.create_subscription(JointState, "/plant_sim/true_joint_states",
+        p.create_subscription(JointState, '/plant_sim/true_joint_states',
                               lambda m: self.true.append((time_to_seconds(m.header.stamp),
                                                           np.array(m.position))), RECORD_QOS)
-        p.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.status.extend(
-            {kv.key: kv.value for kv in s.values} for s in m.status if s.name == "plant_sim"),
+        p.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.status.extend(
+            {kv.key: kv.value for kv in s.values} for s in m.status if s.name == 'plant_sim'),
             RECORD_QOS)
-        p.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), RECORD_QOS)
-        self.pub_command = p.create_publisher(Float64MultiArray, "/valve_voltages", 10)
-        self.pub_inject = p.create_publisher(String, "/plant_sim/inject_fault", 10)
+        p.create_subscription(Log, '/rosout', lambda m: self.logs.append(m.msg), RECORD_QOS)
+        self.pub_command = p.create_publisher(Float64MultiArray, '/valve_voltages', 10)
+        self.pub_inject = p.create_publisher(String, '/plant_sim/inject_fault', 10)
         deadline = time.monotonic() + 5.0
         while not (self.pub_inject.get_subscription_count() and self.true):
             assert time.monotonic() < deadline
@@ -401,9 +400,9 @@ class PlantPeer:
         deadline = time.monotonic() + 10.0 + 5.0 * sim_s
         next_command = 0.0
         while self.true[-1][0] < end:
-            assert time.monotonic() < deadline, "plant_sim too slow"
+            assert time.monotonic() < deadline, 'plant_sim too slow'
             if self.true[-1][0] >= next_command:
-                self.pub_command.publish(float_array_msg(command, ["u"] * 3))
+                self.pub_command.publish(float_array_msg(command, ['u'] * 3))
                 next_command = self.true[-1][0] + 0.01
             self.executor.spin_once(timeout_sec=0.002)
 
@@ -411,14 +410,14 @@ class PlantPeer:
         """Spin until /joint_states has caught up with the true state (it can lag behind)."""
         deadline, target = time.monotonic() + 5.0, self.true[-1][0] - 0.01
         while not self.joints or self.joints[-1][0] < target:
-            assert time.monotonic() < deadline, "/joint_states did not catch up"
+            assert time.monotonic() < deadline, '/joint_states did not catch up'
             self.executor.spin_once(timeout_sec=0.002)
 
     def inject(self, text: str) -> None:
         n = len(self.logs)
         self.pub_inject.publish(String(data=text))
         deadline = time.monotonic() + 5.0
-        while not any("inject_fault" in m for m in self.logs[n:]):
+        while not any('inject_fault' in m for m in self.logs[n:]):
             assert time.monotonic() < deadline, self.logs[n:]
             self.executor.spin_once(timeout_sec=0.005)
 
@@ -429,12 +428,12 @@ class PlantPeer:
 
 
 def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
-    p = PlantPeer(ros_context, {"realtime_factor": 2.0})
+    p = PlantPeer(ros_context, {'realtime_factor': 2.0})
     try:
         p.run(0.1, [0.0, 0.0, 0.0])
         # freeze: messages keep coming with one stamp and one value
         n = len(p.joints)
-        p.inject("{kind: freeze, duration_s: 0.1}")
+        p.inject('{kind: freeze, duration_s: 0.1}')
         p.run(0.15, [0.0, 2.0, 0.0])
         p.drain_joints()
         runs: list[list[tuple[float, np.ndarray]]] = []
@@ -447,36 +446,36 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
         assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
         # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command
-        p.inject("[{kind: stuck_valve, valve: arm, duration_s: 0.3}]")
+        p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]')
         p.run(0.05, [0.0, 2.0, 0.0])
         before = p.true[-1][1][1]
         n = len(p.status)
         p.node._diagnostics.publish()
         while len(p.status) == n:
             p.executor.spin_once(timeout_sec=0.01)
-        assert "stuck_valve(valve=arm)" in p.status[-1]["active_faults"]
+        assert 'stuck_valve(valve=arm)' in p.status[-1]['active_faults']
         p.run(0.3, [0.0, -2.0, 0.0])
         assert p.true[-1][1][1] < before - 0.05
         # restart: the true state jumps back to q0; a bad message is refused with a reason
         assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
         n = len(p.true)
-        p.inject("faults: [{kind: restart}]")
+        p.inject('faults: [{kind: restart}]')
         p.run(0.05, [0.0, 0.0, 0.0])
         assert any(np.array_equal(q, Q0) for _, q in p.true[n:])   # exactly the start state
         n = len(p.logs)
-        p.pub_inject.publish(String(data="{kind: smoke}"))
+        p.pub_inject.publish(String(data='{kind: smoke}'))
         p.run(0.05, [0.0, 0.0, 0.0])
-        assert any("~/inject_fault rejected" in m and "fault kind = 'smoke'" in m
+        assert any('~/inject_fault rejected' in m and "fault kind = 'smoke'" in m
                    for m in p.logs[n:])
     finally:
         p.close()
 
 
 def test_plant_sim_faults_file_parameter(ros_context: Any, tmp_path: Path) -> None:
-    path = tmp_path / "drop.yaml"
-    path.write_text("name: drop\nfaults:\n  - {kind: dropout, start_s: 0.1, duration_s: 0.1}\n"
-                    "  - {kind: nan, start_s: 0.25, duration_s: 0.02, target: bucket}\n")
-    p = PlantPeer(ros_context, {"faults_file": str(path), "realtime_factor": 2.0})
+    path = tmp_path / 'drop.yaml'
+    path.write_text('name: drop\nfaults:\n  - {kind: dropout, start_s: 0.1, duration_s: 0.1}\n'
+                    '  - {kind: nan, start_s: 0.25, duration_s: 0.02, target: bucket}\n')
+    p = PlantPeer(ros_context, {'faults_file': str(path), 'realtime_factor': 2.0})
     try:
         p.run(0.4, [0.0, 0.0, 0.0])
         stamps = np.array([s for s, _ in p.joints])
@@ -489,4 +488,4 @@ def test_plant_sim_faults_file_parameter(ros_context: Any, tmp_path: Path) -> No
         p.close()
     with pytest.raises(Exception, match="parameter faults_file = 'faults/none.yaml'"):
         PlantSimNode(context=ros_context, parameter_overrides=[
-            Parameter("faults_file", value="faults/none.yaml")])
+            Parameter('faults_file', value='faults/none.yaml')])

@@ -52,8 +52,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
-hypothesis = pytest.importorskip("hypothesis")
+rclpy = pytest.importorskip('rclpy')
+hypothesis = pytest.importorskip('hypothesis')
 
 from builtin_interfaces.msg import Duration, Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -89,8 +89,8 @@ from exca_plant_sim.plant_node import PlantSimNode  # noqa: E402
 
 # Adversarial inputs overflow the core's float arithmetic on purpose (1e308 rad, Pa) before
 # the node's checks turn the result into a fault; numpy's warnings about it are expected.
-pytestmark = [pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning"),
-              pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")]
+pytestmark = [pytest.mark.filterwarnings('ignore:overflow encountered:RuntimeWarning'),
+              pytest.mark.filterwarnings('ignore:invalid value encountered:RuntimeWarning')]
 
 REPO = Path(__file__).resolve().parents[2]
 MACHINE = load_machine()
@@ -100,7 +100,7 @@ P0 = ExcavatorPlant().equilibrium(Q0)[6:12]              # Pa, the pressures tha
 T_START = 100.0                                          # s, simulated time of the first tick
 DT = 0.01                                                # s, one control period
 
-SCALE = max(1, int(os.environ.get("EXCA_FUZZ_SCALE", "1")))
+SCALE = max(1, int(os.environ.get('EXCA_FUZZ_SCALE', '1')))
 #: examples tried per property, filled in by the tests, printed at the end of the module
 EXAMPLES: collections.Counter[str] = collections.Counter()
 
@@ -113,7 +113,7 @@ def fuzz_settings(max_examples: int) -> settings:
                                            HealthCheck.function_scoped_fixture])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def context() -> Iterator[Any]:
     """A private rclpy context for the whole module (nodes are made per example)."""
     ctx = rclpy.Context()
@@ -124,24 +124,25 @@ def context() -> Iterator[Any]:
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.fixture(scope="module", autouse=True)
+@pytest.fixture(scope='module', autouse=True)
 def machine_loaded_once() -> Iterator[None]:
     """Nodes are built per example: parse config/excavator.yaml once, not every time
     (pure-Python YAML is most of a node's start-up; Machine is frozen, so sharing it
-    changes nothing). Parameter handling has its own tests."""
+    changes nothing). Parameter handling has its own tests.
+    """
     cached = functools.lru_cache(maxsize=None)(load_machine)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(controller_node, "load_machine", cached)
-        mp.setattr(plant_node, "load_machine", cached)
+        mp.setattr(controller_node, 'load_machine', cached)
+        mp.setattr(plant_node, 'load_machine', cached)
         yield
 
 
-@pytest.fixture(scope="module", autouse=True)
+@pytest.fixture(scope='module', autouse=True)
 def example_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
-    lines = [f"  {name}: {count} examples" for name, count in sorted(EXAMPLES.items())]
-    text = "\ntest_fuzz: examples tried per property\n" + "\n".join(lines)
-    capture = request.config.pluginmanager.get_plugin("capturemanager")
+    lines = [f'  {name}: {count} examples' for name, count in sorted(EXAMPLES.items())]
+    text = '\ntest_fuzz: examples tried per property\n' + '\n'.join(lines)
+    capture = request.config.pluginmanager.get_plugin('capturemanager')
     if capture is not None:
         with capture.global_and_fixture_disabled():
             print(text, flush=True)
@@ -157,7 +158,7 @@ def count(request: pytest.FixtureRequest, record_property: Callable[[str, Any], 
     def tick() -> None:
         EXAMPLES[name] += 1
     yield tick
-    record_property("hypothesis_examples", EXAMPLES[name])
+    record_property('hypothesis_examples', EXAMPLES[name])
 
 
 # ------------------------------------------------------------------------- strategies
@@ -165,8 +166,8 @@ NAN, INF = math.nan, math.inf
 #: values a broken bridge or a bit flip produces
 NASTY = [NAN, -NAN, INF, -INF, 1.7976931348623157e308, -1.7976931348623157e308, 5e-324,
          -0.0, 1e6, -1e6, 1e-300, 2.0**63]
-UNKNOWN_NAMES = ["", "stick_joint", "Boom_joint", "boom_joint ", " arm_joint", "bucket",
-                 "joint_états", "boom_joint/arm_joint"]
+UNKNOWN_NAMES = ['', 'stick_joint', 'Boom_joint', 'boom_joint ', ' arm_joint', 'bucket',
+                 'joint_états', 'boom_joint/arm_joint']
 nasty = st.sampled_from(NASTY)
 any_float = st.one_of(nasty, st.floats(allow_nan=True, allow_infinity=True))
 stamps = st.builds(Time, sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1))
@@ -188,10 +189,10 @@ def value_for(name: str) -> st.SearchStrategy[float]:
 
 @st.composite
 def name_lists(draw: st.DrawFn) -> list[str]:
-    kind = draw(st.sampled_from(["valid", "valid", "extra", "random"]))
-    if kind == "valid":
+    kind = draw(st.sampled_from(['valid', 'valid', 'extra', 'random']))
+    if kind == 'valid':
         return list(draw(st.permutations(JOINT_NAMES)))
-    if kind == "extra":
+    if kind == 'extra':
         names = list(draw(st.permutations(JOINT_NAMES)))
         for extra in draw(st.lists(st.sampled_from(UNKNOWN_NAMES + list(JOINT_NAMES)),
                                    min_size=1, max_size=3)):
@@ -204,7 +205,7 @@ def name_lists(draw: st.DrawFn) -> list[str]:
 def joint_states(draw: st.DrawFn) -> JointState:
     names = draw(name_lists())
     n_pos = draw(st.one_of(st.just(len(names)), st.integers(0, 8)))
-    pos = [draw(value_for(names[i] if i < len(names) else "")) for i in range(n_pos)]
+    pos = [draw(value_for(names[i] if i < len(names) else '')) for i in range(n_pos)]
     velocity = draw(st.one_of(
         st.just([]),
         st.lists(st.one_of(plausible(0.0, 0.01), any_float), min_size=len(names),
@@ -213,14 +214,15 @@ def joint_states(draw: st.DrawFn) -> JointState:
     msg = JointState(name=names, position=pos, velocity=velocity,
                      effort=draw(st.lists(any_float, max_size=4)))
     msg.header.stamp = draw(st.one_of(st.just(seconds_to_time(T_START)), stamps))
-    msg.header.frame_id = draw(st.sampled_from(["", "base_link", "ü" * 3]))
+    msg.header.frame_id = draw(st.sampled_from(['', 'base_link', 'ü' * 3]))
     return msg
 
 
 def joint_state_is_valid(msg: JointState) -> bool:
     """The contract's rule, written independently of ros.common: every required name
     exactly once, no repeated name, one position per name, velocity empty or one per name,
-    the three joints' values finite."""
+    the three joints' values finite.
+    """
     names = list(msg.name)
     if len(set(names)) != len(names) or any(n not in names for n in JOINT_NAMES):
         return False
@@ -238,7 +240,7 @@ def pressure_messages(draw: st.DrawFn) -> Float64MultiArray:
             for i in range(size)]
     msg = Float64MultiArray(data=data)
     if draw(st.booleans()):       # the layout is not read: any layout must do
-        msg.layout.dim = [MultiArrayDimension(label=draw(st.sampled_from(["", "p", "x" * 50])),
+        msg.layout.dim = [MultiArrayDimension(label=draw(st.sampled_from(['', 'p', 'x' * 50])),
                                               size=draw(st.integers(0, 2**32 - 1)),
                                               stride=draw(st.integers(0, 2**32 - 1)))]
         msg.layout.data_offset = draw(st.integers(0, 2**32 - 1))
@@ -268,9 +270,9 @@ def trajectories(draw: st.DrawFn) -> JointTrajectory:
         n = len(names)
         size = draw(st.one_of(st.just(n), st.integers(0, 5)))
         point = JointTrajectoryPoint(
-            positions=[draw(value_for(names[i] if i < n else "")) for i in range(size)],
+            positions=[draw(value_for(names[i] if i < n else '')) for i in range(size)],
             time_from_start=Duration(sec=times[k].sec, nanosec=times[k].nanosec))
-        for field in ("velocities", "accelerations", "effort"):
+        for field in ('velocities', 'accelerations', 'effort'):
             setattr(point, field, draw(st.one_of(
                 st.just([]), st.lists(st.one_of(plausible(0.0, 0.5), any_float),
                                       min_size=n, max_size=n),
@@ -297,7 +299,7 @@ def trajectory_is_surely_invalid(msg: JointTrajectory) -> bool:
 
 # ------------------------------------------------------------------------- direct harness
 def _only(items: Sequence[Any], what: str) -> Any:
-    assert len(items) == 1, f"expected one {what}, found {len(items)}"
+    assert len(items) == 1, f'expected one {what}, found {len(items)}'
     return items[0]
 
 
@@ -305,30 +307,30 @@ class DirectController:
     """A funnel_controller whose callbacks the test calls itself, on simulated time."""
 
     def __init__(self, context: Any, **overrides: Any) -> None:
-        params = {"use_sim_time": True, "autostart": True, **overrides}
-        self.trigger = params.get("trigger", "timer")
+        params = {'use_sim_time': True, 'autostart': True, **overrides}
+        self.trigger = params.get('trigger', 'timer')
         self.node = FunnelControllerNode(context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
         subs = {s.topic_name: s.callback for s in self.node.subscriptions}
-        self.set_clock_cb = subs["/clock"]
-        self.on_joints = self._guarded(subs["/joint_states"])
-        self.on_pressures = self._guarded(subs["/cylinder_pressures"])
-        self.on_trajectory = self._guarded(subs["/funnel_controller/joint_trajectory"])
-        self.on_estop = self._guarded(subs["/emergency_stop"])
+        self.set_clock_cb = subs['/clock']
+        self.on_joints = self._guarded(subs['/joint_states'])
+        self.on_pressures = self._guarded(subs['/cylinder_pressures'])
+        self.on_trajectory = self._guarded(subs['/funnel_controller/joint_trajectory'])
+        self.on_estop = self._guarded(subs['/emergency_stop'])
         timers = list(self.node.timers)
         self._tick = self._guarded(_only([t for t in timers if t.timer_period_ns == 10_000_000],
-                                         "10 ms timer").callback)
+                                         '10 ms timer').callback)
         self._diag_timer = _only([t for t in timers if t.timer_period_ns == 1_000_000_000],
-                                 "1 s timer").callback
+                                 '1 s timer').callback
         self._reset = self._guarded(_only([s for s in self.node.services
-                                           if s.srv_type is Trigger], "Trigger service").callback)
+                                           if s.srv_type is Trigger], 'Trigger service').callback)
         self.commands: list[list[float]] = []
         #: per command: the node reported ERROR before it and still after the callback
         self.in_fault: list[bool] = []
         self.status: list[tuple[int, str, dict[str, str]]] = []
         pubs = {p.topic_name: p for p in self.node.publishers}
-        pubs["/valve_voltages"].publish = self._record_command
-        pubs["/diagnostics"].publish = self._record_status
+        pubs['/valve_voltages'].publish = self._record_command
+        pubs['/diagnostics'].publish = self._record_status
         self.last_tick_t: float | None = None
         self.t = T_START - DT
         self.set_clock(self.t)
@@ -336,7 +338,8 @@ class DirectController:
     def _guarded(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """The callback as the executor calls it; marks the commands it published while
         the node reported ERROR before and after (a reset or a new trajectory clears a
-        fault in one callback and reports OK after its first command)."""
+        fault in one callback and reports OK after its first command).
+        """
         def call(*args: Any) -> Any:
             n = len(self.commands)
             result = callback(*args)          # an exception fails the example
@@ -353,9 +356,10 @@ class DirectController:
 
     def _record_status(self, msg: DiagnosticArray) -> None:
         """The control task's status ('funnel_controller: control'), with the values of
-        every task the message carries."""
-        s = _only([s for s in msg.status if status_source(s.name)[1] == "control"],
-                  "control status")
+        every task the message carries.
+        """
+        s = _only([s for s in msg.status if status_source(s.name)[1] == 'control'],
+                  'control status')
         values = {kv.key: kv.value for status in msg.status for kv in status.values}
         self.status.append((s.level[0], s.message, values))
 
@@ -368,7 +372,7 @@ class DirectController:
         self.set_clock_cb(Clock(clock=seconds_to_time(t)))
 
     def tick(self, n: int = 1, inputs: bool = True) -> None:
-        """n control periods, with valid fresh inputs before each unless ``inputs`` is False."""
+        """N control periods, with valid fresh inputs before each unless ``inputs`` is False."""
         for _ in range(n):
             self.set_clock(round(self.t + DT, 9))
             if inputs:
@@ -394,11 +398,11 @@ class DirectController:
         """Bring the node to RUNNING (holding Q0) and check that it got there."""
         self.tick(3)
         level, message, values = self.fresh_status()
-        assert (level, values["state"]) == (Level.OK, "RUNNING"), message
+        assert (level, values['state']) == (Level.OK, 'RUNNING'), message
 
     def assert_no_internal_error(self) -> None:
         for _, message, values in self.status:
-            assert "error in" not in message and "error in" not in values.get("fault", ""), message
+            assert 'error in' not in message and 'error in' not in values.get('fault', ''), message
 
     def assert_zero_while_in_fault(self) -> None:
         for u, fault in zip(self.commands, self.in_fault):
@@ -410,7 +414,8 @@ class DirectController:
         After a rejected sample ~/reset needs monitor.reset_valid_samples (3) valid ones in
         a row; a valid pose far from the last accepted one (the first sample ever was
         elsewhere) is first taken as the new reference after monitor.pose_confirm_samples
-        (3) agreeing ones: so six periods of valid inputs come first."""
+        (3) agreeing ones: so six periods of valid inputs come first.
+        """
         self.on_estop(Bool(data=False))
         self.tick(6)
         response = self.reset()
@@ -418,8 +423,8 @@ class DirectController:
         n = len(self.commands)
         self.tick(2)
         level, message, values = self.fresh_status()
-        assert (level, values["state"]) == (Level.OK, "RUNNING"), message
-        if self.trigger == "timer":
+        assert (level, values['state']) == (Level.OK, 'RUNNING'), message
+        if self.trigger == 'timer':
             assert len(self.commands) == n + 2
         else:
             # a tick's step runs on the next period's sample: the second tick's step is
@@ -456,7 +461,7 @@ def test_joint_states_are_validated_and_bad_ones_fail_safe(
     c.run()
     n = len(c.commands)
     valid = joint_state_is_valid(msg)
-    hypothesis.event("valid" if valid else "invalid")
+    hypothesis.event('valid' if valid else 'invalid')
     c.on_joints(msg)
     # malformed: 0 V at once (in the callback, not at the next tick) and a fault naming
     # the topic. Well-formed: the node may still reject it (plausibility rules, the
@@ -465,8 +470,8 @@ def test_joint_states_are_validated_and_bad_ones_fail_safe(
     assert rejected or (valid and c.commands[n:] == []), (valid, c.commands[n:])
     if rejected:
         level, message, _ = c.status[-1]
-        assert level == Level.ERROR and "/joint_states" in message, message
-    hypothesis.event("rejected at once" if rejected else "taken")
+        assert level == Level.ERROR and '/joint_states' in message, message
+    hypothesis.event('rejected at once' if rejected else 'taken')
     for _ in range(3):                 # the controller acts on (or rejects) that sample
         c.set_clock(round(c.t + DT, 9))
         c.on_joints(msg)
@@ -489,14 +494,14 @@ def test_pressures_are_validated_and_bad_ones_fail_safe(
     c.run()
     n = len(c.commands)
     valid = pressures_are_valid(msg)
-    hypothesis.event("valid" if valid else "invalid")
+    hypothesis.event('valid' if valid else 'invalid')
     c.on_pressures(msg)
     rejected = c.commands[n:] == [[0.0, 0.0, 0.0]]       # as for the joint states
     assert rejected or (valid and c.commands[n:] == []), (valid, c.commands[n:])
     if rejected:
         level, message, _ = c.status[-1]
-        assert level == Level.ERROR and "/cylinder_pressures" in message, message
-    hypothesis.event("rejected at once" if rejected else "taken")
+        assert level == Level.ERROR and '/cylinder_pressures' in message, message
+    hypothesis.event('rejected at once' if rejected else 'taken')
     for _ in range(3):
         c.set_clock(round(c.t + DT, 9))
         c.on_joints(joint_state_msg(c.t, Q0))
@@ -517,13 +522,13 @@ def test_trajectories_are_rejected_or_run_never_crash(
     count()
     c = controller()
     c.run()
-    before = int(c.fresh_status()[2]["rejected_messages"])
+    before = int(c.fresh_status()[2]['rejected_messages'])
     c.on_trajectory(msg)
     level, message, values = c.fresh_status()
-    rejected = int(values["rejected_messages"]) > before
-    hypothesis.event("rejected" if rejected else "accepted")
+    rejected = int(values['rejected_messages']) > before
+    hypothesis.event('rejected' if rejected else 'accepted')
     # a bad trajectory is rejected and the running one goes on: no fault, no crash
-    assert level == Level.OK and values["state"] == "RUNNING", message
+    assert level == Level.OK and values['state'] == 'RUNNING', message
     if trajectory_is_surely_invalid(msg):
         assert rejected, msg
     c.tick(5)
@@ -532,7 +537,7 @@ def test_trajectories_are_rejected_or_run_never_crash(
     c.assert_recovers()
 
 
-estop_events = st.lists(st.one_of(st.booleans(), st.just("tick"), st.just("reset")),
+estop_events = st.lists(st.one_of(st.booleans(), st.just('tick'), st.just('reset')),
                         min_size=1, max_size=20)
 
 
@@ -547,9 +552,9 @@ def test_emergency_stop_latches_zero_volts_until_reset(
     latched, pressed = False, False
     for event in events:
         n = len(c.commands)
-        if event == "tick":
+        if event == 'tick':
             c.tick()
-        elif event == "reset":
+        elif event == 'reset':
             response = c.reset()
             assert response.success == (not pressed), response.message
             if response.success:
@@ -567,31 +572,32 @@ def test_emergency_stop_latches_zero_volts_until_reset(
 
 
 EVENTS = st.one_of(
-    st.tuples(st.just("joints"), joint_states()),
-    st.tuples(st.just("valid_joints"), st.floats(-0.01, 0.01)),
-    st.tuples(st.just("pressures"), pressure_messages()),
+    st.tuples(st.just('joints'), joint_states()),
+    st.tuples(st.just('valid_joints'), st.floats(-0.01, 0.01)),
+    st.tuples(st.just('pressures'), pressure_messages()),
     # only invalid ones: a valid trajectory may lawfully end a fault
-    st.tuples(st.just("trajectory"), trajectories().filter(trajectory_is_surely_invalid)),
-    st.tuples(st.just("estop"), st.booleans()),
+    st.tuples(st.just('trajectory'), trajectories().filter(trajectory_is_surely_invalid)),
+    st.tuples(st.just('estop'), st.booleans()),
     # the controller's clock advances by this much (s), then it ticks
-    st.tuples(st.just("tick"), st.sampled_from([0.0, 0.001, 0.01, 0.01, 0.01, 0.02, 0.06, 0.3])),
+    st.tuples(st.just('tick'), st.sampled_from([0.0, 0.001, 0.01, 0.01, 0.01, 0.02, 0.06, 0.3])),
     # a burst: this many sensor messages at 1 kHz of simulated time, a tick every 10
-    st.tuples(st.just("burst"), st.integers(1, 60)),
+    st.tuples(st.just('burst'), st.integers(1, 60)),
     # stamps from the past, repeated, from the future; the samples themselves valid
-    st.tuples(st.just("stamp"), st.sampled_from([-1.0, -DT, 0.0, 0.0, -1e-9, 1e6])),
-    st.tuples(st.just("clock_back"), st.sampled_from([1e-3, 5.0])),
+    st.tuples(st.just('stamp'), st.sampled_from([-1.0, -DT, 0.0, 0.0, -1e-9, 1e6])),
+    st.tuples(st.just('clock_back'), st.sampled_from([1e-3, 5.0])),
 )
 
 
 @fuzz_settings(60)
 @given(events=st.lists(EVENTS, min_size=1, max_size=25), start=st.booleans(),
-       trigger=st.sampled_from(["timer", "samples"]))
+       trigger=st.sampled_from(['timer', 'samples']))
 def test_random_event_sequences_never_move_on_bad_data(
         controller: Callable[..., DirectController], count: Callable[[], None],
         events: list[tuple[str, Any]], start: bool, trigger: str) -> None:
     """Any interleaving of inputs, ticks, bursts, e-stops and clock jumps; from WAITING
     (``start`` False) or from RUNNING; with either step trigger (samples: the step runs
-    inside the /joint_states or /cylinder_pressures callback)."""
+    inside the /joint_states or /cylinder_pressures callback).
+    """
     count()
     c = controller(trigger=trigger)
     if start:
@@ -599,24 +605,24 @@ def test_random_event_sequences_never_move_on_bad_data(
     tainted = False        # an invalid input, an e-stop or a clock jump has come
     for kind, value in events:
         n = len(c.commands)
-        if kind == "joints":
+        if kind == 'joints':
             tainted |= not joint_state_is_valid(value)
             c.on_joints(value)
-        elif kind == "valid_joints":
+        elif kind == 'valid_joints':
             c.on_joints(joint_state_msg(c.t, Q0 + value))
             c.on_pressures(float_array_msg(P0, PRESSURE_LABELS))
-        elif kind == "pressures":
+        elif kind == 'pressures':
             tainted |= not pressures_are_valid(value)
             c.on_pressures(value)
-        elif kind == "trajectory":
+        elif kind == 'trajectory':
             c.on_trajectory(value)
-        elif kind == "estop":
+        elif kind == 'estop':
             tainted |= value
             c.on_estop(Bool(data=value))
-        elif kind == "tick":
+        elif kind == 'tick':
             c.set_clock(round(c.t + value, 9))
             c.tick_only()
-        elif kind == "burst":
+        elif kind == 'burst':
             rng = np.random.default_rng(value)
             for k in range(value):
                 c.set_clock(round(c.t + 0.001, 9))
@@ -624,9 +630,9 @@ def test_random_event_sequences_never_move_on_bad_data(
                 c.on_pressures(float_array_msg(P0 + rng.normal(0.0, 2e4, 6), PRESSURE_LABELS))
                 if k % 10 == 9:
                     c.tick_only()
-        elif kind == "stamp":
+        elif kind == 'stamp':
             c.on_joints(joint_state_msg(c.t + value, Q0))
-        elif kind == "clock_back":
+        elif kind == 'clock_back':
             c.set_clock(round(c.t - value, 9))
             # a jump back from the last tick's time: the node sees it at this tick
             tainted |= c.last_tick_t is not None and c.t < c.last_tick_t
@@ -648,32 +654,33 @@ def test_waiting_node_commands_zero_volts_on_partial_or_bad_inputs(
         c.on_joints(joint_state_msg(c.t, Q0))       # pressures never come
         c.tick_only()
     assert c.commands and all(u == [0.0, 0.0, 0.0] for u in c.commands)
-    assert c.fresh_status()[2]["state"] in ("WAITING", "FAULT")
+    assert c.fresh_status()[2]['state'] in ('WAITING', 'FAULT')
 
 
 # ------------------------------------------------------------------------- plant
 class DirectPlant:
     """A plant_sim whose callbacks the test calls, simulating 100 times faster than real
-    time on its own clock, so every timer call advances the simulation."""
+    time on its own clock, so every timer call advances the simulation.
+    """
 
     def __init__(self, context: Any) -> None:
         self.node = PlantSimNode(context=context, parameter_overrides=[
-            Parameter("publish_clock", value=True), Parameter("realtime_factor", value=100.0)])
+            Parameter('publish_clock', value=True), Parameter('realtime_factor', value=100.0)])
         self.on_command = _only([s for s in self.node.subscriptions
-                                 if s.topic_name == "/valve_voltages"], "subscription").callback
+                                 if s.topic_name == '/valve_voltages'], 'subscription').callback
         timers = list(self.node.timers)
         self._advance = _only([t for t in timers if t.timer_period_ns == 1_000_000],
-                              "1 ms timer").callback
+                              '1 ms timer').callback
         self._diag_timer = _only([t for t in timers if t.timer_period_ns == 1_000_000_000],
-                                 "1 s timer").callback
+                                 '1 s timer').callback
         self.status: list[tuple[int, str, dict[str, str]]] = []
         self.samples = 0
         pubs = {p.topic_name: p for p in self.node.publishers}
-        for topic in ("/joint_states", "/plant_sim/true_joint_states"):
+        for topic in ('/joint_states', '/plant_sim/true_joint_states'):
             pubs[topic].publish = self._record_joint_state
-        pubs["/cylinder_pressures"].publish = self._record_pressures
-        pubs["/diagnostics"].publish = self._record_status
-        pubs["/clock"].publish = lambda msg: None
+        pubs['/cylinder_pressures'].publish = self._record_pressures
+        pubs['/diagnostics'].publish = self._record_status
+        pubs['/clock'].publish = lambda msg: None
 
     def _record_joint_state(self, msg: JointState) -> None:
         values = [*msg.position, *msg.velocity]
@@ -684,13 +691,13 @@ class DirectPlant:
         assert len(msg.data) == 6 and all(math.isfinite(v) for v in msg.data), msg.data
 
     def _record_status(self, msg: DiagnosticArray) -> None:
-        s = _only(msg.status, "status")
+        s = _only(msg.status, 'status')
         self.status.append((s.level[0], s.message, {kv.key: kv.value for kv in s.values}))
 
     def advance(self) -> dict[str, str]:
         """Simulate at least one sensor period; return fresh diagnostic values."""
         self._diag_timer()
-        t0 = float(self.status[-1][2]["sim_time_s"])
+        t0 = float(self.status[-1][2]['sim_time_s'])
         deadline = time.monotonic() + 5.0
         while True:
             time.sleep(1e-4)
@@ -698,9 +705,9 @@ class DirectPlant:
             self._diag_timer()
             level, message, values = self.status[-1]
             assert level != Level.ERROR, message
-            if float(values["sim_time_s"]) > t0:
+            if float(values['sim_time_s']) > t0:
                 return values
-            assert time.monotonic() < deadline, "the plant does not advance"
+            assert time.monotonic() < deadline, 'the plant does not advance'
 
 
 @fuzz_settings(50)
@@ -716,12 +723,12 @@ def test_plant_applies_zero_volts_on_bad_commands_and_stays_finite(
         for msg in messages:
             plant.on_command(msg)
             values = plant.advance()
-            applied = np.array([float(v) for v in values["valve_voltages_V"].strip("[]")
-                                .split(",")])
+            applied = np.array([float(v) for v in values['valve_voltages_V'].strip('[]')
+                                .split(',')])
             valid = len(msg.data) == 3 and all(math.isfinite(v) for v in msg.data)
             expected = np.clip(msg.data, -U_MAX_V, U_MAX_V) if valid else np.zeros(3)
             np.testing.assert_allclose(applied, expected, atol=6e-4)
-            assert values["command_age_s"] != "none"
+            assert values['command_age_s'] != 'none'
         assert plant.samples > 0
     finally:
         plant.node.destroy_node()
@@ -740,7 +747,7 @@ def _bad_joint_state(rng: np.random.Generator, t: float) -> JointState:
         q[int(rng.integers(3))] = float(rng.choice([NAN, INF, -INF]))
         return joint_state_msg(t, q)
     if k == 1:
-        return joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, "arm_joint"])
+        return joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, 'arm_joint'])
     if k == 2:
         return joint_state_msg(t, Q0[:2], names=JOINT_NAMES[:2])
     if k == 3:
@@ -767,28 +774,28 @@ class FloodPeer:
     def __init__(self, domain_id: int) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("fuzz_flood_peer", context=self.context)
+        self.node = Node('fuzz_flood_peer', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         n = self.node
-        self.pub_joints = n.create_publisher(JointState, "/joint_states", 10)
-        self.pub_pressures = n.create_publisher(Float64MultiArray, "/cylinder_pressures", 10)
+        self.pub_joints = n.create_publisher(JointState, '/joint_states', 10)
+        self.pub_pressures = n.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
         self.pub_trajectory = n.create_publisher(JointTrajectory,
-                                                 "/funnel_controller/joint_trajectory", 10)
-        self.pub_estop = n.create_publisher(Bool, "/emergency_stop", 10)
+                                                 '/funnel_controller/joint_trajectory', 10)
+        self.pub_estop = n.create_publisher(Bool, '/emergency_stop', 10)
         self.commands: list[tuple[int, list[float]]] = []     # (source stamp ns, u)
         self.status: list[tuple[int, int, str]] = []          # (source stamp ns, level, msg)
-        n.create_subscription(Float64MultiArray, "/valve_voltages", self._on_command, RECORD_QOS)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, RECORD_QOS)
-        self.reset_client = n.create_client(Trigger, "/funnel_controller/reset")
+        n.create_subscription(Float64MultiArray, '/valve_voltages', self._on_command, RECORD_QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_status, RECORD_QOS)
+        self.reset_client = n.create_client(Trigger, '/funnel_controller/reset')
 
     def _on_command(self, msg: Float64MultiArray, info: Any) -> None:
-        self.commands.append((int(info["source_timestamp"]), list(msg.data)))
+        self.commands.append((int(info['source_timestamp']), list(msg.data)))
 
     def _on_status(self, msg: DiagnosticArray, info: Any) -> None:
         for s in msg.status:
-            if status_source(s.name) == ("funnel_controller", "control"):
-                self.status.append((int(info["source_timestamp"]), s.level[0], s.message))
+            if status_source(s.name) == ('funnel_controller', 'control'):
+                self.status.append((int(info['source_timestamp']), s.level[0], s.message))
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -803,7 +810,7 @@ class FloodPeer:
         deadline = time.monotonic() + timeout_s
         next_feed = 0.0
         while not done():
-            assert time.monotonic() < deadline, f"timed out: {what}; status {self.status[-3:]}"
+            assert time.monotonic() < deadline, f'timed out: {what}; status {self.status[-3:]}'
             if feed is not None and time.monotonic() >= next_feed:
                 feed()
                 next_feed = time.monotonic() + 0.005
@@ -844,20 +851,20 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
     0.5 s: a VM stall must not make the valid phase fail safe (the age check itself is
     tested on simulated time).
     """
-    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
-    log = open(tmp_path / "controller.log", "w", encoding="utf-8")
+    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
+    log = open(tmp_path / 'controller.log', 'w', encoding='utf-8')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "exca_funnel_control.ros.controller_node", "--ros-args",
-         "-p", "stale_timeout:=0.5", "-p", "autostart:=true"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-    peer = FloodPeer(int(env["ROS_DOMAIN_ID"]))
+        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+         '-p', 'stale_timeout:=0.5', '-p', 'autostart:=true'], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    peer = FloodPeer(int(env['ROS_DOMAIN_ID']))
     rng = np.random.default_rng(20240611)
     sent = 0
     rates: dict[str, float] = {}
     try:
         def alive() -> bool:
             if proc.poll() is not None:
-                raise AssertionError(f"controller exited with {proc.returncode}:\n"
-                                     + (tmp_path / "controller.log").read_text())
+                raise AssertionError(f'controller exited with {proc.returncode}:\n'
+                                     + (tmp_path / 'controller.log').read_text())
             return True
 
         def release() -> None:
@@ -871,7 +878,7 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             sent += 4 * peer.flood(FLOOD_S, publish)
             t1 = time.time_ns()
             peer.spin_until(lambda: any(stamp > t1 for stamp, _ in peer.commands), 5.0,
-                            f"a command after the {name} flood", release)
+                            f'a command after the {name} flood', release)
             alive()
             rates[name] = sum(t0 <= stamp < t1 for stamp, _ in peer.commands) / FLOOD_S
             return t0, t1
@@ -888,16 +895,16 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
                 release()
                 peer.executor.spin_once(timeout_sec=0.002)
             future = peer.reset_client.call_async(Trigger.Request())
-            peer.spin_until(future.done, 10.0, f"~/reset answer after {what}", release)
+            peer.spin_until(future.done, 10.0, f'~/reset answer after {what}', release)
             assert future.result().success, future.result().message
             t_reset = time.time_ns()
             peer.spin_until(lambda: any(stamp > t_reset and level == Level.OK
                                         for stamp, level, _ in peer.status), 10.0,
-                            f"running again after {what}", release)
+                            f'running again after {what}', release)
             return t_reset
 
         peer.spin_until(lambda: alive() and peer.reset_client.service_is_ready() and any(
-            level == Level.OK for _, level, _ in peer.status), 30.0, "controller running",
+            level == Level.OK for _, level, _ in peer.status), 30.0, 'controller running',
             release)
 
         # 1. valid flood
@@ -907,12 +914,12 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             peer.valid_inputs(rng)
             peer.pub_trajectory.publish(hold)
             peer.pub_estop.publish(Bool(data=False))
-        t0, _ = flood("valid", valid)
+        t0, _ = flood('valid', valid)
         # the loop watchdog may report a tick gap of a few periods while 4 kHz of messages
         # share the 2 cores (ERROR "control loop not running", not latched); no fault
-        latched = [s for s in faults_since(t0) if "control loop not running" not in s[2]]
+        latched = [s for s in faults_since(t0) if 'control loop not running' not in s[2]]
         assert not latched, latched
-        record_property("loop_not_running_reports_valid_flood",
+        record_property('loop_not_running_reports_valid_flood',
                         len(faults_since(t0)) - len(latched))
 
         # 2. adversarial flood: bad inputs and trajectories, e-stop released
@@ -925,51 +932,52 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
                 data[int(rng.integers(6))] = float(rng.choice([NAN, INF]))
                 if rng.random() < 0.5:
                     data = data[:5]
-            peer.pub_pressures.publish(float_array_msg(data, ["p"]))
+            peer.pub_pressures.publish(float_array_msg(data, ['p']))
             peer.pub_trajectory.publish(_bad_trajectory(rng))
             peer.pub_estop.publish(Bool(data=False))
-        t0, _ = flood("adversarial", adversarial)
+        t0, _ = flood('adversarial', adversarial)
         faults = faults_since(t0)
-        assert faults and "invalid /" in faults[0][2], faults[:1]
+        assert faults and 'invalid /' in faults[0][2], faults[:1]
         after = commands_since(faults[0][0])
         assert after and all(u == [0.0, 0.0, 0.0] for u in after)
 
         # 3. it still works
-        recover("the adversarial flood")
+        recover('the adversarial flood')
 
         # 4. e-stop flood, inputs valid
         def estop(k: int) -> None:
             peer.valid_inputs(rng)
             peer.pub_estop.publish(Bool(data=bool(rng.random() < 0.1)))
-        t0, _ = flood("e-stop", estop)
+        t0, _ = flood('e-stop', estop)
         faults = faults_since(t0)
-        assert faults and "emergency stop" in faults[0][2], faults[:1]
+        assert faults and 'emergency stop' in faults[0][2], faults[:1]
         after = commands_since(faults[0][0])
         assert after and all(u == [0.0, 0.0, 0.0] for u in after)
-        t_reset = recover("the e-stop flood")
-        peer.spin_until(lambda: len(commands_since(t_reset)) > 10, 5.0, "commands", release)
+        t_reset = recover('the e-stop flood')
+        peer.spin_until(lambda: len(commands_since(t_reset)) > 10, 5.0, 'commands', release)
         alive()
 
         for _, u in peer.commands:
             assert len(u) == 3 and all(math.isfinite(v) and abs(v) <= U_MAX_V for v in u), u
-        record_property("flood_messages_sent", sent)
+        record_property('flood_messages_sent', sent)
         for name, rate in rates.items():
-            record_property(f"commands_per_s_{name}", rate)
-        print(f"\nflood: {sent} messages at {FLOOD_RATE_HZ:g} Hz per topic; /valve_voltages "
-              "per s during the floods: "
-              + ", ".join(f"{name} {rate:.0f}" for name, rate in rates.items()))
+            record_property(f'commands_per_s_{name}', rate)
+        print(f'\nflood: {sent} messages at {FLOOD_RATE_HZ:g} Hz per topic; /valve_voltages '
+              'per s during the floods: '
+              + ', '.join(f'{name} {rate:.0f}' for name, rate in rates.items()))
     finally:
         peer.close()
         stop_process(proc, env)
         log.close()
-    assert proc.returncode == 0, (tmp_path / "controller.log").read_text()
+    assert proc.returncode == 0, (tmp_path / 'controller.log').read_text()
 
 
 def test_a_flood_of_bad_messages_publishes_one_zero_command_not_one_each(
         controller: Callable[..., DirectController]) -> None:
     """The first bad message fails safe at once (0 V); the next 50, already in FAULT,
     publish nothing more; the ticks then keep 0 V at rate_hz. An e-stop press publishes
-    0 V at once even in FAULT."""
+    0 V at once even in FAULT.
+    """
     c = controller()
     c.run()
     n = len(c.commands)

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
+pytest.importorskip('rclpy')
 
 from exca_funnel_control.control.factory import make_controller  # noqa: E402
 from exca_funnel_control.evaluation import closed_loop  # noqa: E402
@@ -48,19 +48,19 @@ from exca_funnel_control.model.params import JOINT_LABELS  # noqa: E402
 #: The controller compared. The default C1 is still being tuned (it may breach its
 #: funnel, which latches 0 V over DDS and ends the comparison); switch to C1 once it
 #: tracks, as in test_two_process.py.
-CONTROLLER = "PID"
-SCENARIO = "nominal"
+CONTROLLER = 'PID'
+SCENARIO = 'nominal'
 SEED = 0
 DURATION_S = 10.0            # one leveling pass, out and back
 DELAYS = (0, 1, 2)           # control periods of command delay in the in-process envelope
 SEEDS = (0, 1, 2)
 REL = 0.2                    # relative widening of the envelope
 ABS_DEG = 0.02               # absolute widening (deg): the quantisation of a noisy max
-STATS = ("max_abs_deg", "mean_abs_deg", "rms_deg")
+STATS = ('max_abs_deg', 'mean_abs_deg', 'rms_deg')
 #: The node's valve watchdog (a fail-safe the in-process loop does not have) is off: it
 #: has tripped on the PID's saturated boom command over DDS ("+10 V for 0.265 s but
 #: moved only 0.0001 rad") where the in-process run, checked with the same rule, passes.
-CONTROLLER_PARAMS = {"monitor.valve_watchdog_V": 0.0}
+CONTROLLER_PARAMS = {'monitor.valve_watchdog_V': 0.0}
 
 
 class _CommandLate:
@@ -88,7 +88,7 @@ class _CommandLate:
 def _in_process(monkeypatch: pytest.MonkeyPatch, delay: int, seed: int) -> dict[str, Any]:
     with monkeypatch.context() as m:
         if delay:
-            m.setattr(closed_loop, "make_controller",
+            m.setattr(closed_loop, 'make_controller',
                       lambda *a, **k: _CommandLate(make_controller(*a, **k), delay))
         record, _ = closed_loop.evaluate(CONTROLLER, SCENARIO, seed, DURATION_S)
     return record
@@ -99,25 +99,25 @@ def test_dds_run_matches_the_in_process_run(ros_env: dict[str, str], tmp_path: P
     envelope = {(d, s): _in_process(monkeypatch, d, s) for d in DELAYS for s in SEEDS}
     result = run_demo(DemoOptions(
         controller=CONTROLLER, scenario=SCENARIO, seed=SEED, duration_s=DURATION_S,
-        sim_time=True, out=tmp_path / "demo", record=False, figures=False,
-        domain_id=int(ros_env["ROS_DOMAIN_ID"]), quiet=True,
+        sim_time=True, out=tmp_path / 'demo', record=False, figures=False,
+        domain_id=int(ros_env['ROS_DOMAIN_ID']), quiet=True,
         controller_params=CONTROLLER_PARAMS))
     assert result.ok, (result.exit_codes, result.fault, result.left_behind)
     dds = result.record
-    assert dds["demo"]["samples"] == int(DURATION_S * 100)
+    assert dds['demo']['samples'] == int(DURATION_S * 100)
 
     rows, bad = [], []
     for joint in JOINT_LABELS:
         for stat in STATS:
-            values = [r["joints"][joint][stat] for r in envelope.values()]
+            values = [r['joints'][joint][stat] for r in envelope.values()]
             lo, hi = min(values), max(values)
-            got = dds["joints"][joint][stat]
+            got = dds['joints'][joint][stat]
             ok = lo / (1.0 + REL) - ABS_DEG <= got <= hi * (1.0 + REL) + ABS_DEG
-            same = envelope[(0, SEED)]["joints"][joint][stat]
+            same = envelope[(0, SEED)]['joints'][joint][stat]
             rows.append(f"{joint:6s} {stat:12s} in-process {same:8.4f}  envelope "
                         f"[{lo:8.4f}, {hi:8.4f}]  DDS {got:8.4f}  "
                         f"({got - same:+.4f}){'' if ok else '  OUTSIDE'}")
             bad += [] if ok else [(joint, stat)]
-    table = "\n".join(rows)
-    print(f"\n{CONTROLLER} on {SCENARIO}, seed {SEED}, {DURATION_S:g} s:\n{table}")
-    assert not bad, f"outside the envelope widened by {REL:.0%} + {ABS_DEG} deg:\n{table}"
+    table = '\n'.join(rows)
+    print(f'\n{CONTROLLER} on {SCENARIO}, seed {SEED}, {DURATION_S:g} s:\n{table}')
+    assert not bad, f'outside the envelope widened by {REL:.0%} + {ABS_DEG} deg:\n{table}'

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.exceptions import ParameterException  # noqa: E402
@@ -58,7 +58,7 @@ def _joint_state(names: list[str], position: list[float], velocity: list[float] 
 
 
 # ------------------------------------------------------------------ JointState
-@pytest.mark.parametrize("order", list(itertools.permutations(range(3))))
+@pytest.mark.parametrize('order', list(itertools.permutations(range(3))))
 def test_joint_state_is_matched_by_name_in_any_order(order: tuple[int, ...]) -> None:
     msg = _joint_state([JOINT_NAMES[i] for i in order], [Q[i] for i in order],
                        [QD[i] for i in order])
@@ -68,21 +68,21 @@ def test_joint_state_is_matched_by_name_in_any_order(order: tuple[int, ...]) -> 
 
 
 def test_joint_state_ignores_other_joints_and_gives_no_speed_when_velocity_is_empty() -> None:
-    msg = _joint_state(["track_left", *JOINT_NAMES, "swing_joint"], [9.0, *Q, math.nan])
+    msg = _joint_state(['track_left', *JOINT_NAMES, 'swing_joint'], [9.0, *Q, math.nan])
     q, qd = joint_state_to_arrays(msg)
     np.testing.assert_array_equal(q, Q)
     assert qd is None
 
 
-@pytest.mark.parametrize("msg, reason", [
+@pytest.mark.parametrize('msg, reason', [
     (_joint_state(list(JOINT_NAMES[:2]), list(Q[:2])), r"missing joint\(s\) \['bucket_joint'\]"),
-    (_joint_state([*JOINT_NAMES, "boom_joint"], [*Q, 0.0]), "'boom_joint' appears twice"),
-    (_joint_state(list(JOINT_NAMES), list(Q[:2])), "position has 2 values for 3 names"),
-    (_joint_state(list(JOINT_NAMES), list(Q), [0.0, 0.0]), "velocity has 2 values for 3 names"),
-    (_joint_state(list(JOINT_NAMES), [Q[0], math.nan, Q[2]]), "position of arm_joint is nan"),
+    (_joint_state([*JOINT_NAMES, 'boom_joint'], [*Q, 0.0]), "'boom_joint' appears twice"),
+    (_joint_state(list(JOINT_NAMES), list(Q[:2])), 'position has 2 values for 3 names'),
+    (_joint_state(list(JOINT_NAMES), list(Q), [0.0, 0.0]), 'velocity has 2 values for 3 names'),
+    (_joint_state(list(JOINT_NAMES), [Q[0], math.nan, Q[2]]), 'position of arm_joint is nan'),
     (_joint_state(list(JOINT_NAMES), list(Q), [0.0, 0.0, -math.inf]),
-     "velocity of bucket_joint is -inf"),
-    (_joint_state([], []), "missing joint"),
+     'velocity of bucket_joint is -inf'),
+    (_joint_state([], []), 'missing joint'),
 ])
 def test_joint_state_is_rejected_with_the_reason(msg: JointState, reason: str) -> None:
     with pytest.raises(MessageError, match=reason):
@@ -98,7 +98,7 @@ def test_joint_state_msg_round_trip() -> None:
     np.testing.assert_array_equal(qd, QD)
 
 
-@pytest.mark.parametrize("t", [0.0, 1e-9, 0.5, 1.999999999, 1.7e9 + 0.25])
+@pytest.mark.parametrize('t', [0.0, 1e-9, 0.5, 1.999999999, 1.7e9 + 0.25])
 def test_time_conversions_round_trip(t: float) -> None:
     # as exact as a float of seconds can be (2.4e-7 s resolution at 1.7e9 s)
     assert time_to_seconds(seconds_to_time(t)) == pytest.approx(t, rel=2e-16, abs=1e-9)
@@ -110,19 +110,19 @@ def test_time_conversions_round_trip(t: float) -> None:
 def test_pressures_and_voltages_keep_the_contract_order() -> None:
     p = np.arange(1.0, 7.0) * 1e6
     msg = float_array_msg(p, PRESSURE_LABELS)
-    assert msg.layout.dim[0].label == "boom_cap,boom_rod,arm_cap,arm_rod,bucket_cap,bucket_rod"
+    assert msg.layout.dim[0].label == 'boom_cap,boom_rod,arm_cap,arm_rod,bucket_cap,bucket_rod'
     assert msg.layout.dim[0].size == 6
     np.testing.assert_array_equal(pressures_from_msg(msg), p)
     bare = Float64MultiArray(data=[1.0, -2.0, 3.0])          # no layout: fine
     np.testing.assert_array_equal(voltages_from_msg(bare), [1.0, -2.0, 3.0])
 
 
-@pytest.mark.parametrize("data, reason", [
-    ([1.0] * 5, "pressure: expected 6 values .*, got 5"),
-    ([1.0] * 7, "got 7"),
-    ([], "got 0"),
-    ([1.0, 1.0, math.nan, 1.0, 1.0, 1.0], "pressure of arm_cap is nan"),
-    ([1.0] * 5 + [math.inf], "pressure of bucket_rod is inf"),
+@pytest.mark.parametrize('data, reason', [
+    ([1.0] * 5, 'pressure: expected 6 values .*, got 5'),
+    ([1.0] * 7, 'got 7'),
+    ([], 'got 0'),
+    ([1.0, 1.0, math.nan, 1.0, 1.0, 1.0], 'pressure of arm_cap is nan'),
+    ([1.0] * 5 + [math.inf], 'pressure of bucket_rod is inf'),
 ])
 def test_pressures_are_rejected_with_the_reason(data: list[float], reason: str) -> None:
     with pytest.raises(MessageError, match=reason):
@@ -133,7 +133,7 @@ def test_pressures_are_rejected_with_the_reason(data: list[float], reason: str) 
 GOAL = np.array([[0.3, -1.1, -1.0], [0.4, -1.3, -0.9]])
 
 
-@pytest.mark.parametrize("order", [(0, 1, 2), (2, 0, 1), (1, 2, 0)])
+@pytest.mark.parametrize('order', [(0, 1, 2), (2, 0, 1), (1, 2, 0)])
 def test_trajectory_joint_names_in_any_order(order: tuple[int, ...]) -> None:
     names = [JOINT_NAMES[i] for i in order]
     vel = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])
@@ -167,21 +167,21 @@ def _short_positions() -> JointTrajectory:
     return msg
 
 
-@pytest.mark.parametrize("make, error, reason", [
-    (lambda: joint_trajectory_msg([1.0], [[*GOAL[0], 0.0]], names=[*JOINT_NAMES, "stick"]),
+@pytest.mark.parametrize('make, error, reason', [
+    (lambda: joint_trajectory_msg([1.0], [[*GOAL[0], 0.0]], names=[*JOINT_NAMES, 'stick']),
      MessageError, r"unknown joint\(s\) \['stick'\]"),
     (lambda: joint_trajectory_msg([1.0], [GOAL[0, :2]], names=JOINT_NAMES[:2]),
      MessageError, r"missing joint\(s\) \['bucket_joint'\]"),
-    (lambda: joint_trajectory_msg([1.0], [[*GOAL[0], 0.3]], names=[*JOINT_NAMES, "boom_joint"]),
-     MessageError, "appears twice"),
-    (lambda: JointTrajectory(joint_names=list(JOINT_NAMES)), MessageError, "no points"),
-    (_short_positions, MessageError, "point 1: positions has 2 values for 3 joint names"),
-    (_mixed_velocities, MessageError, "on every point or on none"),
-    (lambda: joint_trajectory_msg([1.0, 1.0], GOAL), TrajectoryError, "increase strictly"),
+    (lambda: joint_trajectory_msg([1.0], [[*GOAL[0], 0.3]], names=[*JOINT_NAMES, 'boom_joint']),
+     MessageError, 'appears twice'),
+    (lambda: JointTrajectory(joint_names=list(JOINT_NAMES)), MessageError, 'no points'),
+    (_short_positions, MessageError, 'point 1: positions has 2 values for 3 joint names'),
+    (_mixed_velocities, MessageError, 'on every point or on none'),
+    (lambda: joint_trajectory_msg([1.0, 1.0], GOAL), TrajectoryError, 'increase strictly'),
     (lambda: joint_trajectory_msg([1.0], [[0.3, -0.2, -1.0]]), TrajectoryError,
-     "outside the joint limits"),
+     'outside the joint limits'),
     (lambda: joint_trajectory_msg([1.0], [[0.3, math.inf, -1.0]]), TrajectoryError,
-     "must be finite"),
+     'must be finite'),
 ])
 def test_trajectory_is_rejected_with_the_reason(make: Any, error: type, reason: str) -> None:
     with pytest.raises(error, match=reason):
@@ -203,16 +203,16 @@ def test_qos_profiles_follow_the_contract() -> None:
 class ExampleGains:
     """A gains dataclass of the kind the controllers define."""
 
-    mode: str = gain_field("fast", "operating mode", read_only=True)
-    k: tuple[float, float, float] = gain_field((1.0, 2.0, 3.0), "position gain", "1/s", 0.0, 10.0)
-    tau_s: float = gain_field(0.02, "filter time constant", "s", 1e-4, 1.0)
-    limit: float = gain_field(5.0, "speed limit", "rad/s", 0.0)
-    adapt: bool = gain_field(True, "run the adaptive laws")
+    mode: str = gain_field('fast', 'operating mode', read_only=True)
+    k: tuple[float, float, float] = gain_field((1.0, 2.0, 3.0), 'position gain', '1/s', 0.0, 10.0)
+    tau_s: float = gain_field(0.02, 'filter time constant', 's', 1e-4, 1.0)
+    limit: float = gain_field(5.0, 'speed limit', 'rad/s', 0.0)
+    adapt: bool = gain_field(True, 'run the adaptive laws')
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "k", tuple(float(v) for v in self.k))
-        if self.mode not in ("fast", "slow"):
-            raise ValueError(f"ExampleGains.mode = {self.mode!r}: must be fast or slow")
+        object.__setattr__(self, 'k', tuple(float(v) for v in self.k))
+        if self.mode not in ('fast', 'slow'):
+            raise ValueError(f'ExampleGains.mode = {self.mode!r}: must be fast or slow')
         validate_fields(self)
 
 
@@ -221,8 +221,8 @@ def node(ros_context: Any) -> Iterator[Any]:
     made: list[Node] = []
 
     def make(**overrides: Any) -> Node:
-        made.append(Node("params_test", context=ros_context, parameter_overrides=[
-            Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]))
+        made.append(Node('params_test', context=ros_context, parameter_overrides=[
+            Parameter(k.replace('__', '.'), value=v) for k, v in overrides.items()]))
         return made[-1]
 
     yield make
@@ -232,53 +232,53 @@ def node(ros_context: Any) -> Iterator[Any]:
 
 def test_dataclass_fields_become_described_parameters(node: Any) -> None:
     n = node()
-    gains = declare_dataclass_parameters(n, "gains.", ExampleGains)
+    gains = declare_dataclass_parameters(n, 'gains.', ExampleGains)
     assert gains == ExampleGains()
-    k = n.describe_parameter("gains.k")
-    assert k.description == "position gain [1/s]" and not k.read_only
-    assert k.additional_constraints == "finite and in [0, 10] 1/s"
-    tau = n.describe_parameter("gains.tau_s")
+    k = n.describe_parameter('gains.k')
+    assert k.description == 'position gain [1/s]' and not k.read_only
+    assert k.additional_constraints == 'finite and in [0, 10] 1/s'
+    tau = n.describe_parameter('gains.tau_s')
     assert (tau.floating_point_range[0].from_value, tau.floating_point_range[0].to_value) == \
         (1e-4, 1.0)
-    limit = n.describe_parameter("gains.limit")
+    limit = n.describe_parameter('gains.limit')
     assert not limit.floating_point_range                  # one-sided: no ROS range
-    assert limit.additional_constraints == "finite and >= 0 rad/s"
-    assert n.describe_parameter("gains.mode").read_only
-    assert n.get_parameter("gains.adapt").value is True
+    assert limit.additional_constraints == 'finite and >= 0 rad/s'
+    assert n.describe_parameter('gains.mode').read_only
+    assert n.get_parameter('gains.adapt').value is True
 
 
 def test_an_optional_field_is_a_typed_parameter_without_a_value(node: Any) -> None:
     """PlantDeviation.deadband_V: float | None; None (unset) keeps the nominal deadband."""
-    unset = declare_dataclass_parameters(node(), "deviation.", PlantDeviation,
-                                         descriptions={"deadband_V": "plant deadband, V"})
+    unset = declare_dataclass_parameters(node(), 'deviation.', PlantDeviation,
+                                         descriptions={'deadband_V': 'plant deadband, V'})
     assert unset.deadband_V is None
     n = node(deviation__deadband_V=0.2, deviation__mass_scale=[1.0, 1.1, 1.2])
-    dev = declare_dataclass_parameters(n, "deviation.", PlantDeviation)
+    dev = declare_dataclass_parameters(n, 'deviation.', PlantDeviation)
     assert dev == PlantDeviation(mass_scale=(1.0, 1.1, 1.2), deadband_V=0.2)
-    assert n.describe_parameter("deviation.deadband_V").type == Parameter.Type.DOUBLE.value
-    assert n.describe_parameter("deviation.mass_scale").description == "mass_scale"
-    with pytest.raises(ParameterError, match=r"^parameter deviation.friction_scale = -1.0"):
-        declare_dataclass_parameters(node(deviation__friction_scale=-1.0), "deviation.",
+    assert n.describe_parameter('deviation.deadband_V').type == Parameter.Type.DOUBLE.value
+    assert n.describe_parameter('deviation.mass_scale').description == 'mass_scale'
+    with pytest.raises(ParameterError, match=r'^parameter deviation.friction_scale = -1.0'):
+        declare_dataclass_parameters(node(deviation__friction_scale=-1.0), 'deviation.',
                                      PlantDeviation)
 
 
 def test_dataclass_parameters_take_overrides_defaults_and_fixed_fields(node: Any) -> None:
     n = node(gains__k=[0.5, 0.5, 0.5])
-    gains = declare_dataclass_parameters(n, "gains.", ExampleGains,
-                                         defaults=ExampleGains(mode="slow", tau_s=0.1),
-                                         fixed=("mode",))
-    assert gains == ExampleGains(mode="slow", k=(0.5, 0.5, 0.5), tau_s=0.1)
-    assert not n.has_parameter("gains.mode")
-    assert n.get_parameter("gains.tau_s").value == 0.1
+    gains = declare_dataclass_parameters(n, 'gains.', ExampleGains,
+                                         defaults=ExampleGains(mode='slow', tau_s=0.1),
+                                         fixed=('mode',))
+    assert gains == ExampleGains(mode='slow', k=(0.5, 0.5, 0.5), tau_s=0.1)
+    assert not n.has_parameter('gains.mode')
+    assert n.get_parameter('gains.tau_s').value == 0.1
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"gains__k": [1.0, 20.0, 1.0]},
-     "parameter gains.k = [1.0, 20.0, 1.0]: every value must be finite and in [0, 10] 1/s"),
-    ({"gains__limit": -1.0}, "parameter gains.limit = -1.0: every value must be finite and >= 0"),
-    ({"gains__limit": math.nan}, "parameter gains.limit = nan"),
-    ({"gains__k": [1.0, 2.0]}, None),
-    ({"gains__mode": "medium"}, "parameter gains.mode = 'medium': must be fast or slow"),
+@pytest.mark.parametrize('overrides, message', [
+    ({'gains__k': [1.0, 20.0, 1.0]},
+     'parameter gains.k = [1.0, 20.0, 1.0]: every value must be finite and in [0, 10] 1/s'),
+    ({'gains__limit': -1.0}, 'parameter gains.limit = -1.0: every value must be finite and >= 0'),
+    ({'gains__limit': math.nan}, 'parameter gains.limit = nan'),
+    ({'gains__k': [1.0, 2.0]}, None),
+    ({'gains__mode': 'medium'}, "parameter gains.mode = 'medium': must be fast or slow"),
 ])
 def test_a_bad_value_is_refused_naming_the_parameter_and_the_rule(
         node: Any, overrides: dict[str, Any], message: str | None) -> None:
@@ -286,17 +286,17 @@ def test_a_bad_value_is_refused_naming_the_parameter_and_the_rule(
     if message is None:
         # a 2-element k passes the range check; nothing in ExampleGains forbids it, so the
         # declaration succeeds: the dataclass owns shape rules (BacksteppingGains has one)
-        assert declare_dataclass_parameters(n, "gains.", ExampleGains).k == (1.0, 2.0)
+        assert declare_dataclass_parameters(n, 'gains.', ExampleGains).k == (1.0, 2.0)
         return
     with pytest.raises(ParameterError) as info:
-        declare_dataclass_parameters(n, "gains.", ExampleGains)
+        declare_dataclass_parameters(n, 'gains.', ExampleGains)
     assert message in str(info.value)
 
 
 def test_ros_itself_refuses_a_value_out_of_a_declared_range(node: Any) -> None:
     n = node(gains__tau_s=5.0)
-    with pytest.raises(ParameterException, match="gains.tau_s"):
-        declare_dataclass_parameters(n, "gains.", ExampleGains)
+    with pytest.raises(ParameterException, match='gains.tau_s'):
+        declare_dataclass_parameters(n, 'gains.', ExampleGains)
 
 
 # ------------------------------------------------------------------ diagnostics
@@ -304,17 +304,17 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
     from rclpy.executors import SingleThreadedExecutor
     n = node()
     received: list[DiagnosticArray] = []
-    n.create_subscription(DiagnosticArray, "/diagnostics", received.append, 10)
-    reporter = DiagnosticsReporter(n, "hw", lambda: {"answer": "42"}, period_s=100.0)
+    n.create_subscription(DiagnosticArray, '/diagnostics', received.append, 10)
+    reporter = DiagnosticsReporter(n, 'hw', lambda: {'answer': '42'}, period_s=100.0)
     executor = SingleThreadedExecutor(context=n.context)
     executor.add_node(n)
     deadline = time.monotonic() + 5.0
-    while n.count_subscribers("/diagnostics") == 0 or n.count_publishers("/diagnostics") == 0:
+    while n.count_subscribers('/diagnostics') == 0 or n.count_publishers('/diagnostics') == 0:
         assert time.monotonic() < deadline
         executor.spin_once(timeout_sec=0.01)
-    assert reporter.update(Level.ERROR, "broken")
-    assert not reporter.update(Level.ERROR, "broken")       # no change: nothing sent
-    assert reporter.update(Level.OK, "fine")
+    assert reporter.update(Level.ERROR, 'broken')
+    assert not reporter.update(Level.ERROR, 'broken')       # no change: nothing sent
+    assert reporter.update(Level.OK, 'fine')
     while len(received) < 2:
         assert time.monotonic() < deadline
         executor.spin_once(timeout_sec=0.01)
@@ -322,9 +322,9 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
     assert len(received) == 2
     status = received[0].status[0]
     assert (status.level, status.name, status.message, status.hardware_id) == \
-        (b"\x02", "params_test", "broken", "hw")
-    assert [(v.key, v.value) for v in status.values] == [("answer", "42")]
-    assert received[1].status[0].level == b"\x00"
+        (b'\x02', 'params_test', 'broken', 'hw')
+    assert [(v.key, v.value) for v in status.values] == [('answer', '42')]
+    assert received[1].status[0].level == b'\x00'
     executor.shutdown()
 
 
@@ -332,7 +332,8 @@ def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
     """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
     only: the dearest, the derivatives are estimated) is converted, spliced and checked in
     a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
-    any conversion. Generous bounds: the VM is shared."""
+    any conversion. Generous bounds: the VM is shared.
+    """
     from exca_funnel_control.model.types import Reference
     from exca_funnel_control.reference.leveling import LevelingPass
     from exca_funnel_control.reference.trajectory import TrajectoryLimits
@@ -353,6 +354,6 @@ def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
     assert min(costs) < 8e-3, costs
     huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(q0, (200_000, 1)))
     start = time.thread_time()
-    with pytest.raises(TrajectoryError, match="the trajectory has 200000 points, more than"):
+    with pytest.raises(TrajectoryError, match='the trajectory has 200000 points, more than'):
         trajectory_from_msg(huge, 100.0, q_lower, q_upper, limits=limits)
     assert time.thread_time() - start < 2e-3

@@ -23,7 +23,7 @@ import time
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -35,24 +35,24 @@ from test_packaging import _clean_env, _copy_checkout, _in_install, _run, PKG  #
 from exca_funnel_control.evaluation.demo import fastdds_shm_clean, left_behind, shm_files  # noqa: E402
 from exca_funnel_control.ros.common import SENSOR_QOS, status_source  # noqa: E402
 
-NODES = ("plant_sim", "funnel_controller")
+NODES = ('plant_sim', 'funnel_controller')
 #: The controller the test runs (this test is about the install, not a control law;
 #: as in test_two_process.py, C1 is still being tuned).
-CONTROLLER = "PID"
+CONTROLLER = 'PID'
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``colcon build`` of a copy of the checkout (as test_packaging's colcon_ws)."""
-    colcon = Path(sys.executable).with_name("colcon")
+    colcon = Path(sys.executable).with_name('colcon')
     if not colcon.exists():
-        colcon = Path(shutil.which("colcon") or "colcon")
-    ws = tmp_path_factory.mktemp("colcon_nodes_ws")
-    _copy_checkout(ws / "src" / PKG)
+        colcon = Path(shutil.which('colcon') or 'colcon')
+    ws = tmp_path_factory.mktemp('colcon_nodes_ws')
+    _copy_checkout(ws / 'src' / PKG)
     env = _clean_env()
-    env["COLCON_HOME"] = str(ws / "colcon_home")
-    _run([str(colcon), "--log-base", str(ws / "log"), "build", "--base-paths", "src",
-          "--event-handlers", "console_direct-"], ws, env)
+    env['COLCON_HOME'] = str(ws / 'colcon_home')
+    _run([str(colcon), '--log-base', str(ws / 'log'), 'build', '--base-paths', 'src',
+          '--event-handlers', 'console_direct-'], ws, env)
     return ws
 
 
@@ -61,24 +61,24 @@ def started(colcon_install: Path, ros_env: dict[str, str], tmp_path: Path
             ) -> Iterator[tuple[dict[str, subprocess.Popen], dict[str, Path], Path, int]]:
     """Both installed nodes running from tmp_path; killed (and shm cleaned) if left over."""
     argv_prefix, env = _in_install(colcon_install)
-    env.update({k: ros_env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    env.update(ROS_LOG_DIR=str(tmp_path / "ros_log"), PYTHONUNBUFFERED="1")
-    prefix = colcon_install / "install" / PKG
-    share = prefix / "share" / PKG
-    extra = {"plant_sim": ["-p", "scenario_file:=scenarios/step.yaml"],
-             "funnel_controller": ["-p", f"controller:={CONTROLLER}",
-                                   "-p", "stale_timeout:=0.5", "-p", "autostart:=true"]}
+    env.update({k: ros_env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
+    env.update(ROS_LOG_DIR=str(tmp_path / 'ros_log'), PYTHONUNBUFFERED='1')
+    prefix = colcon_install / 'install' / PKG
+    share = prefix / 'share' / PKG
+    extra = {'plant_sim': ['-p', 'scenario_file:=scenarios/step.yaml'],
+             'funnel_controller': ['-p', f'controller:={CONTROLLER}',
+                                   '-p', 'stale_timeout:=0.5', '-p', 'autostart:=true']}
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, Path] = {}
     for name in NODES:
-        exe = prefix / "lib" / PKG / name
-        logs[name] = tmp_path / f"{name}.log"
-        with open(logs[name], "w", encoding="utf-8") as fh:
+        exe = prefix / 'lib' / PKG / name
+        logs[name] = tmp_path / f'{name}.log'
+        with open(logs[name], 'w', encoding='utf-8') as fh:
             procs[name] = subprocess.Popen(
-                [*argv_prefix, str(exe), "--ros-args", "--params-file",
-                 str(share / "config" / f"{name}.yaml"), *extra[name]],
+                [*argv_prefix, str(exe), '--ros-args', '--params-file',
+                 str(share / 'config' / f'{name}.yaml'), *extra[name]],
                 cwd=tmp_path, env=env, stdout=fh, stderr=subprocess.STDOUT)
-    yield procs, logs, share, int(env["ROS_DOMAIN_ID"])
+    yield procs, logs, share, int(env['ROS_DOMAIN_ID'])
     killed = False
     for proc in procs.values():
         if proc.poll() is None:
@@ -94,29 +94,29 @@ def test_installed_nodes_start_publish_and_stop_on_sigint(started) -> None:
     procs, logs, share, domain = started
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = Node("colcon_nodes_observer", context=context)
+    node = Node('colcon_nodes_observer', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    counts = {"/joint_states": 0, "/valve_voltages": 0}
+    counts = {'/joint_states': 0, '/valve_voltages': 0}
     status: dict[str, str] = {}
 
     def count(topic: str):
         return lambda msg: counts.__setitem__(topic, counts[topic] + 1)
 
-    node.create_subscription(JointState, "/joint_states", count("/joint_states"), SENSOR_QOS)
-    node.create_subscription(Float64MultiArray, "/valve_voltages", count("/valve_voltages"),
+    node.create_subscription(JointState, '/joint_states', count('/joint_states'), SENSOR_QOS)
+    node.create_subscription(Float64MultiArray, '/valve_voltages', count('/valve_voltages'),
                              SENSOR_QOS)
-    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: status.update(
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: status.update(
         {status_source(s.name)[0]: s.message for s in m.status
-         if status_source(s.name)[1] in ("", "control")}), 100)
+         if status_source(s.name)[1] in ('', 'control')}), 100)
     shm: dict[str, dict[str, int]] = {}
     try:
         deadline = time.monotonic() + 60.0
         while not (min(counts.values()) >= 20
-                   and status.get("funnel_controller") == "holding position"):
+                   and status.get('funnel_controller') == 'holding position'):
             for name, proc in procs.items():
-                assert proc.poll() is None, (f"{name} exited with {proc.returncode}:\n"
-                                             f"{logs[name].read_text()}")
+                assert proc.poll() is None, (f'{name} exited with {proc.returncode}:\n'
+                                             f'{logs[name].read_text()}')
             assert time.monotonic() < deadline, (counts, status)
             executor.spin_once(timeout_sec=0.05)
         shm = {name: shm_files(p.pid) for name, p in procs.items()}
@@ -130,13 +130,13 @@ def test_installed_nodes_start_publish_and_stop_on_sigint(started) -> None:
                 proc.send_signal(signal.SIGINT)
         codes = {name: proc.wait(timeout=15) for name, proc in procs.items()}
     text = {name: path.read_text() for name, path in logs.items()}
-    assert codes == {"plant_sim": 0, "funnel_controller": 0}, text
+    assert codes == {'plant_sim': 0, 'funnel_controller': 0}, text
     assert {name: left_behind(files) for name, files in shm.items()} == {
-        "plant_sim": [], "funnel_controller": []}
+        'plant_sim': [], 'funnel_controller': []}
     # the packaged files came from the install's share dir, not from a checkout
-    found = re.search(r"machine (\S+), urdf (\S+),", text["funnel_controller"])
-    assert found, text["funnel_controller"]
-    assert Path(found[1]) == share / "config" / "excavator.yaml"
-    assert Path(found[2]) == share / "config" / "excavator.urdf"
-    assert "scenario step" in text["plant_sim"], text["plant_sim"]   # share/.../scenarios
-    assert "Traceback" not in text["plant_sim"] + text["funnel_controller"]
+    found = re.search(r'machine (\S+), urdf (\S+),', text['funnel_controller'])
+    assert found, text['funnel_controller']
+    assert Path(found[1]) == share / 'config' / 'excavator.yaml'
+    assert Path(found[2]) == share / 'config' / 'excavator.urdf'
+    assert 'scenario step' in text['plant_sim'], text['plant_sim']   # share/.../scenarios
+    assert 'Traceback' not in text['plant_sim'] + text['funnel_controller']

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-pytest.importorskip("rclpy")
+pytest.importorskip('rclpy')
 
 from exca_funnel_control.evaluation import commission as cm  # noqa: E402
 from exca_funnel_control.evaluation.deadband_id import RampSettings  # noqa: E402
@@ -33,15 +33,15 @@ def test_commissioning_over_dds_measures_plant_sim(plant: int) -> None:  # noqa:
     # stale 1.5 s: the shared VM stalls a process for up to about 1 s now and then
     test = run_on_bus(None, stale_timeout_s=1.5, start_timeout_s=30.0, log=logs.append,
                       domain_id=plant, test=cm.Commissioning(machine, settings),
-                      pressures=True, name="exca_commission", label="commission")
+                      pressures=True, name='exca_commission', label='commission')
     assert test.aborted is None, logs
-    assert "commission: deadband boom +" in logs and "commission: done" in logs
+    assert 'commission: deadband boom +' in logs and 'commission: done' in logs
     summ = cm.summary(test.estimates(), machine)
     h = machine.hydraulics
-    boom = summ["per_joint"]["boom"]
-    for d in ("extend", "retract"):
-        assert boom[d]["valve_gain"] == pytest.approx(h.valve_gain, rel=0.08), d
-        assert boom[d]["rod_edge_ratio"] == pytest.approx(h.rod_edge_ratio, rel=0.12), d
-        assert boom[d]["deadband_V"] == pytest.approx(h.deadband_V, abs=0.03), d
-    assert boom["spool_tau_s"] == pytest.approx(h.spool_tau_s, abs=0.006)
-    assert boom["beta_e_Pa"] == pytest.approx(h.beta_e_Pa, rel=0.15)
+    boom = summ['per_joint']['boom']
+    for d in ('extend', 'retract'):
+        assert boom[d]['valve_gain'] == pytest.approx(h.valve_gain, rel=0.08), d
+        assert boom[d]['rod_edge_ratio'] == pytest.approx(h.rod_edge_ratio, rel=0.12), d
+        assert boom[d]['deadband_V'] == pytest.approx(h.deadband_V, abs=0.03), d
+    assert boom['spool_tau_s'] == pytest.approx(h.spool_tau_s, abs=0.006)
+    assert boom['beta_e_Pa'] == pytest.approx(h.beta_e_Pa, rel=0.15)

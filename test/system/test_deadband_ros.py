@@ -20,7 +20,7 @@ from typing import Any
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -35,25 +35,25 @@ REPO = Path(__file__).resolve().parents[2]
 #: short phases: the test is about the bus, not about the estimate's accuracy
 QUICK = RampSettings(joints=(0,), settle_s=0.3, hold_s=1.0, rest_s=0.3)
 #: what plant_sim logs once it is up (exca_plant_sim/plant_node.py)
-STARTED = "[plant_sim]: q0 "
+STARTED = '[plant_sim]: q0 '
 
 
 @pytest.fixture
 def plant(ros_env: dict[str, str], tmp_path: Path) -> Iterator[int]:
-    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
-    log = open(tmp_path / "plant.log", "w", encoding="utf-8")
-    proc = subprocess.Popen([sys.executable, "-m", "exca_plant_sim.plant_node", "--ros-args",
-                             "--params-file", str(REPO / "config" / "plant_sim.yaml")],
+    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
+    log = open(tmp_path / 'plant.log', 'w', encoding='utf-8')
+    proc = subprocess.Popen([sys.executable, '-m', 'exca_plant_sim.plant_node', '--ros-args',
+                             '--params-file', str(REPO / 'config' / 'plant_sim.yaml')],
                             cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         # up before the test (and its SIGINT) comes: a SIGINT while the node still imports
         # ends it with a KeyboardInterrupt traceback, not the exit status 0 checked below
         deadline = time.monotonic() + 60.0
-        while STARTED not in (tmp_path / "plant.log").read_text(encoding="utf-8"):
+        while STARTED not in (tmp_path / 'plant.log').read_text(encoding='utf-8'):
             assert proc.poll() is None and time.monotonic() < deadline, \
-                (tmp_path / "plant.log").read_text(encoding="utf-8")
+                (tmp_path / 'plant.log').read_text(encoding='utf-8')
             time.sleep(0.05)
-        yield int(env["ROS_DOMAIN_ID"])
+        yield int(env['ROS_DOMAIN_ID'])
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -63,21 +63,22 @@ def plant(ros_env: dict[str, str], tmp_path: Path) -> Iterator[int]:
             proc.wait(timeout=10)
             fastdds_shm_clean(env)
             raise
-        assert code == 0, (tmp_path / "plant.log").read_text()
+        assert code == 0, (tmp_path / 'plant.log').read_text()
 
 
 class Peer:
     """A node in the plant's domain, spun in a thread: records /valve_voltages, can
     publish an emergency stop (on ``estop_topic``, with ``estop_qos``) and
-    /valve_voltages itself."""
+    /valve_voltages itself.
+    """
 
     def __init__(self, domain_id: int, estop_qos: Any = RELIABLE_QOS,
-                 estop_topic: str = "/emergency_stop") -> None:
+                 estop_topic: str = '/emergency_stop') -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("deadband_test_peer", context=self.context)
+        self.node = Node('deadband_test_peer', context=self.context)
         self.commands: list[tuple[float, list[float]]] = []
-        self.node.create_subscription(Float64MultiArray, "/valve_voltages",
+        self.node.create_subscription(Float64MultiArray, '/valve_voltages',
                                       lambda m: self.commands.append((time.monotonic(),
                                                                       list(m.data))),
                                       RELIABLE_QOS)
@@ -105,21 +106,22 @@ def test_the_ramp_runs_over_dds(plant: int) -> None:
     test = run_on_bus(QUICK, stale_timeout_s=0.5, start_timeout_s=30.0, log=logs.append,
                       domain_id=plant)
     assert test.aborted is None, logs
-    est = test.estimates()["boom"]
+    est = test.estimates()['boom']
     # the plant's deadband is the nominal 0.1 V
-    assert est["deadband_estimate_V"] == pytest.approx(0.1, abs=0.04), est
-    assert "deadband: ramp boom +" in logs and "deadband: done" in logs
+    assert est['deadband_estimate_V'] == pytest.approx(0.1, abs=0.04), est
+    assert 'deadband: ramp boom +' in logs and 'deadband: done' in logs
 
 
-@pytest.mark.parametrize("reliability, remapped", [("best_effort", False), ("reliable", False),
-                                                    ("best_effort", True)])
+@pytest.mark.parametrize('reliability, remapped', [('best_effort', False), ('reliable', False),
+                                                    ('best_effort', True)])
 def test_an_emergency_stop_of_either_qos_stops_the_ramp_within_two_periods(
         plant: int, reliability: str, remapped: bool) -> None:
     """Issue 14: an e-stop publisher of either reliability is heard (the tool subscribes
-    best effort, keep last 1), and the tool's relative names take ROS remappings."""
-    qos = SENSOR_QOS if reliability == "best_effort" else RELIABLE_QOS
-    topic = "/operator/estop" if remapped else "/emergency_stop"
-    ros_args = ["--ros-args", "-r", f"emergency_stop:={topic}"] if remapped else None
+    best effort, keep last 1), and the tool's relative names take ROS remappings.
+    """
+    qos = SENSOR_QOS if reliability == 'best_effort' else RELIABLE_QOS
+    topic = '/operator/estop' if remapped else '/emergency_stop'
+    ros_args = ['--ros-args', '-r', f'emergency_stop:={topic}'] if remapped else None
     peer = Peer(plant, qos, topic)
     pressed: list[float] = []
     logs: list[str] = []
@@ -138,8 +140,8 @@ def test_an_emergency_stop_of_either_qos_stops_the_ramp_within_two_periods(
         test = run_on_bus(QUICK, stale_timeout_s=0.5, start_timeout_s=30.0, log=logs.append,
                           domain_id=plant, ros_args=ros_args)
         presser.join(timeout=5)
-        assert test.aborted == "emergency stop", logs
-        assert "deadband: stopped: emergency stop" in logs
+        assert test.aborted == 'emergency stop', logs
+        assert 'deadband: stopped: emergency stop' in logs
         time.sleep(0.3)
         after = [u for t, u in peer.commands if t > pressed[0]]
         # within two periods (PERIOD_S) of the press: at most two non-zero commands come
@@ -155,13 +157,13 @@ def test_an_emergency_stop_of_either_qos_stops_the_ramp_within_two_periods(
 
 def test_the_ramp_will_not_start_beside_another_valve_publisher(plant: int) -> None:
     other = Peer(plant)
-    pub = other.node.create_publisher(Float64MultiArray, "/valve_voltages", RELIABLE_QOS)
+    pub = other.node.create_publisher(Float64MultiArray, '/valve_voltages', RELIABLE_QOS)
     try:
         time.sleep(1.5)                       # let the graph see the other publisher
         logs: list[str] = []
         test = run_on_bus(QUICK, stale_timeout_s=0.5, start_timeout_s=30.0, log=logs.append,
                           domain_id=plant)
-        assert test.aborted is not None and "other publisher" in test.aborted, logs
+        assert test.aborted is not None and 'other publisher' in test.aborted, logs
         assert test.results == []
     finally:
         other.node.destroy_publisher(pub)
@@ -169,11 +171,11 @@ def test_the_ramp_will_not_start_beside_another_valve_publisher(plant: int) -> N
 
 
 def test_sigint_stops_the_command_line_tool_with_zero_volts(plant: int, tmp_path: Path) -> None:
-    env = {**os.environ, "ROS_DOMAIN_ID": str(plant), "ROS_LOG_DIR": str(tmp_path / "log"),
-           "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(plant), 'ROS_LOG_DIR': str(tmp_path / 'log'),
+           'PYTHONUNBUFFERED': '1'}
     peer = Peer(plant)
-    proc = subprocess.Popen([sys.executable, "-m", "exca_funnel_control.evaluation.cli", "deadband",
-                             "--ros", "--joints", "boom", "--hold", "0.5"], cwd=REPO, env=env,
+    proc = subprocess.Popen([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', 'deadband',
+                             '--ros', '--joints', 'boom', '--hold', '0.5'], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 30.0
@@ -184,7 +186,7 @@ def test_sigint_stops_the_command_line_tool_with_zero_volts(plant: int, tmp_path
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=15)
         assert proc.returncode == 1, out
-        assert "stopped: interrupted (SIGINT)" in out
+        assert 'stopped: interrupted (SIGINT)' in out
         time.sleep(0.3)
         after = [u for t, u in peer.commands if t > t_sig + 0.05]
         # it keeps sending 0 V for 0.2 s before it goes, and nothing else

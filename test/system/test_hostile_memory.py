@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -32,25 +32,25 @@ MESSAGE_MB = ELEMENTS * 8 / 2**20
 
 
 def rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status", encoding="ascii") as status:
+    with open(f'/proc/{pid}/status', encoding='ascii') as status:
         for line in status:
-            if line.startswith("VmRSS:"):
+            if line.startswith('VmRSS:'):
                 return int(line.split()[1]) / 1024.0
-    raise AssertionError(f"no VmRSS for process {pid}")
+    raise AssertionError(f'no VmRSS for process {pid}')
 
 
 def test_finding6_oversized_pressure_messages_do_not_grow_the_controllers_memory(
         ros_env: dict[str, str], tmp_path: Path) -> None:
-    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log")}
-    log_path = tmp_path / "controller.log"
-    with open(log_path, "w", encoding="utf-8") as log:
+    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log')}
+    log_path = tmp_path / 'controller.log'
+    with open(log_path, 'w', encoding='utf-8') as log:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "exca_funnel_control.ros.controller_node", "--ros-args",
-             "-p", "autostart:=true"], env=env, stdout=log, stderr=subprocess.STDOUT)
+            [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+             '-p', 'autostart:=true'], env=env, stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = Node("hostile_memory", context=context)
-    pub = node.create_publisher(Float64MultiArray, "/cylinder_pressures", RELIABLE_QOS)
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
+    node = Node('hostile_memory', context=context)
+    pub = node.create_publisher(Float64MultiArray, '/cylinder_pressures', RELIABLE_QOS)
     big = Float64MultiArray()
     big.data = np.zeros(ELEMENTS).tolist()
     try:

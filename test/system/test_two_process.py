@@ -12,7 +12,6 @@ shared-memory files behind.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
@@ -38,7 +37,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from exca_funnel_control.ros.common import joint_trajectory_msg, status_source, time_to_seconds  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIG = REPO / "config"
+CONFIG = REPO / 'config'
 ARM_STEP_RAD = -0.15          # arm crowds in by 0.15 rad (8.6 deg)
 MOVE_S = 2.0                  # over 2 s
 RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -46,7 +45,7 @@ RECORD_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 #: not about a control law: on a loaded 2-core machine the two Python nodes' timers jitter
 #: by 15-30 ms now and then, which C1 answers with a funnel breach and a safe stop
 #: (docs/demo.md); PID is indifferent to it. C1 over DDS is the README's demo.
-CONTROLLER = "PID"
+CONTROLLER = 'PID'
 
 
 from exca_funnel_control.evaluation.demo import fastdds_shm_clean  # noqa: E402
@@ -60,28 +59,28 @@ class Observer:
     def __init__(self, domain_id: int) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("two_process_observer", context=self.context)
+        self.node = Node('two_process_observer', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.true: list[tuple[float, np.ndarray]] = []
         self.status: dict[str, tuple[int, str]] = {}
-        self.node.create_subscription(JointState, "/plant_sim/true_joint_states",
+        self.node.create_subscription(JointState, '/plant_sim/true_joint_states',
                                       self._on_true, RECORD_QOS)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, 100)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_status, 100)
         self.pub = self.node.create_publisher(JointTrajectory,
-                                              "/funnel_controller/joint_trajectory", 10)
+                                              '/funnel_controller/joint_trajectory', 10)
         self.commands: list[tuple[float, np.ndarray]] = []     # (monotonic s, V)
         self.node.create_subscription(
-            Float64MultiArray, "/valve_voltages",
+            Float64MultiArray, '/valve_voltages',
             lambda m: self.commands.append((time.monotonic(), np.array(m.data))), RECORD_QOS)
         self.change_state = self.node.create_client(ChangeState,
-                                                    "/funnel_controller/change_state")
-        self.get_state = self.node.create_client(GetState, "/funnel_controller/get_state")
+                                                    '/funnel_controller/change_state')
+        self.get_state = self.node.create_client(GetState, '/funnel_controller/get_state')
 
     def call(self, client: Any, request: Any, alive: Callable[[], None]) -> Any:
-        self.spin_until(client.service_is_ready, 20.0, f"{client.srv_name}", alive)
+        self.spin_until(client.service_is_ready, 20.0, f'{client.srv_name}', alive)
         future = client.call_async(request)
-        self.spin_until(future.done, 20.0, f"{client.srv_name} answer", alive)
+        self.spin_until(future.done, 20.0, f'{client.srv_name} answer', alive)
         return future.result()
 
     def transition(self, transition_id: int, alive: Callable[[], None]) -> bool:
@@ -97,7 +96,7 @@ class Observer:
     def _on_status(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
             node, task = status_source(s.name)
-            if task in ("", "control"):
+            if task in ('', 'control'):
                 self.status[node] = (s.level[0], s.message)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, what: str,
@@ -105,7 +104,7 @@ class Observer:
         deadline = time.monotonic() + timeout_s
         while not done():
             alive()
-            assert time.monotonic() < deadline, f"timed out: {what}; status {self.status}"
+            assert time.monotonic() < deadline, f'timed out: {what}; status {self.status}'
             self.executor.spin_once(timeout_sec=0.01)
 
     def close(self) -> None:
@@ -116,17 +115,17 @@ class Observer:
 
 @pytest.fixture
 def processes(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
-    env = {**ros_env, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
+    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
     started: list[subprocess.Popen] = []
 
     def start(module: str, *ros_args: str) -> subprocess.Popen:
-        log = open(tmp_path / f"{module}.log", "w", encoding="utf-8")
-        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args],
+        log = open(tmp_path / f'{module}.log', 'w', encoding='utf-8')
+        proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', *ros_args],
                                 cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
         started.append(proc)
         return proc
 
-    yield start, int(env["ROS_DOMAIN_ID"]), tmp_path
+    yield start, int(env['ROS_DOMAIN_ID']), tmp_path
     killed = False
     for proc in started:
         if proc.poll() is None:
@@ -141,41 +140,41 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
                                                                             ) -> None:
     start, domain_id, logs = processes
     # the shipped parameter files, read by rcl's own YAML parser
-    plant = start("exca_plant_sim.plant_node", "--params-file", str(CONFIG / "plant_sim.yaml"))
+    plant = start('exca_plant_sim.plant_node', '--params-file', str(CONFIG / 'plant_sim.yaml'))
     # 0.5 s instead of 50 ms (as the bench): another process on this 2-core machine may
     # hold the CPU for longer than 50 ms, which would be a (correct) fail-safe but not what
     # this test is about. With 0.2 s, 2 of 5 full-suite runs failed on one late sample
     # (0.200 s old, 3 s after start; the test alone passed 12 of 12). Since a loop late or
     # silent for stale_timeout is a fault too, 2 s: a controller process stalled 1.15 s
     # with the machine at load 10 on its 2 cores.
-    controller = start("exca_funnel_control.ros.controller_node", "--params-file",
-                       str(CONFIG / "funnel_controller.yaml"), "-p", "stale_timeout:=2.0",
-                       "-p", f"controller:={CONTROLLER}")
-    children = {"plant_sim": plant, "funnel_controller": controller}
+    controller = start('exca_funnel_control.ros.controller_node', '--params-file',
+                       str(CONFIG / 'funnel_controller.yaml'), '-p', 'stale_timeout:=2.0',
+                       '-p', f'controller:={CONTROLLER}')
+    children = {'plant_sim': plant, 'funnel_controller': controller}
 
     def alive() -> None:
         for name, proc in children.items():
             if proc.poll() is not None:
-                log = (logs / f"{proc.args[2]}.log").read_text()
-                raise AssertionError(f"{name} exited with {proc.returncode}:\n{log}")
+                log = (logs / f'{proc.args[2]}.log').read_text()
+                raise AssertionError(f'{name} exited with {proc.returncode}:\n{log}')
 
     observer = Observer(domain_id)
     try:
         # unconfigured, then inactive: it says so and commands nothing
-        assert observer.state(alive) == "unconfigured"
-        observer.spin_until(lambda: observer.status.get("funnel_controller", (None, ""))[1]
-                            .startswith("unconfigured"), 10.0, "unconfigured status", alive)
+        assert observer.state(alive) == 'unconfigured'
+        observer.spin_until(lambda: observer.status.get('funnel_controller', (None, ''))[1]
+                            .startswith('unconfigured'), 10.0, 'unconfigured status', alive)
         assert observer.transition(Transition.TRANSITION_CONFIGURE, alive)
-        assert observer.state(alive) == "inactive"
-        observer.spin_until(lambda: observer.status["funnel_controller"][1]
-                            .startswith("inactive"), 10.0, "inactive status", alive)
+        assert observer.state(alive) == 'inactive'
+        observer.spin_until(lambda: observer.status['funnel_controller'][1]
+                            .startswith('inactive'), 10.0, 'inactive status', alive)
         observer.executor.spin_once(timeout_sec=0.3)
         assert observer.commands == []
-        assert observer.node.count_publishers("/valve_voltages") == 0
+        assert observer.node.count_publishers('/valve_voltages') == 0
         assert observer.transition(Transition.TRANSITION_ACTIVATE, alive)
-        observer.spin_until(lambda: observer.status.get("funnel_controller", (None,))[:2]
-                            == (0, "holding position") and bool(observer.true), 25.0,
-                            "controller holding the plant", alive)
+        observer.spin_until(lambda: observer.status.get('funnel_controller', (None,))[:2]
+                            == (0, 'holding position') and bool(observer.true), 25.0,
+                            'controller holding the plant', alive)
         theirs = {name: _shm_files(p.pid) for name, p in children.items()}
         # both use Fast DDS's shared-memory transport: their own segment and port at least
         assert all(len(files) >= 2 for files in theirs.values()), theirs
@@ -184,8 +183,8 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
         observer.pub.publish(joint_trajectory_msg([0.0, MOVE_S], [q_start, goal]))
         t_sent = observer.true[-1][0]
         observer.spin_until(lambda: observer.true[-1][0] > t_sent + MOVE_S + 1.5, 15.0,
-                            "the move", alive)
-        assert observer.status["funnel_controller"][0] == 0, observer.status
+                            'the move', alive)
+        assert observer.status['funnel_controller'][0] == 0, observer.status
         t = np.array([s for s, _ in observer.true])
         q = np.array([p for _, p in observer.true])
         arm = q[:, 1]
@@ -196,12 +195,12 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
         # disarm: 0 V once, then silence, and no valve publisher left
         assert observer.transition(Transition.TRANSITION_DEACTIVATE, alive)
         t_off = time.monotonic()
-        observer.spin_until(lambda: time.monotonic() > t_off + 0.5, 5.0, "silence", alive)
-        assert observer.state(alive) == "inactive"
+        observer.spin_until(lambda: time.monotonic() > t_off + 0.5, 5.0, 'silence', alive)
+        assert observer.state(alive) == 'inactive'
         last = observer.commands[-1]
         np.testing.assert_array_equal(last[1], 0.0)
         assert last[0] < t_off + 0.1, "a command came after deactivate's 0 V"
-        assert observer.node.count_publishers("/valve_voltages") == 0
+        assert observer.node.count_publishers('/valve_voltages') == 0
     finally:
         observer.close()
         # SIGINT (Ctrl-C, ros2 launch) for one, SIGTERM (kill, systemd) for the other
@@ -209,8 +208,8 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
             if proc.poll() is None:
                 proc.send_signal(sig)
         codes = {name: proc.wait(timeout=15) for name, proc in children.items()}
-    assert codes == {"plant_sim": 0, "funnel_controller": 0}, [
-        (logs / f"{p.args[2]}.log").read_text() for p in children.values()]
+    assert codes == {'plant_sim': 0, 'funnel_controller': 0}, [
+        (logs / f'{p.args[2]}.log').read_text() for p in children.values()]
     # the observer has closed too, so nothing of theirs may remain in /dev/shm
     left = {name: _left_behind(files) for name, files in theirs.items()}
-    assert left == {"plant_sim": [], "funnel_controller": []}
+    assert left == {'plant_sim': [], 'funnel_controller': []}

@@ -51,14 +51,15 @@ A = np.asarray
 
 class ReferenceLaw:
     """The backstepping law of :mod:`exca_funnel_control.control.backstepping`, written
-    from its equations on 3-vectors (see the module docstring)."""
+    from its equations on 3-vectors (see the module docstring).
+    """
 
     def __init__(self, c: BacksteppingController) -> None:
         self.g = g = c.gains
         self.model = c.model
         self.obs = JointObserver(g.observer_bandwidth)
         self.nominal = g.funnels()
-        self.c1_f1 = BacksteppingGains.for_variant("C1").funnels()[0]    # for the statistics
+        self.c1_f1 = BacksteppingGains.for_variant('C1').funnels()[0]    # for the statistics
         self.centres, self.width = grid_centres(), 2.0 / (GRID - 1)
         phi1, phi2, phi3 = A(g.phi_1), A(g.phi_2), A(g.phi_3)
         self.c2 = (phi2 / phi1) ** 2
@@ -100,7 +101,7 @@ class ReferenceLaw:
         g, model = self.g, self.model
         q_r, qd_r, qdd_r, p = A(ref.q), A(ref.qd), A(ref.qdd), A(meas.pressures)
         # the state: the observer's drive, the observer, the prediction over the age
-        w = np.ones(3) if g.observer_input == "model" else A(g.observer_model_weight)
+        w = np.ones(3) if g.observer_input == 'model' else A(g.observer_model_weight)
         a_mod = (A(model.accel_from_force(self.obs.q, self.obs.v, model.force_kN(p)))
                  if self.obs.initialized and w.any() else np.zeros(3))
         acc = w * a_mod + (1.0 - w) * qdd_r
@@ -115,7 +116,7 @@ class ReferenceLaw:
         x3 = A(terms.force_kN)
         if age > 0.0 and self.u_prev is not None:
             x3 = x3 + age * (G3 + A(model.H3(self.u_prev >= 0.0, p, terms)) * self.u_prev)
-        tf, funnel, full, sched = t - self.t0, g.variant != "C3", g.nn_mode == "full", \
+        tf, funnel, full, sched = t - self.t0, g.variant != 'C3', g.nn_mode == 'full', \
             g.schedule_gains
         restart = self.funnels is None
         funnels = list(self.nominal) if restart else self.funnels
@@ -157,7 +158,7 @@ class ReferenceLaw:
         a2 = fb2 - N[:3] + a1dot_fb
         base = M @ qdd_r if full else A(terms.tau_ff)
         alpha2 = (base + (np.diag(M) * a2 if g.decentralized else M @ a2)) / (J * KN)
-        if g.alpha2_dot == "filter":       # tau alpha2_f' = alpha2 - alpha2_f, held alpha2
+        if g.alpha2_dot == 'filter':       # tau alpha2_f' = alpha2 - alpha2_f, held alpha2
             a2_f = alpha2 if self.a2_f is None else self.a2_f
             alpha2_dot = (alpha2 - a2_f) / g.command_filter_tau_s
             self.a2_f = alpha2 + (a2_f - alpha2) * math.exp(-dt / g.command_filter_tau_s)
@@ -214,33 +215,33 @@ class Twin:
 
 #: (variant, gains overrides, sensor latency s): together every branch of the gains
 CASES: list[tuple[str, dict[str, Any], float]] = [
-    ("C1", {}, 0.0),
-    ("C1", {}, 0.005),                                   # the prediction over the age
-    ("C2", {"alpha2_dot": "filter", "nn_mode": "full"}, 0.0),
-    ("C3", {"observer_input": "model", "decentralized": False}, 0.005),
-    ("C1", {"schedule_gains": False, "adapt": False, "deadband_compensation": False,
-            "observer_model_weight": (0.5, 0.0, 1.0), "cross_term_3": (0.5, 1.0, 0.0)}, 0.0),
+    ('C1', {}, 0.0),
+    ('C1', {}, 0.005),                                   # the prediction over the age
+    ('C2', {'alpha2_dot': 'filter', 'nn_mode': 'full'}, 0.0),
+    ('C3', {'observer_input': 'model', 'decentralized': False}, 0.005),
+    ('C1', {'schedule_gains': False, 'adapt': False, 'deadband_compensation': False,
+            'observer_model_weight': (0.5, 0.0, 1.0), 'cross_term_3': (0.5, 1.0, 0.0)}, 0.0),
 ]
 
 
-@pytest.mark.parametrize("variant, overrides, latency_s", CASES,
+@pytest.mark.parametrize('variant, overrides, latency_s', CASES,
                          ids=[f"{v}-{'-'.join(o) or 'default'}-{lat:g}s" for v, o, lat in CASES])
 def test_the_step_equals_the_law_written_from_the_readable_pieces(
         variant: str, overrides: dict[str, Any], latency_s: float) -> None:
     levels = LevelingPass()
-    plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=make_scenario("sandbag"))
+    plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=make_scenario('sandbag'))
     sensors = Sensors(plant.kin, SensorSettings(latency_s=latency_s), np.random.default_rng(3))
     twin = Twin(make_controller(variant, gains_overrides=overrides))
     run_closed_loop(twin, plant, sensors, levels.sample, 1.5, start_state(plant, levels.q_start))
     assert len(twin.pairs) == 150
     for k, (out, ref) in enumerate(twin.pairs):
-        for name in ("u",) + SIGNALS:
-            got = out.u if name == "u" else out.signals[name]
-            want = ref.u if name == "u" else ref.signals[name]
+        for name in ('u',) + SIGNALS:
+            got = out.u if name == 'u' else out.signals[name]
+            want = ref.u if name == 'u' else ref.signals[name]
             scale = max(np.max(np.abs(want)), 1e-6)
             err = float(np.max(np.abs(got - want))) / scale
-            assert err <= 1e-12, f"step {k}, {name}: {got} != {want}"
+            assert err <= 1e-12, f'step {k}, {name}: {got} != {want}'
         assert out.breach is None
     # the nets learned (and adapt=False kept them at zero): N is not trivially equal
-    nn = np.abs([out.signals["nn3"] for out, _ in twin.pairs])
+    nn = np.abs([out.signals['nn3'] for out, _ in twin.pairs])
     assert (np.max(nn) > 1.0) == twin.c.gains.adapt

@@ -22,10 +22,11 @@ PAPER_F1 = Funnel(np.full(3, 0.1), np.full(3, 0.04), np.full(3, 3.2))
 
 
 # ------------------------------------------------------------------ funnel
-@pytest.mark.parametrize("e0, de", [(0.01, 0.3), (-0.02, 0.1), (0.03, -0.5), (-0.005, -0.2)])
+@pytest.mark.parametrize('e0, de', [(0.01, 0.3), (-0.02, 0.1), (0.03, -0.5), (-0.005, -0.2)])
 def test_funnel_derivative_matches_finite_difference(e0: float, de: float) -> None:
-    """z' = rho (e' - F'/F e) with rho = F / (F - |e|)^2, for either sign of e."""
+    """Z' = rho (e' - F'/F e) with rho = F / (F - |e|)^2, for either sign of e."""
     t, h = 0.2, 1e-7
+
     def z_at(tt: float) -> float:
         F = PAPER_F1.bound(tt)[0]
         return float(transform(np.full(3, e0 + de * (tt - t)), F, np.zeros(3)).z[0])
@@ -44,7 +45,7 @@ def test_funnel_bound_and_rate() -> None:
     np.testing.assert_allclose(PAPER_F1.bound(50.0)[0], 0.04, atol=1e-12)
 
 
-@pytest.mark.parametrize("e", [0.04, 0.0400001, 0.1, 1e6, -1e6, np.inf, -np.inf, np.nan])
+@pytest.mark.parametrize('e', [0.04, 0.0400001, 0.1, 1e6, -1e6, np.inf, -np.inf, np.nan])
 def test_funnel_guard_at_and_beyond_the_boundary(e: float) -> None:
     F = np.full(3, 0.04)
     fs = transform(np.array([e, 0.0, 0.01]), F, np.zeros(3), d_min_fraction=0.02)
@@ -66,7 +67,8 @@ def test_funnel_widens_to_contain_a_large_initial_error() -> None:
 
 def test_bound_at_opens_a_restarted_funnel_as_widened_to_contain() -> None:
     """The step's per-joint funnel (bound_at) is Funnel.bound of the funnel opened by
-    widened_to_contain on a restart, and the plain funnel otherwise."""
+    widened_to_contain on a restart, and the plain funnel otherwise.
+    """
     e = np.array([0.3, -0.01, 0.5])
     for nominal in (PAPER_F1, Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3))):
         wide = nominal.widened_to_contain(e)
@@ -79,8 +81,8 @@ def test_bound_at_opens_a_restarted_funnel_as_widened_to_contain() -> None:
 
 def test_the_statistics_funnel_is_c1s_e1_funnel() -> None:
     """C1_F1, the funnel every controller's breach count uses, is C1's default F1."""
-    f1 = BacksteppingGains.for_variant("C1").funnels()[0]
-    for name in ("phi0", "phi", "a"):
+    f1 = BacksteppingGains.for_variant('C1').funnels()[0]
+    for name in ('phi0', 'phi', 'a'):
         np.testing.assert_array_equal(getattr(C1_F1, name), getattr(f1, name))
 
 
@@ -96,7 +98,8 @@ def test_rbf_activation_against_a_hand_value() -> None:
 
 def test_rbf_bank_activations_are_the_gaussians_of_the_grid() -> None:
     """The bank's separable evaluation (12 exponentials a network) equals activation()
-    on the normalized input, row by row, and N = W X + eps."""
+    on the normalized input, row by row, and N = W X + eps.
+    """
     lower = np.array([[-1.0, -2.0], [0.0, -1.0], [-3.0, 0.5], [-1.0, -1.0], [0.0, 0.0], [1.0, 2.0]])
     upper = lower + np.array([[2.0, 4.0], [1.0, 2.0], [1.0, 1.0], [2.0, 2.0], [5.0, 3.0], [0.1, 0.2]])
     net = RBFNetworks(lower, upper, *(np.ones(6),) * 4, np.full(6, 1e9))
@@ -114,7 +117,7 @@ def test_rbf_bank_activations_are_the_gaussians_of_the_grid() -> None:
 def test_nominal_terms_scalar_code_matches_the_matrix_formulas() -> None:
     """H2_solve and H2_T (coupled and decentralized) and solve3 against numpy."""
     from exca_funnel_control.control.nominal import KN, solve3
-    c = make_controller("C1")
+    c = make_controller('C1')
     q, v, a = [0.4, -1.3, -0.9], [0.2, -0.3, 0.5], [0.5, 1.0, -2.0]
     terms = c.model.terms(q, v, [12e6, 4e6, 6e6, 9e6, 5e6, 2e6], a)
     M, J, tau = np.array(terms.M), np.array(terms.J), np.array(terms.tau_ff)
@@ -139,8 +142,9 @@ def make_net(gamma: float, sigma: float, w_max: float = 1e9) -> RBFNetworks:
 
 
 def test_rbf_sigma_law_discretized_is_stable_at_the_papers_rates() -> None:
-    """h Gamma sigma = 0.01 * 600 * 6 = 36: the implicit leak converges to the fixed point
-    rho z X / sigma instead of blowing up as explicit Euler would."""
+    """H Gamma sigma = 0.01 * 600 * 6 = 36: the implicit leak converges to the fixed point
+    rho z X / sigma instead of blowing up as explicit Euler would.
+    """
     net = make_net(600.0, 6.0)
     x = np.array([[0.2, 0.1]] * 3)
     net.evaluate(x)
@@ -165,7 +169,7 @@ def test_rbf_weights_stay_bounded_under_persistent_excitation() -> None:
 
 
 # ------------------------------------------------------------------ observer
-@pytest.mark.parametrize("h, omega", [(0.01, 15.0), (0.005, 40.0), (0.0123, 15.0), (0.1, 3.0)])
+@pytest.mark.parametrize('h, omega', [(0.01, 15.0), (0.005, 40.0), (0.0123, 15.0), (0.1, 3.0)])
 def test_observer_poles_are_placed(h: float, omega: float) -> None:
     A = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     C = np.array([[1.0, 0.0, 0.0]])
@@ -179,7 +183,7 @@ def test_observer_poles_are_placed(h: float, omega: float) -> None:
 
 
 # ------------------------------------------------------------------ controllers
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize('kind', CONTROLLERS)
 def test_controller_output_is_finite_and_bounded_for_random_states(kind: str) -> None:
     rng = np.random.default_rng(11)
     c = make_controller(kind)
@@ -199,18 +203,18 @@ def test_controller_output_is_finite_and_bounded_for_random_states(kind: str) ->
             assert np.all(np.isfinite(value)), name
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize('kind', CONTROLLERS)
 def test_controller_rejects_non_finite_input(kind: str) -> None:
     from exca_funnel_control.model.dynamics import ModelInputError
     c = make_controller(kind)
     ref = Reference.hold(LevelingPass().q_start)
-    with pytest.raises(ModelInputError, match="pressures"):
+    with pytest.raises(ModelInputError, match='pressures'):
         c.step(0.0, 0.01, ControllerInput(ref.q, np.array([1e6, np.nan, 1e6, 1e6, 1e6, 1e6])), ref)
-    with pytest.raises(ModelInputError, match="dt"):
+    with pytest.raises(ModelInputError, match='dt'):
         c.step(0.0, 0.0, ControllerInput(ref.q, np.full(6, 1e6)), ref)
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize('kind', CONTROLLERS)
 def test_controller_is_deterministic(kind: str) -> None:
     ref = LevelingPass()
     outs = []
@@ -226,7 +230,8 @@ def test_controller_is_deterministic(kind: str) -> None:
 
 def test_holding_at_rest_commands_almost_nothing() -> None:
     """At the reference, at rest, with the pressures that hold the arm, every controller
-    asks for no more than the deadband compensation."""
+    asks for no more than the deadband compensation.
+    """
     from exca_plant_sim.plant import ExcavatorPlant
     plant = ExcavatorPlant()
     q0 = LevelingPass().q_start
@@ -239,21 +244,22 @@ def test_holding_at_rest_commands_almost_nothing() -> None:
         assert np.all(np.abs(out.u) < 0.3), (kind, out.u)
 
 
-@pytest.mark.parametrize("field, value, rule", [("k1", (-1.0, 0.5, 0.5), "k1"),
-                                                 ("phi_1", (0.0, 0.04, 0.04), "phi_1"),
-                                                 ("variant", "C4", "variant"),
-                                                 ("nn_mode", "half", "nn_mode")])
+@pytest.mark.parametrize('field, value, rule', [('k1', (-1.0, 0.5, 0.5), 'k1'),
+                                                 ('phi_1', (0.0, 0.04, 0.04), 'phi_1'),
+                                                 ('variant', 'C4', 'variant'),
+                                                 ('nn_mode', 'half', 'nn_mode')])
 def test_gains_validation_names_the_field(field: str, value: object, rule: str) -> None:
     with pytest.raises(ValueError, match=rule):
         BacksteppingGains(**{field: value})
-    with pytest.raises(ValueError, match="kp"):
-        PIDGains(kp=(1.0, float("nan"), 1.0))
+    with pytest.raises(ValueError, match='kp'):
+        PIDGains(kp=(1.0, float('nan'), 1.0))
 
 
 def test_variant_defaults_follow_the_paper() -> None:
     """C1's F1 has the paper's shape (phi0/phi 2.5, decay 3.2 1/s) and C2's final width (the
-    named deviation of docs/model.md, "gain rule"); C2 and C3 are the paper's."""
-    c1, c2, c3 = (default_gains(v) for v in ("C1", "C2", "C3"))
+    named deviation of docs/model.md, "gain rule"); C2 and C3 are the paper's.
+    """
+    c1, c2, c3 = (default_gains(v) for v in ('C1', 'C2', 'C3'))
     assert c1.phi_1 == c2.phi_1 == (0.06, 0.08, 0.08) and c1.a_1 == (3.2,) * 3
     assert all(p0 == pytest.approx(2.5 * p) for p0, p in zip(c1.phi0_1, c1.phi_1))
     assert c2.phi_1[:2] == (0.06, 0.08) and c2.a_1 == (0.0,) * 3 and c2.phi0_2 == (0.0,) * 3
@@ -263,10 +269,11 @@ def test_variant_defaults_follow_the_paper() -> None:
 
 
 # ------------------------------------------------------------------ deadband compensation
-@pytest.mark.parametrize("v", [0.0, 0.004, -0.02, 0.3, -2.0])
+@pytest.mark.parametrize('v', [0.0, 0.004, -0.02, 0.3, -2.0])
 def test_deadband_inverse_opens_the_valve_by_the_wanted_amount_outside_its_width(v: float) -> None:
-    """u = v + d tanh(v/w): odd, 0 at 0, and for |v| >> w the plant's opening past the
-    overlap (hydraulics.effective_opening) is v; within w part of the overlap stays shut."""
+    """U = v + d tanh(v/w): odd, 0 at 0, and for |v| >> w the plant's opening past the
+    overlap (hydraulics.effective_opening) is v; within w part of the overlap stays shut.
+    """
     from exca_funnel_control.model.hydraulics import deadband_inverse, effective_opening
     d, w = 0.15, 0.01
     u = deadband_inverse(v, d, w)
@@ -278,10 +285,11 @@ def test_deadband_inverse_opens_the_valve_by_the_wanted_amount_outside_its_width
         assert 0.0 <= effective_opening(u, d) / v < 1.0
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize('kind', CONTROLLERS)
 def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
     """make_controller(kind, deadband_V=...) compensates the measured deadband with
-    COMMISSIONED_GAINS as defaults; gains_overrides still win; without it nothing changes."""
+    COMMISSIONED_GAINS as defaults; gains_overrides still win; without it nothing changes.
+    """
     from exca_funnel_control.control.factory import COMMISSIONED_GAINS
     plain = make_controller(kind)
     measured = make_controller(kind, deadband_V=0.18)
@@ -291,7 +299,7 @@ def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
     assert measured.gains == default_gains(kind, commissioned=True)
     for name, value in COMMISSIONED_GAINS[kind].items():
         assert getattr(measured.gains, name) == value
-    over = make_controller(kind, deadband_V=0.18, gains_overrides={"deadband_smoothing_V": 0.03})
+    over = make_controller(kind, deadband_V=0.18, gains_overrides={'deadband_smoothing_V': 0.03})
     assert over.gains.deadband_smoothing_V == 0.03
     # the compensation follows: at rest with a small wanted opening the command differs
     q0 = LevelingPass().q_start
@@ -305,10 +313,10 @@ def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
     assert not np.allclose(outs[0], outs[1])
 
 
-@pytest.mark.parametrize("bad", [-0.01, 1.5, float("nan"), float("inf")])
+@pytest.mark.parametrize('bad', [-0.01, 1.5, float('nan'), float('inf')])
 def test_a_measured_deadband_out_of_range_is_refused(bad: float) -> None:
-    with pytest.raises(ValueError, match="measured deadband"):
-        make_controller("C1", deadband_V=bad)
+    with pytest.raises(ValueError, match='measured deadband'):
+        make_controller('C1', deadband_V=bad)
 
 
 # ------------------------------------------------------------------ sample age
@@ -318,8 +326,8 @@ def _aged_runs(age: float, **overrides: float) -> tuple[list, list]:
     x = ExcavatorPlant().equilibrium(LevelingPass().q_start)
     ref = LevelingPass()
     outs: tuple[list, list] = ([], [])
-    for c, out, lag in ((make_controller("C1", gains_overrides=overrides), outs[0], 0.0),
-                        (make_controller("C1", gains_overrides=overrides), outs[1], age)):
+    for c, out, lag in ((make_controller('C1', gains_overrides=overrides), outs[0], 0.0),
+                        (make_controller('C1', gains_overrides=overrides), outs[1], age)):
         c.restart_funnel(0.0)
         for k in range(40):
             t = 1.0 + 0.01 * k          # mid-stroke: the reference moves
@@ -331,23 +339,25 @@ def _aged_runs(age: float, **overrides: float) -> tuple[list, list]:
 
 def test_the_state_is_predicted_over_the_samples_age() -> None:
     """x1 and x2 of a sample `age` old are advanced by age (with the reference
-    acceleration, as the observer is driven), from the same observer state."""
+    acceleration, as the observer is driven), from the same observer state.
+    """
     age = 0.006
     plain, aged = _aged_runs(age)
     for (p, ref), (a, _) in zip(plain[1:], aged[1:]):
-        qd = p.signals["qd_est"]
-        np.testing.assert_allclose(a.signals["q_est"], p.signals["q_est"] + age * qd
+        qd = p.signals['qd_est']
+        np.testing.assert_allclose(a.signals['q_est'], p.signals['q_est'] + age * qd
                                    + 0.5 * age * age * ref.qdd, atol=1e-12)
-        np.testing.assert_allclose(a.signals["qd_est"], qd + age * ref.qdd, atol=1e-12)
+        np.testing.assert_allclose(a.signals['qd_est'], qd + age * ref.qdd, atol=1e-12)
     assert not np.allclose(plain[-1][0].u, aged[-1][0].u)
 
 
-@pytest.mark.parametrize("age, max_s, same_as", [(0.05, 0.02, 0.02), (-0.01, 0.02, 0.0),
+@pytest.mark.parametrize('age, max_s, same_as', [(0.05, 0.02, 0.02), (-0.01, 0.02, 0.0),
                                                  (0.006, 0.0, 0.0)])
 def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
                                                     same_as: float) -> None:
     """An age beyond sample_age_max_s counts as the cap; a stamp from the future (negative
-    age), or a cap of 0, leaves the sample as it is."""
+    age), or a cap of 0, leaves the sample as it is.
+    """
     got = _aged_runs(age, sample_age_max_s=max_s)[1]
     want = _aged_runs(same_as, sample_age_max_s=max_s)[1]
     for (a, _), (b, _) in zip(got, want):
@@ -356,27 +366,29 @@ def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
 
 def _observer_run(**overrides: object) -> np.ndarray:
     """C1's speed estimates over 40 steps of a measured angle that the reference does not
-    predict (a 7 rad/s wobble), with the pressures of the resting arm."""
+    predict (a 7 rad/s wobble), with the pressures of the resting arm.
+    """
     from exca_plant_sim.plant import ExcavatorPlant
     x = ExcavatorPlant().equilibrium(LevelingPass().q_start)
     ref = LevelingPass()
-    c = make_controller("C1", gains_overrides=overrides)
+    c = make_controller('C1', gains_overrides=overrides)
     c.restart_funnel(0.0)
     est = []
     for k in range(40):
         t = 1.0 + 0.01 * k
         q = ref.sample(t).q + 0.002 * math.sin(7.0 * t)
-        est.append(c.step(t, 0.01, ControllerInput(q, x[6:12]), ref.sample(t)).signals["qd_est"])
+        est.append(c.step(t, 0.01, ControllerInput(q, x[6:12]), ref.sample(t)).signals['qd_est'])
     return np.array(est)
 
 
 def test_the_observer_model_weight_blends_the_two_drives_per_joint() -> None:
     """observer_model_weight 0 is the reference drive, 1 on every joint is observer_input
-    model, and a weight on one joint changes that joint's estimate only."""
+    model, and a weight on one joint changes that joint's estimate only.
+    """
     ref_drive = _observer_run()
     np.testing.assert_array_equal(_observer_run(observer_model_weight=(0.0, 0.0, 0.0)), ref_drive)
     np.testing.assert_array_equal(_observer_run(observer_model_weight=(1.0, 1.0, 1.0)),
-                                  _observer_run(observer_input="model"))
+                                  _observer_run(observer_input='model'))
     arm_only = _observer_run(observer_model_weight=(0.0, 1.0, 0.0))
     np.testing.assert_array_equal(arm_only[:, [0, 2]], ref_drive[:, [0, 2]])
     assert np.max(np.abs(arm_only[:, 1] - ref_drive[:, 1])) > 1e-4
@@ -384,10 +396,11 @@ def test_the_observer_model_weight_blends_the_two_drives_per_joint() -> None:
 
 def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> None:
     """A cap chamber being filled at tank pressure drops out of H3 with a floor of 0, and
-    counts in full with a floor of 1 (the model then overestimates H3 under cavitation)."""
-    c_on = make_controller("C1", gains_overrides={"cavitation_weight_floor": 0.0})
-    c_off = make_controller("C1", gains_overrides={"cavitation_weight_floor": 1.0})
-    half = make_controller("C1", gains_overrides={"cavitation_weight_floor": 0.5})
+    counts in full with a floor of 1 (the model then overestimates H3 under cavitation).
+    """
+    c_on = make_controller('C1', gains_overrides={'cavitation_weight_floor': 0.0})
+    c_off = make_controller('C1', gains_overrides={'cavitation_weight_floor': 1.0})
+    half = make_controller('C1', gains_overrides={'cavitation_weight_floor': 0.5})
     assert half.model.live1(True, c_on.model.pr, 6e6) == (0.5, 1.0)
     assert half.model.live1(False, 6e6, c_on.model.pr) == (1.0, 0.5)
     q = LevelingPass().q_start
@@ -402,14 +415,15 @@ def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> N
     np.testing.assert_allclose([gains[1][0], gains[1][2]], [gains[0][0], gains[0][2]])
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize('kind', CONTROLLERS)
 def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> None:
     """with_gains(gains) keeps every state the step reads (observer, networks, filters,
-    last command, funnels, integral): the copy's steps equal the original's to the bit."""
+    last command, funnels, integral): the copy's steps equal the original's to the bit.
+    """
     from exca_plant_sim.plant import ExcavatorPlant
     ref = LevelingPass()
     p = ExcavatorPlant().equilibrium(ref.q_start)[6:12]
-    c = make_controller(kind, gains_overrides={"alpha2_dot": "filter"} if kind == "C2" else None)
+    c = make_controller(kind, gains_overrides={'alpha2_dot': 'filter'} if kind == 'C2' else None)
     c.restart_funnel(0.5)
 
     def sample(k: int) -> tuple[float, ControllerInput, Reference]:

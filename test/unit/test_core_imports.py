@@ -17,18 +17,18 @@ import exca_plant_sim
 #: the modules that may import rclpy: the two nodes and the ROS helpers (the controller
 #: node's parameters, inputs, trajectory, diagnostics and plot topics), demo, bench and
 #: the deadband tool's node
-ROS_MODULES = {"exca_funnel_control.ros.controller_node", "exca_funnel_control.ros.common",
-               *(f"exca_funnel_control.ros.{m}" for m in (
-                   "parameters", "inputs", "joint_trajectory", "diagnostics", "outputs")),
-               "exca_funnel_control.evaluation.demo", "exca_funnel_control.evaluation.bench",
-               "exca_funnel_control.evaluation.identify", "exca_plant_sim.plant_node"}
+ROS_MODULES = {'exca_funnel_control.ros.controller_node', 'exca_funnel_control.ros.common',
+               *(f'exca_funnel_control.ros.{m}' for m in (
+                   'parameters', 'inputs', 'joint_trajectory', 'diagnostics', 'outputs')),
+               'exca_funnel_control.evaluation.demo', 'exca_funnel_control.evaluation.bench',
+               'exca_funnel_control.evaluation.identify', 'exca_plant_sim.plant_node'}
 
 
 def _modules() -> list[str]:
     names = []
     for pkg in (exca_funnel_control, exca_plant_sim):
         names.append(pkg.__name__)
-        names += [m.name for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")]
+        names += [m.name for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.')]
     return sorted(names)
 
 
@@ -36,8 +36,8 @@ def test_the_ros_modules_are_the_ones_named_so() -> None:
     found = set(_modules())
     assert ROS_MODULES <= found
     for name in found - ROS_MODULES:
-        short = name.rsplit(".", 1)[-1]
-        assert not (short.startswith("ros_") or short.endswith("_node")), name
+        short = name.rsplit('.', 1)[-1]
+        assert not (short.startswith('ros_') or short.endswith('_node')), name
 
 
 def test_every_core_module_imports_with_rclpy_unimportable() -> None:
@@ -50,6 +50,6 @@ def test_every_core_module_imports_with_rclpy_unimportable() -> None:
             "bad = sorted(m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'std_msgs',"
             " 'sensor_msgs')) and sys.modules[m] is not None)\n"
             "assert not bad, bad\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -53,7 +53,7 @@ def sample(t: float, q: Any = Q0, p: Any = P0) -> Measurement:
 
 
 def injector(*faults: dict[str, Any], x_initial: Any = None, seed: int = 0) -> FaultInjector:
-    return FaultInjector(FaultSchedule.from_dict({"faults": list(faults)}),
+    return FaultInjector(FaultSchedule.from_dict({'faults': list(faults)}),
                          np.random.default_rng(seed), x_initial=x_initial)
 
 
@@ -67,54 +67,54 @@ def stream(inj: FaultInjector, times: Any, q: Any = Q0) -> list[tuple[float, Del
 
 
 # ------------------------------------------------------------------ schedule
-@pytest.mark.parametrize("data, text", [
-    ({"kind": "smoke"}, "fault kind = 'smoke': must be one of freeze, dropout"),
-    ({"kind": "freeze", "channel": "clock"}, "freeze.channel = 'clock'"),
-    ({"kind": "freeze", "valve": "arm"}, "freeze: unknown key(s) ['valve']"),
-    ({"kind": "nan", "target": "stick"}, "nan.target = 'stick': must be one of boom, arm"),
-    ({"kind": "nan", "channel": "cylinder_pressures", "target": "arm"},
+@pytest.mark.parametrize('data, text', [
+    ({'kind': 'smoke'}, "fault kind = 'smoke': must be one of freeze, dropout"),
+    ({'kind': 'freeze', 'channel': 'clock'}, "freeze.channel = 'clock'"),
+    ({'kind': 'freeze', 'valve': 'arm'}, "freeze: unknown key(s) ['valve']"),
+    ({'kind': 'nan', 'target': 'stick'}, "nan.target = 'stick': must be one of boom, arm"),
+    ({'kind': 'nan', 'channel': 'cylinder_pressures', 'target': 'arm'},
      "nan.target = 'arm': must be one of boom_cap"),
-    ({"kind": "noise", "channel": "all", "sigma": 1.0}, "sigma has one unit"),
-    ({"kind": "noise", "sigma": -1.0}, "noise.sigma = -1.0: must be finite and >= 0"),
-    ({"kind": "latency", "start_s": -1.0}, "latency.start_s = -1.0"),
-    ({"kind": "dropout", "duration_s": 0.0}, "dropout.duration_s = 0.0: must be > 0"),
-    ({"kind": "stuck_valve", "valve": "stick"}, "stuck_valve.valve = 'stick'"),
-    ({"kind": "pressure_offset", "pressure": 6}, "pressure_offset.pressure = 6"),
-    ({"kind": "payload", "mass_kg": math.inf}, "payload.mass_kg = inf"),
+    ({'kind': 'noise', 'channel': 'all', 'sigma': 1.0}, 'sigma has one unit'),
+    ({'kind': 'noise', 'sigma': -1.0}, 'noise.sigma = -1.0: must be finite and >= 0'),
+    ({'kind': 'latency', 'start_s': -1.0}, 'latency.start_s = -1.0'),
+    ({'kind': 'dropout', 'duration_s': 0.0}, 'dropout.duration_s = 0.0: must be > 0'),
+    ({'kind': 'stuck_valve', 'valve': 'stick'}, "stuck_valve.valve = 'stick'"),
+    ({'kind': 'pressure_offset', 'pressure': 6}, 'pressure_offset.pressure = 6'),
+    ({'kind': 'payload', 'mass_kg': math.inf}, 'payload.mass_kg = inf'),
 ])
 def test_a_bad_fault_is_refused_naming_the_key(data: dict, text: str) -> None:
     with pytest.raises(ValueError) as info:
-        FaultSchedule.from_dict({"faults": [{"start_s": 1.0, **data}]})
-    assert text in str(info.value) and str(info.value).startswith("faults[0]: ")
+        FaultSchedule.from_dict({'faults': [{'start_s': 1.0, **data}]})
+    assert text in str(info.value) and str(info.value).startswith('faults[0]: ')
 
 
 def test_names_become_indices_and_describe_shows_names() -> None:
-    f = fault_from_dict({"kind": "noise", "channel": "cylinder_pressures", "target": "arm_rod",
-                         "sigma": 1e5, "start_s": 2})
+    f = fault_from_dict({'kind': 'noise', 'channel': 'cylinder_pressures', 'target': 'arm_rod',
+                         'sigma': 1e5, 'start_s': 2})
     assert (f.target, f.start_s, f.duration_s) == (3, 2.0, math.inf)
-    assert f.describe() == "noise(channel=cylinder_pressures, target=arm_rod, sigma=100000.0)"
-    assert fault_from_dict({"kind": "stuck_valve", "valve": "bucket_joint"}).valve == 2
+    assert f.describe() == 'noise(channel=cylinder_pressures, target=arm_rod, sigma=100000.0)'
+    assert fault_from_dict({'kind': 'stuck_valve', 'valve': 'bucket_joint'}).valve == 2
 
 
 def test_every_shipped_fault_file_loads_and_covers_every_kind() -> None:
     from exca_plant_sim.files import load_faults
-    files = sorted((REPO / "config" / "faults").glob("*.yaml"))
+    files = sorted((REPO / 'config' / 'faults').glob('*.yaml'))
     kinds = set()
     for path in files:
-        schedule = load_faults(f"faults/{path.name}")
+        schedule = load_faults(f'faults/{path.name}')
         assert schedule.name == path.stem and schedule.faults
         assert schedule == FaultSchedule.from_dict(yaml.safe_load(path.read_text()), path.stem)
         kinds |= {f.kind for f in schedule.faults}
-    assert kinds == {"freeze", "dropout", "nan", "noise", "latency", "stuck_valve",
-                     "pressure_offset", "clock_offset", "payload", "restart"}
+    assert kinds == {'freeze', 'dropout', 'nan', 'noise', 'latency', 'stuck_valve',
+                     'pressure_offset', 'clock_offset', 'payload', 'restart'}
 
 
 # ------------------------------------------------------------------ sample and link faults
 def test_clock_offset_shifts_only_the_joint_stamp_and_survives_freeze_and_latency() -> None:
-    inj = injector({"kind": "clock_offset", "start_s": 1.0, "duration_s": 0.1,
-                    "offset_s": -0.03},
-                   {"kind": "latency", "start_s": 1.0, "duration_s": 0.2, "latency_s": 0.01,
-                    "channel": "joint_states"})
+    inj = injector({'kind': 'clock_offset', 'start_s': 1.0, 'duration_s': 0.1,
+                    'offset_s': -0.03},
+                   {'kind': 'latency', 'start_s': 1.0, 'duration_s': 0.2, 'latency_s': 0.01,
+                    'channel': 'joint_states'})
     got = stream(inj, [0.99, 1.0, 1.05, 1.1, 1.12])
     by_sample = {round(d.t, 3): d for _, d in got if d.q is not None}
     assert by_sample[0.99].stamp == 0.99                          # before: the sample time
@@ -123,20 +123,20 @@ def test_clock_offset_shifts_only_the_joint_stamp_and_survives_freeze_and_latenc
     assert by_sample[1.1].stamp == 1.1                            # after: back on time
     assert all(d.clock_offset_s == 0.0 for _, d in got if d.q is None)   # pressures alone
     # the in-process hook hands the shifted stamp to the controller
-    inj = injector({"kind": "clock_offset", "start_s": 0.0, "offset_s": 0.02})
+    inj = injector({'kind': 'clock_offset', 'start_s': 0.0, 'offset_s': 0.02})
     m = Measurement(t=0.5, q=np.zeros(3), strokes=np.zeros(3), pressures=np.ones(6))
     assert inj.measurement(0.5, m).t == pytest.approx(0.52)
     # a freeze holds the stamp it froze, offset included
-    inj = injector({"kind": "clock_offset", "start_s": 0.0, "offset_s": 0.05},
-                   {"kind": "freeze", "start_s": 1.0, "duration_s": 0.02})
+    inj = injector({'kind': 'clock_offset', 'start_s': 0.0, 'offset_s': 0.05},
+                   {'kind': 'freeze', 'start_s': 1.0, 'duration_s': 0.02})
     frozen = [d.stamp for _, d in stream(inj, [1.0, 1.01]) if d.q is not None]
     assert frozen == pytest.approx([1.05, 1.05])
-    with pytest.raises(ValueError, match="clock_offset.offset_s"):
-        fault_from_dict({"kind": "clock_offset", "offset_s": math.nan})
+    with pytest.raises(ValueError, match='clock_offset.offset_s'):
+        fault_from_dict({'kind': 'clock_offset', 'offset_s': math.nan})
 
 
 def test_freeze_repeats_the_first_sample_values_and_stamp_then_lets_go() -> None:
-    inj = injector({"kind": "freeze", "start_s": 1.0, "duration_s": 0.03})
+    inj = injector({'kind': 'freeze', 'start_s': 1.0, 'duration_s': 0.03})
     times = [0.99, 1.0, 1.01, 1.02, 1.03, 1.04, 1.05]
     got = [inj.sensor(t, sample(t, q=Q0 + t))[0] for t in times]
     assert [d.t for d in got] == pytest.approx([0.99, 1.0, 1.0, 1.0, 1.03, 1.04, 1.05])
@@ -144,20 +144,20 @@ def test_freeze_repeats_the_first_sample_values_and_stamp_then_lets_go() -> None
         np.testing.assert_array_equal(d.q, Q0 + 1.0)
     np.testing.assert_array_equal(got[4].q, Q0 + 1.03)
     assert all(d.pressures is not None for d in got)
-    frozen_p = injector({"kind": "freeze", "start_s": 0.0, "channel": "cylinder_pressures"})
+    frozen_p = injector({'kind': 'freeze', 'start_s': 0.0, 'channel': 'cylinder_pressures'})
     out = [frozen_p.sensor(t, sample(t, p=P0 + 1e3 * t))[0] for t in (0.0, 0.01, 0.02)]
     assert [d.t for d in out] == [0.0, 0.01, 0.02]                 # joints go on
     np.testing.assert_array_equal(out[2].pressures, P0)            # pressures frozen
 
 
 def test_dropout_nan_noise_offset_change_only_their_target() -> None:
-    inj = injector({"kind": "dropout", "start_s": 1.0, "duration_s": 0.02,
-                    "channel": "joint_states"},
-                   {"kind": "nan", "start_s": 2.0, "duration_s": 0.01, "target": "arm"},
-                   {"kind": "noise", "start_s": 3.0, "duration_s": 0.01,
-                    "channel": "cylinder_pressures", "target": "bucket_rod", "sigma": 1e5},
-                   {"kind": "pressure_offset", "start_s": 4.0, "pressure": "boom_rod",
-                    "offset_Pa": -3e6}, seed=3)
+    inj = injector({'kind': 'dropout', 'start_s': 1.0, 'duration_s': 0.02,
+                    'channel': 'joint_states'},
+                   {'kind': 'nan', 'start_s': 2.0, 'duration_s': 0.01, 'target': 'arm'},
+                   {'kind': 'noise', 'start_s': 3.0, 'duration_s': 0.01,
+                    'channel': 'cylinder_pressures', 'target': 'bucket_rod', 'sigma': 1e5},
+                   {'kind': 'pressure_offset', 'start_s': 4.0, 'pressure': 'boom_rod',
+                    'offset_Pa': -3e6}, seed=3)
     d = inj.sensor(1.0, sample(1.0))[0]
     assert d.q is None and d.pressures is not None                 # joints dropped only
     d = inj.sensor(2.0, sample(2.0))[0]
@@ -173,7 +173,7 @@ def test_dropout_nan_noise_offset_change_only_their_target() -> None:
 
 
 def test_latency_delays_and_jitter_reorders_reproducibly() -> None:
-    inj = injector({"kind": "latency", "start_s": 1.0, "duration_s": 0.1, "latency_s": 0.03})
+    inj = injector({'kind': 'latency', 'start_s': 1.0, 'duration_s': 0.1, 'latency_s': 0.03})
     got = stream(inj, np.arange(0.98, 1.1, 0.01))
     arrivals = [(round(a, 3), round(d.t, 3)) for a, d in got]
     assert arrivals[:3] == [(0.98, 0.98), (0.99, 0.99), (1.03, 1.0)]   # a 30 ms gap
@@ -182,7 +182,7 @@ def test_latency_delays_and_jitter_reorders_reproducibly() -> None:
     assert arrivals[-2:] == [(1.1, 1.07), (1.1, 1.1)]
     runs = []
     for _ in range(2):
-        jit = injector({"kind": "latency", "start_s": 0.0, "latency_s": 0.0, "jitter_s": 0.05},
+        jit = injector({'kind': 'latency', 'start_s': 0.0, 'latency_s': 0.0, 'jitter_s': 0.05},
                        seed=11)
         runs.append([d.t for _, d in stream(jit, np.arange(0.0, 0.5, 0.005))])
     assert runs[0] == runs[1]                                     # seeded: reproducible
@@ -190,8 +190,8 @@ def test_latency_delays_and_jitter_reorders_reproducibly() -> None:
 
 
 def test_measurement_hook_holds_the_newest_of_each_stream() -> None:
-    inj = injector({"kind": "dropout", "start_s": 0.02, "duration_s": 0.02,
-                    "channel": "cylinder_pressures"})
+    inj = injector({'kind': 'dropout', 'start_s': 0.02, 'duration_s': 0.02,
+                    'channel': 'cylinder_pressures'})
     seen = [inj.measurement(t, sample(t, q=Q0 + t, p=P0 + t)) for t in (0.0, 0.01, 0.02, 0.03)]
     assert [m.t for m in seen] == [0.0, 0.01, 0.02, 0.03]
     np.testing.assert_array_equal(seen[3].pressures, P0 + 0.01)   # the last that arrived
@@ -200,14 +200,14 @@ def test_measurement_hook_holds_the_newest_of_each_stream() -> None:
 
 
 # ------------------------------------------------------------------ valves and plant
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def plant() -> ExcavatorPlant:
     return ExcavatorPlant()
 
 
 def test_a_stuck_spool_stays_put_through_the_plant_and_is_released(plant: ExcavatorPlant
                                                                    ) -> None:
-    inj = injector({"kind": "stuck_valve", "start_s": 0.1, "duration_s": 0.2, "valve": "arm"})
+    inj = injector({'kind': 'stuck_valve', 'start_s': 0.1, 'duration_s': 0.2, 'valve': 'arm'})
     x = plant.equilibrium(Q0)
     u = np.array([1.0, 3.0, -1.0])
     spools = []
@@ -225,8 +225,8 @@ def test_a_stuck_spool_stays_put_through_the_plant_and_is_released(plant: Excava
 
 def test_payload_adds_to_the_scenario_and_restart_jumps_once(plant: ExcavatorPlant) -> None:
     x_initial = plant.equilibrium(Q0)
-    inj = injector({"kind": "payload", "start_s": 1.0, "duration_s": 1.0, "mass_kg": 300.0},
-                   {"kind": "restart", "start_s": 3.0}, x_initial=x_initial)
+    inj = injector({'kind': 'payload', 'start_s': 1.0, 'duration_s': 1.0, 'mass_kg': 300.0},
+                   {'kind': 'restart', 'start_s': 3.0}, x_initial=x_initial)
     x = plant.equilibrium(Q0 + 0.1)
     try:
         assert inj.state(0.5, x, plant) is x and plant.rigid.payload_kg == 0.0
@@ -238,16 +238,17 @@ def test_payload_adds_to_the_scenario_and_restart_jumps_once(plant: ExcavatorPla
         assert inj.state(3.1, x, plant) is x                      # once only
     finally:
         plant.rigid.set_payload(0.0)
-    with pytest.raises(ValueError, match="needs x_initial"):
-        injector({"kind": "restart", "start_s": 1.0})
+    with pytest.raises(ValueError, match='needs x_initial'):
+        injector({'kind': 'restart', 'start_s': 1.0})
 
 
 # ------------------------------------------------------------------ the supervised loop
 class PDouble:
     """u = -kp d (q - q_ref), d the joints' direction: a deterministic stand-in controller;
-    reports a funnel breach once |e1| >= bound."""
+    reports a funnel breach once |e1| >= bound.
+    """
 
-    name = "p_double"
+    name = 'p_double'
 
     def __init__(self, kp: float = 20.0, bound: float = math.inf) -> None:
         self.kp, self.bound = kp, bound
@@ -265,22 +266,23 @@ class PDouble:
             j = int(np.argmax(np.abs(e1)))
             breach = FunnelBreach(1, j, float(e1[j]), self.bound)
         u = np.clip(-self.kp * np.asarray(DIRECTION) * np.nan_to_num(e1), -10.0, 10.0)
-        return ControlOutput(u=u, signals={"e1": e1}, breach=breach)
+        return ControlOutput(u=u, signals={'e1': e1}, breach=breach)
 
 
 class Supervised:
     """``funnel_controller``'s fail-safe in the in-process loop: the monitor's rules on every
     message that arrives (NaN, implausible, stale, frozen, late), the valve watchdog and
     funnel breaches on every step, the first fault latched, 0 V from then on. It wraps a
-    :class:`FaultInjector` and has its ``state``/``measurement``/``command`` methods."""
+    :class:`FaultInjector` and has its ``state``/``measurement``/``command`` methods.
+    """
 
     def __init__(self, inj: FaultInjector, controller: PDouble,
                  settings: MonitorSettings = MonitorSettings()) -> None:
         machine = load_machine()
         self.inj, self.controller, self.settings = inj, controller, settings
-        self.joints = InputStream("/joint_states", changes="header.stamp has not changed")
-        self.pressures = InputStream("/cylinder_pressures",
-                                     changes="none of the 6 values has changed")
+        self.joints = InputStream('/joint_states', changes='header.stamp has not changed')
+        self.pressures = InputStream('/cylinder_pressures',
+                                     changes='none of the 6 values has changed')
         self.jcheck = JointStateCheck(settings, machine.q_lower, machine.q_upper)
         self.pcheck = PressureCheck(settings)
         self.watchdog = ValveWatchdog(settings)
@@ -302,26 +304,26 @@ class Supervised:
 
     def _joint_message(self, t: float, d: Delivery) -> None:
         if not np.all(np.isfinite(d.q)):
-            self.joints.error = "position is NaN"
-            return self.trip(t, "invalid /joint_states: position is NaN")
+            self.joints.error = 'position is NaN'
+            return self.trip(t, 'invalid /joint_states: position is NaN')
         try:
             fresh = self.jcheck.check(d.stamp, d.q)
         except ImplausibleInput as exc:
             self.joints.error = str(exc)
-            return self.trip(t, f"invalid /joint_states: {exc}")
+            return self.trip(t, f'invalid /joint_states: {exc}')
         self.joints.accept(t, fresh, d.stamp)
         if fresh:
             self.q, self.t_q = d.q, d.stamp
 
     def _pressure_message(self, t: float, d: Delivery) -> None:
         if not np.all(np.isfinite(d.pressures)):
-            self.pressures.error = "NaN"
-            return self.trip(t, "invalid /cylinder_pressures: NaN")
+            self.pressures.error = 'NaN'
+            return self.trip(t, 'invalid /cylinder_pressures: NaN')
         try:
             changed = self.pcheck.check(d.pressures)
         except ImplausibleInput as exc:
             self.pressures.error = str(exc)
-            return self.trip(t, f"invalid /cylinder_pressures: {exc}")
+            return self.trip(t, f'invalid /cylinder_pressures: {exc}')
         self.pressures.accept(t, changed)
         self.p = d.pressures
 
@@ -347,7 +349,7 @@ class Supervised:
             if self.fault is None and self.q is not None:
                 e1 = self.q - self.reference(t).q
                 if np.any(np.abs(e1) >= self.controller.bound):
-                    self.trip(t, f"funnel breach: |e1| = {np.abs(e1).max():.4f} rad")
+                    self.trip(t, f'funnel breach: |e1| = {np.abs(e1).max():.4f} rad')
                 reason = self.watchdog.update(t, self.q, np.asarray(u))
                 if reason:
                     self.trip(t, reason)
@@ -374,7 +376,7 @@ def run(faults: list[dict[str, Any]], duration_s: float = 2.5, q_start: Any = Q0
     sup.reference = ref                                     # type: ignore[method-assign]
     trace = run_closed_loop(controller, plant, sensors, ref, duration_s,
                             plant.equilibrium(np.asarray(q_start, dtype=float)),
-                            record=("e1",), faults=sup)
+                            record=('e1',), faults=sup)
     return sup, trace
 
 
@@ -388,44 +390,44 @@ def test_no_fault_no_detection_with_sensor_noise() -> None:
     for reference in (None, step_on_arm):
         sup, trace = run([], duration_s=3.0, reference=reference, bound=0.3)
         assert sup.fault is None, sup.fault
-        assert np.abs(trace.array("u")).max() > (3.0 if reference else 0.01)
+        assert np.abs(trace.array('u')).max() > (3.0 if reference else 0.01)
 
 
 #: fault (from 1.0 s), the rule's reason, when the rule fires (s; or the earliest and
 #: latest time for a random or indirect detection), args of run()
 LOOP_MATRIX = {
-    "freeze": ({"kind": "freeze", "duration_s": 0.5}, "/joint_states is frozen",
+    'freeze': ({'kind': 'freeze', 'duration_s': 0.5}, '/joint_states is frozen',
                1.0 + STALE_S, {}),
-    "dropout": ({"kind": "dropout", "duration_s": 0.5}, "/joint_states is stale",
+    'dropout': ({'kind': 'dropout', 'duration_s': 0.5}, '/joint_states is stale',
                 1.0 - DT + STALE_S, {}),
-    "nan": ({"kind": "nan", "duration_s": 0.05, "target": "arm"},
-            "invalid /joint_states: position is NaN", 1.0, {}),
+    'nan': ({'kind': 'nan', 'duration_s': 0.05, 'target': 'arm'},
+            'invalid /joint_states: position is NaN', 1.0, {}),
     # random: the first sample pair whose difference beats the limit (p ~ 0.5 per sample)
-    "noise": ({"kind": "noise", "duration_s": 0.3, "target": "boom", "sigma": 0.1},
-              "implausible jump: boom_joint", (1.0, 1.0 + 5 * DT), {}),
-    "latency": ({"kind": "latency", "duration_s": 0.5, "latency_s": 0.08, "jitter_s": 0.02},
-                "/joint_states is stale", 1.0 - DT + STALE_S, {}),
-    "clock_offset": ({"kind": "clock_offset", "duration_s": 0.5, "offset_s": 0.08},
+    'noise': ({'kind': 'noise', 'duration_s': 0.3, 'target': 'boom', 'sigma': 0.1},
+              'implausible jump: boom_joint', (1.0, 1.0 + 5 * DT), {}),
+    'latency': ({'kind': 'latency', 'duration_s': 0.5, 'latency_s': 0.08, 'jitter_s': 0.02},
+                '/joint_states is stale', 1.0 - DT + STALE_S, {}),
+    'clock_offset': ({'kind': 'clock_offset', 'duration_s': 0.5, 'offset_s': 0.08},
                      "/joint_states is ahead of this node's clock", 1.0, {}),
     # -4 MPa on the boom rod's 2-3 MPa (what the hold leaves there): below the -0.7 MPa floor
-    "pressure_offset": ({"kind": "pressure_offset", "pressure": "boom_rod",
-                         "offset_Pa": -4e6}, "implausible pressure: boom_rod", 1.0, {}),
-    "restart": ({"kind": "restart"}, "implausible jump: boom_joint", 1.0,
-                {"q_start": Q0 + np.array([0.15, 0.2, 0.3])}),
-    "stuck_valve": ({"kind": "stuck_valve", "valve": "arm"},
-                    "arm valve not responding (stuck valve?)", 1.5 + 0.25,
-                    {"reference": step_on_arm}),
+    'pressure_offset': ({'kind': 'pressure_offset', 'pressure': 'boom_rod',
+                         'offset_Pa': -4e6}, 'implausible pressure: boom_rod', 1.0, {}),
+    'restart': ({'kind': 'restart'}, 'implausible jump: boom_joint', 1.0,
+                {'q_start': Q0 + np.array([0.15, 0.2, 0.3])}),
+    'stuck_valve': ({'kind': 'stuck_valve', 'valve': 'arm'},
+                    'arm valve not responding (stuck valve?)', 1.5 + 0.25,
+                    {'reference': step_on_arm}),
     # not seen by any rule: only as a tracking error (here the double's 0.03 rad "funnel")
-    "payload": ({"kind": "payload", "mass_kg": 300.0}, "funnel breach", (1.0, 1.5),
-                {"bound": 0.03}),
+    'payload': ({'kind': 'payload', 'mass_kg': 300.0}, 'funnel breach', (1.0, 1.5),
+                {'bound': 0.03}),
 }
 
 
-@pytest.mark.parametrize("name", list(LOOP_MATRIX))
+@pytest.mark.parametrize('name', list(LOOP_MATRIX))
 def test_loop_fault_is_detected_zero_volts_in_time_and_latched(name: str) -> None:
     fault, reason, t_rule, kwargs = LOOP_MATRIX[name]
-    sup, trace = run([{"start_s": 1.0, **fault}], **kwargs)
-    assert sup.fault is not None, f"{name}: not detected"
+    sup, trace = run([{'start_s': 1.0, **fault}], **kwargs)
+    assert sup.fault is not None, f'{name}: not detected'
     t_fault, message = sup.fault
     assert reason in message, message
     if isinstance(t_rule, tuple):            # random or indirect: within the stated bounds
@@ -443,9 +445,9 @@ def test_loop_fault_is_detected_zero_volts_in_time_and_latched(name: str) -> Non
 
 def test_what_no_rule_sees_pressure_offset_in_range_and_a_light_payload() -> None:
     """Documented gaps (docs/faults.md): an in-range offset of +1 MPa and a 30 kg sandbag
-    leave every rule silent; the double holds on (0.03 rad "funnel" not reached)."""
-    for fault in ({"kind": "pressure_offset", "pressure": "boom_cap", "offset_Pa": 1e6},
-                  {"kind": "payload", "mass_kg": 30.0}):
-        sup, trace = run([{"start_s": 1.0, **fault}], bound=0.03)
+    leave every rule silent; the double holds on (0.03 rad "funnel" not reached).
+    """
+    for fault in ({'kind': 'pressure_offset', 'pressure': 'boom_cap', 'offset_Pa': 1e6},
+                  {'kind': 'payload', 'mass_kg': 30.0}):
+        sup, trace = run([{'start_s': 1.0, **fault}], bound=0.03)
         assert sup.fault is None, (fault, sup.fault)
-

@@ -22,40 +22,40 @@ DURATION_S = 4.0
 
 @cache
 def run(overrides: tuple[tuple[str, Any], ...] = ()) -> Trace:
-    return evaluate("C1", "sandbag", 0, DURATION_S, gains_overrides=dict(overrides) or None)[1]
+    return evaluate('C1', 'sandbag', 0, DURATION_S, gains_overrides=dict(overrides) or None)[1]
 
 
 #: (gain, value, largest |q - q_ref| of any joint in deg, largest |e1| / F1)
 BRANCHES = [
     # the paper's design: the networks learn all of G2 and G3 (run: 2.58 deg, 0.57)
-    ("nn_mode", "full", 3.9, 0.85),
+    ('nn_mode', 'full', 3.9, 0.85),
     # command filter for alpha2' (run: 0.46 deg, 0.13)
-    ("alpha2_dot", "filter", 0.7, 0.2),
+    ('alpha2_dot', 'filter', 0.7, 0.2),
     # the observer driven by the model's acceleration (run: 0.58 deg, 0.14)
-    ("observer_input", "model", 0.9, 0.2),
+    ('observer_input', 'model', 0.9, 0.2),
     # coupled feedback through M (run: 0.67 deg, 0.20)
-    ("decentralized", False, 1.0, 0.3),
+    ('decentralized', False, 1.0, 0.3),
     # constant k_j (run: 0.70 deg, 0.16)
-    ("schedule_gains", False, 1.05, 0.25),
+    ('schedule_gains', False, 1.05, 0.25),
     # frozen networks (run: 1.72 deg, 0.51)
-    ("adapt", False, 2.6, 0.75),
+    ('adapt', False, 2.6, 0.75),
     # no deadband in the command (run: 0.93 deg, 0.21)
-    ("deadband_compensation", False, 1.4, 0.3),
+    ('deadband_compensation', False, 1.4, 0.3),
 ]
 
 
-@pytest.mark.parametrize("gain, value, err_max_deg, e_over_F_max", BRANCHES,
-                         ids=[f"{g}={v}" for g, v, _, _ in BRANCHES])
+@pytest.mark.parametrize('gain, value, err_max_deg, e_over_F_max', BRANCHES,
+                         ids=[f'{g}={v}' for g, v, _, _ in BRANCHES])
 def test_a_non_default_gain_branch_tracks_in_its_funnel(gain: str, value: object,
                                                         err_max_deg: float,
                                                         e_over_F_max: float) -> None:
     tr = run(((gain, value),))
-    err_deg = np.degrees(np.abs(tr.array("q") - tr.array("q_ref")))
-    e_over_F = np.abs(tr.array("e1")) / tr.array("F1_C1")
-    u = tr.array("u")
+    err_deg = np.degrees(np.abs(tr.array('q') - tr.array('q_ref')))
+    e_over_F = np.abs(tr.array('e1')) / tr.array('F1_C1')
+    u = tr.array('u')
     assert tr.breaches == 0, tr.first_breach
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 3.0      # V, of +-10
     assert np.max(err_deg) < err_max_deg
     assert np.max(e_over_F) < e_over_F_max
     # the branch was taken: its commands are not the default's
-    assert np.max(np.abs(u - run().array("u"))) > 0.05
+    assert np.max(np.abs(u - run().array('u'))) > 0.05

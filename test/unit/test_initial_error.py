@@ -17,12 +17,12 @@ from exca_plant_sim.scenario import Scenario
 
 
 def test_c1_started_off_its_reference_stays_inside_the_shrinking_funnel() -> None:
-    record, trace = evaluate("C1", "initial_error", seed=0, duration_s=1.5)
-    t = trace.array("t")
-    e = np.abs(trace.array("q") - trace.array("q_ref"))
-    bound = trace.array("F1_C1")
+    record, trace = evaluate('C1', 'initial_error', seed=0, duration_s=1.5)
+    t = trace.array('t')
+    e = np.abs(trace.array('q') - trace.array('q_ref'))
+    bound = trace.array('F1_C1')
     np.testing.assert_allclose(e[0], 0.035, atol=2e-3)          # starts 2 deg off
-    assert record["funnel_breaches"] == 0
+    assert record['funnel_breaches'] == 0
     assert np.all(e < bound)                                     # inside F(t) at every step
     assert bound[-1].max() < 0.5 * bound[0].min()                # and F(t) did shrink
     at_1s = e[np.searchsorted(t, 1.0)]
@@ -30,11 +30,11 @@ def test_c1_started_off_its_reference_stays_inside_the_shrinking_funnel() -> Non
 
 
 def test_the_initial_offset_is_checked_and_reaches_the_plant() -> None:
-    assert load_scenario("scenarios/initial_error.yaml").initial_offset_rad == \
+    assert load_scenario('scenarios/initial_error.yaml').initial_offset_rad == \
         pytest.approx((0.035, -0.035, 0.035))
-    with pytest.raises(ValueError, match="initial_offset_rad"):
-        Scenario.from_dict({"initial_offset_rad": [0.5, 0.0, 0.0]})
-    with pytest.raises(ValueError, match="initial_offset_rad"):
-        Scenario.from_dict({"initial_offset_rad": [0.0, 0.0]})
-    _, trace = evaluate("PID", "nominal", seed=0, duration_s=0.05, noise=False)
-    assert np.abs(trace.array("q")[0] - trace.array("q_ref")[0]).max() < 1e-3
+    with pytest.raises(ValueError, match='initial_offset_rad'):
+        Scenario.from_dict({'initial_offset_rad': [0.5, 0.0, 0.0]})
+    with pytest.raises(ValueError, match='initial_offset_rad'):
+        Scenario.from_dict({'initial_offset_rad': [0.0, 0.0]})
+    _, trace = evaluate('PID', 'nominal', seed=0, duration_s=0.05, noise=False)
+    assert np.abs(trace.array('q')[0] - trace.array('q_ref')[0]).max() < 1e-3

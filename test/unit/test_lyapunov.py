@@ -13,7 +13,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import pytest
 
 from exca_funnel_control.control.backstepping import lyapunov_weights
 from exca_funnel_control.control.factory import make_controller
@@ -32,21 +31,22 @@ def lyapunov_trace(scenario: str) -> tuple[np.ndarray, np.ndarray]:
     ref = LevelingPass()
     plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=make_scenario(scenario))
     sensors = Sensors(plant.kin, SensorSettings(noise=False), np.random.default_rng(0))
-    c = make_controller("C1")
+    c = make_controller('C1')
     trace = run_closed_loop(c, plant, sensors, ref.sample, 8.0, plant.equilibrium(ref.q_start),
-                            record=("z1", "z2", "z3", "F1_C1"))
+                            record=('z1', 'z2', 'z3', 'F1_C1'))
     c2, c3 = (np.array(c) for c in lyapunov_weights(c.gains))
-    z1, z2, z3 = (trace.array(k) for k in ("z1", "z2", "z3"))
+    z1, z2, z3 = (trace.array(k) for k in ('z1', 'z2', 'z3'))
     V = 0.5 * (z1 ** 2 + c2 * z2 ** 2 + c3 * z3 ** 2).sum(axis=1)
-    return trace.array("t"), V
+    return trace.array('t'), V
 
 
 def test_v_returns_after_the_step_disturbance() -> None:
     """The step at t = 3 s raises V above the undisturbed run's V at the same instants
     (the motion itself dominates V, through the force-error term c3 z3^2); within 1.5 s
-    the excess has fallen below a fifth of its peak."""
-    t, V = lyapunov_trace("step")
-    _, V_nominal = lyapunov_trace("nominal")
+    the excess has fallen below a fifth of its peak.
+    """
+    t, V = lyapunov_trace('step')
+    _, V_nominal = lyapunov_trace('nominal')
     excess = V - V_nominal
     peak = excess[(t >= 3.0) & (t < 3.5)].max()
     assert peak > 0.0
@@ -65,14 +65,14 @@ def test_v_comes_back_below_its_bound() -> None:
     not in the proof (docs/model.md). The 40 % below guards the measured figure, with
     margin; the hard check is that an excursion above the bound ends within 1 s.
     """
-    _, V_nominal = lyapunov_trace("nominal")
-    t, V = lyapunov_trace("step")
+    _, V_nominal = lyapunov_trace('nominal')
+    t, V = lyapunov_trace('step')
     bound = V_nominal.max()
     above = np.flatnonzero(V[:-10] > bound)
-    assert above.size > 0, "the disturbance must push V above the bound for the check to mean anything"
+    assert above.size > 0, 'the disturbance must push V above the bound for the check to mean anything'
     decreasing = np.mean(V[above + 10] < V[above])
-    assert decreasing >= 0.40, f"V fell in only {decreasing:.0%} of the steps above the bound"
+    assert decreasing >= 0.40, f'V fell in only {decreasing:.0%} of the steps above the bound'
     runs = np.split(above, np.flatnonzero(np.diff(above) > 1) + 1)
     longest_s = max(len(r) for r in runs) * (t[1] - t[0])
-    assert longest_s <= 1.0, f"V stayed above its bound for {longest_s:.2f} s"
+    assert longest_s <= 1.0, f'V stayed above its bound for {longest_s:.2f} s'
     assert V[-1] < bound

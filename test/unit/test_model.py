@@ -23,12 +23,12 @@ TABLE1_INERTIA = (28.0, 10.2, 1.95)
 TABLE1_COM = ((0.929, 13.84), (0.485, 10.24), (0.228, -37.03))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rigid() -> RigidBodyModel:
     return RigidBodyModel()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def kin() -> CylinderKinematics:
     return CylinderKinematics(load_machine())
 
@@ -41,11 +41,11 @@ def working_grid(n: int = 5) -> list[np.ndarray]:
 
 def test_urdf_inertial_data_equals_table1() -> None:
     root = ET.parse(urdf_path()).getroot()
-    for i, name in enumerate(("boom_link", "arm_link", "bucket_link")):
+    for i, name in enumerate(('boom_link', 'arm_link', 'bucket_link')):
         inertial = root.find(f"./link[@name='{name}']/inertial")
-        assert float(inertial.find("mass").get("value")) == TABLE1_MASS[i]
-        assert float(inertial.find("inertia").get("iyy")) == TABLE1_INERTIA[i]
-        x, _, z = (float(v) for v in inertial.find("origin").get("xyz").split())
+        assert float(inertial.find('mass').get('value')) == TABLE1_MASS[i]
+        assert float(inertial.find('inertia').get('iyy')) == TABLE1_INERTIA[i]
+        x, _, z = (float(v) for v in inertial.find('origin').get('xyz').split())
         r, a = TABLE1_COM[i]
         assert x == pytest.approx(r * math.cos(math.radians(a)), abs=1e-6)
         assert z == pytest.approx(r * math.sin(math.radians(a)), abs=1e-6)
@@ -53,7 +53,7 @@ def test_urdf_inertial_data_equals_table1() -> None:
 
 def test_pinocchio_model_matches_table1_and_limits(rigid: RigidBodyModel) -> None:
     m = load_machine()
-    assert tuple(rigid.model.names[1:]) == ("boom_joint", "arm_joint", "bucket_joint")
+    assert tuple(rigid.model.names[1:]) == ('boom_joint', 'arm_joint', 'bucket_joint')
     for i in range(3):
         inertia = rigid.model.inertias[i + 1]
         assert inertia.mass == pytest.approx(TABLE1_MASS[i])
@@ -65,7 +65,7 @@ def test_pinocchio_model_matches_table1_and_limits(rigid: RigidBodyModel) -> Non
     assert rigid.model.jointPlacements[3].translation[0] == pytest.approx(1.151)
 
 
-@pytest.mark.parametrize("q", working_grid(4))
+@pytest.mark.parametrize('q', working_grid(4))
 def test_mass_matrix_symmetric_positive_definite(rigid: RigidBodyModel, q: np.ndarray) -> None:
     M = rigid.mass_matrix(q)
     np.testing.assert_allclose(M, M.T, atol=1e-12)
@@ -117,7 +117,7 @@ def test_payload_changes_bucket_gravity(rigid: RigidBodyModel) -> None:
     np.testing.assert_allclose(model.gravity(q), g_before)
 
 
-@pytest.mark.parametrize("i", [0, 1, 2])
+@pytest.mark.parametrize('i', [0, 1, 2])
 def test_moment_arm_matches_finite_difference(kin: CylinderKinematics, i: int) -> None:
     length = (kin.length_1, kin.length_2, kin.length_3)[i]
     arm = (kin.moment_arm_1, kin.moment_arm_2, kin.moment_arm_3)[i]
@@ -127,7 +127,7 @@ def test_moment_arm_matches_finite_difference(kin: CylinderKinematics, i: int) -
         assert arm(qi) == pytest.approx(fd, abs=1e-7)
 
 
-@pytest.mark.parametrize("i", [0, 1])
+@pytest.mark.parametrize('i', [0, 1])
 def test_paper_law_of_cosines_moment_arm(kin: CylinderKinematics, i: int) -> None:
     arm = (kin.moment_arm_1, kin.moment_arm_2)[i]
     for qi in np.linspace(kin.q_lower[i], kin.q_upper[i], 17):
@@ -170,11 +170,11 @@ def test_inverse_kinematics_round_trip() -> None:
 
 def test_machine_rejects_bad_values() -> None:
     from exca_funnel_control.model.params import Cylinders, Hydraulics
-    with pytest.raises(ParameterError, match="p_supply_Pa"):
+    with pytest.raises(ParameterError, match='p_supply_Pa'):
         Hydraulics(p_supply_Pa=-1.0)
-    with pytest.raises(ParameterError, match="area_rod_m2"):
+    with pytest.raises(ParameterError, match='area_rod_m2'):
         Cylinders(area_rod_m2=(5e-3, 7.1e-4, 7.1e-4))
-    with pytest.raises(ParameterError, match="joint_lower_rad"):
+    with pytest.raises(ParameterError, match='joint_lower_rad'):
         Machine(joint_lower_rad=(1.0, -2.8, -3.2), joint_upper_rad=(0.5, -0.4, 0.6))
 
 
@@ -183,9 +183,9 @@ def test_shipped_machine_yaml_loads_and_equals_defaults() -> None:
 
 
 def test_pinocchio_frames_are_consistent_with_planar_convention(rigid: RigidBodyModel) -> None:
-    """q = 0 puts the tip at L1 + L2 + L3 along +x; q1 = +90 deg lifts it straight up."""
+    """Q = 0 puts the tip at L1 + L2 + L3 along +x; q1 = +90 deg lifts it straight up."""
     np.testing.assert_allclose(rigid.tip_position(np.zeros(3)), [1.806 + 1.151 + 0.535, 0.0],
                                atol=1e-12)
     np.testing.assert_allclose(rigid.tip_position(np.array([math.pi / 2, 0, 0]))[1],
                                1.806 + 1.151 + 0.535, atol=1e-12)
-    assert pin.__version__.startswith("4.")
+    assert pin.__version__.startswith('4.')

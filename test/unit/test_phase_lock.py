@@ -21,7 +21,8 @@ TRANSPORT = 0.4e-3     # s, stamp to the pair's arrival at the node
 def run(rate_hz: float, ticks: int = 3000, lock: bool = True, phase: float = 0.0013,
         noise_s: float = 0.0) -> tuple[TickPhaseLock, np.ndarray, np.ndarray]:
     """Delays tick -> step (s) and the steps' times, over ``ticks`` ticks; ``noise_s``:
-    the spread of the node's own delays (executor wake-ups) on both times it reads."""
+    the spread of the node's own delays (executor wake-ups) on both times it reads.
+    """
     rng = np.random.default_rng(1)
     pl = TickPhaseLock(PERIOD)
     interval = 1.0 / rate_hz
@@ -52,7 +53,7 @@ def run(rate_hz: float, ticks: int = 3000, lock: bool = True, phase: float = 0.0
     return pl, np.array(delays), np.array(steps)
 
 
-@pytest.mark.parametrize("rate_hz", [199.8, 200.0, 200.3, 300.0, 400.0])
+@pytest.mark.parametrize('rate_hz', [199.8, 200.0, 200.3, 300.0, 400.0])
 def test_the_tick_stays_between_two_samples_and_the_steps_follow_the_stream(
         rate_hz: float) -> None:
     pl, delays, steps = run(rate_hz)
@@ -71,7 +72,8 @@ def test_the_tick_stays_between_two_samples_and_the_steps_follow_the_stream(
 
 def test_the_node_s_own_delays_do_not_make_the_lock_hunt() -> None:
     """Executor wake-ups of up to 1 ms on the times the node reads: the tick still keeps
-    off the samples, and it moves about as often as the drift needs, not at every step."""
+    off the samples, and it moves about as often as the drift needs, not at every step.
+    """
     pl, delays, steps = run(199.8, noise_s=1e-3)
     interval = 1.0 / 199.8
     assert delays[20:].min() >= 0.1 * interval and delays[20:].max() <= 0.9 * interval
@@ -81,14 +83,15 @@ def test_the_node_s_own_delays_do_not_make_the_lock_hunt() -> None:
 
 def test_without_the_lock_the_sweep_lands_the_tick_on_the_samples() -> None:
     """What the lock is for: unlocked, the delay sweeps through the whole interval and the
-    step period jumps by a sample interval each time it wraps."""
+    step period jumps by a sample interval each time it wraps.
+    """
     _, delays, steps = run(199.8, lock=False)
     interval = 1.0 / 199.8
     assert delays.min() < 0.05 * interval and delays.max() > 0.95 * interval
     assert np.abs(np.diff(steps) - PERIOD).max() > 0.9 * interval
 
 
-@pytest.mark.parametrize("rate_hz", [100.0, 150.0, 66.0, 210.0])
+@pytest.mark.parametrize('rate_hz', [100.0, 150.0, 66.0, 210.0])
 def test_no_lock_unless_the_period_is_a_whole_number_of_samples(rate_hz: float) -> None:
     pl, _, _ = run(rate_hz, ticks=500)
     assert not pl.locks() and pl.moves == 0
@@ -126,5 +129,5 @@ def test_a_late_pair_is_not_taken_for_a_phase_error() -> None:
 
 def test_period_must_be_positive() -> None:
     for bad in (0.0, -0.01, math.nan):
-        with pytest.raises(ValueError, match="period_s"):
+        with pytest.raises(ValueError, match='period_s'):
             TickPhaseLock(bad)

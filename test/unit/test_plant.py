@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from exca_funnel_control.evaluation.cli import main as exca_eval
-from exca_funnel_control.model.params import load_machine, PlantDeviation
+from exca_funnel_control.model.params import PlantDeviation
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.openloop import run_open_loop
 from exca_plant_sim.plant import ExcavatorPlant, PlantSettings
@@ -20,7 +20,7 @@ RELIEF_OVERRIDE_PA = 0.5e6                # a port relief lets pressure rise thi
 TANK_UNDERSHOOT_PA = 0.1e6                # make-up check valves open this far below tank
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def plant() -> ExcavatorPlant:
     return ExcavatorPlant()
 
@@ -46,7 +46,8 @@ def test_equilibrium_balances_gravity(plant: ExcavatorPlant) -> None:
 
 def test_holds_with_valves_centred_drift_from_leakage_only(plant: ExcavatorPlant) -> None:
     """0 V for 10 s: the worn-cylinder leakage (1e-13 m^3/(s Pa)) lets the arm sink by
-    well under the 1 deg per 10 s of docs/model.md; without leakage it does not move."""
+    well under the 1 deg per 10 s of docs/model.md; without leakage it does not move.
+    """
     x, _ = simulate(plant, plant.equilibrium(Q0), np.zeros(3), 10.0)
     drift_deg = np.degrees(np.abs(x[:3] - Q0))
     assert np.all(drift_deg < 1.0), drift_deg
@@ -56,11 +57,12 @@ def test_holds_with_valves_centred_drift_from_leakage_only(plant: ExcavatorPlant
     assert np.degrees(np.abs(x[:3] - Q0)).max() < 0.01
 
 
-@pytest.mark.parametrize("joint, sign_of_motion", [(0, +1), (1, -1), (2, -1)])
-@pytest.mark.parametrize("volts", [+2.0, -2.0])
+@pytest.mark.parametrize('joint, sign_of_motion', [(0, +1), (1, -1), (2, -1)])
+@pytest.mark.parametrize('volts', [+2.0, -2.0])
 def test_valve_polarity(plant: ExcavatorPlant, joint: int, sign_of_motion: int, volts: float) -> None:
     """+V extends the cylinder: raises the boom (q1 up), crowds the arm and curls the bucket
-    (q2, q3 down); -V the opposite. The other joints barely move."""
+    (q2, q3 down); -V the opposite. The other joints barely move.
+    """
     u = np.zeros(3)
     u[joint] = volts
     x, _ = simulate(plant, plant.equilibrium(Q0), u, 0.5)
@@ -74,6 +76,7 @@ def test_valve_polarity(plant: ExcavatorPlant, joint: int, sign_of_motion: int, 
 def test_slammed_valves_and_end_stops_keep_pressures_bounded() -> None:
     plant = ExcavatorPlant()
     h = plant.machine.hydraulics
+
     def bang(t: float) -> np.ndarray:   # +-10 V, flipping every 0.35 s, joints out of phase
         return 10.0 * np.sign(np.sin(2 * math.pi * t / 0.7 + np.array([0.0, 1.0, 2.0])))
     x, p = simulate(plant, plant.equilibrium(Q0), bang, 4.0)
@@ -104,10 +107,11 @@ STATIC_EFFECTS = PlantEffects(rod_edge_ratio=1.0, edge_gain_PA=(1.2, 0.8, 1.0),
                               hose_volume_m3=(1e-4, 2e-4, 1e-4))
 
 
-@pytest.mark.parametrize("effects", [None, STATIC_EFFECTS], ids=["model", "effects"])
+@pytest.mark.parametrize('effects', [None, STATIC_EFFECTS], ids=['model', 'effects'])
 def test_step_converges_to_rk4_of_derivatives(effects: PlantEffects | None) -> None:
     """The substepped scheme against a fine RK4 of derivatives(), over 0.3 s of motion;
-    also (0.1 s) with the plant effects that derivatives() holds (the effects loop)."""
+    also (0.1 s) with the plant effects that derivatives() holds (the effects loop).
+    """
     plant = ExcavatorPlant(effects=effects)
     u = np.array([1.5, -1.0, 2.0])
     x0 = plant.equilibrium(Q0)
@@ -163,7 +167,7 @@ def test_deviation_changes_the_plant() -> None:
     nominal = ExcavatorPlant()
     heavy = ExcavatorPlant(deviation=PlantDeviation(mass_scale=(1.2, 1.2, 1.2)))
     assert heavy.rigid.gravity(Q0)[0] == pytest.approx(1.2 * nominal.rigid.gravity(Q0)[0])
-    with pytest.raises(ValueError, match="beta_e_scale"):
+    with pytest.raises(ValueError, match='beta_e_scale'):
         PlantDeviation(beta_e_scale=0.0)
 
 
@@ -172,35 +176,35 @@ def test_open_loop_is_deterministic_for_a_seed() -> None:
     b = run_open_loop(Q0, np.array([0.5, 0.0, -0.5]), 0.5, seed=7)
     c = run_open_loop(Q0, np.array([0.5, 0.0, -0.5]), 0.5, seed=8)
     assert a == b
-    assert a["q_measured"] != c["q_measured"]
-    assert a["q"] == c["q"]                       # noise is on the sensors only
+    assert a['q_measured'] != c['q_measured']
+    assert a['q'] == c['q']                       # noise is on the sensors only
 
 
 def test_sensor_noise_is_bounded_and_of_the_stated_size() -> None:
     d = run_open_loop(Q0, np.zeros(3), 2.0, seed=1)
     plant = ExcavatorPlant()
-    y_true = np.array([plant.kin.strokes(np.array(q)) for q in d["q"]])
-    y_meas = np.array([plant.kin.strokes(np.array(q)) for q in d["q_measured"]])
+    y_true = np.array([plant.kin.strokes(np.array(q)) for q in d['q']])
+    y_meas = np.array([plant.kin.strokes(np.array(q)) for q in d['q_measured']])
     err = y_meas - y_true
     assert np.abs(err).max() <= 0.5e-3 + 1e-9            # +-0.5 mm bound
     assert 0.12e-3 < err.std() < 0.22e-3                  # sigma = 0.167 mm (3-sigma reading)
 
 
 def test_open_loop_cli_writes_the_documented_json(tmp_path) -> None:
-    out = tmp_path / "ol.json"
-    rc = exca_eval(["open-loop", "--q0", "0.3", "-1.2", "-1.0", "--volts", "1", "0", "0",
-                    "--duration", "0.5", "--seed", "3", "--json", str(out)])
+    out = tmp_path / 'ol.json'
+    rc = exca_eval(['open-loop', '--q0', '0.3', '-1.2', '-1.0', '--volts', '1', '0', '0',
+                    '--duration', '0.5', '--seed', '3', '--json', str(out)])
     assert rc == 0
     data = json.loads(out.read_text())
-    assert set(data) == {"t", "q", "qd", "q_measured", "pressures_Pa", "volts"}
-    assert len(data["t"]) == 101                          # 200 Hz for 0.5 s, both ends
-    assert data["t"][1] == pytest.approx(0.005)
-    assert len(data["pressures_Pa"][0]) == 6 and data["volts"][0] == [1.0, 0.0, 0.0]
-    assert data["q"][-1][0] > data["q"][0][0]             # +1 V on the boom raises it
+    assert set(data) == {'t', 'q', 'qd', 'q_measured', 'pressures_Pa', 'volts'}
+    assert len(data['t']) == 101                          # 200 Hz for 0.5 s, both ends
+    assert data['t'][1] == pytest.approx(0.005)
+    assert len(data['pressures_Pa'][0]) == 6 and data['volts'][0] == [1.0, 0.0, 0.0]
+    assert data['q'][-1][0] > data['q'][0][0]             # +1 V on the boom raises it
 
 
 def test_open_loop_cli_rejects_bad_input(tmp_path, capsys) -> None:
-    rc = exca_eval(["open-loop", "--q0", "5", "-1.2", "-1.0", "--volts", "0", "0", "0",
-                    "--duration", "0.1", "--json", str(tmp_path / "x.json")])
+    rc = exca_eval(['open-loop', '--q0', '5', '-1.2', '-1.0', '--volts', '0', '0', '0',
+                    '--duration', '0.1', '--json', str(tmp_path / 'x.json')])
     assert rc == 2
-    assert "q0" in capsys.readouterr().err
+    assert 'q0' in capsys.readouterr().err

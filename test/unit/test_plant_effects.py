@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Plant effects (exca_plant_sim.effects): off by default, each one acting as stated, the
 fast effects loop held to its reference, the bridge's hold, the sensors' installation
-errors and the corner plants' file."""
+errors and the corner plants' file.
+"""
 from __future__ import annotations
 
 import math
@@ -33,8 +34,8 @@ ALL_ON = PlantEffects(
     edge_gain_BT=(1.1, 0.9, 1.0), edge_gain_PB=(0.9, 1.1, 1.0),
     deadband_asymmetry=(0.3, -0.2, 0.0), deadband_scale=(1.0, 2.0, 0.5),
     flow_max_lpm=(60.0, 40.0, 40.0), spool_tau_s=(0.02, 0.025, 0.015),
-    spool_model="second_order", spool_wn_hz=12.0, spool_rate_V_per_s=200.0,
-    friction_law="lugre", coulomb_scale=2.0, air_fraction=0.01,
+    spool_model='second_order', spool_wn_hz=12.0, spool_rate_V_per_s=200.0,
+    friction_law='lugre', coulomb_scale=2.0, air_fraction=0.01,
     hose_volume_m3=(2e-4, 2e-4, 1e-4), pump_flow_lpm=40.0,
     com_shift_x_m=(0.1, 0.05, 0.02), com_shift_z_m=(0.02, -0.02, 0.01))
 
@@ -81,18 +82,19 @@ ONE_AT_A_TIME = [
     PlantEffects(edge_gain_BT=(1.2, 0.8, 1.0)),
     PlantEffects(deadband_asymmetry=(0.5, -0.5, 0.2)),
     PlantEffects(flow_max_lpm=(10.0, 10.0, 10.0)),
-    PlantEffects(spool_model="second_order", spool_wn_hz=8.0, spool_zeta=0.3),
+    PlantEffects(spool_model='second_order', spool_wn_hz=8.0, spool_zeta=0.3),
     PlantEffects(spool_rate_V_per_s=50.0),
-    PlantEffects(friction_law="lugre"),
+    PlantEffects(friction_law='lugre'),
     PlantEffects(air_fraction=0.02, polytropic_n=1.0),
     PlantEffects(pump_flow_lpm=15.0),
 ]
 
 
-@pytest.mark.parametrize("fx", ONE_AT_A_TIME, ids=lambda fx: next(iter(fx.changed())))
+@pytest.mark.parametrize('fx', ONE_AT_A_TIME, ids=lambda fx: next(iter(fx.changed())))
 def test_each_effect_alone_equals_its_reference_also_on_the_stops(fx: PlantEffects) -> None:
     """Each effect alone (the loop's other branches), under a moving command, then with
-    every cylinder driven into its stop (the implicit stop step of the effects loop)."""
+    every cylinder driven into its stop (the implicit stop step of the effects loop).
+    """
     fast, ref = ExcavatorPlant(effects=fx), ExcavatorPlant(effects=fx)
     assert fast._fx_loop
     x = fast.equilibrium(Q0)
@@ -197,7 +199,7 @@ def test_lugre_sticks_below_breakaway_and_slides_at_the_coulomb_level() -> None:
 
 def test_heavier_friction_and_softer_plants_change_the_motion() -> None:
     base = run(ExcavatorPlant(), 1.0)
-    for fx in (PlantEffects(friction_law="lugre", coulomb_scale=2.0),
+    for fx in (PlantEffects(friction_law='lugre', coulomb_scale=2.0),
                PlantEffects(air_fraction=0.02),
                PlantEffects(pump_flow_lpm=20.0),
                PlantEffects(com_shift_x_m=(0.2, 0.1, 0.05)),
@@ -217,12 +219,12 @@ def test_pump_limited_supply_drops_under_demand_and_recovers() -> None:
 
 
 def test_effects_reject_bad_values_naming_the_field() -> None:
-    for kwargs, field in (({"rod_edge_ratio": 1.5}, "rod_edge_ratio"),
-                          ({"edge_gain_PA": (1.0, 0.0, 1.0)}, "edge_gain_PA"),
-                          ({"spool_model": "third"}, "spool_model"),
-                          ({"friction_law": "coulomb"}, "friction_law"),
-                          ({"air_fraction": -0.1}, "air_fraction"),
-                          ({"spool_tau_s": (0.01, 0.01)}, "spool_tau_s")):
+    for kwargs, field in (({'rod_edge_ratio': 1.5}, 'rod_edge_ratio'),
+                          ({'edge_gain_PA': (1.0, 0.0, 1.0)}, 'edge_gain_PA'),
+                          ({'spool_model': 'third'}, 'spool_model'),
+                          ({'friction_law': 'coulomb'}, 'friction_law'),
+                          ({'air_fraction': -0.1}, 'air_fraction'),
+                          ({'spool_tau_s': (0.01, 0.01)}, 'spool_tau_s')):
         with pytest.raises(ValueError, match=field):
             PlantEffects(**kwargs)
 
@@ -260,9 +262,9 @@ def test_bridge_holds_commands_one_tick_late() -> None:
 # ------------------------------------------------------------------ corner plants
 def test_every_corner_plant_loads_and_runs_a_moment() -> None:
     plants = load_plants()
-    assert {"nominal", "symmetric_valve", "bridge_100hz", "emulator", "emulator_hard",
-            "worst_stability", "worst_tracking"} <= set(plants)
-    assert plant_names()[0] == "nominal"
+    assert {'nominal', 'symmetric_valve', 'bridge_100hz', 'emulator', 'emulator_hard',
+            'worst_stability', 'worst_tracking'} <= set(plants)
+    assert plant_names()[0] == 'nominal'
     for name, spec in plants.items():
         assert spec.description, name
         if spec.bridge is not None:
@@ -270,16 +272,17 @@ def test_every_corner_plant_loads_and_runs_a_moment() -> None:
         plant = ExcavatorPlant(deviation=spec.deviation, effects=spec.effects)
         x = run(plant, 0.05)
         assert np.all(np.isfinite(x)), name
-    emu = load_plant("emulator")
+    emu = load_plant('emulator')
     assert emu.effects.rod_edge_ratio == 1.0 and emu.sensors.stroke_resolution_m == 5e-5
-    with pytest.raises(ValueError, match="must be one of"):
-        load_plant("no_such_plant")
+    with pytest.raises(ValueError, match='must be one of'):
+        load_plant('no_such_plant')
 
 
 def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
     """Valves closed, no friction or leakage: each mode shape, given as a small velocity,
     rings at its predicted frequency (within 1 %); softer oil lowers the one-joint
-    frequencies by exactly sqrt(0.6)."""
+    frequencies by exactly sqrt(0.6).
+    """
     from exca_funnel_control.model.params import PlantDeviation
     from exca_funnel_control.reference.leveling import LevelingPass
     q0 = LevelingPass().q_start
@@ -305,16 +308,15 @@ def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
 
 
 def test_a_plant_from_a_file_of_ones_own(tmp_path) -> None:
-    f = tmp_path / "mine.yaml"
-    f.write_text("plants:\n  soft_symmetric:\n    description: mine\n"
-                 "    deviation: {beta_e_scale: 0.7}\n    effects: {rod_edge_ratio: 1.0}\n"
-                 "    bridge: {rate_hz: 50.0}\n", encoding="utf-8")
-    spec = load_plant(f"{f}:soft_symmetric")
+    f = tmp_path / 'mine.yaml'
+    f.write_text('plants:\n  soft_symmetric:\n    description: mine\n'
+                 '    deviation: {beta_e_scale: 0.7}\n    effects: {rod_edge_ratio: 1.0}\n'
+                 '    bridge: {rate_hz: 50.0}\n', encoding='utf-8')
+    spec = load_plant(f'{f}:soft_symmetric')
     assert spec.deviation.beta_e_scale == 0.7 and spec.effects.rod_edge_ratio == 1.0
     assert spec.sensors.rate_hz == 50.0                     # the bridge's rate
-    with pytest.raises(ValueError, match="not a file"):
+    with pytest.raises(ValueError, match='not a file'):
         load_plant(f"{tmp_path / 'none.yaml'}:x")
-    f.write_text("plants:\n  bad:\n    effect: {}\n", encoding="utf-8")
-    with pytest.raises(ValueError, match="unknown key"):
-        load_plant(f"{f}:bad")
-
+    f.write_text('plants:\n  bad:\n    effect: {}\n', encoding='utf-8')
+    with pytest.raises(ValueError, match='unknown key'):
+        load_plant(f'{f}:bad')

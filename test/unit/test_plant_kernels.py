@@ -33,14 +33,14 @@ SIGN = np.array([1.0, -1.0, -1.0])     # +V raises the boom, crowds the arm, cur
 #: the corner plants whose effects run in kernels.hydraulics_effects, one branch each
 #: (air, edge gains and asymmetric deadband, second-order rate-limited spool, rated flow,
 #: LuGre, pump), and two whose effects are parameters of the default kernel
-CORNERS = ("nominal", "entrained_air", "skewed_valve", "second_order_spool",
-           "flow_limited", "sticky", "pump_limited", "slow_spool", "emulator_hard")
-KERNELS = ("hydraulics", "hydraulics_effects", "integrate", "stop_step")
+CORNERS = ('nominal', 'entrained_air', 'skewed_valve', 'second_order_spool',
+           'flow_limited', 'sticky', 'pump_limited', 'slow_spool', 'emulator_hard')
+KERNELS = ('hydraulics', 'hydraulics_effects', 'integrate', 'stop_step')
 EVERY = 8          # every eighth call of each kernel is recorded
 
 #: per kernel, the argument positions that hold a plant's fixed data (stored once)
-FIXED = {"hydraulics": (3, 4, 5, 6), "hydraulics_effects": (4, 5, 6, 8, 9),
-         "integrate": (), "stop_step": (5,)}
+FIXED = {'hydraulics': (3, 4, 5, 6), 'hydraulics_effects': (4, 5, 6, 8, 9),
+         'integrate': (), 'stop_step': (5,)}
 
 #: run in a subprocess with NUMBA_DISABLE_JIT=1: replay the recorded calls uncompiled
 REPLAY = """
@@ -78,7 +78,7 @@ def _plants() -> list[tuple[str, ExcavatorPlant]]:
     machine, specs = load_machine(), load_plants()
     out = [(name, ExcavatorPlant(machine, specs[name].deviation, scenario,
                                  effects=specs[name].effects)) for name in CORNERS]
-    out.append(("exact_kinematics", ExcavatorPlant(
+    out.append(('exact_kinematics', ExcavatorPlant(
         machine, scenario=scenario, settings=PlantSettings(tabulated_kinematics=False))))
     return out
 
@@ -87,7 +87,8 @@ def _record(monkeypatch: pytest.MonkeyPatch,
             plants: list[tuple[str, ExcavatorPlant]]) -> tuple[dict, dict]:
     """Every kernel call of the closed loops: the inputs (``name/argj`` stacked over the
     calls; a plant's fixed data as an index into ``fixed/k``) and the compiled results
-    (``name/result``, ``name/outj`` the array arguments after the call)."""
+    (``name/result``, ``name/outj`` the array arguments after the call).
+    """
     calls: dict[str, list] = {name: [] for name in KERNELS}
     seen: dict[str, list] = {name: [] for name in KERNELS}
     fixed: dict[int, int] = {}
@@ -127,56 +128,57 @@ def _record(monkeypatch: pytest.MonkeyPatch,
         for k in range(8):
             x = plant.step(0.3 + 0.01 * k, x, -10.0 * SIGN, 0.01)
     monkeypatch.undo()
-    inputs: dict[str, np.ndarray] = {f"fixed/{k}": a for k, a in enumerate(fixed_arrays)}
+    inputs: dict[str, np.ndarray] = {f'fixed/{k}': a for k, a in enumerate(fixed_arrays)}
     compiled_out: dict[str, np.ndarray] = {}
     for name, rows in calls.items():
         n_args = len(rows[0][0])
-        inputs[f"{name}/n_args"] = np.array(n_args)
+        inputs[f'{name}/n_args'] = np.array(n_args)
         for j in range(n_args):
-            inputs[f"{name}/fixed{j}"] = np.array(j in FIXED[name])
-            inputs[f"{name}/arg{j}"] = np.array([r[0][j] for r in rows])
+            inputs[f'{name}/fixed{j}'] = np.array(j in FIXED[name])
+            inputs[f'{name}/arg{j}'] = np.array([r[0][j] for r in rows])
             if j not in FIXED[name] and isinstance(rows[0][1][j], np.ndarray):
-                compiled_out[f"{name}/out{j}"] = np.array([r[1][j] for r in rows], dtype=float)
-        compiled_out[f"{name}/result"] = np.array([r[2] for r in rows], dtype=float)
+                compiled_out[f'{name}/out{j}'] = np.array([r[1][j] for r in rows], dtype=float)
+        compiled_out[f'{name}/result'] = np.array([r[2] for r in rows], dtype=float)
     return inputs, compiled_out
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def plants() -> list[tuple[str, ExcavatorPlant]]:
     return _plants()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def recorded(tmp_path_factory: pytest.TempPathFactory,
              plants: list[tuple[str, ExcavatorPlant]]) -> tuple[dict, dict]:
-    if not hasattr(kernels.hydraulics, "py_func"):
-        pytest.skip("numba is off in this process (NUMBA_DISABLE_JIT)")
+    if not hasattr(kernels.hydraulics, 'py_func'):
+        pytest.skip('numba is off in this process (NUMBA_DISABLE_JIT)')
     inputs, compiled = _record(pytest.MonkeyPatch(), plants)
-    folder = tmp_path_factory.mktemp("kernels")
-    np.savez(folder / "in.npz", **inputs)
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1",
-               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    subprocess.run([sys.executable, "-c", REPLAY, str(folder / "in.npz"),
-                    str(folder / "out.npz")], cwd=REPO, env=env, check=True, timeout=120)
-    plain = np.load(folder / "out.npz")
+    folder = tmp_path_factory.mktemp('kernels')
+    np.savez(folder / 'in.npz', **inputs)
+    env = dict(os.environ, NUMBA_DISABLE_JIT='1',
+               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
+    subprocess.run([sys.executable, '-c', REPLAY, str(folder / 'in.npz'),
+                    str(folder / 'out.npz')], cwd=REPO, env=env, check=True, timeout=120)
+    plain = np.load(folder / 'out.npz')
     return compiled, {k: plain[k] for k in plain.files}
 
 
 def test_the_loops_call_every_kernel_and_branch(recorded: tuple[dict, dict]) -> None:
     rec, _ = recorded
-    counts = {n: len(rec[f"{n}/result"]) for n in KERNELS}
+    counts = {n: len(rec[f'{n}/result']) for n in KERNELS}
     assert all(counts[n] > 50 for n in KERNELS), counts
     # the effects' states moved (spool speeds, bristles, supply) and stops were hit
-    aux = rec["hydraulics_effects/out1"]
+    aux = rec['hydraulics_effects/out1']
     assert np.abs(aux[:, 0:3]).max() > 1.0 and np.abs(aux[:, 3:6]).max() > 0.0
     assert aux[:, 6].min() < aux[:, 6].max()
-    for name in ("hydraulics", "hydraulics_effects"):
-        assert set(rec[f"{name}/result"].tolist()) == {0.0, 1.0}, name
+    for name in ('hydraulics', 'hydraulics_effects'):
+        assert set(rec[f'{name}/result'].tolist()) == {0.0, 1.0}, name
 
 
 def test_compiled_kernels_equal_their_uncompiled_source(recorded: tuple[dict, dict]) -> None:
     """Every recorded call: the result and every array argument after it, compiled and
-    plain, within 1e-12 relative (0 exactly where the plain value is 0)."""
+    plain, within 1e-12 relative (0 exactly where the plain value is 0).
+    """
     rec, plain = recorded
     compared = worst = 0
     for key, ref in plain.items():
@@ -194,9 +196,10 @@ def test_compiled_kernels_equal_their_uncompiled_source(recorded: tuple[dict, di
 def test_warm_up_compiles_every_signature_the_plant_uses(
         plants: list[tuple[str, ExcavatorPlant]]) -> None:
     """After a plant has run, no kernel holds a second compiled signature: the warm-up
-    types are the plant's, so no step compiles."""
-    if not hasattr(kernels.hydraulics, "py_func"):
-        pytest.skip("numba is off in this process (NUMBA_DISABLE_JIT)")
+    types are the plant's, so no step compiles.
+    """
+    if not hasattr(kernels.hydraulics, 'py_func'):
+        pytest.skip('numba is off in this process (NUMBA_DISABLE_JIT)')
     for _, plant in plants:
         x = plant.equilibrium(Q0)
         plant.step(0.0, x, np.array([3.0, -3.0, 3.0]), 0.01)
@@ -206,11 +209,12 @@ def test_warm_up_compiles_every_signature_the_plant_uses(
     assert kernels.first_warm_up_s() is not None and kernels.warm_up() == 0.0
 
 
-@pytest.mark.parametrize("i", [0, 1, 2])
+@pytest.mark.parametrize('i', [0, 1, 2])
 def test_compiled_table_equals_the_kinematics_table(i: int) -> None:
     """kernels.table_length_and_arm on CylinderKinematics.hermite_table gives the numbers
     of the table's own evaluator, bit for bit: in the cells, on the knots and past both
-    ends (linear), and for a NaN angle (a NaN length, the first knot's arm)."""
+    ends (linear), and for a NaN angle (a NaN length, the first knot's arm).
+    """
     plant = ExcavatorPlant(load_machine())
     cells, ends = plant.kin.hermite_table(i)
     q_first, q_last = plant.kin.table_limits(i)

@@ -30,7 +30,7 @@ from exca_plant_sim.sensors import Sensors, SensorSettings
 Q0 = np.array([0.3, -1.2, -1.0])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def kin() -> CylinderKinematics:
     return CylinderKinematics(load_machine())
 
@@ -42,11 +42,12 @@ def moving_command(t: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ kinematics tables
-@pytest.mark.parametrize("i", [0, 1, 2])
+@pytest.mark.parametrize('i', [0, 1, 2])
 def test_tables_equal_exact_formulas_over_the_range_and_margin(kin: CylinderKinematics,
                                                                i: int) -> None:
     """Dense sweep (about 25 points a cell, knots and mid-cells included) of the joint
-    range plus TABLE_MARGIN_RAD each side: the stated bounds hold everywhere."""
+    range plus TABLE_MARGIN_RAD each side: the stated bounds hold everywhere.
+    """
     m = kin.TABLE_MARGIN_RAD
     lo, hi = kin.q_lower[i], kin.q_upper[i]
     q_first, q_last = kin.table_limits(i)
@@ -68,7 +69,7 @@ def test_tables_equal_exact_formulas_over_the_range_and_margin(kin: CylinderKine
     assert err_j > 0.0
 
 
-@pytest.mark.parametrize("i", [0, 1, 2])
+@pytest.mark.parametrize('i', [0, 1, 2])
 def test_exact_pair_equals_the_single_formulas(kin: CylinderKinematics, i: int) -> None:
     length = (kin.length_1, kin.length_2, kin.length_3)[i]
     arm = (kin.moment_arm_1, kin.moment_arm_2, kin.moment_arm_3)[i]
@@ -76,7 +77,7 @@ def test_exact_pair_equals_the_single_formulas(kin: CylinderKinematics, i: int) 
         assert kin.length_and_arm_exact(i, q) == (length(q), arm(q))
 
 
-@pytest.mark.parametrize("i", [0, 1, 2])
+@pytest.mark.parametrize('i', [0, 1, 2])
 def test_tables_extrapolate_linearly_past_the_margin(kin: CylinderKinematics, i: int) -> None:
     """Beyond the table the length continues along its end tangent, the arm held."""
     q_first, q_last = kin.table_limits(i)
@@ -152,7 +153,8 @@ def test_planar_tip_and_scalar_calls_equal_pinocchio() -> None:
 # ------------------------------------------------------------------ plant
 def eventful_plant(tabulated: bool) -> ExcavatorPlant:
     """A torque step that starts and ends inside steps, a tip- and a time-triggered
-    payload, the latter inside a step."""
+    payload, the latter inside a step.
+    """
     scenario = Scenario(torque_steps=[TorqueStep(0.0123, (1000.0, 400.0, 60.0), 0.5)],
                         payloads=[PayloadEvent(30.0, tip_x_below_m=2.0),
                                   PayloadEvent(20.0, t_s=0.3333, position_in_bucket_m=(0.25, 0.0))])
@@ -160,11 +162,12 @@ def eventful_plant(tabulated: bool) -> ExcavatorPlant:
                           settings=PlantSettings(tabulated_kinematics=tabulated))
 
 
-@pytest.mark.parametrize("tabulated", [False, True])
+@pytest.mark.parametrize('tabulated', [False, True])
 def test_fast_step_equals_the_reference_step(tabulated: bool) -> None:
     """From the same state, step() and the plain _reference_step agree to rounding: in
     free motion, through the events, and with the joints slammed into their stops
-    (there the 3x3 solve differs from LAPACK's in the last bits)."""
+    (there the 3x3 solve differs from LAPACK's in the last bits).
+    """
     fast, ref = eventful_plant(tabulated), eventful_plant(tabulated)
     x = fast.equilibrium(Q0)
     lo, hi = fast.kin.q_lower, fast.kin.q_upper
@@ -202,7 +205,8 @@ def test_tabulated_plant_equals_exact_plant_after_1s_of_motion() -> None:
 
 def test_torque_step_inside_a_step_acts_from_its_substep() -> None:
     """A torque step starting at t = 15.5 ms of a 10 ms step from 10 ms is felt by the
-    substeps from 16 ms on: the same as a step() per substep."""
+    substeps from 16 ms on: the same as a step() per substep.
+    """
     def run(dt: float) -> np.ndarray:
         plant = ExcavatorPlant(scenario=Scenario(torque_steps=[TorqueStep(0.0155, (4000.0, 0.0, 0.0))]))
         x = plant.equilibrium(Q0)
@@ -216,7 +220,8 @@ def test_torque_step_inside_a_step_acts_from_its_substep() -> None:
 # ------------------------------------------------------------------ sensors
 def test_sensor_sample_equals_exact_inversion_and_normal_draws(kin: CylinderKinematics) -> None:
     """Strokes are the exact ones plus clip(normal(0, bound / 3), +-bound) from the same
-    generator (strokes first, then pressures); q is the exact inversion of them."""
+    generator (strokes first, then pressures); q is the exact inversion of them.
+    """
     plant = ExcavatorPlant()
     settings = SensorSettings()
     sensors = Sensors(plant.kin, settings, np.random.default_rng(9))

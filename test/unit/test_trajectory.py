@@ -94,15 +94,16 @@ def test_derivatives_match_finite_differences(seed: int, given_derivatives: bool
     np.testing.assert_allclose((hi.qdd - lo.qdd) / (2 * h), mid.qddd, atol=1e-4 * scale)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize('seed', [0, 1, 2])
 def test_sample_evaluates_the_segment_quintics_exactly(seed: int) -> None:
     """sample() runs joint by joint on floats (the node's latency path); it must give the
-    quintic of each segment's coefficient array, evaluated as arrays, bit for bit."""
+    quintic of each segment's coefficient array, evaluated as arrays, bit for bit.
+    """
     traj = _random_trajectory(seed, given_derivatives=True)
     knots = traj._t
     coeffs = _quintic_coefficients(np.diff(knots), traj._q, traj._v, traj._a)
     for t in np.linspace(knots[0], knots[-1], 401, endpoint=False):
-        k = int(np.searchsorted(knots, t, side="right")) - 1
+        k = int(np.searchsorted(knots, t, side='right')) - 1
         c, tau = coeffs[k], t - knots[k]
         q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
         qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
@@ -139,14 +140,15 @@ def test_a_reversal_between_sparse_waypoints_rounds_off_by_little() -> None:
     assert 0.30 <= max(boom) < 0.31
 
 
-@pytest.mark.parametrize("spacing_s, tol_v, tol_a, tol_j", [
+@pytest.mark.parametrize('spacing_s, tol_v, tol_a, tol_j', [
     (0.10, 5e-5, 3e-3, 0.3),
     (0.05, 5e-6, 4e-4, 0.08),
 ])
 def test_dense_positions_reproduce_a_smooth_path_and_its_derivatives(
         spacing_s: float, tol_v: float, tol_a: float, tol_j: float) -> None:
     """A sine given by positions only: the filled-in derivatives are those of the sine
-    (velocity, acceleration and jerk amplitudes 0.4, 0.8 and 1.6)."""
+    (velocity, acceleration and jerk amplitudes 0.4, 0.8 and 1.6).
+    """
     w, amp = 2.0, 0.2       # rad/s, rad
     times = np.arange(0.0, 4.0 + 1e-9, spacing_s)
     path = np.column_stack([0.3 + amp * np.sin(w * times), -1.2 + amp * np.cos(w * times),
@@ -170,30 +172,30 @@ def test_a_single_point_is_a_hold() -> None:
         np.testing.assert_array_equal(ref.qd, 0.0)
 
 
-@pytest.mark.parametrize("kwargs, reason", [
-    (dict(times_from_start=[], positions=np.zeros((0, 3))), "N >= 1"),
-    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((2, 2))), r"shape \(2, 3\)"),
-    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((3, 3))), r"shape \(2, 3\)"),
-    (dict(times_from_start=[[0.0, 1.0]], positions=np.zeros((2, 3))), r"shape \(N,\)"),
-    (dict(times_from_start=[0.0, 1.0, 1.0], positions=POSITIONS[:3]), "increase strictly"),
-    (dict(times_from_start=[0.0, 2.0, 1.0], positions=POSITIONS[:3]), "point 2 at 1.0 s"),
-    (dict(times_from_start=[-0.5, 1.0], positions=POSITIONS[:2]), ">= 0"),
-    (dict(times_from_start=[0.0, math.nan], positions=POSITIONS[:2]), "finite"),
-    (dict(times_from_start=[0.0, math.inf], positions=POSITIONS[:2]), "finite"),
+@pytest.mark.parametrize('kwargs, reason', [
+    (dict(times_from_start=[], positions=np.zeros((0, 3))), 'N >= 1'),
+    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((2, 2))), r'shape \(2, 3\)'),
+    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((3, 3))), r'shape \(2, 3\)'),
+    (dict(times_from_start=[[0.0, 1.0]], positions=np.zeros((2, 3))), r'shape \(N,\)'),
+    (dict(times_from_start=[0.0, 1.0, 1.0], positions=POSITIONS[:3]), 'increase strictly'),
+    (dict(times_from_start=[0.0, 2.0, 1.0], positions=POSITIONS[:3]), 'point 2 at 1.0 s'),
+    (dict(times_from_start=[-0.5, 1.0], positions=POSITIONS[:2]), '>= 0'),
+    (dict(times_from_start=[0.0, math.nan], positions=POSITIONS[:2]), 'finite'),
+    (dict(times_from_start=[0.0, math.inf], positions=POSITIONS[:2]), 'finite'),
     (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [0.2, math.nan, -1.0]]),
-     r"positions\[1\]\[1\] = nan"),
+     r'positions\[1\]\[1\] = nan'),
     (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2],
-          velocities=[[0.0, 0.0, 0.0], [0.0, 0.0, math.inf]]), r"velocities\[1\]\[2\]"),
+          velocities=[[0.0, 0.0, 0.0], [0.0, 0.0, math.inf]]), r'velocities\[1\]\[2\]'),
     (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2], velocities=np.zeros((1, 3))),
-     r"velocities: expected shape \(2, 3\)"),
+     r'velocities: expected shape \(2, 3\)'),
     (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2],
-          accelerations=np.zeros((2, 4))), r"accelerations: expected shape \(2, 3\)"),
+          accelerations=np.zeros((2, 4))), r'accelerations: expected shape \(2, 3\)'),
     (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [1.3, -1.0, -1.0]],
-          q_lower=Q_LOWER, q_upper=Q_UPPER), r"positions\[1\]\[0\] = 1.3 rad: outside"),
+          q_lower=Q_LOWER, q_upper=Q_UPPER), r'positions\[1\]\[0\] = 1.3 rad: outside'),
     (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [0.2, -0.3, -1.0]],
-          q_lower=Q_LOWER, q_upper=Q_UPPER), r"\[-2.8, -0.4\]"),
+          q_lower=Q_LOWER, q_upper=Q_UPPER), r'\[-2.8, -0.4\]'),
     (dict(times_from_start=[0.0], positions=[[0.2, -1.0, -1.0]], start_time=math.nan),
-     "start_time"),
+     'start_time'),
 ])
 def test_rejects_invalid_waypoints_with_the_reason(kwargs: dict, reason: str) -> None:
     with pytest.raises(TrajectoryError, match=reason):
@@ -208,7 +210,7 @@ def test_trajectory_error_is_a_value_error() -> None:
 RUNNING = WaypointTrajectory([0.0, 2.0], [[0.2, -1.0, -1.0], [0.5, -1.5, -0.6]])
 
 
-@pytest.mark.parametrize("first_time", [0.0, 0.03, 0.6])
+@pytest.mark.parametrize('first_time', [0.0, 0.03, 0.6])
 def test_splice_starts_in_the_running_state_without_a_jump(first_time: float) -> None:
     t0 = 1.0                                   # RUNNING is mid-motion here
     current = RUNNING.sample(t0)
@@ -239,7 +241,7 @@ def test_splice_to_a_future_start_blends_to_the_first_point_at_its_time() -> Non
 
 def test_splice_of_a_trajectory_that_lies_in_the_past_is_rejected() -> None:
     new = WaypointTrajectory([0.0, 1.0], POSITIONS[:2], start_time=0.0)
-    with pytest.raises(TrajectoryError, match="in the past"):
+    with pytest.raises(TrajectoryError, match='in the past'):
         new.splice(Reference.hold(POSITIONS[0]), 1.5)
 
 
@@ -257,7 +259,7 @@ def test_splice_leaves_the_original_unchanged() -> None:
     np.testing.assert_array_equal(RUNNING.knot_times, before)
 
 
-@pytest.mark.parametrize("t0, blend", [(math.nan, 0.1), (0.0, 0.0), (0.0, -1.0)])
+@pytest.mark.parametrize('t0, blend', [(math.nan, 0.1), (0.0, 0.0), (0.0, -1.0)])
 def test_splice_rejects_bad_arguments(t0: float, blend: float) -> None:
     with pytest.raises(TrajectoryError):
         RUNNING.splice(Reference.hold(POSITIONS[0]), t0, blend)
@@ -266,7 +268,7 @@ def test_splice_rejects_bad_arguments(t0: float, blend: float) -> None:
 def test_hold_holds_and_splices() -> None:
     hold = WaypointTrajectory.hold([0.2, -1.0, -1.0], t=1.0)
     np.testing.assert_allclose(hold.sample(100.0).q, [0.2, -1.0, -1.0])
-    with pytest.raises(TrajectoryError, match=r"shape \(1, 3\)"):
+    with pytest.raises(TrajectoryError, match=r'shape \(1, 3\)'):
         WaypointTrajectory.hold([0.2, -1.0])
 
 
@@ -277,7 +279,7 @@ def test_imports_without_rclpy() -> None:
     code = ("import sys; sys.modules['rclpy'] = None\n"
             "import exca_funnel_control.reference.trajectory as t\n"
             "t.WaypointTrajectory([0.0, 1.0], [[0.0] * 3, [0.1] * 3]).sample(0.5)\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0, proc.stderr
 
@@ -296,22 +298,23 @@ Q0 = np.array([0.1656, -0.8577, -1.4024])       # rad, start of the leveling pas
 def _dense_extremes(traj: WaypointTrajectory, n: int = 4001) -> tuple[np.ndarray, ...]:
     ts = np.linspace(traj.start_time, traj.end_time, n)
     refs = [traj.sample_unclamped(float(t)) for t in ts]
-    return tuple(np.array([getattr(r, f) for r in refs]) for f in ("q", "qd", "qdd"))
+    return tuple(np.array([getattr(r, f) for r in refs]) for f in ('q', 'qd', 'qdd'))
 
 
 def test_a_far_away_point_whose_blend_leaves_the_limits_is_rejected_with_the_reason(
         ) -> None:
     """Finding 3: one point at home, 1e9 s away (or stamped in 2038), entered while the
-    arm moves: the blend carries the running speed and acceleration for ever."""
+    arm moves: the blend carries the running speed and acceleration for ever.
+    """
     moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
                        qddd=np.zeros(3))
     far = WaypointTrajectory([1e9], [Q0], start_time=100.0, q_lower=Q_LOWER,
                              q_upper=Q_UPPER, limits=LIMITS)
     spliced = far.splice(moving, 100.0)
     with pytest.raises(TrajectoryError, match=(
-            r"the reference leaves the joint limits less reference_limit_margin 0.02 rad: "
-            r"boom_joint position .* \(in the blend from the running reference\), allowed "
-            r"\[-0.38, 1.18\] rad")):
+            r'the reference leaves the joint limits less reference_limit_margin 0.02 rad: '
+            r'boom_joint position .* \(in the blend from the running reference\), allowed '
+            r'\[-0.38, 1.18\] rad')):
         spliced.check_limits(LIMITS)
     # the same blend over 3 s, as the issue saw it: the reference drifts by 0.5 rad;
     # a closer point that the blend reaches inside the limits is taken
@@ -320,45 +323,47 @@ def test_a_far_away_point_whose_blend_leaves_the_limits_is_rejected_with_the_rea
     ok.check_limits(LIMITS)
 
 
-@pytest.mark.parametrize("kwargs, reason", [
-    ({"n_points": 501, "last_s": 1.0, "ahead_s": 0.0},
-     "the trajectory has 501 points, more than trajectory_max_points 500"),
-    ({"n_points": 1, "last_s": 1e9, "ahead_s": 0.0},
+@pytest.mark.parametrize('kwargs, reason', [
+    ({'n_points': 501, 'last_s': 1.0, 'ahead_s': 0.0},
+     'the trajectory has 501 points, more than trajectory_max_points 500'),
+    ({'n_points': 1, 'last_s': 1e9, 'ahead_s': 0.0},
      "the last point's time_from_start is 1e+09 s, later than trajectory_max_duration 600 s"),
-    ({"n_points": 1, "last_s": math.nan, "ahead_s": 0.0}, "time_from_start is nan s"),
-    ({"n_points": 1, "last_s": 1.0, "ahead_s": 3.6e8},
+    ({'n_points': 1, 'last_s': math.nan, 'ahead_s': 0.0}, 'time_from_start is nan s'),
+    ({'n_points': 1, 'last_s': 1.0, 'ahead_s': 3.6e8},
      "header.stamp lies 3.6e+08 s ahead of this node's clock, more than "
      "trajectory_max_start_ahead 10 s"),
 ])
 def test_size_duration_and_start_stamp_are_bounded(kwargs: dict, reason: str) -> None:
     with pytest.raises(TrajectoryError, match=re.escape(reason)):
-        LIMITS.check_size(kwargs["n_points"], kwargs["last_s"], kwargs["ahead_s"])
+        LIMITS.check_size(kwargs['n_points'], kwargs['last_s'], kwargs['ahead_s'])
     LIMITS.check_size(500, 600.0, 10.0)              # on the limits: taken
 
 
-@pytest.mark.filterwarnings("error")                # no overflow warning, no exception
-@pytest.mark.parametrize("field, value, reason", [
-    ("velocities", 1e300, "velocities[1][1] = 1e+300 rad/s: beyond reference_max_speed 1.5"),
-    ("velocities", -1.6, "velocities[1][1] = -1.6 rad/s: beyond reference_max_speed"),
-    ("accelerations", 1e300, "accelerations[1][1] = 1e+300 rad/s^2: beyond "
-                             "reference_max_accel 20 rad/s^2"),
+@pytest.mark.filterwarnings('error')                # no overflow warning, no exception
+@pytest.mark.parametrize('field, value, reason', [
+    ('velocities', 1e300, 'velocities[1][1] = 1e+300 rad/s: beyond reference_max_speed 1.5'),
+    ('velocities', -1.6, 'velocities[1][1] = -1.6 rad/s: beyond reference_max_speed'),
+    ('accelerations', 1e300, 'accelerations[1][1] = 1e+300 rad/s^2: beyond '
+                             'reference_max_accel 20 rad/s^2'),
 ])
 def test_waypoint_speeds_and_accelerations_are_validated_before_any_arithmetic(
         field: str, value: float, reason: str) -> None:
     """Finding 7a: a waypoint velocity of 1e300 used to reach the controller (a
-    ZeroDivisionError in alpha2); now it is a clean TrajectoryError."""
-    derivatives = {"velocities": np.zeros((3, 3)), "accelerations": np.zeros((3, 3))}
+    ZeroDivisionError in alpha2); now it is a clean TrajectoryError.
+    """
+    derivatives = {'velocities': np.zeros((3, 3)), 'accelerations': np.zeros((3, 3))}
     derivatives[field][1, 1] = value
     with pytest.raises(TrajectoryError, match=re.escape(reason)):
         WaypointTrajectory([1.0, 2.0, 3.0], [Q0, Q0, Q0], **derivatives, limits=LIMITS)
 
 
-@pytest.mark.parametrize("seed", range(40))
+@pytest.mark.parametrize('seed', range(40))
 def test_check_limits_is_a_sure_bound_and_not_more_conservative_than_the_curve(
         seed: int) -> None:
     """Against dense sampling: a trajectory the check accepts stays within the limits at
     every one of 4001 samples; one it rejects leaves them at a sample, or within what
-    4001 samples can miss (the check is exact up to 1e-9, sampling is not)."""
+    4001 samples can miss (the check is exact up to 1e-9, sampling is not).
+    """
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 6))
     times = np.cumsum(rng.uniform(0.3, 1.5, n))
@@ -382,14 +387,14 @@ def test_check_limits_is_a_sure_bound_and_not_more_conservative_than_the_curve(
 def test_check_limits_names_the_quantity_the_time_and_the_limit() -> None:
     fast = WaypointTrajectory([0.2], [Q0 + [0.0, 0.3, 0.0]], start_time=100.0)
     with pytest.raises(TrajectoryError, match=(
-            r"the reference leaves reference_max_speed: arm_joint speed 2.8125 rad/s at "
-            r"t = 100.100 s \(in the blend from the running reference\), allowed "
-            r"\[-1.5, 1.5\] rad/s")):
+            r'the reference leaves reference_max_speed: arm_joint speed 2.8125 rad/s at '
+            r't = 100.100 s \(in the blend from the running reference\), allowed '
+            r'\[-1.5, 1.5\] rad/s')):
         fast.splice(Reference.hold(Q0), 100.0).check_limits(LIMITS)
     # a waypoint within the margin of a stop
     near = WaypointTrajectory([1.0, 2.0], [Q0, [1.19, Q0[1], Q0[2]]], start_time=100.0)
-    with pytest.raises(TrajectoryError, match=r"boom_joint position 1.19 rad at t = 102.000 s "
-                                              r"\(at point 2\)"):
+    with pytest.raises(TrajectoryError, match=r'boom_joint position 1.19 rad at t = 102.000 s '
+                                              r'\(at point 2\)'):
         near.splice(Reference.hold(Q0), 100.0).check_limits(LIMITS)
     # a blend from a held position inside the margin, moving away from the stop: taken
     held = np.array([1.195, Q0[1], Q0[2]])
@@ -399,7 +404,8 @@ def test_check_limits_names_the_quantity_the_time_and_the_limit() -> None:
 
 def test_the_clamp_holds_a_bad_reference_inside_the_limits_and_counts_it() -> None:
     """The last line: a reference that was never checked (here: the far-away blend) is
-    clamped at every sample the node takes, and each clamp is counted and described."""
+    clamped at every sample the node takes, and each clamp is counted and described.
+    """
     moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
                        qddd=np.zeros(3))
     runaway = WaypointTrajectory([1e9], [Q0], start_time=100.0).splice(moving, 100.0)
@@ -409,7 +415,7 @@ def test_the_clamp_holds_a_bad_reference_inside_the_limits_and_counts_it() -> No
     qd = np.array([r.qd for r in refs])
     assert np.all(q >= Q_LOWER) and np.all(q <= Q_UPPER)
     assert np.all(np.abs(qd) <= 1.5) and np.all(np.abs(np.array([r.qdd for r in refs])) <= 20)
-    assert runaway.clamps > 500 and runaway.last_clamp.startswith("at t = 109.990 s: joint 0 ")
+    assert runaway.clamps > 500 and runaway.last_clamp.startswith('at t = 109.990 s: joint 0 ')
     assert runaway.sample_unclamped(109.99).q[0] > Q_UPPER[0]        # what it would have been
     # a checked trajectory is never clamped
     from exca_funnel_control.reference.leveling import LevelingPass

@@ -28,12 +28,12 @@ from exca_funnel_control.model.kinematics import CylinderKinematics
 from exca_funnel_control.model.params import load_machine
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def machine():
     return load_machine()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rigid():
     return RigidBodyModel()
 
@@ -93,26 +93,27 @@ def test_the_default_k1_is_the_rule_for_the_packaged_machine(machine, rigid) -> 
 
 def test_make_controller_applies_the_rule_to_another_machine(machine) -> None:
     """A machine file with softer oil gets a softer position loop (boom and arm, below
-    their speed-loop caps); an explicit k1 wins."""
+    their speed-loop caps); an explicit k1 wins.
+    """
     soft = dataclasses.replace(machine, hydraulics=dataclasses.replace(
         machine.hydraulics, beta_e_Pa=0.5 * machine.hydraulics.beta_e_Pa))
-    k_soft = make_controller("C1", machine=soft).gains.k1
-    k_nom = make_controller("C1", machine=machine).gains.k1
+    k_soft = make_controller('C1', machine=soft).gains.k1
+    k_nom = make_controller('C1', machine=machine).gains.k1
     assert k_soft[0] < k_nom[0] and k_soft[1] < k_nom[1]
-    assert make_controller("C1", machine=soft, gains_overrides={"k1": (0.3, 0.3, 0.3)}
+    assert make_controller('C1', machine=soft, gains_overrides={'k1': (0.3, 0.3, 0.3)}
                            ).gains.k1 == (0.3, 0.3, 0.3)
-    assert make_controller("C3", machine=soft).gains.k1 == BacksteppingGains().k1
+    assert make_controller('C3', machine=soft).gains.k1 == BacksteppingGains().k1
 
 
 def test_commissioned_gains_use_the_narrower_envelope(machine, rigid) -> None:
-    g = default_gains("C1", commissioned=True)
+    g = default_gains('C1', commissioned=True)
     speed = tuple(k / p for k, p in zip(g.k2, g.phi_2))
     assert g.k1 == position_loop_gains(machine, rigid, g.phi_1, speed, COMMISSIONED_ENVELOPE)
-    assert all(a >= b for a, b in zip(g.k1, default_gains("C1").k1))
+    assert all(a >= b for a, b in zip(g.k1, default_gains('C1').k1))
 
 
-@pytest.mark.parametrize("field, value", [("beta_scale_min", 0.0), ("mass_scale_max", math.nan),
-                                          ("payload_max_kg", -1.0)])
+@pytest.mark.parametrize('field, value', [('beta_scale_min', 0.0), ('mass_scale_max', math.nan),
+                                          ('payload_max_kg', -1.0)])
 def test_an_envelope_out_of_range_is_refused(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         Envelope(**{field: value})
