@@ -157,7 +157,7 @@ def _git_commit() -> str | None:
 
 
 def machine_info() -> dict[str, Any]:
-    """What the figures were measured on."""
+    """Return what the figures were measured on."""
     import psutil
     return {
         'cpu_model': _cpu_model(),
@@ -232,7 +232,7 @@ class Recording:
 
 
 def _evaluation_setup(scenario: str, seed: int) -> tuple[Any, Any, Any, FloatArray]:
-    """The plant, sensors, reference and x0 of ``closed_loop.evaluate``."""
+    """Return the plant, sensors, reference and x0 of ``closed_loop.evaluate``."""
     from exca_funnel_control.evaluation.closed_loop import make_scenario, PLANT_DEVIATION
     from exca_funnel_control.reference.leveling import LevelingPass
     from exca_plant_sim.plant import ExcavatorPlant
@@ -573,7 +573,7 @@ def run_soak(hours: float, controller: str = 'C1', seed: int = 0, payload_every:
              json_path: Path | None = None, png_path: Path | None = None,
              progress: Callable[[str], None] = print,
              commissioned: bool = False) -> dict[str, Any]:
-    """The soak (see the module docstring); writes JSON (every 10 % and at the end).
+    """Run the soak (see the module docstring); write JSON (every 10 % and at the end).
 
     ``commissioned``: the ramp test on the soak's plant first (same seed, empty bucket),
     and the controller commissioned with its estimate (``make_controller(deadband_V=)``).

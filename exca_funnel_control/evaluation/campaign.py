@@ -103,8 +103,10 @@ PAYLOAD_SECOND_T_S = 13.0
 
 @dataclass(frozen=True)
 class Range:
-    """Where one drawn parameter lies: ``[low, high]``, ``size`` values per plant, or one
-    of ``choices`` (equally likely); ``why`` is its reason (the docs' envelope table).
+    """Where one drawn parameter lies.
+
+    ``[low, high]``, ``size`` values per plant, or one of ``choices`` (equally likely); ``why`` is
+    its reason (the docs' envelope table).
     """
 
     name: str
@@ -291,10 +293,11 @@ def _fixed_deviation() -> tuple[float, float | None]:
 
 def plant_seed_sequence(campaign_seed: int, index: int,
                         plant_set: str | None = None) -> np.random.SeedSequence:
-    """``SeedSequence(campaign_seed).spawn(index + 1)[index]``, without spawning the others
-    (the legacy envelope); for a set of the wide envelope (``train``, ``test``) or the
-    corner plants' noise seeds, ``SeedSequence(campaign_seed, spawn_key=(k, index))`` with
-    k = 1, 2, 3: streams disjoint from each other and from the legacy one.
+    """``SeedSequence(campaign_seed).spawn(index + 1)[index]``.
+
+    Without spawning the others (the legacy envelope); for a set of the wide envelope (``train``,
+    ``test``) or the corner plants' noise seeds, ``SeedSequence(campaign_seed, spawn_key=(k,
+    index))`` with k = 1, 2, 3: streams disjoint from each other and from the legacy one.
     """
     if campaign_seed < 0 or index < 0:
         raise ValueError(f'campaign seed {campaign_seed} and plant index {index}: must be >= 0')
@@ -323,7 +326,7 @@ class PlantDraw:
     spool_tau_scale: float | None = None
 
     def deviation(self) -> PlantDeviation:
-        """The plant's deviation from the nominal machine (inertia scaled like mass)."""
+        """Return the plant's deviation from the nominal machine (inertia scaled like mass)."""
         spool_tau_scale, deadband_V = _fixed_deviation()
         if self.deadband_V is not None:
             deadband_V = self.deadband_V
@@ -343,8 +346,9 @@ class PlantDraw:
                               latency_s=self.latency_s)
 
     def params(self) -> dict[str, Any]:
-        """The draws as written into ``results.jsonl`` (``params``); the valve draws only
-        if they were drawn, so a default campaign's records stay as they were.
+        """Return the draws as written into ``results.jsonl`` (``params``).
+
+        The valve draws only if they were drawn, so a default campaign's records stay as they were.
         """
         d = dataclasses.asdict(self)
         d.pop('index')
@@ -353,8 +357,9 @@ class PlantDraw:
 
 
 def draw_plant(campaign_seed: int, index: int, valve: bool = False) -> PlantDraw:
-    """Plant ``index`` of the campaign with seed ``campaign_seed`` (see the module
-    docstring); ``valve``: draw the deadband and spool lag too (``--valve-draws``).
+    """Plant ``index`` of the campaign with seed ``campaign_seed`` (see the module docstring).
+
+    ``valve``: draw the deadband and spool lag too (``--valve-draws``).
     """
     draw_seq, noise_seq = plant_seed_sequence(campaign_seed, index).spawn(2)
     rng = np.random.default_rng(draw_seq)
@@ -412,7 +417,7 @@ class EnvelopeDraw:
                          effects=effects, sensors=sensors, bridge=bridge)
 
     def params(self) -> dict[str, Any]:
-        """The draws as written into ``results.jsonl`` (``params``), with ``noise_seed``."""
+        """Return the draws as written into ``results.jsonl`` (``params``), with ``noise_seed``."""
         return {**{k: list(v) if isinstance(v, tuple) else v for k, v in self.values},
                 'noise_seed': self.noise_seed}
 
@@ -448,7 +453,7 @@ def payload_scenario(payload_kg: float) -> Scenario:
 
 
 def commissioned_deadband(draw: "PlantDraw") -> float:
-    """The deadband (V) a user would configure for plant ``draw`` after the ramp test.
+    """Return the deadband (V) a user would configure for plant ``draw`` after the ramp test.
 
     :func:`~exca_funnel_control.evaluation.deadband_id.measured_deadband` on the drawn plant with its
     own sensors (noise, latency) and noise seed, empty bucket. Raises RuntimeError if the
@@ -463,13 +468,14 @@ def commissioned_deadband(draw: "PlantDraw") -> float:
 
 
 def commissioned_deadband_spec(spec: PlantSpec, noise_seed: int, max_s: float = 120.0) -> float:
-    """:func:`commissioned_deadband` for a :class:`~exca_plant_sim.corners.PlantSpec`: the
-    ramp test of :mod:`~exca_funnel_control.evaluation.deadband_id` (its
+    """:func:`commissioned_deadband` for a :class:`~exca_plant_sim.corners.PlantSpec`.
+
+    The ramp test of :mod:`~exca_funnel_control.evaluation.deadband_id` (its
     :class:`~exca_funnel_control.evaluation.deadband_id.DeadbandRamp`, fed as
-    :func:`~exca_funnel_control.evaluation.deadband_id.identify_offline` feeds it) on the spec's plant
-    with its effects, its sensors and, if it has one, through its bridge (each command one
-    tick late); empty bucket. The mean of the valves' estimates (V); RuntimeError if the
-    test stopped or found no breakaway.
+    :func:`~exca_funnel_control.evaluation.deadband_id.identify_offline` feeds it) on the spec's
+    plant with its effects, its sensors and, if it has one, through its bridge (each command one
+    tick late); empty bucket. The mean of the valves' estimates (V); RuntimeError if the test
+    stopped or found no breakaway.
     """
     from exca_funnel_control.evaluation.closed_loop import make_plant, start_state
     from exca_funnel_control.evaluation.deadband_id import DeadbandRamp, mean_estimate
@@ -625,8 +631,9 @@ def run_one(task: RunTask) -> dict[str, Any]:
 
 
 def task_plant(task: RunTask) -> tuple[Any, PlantSpec, float, int]:
-    """The plant of a wide-envelope or corner task: (draw or None, spec, sandbag payload
-    (kg), noise seed).
+    """Return the plant of a wide-envelope or corner task.
+
+    (draw or None, spec, sandbag payload (kg), noise seed).
     """
     if task.plant_set == 'corners':
         spec, noise_seed = corner_draw(task.campaign_seed, task.plant)
@@ -658,8 +665,10 @@ def _run_one_spec(task: RunTask) -> dict[str, Any]:
 
 
 def _record_head(task: RunTask, fields: Mapping[str, Any]) -> dict[str, Any]:
-    """A ``results.jsonl`` record before its run: the task, ``fields``, no metrics or
-    error yet, and the commissioning and gains entries the task's options add.
+    """Return a ``results.jsonl`` record before its run.
+
+    The task, ``fields``, no metrics or error yet, and the commissioning and gains entries the
+    task's options add.
     """
     record: dict[str, Any] = {
         'campaign_seed': task.campaign_seed, 'plant': task.plant, 'controller': task.controller,
@@ -680,7 +689,7 @@ def _as_jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- results file
 
 def read_results(path: Path) -> list[dict[str, Any]]:
-    """The records of ``path`` (none if it does not exist).
+    """Return the records of ``path`` (none if it does not exist).
 
     A line that is not a JSON object (a run cut off while being written) is dropped and the
     file rewritten without it, so that appending goes on at a line start.
@@ -722,7 +731,7 @@ def _dumps(record: Mapping[str, Any]) -> str:
 
 
 def _commissioned_gains(controller: str) -> dict[str, Any]:
-    """The gains a commissioned ``controller`` takes, as written into ``results.jsonl``."""
+    """Return the gains a commissioned ``controller`` takes, as written into ``results.jsonl``."""
     from exca_funnel_control.control.factory import COMMISSIONED_GAINS
     return _as_jsonable(COMMISSIONED_GAINS.get(controller, {}))
 
@@ -884,8 +893,10 @@ def _run_campaign(out: Path, n_plants: int, campaign_seed: int, duration_s: floa
 def _consume(outcomes: Iterable[runner.Outcome], path: Path,
              done: dict[tuple[int, str], dict[str, Any]], lost: list[str], total: int,
              progress: bool) -> None:
-    """Append each run's record as it ends; a run without one (its worker died, or
-    :func:`run_one` raised) is ``lost``: not written, so a resume runs it again.
+    """Append each run's record as it ends.
+
+    a run without one (its worker died, or :func:`run_one` raised) is ``lost``: not written, so a
+    resume runs it again.
     """
     from tqdm import tqdm
 
@@ -912,7 +923,7 @@ SUMMARY_JOINTS = ('boom', 'arm')
 
 
 def _stat(record: Mapping[str, Any], joint: str, key: str) -> float:
-    """A joint statistic of a completed run; a null / non-finite one (diverged) is +inf."""
+    """Return a joint statistic of a completed run; a null / non-finite one (diverged) is +inf."""
     from exca_funnel_control.evaluation.report import worst_if_diverged
     return worst_if_diverged(record['metrics']['joints'][joint][key])
 
@@ -940,7 +951,7 @@ def _quantiles(values: Sequence[float]) -> tuple[float, float, float]:
 
 
 def completed(records: Sequence[Mapping[str, Any]], controller: str) -> list[Mapping[str, Any]]:
-    """The runs of ``controller`` that ended with a metrics object (did not raise)."""
+    """Return the runs of ``controller`` that ended with a metrics object (did not raise)."""
     return [r for r in records if r['controller'] == controller and r.get('error') is None
             and r.get('metrics') is not None]
 

@@ -59,10 +59,11 @@ def _configure_open_loop(p: argparse.ArgumentParser) -> None:
 
 @dataclass(frozen=True)
 class Command:
-    """One ``exca_eval`` subcommand: its name, its line in ``exca_eval --help`` and
-    ``configure`` (``module:function``), which gets the subcommand's parser and adds the
-    options, description, example (``epilog``) and handler (``func``). Imported only
-    when the parser is built, so that ``--help`` needs no ROS.
+    """One ``exca_eval`` subcommand.
+
+    Its name, its line in ``exca_eval --help`` and ``configure`` (``module:function``), which gets
+    the subcommand's parser and adds the options, description, example (``epilog``) and handler
+    (``func``). Imported only when the parser is built, so that ``--help`` needs no ROS.
     """
 
     name: str
@@ -98,8 +99,9 @@ COMMANDS: tuple[Command, ...] = (
 
 
 class _Formatter(argparse.HelpFormatter):
-    """Descriptions wrapped to the terminal; text with line breaks (the examples, bench's
-    description) kept as written.
+    """Descriptions wrapped to the terminal.
+
+    Text with line breaks (the examples, bench's description) kept as written.
     """
 
     def add_argument(self, action: argparse.Action) -> None:
@@ -147,7 +149,10 @@ class Conditions:
 
 
 def _conditions(args: argparse.Namespace) -> Conditions:
-    """The run conditions of ``run``, ``compare`` and ``seeds``; ValueError names the option."""
+    """Return the run conditions of ``run``, ``compare`` and ``seeds``.
+
+    ValueError names the option.
+    """
     import yaml
 
     from exca_plant_sim.files import load_faults
@@ -223,9 +228,10 @@ class EvalTask:
 
 
 def evaluate_task(task: EvalTask) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """The metrics object and (if ``task.arrays``) the trace arrays of one run; it raises
-    what the run raises (:func:`~exca_funnel_control.evaluation.runner.run_all` makes that
-    a failure).
+    """Return the metrics object and (if ``task.arrays``) the trace arrays of one run.
+
+    It raises what the run raises (:func:`~exca_funnel_control.evaluation.runner.run_all` makes
+    that a failure).
     """
     from exca_funnel_control.evaluation.report import trace_arrays
     c = task.conditions
@@ -301,10 +307,11 @@ def _run_pairs(pairs: Sequence[tuple[str, int]], scenario: str, duration_s: floa
                noise: bool, jobs: int, arrays: bool, tell: Tell,
                deadbands: Mapping[int, float] | None = None,
                conditions: Conditions = Conditions()) -> None:
-    """Run each (controller, seed) pair once on :func:`~.runner.run_all` with ``jobs``
-    workers; ``tell`` hears of each run as it ends. ``deadbands``: the measured deadband
-    per seed (:func:`_commission`), None: not commissioned. ``conditions``: sensor latency,
-    faults and plant of every run.
+    """Run each (controller, seed) pair once on :func:`~.runner.run_all` with ``jobs`` workers.
+
+    ``tell`` hears of each run as it ends. ``deadbands``: the measured deadband per seed
+    (:func:`_commission`), None: not commissioned. ``conditions``: sensor latency, faults and plant
+    of every run.
     """
     tasks = [EvalTask(name, seed, scenario, duration_s, noise, arrays,
                       None if deadbands is None else deadbands[seed], conditions)
@@ -462,8 +469,9 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
 
 
 def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
-    """What ``run``, ``compare`` and ``seeds`` share: noise, commissioning, latency, faults
-    and plant.
+    """What ``run``, ``compare`` and ``seeds`` share.
+
+    noise, commissioning, latency, faults and plant.
     """
     opt.add_no_noise(p, 'default: cable-sensor and pressure noise on')
     opt.add_commissioned(p, "the scenario's plant (same seed, empty bucket)",

@@ -100,8 +100,10 @@ def resolve_plant(plant: "str | PlantSpec | None") -> "PlantSpec | None":
 
 
 def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPlant:
-    """The plant of ``spec`` running ``scenario``, with the spec's payload in the bucket
-    from t = 0 (an event at t = 0 before the scenario's own; :func:`start_state` holds it).
+    """Return the plant of ``spec`` running ``scenario``.
+
+    With the spec's payload in the bucket from t = 0 (an event at t = 0 before the scenario's own;
+    :func:`start_state` holds it).
     """
     scenario = scenario or Scenario()
     if spec.payload_kg > 0.0:
@@ -111,7 +113,7 @@ def make_plant(spec: PlantSpec, scenario: Scenario | None = None) -> ExcavatorPl
 
 
 def start_state(plant: ExcavatorPlant, q0: FloatArray) -> FloatArray:
-    """The plant at rest at ``q0`` (rad), holding whatever its scenario loads at t = 0.
+    """Return the plant at rest at ``q0`` (rad), holding whatever its scenario loads at t = 0.
 
     Without a payload due at t = 0 this is ``plant.equilibrium(q0)``.
     """

@@ -126,7 +126,9 @@ REST_FIT_S = 0.3
 
 @dataclass(frozen=True)
 class CommissionSettings:
-    """Settings of the step tests (module docstring). Why the defaults:
+    """Settings of the step tests (module docstring).
+
+    Why the defaults:
 
     * ``levels_V`` 0.1 and 0.2 V past the deadband: the boom moves at about 1.5 and 3 deg/s,
       the bucket 4 times faster; two levels separate the gain from the deadband;
@@ -306,8 +308,9 @@ class Commissioning:
 
     # ------------------------------------------------------------------ step
     def step(self, t: float, q: Sequence[float], p: Sequence[float] | None) -> list[float]:
-        """Feed the joint angles ``q`` (rad) and pressures ``p`` (Pa, 6) sampled at ``t`` (s);
-        returns the command (V).
+        """Feed the joint angles ``q`` (rad) and pressures ``p`` (Pa, 6) sampled at ``t`` (s).
+
+        Returns the command (V).
         """
         if self.done:
             return [0.0, 0.0, 0.0]
@@ -443,9 +446,10 @@ def _volumes(m: Machine, kin: CylinderKinematics, j: int, y: FloatArray
 
 def _step_volumes(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: float
                   ) -> tuple[FloatArray, ...] | None:
-    """Samples from ``REST_FIT_S`` before the step to its stop: t, y, P1, P2, the volumes
-    through the cap and the rod edges without the leak (m^3, the direction's sign), the
-    integral of P1 - P2 (Pa s), and the mask of the rest.
+    """Return samples from ``REST_FIT_S`` before the step to its stop.
+
+    t, y, P1, P2, the volumes through the cap and the rod edges without the leak (m^3, the
+    direction's sign), the integral of P1 - P2 (Pa s), and the mask of the rest.
     """
     if r.t_step is None or r.t_stop is None or r.kind != 'step':
         return None
@@ -641,8 +645,9 @@ def effective_mass(rigid: Any, kin: CylinderKinematics, j: int, q: Sequence[floa
 
 
 def _fit_gain(points: list[tuple[float, float]], d_ramp: float) -> tuple[float, float | None]:
-    """G and d from c = g (|u| - d) over the openings ``points`` (|u|, c); with one
-    opening, g = c / (|u| - d_ramp) and d None.
+    """G and d from c = g (|u| - d) over the openings ``points`` (|u|, c).
+
+    With one opening, g = c / (|u| - d_ramp) and d None.
     """
     if len(points) >= 2 and len({u for u, _ in points}) >= 2:
         u = np.array([p[0] for p in points])
@@ -846,12 +851,13 @@ def commission_offline(settings: CommissionSettings | None = None, deviation: An
 
 # ---------------------------------------------------------------------------- results
 def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
-    """The values a machine file holds, from :meth:`Commissioning.estimates`: the cap-edge
-    ``valve_gain`` (mean over joints and directions), ``rod_edge_ratio`` (mean, at most 1),
-    ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of the joints'
+    """Return the values a machine file holds, from :meth:`Commissioning.estimates`.
+
+    The cap-edge ``valve_gain`` (mean over joints and directions), ``rod_edge_ratio`` (mean, at
+    most 1), ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of the joints'
     flow-weighted means), ``beta_e_Pa``; each with its scatter (sd over what was averaged) and the
-    per-joint, per-direction values beside it. A value that was not measured keeps the
-    machine file's (``measured`` False).
+    per-joint, per-direction values beside it. A value that was not measured keeps the machine
+    file's (``measured`` False).
     """
     h = machine.hydraulics
     gains, ratios, dbs, taus = [], [], [], []
@@ -932,11 +938,11 @@ def machine_yaml(machine: Machine, header: str) -> str:
 
 
 def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
-    """What a simulated plant really has, per joint (the accuracy tables' reference):
-    cap-edge gains per direction, rod edge ratio, deadband per direction, spool lag and
-    bulk modulus. ``None`` where the plant's structure has no such single number (a
-    second-order spool; air in the oil; extra hose volume, which the machine file's
-    volumes do not hold).
+    """Return what a simulated plant really has, per joint (the accuracy tables' reference).
+
+    cap-edge gains per direction, rod edge ratio, deadband per direction, spool lag and bulk
+    modulus. ``None`` where the plant's structure has no such single number (a second-order spool;
+    air in the oil; extra hose volume, which the machine file's volumes do not hold).
     """
     from exca_plant_sim.corners import load_plant, PlantSpec
     if isinstance(spec, str):

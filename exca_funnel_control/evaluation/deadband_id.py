@@ -58,7 +58,9 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class RampSettings:
-    """Settings of the ramp test (module docstring). Why the defaults:
+    """Settings of the ramp test (module docstring).
+
+    Why the defaults:
 
     * ``rate_V_per_s`` 0.05: slow enough that the over-read stays about 0.03 V (it grows
       with the square root of the rate), fast enough for a test of about 15 s per valve;
@@ -274,7 +276,7 @@ def identify_offline(settings: RampSettings | None = None, deviation: Any = None
 
 
 def mean_estimate(test: DeadbandRamp) -> float | None:
-    """The mean of the valves' estimates (V), None if none was estimated."""
+    """Return the mean of the valves' estimates (V), None if none was estimated."""
     found = [e['deadband_estimate_V'] for e in test.estimates().values()
              if e['deadband_estimate_V'] is not None]
     return sum(found) / len(found) if found else None
@@ -282,7 +284,7 @@ def mean_estimate(test: DeadbandRamp) -> float | None:
 
 def measured_deadband(deviation: Any = None, seed: int = 0, noise: bool = True,
                       sensor_settings: Any = None) -> float:
-    """The deadband (V) a user would configure after the ramp test on a simulated plant.
+    """Return the deadband (V) a user would configure after the ramp test on a simulated plant.
 
     :func:`identify_offline` on the plant (empty bucket; arguments as there), the mean of
     the three valves' estimates. Raises RuntimeError if the test stopped or found no
@@ -297,7 +299,7 @@ def measured_deadband(deviation: Any = None, seed: int = 0, noise: bool = True,
 
 
 def estimates_markdown(test: DeadbandRamp, configured_V: float | None = None) -> str:
-    """A table of the breakaway voltages and the estimates (V)."""
+    """Return a table of the breakaway voltages and the estimates (V)."""
     lines = ['| valve | breakaway up (V) | breakaway down (V) | deadband estimate (V) |'
              + (' configured deadband_V (V) |' if configured_V is not None else ''),
              '|---|---|---|---|' + ('---|' if configured_V is not None else '')]

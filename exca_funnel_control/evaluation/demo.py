@@ -227,7 +227,7 @@ def _plant_deviation() -> dict[str, Any]:
 
 
 def shifted_scenario(name: str, shift_s: float) -> dict[str, Any] | None:
-    """The shipped scenario file of ``name`` with every event time moved by ``shift_s``.
+    """Return the shipped scenario file of ``name`` with every event time moved by ``shift_s``.
 
     None for a scenario without events (``nominal``): the plant then runs none.
     """
@@ -310,8 +310,10 @@ def _plan(opts: DemoOptions, out: Path) -> _Plan:
 # ---------------------------------------------------------------------------- commissioning
 def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[str]],
                env: dict[str, str], logs: Path, domain: int) -> dict[str, Any]:
-    """The bench's commissioning step over DDS: the ramp test of ``exca_eval deadband --ros``
-    against a ``plant_sim`` of its own, before the run.
+    """Return the bench's commissioning step over DDS.
+
+    The ramp test of ``exca_eval deadband --ros`` against a ``plant_sim`` of its own, before the
+    run.
 
     The plant is the run's (same deviation and seed), with an empty bucket and no scenario
     (a sandbag landing in the middle of a ramp would spoil the test). It is stopped with
@@ -355,9 +357,11 @@ def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[
 
 # ---------------------------------------------------------------------------- processes
 def find_executable(name: str) -> Path:
-    """The installed console script ``name``: on PATH, else next to this Python, else in
-    ``<prefix>/lib/exca_funnel_control`` (where the editable install of scripts/bootstrap.sh
-    and colcon put the executables, the layout ``ros2 run`` expects).
+    """Return the installed console script ``name``.
+
+    On PATH, else next to this Python, else in ``<prefix>/lib/exca_funnel_control`` (where the
+    editable install of scripts/bootstrap.sh and colcon put the executables, the layout ``ros2
+    run`` expects).
     """
     found = shutil.which(name)
     if found:
@@ -629,7 +633,7 @@ class Recorder:
         self.history.clear()
 
     def first(self, node: str, level: int, message: str) -> _Status | None:
-        """The first status of ``node`` with this level and message received, or None."""
+        """Return the first status of ``node`` with this level and message received, or None."""
         return next((s for s in self.history.get(node, [])
                      if s.level == level and s.message == message), None)
 
@@ -903,7 +907,7 @@ def _deserialized(rec: Recorder, topic: str) -> list[tuple[int, Any]]:
 
 def select_control_instants(stamps: FloatArray, t_start: float, duration_s: float,
                             period_s: float = CONTROL_PERIOD_S) -> NDArray[np.int64]:
-    """Indices into sorted ``stamps`` (s) of the sample nearest each control instant.
+    """Return indices into sorted ``stamps`` (s) of the sample nearest each control instant.
 
     Control instants are ``t_start + k period_s`` for ``0 <= k < duration_s / period_s``;
     one without a sample within half a sensor period (2.5 ms) is left out.
@@ -922,7 +926,7 @@ def select_control_instants(stamps: FloatArray, t_start: float, duration_s: floa
 
 def analyse(rec: Recorder, opts: DemoOptions, duration_s: float, t_start: float
             ) -> tuple[dict[str, Any], dict[str, FloatArray]]:
-    """The metrics object and the trace dict of :mod:`report` from what was recorded."""
+    """Return the metrics object and the trace dict of :mod:`report` from what was recorded."""
     from exca_funnel_control.control.backstepping import C1_F1
     from exca_funnel_control.evaluation.metrics import metrics_record
     from exca_funnel_control.reference.leveling import LevelingPass

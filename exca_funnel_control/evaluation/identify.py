@@ -56,8 +56,10 @@ ZERO_TAIL_S = 0.2
 
 
 def ros_init_args(ros_args: Sequence[str] | None) -> list[str]:
-    """The argument list for ``rclpy.init``: a program name, then ``--ros-args`` and the
-    ROS arguments (``ros_args`` with or without its leading ``--ros-args``; None: none).
+    """Return the argument list for ``rclpy.init``.
+
+    a program name, then ``--ros-args`` and the ROS arguments (``ros_args`` with or without its
+    leading ``--ros-args``; None: none).
     """
     args = list(ros_args or [])
     if args and args[0] == '--ros-args':
@@ -200,11 +202,12 @@ def run_on_bus(settings: RampSettings | None, stale_timeout_s: float = 0.25,
                ros_args: Sequence[str] | None = None, test: Any = None,
                pressures: bool = False, name: str = 'exca_deadband_ramp',
                label: str = 'deadband') -> Any:
-    """Run the ramp test over DDS until it ends; ``domain_id`` None: this process's
-    ``ROS_DOMAIN_ID``; ``ros_args``: ROS arguments (remappings, ``__ns``), with or
-    without the leading ``--ros-args``. ``test``, ``pressures``, ``name``, ``label``: as
-    :class:`DeadbandRampNode` (``exca_eval commission`` runs its test so). Returns the
-    test.
+    """Run the ramp test over DDS until it ends.
+
+    ``domain_id`` None: this process's ``ROS_DOMAIN_ID``; ``ros_args``: ROS arguments (remappings,
+    ``__ns``), with or without the leading ``--ros-args``. ``test``, ``pressures``, ``name``,
+    ``label``: as :class:`DeadbandRampNode` (``exca_eval commission`` runs its test so). Returns
+    the test.
 
     SIGINT/SIGTERM stop it with 0 V (``aborted`` "interrupted (SIGINT)"). ``max_s`` (wall
     s) bounds the whole test.

@@ -32,7 +32,7 @@ def joint_error_stats(err_rad: FloatArray) -> dict[str, dict[str, float]]:
 
 def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
                    err_rad: FloatArray, F1_rad: FloatArray, volts: FloatArray, wall_s: float) -> dict[str, Any]:
-    """The metrics object of ``exca_eval run`` / ``compare`` (docs/results.md).
+    """Return the metrics object of ``exca_eval run`` / ``compare`` (docs/results.md).
 
     ``funnel_breaches`` counts control steps in which any joint's |e1| >= F1 of C1's funnel
     (or e1 is not finite).
@@ -51,7 +51,10 @@ def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
 
 
 def table_markdown(records: list[dict[str, Any]], joints: tuple[str, ...] = ('boom', 'arm')) -> str:
-    """The paper's Table 2 layout: per joint and controller, max |e|, mean |e|, std (deg)."""
+    """Return the paper's Table 2 layout.
+
+    Per joint and controller, max |e|, mean |e|, std (deg).
+    """
     lines = ['| joint | controller | max abs error (deg) | mean abs error (deg) | std of error (deg) | RMS (deg) | breaches |',
              '|---|---|---|---|---|---|---|']
     for joint in joints:

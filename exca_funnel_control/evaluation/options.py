@@ -24,7 +24,10 @@ def check_duration(duration_s: float) -> None:
 
 
 def parse_controllers(text: str) -> list[str]:
-    """The names of a ``--controllers`` list (``C1,C3``); ValueError for an unknown or repeated one."""
+    """Return the names of a ``--controllers`` list (``C1,C3``).
+
+    ValueError for an unknown or repeated one.
+    """
     from exca_funnel_control.control.factory import CONTROLLERS
     names = [c.strip() for c in text.split(',') if c.strip()]
     bad = [c for c in names if c not in CONTROLLERS]
@@ -81,8 +84,9 @@ def write_json(path: str | Path, data: object) -> None:
 
 
 def example(*commands: str) -> str:
-    """A subcommand's epilog, the last thing its ``--help`` shows: example commands, as
-    typed (``example("run --controller C1 ...")``).
+    """Return a subcommand's epilog, the last thing its ``--help`` shows.
+
+    Example commands, as typed (``example("run --controller C1 ...")``).
     """
     return 'example:\n' + '\n'.join(f'  exca_eval {c}' for c in commands)
 
@@ -177,8 +181,9 @@ def add_commissioned(p: argparse.ArgumentParser, where: str, then: str = '') -> 
 
 def add_ros_bus(p: argparse.ArgumentParser, node: str, stale_what: str,
                 stale_note: str = '') -> None:
-    """``--ros``, ``--stale-timeout``, ``--start-timeout`` and ``--ros-args``: a test that
-    runs on the machine (or plant_sim) over DDS instead of the simulator.
+    """``--ros``, ``--stale-timeout``, ``--start-timeout`` and ``--ros-args``.
+
+    a test that runs on the machine (or plant_sim) over DDS instead of the simulator.
     """
     p.add_argument('--ros', action='store_true',
                    help='run on the machine (or plant_sim) over DDS instead of the simulator')

@@ -66,7 +66,10 @@ _DPI = 120
 
 
 def colour(controller: str, order: Sequence[str] = ()) -> str:
-    """The colour of ``controller``: fixed for C1/C2/C3/PID, else by position in ``order``."""
+    """Return the colour of ``controller``.
+
+    Fixed for C1/C2/C3/PID, else by position in ``order``.
+    """
     if controller in CONTROLLER_COLOURS:
         return CONTROLLER_COLOURS[controller]
     i = list(order).index(controller) if controller in order else 0
@@ -76,7 +79,7 @@ def colour(controller: str, order: Sequence[str] = ()) -> str:
 # --------------------------------------------------------------------------- data
 
 def trace_arrays(trace: "Trace") -> dict[str, FloatArray]:
-    """The arrays of a closed-loop trace the tables and figures need (picklable).
+    """Return the arrays of a closed-loop trace the tables and figures need (picklable).
 
     Returns ``t`` (N,) s, ``q``, ``q_ref``, ``err = q - q_ref`` (N, 3) rad, ``u`` (N, 3) V
     and every signal of ``trace.signals`` recorded at all N steps (N, 3); a signal the
@@ -145,7 +148,7 @@ def run_summary_markdown(records: Sequence[Mapping[str, Any]]) -> str:
 
 
 def commissioning_note(records: Sequence[Mapping[str, Any]]) -> str:
-    """A sentence on the deadband the controllers compensate (``--commissioned`` or not)."""
+    """Return a sentence on the deadband the controllers compensate (``--commissioned`` or not)."""
     measured = sorted({float(r['commissioned_deadband_V']) for r in records
                        if r.get('commissioned_deadband_V') is not None})
     if not measured:
@@ -188,7 +191,7 @@ def comparison_markdown(records: Sequence[Mapping[str, Any]], noise: bool | None
 
 
 def worst_if_diverged(value: Any) -> float:
-    """A metric as float for ranking; None, NaN or inf (a run that diverged) as +inf."""
+    """Return a metric as float for ranking; None, NaN or inf (a run that diverged) as +inf."""
     v = _number(value)
     return math.inf if math.isnan(v) else v
 
@@ -288,8 +291,9 @@ def _funnel_band(ax: "Axes", t: FloatArray, F1_deg: FloatArray | None, label: st
 
 
 def _error_ylim(ax: "Axes", e_deg: FloatArray, F1_deg: FloatArray | None) -> None:
-    """Show the whole error and the funnel's final width; the funnel's wide start may be
-    cut off (it is many times the error of a good controller).
+    """Show the whole error and the funnel's final width.
+
+    The funnel's wide start may be cut off (it is many times the error of a good controller).
     """
     top = _finite_max(e_deg)
     if F1_deg is not None and F1_deg.size and np.isfinite(F1_deg[-1]):
@@ -304,7 +308,7 @@ def _legend_right(ax: "Axes") -> None:
 
 
 def _funnel_source(traces: Mapping[str, TraceDict]) -> TraceDict | None:
-    """The trace whose ``F1_C1`` is drawn: C1's if present, else any that has it."""
+    """Return the trace whose ``F1_C1`` is drawn: C1's if present, else any that has it."""
     order = (['C1'] if 'C1' in traces else []) + [c for c in traces if c != 'C1']
     for c in order:
         if 'F1_C1' in traces[c]:
@@ -346,8 +350,9 @@ def fig_tracking(path: Path, traces: Mapping[str, TraceDict], scenario: str,
 def fig_joint_error(path: Path, traces: Mapping[str, TraceDict], joint: int, scenario: str,
                     onset_s: float | None = None, controllers: Sequence[str] | None = None,
                     title: str | None = None) -> Path | None:
-    """Figs. 5, 6, 10, 11: error of ``joint`` (deg) per controller, one panel each, inside
-    C1's funnel band; ``onset_s`` marks a disturbance onset (s).
+    """Figs. 5, 6, 10, 11: error of ``joint`` (deg) per controller.
+
+    One panel each, inside C1's funnel band; ``onset_s`` marks a disturbance onset (s).
     """
     names = [c for c in (controllers if controllers is not None else traces)
              if c in traces and 'err' in traces[c]]
@@ -385,7 +390,7 @@ def fig_joint_error(path: Path, traces: Mapping[str, TraceDict], joint: int, sce
 
 
 def _number(value: Any) -> float:
-    """A metric as float; None (a non-finite value read back from JSON) as NaN."""
+    """Return a metric as float; None (a non-finite value read back from JSON) as NaN."""
     return math.nan if value is None else float(value)
 
 

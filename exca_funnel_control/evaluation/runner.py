@@ -37,7 +37,7 @@ class Outcome(NamedTuple):
 
 
 def usable_cores() -> int:
-    """The cores this process may run on: the default of every ``--jobs``."""
+    """Return the cores this process may run on: the default of every ``--jobs``."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
@@ -59,8 +59,9 @@ def _guarded(fn: Callable[[T], R], task: T) -> tuple[R | None, str | None]:
 
 def run_all(fn: Callable[[T], R], tasks: Sequence[T], jobs: int = 1,
             client: Any = None) -> Iterator[Outcome]:
-    """Run ``fn(task)`` for each of ``tasks``; an :class:`Outcome` as each ends (module
-    docstring: where they run, and the failure rule).
+    """Run ``fn(task)`` for each of ``tasks``.
+
+    An :class:`Outcome` as each ends (module docstring: where they run, and the failure rule).
     """
     guarded = functools.partial(_guarded, fn)
     if client is not None:
