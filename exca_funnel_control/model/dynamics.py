@@ -83,9 +83,10 @@ class RigidBodyModel:
         self._planar = self._planar_chain()
 
     def _planar_chain(self) -> tuple[float, ...] | None:
-        """(x, z) offsets (m) of joint 1, joint 2, joint 3 and the tip, each in its parent's
-        frame, if the chain is planar (every axis -y, no rotated placement): checked by
-        comparing the planar tip with Pinocchio's at a few poses. None otherwise.
+        """(x, z) offsets (m) of joint 1, joint 2, joint 3 and the tip, each in its parent's frame.
+
+        If the chain is planar (every axis -y, no rotated placement): checked by comparing the
+        planar tip with Pinocchio's at a few poses. None otherwise.
         """
         joints = [self.model.jointPlacements[j].translation for j in range(1, 4)]
         frame = self.model.frames[self.tip_frame]
@@ -150,9 +151,10 @@ class RigidBodyModel:
 
     # --------------------------------------------------------------- scalar forms
     def tip_xz(self, q1: float, q2: float, q3: float) -> tuple[float, float]:
-        r"""Tooth tip (x, z) in m for joint angles in rad, by the planar formula
-        :math:`p = p_1 + R(q_1)\,(p_2 + R(q_2)\,(p_3 + R(q_3)\,p_{tip}))` when the model
-        is planar (checked at construction), else by Pinocchio. Equal to
+        r"""Tooth tip (x, z) in m for joint angles in rad.
+
+        By the planar formula :math:`p = p_1 + R(q_1)\,(p_2 + R(q_2)\,(p_3 + R(q_3)\,p_{tip}))`
+        when the model is planar (checked at construction), else by Pinocchio. Equal to
         :meth:`tip_position` to rounding.
         """
         off = self._planar

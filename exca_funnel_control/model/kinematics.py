@@ -233,16 +233,17 @@ class CylinderKinematics:
         return self._table[i].q_first, self._table[i].q_last
 
     def hermite_table(self, i: int) -> tuple[FloatArray, FloatArray]:
-        """Joint ``i``'s table as arrays, for a compiled evaluator (exca_plant_sim.kernels):
-        the cells (n, 7) ``(c0, c1, c2, c3, b1, b2, b3)`` of :class:`_LinkageTable` and
-        ``(q_first, 1/h, n, l_first, J_first, l_last, J_last, q_last)``, the numbers that
-        :meth:`evaluators` uses.
+        """Joint ``i``'s table as arrays, for a compiled evaluator (exca_plant_sim.kernels).
+
+        The cells (n, 7) ``(c0, c1, c2, c3, b1, b2, b3)`` of :class:`_LinkageTable` and ``(q_first,
+        1/h, n, l_first, J_first, l_last, J_last, q_last)``, the numbers that :meth:`evaluators`
+        uses.
         """
         tab = self._table[i]
         return np.array(tab.cells, dtype=float), np.array(tab.ends, dtype=float)
 
     def evaluators(self, exact: bool = False) -> tuple[LengthArmFn, LengthArmFn, LengthArmFn]:
-        """The three per-joint functions q_i -> (l_i, J_i): tabulated, or ``exact``.
+        """Return the three per-joint functions q_i -> (l_i, J_i): tabulated, or ``exact``.
 
         For hot loops: one plain call per joint, no method or index look-up.
         """
@@ -287,8 +288,10 @@ class CylinderKinematics:
         return np.array([l1, l2, l3]) - self.l_retracted_m, np.array([j1, j2, j3])
 
     def angles_from_strokes(self, y: FloatArray) -> FloatArray:
-        """Invert the strokes (m) to joint angles (rad): table inversion, then one Newton
-        step on the exact length (the table is already within ~1e-13 rad of the root).
+        """Invert the strokes (m) to joint angles (rad).
+
+        Table inversion, then one Newton step on the exact length (the table is already within
+        ~1e-13 rad of the root).
 
         Strokes outside [0, stroke_max] are clipped to it (a cable sensor reading past an
         end stop is noise), so the result always lies in the joint range.
@@ -305,8 +308,9 @@ class CylinderKinematics:
         return q
 
     def angles_from_strokes_fast(self, y: FloatArray) -> FloatArray:
-        """:meth:`angles_from_strokes` from the tables only (rad), within
-        ``TABLE_ANGLE_ERROR_RAD`` of it; same clipping.
+        """:meth:`angles_from_strokes` from the tables only (rad).
+
+        Within ``TABLE_ANGLE_ERROR_RAD`` of it; same clipping.
         """
         y1, y2, y3 = y[0:3].tolist() if isinstance(y, np.ndarray) else (float(v) for v in y)
         t1, t2, t3 = self._table

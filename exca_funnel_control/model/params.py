@@ -278,7 +278,9 @@ class PlantDeviation:
         return _build(PlantDeviation, data, 'plant deviation')
 
     def apply(self, m: Machine) -> Machine:
-        """The hydraulics and friction the plant simulates: ``m`` with these factors applied.
+        """Return the hydraulics and friction the plant simulates.
+
+        ``m`` with these factors applied.
 
         Mass and inertia factors act on the plant's own Pinocchio model
         (:class:`exca_funnel_control.model.dynamics.RigidBodyModel`), valve gain factors on the

@@ -38,7 +38,7 @@ class FunnelBreach(RuntimeError):
 
 def gain_field(default: Any, description: str, unit: str = '', min: float = -math.inf,
                max: float = math.inf, read_only: bool = False) -> Any:
-    """A dataclass field with the metadata the ROS node needs to declare a parameter.
+    """Return a dataclass field with the metadata the ROS node needs to declare a parameter.
 
     Tuples (per-joint gains, boom/arm/bucket) use a default factory-free tuple default.
     ``min``/``max`` bound every element.
@@ -122,6 +122,7 @@ class Controller(Protocol):
         """Clear all learned state and filters (weights to their initial values)."""
 
     def restart_funnel(self, t: float) -> None:
-        """Restart the funnel clock at ``t`` (a new trajectory); widen it if the error at
-        that moment lies outside F(0).
+        """Restart the funnel clock at ``t`` (a new trajectory).
+
+        Widen it if the error at that moment lies outside F(0).
         """
