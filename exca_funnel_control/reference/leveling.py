@@ -111,7 +111,7 @@ class LevelingPass:
         return Reference(q=np.array(q), qd=np.array(qd), qdd=np.array(qdd), qddd=np.array(qddd))
 
     def waypoints(self, duration_s: float, dt: float = 0.1) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Samples (t, q, qd, qdd) every ``dt`` s, for a JointTrajectory message."""
+        """Return samples (t, q, qd, qdd) every ``dt`` s, for a JointTrajectory message."""
         ts = np.arange(0.0, duration_s + 1e-9, dt)
         refs = [self.sample(float(t)) for t in ts]
         return (ts, np.array([r.q for r in refs]), np.array([r.qd for r in refs]),

@@ -132,8 +132,9 @@ class TrajectoryLimits:
                 "clock?)")
 
     def check_knots(self, name: str, values: FloatArray, order: int) -> None:
-        """Waypoint velocities (``order`` 1) or accelerations (2) within the limits, before
-        any arithmetic on them (a velocity of 1e300 would overflow the quintic).
+        """Waypoint velocities (``order`` 1) or accelerations (2) within the limits.
+
+        Before any arithmetic on them (a velocity of 1e300 would overflow the quintic).
         """
         bound = np.asarray(self.qd_max if order == 1 else self.qdd_max)
         bad = np.argwhere(~(np.abs(values) <= bound))
@@ -376,7 +377,7 @@ class WaypointTrajectory:
 
     @classmethod
     def hold(cls, q: ArrayLike, t: float = 0.0) -> "WaypointTrajectory":
-        """A trajectory that holds the joint angles ``q`` (rad, shape (3,)) for ever.
+        """Return a trajectory that holds the joint angles ``q`` (rad, shape (3,)) for ever.
 
         ``t`` (s) is its one knot's time; it matters only as the start of a splice.
         """
@@ -386,7 +387,7 @@ class WaypointTrajectory:
 
     def splice(self, current: Reference, t0: float,
                min_blend_s: float = DEFAULT_MIN_BLEND_S) -> "WaypointTrajectory":
-        """This trajectory, entered at ``t0`` from the running reference ``current``.
+        """Return this trajectory, entered at ``t0`` from the running reference ``current``.
 
         The result starts at ``t0`` in ``current``'s position, velocity and acceleration
         and blends into this trajectory with one quintic segment, like
@@ -441,9 +442,10 @@ class WaypointTrajectory:
     # ------------------------------------------------------------------ limits
     def check_limits(self, limits: TrajectoryLimits, names: tuple[str, ...] = (
             'boom_joint', 'arm_joint', 'bucket_joint')) -> None:
-        """Every sample of this reference within ``limits``: position at least
-        ``margin_rad`` inside the joint limits, speed and acceleration within ``qd_max``
-        and ``qdd_max``, over every segment and the held ends.
+        """Every sample of this reference within ``limits``.
+
+        Position at least ``margin_rad`` inside the joint limits, speed and acceleration within
+        ``qd_max`` and ``qdd_max``, over every segment and the held ends.
 
         A sure bound, not a sampling: each quintic is put in Bernstein form, whose
         coefficients bound it; where the bound is not decisive the segment is halved
@@ -534,11 +536,12 @@ class WaypointTrajectory:
                 f'{unit} at t = {t:.3f} s ({where}), allowed [{lo:.6g}, {hi:.6g}] {unit}')
 
     def with_clamp(self, limits: TrajectoryLimits) -> "WaypointTrajectory":
-        """Attach the last line of defence: from now on :meth:`sample` holds every joint
-        within the joint limits and its speed and acceleration within ``limits``, counts
-        each clamped sample in ``clamps`` and says what it changed in ``last_clamp``. A
-        trajectory that passed :meth:`check_limits` is never clamped (the node reports
-        a clamp on /diagnostics: it means a check was missed). Returns ``self``.
+        """Attach the last line of defence.
+
+        From now on :meth:`sample` holds every joint within the joint limits and its speed and
+        acceleration within ``limits``, counts each clamped sample in ``clamps`` and says what it
+        changed in ``last_clamp``. A trajectory that passed :meth:`check_limits` is never clamped
+        (the node reports a clamp on /diagnostics: it means a check was missed). Returns ``self``.
         """
         self._clamp = (list(limits.q_lower), list(limits.q_upper), list(limits.qd_max),
                        list(limits.qdd_max))
@@ -566,7 +569,9 @@ class WaypointTrajectory:
         return self._q[-1].copy()
 
     def sample(self, t: float) -> Reference:
-        """The reference at time ``t`` (s): q (rad), qd (rad/s), qdd (rad/s^2), qddd (rad/s^3).
+        """Return the reference at time ``t`` (s).
+
+        q (rad), qd (rad/s), qdd (rad/s^2), qddd (rad/s^3).
 
         Before the first knot: the first position, at rest. After the last knot: the last
         position, at rest. With a clamp (:meth:`with_clamp`), a joint outside the joint
