@@ -30,8 +30,9 @@ SIM_CLOCK_SILENCE_S = 1.0
 
 @dataclasses.dataclass(frozen=True)
 class LoopVerdict:
-    """``silent``: the ERROR to report now (once per silence); ``stalled``: the fault to
-    latch (None: none).
+    """``silent``: the ERROR to report now (once per silence).
+
+    ``stalled``: the fault to latch (None: none).
     """
 
     silent: str | None = None
@@ -49,7 +50,7 @@ class LoopWatch:
         self.silent = False
 
     def judge_silence(self, silent_s: float, faulted: bool) -> LoopVerdict:
-        """The watchdog's verdict after ``silent_s`` of wall time without a tick."""
+        """Return the watchdog's verdict after ``silent_s`` of wall time without a tick."""
         if self.sim_time:
             if silent_s > SIM_CLOCK_SILENCE_S and not self.silent:
                 self.silent = True
@@ -67,7 +68,7 @@ class LoopWatch:
         return LoopVerdict(silent, stalled)
 
     def resumed(self) -> bool:
-        """A tick came: True if it ends a silence the watchdog reported."""
+        """Return a tick came: True if it ends a silence the watchdog reported."""
         was, self.silent = self.silent, False
         return was
 
@@ -83,8 +84,9 @@ class LoopWatch:
 
 
 class WatchdogThread:
-    """Calls ``check(time.monotonic())`` every ``period_s`` in a daemon thread; an
-    exception goes to ``on_error`` (which returns False to end the thread).
+    """Calls ``check(time.monotonic())`` every ``period_s`` in a daemon thread.
+
+    An exception goes to ``on_error`` (which returns False to end the thread).
     """
 
     def __init__(self, period_s: float, check: Callable[[float], None],

@@ -189,8 +189,9 @@ class MonitorSettings:
                                  '3 values')
 
     def trajectory_limits(self, q_lower: ArrayLike, q_upper: ArrayLike) -> TrajectoryLimits:
-        """The limits every trajectory and every reference sample keeps, for the joint
-        limits ``q_lower``, ``q_upper`` (rad, shape (3,), the machine file's).
+        """Return the limits every trajectory and every reference sample keeps.
+
+        For the joint limits ``q_lower``, ``q_upper`` (rad, shape (3,), the machine file's).
         """
         return TrajectoryLimits(
             q_lower=tuple(float(v) for v in np.reshape(q_lower, 3)),
@@ -205,8 +206,10 @@ class MonitorSettings:
 
 @dataclass
 class InputStream:
-    """Book-keeping of one input topic: when it last came, changed and was sampled, or why
-    it was rejected. ``t`` values are node-clock times (s).
+    """Book-keeping of one input topic.
+
+    When it last came, changed and was sampled, or why it was rejected. ``t`` values are node-clock
+    times (s).
     """
 
     topic: str
@@ -242,16 +245,20 @@ class InputStream:
                 self.delay_min_s = d if self.delay_min_s is None else min(self.delay_min_s, d)
 
     def reject(self, reason: str) -> None:
-        """A message was rejected (malformed or implausible): the stream is invalid until
-        the next valid one, and a reset needs a run of valid ones (:meth:`reset_problem`).
+        """A message was rejected (malformed or implausible).
+
+        The stream is invalid until the next valid one, and a reset needs a run of valid ones
+        (:meth:`reset_problem`).
         """
         self.error = reason
         self.valid_run = 0
 
     def reset_problem(self, samples: int) -> str | None:
-        """Why ``~/reset`` must wait for this stream, or None: after a rejected message,
-        ``samples`` valid fresh ones in a row (``monitor.reset_valid_samples``), so that a
-        good sample between bad ones does not re-arm the controller.
+        """Why ``~/reset`` must wait for this stream, or None.
+
+        After a rejected message, ``samples`` valid fresh ones in a row
+        (``monitor.reset_valid_samples``), so that a good sample between bad ones does not re-arm
+        the controller.
         """
         if self.valid_run is None or self.valid_run >= samples:
             return None
@@ -263,10 +270,12 @@ class InputStream:
         self.valid_run = None
 
     def take_delay_min(self) -> float | None:
-        """The link's delay as the stamps tell it (s): the smallest receive time minus
-        ``header.stamp`` since the last call, then forgotten. Transport cannot be faster
-        than 0 s, so a negative value is the sender's clock running ahead; a value far above
-        the link's known latency, its clock running behind (or a slow link).
+        """Return the link's delay as the stamps tell it (s).
+
+        The smallest receive time minus ``header.stamp`` since the last call, then forgotten.
+        Transport cannot be faster than 0 s, so a negative value is the sender's clock running
+        ahead; a value far above the link's known latency, its clock running behind (or a slow
+        link).
         """
         d, self.delay_min_s = self.delay_min_s, None
         return d

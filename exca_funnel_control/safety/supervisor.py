@@ -162,8 +162,9 @@ class Supervisor:
         self.state = State.UNCONFIGURED
 
     def activate(self) -> str | None:
-        """Arm (WAITING, any fault cleared); the refusal's text instead while the e-stop
-        is pressed.
+        """Arm (WAITING, any fault cleared).
+
+        The refusal's text instead while the e-stop is pressed.
         """
         if self.estop_pressed:
             return ('activate refused: the emergency stop is active (publish false on '
@@ -181,8 +182,10 @@ class Supervisor:
 
     # ------------------------------------------------------------------ faults, e-stop
     def fault_detected(self, reason: str, always_publish: bool = False) -> FaultOutcome:
-        """A fault (stale or invalid input, breach, late loop, error...): latches while
-        active; already latched, nothing changes (0 V again only if ``always_publish``).
+        """Return a fault (stale or invalid input, breach, late loop, error...).
+
+        Latches while active; already latched, nothing changes (0 V again only if
+        ``always_publish``).
         """
         if not self.active:
             return FaultOutcome(latched=False, publish_zero=False)
@@ -193,7 +196,7 @@ class Supervisor:
         return FaultOutcome(latched=True, publish_zero=True)
 
     def emergency_stop(self, pressed: bool) -> FaultOutcome:
-        """A /emergency_stop message: pressed and active, 0 V and a latched fault."""
+        """Return a /emergency_stop message: pressed and active, 0 V and a latched fault."""
         self.estop_pressed = pressed
         if not pressed:
             return FaultOutcome(latched=False, publish_zero=False)
@@ -229,8 +232,9 @@ class Supervisor:
         return None
 
     def trajectory_refusal(self, lifecycle: str) -> str | None:
-        """Why a trajectory is rejected whatever it holds, or None (then the node judges
-        the trajectory and the inputs).
+        """Why a trajectory is rejected whatever it holds.
+
+        Or None (then the node judges the trajectory and the inputs).
         """
         if not self.active:
             return f'the controller is {lifecycle}, not active (activate arms it)'
@@ -244,8 +248,9 @@ class Supervisor:
         return None
 
     def trajectory_accepted(self) -> tuple[str | None, str | None]:
-        """A valid trajectory with valid inputs: ``(rearm, refusal)``; WAITING re-arms
-        first (``rearm`` says why), refused if an e-stop is pressed (``refusal``).
+        """Return a valid trajectory with valid inputs: ``(rearm, refusal)``.
+
+        WAITING re-arms first (``rearm`` says why), refused if an e-stop is pressed (``refusal``).
         """
         if self.state is not State.WAITING:
             return None, None
@@ -292,8 +297,9 @@ class Supervisor:
         return TickDecision(command, rearm, latched, tuple(warnings))
 
     def _rearm(self, why: str, estop_presses: int | None = None) -> str | None:
-        """Clear any fault and run (the node holds the measured position); refused while
-        the e-stop is pressed or when one came after the request (``estop_presses``).
+        """Clear any fault and run (the node holds the measured position).
+
+        Refused while the e-stop is pressed or when one came after the request (``estop_presses``).
         """
         if self.estop_pressed or (estop_presses is not None
                                   and estop_presses != self.estop_presses):
