@@ -27,7 +27,7 @@ Q0 = np.array([0.1656, -0.8577, -1.4024])
 
 @contextlib.contextmanager
 def private_context() -> Iterator[Any]:
-    """An initialised ``rclpy.Context`` of the test's own, shut down afterwards."""
+    """Yield an initialised ``rclpy.Context`` of the test's own, shut down afterwards."""
     import rclpy
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -264,7 +264,7 @@ class ControllerHarness(SimClockDriver):
 
     # ---------------------------------------------------------------- driving
     def transition(self, name: str) -> bool:
-        """A lifecycle transition of the controller, then wait for its topics."""
+        """Return a lifecycle transition of the controller, then wait for its topics."""
         ok = change_state(self.node, name)
         if ok and name == 'activate':
             self.wait_for_inputs()
@@ -277,7 +277,7 @@ class ControllerHarness(SimClockDriver):
             self.executor.spin_once(timeout_sec=0.005)
 
     def joint_state(self, t: float, q: Any) -> Any:
-        """The /joint_states message the peer publishes for ``q`` at ``t``."""
+        """Return the /joint_states message the peer publishes for ``q`` at ``t``."""
         from exca_funnel_control.ros.common import joint_state_msg
         return joint_state_msg(t, q)
 
@@ -301,8 +301,10 @@ class ControllerHarness(SimClockDriver):
         self.settle()
 
     def advance_clock(self, t: float) -> None:
-        """As :meth:`SimClockDriver.advance_clock`; a controller that is not active gives
-        no command, so then only the tick is waited for (by the time it needs).
+        """As :meth:`SimClockDriver.advance_clock`.
+
+        a controller that is not active gives no command, so then only the tick is waited for (by
+        the time it needs).
         """
         if self.node.lifecycle_state() == 'active':
             super().advance_clock(t)
@@ -333,13 +335,13 @@ class ControllerHarness(SimClockDriver):
 
     # ---------------------------------------------------------------- reading
     def last_status(self) -> tuple[int, str, dict[str, str]]:
-        """The newest control status (published at once on a change of level or message)."""
+        """Return the newest control status (published at once on a change of level or message)."""
         self.settle()
         self.spin_until(lambda: bool(self.diagnostics))
         return self.diagnostics[-1]
 
     def fresh_status(self) -> tuple[int, str, dict[str, str]]:
-        """A status published now (its values are current)."""
+        """Return a status published now (its values are current)."""
         n = len(self.diagnostics)
         self.node.publish_diagnostics()
         self.spin_until(lambda: len(self.diagnostics) > n, timeout_s=3.0)
