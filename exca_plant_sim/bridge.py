@@ -69,8 +69,9 @@ class CommandHold:
         self._pending.append((t + self.settings.transport_s, np.array(u, dtype=float)))
 
     def held(self, t: float) -> FloatArray:
-        """The command the valves get at ``t`` (s): the newest one that had arrived at the
-        last tick at or before ``t``.
+        """Return the command the valves get at ``t`` (s).
+
+        The newest one that had arrived at the last tick at or before ``t``.
         """
         period = self.settings.period_s
         while self._next_tick <= t + 1e-9:

@@ -51,11 +51,11 @@ class PlantSpec:
                                dataclasses.replace(self.sensors, rate_hz=self.bridge.rate_hz))
 
     def with_sensors(self, **changes: Any) -> "PlantSpec":
-        """This plant with sensor settings changed (e.g. ``noise=False``)."""
+        """Return this plant with sensor settings changed (e.g. ``noise=False``)."""
         return dataclasses.replace(self, sensors=dataclasses.replace(self.sensors, **changes))
 
     def summary(self) -> dict[str, Any]:
-        """The plant as JSON-ready data (the fields that differ from the defaults)."""
+        """Return the plant as JSON-ready data (the fields that differ from the defaults)."""
         def changed(obj: Any, base: Any) -> dict[str, Any]:
             return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)
                     if getattr(obj, f.name) != getattr(base, f.name)}
@@ -80,7 +80,7 @@ def _build(cls: type, data: Mapping[str, Any] | None, where: str) -> Any:
 
 
 def spec_from_dict(name: str, data: Mapping[str, Any] | None) -> PlantSpec:
-    """A :class:`PlantSpec` from one entry of the corners file (keys in its header)."""
+    """Return a :class:`PlantSpec` from one entry of the corners file (keys in its header)."""
     data = dict(data or {})
     unknown = sorted(set(data) - _KEYS)
     if unknown:
@@ -114,12 +114,12 @@ def load_plants(path: str | Path | None = None) -> dict[str, PlantSpec]:
 
 
 def plant_names(path: str | Path | None = None) -> list[str]:
-    """The names of the corner plants, in file order."""
+    """Return the names of the corner plants, in file order."""
     return list(load_plants(path))
 
 
 def load_plant(name: str, path: str | Path | None = None) -> PlantSpec:
-    """The corner plant ``name`` (ValueError listing the names if there is none).
+    """Return the corner plant ``name`` (ValueError listing the names if there is none).
 
     ``name`` may also be ``FILE:NAME``: plant NAME of another file in the corners file's
     format (a user's own plants, e.g. variants of the bench emulator).
@@ -136,8 +136,9 @@ def load_plant(name: str, path: str | Path | None = None) -> PlantSpec:
 
 
 def corners_markdown(path: str | Path | None = None) -> str:
-    """The corner plants as the markdown table of docs/campaign.md: name, description and
-    what each changes (deviation, effects, sensors, bridge, payload).
+    """Return the corner plants as the markdown table of docs/campaign.md.
+
+    name, description and what each changes (deviation, effects, sensors, bridge, payload).
     """
     lines = ['| plant | what it is | changes |', '|---|---|---|']
     for name, spec in load_plants(path).items():

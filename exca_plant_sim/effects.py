@@ -239,9 +239,10 @@ class PlantEffects:
     # ---------------------------------------------------------------- which paths
     @property
     def needs_effects_loop(self) -> bool:
-        """True if an effect needs :meth:`ExcavatorPlant` 's effects substep loop; the
-        others (edge ratio, spool lag, Coulomb scale of the tanh law, hose volume, centres
-        of mass) are parameters of the default loop.
+        """True if an effect needs :meth:`ExcavatorPlant` 's effects substep loop.
+
+        The others (edge ratio, spool lag, Coulomb scale of the tanh law, hose volume, centres of
+        mass) are parameters of the default loop.
         """
         return (any(g != 1.0 for name in ('edge_gain_PA', 'edge_gain_BT', 'edge_gain_AT',
                                           'edge_gain_PB') for g in getattr(self, name))
@@ -253,7 +254,7 @@ class PlantEffects:
                 or self.pump_flow_lpm > 0.0)
 
     def changed(self) -> dict[str, Any]:
-        """The fields that differ from the defaults (for reports)."""
+        """Return the fields that differ from the defaults (for reports)."""
         base = PlantEffects()
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
                 if getattr(self, f.name) != getattr(base, f.name)}
@@ -383,7 +384,7 @@ def second_order_transition(wn: float, zeta: float, h: float) -> tuple[float, ..
 
 def spool_step(xv: float, w: float, u: float, h: float, decay: float,
                phi: tuple[float, ...] | None, rate: float) -> tuple[float, float]:
-    """The spool over one substep under the held command ``u`` (V): ``(x_v+, speed+)``.
+    """Return the spool over one substep under the held command ``u`` (V): ``(x_v+, speed+)``.
 
     First order (``phi`` None): :math:`x_v^+ = u + (x_v - u)\\,e^{-h/\\tau}` (``decay``);
     second order: the transition ``phi`` on :math:`(x_v - u, \\dot x_v)`. With ``rate``

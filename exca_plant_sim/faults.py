@@ -130,8 +130,10 @@ class _ChannelFault(Fault):
 
 @dataclass(frozen=True, kw_only=True)
 class _ValueFault(_ChannelFault):
-    """A fault on some values of a channel: ``target`` a joint (``arm``) on joint_states, a
-    pressure (``arm_rod``) on cylinder_pressures, None = every value of the channel(s).
+    """A fault on some values of a channel.
+
+    ``target`` a joint (``arm``) on joint_states, a pressure (``arm_rod``) on cylinder_pressures,
+    None = every value of the channel(s).
     """
 
     target: int | None = None
@@ -226,9 +228,10 @@ class PressureOffset(Fault):
 
 @dataclass(frozen=True, kw_only=True)
 class ClockOffset(Fault):
-    """The sender's clock is off by ``offset_s`` (s): /joint_states stamps read the sample
-    time plus ``offset_s`` (> 0: ahead, stamps from the future; < 0: behind). The pressures
-    carry no stamp.
+    """The sender's clock is off by ``offset_s`` (s).
+
+    /joint_states stamps read the sample time plus ``offset_s`` (> 0: ahead, stamps from the
+    future; < 0: behind). The pressures carry no stamp.
     """
 
     kind: ClassVar[str] = 'clock_offset'
@@ -337,10 +340,12 @@ class FaultSchedule:
 
 @dataclass(frozen=True)
 class Delivery:
-    """What arrives at the controller at one instant: a joint-state message (sample time
-    ``t`` in s, positions ``q`` in rad) and/or a pressure message (6 values, Pa). ``None``:
-    that message is not sent. The joint state's ``header.stamp`` is :attr:`stamp`, the
-    sample time plus the sender's clock offset (``clock_offset`` fault; 0 s otherwise).
+    """What arrives at the controller at one instant.
+
+    a joint-state message (sample time ``t`` in s, positions ``q`` in rad) and/or a pressure
+    message (6 values, Pa). ``None``: that message is not sent. The joint state's ``header.stamp``
+    is :attr:`stamp`, the sample time plus the sender's clock offset (``clock_offset`` fault; 0 s
+    otherwise).
     """
 
     t: float
@@ -386,7 +391,7 @@ class FaultInjector:
             raise ValueError("a restart fault needs x_initial (the plant's initial state)")
 
     def active(self, t: float) -> list[Fault]:
-        """The faults active at ``t`` (a restart: only at the instant it fires)."""
+        """Return the faults active at ``t`` (a restart: only at the instant it fires)."""
         return [f for k, f in enumerate(self.schedule.faults) if f.active(t)
                 and not (isinstance(f, PlantRestart) and k in self._fired)]
 
@@ -396,7 +401,7 @@ class FaultInjector:
 
     # ------------------------------------------------------------------ sensors
     def sensor(self, t: float, m: Measurement | None) -> list[Delivery]:
-        """The messages that arrive at ``t``, oldest first, given the new sample ``m``.
+        """Return the messages that arrive at ``t``, oldest first, given the new sample ``m``.
 
         Parameters
         ----------
@@ -466,7 +471,7 @@ class FaultInjector:
         heapq.heappush(self._in_flight, (due, self._seq, d))
 
     def measurement(self, t: float, m: Measurement) -> Measurement | None:
-        """What a controller reading the newest message of each stream sees at ``t``.
+        """Return what a controller reading the newest message of each stream sees at ``t``.
 
         The in-process loop's hook (:func:`~exca_funnel_control.evaluation.closed_loop.run_closed_loop`):
         ``m`` is the newest sensor sample (passed again unchanged when there is no new
@@ -490,7 +495,10 @@ class FaultInjector:
 
     # ------------------------------------------------------------------ valves, plant
     def command(self, t: float, u: FloatArray, x: FloatArray) -> FloatArray:
-        """The valve command (V) the plant gets at ``t`` instead of ``u``, in state ``x``."""
+        """Return the valve command (V) the plant gets at ``t`` instead of ``u``.
+
+        In state ``x``.
+        """
         u = np.array(u, dtype=float)
         for k in list(self._stuck):
             if not self.schedule.faults[k].active(t):
@@ -501,8 +509,10 @@ class FaultInjector:
         return u
 
     def state(self, t: float, x: FloatArray, plant: Any = None) -> FloatArray:
-        """The plant state at ``t`` after a due ``restart``; applies ``payload`` faults to
-        ``plant`` (an :class:`~exca_plant_sim.plant.ExcavatorPlant`) if given.
+        """Return the plant state at ``t`` after a due ``restart``.
+
+        Applies ``payload`` faults to ``plant`` (an :class:`~exca_plant_sim.plant.ExcavatorPlant`)
+        if given.
 
         A payload adds to the scenario's payload (``plant.scenario.payload_mass()``) and is
         set on ``plant.rigid`` whenever the sum differs from what it carries. Called once

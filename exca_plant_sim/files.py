@@ -19,7 +19,7 @@ from exca_plant_sim.scenario import Scenario
 
 
 def load_scenario(name: str) -> Scenario:
-    """A scenario from a YAML file (see config/scenarios/); '' is no scenario."""
+    """Return a scenario from a YAML file (see config/scenarios/); '' is no scenario."""
     if not name:
         return Scenario(name='none')
     path, data = _load_mapping(name, 'a mapping with torque_steps and/or payloads')
@@ -27,7 +27,7 @@ def load_scenario(name: str) -> Scenario:
 
 
 def load_faults(name: str) -> FaultSchedule:
-    """A fault schedule from a YAML file (see config/faults/); '' is no fault."""
+    """Return a fault schedule from a YAML file (see config/faults/); '' is no fault."""
     if not name:
         return FaultSchedule()
     path, data = _load_mapping(name, "a mapping with a list 'faults'")
@@ -35,7 +35,7 @@ def load_faults(name: str) -> FaultSchedule:
 
 
 def _load_mapping(name: str, expected: str) -> tuple[Path, dict]:
-    """The YAML mapping in ``name``: a path, or a file under the package's ``config/``."""
+    """Return the YAML mapping in ``name``: a path, or a file under the package's ``config/``."""
     path = Path(name)
     if not path.is_file() and not path.is_absolute():
         path = config_path(name)

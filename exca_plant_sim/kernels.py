@@ -87,10 +87,11 @@ _NO_CACHE: list[str] = []
 
 
 def compiled(func: F) -> F:
-    """``numba.njit(cache=True)(func)``; without a cache where numba finds no writable
-    folder for one (a read-only package, no writable home, no ``NUMBA_CACHE_DIR``):
-    numba would refuse to import the module, here each process compiles (a warning says
-    so).
+    """``numba.njit(cache=True)(func)``.
+
+    Without a cache where numba finds no writable folder for one (a read-only package, no writable
+    home, no ``NUMBA_CACHE_DIR``): numba would refuse to import the module, here each process
+    compiles (a warning says so).
     """
     try:
         return njit(cache=True)(func)
@@ -191,7 +192,7 @@ def chamber_volumes(y: float, ymax: float, v0: float, a1: float,
 
 @compiled
 def inside_limits(s: np.ndarray, jp: np.ndarray) -> bool:
-    """True if every joint angle of ``s`` is within its limits (no end stop acts)."""
+    """Return True if every joint angle of ``s`` is within its limits (no end stop acts)."""
     for i in range(3):
         if not (jp[i, J_QLO] <= s[i] <= jp[i, J_QHI]):
             return False
@@ -202,7 +203,7 @@ def inside_limits(s: np.ndarray, jp: np.ndarray) -> bool:
 @compiled
 def hydraulics(s: np.ndarray, io: np.ndarray, h: float, gp: np.ndarray, jp: np.ndarray,
                cells: np.ndarray, tab: np.ndarray, tabulated: bool) -> bool:
-    """The spools, chambers and joint torques of one substep of ``h`` s (default plant).
+    """Return the spools, chambers and joint torques of one substep of ``h`` s (default plant).
 
     Updates the spools and pressures of ``s``, writes the joint torques (N m) into
     ``io[IO_TAU]`` (and, ``tabulated``, the kinematics into ``io[IO_LEN]``,
@@ -250,9 +251,10 @@ def integrate(s: np.ndarray, a: np.ndarray, h: float) -> None:
 @compiled
 def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray, h: float,
               jp: np.ndarray, k_stop: float, zeta: float) -> None:
-    """The implicit step with a joint past its limit (plant module docstring):
-    (M + h D + h^2 K) v+ = M v + h (tau - b - K pen), by Gaussian elimination (M
-    symmetric positive definite: no pivoting), then q += h v+.
+    """The implicit step with a joint past its limit (plant module docstring).
+
+    (M + h D + h^2 K) v+ = M v + h (tau - b - K pen), by Gaussian elimination (M symmetric positive
+    definite: no pivoting), then q += h v+.
 
     ``m_upper``: M(q) (kg m^2) as CRBA gives it (upper triangle); ``b``: C(q, v) v +
     G(q) (N m); ``zeta``: the stops' damping ratio.
@@ -388,8 +390,9 @@ def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: fl
 def hydraulics_effects(s: np.ndarray, aux: np.ndarray, io: np.ndarray, h: float,
                        gp: np.ndarray, jp: np.ndarray, ep: np.ndarray, eg: np.ndarray,
                        cells: np.ndarray, tab: np.ndarray, tabulated: bool) -> bool:
-    """:func:`hydraulics` with the plant effects (effects module docstring): asymmetric
-    edges and deadband, rated flow, second-order or rate-limited spool, LuGre friction,
+    """:func:`hydraulics` with the plant effects (effects module docstring).
+
+    Asymmetric edges and deadband, rated flow, second-order or rate-limited spool, LuGre friction,
     air in the oil, pump-limited supply; updates ``s`` and ``aux``.
     """
     beta, pr, prel = gp[G_BETA], gp[G_PR], gp[G_PREL]
@@ -453,8 +456,9 @@ _WARM: list[float] = []
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) every kernel with the plant's argument types,
-    once per process; returns the seconds the first call took (0 afterwards).
+    """Compile (or load from numba's cache) every kernel with the plant's argument types.
+
+    Once per process; returns the seconds the first call took (0 afterwards).
     """
     if _WARM:
         return 0.0

@@ -127,10 +127,11 @@ class PlantSettings:
 
 def _shift_centres_of_mass(rigid: RigidBodyModel, dx: tuple[float, float, float],
                            dz: tuple[float, float, float]) -> None:
-    """Move each link's centre of mass by (dx, dz) m in its own frame, in the plant's own
-    Pinocchio model (mass and rotational inertia about the centre of mass kept). The
-    payload is added to the shifted bucket (``RigidBodyModel.set_payload`` starts from
-    the link inertias it held when built, which this updates too).
+    """Move each link's centre of mass by (dx, dz) m in its own frame.
+
+    In the plant's own Pinocchio model (mass and rotational inertia about the centre of mass kept).
+    The payload is added to the shifted bucket (``RigidBodyModel.set_payload`` starts from the link
+    inertias it held when built, which this updates too).
     """
     for i, jid in enumerate(range(1, 4)):
         old = rigid.model.inertias[jid]
@@ -205,8 +206,9 @@ class ExcavatorPlant:
         del m
 
     def _setup_kernel_data(self) -> None:
-        """The arrays of :mod:`exca_plant_sim.kernels` (its layouts): plant-wide data, per
-        joint data, the kinematics tables.
+        """The arrays of :mod:`exca_plant_sim.kernels` (its layouts).
+
+        plant-wide data, per joint data, the kinematics tables.
         """
         gp = np.zeros(kernels.N_GP)
         gp[kernels.G_BETA], gp[kernels.G_PS], gp[kernels.G_PR] = self._beta, self._ps, self._pr
@@ -293,7 +295,7 @@ class ExcavatorPlant:
         return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self._ps]
 
     def _phi(self, h: float) -> tuple[float, ...] | None:
-        """The second-order spool's transition over ``h`` (None for a first-order spool)."""
+        """Return the second-order spool's transition over ``h`` (None for a first-order spool)."""
         if self.effects.spool_model != 'second_order':
             return None
         phi = self._phi_cache.get(h)
@@ -403,8 +405,10 @@ class ExcavatorPlant:
         return out
 
     def hydraulic_modes(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        r"""The arm's coupled hydraulic modes at state ``x``: angular frequencies (rad/s,
-        ascending) and mode shapes (columns, joint-velocity directions).
+        r"""Return the arm's coupled hydraulic modes at state ``x``.
+
+        Angular frequencies (rad/s, ascending) and mode shapes (columns, joint-velocity
+        directions).
 
         The eigenvalues of :math:`M(q)^{-1} K` with :math:`K = \mathrm{diag}(k_i J_{c,i}^2)`
         the chambers' oil springs seen at the joints (:meth:`hydraulic_frequencies`; valves
@@ -503,7 +507,7 @@ class ExcavatorPlant:
             self._eg[kernels.EG_PHI0:kernels.EG_PHI3 + 1] = phi
 
     def _torque_is_constant(self, t0: float, t1: float) -> bool:
-        """True if no torque step of the scenario starts or ends in (t0, t1] s."""
+        """Return True if no torque step of the scenario starts or ends in (t0, t1] s."""
         for st in self.scenario.torque_steps:
             if t0 < st.t_start_s <= t1 or t0 < st.t_start_s + st.duration_s <= t1:
                 return False
@@ -576,9 +580,11 @@ class ExcavatorPlant:
 
     # ------------------------------------------------------------------ reference
     def _reference_step(self, t: float, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
-        """:meth:`step` written plainly: numpy, the hydraulics functions, the kinematics
-        the settings select, Pinocchio FK for the tip, the scenario every substep. The
-        specification that the fast loop is tested against; not used by the simulator.
+        """:meth:`step` written plainly.
+
+        numpy, the hydraulics functions, the kinematics the settings select, Pinocchio FK for the
+        tip, the scenario every substep. The specification that the fast loop is tested against;
+        not used by the simulator.
         """
         u = self.saturate(u)
         n = max(1, math.ceil(dt / self.settings.substep_s - 1e-9))

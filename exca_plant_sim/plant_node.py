@@ -151,8 +151,10 @@ EFFECTS_DESCRIPTIONS = {
 
 
 def faults_from_text(text: str, now_s: float) -> FaultSchedule:
-    """Faults sent on ~/inject_fault: YAML of a schedule (``faults: [...]``), of a list of
-    faults or of one fault; a fault without ``start_s`` starts at ``now_s``.
+    """Faults sent on ~/inject_fault.
+
+    YAML of a schedule (``faults: [...]``), of a list of faults or of one fault; a fault without
+    ``start_s`` starts at ``now_s``.
     """
     data = yaml.safe_load(text)
     if isinstance(data, dict) and 'faults' in data:
@@ -358,7 +360,7 @@ class PlantSimNode(Node):
             for f in added.faults))
 
     def _valves(self) -> tuple[FloatArray, Level, str]:
-        """The command the valves get now (V), and the status that goes with it."""
+        """Return the command the valves get now (V), and the status that goes with it."""
         if self._command_error is not None:
             return np.zeros(3), Level.WARN, (f'rejected /valve_voltages ({self._command_error})'
                                              ': valves at 0 V')
