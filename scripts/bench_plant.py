@@ -109,7 +109,7 @@ def time_sensors(n: int = 4000) -> float:
 
 
 def realtime_factor(duration_s: float) -> float:
-    """Simulated s per wall s of plant steps at 5 ms plus a sensor sample per step."""
+    """Return simulated s per wall s of plant steps at 5 ms plus a sensor sample per step."""
     plant = make_plant()
     sensors = Sensors(plant.kin, rng=np.random.default_rng(0))
     x = plant.equilibrium(np.array(Q0))

@@ -107,7 +107,7 @@ def _pieces() -> dict[str, Callable[[], object]]:
 
 
 def _compiled_kernel() -> Callable[[], object] | None:
-    """A numba stand-in for the non-Pinocchio arithmetic of C1's step, or None."""
+    """Return a numba stand-in for the non-Pinocchio arithmetic of C1's step, or None."""
     try:
         from numba import njit
     except ImportError:
