@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The node harness now lives in the installed package (exca_funnel_control.testing);
-this name stays for the test modules that import it from here.
+"""The node harness now lives in the installed package (exca_funnel_control.testing).
+
+This name stays for the test modules that import it from here.
 """
 from exca_funnel_control.testing.harness import SimClockDriver
 

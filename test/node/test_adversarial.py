@@ -160,11 +160,12 @@ def _rng(name: str) -> np.random.Generator:
 @pytest.mark.parametrize('stamp_kind', ['far future', 'zero', 'far past'])
 def test_finding1_future_stamp_does_not_launder_a_jump(
         node: Callable[..., Bench], stamp_kind: str) -> None:
-    """One sample with a bogus stamp, then a real-time sample whose boom jumps 0.06-0.1
-    rad. Before: the jump was judged against the bogus sample (|dt| huge) and passed,
-    and the bogus stamp was seen only if a tick landed on it. Now: the bogus sample is
-    rejected on arrival (0 V at once), the jump is judged against the last accepted
-    sample and rejected too, and ~/reset waits until the inputs are valid again.
+    """One sample with a bogus stamp, then a real-time sample whose boom jumps 0.06-0.1 rad.
+
+    Before: the jump was judged against the bogus sample (|dt| huge) and passed, and the bogus
+    stamp was seen only if a tick landed on it. Now: the bogus sample is rejected on arrival (0 V
+    at once), the jump is judged against the last accepted sample and rejected too, and ~/reset
+    waits until the inputs are valid again.
     """
     rng = _rng(stamp_kind)
     for _ in range(2 * SCALE):
@@ -192,8 +193,10 @@ def test_finding1_future_stamp_does_not_launder_a_jump(
 @pytest.mark.parametrize('stamp_kind', ['far future', 'zero', 'far past'])
 def test_finding1_every_sample_is_judged_not_only_the_one_a_tick_uses(
         node: Callable[..., Bench], stamp_kind: str) -> None:
-    """A bogus stamp followed by a good sample within the same period: before, the tick
-    saw only the good one (24 of 60 caught); now every sample is judged on arrival.
+    """A bogus stamp followed by a good sample within the same period.
+
+    before, the tick saw only the good one (24 of 60 caught); now every sample is judged on
+    arrival.
     """
     rng = _rng('every ' + stamp_kind)
     for _ in range(2 * SCALE):
@@ -240,10 +243,11 @@ def test_finding2_a_trajectory_beyond_the_point_limit_is_rejected_with_its_reaso
 # ----------------------------------------------------------------------- finding 3
 def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
         node: Callable[..., Bench]) -> None:
-    """While the arm moves, one point at home with time_from_start 1e9 s, a stamp in 2036,
-    or 500 s away (within the duration limit, but its blend carries the running speed
-    and acceleration out of the joint limits): rejected with the reason, the running
-    trajectory goes on, and no reference sample leaves the limits.
+    """While the arm moves, one point at home with time_from_start 1e9 s, a stamp in 2036.
+
+    Or 500 s away (within the duration limit, but its blend carries the running speed and
+    acceleration out of the joint limits): rejected with the reason, the running trajectory goes
+    on, and no reference sample leaves the limits.
     """
     rng = _rng('finding3')
     attacks = [('time_from_start 1e9 s', 'later than trajectory_max_duration 600 s'),
@@ -305,8 +309,9 @@ def test_finding7a_a_huge_waypoint_velocity_is_rejected_not_a_crash_of_c1(
 @pytest.mark.parametrize('velocity', [50.0, 1e308])
 def test_finding7b_an_impossible_joint_velocity_is_rejected(
         node: Callable[..., Bench], velocity: float) -> None:
-    """A finite but impossible JointState.velocity (the arm's limit is 10 rad/s) was used
-    as is; now the sample is rejected (0 V, ERROR naming it).
+    """A finite but impossible JointState.velocity (the arm's limit is 10 rad/s) was used as is.
+
+    Now the sample is rejected (0 V, ERROR naming it).
     """
     b = node()
     b.run()

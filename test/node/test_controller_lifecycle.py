@@ -274,8 +274,9 @@ def closed_loop(make: Callable[..., ControllerHarness], mapped: bool) -> tuple[A
 
 
 def test_bridge_mapping_gives_the_same_closed_loop(ros_context: Any) -> None:
-    """Other joint names (in another order), another pressure order and inverted, scaled
-    valves: the same positions and commands to the last bit, and the arm got there.
+    """Other joint names (in another order), another pressure order and inverted, scaled valves.
+
+    The same positions and commands to the last bit, and the arm got there.
     """
     made: list[ControllerHarness] = []
 
@@ -300,8 +301,10 @@ def test_bridge_mapping_gives_the_same_closed_loop(ros_context: Any) -> None:
 
 def test_stamp_source_receive_takes_arrival_times_for_a_bridge_without_stamps(
         harness: Callable[..., ControllerHarness]) -> None:
-    """header.stamp zero on every sample: with header (the default) the second sample is a
-    frozen repeat; with receive it runs on arrival times.
+    """header.stamp zero on every sample.
+
+    With header (the default) the second sample is a frozen repeat; with receive it runs on arrival
+    times.
     """
     for source, runs in (('receive', True), ('header', False)):
         h = harness({'stamp_source': source})
@@ -340,9 +343,10 @@ def test_emergency_stop_from_a_best_effort_or_reliable_publisher_stops_within_tw
 
 def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
         harness: Callable[..., ControllerHarness]) -> None:
-    """estop_heartbeat_timeout 0.1 s: no message yet keeps it waiting; false every period
-    lets it run; silence for more than 0.1 s is a fault (within a period of it), and a
-    reset needs the heartbeat back.
+    """estop_heartbeat_timeout 0.1 s: no message yet keeps it waiting.
+
+    False every period lets it run; silence for more than 0.1 s is a fault (within a period of it),
+    and a reset needs the heartbeat back.
     """
     h = harness({'estop_heartbeat_timeout': 0.1})
     h.tick(5)
@@ -412,11 +416,12 @@ class Recorder:
 
 def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
         ros_context: Any) -> None:
-    """The e-stop's own thread (SafetyThread, as run_node runs it): while a callback of
-    the main thread works for 0.8 s (a stand-in for a huge trajectory being converted and
-    checked), each e-stop press is answered with 0 V within two periods (20 ms).
-    Simulated time, held still: the loop watchdog only reports, so every 0 V is the
-    e-stop's. Five presses; the median and the worst latency are asserted.
+    """The e-stop's own thread (SafetyThread, as run_node runs it).
+
+    While a callback of the main thread works for 0.8 s (a stand-in for a huge trajectory being
+    converted and checked), each e-stop press is answered with 0 V within two periods (20 ms).
+    Simulated time, held still: the loop watchdog only reports, so every 0 V is the e-stop's. Five
+    presses; the median and the worst latency are asserted.
     """
     node = FunnelControllerNode(
         context=ros_context, controller_factory=lambda *a, **k: Double(),
@@ -563,8 +568,10 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
 
 def test_a_tick_late_by_more_than_stale_timeout_fails_safe_before_commanding(
         harness: Callable[..., ControllerHarness]) -> None:
-    """A stall (the process stopped for 0.3 s): the first tick after it is 0.3 s late on
-    the node's clock. It fails safe and says so, with no catch-up command.
+    """A stall (the process stopped for 0.3 s).
+
+    The first tick after it is 0.3 s late on the node's clock. It fails safe and says so, with no
+    catch-up command.
     """
     h = harness()
     h.tick(5)
@@ -582,8 +589,10 @@ def test_a_tick_late_by_more_than_stale_timeout_fails_safe_before_commanding(
 
 def test_no_clock_under_sim_time_is_an_error_not_ok(harness: Callable[..., ControllerHarness]
                                                     ) -> None:
-    """use_sim_time and /clock stops: after SIM_CLOCK_SILENCE_S of wall time the control
-    and timing statuses say ERROR (never OK while the loop is silent); /clock again: OK.
+    """use_sim_time and /clock stops.
+
+    After SIM_CLOCK_SILENCE_S of wall time the control and timing statuses say ERROR (never OK
+    while the loop is silent); /clock again: OK.
     """
     from exca_funnel_control.safety.loop_watchdog import SIM_CLOCK_SILENCE_S
     h = harness()
@@ -608,8 +617,9 @@ def test_use_sim_time_is_refused_at_run_time(harness: Callable[..., ControllerHa
 # ------------------------------------------------------------------ gains at run time
 def test_gains_changed_at_run_time_keep_the_learned_state_c1(
         harness: Callable[..., ControllerHarness]) -> None:
-    """C1: a new k1 keeps the network weights and the observer; a new NN input range resets
-    the weights and the log says so.
+    """C1: a new k1 keeps the network weights and the observer.
+
+    a new NN input range resets the weights and the log says so.
     """
     h = harness({'controller': 'C1'}, double=False)
     h.tick(5)
@@ -666,8 +676,10 @@ def test_gains_changed_at_run_time_keep_the_learned_state_pid(
 
 # ------------------------------------------------------------------ files and names
 def test_parameter_file_applies_under_a_namespace(tmp_path: Path) -> None:
-    """config/funnel_controller.yaml is keyed /**/funnel_controller; a copy with one value
-    changed, loaded with --params-file, reaches a controller under /excavator_1.
+    """config/funnel_controller.yaml is keyed /**/funnel_controller.
+
+    a copy with one value changed, loaded with --params-file, reaches a controller under
+    /excavator_1.
     """
     shipped = yaml.safe_load(config_path('funnel_controller.yaml').read_text())
     assert list(shipped) == ['/**/funnel_controller']
@@ -715,10 +727,11 @@ def test_diagnostics_are_named_by_node_and_task_with_the_hardware_id(ros_context
 
 def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[str, str],
                                                                tmp_path: Path) -> None:
-    """The attack of issue 17 (item 5) on the executable: the controller (PID, system
-    clock, stale_timeout 0.2 s, above this VM's scheduling gaps) fed at 200 Hz by the
-    test; SIGSTOP for 0.3 s while the samples keep coming, then SIGCONT. Every command
-    after the resume is 0 V, and the status says why (late or stalled loop).
+    """The attack of issue 17 (item 5) on the executable.
+
+    The controller (PID, system clock, stale_timeout 0.2 s, above this VM's scheduling gaps) fed at
+    200 Hz by the test; SIGSTOP for 0.3 s while the samples keep coming, then SIGCONT. Every
+    command after the resume is 0 V, and the status says why (late or stalled loop).
     """
     import os
     import signal

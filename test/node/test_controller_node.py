@@ -168,11 +168,12 @@ def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[.
 
 def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
         harness: Callable[..., Harness]) -> None:
-    """trigger: samples. A tick arms the step; it runs as soon as a /joint_states and a
-    /cylinder_pressures sample have both arrived after the tick, with those samples (so
-    the command follows them by the step time alone). A joint sample alone does not step;
-    samples at 200 Hz give one step per 10 ms tick, not two; with no samples after a tick
-    there is no step, and a stream that stops is judged stale by the ticks as in timer
+    """trigger: samples. A tick arms the step.
+
+    It runs as soon as a /joint_states and a /cylinder_pressures sample have both arrived after the
+    tick, with those samples (so the command follows them by the step time alone). A joint sample
+    alone does not step; samples at 200 Hz give one step per 10 ms tick, not two; with no samples
+    after a tick there is no step, and a stream that stops is judged stale by the ticks as in timer
     mode.
     """
     double = DoubleController()
@@ -222,9 +223,10 @@ def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
 @pytest.mark.parametrize('stamp_offset_s', [0.0, 0.5])
 def test_trajectory_is_interpolated_from_the_running_reference(
         harness: Callable[..., Harness], stamp_offset_s: float) -> None:
-    """Stamp zero starts on receipt, a later stamp at that time; the reference is the
-    quintic through the points, entered from the hold without a jump. (The measured
-    position stands still, so the real controllers would breach their funnels: a double
+    """Stamp zero starts on receipt, a later stamp at that time.
+
+    The reference is the quintic through the points, entered from the hold without a jump. (The
+    measured position stands still, so the real controllers would breach their funnels: a double
     that never breaches runs here.)
     """
     double = DoubleController(bound=10.0)
@@ -415,8 +417,9 @@ def test_funnel_breach_fails_safe_until_reset(harness: Callable[..., Harness]
 
 def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[..., Harness]
                                                               ) -> None:
-    """Another publisher on /valve_voltages (a second controller, a test tool): 0 V and
-    ERROR within COMMANDERS_CHECK_S and a period, reset refused while it is there, then
+    """Another publisher on /valve_voltages (a second controller, a test tool).
+
+    0 V and ERROR within COMMANDERS_CHECK_S and a period, reset refused while it is there, then
     recovery by the rule. Before any motion it keeps the node waiting.
     """
     from exca_funnel_control.ros.controller_node import COMMANDERS_CHECK_S
@@ -545,12 +548,13 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
 
 def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_clock(
         ros_context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The tick phase lock in the node (its logic: test_phase_lock.py). On the system
-    clock, driven by hand: the node's clock is the test's, the callbacks are called in
-    time order, and the ticks come as rcl times them (the next call moves by the period
-    in force when the timer is called). A 200 Hz stream whose samples arrive 0.5 ms after
-    the ticks: the node moves the tick once, by one period of 8 ms, gives the period back
-    at the next tick, and from then on the samples arrive mid-way between the ticks.
+    """The tick phase lock in the node (its logic: test_phase_lock.py).
+
+    On the system clock, driven by hand: the node's clock is the test's, the callbacks are called
+    in time order, and the ticks come as rcl times them (the next call moves by the period in force
+    when the timer is called). A 200 Hz stream whose samples arrive 0.5 ms after the ticks: the
+    node moves the tick once, by one period of 8 ms, gives the period back at the next tick, and
+    from then on the samples arrive mid-way between the ticks.
     """
     import exca_funnel_control.ros.controller_node as cn
     clock = {'t': 0.0}
@@ -689,9 +693,10 @@ def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
 
 
 def test_a_measured_deadband_is_compensated_with_the_commissioned_gains(ros_context: Any) -> None:
-    """measured_deadband_V >= 0: the controller compensates it, its gains default to
-    COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative (the
-    default): the machine file's deadband and the usual defaults.
+    """measured_deadband_V >= 0: the controller compensates it.
+
+    Its gains default to COMMISSIONED_GAINS and a gains.* parameter still overrides them; negative
+    (the default): the machine file's deadband and the usual defaults.
     """
     # one node at a time: two nodes of one name in a process share one /rosout publisher,
     # and destroying either leaves the other's logs (and later nodes') unpublished
@@ -750,7 +755,7 @@ def _yaml_value(v: Any) -> str:
 
 
 def c2_line() -> str:
-    """The line of config/funnel_controller.yaml that lists C2's own defaults."""
+    """Return the line of config/funnel_controller.yaml that lists C2's own defaults."""
     c1, c2 = default_gains('C1'), default_gains('C2')
     own = [f.name for f in dataclasses.fields(c1)
            if f.name not in FIXED_GAINS and getattr(c1, f.name) != getattr(c2, f.name)]
@@ -759,8 +764,9 @@ def c2_line() -> str:
 
 
 def gains_block(kind: str) -> list[str]:
-    """The commented ``gains:`` block config/funnel_controller.yaml shows for ``kind``:
-    one line per declared field, its default, unit and description.
+    """Return the commented ``gains:`` block config/funnel_controller.yaml shows for ``kind``.
+
+    One line per declared field, its default, unit and description.
     """
     gains = default_gains(kind)
     rows = []

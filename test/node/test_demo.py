@@ -69,7 +69,7 @@ def _stamp(msg: Any) -> float:
 
 @pytest.fixture
 def own_domain(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> int:
-    """A ROS domain of this test's own for the demo (it reads ROS_DOMAIN_ID)."""
+    """Return a ROS domain of this test's own for the demo (it reads ROS_DOMAIN_ID)."""
     monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
     return int(ros_env['ROS_DOMAIN_ID'])
 

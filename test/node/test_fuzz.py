@@ -115,7 +115,7 @@ def fuzz_settings(max_examples: int) -> settings:
 
 @pytest.fixture(scope='module')
 def context() -> Iterator[Any]:
-    """A private rclpy context for the whole module (nodes are made per example)."""
+    """Yield a private rclpy context for the whole module (nodes are made per example)."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
@@ -126,9 +126,11 @@ def context() -> Iterator[Any]:
 
 @pytest.fixture(scope='module', autouse=True)
 def machine_loaded_once() -> Iterator[None]:
-    """Nodes are built per example: parse config/excavator.yaml once, not every time
-    (pure-Python YAML is most of a node's start-up; Machine is frozen, so sharing it
-    changes nothing). Parameter handling has its own tests.
+    """Nodes are built per example.
+
+    Parse config/excavator.yaml once, not every time (pure-Python YAML is most of a node's
+    start-up; Machine is frozen, so sharing it changes nothing). Parameter handling has its own
+    tests.
     """
     cached = functools.lru_cache(maxsize=None)(load_machine)
     with pytest.MonkeyPatch.context() as mp:
@@ -180,7 +182,7 @@ def plausible(centre: float, width: float) -> st.SearchStrategy[float]:
 
 
 def value_for(name: str) -> st.SearchStrategy[float]:
-    """A position for ``name``: mostly near Q0 for a known joint, else anything."""
+    """Return a position for ``name``: mostly near Q0 for a known joint, else anything."""
     if name in JOINT_NAMES:
         near = plausible(float(Q0[JOINT_NAMES.index(name)]), 0.02)
         return st.one_of(near, near, near, any_float)        # 3 : 1
@@ -219,9 +221,10 @@ def joint_states(draw: st.DrawFn) -> JointState:
 
 
 def joint_state_is_valid(msg: JointState) -> bool:
-    """The contract's rule, written independently of ros.common: every required name
-    exactly once, no repeated name, one position per name, velocity empty or one per name,
-    the three joints' values finite.
+    """Return the contract's rule, written independently of ros.common.
+
+    Every required name exactly once, no repeated name, one position per name, velocity empty or
+    one per name, the three joints' values finite.
     """
     names = list(msg.name)
     if len(set(names)) != len(names) or any(n not in names for n in JOINT_NAMES):
@@ -282,7 +285,7 @@ def trajectories(draw: st.DrawFn) -> JointTrajectory:
 
 
 def trajectory_is_surely_invalid(msg: JointTrajectory) -> bool:
-    """A few of the contract's rejection rules, enough to classify most random messages."""
+    """Return a few of the contract's rejection rules, enough to classify most random messages."""
     names = list(msg.joint_names)
     if sorted(names) != sorted(JOINT_NAMES) or not msg.points:
         return True
@@ -336,9 +339,10 @@ class DirectController:
         self.set_clock(self.t)
 
     def _guarded(self, callback: Callable[..., Any]) -> Callable[..., Any]:
-        """The callback as the executor calls it; marks the commands it published while
-        the node reported ERROR before and after (a reset or a new trajectory clears a
-        fault in one callback and reports OK after its first command).
+        """Return the callback as the executor calls it.
+
+        Marks the commands it published while the node reported ERROR before and after (a reset or
+        a new trajectory clears a fault in one callback and reports OK after its first command).
         """
         def call(*args: Any) -> Any:
             n = len(self.commands)
@@ -355,8 +359,9 @@ class DirectController:
         self.in_fault.append(self.level == Level.ERROR)
 
     def _record_status(self, msg: DiagnosticArray) -> None:
-        """The control task's status ('funnel_controller: control'), with the values of
-        every task the message carries.
+        """The control task's status ('funnel_controller: control').
+
+        With the values of every task the message carries.
         """
         s = _only([s for s in msg.status if status_source(s.name)[1] == 'control'],
                   'control status')
@@ -411,10 +416,11 @@ class DirectController:
 
     def assert_recovers(self) -> None:
         """Valid inputs, e-stop released and ~/reset: RUNNING again with a finite command.
-        After a rejected sample ~/reset needs monitor.reset_valid_samples (3) valid ones in
-        a row; a valid pose far from the last accepted one (the first sample ever was
-        elsewhere) is first taken as the new reference after monitor.pose_confirm_samples
-        (3) agreeing ones: so six periods of valid inputs come first.
+
+        After a rejected sample ~/reset needs monitor.reset_valid_samples (3) valid ones in a row;
+        a valid pose far from the last accepted one (the first sample ever was elsewhere) is first
+        taken as the new reference after monitor.pose_confirm_samples (3) agreeing ones: so six
+        periods of valid inputs come first.
         """
         self.on_estop(Bool(data=False))
         self.tick(6)
@@ -594,9 +600,10 @@ EVENTS = st.one_of(
 def test_random_event_sequences_never_move_on_bad_data(
         controller: Callable[..., DirectController], count: Callable[[], None],
         events: list[tuple[str, Any]], start: bool, trigger: str) -> None:
-    """Any interleaving of inputs, ticks, bursts, e-stops and clock jumps; from WAITING
-    (``start`` False) or from RUNNING; with either step trigger (samples: the step runs
-    inside the /joint_states or /cylinder_pressures callback).
+    """Any interleaving of inputs, ticks, bursts, e-stops and clock jumps.
+
+    From WAITING (``start`` False) or from RUNNING; with either step trigger (samples: the step
+    runs inside the /joint_states or /cylinder_pressures callback).
     """
     count()
     c = controller(trigger=trigger)
@@ -974,9 +981,10 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
 
 def test_a_flood_of_bad_messages_publishes_one_zero_command_not_one_each(
         controller: Callable[..., DirectController]) -> None:
-    """The first bad message fails safe at once (0 V); the next 50, already in FAULT,
-    publish nothing more; the ticks then keep 0 V at rate_hz. An e-stop press publishes
-    0 V at once even in FAULT.
+    """The first bad message fails safe at once (0 V).
+
+    The next 50, already in FAULT, publish nothing more; the ticks then keep 0 V at rate_hz. An
+    e-stop press publishes 0 V at once even in FAULT.
     """
     c = controller()
     c.run()

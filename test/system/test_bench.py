@@ -94,8 +94,10 @@ def test_soak_one_pass_writes_summary_and_figure(tmp_path: Path) -> None:
 
 
 def test_soak_commissioned_measures_the_deadband_first(tmp_path: Path) -> None:
-    """--commissioned: the summary names the estimate, which is the ramp test's on the
-    soak's plant (seed 0), and the pass differs from the uncommissioned one.
+    """--commissioned: the summary names the estimate.
+
+    Which is the ramp test's on the soak's plant (seed 0), and the pass differs from the
+    uncommissioned one.
     """
     from exca_funnel_control.evaluation.deadband_id import measured_deadband
     out = tmp_path / 'soak.json'

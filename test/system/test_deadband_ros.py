@@ -67,9 +67,10 @@ def plant(ros_env: dict[str, str], tmp_path: Path) -> Iterator[int]:
 
 
 class Peer:
-    """A node in the plant's domain, spun in a thread: records /valve_voltages, can
-    publish an emergency stop (on ``estop_topic``, with ``estop_qos``) and
-    /valve_voltages itself.
+    """A node in the plant's domain, spun in a thread.
+
+    Records /valve_voltages, can publish an emergency stop (on ``estop_topic``, with ``estop_qos``)
+    and /valve_voltages itself.
     """
 
     def __init__(self, domain_id: int, estop_qos: Any = RELIABLE_QOS,

@@ -284,8 +284,9 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
 
 def test_gains_reach_the_controller_are_recorded_and_bind_the_campaign(tmp_path: Path,
                                                                        capsys) -> None:
-    """--gains: every run's controller takes them (its errors change), each record and the
-    summary name them, and the campaign resumes only with the same ones.
+    """--gains: every run's controller takes them (its errors change).
+
+    Each record and the summary name them, and the campaign resumes only with the same ones.
     """
     args = ['campaign', '--plants', '2', '--controllers', 'C1', '--duration', '0.5',
             '--jobs', '1', '--no-progress']
@@ -451,8 +452,9 @@ def test_a_wide_campaign_says_its_set_and_keeps_the_sets_apart(tmp_path: Path,
 
 def test_a_commissioned_wide_campaign_measures_each_plants_deadband(tmp_path: Path,
                                                                    capsys) -> None:
-    """The ramp test runs on the drawn plant itself (its effects, sensors, bridge): the
-    estimate is near the mean of its three drawn per-valve deadbands.
+    """The ramp test runs on the drawn plant itself (its effects, sensors, bridge).
+
+    The estimate is near the mean of its three drawn per-valve deadbands.
     """
     out = tmp_path / 'cw'
     assert exca_eval(['campaign', '--plants', '1', '--controllers', 'PID', '--duration', '0.2',
@@ -480,8 +482,9 @@ def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:
 
 
 def test_docs_campaign_tables_are_the_codes() -> None:
-    """docs/campaign.md's tables of ranges and plants are generated from the code: the
-    wide envelope, the legacy envelope and its valve draws, and the corner plants.
+    """docs/campaign.md's tables of ranges and plants are generated from the code.
+
+    The wide envelope, the legacy envelope and its valve draws, and the corner plants.
     """
     from exca_plant_sim.corners import corners_markdown
     doc = (Path(__file__).resolve().parents[2] / 'docs' / 'campaign.md').read_text(

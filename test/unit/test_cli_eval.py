@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``exca_eval run`` / ``compare`` / ``seeds`` and the report module: CLI contract, file
-formats, and values computed from a hand-built trace or hand-built metrics objects.
+"""``exca_eval run`` / ``compare`` / ``seeds`` and the report module.
+
+CLI contract, file formats, and values computed from a hand-built trace or hand-built metrics
+objects.
 
 Nothing here judges controller quality (the closed-loop tests do): the runs are short
 (--duration 2 or less) and only their bookkeeping is checked.
@@ -283,8 +285,10 @@ def test_help_gives_every_option_with_units(command: str, capsys) -> None:
 
 def test_run_with_latency_and_faults_records_them_and_the_controller_sees_them(
         tmp_path: Path) -> None:
-    """--sensor-latency and --faults reach the in-process loop: the stamps the controller
-    predicts by (a clock 20 ms behind) change its run; the metrics name both.
+    """--sensor-latency and --faults reach the in-process loop.
+
+    The stamps the controller predicts by (a clock 20 ms behind) change its run; the metrics name
+    both.
     """
     faults = tmp_path / 'behind.yaml'
     faults.write_text('name: behind\nfaults:\n  - {kind: clock_offset, offset_s: -0.02}\n')
@@ -488,8 +492,10 @@ def test_every_option_is_read_by_some_handler() -> None:
 
 
 def test_shared_options_have_one_text_and_one_default() -> None:
-    """--commissioned, --jobs, --controllers: declared once (options.py), so every
-    subcommand that has one says the same, save for where the ramp test runs.
+    """--commissioned, --jobs, --controllers.
+
+    Declared once (options.py), so every subcommand that has one says the same, save for where the
+    ramp test runs.
     """
     seen: dict[str, dict] = {'--commissioned': {}, '--jobs': {}, '--controllers': {}}
     for name, p in _subparsers().items():

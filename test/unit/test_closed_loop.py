@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Closed-loop tests: each controller against the plant simulator, with sensor noise and a
-plant that is not the controller's model (closed_loop.PLANT_DEVIATION).
+"""Closed-loop tests: each controller against the plant simulator.
+
+With sensor noise and a plant that is not the controller's model (closed_loop.PLANT_DEVIATION).
 
 One 14 s run per controller and scenario (one leveling pass plus the first stroke of the
 next, so both sandbags and the step disturbance are inside), shared by the tests below.
@@ -57,11 +58,12 @@ def test_c1_keeps_the_tracking_error_inside_its_funnel(scenario: str) -> None:
 
 @pytest.mark.parametrize('plant', ['symmetric_valve', 'emulator', 'late_sensors'])
 def test_c1_holds_on_plants_that_are_not_its_model(plant: str) -> None:
-    """Corner plants of config/plants/corners.yaml that the controller's model does not
-    describe: a symmetric spool (the arm's cap side cavitates as it crowds), the emulator
-    of the independent bench (symmetric spool, 100 Hz I/O, softer oil, weaker and slower
-    valve, more friction, 30 kg), 20 ms of sensor latency. With the gains of before the
-    gain rule C1 diverged on the first two within 1-3.3 s (docs/campaign.md).
+    """Corner plants of config/plants/corners.yaml that the controller's model does not describe.
+
+    a symmetric spool (the arm's cap side cavitates as it crowds), the emulator of the independent
+    bench (symmetric spool, 100 Hz I/O, softer oil, weaker and slower valve, more friction, 30 kg),
+    20 ms of sensor latency. With the gains of before the gain rule C1 diverged on the first two
+    within 1-3.3 s (docs/campaign.md).
     """
     record, trace = evaluate('C1', 'step', seed=3, duration_s=DURATION_S, plant=plant)
     assert record['funnel_breaches'] == 0 and trace.breaches == 0, trace.first_breach
@@ -90,9 +92,10 @@ def test_the_step_disturbance_is_rejected_by_c1() -> None:
 
 @pytest.mark.parametrize('plant', [194, 99])
 def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(plant: int) -> None:
-    """Legacy campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0: C1
-    follows the first out-stroke inside its funnel, with the samples predicted over their
-    age and without; the prediction takes the arm's error down by a third or more.
+    """Legacy campaign plants 194 (5.1 ms of sensor latency) and 99 (9.7 ms), seed 0.
+
+    C1 follows the first out-stroke inside its funnel, with the samples predicted over their age
+    and without; the prediction takes the arm's error down by a third or more.
     """
     from exca_funnel_control.evaluation import campaign
 
@@ -127,10 +130,11 @@ def run_commissioned(controller: str) -> dict:
 
 
 def test_commissioned_c1_stays_in_its_funnel_on_the_sandbag_run() -> None:
-    """The paper's bench test (30 kg sandbags, sensor noise) with the deadband measured
-    first: C1 inside its funnel, its boom and arm no worse than uncommissioned, and its
-    boom below C3's (docs/results.md; the paper's 0.17 / 0.33 deg bars are not met at the
-    gains of the rule: README, "Known limits").
+    """The paper's bench test (30 kg sandbags, sensor noise) with the deadband measured first.
+
+    C1 inside its funnel, its boom and arm no worse than uncommissioned, and its boom below C3's
+    (docs/results.md; the paper's 0.17 / 0.33 deg bars are not met at the gains of the rule:
+    README, "Known limits").
     """
     c1 = run_commissioned('C1')
     assert c1['funnel_breaches'] == 0

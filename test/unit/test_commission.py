@@ -23,8 +23,9 @@ P_REST = [6.0e6, 2.0e6, 1.0e6, 6.0e6, 2.0e6, 5.0e6]
 
 
 class ToyJoints:
-    """Three joints moving at ``gain`` rad/s per V past a 0.1 V deadband, with constant
-    pressures (the state machine's rules do not need physics).
+    """Three joints moving at ``gain`` rad/s per V past a 0.1 V deadband.
+
+    With constant pressures (the state machine's rules do not need physics).
     """
 
     def __init__(self, gain: float = 0.4, drift: float = 0.0) -> None:

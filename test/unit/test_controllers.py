@@ -142,8 +142,10 @@ def make_net(gamma: float, sigma: float, w_max: float = 1e9) -> RBFNetworks:
 
 
 def test_rbf_sigma_law_discretized_is_stable_at_the_papers_rates() -> None:
-    """H Gamma sigma = 0.01 * 600 * 6 = 36: the implicit leak converges to the fixed point
-    rho z X / sigma instead of blowing up as explicit Euler would.
+    """H Gamma sigma = 0.01 * 600 * 6 = 36.
+
+    The implicit leak converges to the fixed point rho z X / sigma instead of blowing up as
+    explicit Euler would.
     """
     net = make_net(600.0, 6.0)
     x = np.array([[0.2, 0.1]] * 3)
@@ -355,8 +357,9 @@ def test_the_state_is_predicted_over_the_samples_age() -> None:
                                                  (0.006, 0.0, 0.0)])
 def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
                                                     same_as: float) -> None:
-    """An age beyond sample_age_max_s counts as the cap; a stamp from the future (negative
-    age), or a cap of 0, leaves the sample as it is.
+    """An age beyond sample_age_max_s counts as the cap.
+
+    a stamp from the future (negative age), or a cap of 0, leaves the sample as it is.
     """
     got = _aged_runs(age, sample_age_max_s=max_s)[1]
     want = _aged_runs(same_as, sample_age_max_s=max_s)[1]

@@ -36,7 +36,7 @@ def python_files() -> tuple[str, ...]:
 
 
 def prose(path: Path) -> str:
-    """The page without its fenced code blocks (commands, not links)."""
+    """Return the page without its fenced code blocks (commands, not links)."""
     return re.sub(r'^```.*?^```', '', path.read_text(encoding='utf-8'), flags=re.M | re.S)
 
 

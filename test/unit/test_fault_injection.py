@@ -244,8 +244,9 @@ def test_payload_adds_to_the_scenario_and_restart_jumps_once(plant: ExcavatorPla
 
 # ------------------------------------------------------------------ the supervised loop
 class PDouble:
-    """u = -kp d (q - q_ref), d the joints' direction: a deterministic stand-in controller;
-    reports a funnel breach once |e1| >= bound.
+    """u = -kp d (q - q_ref), d the joints' direction: a deterministic stand-in controller.
+
+    Reports a funnel breach once |e1| >= bound.
     """
 
     name = 'p_double'
@@ -270,10 +271,11 @@ class PDouble:
 
 
 class Supervised:
-    """``funnel_controller``'s fail-safe in the in-process loop: the monitor's rules on every
-    message that arrives (NaN, implausible, stale, frozen, late), the valve watchdog and
-    funnel breaches on every step, the first fault latched, 0 V from then on. It wraps a
-    :class:`FaultInjector` and has its ``state``/``measurement``/``command`` methods.
+    """``funnel_controller``'s fail-safe in the in-process loop.
+
+    The monitor's rules on every message that arrives (NaN, implausible, stale, frozen, late), the
+    valve watchdog and funnel breaches on every step, the first fault latched, 0 V from then on. It
+    wraps a :class:`FaultInjector` and has its ``state``/``measurement``/``command`` methods.
     """
 
     def __init__(self, inj: FaultInjector, controller: PDouble,
@@ -444,8 +446,10 @@ def test_loop_fault_is_detected_zero_volts_in_time_and_latched(name: str) -> Non
 
 
 def test_what_no_rule_sees_pressure_offset_in_range_and_a_light_payload() -> None:
-    """Documented gaps (docs/faults.md): an in-range offset of +1 MPa and a 30 kg sandbag
-    leave every rule silent; the double holds on (0.03 rad "funnel" not reached).
+    """Documented gaps (docs/faults.md).
+
+    An in-range offset of +1 MPa and a 30 kg sandbag leave every rule silent; the double holds on
+    (0.03 rad "funnel" not reached).
     """
     for fault in ({'kind': 'pressure_offset', 'pressure': 'boom_cap', 'offset_Pa': 1e6},
                   {'kind': 'payload', 'mass_kg': 30.0}):

@@ -48,7 +48,7 @@ def modules() -> dict[str, Path]:
 
 
 def imports(name: str, path: Path, known: dict[str, Path]) -> list[tuple[str, str]]:
-    """(imported module, imported name or '') for every import of the two packages."""
+    """Return (imported module, imported name or '') for every import of the two packages."""
     package = name if path.name == '__init__.py' else name.rpartition('.')[0]
     out = []
     for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The control loop's rules (safety/loop_watchdog.py, pure): the watchdog's verdicts and the
-late-tick rule, as tables; no rclpy (the module imports none).
+"""The control loop's rules (safety/loop_watchdog.py, pure).
+
+The watchdog's verdicts and the late-tick rule, as tables; no rclpy (the module imports none).
 """
 from __future__ import annotations
 

@@ -54,9 +54,10 @@ def test_v_returns_after_the_step_disturbance() -> None:
 
 
 def test_v_comes_back_below_its_bound() -> None:
-    """Bound B: the largest V of the undisturbed run (a measured theta/psi). In the
-    disturbed run V never stays above B for more than 1 s, and ten steps after a step
-    with V > B it is lower in most cases.
+    """Bound B: the largest V of the undisturbed run (a measured theta/psi).
+
+    In the disturbed run V never stays above B for more than 1 s, and ten steps after a step with V
+    > B it is lower in most cases.
 
     The proof's claim is stronger, that V falls at every instant above the bound. Measured
     here it falls in 49 % of them with the default gains (83 % with the earlier, stiffer

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The controller's plausibility rules and valve watchdog (exca_funnel_control.safety.monitor):
-pure unit tests, hand values, no ROS.
+"""The controller's plausibility rules and valve watchdog (exca_funnel_control.safety.monitor).
+
+Pure unit tests, hand values, no ROS.
 """
 from __future__ import annotations
 
@@ -126,10 +127,11 @@ def test_joint_check_repeat_is_not_fresh_and_a_jump_is_implausible() -> None:
 
 
 def test_joint_check_a_rejected_sample_never_becomes_the_reference() -> None:
-    """Finding 1 of issue 17 (the rule): a sample stamped far ahead, then a real-time
-    sample 0.08 rad off. Before, the bogus sample was the jump's reference and |dt| huge,
-    so the jump passed. Judged on arrival, the bogus stamp is rejected, and the jump is
-    judged against the last accepted sample.
+    """Finding 1 of issue 17 (the rule).
+
+    a sample stamped far ahead, then a real-time sample 0.08 rad off. Before, the bogus sample was
+    the jump's reference and |dt| huge, so the jump passed. Judged on arrival, the bogus stamp is
+    rejected, and the jump is judged against the last accepted sample.
     """
     c = JointStateCheck(S, Q_LO, Q_HI)
     assert c.check(10.000, Q0, rx_s=10.002, age_limit_s=T) is True
@@ -177,8 +179,9 @@ def test_joint_check_rejects_impossible_velocities(qd: list[float], shown: str) 
 
 
 def test_joint_check_a_new_pose_is_confirmed_by_samples_that_agree() -> None:
-    """A plant restart: the first samples at the new pose are rejected; once
-    pose_confirm_samples (3) consecutive ones agree, the pose is the reference again.
+    """A plant restart: the first samples at the new pose are rejected.
+
+    Once pose_confirm_samples (3) consecutive ones agree, the pose is the reference again.
     """
     c = JointStateCheck(S, Q_LO, Q_HI)
     c.check(1.000, Q0)
@@ -313,7 +316,7 @@ def test_a_dead_or_stuck_transducer_trips_the_pressure_rules() -> None:
 
 
 def _faults_md_thresholds() -> dict[str, str]:
-    """The `monitor.*` rows of docs/faults.md's parameter table: name -> default text."""
+    """Return the `monitor.*` rows of docs/faults.md's parameter table: name -> default text."""
     text = (Path(__file__).resolve().parents[2] / 'docs' / 'faults.md').read_text()
     table = text[text.index('## Controller parameters'):]
     rows = {}
@@ -333,8 +336,9 @@ def _numbers(text: str) -> list[float]:
 
 
 def test_faults_md_states_the_monitor_defaults() -> None:
-    """docs/faults.md and MonitorSettings agree: every field has a row, and the row's
-    default is the field's (units MPa, kPa and ms converted).
+    """docs/faults.md and MonitorSettings agree.
+
+    Every field has a row, and the row's default is the field's (units MPa, kPa and ms converted).
     """
     import dataclasses
     rows = _faults_md_thresholds()

@@ -20,8 +20,9 @@ TRANSPORT = 0.4e-3     # s, stamp to the pair's arrival at the node
 
 def run(rate_hz: float, ticks: int = 3000, lock: bool = True, phase: float = 0.0013,
         noise_s: float = 0.0) -> tuple[TickPhaseLock, np.ndarray, np.ndarray]:
-    """Delays tick -> step (s) and the steps' times, over ``ticks`` ticks; ``noise_s``:
-    the spread of the node's own delays (executor wake-ups) on both times it reads.
+    """Delays tick -> step (s) and the steps' times, over ``ticks`` ticks.
+
+    ``noise_s``: the spread of the node's own delays (executor wake-ups) on both times it reads.
     """
     rng = np.random.default_rng(1)
     pl = TickPhaseLock(PERIOD)
@@ -71,8 +72,10 @@ def test_the_tick_stays_between_two_samples_and_the_steps_follow_the_stream(
 
 
 def test_the_node_s_own_delays_do_not_make_the_lock_hunt() -> None:
-    """Executor wake-ups of up to 1 ms on the times the node reads: the tick still keeps
-    off the samples, and it moves about as often as the drift needs, not at every step.
+    """Executor wake-ups of up to 1 ms on the times the node reads.
+
+    The tick still keeps off the samples, and it moves about as often as the drift needs, not at
+    every step.
     """
     pl, delays, steps = run(199.8, noise_s=1e-3)
     interval = 1.0 / 199.8

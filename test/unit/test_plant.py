@@ -109,8 +109,9 @@ STATIC_EFFECTS = PlantEffects(rod_edge_ratio=1.0, edge_gain_PA=(1.2, 0.8, 1.0),
 
 @pytest.mark.parametrize('effects', [None, STATIC_EFFECTS], ids=['model', 'effects'])
 def test_step_converges_to_rk4_of_derivatives(effects: PlantEffects | None) -> None:
-    """The substepped scheme against a fine RK4 of derivatives(), over 0.3 s of motion;
-    also (0.1 s) with the plant effects that derivatives() holds (the effects loop).
+    """The substepped scheme against a fine RK4 of derivatives(), over 0.3 s of motion.
+
+    Also (0.1 s) with the plant effects that derivatives() holds (the effects loop).
     """
     plant = ExcavatorPlant(effects=effects)
     u = np.array([1.5, -1.0, 2.0])

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Plant effects (exca_plant_sim.effects): off by default, each one acting as stated, the
-fast effects loop held to its reference, the bridge's hold, the sensors' installation
-errors and the corner plants' file.
+"""Plant effects (exca_plant_sim.effects).
+
+Off by default, each one acting as stated, the fast effects loop held to its reference, the
+bridge's hold, the sensors' installation errors and the corner plants' file.
 """
 from __future__ import annotations
 
@@ -92,8 +93,9 @@ ONE_AT_A_TIME = [
 
 @pytest.mark.parametrize('fx', ONE_AT_A_TIME, ids=lambda fx: next(iter(fx.changed())))
 def test_each_effect_alone_equals_its_reference_also_on_the_stops(fx: PlantEffects) -> None:
-    """Each effect alone (the loop's other branches), under a moving command, then with
-    every cylinder driven into its stop (the implicit stop step of the effects loop).
+    """Each effect alone (the loop's other branches), under a moving command.
+
+    Then with every cylinder driven into its stop (the implicit stop step of the effects loop).
     """
     fast, ref = ExcavatorPlant(effects=fx), ExcavatorPlant(effects=fx)
     assert fast._fx_loop
@@ -279,9 +281,10 @@ def test_every_corner_plant_loads_and_runs_a_moment() -> None:
 
 
 def test_hydraulic_modes_are_the_frequencies_the_arm_rings_at() -> None:
-    """Valves closed, no friction or leakage: each mode shape, given as a small velocity,
-    rings at its predicted frequency (within 1 %); softer oil lowers the one-joint
-    frequencies by exactly sqrt(0.6).
+    """Valves closed, no friction or leakage.
+
+    Each mode shape, given as a small velocity, rings at its predicted frequency (within 1 %);
+    softer oil lowers the one-joint frequencies by exactly sqrt(0.6).
     """
     from exca_funnel_control.model.params import PlantDeviation
     from exca_funnel_control.reference.leveling import LevelingPass

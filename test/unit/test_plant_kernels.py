@@ -85,9 +85,11 @@ def _plants() -> list[tuple[str, ExcavatorPlant]]:
 
 def _record(monkeypatch: pytest.MonkeyPatch,
             plants: list[tuple[str, ExcavatorPlant]]) -> tuple[dict, dict]:
-    """Every kernel call of the closed loops: the inputs (``name/argj`` stacked over the
-    calls; a plant's fixed data as an index into ``fixed/k``) and the compiled results
-    (``name/result``, ``name/outj`` the array arguments after the call).
+    """Every kernel call of the closed loops.
+
+    The inputs (``name/argj`` stacked over the calls; a plant's fixed data as an index into
+    ``fixed/k``) and the compiled results (``name/result``, ``name/outj`` the array arguments after
+    the call).
     """
     calls: dict[str, list] = {name: [] for name in KERNELS}
     seen: dict[str, list] = {name: [] for name in KERNELS}
@@ -176,8 +178,9 @@ def test_the_loops_call_every_kernel_and_branch(recorded: tuple[dict, dict]) -> 
 
 
 def test_compiled_kernels_equal_their_uncompiled_source(recorded: tuple[dict, dict]) -> None:
-    """Every recorded call: the result and every array argument after it, compiled and
-    plain, within 1e-12 relative (0 exactly where the plain value is 0).
+    """Every recorded call: the result and every array argument after it, compiled and plain.
+
+    Within 1e-12 relative (0 exactly where the plain value is 0).
     """
     rec, plain = recorded
     compared = worst = 0
@@ -195,8 +198,9 @@ def test_compiled_kernels_equal_their_uncompiled_source(recorded: tuple[dict, di
 
 def test_warm_up_compiles_every_signature_the_plant_uses(
         plants: list[tuple[str, ExcavatorPlant]]) -> None:
-    """After a plant has run, no kernel holds a second compiled signature: the warm-up
-    types are the plant's, so no step compiles.
+    """After a plant has run, no kernel holds a second compiled signature.
+
+    The warm-up types are the plant's, so no step compiles.
     """
     if not hasattr(kernels.hydraulics, 'py_func'):
         pytest.skip('numba is off in this process (NUMBA_DISABLE_JIT)')

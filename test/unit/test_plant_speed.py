@@ -164,9 +164,10 @@ def eventful_plant(tabulated: bool) -> ExcavatorPlant:
 
 @pytest.mark.parametrize('tabulated', [False, True])
 def test_fast_step_equals_the_reference_step(tabulated: bool) -> None:
-    """From the same state, step() and the plain _reference_step agree to rounding: in
-    free motion, through the events, and with the joints slammed into their stops
-    (there the 3x3 solve differs from LAPACK's in the last bits).
+    """From the same state, step() and the plain _reference_step agree to rounding.
+
+    In free motion, through the events, and with the joints slammed into their stops (there the 3x3
+    solve differs from LAPACK's in the last bits).
     """
     fast, ref = eventful_plant(tabulated), eventful_plant(tabulated)
     x = fast.equilibrium(Q0)

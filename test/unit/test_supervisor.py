@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The controller's Supervisor as a table: (state, event) -> new state, answer; the latch
-rule; no rclpy.
+"""The controller's Supervisor as a table: (state, event) -> new state, answer; the latch rule.
+
+No rclpy.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ INVALID: Callable[[], str | None] = lambda: STALE       # noqa: E731
 
 
 def make(start: str) -> Supervisor:
-    """A supervisor brought to ``start`` through its events."""
+    """Return a supervisor brought to ``start`` through its events."""
     s = Supervisor()
     if start == 'UNCONFIGURED':
         return s

@@ -96,8 +96,9 @@ def test_derivatives_match_finite_differences(seed: int, given_derivatives: bool
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
 def test_sample_evaluates_the_segment_quintics_exactly(seed: int) -> None:
-    """sample() runs joint by joint on floats (the node's latency path); it must give the
-    quintic of each segment's coefficient array, evaluated as arrays, bit for bit.
+    """sample() runs joint by joint on floats (the node's latency path).
+
+    It must give the quintic of each segment's coefficient array, evaluated as arrays, bit for bit.
     """
     traj = _random_trajectory(seed, given_derivatives=True)
     knots = traj._t
@@ -146,8 +147,10 @@ def test_a_reversal_between_sparse_waypoints_rounds_off_by_little() -> None:
 ])
 def test_dense_positions_reproduce_a_smooth_path_and_its_derivatives(
         spacing_s: float, tol_v: float, tol_a: float, tol_j: float) -> None:
-    """A sine given by positions only: the filled-in derivatives are those of the sine
-    (velocity, acceleration and jerk amplitudes 0.4, 0.8 and 1.6).
+    """A sine given by positions only.
+
+    The filled-in derivatives are those of the sine (velocity, acceleration and jerk amplitudes
+    0.4, 0.8 and 1.6).
     """
     w, amp = 2.0, 0.2       # rad/s, rad
     times = np.arange(0.0, 4.0 + 1e-9, spacing_s)
@@ -286,7 +289,7 @@ def test_imports_without_rclpy() -> None:
 
 # ------------------------------------------------------------------ limits (issue 17)
 def _limits(**overrides: object) -> TrajectoryLimits:
-    """The node's limits: MonitorSettings' defaults on the packaged machine's range."""
+    """Return the node's limits: MonitorSettings' defaults on the packaged machine's range."""
     from exca_funnel_control.safety.monitor import MonitorSettings
     return MonitorSettings(**overrides).trajectory_limits(Q_LOWER, Q_UPPER)
 
@@ -303,8 +306,9 @@ def _dense_extremes(traj: WaypointTrajectory, n: int = 4001) -> tuple[np.ndarray
 
 def test_a_far_away_point_whose_blend_leaves_the_limits_is_rejected_with_the_reason(
         ) -> None:
-    """Finding 3: one point at home, 1e9 s away (or stamped in 2038), entered while the
-    arm moves: the blend carries the running speed and acceleration for ever.
+    """Finding 3: one point at home, 1e9 s away (or stamped in 2038), entered while the arm moves.
+
+    The blend carries the running speed and acceleration for ever.
     """
     moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
                        qddd=np.zeros(3))
