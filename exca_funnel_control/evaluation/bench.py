@@ -323,8 +323,9 @@ def _pick_domain_id() -> int:
 
 def dds_latency(duration_s: float, controller: str = 'C1', domain_id: int | None = None,
                 startup_timeout_s: float = 60.0, trigger: str = 'timer') -> dict[str, Any]:
-    """Sensor-to-command latency and period jitter of a funnel_controller subprocess
-    running with the given ``trigger`` parameter (timer or samples).
+    """Measure the sensor-to-command latency and period jitter of a funnel_controller subprocess.
+
+    It runs with the given ``trigger`` parameter (timer or samples).
 
     See the module docstring for the definitions. Raises RuntimeError if the controller
     does not start or leaves RUNNING during the measurement.

@@ -42,8 +42,9 @@ Output (``--out`` DIR):
   ``params`` (the draws above plus ``noise_seed``, the integer seed of the sensor
   generator), ``deviation`` (the :class:`~exca_funnel_control.model.params.PlantDeviation` the
   plant ran with), ``sensors`` (its :class:`~exca_plant_sim.sensors.SensorSettings`),
-  ``metrics`` (the object of :func:`~exca_funnel_control.evaluation.metrics.metrics_record`, scenario
-  ``"campaign"``, seed = ``noise_seed``; null if the run raised), ``error`` (null, or
+  ``metrics`` (the object of
+  :func:`~exca_funnel_control.evaluation.metrics.metrics_record`, scenario ``"campaign"``,
+  seed = ``noise_seed``; null if the run raised), ``error`` (null, or
   ``"ExceptionType: message"`` if the run raised) and ``wall_s`` [s] (the whole run with
   its set-up). Non-finite numbers are written as null. An existing file is resumed: runs
   already in it are skipped (it must come from the same seed and duration).
@@ -268,8 +269,9 @@ ENVELOPES = ('wide', 'legacy')
 
 
 def envelope_markdown(ranges: Sequence[Range] | None = None) -> str:
-    """``ranges`` (default the wide :data:`ENVELOPE`) as a markdown table of
-    docs/campaign.md (test_campaign checks the docs hold each).
+    """Return ``ranges`` (default: the wide :data:`ENVELOPE`) as docs/campaign.md's table.
+
+    (test_campaign checks the docs hold each).
     """
     lines = ['| parameter | range | unit | why |', '|---|---|---|---|']
     for r in ENVELOPE if ranges is None else ranges:
@@ -385,7 +387,10 @@ class EnvelopeDraw:
         return float(self['payload_kg'])
 
     def spec(self) -> PlantSpec:
-        """The plant: deviation, effects, sensors and bridge (payload: :func:`payload_scenario`)."""
+        """Return the plant: deviation, effects, sensors and bridge.
+
+        Payload: :func:`payload_scenario`.
+        """
         from exca_plant_sim.bridge import BridgeSettings
         from exca_plant_sim.effects import PlantEffects
         v = dict(self.values)
@@ -455,8 +460,8 @@ def payload_scenario(payload_kg: float) -> Scenario:
 def commissioned_deadband(draw: "PlantDraw") -> float:
     """Return the deadband (V) a user would configure for plant ``draw`` after the ramp test.
 
-    :func:`~exca_funnel_control.evaluation.deadband_id.measured_deadband` on the drawn plant with its
-    own sensors (noise, latency) and noise seed, empty bucket. Raises RuntimeError if the
+    :func:`~exca_funnel_control.evaluation.deadband_id.measured_deadband` on the drawn plant with
+    its own sensors (noise, latency) and noise seed, empty bucket. Raises RuntimeError if the
     test stopped or found no breakaway.
     """
     from exca_funnel_control.evaluation.deadband_id import measured_deadband
@@ -535,8 +540,8 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
     Returns
     -------
     dict
-        The metrics object (:func:`~exca_funnel_control.evaluation.metrics.metrics_record`), scenario
-        ``"campaign"``, seed ``noise_seed``.
+        The metrics object (:func:`~exca_funnel_control.evaluation.metrics.metrics_record`),
+        scenario ``"campaign"``, seed ``noise_seed``.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     plant = ExcavatorPlant(deviation=deviation, scenario=payload_scenario(payload_kg))
@@ -547,9 +552,10 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
 def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, noise_seed: int,
                   duration_s: float, deadband_V: float | None = None,
                   gains_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """:func:`evaluate_plant` on the plant of a :class:`~exca_plant_sim.corners.PlantSpec`
-    (its effects, sensors and bridge; its own payload from t = 0 plus the sandbag-like
-    ``payload_kg`` of :func:`payload_scenario`). Same arguments and metrics object.
+    """Run :func:`evaluate_plant` on the plant of a :class:`~exca_plant_sim.corners.PlantSpec`.
+
+    Its effects, sensors and bridge; its own payload from t = 0 plus the sandbag-like
+    ``payload_kg`` of :func:`payload_scenario`. Same arguments and metrics object.
     """
     from exca_funnel_control.evaluation.closed_loop import make_plant
     plant = make_plant(spec, payload_scenario(payload_kg))
@@ -560,8 +566,9 @@ def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, nois
 def _run_metrics(controller_name: str, plant: Any, sensor_settings: SensorSettings,
                  bridge: Any, noise_seed: int, duration_s: float, deadband_V: float | None,
                  gains_overrides: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The closed loop of :func:`evaluate_plant` and :func:`evaluate_spec` on ``plant``
-    from rest at the leveling start, and its metrics object.
+    """Run the closed loop of :func:`evaluate_plant` and :func:`evaluate_spec` on ``plant``.
+
+    From rest at the leveling start; return its metrics object.
     """
     from exca_funnel_control.control.factory import make_controller
     from exca_funnel_control.evaluation.closed_loop import run_closed_loop, start_state
@@ -757,8 +764,9 @@ def _check_resumable(records: Sequence[Mapping[str, Any]], path: Path, campaign_
                      duration_s: float, valve: bool = False, commission: bool = False,
                      gains: Mapping[str, Any] | None = None, envelope: str = 'legacy',
                      plant_set: str = 'test') -> None:
-    """Refuse a results file of another campaign (seed, duration, envelope and set,
-    ranges, commissioning, gains).
+    """Refuse a results file of another campaign.
+
+    Another seed, duration, envelope and set, ranges, commissioning or gains.
     """
     draws: dict[int, dict[str, Any]] = {}
     want = _as_jsonable(dict(gains_pairs(gains)))
@@ -992,8 +1000,9 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_
                      duration_s: float, valve: bool = False, commission: bool = False,
                      gains: Mapping[str, Any] | None = None, envelope: str = 'legacy',
                      plant_set: str = 'test') -> str:
-    """``summary.md``: the per-controller table of :func:`summarise`, headed by the set
-    of plants it is about (:func:`set_label`).
+    """Write ``summary.md``: the per-controller table of :func:`summarise`.
+
+    It is headed by the set of plants it is about (:func:`set_label`).
     """
     head = ('| controller | runs | failed | breach rate | '
             + ' | '.join(f'{j} max abs error (deg) median / p90 / max' for j in SUMMARY_JOINTS)
@@ -1015,8 +1024,8 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], n_plants: int, campaign_
         'leveling passes with a sandbag-like payload, ' + drawn
         + ('. The controllers compensate the deadband the ramp test measured on each '
            'plant (--commissioned).' if commission else '.')
-        + (f' Gains set over the defaults (--gains): {json.dumps(_as_jsonable(dict(gains_pairs(gains))))}.'
-           if gains else ''),
+        + (' Gains set over the defaults (--gains): '
+           f'{json.dumps(_as_jsonable(dict(gains_pairs(gains))))}.' if gains else ''),
         "Breach rate: fraction of completed runs with at least one funnel breach (a control "
         "step with |e| >= F1 of C1's funnel on any joint). Failed runs raised an exception "
         "and are left out of the other columns; inf marks a diverged run.",

@@ -247,9 +247,10 @@ def evaluate_task(task: EvalTask) -> tuple[dict[str, Any], dict[str, Any] | None
 
 
 def _commission(seeds: Sequence[int], noise: bool, command: str) -> dict[int, float] | None:
-    """``--commissioned``: the ramp test of ``exca_eval deadband`` on the scenario's plant
-    (the evaluation plant, empty bucket), once per noise seed; the estimate per seed, or
-    None (after a message) if a test did not end with one.
+    """Run the ramp test of ``exca_eval deadband`` on the scenario's plant (``--commissioned``).
+
+    The evaluation plant, empty bucket, once per noise seed; the estimate per seed, or None (after
+    a message) if a test did not end with one.
     """
     from exca_funnel_control.evaluation.deadband_id import measured_deadband
     found = {}
@@ -469,7 +470,7 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
 
 
 def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
-    """What ``run``, ``compare`` and ``seeds`` share.
+    """Add what ``run``, ``compare`` and ``seeds`` share.
 
     noise, commissioning, latency, faults and plant.
     """
@@ -497,7 +498,7 @@ def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_batch_options(p: argparse.ArgumentParser) -> None:
-    """What ``compare`` and ``seeds`` add: the output folder, controllers, workers."""
+    """Add what ``compare`` and ``seeds`` add: the output folder, controllers, workers."""
     opt.add_out_dir(p)
     opt.add_controllers(p)
     opt.add_jobs(p)

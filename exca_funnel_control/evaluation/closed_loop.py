@@ -59,8 +59,9 @@ FAULT_STREAM = 7
 
 
 def scenario_file(name: str) -> str:
-    """The file of scenario ``name`` under the package's ``config/`` (``scenarios/step.yaml``);
-    ValueError unless ``name`` is one of :data:`SCENARIOS`.
+    """Return the file of scenario ``name`` under the package's ``config/``.
+
+    For example ``scenarios/step.yaml``; ValueError unless ``name`` is one of :data:`SCENARIOS`.
     """
     if name not in SCENARIOS:
         raise ValueError(f'scenario = {name!r}: must be one of {SCENARIOS}')
@@ -93,7 +94,7 @@ class Trace:
 
 
 def resolve_plant(plant: "str | PlantSpec | None") -> "PlantSpec | None":
-    """A :class:`~exca_plant_sim.corners.PlantSpec` from a corner plant's name (or itself)."""
+    """Return the :class:`~exca_plant_sim.corners.PlantSpec` of a corner plant (or the spec)."""
     if plant is None or isinstance(plant, PlantSpec):
         return plant
     return load_plant(str(plant))

@@ -65,9 +65,9 @@ damped sinusoid fitted to the ringing force :math:`F = A_1 P_1 - A_2 P_2`
 damping :math:`\zeta` at that pose. The chambers are sealed, so
 :math:`dF = -K_h\,dy` with :math:`K_h = \beta (A_1^2/V_1 + A_2^2/V_2)`: the regression of
 the stroke on the force (the regressor's noise, 0.02 MPa a chamber, is small beside its
-ringing, so the slope is not attenuated) gives :math:`\hat\beta` without the joint's mass. The pulses ring the joints
-hardest; an estimate is used when its relative standard deviation is below
-``BETA_REL_SD_MAX`` (the bucket's ringing moves its stroke by less than the sensor's
+ringing, so the slope is not attenuated) gives :math:`\hat\beta` without the joint's mass.
+The pulses ring the joints hardest; an estimate is used when its relative standard deviation
+is below ``BETA_REL_SD_MAX`` (the bucket's ringing moves its stroke by less than the sensor's
 noise), and ``beta_e_Pa`` is the inverse-variance weighted mean over the joints. The
 frequency with the URDF's mass, :math:`\omega_h^2 m_{eff} / (A_1^2/V_1 + A_2^2/V_2)`,
 :math:`m_{eff} = M_{jj}(q) / r_j(q)^2`, is reported beside it but not used: a joint's
@@ -208,9 +208,11 @@ def _validate_numbers(obj: Any) -> None:
 
 @dataclass
 class StepRecord:
-    """One step test's samples: the joint, direction, command (V, signed), the times of
-    the step and the stop (s), and the samples (t s, q_j rad, stroke m, P1 Pa, P2 Pa)
-    from the rest before it to the end of the ringing.
+    """Hold one step test's samples.
+
+    The joint, direction, command (V, signed), the times of the step and the stop (s), and the
+    samples (t s, q_j rad, stroke m, P1 Pa, P2 Pa) from the rest before it to the end of the
+    ringing.
     """
 
     joint: int
@@ -394,8 +396,9 @@ class Commissioning:
         return u
 
     def _next_record(self, t: float, q: list[float]) -> StepRecord:
-        """The next step: its level, and the direction back towards the joint's start
-        (or the last one again, after a gap).
+        """Return the next step: its level, and the direction back towards the joint's start.
+
+        Or the last one again, after a gap.
         """
         assert self._q_start is not None and self.deadband_V is not None
         if self._retry is not None:
@@ -475,8 +478,9 @@ def _step_volumes(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: f
 
 def rest_leak(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: float
               ) -> float | None:
-    """The cross-piston leak coefficient C_L (m^3/(s Pa)) from the creep at 0 V before a
-    step: both edges are closed, so A1 y' + V1 P1'/beta = A2 y' - V2 P2'/beta = -C_L (P1 - P2).
+    """Return the cross-piston leak coefficient C_L (m^3/(s Pa)) from the creep before a step.
+
+    At 0 V both edges are closed, so A1 y' + V1 P1'/beta = A2 y' - V2 P2'/beta = -C_L (P1 - P2).
     None without a rest or with less than 0.5 MPa across the piston.
     """
     out = _step_volumes(r, m, kin, beta_Pa)
@@ -492,9 +496,11 @@ def rest_leak(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: float
 
 def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: float,
                  fit_start_s: float, leak: float = 0.0) -> dict[str, Any] | None:
-    """Flow coefficient ``c`` = g (|u| - d) (m^3/(s Pa^0.5)) and lag T (s) of both edges
-    of one step (module docstring), with the cross-piston ``leak`` C_L (m^3/(s Pa)) added
-    back; None if the step's window holds fewer than 10 samples after ``fit_start_s``.
+    """Return the flow coefficient and lag of both edges of one step (module docstring).
+
+    The flow coefficient is ``c`` = g (|u| - d) (m^3/(s Pa^0.5)), the lag T (s), with the
+    cross-piston ``leak`` C_L (m^3/(s Pa)) added back; None if the step's window holds fewer than
+    10 samples after ``fit_start_s``.
     """
     vols = _step_volumes(r, m, kin, beta_Pa)
     if vols is None:
@@ -550,8 +556,9 @@ def analyse_flow(r: StepRecord, m: Machine, kin: CylinderKinematics, beta_Pa: fl
 
 def analyse_ring(r: StepRecord, m: Machine, kin: CylinderKinematics, rigid: Any,
                  ring_start_s: float, rate_hz: float) -> dict[str, Any] | None:
-    """Hydraulic natural frequency, damping and the bulk modulus from the ringing after
-    one step (module docstring); None without enough samples.
+    """Return the hydraulic natural frequency, damping and bulk modulus from one step's ringing.
+
+    See the module docstring; None without enough samples.
     """
     if r.t_stop is None:
         return None
@@ -671,8 +678,10 @@ def analyse(records: Sequence[StepRecord], machine: Machine, deadband_V: Sequenc
             settings: CommissionSettings, rigid: Any = None,
             ramp_estimates: dict[str, Any] | None = None,
             rate_hz: float | None = None) -> dict[str, Any]:
-    """Per joint: the flow gain per direction and edge, the deadband per direction, the
-    spool lag, the ringing (omega_h, zeta) and the bulk modulus, each with its scatter.
+    """Estimate per joint the flow gains, deadbands, spool lag, ringing and bulk modulus.
+
+    The flow gain per direction and edge, the deadband per direction, the spool lag, the ringing
+    (omega_h, zeta) and the bulk modulus, each with its scatter.
 
     ``rigid``: a :class:`~.dynamics.RigidBodyModel` for the effective mass (default: the
     packaged URDF). ``rate_hz``: the sample rate (default: from the samples).
@@ -921,7 +930,10 @@ def commissioned_machine(machine: Machine, summ: dict[str, Any]) -> Machine:
 
 
 def machine_yaml(machine: Machine, header: str) -> str:
-    """The machine file (config/excavator.yaml's form, ``/**: ros__parameters: machine:``)."""
+    """Return the machine file, in config/excavator.yaml's form.
+
+    That is ``/**: ros__parameters: machine:``.
+    """
     import yaml
 
     def plain(v: Any) -> Any:
@@ -974,8 +986,10 @@ def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
 
 
 def accuracy_rows(summ: dict[str, Any], truth: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per joint and quantity: the true value, the estimate and the error (relative for
-    gains and the bulk modulus, absolute for the deadband V and the lag s).
+    """Return per joint and quantity the true value, the estimate and the error.
+
+    The error is relative for gains and the bulk modulus, absolute for the deadband V and the lag
+    s.
     """
     rows: list[dict[str, Any]] = []
     for name, tj in truth.items():
@@ -1024,9 +1038,10 @@ def accuracy_markdown(rows: list[dict[str, Any]]) -> str:
 
 def report(test: Commissioning, est: dict[str, Any], summ: dict[str, Any],
            truth: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The JSON report: settings, the deadband ramps, every estimate with its scatter,
-    the values written, the accuracy against ``truth`` (a simulated plant's) and the raw
-    samples of every step.
+    """Return the JSON report.
+
+    Settings, the deadband ramps, every estimate with its scatter, the values written, the accuracy
+    against ``truth`` (a simulated plant's) and the raw samples of every step.
     """
     def clean(v: Any) -> Any:
         if isinstance(v, dict):
@@ -1054,11 +1069,12 @@ def report(test: Commissioning, est: dict[str, Any], summ: dict[str, Any],
 
 def corners_table(names: Sequence[str], seed: int = 0, machine: Machine | None = None,
                   log: Any = None) -> tuple[str, dict[str, Any]]:
-    """Commission every named corner plant in-process (``io_delay_s`` each plant's bridge
-    tick plus its sensor latency) and tabulate the largest errors per plant: the cap-edge
-    gain and the rod edge ratio (relative), the deadband (V) over joints and directions,
-    the spool lag per joint (ms) and the bulk modulus written (relative). Returns the
-    markdown table and the per-plant accuracy rows.
+    """Commission every named corner plant in-process and tabulate the largest errors per plant.
+
+    ``io_delay_s`` is each plant's bridge tick plus its sensor latency. The errors: the cap-edge
+    gain and the rod edge ratio (relative), the deadband (V) over joints and directions, the spool
+    lag per joint (ms) and the bulk modulus written (relative). Returns the markdown table and the
+    per-plant accuracy rows.
     """
     from exca_funnel_control.model.params import load_machine
     from exca_plant_sim.corners import load_plant

@@ -100,8 +100,10 @@ class RampSettings:
 
 @dataclass
 class Breakaway:
-    """One ramp: joint (0-2), sign (+1 or -1), breakaway voltage (V, magnitude; None if
-    none below ``u_limit_V``), when (s, on the caller's clock) and the fitted drift (rad/s).
+    """Hold one ramp's result.
+
+    Joint (0-2), sign (+1 or -1), breakaway voltage (V, magnitude; None if none below
+    ``u_limit_V``), when (s, on the caller's clock) and the fitted drift (rad/s).
     """
 
     joint: int
@@ -227,8 +229,9 @@ class DeadbandRamp:
         return list(self._u)
 
     def estimates(self) -> dict[str, dict[str, Any]]:
-        """Per joint tested: breakaway voltages up and down (V), and the deadband estimate
-        :math:`\\hat d` (V; None unless both directions broke away).
+        r"""Return per joint tested the breakaway voltages up and down and the deadband estimate.
+
+        All in V; the estimate :math:`\hat d` is None unless both directions broke away.
         """
         out: dict[str, dict[str, Any]] = {}
         for j in self.settings.joints:
@@ -309,6 +312,6 @@ def estimates_markdown(test: DeadbandRamp, configured_V: float | None = None) ->
 
     for name, e in test.estimates().items():
         lines.append(f"| {name} | {fmt(e['breakaway_up_V'])} | {fmt(e['breakaway_down_V'])} | "
-                     f"{'-' if e['deadband_estimate_V'] is None else format(e['deadband_estimate_V'], '.3f')} |"
+                     f"{'-' if e['deadband_estimate_V'] is None else format(e['deadband_estimate_V'], '.3f')} |"  # noqa: E501 - one f-string cell
                      + (f' {configured_V:.3f} |' if configured_V is not None else ''))
     return '\n'.join(lines) + '\n'

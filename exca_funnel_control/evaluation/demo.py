@@ -25,7 +25,8 @@ evaluation of ``exca_eval run`` with the two nodes as separate processes:
    shared-memory files;
 5. compute the metrics of ``exca_eval run`` from ``/plant_sim/true_joint_states`` (the
    noise-free angles), print the Table 2 layout, write ``metrics.json``, ``table.md``, the
-   figures of :mod:`exca_funnel_control.evaluation.report` and the rosbag2 (MCAP) recording ``run/``.
+   figures of :mod:`exca_funnel_control.evaluation.report` and the rosbag2 (MCAP) recording
+   ``run/``.
 
 How the reference is sampled
 ----------------------------
@@ -67,8 +68,8 @@ By default (``exca_eval demo``) the plant owns time: it publishes ``/clock`` at 
 realtime factor (1.0: real time) and the controller follows it. With ``--wall-clock`` both
 nodes run on the system clock (the plant paced by the steady clock), as against a real
 bench; on a loaded 2-core machine the Python timers then jitter by 15-30 ms on about 8 %
-of the steps, which C1 breaches on (docs/demo.md). Above 1.0, or with ``sim_time``, the plant publishes ``/clock``
-(``publish_clock``) and the controller and the demo's node run with
+of the steps, which C1 breaches on (docs/demo.md). Above 1.0, or with ``sim_time``, the
+plant publishes ``/clock`` (``publish_clock``) and the controller and the demo's node run with
 ``use_sim_time``. The controller runs with ``stale_timeout`` 0.2 s instead of the
 shipped 50 ms (``DEFAULT_STALE_TIMEOUT_S``: another process on a 2-core machine may hold
 the CPU longer, a correct fail-safe but not what the demo is about). On simulated time it
@@ -329,7 +330,8 @@ def commission(opts: DemoOptions, plan: _Plan, argv: Callable[[str, Path], list[
     params['plant_sim']['ros__parameters']['scenario_file'] = ''
     plant_file = _write_yaml(plan.plant_params.with_name('plant_sim_commissioning.yaml'), params,
                              "The run's plant_sim parameters without the scenario: the plant the "
-                             "ramp test\nmeasures before the run (exca_funnel_control/evaluation/demo.py).")
+                             "ramp test\nmeasures before the run "
+                             "(exca_funnel_control/evaluation/demo.py).")
     t0 = time.monotonic()
     child = _Child('plant_sim', argv('plant_sim', plant_file), env,
                    logs / 'plant_sim_commissioning.log')
@@ -492,8 +494,9 @@ def fastdds_shm_clean(env: dict[str, str]) -> None:
 
 
 def stop_process(proc: subprocess.Popen, env: dict[str, str]) -> int | None:
-    """Stop a node process: SIGINT, then SIGKILL (and :func:`fastdds_shm_clean`) if it is
-    still running after 15 s. Returns its exit code.
+    """Stop a node process: SIGINT, then SIGKILL if it is still running after 15 s.
+
+    After a SIGKILL, :func:`fastdds_shm_clean`. Returns its exit code.
     """
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)

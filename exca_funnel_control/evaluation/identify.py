@@ -5,8 +5,8 @@ A node of its own (``exca_deadband_ramp``, not one of the package's executables)
 machine behind a bridge or for ``plant_sim``, on the contract's topics:
 
 * subscribes ``joint_states`` and ``emergency_stop`` (both best effort, keep last 1:
-  :data:`~exca_funnel_control.ros.common.SENSOR_QOS`, which matches a reliable and a best-effort publisher
-  alike, so an operator's e-stop is heard whatever QoS it is sent with);
+  :data:`~exca_funnel_control.ros.common.SENSOR_QOS`, which matches a reliable and a
+  best-effort publisher alike, so an operator's e-stop is heard whatever QoS it is sent with);
 * publishes ``valve_voltages`` (reliable, keep last 1) every 10 ms (wall clock): the
   test's command, 0 V once it has ended or stopped.
 

@@ -31,7 +31,8 @@ def joint_error_stats(err_rad: FloatArray) -> dict[str, dict[str, float]]:
 
 
 def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
-                   err_rad: FloatArray, F1_rad: FloatArray, volts: FloatArray, wall_s: float) -> dict[str, Any]:
+                   err_rad: FloatArray, F1_rad: FloatArray, volts: FloatArray,
+                   wall_s: float) -> dict[str, Any]:
     """Return the metrics object of ``exca_eval run`` / ``compare`` (docs/results.md).
 
     ``funnel_breaches`` counts control steps in which any joint's |e1| >= F1 of C1's funnel
@@ -50,12 +51,14 @@ def metrics_record(controller: str, scenario: str, seed: int, duration_s: float,
             'realtime_factor': float(duration_s / wall_s) if wall_s > 0 else math.inf}
 
 
-def table_markdown(records: list[dict[str, Any]], joints: tuple[str, ...] = ('boom', 'arm')) -> str:
+def table_markdown(records: list[dict[str, Any]],
+                   joints: tuple[str, ...] = ('boom', 'arm')) -> str:
     """Return the paper's Table 2 layout.
 
     Per joint and controller, max |e|, mean |e|, std (deg).
     """
-    lines = ['| joint | controller | max abs error (deg) | mean abs error (deg) | std of error (deg) | RMS (deg) | breaches |',
+    lines = ['| joint | controller | max abs error (deg) | mean abs error (deg) '
+             '| std of error (deg) | RMS (deg) | breaches |',
              '|---|---|---|---|---|---|---|']
     for joint in joints:
         for r in records:

@@ -32,7 +32,8 @@ def parse_controllers(text: str) -> list[str]:
     names = [c.strip() for c in text.split(',') if c.strip()]
     bad = [c for c in names if c not in CONTROLLERS]
     if not names or bad:
-        raise ValueError(f"--controllers = {text!r}: {'unknown ' + ', '.join(bad) if bad else 'empty'}"
+        raise ValueError(f'--controllers = {text!r}: '
+                         f"{'unknown ' + ', '.join(bad) if bad else 'empty'}"
                          f"; give a comma-separated list of {', '.join(CONTROLLERS)}")
     if len(set(names)) != len(names):
         raise ValueError(f'--controllers = {text!r}: a controller is listed twice')
@@ -127,7 +128,7 @@ def add_controller(p: argparse.ArgumentParser, required: bool = False,
 
 
 def add_controllers(p: argparse.ArgumentParser) -> None:
-    """``--controllers LIST`` (:func:`parse_controllers`)."""
+    """Add ``--controllers LIST`` (:func:`parse_controllers`)."""
     from exca_funnel_control.control.factory import CONTROLLERS
     p.add_argument('--controllers', default=','.join(CONTROLLERS), metavar='LIST',
                    help=f"comma-separated controllers to run (default {','.join(CONTROLLERS)})")
@@ -167,8 +168,9 @@ def add_json(p: argparse.ArgumentParser, what: str = 'output JSON file',
 
 
 def add_commissioned(p: argparse.ArgumentParser, where: str, then: str = '') -> None:
-    """``--commissioned``: the ramp test of ``exca_eval deadband`` on ``where``, and the
-    controller compensating its estimate with the gains for a measured deadband.
+    """Add ``--commissioned``: the ramp test of ``exca_eval deadband`` on ``where``.
+
+    The controller then compensates its estimate with the gains for a measured deadband.
     """
     p.add_argument('--commissioned', action='store_true',
                    help="commission first, as on a machine: run the ramp test of 'exca_eval "

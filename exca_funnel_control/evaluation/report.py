@@ -4,7 +4,8 @@ r"""Tables and figures of ``exca_eval compare`` (the paper's Table 2 and Figs. 4
 Inputs are plain data, so the same functions serve a live comparison and a unit test on a
 hand-built trace:
 
-* a *metrics object* (:func:`exca_funnel_control.evaluation.metrics.metrics_record`) per controller;
+* a *metrics object* (:func:`exca_funnel_control.evaluation.metrics.metrics_record`) per
+  controller;
 * a *trace dict* per controller, :func:`trace_arrays`: ``t`` (N,) s, ``q``, ``q_ref`` and
   ``err`` (N, 3) rad, ``u`` (N, 3) V, and every recorded signal that has one row per
   control step (``F1_C1`` rad, ``nn2`` rad/s^2, ``nn3`` kN/s, ...).
@@ -281,7 +282,7 @@ def _finite_max(*arrays: FloatArray) -> float:
 
 
 def _funnel_band(ax: "Axes", t: FloatArray, F1_deg: FloatArray | None, label: str) -> None:
-    """The funnel as a shaded band between -F1 and +F1 with dashed edges."""
+    """Draw the funnel as a shaded band between -F1 and +F1 with dashed edges."""
     if F1_deg is None:
         return
     ax.fill_between(t, -F1_deg, F1_deg, color=FUNNEL_COLOUR, alpha=0.15, linewidth=0,
@@ -457,7 +458,8 @@ def fig_seeds(path: Path, records: Sequence[Mapping[str, Any]], scenario: str,
     log = every.size > 0 and every.max() / every.min() > 100.0
     for ax, joint in zip(axes[0, :], joints):
         for i, name in enumerate(names):
-            for key, offset, face in (('max_abs_deg', -0.12, None), ('mean_abs_deg', 0.12, 'none')):
+            for key, offset, face in (('max_abs_deg', -0.12, None),
+                                      ('mean_abs_deg', 0.12, 'none')):
                 v = values[(joint, key)][name]
                 v = v[np.isfinite(v)]
                 if not v.size:
@@ -530,7 +532,8 @@ def write_figures(out_dir: Path | str, traces: Mapping[str, TraceDict],
     if step_onset_s is not None:
         name = _pick(traces, 'C1', ('err',))
         if name is not None:
-            for fname, joint in (('fig10_boom_error_step.png', 0), ('fig11_arm_error_step.png', 1)):
+            for fname, joint in (('fig10_boom_error_step.png', 0),
+                                 ('fig11_arm_error_step.png', 1)):
                 written.append(fig_joint_error(
                     out / fname, traces, joint, scenario, onset_s=step_onset_s,
                     controllers=[name],

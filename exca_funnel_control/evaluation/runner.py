@@ -110,7 +110,7 @@ def _on_dask(guarded: Callable[[T], tuple[Any, str | None]], tasks: Sequence[T],
 
 
 def connect(address: str) -> Any:
-    """A ``dask.distributed.Client`` of the scheduler at ``address`` (ValueError if none)."""
+    """Return a ``dask.distributed.Client`` of the scheduler at ``address`` (else ValueError)."""
     try:
         from dask.distributed import Client
     except ImportError as exc:  # pragma: no cover - installed with the project
