@@ -73,7 +73,8 @@ class RigidBodyModel:
             raise ModelInputError(f'{self.urdf_path}: joints {names}, expected {JOINT_NAMES}')
         for i, jid in enumerate(range(1, 4)):
             inertia = self.model.inertias[jid]
-            self.model.inertias[jid] = pin.Inertia(inertia.mass * mass_scale[i], inertia.lever.copy(),
+            self.model.inertias[jid] = pin.Inertia(inertia.mass * mass_scale[i],
+                                                   inertia.lever.copy(),
                                                    inertia.inertia * inertia_scale[i])
         self._nominal = [pin.Inertia(self.model.inertias[j]) for j in range(1, 4)]
         self.data = self.model.createData()
@@ -105,7 +106,8 @@ class RigidBodyModel:
         return offsets
 
     # --------------------------------------------------------------- payload
-    def set_payload(self, mass_kg: float, position_in_bucket: tuple[float, float] = (0.30, 0.05)) -> None:
+    def set_payload(self, mass_kg: float,
+                    position_in_bucket: tuple[float, float] = (0.30, 0.05)) -> None:
         """Add a point mass (kg) at (x, z) m in the bucket frame (replaces any earlier one)."""
         if not (math.isfinite(mass_kg) and mass_kg >= 0.0):
             raise ModelInputError(f'payload mass {mass_kg!r} kg must be finite and >= 0')
@@ -173,8 +175,9 @@ class RigidBodyModel:
                 z1 + s1 * x2 + c1 * z2 + s2 * x3 + c2 * z3 + s3 * xt + c3 * zt)
 
     def tip_x_function(self) -> Callable[[float, float, float], float]:
-        """A plain function (q1, q2, q3) (rad) -> tip x (m), the x of :meth:`tip_xz`
-        (for a loop that calls it every substep).
+        """Return a plain function (q1, q2, q3) (rad) -> tip x (m), the x of :meth:`tip_xz`.
+
+        For a loop that calls it every substep.
         """
         off = self._planar
         if off is None:
@@ -207,8 +210,9 @@ class RigidBodyModel:
     def forward_dynamics_scalars(self, q1: float, q2: float, q3: float, v1: float, v2: float,
                                  v3: float, tau1: float, tau2: float,
                                  tau3: float) -> list[float]:
-        """:meth:`forward_dynamics` (ABA) with floats in (rad, rad/s, N m) and the three
-        accelerations (rad/s^2) out as a list.
+        """Run :meth:`forward_dynamics` (ABA) with floats in and a list out.
+
+        Floats in (rad, rad/s, N m), the three accelerations (rad/s^2) out as a list.
         """
         qb, vb, tb = self._q_buf, self._v_buf, self._tau_buf
         qb[0], qb[1], qb[2] = q1, q2, q3
@@ -230,8 +234,9 @@ class RigidBodyModel:
 
     def mass_matrix_and_rnea_scalars(self, q: Sequence[float], v: Sequence[float],
                                      a: Sequence[float]) -> tuple[list[list[float]], list[float]]:
-        """M(q) (kg m^2, full, nested lists) and the inverse dynamics M a + C v + G (N m,
-        list) for angles, speeds and accelerations given as three floats each.
+        """Return M(q) (kg m^2, nested lists) and the inverse dynamics M a + C v + G (N m, list).
+
+        For angles, speeds and accelerations given as three floats each.
         """
         qb, vb, ab = self._q_buf, self._v_buf, self._tau_buf
         qb[0], qb[1], qb[2] = q

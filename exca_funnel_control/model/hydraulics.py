@@ -34,7 +34,8 @@ import math
 #: pressure drop (Pa) below which an orifice is laminar (linear in the drop)
 DP_LINEAR_PA = 2.0e5
 _SQRT_DP_LINEAR = math.sqrt(DP_LINEAR_PA)
-#: relief and anti-cavitation conductance, m^3/(s Pa): 300 L/min per MPa of override (a pilot-operated port relief is that flat)
+#: relief and anti-cavitation conductance, m^3/(s Pa): 300 L/min per MPa of override (a
+#: pilot-operated port relief is that flat)
 K_RELIEF = 5.0e-9
 #: anti-cavitation (make-up) check valve conductance, m^3/(s Pa): 3000 L/min per MPa below
 #: tank pressure, i.e. 150 L/min at 0.05 MPa (a make-up check valve is sized for the
@@ -103,8 +104,9 @@ def valve_coefficients(sign_u: float, p1: float, p2: float, p_s: float,
 
 
 def relief_flow(p: float, p_tank: float, p_relief: float) -> tuple[float, float]:
-    """Net flow (m^3/s) into a chamber through its relief and anti-cavitation valves,
-    and its derivative with respect to the chamber pressure.
+    """Return the net flow (m^3/s) into a chamber through its relief and anti-cavitation valves.
+
+    And its derivative with respect to the chamber pressure.
     """
     if p > p_relief:
         return -K_RELIEF * (p - p_relief), -K_RELIEF

@@ -35,9 +35,10 @@ moment arm. With knot spacing :math:`h` the errors are bounded by
 and bucket) the measured maxima over the range and the margin are 6e-15 m and 2e-11
 m/rad (bucket; 1e-12 m/rad boom and arm), the length at its floating-point rounding
 level; the stated bounds ``TABLE_LENGTH_ERROR_M`` and ``TABLE_ARM_ERROR_M_PER_RAD``
-are checked over the whole range by ``test/unit/test_plant_speed.py``. Past the table the length is extrapolated linearly (the arm held at its end
-value). :meth:`CylinderKinematics.length_and_arm` and the ``*_fast`` vector forms use
-the tables; ``length_i``, ``moment_arm_i``, :meth:`lengths`, :meth:`moment_arms`,
+are checked over the whole range by ``test/unit/test_plant_speed.py``. Past the table the
+length is extrapolated linearly (the arm held at its end value).
+:meth:`CylinderKinematics.length_and_arm` and the ``*_fast`` vector forms use the tables;
+``length_i``, ``moment_arm_i``, :meth:`lengths`, :meth:`moment_arms`,
 :meth:`strokes` and :meth:`angles_from_strokes` stay exact. Tables depend only on the
 geometry and the joint limits and are shared between instances.
 """
@@ -212,8 +213,9 @@ class CylinderKinematics:
 
     # ----------------------------------------------------------------- scalar pairs
     def length_and_arm_exact(self, i: int, q_i: float) -> tuple[float, float]:
-        """Exact cylinder length l_i (m) and moment arm J_i (m/rad) of joint ``i`` at
-        ``q_i`` (rad), from one evaluation of the linkage.
+        """Return the exact cylinder length l_i (m) and moment arm J_i (m/rad) of joint ``i``.
+
+        At ``q_i`` (rad), from one evaluation of the linkage.
         """
         return self._exact[i](q_i)
 
@@ -227,8 +229,10 @@ class CylinderKinematics:
         return self._fast[i](q_i)
 
     def table_limits(self, i: int) -> tuple[float, float]:
-        """Angles (rad) between which joint ``i`` is tabulated (the range plus the margin,
-        less where the linkage stops assembling); linear extrapolation outside.
+        """Return the angles (rad) between which joint ``i`` is tabulated.
+
+        The range plus the margin, less where the linkage stops assembling; linear extrapolation
+        outside.
         """
         return self._table[i].q_first, self._table[i].q_last
 
@@ -317,8 +321,9 @@ class CylinderKinematics:
         return np.array([t1.angle_of_stroke(y1), t2.angle_of_stroke(y2), t3.angle_of_stroke(y3)])
 
     def angle_of_stroke_fns(self) -> tuple[Callable[[float], float], ...]:
-        """Per-joint functions stroke y_i (m) -> q_i (rad), tabulated, clipping as
-        :meth:`angles_from_strokes_fast` does.
+        """Return per-joint functions stroke y_i (m) -> q_i (rad), tabulated.
+
+        They clip as :meth:`angles_from_strokes_fast` does.
         """
         return tuple(t.angle_of_stroke for t in self._table)
 
@@ -382,7 +387,8 @@ class _LinkageTable:
         ls_in = [p[0] for p in inside]
         if not (all(b > a for a, b in zip(ls_in, ls_in[1:])) or
                 all(b < a for a, b in zip(ls_in, ls_in[1:]))):
-            raise KinematicsError(f'cylinder {index}: length is not monotonic over the joint range')
+            raise KinematicsError(f'cylinder {index}: length is not monotonic over the joint '
+                                  'range')
         self.l_min, self.l_max = min(ls_in[0], ls_in[-1]), max(ls_in[0], ls_in[-1])
         n_margin = int(math.ceil(margin_rad / h))
         below: list[tuple[float, float]] = []
@@ -458,7 +464,8 @@ class _LinkageTable:
                 k = k_hi
             c0, c1, c2, c3, _, _, _ = cells[k]
             t = (target - c0) / (ls[k + 1] - c0)
-            t -= (c0 + t * (c1 + t * (c2 + t * c3)) - target) / (c1 + t * (2.0 * c2 + 3.0 * t * c3))
+            t -= ((c0 + t * (c1 + t * (c2 + t * c3)) - target)
+                  / (c1 + t * (2.0 * c2 + 3.0 * t * c3)))
             return q_first + (k + t) * h
 
         def angle_of_stroke(y: float) -> float:
@@ -471,7 +478,8 @@ class _LinkageTable:
                 k = k_hi
             c0, c1, c2, c3, _, _, _ = cells[k]
             t = (target - c0) / (ls[k + 1] - c0)
-            t -= (c0 + t * (c1 + t * (c2 + t * c3)) - target) / (c1 + t * (2.0 * c2 + 3.0 * t * c3))
+            t -= ((c0 + t * (c1 + t * (c2 + t * c3)) - target)
+                  / (c1 + t * (2.0 * c2 + 3.0 * t * c3)))
             q = q_first + (k + t) * h
             return q_lo if q < q_lo else (q_hi if q > q_hi else q)
 

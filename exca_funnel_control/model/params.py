@@ -140,7 +140,8 @@ class Hydraulics:
         for name in ('deadband_V', 'leakage_m3_per_s_Pa'):
             object.__setattr__(self, name, _float(f'hydraulics.{name}', getattr(self, name)))
         _require(self.p_tank_Pa < self.p_supply_Pa <= self.p_relief_Pa, 'hydraulics.p_supply_Pa',
-                 self.p_supply_Pa, f'in (p_tank_Pa, p_relief_Pa] = ({self.p_tank_Pa}, {self.p_relief_Pa}]')
+                 self.p_supply_Pa,
+                 f'in (p_tank_Pa, p_relief_Pa] = ({self.p_tank_Pa}, {self.p_relief_Pa}]')
         _require(0.0 <= self.deadband_V < self.u_max_V, 'hydraulics.deadband_V', self.deadband_V,
                  f'in [0, u_max_V = {self.u_max_V})')
         _require(math.isfinite(self.leakage_m3_per_s_Pa) and self.leakage_m3_per_s_Pa >= 0.0,
@@ -149,8 +150,9 @@ class Hydraulics:
                  'in (0, 1]')
 
     def edge_gains(self) -> tuple[float, float]:
-        """Flow gains (m^3/(s V Pa^0.5)) of the cap-side edges (P->A, A->T) and the rod-side
-        edges (P->B, B->T).
+        """Flow gains (m^3/(s V Pa^0.5)) of the cap-side and the rod-side edges.
+
+        Cap side: P->A, A->T; rod side: P->B, B->T.
         """
         return self.valve_gain, self.valve_gain * self.rod_edge_ratio
 
@@ -193,7 +195,8 @@ class Machine:
         lo = _vec3('joint_lower_rad', self.joint_lower_rad)
         hi = _vec3('joint_upper_rad', self.joint_upper_rad)
         for i in range(N_JOINTS):
-            _require(lo[i] < hi[i], f'joint_lower_rad[{i}]', lo[i], f'< joint_upper_rad[{i}] = {hi[i]}')
+            _require(lo[i] < hi[i], f'joint_lower_rad[{i}]', lo[i],
+                     f'< joint_upper_rad[{i}] = {hi[i]}')
         object.__setattr__(self, 'joint_lower_rad', lo)
         object.__setattr__(self, 'joint_upper_rad', hi)
 

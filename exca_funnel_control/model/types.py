@@ -36,8 +36,9 @@ class FunnelBreach(RuntimeError):
                          f'on joint {joint}')
 
 
-def gain_field(default: Any, description: str, unit: str = '', min: float = -math.inf,
-               max: float = math.inf, read_only: bool = False) -> Any:
+# min/max: keyword names every gains dataclass passes (the ParameterDescriptor's range).
+def gain_field(default: Any, description: str, unit: str = '', min: float = -math.inf,  # noqa: A002
+               max: float = math.inf, read_only: bool = False) -> Any:  # noqa: A002
     """Return a dataclass field with the metadata the ROS node needs to declare a parameter.
 
     Tuples (per-joint gains, boom/arm/bucket) use a default factory-free tuple default.
@@ -60,9 +61,9 @@ def validate_fields(obj: Any) -> None:
             if isinstance(v, bool) or isinstance(v, str):
                 continue
             if not (math.isfinite(float(v)) and lo <= float(v) <= hi):
+                unit = f" {f.metadata['unit']}" if f.metadata.get('unit') else ''
                 raise ValueError(f'{type(obj).__name__}.{f.name} = {value!r}: every value must be '
-                                 f'finite and in [{lo}, {hi}]' + (f" {f.metadata['unit']}"
-                                                                  if f.metadata.get('unit') else ''))
+                                 f'finite and in [{lo}, {hi}]' + unit)
 
 
 @dataclass(frozen=True)
