@@ -71,7 +71,8 @@ class LevelingPass:
         return self.x_start_m + (self.x_end_m - self.x_start_m) * s
 
     def _q_of_s(self, s: float) -> FloatArray:
-        return inverse_kinematics(self._x_of_s(s), self.z_m, self.bucket_angle_rad, self.link_lengths)
+        return inverse_kinematics(self._x_of_s(s), self.z_m, self.bucket_angle_rad,
+                                  self.link_lengths)
 
     def _path(self, t: float) -> tuple[float, float, float, float]:
         """Path parameter s in [0, 1] (0 = x_start) and its time derivatives."""
@@ -110,7 +111,8 @@ class LevelingPass:
             qddd.append(q_sss * sd ** 3 + 3 * q_ss * sd * sdd + q_s * sddd)
         return Reference(q=np.array(q), qd=np.array(qd), qdd=np.array(qdd), qddd=np.array(qddd))
 
-    def waypoints(self, duration_s: float, dt: float = 0.1) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def waypoints(self, duration_s: float, dt: float = 0.1
+                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Return samples (t, q, qd, qdd) every ``dt`` s, for a JointTrajectory message."""
         ts = np.arange(0.0, duration_s + 1e-9, dt)
         refs = [self.sample(float(t)) for t in ts]

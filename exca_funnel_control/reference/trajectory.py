@@ -12,9 +12,11 @@ unique quintic that matches position, velocity and acceleration at both ends
     q(\tau) = \sum_{i=0}^{5} c_i \tau^i,\quad
     c_0 = q_k,\; c_1 = \dot q_k,\; c_2 = \tfrac12 \ddot q_k,
 
-    c_3 = \frac{20 d - (8 \dot q_{k+1} + 12 \dot q_k) h - (3 \ddot q_k - \ddot q_{k+1}) h^2}{2 h^3},
+    c_3 = \frac{20 d - (8 \dot q_{k+1} + 12 \dot q_k) h
+                - (3 \ddot q_k - \ddot q_{k+1}) h^2}{2 h^3},
 
-    c_4 = \frac{-30 d + (14 \dot q_{k+1} + 16 \dot q_k) h + (3 \ddot q_k - 2 \ddot q_{k+1}) h^2}{2 h^4},
+    c_4 = \frac{-30 d + (14 \dot q_{k+1} + 16 \dot q_k) h
+                + (3 \ddot q_k - 2 \ddot q_{k+1}) h^2}{2 h^4},
 
     c_5 = \frac{12 d - 6 (\dot q_{k+1} + \dot q_k) h + (\ddot q_{k+1} - \ddot q_k) h^2}{2 h^5}.
 
@@ -110,7 +112,7 @@ class TrajectoryLimits:
 
     def check_size(self, n_points: int, last_time_from_start_s: float, start_ahead_s: float
                    ) -> None:
-        """The checks that cost nothing, made before a message is converted.
+        """Make the checks that cost nothing, before a message is converted.
 
         Raises
         ------
@@ -213,7 +215,8 @@ def _quintic_coefficients(h: FloatArray, q: FloatArray, v: FloatArray,
     c[:, 1] = v0
     c[:, 2] = 0.5 * a0
     c[:, 3] = (20.0 * d - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h**2) / (2.0 * h**3)
-    c[:, 4] = (-30.0 * d + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h**2) / (2.0 * h**4)
+    c[:, 4] = ((-30.0 * d + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h**2)
+               / (2.0 * h**4))
     c[:, 5] = (12.0 * d - 6.0 * (v1 + v0) * h + (a1 - a0) * h**2) / (2.0 * h**5)
     return c
 
@@ -231,8 +234,10 @@ _LIMIT_TOL = 1e-9        # rad, rad/s, rad/s^2: excess below this counts as on t
 
 
 def _halves(b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """De Casteljau at s = 1/2: the Bernstein coefficients (n+1, m) of both halves of m
-    polynomials (coefficient index first: numpy then works along long rows).
+    """Split m polynomials at s = 1/2 (De Casteljau).
+
+    Returns the Bernstein coefficients (n+1, m) of both halves (coefficient index first: numpy then
+    works along long rows).
     """
     left, right = [b[0]], [b[-1]]
     work = b
@@ -244,9 +249,10 @@ def _halves(b: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def _leaves_range(b: FloatArray, lo: FloatArray, hi: FloatArray) -> NDArray[np.bool_]:
-    """Which of m polynomials (columns of Bernstein coefficients ``b`` (n+1, m) on
-    [0, 1]) leave their [lo, hi] (m,) somewhere by more than ``_LIMIT_TOL``: the hull
-    decides where it can, the ends of the halves (exact values) prove an excess; the
+    """Return which of m polynomials leave their [lo, hi] somewhere by more than ``_LIMIT_TOL``.
+
+    The polynomials are the columns of Bernstein coefficients ``b`` (n+1, m) on [0, 1], the bounds
+    (m,). The hull decides where it can, the ends of the halves (exact values) prove an excess; the
     undecided ones are halved.
     """
     out = np.zeros(b.shape[1], dtype=bool)
@@ -508,8 +514,9 @@ class WaypointTrajectory:
                     float(highs[3 * k + j]), unit, limits, segment=k))
 
     def _worst(self, k: int, j: int, order: int, lo: float, hi: float) -> tuple[float, float]:
-        """The value furthest outside [lo, hi] of derivative ``order`` of joint ``j`` on
-        segment ``k``, and its time (dense samples of that one segment, for the message).
+        """Return the value furthest outside [lo, hi] of derivative ``order`` and its time.
+
+        Of joint ``j`` on segment ``k``, from dense samples of that one segment, for the message.
         """
         t0, t1 = float(self._t[k]), float(self._t[k + 1])
         ts = np.linspace(t0, t1, 257)
