@@ -73,8 +73,10 @@ class LoopWatch:
         return was
 
     def late(self, t_last: float | None, t: float) -> str | None:
-        """The late-tick rule: the fault if the tick at ``t`` (s, node clock) comes more
-        than one period plus ``stale_timeout`` after the one at ``t_last``, else None.
+        """Apply the late-tick rule.
+
+        The fault if the tick at ``t`` (s, node clock) comes more than one period plus
+        ``stale_timeout`` after the one at ``t_last``, else None.
         """
         if t_last is None or t - t_last <= self.period_s + self.stale_timeout_s:
             return None

@@ -74,9 +74,10 @@ class ImplausibleInput(ValueError):
 
 @dataclass(frozen=True)
 class MonitorSettings:
-    """Thresholds of the plausibility rules, the reset rule, the trajectory limits and the
-    valve watchdog (see the module docstring). Each default carries its reason where it is
-    set; docs/faults.md has the same table (``test_monitor.py`` holds the two together).
+    """Thresholds of the plausibility, reset and trajectory rules and the valve watchdog.
+
+    See the module docstring. Each default carries its reason where it is set; docs/faults.md has
+    the same table (``test_monitor.py`` holds the two together).
     """
 
     max_joint_speed_rad_s: tuple[float, float, float] = gain_field(
@@ -227,7 +228,7 @@ class InputStream:
 
     def accept(self, t: float, fresh: bool = True, stamp_s: float | None = None,
                clock_started: bool = True) -> None:
-        """A valid message came at ``t``; ``fresh``: its content differs from the last one.
+        """Record a valid message at ``t``; ``fresh``: its content differs from the last one.
 
         ``clock_started`` False: ``t`` is a simulated clock's 0 before its first /clock,
         which says nothing of the link's delay.
@@ -245,7 +246,7 @@ class InputStream:
                 self.delay_min_s = d if self.delay_min_s is None else min(self.delay_min_s, d)
 
     def reject(self, reason: str) -> None:
-        """A message was rejected (malformed or implausible).
+        """Record a rejected message (malformed or implausible).
 
         The stream is invalid until the next valid one, and a reset needs a run of valid ones
         (:meth:`reset_problem`).
@@ -266,7 +267,7 @@ class InputStream:
                 f'a reset needs {samples} in a row (monitor.reset_valid_samples)')
 
     def clear_rejection(self) -> None:
-        """A reset went through: the run of valid samples is no longer needed."""
+        """Record a reset: the run of valid samples is no longer needed."""
         self.valid_run = None
 
     def take_delay_min(self) -> float | None:
@@ -510,8 +511,9 @@ class PressureCheck:
         self._held = None
 
     def check(self, p: FloatArray | Sequence[float], t: float | None = None) -> bool:
-        """Check 6 finite pressures (Pa) received at ``t`` (s; None: the stuck rule is not
-        applied); True if they differ from the last valid ones.
+        """Check 6 finite pressures (Pa) received at ``t`` (s).
+
+        ``t`` None: the stuck rule is not applied. True if they differ from the last valid ones.
 
         Raises
         ------

@@ -53,7 +53,7 @@ class TickPhaseLock:
         self._delay_s: float | None = None       # running mean of tick -> step
 
     def on_sample(self, stamp_s: float) -> None:
-        """A fresh joint sample with this ``header.stamp`` (s): updates the interval."""
+        """Take a fresh joint sample with this ``header.stamp`` (s) and update the interval."""
         last, self._last_stamp = self._last_stamp, stamp_s
         if last is None:
             return
@@ -86,7 +86,8 @@ class TickPhaseLock:
         # a delay of more than an interval means the pair came late, not the phase
         if not 0.0 <= d <= i:
             return None
-        mean = d if self._delay_s is None else self._delay_s + DELAY_SMOOTHING * (d - self._delay_s)
+        mean = (d if self._delay_s is None
+                else self._delay_s + DELAY_SMOOTHING * (d - self._delay_s))
         self._delay_s = mean
         if i / 4.0 <= mean <= 3.0 * i / 4.0:
             return None

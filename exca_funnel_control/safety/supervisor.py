@@ -148,8 +148,10 @@ class Supervisor:
 
     @property
     def wants_fresh_inputs(self) -> bool:
-        """The next tick may re-arm: the node recounts the valve commanders before it
-        judges the inputs (a second commander must be seen before any motion).
+        """Let the next tick re-arm.
+
+        The node recounts the valve commanders before it judges the inputs (a second commander must
+        be seen before any motion).
         """
         return self._reset_request is not None or self.state is State.WAITING
 
@@ -259,8 +261,10 @@ class Supervisor:
 
     # ------------------------------------------------------------------ the loop
     def tick(self, inputs_problem: Callable[[], str | None]) -> TickDecision:
-        """A control tick; ``inputs_problem()`` says why the inputs are not valid now (or
-        None), asked only when the decision depends on it.
+        """Take a control tick.
+
+        ``inputs_problem()`` says why the inputs are not valid now (or None), asked only when the
+        decision depends on it.
         """
         warnings: list[str] = []
         rearm = latched = None
