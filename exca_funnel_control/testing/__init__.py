@@ -32,8 +32,9 @@ from exca_funnel_control.testing.harness import (
 
 
 def status_source(name: str) -> tuple[str, str]:
-    """:func:`exca_funnel_control.ros.common.status_source` (imported when called: this
-    package, like its harness, imports rclpy only when it is used).
+    """Call :func:`exca_funnel_control.ros.common.status_source`.
+
+    Imported when called: this package, like its harness, imports rclpy only when it is used.
     """
     from exca_funnel_control.ros.common import status_source as split
     return split(name)

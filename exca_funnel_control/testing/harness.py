@@ -38,8 +38,9 @@ def private_context() -> Iterator[Any]:
 
 
 def change_state(node: Any, transition: str) -> bool:
-    """Run a lifecycle ``transition`` (configure, activate, deactivate, cleanup, shutdown)
-    of an in-process managed node; True if it succeeded.
+    """Run a lifecycle ``transition`` of an in-process managed node; True if it succeeded.
+
+    The transitions: configure, activate, deactivate, cleanup, shutdown.
     """
     from rclpy.lifecycle import TransitionCallbackReturn
     return getattr(node, f'trigger_{transition}')() == TransitionCallbackReturn.SUCCESS
@@ -113,8 +114,9 @@ class SimClockDriver:
             self.executor.spin_once(timeout_sec=0.005)
 
     def advance_clock(self, t: float) -> None:
-        """Let the inputs published for ``t`` arrive, publish /clock ``t`` and wait for the
-        command of that control tick.
+        """Let the inputs published for ``t`` arrive and publish /clock ``t``.
+
+        Then wait for the command of that control tick.
         """
         from rosgraph_msgs.msg import Clock
 
@@ -235,8 +237,9 @@ class ControllerHarness(SimClockDriver):
             self.wait_for_inputs()
 
     def wait_for_inputs(self) -> None:
-        """Wait until the controller's input and output topics are matched (it creates
-        them at configure and activate).
+        """Wait until the controller's input and output topics are matched.
+
+        It creates them at configure and activate.
         """
         p = self.peer
         self.spin_until(lambda: all(pub.get_subscription_count() > 0 for pub in (
