@@ -47,7 +47,8 @@ class BridgeSettings:
         return 1.0 / self.rate_hz
 
 
-def bridge_sensor_settings(sensors: SensorSettings, bridge: BridgeSettings | None) -> SensorSettings:
+def bridge_sensor_settings(sensors: SensorSettings,
+                           bridge: BridgeSettings | None) -> SensorSettings:
     """``sensors`` sampled at the bridge's rate (unchanged without a bridge)."""
     if bridge is None:
         return sensors
@@ -65,7 +66,7 @@ class CommandHold:
         self._k = 0
 
     def issue(self, t: float, u: FloatArray) -> None:
-        """The controller sent ``u`` (V) at ``t`` (s)."""
+        """Take the command ``u`` (V) the controller sent at ``t`` (s)."""
         self._pending.append((t + self.settings.transport_s, np.array(u, dtype=float)))
 
     def held(self, t: float) -> FloatArray:

@@ -338,8 +338,10 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
 
 
 def bulk_modulus(p: float, beta0: float, a0: float, n: float) -> float:
-    """Effective bulk modulus (Pa) at absolute pressure ``p`` (Pa) with air fraction ``a0``
-    at 1 atm and polytropic exponent ``n`` (module docstring); ``beta0`` for ``a0`` = 0.
+    """Return the effective bulk modulus (Pa) at absolute pressure ``p`` (Pa).
+
+    With air fraction ``a0`` at 1 atm and polytropic exponent ``n`` (module docstring); ``beta0``
+    for ``a0`` = 0.
     """
     if a0 <= 0.0:
         return beta0
@@ -350,10 +352,10 @@ def bulk_modulus(p: float, beta0: float, a0: float, n: float) -> float:
 
 def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
                sigma0: float, sigma1: float, sigma2: float) -> tuple[float, float]:
-    """One implicit step of the LuGre bristle state; returns ``(z+, T_f)`` (rad, N m).
+    r"""One implicit step of the LuGre bristle state; returns ``(z+, T_f)`` (rad, N m).
 
-    :math:`z^+ = (z + h v) / (1 + h \\sigma_0 |v| / g(v))`, the friction torque from
-    :math:`z^+` and :math:`\\dot z = (z^+ - z)/h` (module docstring). A zero Coulomb level
+    :math:`z^+ = (z + h v) / (1 + h \sigma_0 |v| / g(v))`, the friction torque from
+    :math:`z^+` and :math:`\dot z = (z^+ - z)/h` (module docstring). A zero Coulomb level
     leaves the viscous term alone.
     """
     if fc <= 0.0:
@@ -366,9 +368,10 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
 
 
 def second_order_transition(wn: float, zeta: float, h: float) -> tuple[float, ...]:
-    """Transition matrix of :math:`\\ddot e = -\\omega_n^2 e - 2\\zeta\\omega_n \\dot e`
-    over ``h`` s, row-major ``(a11, a12, a21, a22)``, by scaling and squaring of a 12-term
-    Taylor series (exact to rounding for :math:`\\omega_n h` < 2).
+    r"""Return the transition matrix of :math:`\ddot e = -\omega_n^2 e - 2\zeta\omega_n \dot e`.
+
+    Over ``h`` s, row-major ``(a11, a12, a21, a22)``, by scaling and squaring of a 12-term Taylor
+    series (exact to rounding for :math:`\omega_n h` < 2).
     """
     A = np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]]) * h
     k = max(0, int(math.ceil(math.log2(max(np.abs(A).sum(axis=1).max(), 1e-300)))) + 1)
@@ -384,10 +387,10 @@ def second_order_transition(wn: float, zeta: float, h: float) -> tuple[float, ..
 
 def spool_step(xv: float, w: float, u: float, h: float, decay: float,
                phi: tuple[float, ...] | None, rate: float) -> tuple[float, float]:
-    """Return the spool over one substep under the held command ``u`` (V): ``(x_v+, speed+)``.
+    r"""Return the spool over one substep under the held command ``u`` (V): ``(x_v+, speed+)``.
 
-    First order (``phi`` None): :math:`x_v^+ = u + (x_v - u)\\,e^{-h/\\tau}` (``decay``);
-    second order: the transition ``phi`` on :math:`(x_v - u, \\dot x_v)`. With ``rate``
+    First order (``phi`` None): :math:`x_v^+ = u + (x_v - u)\,e^{-h/\tau}` (``decay``);
+    second order: the transition ``phi`` on :math:`(x_v - u, \dot x_v)`. With ``rate``
     > 0 the change is limited to ``rate * h`` V (and the speed to ``rate``).
     """
     if phi is None:
@@ -409,10 +412,10 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float,
 
 def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: float,
                   c: float, p_crack: float, k_relief: float) -> float:
-    """Linearly implicit Euler step of the supply pressure (Pa), main relief exact
-    (as :func:`~exca_funnel_control.model.hydraulics.implicit_pressure_update`); ``c`` =
-    beta / V_s, ``q_draw`` the summed P-edge flows and ``dq_draw`` their derivative in
-    Ps (>= 0).
+    """Take a linearly implicit Euler step of the supply pressure (Pa), main relief exact.
+
+    As :func:`~exca_funnel_control.model.hydraulics.implicit_pressure_update`; ``c`` = beta / V_s,
+    ``q_draw`` the summed P-edge flows and ``dq_draw`` their derivative in Ps (>= 0).
     """
     den = 1.0 + h * c * dq_draw
     base = ps * den + h * c * (q_pump - q_draw)

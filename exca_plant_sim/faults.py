@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-r"""Fault injection: a schedule of sensor, link, valve and plant faults, and how each one
-changes a sensor sample, a valve command or the plant state.
+r"""Fault injection: a schedule of sensor, link, valve and plant faults.
+
+And how each one changes a sensor sample, a valve command or the plant state.
 
 Pure core (numpy only, no ROS): the ``plant_sim`` node and the in-process loop
-(:func:`exca_funnel_control.evaluation.closed_loop.run_closed_loop`, argument ``faults``) run the same
-:class:`FaultInjector`, so a fault looks the same to the controller either way. All
+(:func:`exca_funnel_control.evaluation.closed_loop.run_closed_loop`, argument ``faults``) run
+the same :class:`FaultInjector`, so a fault looks the same to the controller either way. All
 randomness (noise bursts, jitter) comes from the ``numpy.random.Generator`` handed in.
 
 Every fault has a window :math:`[t_{start}, t_{start} + T)` on the plant's time (s; the
@@ -58,7 +59,7 @@ XV0 = 12            # index of the first spool position in the plant state (V)
 
 
 def _index(what: str, value: Any, names: Sequence[str]) -> int:
-    """A name (``arm``, ``arm_joint``, ``arm_rod``) or an index as an index into ``names``."""
+    """Return the index into ``names`` of a name (``arm``, ``arm_joint``, ``arm_rod``) or index."""
     if isinstance(value, str):
         key = value[:-len('_joint')] if value.endswith('_joint') else value
         if key in names:
@@ -473,7 +474,8 @@ class FaultInjector:
     def measurement(self, t: float, m: Measurement) -> Measurement | None:
         """Return what a controller reading the newest message of each stream sees at ``t``.
 
-        The in-process loop's hook (:func:`~exca_funnel_control.evaluation.closed_loop.run_closed_loop`):
+        The in-process loop's hook
+        (:func:`~exca_funnel_control.evaluation.closed_loop.run_closed_loop`):
         ``m`` is the newest sensor sample (passed again unchanged when there is no new
         one). Returns None when nothing has arrived yet, else the newest joint positions
         and stamp and the newest pressures that have arrived (NaN included: checking them

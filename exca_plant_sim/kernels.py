@@ -121,8 +121,9 @@ def orifice_root(dp: float) -> tuple[float, float]:
 @compiled
 def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank: float,
                     p_relief: float, floor: float) -> float:
-    """Linearly implicit Euler step of a chamber pressure, relief and make-up exact,
-    floored (model.hydraulics.implicit_pressure_update).
+    """Take a linearly implicit Euler step of a chamber pressure.
+
+    Relief and make-up exact, floored (model.hydraulics.implicit_pressure_update).
     """
     den = 1.0 - h * dfdp
     base = p * den + h * f
@@ -139,8 +140,9 @@ def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank:
 @compiled
 def valve_flows(xv: float, p1: float, p2: float, ps: float, pr: float, g: float,
                 db: float, rr: float) -> tuple[float, float, float, float]:
-    """(Q1, Q2, dQ1/dP1, dQ2/dP2) of the model's valve at spool ``xv`` (V) with deadband
-    ``db`` (model.hydraulics.effective_opening and valve_flows).
+    """Return (Q1, Q2, dQ1/dP1, dQ2/dP2) of the model's valve at spool ``xv`` (V).
+
+    With deadband ``db`` (model.hydraulics.effective_opening and valve_flows).
     """
     if not (xv > db or xv < -db):
         return 0.0, 0.0, 0.0, 0.0
@@ -167,8 +169,9 @@ def friction_torque(v: float, a1: float, a2: float, a3: float, g1: float, g2: fl
 
 @compiled
 def table_length_and_arm(q: float, cells: np.ndarray, tab: np.ndarray) -> tuple[float, float]:
-    """Cylinder length (m) and moment arm (m/rad) at ``q`` (rad) from one joint's Hermite
-    table (``cells`` (n, 7), ``tab`` (``N_TAB``,)); linear past its ends.
+    """Return the cylinder length (m) and moment arm (m/rad) at ``q`` (rad).
+
+    From one joint's Hermite table (``cells`` (n, 7), ``tab`` (``N_TAB``,)); linear past its ends.
     """
     n = tab[T_NCELLS]
     s = (q - tab[T_QFIRST]) * tab[T_INVH]
@@ -251,7 +254,7 @@ def integrate(s: np.ndarray, a: np.ndarray, h: float) -> None:
 @compiled
 def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray, h: float,
               jp: np.ndarray, k_stop: float, zeta: float) -> None:
-    """The implicit step with a joint past its limit (plant module docstring).
+    """Take the implicit step with a joint past its limit (plant module docstring).
 
     (M + h D + h^2 K) v+ = M v + h (tau - b - K pen), by Gaussian elimination (M symmetric positive
     definite: no pivoting), then q += h v+.
@@ -294,8 +297,9 @@ def stop_step(s: np.ndarray, m_upper: np.ndarray, b: np.ndarray, io: np.ndarray,
 def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float, g_pa: float,
                      g_bt: float, g_at: float, g_pb: float, d_ext: float, d_ret: float,
                      q_max: float) -> tuple[float, float, float, float, float, float]:
-    """(Q1, Q2, dQ1/dP1, dQ2/dP2, Q_P, dQ_P/dPs) of a valve with four edge gains, an
-    asymmetric deadband and a rated flow (effects.valve_flows_asym).
+    """Return (Q1, Q2, dQ1/dP1, dQ2/dP2, Q_P, dQ_P/dPs) of a valve with four edge gains.
+
+    The valve has an asymmetric deadband and a rated flow (effects.valve_flows_asym).
     """
     if xv > d_ext:
         xe = xv - d_ext
@@ -350,8 +354,10 @@ def lugre_step(z: float, v: float, h: float, fc: float, fs: float, vs: float,
 @compiled
 def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.ndarray
                ) -> tuple[float, float]:
-    """(x_v+, speed+): the first- or second-order spool, rate-limited if ``eg[EG_RATE]``
-    > 0 (effects.spool_step; the transition matrix in ``eg[EG_PHI0:EG_PHI3 + 1]``).
+    """Return (x_v+, speed+) of the first- or second-order spool.
+
+    Rate-limited if ``eg[EG_RATE]`` > 0 (effects.spool_step; the transition matrix in
+    ``eg[EG_PHI0:EG_PHI3 + 1]``).
     """
     if eg[EG_SECOND_ORDER] == 0.0:
         x_new = u + (xv - u) * decay
@@ -374,8 +380,9 @@ def spool_step(xv: float, w: float, u: float, h: float, decay: float, eg: np.nda
 @compiled
 def supply_update(ps: float, h: float, q_pump: float, q_draw: float, dq_draw: float,
                   c: float, p_crack: float, k_relief: float) -> float:
-    """Linearly implicit step of the supply pressure (Pa), main relief exact
-    (effects.supply_update).
+    """Take a linearly implicit step of the supply pressure (Pa).
+
+    Main relief exact (effects.supply_update).
     """
     den = 1.0 + h * c * dq_draw
     base = ps * den + h * c * (q_pump - q_draw)

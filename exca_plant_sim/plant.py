@@ -165,19 +165,22 @@ class ExcavatorPlant:
         self.machine = self.deviation.apply(self.nominal)
         self.scenario = scenario or Scenario()
         self.settings = settings or PlantSettings()
-        self.rigid = RigidBodyModel(urdf_path, self.deviation.mass_scale, self.deviation.inertia_scale)
+        self.rigid = RigidBodyModel(urdf_path, self.deviation.mass_scale,
+                                    self.deviation.inertia_scale)
         fx = self.effects
         if any(fx.com_shift_x_m) or any(fx.com_shift_z_m):
             _shift_centres_of_mass(self.rigid, fx.com_shift_x_m, fx.com_shift_z_m)
         self.kin = CylinderKinematics(self.nominal)
-        m, h, c, f = self.machine, self.machine.hydraulics, self.machine.cylinders, self.machine.friction
+        m, h, c, f = (self.machine, self.machine.hydraulics, self.machine.cylinders,
+                      self.machine.friction)
         self._A1 = c.area_cap_m2
         self._A2 = c.area_rod_m2
         self._V0 = tuple(v + dv for v, dv in zip(c.dead_volume_m3, fx.hose_volume_m3))
         self._g = tuple(h.valve_gain * s for s in self.deviation.valve_gain_scale)
         # the plant's own valve edges: the machine file's ratio unless the effects set one
         self._rr = h.rod_edge_ratio if fx.rod_edge_ratio is None else fx.rod_edge_ratio
-        self._beta, self._ps, self._pr, self._prel = h.beta_e_Pa, h.p_supply_Pa, h.p_tank_Pa, h.p_relief_Pa
+        self._beta, self._ps, self._pr, self._prel = (h.beta_e_Pa, h.p_supply_Pa, h.p_tank_Pa,
+                                                      h.p_relief_Pa)
         self._CL = h.leakage_m3_per_s_Pa
         self._tau_v, self._db, self._umax = h.spool_tau_s, h.deadband_V, h.u_max_V
         # per valve: an absolute lag from the effects, else the machine's (times the scale)
@@ -206,9 +209,9 @@ class ExcavatorPlant:
         del m
 
     def _setup_kernel_data(self) -> None:
-        """The arrays of :mod:`exca_plant_sim.kernels` (its layouts).
+        """Set up the arrays of :mod:`exca_plant_sim.kernels` (its layouts).
 
-        plant-wide data, per joint data, the kinematics tables.
+        Plant-wide data, per joint data, the kinematics tables.
         """
         gp = np.zeros(kernels.N_GP)
         gp[kernels.G_BETA], gp[kernels.G_PS], gp[kernels.G_PR] = self._beta, self._ps, self._pr
@@ -361,9 +364,10 @@ class ExcavatorPlant:
         return self._V0[i] + self._A1[i] * ys, self._V0[i] + self._A2[i] * (self._ymax[i] - ys)
 
     def fire_due_events(self, t: float, q: FloatArray) -> None:
-        """Fire the scenario's payload events due at ``t`` (s) with the arm at ``q`` (rad)
-        and load the bucket with them (e.g. a payload held from t = 0, before
-        :meth:`equilibrium`).
+        """Fire the scenario's payload events due at ``t`` (s) and load the bucket with them.
+
+        With the arm at ``q`` (rad); for example a payload held from t = 0, before
+        :meth:`equilibrium`.
         """
         self._update_environment(t, np.asarray(q, dtype=float))
 
@@ -377,8 +381,9 @@ class ExcavatorPlant:
         return self.last_external_torque
 
     def hydraulic_frequencies(self, x: FloatArray) -> FloatArray:
-        r"""This plant's one-joint hydraulic natural frequency per joint (rad/s) at ``x``,
-        the other joints held (see :meth:`hydraulic_modes` for the coupled arm).
+        r"""Return the one-joint hydraulic natural frequency per joint (rad/s) at ``x``.
+
+        The other joints held (see :meth:`hydraulic_modes` for the coupled arm).
 
         .. math::
 
@@ -514,9 +519,10 @@ class ExcavatorPlant:
         return True
 
     def _run_substeps(self, t: float, s: FloatArray, io: FloatArray, h: float, n: int) -> None:
-        """``n`` substeps of ``h`` s on the state ``s`` (and :attr:`aux`, with the effects),
-        changed in place; ``io`` as :mod:`exca_plant_sim.kernels` lays it out (its
-        ``IO_TAU_D`` row ends as the external torque of the last substep).
+        """Run ``n`` substeps of ``h`` s on the state ``s``, changed in place.
+
+        And on :attr:`aux`, with the effects; ``io`` as :mod:`exca_plant_sim.kernels` lays it out
+        (its ``IO_TAU_D`` row ends as the external torque of the last substep).
 
         Per substep: the scenario's events (here), the hydraulics (compiled kernel), the
         rigid body (Pinocchio), the integration (compiled kernel). The laws and the order of
@@ -642,9 +648,11 @@ class ExcavatorPlant:
 
     def _reference_substep_effects(self, t: float, x: FloatArray, u: FloatArray, h: float,
                                    decays: list[float]) -> None:
-        """:meth:`_reference_substep` with the effects (the specification of
-        :func:`~exca_plant_sim.kernels.hydraulics_effects`): numpy state, the scenario every substep, the
-        kinematics functions, the laws of :mod:`exca_plant_sim.effects`.
+        """Run :meth:`_reference_substep` with the effects.
+
+        The specification of :func:`~exca_plant_sim.kernels.hydraulics_effects`: numpy state, the
+        scenario every substep, the kinematics functions, the laws of
+        :mod:`exca_plant_sim.effects`.
         """
         q = x[Q]
         tau_d = self._update_environment(t, q)

@@ -311,7 +311,8 @@ class PlantSimNode(Node):
         except (OSError, RuntimeError) as exc:
             raise ParameterError(f'parameter urdf_file = {urdf_file!r}: {exc}') from exc
         except ValueError as exc:
-            raise ParameterError(f'parameters urdf_file = {urdf_file!r} / effects.*: {exc}') from exc
+            raise ParameterError(
+                f'parameters urdf_file = {urdf_file!r} / effects.*: {exc}') from exc
         # a scenario's initial offset: the arm starts that far from q0 (rad)
         q0 = np.asarray(q0, dtype=float) + np.asarray(scenario.initial_offset_rad)
         try:

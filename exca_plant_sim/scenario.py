@@ -34,7 +34,8 @@ class TorqueStep:
         if not math.isfinite(self.t_start_s) or self.t_start_s < 0.0:
             raise ValueError(f'TorqueStep.t_start_s = {self.t_start_s!r}: must be finite and >= 0')
         if len(self.torque_Nm) != 3 or not all(math.isfinite(v) for v in self.torque_Nm):
-            raise ValueError(f'TorqueStep.torque_Nm = {self.torque_Nm!r}: must be 3 finite numbers')
+            raise ValueError(
+                f'TorqueStep.torque_Nm = {self.torque_Nm!r}: must be 3 finite numbers')
         if not self.duration_s > 0.0:
             raise ValueError(f'TorqueStep.duration_s = {self.duration_s!r}: must be > 0')
 
@@ -122,19 +123,25 @@ class Scenario:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any] | None, name: str = 'custom') -> "Scenario":
-        """Build from ``{"torque_steps": [{t_start_s, torque_Nm, duration_s}], "payloads": [...]}``."""
+        """Build a scenario from a mapping.
+
+        That is ``{"torque_steps": [{t_start_s, torque_Nm, duration_s}], "payloads": [...]}``.
+        """
         data = dict(data or {})
         unknown = set(data) - {'torque_steps', 'payloads', 'name', 'initial_offset_rad'}
         if unknown:
             raise ValueError(f'scenario: unknown key(s) {sorted(unknown)}')
-        steps = [TorqueStep(float(s['t_start_s']), tuple(float(v) for v in s['torque_Nm']),  # type: ignore[arg-type]
-                            float(s.get('duration_s', math.inf))) for s in data.get('torque_steps', [])]
+        steps = [TorqueStep(float(s['t_start_s']),
+                            tuple(float(v) for v in s['torque_Nm']),  # type: ignore[arg-type]
+                            float(s.get('duration_s', math.inf)))
+                 for s in data.get('torque_steps', [])]
         loads = []
         for p in data.get('payloads', []):
             pos = tuple(float(v) for v in p.get('position_in_bucket_m', (0.30, 0.05)))
             loads.append(PayloadEvent(float(p['mass_kg']),
                                       None if p.get('t_s') is None else float(p['t_s']),
-                                      None if p.get('tip_x_below_m') is None else float(p['tip_x_below_m']),
+                                      None if p.get('tip_x_below_m') is None
+                                      else float(p['tip_x_below_m']),
                                       pos))  # type: ignore[arg-type]
         offset = tuple(float(v) for v in data.get('initial_offset_rad', (0.0, 0.0, 0.0)))
         return Scenario(steps, loads, name=str(data.get('name', name)),

@@ -127,7 +127,7 @@ class Sensors:
         return m
 
     def delivered(self, t: float) -> Measurement | None:
-        """The newest sample whose delivery time is not after ``t`` (None before the first)."""
+        """Return the newest sample delivered by ``t`` (None before the first)."""
         while self._queue and self._queue[0][0] <= t + 1e-12:
             self._latest = self._queue.popleft()[1]
         return self._latest

@@ -6,8 +6,8 @@
 
 Runs the plant as scripts/bench_plant.py does (``step(t, x, u, 0.01)`` under its P law,
 10 substeps a call) with one effect on at a time, then with all of them, and prints the
-median µs per substep and its ratio to the default plant (the cases interleaved). The machine may be shared:
-only the medians mean anything. No assertion.
+median µs per substep and its ratio to the default plant (the cases interleaved). The machine
+may be shared: only the medians mean anything. No assertion.
 """
 from __future__ import annotations
 

@@ -141,8 +141,9 @@ print(json.dumps({"import_numba_s": t1 - t0, "warm_up_s": kernels.warm_up()}))
 
 
 def startup_times() -> tuple[dict, dict]:
-    """(cold, warm): ``import numba`` and :func:`kernels.warm_up` seconds in a process with
-    an empty numba cache, then in one with the cache the first wrote.
+    """Return (cold, warm): seconds of ``import numba`` and :func:`kernels.warm_up`.
+
+    Cold in a process with an empty numba cache, warm in one with the cache the first wrote.
     """
     out = []
     with tempfile.TemporaryDirectory() as cache:
