@@ -119,16 +119,16 @@ class Bench(ControllerHarness):
         return self.double
 
     def run(self) -> None:
-        """Valid inputs until RUNNING (holding Q0)."""
+        """Send valid inputs until RUNNING (holding Q0)."""
         self.tick(5)
         level, message, _ = self.last_status()
         assert level == Level.OK, message
 
     def inject(self, joints: Any = None, pressures: Any = None, answer: bool = True) -> int:
-        """Publish attack messages inside the current period (before the next tick), and
-        wait for the node's answer (``answer``: a command comes, the fail-safe's 0 V, or
-        the node stays silent until the next tick); returns the number of commands
-        before them.
+        """Publish attack messages inside the current period and wait for the node's answer.
+
+        Inside the period: before the next tick. ``answer``: a command comes, the fail-safe's 0 V,
+        or the node stays silent until the next tick. Returns the number of commands before them.
         """
         n, logs = len(self.commands), len(self.logs)
         if joints is not None:
@@ -217,10 +217,11 @@ def test_finding1_every_sample_is_judged_not_only_the_one_a_tick_uses(
 # ----------------------------------------------------------------------- finding 2
 def test_finding2_a_trajectory_beyond_the_point_limit_is_rejected_with_its_reason(
         node: Callable[..., Bench]) -> None:
-    """The point limit (monitor.trajectory_max_points, 500) is checked before any
-    conversion, and its reason is the size (before: "/joint_states is stale", the
-    callback having blocked the loop for 2 s). 5,000 points here (rclpy's own
-    deserialization, before the callback, costs about 10 µs a point: docs/faults.md).
+    """The point limit (monitor.trajectory_max_points, 500) is checked before any conversion.
+
+    And its reason is the size (before: "/joint_states is stale", the callback having blocked the
+    loop for 2 s). 5,000 points here (rclpy's own deserialization, before the callback, costs about
+    10 µs a point: docs/faults.md).
     """
     b = node()
     b.run()
@@ -286,9 +287,10 @@ def test_finding3_a_far_away_point_cannot_drive_the_arm_into_its_end_stops(
 @pytest.mark.filterwarnings('ignore:overflow encountered:RuntimeWarning')
 def test_finding7a_a_huge_waypoint_velocity_is_rejected_not_a_crash_of_c1(
         node: Callable[..., Bench]) -> None:
-    """Waypoint velocities and accelerations of 1e300 used to reach C1 (a
-    ZeroDivisionError in alpha2 faulted the node); now the trajectory is rejected with
-    the reason and the real C1 keeps holding.
+    """Waypoint velocities and accelerations of 1e300 no longer reach C1.
+
+    They used to (a ZeroDivisionError in alpha2 faulted the node); now the trajectory is rejected
+    with the reason and the real C1 keeps holding.
     """
     b = node(real=True)
     b.run()
@@ -324,9 +326,10 @@ def test_finding7b_an_impossible_joint_velocity_is_rejected(
 
 def test_finding7c_reset_spam_between_bad_and_good_samples_never_rearms(
         node: Callable[..., Bench]) -> None:
-    """~/reset called after every good sample of a stream that alternates bad and good
-    (before: re-armed 151-224 times in 300 calls). Now a reset needs 3 valid samples in
-    a row of each stream that had a rejected one.
+    """~/reset called after every good sample of an alternating stream does not re-arm.
+
+    The stream alternates bad and good samples (before: re-armed 151-224 times in 300 calls). Now a
+    reset needs 3 valid samples in a row of each stream that had a rejected one.
     """
     rng = _rng('finding7c')
     b = node()
@@ -356,8 +359,10 @@ def test_finding7c_reset_spam_between_bad_and_good_samples_never_rearms(
 # ----------------------------------------------------------------------- issue 13 item 4
 def test_issue13_a_cavitating_chamber_does_not_stop_the_machine(
         node: Callable[..., Bench]) -> None:
-    """The reading that stopped an independent bench (arm_cap = 0.0215 MPa) and a chamber
-    at vacuum with the transducer's noise are normal; a dead 4-20 mA loop is not.
+    """Normal low pressures are accepted; a dead 4-20 mA loop is not.
+
+    The normal ones: the reading that stopped an independent bench (arm_cap = 0.0215 MPa) and a
+    chamber at vacuum with the transducer's noise.
     """
     b = node()
     b.run()

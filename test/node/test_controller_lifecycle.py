@@ -223,8 +223,9 @@ VALVE_SCALE = [2.0, 0.5, 1.0]                     # and two valves in other unit
 
 
 class MappedBridge(ControllerHarness):
-    """The controller on a bridge with other names, another pressure order and other valve
-    polarity and scale; the test's plant sees the contract's values.
+    """The controller on a bridge with other names, pressure order and valve polarity and scale.
+
+    The test's plant sees the contract's values.
     """
 
     def joint_state(self, t: float, q: Any) -> Any:
@@ -486,11 +487,12 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
 
 
 def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> None:
-    """System clock, real time: a callback that blocks the loop for 1.2 s. The watchdog
-    thread says ERROR (no tick for two periods) and fails safe at stale_timeout (0.5 s
-    here: above the 0.16-0.3 s gaps seen on this shared 2-core VM under load; 0 V from its
-    own thread) while the loop is blocked; when the loop comes back it commands
-    nothing but 0 V (no catch-up command) and the fault is latched.
+    """System clock, real time: a callback that blocks the loop for 1.2 s.
+
+    The watchdog thread says ERROR (no tick for two periods) and fails safe at stale_timeout (0.5 s
+    here: above the 0.16-0.3 s gaps seen on this shared 2-core VM under load; 0 V from its own
+    thread) while the loop is blocked; when the loop comes back it commands nothing but 0 V (no
+    catch-up command) and the fault is latched.
     """
     node = FunnelControllerNode(
         context=ros_context, controller_factory=lambda *a, **k: Double(),
@@ -651,8 +653,9 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
 
 def test_gains_changed_at_run_time_keep_the_learned_state_pid(
         harness: Callable[..., ControllerHarness]) -> None:
-    """PID: a new kp keeps the integral, a new ki rescales it so that the integral term
-    ki * integral does not jump (control_toolbox's PID integrates ki e).
+    """PID: a new kp keeps the integral, a new ki rescales it.
+
+    So that the integral term ki * integral does not jump (control_toolbox's PID integrates ki e).
     """
     p = harness({'controller': 'PID'}, double=False)
     p.tick(5)

@@ -89,8 +89,9 @@ class DoubleController:
 
 
 class Harness(ControllerHarness):
-    """The node under test (autostarted, on simulated time) plus a peer node that feeds
-    it and records what it says; ``double``: the core controller's double.
+    """Make the node under test (autostarted, on simulated time) plus a peer node.
+
+    The peer feeds it and records what it says; ``double``: the core controller's double.
     """
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
@@ -606,10 +607,11 @@ def test_trigger_samples_does_not_lock_the_tick_under_sim_time(
 
 def test_only_the_command_diagnostics_and_trajectory_keep_qos_event_handlers(
         harness: Callable[..., Harness]) -> None:
-    """Rclpy's executor visits every QoS event handler in Python on every wake-up (two per
-    publisher and subscription by default: 30 in this node, 0.1-0.3 ms a wake-up on the
-    sample-to-command path). The plot topics and the best-effort sensor inputs have none;
-    the command, the diagnostics, /parameter_events and the trajectory input keep theirs.
+    """Rclpy's executor visits every QoS event handler in Python on every wake-up.
+
+    Two per publisher and subscription by default: 30 in this node, 0.1-0.3 ms a wake-up on the
+    sample-to-command path. The plot topics and the best-effort sensor inputs have none; the
+    command, the diagnostics, /parameter_events and the trajectory input keep theirs.
     """
     node = harness().node
     handlers = {e.topic_name: len(e.event_handlers)
@@ -673,9 +675,10 @@ def _shipped() -> tuple[dict[str, Any], str]:
 
 def test_diagnostics_show_the_joint_states_delay_as_the_stamps_tell_it(
         harness: Callable[..., Harness]) -> None:
-    """``joint_states_delay_s``: the smallest receive time minus header.stamp since the
-    last status. Here each sample, stamped t, arrives while the node's /clock still reads
-    t - 10 ms (the clock is published after it): -0.0100. Stamps 30 ms old: +0.0200.
+    """``joint_states_delay_s``: the least receive time minus header.stamp since the last status.
+
+    Here each sample, stamped t, arrives while the node's /clock still reads t - 10 ms (the clock
+    is published after it): -0.0100. Stamps 30 ms old: +0.0200.
     """
     h = harness()
     for stamp_offset, shown in ((0.0, '-0.0100'), (-0.03, '0.0200')):

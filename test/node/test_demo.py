@@ -194,8 +194,9 @@ def test_step_scenario_event_comes_3_s_into_the_trajectory(own_domain: int,
 
 
 def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Path) -> None:
-    """``exca_eval demo --trigger samples`` sets funnel_controller's ``trigger`` in the
-    parameter file the demo starts it with (the default leaves it at timer).
+    """``exca_eval demo --trigger samples`` sets funnel_controller's ``trigger``.
+
+    It is set in the parameter file the demo starts it with (the default leaves it at timer).
     """
     from exca_funnel_control.evaluation import demo as ros_demo
     from exca_funnel_control.evaluation.cli import build_parser
@@ -212,8 +213,9 @@ def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Pa
 def test_commissioned_demo_measures_the_deadband_over_dds_and_starts_the_controller_with_it(
         own_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """--commissioned: the ramp test runs over DDS against a plant_sim of its own (here on
-    the boom only, to keep the test short), that plant is stopped cleanly, and the run's
+    """--commissioned: the ramp test runs over DDS against a plant_sim of its own.
+
+    Here on the boom only, to keep the test short. That plant is stopped cleanly, and the run's
     controller gets the estimate as measured_deadband_V and says so on /diagnostics.
     """
     import functools
@@ -239,8 +241,8 @@ def test_commissioned_demo_measures_the_deadband_over_dds_and_starts_the_control
     assert (out / 'logs/plant_sim_commissioning.log').stat().st_size > 0
     _, msgs, _ = _read_bag(out / 'run')
     values = [{kv.key: kv.value for kv in st.values}
-              for _, m in msgs['/diagnostics'] for st in m.status if st.name.endswith('excavator_arm')
-              or 'funnel_controller' in st.name]
+              for _, m in msgs['/diagnostics'] for st in m.status
+              if st.name.endswith('excavator_arm') or 'funnel_controller' in st.name]
     # before configure the controller has no machine yet: deadband_V is empty then
     values = [v for v in values if 'deadband_source' in v and v.get('deadband_V')]
     assert values and all(v['deadband_source'] == 'measured' for v in values)

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The fault matrix over ROS: each fault, the controller node's detection, 0 V in time, the
-ERROR that names it, no automatic recovery; and plant_sim's fault injection.
+"""The fault matrix over ROS, and plant_sim's fault injection.
+
+For each fault: the controller node's detection, 0 V in time, the ERROR that names it, no automatic
+recovery.
 
 ``funnel_controller`` runs in a private context on simulated time that the test publishes
 on /clock (as in test_controller_node.py), so ages and deadlines are exact. Its inputs come

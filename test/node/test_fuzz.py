@@ -359,7 +359,7 @@ class DirectController:
         self.in_fault.append(self.level == Level.ERROR)
 
     def _record_status(self, msg: DiagnosticArray) -> None:
-        """The control task's status ('funnel_controller: control').
+        """Record the control task's status ('funnel_controller: control').
 
         With the values of every task the message carries.
         """
@@ -415,7 +415,7 @@ class DirectController:
                 assert u == [0.0, 0.0, 0.0], u
 
     def assert_recovers(self) -> None:
-        """Valid inputs, e-stop released and ~/reset: RUNNING again with a finite command.
+        """Check valid inputs, e-stop released and ~/reset: RUNNING again with a finite command.
 
         After a rejected sample ~/reset needs monitor.reset_valid_samples (3) valid ones in a row;
         a valid pose far from the last accepted one (the first sample ever was elsewhere) is first
@@ -666,8 +666,9 @@ def test_waiting_node_commands_zero_volts_on_partial_or_bad_inputs(
 
 # ------------------------------------------------------------------------- plant
 class DirectPlant:
-    """A plant_sim whose callbacks the test calls, simulating 100 times faster than real
-    time on its own clock, so every timer call advances the simulation.
+    """A plant_sim whose callbacks the test calls, 100 times faster than real time.
+
+    It simulates on its own clock, so every timer call advances the simulation.
     """
 
     def __init__(self, context: Any) -> None:
@@ -862,7 +863,8 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
     log = open(tmp_path / 'controller.log', 'w', encoding='utf-8')
     proc = subprocess.Popen(
         [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
-         '-p', 'stale_timeout:=0.5', '-p', 'autostart:=true'], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+         '-p', 'stale_timeout:=0.5', '-p', 'autostart:=true'],
+        cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
     peer = FloodPeer(int(env['ROS_DOMAIN_ID']))
     rng = np.random.default_rng(20240611)
     sent = 0

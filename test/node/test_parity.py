@@ -2,10 +2,10 @@
 """Parity: the same run in-process and over DDS gives the same metrics, within what DDS adds.
 
 The in-process run is ``closed_loop.evaluate`` (controller, scenario, seed, duration); the
-DDS run is the demo's machinery (``exca_funnel_control.evaluation.demo.run_demo``): ``plant_sim`` and
-``funnel_controller`` as two processes on the simulated clock at realtime factor 1 (the
-controller ticks on /clock, so a loaded machine slows the run rather than skews the loop),
-same plant deviation, scenario, seed and reference (the trajectory starts on a control
+DDS run is the demo's machinery (``exca_funnel_control.evaluation.demo.run_demo``):
+``plant_sim`` and ``funnel_controller`` as two processes on the simulated clock at realtime
+factor 1 (the controller ticks on /clock, so a loaded machine slows the run rather than skews
+the loop), same plant deviation, scenario, seed and reference (the trajectory starts on a control
 instant; errors are taken at the true states nearest each control instant).
 
 What cannot be the same, and the tolerance that follows

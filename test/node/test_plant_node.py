@@ -293,8 +293,9 @@ def test_effects_parameters_and_a_corner_plant_reach_the_plant(ros_context: Any)
 
 
 def test_a_corner_plant_over_dds_is_a_100_hz_bridge(plant: Callable[..., Peer]) -> None:
-    """plant: emulator publishes every 10 ms (its 100 Hz bridge), no velocity, and a
-    command moves its arm.
+    """plant: emulator publishes every 10 ms (its 100 Hz bridge), no velocity.
+
+    And a command moves its arm.
     """
     p = plant({'plant': 'emulator'})
     p.run(0.3)

@@ -329,10 +329,11 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
 
 
 def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
-    """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
-    only: the dearest, the derivatives are estimated) is converted, spliced and checked in
-    a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
-    any conversion. Generous bounds: the VM is shared.
+    """Finding 2 (its cost half): the largest allowed trajectory is handled in a few ms.
+
+    The largest: 500 points, positions only (the dearest, the derivatives are estimated). It is
+    converted, spliced and checked in a few ms (2.5-3.7 ms measured, docs/faults.md); one past the
+    limit is rejected before any conversion. Generous bounds: the VM is shared.
     """
     from exca_funnel_control.model.types import Reference
     from exca_funnel_control.reference.leveling import LevelingPass

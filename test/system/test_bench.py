@@ -22,8 +22,8 @@ CONTROLLERS = ('C1', 'C2', 'C3', 'PID')
 
 def _exca_eval(args: list[str], env: dict[str, str] | None = None,
                timeout: float = 180.0) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', *args], cwd=REPO,
-                          env=env, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', *args],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return proc
 
@@ -111,8 +111,8 @@ def test_soak_commissioned_measures_the_deadband_first(tmp_path: Path) -> None:
 
 
 def test_soak_refuses_a_bad_duration(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', 'soak', '--hours',
-                           '-1', '--json', str(tmp_path / 'x.json')], cwd=REPO,
+    proc = subprocess.run([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', 'soak',
+                           '--hours', '-1', '--json', str(tmp_path / 'x.json')], cwd=REPO,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and '--hours' in proc.stderr
 

@@ -117,8 +117,10 @@ def test_the_ramp_runs_over_dds(plant: int) -> None:
                                                     ('best_effort', True)])
 def test_an_emergency_stop_of_either_qos_stops_the_ramp_within_two_periods(
         plant: int, reliability: str, remapped: bool) -> None:
-    """Issue 14: an e-stop publisher of either reliability is heard (the tool subscribes
-    best effort, keep last 1), and the tool's relative names take ROS remappings.
+    """Issue 14: an e-stop publisher of either reliability is heard.
+
+    The tool subscribes best effort, keep last 1; and the tool's relative names take ROS
+    remappings.
     """
     qos = SENSOR_QOS if reliability == 'best_effort' else RELIABLE_QOS
     topic = '/operator/estop' if remapped else '/emergency_stop'
@@ -175,8 +177,9 @@ def test_sigint_stops_the_command_line_tool_with_zero_volts(plant: int, tmp_path
     env = {**os.environ, 'ROS_DOMAIN_ID': str(plant), 'ROS_LOG_DIR': str(tmp_path / 'log'),
            'PYTHONUNBUFFERED': '1'}
     peer = Peer(plant)
-    proc = subprocess.Popen([sys.executable, '-m', 'exca_funnel_control.evaluation.cli', 'deadband',
-                             '--ros', '--joints', 'boom', '--hold', '0.5'], cwd=REPO, env=env,
+    proc = subprocess.Popen([sys.executable, '-m', 'exca_funnel_control.evaluation.cli',
+                             'deadband', '--ros', '--joints', 'boom', '--hold', '0.5'],
+                            cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 30.0

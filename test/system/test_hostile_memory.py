@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Issue 17, finding 6: oversized messages do not make the controller's memory grow
-without bound (docs/faults.md, "Hostile inputs").
+"""Issue 17, finding 6: oversized messages do not make the controller's memory grow.
+
+It does not grow without bound (docs/faults.md, "Hostile inputs").
 
 The controller runs as its own process (the executable, autostart, no plant); the test
 publishes 1,000,000-element /cylinder_pressures messages (8 MB each) at it and reads the

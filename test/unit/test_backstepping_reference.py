@@ -50,8 +50,9 @@ A = np.asarray
 
 
 class ReferenceLaw:
-    """The backstepping law of :mod:`exca_funnel_control.control.backstepping`, written
-    from its equations on 3-vectors (see the module docstring).
+    """The backstepping law of :mod:`exca_funnel_control.control.backstepping`.
+
+    Written from its equations on 3-vectors (see the module docstring).
     """
 
     def __init__(self, c: BacksteppingController) -> None:
@@ -190,9 +191,10 @@ class ReferenceLaw:
             self.adapt(np.where(free, np.r_[rz2, rho3 * z3], 0.0), X, dt)
         self.funnels = funnels
         F1_c1 = self.c1_f1.bound(tf)[0]
-        rows = dict(e1=e1, F1=F1 if funnel else F1_c1, F1_C1=F1_c1, e2=e2, F2=F2, e3=e3,
-                    F3=F3, z1=z1, z2=z2, z3=z3, alpha1=alpha1, alpha2=alpha2, nn2=N[:3], nn3=N[3:], q_est=x1,
-                    qd_est=x2, force_kN=x3, u_raw=u_raw)
+        rows = {'e1': e1, 'F1': F1 if funnel else F1_c1, 'F1_C1': F1_c1, 'e2': e2, 'F2': F2,
+                'e3': e3, 'F3': F3, 'z1': z1, 'z2': z2, 'z3': z3, 'alpha1': alpha1,
+                'alpha2': alpha2, 'nn2': N[:3], 'nn3': N[3:], 'q_est': x1, 'qd_est': x2,
+                'force_kN': x3, 'u_raw': u_raw}
         return ControlOutput(u=u, signals=rows)
 
 

@@ -365,9 +365,11 @@ def test_help_states_the_options_and_the_legacy_ranges(capsys) -> None:
 # --------------------------------------------------------------------------- wide envelope
 
 def test_wide_envelope_covers_the_issue_13_minimum() -> None:
-    """At least: bulk modulus 0.6-1.2 x, valve gain 0.75-1.25 x per edge and direction,
-    spool lag 5-25 ms, deadband 0-0.3 V, Coulomb 0.5-2 x, masses +-20 %, payload 0-100 kg,
-    latency 0-20 ms, either edge ratio.
+    """The envelope covers at least the ranges below.
+
+    Bulk modulus 0.6-1.2 x, valve gain 0.75-1.25 x per edge and direction, spool lag 5-25 ms,
+    deadband 0-0.3 V, Coulomb 0.5-2 x, masses +-20 %, payload 0-100 kg, latency 0-20 ms, either
+    edge ratio.
     """
     r = {x.name: x for x in campaign.ENVELOPE}
     need = {'beta_e_scale': (0.6, 1.2), 'spool_tau_s': (0.005, 0.025),

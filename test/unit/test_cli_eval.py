@@ -39,7 +39,7 @@ Q_REF = np.array([0.3, -1.2, -1.0])   # rad
 
 
 def _synthetic_trace(with_nn: bool) -> Trace:
-    """A trace whose statistics are known by hand (degrees):
+    """Return a trace whose statistics are known by hand (degrees).
 
     boom   e = +1 for k < 50, -1 after       -> max 1, mean 1,    std 1,        RMS 1
     arm    e = +2 for k < 50,  0 after       -> max 2, mean 1,    std 1,        RMS sqrt 2
@@ -211,9 +211,10 @@ def test_compare_writes_metrics_table_and_figures(tmp_path: Path, capsys) -> Non
 
 
 def test_commissioned_runs_the_ramp_test_first_and_says_so(tmp_path: Path) -> None:
-    """--commissioned: the metrics object carries the deadband the ramp test measured on the
-    scenario's plant (0.15 V), the run is the library's commissioned run, and the table
-    says which deadband the controllers compensated.
+    """--commissioned: the metrics object carries the deadband the ramp test measured.
+
+    Measured on the scenario's plant (0.15 V); the run is the library's commissioned run, and the
+    table says which deadband the controllers compensated.
     """
     from exca_funnel_control.evaluation.deadband_id import measured_deadband
     out = tmp_path / 'c'

@@ -81,8 +81,9 @@ def test_every_controller_is_stable_and_bounded_on_the_sandbag_run(controller: s
 
 
 def test_the_step_disturbance_is_rejected_by_c1() -> None:
-    """After the step at t = 3 s, C1's boom and arm errors come back within 0.04 rad (the
-    paper's Fig. 10-11 band) and stay there.
+    """After the step at t = 3 s, C1's boom and arm errors come back within 0.04 rad.
+
+    That is the paper's Fig. 10-11 band; and they stay there.
     """
     _, err, t = run('C1', 'step')
     after = t > 4.0
@@ -119,8 +120,10 @@ def test_c1_stays_in_its_funnel_on_campaign_plants_with_sensor_latency(plant: in
 
 @functools.lru_cache(maxsize=None)
 def run_commissioned(controller: str) -> dict:
-    """20 s of ``sandbag``, seed 0, the controller commissioned with the deadband the ramp
-    test measures on the plant (what ``exca_eval compare --commissioned`` runs).
+    """20 s of ``sandbag``, seed 0, the controller commissioned.
+
+    With the deadband the ramp test measures on the plant (what ``exca_eval compare
+    --commissioned`` runs).
     """
     from exca_funnel_control.evaluation.deadband_id import measured_deadband
     deadband = measured_deadband(seed=0)
@@ -141,13 +144,15 @@ def test_commissioned_c1_stays_in_its_funnel_on_the_sandbag_run() -> None:
     plain, _ = evaluate('C1', 'sandbag', seed=0, duration_s=20.0)
     for joint in ('boom', 'arm'):
         assert c1['joints'][joint]['max_abs_deg'] <= plain['joints'][joint]['max_abs_deg'] + 1e-9
-    assert c1['joints']['boom']['max_abs_deg'] < run_commissioned('C3')['joints']['boom']['max_abs_deg']
+    c3 = run_commissioned('C3')
+    assert c1['joints']['boom']['max_abs_deg'] < c3['joints']['boom']['max_abs_deg']
 
 
 def test_predicting_over_the_sample_age_keeps_the_arm_accurate_with_sensor_latency() -> None:
-    """One sensor period (5 ms) of latency costs C1's arm when the samples are used as they
-    are (0.56 deg, commissioned, nominal, 10 s); predicted over their age it is about a
-    fifth less (0.46 deg) and stays near its latency-free error.
+    """One sensor period (5 ms) of latency costs C1's arm when the samples are used as they are.
+
+    0.56 deg, commissioned, nominal, 10 s; predicted over their age it is about a fifth less (0.46
+    deg) and stays near its latency-free error.
     """
     from exca_funnel_control.control.factory import make_controller
     from exca_funnel_control.evaluation.closed_loop import (

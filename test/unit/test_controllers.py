@@ -62,12 +62,14 @@ def test_funnel_widens_to_contain_a_large_initial_error() -> None:
     assert F0[0] > 1.5 * 0.3 - 1e-12 and F0[1] == pytest.approx(0.14)
     assert wide.bound(10.0)[0][0] == pytest.approx(0.04, abs=1e-9)   # same final width
     const = Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3)).widened_to_contain(e0)
-    assert const.bound(0.0)[0][0] >= 0.45 - 1e-12 and const.bound(30.0)[0][0] == pytest.approx(0.06)
+    assert const.bound(0.0)[0][0] >= 0.45 - 1e-12
+    assert const.bound(30.0)[0][0] == pytest.approx(0.06)
 
 
 def test_bound_at_opens_a_restarted_funnel_as_widened_to_contain() -> None:
-    """The step's per-joint funnel (bound_at) is Funnel.bound of the funnel opened by
-    widened_to_contain on a restart, and the plain funnel otherwise.
+    """The step's per-joint funnel (bound_at) is Funnel.bound of the funnel in use.
+
+    That of the funnel opened by widened_to_contain on a restart, and the plain funnel otherwise.
     """
     e = np.array([0.3, -0.01, 0.5])
     for nominal in (PAPER_F1, Funnel(np.zeros(3), np.full(3, 0.06), np.zeros(3))):
@@ -97,11 +99,14 @@ def test_rbf_activation_against_a_hand_value() -> None:
 
 
 def test_rbf_bank_activations_are_the_gaussians_of_the_grid() -> None:
-    """The bank's separable evaluation (12 exponentials a network) equals activation()
-    on the normalized input, row by row, and N = W X + eps.
+    """The bank's separable evaluation (12 exponentials a network) equals activation().
+
+    On the normalized input, row by row, and N = W X + eps.
     """
-    lower = np.array([[-1.0, -2.0], [0.0, -1.0], [-3.0, 0.5], [-1.0, -1.0], [0.0, 0.0], [1.0, 2.0]])
-    upper = lower + np.array([[2.0, 4.0], [1.0, 2.0], [1.0, 1.0], [2.0, 2.0], [5.0, 3.0], [0.1, 0.2]])
+    lower = np.array([[-1.0, -2.0], [0.0, -1.0], [-3.0, 0.5], [-1.0, -1.0], [0.0, 0.0],
+                      [1.0, 2.0]])
+    upper = lower + np.array([[2.0, 4.0], [1.0, 2.0], [1.0, 1.0], [2.0, 2.0], [5.0, 3.0],
+                              [0.1, 0.2]])
     net = RBFNetworks(lower, upper, *(np.ones(6),) * 4, np.full(6, 1e9))
     rng = np.random.default_rng(7)
     net.W[:] = rng.normal(size=net.W.shape)
@@ -231,8 +236,9 @@ def test_controller_is_deterministic(kind: str) -> None:
 
 
 def test_holding_at_rest_commands_almost_nothing() -> None:
-    """At the reference, at rest, with the pressures that hold the arm, every controller
-    asks for no more than the deadband compensation.
+    """At the reference, at rest, every controller asks for at most the deadband compensation.
+
+    With the pressures that hold the arm.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     plant = ExcavatorPlant()
@@ -258,8 +264,10 @@ def test_gains_validation_names_the_field(field: str, value: object, rule: str) 
 
 
 def test_variant_defaults_follow_the_paper() -> None:
-    """C1's F1 has the paper's shape (phi0/phi 2.5, decay 3.2 1/s) and C2's final width (the
-    named deviation of docs/model.md, "gain rule"); C2 and C3 are the paper's.
+    """C1's F1 has the paper's shape and C2's final width; C2 and C3 are the paper's.
+
+    The shape: phi0/phi 2.5, decay 3.2 1/s; the width: the named deviation of docs/model.md, "gain
+    rule".
     """
     c1, c2, c3 = (default_gains(v) for v in ('C1', 'C2', 'C3'))
     assert c1.phi_1 == c2.phi_1 == (0.06, 0.08, 0.08) and c1.a_1 == (3.2,) * 3
@@ -273,8 +281,10 @@ def test_variant_defaults_follow_the_paper() -> None:
 # ------------------------------------------------------------------ deadband compensation
 @pytest.mark.parametrize('v', [0.0, 0.004, -0.02, 0.3, -2.0])
 def test_deadband_inverse_opens_the_valve_by_the_wanted_amount_outside_its_width(v: float) -> None:
-    """U = v + d tanh(v/w): odd, 0 at 0, and for |v| >> w the plant's opening past the
-    overlap (hydraulics.effective_opening) is v; within w part of the overlap stays shut.
+    """U = v + d tanh(v/w): odd, 0 at 0, and past the overlap the plant's opening for |v| >> w.
+
+    For |v| >> w the plant's opening past the overlap (hydraulics.effective_opening) is v; within w
+    part of the overlap stays shut.
     """
     from exca_funnel_control.model.hydraulics import deadband_inverse, effective_opening
     d, w = 0.15, 0.01
@@ -289,8 +299,9 @@ def test_deadband_inverse_opens_the_valve_by_the_wanted_amount_outside_its_width
 
 @pytest.mark.parametrize('kind', CONTROLLERS)
 def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
-    """make_controller(kind, deadband_V=...) compensates the measured deadband with
-    COMMISSIONED_GAINS as defaults; gains_overrides still win; without it nothing changes.
+    """make_controller(kind, deadband_V=...) compensates the measured deadband.
+
+    With COMMISSIONED_GAINS as defaults; gains_overrides still win; without it nothing changes.
     """
     from exca_funnel_control.control.factory import COMMISSIONED_GAINS
     plain = make_controller(kind)
@@ -340,8 +351,9 @@ def _aged_runs(age: float, **overrides: float) -> tuple[list, list]:
 
 
 def test_the_state_is_predicted_over_the_samples_age() -> None:
-    """x1 and x2 of a sample `age` old are advanced by age (with the reference
-    acceleration, as the observer is driven), from the same observer state.
+    """x1 and x2 of a sample `age` old are advanced by age, from the same observer state.
+
+    With the reference acceleration, as the observer is driven.
     """
     age = 0.006
     plain, aged = _aged_runs(age)
@@ -368,8 +380,9 @@ def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
 
 
 def _observer_run(**overrides: object) -> np.ndarray:
-    """C1's speed estimates over 40 steps of a measured angle that the reference does not
-    predict (a 7 rad/s wobble), with the pressures of the resting arm.
+    """C1's speed estimates over 40 steps of a measured angle that the reference does not predict.
+
+    A 7 rad/s wobble, with the pressures of the resting arm.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     x = ExcavatorPlant().equilibrium(LevelingPass().q_start)
@@ -385,8 +398,9 @@ def _observer_run(**overrides: object) -> np.ndarray:
 
 
 def test_the_observer_model_weight_blends_the_two_drives_per_joint() -> None:
-    """observer_model_weight 0 is the reference drive, 1 on every joint is observer_input
-    model, and a weight on one joint changes that joint's estimate only.
+    """observer_model_weight 0 is the reference drive, 1 on every joint is observer_input model.
+
+    And a weight on one joint changes that joint's estimate only.
     """
     ref_drive = _observer_run()
     np.testing.assert_array_equal(_observer_run(observer_model_weight=(0.0, 0.0, 0.0)), ref_drive)
@@ -398,8 +412,9 @@ def test_the_observer_model_weight_blends_the_two_drives_per_joint() -> None:
 
 
 def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> None:
-    """A cap chamber being filled at tank pressure drops out of H3 with a floor of 0, and
-    counts in full with a floor of 1 (the model then overestimates H3 under cavitation).
+    """A cap chamber being filled at tank pressure drops out of H3 with a floor of 0.
+
+    And it counts in full with a floor of 1 (the model then overestimates H3 under cavitation).
     """
     c_on = make_controller('C1', gains_overrides={'cavitation_weight_floor': 0.0})
     c_off = make_controller('C1', gains_overrides={'cavitation_weight_floor': 1.0})
@@ -420,8 +435,10 @@ def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> N
 
 @pytest.mark.parametrize('kind', CONTROLLERS)
 def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> None:
-    """with_gains(gains) keeps every state the step reads (observer, networks, filters,
-    last command, funnels, integral): the copy's steps equal the original's to the bit.
+    """with_gains(gains) keeps every state the step reads.
+
+    Observer, networks, filters, last command, funnels, integral: the copy's steps equal the
+    original's to the bit.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     ref = LevelingPass()

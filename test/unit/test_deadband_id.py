@@ -21,8 +21,9 @@ DT = 0.005                    # 200 Hz samples
 
 
 class ToyValve:
-    """Three joints that drift at ``drift`` rad/s and move at ``gain`` rad/s per V of
-    opening past the deadband ``d``, the way the contract's physics says.
+    """Three joints that drift at ``drift`` rad/s and move at ``gain`` rad/s per V.
+
+    Per V of opening past the deadband ``d``, the way the contract's physics says.
     """
 
     def __init__(self, d: float, gain: float = 0.4,

@@ -111,7 +111,7 @@ def test_the_check_finds_a_broken_link_and_history(tmp_path: Path) -> None:
     page = tmp_path / 'page.md'
     page.write_text('# Title\n\n[ok](#title) [gone](nothere.md) [bad](#nope)\n'
                     '```\n[in code](ignored.md)\n```\n', encoding='utf-8')
-    found = [t for t in LINK.findall(prose(page))]
+    found = list(LINK.findall(prose(page)))
     assert found == ['#title', 'nothere.md', '#nope']
     assert anchors(page) == {'title'}
     assert HISTORY.search('at commit 9d11f66') and HISTORY.search('Run G, the same')

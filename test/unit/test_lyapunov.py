@@ -41,9 +41,10 @@ def lyapunov_trace(scenario: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_v_returns_after_the_step_disturbance() -> None:
-    """The step at t = 3 s raises V above the undisturbed run's V at the same instants
-    (the motion itself dominates V, through the force-error term c3 z3^2); within 1.5 s
-    the excess has fallen below a fifth of its peak.
+    """The step at t = 3 s raises V above the undisturbed run's V at the same instants.
+
+    The motion itself dominates V, through the force-error term c3 z3^2; within 1.5 s the excess
+    has fallen below a fifth of its peak.
     """
     t, V = lyapunov_trace('step')
     _, V_nominal = lyapunov_trace('nominal')
@@ -70,7 +71,8 @@ def test_v_comes_back_below_its_bound() -> None:
     t, V = lyapunov_trace('step')
     bound = V_nominal.max()
     above = np.flatnonzero(V[:-10] > bound)
-    assert above.size > 0, 'the disturbance must push V above the bound for the check to mean anything'
+    assert above.size > 0, ('the disturbance must push V above the bound for the check to mean '
+                            'anything')
     decreasing = np.mean(V[above + 10] < V[above])
     assert decreasing >= 0.40, f'V fell in only {decreasing:.0%} of the steps above the bound'
     runs = np.split(above, np.flatnonzero(np.diff(above) > 1) + 1)

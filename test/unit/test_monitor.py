@@ -270,10 +270,11 @@ DEAD_4_20_MA_PA = (0.0 - 4.0) / 16.0 * 25e6
 
 
 def test_a_cavitating_chamber_never_trips_the_pressure_rules() -> None:
-    """Issue 13, item 4: a chamber at tank pressure (0.3 MPa) or at vacuum (-0.1 MPa,
-    gauge), read with the paper's 0.07 MPa transducer noise (as 1 sigma, pessimistic: the
-    paper gives +-0.07 MPa), 200 samples/s for 60 s, on all six channels: no rule fires,
-    the stuck rule on (0.2 s, the paper's bench).
+    """Issue 13, item 4: a chamber at tank pressure or at vacuum fires no rule.
+
+    Tank pressure 0.3 MPa, vacuum -0.1 MPa (gauge), read with the paper's 0.07 MPa transducer noise
+    (as 1 sigma, pessimistic: the paper gives +-0.07 MPa), 200 samples/s for 60 s, on all six
+    channels: no rule fires, the stuck rule on (0.2 s, the paper's bench).
     """
     rng = np.random.default_rng(13)
     settings = MonitorSettings(pressure_stuck_timeout_s=0.2)

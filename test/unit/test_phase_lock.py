@@ -85,8 +85,9 @@ def test_the_node_s_own_delays_do_not_make_the_lock_hunt() -> None:
 
 
 def test_without_the_lock_the_sweep_lands_the_tick_on_the_samples() -> None:
-    """What the lock is for: unlocked, the delay sweeps through the whole interval and the
-    step period jumps by a sample interval each time it wraps.
+    """What the lock is for: unlocked, the delay sweeps through the whole interval.
+
+    And the step period jumps by a sample interval each time it wraps.
     """
     _, delays, steps = run(199.8, lock=False)
     interval = 1.0 / 199.8

@@ -16,7 +16,8 @@ from exca_plant_sim.plant import ExcavatorPlant, PlantSettings
 from exca_plant_sim.scenario import PayloadEvent, Scenario, TorqueStep
 
 Q0 = np.array([0.3, -1.2, -1.0])          # a pose inside the leveling range (rad)
-RELIEF_OVERRIDE_PA = 0.5e6                # a port relief lets pressure rise this far past its setting
+# a port relief lets pressure rise this far past its setting
+RELIEF_OVERRIDE_PA = 0.5e6
 TANK_UNDERSHOOT_PA = 0.1e6                # make-up check valves open this far below tank
 
 
@@ -45,8 +46,10 @@ def test_equilibrium_balances_gravity(plant: ExcavatorPlant) -> None:
 
 
 def test_holds_with_valves_centred_drift_from_leakage_only(plant: ExcavatorPlant) -> None:
-    """0 V for 10 s: the worn-cylinder leakage (1e-13 m^3/(s Pa)) lets the arm sink by
-    well under the 1 deg per 10 s of docs/model.md; without leakage it does not move.
+    """0 V for 10 s: the worn-cylinder leakage lets the arm sink by well under 1 deg.
+
+    Leakage 1e-13 m^3/(s Pa); the bound is the 1 deg per 10 s of docs/model.md; without leakage it
+    does not move.
     """
     x, _ = simulate(plant, plant.equilibrium(Q0), np.zeros(3), 10.0)
     drift_deg = np.degrees(np.abs(x[:3] - Q0))
@@ -59,9 +62,11 @@ def test_holds_with_valves_centred_drift_from_leakage_only(plant: ExcavatorPlant
 
 @pytest.mark.parametrize('joint, sign_of_motion', [(0, +1), (1, -1), (2, -1)])
 @pytest.mark.parametrize('volts', [+2.0, -2.0])
-def test_valve_polarity(plant: ExcavatorPlant, joint: int, sign_of_motion: int, volts: float) -> None:
-    """+V extends the cylinder: raises the boom (q1 up), crowds the arm and curls the bucket
-    (q2, q3 down); -V the opposite. The other joints barely move.
+def test_valve_polarity(plant: ExcavatorPlant, joint: int, sign_of_motion: int,
+                        volts: float) -> None:
+    """+V extends the cylinder, -V the opposite; the other joints barely move.
+
+    Extending raises the boom (q1 up), crowds the arm and curls the bucket (q2, q3 down).
     """
     u = np.zeros(3)
     u[joint] = volts

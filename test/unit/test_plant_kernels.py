@@ -215,9 +215,10 @@ def test_warm_up_compiles_every_signature_the_plant_uses(
 
 @pytest.mark.parametrize('i', [0, 1, 2])
 def test_compiled_table_equals_the_kinematics_table(i: int) -> None:
-    """kernels.table_length_and_arm on CylinderKinematics.hermite_table gives the numbers
-    of the table's own evaluator, bit for bit: in the cells, on the knots and past both
-    ends (linear), and for a NaN angle (a NaN length, the first knot's arm).
+    """kernels.table_length_and_arm gives the numbers of the table's own evaluator, bit for bit.
+
+    On CylinderKinematics.hermite_table: in the cells, on the knots and past both ends (linear),
+    and for a NaN angle (a NaN length, the first knot's arm).
     """
     plant = ExcavatorPlant(load_machine())
     cells, ends = plant.kin.hermite_table(i)

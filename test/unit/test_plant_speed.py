@@ -45,8 +45,9 @@ def moving_command(t: float) -> np.ndarray:
 @pytest.mark.parametrize('i', [0, 1, 2])
 def test_tables_equal_exact_formulas_over_the_range_and_margin(kin: CylinderKinematics,
                                                                i: int) -> None:
-    """Dense sweep (about 25 points a cell, knots and mid-cells included) of the joint
-    range plus TABLE_MARGIN_RAD each side: the stated bounds hold everywhere.
+    """Dense sweep of the joint range plus TABLE_MARGIN_RAD each side: the bounds hold everywhere.
+
+    About 25 points a cell, knots and mid-cells included.
     """
     m = kin.TABLE_MARGIN_RAD
     lo, hi = kin.q_lower[i], kin.q_upper[i]
@@ -98,8 +99,10 @@ def test_vector_fast_forms_equal_the_exact_ones(kin: CylinderKinematics) -> None
     rng = np.random.default_rng(4)
     for _ in range(200):
         q = rng.uniform(kin.q_lower - 0.05, kin.q_upper + 0.05)
-        np.testing.assert_allclose(kin.lengths_fast(q), kin.lengths(q), rtol=0, atol=TABLE_LENGTH_ERROR_M)
-        np.testing.assert_allclose(kin.strokes_fast(q), kin.strokes(q), rtol=0, atol=TABLE_LENGTH_ERROR_M)
+        np.testing.assert_allclose(kin.lengths_fast(q), kin.lengths(q), rtol=0,
+                                   atol=TABLE_LENGTH_ERROR_M)
+        np.testing.assert_allclose(kin.strokes_fast(q), kin.strokes(q), rtol=0,
+                                   atol=TABLE_LENGTH_ERROR_M)
         np.testing.assert_allclose(kin.moment_arms_fast(q), kin.moment_arms(q), rtol=0,
                                    atol=TABLE_ARM_ERROR_M_PER_RAD)
         y, J = kin.strokes_and_arms_fast(q)
@@ -152,12 +155,15 @@ def test_planar_tip_and_scalar_calls_equal_pinocchio() -> None:
 
 # ------------------------------------------------------------------ plant
 def eventful_plant(tabulated: bool) -> ExcavatorPlant:
-    """A torque step that starts and ends inside steps, a tip- and a time-triggered
-    payload, the latter inside a step.
+    """Return a plant whose scenario has events inside steps.
+
+    A torque step that starts and ends inside steps, a tip- and a time-triggered payload, the
+    latter inside a step.
     """
     scenario = Scenario(torque_steps=[TorqueStep(0.0123, (1000.0, 400.0, 60.0), 0.5)],
                         payloads=[PayloadEvent(30.0, tip_x_below_m=2.0),
-                                  PayloadEvent(20.0, t_s=0.3333, position_in_bucket_m=(0.25, 0.0))])
+                                  PayloadEvent(20.0, t_s=0.3333,
+                                               position_in_bucket_m=(0.25, 0.0))])
     return ExcavatorPlant(scenario=scenario,
                           settings=PlantSettings(tabulated_kinematics=tabulated))
 
@@ -205,11 +211,13 @@ def test_tabulated_plant_equals_exact_plant_after_1s_of_motion() -> None:
 
 
 def test_torque_step_inside_a_step_acts_from_its_substep() -> None:
-    """A torque step starting at t = 15.5 ms of a 10 ms step from 10 ms is felt by the
-    substeps from 16 ms on: the same as a step() per substep.
+    """A torque step starting at t = 15.5 ms is felt by the substeps from 16 ms on.
+
+    In a 10 ms step from 10 ms: the same as a step() per substep.
     """
     def run(dt: float) -> np.ndarray:
-        plant = ExcavatorPlant(scenario=Scenario(torque_steps=[TorqueStep(0.0155, (4000.0, 0.0, 0.0))]))
+        plant = ExcavatorPlant(
+            scenario=Scenario(torque_steps=[TorqueStep(0.0155, (4000.0, 0.0, 0.0))]))
         x = plant.equilibrium(Q0)
         n = int(round(0.03 / dt))
         for k in range(n):
@@ -220,8 +228,10 @@ def test_torque_step_inside_a_step_acts_from_its_substep() -> None:
 
 # ------------------------------------------------------------------ sensors
 def test_sensor_sample_equals_exact_inversion_and_normal_draws(kin: CylinderKinematics) -> None:
-    """Strokes are the exact ones plus clip(normal(0, bound / 3), +-bound) from the same
-    generator (strokes first, then pressures); q is the exact inversion of them.
+    """Strokes are the exact ones plus clipped noise; q is the exact inversion of them.
+
+    The noise: clip(normal(0, bound / 3), +-bound) from the same generator (strokes first, then
+    pressures).
     """
     plant = ExcavatorPlant()
     settings = SensorSettings()

@@ -176,28 +176,28 @@ def test_a_single_point_is_a_hold() -> None:
 
 
 @pytest.mark.parametrize('kwargs, reason', [
-    (dict(times_from_start=[], positions=np.zeros((0, 3))), 'N >= 1'),
-    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((2, 2))), r'shape \(2, 3\)'),
-    (dict(times_from_start=[0.0, 1.0], positions=np.zeros((3, 3))), r'shape \(2, 3\)'),
-    (dict(times_from_start=[[0.0, 1.0]], positions=np.zeros((2, 3))), r'shape \(N,\)'),
-    (dict(times_from_start=[0.0, 1.0, 1.0], positions=POSITIONS[:3]), 'increase strictly'),
-    (dict(times_from_start=[0.0, 2.0, 1.0], positions=POSITIONS[:3]), 'point 2 at 1.0 s'),
-    (dict(times_from_start=[-0.5, 1.0], positions=POSITIONS[:2]), '>= 0'),
-    (dict(times_from_start=[0.0, math.nan], positions=POSITIONS[:2]), 'finite'),
-    (dict(times_from_start=[0.0, math.inf], positions=POSITIONS[:2]), 'finite'),
-    (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [0.2, math.nan, -1.0]]),
+    ({'times_from_start': [], 'positions': np.zeros((0, 3))}, 'N >= 1'),
+    ({'times_from_start': [0.0, 1.0], 'positions': np.zeros((2, 2))}, r'shape \(2, 3\)'),
+    ({'times_from_start': [0.0, 1.0], 'positions': np.zeros((3, 3))}, r'shape \(2, 3\)'),
+    ({'times_from_start': [[0.0, 1.0]], 'positions': np.zeros((2, 3))}, r'shape \(N,\)'),
+    ({'times_from_start': [0.0, 1.0, 1.0], 'positions': POSITIONS[:3]}, 'increase strictly'),
+    ({'times_from_start': [0.0, 2.0, 1.0], 'positions': POSITIONS[:3]}, 'point 2 at 1.0 s'),
+    ({'times_from_start': [-0.5, 1.0], 'positions': POSITIONS[:2]}, '>= 0'),
+    ({'times_from_start': [0.0, math.nan], 'positions': POSITIONS[:2]}, 'finite'),
+    ({'times_from_start': [0.0, math.inf], 'positions': POSITIONS[:2]}, 'finite'),
+    ({'times_from_start': [0.0, 1.0], 'positions': [[0.2, -1.0, -1.0], [0.2, math.nan, -1.0]]},
      r'positions\[1\]\[1\] = nan'),
-    (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2],
-          velocities=[[0.0, 0.0, 0.0], [0.0, 0.0, math.inf]]), r'velocities\[1\]\[2\]'),
-    (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2], velocities=np.zeros((1, 3))),
+    ({'times_from_start': [0.0, 1.0], 'positions': POSITIONS[:2],
+          'velocities': [[0.0, 0.0, 0.0], [0.0, 0.0, math.inf]]}, r'velocities\[1\]\[2\]'),
+    ({'times_from_start': [0.0, 1.0], 'positions': POSITIONS[:2], 'velocities': np.zeros((1, 3))},
      r'velocities: expected shape \(2, 3\)'),
-    (dict(times_from_start=[0.0, 1.0], positions=POSITIONS[:2],
-          accelerations=np.zeros((2, 4))), r'accelerations: expected shape \(2, 3\)'),
-    (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [1.3, -1.0, -1.0]],
-          q_lower=Q_LOWER, q_upper=Q_UPPER), r'positions\[1\]\[0\] = 1.3 rad: outside'),
-    (dict(times_from_start=[0.0, 1.0], positions=[[0.2, -1.0, -1.0], [0.2, -0.3, -1.0]],
-          q_lower=Q_LOWER, q_upper=Q_UPPER), r'\[-2.8, -0.4\]'),
-    (dict(times_from_start=[0.0], positions=[[0.2, -1.0, -1.0]], start_time=math.nan),
+    ({'times_from_start': [0.0, 1.0], 'positions': POSITIONS[:2],
+          'accelerations': np.zeros((2, 4))}, r'accelerations: expected shape \(2, 3\)'),
+    ({'times_from_start': [0.0, 1.0], 'positions': [[0.2, -1.0, -1.0], [1.3, -1.0, -1.0]],
+          'q_lower': Q_LOWER, 'q_upper': Q_UPPER}, r'positions\[1\]\[0\] = 1.3 rad: outside'),
+    ({'times_from_start': [0.0, 1.0], 'positions': [[0.2, -1.0, -1.0], [0.2, -0.3, -1.0]],
+          'q_lower': Q_LOWER, 'q_upper': Q_UPPER}, r'\[-2.8, -0.4\]'),
+    ({'times_from_start': [0.0], 'positions': [[0.2, -1.0, -1.0]], 'start_time': math.nan},
      'start_time'),
 ])
 def test_rejects_invalid_waypoints_with_the_reason(kwargs: dict, reason: str) -> None:
@@ -352,8 +352,9 @@ def test_size_duration_and_start_stamp_are_bounded(kwargs: dict, reason: str) ->
 ])
 def test_waypoint_speeds_and_accelerations_are_validated_before_any_arithmetic(
         field: str, value: float, reason: str) -> None:
-    """Finding 7a: a waypoint velocity of 1e300 used to reach the controller (a
-    ZeroDivisionError in alpha2); now it is a clean TrajectoryError.
+    """Finding 7a: a waypoint velocity of 1e300 is a clean TrajectoryError.
+
+    It used to reach the controller (a ZeroDivisionError in alpha2).
     """
     derivatives = {'velocities': np.zeros((3, 3)), 'accelerations': np.zeros((3, 3))}
     derivatives[field][1, 1] = value
@@ -364,9 +365,10 @@ def test_waypoint_speeds_and_accelerations_are_validated_before_any_arithmetic(
 @pytest.mark.parametrize('seed', range(40))
 def test_check_limits_is_a_sure_bound_and_not_more_conservative_than_the_curve(
         seed: int) -> None:
-    """Against dense sampling: a trajectory the check accepts stays within the limits at
-    every one of 4001 samples; one it rejects leaves them at a sample, or within what
-    4001 samples can miss (the check is exact up to 1e-9, sampling is not).
+    """Against dense sampling: a trajectory the check accepts stays within the limits.
+
+    At every one of 4001 samples; one it rejects leaves them at a sample, or within what 4001
+    samples can miss (the check is exact up to 1e-9, sampling is not).
     """
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 6))
@@ -407,8 +409,10 @@ def test_check_limits_names_the_quantity_the_time_and_the_limit() -> None:
 
 
 def test_the_clamp_holds_a_bad_reference_inside_the_limits_and_counts_it() -> None:
-    """The last line: a reference that was never checked (here: the far-away blend) is
-    clamped at every sample the node takes, and each clamp is counted and described.
+    """The last line: a reference that was never checked is clamped at every sample.
+
+    Here the far-away blend; it is clamped at every sample the node takes, and each clamp is
+    counted and described.
     """
     moving = Reference(q=Q0, qd=np.array([0.3, -0.5, 0.2]), qdd=np.array([1.0, 1.0, 0.0]),
                        qddd=np.zeros(3))

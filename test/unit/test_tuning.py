@@ -50,7 +50,8 @@ def test_the_frequency_is_the_oil_spring_over_the_joint_inertia(machine, rigid) 
     for j in range(3):
         V1 = c.dead_volume_m3[j] + c.area_cap_m2[j] * y[j]
         V2 = c.dead_volume_m3[j] + c.area_rod_m2[j] * (kin.stroke_max_m[j] - y[j])
-        k = machine.hydraulics.beta_e_Pa * (c.area_cap_m2[j] ** 2 / V1 + c.area_rod_m2[j] ** 2 / V2)
+        k = machine.hydraulics.beta_e_Pa * (c.area_cap_m2[j] ** 2 / V1
+                                            + c.area_rod_m2[j] ** 2 / V2)
         assert got[j] == pytest.approx(math.sqrt(k * J[j] ** 2 / M[j, j]), rel=1e-12)
 
 
@@ -58,13 +59,17 @@ def test_softer_oil_heavier_links_and_a_payload_lower_it(machine, rigid) -> None
     poses = work_poses(41)
     base = Envelope(beta_scale_min=1.0, mass_scale_max=1.0, payload_max_kg=0.0, cavitation=False)
     w0 = hydraulic_frequencies(machine, rigid, poses, base)
-    soft = hydraulic_frequencies(machine, rigid, poses, dataclasses.replace(base, beta_scale_min=0.6))
+    soft = hydraulic_frequencies(machine, rigid, poses,
+                                 dataclasses.replace(base, beta_scale_min=0.6))
     np.testing.assert_allclose(soft, w0 * math.sqrt(0.6), rtol=1e-12)
-    heavy = hydraulic_frequencies(machine, rigid, poses, dataclasses.replace(base, mass_scale_max=1.2))
+    heavy = hydraulic_frequencies(machine, rigid, poses,
+                                  dataclasses.replace(base, mass_scale_max=1.2))
     np.testing.assert_allclose(heavy, w0 / math.sqrt(1.2), rtol=1e-12)
-    loaded = hydraulic_frequencies(machine, rigid, poses, dataclasses.replace(base, payload_max_kg=100.0))
+    loaded = hydraulic_frequencies(machine, rigid, poses,
+                                   dataclasses.replace(base, payload_max_kg=100.0))
     assert np.all(loaded < w0)
-    assert rigid.gravity(poses[0]) == pytest.approx(RigidBodyModel().gravity(poses[0]))  # payload put back
+    # the payload is put back
+    assert rigid.gravity(poses[0]) == pytest.approx(RigidBodyModel().gravity(poses[0]))
 
 
 def test_only_the_arm_overruns_an_extension_on_the_leveling_pass(machine, rigid) -> None:
@@ -92,8 +97,9 @@ def test_the_default_k1_is_the_rule_for_the_packaged_machine(machine, rigid) -> 
 
 
 def test_make_controller_applies_the_rule_to_another_machine(machine) -> None:
-    """A machine file with softer oil gets a softer position loop (boom and arm, below
-    their speed-loop caps); an explicit k1 wins.
+    """A machine file with softer oil gets a softer position loop; an explicit k1 wins.
+
+    Boom and arm, below their speed-loop caps.
     """
     soft = dataclasses.replace(machine, hydraulics=dataclasses.replace(
         machine.hydraulics, beta_e_Pa=0.5 * machine.hydraulics.beta_e_Pa))
