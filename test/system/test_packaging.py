@@ -538,7 +538,8 @@ def _ruff(tmp_path: Path, source: str) -> set[str]:
 def test_ruff_flags_what_ament_flake8_and_pep257_flag(tmp_path: Path) -> None:
     # Clean under ament_flake8 + ament_pep257: 99 columns, single quotes, no docstrings
     # required (D100-D107 ignored), google import order.
-    clean = ('import os\n\nimport numpy as np\n\nfrom exca_funnel_control.model import params\n\n\n'
+    clean = ('import os\n\nimport numpy as np\n\n'
+             'from exca_funnel_control.model import params\n\n\n'
              f"def f(x):\n    return [os.sep, np.pi, params, 'a{'b' * 57}', x]\n")
     assert max(len(line) for line in clean.splitlines()) == 99
     assert _ruff(tmp_path, clean) == set()
