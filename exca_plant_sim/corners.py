@@ -138,7 +138,7 @@ def load_plant(name: str, path: str | Path | None = None) -> PlantSpec:
 def corners_markdown(path: str | Path | None = None) -> str:
     """Return the corner plants as the markdown table of docs/campaign.md.
 
-    name, description and what each changes (deviation, effects, sensors, bridge, payload).
+    Name, description and what each changes (deviation, effects, sensors, bridge, payload).
     """
     lines = ['| plant | what it is | changes |', '|---|---|---|']
     for name, spec in load_plants(path).items():

@@ -343,7 +343,7 @@ class FaultSchedule:
 class Delivery:
     """What arrives at the controller at one instant.
 
-    a joint-state message (sample time ``t`` in s, positions ``q`` in rad) and/or a pressure
+    A joint-state message (sample time ``t`` in s, positions ``q`` in rad) and/or a pressure
     message (6 values, Pa). ``None``: that message is not sent. The joint state's ``header.stamp``
     is :attr:`stamp`, the sample time plus the sender's clock offset (``clock_offset`` fault; 0 s
     otherwise).

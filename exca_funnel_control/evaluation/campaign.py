@@ -271,7 +271,7 @@ ENVELOPES = ('wide', 'legacy')
 def envelope_markdown(ranges: Sequence[Range] | None = None) -> str:
     """Return ``ranges`` (default: the wide :data:`ENVELOPE`) as docs/campaign.md's table.
 
-    (test_campaign checks the docs hold each).
+    test_campaign checks that the docs hold each.
     """
     lines = ['| parameter | range | unit | why |', '|---|---|---|---|']
     for r in ENVELOPE if ranges is None else ranges:
@@ -640,7 +640,7 @@ def run_one(task: RunTask) -> dict[str, Any]:
 def task_plant(task: RunTask) -> tuple[Any, PlantSpec, float, int]:
     """Return the plant of a wide-envelope or corner task.
 
-    (draw or None, spec, sandbag payload (kg), noise seed).
+    That is (draw or None, spec, sandbag payload (kg), noise seed).
     """
     if task.plant_set == 'corners':
         spec, noise_seed = corner_draw(task.campaign_seed, task.plant)
@@ -903,7 +903,7 @@ def _consume(outcomes: Iterable[runner.Outcome], path: Path,
              progress: bool) -> None:
     """Append each run's record as it ends.
 
-    a run without one (its worker died, or :func:`run_one` raised) is ``lost``: not written, so a
+    A run without one (its worker died, or :func:`run_one` raised) is ``lost``: not written, so a
     resume runs it again.
     """
     from tqdm import tqdm

@@ -472,7 +472,7 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
 def _add_evaluation_options(p: argparse.ArgumentParser) -> None:
     """Add what ``run``, ``compare`` and ``seeds`` share.
 
-    noise, commissioning, latency, faults and plant.
+    Noise, commissioning, latency, faults and plant.
     """
     opt.add_no_noise(p, 'default: cable-sensor and pressure noise on')
     opt.add_commissioned(p, "the scenario's plant (same seed, empty bucket)",

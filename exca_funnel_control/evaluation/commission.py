@@ -952,7 +952,7 @@ def machine_yaml(machine: Machine, header: str) -> str:
 def plant_truth(spec: Any, machine: Machine) -> dict[str, Any]:
     """Return what a simulated plant really has, per joint (the accuracy tables' reference).
 
-    cap-edge gains per direction, rod edge ratio, deadband per direction, spool lag and bulk
+    Cap-edge gains per direction, rod edge ratio, deadband per direction, spool lag and bulk
     modulus. ``None`` where the plant's structure has no such single number (a second-order spool;
     air in the oil; extra hose volume, which the machine file's volumes do not hold).
     """

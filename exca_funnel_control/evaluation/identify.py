@@ -58,7 +58,7 @@ ZERO_TAIL_S = 0.2
 def ros_init_args(ros_args: Sequence[str] | None) -> list[str]:
     """Return the argument list for ``rclpy.init``.
 
-    a program name, then ``--ros-args`` and the ROS arguments (``ros_args`` with or without its
+    A program name, then ``--ros-args`` and the ROS arguments (``ros_args`` with or without its
     leading ``--ros-args``; None: none).
     """
     args = list(ros_args or [])

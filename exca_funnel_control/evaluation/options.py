@@ -185,7 +185,7 @@ def add_ros_bus(p: argparse.ArgumentParser, node: str, stale_what: str,
                 stale_note: str = '') -> None:
     """``--ros``, ``--stale-timeout``, ``--start-timeout`` and ``--ros-args``.
 
-    a test that runs on the machine (or plant_sim) over DDS instead of the simulator.
+    A test that runs on the machine (or plant_sim) over DDS instead of the simulator.
     """
     p.add_argument('--ros', action='store_true',
                    help='run on the machine (or plant_sim) over DDS instead of the simulator')

@@ -306,7 +306,7 @@ class ControllerHarness(SimClockDriver):
     def advance_clock(self, t: float) -> None:
         """As :meth:`SimClockDriver.advance_clock`.
 
-        a controller that is not active gives no command, so then only the tick is waited for (by
+        A controller that is not active gives no command, so then only the tick is waited for (by
         the time it needs).
         """
         if self.node.lifecycle_state() == 'active':

@@ -195,7 +195,7 @@ def test_finding1_every_sample_is_judged_not_only_the_one_a_tick_uses(
         node: Callable[..., Bench], stamp_kind: str) -> None:
     """A bogus stamp followed by a good sample within the same period.
 
-    before, the tick saw only the good one (24 of 60 caught); now every sample is judged on
+    Before, the tick saw only the good one (24 of 60 caught); now every sample is judged on
     arrival.
     """
     rng = _rng('every ' + stamp_kind)

@@ -621,7 +621,7 @@ def test_gains_changed_at_run_time_keep_the_learned_state_c1(
         harness: Callable[..., ControllerHarness]) -> None:
     """C1: a new k1 keeps the network weights and the observer.
 
-    a new NN input range resets the weights and the log says so.
+    A new NN input range resets the weights and the log says so.
     """
     h = harness({'controller': 'C1'}, double=False)
     h.tick(5)
@@ -681,7 +681,7 @@ def test_gains_changed_at_run_time_keep_the_learned_state_pid(
 def test_parameter_file_applies_under_a_namespace(tmp_path: Path) -> None:
     """config/funnel_controller.yaml is keyed /**/funnel_controller.
 
-    a copy with one value changed, loaded with --params-file, reaches a controller under
+    A copy with one value changed, loaded with --params-file, reaches a controller under
     /excavator_1.
     """
     shipped = yaml.safe_load(config_path('funnel_controller.yaml').read_text())

@@ -60,7 +60,7 @@ def test_c1_keeps_the_tracking_error_inside_its_funnel(scenario: str) -> None:
 def test_c1_holds_on_plants_that_are_not_its_model(plant: str) -> None:
     """Corner plants of config/plants/corners.yaml that the controller's model does not describe.
 
-    a symmetric spool (the arm's cap side cavitates as it crowds), the emulator of the independent
+    A symmetric spool (the arm's cap side cavitates as it crowds), the emulator of the independent
     bench (symmetric spool, 100 Hz I/O, softer oil, weaker and slower valve, more friction, 30 kg),
     20 ms of sensor latency. With the gains of before the gain rule C1 diverged on the first two
     within 1-3.3 s (docs/campaign.md).

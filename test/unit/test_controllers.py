@@ -371,7 +371,7 @@ def test_the_sample_age_is_capped_and_never_negative(age: float, max_s: float,
                                                     same_as: float) -> None:
     """An age beyond sample_age_max_s counts as the cap.
 
-    a stamp from the future (negative age), or a cap of 0, leaves the sample as it is.
+    A stamp from the future (negative age), or a cap of 0, leaves the sample as it is.
     """
     got = _aged_runs(age, sample_age_max_s=max_s)[1]
     want = _aged_runs(same_as, sample_age_max_s=max_s)[1]

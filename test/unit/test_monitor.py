@@ -129,7 +129,7 @@ def test_joint_check_repeat_is_not_fresh_and_a_jump_is_implausible() -> None:
 def test_joint_check_a_rejected_sample_never_becomes_the_reference() -> None:
     """Finding 1 of issue 17 (the rule).
 
-    a sample stamped far ahead, then a real-time sample 0.08 rad off. Before, the bogus sample was
+    A sample stamped far ahead, then a real-time sample 0.08 rad off. Before, the bogus sample was
     the jump's reference and |dt| huge, so the jump passed. Judged on arrival, the bogus stamp is
     rejected, and the jump is judged against the last accepted sample.
     """
