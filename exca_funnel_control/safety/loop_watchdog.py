@@ -68,7 +68,7 @@ class LoopWatch:
         return LoopVerdict(silent, stalled)
 
     def resumed(self) -> bool:
-        """Return a tick came: True if it ends a silence the watchdog reported."""
+        """Record a tick: True if it ends a silence the watchdog reported."""
         was, self.silent = self.silent, False
         return was
 

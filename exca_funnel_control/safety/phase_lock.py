@@ -72,7 +72,7 @@ class TickPhaseLock:
         return n >= 2 and abs(self.period_s - n * i) <= RATIO_TOLERANCE * i
 
     def on_step(self, t_tick: float, t_step: float) -> float | None:
-        """Return a step armed by the tick at ``t_tick`` ran at ``t_step`` (s, node clock).
+        """Record that a step armed by the tick at ``t_tick`` ran at ``t_step`` (s, node clock).
 
         Returns the timer period (s) to set now, or None to leave it: ``period + delta``
         (for one period; :meth:`on_tick` then gives the period back) when the delay from

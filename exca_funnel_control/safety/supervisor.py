@@ -184,7 +184,7 @@ class Supervisor:
 
     # ------------------------------------------------------------------ faults, e-stop
     def fault_detected(self, reason: str, always_publish: bool = False) -> FaultOutcome:
-        """Return a fault (stale or invalid input, breach, late loop, error...).
+        """Take a fault (stale or invalid input, breach, late loop, error...).
 
         Latches while active; already latched, nothing changes (0 V again only if
         ``always_publish``).
@@ -198,7 +198,7 @@ class Supervisor:
         return FaultOutcome(latched=True, publish_zero=True)
 
     def emergency_stop(self, pressed: bool) -> FaultOutcome:
-        """Return a /emergency_stop message: pressed and active, 0 V and a latched fault."""
+        """Take a /emergency_stop message: pressed and active, 0 V and a latched fault."""
         self.estop_pressed = pressed
         if not pressed:
             return FaultOutcome(latched=False, publish_zero=False)
@@ -250,7 +250,7 @@ class Supervisor:
         return None
 
     def trajectory_accepted(self) -> tuple[str | None, str | None]:
-        """Return a valid trajectory with valid inputs: ``(rearm, refusal)``.
+        """Take a valid trajectory with valid inputs; return ``(rearm, refusal)``.
 
         WAITING re-arms first (``rearm`` says why), refused if an e-stop is pressed (``refusal``).
         """

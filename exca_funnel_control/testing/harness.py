@@ -267,7 +267,7 @@ class ControllerHarness(SimClockDriver):
 
     # ---------------------------------------------------------------- driving
     def transition(self, name: str) -> bool:
-        """Return a lifecycle transition of the controller, then wait for its topics."""
+        """Run a lifecycle transition of the controller, then wait for its topics."""
         ok = change_state(self.node, name)
         if ok and name == 'activate':
             self.wait_for_inputs()

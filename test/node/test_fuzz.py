@@ -221,7 +221,7 @@ def joint_states(draw: st.DrawFn) -> JointState:
 
 
 def joint_state_is_valid(msg: JointState) -> bool:
-    """Return the contract's rule, written independently of ros.common.
+    """Check ``msg`` against the contract's rule, written independently of ros.common.
 
     Every required name exactly once, no repeated name, one position per name, velocity empty or
     one per name, the three joints' values finite.
@@ -285,7 +285,7 @@ def trajectories(draw: st.DrawFn) -> JointTrajectory:
 
 
 def trajectory_is_surely_invalid(msg: JointTrajectory) -> bool:
-    """Return a few of the contract's rejection rules, enough to classify most random messages."""
+    """Apply a few of the contract's rejection rules, enough to classify most random messages."""
     names = list(msg.joint_names)
     if sorted(names) != sorted(JOINT_NAMES) or not msg.points:
         return True
@@ -339,7 +339,7 @@ class DirectController:
         self.set_clock(self.t)
 
     def _guarded(self, callback: Callable[..., Any]) -> Callable[..., Any]:
-        """Return the callback as the executor calls it.
+        """Return the callback wrapped as the executor calls it.
 
         Marks the commands it published while the node reported ERROR before and after (a reset or
         a new trajectory clears a fault in one callback and reports OK after its first command).
