@@ -61,9 +61,9 @@ def validate_fields(obj: Any) -> None:
             if isinstance(v, bool) or isinstance(v, str):
                 continue
             if not (math.isfinite(float(v)) and lo <= float(v) <= hi):
-                unit = f" {f.metadata['unit']}" if f.metadata.get('unit') else ''
                 raise ValueError(f'{type(obj).__name__}.{f.name} = {value!r}: every value must be '
-                                 f'finite and in [{lo}, {hi}]' + unit)
+                                 f'finite and in [{lo}, {hi}]'
+                                 + (f" {f.metadata['unit']}" if f.metadata.get('unit') else ''))
 
 
 @dataclass(frozen=True)
