@@ -1113,7 +1113,7 @@ def _cmd_campaign(args: Any) -> int:
     (out / SUMMARY_MD).write_text(table, encoding='utf-8')
     print(table)
     print(f'wrote {out / SUMMARY_MD}')
-    if result.records:
+    if result.records and args.figures:
         print(f'wrote {write_summary_figure(out / SUMMARY_PNG, result.records, names, rows)}')
     walls = [r['wall_s'] for r in result.records if r.get('wall_s')]
     if walls:
@@ -1176,6 +1176,7 @@ def configure(p: Any) -> None:
                    help='wide envelope: which plants, drawn from disjoint seed streams: '
                    'train (tune on these) or test (report these; default). Every summary '
                    'says which')
+    opt.add_figures(p, f'{SUMMARY_PNG} (the error distributions)')
     p.add_argument('--corners', action='store_true',
                    help='run the named corner plants of config/plants/corners.yaml instead '
                    'of drawn ones (--plants is then their number)')

@@ -534,9 +534,7 @@ def _configure_compare(p: argparse.ArgumentParser) -> None:
     opt.add_duration(p)
     _add_evaluation_options(p)
     _add_batch_options(p)
-    p.add_argument('--figures', action=argparse.BooleanOptionalAction, default=True,
-                   help='write the PNG figures (default: yes; --no-figures for metrics and '
-                   'table only)')
+    opt.add_figures(p, 'the PNG figures')
     p.set_defaults(func=_cmd_compare)
 
 
@@ -560,8 +558,7 @@ def _configure_seeds(p: argparse.ArgumentParser) -> None:
     opt.add_duration(p)
     _add_evaluation_options(p)
     _add_batch_options(p)
-    p.add_argument('--figures', action=argparse.BooleanOptionalAction, default=True,
-                   help='write fig_seeds.png (default: yes)')
+    opt.add_figures(p, 'fig_seeds.png')
     p.set_defaults(func=_cmd_seeds)
 
 

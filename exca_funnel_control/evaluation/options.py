@@ -224,3 +224,11 @@ def add_gains(p: argparse.ArgumentParser, then: str) -> None:
                    "JSON object, e.g. '{\"nn_mode\": \"full\"}' or '{\"k1\": [0.66, 0.48, "
                    "0.4]}' (fields, units and ranges: config/funnel_controller.yaml; "
                    "refused at start if a controller does not take one). " + then)
+
+
+def add_figures(p: argparse.ArgumentParser, what: str) -> None:
+    """``--figures / --no-figures``: write the PNG figures (default) or not."""
+    p.add_argument('--figures', action=argparse.BooleanOptionalAction, default=True,
+                   help=f'write {what} (default: yes; --no-figures for the metrics and '
+                   'tables only)')
+
