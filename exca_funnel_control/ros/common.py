@@ -45,13 +45,18 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from exca_funnel_control.model.params import JOINT_NAMES, ParameterError
-from exca_funnel_control.reference.trajectory import TrajectoryLimits, WaypointTrajectory
+from exca_funnel_control.reference.trajectory import (
+    TrajectoryError,
+    TrajectoryLimits,
+    WaypointTrajectory,
+)
 
 FloatArray = NDArray[np.float64]
 T = TypeVar('T')
@@ -341,9 +346,6 @@ def trajectory_msg_from_serialized(data: bytes, max_points: int) -> JointTraject
     exca_funnel_control.reference.trajectory.TrajectoryError
         More bytes than ``max_points`` points can take.
     """
-    from rclpy.serialization import deserialize_message
-
-    from exca_funnel_control.reference.trajectory import TrajectoryError
     limit = max_trajectory_bytes(max_points)
     if len(data) > limit:
         raise TrajectoryError(f'the trajectory message has {len(data)} bytes, more than '

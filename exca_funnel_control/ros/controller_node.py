@@ -40,7 +40,6 @@ from __future__ import annotations
 from collections.abc import Callable
 import dataclasses
 import functools
-import math
 import sys
 import threading
 import time
@@ -63,8 +62,8 @@ from exca_funnel_control.control.factory import make_controller, with_deadband
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import load_machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
-from exca_funnel_control.model.types import Controller, ControllerInput, Reference
-from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
+from exca_funnel_control.model.types import Controller, ControllerInput
+from exca_funnel_control.reference.trajectory import TrajectoryError
 from exca_funnel_control.ros import joint_trajectory
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
@@ -87,10 +86,9 @@ from exca_funnel_control.ros.parameters import (
     declare_controller_parameters,
     parameter_change,
 )
+from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import LoopWatch, WatchdogThread
-from exca_funnel_control.safety.monitor import (
-    ValveWatchdog,
-)
+from exca_funnel_control.safety.monitor import ValveWatchdog
 from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Command, State, Supervisor
 
@@ -181,16 +179,13 @@ class FunnelControllerNode(LifecycleNode):
         # their own under run_node (see the module docstring)
         self.safety_callback_group = MutuallyExclusiveCallbackGroup()
         self._command_lock = threading.RLock()
-        self._controller: Controller | None = None
         self._machine: Any = None
         # every state decision: WAITING, RUNNING, FAULT, the e-stop and the reset latch
         self._sup = Supervisor()
-        # inputs
+        # the controller, its gains, its reference and its step
+        self._control = ControlLoop(self._sup, self._params.gains, self._period,
+                                    time.perf_counter)
         self._in = ControllerInputs(self._params)
-        # the reference: a hold of the measured position from each re-arm, or a trajectory
-        self._trajectory: WaypointTrajectory | None = None
-        self._pending_gains: Any = None
-        self._t_last_step: float | None = None
         self._t_last_tick: float | None = None
         self._tick_wall: float | None = None  # time.monotonic() of the last tick
         self._loop = LoopWatch(self._period, self._params.stale_timeout, self._use_sim_time())
@@ -231,8 +226,7 @@ class FunnelControllerNode(LifecycleNode):
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         """Declare every parameter (cheap: loading the files is configure's work)."""
-        self._params = p = declare_controller_parameters(self)
-        self._gains = p.gains               # changes at run time (gains.* parameters)
+        self._params = declare_controller_parameters(self)
 
     def _build_controller(self, gains: Any) -> Controller:
         return self._factory(self._params.controller, machine=self._machine, rigid=self._rigid,
@@ -246,11 +240,11 @@ class FunnelControllerNode(LifecycleNode):
         step applies it, keeping the learned state where it still means something).
         """
         gains, refusal = parameter_change(parameters, self._use_sim_time(),
-                                          self._pending_gains or self._gains)
+                                          self._control.pending_gains or self._control.gains)
         if refusal is not None:
             return SetParametersResult(successful=False, reason=refusal)
         if gains is not None:
-            self._pending_gains = gains
+            self._control.request_gains(gains)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ lifecycle
@@ -276,12 +270,11 @@ class FunnelControllerNode(LifecycleNode):
             raise ParameterError(f'parameter urdf_file = {self._params.urdf_file!r}: {exc}'
                                  ) from exc
         self._machine = machine
-        self._u_max = float(machine.hydraulics.u_max_V)
-        self._controller = self._build_controller(self._gains)
+        self._control.configure(self._params.controller, self._build_controller,
+                                machine.hydraulics.u_max_V, ValveWatchdog(self._params.monitor))
         if self._factory is make_controller:      # a test's double has nothing to warm
-            self._warm_up()
+            self._prepare_controller()
         self._in.configure(machine.q_lower, machine.q_upper, mapping.pressure_index)
-        self._valve_watchdog = ValveWatchdog(self._params.monitor)
         if self._params.publish_signals:
             self._plots = PlotPublishers(self)
         self._inputs = [
@@ -313,19 +306,19 @@ class FunnelControllerNode(LifecycleNode):
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
 
-    def _warm_up(self) -> None:
-        """The first Pinocchio calls and one dry step at the machine's home, then reset: the
-        first real step does not pay for lazy set-up (caches, compilation).
+    def _prepare_controller(self) -> None:
+        """Everything the first real step must not pay for, done at configure.
+
+        The first Pinocchio calls and one dry step at the machine's home, then reset
+        (caches, lazy set-up). A compiled step's warm-up (compilation before the loop
+        starts, docs/style: never inside a control period) goes here.
         """
-        assert self._controller is not None and self._machine is not None
+        assert self._machine is not None
         q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
         p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
         self._rigid.mass_matrix(q)
         self._rigid.gravity(q)
-        self._controller.restart_funnel(0.0)
-        self._controller.step(self._period, self._period, ControllerInput(q, p, np.zeros(3)),
-                              Reference.hold(q))
-        self._controller.reset()
+        self._control.warm_up(q, p)
 
     @_transition('activate')
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -336,13 +329,10 @@ class FunnelControllerNode(LifecycleNode):
                 self._transition_error = refusal
                 self.get_logger().error(refusal)
                 return TransitionCallbackReturn.FAILURE
-            self._trajectory = None
-            self._t_last_step = self._t_last_tick = self._tick_wall = None
+            self._control.activate()
+            self._t_last_tick = self._tick_wall = None
             self._loop.silent = False
             self._step_armed = False
-            assert self._controller is not None
-            self._controller.reset()
-            self._valve_watchdog.reset()
             self._pub_valves = self.create_publisher(Float64MultiArray, 'valve_voltages',
                                                      RELIABLE_QOS)
             self._in.valve_topic = self._pub_valves.topic_name
@@ -398,7 +388,7 @@ class FunnelControllerNode(LifecycleNode):
         if self._plots is not None:
             self._plots.destroy()
             self._plots = None
-        self._controller = None
+        self._control.release()
         self._sup.release()
 
     @_transition('shutdown')
@@ -540,7 +530,7 @@ class FunnelControllerNode(LifecycleNode):
         assert self._in.q is not None
         try:
             new, spliced = joint_trajectory.build(
-                msg, t, self._in.q, None if waiting else self._trajectory, m.q_lower,
+                msg, t, self._in.q, None if waiting else self._control.trajectory, m.q_lower,
                 m.q_upper, self._params.joints, limits, self._params.min_blend_time)
         except (MessageError, TrajectoryError) as exc:
             self._counters.rejected += 1
@@ -552,11 +542,11 @@ class FunnelControllerNode(LifecycleNode):
             log.warn(refusal)
             return
         if rearm is not None:
-            self._rearm(t, rearm)
-        self._trajectory = spliced
+            self._control.rearm(t, self._in.q)
+            self._log_running(rearm)
         # the funnel's time starts with the trajectory: at its stamp when that lies ahead
         # (until then the funnel stays at its opening width F(0))
-        self._controller.restart_funnel(max(t, new.start_time))
+        self._control.follow(spliced, max(t, new.start_time))
         log.info(f'trajectory accepted: {len(msg.points)} points, reaches '
                  f'{format_vector(new.final_position)} rad at t = {spliced.end_time:.3f} s '
                  f'(in {spliced.end_time - t:.3f} s)')
@@ -588,16 +578,7 @@ class FunnelControllerNode(LifecycleNode):
             self.get_logger().warn(f'~/reset refused: {response.message}')
         return response
 
-    def _rearm(self, t: float, why: str) -> None:
-        """The Supervisor re-armed: hold the measured position with a fresh controller
-        state.
-        """
-        assert self._in.q is not None and self._controller is not None
-        self._trajectory = WaypointTrajectory.hold(self._in.q, t)
-        self._controller.reset()
-        self._controller.restart_funnel(t)
-        self._valve_watchdog.reset()
-        self._t_last_step = None
+    def _log_running(self, why: str) -> None:
         self.get_logger().info(f'running ({why}): holding {format_vector(self._in.q)} rad')
 
     # ------------------------------------------------------------------ control loop
@@ -626,11 +607,11 @@ class FunnelControllerNode(LifecycleNode):
         if self._sup.wants_fresh_inputs:
             self._count_commanders(now=True)    # a fresh count before any re-arm
         with self._command_lock:
-            decision = self._sup.tick(lambda: self._input_problem(t))
+            decision = self._control.tick(t, self._in.q, lambda: self._input_problem(t))
         for warning in decision.warnings:
             self.get_logger().warn(warning)
         if decision.rearm is not None:
-            self._rearm(t, decision.rearm)
+            self._log_running(decision.rearm)
         if decision.latched is not None:
             with self._command_lock:
                 self._step_armed = False
@@ -668,7 +649,8 @@ class FunnelControllerNode(LifecycleNode):
         self._enter_fault(f'the clock jumped back from {self._t_last_tick:.3f} s to '
                           f'{t:.3f} s')
         self._in.clear()
-        self._t_last_tick = self._t_last_step = None
+        self._t_last_tick = None
+        self._control.forget_last_step()
 
     def _loop_was_late(self, t: float) -> bool:
         """True when this tick comes late (the late-tick rule, loop_watchdog.py): a fault
@@ -702,9 +684,10 @@ class FunnelControllerNode(LifecycleNode):
             self._enter_fault(verdict.stalled)
 
     def _step(self, t: float) -> None:
+        """Run the loop's step, then send its command unless a fault or an e-stop came."""
         step_wall = time.monotonic()
-        assert self._trajectory is not None and self._in.q is not None
-        assert self._in.pressures is not None and self._controller is not None
+        inp = self._in
+        assert inp.q is not None and inp.pressures is not None
         if (self._t_last_tick is not None
                 and t - self._t_last_tick > self._period + self._params.stale_timeout):
             # trigger samples: a sample queued behind a stall must not step before the
@@ -712,35 +695,20 @@ class FunnelControllerNode(LifecycleNode):
             self._enter_fault(f'control loop late: a step {(t - self._t_last_tick) * 1e3:.0f} '
                               'ms after its tick; no catch-up command')
             return
-        if self._pending_gains is not None:
-            self._apply_gains(t)
-        dt = self._period if self._t_last_step is None else t - self._t_last_step
-        if dt <= 0.0:
-            return                      # the clock has not advanced (simulated time)
-        reference = self._trajectory.sample(t)
-        inp = self._in
-        measurement = ControllerInput(inp.q, inp.pressures, inp.qd, inp.t_sample)
-        start = time.perf_counter()
-        out = self._controller.step(t, dt, measurement, reference)
-        self._counters.compute_s = time.perf_counter() - start
-        self._counters.compute_max_s = max(self._counters.compute_max_s, self._counters.compute_s)
-        self._t_last_step = t
-        if out.breach is not None:
-            self._enter_fault(str(out.breach))
+        result = self._control.step(t, ControllerInput(inp.q, inp.pressures, inp.qd,
+                                                       inp.t_sample))
+        counters = self._counters
+        if result.gains_change is not None:
+            counters.gains_change = result.gains_change
+            self.get_logger().info(f'gains changed: {result.gains_change}; the trajectory '
+                                   'goes on')
+        if result.compute_s is not None:
+            counters.compute_s = result.compute_s
+            counters.compute_max_s = max(counters.compute_max_s, result.compute_s)
+        if result.fault is not None:
+            self._enter_fault(result.fault)
             return
-        # from here to the publish is the latency path: floats, not numpy calls on 3 values
-        u_arr = np.asarray(out.u, dtype=float)
-        u = u_arr.tolist() if u_arr.shape == (3,) else []
-        if len(u) != 3 or not all(map(math.isfinite, u)):
-            self._enter_fault(f'controller {self._params.controller} returned the command '
-                              f'{u_arr}: not 3 '
-                              'finite values')
-            return
-        u_max = self._u_max
-        u = [min(max(v, -u_max), u_max) for v in u]
-        unresponsive = self._valve_watchdog.update(t, self._in.q, u)
-        if unresponsive is not None:
-            self._enter_fault(unresponsive)
+        if result.u is None:
             return
         with self._command_lock:
             if not self._sup.running:
@@ -756,37 +724,11 @@ class FunnelControllerNode(LifecycleNode):
                 self._enter_fault(f"control loop stalled: the step's command is "
                                   f"{held_s * 1e3:.0f} ms old; not sent")
                 return
-            self._publish_command(u)
+            self._publish_command(result.u)
         if self._plots is not None:
-            self._plots.publish(t, reference, out.signals, self._counters.compute_s)
-        finished = t >= self._trajectory.end_time
-        what = 'holding position' if finished else 'following trajectory'
-        if self._trajectory.clamps:
-            # the last line of the trajectory checks clamped the reference (trajectory.py)
-            self._status.control(Level.WARN, f'{what}; reference clamped '
-                                 f'{self._trajectory.clamps} '
-                         f'times (last {self._trajectory.last_clamp})')
-        else:
-            self._status.control(Level.OK, what)
-
-    def _apply_gains(self, t: float) -> None:
-        """New gains at a step: the controller keeps its learned state (weights, observer,
-        integrators, filters) where it still means something (``with_gains``, as
-        control_toolbox's PID keeps its integrator); what the change resets is logged.
-        """
-        self._gains, self._pending_gains = self._pending_gains, None
-        assert self._controller is not None
-        with_gains = getattr(self._controller, 'with_gains', None)
-        if callable(with_gains):
-            self._controller, reset = with_gains(self._gains, t)
-            kept = ('learned state kept' if not reset else
-                    'learned state kept except: ' + '; '.join(reset))
-        else:
-            self._controller = self._build_controller(self._gains)
-            self._controller.restart_funnel(t)
-            kept = 'controller rebuilt: its learned state is reset (it cannot keep it)'
-        self._counters.gains_change = kept
-        self.get_logger().info(f'gains changed: {kept}; the trajectory goes on')
+            self._plots.publish(t, result.reference, result.signals, counters.compute_s)
+        clamped, message = self._control.progress(t)
+        self._status.control(Level.WARN if clamped else Level.OK, message)
 
     # ------------------------------------------------------------------ outputs
     def _publish_command(self, u: FloatArray | list[float]) -> None:
@@ -840,7 +782,7 @@ class FunnelControllerNode(LifecycleNode):
             t=now_seconds(self), params=self._params, sup=self._sup,
             lifecycle=self.lifecycle_state(), inputs=self._in,
             deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
-            trajectory=self._trajectory, u=self._u, counters=self._counters,
+            trajectory=self._control.trajectory, u=self._u, counters=self._counters,
             tick_age_s=None if tick is None else time.monotonic() - tick,
             phase_moves=None if self._phase_lock is None else self._phase_lock.moves)
 

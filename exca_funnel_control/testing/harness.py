@@ -61,7 +61,7 @@ class ControllerProbe:
     @property
     def controller(self) -> Any:
         """The core controller running now (None when unconfigured)."""
-        return self.node._controller
+        return self.node._control.controller
 
     @property
     def timer_period_ns(self) -> int:
@@ -87,7 +87,7 @@ class ControllerProbe:
 
     def apply_pending_gains(self, t: float) -> None:
         """Apply a gains change at ``t`` (s) as the next step would, without the step."""
-        self.node._apply_gains(t)
+        self.node._control.apply_gains(t)
 
 
 class SimClockDriver:
