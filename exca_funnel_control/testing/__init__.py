@@ -19,11 +19,14 @@ the topics::
 
 :class:`ControllerProbe` is the one door into the controller's internals a test may
 need (its callbacks driven by hand, its core controller's learned state).
-:class:`SimClockDriver` is the part that drives any node on a simulated clock;
+:class:`CommandRecorder` records the valve commands on a thread of its own (for tests
+of threads and of processes). :class:`SimClockDriver` is the part that drives any node on
+a simulated clock;
 :func:`status_source` tells which node and task a /diagnostics status is from.
 """
 from exca_funnel_control.testing.harness import (
     change_state,
+    CommandRecorder,
     ControllerHarness,
     ControllerProbe,
     private_context,
@@ -32,12 +35,14 @@ from exca_funnel_control.testing.harness import (
 
 
 def status_source(name: str) -> tuple[str, str]:
-    """:func:`exca_funnel_control.ros.common.status_source` (imported when called: this
-    package, like its harness, imports rclpy only when it is used).
+    """Split a status name: :func:`exca_funnel_control.ros.common.status_source`.
+
+    Imported when called: this package, like its harness, imports rclpy only when it is
+    used.
     """
     from exca_funnel_control.ros.common import status_source as split
     return split(name)
 
 
-__all__ = ['ControllerHarness', 'ControllerProbe', 'SimClockDriver', 'change_state',
-           'private_context', 'status_source']
+__all__ = ['CommandRecorder', 'ControllerHarness', 'ControllerProbe', 'SimClockDriver',
+           'change_state', 'private_context', 'status_source']

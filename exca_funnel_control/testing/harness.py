@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping
 import contextlib
 import gc
+import threading
 import time
 from typing import Any
 
@@ -88,6 +89,54 @@ class ControllerProbe:
     def apply_pending_gains(self, t: float) -> None:
         """Apply a gains change at ``t`` (s) as the next step would, without the step."""
         self.node._control.apply_gains(t)
+
+
+class CommandRecorder:
+    """A node of the test on its own thread: records /valve_voltages with arrival times.
+
+    Attributes
+    ----------
+    commands
+        (time.monotonic() at arrival, the command as an array) of every message.
+    sent_ns
+        The source timestamp (system clock, ns) of each message in ``commands``.
+    pub_estop
+        A publisher on /emergency_stop.
+    """
+
+    def __init__(self, context: Any) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Bool, Float64MultiArray
+
+        self.node = Node('estop_recorder', context=context)
+        self.commands: list[tuple[float, np.ndarray]] = []
+        self.sent_ns: list[int] = []
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+        def on_command(msg: Any, info: Any) -> None:
+            self.commands.append((time.monotonic(), np.array(msg.data)))
+            self.sent_ns.append(int(info['source_timestamp']))
+
+        self.node.create_subscription(Float64MultiArray, '/valve_voltages', on_command, qos)
+        self.pub_estop = self.node.create_publisher(Bool, '/emergency_stop', 10)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.running = True
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.002)
+
+    def close(self) -> None:
+        """Stop the thread and destroy the node."""
+        self.running = False
+        self.thread.join(2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 class SimClockDriver:

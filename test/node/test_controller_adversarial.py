@@ -8,7 +8,7 @@ peer node publishes the inputs, the attack and /clock, and records /valve_voltag
 fault comes only where the attack makes one (the hold would otherwise breach a funnel
 with no plant behind it); finding 7a runs the real C1.
 
-Derandomized and counted, in the style of test_fuzz.py: every test draws its variants
+Derandomized and counted, in the style of test_fuzz_subscriptions.py: every test draws its variants
 (stamps, jump sizes, bad samples, pressures) from ``numpy.random.default_rng`` with a
 fixed seed; ``EXCA_ADVERSARIAL_SCALE=4`` (an environment variable) multiplies the number
 of variants for a longer local run. The variants tried per test are printed at the end
@@ -78,7 +78,7 @@ def context() -> Iterator[Any]:
 def variant_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
     lines = [f'  {name}: {n} variants' for name, n in sorted(VARIANTS.items())]
-    text = '\ntest_adversarial: variants tried per test\n' + '\n'.join(lines)
+    text = '\ntest_controller_adversarial: variants tried per test\n' + '\n'.join(lines)
     capture = request.config.pluginmanager.get_plugin('capturemanager')
     if capture is not None:
         with capture.global_and_fixture_disabled():

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The fault matrix over ROS: each fault, the controller node's detection, 0 V in time, the
-ERROR that names it, no automatic recovery; and plant_sim's fault injection.
+ERROR that names it, no automatic recovery (plant_sim's injection of the faults:
+test_plant_fault_injection.py).
 
 ``funnel_controller`` runs in a private context on simulated time that the test publishes
 on /clock (as in test_controller_node.py), so ages and deadlines are exact. Its inputs come
@@ -15,8 +16,6 @@ publish 0 V at most two control periods later.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-import math
-from pathlib import Path
 import time
 from typing import Any
 
@@ -34,7 +33,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray, String  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
@@ -46,13 +45,12 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     Level,
     PRESSURE_LABELS,
     status_source,
-    time_to_seconds,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
 from exca_funnel_control.safety.monitor import DIRECTION  # noqa: E402
 from exca_plant_sim.faults import FaultInjector, FaultSchedule  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
-from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
+from exca_plant_sim.plant_node import DEFAULT_Q0  # noqa: E402
 from exca_plant_sim.sensors import Measurement  # noqa: E402
 
 Q0 = np.array(DEFAULT_Q0)                        # rad
@@ -360,132 +358,3 @@ def test_monitor_parameters_are_declared_read_only_with_their_rules(
     with pytest.raises(Exception, match='monitor.pressure_min_Pa'):
         FunnelControllerNode(context=ros_context, parameter_overrides=[
             Parameter('monitor.pressure_min_Pa', value=3e7)])
-
-
-# ------------------------------------------------------------------ plant_sim
-class PlantPeer:
-    """plant_sim (simulated clock, no noise) and a node that commands and records it."""
-
-    def __init__(self, context: Any, overrides: dict[str, Any]) -> None:
-        params = {'publish_clock': True, 'sensors.noise': False, **overrides}
-        self.node = PlantSimNode(context=context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in params.items()])
-        self.peer = Node('fault_peer', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.peer)
-        self.joints: list[tuple[float, np.ndarray]] = []       # (stamp, q)
-        self.true: list[tuple[float, np.ndarray]] = []
-        self.status: list[dict[str, str]] = []
-        self.logs: list[str] = []
-        p = self.peer
-        p.create_subscription(JointState, '/joint_states', lambda m: self.joints.append(
-            (time_to_seconds(m.header.stamp), np.array(m.position))), RECORD_QOS)
-        p.create_subscription(JointState, '/plant_sim/true_joint_states',
-                              lambda m: self.true.append((time_to_seconds(m.header.stamp),
-                                                          np.array(m.position))), RECORD_QOS)
-        p.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.status.extend(
-            {kv.key: kv.value for kv in s.values} for s in m.status if s.name == 'plant_sim'),
-            RECORD_QOS)
-        p.create_subscription(Log, '/rosout', lambda m: self.logs.append(m.msg), RECORD_QOS)
-        self.pub_command = p.create_publisher(Float64MultiArray, '/valve_voltages', 10)
-        self.pub_inject = p.create_publisher(String, '/plant_sim/inject_fault', 10)
-        deadline = time.monotonic() + 5.0
-        while not (self.pub_inject.get_subscription_count() and self.true):
-            assert time.monotonic() < deadline
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def run(self, sim_s: float, command: list[float]) -> None:
-        end = self.true[-1][0] + sim_s
-        deadline = time.monotonic() + 10.0 + 5.0 * sim_s
-        next_command = 0.0
-        while self.true[-1][0] < end:
-            assert time.monotonic() < deadline, 'plant_sim too slow'
-            if self.true[-1][0] >= next_command:
-                self.pub_command.publish(float_array_msg(command, ['u'] * 3))
-                next_command = self.true[-1][0] + 0.01
-            self.executor.spin_once(timeout_sec=0.002)
-
-    def drain_joints(self) -> None:
-        """Spin until /joint_states has caught up with the true state (it can lag behind)."""
-        deadline, target = time.monotonic() + 5.0, self.true[-1][0] - 0.01
-        while not self.joints or self.joints[-1][0] < target:
-            assert time.monotonic() < deadline, '/joint_states did not catch up'
-            self.executor.spin_once(timeout_sec=0.002)
-
-    def inject(self, text: str) -> None:
-        n = len(self.logs)
-        self.pub_inject.publish(String(data=text))
-        deadline = time.monotonic() + 5.0
-        while not any('inject_fault' in m for m in self.logs[n:]):
-            assert time.monotonic() < deadline, self.logs[n:]
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.peer.destroy_node()
-
-
-def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
-    p = PlantPeer(ros_context, {'realtime_factor': 2.0})
-    try:
-        p.run(0.1, [0.0, 0.0, 0.0])
-        # freeze: messages keep coming with one stamp and one value
-        n = len(p.joints)
-        p.inject('{kind: freeze, duration_s: 0.1}')
-        p.run(0.15, [0.0, 2.0, 0.0])
-        p.drain_joints()
-        runs: list[list[tuple[float, np.ndarray]]] = []
-        for stamp, q in p.joints[n:]:
-            if runs and runs[-1][0][0] == stamp:
-                runs[-1].append((stamp, q))
-            else:
-                runs.append([(stamp, q)])
-        frozen = max(runs, key=len)
-        assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
-        assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
-        # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command
-        p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]')
-        p.run(0.05, [0.0, 2.0, 0.0])
-        before = p.true[-1][1][1]
-        n = len(p.status)
-        p.node._diagnostics.publish()
-        while len(p.status) == n:
-            p.executor.spin_once(timeout_sec=0.01)
-        assert 'stuck_valve(valve=arm)' in p.status[-1]['active_faults']
-        p.run(0.3, [0.0, -2.0, 0.0])
-        assert p.true[-1][1][1] < before - 0.05
-        # restart: the true state jumps back to q0; a bad message is refused with a reason
-        assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
-        n = len(p.true)
-        p.inject('faults: [{kind: restart}]')
-        p.run(0.05, [0.0, 0.0, 0.0])
-        assert any(np.array_equal(q, Q0) for _, q in p.true[n:])   # exactly the start state
-        n = len(p.logs)
-        p.pub_inject.publish(String(data='{kind: smoke}'))
-        p.run(0.05, [0.0, 0.0, 0.0])
-        assert any('~/inject_fault rejected' in m and "fault kind = 'smoke'" in m
-                   for m in p.logs[n:])
-    finally:
-        p.close()
-
-
-def test_plant_sim_faults_file_parameter(ros_context: Any, tmp_path: Path) -> None:
-    path = tmp_path / 'drop.yaml'
-    path.write_text('name: drop\nfaults:\n  - {kind: dropout, start_s: 0.1, duration_s: 0.1}\n'
-                    '  - {kind: nan, start_s: 0.25, duration_s: 0.02, target: bucket}\n')
-    p = PlantPeer(ros_context, {'faults_file': str(path), 'realtime_factor': 2.0})
-    try:
-        p.run(0.4, [0.0, 0.0, 0.0])
-        stamps = np.array([s for s, _ in p.joints])
-        gap = np.diff(stamps).max()
-        assert gap == pytest.approx(0.105, abs=1e-6)            # 0.1 s without a message
-        nan = [s for s, q in p.joints if math.isnan(q[2])]
-        assert nan and min(nan) == pytest.approx(0.25) and len(nan) == 4
-        assert all(np.isfinite(q[:2]).all() for _, q in p.joints)
-    finally:
-        p.close()
-    with pytest.raises(Exception, match="parameter faults_file = 'faults/none.yaml'"):
-        PlantSimNode(context=ros_context, parameter_overrides=[
-            Parameter('faults_file', value='faults/none.yaml')])

@@ -8,7 +8,8 @@ once on deactivate, a hold on activate), the bridge mapping (other names, anothe
 pressure order and inverted valves give the same closed loop), the e-stop's QoS and
 heartbeat, the e-stop on its own thread while the main thread is busy, the loop watchdog,
 the late loop, use_sim_time fixed at start, gains changed at run time keeping the learned
-state, the parameter file under a namespace, and the diagnostics' names.
+state, the parameter file under a namespace, and the diagnostics' names. The executable
+in a process of its own (a SIGSTOP): test/system/test_controller_process.py.
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     status_source,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
-from exca_funnel_control.testing import ControllerHarness, ControllerProbe  # noqa: E402
+from exca_funnel_control.testing import CommandRecorder, ControllerHarness, ControllerProbe  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
@@ -378,38 +379,6 @@ def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
     assert h.last_status()[0] == Level.OK
 
 
-class Recorder:
-    """A node of the test on its own thread: records /valve_voltages with arrival times."""
-
-    def __init__(self, context: Any) -> None:
-        self.node = Node('estop_recorder', context=context)
-        self.commands: list[tuple[float, np.ndarray]] = []
-        self.sent_ns: list[int] = []                 # source timestamps (system clock, ns)
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-
-        def on_command(msg: Float64MultiArray, info: Any) -> None:
-            self.commands.append((time.monotonic(), np.array(msg.data)))
-            self.sent_ns.append(int(info['source_timestamp']))
-
-        self.node.create_subscription(Float64MultiArray, '/valve_voltages', on_command, qos)
-        self.pub_estop = self.node.create_publisher(Bool, '/emergency_stop', 10)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.running = True
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while self.running:
-            self.executor.spin_once(timeout_sec=0.002)
-
-    def close(self) -> None:
-        self.running = False
-        self.thread.join(2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
 def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
         ros_context: Any) -> None:
     """The e-stop's own thread (SafetyThread, as run_node runs it): while a callback of
@@ -444,7 +413,7 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
 
     main_thread = threading.Thread(target=spin_main, daemon=True)
     main_thread.start()
-    rec = Recorder(ros_context)
+    rec = CommandRecorder(ros_context)
     latencies: list[float] = []
     try:
         trigger = rec.node.create_publisher(Bool, '/busy_work', 10)
@@ -502,7 +471,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
     main.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
     spinning = True
-    rec = Recorder(ros_context)
+    rec = CommandRecorder(ros_context)
     statuses: list[tuple[float, int, str]] = []
     rec.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
         (time.monotonic(), s.level[0], s.message) for s in m.status
@@ -711,67 +680,3 @@ def test_diagnostics_are_named_by_node_and_task_with_the_hardware_id(ros_context
         executor.shutdown()
         peer.destroy_node()
         node.destroy_node()
-
-
-def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[str, str],
-                                                               tmp_path: Path) -> None:
-    """The attack of issue 17 (item 5) on the executable: the controller (PID, system
-    clock, stale_timeout 0.2 s, above this VM's scheduling gaps) fed at 200 Hz by the
-    test; SIGSTOP for 0.3 s while the samples keep coming, then SIGCONT. Every command
-    after the resume is 0 V, and the status says why (late or stalled loop).
-    """
-    import os
-    import signal
-    import subprocess
-    import sys
-    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
-    log_path = tmp_path / 'controller.log'
-    with open(log_path, 'w', encoding='utf-8') as log:
-        proc = subprocess.Popen(
-            [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
-             '-p', 'autostart:=true', '-p', 'controller:=PID', '-p', 'stale_timeout:=0.2'],
-            env=env, stdout=log, stderr=subprocess.STDOUT)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
-    rec = Recorder(context)
-    statuses: list[tuple[float, int, str]] = []
-    rec.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
-        (time.monotonic(), s.level[0], s.message) for s in m.status
-        if status_source(s.name) == ('funnel_controller', 'control')), 100)
-    pub_joints = rec.node.create_publisher(JointState, '/joint_states', 10)
-    pub_pressures = rec.node.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
-
-    def feed(seconds: float, q: Any) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            assert proc.poll() is None, log_path.read_text()
-            pub_joints.publish(joint_state_msg(time.time(), q))
-            pub_pressures.publish(float_array_msg(P0, PRESSURE_LABELS))
-            time.sleep(0.005)
-
-    try:
-        deadline = time.monotonic() + 30.0
-        while not any(level == 0 for _, level, _ in statuses):
-            assert time.monotonic() < deadline, (statuses[-3:], log_path.read_text())
-            feed(0.1, Q0)
-        feed(0.3, Q0 + 0.003)                          # the hold now commands
-        assert rec.commands[-1][1].any(), rec.commands[-3:]
-        assert not any(m.startswith('fault') for _, _, m in statuses), statuses[-3:]
-        os.kill(proc.pid, signal.SIGSTOP)
-        feed(0.3, Q0 + 0.003)
-        t_cont, t_cont_ns = time.monotonic(), time.time_ns()
-        os.kill(proc.pid, signal.SIGCONT)
-        feed(0.5, Q0 + 0.003)
-        # sent after the resume (a command published before the stop may arrive after it)
-        after = [u for (_, u), sent in zip(rec.commands, rec.sent_ns) if sent > t_cont_ns]
-        assert after and all(not u.any() for u in after), after[:3]
-        said = [m for t, level, m in statuses if t > t_cont and level == 2]
-        assert any('control loop late' in m or 'control loop stalled' in m for m in said), said
-    finally:
-        rec.close()
-        rclpy.try_shutdown(context=context)
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGCONT)
-            proc.send_signal(signal.SIGTERM)
-        code = proc.wait(timeout=20)
-    assert code == 0, log_path.read_text()

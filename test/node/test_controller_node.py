@@ -14,9 +14,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 import dataclasses
 import math
-import os
-import subprocess
-import sys
 from typing import Any
 
 import numpy as np
@@ -650,17 +647,6 @@ def test_gains_change_at_run_time_rebuilds_the_controller_or_is_refused(
     assert h.last_status()[0] == Level.OK
 
 
-def test_bad_parameter_stops_the_executable_with_a_message_and_no_traceback(
-        ros_env: dict[str, str]) -> None:
-    env = {**ros_env, 'ROS_LOG_DIR': os.environ['ROS_LOG_DIR']}
-    proc = subprocess.run(
-        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
-         '-p', 'stale_timeout:=-1.0'], env=env, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2
-    assert 'stale_timeout' in proc.stderr and 'Traceback' not in proc.stderr + proc.stdout
-
-
-# ------------------------------------------------------------------ shipped parameter file
 def _shipped() -> tuple[dict[str, Any], str]:
     path = config_path('funnel_controller.yaml')
     text = path.read_text(encoding='utf-8')

@@ -27,8 +27,9 @@ The bulk of the examples call the nodes' callbacks directly (the callables rclpy
 executor would call, found through ``node.subscriptions``, ``node.timers`` and
 ``node.services``) on nodes in a private rclpy context, with the publishers' ``publish``
 replaced by recorders: no DDS round trip, so a few hundred examples run in seconds. The
-controller runs on simulated time that the test sets through its /clock callback. One
-test floods a controller subprocess at 1 kHz per topic through DDS.
+controller runs on simulated time that the test sets through its /clock callback. The
+flood of a controller process at 1 kHz per topic through DDS is
+test/system/test_controller_process.py.
 
 Reproducible: every property runs with ``derandomize=True`` and no example database, so
 CI draws the same examples every run. ``EXCA_FUZZ_SCALE=4`` (an environment variable)
@@ -43,9 +44,6 @@ from collections.abc import Callable, Iterator, Sequence
 import functools
 import math
 import os
-from pathlib import Path
-import subprocess
-import sys
 import time
 from typing import Any
 
@@ -59,23 +57,18 @@ from builtin_interfaces.msg import Duration, Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from hypothesis import given, HealthCheck, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
-from exca_funnel_control.evaluation.demo import stop_process  # noqa: E402
 from exca_funnel_control.model.params import JOINT_NAMES, load_machine  # noqa: E402
 from exca_funnel_control.ros import controller_node  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
-    joint_trajectory_msg,
     Level,
     PRESSURE_LABELS,
     seconds_to_time,
@@ -92,7 +85,6 @@ from exca_plant_sim.plant_node import PlantSimNode  # noqa: E402
 pytestmark = [pytest.mark.filterwarnings('ignore:overflow encountered:RuntimeWarning'),
               pytest.mark.filterwarnings('ignore:invalid value encountered:RuntimeWarning')]
 
-REPO = Path(__file__).resolve().parents[2]
 MACHINE = load_machine()
 U_MAX_V = float(MACHINE.hydraulics.u_max_V)              # 10 V
 Q0 = np.array([0.1656, -0.8577, -1.4024])                # rad, start of the leveling pass
@@ -141,7 +133,7 @@ def machine_loaded_once() -> Iterator[None]:
 def example_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
     lines = [f'  {name}: {count} examples' for name, count in sorted(EXAMPLES.items())]
-    text = '\ntest_fuzz: examples tried per property\n' + '\n'.join(lines)
+    text = '\ntest_fuzz_subscriptions: examples tried per property\n' + '\n'.join(lines)
     capture = request.config.pluginmanager.get_plugin('capturemanager')
     if capture is not None:
         with capture.global_and_fixture_disabled():
@@ -732,244 +724,6 @@ def test_plant_applies_zero_volts_on_bad_commands_and_stays_finite(
         assert plant.samples > 0
     finally:
         plant.node.destroy_node()
-
-
-# ------------------------------------------------------------------------- flood over DDS
-FLOOD_RATE_HZ = 1000.0        # per topic
-FLOOD_S = 1.0                 # per phase
-RECORD_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _bad_joint_state(rng: np.random.Generator, t: float) -> JointState:
-    k = int(rng.integers(5))
-    q = list(Q0)
-    if k == 0:
-        q[int(rng.integers(3))] = float(rng.choice([NAN, INF, -INF]))
-        return joint_state_msg(t, q)
-    if k == 1:
-        return joint_state_msg(t, [*Q0, 0.0], names=[*JOINT_NAMES, 'arm_joint'])
-    if k == 2:
-        return joint_state_msg(t, Q0[:2], names=JOINT_NAMES[:2])
-    if k == 3:
-        return joint_state_msg(t, Q0, velocity=[NAN, 0.0, 0.0])
-    msg = joint_state_msg(t, Q0)
-    msg.position = list(Q0[:2])
-    return msg
-
-
-def _bad_trajectory(rng: np.random.Generator) -> JointTrajectory:
-    k = int(rng.integers(4))
-    if k == 0:
-        return joint_trajectory_msg([1.0], [[NAN, Q0[1], Q0[2]]])
-    if k == 1:
-        return joint_trajectory_msg([1.0, 1.0], [Q0, Q0])
-    if k == 2:
-        return JointTrajectory(joint_names=list(JOINT_NAMES))
-    return joint_trajectory_msg([1.0], [Q0 + [0.0, 0.0, 9.0]])
-
-
-class FloodPeer:
-    """The test's node in the subprocess's domain: floods, records, calls ~/reset."""
-
-    def __init__(self, domain_id: int) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node('fuzz_flood_peer', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        n = self.node
-        self.pub_joints = n.create_publisher(JointState, '/joint_states', 10)
-        self.pub_pressures = n.create_publisher(Float64MultiArray, '/cylinder_pressures', 10)
-        self.pub_trajectory = n.create_publisher(JointTrajectory,
-                                                 '/funnel_controller/joint_trajectory', 10)
-        self.pub_estop = n.create_publisher(Bool, '/emergency_stop', 10)
-        self.commands: list[tuple[int, list[float]]] = []     # (source stamp ns, u)
-        self.status: list[tuple[int, int, str]] = []          # (source stamp ns, level, msg)
-        n.create_subscription(Float64MultiArray, '/valve_voltages', self._on_command, RECORD_QOS)
-        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_status, RECORD_QOS)
-        self.reset_client = n.create_client(Trigger, '/funnel_controller/reset')
-
-    def _on_command(self, msg: Float64MultiArray, info: Any) -> None:
-        self.commands.append((int(info['source_timestamp']), list(msg.data)))
-
-    def _on_status(self, msg: DiagnosticArray, info: Any) -> None:
-        for s in msg.status:
-            if status_source(s.name) == ('funnel_controller', 'control'):
-                self.status.append((int(info['source_timestamp']), s.level[0], s.message))
-
-    def now(self) -> float:
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
-    def valid_inputs(self, rng: np.random.Generator) -> None:
-        self.pub_joints.publish(joint_state_msg(self.now(), Q0 + rng.normal(0.0, 1e-4, 3)))
-        self.pub_pressures.publish(float_array_msg(P0 + rng.normal(0.0, 2e4, 6),
-                                                   PRESSURE_LABELS))
-
-    def spin_until(self, done: Callable[[], bool], timeout_s: float, what: str,
-                   feed: Callable[[], None] | None = None) -> None:
-        deadline = time.monotonic() + timeout_s
-        next_feed = 0.0
-        while not done():
-            assert time.monotonic() < deadline, f'timed out: {what}; status {self.status[-3:]}'
-            if feed is not None and time.monotonic() >= next_feed:
-                feed()
-                next_feed = time.monotonic() + 0.005
-            self.executor.spin_once(timeout_sec=0.001)
-
-    def flood(self, seconds: float, publish: Callable[[int], None]) -> int:
-        """Call publish(k) at FLOOD_RATE_HZ for ``seconds``, spinning in between."""
-        start = time.monotonic()
-        k = 0
-        while True:
-            now = time.monotonic()
-            if now - start >= seconds:
-                return k
-            while k < (now - start) * FLOOD_RATE_HZ:
-                publish(k)
-                k += 1
-            self.executor.spin_once(timeout_sec=0.0)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path: Path,
-                                              record_property: Callable[[str, Any], None]
-                                              ) -> None:
-    """A controller process under 1 kHz per topic on all four topics, through DDS.
-
-    1. valid: inputs, hold trajectories and a released e-stop: it keeps running (no fault)
-       and commanding;
-    2. adversarial: 30 % of the inputs malformed, every trajectory invalid: it fails safe
-       on the bad input (not on the trajectories), and every command after that is 0 V;
-    3. recovery: valid inputs and ~/reset bring it back;
-    4. e-stop flood (true 10 % of the time): 0 V from the first true on, then recovery.
-
-    Every command of every phase must be 3 finite values within +-10 V. stale_timeout is
-    0.5 s: a VM stall must not make the valid phase fail safe (the age check itself is
-    tested on simulated time).
-    """
-    env = {**ros_env, 'ROS_LOG_DIR': str(tmp_path / 'ros_log'), 'PYTHONUNBUFFERED': '1'}
-    log = open(tmp_path / 'controller.log', 'w', encoding='utf-8')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
-         '-p', 'stale_timeout:=0.5', '-p', 'autostart:=true'], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-    peer = FloodPeer(int(env['ROS_DOMAIN_ID']))
-    rng = np.random.default_rng(20240611)
-    sent = 0
-    rates: dict[str, float] = {}
-    try:
-        def alive() -> bool:
-            if proc.poll() is not None:
-                raise AssertionError(f'controller exited with {proc.returncode}:\n'
-                                     + (tmp_path / 'controller.log').read_text())
-            return True
-
-        def release() -> None:
-            peer.pub_estop.publish(Bool(data=False))
-            peer.valid_inputs(rng)
-
-        def flood(name: str, publish: Callable[[int], None]) -> tuple[int, int]:
-            """Flood for FLOOD_S; the window (system clock ns) and the command rate in it."""
-            nonlocal sent
-            t0 = time.time_ns()
-            sent += 4 * peer.flood(FLOOD_S, publish)
-            t1 = time.time_ns()
-            peer.spin_until(lambda: any(stamp > t1 for stamp, _ in peer.commands), 5.0,
-                            f'a command after the {name} flood', release)
-            alive()
-            rates[name] = sum(t0 <= stamp < t1 for stamp, _ in peer.commands) / FLOOD_S
-            return t0, t1
-
-        def faults_since(t0: int) -> list[tuple[int, int, str]]:
-            return [s for s in peer.status if s[0] >= t0 and s[1] == Level.ERROR]
-
-        def commands_since(t0: int) -> list[list[float]]:
-            return [u for stamp, u in peer.commands if stamp >= t0]
-
-        def recover(what: str) -> int:
-            """Release, valid inputs, ~/reset until RUNNING; returns when (ns) it ran."""
-            for _ in range(50):
-                release()
-                peer.executor.spin_once(timeout_sec=0.002)
-            future = peer.reset_client.call_async(Trigger.Request())
-            peer.spin_until(future.done, 10.0, f'~/reset answer after {what}', release)
-            assert future.result().success, future.result().message
-            t_reset = time.time_ns()
-            peer.spin_until(lambda: any(stamp > t_reset and level == Level.OK
-                                        for stamp, level, _ in peer.status), 10.0,
-                            f'running again after {what}', release)
-            return t_reset
-
-        peer.spin_until(lambda: alive() and peer.reset_client.service_is_ready() and any(
-            level == Level.OK for _, level, _ in peer.status), 30.0, 'controller running',
-            release)
-
-        # 1. valid flood
-        hold = joint_trajectory_msg([0.5], [Q0])
-
-        def valid(k: int) -> None:
-            peer.valid_inputs(rng)
-            peer.pub_trajectory.publish(hold)
-            peer.pub_estop.publish(Bool(data=False))
-        t0, _ = flood('valid', valid)
-        # the loop watchdog may report a tick gap of a few periods while 4 kHz of messages
-        # share the 2 cores (ERROR "control loop not running", not latched); no fault
-        latched = [s for s in faults_since(t0) if 'control loop not running' not in s[2]]
-        assert not latched, latched
-        record_property('loop_not_running_reports_valid_flood',
-                        len(faults_since(t0)) - len(latched))
-
-        # 2. adversarial flood: bad inputs and trajectories, e-stop released
-        def adversarial(k: int) -> None:
-            t = peer.now()
-            peer.pub_joints.publish(_bad_joint_state(rng, t) if rng.random() < 0.3
-                                    else joint_state_msg(t, Q0))
-            data = P0.copy()
-            if rng.random() < 0.3:
-                data[int(rng.integers(6))] = float(rng.choice([NAN, INF]))
-                if rng.random() < 0.5:
-                    data = data[:5]
-            peer.pub_pressures.publish(float_array_msg(data, ['p']))
-            peer.pub_trajectory.publish(_bad_trajectory(rng))
-            peer.pub_estop.publish(Bool(data=False))
-        t0, _ = flood('adversarial', adversarial)
-        faults = faults_since(t0)
-        assert faults and 'invalid /' in faults[0][2], faults[:1]
-        after = commands_since(faults[0][0])
-        assert after and all(u == [0.0, 0.0, 0.0] for u in after)
-
-        # 3. it still works
-        recover('the adversarial flood')
-
-        # 4. e-stop flood, inputs valid
-        def estop(k: int) -> None:
-            peer.valid_inputs(rng)
-            peer.pub_estop.publish(Bool(data=bool(rng.random() < 0.1)))
-        t0, _ = flood('e-stop', estop)
-        faults = faults_since(t0)
-        assert faults and 'emergency stop' in faults[0][2], faults[:1]
-        after = commands_since(faults[0][0])
-        assert after and all(u == [0.0, 0.0, 0.0] for u in after)
-        t_reset = recover('the e-stop flood')
-        peer.spin_until(lambda: len(commands_since(t_reset)) > 10, 5.0, 'commands', release)
-        alive()
-
-        for _, u in peer.commands:
-            assert len(u) == 3 and all(math.isfinite(v) and abs(v) <= U_MAX_V for v in u), u
-        record_property('flood_messages_sent', sent)
-        for name, rate in rates.items():
-            record_property(f'commands_per_s_{name}', rate)
-        print(f'\nflood: {sent} messages at {FLOOD_RATE_HZ:g} Hz per topic; /valve_voltages '
-              'per s during the floods: '
-              + ', '.join(f'{name} {rate:.0f}' for name, rate in rates.items()))
-    finally:
-        peer.close()
-        stop_process(proc, env)
-        log.close()
-    assert proc.returncode == 0, (tmp_path / 'controller.log').read_text()
 
 
 def test_a_flood_of_bad_messages_publishes_one_zero_command_not_one_each(
