@@ -19,7 +19,9 @@ stays silent. ``autostart`` configures and activates at start (simulation, demos
 
 Every state decision (WAITING, RUNNING, FAULT, the e-stop latch, when ``~/reset`` is
 accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table and
-latch rule); the node feeds it events and does what it answers. The parameters are
+latch rule); the controller, its gains and their change, the reference and each step's
+command are the ControlLoop's (:mod:`exca_funnel_control.safety.control_loop`). The node
+feeds them events and does what they answer. The parameters are
 :mod:`~exca_funnel_control.ros.parameters`, the input rules
 :mod:`~exca_funnel_control.ros.inputs` (on :mod:`exca_funnel_control.safety.monitor`,
 table: docs/faults.md), the statuses :mod:`~exca_funnel_control.ros.diagnostics`, the plot
@@ -50,7 +52,6 @@ import numpy as np
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -58,16 +59,13 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from exca_funnel_control.control.factory import make_controller, with_deadband
-from exca_funnel_control.model.dynamics import RigidBodyModel
-from exca_funnel_control.model.params import load_machine, ParameterError
-from exca_funnel_control.model.resources import config_path, urdf_path
+from exca_funnel_control.control.factory import make_controller
+from exca_funnel_control.model.params import ParameterError
 from exca_funnel_control.model.types import Controller, ControllerInput
 from exca_funnel_control.reference.trajectory import TrajectoryError
 from exca_funnel_control.ros import joint_trajectory
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
-    float_array_msg,
     format_vector,
     Level,
     MessageError,
@@ -76,14 +74,15 @@ from exca_funnel_control.ros.common import (
     RELIABLE_QOS,
     run_node,
     SENSOR_QOS,
-    VALVE_LABELS,
 )
 from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values, LoopCounters
 from exca_funnel_control.ros.inputs import ControllerInputs, InputRejected
-from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS
+from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS, ValveCommands
 from exca_funnel_control.ros.parameters import (
     check_mapping,
+    configured_message,
     declare_controller_parameters,
+    load_files,
     parameter_change,
 )
 from exca_funnel_control.safety.control_loop import ControlLoop
@@ -192,11 +191,10 @@ class FunnelControllerNode(LifecycleNode):
         self._step_armed = False             # trigger samples: a tick wants a step
         self._t_armed = 0.0                  # ... armed at this node-clock time
         self._new_joints = self._new_pressures = False   # ... and these came since it
-        self._u: FloatArray | list[float] = np.zeros(3)
         self._counters = LoopCounters()
         self._timer: Any = None
         self._phase_lock: TickPhaseLock | None = None
-        self._pub_valves: Any = None
+        self._valves = ValveCommands(self)
         self._commanders_every = max(1, round(COMMANDERS_CHECK_S * self._params.rate_hz))
         self._commanders_countdown = 0
         self._plots: PlotPublishers | None = None
@@ -254,22 +252,10 @@ class FunnelControllerNode(LifecycleNode):
         and the plot publishers, and warm up (first Pinocchio calls, one dry step).
         """
         mapping = check_mapping(self._params)
-        self._valve_factor = mapping.valve_factor
-        try:
-            machine = load_machine(self._params.machine_file or None)
-            self._machine_path = self._params.machine_file or str(config_path('excavator.yaml'))
-        except (OSError, ValueError) as exc:
-            raise ParameterError(f'parameter machine_file = {self._params.machine_file!r}: {exc}'
-                                 ) from exc
-        if self._params.commissioned:
-            machine = with_deadband(machine, self._params.measured_deadband_V)
-        try:
-            self._rigid = RigidBodyModel(self._params.urdf_file or None)
-            self._urdf_path = self._params.urdf_file or str(urdf_path())
-        except (OSError, ValueError, RuntimeError) as exc:
-            raise ParameterError(f'parameter urdf_file = {self._params.urdf_file!r}: {exc}'
-                                 ) from exc
-        self._machine = machine
+        self._valves.factor = mapping.valve_factor
+        files = load_files(self._params)
+        self._rigid = files.rigid
+        self._machine = machine = files.machine
         self._control.configure(self._params.controller, self._build_controller,
                                 machine.hydraulics.u_max_V, ValveWatchdog(self._params.monitor))
         if self._factory is make_controller:      # a test's double has nothing to warm
@@ -294,15 +280,7 @@ class FunnelControllerNode(LifecycleNode):
                                    'use_sim_time the step pairs the reference of the last '
                                    '/clock with newer samples (use trigger timer)')
         self._sup.configure()
-        p = self._params
-        self.get_logger().info(
-            f"configured: controller {p.controller}, {p.rate_hz:g} Hz, step on "
-            f"{p.trigger}, stale_timeout {p.stale_timeout * 1e3:g} ms, machine "
-            f"{self._machine_path}, urdf {self._urdf_path}, "
-            f"{'simulated' if self._use_sim_time() else 'system'} clock, valve deadband "
-            f"{machine.hydraulics.deadband_V:g} V "
-            f"({'measured' if p.commissioned else 'from the machine file'}), joints "
-            f"{list(p.joints)}, stamps from {p.stamp_source}")
+        self.get_logger().info(configured_message(self._params, files, self._use_sim_time()))
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
 
@@ -333,9 +311,7 @@ class FunnelControllerNode(LifecycleNode):
             self._t_last_tick = self._tick_wall = None
             self._loop.silent = False
             self._step_armed = False
-            self._pub_valves = self.create_publisher(Float64MultiArray, 'valve_voltages',
-                                                     RELIABLE_QOS)
-            self._in.valve_topic = self._pub_valves.topic_name
+            self._in.valve_topic = self._valves.open()
             self._in.other_commanders = 0
             self._commanders_countdown = 0
             self._timer = self.create_timer(self._period, self._on_tick)
@@ -365,13 +341,9 @@ class FunnelControllerNode(LifecycleNode):
             if self._timer is not None:
                 self.destroy_timer(self._timer)
                 self._timer = None
-            publisher, self._pub_valves = self._pub_valves, None
-            if publisher is not None:
-                self._u = np.zeros(3)
-                publisher.publish(float_array_msg(np.zeros(3), VALVE_LABELS))
+            publisher = self._valves.close()
         if publisher is not None:
-            publisher.wait_for_all_acked(Duration(nanoseconds=int(DEACTIVATE_ACK_S * 1e9)))
-            self.destroy_publisher(publisher)
+            self._valves.destroy(publisher, DEACTIVATE_ACK_S)
             self.get_logger().info(f'{why}: valves at 0 V, no further commands')
 
     @_transition('cleanup')
@@ -736,13 +708,7 @@ class FunnelControllerNode(LifecycleNode):
         (valve_sign * valve_scale); nothing while not active (no publisher).
         """
         with self._command_lock:
-            publisher = self._pub_valves
-            if publisher is None:
-                return
-            self._u = u
-            factor = self._valve_factor
-            wire = u if factor is None else [f * float(v) for f, v in zip(factor, u)]
-            publisher.publish(float_array_msg(wire, VALVE_LABELS))
+            self._valves.publish(u)
 
     def _enter_fault(self, reason: str) -> None:
         """Fail safe: a fault for the Supervisor; latched, 0 V now, ERROR, logged once.
@@ -782,7 +748,7 @@ class FunnelControllerNode(LifecycleNode):
             t=now_seconds(self), params=self._params, sup=self._sup,
             lifecycle=self.lifecycle_state(), inputs=self._in,
             deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
-            trajectory=self._control.trajectory, u=self._u, counters=self._counters,
+            trajectory=self._control.trajectory, u=self._valves.u, counters=self._counters,
             tick_age_s=None if tick is None else time.monotonic() - tick,
             phase_moves=None if self._phase_lock is None else self._phase_lock.moves)
 

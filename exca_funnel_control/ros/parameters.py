@@ -22,8 +22,11 @@ from exca_funnel_control.control.factory import (
     default_gains,
     gains_class,
     MAX_DEADBAND_V,
+    with_deadband,
 )
-from exca_funnel_control.model.params import JOINT_NAMES, ParameterError
+from exca_funnel_control.model.dynamics import RigidBodyModel
+from exca_funnel_control.model.params import JOINT_NAMES, load_machine, ParameterError
+from exca_funnel_control.model.resources import config_path, urdf_path
 from exca_funnel_control.ros.common import (
     build_dataclass,
     declare_dataclass_parameters,
@@ -215,6 +218,48 @@ def check_mapping(p: ControllerParameters) -> BridgeMapping:
     factor = [float(s) * float(k) for s, k in zip(signs, p.valve_scale)]
     return BridgeMapping(None if index == list(range(6)) else np.array(index),
                          None if factor == [1.0, 1.0, 1.0] else factor)
+
+
+@dataclasses.dataclass(frozen=True)
+class MachineFiles:
+    """What configure loads: the machine, its rigid body and where each came from."""
+
+    machine: Any                   # exca_funnel_control.model.params.Machine
+    rigid: RigidBodyModel
+    machine_path: str
+    urdf_path: str
+
+
+def load_files(p: ControllerParameters) -> MachineFiles:
+    """Load the machine file and the URDF (configure); raise ParameterError naming the file.
+
+    With ``commissioned``, the machine's valve deadband is the measured one.
+    """
+    try:
+        machine = load_machine(p.machine_file or None)
+        machine_path = p.machine_file or str(config_path('excavator.yaml'))
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f'parameter machine_file = {p.machine_file!r}: {exc}') from exc
+    if p.commissioned:
+        machine = with_deadband(machine, p.measured_deadband_V)
+    try:
+        rigid = RigidBodyModel(p.urdf_file or None)
+        urdf = p.urdf_file or str(urdf_path())
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise ParameterError(f'parameter urdf_file = {p.urdf_file!r}: {exc}') from exc
+    return MachineFiles(machine, rigid, machine_path, urdf)
+
+
+def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_time: bool
+                       ) -> str:
+    """Return the line configure logs: what runs, on which files and clock."""
+    return (f"configured: controller {p.controller}, {p.rate_hz:g} Hz, step on "
+            f"{p.trigger}, stale_timeout {p.stale_timeout * 1e3:g} ms, machine "
+            f"{files.machine_path}, urdf {files.urdf_path}, "
+            f"{'simulated' if use_sim_time else 'system'} clock, valve deadband "
+            f"{files.machine.hydraulics.deadband_V:g} V "
+            f"({'measured' if p.commissioned else 'from the machine file'}), joints "
+            f"{list(p.joints)}, stamps from {p.stamp_source}")
 
 
 def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,

@@ -7,6 +7,9 @@ controller itself (started with ``autostart``, or driven through its lifecycle),
 node that feeds it joint states and pressures and records the commands, the reference,
 the control status and the log. Simulated time makes ages, timeouts and interpolation
 exact, so a stalled machine cannot make a sample look stale.
+
+rclpy, the messages and the nodes are imported inside the functions that use them: the
+package imports without ROS 2 (the package docstring's promise).
 """
 from __future__ import annotations
 
