@@ -65,7 +65,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from exca_funnel_control.model.params import JOINT_NAMES, load_machine  # noqa: E402
-from exca_funnel_control.ros import controller_node  # noqa: E402
+from exca_funnel_control.ros import parameters as controller_parameters  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
@@ -124,7 +124,7 @@ def machine_loaded_once() -> Iterator[None]:
     """
     cached = functools.lru_cache(maxsize=None)(load_machine)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(controller_node, 'load_machine', cached)
+        mp.setattr(controller_parameters, 'load_machine', cached)   # configure's loader
         mp.setattr(plant_node, 'load_machine', cached)
         yield
 
