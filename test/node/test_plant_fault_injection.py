@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,13 @@ class PlantPeer:
                 next_command = self.true[-1][0] + 0.01
             self.executor.spin_once(timeout_sec=0.002)
 
+    def run_until(self, done: Callable[[], bool], sim_s: float, command: list[float]) -> None:
+        """Run in 10 ms steps until ``done()``; fail after ``sim_s`` simulated seconds."""
+        end = self.true[-1][0] + sim_s
+        while not done():
+            assert self.true[-1][0] < end, f'not within {sim_s} s of simulated time'
+            self.run(0.01, command)
+
     def drain_joints(self) -> None:
         """Spin until /joint_states has caught up with the true state (it can lag behind)."""
         deadline, target = time.monotonic() + 5.0, self.true[-1][0] - 0.01
@@ -85,11 +93,12 @@ class PlantPeer:
             assert time.monotonic() < deadline, '/joint_states did not catch up'
             self.executor.spin_once(timeout_sec=0.002)
 
-    def inject(self, text: str) -> None:
+    def inject(self, text: str, kind: str) -> None:
+        """Send a fault and spin until plant_sim's log says it took this one (``kind``)."""
         n = len(self.logs)
         self.pub_inject.publish(String(data=text))
         deadline = time.monotonic() + 5.0
-        while not any('inject_fault' in m for m in self.logs[n:]):
+        while not any(f'~/inject_fault: {kind}' in m for m in self.logs[n:]):
             assert time.monotonic() < deadline, self.logs[n:]
             self.executor.spin_once(timeout_sec=0.005)
 
@@ -105,7 +114,7 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         p.run(0.1, [0.0, 0.0, 0.0])
         # freeze: messages keep coming with one stamp and one value
         n = len(p.joints)
-        p.inject('{kind: freeze, duration_s: 0.1}')
+        p.inject('{kind: freeze, duration_s: 0.1}', 'freeze')
         p.run(0.15, [0.0, 2.0, 0.0])
         p.drain_joints()
         runs: list[list[tuple[float, np.ndarray]]] = []
@@ -118,7 +127,7 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
         assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
         # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command
-        p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]')
+        p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]', 'stuck_valve')
         p.run(0.05, [0.0, 2.0, 0.0])
         before = p.true[-1][1][1]
         n = len(p.status)
@@ -131,9 +140,10 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         # restart: the true state jumps back to q0; a bad message is refused with a reason
         assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
         n = len(p.true)
-        p.inject('faults: [{kind: restart}]')
-        p.run(0.05, [0.0, 0.0, 0.0])
-        assert any(np.array_equal(q, Q0) for _, q in p.true[n:])   # exactly the start state
+        p.inject('faults: [{kind: restart}]', 'restart')
+        # exactly the start state, once the plant has applied it (the recorder may lag)
+        p.run_until(lambda: any(np.array_equal(q, Q0) for _, q in p.true[n:]), 2.0,
+                    [0.0, 0.0, 0.0])
         n = len(p.logs)
         p.pub_inject.publish(String(data='{kind: smoke}'))
         p.run(0.05, [0.0, 0.0, 0.0])
