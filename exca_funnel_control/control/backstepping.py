@@ -84,7 +84,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.control.common import C1_F1, check_inputs
-from exca_funnel_control.control.funnel import bound1, bound_at, Funnel, transform1
+from exca_funnel_control.control.funnel import bound1, bound_row, Funnel, transform1
+from exca_funnel_control.control.jit import compiled
 from exca_funnel_control.control.nominal import NominalModel, NominalTerms
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.control.rbf import RBFNetworks
@@ -279,6 +280,7 @@ SIGNALS = ('e1', 'F1', 'F1_C1', 'e2', 'F2', 'e3', 'F3', 'z1', 'z2', 'z3', 'alpha
 # text (section 3.1: alpha1 is Eq. (26), alpha2 Eq. (34), u Eq. (45), the adaptive laws
 # Eqs. (35) and (46)); docs/model.md says where this law departs from them and why.
 
+@compiled
 def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: float,
           k1: float, phi1: float, speed_limit: float, s1: float,
           funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, float, bool]:
@@ -327,6 +329,7 @@ def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: flo
     return alpha1, r1dot * e1 + r1 * e1dot - k1_t * z1dot - k1_dot * z1, z1, rho1, breached
 
 
+@compiled
 def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: bool,
                     cap: float) -> tuple[float, float, float, bool, float]:
     r"""The funnel part of steps 2 and 3: the transform of ``e`` in ``F``
@@ -339,6 +342,7 @@ def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: 
     return z, rho, D, breached, -k_t * z + (dF / F) * e
 
 
+@compiled
 def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_fb: float,
           N2: float, k2: float, phi2: float, c2: float, s2: float,
           funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
@@ -382,6 +386,7 @@ def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_f
     return fb2 - N2 + alpha1_dot_fb, z2, rho2, breached
 
 
+@compiled
 def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
           alpha2_dot: float, k3: float, phi3: float, c2: float, c3: float, kappa: float,
           s3: float, funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
@@ -423,6 +428,67 @@ def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
         z3, rho3, D3, breached, fb3 = funnel_feedback(e3, F3, dF3, k3, phi3, sched, cap)
         fb3 = fb3 - kappa * (c2 * D3 / (c3 * rho3)) * cross
     return fb3 - N3 - G3 + alpha2_dot, z3, rho3, breached
+
+
+# ------------------------------------------------------------------ the joint loops
+#: rows of :func:`joints12`'s output (3 joints a row)
+(R_E1, R_F1, R_E2, R_F2, R_Z1, R_Z2, R_ALPHA1, R_B1, R_B2, R_A2, R_RZ2) = range(11)
+#: rows of :func:`joints3`'s output
+(R_E3, R_F3, R_Z3, R_B3, R_H3U, R_RZ3) = range(6)
+
+
+@compiled
+def joints12(x1: tuple, x2: tuple, q_r: tuple, qd_r: tuple, N: FloatArray, fp1: FloatArray,
+             fp2: FloatArray, tf: float, restart: bool, gains1: FloatArray,
+             gains2: FloatArray, funnel: bool, sched: bool, cap: float,
+             out: FloatArray) -> None:
+    """Run :func:`step1` and :func:`step2` for the three joints, with their funnels.
+
+    ``x1``, ``x2``, ``q_r``, ``qd_r``: the state and reference (3 floats each); ``N``: the
+    bank's estimates (rows 0-2 N2); ``fp1``, ``fp2``: the funnels (3, 3) of
+    :func:`~exca_funnel_control.control.funnel.bound_row` (opened in place on a
+    ``restart``); ``gains1``, ``gains2``: per joint the gains of :func:`step1` (k1, phi1,
+    speed_limit, s1) and :func:`step2` (k2, phi2, c2, s2). Writes ``out`` (11, 3), rows
+    ``R_E1`` ... ``R_RZ2`` (the breach flags as 0/1).
+    """
+    for j in range(3):
+        e1 = x1[j] - q_r[j]
+        F1, dF1, ddF1 = bound_row(fp1, j, e1, tf, restart)
+        g = gains1[j]
+        alpha1, a1dot_fb, z1, rho1, b1 = step1(e1, x2[j] - qd_r[j], qd_r[j], F1, dF1, ddF1,
+                                               g[0], g[1], g[2], g[3], funnel, sched, cap)
+        e2 = x2[j] - alpha1
+        F2, dF2, _ = bound_row(fp2, j, e2, tf, restart)
+        g = gains2[j]
+        a2, z2, rho2, b2 = step2(e2, F2, dF2, z1, rho1, a1dot_fb, N[j], g[0], g[1], g[2],
+                                 g[3], funnel, sched, cap)
+        out[R_E1, j], out[R_F1, j], out[R_E2, j], out[R_F2, j] = e1, F1, e2, F2
+        out[R_Z1, j], out[R_Z2, j], out[R_ALPHA1, j] = z1, z2, alpha1
+        out[R_B1, j] = 1.0 if b1 else 0.0
+        out[R_B2, j] = 1.0 if b2 else 0.0
+        out[R_A2, j], out[R_RZ2, j] = a2, rho2 * z2
+
+
+@compiled
+def joints3(x3: tuple, alpha2: tuple, cross: tuple, N: FloatArray, G3: tuple,
+            alpha2_dot: tuple, fp3: FloatArray, tf: float, restart: bool,
+            gains3: FloatArray, funnel: bool, sched: bool, cap: float,
+            out: FloatArray) -> None:
+    """Run :func:`step3` for the three joints, with their funnels.
+
+    ``N``: the bank's estimates (rows 3-5 N3); ``G3``: the nominal G3 (zeros with
+    ``nn_mode = "full"``); ``gains3``: per joint k3, phi3, c2, c3, kappa, s3. Writes
+    ``out`` (6, 3), rows ``R_E3`` ... ``R_RZ3``.
+    """
+    for j in range(3):
+        e3 = x3[j] - alpha2[j]
+        F3, dF3, _ = bound_row(fp3, j, e3, tf, restart)
+        g = gains3[j]
+        h3u, z3, rho3, b3 = step3(e3, F3, dF3, cross[j], N[3 + j], G3[j], alpha2_dot[j],
+                                  g[0], g[1], g[2], g[3], g[4], g[5], funnel, sched, cap)
+        out[R_E3, j], out[R_F3, j], out[R_Z3, j] = e3, F3, z3
+        out[R_B3, j] = 1.0 if b3 else 0.0
+        out[R_H3U, j], out[R_RZ3, j] = h3u, rho3 * z3
 
 
 # ------------------------------------------------------------------ around the steps
@@ -517,7 +583,12 @@ class BacksteppingController:
         self._gains1 = list(zip(g.k1, g.phi_1, g.speed_limit, g.s1))
         self._gains2 = list(zip(g.k2, g.phi_2, self._c2, g.s2))
         self._gains3 = list(zip(g.k3, g.phi_3, self._c2, self._c3, g.cross_term_3, g.s3))
-        self._law = (g.variant != 'C3', g.schedule_gains, g.gain_cap)
+        self._law = (g.variant != 'C3', bool(g.schedule_gains), float(g.gain_cap))
+        self._gains1_a = np.array(self._gains1, dtype=float)     # (3, 4), for joints12
+        self._gains2_a = np.array(self._gains2, dtype=float)
+        self._gains3_a = np.array(self._gains3, dtype=float)     # (3, 6), for joints3
+        self._out12 = np.zeros((11, 3))
+        self._out3 = np.zeros((6, 3))
         m = model.machine
         lo, hi = m.q_lower, m.q_upper
         spd = np.array(g.nn_speed_range)
@@ -554,7 +625,8 @@ class BacksteppingController:
         self._restart_pending = True
         self._alpha2_ref_prev: list[float] | None = None
         self._u_prev: list[float] | None = None
-        self._fp = [f.params() for f in self._funnels_nominal]   # per funnel, per joint
+        # per funnel, an array (3, 3): per joint (phi0, phi, a)
+        self._fp = [np.array(f.params(), dtype=float) for f in self._funnels_nominal]
 
     def restart_funnel(self, t: float) -> None:
         """Restart the funnel clock at ``t``; the next step widens it around its errors."""
@@ -580,34 +652,20 @@ class BacksteppingController:
         tf, restart, full, law = t - self._t0, self._take_restart(), g.nn_mode == 'full', self._law
         fp1, fp2, fp3 = self._fp
         N = self.nn.evaluate(list(zip(x1 + x2, x2 + x3)))   # rows: (x1, x2) x 3, (x2, x3) x 3
-        a2, rz2, out12 = [0.0] * 3, [0.0] * 3, []
-        for j in range(3):
-            e1 = x1[j] - q_r[j]
-            F1 = bound_at(fp1, j, e1, tf, restart)
-            alpha1, a1dot_fb, z1, rho1, b1 = step1(e1, x2[j] - qd_r[j], qd_r[j], *F1,
-                                                   *self._gains1[j], *law)
-            e2 = x2[j] - alpha1
-            F2, dF2, _ = bound_at(fp2, j, e2, tf, restart)
-            a2[j], z2, rho2, b2 = step2(e2, F2, dF2, z1, rho1, a1dot_fb, N[j],
-                                        *self._gains2[j], *law)
-            rz2[j] = rho2 * z2
-            out12.append((e1, F1[0], e2, F2, z1, z2, alpha1, b1, b2))
-        alpha2 = terms.H2_solve(a2, g.decentralized, full, qdd_r)
+        out12, out3 = self._out12, self._out3
+        joints12(tuple(x1), tuple(x2), tuple(q_r), tuple(qd_r), self.nn.N, fp1, fp2, tf,
+                 restart, self._gains1_a, self._gains2_a, *law, out12)
+        rz2 = out12[R_RZ2].tolist()
+        alpha2 = terms.H2_solve(out12[R_A2].tolist(), g.decentralized, full, qdd_r)
         alpha2, alpha2_dot = self._alpha2_and_rate(alpha2, q_r, qd_r, qdd_r, dt, full)
         cross = terms.H2_T(rz2, decoupled=g.decentralized)
-        h3u, rz3, out3 = [0.0] * 3, [0.0] * 3, []
-        for j in range(3):
-            e3 = x3[j] - alpha2[j]
-            F3, dF3, _ = bound_at(fp3, j, e3, tf, restart)
-            h3u[j], z3, rho3, b3 = step3(e3, F3, dF3, cross[j], N[3 + j],
-                                         0.0 if full else terms.G3[j], alpha2_dot[j],
-                                         *self._gains3[j], *law)
-            rz3[j] = rho3 * z3
-            out3.append((e3, F3, z3, b3))
-        u, u_raw = self._valve_command(h3u, p_m, terms, H3_prev)
+        joints3(tuple(x3), tuple(alpha2), tuple(cross), self.nn.N,
+                (0.0, 0.0, 0.0) if full else tuple(terms.G3), tuple(alpha2_dot), fp3, tf,
+                restart, self._gains3_a, *law, out3)
+        u, u_raw = self._valve_command(out3[R_H3U].tolist(), p_m, terms, H3_prev)
         if g.adapt:
             free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
-            self.nn.adapt(rz2 + rz3, dt, enabled=free + free)
+            self.nn.adapt(rz2 + out3[R_RZ3].tolist(), dt, enabled=free + free)
         return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw)
 
     def _motion_estimate(self, t: float, dt: float, measurement: ControllerInput,
@@ -652,7 +710,7 @@ class BacksteppingController:
         if not self._restart_pending:
             return False
         self._restart_pending = False
-        self._fp = [f.params() for f in self._funnels_nominal]
+        self._fp = [np.array(f.params(), dtype=float) for f in self._funnels_nominal]
         self._alpha2_f = None
         self._alpha2_ref_prev = None
         return True
@@ -689,14 +747,16 @@ class BacksteppingController:
                                                self.gains.deadband_smoothing_V, self._u_max)
         return u, u_raw
 
-    def _output(self, tf: float, out12: list[tuple], out3: list[tuple], alpha2: list[float],
+    def _output(self, tf: float, out12: FloatArray, out3: FloatArray, alpha2: list[float],
                 N: list[float], x1: list[float], x2: list[float], x3: list[float],
                 u: list[float], u_raw: list[float]) -> ControlOutput:
         """The command, the signals (:data:`SIGNALS`) and the first breach of the step's own
         funnels (C1, C2); every controller reports C1's e1 funnel for the statistics.
         """
-        e1, F1, e2, F2, z1, z2, alpha1, b1, b2 = zip(*out12)
-        e3, F3, z3, b3 = zip(*out3)
+        e1, F1, e2, F2, z1, z2, alpha1 = out12[R_E1:R_ALPHA1 + 1].tolist()
+        b1, b2 = (tuple(b == 1.0 for b in row) for row in out12[R_B1:R_B2 + 1].tolist())
+        e3, F3, z3, b3 = out3[R_E3:R_B3 + 1].tolist()
+        b3 = tuple(b == 1.0 for b in b3)
         breach = first_breach((b1, b2, b3), (e1, e2, e3), (F1, F2, F3))
         F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e1, F1 if self._law[0] else F1_c1, F1_c1, e2, F2, e3, F3, z1, z2, z3,
@@ -734,7 +794,7 @@ class BacksteppingController:
         reset: list[str] = []
         if all(getattr(gains, f) == getattr(self.gains, f) for f in self.NN_LAYOUT_GAINS):
             new.nn.W[:] = self.nn.W
-            new.nn._eps = list(self.nn._eps)
+            new.nn._eps[:] = self.nn._eps
             new.nn.X[:] = self.nn.X
         else:
             reset.append('the network weights (nn_speed_range / nn_force_range move the '
@@ -746,7 +806,7 @@ class BacksteppingController:
         new._u_prev = None if self._u_prev is None else list(self._u_prev)
         if all(getattr(gains, f) == getattr(self.gains, f) for f in self.FUNNEL_GAINS):
             new._t0, new._restart_pending = self._t0, self._restart_pending
-            new._fp = [list(fp) for fp in self._fp]
+            new._fp = [fp.copy() for fp in self._fp]
         else:
             new.restart_funnel(t)
             reset.append(f'the funnels (restarted at t = {t:.3f} s around the errors)')

@@ -28,6 +28,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from exca_funnel_control.control.jit import compiled
+
 FloatArray = NDArray[np.float64]
 
 #: smallest distance to the boundary used in the transform, as a fraction of F
@@ -79,6 +81,7 @@ class Funnel:
         return list(zip(self.phi0.tolist(), self.phi.tolist(), self.a.tolist()))
 
 
+@compiled
 def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, float]:
     """F, F' and F'' of one funnel :math:`\\varphi_0 e^{-a t} + \\varphi` at ``t`` s after
     its start (held at F(0) before it).
@@ -87,6 +90,7 @@ def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, f
     return ex + phi, -a * ex, a * a * ex
 
 
+@compiled
 def widened1(phi0: float, phi: float, a: float, e0: float,
              margin: float = WIDEN_MARGIN) -> tuple[float, float]:
     """(phi0, a) of one joint's funnel opened so that ``|e0| < F(0)/margin``; a constant
@@ -110,6 +114,22 @@ def bound_at(params: list[tuple[float, float, float]], j: int, e: float, t: floa
     return bound1(phi0, phi, a, t)
 
 
+@compiled
+def bound_row(params: FloatArray, j: int, e: float, t: float,
+              restart: bool) -> tuple[float, float, float]:
+    """Give :func:`bound_at` for ``params`` as an array (3, 3) of rows (phi0, phi, a).
+
+    The form the compiled per-joint loops use; on a ``restart`` ``params[j]`` keeps the
+    opened funnel.
+    """
+    phi0, phi, a = params[j, 0], params[j, 1], params[j, 2]
+    if restart:
+        phi0, a = widened1(phi0, phi, a, e, WIDEN_MARGIN)
+        params[j, 0] = phi0
+        params[j, 2] = a
+    return bound1(phi0, phi, a, t)
+
+
 @dataclass(frozen=True)
 class FunnelState:
     """The transform at one instant (all 3-vectors)."""
@@ -122,6 +142,7 @@ class FunnelState:
     breached: NDArray[np.bool_]
 
 
+@compiled
 def transform1(e: float, F: float,
                d_min_fraction: float = D_MIN_FRACTION) -> tuple[float, float, float, bool]:
     """z, rho, D and the breach flag of one error ``e`` in a funnel of width ``F > 0``.

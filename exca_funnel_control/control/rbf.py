@@ -37,6 +37,8 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from exca_funnel_control.control.jit import compiled
+
 FloatArray = NDArray[np.float64]
 
 GRID = 6
@@ -86,30 +88,24 @@ class RBFNetworks:
                  (gamma_w, sigma_w, gamma_e, sigma_e, w_max)]
         self.gamma_w, self.sigma_w, self.gamma_e, self.sigma_e, self.w_max = rates
         self.W = np.zeros((n, N_NODES))
-        self._eps = [0.0] * n
+        self._eps = np.zeros(n)
         self.X = np.zeros((n, N_NODES))
+        self.N = np.zeros(n)                               # the last estimates N_hat
         self._mid = 0.5 * (self.upper + self.lower)
         self._inv_half = 2.0 / (self.upper - self.lower)
         self._k = 1.0 / self.width                         # normalized units per width b
         self._axis_k = np.linspace(-1.0, 1.0, GRID) * self._k   # the grid per input, in b
-        self._mid_l = self._mid.tolist()
-        self._scale_l = (self._inv_half * self._k).tolist()
-        self._w_max = self.w_max.tolist()
-        self._w_max2 = [w * w for w in self._w_max]
-        self._h = -1.0                                     # period the cached rates are for
-        self._gamma_w, self._sigma_w = self.gamma_w.tolist(), self.sigma_w.tolist()
-        self._gamma_e, self._sigma_e = self.gamma_e.tolist(), self.sigma_e.tolist()
-        self._ones = np.ones(N_NODES)
+        self._scale = self._inv_half * self._k             # per input, normalized units per b
 
     @property
     def eps(self) -> FloatArray:
         """The offsets :math:`\\hat\\varepsilon` (n,)."""
-        return np.array(self._eps)
+        return self._eps.copy()
 
     def reset(self) -> None:
         """Weights and offsets back to W_hat(0) = eps_hat(0) = 0 (the paper's initial state)."""
         self.W[:] = 0.0
-        self._eps = [0.0] * self.n
+        self._eps[:] = 0.0
         self.X[:] = 0.0
 
     def evaluate(self, inputs: FloatArray) -> list[float]:
@@ -123,35 +119,82 @@ class RBFNetworks:
         more than its arithmetic, so the inputs are normalized in floats, in units of the
         width b.
         """
-        lo, hi, mid, scale = -1.5 * self._k, 1.5 * self._k, self._mid_l, self._scale_l
-        xs = [[lo if v < lo else (hi if v > hi else v) for v in
-               ((float(x0) - m0) * s0, (float(x1) - m1) * s1)]
-              for (x0, x1), (m0, m1), (s0, s1) in zip(inputs, mid, scale)]
-        d = np.array(xs)[:, :, None] - self._axis_k               # (x - mu) / b, (n, 2, GRID)
-        g = np.exp(np.multiply(d, -d))
-        self.X = X = np.multiply(g[:, 0, :, None], g[:, 1, None, :]).reshape(self.n, N_NODES)
-        return [wx + e for wx, e in zip(((self.W * X) @ self._ones).tolist(), self._eps)]
+        x = np.asarray(inputs, dtype=float).reshape(self.n, 2)
+        evaluate_bank(x, self._mid, self._scale, self._axis_k, 1.5 * self._k, self.W,
+                      self._eps, self.X, self.N)
+        return self.N.tolist()
 
     def adapt(self, rho_z: Sequence[float], h: float, enabled: Sequence[bool] | None = None) -> None:
         """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
         networks whose ``enabled`` is False only leak.
         """
-        if h != self._h:
-            # in floats: the node measures its period, so h changes every step
-            self._h = h
-            self._gw = [h * g for g in self._gamma_w]
-            self._ge = [h * g for g in self._gamma_e]
-            leak_w = [1.0 / (1.0 + g * s) for g, s in zip(self._gw, self._sigma_w)]
-            self._leak_w = np.array(leak_w)[:, None]
-            self._leak_e = [1.0 / (1.0 + g * s) for g, s in zip(self._ge, self._sigma_e)]
-        rz = [float(r) if (enabled is None or enabled[i]) else 0.0 for i, r in enumerate(rho_z)]
-        W = self.W
-        W += np.array([g * r for g, r in zip(self._gw, rz)])[:, None] * self.X
-        W *= self._leak_w
-        eps, w_max = self._eps, self._w_max
-        for i in range(self.n):
-            e = (eps[i] + self._ge[i] * rz[i]) * self._leak_e[i]
-            eps[i] = -w_max[i] if e < -w_max[i] else (w_max[i] if e > w_max[i] else e)
-        for i, norm2 in enumerate(((W * W) @ self._ones).tolist()):
-            if norm2 > self._w_max2[i]:
-                W[i] *= w_max[i] / math.sqrt(norm2)
+        rz = np.array([float(r) if (enabled is None or enabled[i]) else 0.0
+                       for i, r in enumerate(rho_z)])
+        adapt_bank(self.W, self._eps, self.X, rz, float(h), self.gamma_w, self.sigma_w,
+                   self.gamma_e, self.sigma_e, self.w_max)
+
+
+@compiled
+def evaluate_bank(x: FloatArray, mid: FloatArray, scale: FloatArray, axis_k: FloatArray,
+                  lim: float, W: FloatArray, eps: FloatArray, X: FloatArray,
+                  N: FloatArray) -> None:
+    """Evaluate a bank of networks at inputs ``x`` (n, 2) (:meth:`RBFNetworks.evaluate`).
+
+    Each input is normalized, ``(x - mid) * scale`` in units of the width b, and clipped
+    to +-``lim``; a grid node's Gaussian is the product of one per input,
+    ``exp(-(x_a - mu_a)^2 / b^2)`` with ``axis_k`` the grid in b. Writes the activations
+    into ``X`` (n, ``N_NODES``) and ``W_i^T X_i + eps_i`` into ``N`` (n,).
+    """
+    n = x.shape[0]
+    k = axis_k.shape[0]
+    g0 = np.empty(k)
+    g1 = np.empty(k)
+    for i in range(n):
+        v0 = (x[i, 0] - mid[i, 0]) * scale[i, 0]
+        v1 = (x[i, 1] - mid[i, 1]) * scale[i, 1]
+        v0 = -lim if v0 < -lim else (lim if v0 > lim else v0)
+        v1 = -lim if v1 < -lim else (lim if v1 > lim else v1)
+        for a in range(k):
+            d = v0 - axis_k[a]
+            g0[a] = math.exp(d * -d)
+            d = v1 - axis_k[a]
+            g1[a] = math.exp(d * -d)
+        wx = 0.0
+        for a in range(k):
+            for b in range(k):
+                xi = g0[a] * g1[b]
+                X[i, a * k + b] = xi
+                wx += W[i, a * k + b] * xi
+        N[i] = wx + eps[i]
+
+
+@compiled
+def adapt_bank(W: FloatArray, eps: FloatArray, X: FloatArray, rz: FloatArray, h: float,
+               gamma_w: FloatArray, sigma_w: FloatArray, gamma_e: FloatArray,
+               sigma_e: FloatArray, w_max: FloatArray) -> None:
+    """Take one step of the adaptive laws of a bank (:meth:`RBFNetworks.adapt`).
+
+    Per network i, with excitation ``rz[i]`` = rho z over the period ``h`` (s): the
+    weights and the offset implicit in the leak, explicit in the excitation (module
+    docstring), the offset within +-``w_max[i]``, the weights projected onto the ball of
+    radius ``w_max[i]``. Updates ``W`` and ``eps`` in place.
+    """
+    n, m = W.shape
+    for i in range(n):
+        gw = h * gamma_w[i]
+        ge = h * gamma_e[i]
+        leak_w = 1.0 / (1.0 + gw * sigma_w[i])
+        leak_e = 1.0 / (1.0 + ge * sigma_e[i])
+        c = gw * rz[i]
+        norm2 = 0.0
+        for k in range(m):
+            w = (W[i, k] + c * X[i, k]) * leak_w
+            W[i, k] = w
+            norm2 += w * w
+        e = (eps[i] + ge * rz[i]) * leak_e
+        lim = w_max[i]
+        eps[i] = -lim if e < -lim else (lim if e > lim else e)
+        if norm2 > lim * lim:
+            f = lim / math.sqrt(norm2)
+            for k in range(m):
+                W[i, k] *= f
