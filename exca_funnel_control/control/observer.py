@@ -31,9 +31,12 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from exca_funnel_control.control.jit import compiled
+
 FloatArray = NDArray[np.float64]
 
 
+@compiled
 def observer_gains(h: float, omega: float) -> tuple[float, float, float]:
     r"""Gains L of the current-estimator form for period ``h`` (s), bandwidth ``omega`` (rad/s).
 
@@ -54,29 +57,27 @@ def observer_gains(h: float, omega: float) -> tuple[float, float, float]:
 class JointObserver:
     """The three joints' (q, v, d) observers; see the module docstring.
 
-    Scalar code on lists of three floats (numpy costs more than it saves on 3-vectors);
-    :attr:`q`, :attr:`v` and :attr:`d` read the state as arrays.
+    The state is three arrays (3,), advanced by the compiled :func:`observer_step`;
+    :attr:`q`, :attr:`v` and :attr:`d` read copies of them.
     """
 
     def __init__(self, omega_rad_s: float) -> None:
         if not (math.isfinite(omega_rad_s) and omega_rad_s > 0.0):
             raise ValueError(f'observer bandwidth {omega_rad_s!r} rad/s: must be finite and > 0')
         self.omega = float(omega_rad_s)
-        self._h = -1.0
-        self._L = (0.0, 0.0, 0.0)
         self.reset()
 
     @property
     def q(self) -> FloatArray:
-        return np.array(self._q)
+        return self._q.copy()
 
     @property
     def v(self) -> FloatArray:
-        return np.array(self._v)
+        return self._v.copy()
 
     @property
     def d(self) -> FloatArray:
-        return np.array(self._d)
+        return self._d.copy()
 
     def with_bandwidth(self, omega_rad_s: float) -> "JointObserver":
         """An observer of bandwidth ``omega_rad_s`` in this one's state (q, v, d); its gains
@@ -84,14 +85,14 @@ class JointObserver:
         """
         new = JointObserver(omega_rad_s)
         new.initialized = self.initialized
-        new._q, new._v, new._d = list(self._q), list(self._v), list(self._d)
+        new._q, new._v, new._d = self._q.copy(), self._v.copy(), self._d.copy()
         return new
 
     def reset(self, q: Sequence[float] | None = None) -> None:
         self.initialized = q is not None
-        self._q = [0.0, 0.0, 0.0] if q is None else [float(x) for x in q]
-        self._v = [0.0, 0.0, 0.0]
-        self._d = [0.0, 0.0, 0.0]
+        self._q = np.zeros(3) if q is None else np.array([float(x) for x in q])
+        self._v = np.zeros(3)
+        self._d = np.zeros(3)
 
     def update(self, q_meas: Sequence[float], a_model: Sequence[float], h: float,
                v_meas: Sequence[float] | None = None) -> tuple[list[float], list[float]]:
@@ -102,21 +103,30 @@ class JointObserver:
         if not self.initialized:
             self.reset(q_meas)
             if v_meas is not None:
-                self._v = [float(x) for x in v_meas]
-            return list(self._q), list(self._v)
-        if h != self._h:
-            self._L = observer_gains(h, self.omega)
-            self._h = h
-        l0, l1, l2 = self._L
-        hh = 0.5 * h * h
-        q, v, d = self._q, self._v, self._d
-        for i in range(3):
-            acc = float(a_model[i]) + d[i]
-            q_pred = q[i] + h * v[i] + hh * acc
-            r = float(q_meas[i]) - q_pred
-            q[i] = q_pred + l0 * r
-            v[i] = v[i] + h * acc + l1 * r
-            d[i] = d[i] + l2 * r
+                self._v = np.array([float(x) for x in v_meas])
+            return self._q.tolist(), self._v.tolist()
+        observer_step(self._q, self._v, self._d, tuple([float(x) for x in q_meas]),
+                      tuple([float(x) for x in a_model]), float(h), self.omega)
         if v_meas is not None:
-            self._v = v = [float(x) for x in v_meas]
-        return list(q), list(v)
+            self._v = np.array([float(x) for x in v_meas])
+        return self._q.tolist(), self._v.tolist()
+
+
+@compiled
+def observer_step(q: FloatArray, v: FloatArray, d: FloatArray, q_meas: tuple,
+                  a_model: tuple, h: float, omega: float) -> None:
+    """Advance the three observers by ``h`` s and correct them with ``q_meas`` (rad).
+
+    Predict with the acceleration ``a_model`` (rad/s^2) plus the residual ``d``, then
+    correct with the gains of :func:`observer_gains` (module docstring); updates ``q``,
+    ``v`` and ``d`` in place.
+    """
+    l0, l1, l2 = observer_gains(h, omega)
+    hh = 0.5 * h * h
+    for i in range(3):
+        acc = a_model[i] + d[i]
+        q_pred = q[i] + h * v[i] + hh * acc
+        r = q_meas[i] - q_pred
+        q[i] = q_pred + l0 * r
+        v[i] = v[i] + h * acc + l1 * r
+        d[i] = d[i] + l2 * r

@@ -24,10 +24,10 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.control.common import C1_F1, check_inputs
 from exca_funnel_control.control.funnel import bound1
+from exca_funnel_control.control.jit import compiled, deadband_inverse, orifice_root
 from exca_funnel_control.control.nominal import NominalModel
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.model.dynamics import ModelInputError
-from exca_funnel_control.model.hydraulics import deadband_inverse, orifice_root
 from exca_funnel_control.model.types import (
     ControllerInput,
     ControlOutput,
@@ -80,12 +80,16 @@ class PIDController:
         self._deadband = h.deadband_V if gains.deadband_compensation else 0.0
         self._q_lo, self._q_hi = model.machine.q_lower.tolist(), model.machine.q_upper.tolist()
         self._cap_area, self._rod_area = model.A1.tolist(), model.A2.tolist()   # m^2
+        # per joint kp, ki, kd, cap area, rod area (m^2), for pid_joints
+        self._joint_data = np.array([gains.kp, gains.ki, gains.kd, self._cap_area,
+                                     self._rod_area], dtype=float).T.copy()
+        self._out = np.zeros((4, 3))
         self._c1_f1 = C1_F1.params()
         self.reset()
 
     def reset(self) -> None:
         self.observer.reset()
-        self._integral = [0.0, 0.0, 0.0]
+        self._integral = np.zeros(3)
         self._t0 = 0.0
 
     def restart_funnel(self, t: float) -> None:
@@ -105,30 +109,12 @@ class PIDController:
         q_hat, v_hat = self.observer.update(q_m, a_model, dt, v_m)
         lo, hi = self._q_lo, self._q_hi
         J = model.lengths_and_arms([min(max(q_hat[i], lo[i]), hi[i]) for i in range(3)])[1]
-        u_ff, u_raw, u, e_out = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
-        for i in range(3):
-            e = q_r[i] - q_hat[i]
-            ed = qd_r[i] - v_hat[i]
-            # flow feed-forward through the edge that feeds the moving side
-            ydot = J[i] * qd_r[i]
-            if ydot >= 0.0:
-                area, dp, gain = self._cap_area[i], model.ps - p_m[2 * i], self._g
-            else:
-                area, dp, gain = (self._rod_area[i], model.ps - p_m[2 * i + 1],
-                                  self._g * model.rod_ratio)
-            root = max(orifice_root(dp)[0], 300.0)   # >= 0.09 MPa equivalent: bounded gain
-            u_ff[i] = g.feedforward * area * ydot / (gain * root)
-            # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
-            sgn = 1.0 if J[i] > 0.0 else (-1.0 if J[i] < 0.0 else 0.0)
-            u_raw[i] = u_ff[i] + sgn * (g.kp[i] * e + g.kd[i] * ed + g.ki[i] * self._integral[i])
-            ui = deadband_inverse(u_raw[i], self._deadband, g.deadband_smoothing_V)
-            u[i] = min(max(ui, -self._u_max), self._u_max)
-            # conditional integration: no winding while saturated in the same direction
-            push = (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)) * sgn
-            sat = abs(u[i]) >= self._u_max and (1.0 if u[i] > 0.0 else -1.0) == push
-            limit = g.integral_limit_V / max(g.ki[i], 1e-12) if g.ki[i] > 0.0 else 0.0
-            self._integral[i] = min(max(self._integral[i] + (0.0 if sat else e * dt), -limit), limit)
-            e_out[i] = -e
+        out = self._out
+        pid_joints(tuple(q_hat), tuple(v_hat), tuple(q_r), tuple(qd_r), tuple(J), tuple(p_m),
+                   self._joint_data, self._integral, model.ps, self._g, model.rod_ratio,
+                   g.feedforward, g.integral_limit_V, self._deadband, g.deadband_smoothing_V,
+                   self._u_max, dt, out)
+        e_out, u_ff, u_raw, u = out.tolist()
         F1 = [bound1(p0, p, a, t - self._t0)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e_out, F1, F1, q_hat, v_hat, force, u_ff, u_raw))
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)))
@@ -160,3 +146,42 @@ class PIDController:
             elif self._integral[i] != 0.0:
                 reset.append(f'the integral of joint {i} (ki {ki_old:g} -> {ki_new:g})')
         return new, reset
+
+
+@compiled
+def pid_joints(q_hat: tuple, v_hat: tuple, q_r: tuple, qd_r: tuple, J: tuple, p_m: tuple,
+               joint_data: FloatArray, integral: FloatArray, ps: float, valve_gain: float,
+               rod_ratio: float, feedforward: float, integral_limit_V: float,
+               deadband_V: float, width_V: float, u_max_V: float, dt: float,
+               out: FloatArray) -> None:
+    """Run the PID law of the module docstring for the three joints.
+
+    ``q_hat``, ``v_hat``: the observer's angles and speeds (rad, rad/s); ``q_r``,
+    ``qd_r``: the reference; ``J``: the moment arms (m/rad); ``p_m``: the six chamber
+    pressures (Pa); ``joint_data`` (3, 5): per joint kp, ki, kd, cap and rod area (m^2);
+    ``integral`` (3,): the integrators (rad s), updated in place. Writes ``out`` (4, 3):
+    rows e1 = q_hat - q_r (rad), the feed-forward, the law's output and the command (V).
+    """
+    for i in range(3):
+        kp, ki, kd = joint_data[i, 0], joint_data[i, 1], joint_data[i, 2]
+        e = q_r[i] - q_hat[i]
+        ed = qd_r[i] - v_hat[i]
+        # flow feed-forward through the edge that feeds the moving side
+        ydot = J[i] * qd_r[i]
+        if ydot >= 0.0:
+            area, dp, gain = joint_data[i, 3], ps - p_m[2 * i], valve_gain
+        else:
+            area, dp, gain = joint_data[i, 4], ps - p_m[2 * i + 1], valve_gain * rod_ratio
+        root = max(orifice_root(dp)[0], 300.0)   # >= 0.09 MPa equivalent: bounded gain
+        u_ff = feedforward * area * ydot / (gain * root)
+        # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
+        sgn = 1.0 if J[i] > 0.0 else (-1.0 if J[i] < 0.0 else 0.0)
+        u_raw = u_ff + sgn * (kp * e + kd * ed + ki * integral[i])
+        ui = deadband_inverse(u_raw, deadband_V, width_V)
+        u = min(max(ui, -u_max_V), u_max_V)
+        # conditional integration: no winding while saturated in the same direction
+        push = (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)) * sgn
+        sat = abs(u) >= u_max_V and (1.0 if u > 0.0 else -1.0) == push
+        limit = integral_limit_V / max(ki, 1e-12) if ki > 0.0 else 0.0
+        integral[i] = min(max(integral[i] + (0.0 if sat else e * dt), -limit), limit)
+        out[0, i], out[1, i], out[2, i], out[3, i] = -e, u_ff, u_raw, u
