@@ -54,6 +54,10 @@ command that produced them):
   10 ms, p99 latency / 10 ms, p99 jitter / 10 ms, and 1 / realtime factor = wall time
   to simulate one period / 10 ms); below 1 fits in a period.
 * ``machine``: CPU model, cores, Python, numpy, pinocchio, load average at start/end.
+* ``controller_kernels``: the seconds the controllers' numba kernels took to compile (an
+  empty cache) or load (a warm one) before the first step
+  (:func:`~exca_funnel_control.control.kernels.warm_up`), and whether they are compiled:
+  with ``NUMBA_DISABLE_JIT=1`` the same bench times the plain-Python reference.
 
 The machine may be shared and the VM stalls now and then (~100 ms): the headline is
 p99, max is reported but means little. A benchmark is not a test: nothing here asserts.
@@ -87,6 +91,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from exca_funnel_control.control.factory import CONTROLLERS, make_controller
+from exca_funnel_control.control.kernels import KERNELS, warm_up
 from exca_funnel_control.evaluation import options as opt
 from exca_funnel_control.model.types import Controller, ControllerInput, ControlOutput, Reference
 
@@ -492,6 +497,9 @@ def run_bench(quick: bool = False, dds: bool = True, domain_id: int | None = Non
     dds_s = 2.0 if quick else 30.0
     result: dict[str, Any] = {'quick': quick, 'machine': machine_info(),
                               'control_period_ms': CONTROL_PERIOD_S * 1e3}
+    result['controller_kernels'] = {'warm_up_s': warm_up(),
+                                    'compiled': hasattr(KERNELS['joints12'], 'py_func'),
+                                    'numba_cache_dir': os.environ.get('NUMBA_CACHE_DIR')}
     progress(f'bench: recording {record_s:g} s of C1 in the closed loop')
     recording = record_closed_loop(record_s)
     steps: dict[str, Any] = {}
