@@ -67,3 +67,10 @@ def orifice_root(dp: float) -> tuple[float, float]:
 def deadband_inverse(v: float, deadband: float, width: float) -> float:
     """Give the command (V) for an opening ``v`` (model.hydraulics.deadband_inverse)."""
     return v + deadband * math.tanh(v / width)
+
+
+@compiled
+def friction_torque(v: float, a1: float, a2: float, a3: float, g1: float, g2: float,
+                    g3: float) -> float:
+    """Give the joint friction (N m), paper Eq. (2) (model.hydraulics.friction_torque)."""
+    return a1 * (math.tanh(g1 * v) - math.tanh(g2 * v)) + a2 * math.tanh(g3 * v) + a3 * v

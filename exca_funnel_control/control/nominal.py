@@ -29,8 +29,11 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from exca_funnel_control.control.jit import compiled
+from exca_funnel_control.control.jit import friction_torque as friction_c
+from exca_funnel_control.control.jit import orifice_root as orifice_root_c
 from exca_funnel_control.model.dynamics import RigidBodyModel
-from exca_funnel_control.model.hydraulics import friction_torque, orifice_root
+from exca_funnel_control.model.hydraulics import friction_torque
 from exca_funnel_control.model.kinematics import CylinderKinematics
 from exca_funnel_control.model.params import Machine
 
@@ -135,6 +138,10 @@ class NominalModel:
         self.rod_ratio = h.rod_edge_ratio
         self.fric = [(f.a1_Nm[i], f.a2_Nm[i], f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
                      for i in range(3)]
+        # per joint A1, A2, V0, l_min, y_max and the six friction parameters, for the kernels
+        self._joint_data = np.array([[self._A1[i], self._A2[i], self._V0[i], self._l_min[i],
+                                      self._y_max[i], *self.fric[i]] for i in range(3)],
+                                    dtype=float)
 
     def lengths_and_arms(self, q: Sequence[float]) -> tuple[Vec3, Vec3]:
         """Cylinder lengths (m) and moment arms (m/rad) at angles ``q`` (rad)."""
@@ -174,22 +181,13 @@ class NominalModel:
         qdd = [0.0, 0.0, 0.0] if qdd is None else [float(x) for x in qdd]
         M, tau = self.rigid.mass_matrix_and_rnea_scalars(q, v, qdd)
         lengths, J = self.lengths_and_arms(q)
-        beta, A1, A2, V0 = self.beta, self._A1, self._A2, self._V0
-        G3, Vc, Vr = [], [], []
-        for i in range(3):
-            vi = float(v[i])
-            if with_friction:
-                tau[i] += friction_torque(vi, *self.fric[i])
-            y = min(max(lengths[i] - self._l_min[i], 0.0), self._y_max[i])
-            vc = V0[i] + A1[i] * y
-            vr = V0[i] + A2[i] * (self._y_max[i] - y)
-            w_cap, w_rod = self.live1(J[i] * vi >= 0.0, float(pressures[2 * i]),
-                                      float(pressures[2 * i + 1]))
-            G3.append(-beta * (w_cap * A1[i] ** 2 / vc + w_rod * A2[i] ** 2 / vr) * (J[i] * vi) / KN)
-            Vc.append(vc)
-            Vr.append(vr)
-        return NominalTerms(M=M, J=J, tau_ff=tau, G3=G3, Vcap=Vc, Vrod=Vr,
-                            force_kN=self.force_kN(pressures), qdd=qdd)
+        p = tuple([float(x) for x in pressures])
+        tau, G3, Vc, Vr, force = terms_joints(
+            tuple([float(x) for x in v]), p, tuple(lengths), tuple(J), tuple(tau),
+            self._joint_data, self.beta, self.pr, self.cavitation_weight_floor,
+            bool(with_friction))
+        return NominalTerms(M=M, J=J, tau_ff=list(tau), G3=list(G3), Vcap=list(Vc),
+                            Vrod=list(Vr), force_kN=list(force), qdd=qdd)
 
     def accel_from_force(self, q: Sequence[float], v: Sequence[float],
                          force_kN: Sequence[float]) -> Vec3:
@@ -228,12 +226,8 @@ class NominalModel:
         no such case; without it the force gain is overestimated about five-fold on the arm.
         A weight never falls below ``cavitation_weight_floor`` (1: both always count).
         """
-        lo = self.cavitation_weight_floor
-        if lo >= 1.0:
-            return 1.0, 1.0
-        if filling_cap:
-            return lo + (1.0 - lo) * min(max((p_cap - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0), 1.0
-        return 1.0, lo + (1.0 - lo) * min(max((p_rod - self.pr) / CAVITATION_RAMP_PA, 0.0), 1.0)
+        return live_weights(bool(filling_cap), float(p_cap), float(p_rod), self.pr,
+                            self.cavitation_weight_floor)
 
     def H3(self, positive: Sequence[bool], pressures: Sequence[float], terms: NominalTerms,
            floor_fraction: float = 0.05) -> Vec3:
@@ -244,17 +238,82 @@ class NominalModel:
         at supply or tank pressure cannot make the inverse explode (the command is then
         limited by the +-10 V range instead). Cavitating chambers drop out (:meth:`live1`).
         """
-        ps, pr, bg, rr = self.ps, self.pr, self.beta * self.g, self.rod_ratio
-        out = []
-        for i in range(3):
-            p_cap, p_rod = float(pressures[2 * i]), float(pressures[2 * i + 1])
-            w_cap, w_rod = self.live1(positive[i], p_cap, p_rod)
-            if positive[i]:
-                r1, r2 = orifice_root(ps - p_cap)[0], orifice_root(p_rod - pr)[0]
-            else:
-                r1, r2 = orifice_root(p_cap - pr)[0], orifice_root(ps - p_rod)[0]
-            a_cap = self._A1[i] / terms.Vcap[i]
-            a_rod = rr * self._A2[i] / terms.Vrod[i]
-            h3 = bg * (w_cap * a_cap * r1 + w_rod * a_rod * r2)
-            out.append(max(h3, floor_fraction * bg * (a_cap + a_rod) * 1.0e3) / KN)
-        return out
+        return list(h3_joints(tuple([bool(b) for b in positive]),
+                              tuple([float(x) for x in pressures]), tuple(terms.Vcap),
+                              tuple(terms.Vrod), self._joint_data, self.ps, self.pr,
+                              self.beta * self.g, self.rod_ratio, self.cavitation_weight_floor,
+                              float(floor_fraction)))
+
+
+@compiled
+def live_weights(filling_cap: bool, p_cap: float, p_rod: float, p_tank: float,
+                 floor: float) -> tuple[float, float]:
+    """Give the weights of :meth:`NominalModel.live1` (``floor``: the least weight)."""
+    if floor >= 1.0:
+        return 1.0, 1.0
+    if filling_cap:
+        return floor + (1.0 - floor) * min(max((p_cap - p_tank) / CAVITATION_RAMP_PA, 0.0),
+                                           1.0), 1.0
+    return 1.0, floor + (1.0 - floor) * min(max((p_rod - p_tank) / CAVITATION_RAMP_PA, 0.0),
+                                            1.0)
+
+
+@compiled
+def terms_joints(v: tuple, p: tuple, lengths: tuple, J: tuple, tau: tuple,
+                 joint_data: FloatArray, beta: float, p_tank: float, floor: float,
+                 with_friction: bool) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+    """Give the per-joint part of :meth:`NominalModel.terms`.
+
+    From the speeds ``v`` (rad/s), the six pressures ``p`` (Pa), the cylinder lengths
+    (m) and moment arms (m/rad) and the RNEA torques ``tau`` (N m): tau_ff (with the
+    friction if ``with_friction``), G3 (kN/s), the chamber volumes (m^3) and the
+    measured forces (kN). ``joint_data`` (3, 11): per joint A1, A2, V0, l_min, y_max and
+    the friction's a1, a2, a3, g1, g2, g3.
+    """
+    t0, t1, t2 = tau
+    tau_out = [t0, t1, t2]
+    G3 = [0.0, 0.0, 0.0]
+    Vc = [0.0, 0.0, 0.0]
+    Vr = [0.0, 0.0, 0.0]
+    force = [0.0, 0.0, 0.0]
+    for i in range(3):
+        A1, A2, V0, l_min, y_max = (joint_data[i, 0], joint_data[i, 1], joint_data[i, 2],
+                                    joint_data[i, 3], joint_data[i, 4])
+        vi = v[i]
+        if with_friction:
+            tau_out[i] += friction_c(vi, joint_data[i, 5], joint_data[i, 6], joint_data[i, 7],
+                                     joint_data[i, 8], joint_data[i, 9], joint_data[i, 10])
+        y = min(max(lengths[i] - l_min, 0.0), y_max)
+        vc = V0 + A1 * y
+        vr = V0 + A2 * (y_max - y)
+        w_cap, w_rod = live_weights(J[i] * vi >= 0.0, p[2 * i], p[2 * i + 1], p_tank, floor)
+        G3[i] = -beta * (w_cap * A1 ** 2 / vc + w_rod * A2 ** 2 / vr) * (J[i] * vi) / KN
+        Vc[i] = vc
+        Vr[i] = vr
+        force[i] = (A1 * p[2 * i] - A2 * p[2 * i + 1]) / KN
+    return ((tau_out[0], tau_out[1], tau_out[2]), (G3[0], G3[1], G3[2]),
+            (Vc[0], Vc[1], Vc[2]), (Vr[0], Vr[1], Vr[2]), (force[0], force[1], force[2]))
+
+
+@compiled
+def h3_joints(positive: tuple, p: tuple, Vcap: tuple, Vrod: tuple, joint_data: FloatArray,
+              ps: float, p_tank: float, beta_g: float, rod_ratio: float, floor: float,
+              floor_fraction: float) -> tuple[float, float, float]:
+    """Give :meth:`NominalModel.H3` (kN/s per V) per joint.
+
+    ``joint_data``: that of :func:`terms_joints`; ``beta_g``: bulk modulus times valve
+    gain.
+    """
+    out = [0.0, 0.0, 0.0]
+    for i in range(3):
+        p_cap, p_rod = p[2 * i], p[2 * i + 1]
+        w_cap, w_rod = live_weights(positive[i], p_cap, p_rod, p_tank, floor)
+        if positive[i]:
+            r1, r2 = orifice_root_c(ps - p_cap)[0], orifice_root_c(p_rod - p_tank)[0]
+        else:
+            r1, r2 = orifice_root_c(p_cap - p_tank)[0], orifice_root_c(ps - p_rod)[0]
+        a_cap = joint_data[i, 0] / Vcap[i]
+        a_rod = rod_ratio * joint_data[i, 1] / Vrod[i]
+        h3 = beta_g * (w_cap * a_cap * r1 + w_rod * a_rod * r2)
+        out[i] = max(h3, floor_fraction * beta_g * (a_cap + a_rod) * 1.0e3) / KN
+    return out[0], out[1], out[2]

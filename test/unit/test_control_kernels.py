@@ -21,7 +21,7 @@ import sys
 import numpy as np
 import pytest
 
-from exca_funnel_control.control import backstepping, kernels, observer, pid, rbf
+from exca_funnel_control.control import backstepping, kernels, nominal, observer, pid, rbf
 from exca_funnel_control.evaluation.closed_loop import evaluate
 
 REPO = Path(__file__).resolve().parents[2]
@@ -32,10 +32,11 @@ RUNS = [('C1', {}), ('C2', {}), ('C3', {}), ('PID', {}),
         ('C1', {'alpha2_dot': 'filter'}), ('C1', {'observer_input': 'model'}),
         ('C1', {'decentralized': False}), ('C1', {'schedule_gains': False}),
         ('C1', {'adapt': False}), ('C1', {'deadband_compensation': False}),
-        ('C1', {'cross_term_3': (0.0, 0.5, 1.0)})]
+        ('C1', {'cross_term_3': (0.0, 0.5, 1.0)}), ('C1', {'cavitation_weight_floor': 0.0})]
 #: kernel name -> the module whose global the controllers call
 MODULES = {'joints12': backstepping, 'joints3': backstepping, 'evaluate_bank': rbf,
-           'adapt_bank': rbf, 'observer_step': observer, 'pid_joints': pid}
+           'adapt_bank': rbf, 'observer_step': observer, 'pid_joints': pid,
+           'terms_joints': nominal, 'h3_joints': nominal}
 
 #: run in a subprocess with NUMBA_DISABLE_JIT=1: replay the recorded calls uncompiled
 REPLAY = """
@@ -136,6 +137,10 @@ def test_the_runs_call_every_kernel_and_branch(recorded: tuple[list, list]) -> N
     assert np.any(rz == 0.0) and np.any(rz != 0.0)
     norms = np.array([np.linalg.norm(c[2][1][0], axis=1) / c[1][9] for c in adapt])
     assert np.any(np.abs(norms - 1.0) < 1e-12) and np.any(norms < 0.5)
+    # the cavitation ramp (a floor below 1) and both valve directions in H3
+    h3 = [c for c in calls if c[0] == 'h3_joints']
+    assert {c[1][9] for c in h3} == {0.0, 1.0}
+    assert {b for c in h3 for b in c[1][0]} == {True, False}
 
 
 def _flat(res: object, arrays: list) -> list[np.ndarray]:
