@@ -567,9 +567,8 @@ class BacksteppingController:
     """C1 / C2 / C3; see the module docstring. Implements model.types.Controller.
 
     :meth:`step` composes :func:`step1`, :func:`step2` and :func:`step3`, joint by joint,
-    on lists of three floats: on 3-vectors numpy costs more than it saves
-    (docs/benchmarks.md). The networks stay numpy, one bank of six (N2 and N3 of the three
-    joints, 6 x 36 weights).
+    in the compiled loops :func:`joints12` and :func:`joints3` (control/jit.py); the
+    networks are one bank of six (N2 and N3 of the three joints, 6 x 36 weights).
     """
 
     def __init__(self, gains: BacksteppingGains, model: NominalModel) -> None:

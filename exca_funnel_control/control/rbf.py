@@ -115,9 +115,8 @@ class RBFNetworks:
         The Gaussian of a grid node factors into one per input,
         :math:`X_{(a,b)} = e^{-(x_1 - \\mu_a)^2/b^2}\\, e^{-(x_2 - \\mu_b)^2/b^2}`, so the
         36 activations of a network cost 12 exponentials (equal to :func:`activation`,
-        checked in test_controllers.py). Few numpy calls: on arrays this small each costs
-        more than its arithmetic, so the inputs are normalized in floats, in units of the
-        width b.
+        checked in test_controllers.py). The arithmetic is the compiled
+        :func:`evaluate_bank`; :attr:`N` keeps the estimates as an array.
         """
         x = np.asarray(inputs, dtype=float).reshape(self.n, 2)
         evaluate_bank(x, self._mid, self._scale, self._axis_k, 1.5 * self._k, self.W,
@@ -126,7 +125,7 @@ class RBFNetworks:
 
     def adapt(self, rho_z: Sequence[float], h: float, enabled: Sequence[bool] | None = None) -> None:
         """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
-        networks whose ``enabled`` is False only leak.
+        networks whose ``enabled`` is False only leak (the compiled :func:`adapt_bank`).
         """
         rz = np.array([float(r) if (enabled is None or enabled[i]) else 0.0
                        for i, r in enumerate(rho_z)])
