@@ -18,16 +18,17 @@ ways, so the figure a step cannot go below is measured rather than argued:
 * ``PID step`` and ``C1 step``: the real controllers, on the inputs of a recorded
   closed-loop run (``evaluation.bench.record_closed_loop``), as the bench times them.
 
-With numba importable (it is not a dependency: ``pip install numba`` in another
-virtual environment, with this checkout on ``PYTHONPATH``), two more rows show what a
-compiled step would cost:
+The controllers' per-joint arithmetic is numba-compiled
+(exca_funnel_control/control/kernels.py; with ``NUMBA_DISABLE_JIT=1`` the same rows time
+the plain-Python reference); what is left of a step is the Python around the kernels.
+Two more rows show the floor of a step that is one compiled call:
 
 * ``compiled kernel``: a numba function with the arithmetic of C1's step that is not
   Pinocchio's: six 36-node RBF networks (evaluation, adaptation and norm projection) and
   about 300 scalar operations with exponentials and tanh. It is *not* C1: it stands for
-  its amount of work;
+  its amount of work, done in a single kernel call;
 * ``compiled kernel + pin + output``: the kernel, the three Pinocchio calls and one
-  numpy array out, as a compiled step called from Python would run.
+  numpy array out, as a step fused into one compiled call would run.
 
 Paced: ``--sleep-ms`` (default 9) asleep before each timed call; back to back: none.
 Percentiles over ``--steps`` calls after 5 warm-up calls. No assertion: a benchmark,
