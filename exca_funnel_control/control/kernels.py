@@ -6,9 +6,9 @@ funnel's laws (:mod:`.funnel`), the paper's three steps and their joint loops
 (:func:`~.backstepping.joints12`, :func:`~.backstepping.joints3`), the RBF bank
 (:func:`~.rbf.evaluate_bank`, :func:`~.rbf.adapt_bank`), the speed observer
 (:func:`~.observer.observer_step`), the nominal model's per-joint terms
-(:func:`~.nominal.terms_joints`, :func:`~.nominal.h3_joints`) and the PID law
-(:func:`~.pid.pid_joints`). The three Pinocchio calls, the tabulated linkage, the matrix
-forms of H2 and the command's assembly stay Python.
+(:func:`~.nominal.terms_joints`, :func:`~.nominal.h3_joints`), the tabulated linkage
+(:func:`~.nominal.table_joints`) and the PID law (:func:`~.pid.pid_joints`). The three
+Pinocchio calls, the matrix forms of H2 and the command's assembly stay Python.
 
 :func:`warm_up` compiles (or loads from numba's cache) every kernel with the argument
 types the controllers pass, once per process, so that no compilation happens inside a
@@ -23,7 +23,12 @@ import numpy as np
 
 from exca_funnel_control.control.backstepping import joints3, joints12
 from exca_funnel_control.control.funnel import bound1, transform1, widened1
-from exca_funnel_control.control.nominal import h3_joints, live_weights, terms_joints
+from exca_funnel_control.control.nominal import (
+    h3_joints,
+    live_weights,
+    table_joints,
+    terms_joints,
+)
 from exca_funnel_control.control.observer import observer_step
 from exca_funnel_control.control.pid import pid_joints
 from exca_funnel_control.control.rbf import adapt_bank, evaluate_bank, GRID, N_NODES
@@ -32,7 +37,7 @@ from exca_funnel_control.control.rbf import adapt_bank, evaluate_bank, GRID, N_N
 KERNELS = {'joints12': joints12, 'joints3': joints3, 'evaluate_bank': evaluate_bank,
            'adapt_bank': adapt_bank, 'observer_step': observer_step,
            'pid_joints': pid_joints, 'terms_joints': terms_joints, 'h3_joints': h3_joints,
-           'live_weights': live_weights, 'bound1': bound1}
+           'table_joints': table_joints, 'live_weights': live_weights, 'bound1': bound1}
 
 _WARM: list[float] = []
 
@@ -67,6 +72,7 @@ def warm_up() -> float:
     terms_joints(v3, (1e6,) * 6, v3, v3, v3, data, 1e9, 1e5, 1.0, True)
     h3_joints((True, False, True), (1e6,) * 6, v3, v3, data, 2e7, 1e5, 1.0, 0.5, 1.0, 0.05)
     live_weights(True, 1e6, 1e6, 1e5, 0.5)
+    table_joints(v3, np.zeros((3, 2, 7)), np.ones((3, 8)))
     bound1(0.1, 0.05, 1.0, 0.2)
     widened1(0.1, 0.05, 1.0, 0.2)
     transform1(0.01, 0.1)

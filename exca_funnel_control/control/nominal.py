@@ -125,6 +125,12 @@ class NominalModel:
         self.rigid = rigid
         self.kin = CylinderKinematics(machine)
         self._length_arm = self.kin.evaluators()
+        # the same tables as arrays for table_joints: cells (3, n_max, 7), ends (3, 8)
+        tables = [self.kin.hermite_table(i) for i in range(3)]
+        self._cells = np.zeros((3, max(len(c) for c, _ in tables), 7))
+        for i, (c, _) in enumerate(tables):
+            self._cells[i, :len(c)] = c
+        self._ends = np.array([e for _, e in tables], dtype=float)
         self._l_min = self.kin.l_retracted_m.tolist()
         self._y_max = self.kin.stroke_max_m.tolist()
         c, h, f = machine.cylinders, machine.hydraulics, machine.friction
@@ -145,8 +151,8 @@ class NominalModel:
 
     def lengths_and_arms(self, q: Sequence[float]) -> tuple[Vec3, Vec3]:
         """Cylinder lengths (m) and moment arms (m/rad) at angles ``q`` (rad)."""
-        pairs = [fn(float(qi)) for fn, qi in zip(self._length_arm, q)]
-        return [p[0] for p in pairs], [p[1] for p in pairs]
+        lengths, arms = table_joints(tuple([float(x) for x in q]), self._cells, self._ends)
+        return list(lengths), list(arms)
 
     def reference_force_kN(self, q: Sequence[float], qd: Sequence[float],
                            qdd: Sequence[float], full_mode: bool = False) -> Vec3:
@@ -317,3 +323,33 @@ def h3_joints(positive: tuple, p: tuple, Vcap: tuple, Vrod: tuple, joint_data: F
         h3 = beta_g * (w_cap * a_cap * r1 + w_rod * a_rod * r2)
         out[i] = max(h3, floor_fraction * beta_g * (a_cap + a_rod) * 1.0e3) / KN
     return out[0], out[1], out[2]
+
+
+@compiled
+def table_joints(q: tuple, cells: FloatArray, ends: FloatArray) -> tuple[tuple, tuple]:
+    """Give the cylinder lengths (m) and moment arms (m/rad) at angles ``q`` (rad).
+
+    From the three joints' cubic Hermite tables
+    (:meth:`~exca_funnel_control.model.kinematics.CylinderKinematics.hermite_table`:
+    ``cells`` (3, n, 7), ``ends`` (3, 8)) with the operations of the tables' own
+    evaluators; linear past their ends.
+    """
+    lengths = [0.0, 0.0, 0.0]
+    arms = [0.0, 0.0, 0.0]
+    for i in range(3):
+        e = ends[i]
+        qi = q[i]
+        s = (qi - e[0]) * e[1]
+        if 0.0 <= s < e[2]:
+            k = int(s)
+            t = s - k
+            c = cells[i, k]
+            lengths[i] = c[0] + t * (c[1] + t * (c[2] + t * c[3]))
+            arms[i] = c[4] + t * (c[5] + t * c[6])
+        elif s >= e[2]:
+            lengths[i] = e[5] + e[6] * (qi - e[7])
+            arms[i] = e[6]
+        else:
+            lengths[i] = e[3] + e[4] * (qi - e[0])
+            arms[i] = e[4]
+    return (lengths[0], lengths[1], lengths[2]), (arms[0], arms[1], arms[2])

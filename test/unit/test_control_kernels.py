@@ -36,7 +36,7 @@ RUNS = [('C1', {}), ('C2', {}), ('C3', {}), ('PID', {}),
 #: kernel name -> the module whose global the controllers call
 MODULES = {'joints12': backstepping, 'joints3': backstepping, 'evaluate_bank': rbf,
            'adapt_bank': rbf, 'observer_step': observer, 'pid_joints': pid,
-           'terms_joints': nominal, 'h3_joints': nominal}
+           'terms_joints': nominal, 'h3_joints': nominal, 'table_joints': nominal}
 
 #: run in a subprocess with NUMBA_DISABLE_JIT=1: replay the recorded calls uncompiled
 REPLAY = """
