@@ -60,6 +60,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exca_funnel_control.control.factory import make_controller
+from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
 from exca_funnel_control.model.params import ParameterError
 from exca_funnel_control.model.types import Controller, ControllerInput
 from exca_funnel_control.reference.trajectory import TrajectoryError
@@ -287,11 +288,15 @@ class FunnelControllerNode(LifecycleNode):
     def _prepare_controller(self) -> None:
         """Everything the first real step must not pay for, done at configure.
 
-        The first Pinocchio calls and one dry step at the machine's home, then reset
-        (caches, lazy set-up). A compiled step's warm-up (compilation before the loop
-        starts, docs/style: never inside a control period) goes here.
+        The controller kernels (numba) compiled or loaded, before the loop starts and
+        never inside a control period (activate is refused until they are); then the
+        first Pinocchio calls and one dry step at the machine's home, then reset
+        (caches, lazy set-up).
         """
         assert self._machine is not None
+        warm_up()        # compile or load the controller kernels (numba): never in a period
+        self.get_logger().info(f'controller kernels ready ({first_warm_up_s():.2f} s to '
+                               'compile or load them in this process)')
         q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
         p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
         self._rigid.mass_matrix(q)
@@ -302,7 +307,10 @@ class FunnelControllerNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Arm: WAITING until the inputs are valid, then hold the first valid position."""
         with self._command_lock:
-            refusal = self._sup.activate()
+            if self._factory is make_controller and first_warm_up_s() is None:
+                refusal = 'the controller kernels are not compiled: configure first'
+            else:
+                refusal = self._sup.activate()
             if refusal is not None:
                 self._transition_error = refusal
                 self.get_logger().error(refusal)
