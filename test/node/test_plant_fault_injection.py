@@ -9,10 +9,11 @@ test_controller_faults.py.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 from pathlib import Path
+import re
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -86,19 +87,29 @@ class PlantPeer:
             assert self.true[-1][0] < end, f'not within {sim_s} s of simulated time'
             self.run(0.01, command)
 
-    def drain_joints(self) -> None:
-        """Spin until /joint_states has caught up with the true state (it can lag behind)."""
-        deadline, target = time.monotonic() + 5.0, self.true[-1][0] - 0.01
-        while not self.joints or self.joints[-1][0] < target:
-            assert time.monotonic() < deadline, '/joint_states did not catch up'
-            self.executor.spin_once(timeout_sec=0.002)
+    def inject(self, text: str, kind: str) -> float:
+        """Send a fault; spin until plant_sim's log says it took this one (``kind``).
 
-    def inject(self, text: str, kind: str) -> None:
-        """Send a fault and spin until plant_sim's log says it took this one (``kind``)."""
+        Returns the simulated time the fault starts at, from that log: the recorded
+        topics lag the plant (this process spins both), so the test reads them up to that
+        time, not up to what it has received when the log comes.
+        """
         n = len(self.logs)
         self.pub_inject.publish(String(data=text))
         deadline = time.monotonic() + 5.0
-        while not any(f'~/inject_fault: {kind}' in m for m in self.logs[n:]):
+        while True:
+            found = [m for m in self.logs[n:] if f'~/inject_fault: {kind}' in m]
+            if found:
+                match = re.search(r' from ([0-9.]+) s', found[0])
+                assert match, found[0]
+                return float(match.group(1))
+            assert time.monotonic() < deadline, self.logs[n:]
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_log(self, n: int, text: str) -> None:
+        """Spin until a log after the first ``n`` holds ``text``."""
+        deadline = time.monotonic() + 5.0
+        while not any(text in m for m in self.logs[n:]):
             assert time.monotonic() < deadline, self.logs[n:]
             self.executor.spin_once(timeout_sec=0.005)
 
@@ -113,12 +124,11 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
     try:
         p.run(0.1, [0.0, 0.0, 0.0])
         # freeze: messages keep coming with one stamp and one value
-        n = len(p.joints)
-        p.inject('{kind: freeze, duration_s: 0.1}', 'freeze')
-        p.run(0.15, [0.0, 2.0, 0.0])
-        p.drain_joints()
+        start = p.inject('{kind: freeze, duration_s: 0.1}', 'freeze')
+        p.run_until(lambda: p.joints[-1][0] > start + 0.12, 5.0, [0.0, 2.0, 0.0])
+        during = [(stamp, q) for stamp, q in p.joints if stamp >= start - 0.01]
         runs: list[list[tuple[float, np.ndarray]]] = []
-        for stamp, q in p.joints[n:]:
+        for stamp, q in during:
             if runs and runs[-1][0][0] == stamp:
                 runs[-1].append((stamp, q))
             else:
@@ -127,16 +137,17 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
         assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
         # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command
-        p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]', 'stuck_valve')
-        p.run(0.05, [0.0, 2.0, 0.0])
-        before = p.true[-1][1][1]
+        start = p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]', 'stuck_valve')
+        p.run_until(lambda: p.true[-1][0] >= start, 5.0, [0.0, 2.0, 0.0])
+        before = next(q for t, q in p.true if t >= start)[1]
         n = len(p.status)
         p.node._diagnostics.publish()
         while len(p.status) == n:
             p.executor.spin_once(timeout_sec=0.01)
         assert 'stuck_valve(valve=arm)' in p.status[-1]['active_faults']
-        p.run(0.3, [0.0, -2.0, 0.0])
-        assert p.true[-1][1][1] < before - 0.05
+        p.run_until(lambda: p.true[-1][0] >= start + 0.28, 5.0, [0.0, -2.0, 0.0])
+        late = next(q for t, q in p.true if t >= start + 0.28)[1]
+        assert late < before - 0.05
         # restart: the true state jumps back to q0; a bad message is refused with a reason
         assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
         n = len(p.true)
@@ -146,7 +157,7 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
                     [0.0, 0.0, 0.0])
         n = len(p.logs)
         p.pub_inject.publish(String(data='{kind: smoke}'))
-        p.run(0.05, [0.0, 0.0, 0.0])
+        p.wait_log(n, '~/inject_fault rejected')
         assert any('~/inject_fault rejected' in m and "fault kind = 'smoke'" in m
                    for m in p.logs[n:])
     finally:
