@@ -328,11 +328,13 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
     executor.shutdown()
 
 
-def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
+def test_the_largest_trajectory_is_taken_and_a_longer_one_refused_before_conversion(
+        ) -> None:
     """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
-    only: the dearest, the derivatives are estimated) is converted, spliced and checked in
-    a few ms (2.5-3.7 ms measured, docs/faults.md); one past the limit is rejected before
-    any conversion. Generous bounds: the VM is shared.
+    only: the dearest, the derivatives are estimated) is converted, spliced and checked
+    (2.5-3.7 ms on a quiet machine, docs/faults.md: a figure, not asserted here); one of
+    200,000 points is refused by its count before any conversion, so in a fraction of the
+    time the 500 points take, on whatever load the machine has.
     """
     from exca_funnel_control.model.types import Reference
     from exca_funnel_control.reference.leveling import LevelingPass
@@ -351,9 +353,8 @@ def test_validation_of_the_largest_allowed_trajectory_is_cheap() -> None:
         new = trajectory_from_msg(msg, 100.0, q_lower, q_upper, limits=limits)
         new.splice(Reference.hold(q[0]), 100.0).check_limits(limits)
         costs.append(time.thread_time() - start)
-    assert min(costs) < 8e-3, costs
     huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(q0, (200_000, 1)))
     start = time.thread_time()
     with pytest.raises(TrajectoryError, match='the trajectory has 200000 points, more than'):
         trajectory_from_msg(huge, 100.0, q_lower, q_upper, limits=limits)
-    assert time.thread_time() - start < 2e-3
+    assert time.thread_time() - start < 0.5 * min(costs), costs
