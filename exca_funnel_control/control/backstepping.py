@@ -68,8 +68,9 @@ Units of the gains: with :math:`z \approx e/F` near zero error the loop gains ar
 :math:`k_j/F_j`. The gains are scheduled with the funnel, :math:`k_j(t) = k_j F_j(t)/\varphi_j`
 (positive and bounded, so the Lyapunov argument is unchanged), so the loop gain near zero
 error stays :math:`k_j/\varphi_j` while a funnel is still open: with a constant k the
-slowly closing F3 (decay 0.5 1/s) halves the force loop's gain through the first stroke. The paper's printed k (20, 8, ...) with F1 in rad would be a 500 1/s
-position loop, beyond a 100 Hz controller; the defaults here are
+slowly closing F3 (decay 0.5 1/s) halves the force loop's gain through the first stroke.
+The paper's printed k (20, 8, ...) with F1 in rad would be a 500 1/s position loop, beyond a
+100 Hz controller; the defaults here are
 :math:`k_j = k_j^{paper} F_j(\infty)`, so C1's steady-state loop gains are the paper's
 numbers in 1/s (docs/model.md, "gains").
 """
@@ -117,9 +118,10 @@ class BacksteppingGains:
     # paper's C2 funnel, 0.06 / 0.08 rad, instead of its 0.04 rad: the funnel's gain grows as
     # rho = F / (F - |e|)^2, and on the machines of the envelope the errors reach 0.5-1 deg,
     # 25-40 % of a 0.04 rad funnel, where that growth (1.8-2.8 x) ate the position loop's
-    # margin (docs/model.md, "gain rule"). F2 and F3 keep the paper's shape (phi0/phi = 1.375 and 1.9, decay
-    # 3.2 and 0.5 1/s) with widths sized to this bench: the paper's 0.16 rad/s and 20 kN
-    # are inside the errors that the arm's overrunning load and the deviating plant cause,
+    # margin (docs/model.md, "gain rule"). F2 and F3 keep the paper's shape (phi0/phi = 1.375
+    # and 1.9, decay 3.2 and 0.5 1/s) with widths sized to this bench: the paper's 0.16 rad/s
+    # and 20 kN are inside the errors that the arm's overrunning load and the deviating plant
+    # cause,
     # and a discrete funnel near its edge is a high-gain loop (docs/model.md, "funnels").
     phi0_1: T3 = gain_field((0.15, 0.2, 0.2), 'funnel 1 opening phi0', 'rad', 0.0, 10.0)
     phi_1: T3 = gain_field((0.06, 0.08, 0.08), 'funnel 1 final width phi', 'rad', 1e-4, 10.0)
@@ -147,12 +149,18 @@ class BacksteppingGains:
     # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
     gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 weight learning rate', '', 0.0, 1e7)
     gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 offset learning rate', '', 0.0, 1e7)
-    sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 weight sigma-modification', '', 0.0, 1e4)
-    sigma_c2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 offset sigma-modification', '', 0.0, 1e4)
-    gamma_b3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 weight learning rate', '', 0.0, 1e7)
-    gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 offset learning rate', '', 0.0, 1e7)
-    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 weight sigma-modification', '', 0.0, 1e4)
-    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 offset sigma-modification', '', 0.0, 1e4)
+    sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 weight sigma-modification', '',
+                            0.0, 1e4)
+    sigma_c2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 offset sigma-modification', '',
+                            0.0, 1e4)
+    gamma_b3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 weight learning rate', '',
+                            0.0, 1e7)
+    gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 offset learning rate', '',
+                            0.0, 1e7)
+    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 weight sigma-modification', '',
+                            0.0, 1e4)
+    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 offset sigma-modification', '',
+                            0.0, 1e4)
     w_max2: T3 = gain_field((20.0, 20.0, 20.0), 'N2 weight norm bound', 'rad/s^2', 0.0, 1e6)
     w_max3: T3 = gain_field((1e4, 1e4, 1e4), 'N3 weight norm bound', 'kN/s', 0.0, 1e8)
     nn_speed_range: T3 = gain_field((0.5, 1.0, 1.0), 'NN input range of joint speed (+-)',
@@ -166,7 +174,8 @@ class BacksteppingGains:
     # --- filters -------------------------------------------------------------------------
     alpha2_dot: str = gain_field('reference', "how alpha2' is obtained: reference (derivative of "
                                  "alpha2 along the reference, desired compensation) or filter "
-                                 "(first-order command filter, dynamic surface control)", read_only=True)
+                                 "(first-order command filter, dynamic surface control)",
+                                 read_only=True)
     cross_term_3: T3 = gain_field((1.0, 1.0, 1.0), "scale of the step-3 cross term (1 = exact "
                                   "cancellation as in the proof, 0 = bounded by Young's "
                                   "inequality instead)", '', 0.0, 1.0)
@@ -177,7 +186,8 @@ class BacksteppingGains:
                                       read_only=True)
     gain_cap: float = gain_field(0.3, 'smallest distance to the funnel edge used in the '
                                  'transform, as a fraction of F (bounds the gain growth '
-                                 'z <= 1/cap; a breach is still flagged at |e| >= F)', '', 1e-3, 0.9)
+                                 'z <= 1/cap; a breach is still flagged at |e| >= F)', '',
+                                 1e-3, 0.9)
     command_filter_tau_s: float = gain_field(0.02, 'command filter time constant for alpha2',
                                              's', 1e-4, 1.0)
     # 30 rad/s: with the drive of the reference acceleration, the estimate lags any motion
@@ -222,10 +232,11 @@ class BacksteppingGains:
             raise ValueError(f'BacksteppingGains.alpha2_dot = {self.alpha2_dot!r}: must be '
                              'reference or filter')
         if self.observer_input not in ('reference', 'model'):
-            raise ValueError(f'BacksteppingGains.observer_input = {self.observer_input!r}: must be '
-                             'reference or model')
+            raise ValueError(f'BacksteppingGains.observer_input = {self.observer_input!r}: '
+                             'must be reference or model')
         if self.nn_mode not in ('full', 'residual'):
-            raise ValueError(f'BacksteppingGains.nn_mode = {self.nn_mode!r}: must be full or residual')
+            raise ValueError(f'BacksteppingGains.nn_mode = {self.nn_mode!r}: must be full or '
+                             'residual')
         for f in dataclasses.fields(self):
             if isinstance(f.default, tuple):
                 object.__setattr__(self, f.name, tuple(float(v) for v in getattr(self, f.name)))
@@ -284,8 +295,9 @@ SIGNALS = ('e1', 'F1', 'F1_C1', 'e2', 'F2', 'e3', 'F3', 'z1', 'z2', 'z3', 'alpha
 def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: float,
           k1: float, phi1: float, speed_limit: float, s1: float,
           funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, float, bool]:
-    r"""Step 1 of one joint: the virtual speed :math:`\alpha_1` and the feedback part of its
-    derivative (paper Eqs. (21)-(27)).
+    r"""Step 1 of one joint: the virtual speed :math:`\alpha_1` and its derivative's feedback part.
+
+    Paper Eqs. (21)-(27).
 
     With a funnel (C1, C2), Eq. (26) with the transform's derivative of
     :mod:`~exca_funnel_control.control.funnel` and the scheduled gain
@@ -332,10 +344,11 @@ def step1(e1: float, e1dot: float, qd_r: float, F1: float, dF1: float, ddF1: flo
 @compiled
 def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: bool,
                     cap: float) -> tuple[float, float, float, bool, float]:
-    r"""The funnel part of steps 2 and 3: the transform of ``e`` in ``F``
-    (:func:`~exca_funnel_control.control.funnel.transform1`: z, rho, D, breached) and the
-    feedback :math:`-k(t)\,z + \frac{\dot F}{F} e`, :math:`k(t) = k F/\varphi` (k without
-    ``sched``).
+    r"""Return the funnel part of steps 2 and 3.
+
+    The transform of ``e`` in ``F`` (:func:`~exca_funnel_control.control.funnel.transform1`: z,
+    rho, D, breached) and the feedback :math:`-k(t)\,z + \frac{\dot F}{F} e`, :math:`k(t) = k
+    F/\varphi` (k without ``sched``).
     """
     z, rho, D, breached = transform1(e, F, cap)
     k_t = k * (F / phi if sched else 1.0)
@@ -346,8 +359,9 @@ def funnel_feedback(e: float, F: float, dF: float, k: float, phi: float, sched: 
 def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_fb: float,
           N2: float, k2: float, phi2: float, c2: float, s2: float,
           funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
-    r"""Step 2 of one joint: the acceleration :math:`a_2` that :math:`\alpha_2` adds to the
-    reference motion (paper Eqs. (28)-(38)).
+    r"""Step 2 of one joint: the acceleration :math:`a_2` that :math:`\alpha_2` adds.
+
+    It adds it to the reference motion; paper Eqs. (28)-(38).
 
     :math:`\alpha_2` is then :math:`H_2\alpha_2 = \ddot x_{1d} - G_2^{nom} + a_2`
     (:meth:`~exca_funnel_control.control.nominal.NominalTerms.H2_solve`: the model part as
@@ -390,8 +404,9 @@ def step2(e2: float, F2: float, dF2: float, z1: float, rho1: float, alpha1_dot_f
 def step3(e3: float, F3: float, dF3: float, cross: float, N3: float, G3: float,
           alpha2_dot: float, k3: float, phi3: float, c2: float, c3: float, kappa: float,
           s3: float, funnel: bool, sched: bool, cap: float) -> tuple[float, float, float, bool]:
-    r"""Step 3 of one joint: :math:`H_3 u`, the force rate the valve command must give
-    (paper Eqs. (39)-(47)); u is this over :math:`H_3`.
+    r"""Step 3 of one joint: :math:`H_3 u`, the force rate the valve command must give.
+
+    Paper Eqs. (39)-(47); u is this over :math:`H_3`.
 
     With a funnel (C1, C2), Eq. (45) with the weighted Lyapunov function:
 
@@ -493,23 +508,26 @@ def joints3(x3: tuple, alpha2: tuple, cross: tuple, N: FloatArray, G3: tuple,
 
 # ------------------------------------------------------------------ around the steps
 def lyapunov_weights(gains: BacksteppingGains) -> tuple[list[float], list[float]]:
-    r"""The weights :math:`c_2 = (\varphi_2/\varphi_1)^2`, :math:`c_3 = c_2(\varphi_3/\varphi_2)^2`
-    of :math:`V_3 = \sum_j \tfrac{c_j}{2} z_j^2 + \ldots` per joint (module docstring).
+    r"""Return the weights :math:`c_2`, :math:`c_3` of the Lyapunov function per joint.
+
+    :math:`c_2 = (\varphi_2/\varphi_1)^2`, :math:`c_3 = c_2(\varphi_3/\varphi_2)^2` of :math:`V_3 =
+    \sum_j \tfrac{c_j}{2} z_j^2 + \ldots` (module docstring).
     """
     c2 = [(p2 / p1) ** 2 for p1, p2 in zip(gains.phi_1, gains.phi_2)]
     return c2, [c * (p3 / p2) ** 2 for c, p2, p3 in zip(c2, gains.phi_2, gains.phi_3)]
 
 
 def sample_age(t: float, t_sample: float | None, age_max_s: float) -> float:
-    """The sample's age t - t_sample (s) within [0, age_max_s]; 0 without a sample time."""
+    """Return the sample's age t - t_sample (s) within [0, age_max_s]; 0 without a sample time."""
     return 0.0 if t_sample is None else min(max(t - t_sample, 0.0), age_max_s)
 
 
 def predict_motion(x1: list[float], x2: list[float], acc: list[float], age: float,
                    q_lo: list[float], q_hi: list[float]) -> tuple[list[float], list[float]]:
-    r"""Angle and speed (rad, rad/s) advanced over the sample's ``age`` (s) with the
-    acceleration ``acc`` that drives the observer: :math:`x_1 + \tau x_2 + \tfrac{\tau^2}{2}a`,
-    :math:`x_2 + \tau a`; the angle within the joint limits.
+    r"""Advance the angle and speed (rad, rad/s) over the sample's ``age`` (s).
+
+    With the acceleration ``acc`` that drives the observer: :math:`x_1 + \tau x_2 +
+    \tfrac{\tau^2}{2}a`, :math:`x_2 + \tau a`; the angle within the joint limits.
     """
     if age > 0.0:
         hh = 0.5 * age * age
@@ -520,17 +538,19 @@ def predict_motion(x1: list[float], x2: list[float], acc: list[float], age: floa
 
 def predict_force(x3: list[float], G3: list[float], H3: list[float], u_prev: list[float],
                   age: float) -> list[float]:
-    r"""Cylinder forces (kN) advanced over the sample's ``age`` (s) with the previous
-    command: :math:`x_3 + \tau(G_3 + H_3 u_{k-1})`.
+    r"""Cylinder forces (kN) advanced over the sample's ``age`` (s) with the previous command.
+
+    :math:`x_3 + \tau(G_3 + H_3 u_{k-1})`.
     """
     return [x3[j] + age * (G3[j] + H3[j] * u_prev[j]) for j in range(3)]
 
 
 def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
                    dt: float) -> tuple[list[float], list[float]]:
-    r"""The first-order command filter :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 -
-    \bar\alpha_2` (dynamic surface control): its rate now (kN/s) and its state after
-    ``dt`` s under a zero-order hold of :math:`\alpha_2` (exact).
+    r"""Step the first-order command filter of dynamic surface control.
+
+    The filter :math:`\tau_c\dot{\bar\alpha}_2 = \alpha_2 - \bar\alpha_2`: its rate now (kN/s) and
+    its state after ``dt`` s under a zero-order hold of :math:`\alpha_2` (exact).
     """
     rate = [(alpha2[j] - alpha2_f[j]) / tau_c for j in range(3)]
     f = 1.0 - math.exp(-dt / tau_c)
@@ -539,7 +559,7 @@ def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
 
 def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V: float,
                   u_max_V: float) -> tuple[list[float], list[float], list[float]]:
-    """The valve command from step 3's H3 u (kN/s) and H3 (kN/s per V).
+    """Return the valve command from step 3's H3 u (kN/s) and H3 (kN/s per V).
 
     Returns (u, u_raw, u_open), V: u_raw = H3 u / H3, the law's output; u, with the smooth
     deadband inverse (:func:`~exca_funnel_control.model.hydraulics.deadband_inverse`) and
@@ -553,8 +573,9 @@ def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V:
 
 def first_breach(flags: tuple[tuple[bool, ...], ...], errors: tuple[tuple[float, ...], ...],
                  bounds: tuple[tuple[float, ...], ...]) -> FunnelBreach | None:
-    """The first breached funnel, by step and then joint (None: none); per step j = 1..3
-    ``flags[j-1]``, ``errors[j-1]`` and ``bounds[j-1]`` hold the three joints'.
+    """Return the first breached funnel, by step and then joint (None: none).
+
+    Per step j = 1..3 ``flags[j-1]``, ``errors[j-1]`` and ``bounds[j-1]`` hold the three joints'.
     """
     for step_no, (f, e, F) in enumerate(zip(flags, errors, bounds), start=1):
         if True in f:
@@ -635,8 +656,9 @@ class BacksteppingController:
     # ------------------------------------------------------------------ step
     def step(self, t: float, dt: float, measurement: ControllerInput,
              reference: Reference) -> ControlOutput:
-        """One period: the state, :func:`step1` to :func:`step3` per joint, the valve command,
-        then the adaptive laws (Eqs. (35), (46)) with the command formed.
+        """One period: the state, :func:`step1` to :func:`step3` per joint, the valve command.
+
+        Then the adaptive laws (Eqs. (35), (46)) with the command formed.
         """
         g, model = self.gains, self.model
         if not (math.isfinite(dt) and dt > 0.0):
@@ -692,8 +714,9 @@ class BacksteppingController:
 
     def _force_estimate(self, age: float, p_m: list[float], terms: NominalTerms
                         ) -> tuple[list[float], tuple[list[bool], list[float]] | None]:
-        """x3 (kN): the measured force, advanced over the sample's age with the previous
-        command; and (directions, H3) of that prediction, for the command to reuse.
+        """x3 (kN): the measured force, advanced over the sample's age with the previous command.
+
+        And (directions, H3) of that prediction, for the command to reuse.
         """
         u_prev = self._u_prev
         if age > 0.0 and u_prev is not None:
@@ -703,8 +726,10 @@ class BacksteppingController:
         return terms.force_kN, None
 
     def _take_restart(self) -> bool:
-        """True once after :meth:`restart_funnel`: the funnels are then the nominal ones,
-        to be opened around this step's errors, and the alpha2 filters start over.
+        """Return True once after :meth:`restart_funnel`.
+
+        The funnels are then the nominal ones, to be opened around this step's errors, and the
+        alpha2 filters start over.
         """
         if not self._restart_pending:
             return False
@@ -749,8 +774,10 @@ class BacksteppingController:
     def _output(self, tf: float, out12: FloatArray, out3: FloatArray, alpha2: list[float],
                 N: list[float], x1: list[float], x2: list[float], x3: list[float],
                 u: list[float], u_raw: list[float]) -> ControlOutput:
-        """The command, the signals (:data:`SIGNALS`) and the first breach of the step's own
-        funnels (C1, C2); every controller reports C1's e1 funnel for the statistics.
+        """Return the command, the signals (:data:`SIGNALS`) and the first breach.
+
+        The breach of the step's own funnels (C1, C2); every controller reports C1's e1 funnel for
+        the statistics.
         """
         e1, F1, e2, F2, z1, z2, alpha1 = out12[R_E1:R_ALPHA1 + 1].tolist()
         b1, b2 = (tuple(b == 1.0 for b in row) for row in out12[R_B1:R_B2 + 1].tolist())
@@ -770,9 +797,10 @@ class BacksteppingController:
 
     def with_gains(self, gains: BacksteppingGains, t: float
                    ) -> tuple['BacksteppingController', list[str]]:
-        """A controller with ``gains`` that keeps this one's learned state where it still
-        means something, as control_toolbox's PID keeps its integrator when its gains
-        change (the ROS node calls it on ``ros2 param set``; this one is left as it was).
+        """Return a controller with ``gains`` that keeps this one's learned state where it counts.
+
+        As control_toolbox's PID keeps its integrator when its gains change (the ROS node calls it
+        on ``ros2 param set``; this one is left as it was).
 
         Kept: the networks' weights and offsets (learning rates, leaks and norm bounds act
         from the next step), the speed observer's state (its new bandwidth from the next

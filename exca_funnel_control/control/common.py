@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""What every controller of this package shares: the input check of a step and the funnel
-the statistics of every controller are measured against.
+"""What every controller of this package shares.
+
+The input check of a step and the funnel the statistics of every controller are measured against.
 
 :func:`check_inputs` is the finiteness and shape check each ``step`` runs before any
 arithmetic (ros2_controllers' ``pid_controller`` does the same); :data:`C1_F1` is C1's
@@ -28,8 +29,9 @@ C1_F1 = Funnel(phi0=np.array([0.15, 0.2, 0.2]), phi=np.array([0.06, 0.08, 0.08])
 
 
 def floats(name: str, value: FloatArray, n: int) -> list[float]:
-    """``value`` as a list of ``n`` floats; ModelInputError naming ``name`` if its shape is
-    not (n,).
+    """``value`` as a list of ``n`` floats.
+
+    ModelInputError naming ``name`` if its shape is not (n,).
     """
     arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else \
         np.asarray(value, dtype=float)
@@ -40,7 +42,7 @@ def floats(name: str, value: FloatArray, n: int) -> list[float]:
 
 def check_inputs(q: FloatArray, pressures: FloatArray,
                  reference: Reference) -> tuple[list[float], list[float], list[list[float]]]:
-    """The measurement and reference as lists of floats (q, pressures, [q_r, qd_r, qdd_r]).
+    """Return the measurement and reference as lists of floats (q, pressures, [q_r, qd_r, qdd_r]).
 
     Parameters
     ----------

@@ -5,8 +5,8 @@
 gives the frozen gains dataclass a node declares its parameters from.
 
 A controller is *commissioned* when the valve deadband it compensates was measured on the
-machine (``exca_eval deadband``, :mod:`exca_funnel_control.evaluation.deadband_id`) instead of taken
-from the machine description: ``make_controller(kind, deadband_V=measured)``. It then
+machine (``exca_eval deadband``, :mod:`exca_funnel_control.evaluation.deadband_id`) instead of
+taken from the machine description: ``make_controller(kind, deadband_V=measured)``. It then
 compensates the measured value with the gains of :data:`COMMISSIONED_GAINS`.
 """
 from __future__ import annotations
@@ -51,7 +51,7 @@ MAX_DEADBAND_V = 1.0
 
 
 def gains_class(kind: str) -> type:
-    """The gains dataclass of controller ``kind`` (C1, C2, C3 or PID)."""
+    """Return the gains dataclass of controller ``kind`` (C1, C2, C3 or PID)."""
     if kind in ('C1', 'C2', 'C3'):
         return BacksteppingGains
     if kind == 'PID':
@@ -91,7 +91,10 @@ def default_gains(kind: str, commissioned: bool = False, machine: Machine | None
 
 
 def check_deadband(deadband_V: float) -> float:
-    """A measured deadband (V) as a float; ValueError unless finite and 0..MAX_DEADBAND_V."""
+    """Return a measured deadband (V) as a float.
+
+    ValueError unless finite and 0..MAX_DEADBAND_V.
+    """
     v = float(deadband_V)
     if not (math.isfinite(v) and 0.0 <= v <= MAX_DEADBAND_V):
         raise ValueError(f'measured deadband {deadband_V!r} V: must be finite and within '
@@ -108,7 +111,7 @@ def with_deadband(machine: Machine, deadband_V: float) -> Machine:
 def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyModel | None = None,
                     gains_overrides: Mapping[str, Any] | None = None,
                     deadband_V: float | None = None) -> Controller:
-    """Controller ``kind`` with its nominal model (packaged machine and URDF by default).
+    """Return a controller ``kind`` with its nominal model (packaged machine and URDF by default).
 
     ``deadband_V``: the deadband measured on the machine (V). The controller compensates it
     instead of the machine description's, with :data:`COMMISSIONED_GAINS` as its defaults
@@ -128,5 +131,5 @@ def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyM
     return BacksteppingController(gains, model)
 
 
-__all__ = ['COMMISSIONED_ENVELOPE', 'COMMISSIONED_GAINS', 'CONTROLLERS', 'Controller', 'check_deadband', 'default_gains',
-           'gains_class', 'make_controller', 'with_deadband']
+__all__ = ['COMMISSIONED_ENVELOPE', 'COMMISSIONED_GAINS', 'CONTROLLERS', 'Controller',
+           'check_deadband', 'default_gains', 'gains_class', 'make_controller', 'with_deadband']

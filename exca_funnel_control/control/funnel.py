@@ -40,7 +40,7 @@ WIDEN_MARGIN = 1.5
 
 @dataclass(frozen=True)
 class Funnel:
-    """Per-joint exponential funnel :math:`F = \\varphi_0 e^{-a t} + \\varphi`.
+    r"""Per-joint exponential funnel :math:`F = \varphi_0 e^{-a t} + \varphi`.
 
     ``phi0``, ``phi``, ``a`` are 3-vectors (boom, arm, bucket); ``a = 0`` and ``phi0 = 0``
     give a constant funnel (controller C2).
@@ -61,14 +61,15 @@ class Funnel:
                              f'phi0={self.phi0}, a={self.a}')
 
     def bound(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F, F' and F'' (3-vectors) at time ``t`` (s) since the funnel started (:func:`bound1`)."""
+        """Return F, F' and F'' (3-vectors) ``t`` s after the funnel started (:func:`bound1`)."""
         cols = [bound1(p0, p, a, t) for p0, p, a in self.params()]
         return (np.array([c[0] for c in cols]), np.array([c[1] for c in cols]),
                 np.array([c[2] for c in cols]))
 
     def widened_to_contain(self, e0: FloatArray, margin: float = WIDEN_MARGIN) -> "Funnel":
-        """This funnel, opened at t = 0 so that ``|e0| < F(0)/margin`` (contract: "if the
-        error at that moment is outside F(0), the funnel opens wider"); per joint
+        """Return this funnel, opened at t = 0 so that ``|e0| < F(0)/margin``.
+
+        Contract: "if the error at that moment is outside F(0), the funnel opens wider"; per joint
         :func:`widened1`.
         """
         cols = [widened1(p0, p, a, e, margin) for p0, p, a, e in
@@ -83,8 +84,9 @@ class Funnel:
 
 @compiled
 def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, float]:
-    """F, F' and F'' of one funnel :math:`\\varphi_0 e^{-a t} + \\varphi` at ``t`` s after
-    its start (held at F(0) before it).
+    r"""Return F, F' and F'' of one funnel :math:`\varphi_0 e^{-a t} + \varphi`.
+
+    At ``t`` s after its start (held at F(0) before it).
     """
     ex = phi0 * math.exp(-a * (t if t > 0.0 else 0.0))
     return ex + phi, -a * ex, a * a * ex
@@ -93,8 +95,9 @@ def bound1(phi0: float, phi: float, a: float, t: float) -> tuple[float, float, f
 @compiled
 def widened1(phi0: float, phi: float, a: float, e0: float,
              margin: float = WIDEN_MARGIN) -> tuple[float, float]:
-    """(phi0, a) of one joint's funnel opened so that ``|e0| < F(0)/margin``; a constant
-    funnel that had to open decays at 1/s.
+    """(phi0, a) of one joint's funnel opened so that ``|e0| < F(0)/margin``.
+
+    A constant funnel that had to open decays at 1/s.
     """
     phi0 = max(phi0, margin * abs(e0) - phi)
     return phi0, (1.0 if phi0 > 0.0 and a == 0.0 else a)
@@ -102,10 +105,11 @@ def widened1(phi0: float, phi: float, a: float, e0: float,
 
 def bound_at(params: list[tuple[float, float, float]], j: int, e: float, t: float,
              restart: bool) -> tuple[float, float, float]:
-    """F, F' and F'' (:func:`bound1`) of joint ``j``'s funnel ``params[j]`` = (phi0, phi, a)
-    at ``t`` s after its start. On a ``restart`` the funnel first opens around the error
-    ``e`` (:func:`widened1`; contract: "if the error at that moment is outside F(0), the
-    funnel opens wider"), and ``params[j]`` keeps the opened funnel.
+    """Return F, F' and F'' (:func:`bound1`) of joint ``j``'s funnel ``params[j]``.
+
+    The funnel is (phi0, phi, a), at ``t`` s after its start. On a ``restart`` the funnel first
+    opens around the error ``e`` (:func:`widened1`; contract: "if the error at that moment is
+    outside F(0), the funnel opens wider"), and ``params[j]`` keeps the opened funnel.
     """
     phi0, phi, a = params[j]
     if restart:
@@ -165,7 +169,8 @@ def transform(e: FloatArray, F: FloatArray, dF: FloatArray,
               d_min_fraction: float = D_MIN_FRACTION) -> FunnelState:
     """:func:`transform1` on 3-vectors: errors ``e`` in funnels of width ``F`` (rate ``dF``)."""
     cols = [transform1(float(ej), float(Fj), d_min_fraction)
-            for ej, Fj in zip(np.asarray(e, dtype=float).ravel(), np.asarray(F, dtype=float).ravel())]
+            for ej, Fj in zip(np.asarray(e, dtype=float).ravel(),
+                              np.asarray(F, dtype=float).ravel())]
     z, rho, D, breached = (np.array(c) for c in zip(*cols))
     return FunnelState(z=z, rho=rho, D=D, F=np.asarray(F, dtype=float),
                        dF=np.asarray(dF, dtype=float), breached=breached.astype(bool))

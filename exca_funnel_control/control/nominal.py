@@ -54,9 +54,10 @@ CAVITATION_RAMP_PA = 0.2e6
 
 
 def solve3(M: list[list[float]], b: Sequence[float]) -> Vec3:
-    """X with M x = b for a 3x3 M (nested lists) by Cramer's rule; M is the mass matrix,
-    symmetric positive definite and well conditioned (its smallest eigenvalue is the
-    bucket's inertia), so the cofactor form is as accurate as a factorization here.
+    """X with M x = b for a 3x3 M (nested lists) by Cramer's rule.
+
+    M is the mass matrix, symmetric positive definite and well conditioned (its smallest eigenvalue
+    is the bucket's inertia), so the cofactor form is as accurate as a factorization here.
     """
     (a, b_, c), (d, e, f), (g, h, k) = M
     A, B, C = e * k - f * h, f * g - d * k, d * h - e * g      # cofactors of the first row
@@ -156,8 +157,9 @@ class NominalModel:
 
     def reference_force_kN(self, q: Sequence[float], qd: Sequence[float],
                            qdd: Sequence[float], full_mode: bool = False) -> Vec3:
-        """Cylinder forces (kN) the model needs for the motion (q, qd, qdd): alpha2 with
-        every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode).
+        """Cylinder forces (kN) the model needs for the motion (q, qd, qdd).
+
+        alpha2 with every error zero (inverse dynamics; ``M qdd`` only in the full-NN mode).
         """
         J = self.lengths_and_arms(q)[1]
         if full_mode:
@@ -174,7 +176,7 @@ class NominalModel:
         return [(A1[i] * float(p[2 * i]) - A2[i] * float(p[2 * i + 1])) / KN for i in range(3)]
 
     def friction(self, v: Sequence[float]) -> Vec3:
-        """The model's joint friction (N m) at speeds ``v`` (rad/s), paper Eq. (2)."""
+        """Return the model's joint friction (N m) at speeds ``v`` (rad/s), paper Eq. (2)."""
         return [friction_torque(float(v[i]), *self.fric[i]) for i in range(3)]
 
     def terms(self, q: Sequence[float], v: Sequence[float], pressures: Sequence[float],
@@ -222,8 +224,10 @@ class NominalModel:
         return solve3(M, rhs)
 
     def live1(self, filling_cap: bool, p_cap: float, p_rod: float) -> tuple[float, float]:
-        """Weights (0..1) of one cylinder's cap and rod chambers in H3 and G3, for a motion
-        that fills the cap side (``filling_cap``: command or extension >= 0) or the rod side.
+        """Weights (0..1) of one cylinder's cap and rod chambers in H3 and G3.
+
+        For a motion that fills the cap side (``filling_cap``: command or extension >= 0) or the
+        rod side.
 
         A chamber being *filled* while it sits at tank pressure is cavitating on its make-up
         valve (an overrunning load: the arm falling under its own weight as it crowds).
@@ -237,8 +241,9 @@ class NominalModel:
 
     def H3(self, positive: Sequence[bool], pressures: Sequence[float], terms: NominalTerms,
            floor_fraction: float = 0.05) -> Vec3:
-        """Input gain H3 (kN/s per V) per joint for commands of the given signs
-        (``positive[i]``: u_i >= 0), paper Eq. (9).
+        """Return the input gain H3 (kN/s per V) per joint for commands of the given signs.
+
+        ``positive[i]``: u_i >= 0; paper Eq. (9).
 
         Floored at ``floor_fraction`` of its value at 1 MPa per metering edge, so a chamber
         at supply or tank pressure cannot make the inverse explode (the command is then

@@ -80,8 +80,9 @@ class JointObserver:
         return self._d.copy()
 
     def with_bandwidth(self, omega_rad_s: float) -> "JointObserver":
-        """An observer of bandwidth ``omega_rad_s`` in this one's state (q, v, d); its gains
-        follow from the bandwidth at the next update. For a controller's ``with_gains``.
+        """Return an observer of bandwidth ``omega_rad_s`` in this one's state (q, v, d).
+
+        Its gains follow from the bandwidth at the next update. For a controller's ``with_gains``.
         """
         new = JointObserver(omega_rad_s)
         new.initialized = self.initialized

@@ -120,8 +120,9 @@ class PIDController:
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)))
 
     def with_gains(self, gains: PIDGains, t: float) -> tuple['PIDController', list[str]]:
-        """A controller with ``gains`` that keeps this one's state (the ROS node calls it on
-        ``ros2 param set``; this one is left as it was).
+        """Return a controller with ``gains`` that keeps this one's state.
+
+        The ROS node calls it on ``ros2 param set``; this one is left as it was.
 
         As control_toolbox's PID: the integral *term* ki * integral(e) is kept, so a new
         ki gives no bump (the stored integral is rescaled by ki_old / ki_new, then held to

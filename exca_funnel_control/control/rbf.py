@@ -58,7 +58,7 @@ def activation(x: FloatArray, centres: FloatArray, width: float) -> FloatArray:
 
 
 class RBFNetworks:
-    """A bank of independent networks (one per row) with their adaptive laws.
+    r"""A bank of independent networks (one per row) with their adaptive laws.
 
     Parameters
     ----------
@@ -71,7 +71,7 @@ class RBFNetworks:
         Per-network learning rates and sigma-modification gains (n,).
     w_max
         Norm bound of each network's weight vector (projection); also bounds
-        :math:`|\\hat\\varepsilon|`.
+        :math:`|\hat\varepsilon|`.
     """
 
     def __init__(self, lower: FloatArray, upper: FloatArray, gamma_w: FloatArray,
@@ -99,7 +99,7 @@ class RBFNetworks:
 
     @property
     def eps(self) -> FloatArray:
-        """The offsets :math:`\\hat\\varepsilon` (n,)."""
+        r"""The offsets :math:`\hat\varepsilon` (n,)."""
         return self._eps.copy()
 
     def reset(self) -> None:
@@ -109,11 +109,10 @@ class RBFNetworks:
         self.X[:] = 0.0
 
     def evaluate(self, inputs: FloatArray) -> list[float]:
-        """N_hat per network (a list) for inputs (n, 2); stores the activations for
-        :meth:`adapt`.
+        r"""N_hat per network (a list) for inputs (n, 2); stores the activations for :meth:`adapt`.
 
         The Gaussian of a grid node factors into one per input,
-        :math:`X_{(a,b)} = e^{-(x_1 - \\mu_a)^2/b^2}\\, e^{-(x_2 - \\mu_b)^2/b^2}`, so the
+        :math:`X_{(a,b)} = e^{-(x_1 - \mu_a)^2/b^2}\, e^{-(x_2 - \mu_b)^2/b^2}`, so the
         36 activations of a network cost 12 exponentials (equal to :func:`activation`,
         checked in test_controllers.py). The arithmetic is the compiled
         :func:`evaluate_bank`; :attr:`N` keeps the estimates as an array.
@@ -123,9 +122,11 @@ class RBFNetworks:
                       self._eps, self.X, self.N)
         return self.N.tolist()
 
-    def adapt(self, rho_z: Sequence[float], h: float, enabled: Sequence[bool] | None = None) -> None:
-        """One step of the adaptive laws with excitation rho*z (n,) over period h (s);
-        networks whose ``enabled`` is False only leak (the compiled :func:`adapt_bank`).
+    def adapt(self, rho_z: Sequence[float], h: float,
+              enabled: Sequence[bool] | None = None) -> None:
+        """Take one step of the adaptive laws with excitation rho*z (n,) over period h (s).
+
+        Networks whose ``enabled`` is False only leak (the compiled :func:`adapt_bank`).
         """
         rz = np.array([float(r) if (enabled is None or enabled[i]) else 0.0
                        for i, r in enumerate(rho_z)])

@@ -83,8 +83,10 @@ class Envelope:
 
 
 def work_poses(n: int = 201) -> FloatArray:
-    """Joint angles (rad), shape (n, 3), along two leveling passes (the work the rule is
-    for; a machine with another task passes its own poses to :func:`hydraulic_frequencies`).
+    """Return joint angles (rad), shape (n, 3), along two leveling passes.
+
+    The work the rule is for; a machine with another task passes its own poses to
+    :func:`hydraulic_frequencies`.
     """
     # imported here: leveling imports controllers.base, and so this package's __init__
     from exca_funnel_control.reference.leveling import LevelingPass
@@ -93,7 +95,7 @@ def work_poses(n: int = 201) -> FloatArray:
 
 
 def overrun_joints(machine: Machine, rigid: RigidBodyModel, poses: FloatArray) -> list[bool]:
-    """Per joint: can gravity drive the cylinder outwards somewhere on ``poses``?
+    """Tell per joint whether gravity can drive the cylinder outwards somewhere on ``poses``.
 
     A positive gravity torque G_j must be held by a positive cylinder force; the load then
     opposes extension. Where G_j J_j < 0 the weight pulls the rod out: an extension there
@@ -111,7 +113,7 @@ def overrun_joints(machine: Machine, rigid: RigidBodyModel, poses: FloatArray) -
 
 def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatArray,
                           envelope: Envelope = Envelope()) -> FloatArray:
-    """The lowest :math:`\\omega_h` (rad/s) of each joint over ``poses`` and the envelope.
+    r"""Return the lowest :math:`\omega_h` (rad/s) of each joint over ``poses`` and the envelope.
 
     ``rigid`` is the controller's model; its payload is set to the envelope's for the
     computation and put back to zero afterwards.
