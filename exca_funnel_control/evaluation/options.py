@@ -238,4 +238,3 @@ def add_figures(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument('--figures', action=argparse.BooleanOptionalAction, default=True,
                    help=f'write {what} (default: yes; --no-figures for the metrics and '
                    'tables only)')
-

@@ -117,7 +117,7 @@ def seconds_to_duration(t: float) -> Duration:
 
 
 def now_seconds(node: Node) -> float:
-    """The node clock's time in seconds (ROS time: follows /clock under use_sim_time)."""
+    """Return the node clock's time in seconds (ROS time: follows /clock under use_sim_time)."""
     # Clock.now() wraps the same rcl reading in an rclpy Time, which costs 5x the reading
     # (about 40 µs with cold caches, twice per sample pair on the latency path)
     handle = node.get_clock().handle
@@ -195,7 +195,7 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str] = JOINT_NAMES
 def joint_state_msg(stamp_s: float, position: ArrayLike, velocity: ArrayLike | None = None,
                     effort: ArrayLike | None = None,
                     names: Sequence[str] = JOINT_NAMES) -> JointState:
-    """A JointState for ``names``; ``None`` arrays are left empty."""
+    """Return a JointState for ``names``; ``None`` arrays are left empty."""
     msg = JointState()
     msg.header.stamp = seconds_to_time(stamp_s)
     msg.name = list(names)
@@ -208,7 +208,7 @@ def joint_state_msg(stamp_s: float, position: ArrayLike, velocity: ArrayLike | N
 
 
 def float_array_values(msg: Float64MultiArray, labels: Sequence[str], what: str) -> FloatArray:
-    """The data of a Float64MultiArray that must hold exactly ``len(labels)`` finite values.
+    """Return the data of a Float64MultiArray that must hold exactly ``len(labels)`` finite values.
 
     Raises
     ------
@@ -224,17 +224,17 @@ def float_array_values(msg: Float64MultiArray, labels: Sequence[str], what: str)
 
 
 def pressures_from_msg(msg: Float64MultiArray) -> FloatArray:
-    """The 6 chamber pressures (Pa, order :data:`PRESSURE_LABELS`) of /cylinder_pressures."""
+    """Return the 6 chamber pressures (Pa, :data:`PRESSURE_LABELS` order) of a message."""
     return float_array_values(msg, PRESSURE_LABELS, 'pressure')
 
 
 def voltages_from_msg(msg: Float64MultiArray) -> FloatArray:
-    """The 3 valve voltages (V, boom, arm, bucket) of /valve_voltages."""
+    """Return the 3 valve voltages (V, boom, arm, bucket) of /valve_voltages."""
     return float_array_values(msg, VALVE_LABELS, 'voltage')
 
 
 def float_array_msg(values: ArrayLike, labels: Sequence[str]) -> Float64MultiArray:
-    """A Float64MultiArray of ``values`` with one dimension labelled ``"a,b,c"``."""
+    """Return a Float64MultiArray of ``values`` with one dimension labelled ``"a,b,c"``."""
     data = ([float(v) for v in values] if isinstance(values, (list, tuple))
             else np.asarray(values, dtype=float).reshape(-1).tolist())
     msg = Float64MultiArray()
@@ -281,7 +281,7 @@ def _times_from_start(points: Sequence[JointTrajectoryPoint]) -> FloatArray:
 def trajectory_from_msg(msg: JointTrajectory, now_s: float, q_lower: ArrayLike,
                         q_upper: ArrayLike, names: Sequence[str] = JOINT_NAMES,
                         limits: TrajectoryLimits | None = None) -> WaypointTrajectory:
-    """A JointTrajectory as a :class:`WaypointTrajectory`, like joint_trajectory_controller.
+    """Return a JointTrajectory as a :class:`WaypointTrajectory`, like joint_trajectory_controller.
 
     ``header.stamp`` zero means "start on receipt" (``now_s``), otherwise the stamp is the
     start time on the node clock. ``joint_names`` in any order, all of ``names`` and no
@@ -329,17 +329,19 @@ _TRAJECTORY_CDR_SLACK = 4096
 
 
 def max_trajectory_bytes(max_points: int) -> int:
-    """The largest serialized JointTrajectory of ``max_points`` points of 3 joints (bytes):
-    a larger one is rejected unread (:func:`trajectory_msg_from_serialized`).
+    """Return the largest serialized JointTrajectory of ``max_points`` points of 3 joints (bytes).
+
+    A larger one is rejected unread (:func:`trajectory_msg_from_serialized`).
     """
     return _TRAJECTORY_CDR_SLACK + _POINT_CDR_BYTES * max_points
 
 
 def trajectory_msg_from_serialized(data: bytes, max_points: int) -> JointTrajectory:
-    """A JointTrajectory from the bytes of a raw subscription (``raw=True``), judged by
-    its size before rclpy builds it: building costs about 10 µs a point in Python (a
-    200,000-point message 2 s, with the GIL held), and that happens before any callback
-    of a normal subscription can look at the message.
+    """Return a JointTrajectory from the bytes of a raw subscription (``raw=True``).
+
+    It is judged by its size before rclpy builds it: building costs about 10 µs a point in Python
+    (a 200,000-point message 2 s, with the GIL held), and that happens before any callback of a
+    normal subscription can look at the message.
 
     Raises
     ------
@@ -357,8 +359,9 @@ def joint_trajectory_msg(times_from_start: Sequence[float], positions: ArrayLike
                          velocities: ArrayLike | None = None,
                          accelerations: ArrayLike | None = None, stamp_s: float = 0.0,
                          names: Sequence[str] = JOINT_NAMES) -> JointTrajectory:
-    """A JointTrajectory (for clients and tests): rows of ``positions`` (N, 3) in ``names``
-    order; ``stamp_s`` 0 means "start on receipt".
+    """Return a JointTrajectory (for clients and tests).
+
+    Rows of ``positions`` (N, 3) in ``names`` order; ``stamp_s`` 0 means "start on receipt".
     """
     msg = JointTrajectory()
     msg.header.stamp = seconds_to_time(stamp_s)
@@ -401,8 +404,9 @@ def _check_range(name: str, value: Any, lo: float, hi: float, unit: str) -> None
                                  f'{_range_text(lo, hi, unit)}')
 
 
+# min/max: keyword names the callers pass (model.types.gain_field's metadata keys alike).
 def declare_parameter(node: Node, name: str, default: Any, description: str, unit: str = '',
-                      *, read_only: bool = True, min: float = -math.inf, max: float = math.inf,
+                      *, read_only: bool = True, min: float = -math.inf, max: float = math.inf,  # noqa: A002
                       constraints: str = '', param_type: Parameter.Type | None = None) -> Any:
     """Declare one parameter with a full descriptor and return its value.
 
@@ -450,7 +454,7 @@ def declare_parameter(node: Node, name: str, default: Any, description: str, uni
 
 
 def _parameter_type(annotation: Any) -> Parameter.Type:
-    """The ROS type of a dataclass field annotated ``float | None`` (and similar)."""
+    """Return the ROS type of a dataclass field annotated ``float | None`` (and similar)."""
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
     base = args[0] if args else annotation
     table = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
@@ -469,7 +473,7 @@ def _field_default(f: dataclasses.Field) -> Any:
 
 
 def _ros_value(default: Any) -> Any:
-    """A dataclass default as a ROS parameter value (tuples of numbers -> double arrays)."""
+    """Return a dataclass default as a ROS parameter value (tuples of numbers -> double arrays)."""
     if isinstance(default, tuple):
         if all(isinstance(v, bool) for v in default):
             return list(default)
@@ -610,7 +614,7 @@ class DiagnosticsReporter:
         self._failed = False
 
     def name(self, task: str = '') -> str:
-        """The status name of ``task`` ("" in the one-status form)."""
+        """Return the status name of ``task`` ("" in the one-status form)."""
         if not self._tasks:
             return self._node.get_name()
         return f'{self._node.get_fully_qualified_name()}: {task}'
@@ -627,7 +631,7 @@ class DiagnosticsReporter:
         return next(m for level, m in self._state.values() if level == worst)
 
     def status(self, task: str = '') -> tuple[Level, str]:
-        """The level and message of ``task``."""
+        """Return the level and message of ``task``."""
         return self._state[task]
 
     def update(self, level: Level, message: str, task: str = '') -> bool:
@@ -664,16 +668,17 @@ class DiagnosticsReporter:
 
 
 def status_source(name: str) -> tuple[str, str]:
-    """The node's base name and the task of a status name: ``"/ns/funnel_controller:
-    control"`` -> ``("funnel_controller", "control")``, ``"plant_sim"`` -> ``("plant_sim",
-    "")`` (for the tools and tests that read /diagnostics).
+    """Return the node's base name and the task of a status name.
+
+    ``"/ns/funnel_controller: control"`` -> ``("funnel_controller", "control")``, ``"plant_sim"``
+    -> ``("plant_sim", "")`` (for the tools and tests that read /diagnostics).
     """
     node, _, task = name.partition(': ')
     return node.rstrip('/').rsplit('/', 1)[-1], task
 
 
 def format_vector(values: ArrayLike, digits: int = 4) -> str:
-    """``[a, b, c]`` with ``digits`` decimals, for log lines and diagnostic values."""
+    """Return ``[a, b, c]`` with ``digits`` decimals, for log lines and diagnostic values."""
     return '[' + ', '.join(f'{float(v):.{digits}f}' for v in np.asarray(values).reshape(-1)) + ']'
 
 
@@ -738,8 +743,10 @@ class GroupExecutor(SingleThreadedExecutor):
 
 
 class _OneGroupExecutor(SingleThreadedExecutor):
-    """Waits on the entities of one callback group of one node, without owning the node
-    (the node stays added to its main executor, which wakes on new entities).
+    """Waits on the entities of one callback group of one node.
+
+    Without owning the node (the node stays added to its main executor, which wakes on new
+    entities).
     """
 
     def __init__(self, node: Node, group: Any) -> None:
@@ -754,8 +761,9 @@ class _OneGroupExecutor(SingleThreadedExecutor):
 
 
 class SafetyThread:
-    """Runs one callback group of a node (its e-stop, reset and status) in a thread of
-    its own, so they act while the node's main thread is busy in a long callback.
+    """Runs one callback group of a node (its e-stop, reset and status) in a thread of its own.
+
+    So they act while the node's main thread is busy in a long callback.
 
     rclpy's executors take whole nodes; this one waits on the group's entities only
     (:class:`_OneGroupExecutor`), and the main executor must leave them out

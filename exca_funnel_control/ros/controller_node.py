@@ -123,8 +123,10 @@ def _callback(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]
 
 def _transition(what: str) -> Callable[[Callable[..., TransitionCallbackReturn]],
                                        Callable[..., TransitionCallbackReturn]]:
-    """Wrap a lifecycle transition: a ParameterError or any exception is logged with the
-    reason and fails the transition (rclpy would turn it into ERROR without a word).
+    """Wrap a lifecycle transition.
+
+    A ParameterError or any exception is logged with the reason and fails the transition (rclpy
+    would turn it into ERROR without a word).
     """
     def wrap(method: Callable[..., TransitionCallbackReturn]
              ) -> Callable[..., TransitionCallbackReturn]:
@@ -235,8 +237,10 @@ class FunnelControllerNode(LifecycleNode):
         return bool(self.get_parameter('use_sim_time').value)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Refuse use_sim_time at run time; validate a change of gains (the next control
-        step applies it, keeping the learned state where it still means something).
+        """Refuse use_sim_time at run time.
+
+        Validate a change of gains (the next control step applies it, keeping the learned state
+        where it still means something).
         """
         gains, refusal = parameter_change(parameters, self._use_sim_time(),
                                           self._control.pending_gains or self._control.gains)
@@ -249,8 +253,9 @@ class FunnelControllerNode(LifecycleNode):
     # ------------------------------------------------------------------ lifecycle
     @_transition('configure')
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Load the machine, the URDF and the gains, check the mapping, create the inputs
-        and the plot publishers, and warm up (first Pinocchio calls, one dry step).
+        """Load the machine, the URDF and the gains, check the mapping, create inputs and outputs.
+
+        The inputs and the plot publishers; then warm up (first Pinocchio calls, one dry step).
         """
         mapping = check_mapping(self._params)
         self._valves.factor = mapping.valve_factor
@@ -382,7 +387,7 @@ class FunnelControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """A transition raised: 0 V if armed, release, and go back to unconfigured."""
+        """Handle a transition that raised: 0 V if armed, release, go back to unconfigured."""
         try:
             if self._sup.active:
                 self._disarm('error in a transition')
@@ -393,12 +398,13 @@ class FunnelControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def lifecycle_state(self) -> str:
-        """The current lifecycle state's label (unconfigured, inactive, active, ...)."""
+        """Return the current lifecycle state's label (unconfigured, inactive, active, ...)."""
         return self._state_machine.current_state[1]
 
     def stop(self) -> None:
-        """The executable's exit (run_node): the shutdown transition, so an armed
-        controller's last word is 0 V.
+        """Stop at the executable's exit (run_node).
+
+        The shutdown transition, so an armed controller's last word is 0 V.
         """
         self._watchdog.stop()
         if self.lifecycle_state() not in ('finalized',):
@@ -436,8 +442,9 @@ class FunnelControllerNode(LifecycleNode):
         self._step_on_samples(t)
 
     def _step_on_samples(self, t: float) -> None:
-        """Trigger samples: the armed step runs once a joint and a pressure sample have
-        both arrived since the tick (the bridge's pair, whichever comes second).
+        """Trigger samples: run the armed step once a joint and a pressure sample have arrived.
+
+        Both since the tick (the bridge's pair, whichever comes second).
         """
         if self._step_armed and self._new_joints and self._new_pressures:
             self._step_armed = False
@@ -452,8 +459,10 @@ class FunnelControllerNode(LifecycleNode):
 
     @_callback('/emergency_stop')
     def _on_emergency_stop(self, msg: Bool) -> None:
-        """On the safety thread: true publishes 0 V itself and latches, whatever the main
-        thread is doing; either value feeds the heartbeat (estop_heartbeat_timeout).
+        """Take an /emergency_stop message on the safety thread.
+
+        True publishes 0 V itself and latches, whatever the main thread is doing; either value
+        feeds the heartbeat (estop_heartbeat_timeout).
         """
         self._in.estop_rx_s = now_seconds(self)
         pressed = bool(msg.data)
@@ -469,8 +478,9 @@ class FunnelControllerNode(LifecycleNode):
         return self._in.problem(t, detail)
 
     def _count_commanders(self, now: bool = False) -> None:
-        """Count the other publishers of the valve commands (a graph query, about 15 µs),
-        every ``COMMANDERS_CHECK_S`` or ``now``.
+        """Count the other publishers of the valve commands (a graph query, about 15 µs).
+
+        Every ``COMMANDERS_CHECK_S``, or at once with ``now``.
         """
         self._commanders_countdown -= 1
         if now or self._commanders_countdown <= 0:
@@ -583,7 +593,7 @@ class FunnelControllerNode(LifecycleNode):
         self._count_commanders()        # after the command is out: the next tick judges it
 
     def _tick(self, t: float) -> None:
-        """The Supervisor's decision on this tick, then its 0 V, its step or its arming."""
+        """Run the Supervisor's decision on this tick, then its 0 V, its step or its arming."""
         if self._sup.wants_fresh_inputs:
             self._count_commanders(now=True)    # a fresh count before any re-arm
         with self._command_lock:
@@ -618,14 +628,18 @@ class FunnelControllerNode(LifecycleNode):
             self._new_joints = self._new_pressures = False
 
     def _set_timer_period(self, period_s: float | None) -> None:
-        """Change the timer's period (the tick phase lock's move and its undo); rcl keeps
-        the next call time, so the change acts from the tick after next.
+        """Change the timer's period (the tick phase lock's move and its undo).
+
+        Rcl keeps the next call time, so the change acts from the tick after next.
         """
         if period_s is not None:
             self._timer.timer_period_ns = int(round(period_s * 1e9))
 
     def _clock_jumped_back(self, t: float) -> None:
-        """A simulated clock restarted: every time held is from the old time line."""
+        """Forget the old time line: a simulated clock restarted.
+
+        Every time held is from the old time line.
+        """
         self._enter_fault(f'the clock jumped back from {self._t_last_tick:.3f} s to '
                           f'{t:.3f} s')
         self._in.clear()
@@ -633,8 +647,9 @@ class FunnelControllerNode(LifecycleNode):
         self._control.forget_last_step()
 
     def _loop_was_late(self, t: float) -> bool:
-        """True when this tick comes late (the late-tick rule, loop_watchdog.py): a fault
-        said before anything is commanded. The inputs are not judged on this tick, whose
+        """Return True when this tick comes late (the late-tick rule, loop_watchdog.py).
+
+        A fault said before anything is commanded. The inputs are not judged on this tick, whose
         callbacks are still queued behind it: the reason is the loop's, not the sensors'.
         """
         last, self._t_last_tick = self._t_last_tick, t
@@ -652,7 +667,7 @@ class FunnelControllerNode(LifecycleNode):
         return True
 
     def _check_loop(self, now: float) -> None:
-        """The watchdog thread's check (``now``: time.monotonic(), s)."""
+        """Run the watchdog thread's check (``now``: time.monotonic(), s)."""
         last = self._tick_wall
         if not self._sup.active or last is None:
             return
@@ -712,8 +727,10 @@ class FunnelControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ outputs
     def _publish_command(self, u: FloatArray | list[float]) -> None:
-        """``u`` (V, the contract's sense) on /valve_voltages, through the bridge mapping
-        (valve_sign * valve_scale); nothing while not active (no publisher).
+        """``u`` (V, the contract's sense) on /valve_voltages.
+
+        Through the bridge mapping (valve_sign * valve_scale); nothing while not active (no
+        publisher).
         """
         with self._command_lock:
             self._valves.publish(u)
@@ -748,8 +765,10 @@ class FunnelControllerNode(LifecycleNode):
             pass
 
     def _diagnostic_values(self) -> dict[str, dict[str, str]]:
-        """The key/values of each diagnostic task (called at every publication, from any
-        thread: reads only, except the delay minimum it takes).
+        """Return the key/values of each diagnostic task.
+
+        Called at every publication, from any thread: reads only, except the delay minimum it
+        takes.
         """
         tick = self._tick_wall
         return diagnostic_values(

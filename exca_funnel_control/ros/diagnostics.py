@@ -31,7 +31,7 @@ class ControllerStatus:
                                              callback_group=callback_group)
 
     def control(self, level: Level, message: str) -> None:
-        """The control task's status (the Supervisor's state and what it does)."""
+        """Set the control task's status (the Supervisor's state and what it does)."""
         self._reporter.update(level, message, 'control')
 
     def timing(self, level: Level, message: str) -> None:
@@ -43,8 +43,9 @@ class ControllerStatus:
             self._reporter.update(Level.WARN, message, task)
 
     def inputs(self, problem: str | None) -> None:
-        """OK with no problem, else WARN (the node judges them in WAITING and RUNNING; a
-        fault's ERROR is the control task's).
+        """Set the inputs task's status: OK with no problem, else WARN.
+
+        The node judges them in WAITING and RUNNING; a fault's ERROR is the control task's.
         """
         if problem is None:
             self._reporter.update(Level.OK, 'inputs valid', 'inputs')
@@ -76,7 +77,7 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
                       trajectory: Any,
                       u: Any, counters: LoopCounters, tick_age_s: float | None,
                       phase_moves: int | None) -> dict[str, dict[str, str]]:
-    """The key/values of each task at node-clock time ``t`` (s).
+    """Return the key/values of each task at node-clock time ``t`` (s).
 
     Reads only, except the delay minimum it takes from the joint stream. ``trajectory`` is the
     running reference (or None); ``tick_age_s`` the wall time since the last tick;

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The controller's inputs and their judgement: /joint_states, /cylinder_pressures, the
-e-stop heartbeat, and whether another node commands the valves.
+"""The controller's inputs and their judgement.
+
+/joint_states, /cylinder_pressures, the e-stop heartbeat, and whether another node commands the
+valves.
 
 Each sample is converted, judged on arrival by the plausibility rules of
 :mod:`exca_funnel_control.safety.monitor` and kept if valid; :meth:`ControllerInputs.problem`
@@ -74,15 +76,17 @@ class ControllerInputs:
         self._pressure_index: Any = None
 
     def configure(self, q_lower: Any, q_upper: Any, pressure_index: Any) -> None:
-        """The rules for the machine's joint range and the pressure layout's order."""
+        """Set the rules for the machine's joint range and the pressure layout's order."""
         self._joint_check = JointStateCheck(self._p.monitor, q_lower, q_upper)
         self._pressure_check = PressureCheck(self._p.monitor)
         self._pressure_index = pressure_index
 
     # ------------------------------------------------------------------ samples
     def joint_state(self, t: float, msg: JointState, sim_time: bool) -> bool:
-        """A /joint_states message received at ``t`` (s): True if it is a new valid sample
-        (a repeated stamp is the same sample again); raises :class:`InputRejected`.
+        """Take a /joint_states message received at ``t`` (s).
+
+        True if it is a new valid sample (a repeated stamp is the same sample again); raises
+        :class:`InputRejected`.
         """
         assert self._joint_check is not None
         try:
@@ -105,9 +109,7 @@ class ControllerInputs:
         return fresh
 
     def pressure_sample(self, t: float, msg: Float64MultiArray, sim_time: bool) -> None:
-        """A /cylinder_pressures message received at ``t`` (s); raises
-        :class:`InputRejected`.
-        """
+        """Take a /cylinder_pressures message received at ``t`` (s) or raise InputRejected."""
         assert self._pressure_check is not None
         try:
             p = pressures_from_msg(msg)
@@ -126,7 +128,7 @@ class ControllerInputs:
         return InputRejected(stream.topic, reason)
 
     def clear(self) -> None:
-        """The clock jumped back: every time held is from the old time line."""
+        """Forget every time held: the clock jumped back, they are from the old time line."""
         self.joints.clear()
         self.pressure_stream.clear()
         if self._joint_check is not None and self._pressure_check is not None:
@@ -135,8 +137,9 @@ class ControllerInputs:
 
     # ------------------------------------------------------------------ judgement
     def problem(self, t: float, detail: bool = True) -> str | None:
-        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or
-        ahead), or the valves cannot be commanded (another node publishes them).
+        """Why the inputs are not usable at ``t`` (missing, invalid, stale, frozen, late or ahead).
+
+        Or the valves cannot be commanded (another node publishes them).
         """
         m, timeout = self._p.monitor, self._p.stale_timeout
         problems = [p for p in (
@@ -150,8 +153,9 @@ class ControllerInputs:
         return '; '.join(problems) if problems else None
 
     def heartbeat_problem(self, t: float, detail: bool = True) -> str | None:
-        """The operator's dead-man (estop_heartbeat_timeout > 0): no /emergency_stop
-        message of either value for longer than the timeout.
+        """Check the operator's dead-man (estop_heartbeat_timeout > 0).
+
+        No /emergency_stop message of either value for longer than the timeout.
         """
         timeout = self._p.estop_heartbeat_timeout
         if timeout <= 0.0:
@@ -168,8 +172,9 @@ class ControllerInputs:
         return None
 
     def commanders_problem(self) -> str | None:
-        """Another publisher on the valve command topic: two nodes would drive the valves
-        in turn.
+        """Another publisher on the valve command topic.
+
+        Two nodes would drive the valves in turn.
         """
         if self.other_commanders <= 0:
             return None
@@ -177,8 +182,10 @@ class ControllerInputs:
                 'node may command the valves (a second controller or a test tool running?)')
 
     def reset_wait(self) -> str | None:
-        """After a rejected input sample, ~/reset waits for monitor.reset_valid_samples
-        valid samples in a row of that stream (issue 17, 7c), or None.
+        """Say why ~/reset waits, or None.
+
+        After a rejected input sample, ~/reset waits for monitor.reset_valid_samples valid samples
+        in a row of that stream (issue 17, 7c).
         """
         n = self._p.monitor.reset_valid_samples
         waits = [w for w in (self.joints.reset_problem(n),

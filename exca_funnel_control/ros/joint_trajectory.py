@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""A JointTrajectory for ``funnel_controller``, judged and made into the reference it
-follows (as joint_trajectory_controller executes one; rules: docs/ros_interface.md).
+"""A JointTrajectory for ``funnel_controller``, judged and made into the reference it follows.
+
+As joint_trajectory_controller executes one; rules: docs/ros_interface.md.
 
 Two stages, so that a trajectory too large is told so before anything costs time:
 :func:`screen` (the serialized size, the point count, the duration and the start stamp)
@@ -25,8 +26,10 @@ from exca_funnel_control.ros.common import (
 
 
 def screen(msg: JointTrajectory | bytes, t: float, limits: Any) -> JointTrajectory:
-    """The cheap checks at node-clock time ``t`` (s); ``msg`` raw (bytes: judged by its
-    size before rclpy builds the message) or built. Returns the message.
+    """Make the cheap checks at node-clock time ``t`` (s).
+
+    ``msg`` raw (bytes: judged by its size before rclpy builds the message) or built. Returns the
+    message.
     """
     if isinstance(msg, bytes):
         msg = trajectory_msg_from_serialized(msg, limits.max_points)
@@ -40,9 +43,10 @@ def screen(msg: JointTrajectory | bytes, t: float, limits: Any) -> JointTrajecto
 def build(msg: JointTrajectory, t: float, q: Any, running: WaypointTrajectory | None,
           q_lower: Any, q_upper: Any, joints: Sequence[str], limits: Any, min_blend_s: float
           ) -> tuple[WaypointTrajectory, WaypointTrajectory]:
-    """``(new, spliced)``: the trajectory of ``msg`` received at ``t`` (s), and the
-    reference to follow: ``new`` blended (over at least ``min_blend_s``) from the running
-    reference at ``t``, or from a hold of the measured ``q`` (rad) when none runs; every
+    """Return ``(new, spliced)``: the trajectory of ``msg`` and the reference to follow.
+
+    ``msg`` is received at ``t`` (s). ``new`` is blended (over at least ``min_blend_s``) from the
+    running reference at ``t``, or from a hold of the measured ``q`` (rad) when none runs; every
     sample within the limits, clamped as the last line (counted in its clamps).
     """
     new = trajectory_from_msg(msg, t, q_lower, q_upper, names=joints, limits=limits)

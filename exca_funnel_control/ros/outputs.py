@@ -98,8 +98,9 @@ class ValveCommands:
 
 
 class PlotPublishers:
-    """``~/reference``, the :data:`SIGNAL_TOPICS` and ``~/step_compute_time``, as lifecycle
-    publishers of ``node`` (they publish only while it is active).
+    """``~/reference``, the :data:`SIGNAL_TOPICS` and ``~/step_compute_time``.
+
+    As lifecycle publishers of ``node`` (they publish only while it is active).
     """
 
     def __init__(self, node: LifecycleNode) -> None:

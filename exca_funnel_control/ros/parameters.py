@@ -198,7 +198,7 @@ class BridgeMapping:
 
 
 def check_mapping(p: ControllerParameters) -> BridgeMapping:
-    """The bridge mapping's rules (configure); raises ParameterError naming the rule."""
+    """Check the bridge mapping's rules (configure); raise ParameterError naming the rule."""
     names = list(p.joints)
     if len(names) != 3 or len(set(names)) != 3 or not all(names):
         raise ParameterError(f'parameter joints = {names!r}: must be 3 distinct non-empty '
