@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The fault matrix over ROS: each fault, the controller node's detection, 0 V in time, the
-ERROR that names it, no automatic recovery (plant_sim's injection of the faults:
-test_plant_fault_injection.py).
+"""The fault matrix over ROS, for the controller node.
+
+For each fault: its detection, 0 V in time, the ERROR that names it, no automatic recovery
+(plant_sim's injection of the faults: test_plant_fault_injection.py).
 
 ``funnel_controller`` runs in a private context on simulated time that the test publishes
 on /clock (as in test_controller_node.py), so ages and deadlines are exact. Its inputs come

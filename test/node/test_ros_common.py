@@ -330,11 +330,13 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
 
 def test_the_largest_trajectory_is_taken_and_a_longer_one_refused_before_conversion(
         ) -> None:
-    """Finding 2 (its cost half): the largest allowed trajectory (500 points, positions
-    only: the dearest, the derivatives are estimated) is converted, spliced and checked
-    (2.5-3.7 ms on a quiet machine, docs/faults.md: a figure, not asserted here); one of
-    200,000 points is refused by its count before any conversion, so in a fraction of the
-    time the 500 points take, on whatever load the machine has.
+    """Finding 2 (its cost half): the largest trajectory is taken, a longer one refused early.
+
+    The largest allowed trajectory (500 points, positions only: the dearest, the derivatives
+    are estimated) is converted, spliced and checked (2.5-3.7 ms on a quiet machine,
+    docs/faults.md: a figure, not asserted here); one of 200,000 points is refused by its count
+    before any conversion, so in a fraction of the time the 500 points take, on whatever load
+    the machine has.
     """
     from exca_funnel_control.model.types import Reference
     from exca_funnel_control.reference.leveling import LevelingPass

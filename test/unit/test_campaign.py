@@ -209,7 +209,8 @@ def test_a_failing_run_is_a_record_and_another_campaign_is_refused(tmp_path: Pat
 
     monkeypatch.setattr(campaign, 'evaluate_plant', fail_pid)
     out = tmp_path / 'f'
-    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'C3,PID', '--duration', '0.3',
+    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'C3,PID',
+            '--duration', '0.3',
             '--jobs', '1', '--no-progress', '--envelope', 'legacy', '--out', str(out)]
     assert exca_eval(args) == 1
     cap = capsys.readouterr()
@@ -233,7 +234,8 @@ def test_a_failing_run_is_a_record_and_another_campaign_is_refused(tmp_path: Pat
 def test_valve_draws_run_and_do_not_mix_with_a_default_campaign(tmp_path: Path,
                                                                   capsys) -> None:
     out = tmp_path / 'v'
-    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID', '--duration', '0.3',
+    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID',
+            '--duration', '0.3',
             '--jobs', '1', '--no-progress', '--envelope', 'legacy', '--out', str(out)]
     assert exca_eval([*args, '--valve-draws']) == 0
     lines = _lines(out / 'results.jsonl')
@@ -264,7 +266,8 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
     default = campaign.evaluate_plant('PID', PLANT_DEVIATION, 0.0, SensorSettings(), 3, 0.5)
     assert given['joints'] != default['joints']
     out = tmp_path / 'c'
-    args = ['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID', '--duration', '0.3',
+    args = ['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID',
+            '--duration', '0.3',
             '--jobs', '1', '--no-progress', '--valve-draws', '--envelope', 'legacy',
             '--out', str(out)]
     assert exca_eval([*args, '--commissioned']) == 0
@@ -288,8 +291,8 @@ def test_gains_reach_the_controller_are_recorded_and_bind_the_campaign(tmp_path:
 
     Each record and the summary name them, and the campaign resumes only with the same ones.
     """
-    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'C1', '--duration', '0.5',
-            '--jobs', '1', '--no-progress']
+    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'C1',
+            '--duration', '0.5', '--jobs', '1', '--no-progress']
     stiff = '{"k1": [1.2, 0.96, 0.8]}'              # twice the default position loops
     assert exca_eval([*args, '--out', str(tmp_path / 'plain')]) == 0
     assert exca_eval([*args, '--out', str(tmp_path / 'stiff'), '--gains', stiff]) == 0
@@ -320,8 +323,8 @@ def test_gains_reach_the_controller_are_recorded_and_bind_the_campaign(tmp_path:
 ])
 def test_bad_gains_are_refused_at_start_naming_the_option(tmp_path: Path, capsys, gains: str,
                                                           text: str) -> None:
-    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'C1,PID', '--gains', gains,
-                      '--out', str(tmp_path / 'g'), '--no-progress']) == 2
+    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'C1,PID',
+                      '--gains', gains, '--out', str(tmp_path / 'g'), '--no-progress']) == 2
     err = capsys.readouterr().err
     assert '--gains' in err and text in err
     assert not (tmp_path / 'g' / 'results.jsonl').exists()
@@ -426,7 +429,8 @@ def test_a_wide_draw_becomes_the_plant_it_names() -> None:
 def test_a_wide_campaign_says_its_set_and_keeps_the_sets_apart(tmp_path: Path,
                                                                capsys) -> None:
     out = tmp_path / 'w'
-    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID', '--duration', '0.3',
+    args = ['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID',
+            '--duration', '0.3',
             '--jobs', '1', '--no-progress', '--set', 'train', '--out', str(out)]
     assert exca_eval(args) == 0
     text = capsys.readouterr().out
@@ -445,7 +449,8 @@ def test_a_wide_campaign_says_its_set_and_keeps_the_sets_apart(tmp_path: Path,
         assert exca_eval([*args, *other]) == 2
         assert 'use another --out' in capsys.readouterr().err
     # the test set by default; --valve-draws only with legacy
-    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID', '--duration',
+    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID',
+                      '--duration',
                       '0.2', '--jobs', '1', '--no-progress', '--out', str(tmp_path / 't')]) == 0
     assert 'TEST set of the wide envelope' in capsys.readouterr().out
     assert exca_eval(['campaign', '--out', str(tmp_path / 'x'), '--valve-draws']) == 2
@@ -459,7 +464,8 @@ def test_a_commissioned_wide_campaign_measures_each_plants_deadband(tmp_path: Pa
     The estimate is near the mean of its three drawn per-valve deadbands.
     """
     out = tmp_path / 'cw'
-    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID', '--duration', '0.2',
+    assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID',
+                      '--duration', '0.2',
                       '--jobs', '1', '--no-progress', '--set', 'train', '--commissioned',
                       '--out', str(out)]) == 0
     (line,) = _lines(out / 'results.jsonl')
@@ -472,8 +478,8 @@ def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:
     from exca_plant_sim.corners import plant_names
     names = plant_names()
     out = tmp_path / 'k'
-    assert exca_eval(['campaign', '--no-figures', '--corners', '--controllers', 'PID', '--duration', '0.1',
-                      '--jobs', '1', '--no-progress', '--out', str(out)]) == 0
+    assert exca_eval(['campaign', '--no-figures', '--corners', '--controllers', 'PID',
+                      '--duration', '0.1', '--jobs', '1', '--no-progress', '--out', str(out)]) == 0
     assert 'corner plants' in capsys.readouterr().out
     lines = sorted(_lines(out / 'results.jsonl'), key=lambda r: r['plant'])
     assert [r['params']['name'] for r in lines] == names
@@ -522,7 +528,8 @@ def test_a_campaign_runs_on_a_dask_scheduler(tmp_path: Path, capsys) -> None:
         address = cluster.scheduler_address
         assert address.startswith('tcp://')
         out = tmp_path / 'd'
-        rc = exca_eval(['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID', '--duration',
+        rc = exca_eval(['campaign', '--no-figures', '--plants', '2', '--controllers', 'PID',
+                        '--duration',
                         '0.5', '--seed', '4', '--scheduler', address, '--out', str(out)])
     finally:
         cluster.close()
