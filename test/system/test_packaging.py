@@ -554,6 +554,27 @@ def test_ruff_flags_what_ament_flake8_and_pep257_flag(tmp_path: Path) -> None:
     assert _ruff(tmp_path, 'x = 2*3\n') == set()     # E226: off in pycodestyle's defaults
 
 
+def test_the_tree_is_clean_under_the_pinned_ruff() -> None:
+    """``ruff check`` with ruff.toml over the whole checkout finds nothing (issue 14).
+
+    The pinned ruff (requirements.txt) is the venv's; its version is checked against the pin so
+    that the verdict does not move with whatever ruff happens to be installed. Files git ignores
+    (.venv, build output) are skipped as ruff skips them by default.
+    """
+    ruff = Path(sys.executable).with_name('ruff')
+    assert ruff.exists(), 'ruff is pinned in requirements.txt: run scripts/bootstrap.sh'
+    pin = next(line for line in (REPO / 'requirements.txt').read_text(encoding='utf-8')
+               .splitlines() if line.startswith('ruff=='))
+    version = subprocess.run([str(ruff), '--version'], capture_output=True, text=True,
+                             timeout=60, check=True).stdout.split()[-1]
+    assert f'ruff=={version}' == pin, f'ruff {version} runs, requirements.txt pins {pin}'
+    proc = subprocess.run(
+        [str(ruff), 'check', '--config', str(REPO / 'ruff.toml'), '--no-cache',
+         '--output-format', 'concise', str(REPO)],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, f'ruff check . (ruff.toml) finds:\n{proc.stdout}{proc.stderr}'
+
+
 # ---------------------------------------------------------- launch files --
 
 LAUNCH_FILES = ('sim.launch.py', 'bench.launch.py')
