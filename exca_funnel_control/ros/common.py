@@ -26,6 +26,7 @@ import dataclasses
 from enum import IntEnum
 import math
 import signal
+import sys
 import threading
 import types
 import typing
@@ -760,6 +761,11 @@ class _OneGroupExecutor(SingleThreadedExecutor):
         return entity.callback_group is self._group and super().can_execute(entity)
 
 
+#: s: the interpreter's switch interval in a process with a SafetyThread: a thread that
+#: waits for the GIL gets it within about this long of asking (Python's default: 5 ms)
+SAFETY_SWITCH_INTERVAL_S = 0.001
+
+
 class SafetyThread:
     """Runs one callback group of a node (its e-stop, reset and status) in a thread of its own.
 
@@ -769,8 +775,10 @@ class SafetyThread:
     (:class:`_OneGroupExecutor`), and the main executor must leave them out
     (:class:`GroupExecutor` with ``exclude=[group]``). The group's entities must exist
     before :meth:`start` (this wait set is not woken by new entities). Python's GIL is
-    shared: a callback here waits at most the interpreter's switch interval (5 ms) for a
-    thread that runs Python code; the node's callbacks are all Python.
+    shared: a callback here waits for a thread that runs Python code up to the
+    interpreter's switch interval, which :meth:`start` sets to
+    :data:`SAFETY_SWITCH_INTERVAL_S` for the process (Python's default 5 ms, once per
+    runnable thread ahead of it, would eat the two 10 ms periods the e-stop has).
     """
 
     def __init__(self, node: Node, group: Any) -> None:
@@ -779,7 +787,8 @@ class SafetyThread:
         self._thread = threading.Thread(target=self._spin, daemon=True,
                                         name=f'{node.get_name()}_safety')
 
-    def start(self) -> "SafetyThread":
+    def start(self) -> 'SafetyThread':
+        sys.setswitchinterval(min(sys.getswitchinterval(), SAFETY_SWITCH_INTERVAL_S))
         self._thread.start()
         return self
 
