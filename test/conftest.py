@@ -68,3 +68,18 @@ def ros_env() -> dict[str, str]:
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(_fresh_domain_id())
     return env
+
+
+@pytest.fixture(scope='session', autouse=True)
+def compiled_kernels() -> None:
+    """Compile (or load) the plant's and the controllers' numba kernels once, first.
+
+    On a fresh checkout the first compile takes 10-40 s on a loaded 2-core machine; paid
+    here, it lands in numba's cache in the source tree, so no node a test starts (in this
+    process or a subprocess from this checkout) compiles inside a test's time-outs.
+    Installed copies (the colcon and pip tests) keep caches of their own.
+    """
+    from exca_funnel_control.control.kernels import warm_up as warm_up_control
+    from exca_plant_sim.kernels import warm_up as warm_up_plant
+    warm_up_plant()
+    warm_up_control()
