@@ -436,7 +436,8 @@ class _Child:
             raise DemoError(f'{self.name} exited with {self.proc.returncode}:\n{self.tail()}')
 
     def tail(self, lines: int = 15) -> str:
-        self._fh.flush()
+        if not self._fh.closed:         # closed once the process has been waited for
+            self._fh.flush()
         try:
             text = self.log.read_text(encoding='utf-8', errors='replace').splitlines()
         except OSError:

@@ -248,3 +248,13 @@ def test_commissioned_demo_measures_the_deadband_over_dds_and_starts_the_control
     values = [v for v in values if 'deadband_source' in v and v.get('deadband_V')]
     assert values and all(v['deadband_source'] == 'measured' for v in values)
     assert {float(v['deadband_V']) for v in values} == {measured}
+
+
+def test_a_stopped_childs_log_tail_is_still_readable(tmp_path: Path) -> None:
+    """The demo's error path names the child's last log lines after it was stopped."""
+    import sys
+
+    from exca_funnel_control.evaluation.demo import _Child
+    child = _Child('echo', [sys.executable, '-c', "print('last words')"], {}, tmp_path / 'c.log')
+    assert not child.wait()
+    assert child.tail() == 'last words'
