@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+import gc
 import itertools
 import math
 import time
@@ -356,7 +357,15 @@ def test_the_largest_trajectory_is_taken_and_a_longer_one_refused_before_convers
         new.splice(Reference.hold(q[0]), 100.0).check_limits(limits)
         costs.append(time.thread_time() - start)
     huge = joint_trajectory_msg(np.arange(1, 200_001) * 0.001, np.tile(q0, (200_000, 1)))
-    start = time.thread_time()
-    with pytest.raises(TrajectoryError, match='the trajectory has 200000 points, more than'):
-        trajectory_from_msg(huge, 100.0, q_lower, q_upper, limits=limits)
-    assert time.thread_time() - start < 0.5 * min(costs), costs
+    # the million objects of that message make a garbage collection due: collect it now
+    # and keep it out of the timed call (a collection is not the check's cost)
+    gc.collect()
+    gc.disable()
+    try:
+        start = time.thread_time()
+        with pytest.raises(TrajectoryError, match='the trajectory has 200000 points, more than'):
+            trajectory_from_msg(huge, 100.0, q_lower, q_upper, limits=limits)
+        refused = time.thread_time() - start
+    finally:
+        gc.enable()
+    assert refused < 0.5 * min(costs), (refused, costs)
