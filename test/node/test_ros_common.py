@@ -305,28 +305,35 @@ def test_diagnostics_are_published_at_once_on_a_change_only(node: Any) -> None:
     from rclpy.executors import SingleThreadedExecutor
     n = node()
     received: list[DiagnosticArray] = []
-    n.create_subscription(DiagnosticArray, '/diagnostics', received.append, 10)
+
+    def mine(msg: DiagnosticArray) -> None:          # another node's status is not ours
+        if any(s.name == 'params_test' for s in msg.status):
+            received.append(msg)
+
+    n.create_subscription(DiagnosticArray, '/diagnostics', mine, 10)
     reporter = DiagnosticsReporter(n, 'hw', lambda: {'answer': '42'}, period_s=100.0)
     executor = SingleThreadedExecutor(context=n.context)
     executor.add_node(n)
-    deadline = time.monotonic() + 5.0
-    while n.count_subscribers('/diagnostics') == 0 or n.count_publishers('/diagnostics') == 0:
-        assert time.monotonic() < deadline
-        executor.spin_once(timeout_sec=0.01)
-    assert reporter.update(Level.ERROR, 'broken')
-    assert not reporter.update(Level.ERROR, 'broken')       # no change: nothing sent
-    assert reporter.update(Level.OK, 'fine')
-    while len(received) < 2:
-        assert time.monotonic() < deadline
-        executor.spin_once(timeout_sec=0.01)
-    executor.spin_once(timeout_sec=0.05)
+    try:                     # shut down even on a failure: it holds the node's handles
+        deadline = time.monotonic() + 5.0
+        while n.count_subscribers('/diagnostics') == 0 or n.count_publishers('/diagnostics') == 0:
+            assert time.monotonic() < deadline
+            executor.spin_once(timeout_sec=0.01)
+        assert reporter.update(Level.ERROR, 'broken')
+        assert not reporter.update(Level.ERROR, 'broken')       # no change: nothing sent
+        assert reporter.update(Level.OK, 'fine')
+        while len(received) < 2:
+            assert time.monotonic() < deadline
+            executor.spin_once(timeout_sec=0.01)
+        executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
     assert len(received) == 2
     status = received[0].status[0]
     assert (status.level, status.name, status.message, status.hardware_id) == \
         (b'\x02', 'params_test', 'broken', 'hw')
     assert [(v.key, v.value) for v in status.values] == [('answer', '42')]
     assert received[1].status[0].level == b'\x00'
-    executor.shutdown()
 
 
 def test_the_largest_trajectory_is_taken_and_a_longer_one_refused_before_conversion(
