@@ -227,6 +227,9 @@ def node(ros_context: Any) -> Iterator[Any]:
         return made[-1]
 
     yield make
+    # a finished executor's generator may still hold the node's handles until it is
+    # collected; destroy_node waits (in C, without collecting) until they are free
+    gc.collect()
     for n in made:
         n.destroy_node()
 
