@@ -177,8 +177,10 @@ def test_sigint_stops_the_command_line_tool_with_zero_volts(plant: int, tmp_path
     env = {**os.environ, 'ROS_DOMAIN_ID': str(plant), 'ROS_LOG_DIR': str(tmp_path / 'log'),
            'PYTHONUNBUFFERED': '1'}
     peer = Peer(plant)
+    # this test is about SIGINT: a VM stall (0.33 s seen) must not end the ramp first
     proc = subprocess.Popen([sys.executable, '-m', 'exca_funnel_control.evaluation.cli',
-                             'deadband', '--ros', '--joints', 'boom', '--hold', '0.5'],
+                             'deadband', '--ros', '--joints', 'boom', '--hold', '0.5',
+                             '--stale-timeout', '2.0'],
                             cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
