@@ -181,6 +181,16 @@ class PlantSimNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self._build()
+        except BaseException:
+            # a refused parameter or file: take the half-built node's entities down here,
+            # not in a later garbage collection, where rclpy's destroy can wait for ever
+            self.destroy_node()
+            raise
+
+    def _build(self) -> None:
+        """Everything of ``__init__`` after the base node: parameters, plant, topics, timer."""
         self._declare_parameters()
         self._period = self._sensors.period_s
         self._k = 0                                     # sensor periods simulated

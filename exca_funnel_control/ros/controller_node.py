@@ -175,7 +175,13 @@ class FunnelControllerNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_kwargs)
         self._factory = controller_factory or make_controller
         self._transition_error: str | None = None
-        self._declare_parameters()
+        try:
+            self._declare_parameters()
+        except BaseException:
+            # a refused parameter: take the half-built node's entities down here, not in a
+            # later garbage collection, where rclpy's destroy can wait for ever
+            super().destroy_node()
+            raise
         self._period = 1.0 / self._params.rate_hz
         # the safety path: e-stop, reset and the periodic status run here, in a thread of
         # their own under run_node (see the module docstring)
@@ -220,7 +226,7 @@ class FunnelControllerNode(LifecycleNode):
         if self._params.autostart:
             for step in (self.trigger_configure, self.trigger_activate):
                 if step() != TransitionCallbackReturn.SUCCESS:
-                    self._watchdog.stop()
+                    self.destroy_node()     # as for a refused parameter above
                     raise ParameterError(self._transition_error or
                                          f'autostart: {step.__name__} failed')
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 import dataclasses
+import gc
 import math
 from typing import Any
 
@@ -22,6 +23,7 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
+from rclpy.exceptions import InvalidHandle  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -542,6 +544,12 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
         FunnelControllerNode(context=ros_context, parameter_overrides=[
             Parameter(k, value=v) for k, v in {'autostart': True, **overrides}.items()])
     assert names in str(info.value)
+    # the refused node's entities are taken down at the refusal, not left to a garbage
+    # collection (where rclpy's destroy of a half-built node can wait for ever)
+    for node in [o for o in gc.get_objects() if isinstance(o, FunnelControllerNode)]:
+        with pytest.raises(InvalidHandle):
+            with node.handle:
+                pass
 
 
 def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_clock(

@@ -8,6 +8,7 @@ numbers come from the simulated time stamped on every message.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+import gc
 import math
 import time
 from typing import Any
@@ -19,7 +20,7 @@ import yaml
 rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.exceptions import ParameterUninitializedException  # noqa: E402
+from rclpy.exceptions import InvalidHandle, ParameterUninitializedException  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -248,6 +249,12 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
         PlantSimNode(context=ros_context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
     assert names in str(info.value)
+    # the refused node's entities are taken down at the refusal, not left to a garbage
+    # collection (where rclpy's destroy of a half-built node can wait for ever)
+    for node in [o for o in gc.get_objects() if isinstance(o, PlantSimNode)]:
+        with pytest.raises(InvalidHandle):
+            with node.handle:
+                pass
 
 
 def test_deviation_parameters_reach_the_plant(ros_context: Any) -> None:
