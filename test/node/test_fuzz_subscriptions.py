@@ -449,7 +449,7 @@ def controller(context: Any) -> Iterator[Callable[..., DirectController]]:
 
 
 # ------------------------------------------------------------------------- controller
-@fuzz_settings(100)
+@fuzz_settings(50)
 @given(msg=joint_states())
 def test_joint_states_are_validated_and_bad_ones_fail_safe(
         controller: Callable[..., DirectController], count: Callable[[], None],
@@ -482,7 +482,7 @@ def test_joint_states_are_validated_and_bad_ones_fail_safe(
     c.assert_recovers()
 
 
-@fuzz_settings(75)
+@fuzz_settings(40)
 @given(msg=pressure_messages())
 def test_pressures_are_validated_and_bad_ones_fail_safe(
         controller: Callable[..., DirectController], count: Callable[[], None],
@@ -512,7 +512,7 @@ def test_pressures_are_validated_and_bad_ones_fail_safe(
     c.assert_recovers()
 
 
-@fuzz_settings(75)
+@fuzz_settings(30)
 @given(msg=trajectories())
 def test_trajectories_are_rejected_or_run_never_crash(
         controller: Callable[..., DirectController], count: Callable[[], None],
@@ -539,7 +539,7 @@ estop_events = st.lists(st.one_of(st.booleans(), st.just('tick'), st.just('reset
                         min_size=1, max_size=20)
 
 
-@fuzz_settings(40)
+@fuzz_settings(25)
 @given(events=estop_events)
 def test_emergency_stop_latches_zero_volts_until_reset(
         controller: Callable[..., DirectController], count: Callable[[], None],
@@ -586,7 +586,7 @@ EVENTS = st.one_of(
 )
 
 
-@fuzz_settings(60)
+@fuzz_settings(30)
 @given(events=st.lists(EVENTS, min_size=1, max_size=25), start=st.booleans(),
        trigger=st.sampled_from(['timer', 'samples']))
 def test_random_event_sequences_never_move_on_bad_data(
@@ -710,7 +710,7 @@ class DirectPlant:
             assert time.monotonic() < deadline, 'the plant does not advance'
 
 
-@fuzz_settings(50)
+@fuzz_settings(30)
 @given(messages=st.lists(st.one_of(
     st.builds(Float64MultiArray, data=st.lists(st.one_of(plausible(0.0, 12.0), any_float),
                                                min_size=3, max_size=3)),

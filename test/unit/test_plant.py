@@ -122,7 +122,7 @@ def test_step_converges_to_rk4_of_derivatives(effects: PlantEffects | None) -> N
     u = np.array([1.5, -1.0, 2.0])
     x0 = plant.equilibrium(Q0)
     xr = x0.copy()
-    h = 2.0e-5
+    h = 5.0e-5                      # RK4 at 20 kHz: its error (h^4) is far below 1 kHz substeps
     duration = 0.3 if effects is None else 0.1     # the effects' run kept short (RK4 cost)
     for k in range(int(round(duration / h))):
         t = k * h
