@@ -51,8 +51,8 @@
     #   phi0_3: [152.0, 152.0, 152.0]                # kN: funnel 3 opening
     #   phi_3: [80.0, 80.0, 80.0]                    # kN: funnel 3 final width
     #   a_3: [0.5, 0.5, 0.5]                         # 1/s: funnel 3 decay rate
-    #   k1: [0.26, 0.23, 1.07]                       # rad/s: step-1 gain (loop gain k1/F1)
-    #   k2: [7.0, 21.0, 60.0]                        # rad/s^2: step-2 gain (loop gain k2/F2)
+    #   k1: [0.17, 0.23, 0.74]                       # rad/s: step-1 gain (loop gain k1/F1)
+    #   k2: [4.13, 14.76, 41.9]                      # rad/s^2: step-2 gain (loop gain k2/F2)
     #   k3: [2400.0, 2800.0, 2400.0]                 # kN/s: step-3 gain (loop gain k3/F3)
     #   gamma_b2: [21.0, 189.0, 540.0]               # N2 weight learning rate
     #   gamma_c2: [21.0, 189.0, 540.0]               # N2 offset learning rate

@@ -133,20 +133,26 @@ class BacksteppingGains:
     phi_3: T3 = gain_field((80.0, 80.0, 80.0), 'funnel 3 final width', 'kN', 1e-3, 1e4)
     a_3: T3 = gain_field((0.5, 0.5, 0.5), 'funnel 3 decay rate', '1/s', 0.0, 100.0)
     # --- backstepping gains: k_j = (loop gain in 1/s) x phi_j --------------------------
-    # k1 by the gain rule (control/tuning.py): a third of the lowest hydraulic frequency
-    # of the envelope (13.0, 8.8 rad/s for boom and arm: soft oil, heavy links, 100 kg, the
-    # arm's cap cavitating), loop gains 4.3 and 2.9 1/s; the bucket, whose 50 rad/s allows
-    # more, at 2/3 of its speed loop (13.3 1/s). make_controller recomputes k1 for another
-    # machine file; test_tuning holds these to the rule. Speed and force loops (7, 14, 20)
-    # and (30, 35, 30) 1/s, chosen on the training plants (docs/campaign.md, "margin"): a
-    # force loop well above the joint's hydraulic frequency damps it; the boom's at 10 1/s,
-    # just below its 13-28 rad/s, drove it into a growing 2 Hz oscillation on soft oil.
-    k1: T3 = gain_field((0.26, 0.23, 1.07), 'step-1 gain (loop gain k1/F1)', 'rad/s', 0.0, 1e3)
-    k2: T3 = gain_field((7.0, 21.0, 60.0), 'step-2 gain (loop gain k2/F2)', 'rad/s^2', 0.0, 1e4)
+    # k2 and k1 by the gain rule (control/tuning.py). k2: each speed loop spends at most
+    # (15, 36, 50) deg of phase on the loop's 63 ms of delay in the envelope (half a control
+    # period, a 100 Hz bridge, 20 ms of latency, a 28 ms spool), loop gains 4.1, 9.8 and
+    # 14.0 1/s. k1: a third of the lowest hydraulic frequency of the envelope (13.0, 8.8,
+    # 50.5 rad/s: soft oil, heavy links, 100 kg, the arm's cap cavitating) and at most 2/3
+    # of the joint's speed loop: 2.8, 2.9 and 9.3 1/s. make_controller recomputes both for
+    # another machine file; test_tuning holds these to the rule. Force loops (30, 35, 30)
+    # 1/s, chosen on the training plants (docs/campaign.md, "margin"): a force loop well
+    # above the joint's hydraulic frequency damps it; a third faster or slower, the
+    # training plants left the funnel more often.
+    k1: T3 = gain_field((0.17, 0.23, 0.74), 'step-1 gain (loop gain k1/F1)', 'rad/s', 0.0, 1e3)
+    k2: T3 = gain_field((4.13, 14.76, 41.9), 'step-2 gain (loop gain k2/F2)', 'rad/s^2', 0.0,
+                        1e4)
     k3: T3 = gain_field((2400.0, 2800.0, 2400.0), 'step-3 gain (loop gain k3/F3)', 'kN/s', 0.0,
                         1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
-    # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN").
+    # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN"),
+    # at the loop gains they were set with: speed (7, 28, 20), force (10, 35, 30) 1/s. The
+    # loops have moved since (k2, k3 above); the rates were kept, and every campaign figure
+    # of docs/campaign.md is with them.
     gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 weight learning rate', '', 0.0, 1e7)
     gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 offset learning rate', '', 0.0, 1e7)
     sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 weight sigma-modification', '',

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 from exca_funnel_control.control.backstepping import BacksteppingController, BacksteppingGains
 from exca_funnel_control.control.nominal import NominalModel
 from exca_funnel_control.control.pid import PIDController, PIDGains
-from exca_funnel_control.control.tuning import Envelope, position_loop_gains
+from exca_funnel_control.control.tuning import Envelope, position_loop_gains, speed_loop_gains
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import load_machine, Machine
 from exca_funnel_control.model.types import Controller
@@ -69,20 +69,25 @@ def default_gains(kind: str, commissioned: bool = False, machine: Machine | None
     """Default gains of ``kind`` with ``overrides`` applied (validated).
 
     ``commissioned``: the defaults are those of a measured deadband
-    (:data:`COMMISSIONED_GAINS`). C1 and C2 take k1 from the gain rule
+    (:data:`COMMISSIONED_GAINS`). C1 and C2 take k2 and k1 from the gain rule
     (:mod:`~exca_funnel_control.control.tuning`) for ``machine`` (the packaged one if
     None) over :class:`~exca_funnel_control.control.tuning.Envelope`, or over
-    :data:`COMMISSIONED_ENVELOPE` when commissioned, unless ``overrides`` set k1; for the
-    packaged machine uncommissioned that is the dataclass default (test_tuning).
+    :data:`COMMISSIONED_ENVELOPE` when commissioned, unless ``overrides`` set them (k1
+    then follows the k2 given); for the packaged machine uncommissioned that is the
+    dataclass default (test_tuning).
     """
     base = dict(COMMISSIONED_GAINS.get(kind, {})) if commissioned else {}
-    if kind in ('C1', 'C2') and 'k1' not in overrides and (commissioned or machine is not None):
+    if kind in ('C1', 'C2') and (commissioned or machine is not None):
+        envelope = COMMISSIONED_ENVELOPE if commissioned else Envelope()
         g = BacksteppingGains.for_variant(kind, **{**base, **overrides})
-        base['k1'] = position_loop_gains(
-            machine if machine is not None else load_machine(),
-            rigid if rigid is not None else RigidBodyModel(), g.phi_1,
-            tuple(k / p for k, p in zip(g.k2, g.phi_2)),
-            COMMISSIONED_ENVELOPE if commissioned else Envelope())
+        if 'k2' not in overrides:
+            base['k2'] = speed_loop_gains(g.phi_2, envelope)
+            g = dataclasses.replace(g, k2=base['k2'])
+        if 'k1' not in overrides:
+            base['k1'] = position_loop_gains(
+                machine if machine is not None else load_machine(),
+                rigid if rigid is not None else RigidBodyModel(), g.phi_1,
+                tuple(k / p for k, p in zip(g.k2, g.phi_2)), envelope)
     overrides = {**base, **overrides}
     if kind in ('C1', 'C2', 'C3'):
         overrides.pop('variant', None)

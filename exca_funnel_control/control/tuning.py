@@ -31,9 +31,26 @@ which one it is on (:class:`Envelope`):
    \omega_{2,j}/1.5)`, so :math:`k_{1,j} = \omega_{1,j}\varphi_{1,j}` (the loop gain near
    zero error is :math:`k_1/\varphi_1`, :mod:`~exca_funnel_control.control.backstepping`).
 
-The speed and force loops (k2, k3) are not set by this rule: they are the fixed numbers of
-:class:`~exca_funnel_control.control.backstepping.BacksteppingGains`, chosen on the
-training plants and checked by the margin study of docs/campaign.md.
+3. the speed loop (step 2) is held by the loop's delay. A speed loop around the force loop
+   is near an integrator at its crossover :math:`\omega_{2,j} = k_{2,j}/\varphi_{2,j}`, and a
+   delay :math:`T_d` costs it :math:`\omega_{2,j} T_d` rad of phase there; each joint may
+   spend :data:`SPEED_LOOP_DELAY_PHASE` of it, :math:`\omega_{2,j} = \theta_j / T_d`, with
+
+   .. math::
+
+       T_d = \tfrac{1}{2} T_c + T_b + L_{max} + \tau_{v,max}
+
+   (:func:`loop_delay`): half the control period (its zero-order hold), a bridge's period
+   (its sample up to one period old, its command held to its next tick), the longest sensor
+   latency and the slowest spool (a first-order lag, or :math:`2\zeta/\omega_n` of a
+   second-order spool), all from the :class:`Envelope`.
+
+The phase budgets :math:`\theta_j` and the force loops (k3) are not derived: they were
+chosen on the training plants of ``exca_eval campaign --set train`` (docs/campaign.md,
+"margin"): the boom, whose speed loop moves the largest inertia through the slowest force
+path, takes the least. The force loops are the fixed numbers of
+:class:`~exca_funnel_control.control.backstepping.BacksteppingGains`; on the training
+plants a third faster or slower both left the funnel more often.
 """
 from __future__ import annotations
 
@@ -53,6 +70,9 @@ FloatArray = NDArray[np.float64]
 POSITION_LOOP_FRACTION = 1.0 / 3.0
 #: ... and to this fraction of its own joint's speed loop
 CASCADE_FRACTION = 1.0 / 1.5
+#: phase (rad) each joint's speed loop may lose to the loop's delay at its crossover (boom,
+#: arm, bucket): 15, 36 and 50 deg, chosen on the training plants (module docstring)
+SPEED_LOOP_DELAY_PHASE = (0.26, 0.62, 0.88)
 
 
 @dataclass(frozen=True)
@@ -71,12 +91,26 @@ class Envelope:
     #: drop the cap term where the load can overrun an extension (False: the machine's
     #: valve is known not to let it cavitate, e.g. a measured 2:1 spool)
     cavitation: bool = True
+    #: the controller's period (s): the node's 100 Hz
+    control_period_s: float = 0.010
+    #: a bridge's period (s): a 100 Hz dSPACE/ROS bridge samples and commands on its own
+    #: clock (0: the controller reads and writes the machine directly)
+    bridge_period_s: float = 0.010
+    #: the longest sensor latency (s): the campaign's 0-20 ms
+    latency_max_s: float = 0.020
+    #: the slowest spool's lag (s): a second-order spool at 8 Hz and zeta 0.7 (2 zeta /
+    #: omega_n = 28 ms), the slowest of the campaign; its first-order spools reach 25 ms
+    spool_lag_max_s: float = 0.028
 
     def __post_init__(self) -> None:
-        for name in ('beta_scale_min', 'mass_scale_max'):
+        for name in ('beta_scale_min', 'mass_scale_max', 'control_period_s'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f'Envelope.{name} = {v!r}: must be finite and > 0')
+        for name in ('bridge_period_s', 'latency_max_s', 'spool_lag_max_s'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'Envelope.{name} = {v!r}: must be finite and >= 0')
         if not (math.isfinite(self.payload_max_kg) and self.payload_max_kg >= 0.0):
             raise ValueError(f'Envelope.payload_max_kg = {self.payload_max_kg!r}: must be '
                              'finite and >= 0')
@@ -140,6 +174,24 @@ def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatA
     finally:
         rigid.set_payload(0.0)
     return w_min
+
+
+def loop_delay(envelope: Envelope = Envelope()) -> float:
+    """Return the loop's delay :math:`T_d` (s) of the module docstring's step 3."""
+    return (0.5 * envelope.control_period_s + envelope.bridge_period_s
+            + envelope.latency_max_s + envelope.spool_lag_max_s)
+
+
+def speed_loop_gains(phi_2: tuple[float, ...], envelope: Envelope = Envelope()
+                     ) -> tuple[float, float, float]:
+    r"""k2 (rad/s^2) of C1/C2 by step 3 of the rule, rounded to 0.01 rad/s^2.
+
+    ``phi_2``: the final width of the e2 funnel (rad/s), per joint (the loop gain near zero
+    error is :math:`k_2/\varphi_2`).
+    """
+    t_d = loop_delay(envelope)
+    return tuple(round(SPEED_LOOP_DELAY_PHASE[j] / t_d * phi_2[j], 2)
+                 for j in range(3))  # type: ignore[return-value]
 
 
 def position_loop_gains(machine: Machine, rigid: RigidBodyModel, phi_1: tuple[float, ...],

@@ -90,7 +90,9 @@ def _one_of(name: str, value: str, allowed: Sequence[str]) -> str:
 def declare_controller_parameters(node: Node) -> ControllerParameters:
     """Declare every parameter of ``node`` and check the rules that need no file.
 
-    Cheap: loading the files is configure's work (:func:`check_mapping` too).
+    Cheap: loading the files is configure's work (:func:`check_mapping` too), except that
+    with a ``machine_file`` the gains' defaults come from the gain rule for it
+    (:func:`machine_gains`, about 0.1 s).
 
     Raises
     ------
@@ -166,7 +168,8 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
         's', min=0.0, max=60.0)
     gains = declare_dataclass_parameters(
         node, GAINS_PREFIX, gains_class(kind),
-        defaults=default_gains(kind, commissioned=measured_deadband >= 0.0), fixed=FIXED_GAINS)
+        defaults=machine_gains(kind, measured_deadband >= 0.0, machine_file, urdf_file),
+        fixed=FIXED_GAINS)
     monitor = declare_dataclass_parameters(node, MONITOR_PREFIX, MonitorSettings,
                                            force_read_only=True)
     return ControllerParameters(
@@ -228,6 +231,22 @@ class MachineFiles:
     rigid: RigidBodyModel
     machine_path: str
     urdf_path: str
+
+
+def machine_gains(kind: str, commissioned: bool, machine_file: str, urdf_file: str) -> Any:
+    """Return the defaults of ``gains.*``: for C1 and C2 the rule's k1, k2 for ``machine_file``.
+
+    With no machine file, the packaged machine's (the dataclass defaults). A machine file
+    or URDF that does not load gives the packaged defaults here; configure then refuses it,
+    naming the file.
+    """
+    if not machine_file or kind not in ('C1', 'C2'):
+        return default_gains(kind, commissioned=commissioned)
+    try:
+        machine, rigid = load_machine(machine_file), RigidBodyModel(urdf_file or None)
+    except (OSError, ValueError, RuntimeError):
+        return default_gains(kind, commissioned=commissioned)
+    return default_gains(kind, commissioned=commissioned, machine=machine, rigid=rigid)
 
 
 def load_files(p: ControllerParameters) -> MachineFiles:

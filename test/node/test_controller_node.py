@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from exca_funnel_control.control.factory import COMMISSIONED_GAINS, default_gains  # noqa: E402
-from exca_funnel_control.model.params import JOINT_NAMES  # noqa: E402
+from exca_funnel_control.model.params import JOINT_NAMES, load_machine  # noqa: E402
 from exca_funnel_control.model.resources import config_path  # noqa: E402
 from exca_funnel_control.model.types import ControllerInput, ControlOutput, FunnelBreach, Reference  # noqa: E402
 from exca_funnel_control.reference.trajectory import WaypointTrajectory  # noqa: E402
@@ -550,6 +550,25 @@ def test_bad_parameter_is_refused_naming_it(ros_context: Any, overrides: dict[st
         with pytest.raises(InvalidHandle):
             with node.handle:
                 pass
+
+
+def test_a_machine_file_gives_the_gain_rules_k1_and_k2_and_a_set_gain_wins(
+        ros_context: Any, tmp_path: Any) -> None:
+    """gains.k1 and gains.k2 default to the rule's for the machine file, not the packaged's."""
+    text = config_path('excavator.yaml').read_text()
+    assert 'beta_e_Pa: 7.0e+8' in text
+    soft = tmp_path / 'soft.yaml'
+    soft.write_text(text.replace('beta_e_Pa: 7.0e+8', 'beta_e_Pa: 2.1e+8'))   # 0.3 x the oil
+    rule = default_gains('C1', machine=load_machine(str(soft)))
+    assert rule.k1 != default_gains('C1').k1
+    for overrides, k1 in (({}, rule.k1), ({'gains.k1': [0.1, 0.1, 0.1]}, (0.1, 0.1, 0.1))):
+        node = FunnelControllerNode(context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {'machine_file': str(soft), **overrides}.items()])
+        try:
+            assert tuple(node.get_parameter('gains.k1').value) == pytest.approx(k1)
+            assert tuple(node.get_parameter('gains.k2').value) == pytest.approx(rule.k2)
+        finally:
+            node.destroy_node()
 
 
 def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_clock(

@@ -32,7 +32,9 @@ def lyapunov_trace(scenario: str) -> tuple[np.ndarray, np.ndarray]:
     plant = ExcavatorPlant(deviation=PLANT_DEVIATION, scenario=make_scenario(scenario))
     sensors = Sensors(plant.kin, SensorSettings(noise=False), np.random.default_rng(0))
     c = make_controller('C1')
-    trace = run_closed_loop(c, plant, sensors, ref.sample, 8.0, plant.equilibrium(ref.q_start),
+    # 7 s: the step at 3 s and 4 s after it, before the return stroke's acceleration (from
+    # 7.3 s), whose V is the motion's, not the disturbance's
+    trace = run_closed_loop(c, plant, sensors, ref.sample, 7.0, plant.equilibrium(ref.q_start),
                             record=('z1', 'z2', 'z3', 'F1_C1'))
     c2, c3 = (np.array(c) for c in lyapunov_weights(c.gains))
     z1, z2, z3 = (trace.array(k) for k in ('z1', 'z2', 'z3'))
@@ -43,15 +45,16 @@ def lyapunov_trace(scenario: str) -> tuple[np.ndarray, np.ndarray]:
 def test_v_returns_after_the_step_disturbance() -> None:
     """The step at t = 3 s raises V above the undisturbed run's V at the same instants.
 
-    The motion itself dominates V, through the force-error term c3 z3^2; within 1.5 s the excess
-    has fallen below a fifth of its peak.
+    The motion itself dominates V, through the force-error term c3 z3^2; within 2 s the excess
+    has fallen below a fifth of its peak (the speed loops are 4-14 1/s: docs/model.md, "The
+    gain rule").
     """
     t, V = lyapunov_trace('step')
     _, V_nominal = lyapunov_trace('nominal')
     excess = V - V_nominal
     peak = excess[(t >= 3.0) & (t < 3.5)].max()
     assert peak > 0.0
-    assert excess[(t >= 4.5) & (t < 6.0)].max() < 0.2 * peak
+    assert excess[(t >= 5.0) & (t < 6.0)].max() < 0.2 * peak
 
 
 def test_v_comes_back_below_its_bound() -> None:
@@ -60,12 +63,11 @@ def test_v_comes_back_below_its_bound() -> None:
     In the disturbed run V never stays above B for more than 1 s, and ten steps after a step with V
     > B it is lower in most cases.
 
-    The proof's claim is stronger, that V falls at every instant above the bound. Measured
-    here it falls in 49 % of them with the default gains (83 % with the earlier, stiffer
-    boom loops of 10/16 1/s, which went unstable on soft-oil, heavy-payload plants of the
-    campaign): the discrete law, the spool lag and the reference's acceleration phases are
-    not in the proof (docs/model.md). The 40 % below guards the measured figure, with
-    margin; the hard check is that an excursion above the bound ends within 1 s.
+    The proof's claim is stronger, that V falls at every instant above the bound. With the
+    default gains the step pushes V above the bound for 3 control steps, and V falls in all
+    of them; the discrete law, the spool lag and the reference's acceleration phases are not
+    in the proof (docs/model.md), so the check asks for 40 %. The hard check is that an
+    excursion above the bound ends within 1 s.
     """
     _, V_nominal = lyapunov_trace('nominal')
     t, V = lyapunov_trace('step')

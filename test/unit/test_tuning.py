@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The gain rule (control/tuning.py): hydraulic frequencies and the k1 it sets."""
+"""The gain rule (control/tuning.py): frequencies, loop delay, and the k1, k2 they set."""
 from __future__ import annotations
 
 import dataclasses
@@ -18,9 +18,12 @@ from exca_funnel_control.control.tuning import (
     CASCADE_FRACTION,
     Envelope,
     hydraulic_frequencies,
+    loop_delay,
     overrun_joints,
     POSITION_LOOP_FRACTION,
     position_loop_gains,
+    SPEED_LOOP_DELAY_PHASE,
+    speed_loop_gains,
     work_poses,
 )
 from exca_funnel_control.model.dynamics import RigidBodyModel
@@ -99,10 +102,11 @@ def test_the_default_k1_is_the_rule_for_the_packaged_machine(machine, rigid) -> 
 def test_make_controller_applies_the_rule_to_another_machine(machine) -> None:
     """A machine file with softer oil gets a softer position loop; an explicit k1 wins.
 
-    Boom and arm, below their speed-loop caps.
+    Boom and arm: at 0.3 x the oil their third of the hydraulic frequency falls below their
+    speed-loop caps.
     """
     soft = dataclasses.replace(machine, hydraulics=dataclasses.replace(
-        machine.hydraulics, beta_e_Pa=0.5 * machine.hydraulics.beta_e_Pa))
+        machine.hydraulics, beta_e_Pa=0.3 * machine.hydraulics.beta_e_Pa))
     k_soft = make_controller('C1', machine=soft).gains.k1
     k_nom = make_controller('C1', machine=machine).gains.k1
     assert k_soft[0] < k_nom[0] and k_soft[1] < k_nom[1]
@@ -123,3 +127,41 @@ def test_commissioned_gains_use_the_narrower_envelope(machine, rigid) -> None:
 def test_an_envelope_out_of_range_is_refused(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         Envelope(**{field: value})
+
+
+def test_the_loop_delay_adds_half_a_period_the_bridge_the_latency_and_the_spool() -> None:
+    env = Envelope(control_period_s=0.01, bridge_period_s=0.01, latency_max_s=0.02,
+                   spool_lag_max_s=0.028)
+    assert loop_delay(env) == pytest.approx(0.005 + 0.01 + 0.02 + 0.028, abs=1e-15)
+    assert loop_delay(dataclasses.replace(env, bridge_period_s=0.0, latency_max_s=0.0)
+                      ) == pytest.approx(0.033, abs=1e-15)
+    with pytest.raises(ValueError, match='latency_max_s'):
+        Envelope(latency_max_s=-0.001)
+
+
+def test_the_default_k2_spends_each_joints_phase_budget_on_the_envelopes_delay() -> None:
+    """One source for k2: BacksteppingGains' default is the rule's, omega2 T_d = theta."""
+    g = BacksteppingGains()
+    assert speed_loop_gains(g.phi_2) == g.k2
+    t_d = loop_delay(Envelope())
+    for j in range(3):
+        assert g.k2[j] / g.phi_2[j] * t_d == pytest.approx(SPEED_LOOP_DELAY_PHASE[j], abs=2e-4)
+
+
+def test_a_longer_delay_slows_the_speed_loops_and_then_the_position_loops(machine, rigid) -> None:
+    g = BacksteppingGains()
+    slow = Envelope(latency_max_s=0.060)            # 103 ms of loop delay instead of 63
+    k2 = speed_loop_gains(g.phi_2, slow)
+    for j in range(3):
+        assert k2[j] == pytest.approx(g.k2[j] * loop_delay() / loop_delay(slow), abs=0.01)
+    k1 = position_loop_gains(machine, rigid, g.phi_1,
+                             tuple(k / p for k, p in zip(k2, g.phi_2)), slow)
+    assert k1[0] < g.k1[0] and k1[2] < g.k1[2]      # boom and bucket: held by the cascade
+    assert k1[1] == g.k1[1]                         # the arm: by its hydraulic frequency
+
+
+def test_an_explicit_k2_is_kept_and_k1_follows_it(machine) -> None:
+    c = make_controller('C1', machine=machine, gains_overrides={'k2': (2.0, 14.76, 41.9)})
+    assert c.gains.k2 == (2.0, 14.76, 41.9)
+    assert c.gains.k1[0] == pytest.approx(2.0 / 1.0 * CASCADE_FRACTION * 0.06, abs=0.005)
+    assert c.gains.k1[1:] == BacksteppingGains().k1[1:]
