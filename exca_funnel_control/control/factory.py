@@ -79,7 +79,8 @@ def default_gains(kind: str, commissioned: bool = False, machine: Machine | None
     base = dict(COMMISSIONED_GAINS.get(kind, {})) if commissioned else {}
     if kind in ('C1', 'C2') and (commissioned or machine is not None):
         envelope = COMMISSIONED_ENVELOPE if commissioned else Envelope()
-        g = BacksteppingGains.for_variant(kind, **{**base, **overrides})
+        given = {k: v for k, v in {**base, **overrides}.items() if k != 'variant'}
+        g = BacksteppingGains.for_variant(kind, **given)
         if 'k2' not in overrides:
             base['k2'] = speed_loop_gains(g.phi_2, envelope)
             g = dataclasses.replace(g, k2=base['k2'])

@@ -42,6 +42,7 @@ from __future__ import annotations
 from collections.abc import Callable
 import dataclasses
 import functools
+import gc
 import sys
 import threading
 import time
@@ -171,9 +172,11 @@ class FunnelControllerNode(LifecycleNode):
     """
 
     def __init__(self, *, controller_factory: ControllerFactory | None = None,
-                 **node_kwargs: Any) -> None:
+                 freeze_gc: bool = False, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self._factory = controller_factory or make_controller
+        # the executable's process only (main): a frozen heap is process-wide
+        self._freeze_gc = freeze_gc
         self._transition_error: str | None = None
         try:
             self._declare_parameters()
@@ -293,6 +296,8 @@ class FunnelControllerNode(LifecycleNode):
                                    '/clock with newer samples (use trigger timer)')
         self._sup.configure()
         self.get_logger().info(configured_message(self._params, files, self._use_sim_time()))
+        if self._freeze_gc:
+            self._freeze_heap()
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
 
@@ -372,7 +377,23 @@ class FunnelControllerNode(LifecycleNode):
         self._status.lifecycle('unconfigured: cleaned up (call configure)')
         return TransitionCallbackReturn.SUCCESS
 
+    def _freeze_heap(self) -> None:
+        """Collect once and move every object alive now out of the collector's reach.
+
+        The heap after configure (numba, Pinocchio, rclpy: about 130,000 objects) made
+        each full collection take about 0.1 s, with the GIL held: eleven control periods,
+        and the e-stop's thread waiting too. Frozen (``gc.freeze``), they are never
+        scanned again, and a full collection of what is allocated later takes
+        microseconds (docs/ros_interface.md, "Threads").
+        """
+        gc.collect()
+        gc.freeze()
+        self.get_logger().info(f'garbage collector: {gc.get_freeze_count()} objects frozen '
+                               'after configure')
+
     def _release(self) -> None:
+        if self._freeze_gc:
+            gc.unfreeze()       # configure freezes again
         for sub in self._inputs:
             self.destroy_subscription(sub)
         self._inputs = []
@@ -796,7 +817,8 @@ class FunnelControllerNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run exca_funnel_control funnel_controller``."""
-    return run_node(lambda context: FunnelControllerNode(context=context), NODE_NAME, args)
+    return run_node(lambda context: FunnelControllerNode(context=context, freeze_gc=True),
+                    NODE_NAME, args)
 
 
 if __name__ == '__main__':

@@ -695,3 +695,28 @@ def test_diagnostics_are_named_by_node_and_task_with_the_hardware_id(ros_context
         executor.shutdown()
         peer.destroy_node()
         node.destroy_node()
+
+
+def test_the_executables_node_freezes_its_heap_at_configure_and_thaws_it_at_cleanup(
+        ros_context: Any) -> None:
+    """freeze_gc (main's): after configure no object alive then is scanned by a collection."""
+    import gc
+    assert gc.get_freeze_count() == 0
+    node = FunnelControllerNode(context=ros_context, freeze_gc=True)
+    try:
+        assert gc.get_freeze_count() == 0                  # unconfigured: nothing frozen
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        frozen = gc.get_freeze_count()
+        assert frozen > 10_000                             # the configured process's heap
+        assert gc.get_freeze_count() == frozen
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert gc.get_freeze_count() == 0
+    finally:
+        gc.unfreeze()
+        node.destroy_node()
+    plain = FunnelControllerNode(context=ros_context)     # in-process nodes do not freeze
+    try:
+        assert plain.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert gc.get_freeze_count() == 0
+    finally:
+        plain.destroy_node()
