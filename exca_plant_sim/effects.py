@@ -25,7 +25,7 @@ each edge flow then limited to :math:`|Q| \le Q_{max}` (the valve's rated flow).
 :math:`r_g` is ``rod_edge_ratio`` (None: the machine file's), :math:`d_e = d\,s_i (1 +
 a_i)`, :math:`d_r = d\,s_i (1 - a_i)` with d the plant's deadband (machine or
 ``PlantDeviation.deadband_V``), :math:`s_i` = ``deadband_scale``, :math:`a_i` =
-``deadband_asymmetry``. The square roots are guarded as in
+``deadband_asymmetry``. The square roots are guarded by
 :func:`~exca_funnel_control.model.hydraulics.orifice_root`.
 
 Spool: first order :math:`\tau \dot x_v = u - x_v` (exact under a held command), or
@@ -103,7 +103,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.model.hydraulics import DP_LINEAR_PA
+from exca_funnel_control.model.hydraulics import orifice_root
 
 FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -267,22 +267,6 @@ def _check(ok: bool, name: str, value: Any, rule: str) -> None:
 
 # ------------------------------------------------------------------------ laws
 
-_SQRT_DP_LIN = math.sqrt(DP_LINEAR_PA)
-_D_LIN = 1.0 / _SQRT_DP_LIN
-
-
-def _root(dp: float) -> tuple[float, float]:
-    """:func:`~exca_funnel_control.model.hydraulics.orifice_root` (the same guarded root)."""
-    if dp >= DP_LINEAR_PA:
-        if dp < math.inf:
-            r = math.sqrt(dp)
-            return r, 0.5 / r
-        return 0.0, 0.0
-    if dp > 0.0:
-        return dp / _SQRT_DP_LIN, _D_LIN
-    return 0.0, 0.0
-
-
 def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
                      g_pa: float, g_bt: float, g_at: float, g_pb: float,
                      d_ext: float, d_ret: float, q_max: float
@@ -312,8 +296,8 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
     """
     if xv > d_ext:
         xe = xv - d_ext
-        ra, da = _root(ps - p1)
-        rb, db = _root(p2 - pr)
+        ra, da = orifice_root(ps - p1)
+        rb, db = orifice_root(p2 - pr)
         q1, dq1, dqs = g_pa * xe * ra, -g_pa * xe * da, g_pa * xe * da
         q2, dq2 = g_bt * xe * rb, g_bt * xe * db
         if q_max > 0.0:
@@ -324,8 +308,8 @@ def valve_flows_asym(xv: float, p1: float, p2: float, ps: float, pr: float,
         return q1, q2, dq1, dq2, q1, dqs
     if xv < -d_ret:
         xe = xv + d_ret
-        ra, da = _root(p1 - pr)
-        rb, db = _root(ps - p2)
+        ra, da = orifice_root(p1 - pr)
+        rb, db = orifice_root(ps - p2)
         q1, dq1 = g_at * xe * ra, g_at * xe * da
         q2, dq2, dqs = g_pb * xe * rb, -g_pb * xe * db, -g_pb * xe * db
         if q_max > 0.0:

@@ -16,9 +16,12 @@ docstring and of :meth:`~exca_plant_sim.plant.ExcavatorPlant._reference_step`; t
 are written out here as small functions, the ones of
 :mod:`exca_funnel_control.model.hydraulics` and :mod:`exca_plant_sim.effects` with the
 same operations in the same order, so that the compiled plant gives the numbers of the
-plain one.
+plain one. The guarded root is the model's own
+(:func:`exca_funnel_control.model.jit.orifice_root`, ``model.hydraulics.orifice_root``
+compiled).
 
-Every function is ``numba.njit(cache=True)`` (:func:`compiled`): compiled on first use,
+Every function is ``numba.njit(cache=True)``
+(:func:`exca_funnel_control.model.jit.compiled`): compiled on first use,
 the machine code kept in numba's cache: ``NUMBA_CACHE_DIR`` if set, else ``__pycache__``
 beside this file where that is writable, else the user's cache folder
 (``~/.cache/numba``); the cache is keyed by the source's content, so an edit recompiles. With
@@ -47,15 +50,11 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, TypeVar
-import warnings
 
-from numba import njit
 import numpy as np
 
-from exca_funnel_control.model.hydraulics import DP_LINEAR_PA, K_MAKEUP, K_RELIEF
-
-F = TypeVar('F', bound=Callable[..., Any])
+from exca_funnel_control.model.hydraulics import K_MAKEUP, K_RELIEF
+from exca_funnel_control.model.jit import compiled, orifice_root
 
 # ------------------------------------------------------------------ layouts
 IO_U, IO_DECAY, IO_TAU_D, IO_TAU, IO_LEN, IO_ARM = range(6)
@@ -79,45 +78,8 @@ N_EG = 13
 P_ATM_PA = 101325.0
 P_ABS_MIN_PA = 1.0e3
 
-_SQRT_DP_LIN = math.sqrt(DP_LINEAR_PA)
-_D_LIN = 1.0 / _SQRT_DP_LIN
-
-
-_NO_CACHE: list[str] = []
-
-
-def compiled(func: F) -> F:
-    """``numba.njit(cache=True)(func)``.
-
-    Without a cache where numba finds no writable folder for one (a read-only package, no writable
-    home, no ``NUMBA_CACHE_DIR``): numba would refuse to import the module, here each process
-    compiles (a warning says so).
-    """
-    try:
-        return njit(cache=True)(func)
-    except RuntimeError as exc:          # numba: "cannot cache function ...: no locator"
-        if not _NO_CACHE:
-            _NO_CACHE.append(str(exc))
-            warnings.warn(f'exca_plant_sim.kernels: no numba cache ({exc}); every process '
-                          'compiles the plant kernels: set NUMBA_CACHE_DIR to a writable '
-                          'folder', RuntimeWarning, stacklevel=2)
-        return njit(func)
-
 
 # ------------------------------------------------------------------ laws
-@compiled
-def orifice_root(dp: float) -> tuple[float, float]:
-    """Guarded sqrt(dp) and its derivative (model.hydraulics.orifice_root)."""
-    if dp >= DP_LINEAR_PA:
-        if dp < math.inf:
-            r = math.sqrt(dp)
-            return r, 0.5 / r
-        return 0.0, 0.0
-    if dp > 0.0:
-        return dp / _SQRT_DP_LIN, _D_LIN
-    return 0.0, 0.0
-
-
 @compiled
 def pressure_update(p: float, h: float, f: float, dfdp: float, c: float, p_tank: float,
                     p_relief: float, floor: float) -> float:

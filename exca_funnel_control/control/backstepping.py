@@ -86,12 +86,12 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.control.common import C1_F1, check_inputs
 from exca_funnel_control.control.funnel import bound1, bound_row, Funnel, transform1
-from exca_funnel_control.control.jit import compiled
 from exca_funnel_control.control.nominal import NominalModel, NominalTerms
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.control.rbf import RBFNetworks
 from exca_funnel_control.model.dynamics import ModelInputError
 from exca_funnel_control.model.hydraulics import deadband_inverse
+from exca_funnel_control.model.jit import compiled
 from exca_funnel_control.model.types import (
     ControllerInput,
     ControlOutput,

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.control.jit import compiled
+from exca_funnel_control.model.jit import compiled
 
 FloatArray = NDArray[np.float64]
 

@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.control.jit import compiled
+from exca_funnel_control.model.jit import compiled
 
 FloatArray = NDArray[np.float64]
 

@@ -2,6 +2,6 @@
 """The machine model: what the excavator is.
 
 Parameters, kinematics, rigid-body dynamics (Pinocchio), hydraulics, the package's
-files, and the values every layer exchanges (:mod:`.types`). Imports nothing else of
-the package.
+files, the values every layer exchanges (:mod:`.types`), and the one numba compiler of
+the controllers and the plant (:mod:`.jit`). Imports nothing else of the package.
 """
