@@ -23,7 +23,10 @@ need (its callbacks driven by hand, its core controller's learned state).
 of threads and of processes). :class:`SimClockDriver` is the part that drives any node on
 a simulated clock;
 :func:`status_source` tells which node and task a /diagnostics status is from.
+:class:`ProportionalDouble` stands in for the core controller (a ``controller_factory``
+that returns it), so that a test sees the node's rules and not a control law's.
 """
+from exca_funnel_control.testing.doubles import ProportionalDouble
 from exca_funnel_control.testing.harness import (
     change_state,
     CommandRecorder,
@@ -44,5 +47,5 @@ def status_source(name: str) -> tuple[str, str]:
     return split(name)
 
 
-__all__ = ['CommandRecorder', 'ControllerHarness', 'ControllerProbe', 'SimClockDriver',
-           'change_state', 'private_context', 'status_source']
+__all__ = ['CommandRecorder', 'ControllerHarness', 'ControllerProbe', 'ProportionalDouble',
+           'SimClockDriver', 'change_state', 'private_context', 'status_source']

@@ -4,9 +4,10 @@
 Each finding of the issue (a safety review's attack on the node) has a test named after
 it. The node runs in-process on simulated time (exca_funnel_control.testing.harness: a
 peer node publishes the inputs, the attack and /clock, and records /valve_voltages,
-/diagnostics and /rosout), with a proportional double of the core controller, so a
-fault comes only where the attack makes one (the hold would otherwise breach a funnel
-with no plant behind it); finding 7a runs the real C1.
+/diagnostics and /rosout), with a proportional double of the core controller
+(exca_funnel_control.testing.doubles), so a fault comes only where the attack makes one
+(the hold would otherwise breach a funnel with no plant behind it); finding 7a runs the
+real C1.
 
 Derandomized and counted, in the style of test_fuzz_subscriptions.py: every test draws its variants
 (stamps, jump sizes, bad samples, pressures) from ``numpy.random.default_rng`` with a
@@ -27,45 +28,19 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from exca_funnel_control.model.types import ControllerInput, ControlOutput, FunnelBreach, Reference  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
     joint_trajectory_msg,
     Level,
 )
+from exca_funnel_control.testing import ProportionalDouble  # noqa: E402
 from exca_funnel_control.testing.harness import ControllerHarness, private_context, Q0  # noqa: E402
 
 SCALE = max(1, int(os.environ.get('EXCA_ADVERSARIAL_SCALE', '1')))
 #: variants tried per test, printed at the end of the module
 VARIANTS: collections.Counter[str] = collections.Counter()
 Q_LOWER, Q_UPPER = np.array([-0.4, -2.8, -3.2]), np.array([1.2, -0.4, 0.6])   # rad
-
-
-class Double:
-    """u = -kp e1 (V); a funnel breach only beyond ``bound`` (rad), i.e. never here."""
-
-    name = 'double'
-
-    def __init__(self, kp: float = 10.0, bound: float = 10.0) -> None:
-        self.kp, self.bound = kp, bound
-        self.references: list[Reference] = []
-
-    def reset(self) -> None:
-        pass
-
-    def restart_funnel(self, t: float) -> None:
-        pass
-
-    def step(self, t: float, dt: float, measurement: ControllerInput,
-             reference: Reference) -> ControlOutput:
-        self.references.append(reference)
-        e1 = measurement.q - reference.q
-        breach = None
-        if np.any(np.abs(e1) >= self.bound):
-            j = int(np.argmax(np.abs(e1)))
-            breach = FunnelBreach(1, j, float(e1[j]), self.bound)
-        return ControlOutput(u=np.clip(-self.kp * e1, -10.0, 10.0), signals={}, breach=breach)
 
 
 @pytest.fixture(scope='module')
@@ -97,7 +72,8 @@ def node(context: Any, request: pytest.FixtureRequest,
         while made:
             made.pop().close()
         VARIANTS[name] += 1
-        b = Bench(context, overrides, None if real else Double())
+        b = Bench(context, overrides,
+                  None if real else ProportionalDouble(bound=10.0, signals=False))
         made.append(b)
         return b
     yield make
@@ -110,7 +86,7 @@ class Bench(ControllerHarness):
     """The harness plus the attacks' own messages and the verdicts the tests read."""
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None,
-                 double: Double | None) -> None:
+                 double: ProportionalDouble | None) -> None:
         self.double = double
         super().__init__(context, overrides,
                          controller_factory=None if double is None else self._factory)

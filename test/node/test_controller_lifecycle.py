@@ -36,7 +36,6 @@ from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 
 from exca_funnel_control.model.params import JOINT_NAMES  # noqa: E402
 from exca_funnel_control.model.resources import config_path  # noqa: E402
-from exca_funnel_control.model.types import ControllerInput, ControlOutput  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     ESTOP_QOS,
     float_array_msg,
@@ -49,31 +48,21 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     status_source,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
-from exca_funnel_control.testing import CommandRecorder, ControllerHarness, ControllerProbe  # noqa: E402
+from exca_funnel_control.testing import (  # noqa: E402
+    CommandRecorder,
+    ControllerHarness,
+    ControllerProbe,
+    ProportionalDouble,
+)
 from exca_funnel_control.testing.harness import DT, Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
 P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold Q0
 
 
-class Double:
-    """u = -kp (q - q_ref), never a breach: a command that shows what the node does."""
-
-    name = 'double'
-
-    def __init__(self) -> None:
-        self.resets = 0
-
-    def reset(self) -> None:
-        self.resets += 1
-
-    def restart_funnel(self, t: float) -> None:
-        pass
-
-    def step(self, t: float, dt: float, m: ControllerInput, ref: Any) -> ControlOutput:
-        e1 = m.q - ref.q
-        return ControlOutput(u=np.clip(-10.0 * e1, -10.0, 10.0),
-                             signals={'e1': e1, 'F1': np.full(3, 1.0)})
+def make_double(*args: Any, **kwargs: Any) -> ProportionalDouble:
+    """Give the core controller's double: u = -10 (q - q_ref) V, never a breach, F1 = 1 rad."""
+    return ProportionalDouble(f1=1.0)
 
 
 @pytest.fixture
@@ -82,7 +71,7 @@ def harness(ros_context: Any) -> Iterator[Callable[..., ControllerHarness]]:
 
     def make(overrides: dict[str, Any] | None = None, double: bool = True,
              **kwargs: Any) -> ControllerHarness:
-        h = ControllerHarness(ros_context, overrides, (lambda *a, **k: Double()) if double
+        h = ControllerHarness(ros_context, overrides, make_double if double
                               else None, pressures=P0, **kwargs)
         made.append(h)
         return h
@@ -394,7 +383,7 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
     presses; the median and the worst latency are asserted.
     """
     node = FunnelControllerNode(
-        context=ros_context, controller_factory=lambda *a, **k: Double(),
+        context=ros_context, controller_factory=make_double,
         parameter_overrides=[Parameter('use_sim_time', value=True),
                              Parameter('autostart', value=True)])
     busy = threading.Event()
@@ -464,7 +453,7 @@ def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> No
     catch-up command) and the fault is latched.
     """
     node = FunnelControllerNode(
-        context=ros_context, controller_factory=lambda *a, **k: Double(),
+        context=ros_context, controller_factory=make_double,
         parameter_overrides=[Parameter('autostart', value=True),
                              Parameter('stale_timeout', value=0.5)])
     blocked_at: list[float] = []

@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from exca_funnel_control.control.factory import COMMISSIONED_GAINS, default_gains  # noqa: E402
 from exca_funnel_control.model.params import JOINT_NAMES  # noqa: E402
 from exca_funnel_control.model.resources import config_path  # noqa: E402
-from exca_funnel_control.model.types import ControllerInput, ControlOutput, FunnelBreach, Reference  # noqa: E402
+from exca_funnel_control.model.types import Reference  # noqa: E402
 from exca_funnel_control.reference.trajectory import WaypointTrajectory  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
@@ -48,43 +48,12 @@ from exca_funnel_control.ros.controller_node import (  # noqa: E402
     SIGNAL_TOPICS,
 )
 from exca_funnel_control.ros.parameters import FIXED_GAINS  # noqa: E402
-from exca_funnel_control.testing import ControllerHarness, ControllerProbe  # noqa: E402
+from exca_funnel_control.testing import ControllerHarness, ControllerProbe, ProportionalDouble  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
 P0 = ExcavatorPlant().equilibrium(Q0)[6:12]      # Pa, the pressures that hold Q0
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-
-
-class DoubleController:
-    """Proportional law u = -kp e1 that reports a funnel breach once |e1| >= bound."""
-
-    name = 'double'
-
-    def __init__(self, kp: float = 10.0, bound: float = 0.3) -> None:
-        self.kp, self.bound = kp, bound
-        self.resets = 0
-        self.restarts: list[float] = []
-        self.steps: list[tuple[float, float]] = []
-        self.samples: list[float | None] = []       # t_sample of each step's measurement
-
-    def reset(self) -> None:
-        self.resets += 1
-
-    def restart_funnel(self, t: float) -> None:
-        self.restarts.append(t)
-
-    def step(self, t: float, dt: float, measurement: ControllerInput,
-             reference: Reference) -> ControlOutput:
-        self.steps.append((t, dt))
-        self.samples.append(measurement.t_sample)
-        e1 = measurement.q - reference.q
-        breach = None
-        if np.any(np.abs(e1) >= self.bound):
-            j = int(np.argmax(np.abs(e1)))
-            breach = FunnelBreach(1, j, float(e1[j]), self.bound)
-        return ControlOutput(u=np.clip(-self.kp * e1, -10.0, 10.0),
-                             signals={'e1': e1, 'F1': np.full(3, self.bound)}, breach=breach)
 
 
 class Harness(ControllerHarness):
@@ -94,7 +63,7 @@ class Harness(ControllerHarness):
     """
 
     def __init__(self, context: Any, overrides: dict[str, Any] | None = None,
-                 double: DoubleController | None = None) -> None:
+                 double: ProportionalDouble | None = None) -> None:
         self.factory_calls: list[dict[str, Any]] = []
 
         def factory(kind: str, machine: Any, rigid: Any, gains_overrides: Any) -> Any:
@@ -110,7 +79,7 @@ def harness(ros_context: Any) -> Iterator[Callable[..., Harness]]:
     made: list[Harness] = []
 
     def make(overrides: dict[str, Any] | None = None,
-             double: DoubleController | None = None) -> Harness:
+             double: ProportionalDouble | None = None) -> Harness:
         h = Harness(ros_context, overrides, double)
         made.append(h)
         return h
@@ -176,7 +145,7 @@ def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
     after a tick there is no step, and a stream that stops is judged stale by the ticks as in timer
     mode.
     """
-    double = DoubleController()
+    double = ProportionalDouble(bound=0.3)
     h = harness({'trigger': 'samples'}, double=double)
     from rosgraph_msgs.msg import Clock
 
@@ -229,7 +198,7 @@ def test_trajectory_is_interpolated_from_the_running_reference(
     measured position stands still, so the real controllers would breach their funnels: a double
     that never breaches runs here.)
     """
-    double = DoubleController(bound=10.0)
+    double = ProportionalDouble(bound=10.0)
     h = harness(double=double)
     running(h)
     goal = Q0 + np.array([0.1, -0.2, 0.1])
@@ -259,7 +228,7 @@ def test_trajectory_is_interpolated_from_the_running_reference(
 
 def test_new_trajectory_replaces_the_running_one_without_a_jump(
         harness: Callable[..., Harness]) -> None:
-    double = DoubleController(bound=1.0)
+    double = ProportionalDouble(bound=1.0)
     h = harness(double=double)
     running(h)
     h.send(joint_trajectory_msg([2.0], [Q0 + [0.2, -0.3, 0.2]]))
@@ -280,7 +249,7 @@ def test_new_trajectory_replaces_the_running_one_without_a_jump(
 
 def test_invalid_trajectories_are_rejected_and_the_running_one_goes_on(
         harness: Callable[..., Harness]) -> None:
-    h = harness(double=DoubleController(bound=10.0))
+    h = harness(double=ProportionalDouble(bound=10.0))
     running(h)
     goal = Q0 + np.array([0.1, -0.1, 0.1])
     t0 = h.t
@@ -340,7 +309,7 @@ INVALID_INPUTS = {
 @pytest.mark.parametrize('reason', list(INVALID_INPUTS))
 def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Harness],
                                                       reason: str) -> None:
-    h = harness(double=DoubleController())
+    h = harness(double=ProportionalDouble(bound=0.3))
     running(h)
     h.q = Q0 + 0.05                          # a position error: the double commands != 0
     h.tick(2)
@@ -360,7 +329,7 @@ def test_invalid_input_fails_safe_at_once_and_latches(harness: Callable[..., Har
 @pytest.mark.parametrize('silent', ['/joint_states', '/cylinder_pressures'])
 def test_stale_input_fails_safe_logs_once_and_resumes_on_reset_not_on_a_trajectory(
         harness: Callable[..., Harness], silent: str) -> None:
-    double = DoubleController()
+    double = ProportionalDouble(bound=0.3)
     h = harness(double=double)
     running(h)
     h.q = Q0 + 0.05
@@ -397,7 +366,7 @@ def test_stale_input_fails_safe_logs_once_and_resumes_on_reset_not_on_a_trajecto
 
 def test_funnel_breach_fails_safe_until_reset(harness: Callable[..., Harness]
                                                          ) -> None:
-    h = harness(double=DoubleController(bound=0.3))
+    h = harness(double=ProportionalDouble(bound=0.3))
     running(h)
     for k in range(1, 11):                         # the arm falls at 4 rad/s: |e1| > F1
         h.q = Q0 + [0.0, 0.04 * k, 0.0]            # (a jump in one period is implausible)
@@ -423,7 +392,7 @@ def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[
     recovery by the rule. Before any motion it keeps the node waiting.
     """
     from exca_funnel_control.ros.controller_node import COMMANDERS_CHECK_S
-    h = harness(double=DoubleController())
+    h = harness(double=ProportionalDouble(bound=0.3))
     early = h.peer.create_publisher(Float64MultiArray, '/valve_voltages', 10)
     h.spin_until(lambda: h.peer.count_publishers('/valve_voltages') == 2)
     h.tick(3)
@@ -465,7 +434,7 @@ def test_a_second_valve_commander_fails_safe_until_it_is_gone(harness: Callable[
 
 
 def test_emergency_stop_latches_until_reset(harness: Callable[..., Harness]) -> None:
-    double = DoubleController()
+    double = ProportionalDouble(bound=0.3)
     h = harness(double=double)
     running(h)
     h.q = Q0 + 0.05
@@ -494,7 +463,7 @@ def test_emergency_stop_latches_until_reset(harness: Callable[..., Harness]) -> 
 
 
 def test_reset_is_refused_while_the_inputs_are_stale(harness: Callable[..., Harness]) -> None:
-    h = harness(double=DoubleController())
+    h = harness(double=ProportionalDouble(bound=0.3))
     running(h)
     h.tick(10, joints=False)
     response = h.reset()
@@ -508,7 +477,7 @@ def test_reset_is_refused_while_the_inputs_are_stale(harness: Callable[..., Harn
 
 def test_a_clock_that_jumps_back_fails_safe_until_reset(harness: Callable[..., Harness]
                                                         ) -> None:
-    h = harness(double=DoubleController())
+    h = harness(double=ProportionalDouble(bound=0.3))
     running(h)
     h.t = 50.0                                   # the simulation restarted
     h.pub_clock.publish(Clock(clock=seconds_to_time(h.t)))   # rcl re-arms the timer on it
@@ -565,7 +534,7 @@ def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_c
     import exca_funnel_control.ros.controller_node as cn
     clock = {'t': 0.0}
     monkeypatch.setattr(cn, 'now_seconds', lambda node: clock['t'])
-    double = DoubleController(bound=10.0)
+    double = ProportionalDouble(bound=10.0)
     node = FunnelControllerNode(context=ros_context, controller_factory=lambda *a, **k: double,
                                 parameter_overrides=[Parameter('trigger', value='samples'),
                                                      Parameter('autostart', value=True)])
@@ -647,7 +616,7 @@ def test_parameters_are_declared_with_descriptors(harness: Callable[..., Harness
 
 def test_gains_change_at_run_time_rebuilds_the_controller_or_is_refused(
         harness: Callable[..., Harness]) -> None:
-    h = harness({'controller': 'PID'}, double=DoubleController())
+    h = harness({'controller': 'PID'}, double=ProportionalDouble(bound=0.3))
     running(h)
     bad = h.node.set_parameters([Parameter('gains.kp', value=[1.0, -2.0, 3.0])])[0]
     assert not bad.successful and 'gains.kp' in bad.reason
