@@ -95,7 +95,13 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.evaluation.deadband_id import DeadbandRamp, RampSettings
+from exca_funnel_control.evaluation.deadband_id import (
+    checked_joints,
+    DeadbandRamp,
+    RampSettings,
+    time_went_back,
+    travel_exceeded,
+)
 from exca_funnel_control.model.hydraulics import orifice_root
 from exca_funnel_control.model.kinematics import CylinderKinematics
 from exca_funnel_control.model.params import Machine
@@ -179,12 +185,8 @@ class CommissionSettings:
     ramp: RampSettings = field(default_factory=RampSettings)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'joints', tuple(int(j) for j in self.joints))
+        object.__setattr__(self, 'joints', checked_joints(self))
         object.__setattr__(self, 'levels_V', tuple(float(v) for v in self.levels_V))
-        if not self.joints or any(j not in (0, 1, 2) for j in self.joints) or \
-                len(set(self.joints)) != len(self.joints):
-            raise ValueError(f'CommissionSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), '
-                             '2 (bucket), each at most once')
         if not self.levels_V or not all(math.isfinite(v) and 0.01 <= v <= 2.0
                                         for v in self.levels_V) or \
                 len(set(self.levels_V)) != len(self.levels_V):
@@ -324,8 +326,9 @@ class Commissioning:
             return [0.0, 0.0, 0.0]
         if self.deadband_V is None:
             return self._ramp_step(t, q)
-        if t < self._t_last:
-            self.abort(f'sample time went back from {self._t_last:.6f} to {t:.6f} s')
+        stop = time_went_back(t, self._t_last)
+        if stop is not None:
+            self.abort(stop)
             return [0.0, 0.0, 0.0]
         repeated, self._t_last = t == self._t_last, t
         s = self.settings
@@ -336,11 +339,9 @@ class Commissioning:
             self._retries_left = s.retries * (len(s.levels_V) + 1)   # per joint, all steps
             self._signs = []
         assert self._q_start is not None
-        moved = [abs(a - b) for a, b in zip(q, self._q_start)]
-        if max(moved) > s.travel_limit_rad:
-            k = moved.index(max(moved))
-            self.abort(f'{VALVE_NAMES[k]} moved {math.degrees(moved[k]):.2f} deg from the '
-                       f'start of its steps (limit {math.degrees(s.travel_limit_rad):.2f} deg)')
+        stop = travel_exceeded(q, self._q_start, s.travel_limit_rad, 'the start of its steps')
+        if stop is not None:
+            self.abort(stop)
             return [0.0, 0.0, 0.0]
         if repeated:
             return list(self._u)

@@ -90,12 +90,45 @@ class RampSettings:
     joints: tuple[int, ...] = (0, 1, 2)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'joints', tuple(int(j) for j in self.joints))
-        if not self.joints or any(j not in (0, 1, 2) for j in self.joints) or \
-                len(set(self.joints)) != len(self.joints):
-            raise ValueError(f'RampSettings.joints = {self.joints!r}: 0 (boom), 1 (arm), '
-                             '2 (bucket), each at most once')
+        object.__setattr__(self, 'joints', checked_joints(self))
         validate_fields(self)
+
+
+def checked_joints(settings: Any) -> tuple[int, ...]:
+    """Return ``settings.joints`` as ints, checked: 0 (boom), 1 (arm), 2 (bucket), each once.
+
+    Raises ``ValueError`` naming the settings' class, the field and the rule.
+    """
+    joints = tuple(int(j) for j in settings.joints)
+    if not joints or any(j not in (0, 1, 2) for j in joints) or len(set(joints)) != len(joints):
+        raise ValueError(f'{type(settings).__name__}.joints = {joints!r}: 0 (boom), 1 (arm), '
+                         '2 (bucket), each at most once')
+    return joints
+
+
+def time_went_back(t: float, t_last: float) -> str | None:
+    """Return why a test stops when the sample time ``t`` (s) is before ``t_last`` (s).
+
+    None when ``t`` is not before ``t_last``.
+    """
+    if t < t_last:
+        return f'sample time went back from {t_last:.6f} to {t:.6f} s'
+    return None
+
+
+def travel_exceeded(q: Sequence[float], q_start: Sequence[float], limit_rad: float,
+                    start: str = 'the start') -> str | None:
+    """Return why a test stops when a joint has left ``q_start`` by more than ``limit_rad``.
+
+    ``q``, ``q_start``: the joint angles now and at ``start`` (rad). None while every joint
+    is within the limit.
+    """
+    moved = [abs(a - b) for a, b in zip(q, q_start)]
+    if max(moved) <= limit_rad:
+        return None
+    j = moved.index(max(moved))
+    return (f'{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from {start} '
+            f'(limit {math.degrees(limit_rad):.2f} deg)')
 
 
 @dataclass
@@ -178,8 +211,9 @@ class DeadbandRamp:
         if len(q) != 3 or not all(map(math.isfinite, q)) or not math.isfinite(t):
             self.abort(f'invalid sample at t = {t!r}: {q!r}')
             return [0.0, 0.0, 0.0]
-        if t < self._t_last:
-            self.abort(f'sample time went back from {self._t_last:.6f} to {t:.6f} s')
+        stop = time_went_back(t, self._t_last)
+        if stop is not None:
+            self.abort(stop)
             return [0.0, 0.0, 0.0]
         repeated, self._t_last = t == self._t_last, t
         s = self.settings
@@ -187,11 +221,9 @@ class DeadbandRamp:
             joint, sign = self._plan.pop(0)
             self._test = _Test(joint, sign, t, q)
         tst = self._test
-        moved = [abs(a - b) for a, b in zip(q, tst.q_start)]
-        if max(moved) > s.travel_limit_rad:
-            j = moved.index(max(moved))
-            self.abort(f'{VALVE_NAMES[j]} moved {math.degrees(moved[j]):.2f} deg from the '
-                       f'start (limit {math.degrees(s.travel_limit_rad):.2f} deg)')
+        stop = travel_exceeded(q, tst.q_start, s.travel_limit_rad)
+        if stop is not None:
+            self.abort(stop)
             return [0.0, 0.0, 0.0]
         if repeated:                # the same sample time again: nothing new to learn
             return list(self._u)
