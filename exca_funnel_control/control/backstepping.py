@@ -76,6 +76,7 @@ numbers in 1/s (docs/model.md, "gains").
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 import dataclasses
 from dataclasses import dataclass
 import math
@@ -563,8 +564,9 @@ def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
     return rate, [alpha2_f[j] + f * (alpha2[j] - alpha2_f[j]) for j in range(3)]
 
 
-def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V: float,
-                  u_max_V: float) -> tuple[list[float], list[float], list[float]]:
+def valve_command(h3u: list[float], H3: list[float], deadband_V: Sequence[float],
+                  width_V: float, u_max_V: float
+                  ) -> tuple[list[float], list[float], list[float]]:
     """Return the valve command from step 3's H3 u (kN/s) and H3 (kN/s per V).
 
     Returns (u, u_raw, u_open), V: u_raw = H3 u / H3, the law's output; u, with the smooth
@@ -573,7 +575,8 @@ def valve_command(h3u: list[float], H3: list[float], deadband_V: float, width_V:
     that the next step's force prediction assumes.
     """
     u_raw = [h3u[j] / H3[j] for j in range(3)]
-    u = [min(max(deadband_inverse(v, deadband_V, width_V), -u_max_V), u_max_V) for v in u_raw]
+    u = [min(max(deadband_inverse(v, d, width_V), -u_max_V), u_max_V)
+         for v, d in zip(u_raw, deadband_V)]
     return u, u_raw, [min(max(v, -u_max_V), u_max_V) for v in u_raw]
 
 
@@ -628,7 +631,8 @@ class BacksteppingController:
         self.observer = JointObserver(g.observer_bandwidth)
         self._u_max = m.hydraulics.u_max_V
         self._q_lo, self._q_hi = m.q_lower.tolist(), m.q_upper.tolist()
-        self._deadband = m.hydraulics.deadband_V if g.deadband_compensation else 0.0
+        self._deadband = (list(m.hydraulics.valve_deadbands()) if g.deadband_compensation
+                          else [0.0, 0.0, 0.0])
         self._c1_f1 = C1_F1.params()
         self.reset()
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from exca_funnel_control.control.backstepping import BacksteppingController, BacksteppingGains
 from exca_funnel_control.control.nominal import NominalModel
@@ -108,18 +108,32 @@ def check_deadband(deadband_V: float) -> float:
     return v
 
 
-def with_deadband(machine: Machine, deadband_V: float) -> Machine:
-    """``machine`` with its valves' deadband replaced by ``deadband_V`` (checked)."""
-    return dataclasses.replace(machine, hydraulics=dataclasses.replace(
-        machine.hydraulics, deadband_V=check_deadband(deadband_V)))
+def with_deadband(machine: Machine, deadband_V: float | Sequence[float]) -> Machine:
+    """Return ``machine`` with its valves' deadband replaced by the measured (checked) one.
+
+    ``deadband_V``: one value for every valve, or one per valve (boom, arm, bucket), as the
+    ramp test measures them; then ``hydraulics.deadband_V`` is their mean (for reports)
+    and ``hydraulics.deadband_valves_V`` holds them.
+    """
+    h = machine.hydraulics
+    if isinstance(deadband_V, (int, float)):
+        h = dataclasses.replace(h, deadband_V=check_deadband(deadband_V), deadband_valves_V=None)
+    else:
+        values = tuple(check_deadband(v) for v in deadband_V)
+        if len(values) != 3:
+            raise ValueError(f'measured deadbands {deadband_V!r} V: one per valve (boom, arm, '
+                             'bucket)')
+        h = dataclasses.replace(h, deadband_V=sum(values) / 3.0, deadband_valves_V=values)
+    return dataclasses.replace(machine, hydraulics=h)
 
 
 def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyModel | None = None,
                     gains_overrides: Mapping[str, Any] | None = None,
-                    deadband_V: float | None = None) -> Controller:
+                    deadband_V: float | Sequence[float] | None = None) -> Controller:
     """Return a controller ``kind`` with its nominal model (packaged machine and URDF by default).
 
-    ``deadband_V``: the deadband measured on the machine (V). The controller compensates it
+    ``deadband_V``: the deadband measured on the machine (V), one for every valve or one
+    per valve (:func:`with_deadband`). The controller compensates it
     instead of the machine description's, with :data:`COMMISSIONED_GAINS` as its defaults
     (``gains_overrides`` still apply on top). None: not commissioned.
     """

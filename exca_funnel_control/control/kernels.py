@@ -67,7 +67,7 @@ def warm_up() -> float:
                np.ones(6))
     observer_step(np.zeros(3), np.zeros(3), np.zeros(3), v3, v3, 0.01, 30.0)
     pid_joints(v3, v3, v3, v3, v3, (1e6,) * 6, np.ones((3, 5)), np.zeros(3), 2e7, 1e-8, 0.5,
-               1.0, 3.0, 0.5, 0.05, 10.0, 0.01, np.zeros((4, 3)))
+               1.0, 3.0, (0.5, 0.5, 0.5), 0.05, 10.0, 0.01, np.zeros((4, 3)))
     data = np.ones((3, 11))
     terms_joints(v3, (1e6,) * 6, v3, v3, v3, data, 1e9, 1e5, 1.0, True)
     h3_joints((True, False, True), (1e6,) * 6, v3, v3, data, 2e7, 1e5, 1.0, 0.5, 1.0, 0.05)

@@ -78,7 +78,8 @@ class PIDController:
         self.observer = JointObserver(gains.observer_bandwidth)
         h = model.machine.hydraulics
         self._u_max, self._g = h.u_max_V, h.valve_gain
-        self._deadband = h.deadband_V if gains.deadband_compensation else 0.0
+        self._deadband = (tuple(h.valve_deadbands()) if gains.deadband_compensation
+                          else (0.0, 0.0, 0.0))
         self._q_lo, self._q_hi = model.machine.q_lower.tolist(), model.machine.q_upper.tolist()
         self._cap_area, self._rod_area = model.A1.tolist(), model.A2.tolist()   # m^2
         # per joint kp, ki, kd, cap area, rod area (m^2), for pid_joints
@@ -154,14 +155,15 @@ class PIDController:
 def pid_joints(q_hat: tuple, v_hat: tuple, q_r: tuple, qd_r: tuple, J: tuple, p_m: tuple,
                joint_data: FloatArray, integral: FloatArray, ps: float, valve_gain: float,
                rod_ratio: float, feedforward: float, integral_limit_V: float,
-               deadband_V: float, width_V: float, u_max_V: float, dt: float,
+               deadband_V: tuple, width_V: float, u_max_V: float, dt: float,
                out: FloatArray) -> None:
     """Run the PID law of the module docstring for the three joints.
 
     ``q_hat``, ``v_hat``: the observer's angles and speeds (rad, rad/s); ``q_r``,
     ``qd_r``: the reference; ``J``: the moment arms (m/rad); ``p_m``: the six chamber
     pressures (Pa); ``joint_data`` (3, 5): per joint kp, ki, kd, cap and rod area (m^2);
-    ``integral`` (3,): the integrators (rad s), updated in place. Writes ``out`` (4, 3):
+    ``integral`` (3,): the integrators (rad s), updated in place; ``deadband_V``: per valve
+    (V). Writes ``out`` (4, 3):
     rows e1 = q_hat - q_r (rad), the feed-forward, the law's output and the command (V).
     """
     for i in range(3):
@@ -179,7 +181,7 @@ def pid_joints(q_hat: tuple, v_hat: tuple, q_r: tuple, qd_r: tuple, J: tuple, p_
         # +V extends a cylinder: up for the boom (J > 0), down for the arm and bucket (J < 0)
         sgn = 1.0 if J[i] > 0.0 else (-1.0 if J[i] < 0.0 else 0.0)
         u_raw = u_ff + sgn * (kp * e + kd * ed + ki * integral[i])
-        ui = deadband_inverse(u_raw, deadband_V, width_V)
+        ui = deadband_inverse(u_raw, deadband_V[i], width_V)
         u = min(max(ui, -u_max_V), u_max_V)
         # conditional integration: no winding while saturated in the same direction
         push = (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)) * sgn

@@ -472,18 +472,20 @@ def commissioned_deadband(draw: "PlantDraw") -> float:
         raise RuntimeError(f'plant {draw.index}: {exc}') from None
 
 
-def commissioned_deadband_spec(spec: PlantSpec, noise_seed: int, max_s: float = 120.0) -> float:
+def commissioned_deadband_spec(spec: PlantSpec, noise_seed: int, max_s: float = 120.0
+                               ) -> tuple[float, float, float]:
     """:func:`commissioned_deadband` for a :class:`~exca_plant_sim.corners.PlantSpec`.
 
     The ramp test of :mod:`~exca_funnel_control.evaluation.deadband_id` (its
     :class:`~exca_funnel_control.evaluation.deadband_id.DeadbandRamp`, fed as
     :func:`~exca_funnel_control.evaluation.deadband_id.identify_offline` feeds it) on the spec's
     plant with its effects, its sensors and, if it has one, through its bridge (each command one
-    tick late); empty bucket. The mean of the valves' estimates (V); RuntimeError if the test
-    stopped or found no breakaway.
+    tick late); empty bucket. Each valve's estimate (V; the envelope draws each valve's
+    deadband on its own, so one mean would over-compensate the valves below it);
+    RuntimeError if the test stopped or found no breakaway.
     """
     from exca_funnel_control.evaluation.closed_loop import make_plant, start_state
-    from exca_funnel_control.evaluation.deadband_id import DeadbandRamp, mean_estimate
+    from exca_funnel_control.evaluation.deadband_id import DeadbandRamp, valve_estimates
     from exca_funnel_control.reference.leveling import LevelingPass
     from exca_plant_sim.bridge import CommandHold
 
@@ -504,7 +506,7 @@ def commissioned_deadband_spec(spec: PlantSpec, noise_seed: int, max_s: float = 
             u = hold.held(t)
         x = plant.step(t, x, u, dt)
         t += dt
-    est = mean_estimate(test)
+    est = valve_estimates(test)
     if test.aborted is not None or est is None:
         raise RuntimeError(f"{spec.name}: ramp test: {test.aborted or 'no breakaway found'}")
     return est
@@ -550,7 +552,7 @@ def evaluate_plant(controller_name: str, deviation: PlantDeviation, payload_kg: 
 
 
 def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, noise_seed: int,
-                  duration_s: float, deadband_V: float | None = None,
+                  duration_s: float, deadband_V: Any = None,
                   gains_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Run :func:`evaluate_plant` on the plant of a :class:`~exca_plant_sim.corners.PlantSpec`.
 
@@ -564,7 +566,7 @@ def evaluate_spec(controller_name: str, spec: PlantSpec, payload_kg: float, nois
 
 
 def _run_metrics(controller_name: str, plant: Any, sensor_settings: SensorSettings,
-                 bridge: Any, noise_seed: int, duration_s: float, deadband_V: float | None,
+                 bridge: Any, noise_seed: int, duration_s: float, deadband_V: Any,
                  gains_overrides: Mapping[str, Any] | None) -> dict[str, Any]:
     """Run the closed loop of :func:`evaluate_plant` and :func:`evaluate_spec` on ``plant``.
 

@@ -864,13 +864,15 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
     """Return the values a machine file holds, from :meth:`Commissioning.estimates`.
 
     The cap-edge ``valve_gain`` (mean over joints and directions), ``rod_edge_ratio`` (mean, at
-    most 1), ``deadband_V`` (mean of the directions' fits), ``spool_tau_s`` (median of the joints'
-    flow-weighted means), ``beta_e_Pa``; each with its scatter (sd over what was averaged) and the
-    per-joint, per-direction values beside it. A value that was not measured keeps the machine
-    file's (``measured`` False).
+    most 1), ``deadband_V`` (mean of the directions' fits), ``deadband_valves_V`` (per valve,
+    the mean of its directions'; measured only when all three were), ``spool_tau_s``
+    (median of the joints' flow-weighted means), ``beta_e_Pa``; each with its scatter (sd over
+    what was averaged) and the per-joint, per-direction values beside it. A value that was
+    not measured keeps the machine file's (``measured`` False).
     """
     h = machine.hydraulics
     gains, ratios, dbs, taus = [], [], [], []
+    valve_dbs: dict[str, list[float]] = {}
     per: dict[str, Any] = {}
     for name, je in est['joints'].items():
         pj: dict[str, Any] = {}
@@ -888,6 +890,7 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
                     if rr is not None:
                         ratios.append(rr)
                     dbs.append(de['deadband_V'])
+                    valve_dbs.setdefault(name, []).append(de['deadband_V'])
                 pj[dname] = {k: de[k] for k in ('valve_gain', 'valve_gain_rod', 'rod_edge_ratio',
                                                 'deadband_V')}
                 pj[dname]['consistent'] = ok
@@ -908,7 +911,13 @@ def summary(est: dict[str, Any], machine: Machine) -> dict[str, Any]:
                 'n': len(values), 'measured': True}
 
     beta = est['beta_e_Pa']
+    names = list(est['joints'])
+    per_valve = [float(max(np.mean(valve_dbs[n]), 0.0)) for n in names if n in valve_dbs]
     return {
+        # each valve's own (mean of its directions), the one the controllers compensate
+        'deadband_valves_V': ({'value': per_valve, 'n': len(per_valve), 'measured': True}
+                              if len(names) == 3 and len(per_valve) == 3 else
+                              {'value': None, 'n': len(per_valve), 'measured': False}),
         'valve_gain': entry(gains, h.valve_gain),
         'rod_edge_ratio': entry(ratios, h.rod_edge_ratio, hi=1.0),
         'deadband_V': entry(dbs, h.deadband_V),
@@ -927,6 +936,9 @@ def commissioned_machine(machine: Machine, summ: dict[str, Any]) -> Machine:
                                          'spool_tau_s', 'beta_e_Pa') if summ[k]['measured']}
     if 'spool_tau_s' in new:
         new['spool_tau_s'] = max(new['spool_tau_s'], 1e-4)    # the file's rule: > 0
+    valves = summ.get('deadband_valves_V', {})
+    if valves.get('measured'):
+        new['deadband_valves_V'] = tuple(valves['value'])
     return dataclasses.replace(machine, hydraulics=dataclasses.replace(h, **new))
 
 
@@ -944,7 +956,8 @@ def machine_yaml(machine: Machine, header: str) -> str:
             'joint_lower_rad': plain(machine.joint_lower_rad),
             'joint_upper_rad': plain(machine.joint_upper_rad),
             'cylinders': {k: plain(v) for k, v in dataclasses.asdict(machine.cylinders).items()},
-            'hydraulics': dict(dataclasses.asdict(machine.hydraulics)),
+            'hydraulics': {k: plain(v) for k, v in dataclasses.asdict(machine.hydraulics).items()
+                           if v is not None},
             'friction': {k: plain(v) for k, v in dataclasses.asdict(machine.friction).items()}}
     body = yaml.safe_dump({'/**': {'ros__parameters': {'machine': data}}}, sort_keys=False)
     return ''.join(f'# {line}\n' if line else '#\n' for line in header.splitlines()) + body

@@ -317,6 +317,22 @@ def mean_estimate(test: DeadbandRamp) -> float | None:
     return sum(found) / len(found) if found else None
 
 
+def valve_estimates(test: DeadbandRamp) -> tuple[float, float, float] | None:
+    """Return each valve's estimate (V), boom, arm, bucket; None if none was estimated.
+
+    A valve without an estimate (not tested, or no breakaway both ways) gets the mean of
+    the others'.
+    """
+    est = [e['deadband_estimate_V'] for e in test.estimates().values()]
+    found = [e for e in est if e is not None]
+    if not found:
+        return None
+    by_valve = dict(zip(test.estimates(), est))
+    mean = sum(found) / len(found)
+    values = [by_valve.get(name) for name in VALVE_NAMES]
+    return tuple(mean if v is None else v for v in values)  # type: ignore[return-value]
+
+
 def measured_deadband(deviation: Any = None, seed: int = 0, noise: bool = True,
                       sensor_settings: Any = None) -> float:
     """Return the deadband (V) a user would configure after the ramp test on a simulated plant.

@@ -132,6 +132,9 @@ class Hydraulics:
     u_max_V: float = 10.0
     leakage_m3_per_s_Pa: float = 1.0e-13
     rod_edge_ratio: float = 0.5
+    #: per valve (boom, arm, bucket), as the ramp test measures them (``exca_eval
+    #: commission``); None: ``deadband_V`` for every valve. The controllers compensate these.
+    deadband_valves_V: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ('beta_e_Pa', 'p_supply_Pa', 'p_tank_Pa', 'p_relief_Pa', 'valve_gain',
@@ -148,6 +151,17 @@ class Hydraulics:
                  'hydraulics.leakage_m3_per_s_Pa', self.leakage_m3_per_s_Pa, 'finite and >= 0')
         _require(self.rod_edge_ratio <= 1.0, 'hydraulics.rod_edge_ratio', self.rod_edge_ratio,
                  'in (0, 1]')
+        if self.deadband_valves_V is not None:
+            db = _vec3('hydraulics.deadband_valves_V', self.deadband_valves_V, nonneg=True)
+            _require(all(v < self.u_max_V for v in db), 'hydraulics.deadband_valves_V', db,
+                     f'each in [0, u_max_V = {self.u_max_V})')
+            object.__setattr__(self, 'deadband_valves_V', db)
+
+    def valve_deadbands(self) -> tuple[float, float, float]:
+        """Return the deadband of each valve (V): the measured ones, else ``deadband_V``."""
+        if self.deadband_valves_V is not None:
+            return self.deadband_valves_V
+        return (self.deadband_V, self.deadband_V, self.deadband_V)
 
     def edge_gains(self) -> tuple[float, float]:
         """Flow gains (m^3/(s V Pa^0.5)) of the cap-side and the rod-side edges.

@@ -461,7 +461,7 @@ def test_a_commissioned_wide_campaign_measures_each_plants_deadband(tmp_path: Pa
                                                                    capsys) -> None:
     """The ramp test runs on the drawn plant itself (its effects, sensors, bridge).
 
-    The estimate is near the mean of its three drawn per-valve deadbands.
+    Each valve's estimate is near its own drawn deadband.
     """
     out = tmp_path / 'cw'
     assert exca_eval(['campaign', '--no-figures', '--plants', '1', '--controllers', 'PID',
@@ -471,7 +471,7 @@ def test_a_commissioned_wide_campaign_measures_each_plants_deadband(tmp_path: Pa
     (line,) = _lines(out / 'results.jsonl')
     d = campaign.draw_envelope(0, 0, 'train')
     assert line['commissioned'] is True and line['error'] is None
-    assert line['controller_deadband_V'] == pytest.approx(np.mean(d['deadband_V']), abs=0.03)
+    assert line['controller_deadband_V'] == pytest.approx(d['deadband_V'], abs=0.03)
 
 
 def test_the_corner_plants_run_as_a_campaign(tmp_path: Path, capsys) -> None:

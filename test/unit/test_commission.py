@@ -212,3 +212,22 @@ def test_a_direction_whose_edges_disagree_is_not_written() -> None:
     assert summ['deadband_V']['value'] == pytest.approx(0.2)
     m = cm.commissioned_machine(machine, summ)
     assert m.hydraulics.spool_tau_s == pytest.approx(0.012) and m.hydraulics.beta_e_Pa == 6e8
+
+
+def test_the_machine_file_keeps_each_valves_deadband(tmp_path: Path) -> None:
+    """A ramp that measured all three valves writes their deadbands; the file loads them."""
+    machine = load_machine()
+    unmeasured = {'value': None, 'measured': False}
+    summ = dict.fromkeys(('valve_gain', 'rod_edge_ratio', 'deadband_V', 'spool_tau_s',
+                          'beta_e_Pa'), unmeasured)
+    summ['deadband_valves_V'] = {'value': [0.05, 0.2, 0.1], 'measured': True}
+    written = cm.commissioned_machine(machine, summ)
+    assert written.hydraulics.valve_deadbands() == (0.05, 0.2, 0.1)
+    path = tmp_path / 'm.yaml'
+    path.write_text(cm.machine_yaml(written, 'test'))
+    assert load_machine(path).hydraulics.valve_deadbands() == (0.05, 0.2, 0.1)
+    summ['deadband_valves_V'] = {'value': None, 'measured': False}   # a valve not measured
+    kept = cm.commissioned_machine(machine, summ)
+    assert kept.hydraulics.valve_deadbands() == (0.1, 0.1, 0.1)
+    path.write_text(cm.machine_yaml(kept, 'test'))
+    assert 'deadband_valves_V' not in path.read_text()

@@ -326,6 +326,38 @@ def test_a_measured_deadband_commissions_the_controller(kind: str) -> None:
     assert not np.allclose(outs[0], outs[1])
 
 
+@pytest.mark.parametrize('kind', CONTROLLERS)
+def test_a_deadband_per_valve_is_compensated_valve_by_valve(kind: str) -> None:
+    """Three measured deadbands: each valve's command gets its own, not their mean.
+
+    At rest with the same small wanted opening on every joint, the commands of a controller
+    given (0, 0.2, 0.1) V equal, joint by joint, those of controllers given 0, 0.2 and
+    0.1 V for every valve.
+    """
+    per_valve = (0.0, 0.2, 0.1)
+    c = make_controller(kind, deadband_V=per_valve)
+    h = c.model.machine.hydraulics
+    assert h.valve_deadbands() == per_valve
+    assert h.deadband_V == pytest.approx(0.1)                 # their mean, for reports
+    q0 = LevelingPass().q_start
+    from exca_plant_sim.plant import ExcavatorPlant
+    x = ExcavatorPlant().equilibrium(q0)
+    ref = Reference.hold(q0 + np.array([0.002, -0.002, 0.002]))
+
+    def command(controller):
+        controller.restart_funnel(0.0)
+        return controller.step(0.0, 0.01, ControllerInput(q0, x[6:12]), ref).u
+
+    u = command(c)
+    for j, d in enumerate(per_valve):
+        assert u[j] == pytest.approx(command(make_controller(kind, deadband_V=d))[j], abs=1e-12)
+    assert not np.allclose(u, command(make_controller(kind, deadband_V=0.1)))
+    with pytest.raises(ValueError, match='one per valve'):
+        make_controller(kind, deadband_V=(0.1, 0.1))
+    with pytest.raises(ValueError, match='measured deadband'):
+        make_controller(kind, deadband_V=(0.1, -0.1, 0.1))
+
+
 @pytest.mark.parametrize('bad', [-0.01, 1.5, float('nan'), float('inf')])
 def test_a_measured_deadband_out_of_range_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match='measured deadband'):
