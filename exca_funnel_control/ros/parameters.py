@@ -68,11 +68,13 @@ class ControllerParameters:
     estop_heartbeat_timeout: float  # s; 0: off
     gains: Any                      # the controller's gains dataclass
     monitor: MonitorSettings
+    #: the machine file holds each valve's measured deadband (``deadband_valves_V``)
+    file_deadbands: bool = False
 
     @property
     def commissioned(self) -> bool:
-        """A measured deadband was given: the gains default to the commissioned ones."""
-        return self.measured_deadband_V >= 0.0
+        """A measured deadband was given, or the file holds them: commissioned gains."""
+        return self.measured_deadband_V >= 0.0 or self.file_deadbands
 
     @property
     def period(self) -> float:
@@ -166,9 +168,11 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
         'estop_heartbeat_timeout', 0.0, 'operator dead-man: with a value > 0, fail safe when '
         'no /emergency_stop message (of either value) has arrived for this long; 0 = off',
         's', min=0.0, max=60.0)
+    file_deadbands = has_valve_deadbands(machine_file)
     gains = declare_dataclass_parameters(
         node, GAINS_PREFIX, gains_class(kind),
-        defaults=machine_gains(kind, measured_deadband >= 0.0, machine_file, urdf_file),
+        defaults=machine_gains(kind, measured_deadband >= 0.0 or file_deadbands, machine_file,
+                               urdf_file),
         fixed=FIXED_GAINS)
     monitor = declare_dataclass_parameters(node, MONITOR_PREFIX, MonitorSettings,
                                            force_read_only=True)
@@ -180,7 +184,7 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
         pressure_layout=tuple(str(n) for n in pressure_layout),
         valve_sign=tuple(valve_sign), valve_scale=tuple(valve_scale),
         stamp_source=stamp_source, estop_heartbeat_timeout=heartbeat, gains=gains,
-        monitor=monitor)
+        monitor=monitor, file_deadbands=file_deadbands)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,6 +237,19 @@ class MachineFiles:
     urdf_path: str
 
 
+def has_valve_deadbands(machine_file: str) -> bool:
+    """Tell whether ``machine_file`` holds measured per-valve deadbands (``exca_eval commission``).
+
+    False for the packaged file, and for a file that does not load (configure refuses it).
+    """
+    if not machine_file:
+        return False
+    try:
+        return load_machine(machine_file).hydraulics.deadband_valves_V is not None
+    except (OSError, ValueError):
+        return False
+
+
 def machine_gains(kind: str, commissioned: bool, machine_file: str, urdf_file: str) -> Any:
     """Return the defaults of ``gains.*``: for C1 and C2 the rule's k1, k2 for ``machine_file``.
 
@@ -252,14 +269,15 @@ def machine_gains(kind: str, commissioned: bool, machine_file: str, urdf_file: s
 def load_files(p: ControllerParameters) -> MachineFiles:
     """Load the machine file and the URDF (configure); raise ParameterError naming the file.
 
-    With ``commissioned``, the machine's valve deadband is the measured one.
+    With ``measured_deadband_V`` given, it is every valve's deadband (over the file's, and
+    over the file's per-valve ones).
     """
     try:
         machine = load_machine(p.machine_file or None)
         machine_path = p.machine_file or str(config_path('excavator.yaml'))
     except (OSError, ValueError) as exc:
         raise ParameterError(f'parameter machine_file = {p.machine_file!r}: {exc}') from exc
-    if p.commissioned:
+    if p.measured_deadband_V >= 0.0:
         machine = with_deadband(machine, p.measured_deadband_V)
     try:
         rigid = RigidBodyModel(p.urdf_file or None)
@@ -275,10 +293,18 @@ def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_tim
     return (f"configured: controller {p.controller}, {p.rate_hz:g} Hz, step on "
             f"{p.trigger}, stale_timeout {p.stale_timeout * 1e3:g} ms, machine "
             f"{files.machine_path}, urdf {files.urdf_path}, "
-            f"{'simulated' if use_sim_time else 'system'} clock, valve deadband "
-            f"{files.machine.hydraulics.deadband_V:g} V "
-            f"({'measured' if p.commissioned else 'from the machine file'}), joints "
-            f"{list(p.joints)}, stamps from {p.stamp_source}")
+            f"{'simulated' if use_sim_time else 'system'} clock, {deadband_text(p, files)}, "
+            f"joints {list(p.joints)}, stamps from {p.stamp_source}")
+
+
+def deadband_text(p: ControllerParameters, files: MachineFiles) -> str:
+    """Return the configure line's words on the deadband the controller compensates."""
+    h = files.machine.hydraulics
+    if h.deadband_valves_V is not None:
+        values = ', '.join(f'{v:g}' for v in h.deadband_valves_V)
+        return f'valve deadbands [{values}] V (measured, per valve, from the machine file)'
+    return (f"valve deadband {h.deadband_V:g} V "
+            f"({'measured' if p.commissioned else 'from the machine file'})")
 
 
 def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,

@@ -540,6 +540,40 @@ def test_a_machine_file_gives_the_gain_rules_k1_and_k2_and_a_set_gain_wins(
             node.destroy_node()
 
 
+def test_a_machine_file_with_each_valves_deadband_commissions_the_controller(
+        ros_context: Any, tmp_path: Any) -> None:
+    """``exca_eval commission``'s file: per-valve deadbands, commissioned gains, no extra flag.
+
+    ``measured_deadband_V`` still overrides the three with one value.
+    """
+    from rclpy.node import Node
+
+    from exca_funnel_control.evaluation.commission import machine_yaml
+    from exca_funnel_control.ros.parameters import (
+        deadband_text,
+        declare_controller_parameters,
+        load_files,
+    )
+    machine = load_machine()
+    path = tmp_path / 'commissioned.yaml'
+    path.write_text(machine_yaml(dataclasses.replace(machine, hydraulics=dataclasses.replace(
+        machine.hydraulics, deadband_valves_V=(0.05, 0.2, 0.1))), 'test'))
+    cases = (({}, (0.05, 0.2, 0.1), 'deadbands [0.05, 0.2, 0.1] V (measured, per valve'),
+             ({'measured_deadband_V': 0.15}, (0.15,) * 3, 'deadband 0.15 V (measured)'))
+    for extra, valves, text in cases:
+        node = Node('params_probe', context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {'machine_file': str(path), **extra}.items()])
+        try:
+            p = declare_controller_parameters(node)
+            assert p.commissioned
+            assert p.gains.deadband_smoothing_V == COMMISSIONED_GAINS['C1']['deadband_smoothing_V']
+            files = load_files(p)
+            assert files.machine.hydraulics.valve_deadbands() == pytest.approx(valves)
+            assert text in deadband_text(p, files)
+        finally:
+            node.destroy_node()
+
+
 def test_trigger_samples_moves_the_tick_off_the_samples_and_back_on_the_system_clock(
         ros_context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """The tick phase lock in the node (its logic: test_phase_lock.py).
