@@ -87,6 +87,11 @@ def _one_of(name: str, value: str, allowed: Sequence[str]) -> str:
     return value
 
 
+def use_sim_time(node: Node) -> bool:
+    """Return whether ``node`` runs on /clock (its ``use_sim_time``, fixed at start)."""
+    return bool(node.get_parameter('use_sim_time').value)
+
+
 def declare_controller_parameters(node: Node) -> ControllerParameters:
     """Declare every parameter of ``node`` and check the rules that need no file.
 

@@ -76,19 +76,19 @@ class ControllerProbe:
     @property
     def transition_error(self) -> str | None:
         """Why the last lifecycle transition failed (also logged), or None."""
-        return self.node._transition_error
+        return self.node.transition_error
 
     def tick(self) -> None:
         """Run the control timer's callback now."""
-        self.node._on_tick()
+        self.node._driver.on_tick()
 
     def joint_states(self, msg: Any) -> None:
         """Deliver a /joint_states message now."""
-        self.node._on_joint_states(msg)
+        self.node._driver.on_joint_states(msg)
 
     def cylinder_pressures(self, msg: Any) -> None:
         """Deliver a /cylinder_pressures message now."""
-        self.node._on_pressures(msg)
+        self.node._driver.on_pressures(msg)
 
     def apply_pending_gains(self, t: float) -> None:
         """Apply a gains change at ``t`` (s) as the next step would, without the step."""

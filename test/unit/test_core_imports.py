@@ -15,11 +15,12 @@ import exca_funnel_control
 import exca_plant_sim
 
 #: the modules that may import rclpy: the two nodes and the ROS helpers (the controller
-#: node's parameters, inputs, trajectory, diagnostics and plot topics), demo, bench and
-#: the deadband tool's node
+#: node's parameters, inputs, trajectory, diagnostics, plot topics, callback guards, loop
+#: driver and operator path), demo, bench and the deadband tool's node
 ROS_MODULES = {'exca_funnel_control.ros.controller_node', 'exca_funnel_control.ros.common',
                *(f'exca_funnel_control.ros.{m}' for m in (
-                   'parameters', 'inputs', 'joint_trajectory', 'diagnostics', 'outputs')),
+                   'parameters', 'inputs', 'joint_trajectory', 'diagnostics', 'outputs',
+                   'guards', 'loop_driver', 'operator')),
                'exca_funnel_control.evaluation.demo', 'exca_funnel_control.evaluation.bench',
                'exca_funnel_control.evaluation.identify', 'exca_plant_sim.plant_node'}
 
