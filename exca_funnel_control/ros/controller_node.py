@@ -205,9 +205,6 @@ class FunnelControllerNode(LifecycleNode):
         return self._factory(self._params.controller, machine=self._machine, rigid=self._rigid,
                              gains_overrides=dataclasses.asdict(gains))
 
-    def _use_sim_time(self) -> bool:
-        return use_sim_time(self)
-
     def _now(self) -> float:
         """Return the node clock's time (s): the one clock of every callback."""
         return now_seconds(self)
@@ -226,7 +223,7 @@ class FunnelControllerNode(LifecycleNode):
         Validate a change of gains (the next control step applies it, keeping the learned state
         where it still means something).
         """
-        gains, refusal = parameter_change(parameters, self._use_sim_time(),
+        gains, refusal = parameter_change(parameters, use_sim_time(self),
                                           self._control.pending_gains or self._control.gains)
         if refusal is not None:
             return SetParametersResult(successful=False, reason=refusal)
@@ -264,14 +261,14 @@ class FunnelControllerNode(LifecycleNode):
             self.create_subscription(JointTrajectory, '~/joint_trajectory',
                                      self._trajectories.on_trajectory, RELIABLE_QOS,
                                      raw=True)]
-        if self._params.trigger == 'samples' and self._use_sim_time():
+        if self._params.trigger == 'samples' and use_sim_time(self):
             # the samples come with stamps ahead of the /clock the step reads: the step
             # would pair a reference with a measurement a sample period newer
             self.get_logger().warn('trigger samples is meant for the system clock; under '
                                    'use_sim_time the step pairs the reference of the last '
                                    '/clock with newer samples (use trigger timer)')
         self._sup.configure()
-        self.get_logger().info(configured_message(self._params, files, self._use_sim_time()))
+        self.get_logger().info(configured_message(self._params, files, use_sim_time(self)))
         if self._freeze_gc:
             self._freeze_heap()
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
@@ -313,7 +310,7 @@ class FunnelControllerNode(LifecycleNode):
             self._in.other_commanders = 0
             self._timer = self.create_timer(self._period, self._driver.on_tick)
             # trigger samples on the system clock: keep the tick between two samples
-            locked = self._params.trigger == 'samples' and not self._use_sim_time()
+            locked = self._params.trigger == 'samples' and not use_sim_time(self)
             self._driver.phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
@@ -414,6 +411,7 @@ class FunnelControllerNode(LifecycleNode):
         self._watchdog.stop()
         super().destroy_node()
 
+    # ------------------------------------------------------------------ statuses
     def _diagnostic_values(self) -> dict[str, dict[str, str]]:
         """Return the key/values of each diagnostic task.
 
