@@ -24,6 +24,7 @@ import array
 from collections.abc import Callable, Mapping, Sequence
 import dataclasses
 from enum import IntEnum
+import gc
 import math
 import signal
 import sys
@@ -879,6 +880,10 @@ def run_node(make_node: Callable[[Context], Node], name: str,
                     stop()
                 except Exception as exc:  # noqa: BLE001 - the clean-up goes on
                     rclpy.logging.get_logger(name).error(f'stop: {exc!r}')
+            # an executor's wait generator left suspended by the signal can hold the node's
+            # handles until it is collected, and destroy_node waits for them in C (a
+            # suite run's plant_sim did not exit in 15 s after SIGINT)
+            gc.collect()
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         signals.restore()
