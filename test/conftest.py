@@ -48,14 +48,9 @@ def ros_context() -> Iterator[Any]:
     the test (``try / finally``). Jazzy's ``rclpy.init`` returns None, so no
     ``with``.
     """
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
+    from exca_funnel_control.testing import private_context
+    with private_context() as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture

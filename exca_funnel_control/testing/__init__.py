@@ -32,6 +32,7 @@ from exca_funnel_control.testing.harness import (
     CommandRecorder,
     ControllerHarness,
     ControllerProbe,
+    print_past_capture,
     private_context,
     SimClockDriver,
 )
@@ -48,4 +49,5 @@ def status_source(name: str) -> tuple[str, str]:
 
 
 __all__ = ['CommandRecorder', 'ControllerHarness', 'ControllerProbe', 'ProportionalDouble',
-           'SimClockDriver', 'change_state', 'private_context', 'status_source']
+           'SimClockDriver', 'change_state', 'print_past_capture', 'private_context',
+           'status_source']

@@ -41,6 +41,19 @@ def private_context() -> Iterator[Any]:
         rclpy.try_shutdown(context=context)
 
 
+def print_past_capture(request: Any, text: str) -> None:
+    """Print ``text`` to the terminal past pytest's output capture (a module's end report).
+
+    ``request``: the fixture's ``pytest.FixtureRequest``.
+    """
+    capture = request.config.pluginmanager.get_plugin('capturemanager')
+    if capture is not None:
+        with capture.global_and_fixture_disabled():
+            print(text, flush=True)
+    else:
+        print(text)
+
+
 def change_state(node: Any, transition: str) -> bool:
     """Run a lifecycle ``transition`` of an in-process managed node; True if it succeeded.
 

@@ -35,7 +35,12 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     Level,
 )
 from exca_funnel_control.testing import ProportionalDouble  # noqa: E402
-from exca_funnel_control.testing.harness import ControllerHarness, private_context, Q0  # noqa: E402
+from exca_funnel_control.testing.harness import (  # noqa: E402
+    ControllerHarness,
+    print_past_capture,
+    private_context,
+    Q0,
+)
 
 SCALE = max(1, int(os.environ.get('EXCA_ADVERSARIAL_SCALE', '1')))
 #: variants tried per test, printed at the end of the module
@@ -54,12 +59,7 @@ def variant_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
     lines = [f'  {name}: {n} variants' for name, n in sorted(VARIANTS.items())]
     text = '\ntest_controller_adversarial: variants tried per test\n' + '\n'.join(lines)
-    capture = request.config.pluginmanager.get_plugin('capturemanager')
-    if capture is not None:
-        with capture.global_and_fixture_disabled():
-            print(text, flush=True)
-    else:
-        print(text)
+    print_past_capture(request, text)
 
 
 @pytest.fixture

@@ -76,6 +76,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     time_to_seconds,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
+from exca_funnel_control.testing import print_past_capture, private_context  # noqa: E402
 from exca_plant_sim import plant_node  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 from exca_plant_sim.plant_node import PlantSimNode  # noqa: E402
@@ -108,12 +109,8 @@ def fuzz_settings(max_examples: int) -> settings:
 @pytest.fixture(scope='module')
 def context() -> Iterator[Any]:
     """Yield a private rclpy context for the whole module (nodes are made per example)."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
+    with private_context() as ctx:
         yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 @pytest.fixture(scope='module', autouse=True)
@@ -136,12 +133,7 @@ def example_report(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
     lines = [f'  {name}: {count} examples' for name, count in sorted(EXAMPLES.items())]
     text = '\ntest_fuzz_subscriptions: examples tried per property\n' + '\n'.join(lines)
-    capture = request.config.pluginmanager.get_plugin('capturemanager')
-    if capture is not None:
-        with capture.global_and_fixture_disabled():
-            print(text, flush=True)
-    else:
-        print(text)
+    print_past_capture(request, text)
 
 
 @pytest.fixture

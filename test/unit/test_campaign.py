@@ -278,7 +278,7 @@ def test_a_commissioned_campaign_compensates_the_measured_deadband(tmp_path: Pat
     assert '--commissioned' in capsys.readouterr().out
     assert exca_eval(args) == 2                   # not resumed without the flag
     assert '--commissioned' in capsys.readouterr().err
-    # nor a file whose commissioned runs had other gains (the fourth session's: none)
+    # nor a file whose commissioned runs do not record their gains (none: another version's)
     del line['commissioned_gains']
     (out / 'results.jsonl').write_text(json.dumps(line) + '\n', encoding='utf-8')
     assert exca_eval([*args, '--commissioned']) == 2
