@@ -323,12 +323,10 @@ def valve_estimates(test: DeadbandRamp) -> tuple[float, float, float] | None:
     A valve without an estimate (not tested, or no breakaway both ways) gets the mean of
     the others'.
     """
-    est = [e['deadband_estimate_V'] for e in test.estimates().values()]
-    found = [e for e in est if e is not None]
-    if not found:
+    by_valve = {name: e['deadband_estimate_V'] for name, e in test.estimates().items()}
+    mean = mean_estimate(test)
+    if mean is None:
         return None
-    by_valve = dict(zip(test.estimates(), est))
-    mean = sum(found) / len(found)
     values = [by_valve.get(name) for name in VALVE_NAMES]
     return tuple(mean if v is None else v for v in values)  # type: ignore[return-value]
 

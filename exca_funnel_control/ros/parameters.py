@@ -25,7 +25,7 @@ from exca_funnel_control.control.factory import (
     with_deadband,
 )
 from exca_funnel_control.model.dynamics import RigidBodyModel
-from exca_funnel_control.model.params import JOINT_NAMES, load_machine, ParameterError
+from exca_funnel_control.model.params import JOINT_NAMES, load_machine, Machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
 from exca_funnel_control.ros.common import (
     build_dataclass,
@@ -173,10 +173,12 @@ def declare_controller_parameters(node: Node) -> ControllerParameters:
         'estop_heartbeat_timeout', 0.0, 'operator dead-man: with a value > 0, fail safe when '
         'no /emergency_stop message (of either value) has arrived for this long; 0 = off',
         's', min=0.0, max=60.0)
-    file_deadbands = has_valve_deadbands(machine_file)
+    # the file's per-valve deadbands (exca_eval commission's) commission it too
+    machine = given_machine(machine_file)
+    file_deadbands = machine is not None and machine.hydraulics.deadband_valves_V is not None
     gains = declare_dataclass_parameters(
         node, GAINS_PREFIX, gains_class(kind),
-        defaults=machine_gains(kind, measured_deadband >= 0.0 or file_deadbands, machine_file,
+        defaults=machine_gains(kind, measured_deadband >= 0.0 or file_deadbands, machine,
                                urdf_file),
         fixed=FIXED_GAINS)
     monitor = declare_dataclass_parameters(node, MONITOR_PREFIX, MonitorSettings,
@@ -242,30 +244,31 @@ class MachineFiles:
     urdf_path: str
 
 
-def has_valve_deadbands(machine_file: str) -> bool:
-    """Tell whether ``machine_file`` holds measured per-valve deadbands (``exca_eval commission``).
+def given_machine(machine_file: str) -> Machine | None:
+    """Return the machine of ``machine_file`` for the declaration's defaults.
 
-    False for the packaged file, and for a file that does not load (configure refuses it).
+    None with no file (the packaged one), and for a file that does not load: configure
+    then refuses it, naming the file (:func:`load_files`).
     """
     if not machine_file:
-        return False
+        return None
     try:
-        return load_machine(machine_file).hydraulics.deadband_valves_V is not None
+        return load_machine(machine_file)
     except (OSError, ValueError):
-        return False
+        return None
 
 
-def machine_gains(kind: str, commissioned: bool, machine_file: str, urdf_file: str) -> Any:
-    """Return the defaults of ``gains.*``: for C1 and C2 the rule's k1, k2 for ``machine_file``.
+def machine_gains(kind: str, commissioned: bool, machine: Machine | None, urdf_file: str
+                  ) -> Any:
+    """Return the defaults of ``gains.*``: for C1 and C2 the rule's k1, k2 for ``machine``.
 
-    With no machine file, the packaged machine's (the dataclass defaults). A machine file
-    or URDF that does not load gives the packaged defaults here; configure then refuses it,
-    naming the file.
+    With no machine (:func:`given_machine`), the packaged machine's (the dataclass
+    defaults); so too if the URDF does not load (configure then refuses it).
     """
-    if not machine_file or kind not in ('C1', 'C2'):
+    if machine is None or kind not in ('C1', 'C2'):
         return default_gains(kind, commissioned=commissioned)
     try:
-        machine, rigid = load_machine(machine_file), RigidBodyModel(urdf_file or None)
+        rigid = RigidBodyModel(urdf_file or None)
     except (OSError, ValueError, RuntimeError):
         return default_gains(kind, commissioned=commissioned)
     return default_gains(kind, commissioned=commissioned, machine=machine, rigid=rigid)
