@@ -597,7 +597,7 @@ class BacksteppingController:
     """C1 / C2 / C3; see the module docstring. Implements model.types.Controller.
 
     :meth:`step` composes :func:`step1`, :func:`step2` and :func:`step3`, joint by joint,
-    in the compiled loops :func:`joints12` and :func:`joints3` (control/jit.py); the
+    in the compiled loops :func:`joints12` and :func:`joints3` (model/jit.py's compiler); the
     networks are one bank of six (N2 and N3 of the three joints, 6 x 36 weights).
     """
 

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The controllers' compiled kernels, and their compilation before a control loop starts.
 
-The per-step arithmetic of C1, C2, C3 and PID is numba-compiled (:mod:`.jit`): the
+The per-step arithmetic of C1, C2, C3 and PID is numba-compiled
+(:func:`exca_funnel_control.model.jit.compiled`): the
 funnel's laws (:mod:`.funnel`), the paper's three steps and their joint loops
 (:func:`~.backstepping.joints12`, :func:`~.backstepping.joints3`), the RBF bank
 (:func:`~.rbf.evaluate_bank`, :func:`~.rbf.adapt_bank`), the speed observer

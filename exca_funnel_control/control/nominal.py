@@ -29,10 +29,10 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from exca_funnel_control.control.jit import friction_torque as friction_c
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.hydraulics import friction_torque
 from exca_funnel_control.model.jit import compiled
+from exca_funnel_control.model.jit import friction_torque as friction_c
 from exca_funnel_control.model.jit import orifice_root as orifice_root_c
 from exca_funnel_control.model.kinematics import CylinderKinematics
 from exca_funnel_control.model.params import Machine

@@ -24,11 +24,10 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.control.common import C1_F1, check_inputs
 from exca_funnel_control.control.funnel import bound1
-from exca_funnel_control.control.jit import deadband_inverse
 from exca_funnel_control.control.nominal import NominalModel
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.model.dynamics import ModelInputError
-from exca_funnel_control.model.jit import compiled, orifice_root
+from exca_funnel_control.model.jit import compiled, deadband_inverse, orifice_root
 from exca_funnel_control.model.types import (
     ControllerInput,
     ControlOutput,

@@ -2,7 +2,7 @@
 """The one compiler of the per-step arithmetic: numba's ``njit``, and the model's compiled laws.
 
 :func:`compiled` is ``numba.njit(cache=True)``; the controllers' kernels
-(:mod:`exca_funnel_control.control.jit`) and the plant's (:mod:`exca_plant_sim.kernels`)
+(:mod:`exca_funnel_control.control`) and the plant's (:mod:`exca_plant_sim.kernels`)
 are decorated with it. With ``NUMBA_DISABLE_JIT=1`` the same source runs as plain Python,
 the readable reference the compiled form is tested against (test/unit/test_control_kernels.py,
 test/unit/test_plant_kernels.py). Machine code is kept in numba's cache: ``NUMBA_CACHE_DIR``
@@ -10,9 +10,10 @@ if set, else ``__pycache__`` beside the function's source where that is writable
 user's cache folder (``~/.cache/numba``); the cache is keyed by the source's content, so an
 edit recompiles.
 
-:func:`orifice_root` is :func:`exca_funnel_control.model.hydraulics.orifice_root` itself,
-compiled: one source for the plain model, the controllers and the plant. The other laws of
-:mod:`~exca_funnel_control.model.hydraulics` stay free of numba.
+:func:`orifice_root`, :func:`deadband_inverse` and :func:`friction_torque` are the laws of
+:mod:`exca_funnel_control.model.hydraulics` themselves, compiled: one source for the plain
+model, the controllers and the plant. :mod:`~exca_funnel_control.model.hydraulics` itself
+stays free of numba.
 """
 from __future__ import annotations
 
@@ -48,5 +49,9 @@ def compiled(func: F) -> F:
 
 #: guarded sqrt(dp) and its derivative, compiled (model.hydraulics.orifice_root)
 orifice_root = compiled(hydraulics.orifice_root)
+#: the command for a wanted valve opening, compiled (model.hydraulics.deadband_inverse)
+deadband_inverse = compiled(hydraulics.deadband_inverse)
+#: the joint friction of the paper's Eq. (2), compiled (model.hydraulics.friction_torque)
+friction_torque = compiled(hydraulics.friction_torque)
 
-__all__ = ['compiled', 'orifice_root']
+__all__ = ['compiled', 'deadband_inverse', 'friction_torque', 'orifice_root']

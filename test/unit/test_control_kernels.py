@@ -2,8 +2,8 @@
 """The compiled controller kernels against their own source run as plain Python.
 
 The per-step arithmetic of C1, C2, C3 and PID is compiled by numba
-(exca_funnel_control/control/jit.py); with ``NUMBA_DISABLE_JIT=1`` the same source runs
-uncompiled, the readable reference. Every call of the step's kernels is recorded from
+(exca_funnel_control/model/jit.py's ``compiled``); with ``NUMBA_DISABLE_JIT=1`` the same
+source runs uncompiled, the readable reference. Every call of the step's kernels is recorded from
 short closed loops on the evaluation plant: C1, C2, C3 and PID with their defaults, and
 C1 (and C3) with each non-default branch of ``BacksteppingGains``; the joint loops are
 also called with the recorded angles pushed outside the funnels (the breach and clip
