@@ -60,8 +60,8 @@
     #   sigma_c2: [0.009524, 0.001058, 0.0003704]    # N2 offset sigma-modification
     #   gamma_b3: [64000.0, 224000.0, 192000.0]      # N3 weight learning rate
     #   gamma_c3: [64000.0, 224000.0, 192000.0]      # N3 offset learning rate
-    #   sigma_b3: [3.125e-06, 8.929e-07, 1.042e-06]  # N3 weight sigma-modification
-    #   sigma_c3: [3.125e-06, 8.929e-07, 1.042e-06]  # N3 offset sigma-modification
+    #   sigma_b3: [3.125e-06, 8.929e-07, 5.208e-06]  # N3 weight sigma-modification
+    #   sigma_c3: [3.125e-06, 8.929e-07, 5.208e-06]  # N3 offset sigma-modification
     #   w_max2: [20.0, 20.0, 20.0]                   # rad/s^2: N2 weight norm bound
     #   w_max3: [10000.0, 10000.0, 10000.0]          # kN/s: N3 weight norm bound
     #   nn_speed_range: [0.5, 1.0, 1.0]              # rad/s: NN input range of joint speed (+-)
@@ -79,10 +79,16 @@
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
     #   observer_model_weight: [0.0, 0.0, 0.0]       # per joint, how much of the speed observer's drive is the model's acceleration for the measured force (1) rather than the reference acceleration (0); observer_input model sets 1 for every joint
     #   cavitation_weight_floor: 1.0                 # least weight of a chamber that is being filled at tank pressure (cavitating) in G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full (read-only)
+    #   h3_rod_edge_ratio: 1.0                       # rod-side edge ratio of the force loop's input gain H3 (1 = a symmetric spool, the largest H3 of either spool; 0 = the machine file's rod_edge_ratio) (read-only)
     #   deadband_compensation: true                  # add the nominal valve deadband to the command
     #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
+    #   deadband_adapt_rate: [6.0, 6.0, 6.0]         # V/s: adaptive deadband: its rate per unit of speed error z2 against the reference's direction (0 = the configured deadband only)
+    #   deadband_adapt_window_V: 0.5                 # V: adaptive deadband: the law's opening |v| below which it adapts, weighted by 1 - |v| / window
+    #   deadband_adapt_max_V: 0.35                   # V: adaptive deadband: the largest it reaches (projection onto [0, max])
+    #   deadband_adapt_leak: 0.2                     # 1/s: adaptive deadband: forgetting towards the configured (or measured) deadband
+    #   deadband_speed_width: 0.02                   # rad/s: adaptive deadband: reference speed over which its direction tanh(v / width) turns
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
-    #   adapt: true                                  # run the adaptive laws (false: frozen networks)
+    #   adapt: true                                  # run the adaptive laws (false: frozen networks and deadband)
     #   sample_age_max_s: 0.02                       # s: largest sample age the state is predicted over, from the sample's time to the step's (0 = use samples as they are)
     # C2 differs from C1 in: phi0_1 = [0.0, 0.0, 0.0], a_1 = [0.0, 0.0, 0.0], phi0_2 = [0.0, 0.0, 0.0], a_2 = [0.0, 0.0, 0.0], phi0_3 = [0.0, 0.0, 0.0], a_3 = [0.0, 0.0, 0.0]
     # --- PID ---

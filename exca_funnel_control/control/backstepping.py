@@ -150,10 +150,12 @@ class BacksteppingGains:
     k3: T3 = gain_field((2400.0, 2800.0, 2400.0), 'step-3 gain (loop gain k3/F3)', 'kN/s', 0.0,
                         1e6)
     # --- RBF networks: Gamma = (integral zero) x (loop gain) x phi^2, sigma = leak / Gamma ---
-    # N2: zero at 3 rad/s, N3: at 1 rad/s, both forgetting at 0.2 1/s (docs/model.md, "NN"),
-    # at the loop gains they were set with: speed (7, 28, 20), force (10, 35, 30) 1/s. The
-    # loops have moved since (k2, k3 above); the rates were kept, and every campaign figure
-    # of docs/campaign.md is with them.
+    # N2: zero at 3 rad/s, N3: at 1 rad/s, forgetting at 0.2 1/s (docs/model.md, "NN"), at
+    # the loop gains they were set with: speed (7, 28, 20), force (10, 35, 30) 1/s. The loops
+    # have moved since (k2, k3 above); the rates were kept. The bucket's N3 forgets at 1 1/s:
+    # its cylinder carries about 1 kN, and at 0.2 1/s its N3 integrated the force loop's lag
+    # along the passes into a slow swing of 1-2 deg even on the controller's own model
+    # (chosen on the training plants: docs/campaign.md, "Training set").
     gamma_b2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 weight learning rate', '', 0.0, 1e7)
     gamma_c2: T3 = gain_field((21.0, 189.0, 540.0), 'N2 offset learning rate', '', 0.0, 1e7)
     sigma_b2: T3 = gain_field((9.524e-3, 1.058e-3, 3.704e-4), 'N2 weight sigma-modification', '',
@@ -164,9 +166,9 @@ class BacksteppingGains:
                             0.0, 1e7)
     gamma_c3: T3 = gain_field((64000.0, 224000.0, 192000.0), 'N3 offset learning rate', '',
                             0.0, 1e7)
-    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 weight sigma-modification', '',
+    sigma_b3: T3 = gain_field((3.125e-6, 8.929e-7, 5.208e-6), 'N3 weight sigma-modification', '',
                             0.0, 1e4)
-    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 1.042e-6), 'N3 offset sigma-modification', '',
+    sigma_c3: T3 = gain_field((3.125e-6, 8.929e-7, 5.208e-6), 'N3 offset sigma-modification', '',
                             0.0, 1e4)
     w_max2: T3 = gain_field((20.0, 20.0, 20.0), 'N2 weight norm bound', 'rad/s^2', 0.0, 1e6)
     w_max3: T3 = gain_field((1e4, 1e4, 1e4), 'N3 weight norm bound', 'kN/s', 0.0, 1e8)
@@ -216,16 +218,49 @@ class BacksteppingGains:
         1.0, 'least weight of a chamber that is being filled at tank pressure (cavitating) in '
         'G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full', '',
         0.0, 1.0, read_only=True)
+    # 1.0: the campaign's valves are 2:1 (the machine file's) or symmetric (the paper's
+    # Eq. 9), and a controller that is not told which must not underestimate H3: with the
+    # file's 0.5 on a symmetric spool the rod edge passes twice the flow the force loop is
+    # normalised for, and behind a 100 Hz bridge with a second-order spool that loop ran out
+    # of phase. On a 2:1 spool the force loop is then slower by the rod term's share.
+    # Chosen on the training plants (docs/campaign.md, "Training set"); a machine file whose
+    # ratio exca_eval commission measured can be used as it is with 0.
+    h3_rod_edge_ratio: float = gain_field(
+        1.0, "rod-side edge ratio of the force loop's input gain H3 (1 = a symmetric spool, "
+        "the largest H3 of either spool; 0 = the machine file's rod_edge_ratio)", '', 0.0, 1.0,
+        read_only=True)
     deadband_compensation: bool = gain_field(True, 'add the nominal valve deadband to the command')
     # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more
     # (README "Before C1 runs a machine"); 0.01 V once the ramp test has measured it
     # (its estimates scatter by about 0.01 V: docs/commissioning.md).
     deadband_smoothing_V: float = gain_field(0.05, 'width w of the smooth deadband inverse '
                                              'u = v + d tanh(v / w)', 'V', 1e-3, 1.0)
+    # The adaptive deadband (a deviation from the paper: docs/model.md, "adaptive deadband";
+    # adapt_deadband). A valve's deadband is the machine file's guess until the ramp test
+    # measures it, and the envelope's valves have 0-0.3 V. 6 V/s: an uncompensated 0.2 V is
+    # taken up within a stroke's first half second; window 0.5 V: what the campaign's
+    # valves need near a reversal (above it a gain error, not the overlap, dominates the
+    # speed error); 0.35 V: the envelope's 0.3 V with its asymmetry. Chosen on the training
+    # plants (docs/campaign.md, "Training set").
+    deadband_adapt_rate: T3 = gain_field(
+        (6.0, 6.0, 6.0), 'adaptive deadband: its rate per unit of speed error z2 against the '
+        "reference's direction (0 = the configured deadband only)", 'V/s', 0.0, 1e3)
+    deadband_adapt_window_V: float = gain_field(
+        0.5, "adaptive deadband: the law's opening |v| below which it adapts, weighted by "
+        '1 - |v| / window', 'V', 1e-3, 10.0)
+    deadband_adapt_max_V: float = gain_field(
+        0.35, 'adaptive deadband: the largest it reaches (projection onto [0, max])', 'V', 0.0,
+        1.0)
+    deadband_adapt_leak: float = gain_field(
+        0.2, 'adaptive deadband: forgetting towards the configured (or measured) deadband',
+        '1/s', 0.0, 100.0)
+    deadband_speed_width: float = gain_field(
+        0.02, 'adaptive deadband: reference speed over which its direction tanh(v / width) '
+        'turns', 'rad/s', 1e-4, 10.0)
     decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
                                      "torques and the reference's inertial coupling exact",
                                      read_only=True)
-    adapt: bool = gain_field(True, 'run the adaptive laws (false: frozen networks)')
+    adapt: bool = gain_field(True, 'run the adaptive laws (false: frozen networks and deadband)')
     # 20 ms: four sensor periods, two control periods. A joint state is stale (0 V) at the
     # node's stale_timeout (50 ms) anyway; beyond a few periods the prediction is a guess.
     sample_age_max_s: float = gain_field(0.02, "largest sample age the state is predicted "
@@ -259,7 +294,8 @@ class BacksteppingGains:
         C2: the paper's constant funnel F = (0.06, 0.08) rad on e1 (0.08 for the bucket
         too); its e2, e3 funnels are C1's final widths, constant. C3: the paper's S1..S3
         (the arm's for the bucket), with learning rates by the same rule as C1's
-        (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s).
+        (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s), and the
+        configured deadband only (the adaptive deadband is C1's and C2's deviation).
         """
         base: dict[str, object] = {'variant': variant}
         if variant == 'C2':
@@ -267,6 +303,7 @@ class BacksteppingGains:
                         phi0_2=(0.0, 0.0, 0.0), a_2=(0.0, 0.0, 0.0),
                         phi0_3=(0.0, 0.0, 0.0), a_3=(0.0, 0.0, 0.0))
         if variant == 'C3':
+            base['deadband_adapt_rate'] = (0.0, 0.0, 0.0)
             s2, s3 = np.array([8.0, 28.0, 28.0]), np.array([10.0, 35.0, 35.0])
             g2, g3 = tuple(3.0 * s2), tuple(1.0 * s3)
             base.update(gamma_b2=g2, gamma_c2=g2, sigma_b2=tuple(0.2 / np.array(g2)),
@@ -290,7 +327,7 @@ class NetworkView(NamedTuple):
 
 #: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
 SIGNALS = ('e1', 'F1', 'F1_C1', 'e2', 'F2', 'e3', 'F3', 'z1', 'z2', 'z3', 'alpha1', 'alpha2',
-           'nn2', 'nn3', 'q_est', 'qd_est', 'force_kN', 'u_raw')
+           'nn2', 'nn3', 'q_est', 'qd_est', 'force_kN', 'u_raw', 'deadband_V')
 
 
 # ------------------------------------------------------------------ the three steps
@@ -565,19 +602,63 @@ def command_filter(alpha2: list[float], alpha2_f: list[float], tau_c: float,
 
 
 def valve_command(h3u: list[float], H3: list[float], deadband_V: Sequence[float],
-                  width_V: float, u_max_V: float
+                  width_V: Sequence[float], u_max_V: float
                   ) -> tuple[list[float], list[float], list[float]]:
     """Return the valve command from step 3's H3 u (kN/s) and H3 (kN/s per V).
 
     Returns (u, u_raw, u_open), V: u_raw = H3 u / H3, the law's output; u, with the smooth
-    deadband inverse (:func:`~exca_funnel_control.model.hydraulics.deadband_inverse`) and
-    within the valve range; u_open, u_raw within the range: the opening past the deadband
-    that the next step's force prediction assumes.
+    deadband inverse (:func:`~exca_funnel_control.model.hydraulics.deadband_inverse`, of
+    width ``width_V`` per valve) and within the valve range; u_open, u_raw within the
+    range: the opening past the deadband that the next step's force prediction assumes.
     """
     u_raw = [h3u[j] / H3[j] for j in range(3)]
-    u = [min(max(deadband_inverse(v, d, width_V), -u_max_V), u_max_V)
-         for v, d in zip(u_raw, deadband_V)]
+    u = [min(max(deadband_inverse(v, d, w), -u_max_V), u_max_V)
+         for v, d, w in zip(u_raw, deadband_V, width_V)]
     return u, u_raw, [min(max(v, -u_max_V), u_max_V) for v in u_raw]
+
+
+def adapt_deadband(d: list[float], d0: Sequence[float], z2: list[float], qd_r: list[float],
+                   v: list[float], free: list[bool], dt: float, g: BacksteppingGains
+                   ) -> list[float]:
+    r"""One step of the adaptive deadband (V per valve): a deviation from the paper.
+
+    .. math::
+
+        \dot{\hat d}_j = r_j\,w(v_j)\,\tanh\Bigl(\frac{\dot x_{1d,j}}{v_w}\Bigr)(-z_{2,j})
+            - \lambda\,(\hat d_j - d_{0,j}), \qquad
+        w(v) = \max\Bigl(0,\ 1 - \frac{|v|}{v_{win}}\Bigr), \qquad
+        \hat d_j \in [0, d_{max}]
+
+    An overlap the inverse leaves uncompensated makes the joint lag its reference, in
+    the direction the reference moves: the speed error :math:`z_2` against that direction
+    raises :math:`\hat d`, and a joint that runs ahead lowers it. The regressor is the
+    reference's direction, not the command's sign: noise in the command then cannot bias
+    the estimate (the desired-compensation idea of Yao 1997). It adapts only while the
+    law's opening :math:`v` is small (:math:`w(v)`), where the overlap shows; at large
+    openings a valve-gain error dominates the speed error. A saturated valve's only leaks.
+    ``d0`` is the configured (or measured) deadband; the leak :math:`\lambda` pulls
+    back to it, and the projection keeps :math:`\hat d` a deadband of the envelope.
+    """
+    out = []
+    for j in range(3):
+        grow = 0.0
+        if free[j]:
+            w = max(0.0, 1.0 - abs(v[j]) / g.deadband_adapt_window_V)
+            grow = g.deadband_adapt_rate[j] * w * math.tanh(qd_r[j] / g.deadband_speed_width) * (
+                -z2[j])
+        rate = grow - g.deadband_adapt_leak * (d[j] - d0[j])
+        out.append(min(max(d[j] + dt * rate, 0.0), g.deadband_adapt_max_V))
+    return out
+
+
+def deadband_widths(d: Sequence[float], d0: Sequence[float], width_V: float) -> list[float]:
+    """Return each valve's width of the smooth inverse (V): ``width_V``, or what it adapted.
+
+    The inverse is smooth over what is not known of the deadband: at least the distance
+    the adaptation moved it from the configured one, so that its slope at zero,
+    1 + d / w, stays near that of the configured deadband.
+    """
+    return [max(width_V, abs(d[j] - d0[j])) for j in range(3)]
 
 
 def first_breach(flags: tuple[tuple[bool, ...], ...], errors: tuple[tuple[float, ...], ...],
@@ -631,8 +712,10 @@ class BacksteppingController:
         self.observer = JointObserver(g.observer_bandwidth)
         self._u_max = m.hydraulics.u_max_V
         self._q_lo, self._q_hi = m.q_lower.tolist(), m.q_upper.tolist()
-        self._deadband = (list(m.hydraulics.valve_deadbands()) if g.deadband_compensation
-                          else [0.0, 0.0, 0.0])
+        #: the configured (or measured) deadbands, and the compensated ones (adapted)
+        self._deadband0 = (tuple(m.hydraulics.valve_deadbands()) if g.deadband_compensation
+                           else (0.0, 0.0, 0.0))
+        self._adapt_deadband = g.deadband_compensation and any(g.deadband_adapt_rate)
         self._c1_f1 = C1_F1.params()
         self.reset()
 
@@ -655,6 +738,7 @@ class BacksteppingController:
         self._restart_pending = True
         self._alpha2_ref_prev: list[float] | None = None
         self._u_prev: list[float] | None = None
+        self._deadband = list(self._deadband0)
         # per funnel, an array (3, 3): per joint (phi0, phi, a)
         self._fp = [np.array(f.params(), dtype=float) for f in self._funnels_nominal]
 
@@ -694,10 +778,14 @@ class BacksteppingController:
                 (0.0, 0.0, 0.0) if full else tuple(terms.G3), tuple(alpha2_dot), fp3, tf,
                 restart, self._gains3_a, *law, out3)
         u, u_raw = self._valve_command(out3[R_H3U].tolist(), p_m, terms, H3_prev)
+        deadband = list(self._deadband)
         if g.adapt:
             free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
             self.nn.adapt(rz2 + out3[R_RZ3].tolist(), dt, enabled=free + free)
-        return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw)
+            if self._adapt_deadband:
+                self._deadband = adapt_deadband(self._deadband, self._deadband0,
+                                                out12[R_Z2].tolist(), qd_r, u_raw, free, dt, g)
+        return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw, deadband)
 
     def _motion_estimate(self, t: float, dt: float, measurement: ControllerInput,
                          q_m: list[float], p_m: list[float], qdd_r: list[float]
@@ -777,13 +865,13 @@ class BacksteppingController:
         # the same directions as the previous command: H3 is the one the prediction used
         H3 = (H3_prev[1] if H3_prev is not None and H3_prev[0] == ways
               else self.model.H3(ways, p_m, terms))
-        u, u_raw, self._u_prev = valve_command(h3u, H3, self._deadband,
-                                               self.gains.deadband_smoothing_V, self._u_max)
+        widths = deadband_widths(self._deadband, self._deadband0, self.gains.deadband_smoothing_V)
+        u, u_raw, self._u_prev = valve_command(h3u, H3, self._deadband, widths, self._u_max)
         return u, u_raw
 
     def _output(self, tf: float, out12: FloatArray, out3: FloatArray, alpha2: list[float],
                 N: list[float], x1: list[float], x2: list[float], x3: list[float],
-                u: list[float], u_raw: list[float]) -> ControlOutput:
+                u: list[float], u_raw: list[float], deadband: list[float]) -> ControlOutput:
         """Return the command, the signals (:data:`SIGNALS`) and the first breach.
 
         The breach of the step's own funnels (C1, C2); every controller reports C1's e1 funnel for
@@ -796,7 +884,7 @@ class BacksteppingController:
         breach = first_breach((b1, b2, b3), (e1, e2, e3), (F1, F2, F3))
         F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e1, F1 if self._law[0] else F1_c1, F1_c1, e2, F2, e3, F3, z1, z2, z3,
-                         alpha1, alpha2, N[:3], N[3:], x1, x2, x3, u_raw))
+                         alpha1, alpha2, N[:3], N[3:], x1, x2, x3, u_raw, deadband))
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)), breach=breach)
 
     # ------------------------------------------------------------------ run-time gains
@@ -814,7 +902,8 @@ class BacksteppingController:
 
         Kept: the networks' weights and offsets (learning rates, leaks and norm bounds act
         from the next step), the speed observer's state (its new bandwidth from the next
-        step), the command filter, the last command and the funnel clock. Reset, and named
+        step), the command filter, the last command, the adapted deadbands (unless the
+        adaptation is switched off) and the funnel clock. Reset, and named
         in the returned list: the weights when :attr:`NN_LAYOUT_GAINS` change (the RBF
         centres move); the funnels, restarted at ``t`` (s) as at a new trajectory, when
         :attr:`FUNNEL_GAINS` change.
@@ -841,6 +930,8 @@ class BacksteppingController:
         new._alpha2_ref_prev = (None if self._alpha2_ref_prev is None
                                 else list(self._alpha2_ref_prev))
         new._u_prev = None if self._u_prev is None else list(self._u_prev)
+        if new._deadband0 == self._deadband0 and new._adapt_deadband:
+            new._deadband = list(self._deadband)
         if all(getattr(gains, f) == getattr(self.gains, f) for f in self.FUNNEL_GAINS):
             new._t0, new._restart_pending = self._t0, self._restart_pending
             new._fp = [fp.copy() for fp in self._fp]

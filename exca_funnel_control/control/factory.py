@@ -145,7 +145,8 @@ def make_controller(kind: str, machine: Machine | None = None, rigid: RigidBodyM
     rigid = rigid if rigid is not None else RigidBodyModel()
     gains = default_gains(kind, deadband_V is not None, machine, rigid,
                           **dict(gains_overrides or {}))
-    model = NominalModel(machine, rigid, getattr(gains, 'cavitation_weight_floor', 0.0))
+    model = NominalModel(machine, rigid, getattr(gains, 'cavitation_weight_floor', 0.0),
+                         getattr(gains, 'h3_rod_edge_ratio', 0.0))
     if kind == 'PID':
         return PIDController(gains, model)
     return BacksteppingController(gains, model)

@@ -14,7 +14,8 @@ pressure, wide enough to hold the 0.07 MPa pressure noise, i.e. 0.08 kN, many ti
     G_3 = -\beta_e \Bigl(\frac{A_1^2}{V_1} + \frac{A_2^2}{V_2}\Bigr) J x_2 \cdot 10^{-3},\qquad
     H_3 = \beta_e \Bigl(\frac{A_1 R_1}{V_1} + r_g\frac{A_2 R_2}{V_2}\Bigr) g \cdot 10^{-3}
 
-with :math:`r_g` the rod-side edge ratio of the spool (``hydraulics.rod_edge_ratio``).
+with :math:`r_g` the rod-side edge ratio of the spool (``hydraulics.rod_edge_ratio``, or
+the controller's ``h3_rod_edge_ratio``: BacksteppingGains).
 
 Scalar code: every term is a list of three floats (M a nested 3x3 list), computed joint
 by joint. On 3-vectors a numpy operation costs about 1 µs of overhead and a float
@@ -118,7 +119,7 @@ class NominalModel:
     """Nominal M, C, G, moment arms, friction and hydraulics for the controller."""
 
     def __init__(self, machine: Machine, rigid: RigidBodyModel,
-                 cavitation_weight_floor: float = 0.0) -> None:
+                 cavitation_weight_floor: float = 0.0, h3_rod_edge_ratio: float = 0.0) -> None:
         self.machine = machine
         #: the least weight (0..1) of a cavitating chamber in G3 and H3 (:meth:`live1`);
         #: 1 = every chamber always counts in full
@@ -142,7 +143,8 @@ class NominalModel:
         self.beta = h.beta_e_Pa
         self.ps, self.pr = h.p_supply_Pa, h.p_tank_Pa
         self.g = h.valve_gain
-        self.rod_ratio = h.rod_edge_ratio
+        #: the rod-side edge ratio r_g of H3: ``h3_rod_edge_ratio``, or the machine file's if 0
+        self.rod_ratio = float(h3_rod_edge_ratio) or h.rod_edge_ratio
         self.fric = [(f.a1_Nm[i], f.a2_Nm[i], f.a3_Nms[i], f.g1_s[i], f.g2_s[i], f.g3_s[i])
                      for i in range(3)]
         # per joint A1, A2, V0, l_min, y_max and the six friction parameters, for the kernels

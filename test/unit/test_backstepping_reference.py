@@ -74,7 +74,8 @@ class ReferenceLaw:
         self.gamma_e, self.sigma_e = A(g.gamma_c2 + g.gamma_c3), A(g.sigma_c2 + g.sigma_c3)
         self.w_max = A(g.w_max2 + g.w_max3)
         self.u_max = m.hydraulics.u_max_V
-        self.deadband = m.hydraulics.deadband_V if g.deadband_compensation else 0.0
+        self.d0 = np.full(3, m.hydraulics.deadband_V if g.deadband_compensation else 0.0)
+        self.deadband = self.d0.copy()      # the adaptive deadband's estimate
         self.t0 = 0.0
         self.restart_funnel(0.0)
         self.u_prev: np.ndarray | None = None
@@ -183,18 +184,27 @@ class ReferenceLaw:
             fb3 = -A(g.s3) * z3 - cross
         h3u = fb3 - N[3:] - (0.0 if full else G3) + alpha2_dot
         u_raw = h3u / A(model.H3(h3u >= 0.0, p, terms))
-        u = np.clip([deadband_inverse(v, self.deadband, g.deadband_smoothing_V)
-                     for v in u_raw], -self.u_max, self.u_max)
+        deadband = self.deadband
+        widths = np.maximum(g.deadband_smoothing_V, np.abs(deadband - self.d0))
+        u = np.clip([deadband_inverse(v, d, w) for v, d, w in zip(u_raw, deadband, widths)],
+                    -self.u_max, self.u_max)
         self.u_prev = np.clip(u_raw, -self.u_max, self.u_max)
         if g.adapt:
             free = np.tile(np.abs(u) < self.u_max, 2)
             self.adapt(np.where(free, np.r_[rz2, rho3 * z3], 0.0), X, dt)
+            if g.deadband_compensation:    # the adaptive deadband, where the valve is free
+                window = np.maximum(0.0, 1.0 - np.abs(u_raw) / g.deadband_adapt_window_V)
+                grow = np.where(free[:3], A(g.deadband_adapt_rate) * window
+                                * np.tanh(qd_r / g.deadband_speed_width) * -z2, 0.0)
+                self.deadband = np.clip(
+                    deadband + dt * (grow - g.deadband_adapt_leak * (deadband - self.d0)),
+                    0.0, g.deadband_adapt_max_V)
         self.funnels = funnels
         F1_c1 = self.c1_f1.bound(tf)[0]
         rows = {'e1': e1, 'F1': F1 if funnel else F1_c1, 'F1_C1': F1_c1, 'e2': e2, 'F2': F2,
                 'e3': e3, 'F3': F3, 'z1': z1, 'z2': z2, 'z3': z3, 'alpha1': alpha1,
                 'alpha2': alpha2, 'nn2': N[:3], 'nn3': N[3:], 'q_est': x1, 'qd_est': x2,
-                'force_kN': x3, 'u_raw': u_raw}
+                'force_kN': x3, 'u_raw': u_raw, 'deadband_V': deadband}
         return ControlOutput(u=u, signals=rows)
 
 
