@@ -79,7 +79,7 @@
     #   observer_input: reference                    # acceleration the speed observer is driven by: reference (robust to model error) or model (from the measured force) (read-only)
     #   observer_model_weight: [0.0, 0.0, 0.0]       # per joint, how much of the speed observer's drive is the model's acceleration for the measured force (1) rather than the reference acceleration (0); observer_input model sets 1 for every joint
     #   cavitation_weight_floor: 1.0                 # least weight of a chamber that is being filled at tank pressure (cavitating) in G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full (read-only)
-    #   h3_rod_edge_ratio: 1.0                       # rod-side edge ratio of the force loop's input gain H3 (1 = a symmetric spool, the largest H3 of either spool; 0 = the machine file's rod_edge_ratio) (read-only)
+    #   h3_rod_edge_ratio: 0.75                      # rod-side edge ratio of the force loop's input gain H3 (between a 2:1 and a symmetric spool; 0 = the machine file's rod_edge_ratio) (read-only)
     #   deadband_compensation: true                  # add the nominal valve deadband to the command
     #   deadband_smoothing_V: 0.05                   # V: width w of the smooth deadband inverse u = v + d tanh(v / w)
     #   deadband_adapt_rate: [6.0, 6.0, 6.0]         # V/s: adaptive deadband: its rate per unit of speed error z2 against the reference's direction (0 = the configured deadband only)

@@ -218,16 +218,18 @@ class BacksteppingGains:
         1.0, 'least weight of a chamber that is being filled at tank pressure (cavitating) in '
         'G3 and H3 (NominalModel.live1): 0 drops it out, 1 always counts it in full', '',
         0.0, 1.0, read_only=True)
-    # 1.0: the campaign's valves are 2:1 (the machine file's) or symmetric (the paper's
-    # Eq. 9), and a controller that is not told which must not underestimate H3: with the
-    # file's 0.5 on a symmetric spool the rod edge passes twice the flow the force loop is
-    # normalised for, and behind a 100 Hz bridge with a second-order spool that loop ran out
-    # of phase. On a 2:1 spool the force loop is then slower by the rod term's share.
-    # Chosen on the training plants (docs/campaign.md, "Training set"); a machine file whose
+    # 0.75: the campaign's valves are 2:1 (the machine file's) or symmetric (the paper's
+    # Eq. 9), and a controller that is not told which must hold on both. With the file's 0.5
+    # on a symmetric spool the rod edge passes twice the flow the force loop is normalised
+    # for, and behind a 100 Hz bridge with a second-order spool that loop ran out of phase;
+    # with 1.0 the force loop on a 2:1 spool is slower by the rod term's share, and the
+    # arm's error doubled. Between the two, the rod term is off by at most 1.5 x either way
+    # (the geometric middle, 0.71, makes it 1.41 x both ways). Chosen among 0.5, 0.75 and
+    # 1.0 on the training plants (docs/campaign.md, "Training set"); a machine file whose
     # ratio exca_eval commission measured can be used as it is with 0.
     h3_rod_edge_ratio: float = gain_field(
-        1.0, "rod-side edge ratio of the force loop's input gain H3 (1 = a symmetric spool, "
-        "the largest H3 of either spool; 0 = the machine file's rod_edge_ratio)", '', 0.0, 1.0,
+        0.75, "rod-side edge ratio of the force loop's input gain H3 (between a 2:1 and a "
+        "symmetric spool; 0 = the machine file's rod_edge_ratio)", '', 0.0, 1.0,
         read_only=True)
     deadband_compensation: bool = gain_field(True, 'add the nominal valve deadband to the command')
     # 0.05 V for the configured deadband, which a real valve may miss by +-0.05 V or more

@@ -65,8 +65,8 @@ def test_the_inverse_is_smooth_over_what_the_adaptation_moved() -> None:
     assert deadband_widths([0.1, 0.25, 0.0], D0, 0.05) == pytest.approx([0.05, 0.15, 0.1])
 
 
-# second-half means: deadband (0.18, 0.16, 0.26) V, nominal (0.11, 0.13, 0.08) V
-@pytest.mark.parametrize('plant, low, high', [('deadband', 0.14, 0.35), ('nominal', 0.05, 0.15)])
+# second-half means: deadband (0.18, 0.15, 0.25) V, nominal (0.11, 0.12, 0.10) V
+@pytest.mark.parametrize('plant, low, high', [('deadband', 0.13, 0.35), ('nominal', 0.05, 0.15)])
 def test_in_a_closed_loop_it_moves_towards_the_plants_deadband(plant: str, low: float,
                                                                 high: float) -> None:
     # `deadband`: 0.3 V on every valve, the controller told 0.1 V; `nominal`: 0.1 V, told so

@@ -27,22 +27,22 @@ def run(overrides: tuple[tuple[str, Any], ...] = ()) -> Trace:
 
 #: (gain, value, largest |q - q_ref| of any joint in deg, largest |e1| / F1)
 BRANCHES = [
-    # the paper's design: the networks learn all of G2 and G3 (run: 2.66 deg, 0.59)
+    # the paper's design: the networks learn all of G2 and G3 (run: 2.63 deg, 0.59)
     ('nn_mode', 'full', 3.9, 0.85),
-    # command filter for alpha2' (run: 0.95 deg, 0.22)
-    ('alpha2_dot', 'filter', 1.4, 0.33),
-    # the observer driven by the model's acceleration (run: 1.00 deg, 0.23)
-    ('observer_input', 'model', 1.5, 0.35),
-    # coupled feedback through M (run: 1.14 deg, 0.28)
-    ('decentralized', False, 1.7, 0.42),
-    # constant k_j (run: 1.05 deg, 0.25)
-    ('schedule_gains', False, 1.6, 0.38),
-    # frozen networks and deadband (run: 2.40 deg, 0.69)
-    ('adapt', False, 3.6, 0.95),
-    # no deadband in the command (run: 1.80 deg, 0.41)
-    ('deadband_compensation', False, 2.7, 0.6),
-    # the configured deadband only, not adapted (run: 1.35 deg, 0.31)
-    ('deadband_adapt_rate', (0.0, 0.0, 0.0), 2.0, 0.46),
+    # command filter for alpha2' (run: 0.77 deg, 0.18)
+    ('alpha2_dot', 'filter', 1.15, 0.27),
+    # the observer driven by the model's acceleration (run: 0.82 deg, 0.19)
+    ('observer_input', 'model', 1.25, 0.29),
+    # coupled feedback through M (run: 0.92 deg, 0.22)
+    ('decentralized', False, 1.4, 0.33),
+    # constant k_j (run: 0.86 deg, 0.20)
+    ('schedule_gains', False, 1.3, 0.3),
+    # frozen networks and deadband (run: 2.34 deg, 0.70)
+    ('adapt', False, 3.5, 0.95),
+    # no deadband in the command (run: 1.50 deg, 0.34)
+    ('deadband_compensation', False, 2.25, 0.5),
+    # the configured deadband only, not adapted (run: 1.04 deg, 0.25)
+    ('deadband_adapt_rate', (0.0, 0.0, 0.0), 1.55, 0.37),
     # H3 with the machine file's rod edge ratio 0.5 (run: 0.52 deg, 0.14)
     ('h3_rod_edge_ratio', 0.0, 0.8, 0.21),
 ]
