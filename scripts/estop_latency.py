@@ -1,13 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """E-stop latency and the loop's worst gap while a huge trajectory arrives.
 
-    python scripts/estop_latency.py [points]      # default 200000
+    python scripts/estop_latency.py [points] [--frozen]    # default 200000 points
 
 funnel_controller runs in this process with run_node's threads (GroupExecutor for the
 main thread, SafetyThread for the e-stop), PID, system clock, fed at 200 Hz. A child
 process publishes one trajectory of ``points`` points; meanwhile /emergency_stop true
 is published every 50 ms for 4 s and the time to the next /valve_voltages message is
-taken. Prints the latency's p50 and max and the loop's largest tick gap.
+taken. Prints the latency's p50 and max and the loop's largest tick gap. With
+``--frozen`` the node freezes the process's heap at configure, as the executable does
+(``funnel_controller``'s ``main``: ``freeze_gc=True``).
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def publish(points: int) -> None:
     rclpy.shutdown()
 
 
-def main(points: int) -> None:
+def main(points: int, frozen: bool = False) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -65,7 +67,7 @@ def main(points: int) -> None:
     # stale_timeout 5 s: this measures the e-stop, not this VM's scheduling gaps
     node = FunnelControllerNode(context=ctx, parameter_overrides=[
         Parameter('autostart', value=True), Parameter('controller', value='PID'),
-        Parameter('stale_timeout', value=5.0)])
+        Parameter('stale_timeout', value=5.0)], freeze_gc=frozen)
     main_ex = GroupExecutor(context=ctx, exclude=[node.safety_callback_group])
     main_ex.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
@@ -115,7 +117,7 @@ def main(points: int) -> None:
         time.sleep(0.05)
     child.wait()
     gaps = np.diff([t for t in ticks if t > t_pub - 0.5])
-    print(f"{points} points: e-stop to 0 V p50 {np.median(latencies) * 1e3:.1f} ms, max "
+    print(f"{points} points{', frozen heap' if frozen else ''}: e-stop to 0 V p50 {np.median(latencies) * 1e3:.1f} ms, max "
           f"{max(latencies) * 1e3:.1f} ms ({len(latencies)} presses); loop's worst gap "
           f"{gaps.max() * 1e3:.0f} ms")
     running = False
@@ -133,4 +135,5 @@ if __name__ == '__main__':
     if len(sys.argv) > 2 and sys.argv[1] == '--publish':
         publish(int(sys.argv[2]))
     else:
-        main(int(sys.argv[1]) if len(sys.argv) > 1 else 200000)
+        args = [a for a in sys.argv[1:] if a != '--frozen']
+        main(int(args[0]) if args else 200000, frozen='--frozen' in sys.argv[1:])
