@@ -117,7 +117,8 @@ def main(points: int, frozen: bool = False) -> None:
         time.sleep(0.05)
     child.wait()
     gaps = np.diff([t for t in ticks if t > t_pub - 0.5])
-    print(f"{points} points{', frozen heap' if frozen else ''}: e-stop to 0 V p50 {np.median(latencies) * 1e3:.1f} ms, max "
+    heap = ', frozen heap' if frozen else ''
+    print(f"{points} points{heap}: e-stop to 0 V p50 {np.median(latencies) * 1e3:.1f} ms, max "
           f"{max(latencies) * 1e3:.1f} ms ({len(latencies)} presses); loop's worst gap "
           f"{gaps.max() * 1e3:.0f} ms")
     running = False

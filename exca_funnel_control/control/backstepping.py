@@ -635,7 +635,7 @@ def adapt_deadband(d: list[float], d0: Sequence[float], z2: list[float], qd_r: l
     the direction the reference moves: the speed error :math:`z_2` against that direction
     raises :math:`\hat d`, and a joint that runs ahead lowers it. The regressor is the
     reference's direction, not the command's sign: noise in the command then cannot bias
-    the estimate (the desired-compensation idea of Yao 1997). It adapts only while the
+    the estimate (the desired compensation of Yao, Proc. IEEE CDC 1997). It adapts only while the
     law's opening :math:`v` is small (:math:`w(v)`), where the overlap shows; at large
     openings a valve-gain error dominates the speed error. A saturated valve's only leaks.
     ``d0`` is the configured (or measured) deadband; the leak :math:`\lambda` pulls
@@ -645,9 +645,9 @@ def adapt_deadband(d: list[float], d0: Sequence[float], z2: list[float], qd_r: l
     for j in range(3):
         grow = 0.0
         if free[j]:
-            w = max(0.0, 1.0 - abs(v[j]) / g.deadband_adapt_window_V)
-            grow = g.deadband_adapt_rate[j] * w * math.tanh(qd_r[j] / g.deadband_speed_width) * (
-                -z2[j])
+            window = max(0.0, 1.0 - abs(v[j]) / g.deadband_adapt_window_V)
+            direction = math.tanh(qd_r[j] / g.deadband_speed_width)
+            grow = g.deadband_adapt_rate[j] * window * direction * -z2[j]
         rate = grow - g.deadband_adapt_leak * (d[j] - d0[j])
         out.append(min(max(d[j] + dt * rate, 0.0), g.deadband_adapt_max_V))
     return out
