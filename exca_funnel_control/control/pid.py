@@ -144,7 +144,8 @@ class PIDController:
             ki_old, ki_new = self.gains.ki[i], gains.ki[i]
             if ki_old > 0.0 and ki_new > 0.0:
                 limit = gains.integral_limit_V / ki_new
-                new._integral[i] = min(max(self._integral[i] * ki_old / ki_new, -limit), limit)
+                # ki_old / ki_new first: the same ki keeps the integral to the bit
+                new._integral[i] = min(max(self._integral[i] * (ki_old / ki_new), -limit), limit)
             elif self._integral[i] != 0.0:
                 reset.append(f'the integral of joint {i} (ki {ki_old:g} -> {ki_new:g})')
         return new, reset

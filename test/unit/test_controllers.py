@@ -469,27 +469,29 @@ def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> N
 def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> None:
     """with_gains(gains) keeps every state the step reads.
 
-    Observer, networks, filters, last command, funnels, integral: the copy's steps equal the
-    original's to the bit.
+    Observer, networks, filters, last command, funnels, integral, adapted deadbands: the
+    copy's steps equal the original's to the bit.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     ref = LevelingPass()
     p = ExcavatorPlant().equilibrium(ref.q_start)[6:12]
     c = make_controller(kind, gains_overrides={'alpha2_dot': 'filter'} if kind == 'C2' else None)
-    c.restart_funnel(0.5)
+    c.restart_funnel(1.5)
 
     def sample(k: int) -> tuple[float, ControllerInput, Reference]:
-        t = 0.5 + 0.01 * k
+        t = 1.5 + 0.01 * k
         q = ref.sample(t).q + 0.003 * math.sin(9.0 * t)
         return t, ControllerInput(q, p, None, t - 0.004), ref.sample(t)
 
     for k in range(30):
         t, m, r = sample(k)
         c.step(t, 0.01, m, r)
-    new, reset = c.with_gains(c.gains, 0.8)
+    new, reset = c.with_gains(c.gains, 1.8)
     assert reset == []
     for k in range(30, 40):
         t, m, r = sample(k)
         a, b = c.step(t, 0.01, m, r), new.step(t, 0.01, m, r)
         np.testing.assert_array_equal(a.u, b.u)
         assert np.max(np.abs(a.u)) > 0.01
+    if kind in ('C1', 'C2'):      # the deadbands had moved from the configured 0.1 V
+        assert np.max(np.abs(a.signals['deadband_V'] - 0.1)) > 1e-4
