@@ -780,7 +780,7 @@ class BacksteppingController:
                 (0.0, 0.0, 0.0) if full else tuple(terms.G3), tuple(alpha2_dot), fp3, tf,
                 restart, self._gains3_a, *law, out3)
         u, u_raw = self._valve_command(out3[R_H3U].tolist(), p_m, terms, H3_prev)
-        deadband = list(self._deadband)
+        deadband = self._deadband          # this command's: adapt_deadband returns a new list
         if g.adapt:
             free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
             self.nn.adapt(rz2 + out3[R_RZ3].tolist(), dt, enabled=free + free)
