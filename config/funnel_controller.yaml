@@ -87,6 +87,11 @@
     #   deadband_adapt_max_V: 0.35                   # V: adaptive deadband: the largest it reaches (projection onto [0, max])
     #   deadband_adapt_leak: 0.2                     # 1/s: adaptive deadband: forgetting towards the configured (or measured) deadband
     #   deadband_speed_width: 0.02                   # rad/s: adaptive deadband: reference speed over which its direction tanh(v / width) turns
+    #   flow_adapt_rate: [5.0, 5.0, 5.0]             # 1/s: adaptive flow gain: its rate per unit of speed error z2 along the reference's speed (0 = the machine file's flow gain only)
+    #   flow_adapt_leak: 0.05                        # 1/s: adaptive flow gain: forgetting towards 1 (the machine file)
+    #   flow_gain_min: 0.6                           # adaptive flow gain: the least it reaches
+    #   flow_gain_max: 1.6                           # adaptive flow gain: the largest it reaches
+    #   load_tare: true                              # at the first step after a reset, with the arm at rest, add the measured force's difference from the model's (clipped to the envelope's loads) to alpha2 until the next reset (false: the paper's untared start)
     #   decentralized: true                          # feedback per joint through its own inertia; model torques and the reference's inertial coupling exact (read-only)
     #   adapt: true                                  # run the adaptive laws (false: frozen networks and deadband)
     #   sample_age_max_s: 0.02                       # s: largest sample age the state is predicted over, from the sample's time to the step's (0 = use samples as they are)

@@ -87,9 +87,10 @@ from numpy.typing import NDArray
 
 from exca_funnel_control.control.common import C1_F1, check_inputs
 from exca_funnel_control.control.funnel import bound1, bound_row, Funnel, transform1
-from exca_funnel_control.control.nominal import NominalModel, NominalTerms
+from exca_funnel_control.control.nominal import KN, NominalModel, NominalTerms, STICK_SPEED
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.control.rbf import RBFNetworks
+from exca_funnel_control.control.tuning import static_force_range
 from exca_funnel_control.model.dynamics import ModelInputError
 from exca_funnel_control.model.hydraulics import deadband_inverse
 from exca_funnel_control.model.jit import compiled
@@ -104,6 +105,10 @@ from exca_funnel_control.model.types import (
 
 FloatArray = NDArray[np.float64]
 T3 = tuple[float, float, float]
+
+#: a joint slower than this (rad/s), in its estimate and its reference, is at rest for the
+#: load tare: the speed below which the observer's friction model takes a joint as stuck
+REST_SPEED = STICK_SPEED
 
 
 @dataclass(frozen=True)
@@ -259,6 +264,35 @@ class BacksteppingGains:
     deadband_speed_width: float = gain_field(
         0.02, 'adaptive deadband: reference speed over which its direction tanh(v / width) '
         'turns', 'rad/s', 1e-4, 10.0)
+    # The adaptive flow gain (a deviation from the paper: docs/model.md, "adaptive flow
+    # gain"; adapt_flow_gain). The envelope's valve edges pass 0.75-1.25 x the machine file's
+    # flow, per edge and direction, and a joint whose valve passes more or less than the
+    # force loop's H3 assumes runs ahead of or behind its reference in proportion to its speed.
+    # 5 1/s: on the training plants the arm's and the bucket's median errors fell by a sixth;
+    # from 30 1/s more plants left the funnel (50 1/s: 10 of 40), and 10 1/s lost
+    # worst_stability (docs/campaign.md, "Training set"). Forgetting at 0.05 1/s: a valve's
+    # gain is a property of the machine, kept over a pass; [0.6, 1.6]: the envelope's edges
+    # (0.75-1.25 x) times H3's rod-edge ratio off by up to 1.5 x (h3_rod_edge_ratio).
+    flow_adapt_rate: T3 = gain_field(
+        (5.0, 5.0, 5.0), 'adaptive flow gain: its rate per unit of speed error z2 along the '
+        "reference's speed (0 = the machine file's flow gain only)", '1/s', 0.0, 1e3)
+    flow_adapt_leak: float = gain_field(
+        0.05, 'adaptive flow gain: forgetting towards 1 (the machine file)', '1/s', 0.0, 100.0)
+    flow_gain_min: float = gain_field(0.6, 'adaptive flow gain: the least it reaches', '',
+                                      0.1, 1.0)
+    flow_gain_max: float = gain_field(1.6, 'adaptive flow gain: the largest it reaches', '',
+                                      1.0, 10.0)
+    # The load tare (a deviation from the paper: docs/model.md, "load tare"). At rest, before
+    # the controller has moved anything, the measured cylinder forces are the load the machine
+    # holds; the difference from the model's is what the networks would otherwise learn while
+    # the arm sags (a 20 % heavier arm with 100 kg in the bucket needs twice the boom force of
+    # the machine file's). It is taken once, clipped to the loads of the envelope
+    # (tuning.static_force_range), and added to alpha2 until the next reset, so the leaks of
+    # the networks pull towards the tared model rather than the bare one.
+    load_tare: bool = gain_field(True, 'at the first step after a reset, with the arm at rest, '
+                                 "add the measured force's difference from the model's "
+                                 "(clipped to the envelope's loads) to alpha2 until the next "
+                                 "reset (false: the paper's untared start)")
     decentralized: bool = gain_field(True, "feedback per joint through its own inertia; model "
                                      "torques and the reference's inertial coupling exact",
                                      read_only=True)
@@ -296,8 +330,9 @@ class BacksteppingGains:
         C2: the paper's constant funnel F = (0.06, 0.08) rad on e1 (0.08 for the bucket
         too); its e2, e3 funnels are C1's final widths, constant. C3: the paper's S1..S3
         (the arm's for the bucket), with learning rates by the same rule as C1's
-        (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s), and the
-        configured deadband only (the adaptive deadband is C1's and C2's deviation).
+        (Gamma = integral zero x S, the zero at 3 and 1 rad/s, leak 0.2 1/s), the
+        configured deadband only and no load tare (the adaptive deadband and the tare are
+        C1's and C2's deviations).
         """
         base: dict[str, object] = {'variant': variant}
         if variant == 'C2':
@@ -306,6 +341,8 @@ class BacksteppingGains:
                         phi0_3=(0.0, 0.0, 0.0), a_3=(0.0, 0.0, 0.0))
         if variant == 'C3':
             base['deadband_adapt_rate'] = (0.0, 0.0, 0.0)
+            base['load_tare'] = False
+            base['flow_adapt_rate'] = (0.0, 0.0, 0.0)
             s2, s3 = np.array([8.0, 28.0, 28.0]), np.array([10.0, 35.0, 35.0])
             g2, g3 = tuple(3.0 * s2), tuple(1.0 * s3)
             base.update(gamma_b2=g2, gamma_c2=g2, sigma_b2=tuple(0.2 / np.array(g2)),
@@ -329,7 +366,8 @@ class NetworkView(NamedTuple):
 
 #: names of the 3-vectors in ControlOutput.signals, in the order the step forms them
 SIGNALS = ('e1', 'F1', 'F1_C1', 'e2', 'F2', 'e3', 'F3', 'z1', 'z2', 'z3', 'alpha1', 'alpha2',
-           'nn2', 'nn3', 'q_est', 'qd_est', 'force_kN', 'u_raw', 'deadband_V')
+           'nn2', 'nn3', 'q_est', 'qd_est', 'force_kN', 'u_raw', 'deadband_V', 'load_tare_kN',
+           'flow_gain_extend', 'flow_gain_retract')
 
 
 # ------------------------------------------------------------------ the three steps
@@ -653,6 +691,39 @@ def adapt_deadband(d: list[float], d0: Sequence[float], z2: list[float], qd_r: l
     return out
 
 
+def adapt_flow_gain(f: list[float], z2: list[float], qd_r: list[float], v: list[float],
+                    J: Sequence[float], free: list[bool], dt: float, g: BacksteppingGains
+                    ) -> list[float]:
+    r"""One step of the adaptive flow gains (per joint: extend, retract): a deviation.
+
+    .. math::
+
+        \dot{\hat\theta}_{j,s} = \gamma_j\,o(v_j)\,\frac{\dot x_{1d,j}}{\bar v_j}\,z_{2,j}
+            - \lambda\,(\hat\theta_{j,s} - 1), \qquad
+        o(v) = \min\Bigl(1,\ \frac{|v|}{v_{win}}\Bigr), \qquad
+        \hat\theta \in [\theta_{min}, \theta_{max}]
+
+    for the direction :math:`s` of the law's opening :math:`v_j`, while that opening drives
+    the cylinder the way the reference moves (:math:`v_j J_j \dot x_{1d,j} > 0`). A valve that
+    passes more than H3 assumes makes its joint run ahead of its reference, in proportion
+    to the speed: the speed error along the reference's speed raises
+    :math:`\hat\theta`, which divides the command. Desired compensation again (the
+    reference's speed, not the measured one, is the regressor). It adapts where the
+    adaptive deadband does not (:math:`o(v)`, the complement of its window
+    :math:`v_{win}`) and only a free valve's; :math:`\bar v` is the networks' speed range
+    (``nn_speed_range``).
+    """
+    grow = [0.0] * 6          # the direction not driven, and a valve that is not, only leak
+    for j in range(3):
+        if free[j] and v[j] * J[j] * qd_r[j] > 0.0:
+            opening = min(1.0, abs(v[j]) / g.deadband_adapt_window_V)
+            grow[2 * j + (0 if v[j] >= 0.0 else 1)] = (
+                g.flow_adapt_rate[j] * opening * qd_r[j] / g.nn_speed_range[j] * z2[j])
+    leak = g.flow_adapt_leak
+    return [min(max(f[k] + dt * (grow[k] - leak * (f[k] - 1.0)), g.flow_gain_min),
+                g.flow_gain_max) for k in range(6)]
+
+
 def deadband_widths(d: Sequence[float], d0: Sequence[float], width_V: float) -> list[float]:
     """Return each valve's width of the smooth inverse (V): ``width_V``, or what it adapted.
 
@@ -718,6 +789,7 @@ class BacksteppingController:
         self._deadband0 = (tuple(m.hydraulics.valve_deadbands()) if g.deadband_compensation
                            else (0.0, 0.0, 0.0))
         self._adapt_deadband = g.deadband_compensation and any(g.deadband_adapt_rate)
+        self._adapt_flow = any(g.flow_adapt_rate)
         self._c1_f1 = C1_F1.params()
         self.reset()
 
@@ -741,6 +813,10 @@ class BacksteppingController:
         self._alpha2_ref_prev: list[float] | None = None
         self._u_prev: list[float] | None = None
         self._deadband = list(self._deadband0)
+        self._tare = [0.0, 0.0, 0.0]
+        self._tare_pending = True
+        #: the adaptive flow gains, per joint (extend, retract): factors on H3
+        self._flow = [1.0] * 6
         # per funnel, an array (3, 3): per joint (phi0, phi, a)
         self._fp = [np.array(f.params(), dtype=float) for f in self._funnels_nominal]
 
@@ -774,20 +850,30 @@ class BacksteppingController:
                  restart, self._gains1_a, self._gains2_a, *law, out12)
         rz2 = out12[R_RZ2].tolist()
         alpha2 = terms.H2_solve(out12[R_A2].tolist(), g.decentralized, full, qdd_r)
+        if self._tare_pending:
+            self._tare_pending = False
+            if g.load_tare and not full:
+                self._tare = self._load_tare(x1, x2, qd_r, x3, terms)
+        tare = self._tare
+        alpha2 = [alpha2[0] + tare[0], alpha2[1] + tare[1], alpha2[2] + tare[2]]
         alpha2, alpha2_dot = self._alpha2_and_rate(alpha2, q_r, qd_r, qdd_r, dt, full)
         cross = terms.H2_T(rz2, decoupled=g.decentralized)
         joints3(tuple(x3), tuple(alpha2), tuple(cross), self.nn.N,
                 (0.0, 0.0, 0.0) if full else tuple(terms.G3), tuple(alpha2_dot), fp3, tf,
                 restart, self._gains3_a, *law, out3)
         u, u_raw = self._valve_command(out3[R_H3U].tolist(), p_m, terms, H3_prev)
-        deadband = self._deadband          # this command's: adapt_deadband returns a new list
+        # this command's: adapt_deadband and adapt_flow_gain return new lists
+        deadband, flow = self._deadband, self._flow
         if g.adapt:
             free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
             self.nn.adapt(rz2 + out3[R_RZ3].tolist(), dt, enabled=free + free)
             if self._adapt_deadband:
                 self._deadband = adapt_deadband(self._deadband, self._deadband0,
                                                 out12[R_Z2].tolist(), qd_r, u_raw, free, dt, g)
-        return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw, deadband)
+            if self._adapt_flow:
+                self._flow = adapt_flow_gain(self._flow, out12[R_Z2].tolist(), qd_r, u_raw,
+                                             terms.J, free, dt, g)
+        return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw, deadband, flow)
 
     def _motion_estimate(self, t: float, dt: float, measurement: ControllerInput,
                          q_m: list[float], p_m: list[float], qdd_r: list[float]
@@ -821,9 +907,30 @@ class BacksteppingController:
         u_prev = self._u_prev
         if age > 0.0 and u_prev is not None:
             ways = [v >= 0.0 for v in u_prev]
-            H3 = self.model.H3(ways, p_m, terms)
+            H3 = self._H3(ways, p_m, terms)
             return predict_force(terms.force_kN, terms.G3, H3, u_prev, age), (ways, H3)
         return terms.force_kN, None
+
+    def _load_tare(self, x1: list[float], x2: list[float], qd_r: list[float],
+                   x3: list[float], terms: NominalTerms) -> list[float]:
+        """Return the load tare (kN) per joint: the measured force less the model's, at rest.
+
+        A joint that moves (estimate or reference faster than :data:`REST_SPEED`) gets none.
+        The measured force is first clipped to the envelope's static loads
+        (:func:`~exca_funnel_control.control.tuning.static_force_range`).
+        """
+        lo, hi = static_force_range(self.model.machine, self.model.rigid, x1)
+        tare = [0.0, 0.0, 0.0]
+        for j in range(3):
+            if abs(x2[j]) < REST_SPEED and abs(qd_r[j]) < REST_SPEED:
+                held = min(max(x3[j], float(lo[j])), float(hi[j]))
+                tare[j] = held - terms.tau_ff[j] / (terms.J[j] * KN)
+        return tare
+
+    @property
+    def load_tare_kN(self) -> tuple[float, float, float]:
+        """The load tare (kN) per joint that alpha2 carries (zero before the first step)."""
+        return (self._tare[0], self._tare[1], self._tare[2])
 
     def _take_restart(self) -> bool:
         """Return True once after :meth:`restart_funnel`.
@@ -859,6 +966,14 @@ class BacksteppingController:
         return alpha2, ([0.0, 0.0, 0.0] if prev is None
                         else [(a2_ref[j] - prev[j]) / dt for j in range(3)])
 
+    def _H3(self, ways: list[bool], p_m: list[float], terms: NominalTerms) -> list[float]:
+        """H3 (kN/s per V) for valve openings ``ways`` (True: extend), times the flow gains."""
+        H3 = self.model.H3(ways, p_m, terms)
+        if not self._adapt_flow:
+            return H3
+        f = self._flow
+        return [H3[j] * f[2 * j + (0 if ways[j] else 1)] for j in range(3)]
+
     def _valve_command(self, h3u: list[float], p_m: list[float], terms: NominalTerms,
                        H3_prev: tuple[list[bool], list[float]] | None
                        ) -> tuple[list[float], list[float]]:
@@ -866,14 +981,15 @@ class BacksteppingController:
         ways = [v >= 0.0 for v in h3u]
         # the same directions as the previous command: H3 is the one the prediction used
         H3 = (H3_prev[1] if H3_prev is not None and H3_prev[0] == ways
-              else self.model.H3(ways, p_m, terms))
+              else self._H3(ways, p_m, terms))
         widths = deadband_widths(self._deadband, self._deadband0, self.gains.deadband_smoothing_V)
         u, u_raw, self._u_prev = valve_command(h3u, H3, self._deadband, widths, self._u_max)
         return u, u_raw
 
     def _output(self, tf: float, out12: FloatArray, out3: FloatArray, alpha2: list[float],
                 N: list[float], x1: list[float], x2: list[float], x3: list[float],
-                u: list[float], u_raw: list[float], deadband: list[float]) -> ControlOutput:
+                u: list[float], u_raw: list[float], deadband: list[float],
+                flow: list[float]) -> ControlOutput:
         """Return the command, the signals (:data:`SIGNALS`) and the first breach.
 
         The breach of the step's own funnels (C1, C2); every controller reports C1's e1 funnel for
@@ -886,7 +1002,8 @@ class BacksteppingController:
         breach = first_breach((b1, b2, b3), (e1, e2, e3), (F1, F2, F3))
         F1_c1 = [bound1(p0, p, a, tf)[0] for p0, p, a in self._c1_f1]
         rows = np.array((e1, F1 if self._law[0] else F1_c1, F1_c1, e2, F2, e3, F3, z1, z2, z3,
-                         alpha1, alpha2, N[:3], N[3:], x1, x2, x3, u_raw, deadband))
+                         alpha1, alpha2, N[:3], N[3:], x1, x2, x3, u_raw, deadband,
+                         self._tare, flow[0::2], flow[1::2]))
         return ControlOutput(u=np.array(u), signals=dict(zip(SIGNALS, rows)), breach=breach)
 
     # ------------------------------------------------------------------ run-time gains
@@ -904,11 +1021,13 @@ class BacksteppingController:
 
         Kept: the networks' weights and offsets (learning rates, leaks and norm bounds act
         from the next step), the speed observer's state (its new bandwidth from the next
-        step), the command filter, the last command, the adapted deadbands (unless the
-        adaptation is switched off) and the funnel clock. Reset, and named
-        in the returned list: the weights when :attr:`NN_LAYOUT_GAINS` change (the RBF
-        centres move); the funnels, restarted at ``t`` (s) as at a new trajectory, when
-        :attr:`FUNNEL_GAINS` change.
+        step), the command filter, the last command, the adapted deadbands and flow gains
+        (unless their adaptation is switched off), the load tare (unless ``load_tare`` is
+        switched off; switched on, it is taken at the next reset) and the funnel clock.
+        Reset, and named in the returned list: the weights when :attr:`NN_LAYOUT_GAINS`
+        change (the RBF centres move); the funnels, restarted at ``t`` (s) as at a new
+        trajectory, when :attr:`FUNNEL_GAINS` change; the tare when ``load_tare`` is
+        switched off.
 
         Returns
         -------
@@ -934,6 +1053,13 @@ class BacksteppingController:
         new._u_prev = None if self._u_prev is None else list(self._u_prev)
         if new._deadband0 == self._deadband0 and new._adapt_deadband:
             new._deadband = list(self._deadband)
+        if new._adapt_flow:
+            new._flow = list(self._flow)
+        new._tare_pending = self._tare_pending
+        if gains.load_tare:
+            new._tare = list(self._tare)
+        elif any(self._tare):
+            reset.append('the load tare (load_tare switched off)')
         if all(getattr(gains, f) == getattr(self.gains, f) for f in self.FUNNEL_GAINS):
             new._t0, new._restart_pending = self._t0, self._restart_pending
             new._fp = [fp.copy() for fp in self._fp]

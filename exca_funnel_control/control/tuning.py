@@ -54,6 +54,7 @@ plants a third faster or slower both left the funnel more often.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -86,6 +87,9 @@ class Envelope:
     """
 
     beta_scale_min: float = 0.6
+    #: links lighter than the machine file by up to this factor (the campaign's masses
+    #: +-20 %; used by :func:`static_force_range`, not by the gain rule)
+    mass_scale_min: float = 0.8
     mass_scale_max: float = 1.2
     payload_max_kg: float = 100.0
     #: drop the cap term where the load can overrun an extension (False: the machine's
@@ -101,16 +105,21 @@ class Envelope:
     #: the slowest spool's lag (s): a second-order spool at 8 Hz and zeta 0.7 (2 zeta /
     #: omega_n = 28 ms), the slowest of the campaign; its first-order spools reach 25 ms
     spool_lag_max_s: float = 0.028
+    #: Coulomb friction up to this factor of the machine file's (the campaign's 0.5-2 x)
+    coulomb_scale_max: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ('beta_scale_min', 'mass_scale_max', 'control_period_s'):
+        for name in ('beta_scale_min', 'mass_scale_min', 'mass_scale_max', 'control_period_s'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f'Envelope.{name} = {v!r}: must be finite and > 0')
-        for name in ('bridge_period_s', 'latency_max_s', 'spool_lag_max_s'):
+        for name in ('bridge_period_s', 'latency_max_s', 'spool_lag_max_s', 'coulomb_scale_max'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'Envelope.{name} = {v!r}: must be finite and >= 0')
+        if self.mass_scale_min > self.mass_scale_max:
+            raise ValueError(f'Envelope.mass_scale_min = {self.mass_scale_min!r}: must be <= '
+                             f'mass_scale_max = {self.mass_scale_max!r}')
         if not (math.isfinite(self.payload_max_kg) and self.payload_max_kg >= 0.0):
             raise ValueError(f'Envelope.payload_max_kg = {self.payload_max_kg!r}: must be '
                              'finite and >= 0')
@@ -174,6 +183,34 @@ def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatA
     finally:
         rigid.set_payload(0.0)
     return w_min
+
+
+def static_force_range(machine: Machine, rigid: RigidBodyModel, q: Sequence[float],
+                       envelope: Envelope = Envelope()) -> tuple[FloatArray, FloatArray]:
+    """Return the least and the largest cylinder force (kN) that holds the arm at rest at ``q``.
+
+    Over the machines of ``envelope``: the links' weight from :attr:`Envelope.mass_scale_min`
+    to :attr:`~Envelope.mass_scale_max` times the machine file's, up to
+    :attr:`~Envelope.payload_max_kg` in the bucket, and static friction, which holds up to
+    :attr:`~Envelope.coulomb_scale_max` times the file's Stribeck peak (a1 + a2) either way.
+    ``rigid`` is the controller's model (its payload is set for the computation and put
+    back to zero afterwards). A measured force outside the range is not a load of the
+    envelope: the bucket resting on the ground, a trapped pressure, a bad transducer.
+    """
+    q = np.asarray(q, dtype=float)
+    arms = CylinderKinematics(machine).moment_arms(q) * 1.0e3      # N m per kN
+    g_links = rigid.gravity(q)
+    rigid.set_payload(envelope.payload_max_kg)
+    try:
+        g_payload = rigid.gravity(q) - g_links
+    finally:
+        rigid.set_payload(0.0)
+    f = machine.friction
+    stick = envelope.coulomb_scale_max * (np.asarray(f.a1_Nm) + np.asarray(f.a2_Nm))
+    ends = np.stack([envelope.mass_scale_min * g_links,
+                     envelope.mass_scale_max * g_links + g_payload])
+    lo, hi = (ends.min(axis=0) - stick) / arms, (ends.max(axis=0) + stick) / arms
+    return np.minimum(lo, hi), np.maximum(lo, hi)
 
 
 def loop_delay(envelope: Envelope = Envelope()) -> float:

@@ -142,7 +142,8 @@ def run_closed_loop(controller: Controller, plant: ExcavatorPlant, sensors: Sens
                     reference: Callable[[float], Reference], duration_s: float, x0: FloatArray,
                     control_rate_hz: float = 100.0,
                     record: tuple[str, ...] = ('e1', 'F1_C1', 'nn2', 'nn3', 'qd_est', 'F2', 'F3',
-                                               'e2', 'e3', 'deadband_V'),
+                                               'e2', 'e3', 'deadband_V', 'flow_gain_extend',
+                                               'flow_gain_retract', 'load_tare_kN'),
                     faults: Any = None, bridge: BridgeSettings | None = None) -> Trace:
     """Run ``controller`` on ``plant`` for ``duration_s`` from state ``x0``.
 

@@ -27,6 +27,7 @@ import pytest
 from exca_funnel_control.control.backstepping import (
     BacksteppingController,
     BacksteppingGains,
+    REST_SPEED,
     SIGNALS,
 )
 from exca_funnel_control.control.factory import make_controller
@@ -34,6 +35,7 @@ from exca_funnel_control.control.funnel import transform
 from exca_funnel_control.control.nominal import KN
 from exca_funnel_control.control.observer import JointObserver
 from exca_funnel_control.control.rbf import activation, GRID, grid_centres
+from exca_funnel_control.control.tuning import static_force_range
 from exca_funnel_control.evaluation.closed_loop import (
     make_scenario,
     PLANT_DEVIATION,
@@ -79,9 +81,16 @@ class ReferenceLaw:
         self.t0 = 0.0
         self.restart_funnel(0.0)
         self.u_prev: np.ndarray | None = None
+        self.tare: np.ndarray | None = None     # the load tare, taken at the first step
+        self.flow = np.ones((3, 2))             # the adaptive flow gains (extend, retract)
 
     def restart_funnel(self, t: float) -> None:
         self.t0, self.funnels, self.a2_f, self.a2_prev = t, None, None, None
+
+    def H3(self, extend: np.ndarray, p: np.ndarray, terms: Any) -> np.ndarray:
+        """Return the model's H3 for openings ``extend``, times the adaptive flow gains."""
+        return A(self.model.H3(extend, p, terms)) * np.where(extend, self.flow[:, 0],
+                                                               self.flow[:, 1])
 
     def networks(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Activations (6, 36) and N = W X + eps (paper Eqs. (15)-(16)) of inputs (6, 2)."""
@@ -117,7 +126,7 @@ class ReferenceLaw:
         M, J, G3 = A(terms.M), A(terms.J), A(terms.G3)
         x3 = A(terms.force_kN)
         if age > 0.0 and self.u_prev is not None:
-            x3 = x3 + age * (G3 + A(model.H3(self.u_prev >= 0.0, p, terms)) * self.u_prev)
+            x3 = x3 + age * (G3 + self.H3(self.u_prev >= 0.0, p, terms) * self.u_prev)
         tf, funnel, full, sched = t - self.t0, g.variant != 'C3', g.nn_mode == 'full', \
             g.schedule_gains
         restart = self.funnels is None
@@ -160,6 +169,12 @@ class ReferenceLaw:
         a2 = fb2 - N[:3] + a1dot_fb
         base = M @ qdd_r if full else A(terms.tau_ff)
         alpha2 = (base + (np.diag(M) * a2 if g.decentralized else M @ a2)) / (J * KN)
+        if self.tare is None:              # the load tare: at rest, the held load less the model's
+            lo, hi = static_force_range(model.machine, model.rigid, x1)
+            rest = (np.abs(x2) < REST_SPEED) & (np.abs(qd_r) < REST_SPEED)
+            self.tare = np.where(rest & g.load_tare & (not full),
+                                 np.clip(x3, lo, hi) - A(terms.tau_ff) / (J * KN), 0.0)
+        alpha2 = alpha2 + self.tare
         if g.alpha2_dot == 'filter':       # tau alpha2_f' = alpha2 - alpha2_f, held alpha2
             a2_f = alpha2 if self.a2_f is None else self.a2_f
             alpha2_dot = (alpha2 - a2_f) / g.command_filter_tau_s
@@ -183,8 +198,8 @@ class ReferenceLaw:
             z3, rho3 = e3, np.ones(3)
             fb3 = -A(g.s3) * z3 - cross
         h3u = fb3 - N[3:] - (0.0 if full else G3) + alpha2_dot
-        u_raw = h3u / A(model.H3(h3u >= 0.0, p, terms))
-        deadband = self.deadband
+        u_raw = h3u / self.H3(h3u >= 0.0, p, terms)
+        deadband, flow = self.deadband, self.flow      # this command's
         widths = np.maximum(g.deadband_smoothing_V, np.abs(deadband - self.d0))
         u = np.clip([deadband_inverse(v, d, w) for v, d, w in zip(u_raw, deadband, widths)],
                     -self.u_max, self.u_max)
@@ -199,12 +214,24 @@ class ReferenceLaw:
                 self.deadband = np.clip(
                     deadband + dt * (grow - g.deadband_adapt_leak * (deadband - self.d0)),
                     0.0, g.deadband_adapt_max_V)
+            # the adaptive flow gain of the opening's direction, where it drives the cylinder
+            # the way the reference moves
+            drive = free[:3] & (u_raw * J * qd_r > 0.0)
+            grow = np.where(drive, A(g.flow_adapt_rate) * np.minimum(
+                1.0, np.abs(u_raw) / g.deadband_adapt_window_V) * qd_r / A(g.nn_speed_range)
+                * z2, 0.0)
+            extend = u_raw >= 0.0
+            grow2 = np.stack([np.where(extend, grow, 0.0), np.where(extend, 0.0, grow)], 1)
+            self.flow = np.clip(self.flow + dt * (grow2 - g.flow_adapt_leak * (self.flow - 1.0)),
+                                g.flow_gain_min, g.flow_gain_max)
         self.funnels = funnels
         F1_c1 = self.c1_f1.bound(tf)[0]
         rows = {'e1': e1, 'F1': F1 if funnel else F1_c1, 'F1_C1': F1_c1, 'e2': e2, 'F2': F2,
                 'e3': e3, 'F3': F3, 'z1': z1, 'z2': z2, 'z3': z3, 'alpha1': alpha1,
                 'alpha2': alpha2, 'nn2': N[:3], 'nn3': N[3:], 'q_est': x1, 'qd_est': x2,
-                'force_kN': x3, 'u_raw': u_raw, 'deadband_V': deadband}
+                'force_kN': x3, 'u_raw': u_raw, 'deadband_V': deadband,
+                'load_tare_kN': self.tare, 'flow_gain_extend': flow[:, 0],
+                'flow_gain_retract': flow[:, 1]}
         return ControlOutput(u=u, signals=rows)
 
 
@@ -254,6 +281,16 @@ def test_the_step_equals_the_law_written_from_the_readable_pieces(
             err = float(np.max(np.abs(got - want))) / scale
             assert err <= 1e-12, f'step {k}, {name}: {got} != {want}'
         assert out.breach is None
+    # the tare was taken (the evaluation plant's links are heavier than the model's) or not
+    tare = twin.pairs[-1][0].signals['load_tare_kN']
+    g = twin.c.gains
+    assert (np.max(np.abs(tare)) > 0.1) == (g.load_tare and g.nn_mode == 'residual'), tare
+    # the flow gains moved (the law ran; by 1e-4 or so in 1.5 s) unless adapt=False or C3 kept
+    # them at exactly 1
+    flow = np.array([out.signals['flow_gain_extend'] for out, _ in twin.pairs]
+                    + [out.signals['flow_gain_retract'] for out, _ in twin.pairs])
+    assert (np.max(np.abs(flow - 1.0)) > 1e-9) == (g.adapt and any(g.flow_adapt_rate)), \
+        np.max(np.abs(flow - 1.0))
     # the nets learned (and adapt=False kept them at zero): N is not trivially equal
     nn = np.abs([out.signals['nn3'] for out, _ in twin.pairs])
     assert (np.max(nn) > 1.0) == twin.c.gains.adapt

@@ -469,8 +469,8 @@ def test_the_cavitation_weight_floor_keeps_a_chamber_at_tank_in_the_model() -> N
 def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> None:
     """with_gains(gains) keeps every state the step reads.
 
-    Observer, networks, filters, last command, funnels, integral, adapted deadbands: the
-    copy's steps equal the original's to the bit.
+    Observer, networks, filters, last command, funnels, integral, adapted deadbands and
+    flow gains, the load tare: the copy's steps equal the original's to the bit.
     """
     from exca_plant_sim.plant import ExcavatorPlant
     ref = LevelingPass()
@@ -495,3 +495,6 @@ def test_with_the_same_gains_a_controller_continues_where_it_was(kind: str) -> N
         assert np.max(np.abs(a.u)) > 0.01
     if kind in ('C1', 'C2'):      # the deadbands had moved from the configured 0.1 V
         assert np.max(np.abs(a.signals['deadband_V'] - 0.1)) > 1e-4
+        # and the flow gains from 1
+        assert max(np.max(np.abs(a.signals[f'flow_gain_{w}'] - 1.0))
+                   for w in ('extend', 'retract')) > 1e-6

@@ -27,24 +27,28 @@ def run(overrides: tuple[tuple[str, Any], ...] = ()) -> Trace:
 
 #: (gain, value, largest |q - q_ref| of any joint in deg, largest |e1| / F1)
 BRANCHES = [
-    # the paper's design: the networks learn all of G2 and G3 (run: 2.63 deg, 0.59)
+    # the paper's design: the networks learn all of G2 and G3 (run: 2.35 deg, 0.51)
     ('nn_mode', 'full', 3.9, 0.85),
-    # command filter for alpha2' (run: 0.77 deg, 0.18)
+    # command filter for alpha2' (run: 0.74 deg, 0.18)
     ('alpha2_dot', 'filter', 1.15, 0.27),
-    # the observer driven by the model's acceleration (run: 0.82 deg, 0.19)
+    # the observer driven by the model's acceleration (run: 0.84 deg, 0.20)
     ('observer_input', 'model', 1.25, 0.29),
-    # coupled feedback through M (run: 0.92 deg, 0.22)
+    # coupled feedback through M (run: 0.79 deg, 0.19)
     ('decentralized', False, 1.4, 0.33),
-    # constant k_j (run: 0.86 deg, 0.20)
+    # constant k_j (run: 0.81 deg, 0.20)
     ('schedule_gains', False, 1.3, 0.3),
-    # frozen networks and deadband (run: 2.34 deg, 0.70)
+    # frozen networks and deadband (run: 2.01 deg, 0.59)
     ('adapt', False, 3.5, 0.95),
-    # no deadband in the command (run: 1.50 deg, 0.34)
+    # no deadband in the command (run: 1.54 deg, 0.35)
     ('deadband_compensation', False, 2.25, 0.5),
-    # the configured deadband only, not adapted (run: 1.04 deg, 0.25)
+    # the configured deadband only, not adapted (run: 1.10 deg, 0.26)
     ('deadband_adapt_rate', (0.0, 0.0, 0.0), 1.55, 0.37),
-    # H3 with the machine file's rod edge ratio 0.5 (run: 0.52 deg, 0.14)
+    # H3 with the machine file's rod edge ratio 0.5 (run: 0.51 deg, 0.13)
     ('h3_rod_edge_ratio', 0.0, 0.8, 0.21),
+    # the machine file's flow gain, not adapted (run: 0.80 deg, 0.19)
+    ('flow_adapt_rate', (0.0, 0.0, 0.0), 1.2, 0.29),
+    # no load tare: the paper's untared start (run: 0.68 deg, 0.17)
+    ('load_tare', False, 1.0, 0.26),
 ]
 
 
