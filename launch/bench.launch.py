@@ -14,7 +14,9 @@ gains and every other parameter; each argument of :data:`CONTROLLER_PARAMETER_AR
 left empty keeps that file's value, a given one overrides it. Array values are YAML
 lists; a number is converted to the parameter's type (1 to 1.0 for a double).
 ``rviz:=true`` adds robot_state_publisher and RViz, which show the arm from the
-bridge's /joint_states (its joint names must be the URDF's).
+bridge's /joint_states (its joint names must be the URDF's). ``realtime_priority:=50``
+runs the controller under SCHED_FIFO (:func:`realtime_prefix`), so that other work on
+the machine cannot hold back its e-stop path.
 """
 
 from launch import LaunchDescription
@@ -88,6 +90,25 @@ def typed(name, text, kind):
     raise ValueError(f'launch argument {name}: unknown type {kind!r}')
 
 
+def realtime_prefix(text):
+    """Return the command prefix of launch argument ``realtime_priority``.
+
+    ``0``: none (normal scheduling); 1-99: ``chrt -f N``, the node's process and its
+    threads under SCHED_FIFO at priority N (docs/ros_interface.md, "Threads"). That needs
+    CAP_SYS_NICE or an rtprio limit (``ulimit -r``) of at least N; without it chrt fails
+    and the node does not start. Raises ValueError on anything else.
+    """
+    try:
+        value = yaml.safe_load(text)
+        priority = _number(value, 'integer')
+    except (TypeError, ValueError, yaml.YAMLError):
+        priority = -1
+    if not 0 <= priority <= 99:
+        raise ValueError(f'launch argument realtime_priority:={text!r}: not an integer '
+                         '0..99')
+    return f'chrt -f {priority}' if priority else None
+
+
 def _controller(context, *args, **kwargs):
     """funnel_controller with the params file and the given overrides."""
     def arg(name):
@@ -102,6 +123,7 @@ def _controller(context, *args, **kwargs):
     return [
         Node(package=PACKAGE, executable='funnel_controller', name='funnel_controller',
              namespace=arg('namespace'), output='screen', emulate_tty=True,
+             prefix=realtime_prefix(arg('realtime_priority')),
              arguments=['--ros-args', '--log-level', arg('log_level')],
              parameters=[LaunchConfiguration('params_file'), controller]),
     ]
@@ -145,6 +167,9 @@ def generate_launch_description():
                               description='run on /clock (a simulated or replayed bench)'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of every node (empty: none)'),
+        DeclareLaunchArgument('realtime_priority', default_value='0',
+                              description='SCHED_FIFO priority of funnel_controller '
+                                          '(chrt -f N; 0: normal scheduling)'),
         DeclareLaunchArgument('log_level', default_value='info',
                               description='log level of funnel_controller'),
         DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],

@@ -7,7 +7,8 @@ funnel_controller runs in this process with run_node's threads (GroupExecutor fo
 main thread, SafetyThread for the e-stop), PID, system clock, fed at 200 Hz. A child
 process publishes one trajectory of ``points`` points; meanwhile /emergency_stop true
 is published every 50 ms for 4 s and the time to the next /valve_voltages message is
-taken. Prints the latency's p50 and max and the loop's largest tick gap. With
+taken. Prints the latency's p50, p99 and max, how many presses took longer than the
+20 ms goal (two periods), and the loop's largest tick gap. With
 ``--frozen`` the node freezes the process's heap at configure, as the executable does
 (``funnel_controller``'s ``main``: ``freeze_gc=True``).
 """
@@ -118,8 +119,10 @@ def main(points: int, frozen: bool = False) -> None:
     child.wait()
     gaps = np.diff([t for t in ticks if t > t_pub - 0.5])
     heap = ', frozen heap' if frozen else ''
-    print(f"{points} points{heap}: e-stop to 0 V p50 {np.median(latencies) * 1e3:.1f} ms, max "
-          f"{max(latencies) * 1e3:.1f} ms ({len(latencies)} presses); loop's worst gap "
+    ms = np.array(latencies) * 1e3
+    print(f"{points} points{heap}: e-stop to 0 V p50 {np.median(ms):.1f} ms, p99 "
+          f"{np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms ({len(ms)} presses, "
+          f"{int(np.sum(ms > 20.0))} over the 20 ms goal); loop's worst gap "
           f"{gaps.max() * 1e3:.0f} ms")
     running = False
     for t in threads:

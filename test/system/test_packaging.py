@@ -792,6 +792,16 @@ def test_bench_launch_arguments_become_typed_parameters(
         assert all(type(v) is type(e) for v, e in zip(value, expected))
 
 
+def test_bench_launch_realtime_priority_becomes_a_chrt_prefix(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    bench = _load_launch_module('bench.launch.py', monkeypatch)
+    assert bench.realtime_prefix('0') is None
+    assert bench.realtime_prefix('50') == 'chrt -f 50'
+    for text in ('-1', '100', '1.5', 'high', 'true', '[50]'):
+        with pytest.raises(ValueError, match='realtime_priority'):
+            bench.realtime_prefix(text)
+
+
 @pytest.mark.parametrize('text, kind', [
     ('[1, 0.5]', 'integer[]'), ('[]', 'double[]'), ('abc', 'double'), ('true', 'double'),
     ('[1, [2]]', 'double[]'), ('[a, b', 'string[]'), ('1', 'double[]'),
