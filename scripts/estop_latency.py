@@ -72,8 +72,8 @@ def main(points: int, frozen: bool = False) -> None:
     main_ex.add_node(node)
     safety = SafetyThread(node, node.safety_callback_group).start()
     ticks: list[float] = []
-    tick = node._timer.callback
-    node._timer.callback = lambda: (ticks.append(time.monotonic()), tick())
+    tick = node.control_timer.callback
+    node.control_timer.callback = lambda: (ticks.append(time.monotonic()), tick())
     peer = Node('estop_latency_peer', context=ctx)
     peer_ex = SingleThreadedExecutor(context=ctx)
     peer_ex.add_node(peer)

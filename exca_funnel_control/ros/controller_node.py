@@ -196,6 +196,22 @@ class FunnelControllerNode(LifecycleNode):
                     raise ParameterError(self.transition_error or
                                          f'autostart: {step.__name__} failed')
 
+    # ------------------------------------------------------------------ accessors
+    @property
+    def control_loop(self) -> ControlLoop:
+        """The ControlLoop: the core controller, its gains, its reference and its step."""
+        return self._control
+
+    @property
+    def loop_driver(self) -> LoopDriver:
+        """The LoopDriver: the callbacks of the control timer and of the samples."""
+        return self._driver
+
+    @property
+    def control_timer(self) -> Any:
+        """The control timer (an rclpy ``Timer``) while active, else None."""
+        return self._timer
+
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         """Declare every parameter (cheap: loading the files is configure's work)."""

@@ -69,8 +69,8 @@ class ControllerProbe:
     For what no topic, service or /diagnostics value shows: driving the node's callbacks
     by hand without an executor (a test that patches the node's clock), the timer period
     the tick phase lock set, the core controller's learned state, and the reason of a
-    failed transition. Everything else goes through the ROS interface. The node's private
-    names are read here only, so a change of them is fixed in this one place.
+    failed transition. Everything else goes through the ROS interface. It reads the node's
+    public accessors only (``control_loop``, ``loop_driver``, ``control_timer``).
     """
 
     def __init__(self, node: Any) -> None:
@@ -79,12 +79,12 @@ class ControllerProbe:
     @property
     def controller(self) -> Any:
         """The core controller running now (None when unconfigured)."""
-        return self.node._control.controller
+        return self.node.control_loop.controller
 
     @property
     def timer_period_ns(self) -> int:
         """The control timer's period in force (ns)."""
-        return self.node._timer.timer_period_ns
+        return self.node.control_timer.timer_period_ns
 
     @property
     def transition_error(self) -> str | None:
@@ -93,19 +93,19 @@ class ControllerProbe:
 
     def tick(self) -> None:
         """Run the control timer's callback now."""
-        self.node._driver.on_tick()
+        self.node.loop_driver.on_tick()
 
     def joint_states(self, msg: Any) -> None:
         """Deliver a /joint_states message now."""
-        self.node._driver.on_joint_states(msg)
+        self.node.loop_driver.on_joint_states(msg)
 
     def cylinder_pressures(self, msg: Any) -> None:
         """Deliver a /cylinder_pressures message now."""
-        self.node._driver.on_pressures(msg)
+        self.node.loop_driver.on_pressures(msg)
 
     def apply_pending_gains(self, t: float) -> None:
         """Apply a gains change at ``t`` (s) as the next step would, without the step."""
-        self.node._control.apply_gains(t)
+        self.node.control_loop.apply_gains(t)
 
 
 class CommandRecorder:
