@@ -77,7 +77,7 @@ from exca_funnel_control.ros.common import (
     run_node,
     SENSOR_QOS,
 )
-from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values
+from exca_funnel_control.ros.diagnostics import ControllerStatus, StatusValues
 from exca_funnel_control.ros.guards import transition
 from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.joint_trajectory import TrajectoryReceiver
@@ -161,14 +161,17 @@ class FunnelControllerNode(LifecycleNode):
         self._valves = ValveCommands(self)
         self._inputs: list[Any] = []         # what configure creates and cleanup destroys
 
-        self._status = ControllerStatus(self, self._params.hardware_id, self._diagnostic_values,
+        now = self._now
+        self._values = StatusValues(now=now, lifecycle_state=self.lifecycle_state,
+                                    params=self._params, sup=self._sup, inputs=self._in,
+                                    control=self._control, valves=self._valves)
+        self._status = ControllerStatus(self, self._params.hardware_id, self._values.by_task,
                                         self.safety_callback_group)
         # the callbacks, beside their rules (the module docstring)
-        now = self._now
-        self._driver = LoopDriver(self, now=now, params=self._params, sup=self._sup,
-                                  control=self._control, inputs=self._in, valves=self._valves,
-                                  status=self._status, lock=self._command_lock,
-                                  retime=self._set_timer_period)
+        self._driver = self._values.loop = LoopDriver(
+            self, now=now, params=self._params, sup=self._sup, control=self._control,
+            inputs=self._in, valves=self._valves, status=self._status,
+            lock=self._command_lock, retime=self._set_timer_period)
         self._operator = OperatorPath(self, now=now, lifecycle_state=self.lifecycle_state,
                                       sup=self._sup, inputs=self._in, driver=self._driver,
                                       lock=self._command_lock)
@@ -259,6 +262,7 @@ class FunnelControllerNode(LifecycleNode):
         files = load_files(self._params)
         self._rigid = files.rigid
         self._machine = self._trajectories.machine = machine = files.machine
+        self._values.deadband_V = machine.hydraulics.deadband_V
         self._control.configure(self._params.controller, self._build_controller,
                                 machine.hydraulics.u_max_V, ValveWatchdog(self._params.monitor))
         if self._factory is make_controller:      # a test's double has nothing to warm
@@ -428,28 +432,13 @@ class FunnelControllerNode(LifecycleNode):
         super().destroy_node()
 
     # ------------------------------------------------------------------ statuses
-    def _diagnostic_values(self) -> dict[str, dict[str, str]]:
-        """Return the key/values of each diagnostic task.
-
-        Called at every publication, from any thread: reads only, except the delay minimum it
-        takes.
-        """
-        phase_lock = self._driver.phase_lock
-        return diagnostic_values(
-            t=now_seconds(self), params=self._params, sup=self._sup,
-            lifecycle=self.lifecycle_state(), inputs=self._in,
-            deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
-            trajectory=self._control.trajectory, u=self._valves.u,
-            counters=self._driver.counters, tick_age_s=self._driver.tick_age_s(),
-            phase_moves=None if phase_lock is None else phase_lock.moves)
-
     def publish_diagnostics(self) -> None:
         """Publish the statuses now, with fresh values (besides the periodic ones)."""
         self._status.publish()
 
     def flat_diagnostic_values(self) -> dict[str, str]:
         """Every task's key/values in one mapping (for tests and tools)."""
-        return {k: v for values in self._diagnostic_values().values() for k, v in values.items()}
+        return self._values.flat()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -3,7 +3,9 @@
 
 The tasks (``<node>: inputs``, ``<node>: control``, ``<node>: timing``) and each key are
 listed in docs/ros_interface.md. The control task's ``state`` is the Supervisor's state
-(:mod:`exca_funnel_control.safety.supervisor`).
+(:mod:`exca_funnel_control.safety.supervisor`). :class:`ControllerStatus` holds each task's
+level and message, :class:`StatusValues` reads the key/values off the node's parts at each
+publication.
 """
 from __future__ import annotations
 
@@ -15,7 +17,9 @@ from rclpy.node import Node
 
 from exca_funnel_control.ros.common import DiagnosticsReporter, format_vector, Level
 from exca_funnel_control.ros.inputs import ControllerInputs
+from exca_funnel_control.ros.outputs import ValveCommands
 from exca_funnel_control.ros.parameters import ControllerParameters
+from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.supervisor import Supervisor
 
 #: the diagnostic tasks, published as ``<fully qualified node name>: <task>``
@@ -112,3 +116,55 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
             'step_compute_time_max_ms': f'{counters.compute_max_s * 1e3:.3f}',
             'late_ticks': str(counters.late_ticks),
             'tick_phase_moves': 'off' if phase_moves is None else str(phase_moves)}}
+
+
+class StatusValues:
+    """The key/values of the three tasks, read off the node's parts at each publication.
+
+    Called from any thread (the periodic status is the safety thread's): reads only, except
+    the delay minimum it takes (:func:`diagnostic_values`).
+
+    Parameters
+    ----------
+    now
+        The node clock's time (s).
+    lifecycle_state
+        The node's lifecycle state's label.
+
+    Attributes
+    ----------
+    deadband_V
+        The deadband (V) of the machine configure loaded, or None before.
+    loop
+        The loop driver (``loop_driver.py``: its counters, its tick age, its phase lock).
+        The driver reports on the statuses these values go with, so the node sets it once
+        the driver exists.
+    """
+
+    def __init__(self, *, now: Callable[[], float], lifecycle_state: Callable[[], str],
+                 params: ControllerParameters, sup: Supervisor, inputs: ControllerInputs,
+                 control: ControlLoop, valves: ValveCommands) -> None:
+        self._now = now
+        self._lifecycle_state = lifecycle_state
+        self._params = params
+        self._sup = sup
+        self._in = inputs
+        self._control = control
+        self._valves = valves
+        self.deadband_V: float | None = None
+        self.loop: Any = None
+
+    def by_task(self) -> dict[str, dict[str, str]]:
+        """Return the key/values of each task (the statuses' ``values``)."""
+        loop = self.loop
+        phase_lock = loop.phase_lock
+        return diagnostic_values(
+            t=self._now(), params=self._params, sup=self._sup,
+            lifecycle=self._lifecycle_state(), inputs=self._in, deadband_V=self.deadband_V,
+            trajectory=self._control.trajectory, u=self._valves.u,
+            counters=loop.counters, tick_age_s=loop.tick_age_s(),
+            phase_moves=None if phase_lock is None else phase_lock.moves)
+
+    def flat(self) -> dict[str, str]:
+        """Return every task's key/values in one mapping (for tests and tools)."""
+        return {k: v for values in self.by_task().values() for k, v in values.items()}
