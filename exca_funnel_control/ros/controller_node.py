@@ -55,10 +55,8 @@ import time
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -89,7 +87,7 @@ from exca_funnel_control.ros.parameters import (
     configured_message,
     declare_controller_parameters,
     load_files,
-    parameter_change,
+    set_parameters_callback,
     use_sim_time,
 )
 from exca_funnel_control.safety.control_loop import ControlLoop
@@ -188,7 +186,7 @@ class FunnelControllerNode(LifecycleNode):
                                  callback_group=self.safety_callback_group)
         self.create_service(Trigger, '~/reset', self._operator.on_reset,
                             callback_group=self.safety_callback_group)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(set_parameters_callback(self, self._control))
         self._watchdog = WatchdogThread(self._period, self._driver.check_loop,
                                         self._driver.watchdog_error,
                                         name=f'{NODE_NAME}_watchdog')
@@ -235,20 +233,6 @@ class FunnelControllerNode(LifecycleNode):
         """
         if period_s is not None:
             self._timer.timer_period_ns = int(round(period_s * 1e9))
-
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Refuse use_sim_time at run time.
-
-        Validate a change of gains (the next control step applies it, keeping the learned state
-        where it still means something).
-        """
-        gains, refusal = parameter_change(parameters, use_sim_time(self),
-                                          self._control.pending_gains or self._control.gains)
-        if refusal is not None:
-            return SetParametersResult(successful=False, reason=refusal)
-        if gains is not None:
-            self._control.request_gains(gains)
-        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ lifecycle
     @transition('configure')

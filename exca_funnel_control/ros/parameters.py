@@ -6,14 +6,17 @@ a change at run time is unsafe) through :func:`~exca_funnel_control.ros.common.
 declare_parameter`; a value that breaks its rule raises :class:`ParameterError` naming the
 parameter and the rule. The gains and the input monitor are declared from their
 dataclasses (``gains.*``, ``monitor.*``). The list with defaults: docs/ros_interface.md.
+
+At run time :func:`set_parameters_callback` judges each change (:func:`parameter_change`).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import dataclasses
 from typing import Any
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -33,6 +36,7 @@ from exca_funnel_control.ros.common import (
     declare_parameter,
     PRESSURE_LABELS,
 )
+from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.monitor import MonitorSettings
 
 GAINS_PREFIX = 'gains.'
@@ -336,3 +340,22 @@ def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,
                                {**dataclasses.asdict(current_gains), **changes}), None
     except ParameterError as exc:
         return None, str(exc)
+
+
+def set_parameters_callback(node: Node, control: ControlLoop
+                            ) -> Callable[[list[Parameter]], SetParametersResult]:
+    """Return ``node``'s on-set-parameters callback (:func:`parameter_change` on each change).
+
+    It refuses use_sim_time at run time, and hands a valid change of gains to ``control``:
+    the next control step applies it, keeping the learned state where it still means
+    something.
+    """
+    def on_set_parameters(parameters: list[Parameter]) -> SetParametersResult:
+        gains, refusal = parameter_change(parameters, use_sim_time(node),
+                                          control.pending_gains or control.gains)
+        if refusal is not None:
+            return SetParametersResult(successful=False, reason=refusal)
+        if gains is not None:
+            control.request_gains(gains)
+        return SetParametersResult(successful=True)
+    return on_set_parameters
