@@ -54,7 +54,6 @@ import threading
 import time
 from typing import Any
 
-import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
@@ -63,7 +62,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exca_funnel_control.control.factory import make_controller
-from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
+from exca_funnel_control.control.kernels import first_warm_up_s
 from exca_funnel_control.model.params import ParameterError
 from exca_funnel_control.model.types import Controller
 from exca_funnel_control.ros.common import (
@@ -89,6 +88,7 @@ from exca_funnel_control.ros.parameters import (
     load_files,
     set_parameters_callback,
     use_sim_time,
+    warm_up_controller,
 )
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import WatchdogThread
@@ -250,7 +250,7 @@ class FunnelControllerNode(LifecycleNode):
         self._control.configure(self._params.controller, self._build_controller,
                                 machine.hydraulics.u_max_V, ValveWatchdog(self._params.monitor))
         if self._factory is make_controller:      # a test's double has nothing to warm
-            self._prepare_controller()
+            warm_up_controller(self._control, files, self.get_logger())
         self._in.configure(machine.q_lower, machine.q_upper, mapping.pressure_index)
         if self._params.publish_signals:
             self._driver.plots = PlotPublishers(self)
@@ -277,24 +277,6 @@ class FunnelControllerNode(LifecycleNode):
             self._freeze_heap()
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
-
-    def _prepare_controller(self) -> None:
-        """Everything the first real step must not pay for, done at configure.
-
-        The controller kernels (numba) compiled or loaded, before the loop starts and
-        never inside a control period (activate is refused until they are); then the
-        first Pinocchio calls and one dry step at the machine's home, then reset
-        (caches, lazy set-up).
-        """
-        assert self._machine is not None
-        warm_up()        # compile or load the controller kernels (numba): never in a period
-        self.get_logger().info(f'controller kernels ready ({first_warm_up_s():.2f} s to '
-                               'compile or load them in this process)')
-        q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
-        p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
-        self._rigid.mass_matrix(q)
-        self._rigid.gravity(q)
-        self._control.warm_up(q, p)
 
     @transition('activate')
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

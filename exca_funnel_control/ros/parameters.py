@@ -7,7 +7,9 @@ declare_parameter`; a value that breaks its rule raises :class:`ParameterError` 
 parameter and the rule. The gains and the input monitor are declared from their
 dataclasses (``gains.*``, ``monitor.*``). The list with defaults: docs/ros_interface.md.
 
-At run time :func:`set_parameters_callback` judges each change (:func:`parameter_change`).
+Configure loads the files the parameters name (:func:`load_files`) and warms the
+controller up on them (:func:`warm_up_controller`); at run time
+:func:`set_parameters_callback` judges each change (:func:`parameter_change`).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from exca_funnel_control.control.factory import (
     MAX_DEADBAND_V,
     with_deadband,
 )
+from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import JOINT_NAMES, load_machine, Machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
@@ -297,6 +300,25 @@ def load_files(p: ControllerParameters) -> MachineFiles:
     except (OSError, ValueError, RuntimeError) as exc:
         raise ParameterError(f'parameter urdf_file = {p.urdf_file!r}: {exc}') from exc
     return MachineFiles(machine, rigid, machine_path, urdf)
+
+
+def warm_up_controller(control: ControlLoop, files: MachineFiles, logger: Any) -> None:
+    """Do at configure everything the first real step of ``control`` must not pay for.
+
+    The controller kernels (numba) compiled or loaded, before the loop starts and never
+    inside a control period (activate is refused until they are); then the first
+    Pinocchio calls and one dry step at the machine's home, then reset (caches, lazy
+    set-up). ``files`` are those the controller is built on; ``logger`` the node's.
+    """
+    warm_up()        # compile or load the controller kernels (numba): never in a period
+    logger.info(f'controller kernels ready ({first_warm_up_s():.2f} s to '
+                'compile or load them in this process)')
+    machine = files.machine
+    q = np.clip(np.zeros(3), machine.q_lower, machine.q_upper)
+    p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
+    files.rigid.mass_matrix(q)
+    files.rigid.gravity(q)
+    control.warm_up(q, p)
 
 
 def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_time: bool
