@@ -83,6 +83,7 @@ from exca_funnel_control.ros.operator import OperatorPath
 from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS, ValveCommands
 from exca_funnel_control.ros.parameters import (
     check_mapping,
+    clock_warning,
     configured_message,
     declare_controller_parameters,
     load_files,
@@ -265,12 +266,9 @@ class FunnelControllerNode(LifecycleNode):
             self.create_subscription(JointTrajectory, '~/joint_trajectory',
                                      self._trajectories.on_trajectory, RELIABLE_QOS,
                                      raw=True)]
-        if self._params.trigger == 'samples' and use_sim_time(self):
-            # the samples come with stamps ahead of the /clock the step reads: the step
-            # would pair a reference with a measurement a sample period newer
-            self.get_logger().warn('trigger samples is meant for the system clock; under '
-                                   'use_sim_time the step pairs the reference of the last '
-                                   '/clock with newer samples (use trigger timer)')
+        warning = clock_warning(self._params, use_sim_time(self))
+        if warning is not None:
+            self.get_logger().warn(warning)
         self._sup.configure()
         self.get_logger().info(configured_message(self._params, files, use_sim_time(self)))
         if self._freeze_gc:

@@ -331,6 +331,18 @@ def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_tim
             f"joints {list(p.joints)}, stamps from {p.stamp_source}")
 
 
+def clock_warning(p: ControllerParameters, use_sim_time: bool) -> str | None:
+    """Return the warning configure logs for ``trigger`` samples under /clock, else None.
+
+    The samples come with stamps ahead of the /clock the step reads: the step would pair a
+    reference with a measurement a sample period newer.
+    """
+    if p.trigger != 'samples' or not use_sim_time:
+        return None
+    return ('trigger samples is meant for the system clock; under use_sim_time the step '
+            'pairs the reference of the last /clock with newer samples (use trigger timer)')
+
+
 def deadband_text(p: ControllerParameters, files: MachineFiles) -> str:
     """Return the configure line's words on the deadband the controller compensates."""
     h = files.machine.hydraulics
