@@ -811,6 +811,35 @@ class SafetyThread:
         self._thread.join(timeout_s)
 
 
+class FrozenHeap:
+    """The process's heap, moved out of the garbage collector's reach after configure.
+
+    The heap after the controller's configure (numba, Pinocchio, rclpy: about 130,000
+    objects) makes each full collection take about 0.1 s, with the GIL held: eleven
+    control periods, and the e-stop's thread waiting too. Frozen (``gc.freeze``), they are
+    never scanned again, and a full collection of what is allocated later takes
+    microseconds (docs/ros_interface.md, "Threads"). A frozen heap is the whole process's:
+    only the executable's node freezes (``enabled``), not a node a test makes in-process.
+    """
+
+    def __init__(self, enabled: bool, logger: Any) -> None:
+        self.enabled = enabled
+        self._logger = logger
+
+    def freeze(self) -> None:
+        """Collect once and freeze every object alive (the end of configure)."""
+        if self.enabled:
+            gc.collect()
+            gc.freeze()
+            self._logger.info(f'garbage collector: {gc.get_freeze_count()} objects frozen '
+                              'after configure')
+
+    def unfreeze(self) -> None:
+        """Give the frozen objects back to the collector (cleanup; configure freezes again)."""
+        if self.enabled:
+            gc.unfreeze()
+
+
 #: longest wait (s) of run_node's executor for work before it looks at the signals
 SIGNAL_POLL_S = 0.2
 

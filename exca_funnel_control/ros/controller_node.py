@@ -48,7 +48,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import dataclasses
-import gc
 import sys
 import threading
 import time
@@ -67,6 +66,7 @@ from exca_funnel_control.model.params import ParameterError
 from exca_funnel_control.model.types import Controller
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
+    FrozenHeap,
     Level,
     now_seconds,
     QUIET_SUBSCRIPTION,
@@ -134,7 +134,7 @@ class FunnelControllerNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_kwargs)
         self._factory = controller_factory or make_controller
         # the executable's process only (main): a frozen heap is process-wide
-        self._freeze_gc = freeze_gc
+        self._heap = FrozenHeap(freeze_gc, self.get_logger())
         #: why the last lifecycle transition failed (also logged), or None
         self.transition_error: str | None = None
         try:
@@ -271,8 +271,7 @@ class FunnelControllerNode(LifecycleNode):
             self.get_logger().warn(warning)
         self._sup.configure()
         self.get_logger().info(configured_message(self._params, files, use_sim_time(self)))
-        if self._freeze_gc:
-            self._freeze_heap()
+        self._heap.freeze()
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
 
@@ -331,23 +330,8 @@ class FunnelControllerNode(LifecycleNode):
         self._status.lifecycle('unconfigured: cleaned up (call configure)')
         return TransitionCallbackReturn.SUCCESS
 
-    def _freeze_heap(self) -> None:
-        """Collect once and move every object alive now out of the collector's reach.
-
-        The heap after configure (numba, Pinocchio, rclpy: about 130,000 objects) made
-        each full collection take about 0.1 s, with the GIL held: eleven control periods,
-        and the e-stop's thread waiting too. Frozen (``gc.freeze``), they are never
-        scanned again, and a full collection of what is allocated later takes
-        microseconds (docs/ros_interface.md, "Threads").
-        """
-        gc.collect()
-        gc.freeze()
-        self.get_logger().info(f'garbage collector: {gc.get_freeze_count()} objects frozen '
-                               'after configure')
-
     def _release(self) -> None:
-        if self._freeze_gc:
-            gc.unfreeze()       # configure freezes again
+        self._heap.unfreeze()
         for sub in self._inputs:
             self.destroy_subscription(sub)
         self._inputs = []
