@@ -94,7 +94,6 @@ from exca_funnel_control.ros.parameters import (
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import WatchdogThread
 from exca_funnel_control.safety.monitor import ValveWatchdog
-from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Supervisor
 
 #: SIGNAL_TOPICS: the plot topics' field rule, and COMMANDERS_CHECK_S (loop_driver.py),
@@ -287,14 +286,8 @@ class FunnelControllerNode(LifecycleNode):
                 self.transition_error = refusal
                 self.get_logger().error(refusal)
                 return TransitionCallbackReturn.FAILURE
-            self._control.activate()
             self._driver.activate()
-            self._in.valve_topic = self._valves.open()
-            self._in.other_commanders = 0
             self._timer = self.create_timer(self._period, self._driver.on_tick)
-            # trigger samples on the system clock: keep the tick between two samples
-            locked = self._params.trigger == 'samples' and not use_sim_time(self)
-            self._driver.phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
         self._status.control(Level.WARN, self._driver.waiting_message(t))

@@ -99,11 +99,21 @@ class LoopDriver:
         self._commanders_countdown = 0
 
     def activate(self) -> None:
-        """Start a fresh time line: no tick yet, no step armed, the commanders counted at once."""
+        """Arm the loop (the node's activate, under the command lock).
+
+        A fresh control state and time line (no tick yet, no step armed), the valve
+        publisher open, the commanders counted at once; with trigger samples on the system
+        clock, the tick phase lock that keeps the tick between two samples.
+        """
+        self._control.activate()
         self._t_last_tick = self._tick_wall = None
         self._loop.silent = False
         self._step_armed = False
         self._commanders_countdown = 0
+        self._in.valve_topic = self._valves.open()
+        self._in.other_commanders = 0
+        locked = self._params.trigger == 'samples' and not use_sim_time(self._node)
+        self.phase_lock = TickPhaseLock(self._period) if locked else None
 
     def tick_age_s(self) -> float | None:
         """Return the wall time (s) since the last tick, or None before the first."""
