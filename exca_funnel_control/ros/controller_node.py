@@ -1,10 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """ROS 2 node ``funnel_controller``: runs a core controller on the ROS contract.
 
-The node converts messages to arrays and back, owns the timer, the parameters, the QoS
-and the logging; the control law is :mod:`exca_funnel_control.control.factory` and the
-reference :mod:`exca_funnel_control.reference.trajectory`. Topics, parameters and behaviour are
-listed in ``docs/ros_interface.md``.
+The node is wiring: it creates the parts below, owns the ROS entities (subscriptions,
+services, timer, publishers) and runs the lifecycle. Topics, parameters and behaviour
+are listed in ``docs/ros_interface.md``.
 
 It is a managed (lifecycle) node, as ros2_control's controllers are::
 
@@ -18,14 +17,23 @@ count as a commander). ``activate`` arms it; ``deactivate`` publishes 0 V once, 
 stays silent. ``autostart`` configures and activates at start (simulation, demos).
 
 Every state decision (WAITING, RUNNING, FAULT, the e-stop latch, when ``~/reset`` is
-accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table and
-latch rule); the controller, its gains and their change, the reference and each step's
-command are the ControlLoop's (:mod:`exca_funnel_control.safety.control_loop`). The node
-feeds them events and does what they answer. The parameters are
-:mod:`~exca_funnel_control.ros.parameters`, the input rules
+accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table
+and latch rule); the controller (:mod:`exca_funnel_control.control.factory`), its gains
+and their change, the reference (:mod:`exca_funnel_control.reference.trajectory`) and
+each step's command are the ControlLoop's (:mod:`exca_funnel_control.safety.control_loop`).
+The node feeds them events and does what they answer. The callbacks live beside their
+rules: the ticks, the samples and the fault latch in
+:mod:`~exca_funnel_control.ros.loop_driver`, the e-stop and ``~/reset`` in
+:mod:`~exca_funnel_control.ros.operator`, the trajectory in
+:mod:`~exca_funnel_control.ros.joint_trajectory`, the guards that keep an exception out
+of rclpy in :mod:`~exca_funnel_control.ros.guards`. The parameters, their change at run
+time, the files configure loads and the warm-up are
+:mod:`~exca_funnel_control.ros.parameters`; the input rules
 :mod:`~exca_funnel_control.ros.inputs` (on :mod:`exca_funnel_control.safety.monitor`,
-table: docs/faults.md), the statuses :mod:`~exca_funnel_control.ros.diagnostics`, the plot
-topics :mod:`~exca_funnel_control.ros.outputs`.
+table: docs/faults.md), the statuses and their values
+:mod:`~exca_funnel_control.ros.diagnostics`, the valve commands and the plot topics
+:mod:`~exca_funnel_control.ros.outputs`, the executable's frozen heap
+:class:`~exca_funnel_control.ros.common.FrozenHeap`.
 
 Threads. The main thread runs the control loop, the inputs, the trajectory, the
 parameters and the lifecycle services. The e-stop, ``~/reset`` and the periodic status
@@ -36,13 +44,6 @@ watchdog, says ERROR when the loop has not ticked for two periods and fails safe
 has not for ``stale_timeout``. ``_command_lock`` orders every valve command against the
 fault latch: once an e-stop (or any fault) has published 0 V, no step's command follows
 it. ``~/reset`` only asks; the next tick re-arms (the control state has one writer).
-
-The callbacks live beside their rules: the ticks, the samples and the fault latch in
-:mod:`~exca_funnel_control.ros.loop_driver`, the e-stop and ``~/reset`` in
-:mod:`~exca_funnel_control.ros.operator`, the trajectory in
-:mod:`~exca_funnel_control.ros.joint_trajectory`, and the guards that keep an exception
-out of rclpy in :mod:`~exca_funnel_control.ros.guards`. The node creates them, owns the
-ROS entities (subscriptions, services, timer, publishers) and runs the lifecycle.
 """
 from __future__ import annotations
 
@@ -96,8 +97,8 @@ from exca_funnel_control.safety.loop_watchdog import WatchdogThread
 from exca_funnel_control.safety.monitor import ValveWatchdog
 from exca_funnel_control.safety.supervisor import Supervisor
 
-#: SIGNAL_TOPICS: the plot topics' field rule, and COMMANDERS_CHECK_S (loop_driver.py),
-#: importable from here as before
+#: SIGNAL_TOPICS: the plot topics' field rule (outputs.py), and COMMANDERS_CHECK_S
+#: (loop_driver.py), importable from here too
 __all__ = ['COMMANDERS_CHECK_S', 'FunnelControllerNode', 'main', 'NODE_NAME', 'SIGNAL_TOPICS']
 
 ControllerFactory = Callable[..., Controller]
@@ -137,7 +138,8 @@ class FunnelControllerNode(LifecycleNode):
         #: why the last lifecycle transition failed (also logged), or None
         self.transition_error: str | None = None
         try:
-            self._declare_parameters()
+            # cheap: loading the files is configure's work
+            self._params = declare_controller_parameters(self)
         except BaseException:
             # a refused parameter: take the half-built node's entities down here, not in a
             # later garbage collection, where rclpy's destroy can wait for ever
@@ -213,11 +215,7 @@ class FunnelControllerNode(LifecycleNode):
         """The control timer (an rclpy ``Timer``) while active, else None."""
         return self._timer
 
-    # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> None:
-        """Declare every parameter (cheap: loading the files is configure's work)."""
-        self._params = declare_controller_parameters(self)
-
+    # ------------------------------------------------------------------ parts
     def _build_controller(self, gains: Any) -> Controller:
         return self._factory(self._params.controller, machine=self._machine, rigid=self._rigid,
                              gains_overrides=dataclasses.asdict(gains))
