@@ -134,7 +134,7 @@ class StatusValues:
     Attributes
     ----------
     deadband_V
-        The deadband (V) of the machine configure loaded, or None before.
+        The deadband (V) of the machine configure loaded (None until configure).
     loop
         The loop driver (``loop_driver.py``: its counters, its tick age, its phase lock).
         The driver reports on the statuses these values go with, so the node sets it once
