@@ -1,10 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """ROS 2 node ``funnel_controller``: runs a core controller on the ROS contract.
 
-The node converts messages to arrays and back, owns the timer, the parameters, the QoS
-and the logging; the control law is :mod:`exca_funnel_control.control.factory` and the
-reference :mod:`exca_funnel_control.reference.trajectory`. Topics, parameters and behaviour are
-listed in ``docs/ros_interface.md``.
+The node is wiring: it creates the parts below, owns the ROS entities (subscriptions,
+services, timer, publishers) and runs the lifecycle. Topics, parameters and behaviour
+are listed in ``docs/ros_interface.md``.
 
 It is a managed (lifecycle) node, as ros2_control's controllers are::
 
@@ -18,14 +17,23 @@ count as a commander). ``activate`` arms it; ``deactivate`` publishes 0 V once, 
 stays silent. ``autostart`` configures and activates at start (simulation, demos).
 
 Every state decision (WAITING, RUNNING, FAULT, the e-stop latch, when ``~/reset`` is
-accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table and
-latch rule); the controller, its gains and their change, the reference and each step's
-command are the ControlLoop's (:mod:`exca_funnel_control.safety.control_loop`). The node
-feeds them events and does what they answer. The parameters are
-:mod:`~exca_funnel_control.ros.parameters`, the input rules
+accepted) is the Supervisor's (:mod:`exca_funnel_control.safety.supervisor`, its table
+and latch rule); the controller (:mod:`exca_funnel_control.control.factory`), its gains
+and their change, the reference (:mod:`exca_funnel_control.reference.trajectory`) and
+each step's command are the ControlLoop's (:mod:`exca_funnel_control.safety.control_loop`).
+The node feeds them events and does what they answer. The callbacks live beside their
+rules: the ticks, the samples and the fault latch in
+:mod:`~exca_funnel_control.ros.loop_driver`, the e-stop and ``~/reset`` in
+:mod:`~exca_funnel_control.ros.operator`, the trajectory in
+:mod:`~exca_funnel_control.ros.joint_trajectory`, the guards that keep an exception out
+of rclpy in :mod:`~exca_funnel_control.ros.guards`. The parameters, their change at run
+time, the files configure loads and the warm-up are
+:mod:`~exca_funnel_control.ros.parameters`; the input rules
 :mod:`~exca_funnel_control.ros.inputs` (on :mod:`exca_funnel_control.safety.monitor`,
-table: docs/faults.md), the statuses :mod:`~exca_funnel_control.ros.diagnostics`, the plot
-topics :mod:`~exca_funnel_control.ros.outputs`.
+table: docs/faults.md), the statuses and their values
+:mod:`~exca_funnel_control.ros.diagnostics`, the valve commands and the plot topics
+:mod:`~exca_funnel_control.ros.outputs`, the executable's frozen heap
+:class:`~exca_funnel_control.ros.common.FrozenHeap`.
 
 Threads. The main thread runs the control loop, the inputs, the trajectory, the
 parameters and the lifecycle services. The e-stop, ``~/reset`` and the periodic status
@@ -36,40 +44,30 @@ watchdog, says ERROR when the loop has not ticked for two periods and fails safe
 has not for ``stale_timeout``. ``_command_lock`` orders every valve command against the
 fault latch: once an e-stop (or any fault) has published 0 V, no step's command follows
 it. ``~/reset`` only asks; the next tick re-arms (the control state has one writer).
-
-The callbacks live beside their rules: the ticks, the samples and the fault latch in
-:mod:`~exca_funnel_control.ros.loop_driver`, the e-stop and ``~/reset`` in
-:mod:`~exca_funnel_control.ros.operator`, the trajectory in
-:mod:`~exca_funnel_control.ros.joint_trajectory`, and the guards that keep an exception
-out of rclpy in :mod:`~exca_funnel_control.ros.guards`. The node creates them, owns the
-ROS entities (subscriptions, services, timer, publishers) and runs the lifecycle.
 """
 from __future__ import annotations
 
 from collections.abc import Callable
 import dataclasses
-import gc
 import sys
 import threading
 import time
 from typing import Any
 
-import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exca_funnel_control.control.factory import make_controller
-from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
+from exca_funnel_control.control.kernels import first_warm_up_s
 from exca_funnel_control.model.params import ParameterError
 from exca_funnel_control.model.types import Controller
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
+    FrozenHeap,
     Level,
     now_seconds,
     QUIET_SUBSCRIPTION,
@@ -77,7 +75,7 @@ from exca_funnel_control.ros.common import (
     run_node,
     SENSOR_QOS,
 )
-from exca_funnel_control.ros.diagnostics import ControllerStatus, diagnostic_values
+from exca_funnel_control.ros.diagnostics import ControllerStatus, StatusValues
 from exca_funnel_control.ros.guards import transition
 from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.joint_trajectory import TrajectoryReceiver
@@ -86,20 +84,21 @@ from exca_funnel_control.ros.operator import OperatorPath
 from exca_funnel_control.ros.outputs import PlotPublishers, SIGNAL_TOPICS, ValveCommands
 from exca_funnel_control.ros.parameters import (
     check_mapping,
+    clock_warning,
     configured_message,
     declare_controller_parameters,
     load_files,
-    parameter_change,
+    set_parameters_callback,
     use_sim_time,
+    warm_up_controller,
 )
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import WatchdogThread
 from exca_funnel_control.safety.monitor import ValveWatchdog
-from exca_funnel_control.safety.phase_lock import TickPhaseLock
 from exca_funnel_control.safety.supervisor import Supervisor
 
-#: SIGNAL_TOPICS: the plot topics' field rule, and COMMANDERS_CHECK_S (loop_driver.py),
-#: importable from here as before
+#: SIGNAL_TOPICS: the plot topics' field rule (outputs.py), and COMMANDERS_CHECK_S
+#: (loop_driver.py), importable from here too
 __all__ = ['COMMANDERS_CHECK_S', 'FunnelControllerNode', 'main', 'NODE_NAME', 'SIGNAL_TOPICS']
 
 ControllerFactory = Callable[..., Controller]
@@ -135,11 +134,12 @@ class FunnelControllerNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_kwargs)
         self._factory = controller_factory or make_controller
         # the executable's process only (main): a frozen heap is process-wide
-        self._freeze_gc = freeze_gc
+        self._heap = FrozenHeap(freeze_gc, self.get_logger())
         #: why the last lifecycle transition failed (also logged), or None
         self.transition_error: str | None = None
         try:
-            self._declare_parameters()
+            # cheap: loading the files is configure's work
+            self._params = declare_controller_parameters(self)
         except BaseException:
             # a refused parameter: take the half-built node's entities down here, not in a
             # later garbage collection, where rclpy's destroy can wait for ever
@@ -161,14 +161,17 @@ class FunnelControllerNode(LifecycleNode):
         self._valves = ValveCommands(self)
         self._inputs: list[Any] = []         # what configure creates and cleanup destroys
 
-        self._status = ControllerStatus(self, self._params.hardware_id, self._diagnostic_values,
+        now = self._now
+        self._values = StatusValues(now=now, lifecycle_state=self.lifecycle_state,
+                                    params=self._params, sup=self._sup, inputs=self._in,
+                                    control=self._control, valves=self._valves)
+        self._status = ControllerStatus(self, self._params.hardware_id, self._values.by_task,
                                         self.safety_callback_group)
         # the callbacks, beside their rules (the module docstring)
-        now = self._now
-        self._driver = LoopDriver(self, now=now, params=self._params, sup=self._sup,
-                                  control=self._control, inputs=self._in, valves=self._valves,
-                                  status=self._status, lock=self._command_lock,
-                                  retime=self._set_timer_period)
+        self._driver = self._values.loop = LoopDriver(
+            self, now=now, params=self._params, sup=self._sup, control=self._control,
+            inputs=self._in, valves=self._valves, status=self._status,
+            lock=self._command_lock, retime=self._set_timer_period)
         self._operator = OperatorPath(self, now=now, lifecycle_state=self.lifecycle_state,
                                       sup=self._sup, inputs=self._in, driver=self._driver,
                                       lock=self._command_lock)
@@ -185,7 +188,7 @@ class FunnelControllerNode(LifecycleNode):
                                  callback_group=self.safety_callback_group)
         self.create_service(Trigger, '~/reset', self._operator.on_reset,
                             callback_group=self.safety_callback_group)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(set_parameters_callback(self, self._control))
         self._watchdog = WatchdogThread(self._period, self._driver.check_loop,
                                         self._driver.watchdog_error,
                                         name=f'{NODE_NAME}_watchdog')
@@ -196,11 +199,23 @@ class FunnelControllerNode(LifecycleNode):
                     raise ParameterError(self.transition_error or
                                          f'autostart: {step.__name__} failed')
 
-    # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> None:
-        """Declare every parameter (cheap: loading the files is configure's work)."""
-        self._params = declare_controller_parameters(self)
+    # ------------------------------------------------------------------ accessors
+    @property
+    def control_loop(self) -> ControlLoop:
+        """The ControlLoop: the core controller, its gains, its reference and its step."""
+        return self._control
 
+    @property
+    def loop_driver(self) -> LoopDriver:
+        """The LoopDriver: the callbacks of the control timer and of the samples."""
+        return self._driver
+
+    @property
+    def control_timer(self) -> Any:
+        """The control timer (an rclpy ``Timer``) while active, else None."""
+        return self._timer
+
+    # ------------------------------------------------------------------ parts
     def _build_controller(self, gains: Any) -> Controller:
         return self._factory(self._params.controller, machine=self._machine, rigid=self._rigid,
                              gains_overrides=dataclasses.asdict(gains))
@@ -217,20 +232,6 @@ class FunnelControllerNode(LifecycleNode):
         if period_s is not None:
             self._timer.timer_period_ns = int(round(period_s * 1e9))
 
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Refuse use_sim_time at run time.
-
-        Validate a change of gains (the next control step applies it, keeping the learned state
-        where it still means something).
-        """
-        gains, refusal = parameter_change(parameters, use_sim_time(self),
-                                          self._control.pending_gains or self._control.gains)
-        if refusal is not None:
-            return SetParametersResult(successful=False, reason=refusal)
-        if gains is not None:
-            self._control.request_gains(gains)
-        return SetParametersResult(successful=True)
-
     # ------------------------------------------------------------------ lifecycle
     @transition('configure')
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -243,10 +244,11 @@ class FunnelControllerNode(LifecycleNode):
         files = load_files(self._params)
         self._rigid = files.rigid
         self._machine = self._trajectories.machine = machine = files.machine
+        self._values.deadband_V = machine.hydraulics.deadband_V
         self._control.configure(self._params.controller, self._build_controller,
                                 machine.hydraulics.u_max_V, ValveWatchdog(self._params.monitor))
         if self._factory is make_controller:      # a test's double has nothing to warm
-            self._prepare_controller()
+            warm_up_controller(self._control, files, self.get_logger())
         self._in.configure(machine.q_lower, machine.q_upper, mapping.pressure_index)
         if self._params.publish_signals:
             self._driver.plots = PlotPublishers(self)
@@ -261,36 +263,14 @@ class FunnelControllerNode(LifecycleNode):
             self.create_subscription(JointTrajectory, '~/joint_trajectory',
                                      self._trajectories.on_trajectory, RELIABLE_QOS,
                                      raw=True)]
-        if self._params.trigger == 'samples' and use_sim_time(self):
-            # the samples come with stamps ahead of the /clock the step reads: the step
-            # would pair a reference with a measurement a sample period newer
-            self.get_logger().warn('trigger samples is meant for the system clock; under '
-                                   'use_sim_time the step pairs the reference of the last '
-                                   '/clock with newer samples (use trigger timer)')
+        warning = clock_warning(self._params, use_sim_time(self))
+        if warning is not None:
+            self.get_logger().warn(warning)
         self._sup.configure()
         self.get_logger().info(configured_message(self._params, files, use_sim_time(self)))
-        if self._freeze_gc:
-            self._freeze_heap()
+        self._heap.freeze()
         self._status.lifecycle('inactive: configured, not commanding (call activate)')
         return TransitionCallbackReturn.SUCCESS
-
-    def _prepare_controller(self) -> None:
-        """Everything the first real step must not pay for, done at configure.
-
-        The controller kernels (numba) compiled or loaded, before the loop starts and
-        never inside a control period (activate is refused until they are); then the
-        first Pinocchio calls and one dry step at the machine's home, then reset
-        (caches, lazy set-up).
-        """
-        assert self._machine is not None
-        warm_up()        # compile or load the controller kernels (numba): never in a period
-        self.get_logger().info(f'controller kernels ready ({first_warm_up_s():.2f} s to '
-                               'compile or load them in this process)')
-        q = np.clip(np.zeros(3), self._machine.q_lower, self._machine.q_upper)
-        p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
-        self._rigid.mass_matrix(q)
-        self._rigid.gravity(q)
-        self._control.warm_up(q, p)
 
     @transition('activate')
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -304,14 +284,8 @@ class FunnelControllerNode(LifecycleNode):
                 self.transition_error = refusal
                 self.get_logger().error(refusal)
                 return TransitionCallbackReturn.FAILURE
-            self._control.activate()
             self._driver.activate()
-            self._in.valve_topic = self._valves.open()
-            self._in.other_commanders = 0
             self._timer = self.create_timer(self._period, self._driver.on_tick)
-            # trigger samples on the system clock: keep the tick between two samples
-            locked = self._params.trigger == 'samples' and not use_sim_time(self)
-            self._driver.phase_lock = TickPhaseLock(self._period) if locked else None
         result = super().on_activate(state)          # enables the lifecycle publishers
         t = now_seconds(self)
         self._status.control(Level.WARN, self._driver.waiting_message(t))
@@ -347,23 +321,8 @@ class FunnelControllerNode(LifecycleNode):
         self._status.lifecycle('unconfigured: cleaned up (call configure)')
         return TransitionCallbackReturn.SUCCESS
 
-    def _freeze_heap(self) -> None:
-        """Collect once and move every object alive now out of the collector's reach.
-
-        The heap after configure (numba, Pinocchio, rclpy: about 130,000 objects) made
-        each full collection take about 0.1 s, with the GIL held: eleven control periods,
-        and the e-stop's thread waiting too. Frozen (``gc.freeze``), they are never
-        scanned again, and a full collection of what is allocated later takes
-        microseconds (docs/ros_interface.md, "Threads").
-        """
-        gc.collect()
-        gc.freeze()
-        self.get_logger().info(f'garbage collector: {gc.get_freeze_count()} objects frozen '
-                               'after configure')
-
     def _release(self) -> None:
-        if self._freeze_gc:
-            gc.unfreeze()       # configure freezes again
+        self._heap.unfreeze()
         for sub in self._inputs:
             self.destroy_subscription(sub)
         self._inputs = []
@@ -412,28 +371,13 @@ class FunnelControllerNode(LifecycleNode):
         super().destroy_node()
 
     # ------------------------------------------------------------------ statuses
-    def _diagnostic_values(self) -> dict[str, dict[str, str]]:
-        """Return the key/values of each diagnostic task.
-
-        Called at every publication, from any thread: reads only, except the delay minimum it
-        takes.
-        """
-        phase_lock = self._driver.phase_lock
-        return diagnostic_values(
-            t=now_seconds(self), params=self._params, sup=self._sup,
-            lifecycle=self.lifecycle_state(), inputs=self._in,
-            deadband_V=None if self._machine is None else self._machine.hydraulics.deadband_V,
-            trajectory=self._control.trajectory, u=self._valves.u,
-            counters=self._driver.counters, tick_age_s=self._driver.tick_age_s(),
-            phase_moves=None if phase_lock is None else phase_lock.moves)
-
     def publish_diagnostics(self) -> None:
         """Publish the statuses now, with fresh values (besides the periodic ones)."""
         self._status.publish()
 
     def flat_diagnostic_values(self) -> dict[str, str]:
         """Every task's key/values in one mapping (for tests and tools)."""
-        return {k: v for values in self._diagnostic_values().values() for k, v in values.items()}
+        return self._values.flat()
 
 
 def main(args: list[str] | None = None) -> int:

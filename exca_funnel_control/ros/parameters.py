@@ -6,14 +6,19 @@ a change at run time is unsafe) through :func:`~exca_funnel_control.ros.common.
 declare_parameter`; a value that breaks its rule raises :class:`ParameterError` naming the
 parameter and the rule. The gains and the input monitor are declared from their
 dataclasses (``gains.*``, ``monitor.*``). The list with defaults: docs/ros_interface.md.
+
+Configure loads the files the parameters name (:func:`load_files`) and warms the
+controller up on them (:func:`warm_up_controller`); at run time
+:func:`set_parameters_callback` judges each change (:func:`parameter_change`).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import dataclasses
 from typing import Any
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -24,6 +29,7 @@ from exca_funnel_control.control.factory import (
     MAX_DEADBAND_V,
     with_deadband,
 )
+from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import JOINT_NAMES, load_machine, Machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
@@ -33,6 +39,7 @@ from exca_funnel_control.ros.common import (
     declare_parameter,
     PRESSURE_LABELS,
 )
+from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.monitor import MonitorSettings
 
 GAINS_PREFIX = 'gains.'
@@ -295,6 +302,25 @@ def load_files(p: ControllerParameters) -> MachineFiles:
     return MachineFiles(machine, rigid, machine_path, urdf)
 
 
+def warm_up_controller(control: ControlLoop, files: MachineFiles, logger: Any) -> None:
+    """Do at configure everything the first real step of ``control`` must not pay for.
+
+    The controller kernels (numba) compiled or loaded, before the loop starts and never
+    inside a control period (activate is refused until they are); then the first
+    Pinocchio calls and one dry step at the machine's home, then reset (caches, lazy
+    set-up). ``files`` are those the controller is built on; ``logger`` the node's.
+    """
+    warm_up()        # compile or load the controller kernels (numba): never in a period
+    logger.info(f'controller kernels ready ({first_warm_up_s():.2f} s to '
+                'compile or load them in this process)')
+    machine = files.machine
+    q = np.clip(np.zeros(3), machine.q_lower, machine.q_upper)
+    p = np.full(6, 5e6)                          # Pa: any plausible chamber pressure
+    files.rigid.mass_matrix(q)
+    files.rigid.gravity(q)
+    control.warm_up(q, p)
+
+
 def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_time: bool
                        ) -> str:
     """Return the line configure logs: what runs, on which files and clock."""
@@ -303,6 +329,18 @@ def configured_message(p: ControllerParameters, files: MachineFiles, use_sim_tim
             f"{files.machine_path}, urdf {files.urdf_path}, "
             f"{'simulated' if use_sim_time else 'system'} clock, {deadband_text(p, files)}, "
             f"joints {list(p.joints)}, stamps from {p.stamp_source}")
+
+
+def clock_warning(p: ControllerParameters, use_sim_time: bool) -> str | None:
+    """Return the warning configure logs for ``trigger`` samples under /clock, else None.
+
+    The samples come with stamps ahead of the /clock the step reads: the step would pair a
+    reference with a measurement a sample period newer.
+    """
+    if p.trigger != 'samples' or not use_sim_time:
+        return None
+    return ('trigger samples is meant for the system clock; under use_sim_time the step '
+            'pairs the reference of the last /clock with newer samples (use trigger timer)')
 
 
 def deadband_text(p: ControllerParameters, files: MachineFiles) -> str:
@@ -336,3 +374,22 @@ def parameter_change(parameters: Sequence[Parameter], use_sim_time: bool,
                                {**dataclasses.asdict(current_gains), **changes}), None
     except ParameterError as exc:
         return None, str(exc)
+
+
+def set_parameters_callback(node: Node, control: ControlLoop
+                            ) -> Callable[[list[Parameter]], SetParametersResult]:
+    """Return ``node``'s on-set-parameters callback (:func:`parameter_change` on each change).
+
+    It refuses use_sim_time at run time, and hands a valid change of gains to ``control``:
+    the next control step applies it, keeping the learned state where it still means
+    something.
+    """
+    def on_set_parameters(parameters: list[Parameter]) -> SetParametersResult:
+        gains, refusal = parameter_change(parameters, use_sim_time(node),
+                                          control.pending_gains or control.gains)
+        if refusal is not None:
+            return SetParametersResult(successful=False, reason=refusal)
+        if gains is not None:
+            control.request_gains(gains)
+        return SetParametersResult(successful=True)
+    return on_set_parameters
