@@ -849,13 +849,8 @@ class BacksteppingController:
         joints12(tuple(x1), tuple(x2), tuple(q_r), tuple(qd_r), self.nn.N, fp1, fp2, tf,
                  restart, self._gains1_a, self._gains2_a, *law, out12)
         rz2 = out12[R_RZ2].tolist()
-        alpha2 = terms.H2_solve(out12[R_A2].tolist(), g.decentralized, full, qdd_r)
-        if self._tare_pending:
-            self._tare_pending = False
-            if g.load_tare and not full:
-                self._tare = self._load_tare(x1, x2, qd_r, x3, terms)
-        tare = self._tare
-        alpha2 = [alpha2[0] + tare[0], alpha2[1] + tare[1], alpha2[2] + tare[2]]
+        alpha2 = self._tared(terms.H2_solve(out12[R_A2].tolist(), g.decentralized, full, qdd_r),
+                             x1, x2, qd_r, x3, terms, full)
         alpha2, alpha2_dot = self._alpha2_and_rate(alpha2, q_r, qd_r, qdd_r, dt, full)
         cross = terms.H2_T(rz2, decoupled=g.decentralized)
         joints3(tuple(x3), tuple(alpha2), tuple(cross), self.nn.N,
@@ -910,6 +905,16 @@ class BacksteppingController:
             H3 = self._H3(ways, p_m, terms)
             return predict_force(terms.force_kN, terms.G3, H3, u_prev, age), (ways, H3)
         return terms.force_kN, None
+
+    def _tared(self, alpha2: list[float], x1: list[float], x2: list[float], qd_r: list[float],
+               x3: list[float], terms: NominalTerms, full: bool) -> list[float]:
+        """Return alpha2 (kN) with the load tare, taken first at the first step after a reset."""
+        if self._tare_pending:
+            self._tare_pending = False
+            if self.gains.load_tare and not full:
+                self._tare = self._load_tare(x1, x2, qd_r, x3, terms)
+        tare = self._tare
+        return [alpha2[0] + tare[0], alpha2[1] + tare[1], alpha2[2] + tare[2]]
 
     def _load_tare(self, x1: list[float], x2: list[float], qd_r: list[float],
                    x3: list[float], terms: NominalTerms) -> list[float]:
