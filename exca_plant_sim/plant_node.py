@@ -58,8 +58,6 @@ import yaml
 from exca_funnel_control.model.params import load_machine, ParameterError, PlantDeviation
 from exca_funnel_control.reference.leveling import LevelingPass
 from exca_funnel_control.ros.common import (
-    declare_dataclass_parameters,
-    declare_parameter,
     DiagnosticsReporter,
     float_array_msg,
     format_vector,
@@ -76,6 +74,7 @@ from exca_funnel_control.ros.common import (
     SENSOR_QOS,
     voltages_from_msg,
 )
+from exca_funnel_control.ros.declare import declare_dataclass_parameters, declare_parameter
 from exca_plant_sim.corners import load_plant
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule

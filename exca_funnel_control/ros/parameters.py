@@ -2,7 +2,7 @@
 """The parameters of ``funnel_controller``: their declaration, their rules, a gains change.
 
 Each parameter is declared with a descriptor (description, unit, range, read-only where
-a change at run time is unsafe) through :func:`~exca_funnel_control.ros.common.
+a change at run time is unsafe) through :func:`~exca_funnel_control.ros.declare.
 declare_parameter`; a value that breaks its rule raises :class:`ParameterError` naming the
 parameter and the rule. The gains and the input monitor are declared from their
 dataclasses (``gains.*``, ``monitor.*``). The list with defaults: docs/ros_interface.md.
@@ -33,11 +33,11 @@ from exca_funnel_control.control.kernels import first_warm_up_s, warm_up
 from exca_funnel_control.model.dynamics import RigidBodyModel
 from exca_funnel_control.model.params import JOINT_NAMES, load_machine, Machine, ParameterError
 from exca_funnel_control.model.resources import config_path, urdf_path
-from exca_funnel_control.ros.common import (
+from exca_funnel_control.ros.common import PRESSURE_LABELS
+from exca_funnel_control.ros.declare import (
     build_dataclass,
     declare_dataclass_parameters,
     declare_parameter,
-    PRESSURE_LABELS,
 )
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.monitor import MonitorSettings

@@ -28,7 +28,6 @@ from exca_funnel_control.model.params import JOINT_NAMES, ParameterError, PlantD
 from exca_funnel_control.model.types import gain_field, validate_fields  # noqa: E402
 from exca_funnel_control.reference.trajectory import TrajectoryError  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
-    declare_dataclass_parameters,
     DiagnosticsReporter,
     float_array_msg,
     joint_state_msg,
@@ -46,6 +45,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     trajectory_from_msg,
     voltages_from_msg,
 )
+from exca_funnel_control.ros.declare import declare_dataclass_parameters  # noqa: E402
 
 Q = np.array([0.2, -1.0, -1.2])           # rad, boom/arm/bucket
 QD = np.array([0.01, -0.02, 0.03])        # rad/s
