@@ -58,11 +58,8 @@ import yaml
 from exca_funnel_control.model.params import load_machine, ParameterError, PlantDeviation
 from exca_funnel_control.reference.leveling import LevelingPass
 from exca_funnel_control.ros.common import (
-    DiagnosticsReporter,
     float_array_msg,
-    format_vector,
     joint_state_msg,
-    Level,
     MessageError,
     now_seconds,
     PRESSURE_LABELS,
@@ -75,6 +72,7 @@ from exca_funnel_control.ros.common import (
     voltages_from_msg,
 )
 from exca_funnel_control.ros.declare import declare_dataclass_parameters, declare_parameter
+from exca_funnel_control.ros.reporter import DiagnosticsReporter, format_vector, Level
 from exca_plant_sim.corners import load_plant
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule

@@ -354,9 +354,9 @@ def dds_latency(duration_s: float, controller: str = 'C1', domain_id: int | None
         float_array_msg,
         joint_state_msg,
         PRESSURE_LABELS,
-        status_source,
         time_to_seconds,
     )
+    from exca_funnel_control.ros.reporter import status_source
     from exca_plant_sim.plant import ExcavatorPlant
 
     q0 = np.array([0.1656, -0.8577, -1.4024])           # rad, plant_sim's default q0

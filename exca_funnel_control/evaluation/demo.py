@@ -597,7 +597,7 @@ class Recorder:
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         from rclpy.serialization import deserialize_message
 
-        from exca_funnel_control.ros.common import status_source
+        from exca_funnel_control.ros.reporter import status_source
         cls = self.topics[topic]
         keep = self._keep_all or topic in self._ANALYSED
 

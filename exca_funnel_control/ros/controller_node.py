@@ -68,7 +68,6 @@ from exca_funnel_control.model.types import Controller
 from exca_funnel_control.ros.common import (
     ESTOP_QOS,
     FrozenHeap,
-    Level,
     now_seconds,
     QUIET_SUBSCRIPTION,
     RELIABLE_QOS,
@@ -92,6 +91,7 @@ from exca_funnel_control.ros.parameters import (
     use_sim_time,
     warm_up_controller,
 )
+from exca_funnel_control.ros.reporter import Level
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import WatchdogThread
 from exca_funnel_control.safety.monitor import ValveWatchdog

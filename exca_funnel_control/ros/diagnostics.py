@@ -15,10 +15,10 @@ from typing import Any
 
 from rclpy.node import Node
 
-from exca_funnel_control.ros.common import DiagnosticsReporter, format_vector, Level
 from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.outputs import ValveCommands
 from exca_funnel_control.ros.parameters import ControllerParameters
+from exca_funnel_control.ros.reporter import DiagnosticsReporter, format_vector, Level
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.supervisor import Supervisor
 

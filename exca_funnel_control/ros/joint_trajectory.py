@@ -23,7 +23,6 @@ from trajectory_msgs.msg import JointTrajectory
 from exca_funnel_control.model.types import Reference
 from exca_funnel_control.reference.trajectory import TrajectoryError, WaypointTrajectory
 from exca_funnel_control.ros.common import (
-    format_vector,
     MessageError,
     time_to_seconds,
     trajectory_from_msg,
@@ -33,6 +32,7 @@ from exca_funnel_control.ros.guards import callback
 from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.loop_driver import LoopDriver
 from exca_funnel_control.ros.parameters import ControllerParameters
+from exca_funnel_control.ros.reporter import format_vector
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.supervisor import State, Supervisor
 

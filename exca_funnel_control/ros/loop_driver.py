@@ -28,12 +28,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from exca_funnel_control.model.types import ControllerInput
-from exca_funnel_control.ros.common import format_vector, Level
 from exca_funnel_control.ros.diagnostics import ControllerStatus, LoopCounters
 from exca_funnel_control.ros.guards import callback
 from exca_funnel_control.ros.inputs import ControllerInputs, InputRejected
 from exca_funnel_control.ros.outputs import PlotPublishers, ValveCommands
 from exca_funnel_control.ros.parameters import ControllerParameters, use_sim_time
+from exca_funnel_control.ros.reporter import format_vector, Level
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import LoopWatch
 from exca_funnel_control.safety.phase_lock import TickPhaseLock

@@ -16,10 +16,10 @@ from rclpy.lifecycle import LifecycleNode
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from exca_funnel_control.ros.common import format_vector
 from exca_funnel_control.ros.guards import callback
 from exca_funnel_control.ros.inputs import ControllerInputs
 from exca_funnel_control.ros.loop_driver import LoopDriver
+from exca_funnel_control.ros.reporter import format_vector
 from exca_funnel_control.safety.supervisor import Supervisor
 
 

@@ -39,12 +39,12 @@ from exca_funnel_control.testing.harness import (
 
 
 def status_source(name: str) -> tuple[str, str]:
-    """Split a status name: :func:`exca_funnel_control.ros.common.status_source`.
+    """Split a status name: :func:`exca_funnel_control.ros.reporter.status_source`.
 
     Imported when called: this package, like its harness, imports rclpy only when it is
     used.
     """
-    from exca_funnel_control.ros.common import status_source as split
+    from exca_funnel_control.ros.reporter import status_source as split
     return split(name)
 
 

@@ -318,7 +318,7 @@ class ControllerHarness(SimClockDriver):
         self.references.append((stamp, np.array(msg.position), np.array(msg.velocity)))
 
     def _on_diagnostics(self, msg: Any) -> None:
-        from exca_funnel_control.ros.common import status_source
+        from exca_funnel_control.ros.reporter import status_source
         mine = [s for s in msg.status if status_source(s.name)[0] == 'funnel_controller']
         values = {kv.key: kv.value for s in mine for kv in s.values}
         for s in mine:

@@ -32,8 +32,8 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
     joint_trajectory_msg,
-    Level,
 )
+from exca_funnel_control.ros.reporter import Level  # noqa: E402
 from exca_funnel_control.testing import ProportionalDouble  # noqa: E402
 from exca_funnel_control.testing.harness import (  # noqa: E402
     ControllerHarness,

@@ -43,11 +43,10 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
     joint_trajectory_msg,
-    Level,
     PRESSURE_LABELS,
-    status_source,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
+from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
 from exca_funnel_control.safety.monitor import DIRECTION  # noqa: E402
 from exca_plant_sim.faults import FaultInjector, FaultSchedule  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

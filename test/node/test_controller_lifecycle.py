@@ -42,12 +42,11 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     GroupExecutor,
     joint_state_msg,
     joint_trajectory_msg,
-    Level,
     PRESSURE_LABELS,
     SafetyThread,
-    status_source,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
+from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
 from exca_funnel_control.testing import (  # noqa: E402
     CommandRecorder,
     ControllerHarness,

@@ -39,7 +39,6 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
     joint_trajectory_msg,
-    Level,
     PRESSURE_LABELS,
     seconds_to_time,
 )
@@ -48,6 +47,7 @@ from exca_funnel_control.ros.controller_node import (  # noqa: E402
     SIGNAL_TOPICS,
 )
 from exca_funnel_control.ros.parameters import FIXED_GAINS  # noqa: E402
+from exca_funnel_control.ros.reporter import Level  # noqa: E402
 from exca_funnel_control.testing import ControllerHarness, ControllerProbe, ProportionalDouble  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

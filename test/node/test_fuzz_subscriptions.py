@@ -69,13 +69,12 @@ from exca_funnel_control.ros import parameters as controller_parameters  # noqa:
 from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
-    Level,
     PRESSURE_LABELS,
     seconds_to_time,
-    status_source,
     time_to_seconds,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
+from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
 from exca_funnel_control.testing import print_past_capture, private_context  # noqa: E402
 from exca_plant_sim import plant_node  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

@@ -31,7 +31,8 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from exca_funnel_control.model.params import JOINT_NAMES, PlantDeviation  # noqa: E402
 from exca_funnel_control.model.resources import config_path  # noqa: E402
-from exca_funnel_control.ros.common import float_array_msg, Level, time_to_seconds  # noqa: E402
+from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # noqa: E402
+from exca_funnel_control.ros.reporter import Level  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
 
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)

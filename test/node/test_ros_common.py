@@ -28,12 +28,10 @@ from exca_funnel_control.model.params import JOINT_NAMES, ParameterError, PlantD
 from exca_funnel_control.model.types import gain_field, validate_fields  # noqa: E402
 from exca_funnel_control.reference.trajectory import TrajectoryError  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
-    DiagnosticsReporter,
     float_array_msg,
     joint_state_msg,
     joint_state_to_arrays,
     joint_trajectory_msg,
-    Level,
     MessageError,
     PRESSURE_LABELS,
     pressures_from_msg,
@@ -46,6 +44,7 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     voltages_from_msg,
 )
 from exca_funnel_control.ros.declare import declare_dataclass_parameters  # noqa: E402
+from exca_funnel_control.ros.reporter import DiagnosticsReporter, Level  # noqa: E402
 
 Q = np.array([0.2, -1.0, -1.2])           # rad, boom/arm/bucket
 QD = np.array([0.01, -0.02, 0.03])        # rad/s

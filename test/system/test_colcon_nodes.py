@@ -33,7 +33,8 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_packaging import _clean_env, _copy_checkout, _in_install, _run, PKG  # noqa: E402
 
 from exca_funnel_control.evaluation.demo import fastdds_shm_clean, left_behind, shm_files  # noqa: E402
-from exca_funnel_control.ros.common import SENSOR_QOS, status_source  # noqa: E402
+from exca_funnel_control.ros.common import SENSOR_QOS  # noqa: E402
+from exca_funnel_control.ros.reporter import status_source  # noqa: E402
 
 NODES = ('plant_sim', 'funnel_controller')
 #: The controller the test runs (this test is about the install, not a control law;

@@ -40,10 +40,9 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     float_array_msg,
     joint_state_msg,
     joint_trajectory_msg,
-    Level,
     PRESSURE_LABELS,
-    status_source,
 )
+from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
 from exca_funnel_control.testing import CommandRecorder  # noqa: E402
 from exca_funnel_control.testing.harness import Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402

@@ -34,7 +34,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from exca_funnel_control.ros.common import joint_trajectory_msg, status_source, time_to_seconds  # noqa: E402
+from exca_funnel_control.ros.common import joint_trajectory_msg, time_to_seconds  # noqa: E402
+from exca_funnel_control.ros.reporter import status_source  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
