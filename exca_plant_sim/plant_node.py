@@ -66,13 +66,13 @@ from exca_funnel_control.ros.common import (
     QUIET_PUBLISHER,
     QUIET_SUBSCRIPTION,
     RELIABLE_QOS,
-    run_node,
     seconds_to_time,
     SENSOR_QOS,
     voltages_from_msg,
 )
 from exca_funnel_control.ros.declare import declare_dataclass_parameters, declare_parameter
 from exca_funnel_control.ros.reporter import DiagnosticsReporter, format_vector, Level
+from exca_funnel_control.ros.runner import run_node
 from exca_plant_sim.corners import load_plant
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule

@@ -52,14 +52,9 @@ def main(points: int, frozen: bool = False) -> None:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Float64MultiArray
 
-    from exca_funnel_control.ros.common import (
-        float_array_msg,
-        GroupExecutor,
-        joint_state_msg,
-        PRESSURE_LABELS,
-        SafetyThread,
-    )
+    from exca_funnel_control.ros.common import float_array_msg, joint_state_msg, PRESSURE_LABELS
     from exca_funnel_control.ros.controller_node import FunnelControllerNode
+    from exca_funnel_control.ros.runner import GroupExecutor, SafetyThread
     from exca_plant_sim.plant import ExcavatorPlant
     q0 = np.array([0.1656, -0.8577, -1.4024])
     p0 = ExcavatorPlant().equilibrium(q0)[6:12]

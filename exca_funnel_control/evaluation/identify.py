@@ -46,10 +46,10 @@ from exca_funnel_control.ros.common import (
     QUIET_SUBSCRIPTION,
     RELIABLE_QOS,
     SENSOR_QOS,
-    StopSignals,
     time_to_seconds,
     VALVE_LABELS,
 )
+from exca_funnel_control.ros.runner import StopSignals
 
 PERIOD_S = 0.01
 ZERO_TAIL_S = 0.2

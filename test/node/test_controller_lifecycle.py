@@ -39,14 +39,13 @@ from exca_funnel_control.model.resources import config_path  # noqa: E402
 from exca_funnel_control.ros.common import (  # noqa: E402
     ESTOP_QOS,
     float_array_msg,
-    GroupExecutor,
     joint_state_msg,
     joint_trajectory_msg,
     PRESSURE_LABELS,
-    SafetyThread,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
 from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
+from exca_funnel_control.ros.runner import GroupExecutor, SafetyThread  # noqa: E402
 from exca_funnel_control.testing import (  # noqa: E402
     CommandRecorder,
     ControllerHarness,

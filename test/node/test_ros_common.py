@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Message <-> array helpers, QoS, parameter declaration and diagnostics (ros_common)."""
+"""Messages, QoS (ros.common), parameter declaration (ros.declare), diagnostics (ros.reporter)."""
 from __future__ import annotations
 
 from collections.abc import Iterator

@@ -14,13 +14,13 @@ import sys
 import exca_funnel_control
 import exca_plant_sim
 
-#: the modules that may import rclpy: the two nodes and the ROS helpers (parameter
-#: declaration, the diagnostics reporter, the controller node's parameters, inputs,
-#: trajectory, diagnostics, plot topics, callback guards, loop driver and operator path),
-#: demo, bench and the deadband tool's node
+#: the modules that may import rclpy: the two nodes and the ROS helpers (message
+#: conventions, parameter declaration, the diagnostics reporter, the process runner, the
+#: controller node's parameters, inputs, trajectory, diagnostics, plot topics, callback
+#: guards, loop driver and operator path), demo, bench and the deadband tool's node
 ROS_MODULES = {'exca_funnel_control.ros.controller_node', 'exca_funnel_control.ros.common',
                *(f'exca_funnel_control.ros.{m}' for m in (
-                   'declare', 'reporter',
+                   'declare', 'reporter', 'runner',
                    'parameters', 'inputs', 'joint_trajectory', 'diagnostics', 'outputs',
                    'guards', 'loop_driver', 'operator')),
                'exca_funnel_control.evaluation.demo', 'exca_funnel_control.evaluation.bench',
