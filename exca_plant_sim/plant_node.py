@@ -71,8 +71,8 @@ from exca_funnel_control.ros.common import (
     voltages_from_msg,
 )
 from exca_funnel_control.ros.declare import declare_dataclass_parameters, declare_parameter
+from exca_funnel_control.ros.process import run_node
 from exca_funnel_control.ros.reporter import DiagnosticsReporter, format_vector, Level
-from exca_funnel_control.ros.runner import run_node
 from exca_plant_sim.corners import load_plant
 from exca_plant_sim.effects import PlantEffects
 from exca_plant_sim.faults import Delivery, FaultInjector, FaultSchedule

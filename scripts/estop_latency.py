@@ -54,7 +54,7 @@ def main(points: int, frozen: bool = False) -> None:
 
     from exca_funnel_control.ros.common import float_array_msg, joint_state_msg, PRESSURE_LABELS
     from exca_funnel_control.ros.controller_node import FunnelControllerNode
-    from exca_funnel_control.ros.runner import GroupExecutor, SafetyThread
+    from exca_funnel_control.ros.process import GroupExecutor, SafetyThread
     from exca_plant_sim.plant import ExcavatorPlant
     q0 = np.array([0.1656, -0.8577, -1.4024])
     p0 = ExcavatorPlant().equilibrium(q0)[6:12]

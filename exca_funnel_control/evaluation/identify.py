@@ -49,7 +49,7 @@ from exca_funnel_control.ros.common import (
     time_to_seconds,
     VALVE_LABELS,
 )
-from exca_funnel_control.ros.runner import StopSignals
+from exca_funnel_control.ros.process import StopSignals
 
 PERIOD_S = 0.01
 ZERO_TAIL_S = 0.2

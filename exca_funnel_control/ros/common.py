@@ -6,7 +6,7 @@ Float64MultiArray and JointTrajectory messages to and from arrays, and the size 
 of a serialized trajectory. Everything here converts; nothing computes a control law or
 a model. Parameter declaration is in :mod:`exca_funnel_control.ros.declare`, the
 diagnostics reporter in :mod:`exca_funnel_control.ros.reporter`, the process that runs
-a node in :mod:`exca_funnel_control.ros.runner`. The message rules
+a node in :mod:`exca_funnel_control.ros.process`. The message rules
 (docs/ros_interface.md):
 
 * joint data is matched **by name** (``boom_joint``, ``arm_joint``, ``bucket_joint``),

@@ -33,12 +33,12 @@ time, the files configure loads and the warm-up are
 table: docs/faults.md), the statuses and their values
 :mod:`~exca_funnel_control.ros.diagnostics`, the valve commands and the plot topics
 :mod:`~exca_funnel_control.ros.outputs`, the executable's frozen heap
-:class:`~exca_funnel_control.ros.runner.FrozenHeap`.
+:class:`~exca_funnel_control.ros.process.FrozenHeap`.
 
 Threads. The main thread runs the control loop, the inputs, the trajectory, the
 parameters and the lifecycle services. The e-stop, ``~/reset`` and the periodic status
 are in :attr:`FunnelControllerNode.safety_callback_group`, which ``run_node`` runs in a
-thread of its own (:class:`~exca_funnel_control.ros.runner.SafetyThread`), so an e-stop
+thread of its own (:class:`~exca_funnel_control.ros.process.SafetyThread`), so an e-stop
 acts while the main thread is busy (a long trajectory). A third thread, the loop
 watchdog, says ERROR when the loop has not ticked for two periods and fails safe when it
 has not for ``stale_timeout``. ``_command_lock`` orders every valve command against the
@@ -89,8 +89,8 @@ from exca_funnel_control.ros.parameters import (
     use_sim_time,
     warm_up_controller,
 )
+from exca_funnel_control.ros.process import FrozenHeap, run_node
 from exca_funnel_control.ros.reporter import Level
-from exca_funnel_control.ros.runner import FrozenHeap, run_node
 from exca_funnel_control.safety.control_loop import ControlLoop
 from exca_funnel_control.safety.loop_watchdog import WatchdogThread
 from exca_funnel_control.safety.monitor import ValveWatchdog

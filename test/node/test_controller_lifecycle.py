@@ -44,8 +44,8 @@ from exca_funnel_control.ros.common import (  # noqa: E402
     PRESSURE_LABELS,
 )
 from exca_funnel_control.ros.controller_node import FunnelControllerNode  # noqa: E402
+from exca_funnel_control.ros.process import GroupExecutor, SafetyThread  # noqa: E402
 from exca_funnel_control.ros.reporter import Level, status_source  # noqa: E402
-from exca_funnel_control.ros.runner import GroupExecutor, SafetyThread  # noqa: E402
 from exca_funnel_control.testing import (  # noqa: E402
     CommandRecorder,
     ControllerHarness,
@@ -695,7 +695,9 @@ def test_the_executables_node_freezes_its_heap_at_configure_and_thaws_it_at_clea
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         frozen = gc.get_freeze_count()
         assert frozen > 10_000                             # the configured process's heap
-        assert gc.get_freeze_count() == frozen
+        # a collection leaves it frozen (a frozen object that dies leaves the count)
+        gc.collect()
+        assert gc.get_freeze_count() > 0.99 * frozen
         assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert gc.get_freeze_count() == 0
     finally:

@@ -20,7 +20,7 @@ import exca_plant_sim
 #: guards, loop driver and operator path), demo, bench and the deadband tool's node
 ROS_MODULES = {'exca_funnel_control.ros.controller_node', 'exca_funnel_control.ros.common',
                *(f'exca_funnel_control.ros.{m}' for m in (
-                   'declare', 'reporter', 'runner',
+                   'declare', 'reporter', 'process',
                    'parameters', 'inputs', 'joint_trajectory', 'diagnostics', 'outputs',
                    'guards', 'loop_driver', 'operator')),
                'exca_funnel_control.evaluation.demo', 'exca_funnel_control.evaluation.bench',
