@@ -713,15 +713,18 @@ def adapt_flow_gain(f: list[float], z2: list[float], qd_r: list[float], v: list[
     :math:`v_{win}`) and only a free valve's; :math:`\bar v` is the networks' speed range
     (``nn_speed_range``).
     """
-    grow = [0.0] * 6          # the direction not driven, and a valve that is not, only leak
+    leak = g.flow_adapt_leak
+    # the direction not driven, and a valve that is not, only leak (towards 1, so within
+    # the bounds)
+    out = [x + dt * -(leak * (x - 1.0)) for x in f]
     for j in range(3):
         if free[j] and v[j] * J[j] * qd_r[j] > 0.0:
-            opening = min(1.0, abs(v[j]) / g.deadband_adapt_window_V)
-            grow[2 * j + (0 if v[j] >= 0.0 else 1)] = (
-                g.flow_adapt_rate[j] * opening * qd_r[j] / g.nn_speed_range[j] * z2[j])
-    leak = g.flow_adapt_leak
-    return [min(max(f[k] + dt * (grow[k] - leak * (f[k] - 1.0)), g.flow_gain_min),
-                g.flow_gain_max) for k in range(6)]
+            k = 2 * j + (0 if v[j] >= 0.0 else 1)
+            grow = (g.flow_adapt_rate[j] * min(1.0, abs(v[j]) / g.deadband_adapt_window_V)
+                    * qd_r[j] / g.nn_speed_range[j] * z2[j])
+            out[k] = min(max(f[k] + dt * (grow - leak * (f[k] - 1.0)), g.flow_gain_min),
+                         g.flow_gain_max)
+    return out
 
 
 def deadband_widths(d: Sequence[float], d0: Sequence[float], width_V: float) -> list[float]:
