@@ -935,6 +935,19 @@ class BacksteppingController:
                 tare[j] = held - terms.tau_ff[j] / (terms.J[j] * KN)
         return tare
 
+    def learned_state(self) -> dict[str, tuple[float, ...]]:
+        """Return what the controller adapted that a bench engineer reads (per joint).
+
+        The compensated deadbands (V), the flow gains of either direction and the load tare
+        (kN); the node shows them on its control status. The networks' weights are not in
+        it (216 numbers; the ``nn_estimates`` topic shows their outputs).
+        """
+        f = self._flow
+        return {'adapted_deadband_V': tuple(self._deadband),
+                'flow_gain_extend': (f[0], f[2], f[4]),
+                'flow_gain_retract': (f[1], f[3], f[5]),
+                'load_tare_kN': self.load_tare_kN}
+
     @property
     def load_tare_kN(self) -> tuple[float, float, float]:
         """The load tare (kN) per joint that alpha2 carries (zero before the first step)."""

@@ -80,12 +80,15 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
                       lifecycle: str, inputs: ControllerInputs, deadband_V: float | None,
                       trajectory: Any,
                       u: Any, counters: LoopCounters, tick_age_s: float | None,
-                      phase_moves: int | None) -> dict[str, dict[str, str]]:
+                      phase_moves: int | None,
+                      learned: dict[str, Any] | None = None) -> dict[str, dict[str, str]]:
     """Return the key/values of each task at node-clock time ``t`` (s).
 
     Reads only, except the delay minimum it takes from the joint stream. ``trajectory`` is the
     running reference (or None); ``tick_age_s`` the wall time since the last tick;
-    ``phase_moves`` the tick phase lock's moves (None: off).
+    ``phase_moves`` the tick phase lock's moves (None: off); ``learned`` the controller's
+    ``learned_state()`` (C1, C2, C3: the adapted deadbands, flow gains and load tare, per
+    joint), shown on the control status.
     """
     ages = {f"{inp.topic.strip('/')}_age_s": 'none' if inp.age(t) is None
             else f'{inp.age(t):.3f}' for inp in (inputs.joints, inputs.pressure_stream)}
@@ -108,7 +111,8 @@ def diagnostic_values(*, t: float, params: ControllerParameters, sup: Supervisor
             'trajectory_end_s': '' if trajectory is None else f'{trajectory.end_time:.3f}',
             'reference_clamps': '0' if trajectory is None else str(trajectory.clamps),
             'valve_command_publishers': str(inputs.other_commanders + 1),
-            'last_gains_change': counters.gains_change},
+            'last_gains_change': counters.gains_change,
+            **{key: format_vector(v, 4) for key, v in (learned or {}).items()}},
         'timing': {
             'rate_hz': f'{params.rate_hz:g}', 'trigger': params.trigger,
             'last_tick_age_ms': 'none' if tick_age_s is None else f'{tick_age_s * 1e3:.1f}',
@@ -163,7 +167,13 @@ class StatusValues:
             lifecycle=self._lifecycle_state(), inputs=self._in, deadband_V=self.deadband_V,
             trajectory=self._control.trajectory, u=self._valves.u,
             counters=loop.counters, tick_age_s=loop.tick_age_s(),
-            phase_moves=None if phase_lock is None else phase_lock.moves)
+            phase_moves=None if phase_lock is None else phase_lock.moves,
+            learned=self._learned())
+
+    def _learned(self) -> dict[str, Any]:
+        """Return the controller's ``learned_state()``, or nothing (PID, before configure)."""
+        learned = getattr(self._control.controller, 'learned_state', None)
+        return learned() if callable(learned) else {}
 
     def flat(self) -> dict[str, str]:
         """Return every task's key/values in one mapping (for tests and tools)."""

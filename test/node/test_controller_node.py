@@ -47,7 +47,7 @@ from exca_funnel_control.ros.controller_node import (  # noqa: E402
     SIGNAL_TOPICS,
 )
 from exca_funnel_control.ros.parameters import FIXED_GAINS  # noqa: E402
-from exca_funnel_control.ros.reporter import Level  # noqa: E402
+from exca_funnel_control.ros.reporter import format_vector, Level  # noqa: E402
 from exca_funnel_control.testing import ControllerHarness, ControllerProbe, ProportionalDouble  # noqa: E402
 from exca_funnel_control.testing.harness import DT, Q0, T_START  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
@@ -133,6 +133,23 @@ def test_holds_the_first_valid_position_without_a_trajectory(harness: Callable[.
         np.testing.assert_array_equal(qd, 0.0)
     u = np.array(h.commands[-20:])
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 10.0)
+
+
+def test_the_control_status_shows_what_c1_adapted_and_pid_shows_none(
+        harness: Callable[..., Harness]) -> None:
+    h = harness()
+    h.tick(30)
+    values = h.fresh_status()[2]
+    learned = h.node.control_loop.controller.learned_state()
+    assert set(learned) == {'adapted_deadband_V', 'flow_gain_extend', 'flow_gain_retract',
+                            'load_tare_kN'}
+    for key, vector in learned.items():
+        assert values[key] == format_vector(vector, 4), key
+    # tared at the first step: P0 holds the nominal plant at Q0, the model's own load
+    assert 0.0 < np.max(np.abs(learned['load_tare_kN'])) < 0.5, learned['load_tare_kN']
+    pid = harness({'controller': 'PID'})
+    pid.tick(30)
+    assert not set(learned) & set(pid.fresh_status()[2])
 
 
 def test_trigger_samples_steps_once_per_tick_when_both_samples_are_in(
