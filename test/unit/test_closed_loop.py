@@ -71,6 +71,23 @@ def test_c1_holds_on_plants_that_are_not_its_model(plant: str) -> None:
         assert record['joints'][joint]['max_abs_deg'] < 3.0, (plant, joint)
 
 
+@pytest.mark.parametrize('plant, arm_max_deg', [('emulator_hard', 3.0), ('worst_stability', 5.0)])
+def test_c1_holds_on_the_hardest_corner_plants_under_the_step_load(plant: str,
+                                                                   arm_max_deg: float) -> None:
+    """The emulator's harder variant and every phase-adding factor at its end together.
+
+    `emulator_hard`: 0.6 x oil, valves 0.75 x and 25 ms, 2 x Coulomb, 1.2 x links, 100 kg,
+    an unknown 0.3 V deadband, 100 Hz I/O; `worst_stability`: soft oil with air, heavy,
+    valves 1.25 x, a 10 Hz second-order spool, a 100 Hz bridge, 20 ms of latency. C1 stays in
+    its funnel under the step load (arm max 2.1 and 3.3 deg; its gain margin on
+    `worst_stability` is below 1.25: docs/campaign.md, "Margin").
+    """
+    record, trace = evaluate('C1', 'step', seed=3, duration_s=DURATION_S, plant=plant)
+    assert record['funnel_breaches'] == 0 and trace.breaches == 0, trace.first_breach
+    assert record['joints']['arm']['max_abs_deg'] < arm_max_deg
+    assert record['joints']['boom']['max_abs_deg'] < 1.5
+
+
 @pytest.mark.parametrize('controller', ['C1', 'C2', 'C3', 'PID'])
 def test_every_controller_is_stable_and_bounded_on_the_sandbag_run(controller: str) -> None:
     record, err, _ = run(controller, 'sandbag')
