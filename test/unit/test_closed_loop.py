@@ -80,7 +80,9 @@ def test_c1_holds_on_the_hardest_corner_plants_under_the_step_load(plant: str,
     an unknown 0.3 V deadband, 100 Hz I/O; `worst_stability`: soft oil with air, heavy,
     valves 1.25 x, a 10 Hz second-order spool, a 100 Hz bridge, 20 ms of latency. C1 stays in
     its funnel under the step load (arm max 2.1 and 3.3 deg; its gain margin on
-    `worst_stability` is below 1.25: docs/campaign.md, "Margin").
+    `worst_stability` is below 1.25: docs/campaign.md, "Margin"). Without the flow gain and
+    the load tare (docs/model.md, deviations 8 and 9) it leaves it on `worst_stability` at
+    12.6 s.
     """
     record, trace = evaluate('C1', 'step', seed=3, duration_s=DURATION_S, plant=plant)
     assert record['funnel_breaches'] == 0 and trace.breaches == 0, trace.first_breach
