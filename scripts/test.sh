@@ -4,8 +4,13 @@
 #   bash scripts/test.sh [pytest args...]     e.g. -k funnel, -m "not slow"
 #
 # Runs from the repository root (pytest.ini: testpaths = test), so test paths
-# given as arguments are relative to the root. Exits with pytest's code; exit
-# 5 (no tests collected) stays a failure.
+# given as arguments are relative to the root. Two phases, each given the same
+# arguments: the tests not marked serial on two pytest-xdist workers (one per
+# core; EXCA_TEST_WORKERS overrides, 1 runs them in this process), then the
+# serial ones (real-time ROS processes, pytest.ini) one at a time with the
+# cores to themselves. Exits 0 if both phases passed or found nothing to run
+# (but not both nothing: exit 5 then stays a failure), else the first failing
+# phase's code.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,9 +19,23 @@ bash scripts/bootstrap.sh
 # shellcheck source=scripts/env.sh
 source scripts/env.sh
 
-rc=0
-python -m pytest -q "$@" || rc=$?
-if [ "$rc" -eq 5 ]; then
-    echo "test.sh: pytest collected no tests: failing" >&2
+workers="${EXCA_TEST_WORKERS:-$(python -c 'import os; print(min(2, len(os.sched_getaffinity(0))))')}"
+if [ "$workers" -gt 1 ]; then
+    spread=(-n "$workers" --dist loadfile)
+else
+    spread=(-p no:xdist)
 fi
-exit "$rc"
+rc1=0
+python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc1=$?
+rc2=0
+python -m pytest -q -p no:xdist --phase serial "$@" || rc2=$?
+if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
+    echo "test.sh: pytest collected no tests: failing" >&2
+    exit 5
+fi
+for rc in "$rc1" "$rc2"; do
+    if [ "$rc" -ne 0 ] && [ "$rc" -ne 5 ]; then
+        exit "$rc"
+    fi
+done
+exit 0

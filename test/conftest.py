@@ -22,8 +22,15 @@ import pytest
 
 _DOMAIN_COUNT = 101  # usable ids 1..101 (0 is everybody's default)
 
+# pytest-xdist's workers (scripts/test.sh runs two) share the environment, and so its
+# ROS_DOMAIN_ID: each takes its own residue class of the ids after it, so that no two
+# workers' nodes, in-process or in subprocesses, ever share a domain
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])
+_WORKERS = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % _DOMAIN_COUNT + 1))
+_BASE_DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', str(os.getpid() % _DOMAIN_COUNT + 1)))
+os.environ['ROS_DOMAIN_ID'] = str((_BASE_DOMAIN_ID - 1 + _WORKER) % _DOMAIN_COUNT + 1)
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='exca_ros_log_')
 atexit.register(shutil.rmtree, os.environ['ROS_LOG_DIR'], ignore_errors=True)
 
@@ -32,12 +39,36 @@ _calls = itertools.count()
 
 
 def _fresh_domain_id() -> int:
-    """Return a domain id in 1..101 other than the session's.
+    """Return a domain id in 1..101 that no other worker's session or test uses.
 
-    Successive calls cycle through the 100 other ids.
+    Counted from the first worker's session id, ids ``0 .. workers - 1`` are the
+    workers' sessions; worker ``w`` cycles through the ids ``w + workers * k``
+    (``k >= 1``) after them.
     """
-    offset = next(_calls) % (_DOMAIN_COUNT - 1) + 1  # 1..100, never 0
-    return (SESSION_DOMAIN_ID - 1 + offset) % _DOMAIN_COUNT + 1
+    per_worker = (_DOMAIN_COUNT - 1 - _WORKER) // _WORKERS     # k = 1 .. per_worker
+    offset = _WORKER + _WORKERS * (next(_calls) % per_worker + 1)
+    return (_BASE_DOMAIN_ID - 1 + offset) % _DOMAIN_COUNT + 1
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        '--phase', choices=('all', 'parallel', 'serial'), default='all',
+        help="run only the tests marked serial ('serial'), only the others ('parallel', "
+             "which scripts/test.sh runs on pytest-xdist's workers) or all (default)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Leave out the tests of the other phase (``--phase``); they show as deselected."""
+    phase = config.getoption('--phase')
+    if phase == 'all':
+        return
+    keep, drop = [], []
+    for item in items:
+        serial = item.get_closest_marker('serial') is not None
+        (keep if serial == (phase == 'serial') else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
 
 
 @pytest.fixture

@@ -33,6 +33,7 @@ def _positive(value: Any, where: str) -> None:
     assert math.isfinite(value) and value > 0.0, (where, value)
 
 
+@pytest.mark.serial          # a real-time controller process over DDS (pytest.ini)
 def test_bench_quick_writes_every_figure(ros_env: dict[str, str], tmp_path: Path) -> None:
     pytest.importorskip('rclpy')
     out = tmp_path / 'bench.json'

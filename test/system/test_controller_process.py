@@ -47,6 +47,9 @@ from exca_funnel_control.testing import CommandRecorder  # noqa: E402
 from exca_funnel_control.testing.harness import Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
+# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 REPO = Path(__file__).resolve().parents[2]
 P0 = ExcavatorPlant().equilibrium(Q0)[6:12]              # Pa, the pressures that hold Q0
 U_MAX_V = float(load_machine().hydraulics.u_max_V)       # 10 V

@@ -45,6 +45,9 @@ from exca_funnel_control.evaluation import closed_loop  # noqa: E402
 from exca_funnel_control.evaluation.demo import DemoOptions, run_demo  # noqa: E402
 from exca_funnel_control.model.params import JOINT_LABELS  # noqa: E402
 
+# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 #: The controller compared. The default C1 is still being tuned (it may breach its
 #: funnel, which latches 0 V over DDS and ends the comparison); switch to C1 once it
 #: tracks, as in test_two_process.py.
