@@ -5,10 +5,11 @@
 #
 # Runs from the repository root (pytest.ini: testpaths = test), so test paths
 # given as arguments are relative to the root. Two phases, each given the same
-# arguments: the tests not marked serial on two pytest-xdist workers (one per
-# core; EXCA_TEST_WORKERS overrides, 1 runs them in this process), then the
-# serial ones (real-time ROS processes, pytest.ini) one at a time with the
-# cores to themselves. Exits 0 if both phases passed or found nothing to run
+# arguments: the tests not marked serial on pytest-xdist workers, one more
+# than the usable cores (the node tests spend part of their time waiting on
+# DDS, which the extra worker fills; EXCA_TEST_WORKERS overrides, 1 runs them
+# in this process; on one core there is one), then the serial ones (real-time
+# ROS processes, pytest.ini) one at a time with the cores to themselves. Exits 0 if both phases passed or found nothing to run
 # (but not both nothing: exit 5 then stays a failure), else the first failing
 # phase's code.
 set -euo pipefail
@@ -19,9 +20,11 @@ bash scripts/bootstrap.sh
 # shellcheck source=scripts/env.sh
 source scripts/env.sh
 
-workers="${EXCA_TEST_WORKERS:-$(python -c 'import os; print(min(2, len(os.sched_getaffinity(0))))')}"
+cores="$(python -c 'import os; print(len(os.sched_getaffinity(0)))')"
+workers="${EXCA_TEST_WORKERS:-$(( cores > 1 ? cores + 1 : 1 ))}"
 if [ "$workers" -gt 1 ]; then
-    spread=(-n "$workers" --dist loadfile)
+    # worksteal: an idle worker takes queued tests from a busy one
+    spread=(-n "$workers" --dist worksteal)
 else
     spread=(-p no:xdist)
 fi

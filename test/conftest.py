@@ -22,7 +22,7 @@ import pytest
 
 _DOMAIN_COUNT = 101  # usable ids 1..101 (0 is everybody's default)
 
-# pytest-xdist's workers (scripts/test.sh runs two) share the environment, and so its
+# pytest-xdist's workers (scripts/test.sh runs the cores + 1) share the environment, and so its
 # ROS_DOMAIN_ID: each takes its own residue class of the ids after it, so that no two
 # workers' nodes, in-process or in subprocesses, ever share a domain
 _WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])

@@ -119,6 +119,7 @@ class PlantPeer:
         self.peer.destroy_node()
 
 
+@pytest.mark.serial   # reads a 0.3 s fault at 2x real time off the wall clock (pytest.ini)
 def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
     p = PlantPeer(ros_context, {'realtime_factor': 2.0})
     try:

@@ -36,9 +36,6 @@ from exca_funnel_control.evaluation.demo import fastdds_shm_clean, left_behind, 
 from exca_funnel_control.ros.common import SENSOR_QOS  # noqa: E402
 from exca_funnel_control.ros.reporter import status_source  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 NODES = ('plant_sim', 'funnel_controller')
 #: The controller the test runs (this test is about the install, not a control law;
 #: as in test_two_process.py, C1 is still being tuned).

@@ -28,9 +28,6 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from exca_funnel_control.ros.common import RELIABLE_QOS  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 ELEMENTS = 1_000_000
 MESSAGE_MB = ELEMENTS * 8 / 2**20
 
