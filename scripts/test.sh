@@ -5,13 +5,15 @@
 #
 # Runs from the repository root (pytest.ini: testpaths = test), so test paths
 # given as arguments are relative to the root. Two phases, each given the same
-# arguments: the tests not marked serial on pytest-xdist workers, one more
-# than the usable cores (the node tests spend part of their time waiting on
-# DDS, which the extra worker fills; EXCA_TEST_WORKERS overrides, 1 runs them
-# in this process; on one core there is one), then the serial ones (real-time
-# ROS processes, pytest.ini) one at a time with the cores to themselves. Exits 0 if both phases passed or found nothing to run
-# (but not both nothing: exit 5 then stays a failure), else the first failing
-# phase's code.
+# arguments: first the tests marked serial (real-time ROS processes, pytest.ini)
+# one at a time, while the machine is otherwise idle; then the others on
+# pytest-xdist workers, one more than the usable cores (the node tests spend
+# part of their time waiting on DDS, which the extra worker fills;
+# EXCA_TEST_WORKERS overrides, 1 runs them in this process; on one core there
+# is one). The serial phase goes first: on a shared 2-core VM that has just
+# run both cores flat out for minutes, the real-time tests miss deadlines.
+# Exits 0 if both phases passed or found nothing to run (but not both nothing:
+# exit 5 then stays a failure), else the first failing phase's code.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -29,9 +31,9 @@ else
     spread=(-p no:xdist)
 fi
 rc1=0
-python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc1=$?
+python -m pytest -q -p no:xdist --phase serial "$@" || rc1=$?
 rc2=0
-python -m pytest -q -p no:xdist --phase serial "$@" || rc2=$?
+python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc2=$?
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
     echo "test.sh: pytest collected no tests: failing" >&2
     exit 5

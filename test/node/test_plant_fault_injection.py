@@ -33,6 +33,10 @@ from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
 
+# plant_sim in real time (1-2x) against a peer in this process: run apart from the other
+# tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 Q0 = np.array(DEFAULT_Q0)                        # rad, the plant's start state
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -119,7 +123,6 @@ class PlantPeer:
         self.peer.destroy_node()
 
 
-@pytest.mark.serial   # reads a 0.3 s fault at 2x real time off the wall clock (pytest.ini)
 def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
     p = PlantPeer(ros_context, {'realtime_factor': 2.0})
     try:
@@ -137,8 +140,10 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         frozen = max(runs, key=len)
         assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
         assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
-        # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command
-        start = p.inject('[{kind: stuck_valve, valve: arm, duration_s: 0.3}]', 'stuck_valve')
+        # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command.
+        # 1 s long: the recorded topics lag the plant (this process spins both), so the
+        # status below is asked for well inside the fault
+        start = p.inject('[{kind: stuck_valve, valve: arm, duration_s: 1.0}]', 'stuck_valve')
         p.run_until(lambda: p.true[-1][0] >= start, 5.0, [0.0, 2.0, 0.0])
         before = next(q for t, q in p.true if t >= start)[1]
         n = len(p.status)
@@ -149,6 +154,7 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         p.run_until(lambda: p.true[-1][0] >= start + 0.28, 5.0, [0.0, -2.0, 0.0])
         late = next(q for t, q in p.true if t >= start + 0.28)[1]
         assert late < before - 0.05
+        p.run_until(lambda: p.true[-1][0] >= start + 1.05, 5.0, [0.0, 0.0, 0.0])  # it ended
         # restart: the true state jumps back to q0; a bad message is refused with a reason
         assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
         n = len(p.true)

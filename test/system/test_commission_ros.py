@@ -23,7 +23,7 @@ from exca_funnel_control.model.params import load_machine  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_deadband_ros import plant  # noqa: E402,F401  (the plant_sim fixture)
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 

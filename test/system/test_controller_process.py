@@ -47,7 +47,7 @@ from exca_funnel_control.testing import CommandRecorder  # noqa: E402
 from exca_funnel_control.testing.harness import Q0  # noqa: E402
 from exca_plant_sim.plant import ExcavatorPlant  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 REPO = Path(__file__).resolve().parents[2]

@@ -31,7 +31,7 @@ from exca_funnel_control.evaluation.demo import fastdds_shm_clean  # noqa: E402
 from exca_funnel_control.evaluation.identify import run_on_bus  # noqa: E402
 from exca_funnel_control.ros.common import RELIABLE_QOS, SENSOR_QOS  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 REPO = Path(__file__).resolve().parents[2]

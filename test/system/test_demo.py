@@ -28,7 +28,7 @@ from exca_funnel_control.evaluation.metrics import metrics_record  # noqa: E402
 from exca_funnel_control.model.params import JOINT_LABELS, JOINT_NAMES  # noqa: E402
 from exca_funnel_control.reference.leveling import LevelingPass  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 #: The controller the demo tests run. These tests are about the two processes and the

@@ -45,7 +45,7 @@ from exca_funnel_control.evaluation import closed_loop  # noqa: E402
 from exca_funnel_control.evaluation.demo import DemoOptions, run_demo  # noqa: E402
 from exca_funnel_control.model.params import JOINT_LABELS  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 #: The controller compared. The default C1 is still being tuned (it may breach its

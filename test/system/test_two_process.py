@@ -53,7 +53,7 @@ from exca_funnel_control.evaluation.demo import fastdds_shm_clean  # noqa: E402
 from exca_funnel_control.evaluation.demo import left_behind as _left_behind  # noqa: E402
 from exca_funnel_control.evaluation.demo import shm_files as _shm_files  # noqa: E402
 
-# real-time ROS processes: run after the other tests, one at a time (pytest.ini, "serial")
+# real-time ROS processes: run apart from the other tests, one at a time (pytest.ini, "serial")
 pytestmark = pytest.mark.serial
 
 
