@@ -5,15 +5,14 @@
 #
 # Runs from the repository root (pytest.ini: testpaths = test), so test paths
 # given as arguments are relative to the root. Two phases, each given the same
-# arguments: first the tests marked serial (real-time ROS processes, pytest.ini)
-# one at a time, while the machine is otherwise idle; then the others on
-# pytest-xdist workers, one more than the usable cores (the node tests spend
-# part of their time waiting on DDS, which the extra worker fills;
-# EXCA_TEST_WORKERS overrides, 1 runs them in this process; on one core there
-# is one). The serial phase goes first: on a shared 2-core VM that has just
-# run both cores flat out for minutes, the real-time tests miss deadlines.
-# Exits 0 if both phases passed or found nothing to run (but not both nothing:
-# exit 5 then stays a failure), else the first failing phase's code.
+# arguments: first the tests marked serial (real-time ROS processes and the node
+# tests, pytest.ini) one at a time, while the machine is otherwise idle; then the
+# others on pytest-xdist workers, one per usable core (EXCA_TEST_WORKERS
+# overrides; 1 runs them in this process). The serial phase goes first: on a
+# shared 2-core VM that has just run both cores flat out for minutes, the
+# real-time tests miss deadlines. Exits 0 if both phases passed or found nothing
+# to run (but not both nothing: exit 5 then stays a failure), else the first
+# failing phase's code.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -23,7 +22,7 @@ bash scripts/bootstrap.sh
 source scripts/env.sh
 
 cores="$(python -c 'import os; print(len(os.sched_getaffinity(0)))')"
-workers="${EXCA_TEST_WORKERS:-$(( cores > 1 ? cores + 1 : 1 ))}"
+workers="${EXCA_TEST_WORKERS:-$cores}"
 if [ "$workers" -gt 1 ]; then
     # worksteal: an idle worker takes queued tests from a busy one
     spread=(-n "$workers" --dist worksteal)

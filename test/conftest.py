@@ -14,6 +14,7 @@ import atexit
 from collections.abc import Iterator
 import itertools
 import os
+from pathlib import Path
 import shutil
 import tempfile
 from typing import Any
@@ -22,7 +23,7 @@ import pytest
 
 _DOMAIN_COUNT = 101  # usable ids 1..101 (0 is everybody's default)
 
-# pytest-xdist's workers (scripts/test.sh runs the cores + 1) share the environment, and so its
+# pytest-xdist's workers (scripts/test.sh runs one per core) share the environment, and so its
 # ROS_DOMAIN_ID: each takes its own residue class of the ids after it, so that no two
 # workers' nodes, in-process or in subprocesses, ever share a domain
 _WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])
@@ -57,8 +58,19 @@ def pytest_addoption(parser: pytest.Parser) -> None:
              "which scripts/test.sh runs on pytest-xdist's workers) or all (default)")
 
 
+_NODE_TESTS = Path(__file__).resolve().parent / 'node'
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Leave out the tests of the other phase (``--phase``); they show as deselected."""
+    """Mark every test of test/node serial; leave out the other phase's tests (``--phase``).
+
+    The node tests wait for DDS deliveries with short quiet windows (the harness's
+    ``settle``: 20 ms without a message), which a loaded machine stretches. The left-out
+    tests show as deselected.
+    """
+    for item in items:
+        if _NODE_TESTS in Path(str(item.path)).parents:
+            item.add_marker(pytest.mark.serial)
     phase = config.getoption('--phase')
     if phase == 'all':
         return

@@ -33,10 +33,6 @@ from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
 
-# plant_sim in real time (1-2x) against a peer in this process: run apart from the other
-# tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 Q0 = np.array(DEFAULT_Q0)                        # rad, the plant's start state
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -141,20 +137,20 @@ def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
         assert len(frozen) >= 10                  # 10+ messages, one stamp, one value
         assert all(np.array_equal(q, frozen[0][1]) for _, q in frozen)
         # stuck valve: the arm keeps moving the +2 V way (q2 falls) under a -2 V command.
-        # 1 s long: the recorded topics lag the plant (this process spins both), so the
-        # status below is asked for well inside the fault
-        start = p.inject('[{kind: stuck_valve, valve: arm, duration_s: 1.0}]', 'stuck_valve')
-        p.run_until(lambda: p.true[-1][0] >= start, 5.0, [0.0, 2.0, 0.0])
-        before = next(q for t, q in p.true if t >= start)[1]
+        # The status is asked for at once, from the node: the recorded topics can lag the
+        # plant by a second (this process spins both), longer than a short fault lasts
+        start = p.inject('[{kind: stuck_valve, valve: arm, duration_s: 2.0}]', 'stuck_valve')
         n = len(p.status)
         p.node._diagnostics.publish()
-        while len(p.status) == n:
+        deadline = time.monotonic() + 5.0
+        while not any('stuck_valve(valve=arm)' in s['active_faults'] for s in p.status[n:]):
+            assert time.monotonic() < deadline, p.status[n:]
             p.executor.spin_once(timeout_sec=0.01)
-        assert 'stuck_valve(valve=arm)' in p.status[-1]['active_faults']
+        p.run_until(lambda: p.true[-1][0] >= start, 5.0, [0.0, 2.0, 0.0])
+        before = next(q for t, q in p.true if t >= start)[1]
         p.run_until(lambda: p.true[-1][0] >= start + 0.28, 5.0, [0.0, -2.0, 0.0])
         late = next(q for t, q in p.true if t >= start + 0.28)[1]
         assert late < before - 0.05
-        p.run_until(lambda: p.true[-1][0] >= start + 1.05, 5.0, [0.0, 0.0, 0.0])  # it ended
         # restart: the true state jumps back to q0; a bad message is refused with a reason
         assert abs(p.true[-1][1][1] - Q0[1]) > 0.1
         n = len(p.true)

@@ -35,10 +35,6 @@ from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # n
 from exca_funnel_control.ros.reporter import Level  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
 
-# plant_sim in real time (1-2x) against a peer in this process: run apart from the other
-# tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
 
