@@ -327,10 +327,14 @@ def _pick_domain_id() -> int:
 
 
 def dds_latency(duration_s: float, controller: str = 'C1', domain_id: int | None = None,
-                startup_timeout_s: float = 60.0, trigger: str = 'timer') -> dict[str, Any]:
+                startup_timeout_s: float = 60.0, trigger: str = 'timer',
+                node_command: Sequence[str] | None = None) -> dict[str, Any]:
     """Measure the sensor-to-command latency and period jitter of a funnel_controller subprocess.
 
-    It runs with the given ``trigger`` parameter (timer or samples).
+    It runs with the given ``trigger`` parameter (timer or samples). ``node_command`` is
+    the subprocess's command before its ``--ros-args`` (default: the executable's
+    ``main``, ``python -m exca_funnel_control.ros.controller_node``);
+    scripts/executor_latency.py passes one that spins the node on another executor.
 
     See the module docstring for the definitions. Raises RuntimeError if the controller
     does not start or leaves RUNNING during the measurement.
@@ -365,7 +369,8 @@ def dds_latency(duration_s: float, controller: str = 'C1', domain_id: int | None
     log = open(log_path, 'w', encoding='utf-8')
     # stale_timeout 0.5 s: a VM stall must not end the measurement with a fail-safe
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'exca_funnel_control.ros.controller_node', '--ros-args',
+        [*(node_command or (sys.executable, '-m', 'exca_funnel_control.ros.controller_node')),
+         '--ros-args',
          '-p', f'controller:={controller}', '-p', 'stale_timeout:=0.5',
          '-p', f'trigger:={trigger}', '-p', 'autostart:=true'],
         env=env, stdout=log, stderr=subprocess.STDOUT)

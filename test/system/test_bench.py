@@ -136,3 +136,25 @@ def test_step_floor_script_times_every_piece(tmp_path: Path) -> None:
                 _positive(stats[key], f'{name}.{how}.{key}')
             assert stats['p50'] <= stats['p99'] <= stats['max']
         assert name in proc.stdout
+
+
+def test_campaign_scale_script_times_a_local_and_a_dask_campaign(tmp_path: Path) -> None:
+    """scripts/campaign_scale.py runs a campaign per cell, on the pool and on its own Dask cluster.
+
+    Every cell's figures are there and positive, and the Dask cluster it started is gone.
+    """
+    pytest.importorskip('distributed')
+    for extra, where in (([], 'local pool'), (['--dask-workers', '1'], 'Dask, 1 workers')):
+        out = tmp_path / f'scale{len(extra)}.json'
+        proc = subprocess.run([sys.executable, 'scripts/campaign_scale.py', '--plants', '2',
+                               '--durations', '0.5', '--jobs', '2', *extra, '--json', str(out)],
+                              cwd=REPO, capture_output=True, text=True, timeout=180.0)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        (cell,) = json.loads(out.read_text(encoding='utf-8'))['cells']
+        assert cell['where'].startswith(where) and where in proc.stdout
+        assert (cell['plants'], cell['duration_s'], cell['runs']) == (2, 0.5, 2)
+        assert cell['failed_runs'] == 0
+        for key in ('wall_s', 'plants_per_min', 'run_wall_s_mean'):
+            _positive(cell[key], key)
+    left = subprocess.run(['pgrep', '-f', 'dask (scheduler|worker)'], capture_output=True)
+    assert left.returncode == 1, left.stdout     # no dask process left behind
