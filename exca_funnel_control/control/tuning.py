@@ -54,7 +54,8 @@ plants a third faster or slower both left the funnel more often.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 import math
 
@@ -154,12 +155,26 @@ def overrun_joints(machine: Machine, rigid: RigidBodyModel, poses: FloatArray) -
     return out
 
 
+@contextmanager
+def _payload(rigid: RigidBodyModel, mass_kg: float) -> Iterator[RigidBodyModel]:
+    """Give ``rigid`` a payload of ``mass_kg`` (kg, at the default point) inside the block.
+
+    The mass it had is put back afterwards, also when the block raises.
+    """
+    before = rigid.payload_kg
+    rigid.set_payload(mass_kg)
+    try:
+        yield rigid
+    finally:
+        rigid.set_payload(before)
+
+
 def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatArray,
                           envelope: Envelope = Envelope()) -> FloatArray:
     r"""Return the lowest :math:`\omega_h` (rad/s) of each joint over ``poses`` and the envelope.
 
     ``rigid`` is the controller's model; its payload is set to the envelope's for the
-    computation and put back to zero afterwards.
+    computation and put back afterwards (:func:`_payload`).
     """
     kin = CylinderKinematics(machine)
     A1 = np.asarray(machine.cylinders.area_cap_m2)
@@ -169,8 +184,7 @@ def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatA
     cap_lost = (overrun_joints(machine, rigid, poses) if envelope.cavitation
                 else [False, False, False])
     w_min = np.full(3, math.inf)
-    rigid.set_payload(envelope.payload_max_kg)
-    try:
+    with _payload(rigid, envelope.payload_max_kg):
         for q in poses:
             M = rigid.mass_matrix(q) * envelope.mass_scale_max
             arms = kin.moment_arms(q)
@@ -180,8 +194,6 @@ def hydraulic_frequencies(machine: Machine, rigid: RigidBodyModel, poses: FloatA
             stiffness = np.where(cap_lost, 0.0, A1 ** 2 / V1) + A2 ** 2 / V2
             w = np.sqrt(beta * arms ** 2 * stiffness / np.diag(M))
             w_min = np.minimum(w_min, w)
-    finally:
-        rigid.set_payload(0.0)
     return w_min
 
 
@@ -194,17 +206,14 @@ def static_force_range(machine: Machine, rigid: RigidBodyModel, q: Sequence[floa
     :attr:`~Envelope.payload_max_kg` in the bucket, and static friction, which holds up to
     :attr:`~Envelope.coulomb_scale_max` times the file's Stribeck peak (a1 + a2) either way.
     ``rigid`` is the controller's model (its payload is set for the computation and put
-    back to zero afterwards). A measured force outside the range is not a load of the
+    back afterwards, :func:`_payload`). A measured force outside the range is not a load of the
     envelope: the bucket resting on the ground, a trapped pressure, a bad transducer.
     """
     q = np.asarray(q, dtype=float)
     arms = CylinderKinematics(machine).moment_arms(q) * 1.0e3      # N m per kN
     g_links = rigid.gravity(q)
-    rigid.set_payload(envelope.payload_max_kg)
-    try:
+    with _payload(rigid, envelope.payload_max_kg):
         g_payload = rigid.gravity(q) - g_links
-    finally:
-        rigid.set_payload(0.0)
     f = machine.friction
     stick = envelope.coulomb_scale_max * (np.asarray(f.a1_Nm) + np.asarray(f.a2_Nm))
     ends = np.stack([envelope.mass_scale_min * g_links,
