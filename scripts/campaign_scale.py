@@ -28,6 +28,8 @@ import sys
 import tempfile
 import time
 
+from exca_funnel_control.evaluation import runner
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -49,33 +51,21 @@ class LocalDask:
         port = self.address.rsplit(':', 1)[1]
         self._start('scheduler', [dask, 'scheduler', '--host', '127.0.0.1', '--port', port,
                                   '--no-dashboard'])
-        self._wait_for_scheduler(30.0)
         for i in range(workers):
             self._start(f'worker{i}', [dask, 'worker', self.address, '--nworkers', '1',
                                        '--nthreads', '1', '--no-dashboard',
                                        '--local-directory', str(log_dir / f'worker{i}')])
-        self._wait_for_workers(workers, 60.0)
+        try:      # the campaign's own connect: it retries until the scheduler listens (20 s)
+            with runner.connect(self.address) as client:
+                client.wait_for_workers(workers, timeout=60.0)
+        except BaseException:
+            self.stop()                  # nothing left running when the cluster cannot start
+            raise
 
     def _start(self, name: str, argv: list[str]) -> None:
         log = open(self._log_dir / f'{name}.log', 'w', encoding='utf-8')
         self._logs.append(log)
         self._procs.append(subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT))
-
-    def _wait_for_scheduler(self, timeout_s: float) -> None:
-        host, port = '127.0.0.1', int(self.address.rsplit(':', 1)[1])
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                socket.create_connection((host, port), timeout=1.0).close()
-                return
-            except OSError:
-                time.sleep(0.2)
-        raise RuntimeError(f'dask scheduler did not start; log: {self._log_dir}')
-
-    def _wait_for_workers(self, n: int, timeout_s: float) -> None:
-        from dask.distributed import Client
-        with Client(self.address, timeout='20s') as client:
-            client.wait_for_workers(n, timeout=timeout_s)
 
     def stop(self) -> None:
         for proc in reversed(self._procs):
