@@ -865,12 +865,12 @@ class BacksteppingController:
         if g.adapt:
             free = [abs(v) < self._u_max for v in u]   # a saturated valve's networks only leak
             self.nn.adapt(rz2 + out3[R_RZ3].tolist(), dt, enabled=free + free)
+            z2 = out12[R_Z2].tolist()
             if self._adapt_deadband:
-                self._deadband = adapt_deadband(self._deadband, self._deadband0,
-                                                out12[R_Z2].tolist(), qd_r, u_raw, free, dt, g)
+                self._deadband = adapt_deadband(self._deadband, self._deadband0, z2, qd_r,
+                                                u_raw, free, dt, g)
             if self._adapt_flow:
-                self._flow = adapt_flow_gain(self._flow, out12[R_Z2].tolist(), qd_r, u_raw,
-                                             terms.J, free, dt, g)
+                self._flow = adapt_flow_gain(self._flow, z2, qd_r, u_raw, terms.J, free, dt, g)
         return self._output(tf, out12, out3, alpha2, N, x1, x2, x3, u, u_raw, deadband, flow)
 
     def _motion_estimate(self, t: float, dt: float, measurement: ControllerInput,
