@@ -88,9 +88,24 @@ NODE_NAME = 'plant_sim'
 #: Default initial pose (rad): the start of the leveling pass (tip at x = 2.4 m,
 #: z = -0.9 m, bucket angle -120 deg), rounded as in config/plant_sim.yaml.
 DEFAULT_Q0 = tuple(float(v) for v in np.round(LevelingPass().q_start, 4))
-#: Longest stretch of simulated time (s) one timer callback catches up; beyond it the
-#: simulation slows down instead (see the module docstring).
-MAX_CATCH_UP_S = 0.1
+#: Longest stretch of simulated time (s) one timer callback catches up on the system
+#: clock; beyond it the simulation slows down instead (see the module docstring). A
+#: callback that catches up reads no command meanwhile, so this stays below the default
+#: command_timeout (0.1 s): a 50 ms stall must not read as a dead controller.
+MAX_CATCH_UP_S = 0.05
+#: The same under ``publish_clock``: two control periods of the 100 Hz controller. The
+#: plant owns the time there, so a callback later than that slows the simulation down
+#: instead of making /clock jump: a controller on /clock then misses at most one tick and
+#: never sees a jump that its late-tick rule (one period + stale_timeout, 60 ms) would
+#: take for a stall of its own.
+MAX_CATCH_UP_CLOCK_S = 0.02
+#: ~/true_joint_states: reliable, 200 deep (1 s at the default 200 Hz). It is the ground
+#: truth an evaluation records (the demo, the parity test), so a recorder must get every
+#: sample; with keep last 1 a recorder that falls behind for a moment on a loaded machine
+#: loses samples the plant has already overwritten.
+TRUE_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)
 #: ~/inject_fault: reliable, and 10 deep so that faults sent in a quick row all arrive
 #: (each message is a command, not a stream where only the newest counts)
 INJECT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -205,7 +220,8 @@ class PlantSimNode(Node):
         self._velocities: dict[float, FloatArray] = {}   # true speeds of queued samples
         self._steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         self._wall_t0 = time.monotonic()                 # for the factor reached
-        self._pacer = Pacer(self._realtime_factor, self._period, MAX_CATCH_UP_S,
+        self._pacer = Pacer(self._realtime_factor, self._period,
+                            MAX_CATCH_UP_CLOCK_S if self._publish_clock else MAX_CATCH_UP_S,
                             wall_anchor_s=self._wall_t0)
 
         self._pub_clock = (self.create_publisher(Clock, '/clock', RELIABLE_QOS)
@@ -213,7 +229,7 @@ class PlantSimNode(Node):
         self._pub_joints = self.create_publisher(JointState, 'joint_states', RELIABLE_QOS)
         self._pub_pressures = self.create_publisher(Float64MultiArray, 'cylinder_pressures',
                                                     RELIABLE_QOS)
-        self._pub_true = self.create_publisher(JointState, '~/true_joint_states', RELIABLE_QOS,
+        self._pub_true = self.create_publisher(JointState, '~/true_joint_states', TRUE_STATE_QOS,
                                                event_callbacks=QUIET_PUBLISHER)
         # Best effort, keep last 1: a stream where only the newest command counts; it
         # matches reliable and best-effort controllers alike, and the command timeout

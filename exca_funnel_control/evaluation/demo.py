@@ -663,6 +663,12 @@ class Recorder:
         self._rclpy.try_shutdown(context=self.context)
 
 
+#: Sends of the pass before the demo gives up, and the wall time (s) it waits after each
+#: for the controller to accept it
+TRAJECTORY_SENDS = 3
+TRAJECTORY_ACCEPT_S = 4.0
+
+
 # ---------------------------------------------------------------------------- the run
 @dataclass
 class DemoResult:
@@ -791,6 +797,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     timings: dict[str, float] = {}
     fault: str | None = None
     restarts: list[str] = []
+    sends = 0
     t_start = math.nan
 
     def alive() -> None:
@@ -842,12 +849,28 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                        alive)
         ts, q, qd, qdd = LevelingPass().waypoints(plan.duration_s, opts.waypoint_dt_s)
         n_before = len(rec.history['funnel_controller'])
-        rec.trajectory_pub.publish(joint_trajectory_msg(ts, q, qd, qdd, stamp_s=t_start))
-        # accepted: the status turns from "holding position" (the approach is over by
-        # now) to "following trajectory", published at once on the change
-        rec.spin_until(lambda: any(st.message == 'following trajectory' or st.level != 0
-                                   for st in rec.history['funnel_controller'][n_before:]),
-                       10.0, 'the controller to accept the trajectory', alive)
+
+        def accepted() -> bool:
+            # the status turns from "holding position" (the approach is over by now) to
+            # "following trajectory", published at once on the change
+            return any(st.message == 'following trajectory' or st.level != 0
+                       for st in rec.history['funnel_controller'][n_before:])
+        # The controller refuses a trajectory while its inputs are stale at the moment it
+        # arrives (a stall of the plant's process, on a loaded machine): it keeps holding
+        # and says why in its log. The pass carries its absolute start stamp, so sending it
+        # again starts it at the same time.
+        for send in range(1, TRAJECTORY_SENDS + 1):
+            sends = send
+            rec.trajectory_pub.publish(joint_trajectory_msg(ts, q, qd, qdd, stamp_s=t_start))
+            try:
+                rec.spin_until(accepted, TRAJECTORY_ACCEPT_S, 'the controller to accept the '
+                               f'trajectory (sent {send} times)', alive)
+                break
+            except DemoError:
+                if send == TRAJECTORY_SENDS:
+                    raise DemoError(f'the controller did not accept the trajectory, sent '
+                                    f'{send} times {TRAJECTORY_ACCEPT_S:g} s apart:\n'
+                                    f"{children['funnel_controller'].tail()}") from None
         if rec.status['funnel_controller'].level != 0:
             raise DemoError(f"controller: {rec.status['funnel_controller'].message}\n"
                             f"{children['funnel_controller'].tail()}")
@@ -891,7 +914,8 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                               'the /plant_sim/true_joint_states stamp nearest each 100 Hz '
                               'control instant',
         'samples': int(len(trace['t'])), 'exit_codes': exit_codes,
-        'earlier_starts': restarts, 'earlier_exit_codes_not_0': earlier,
+        'earlier_starts': restarts, 'trajectory_sends': sends,
+        'earlier_exit_codes_not_0': earlier,
         'shm_left_behind': leftovers, 'fault': fault,
         'message_counts': dict(rec.counts), 'commissioning': commissioning}
     table = _table(record)

@@ -120,7 +120,10 @@ class PlantPeer:
 
 
 def test_plant_sim_injects_faults_from_the_topic(ros_context: Any) -> None:
-    p = PlantPeer(ros_context, {'realtime_factor': 2.0})
+    # at half real time: this process spins the plant and the recorder, and on a slow
+    # machine the recorder falls behind a faster plant, which then runs on under the last
+    # command (into the arm's end stop before the stuck valve begins)
+    p = PlantPeer(ros_context, {'realtime_factor': 0.5})
     try:
         p.run(0.1, [0.0, 0.0, 0.0])
         # freeze: messages keep coming with one stamp and one value

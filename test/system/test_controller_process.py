@@ -278,8 +278,13 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             rates[name] = sum(t0 <= stamp < t1 for stamp, _ in peer.commands) / FLOOD_S
             return t0, t1
 
-        def faults_since(t0: int) -> list[tuple[int, int, str]]:
+        def errors_since(t0: int) -> list[tuple[int, int, str]]:
             return [s for s in peer.status if s[0] >= t0 and s[1] == Level.ERROR]
+
+        def faults_since(t0: int) -> list[tuple[int, int, str]]:
+            # the loop watchdog's ERROR "control loop not running" (a tick gap of a few
+            # periods while 4 kHz of messages share the 2 cores) is not latched: not a fault
+            return [s for s in errors_since(t0) if 'control loop not running' not in s[2]]
 
         def commands_since(t0: int) -> list[list[float]]:
             return [u for stamp, u in peer.commands if stamp >= t0]
@@ -310,12 +315,9 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             peer.pub_trajectory.publish(hold)
             peer.pub_estop.publish(Bool(data=False))
         t0, _ = flood('valid', valid)
-        # the loop watchdog may report a tick gap of a few periods while 4 kHz of messages
-        # share the 2 cores (ERROR "control loop not running", not latched); no fault
-        latched = [s for s in faults_since(t0) if 'control loop not running' not in s[2]]
+        latched = faults_since(t0)
         assert not latched, latched
-        record_property('loop_not_running_reports_valid_flood',
-                        len(faults_since(t0)) - len(latched))
+        record_property('loop_not_running_reports_valid_flood', len(errors_since(t0)))
 
         # 2. adversarial flood: bad inputs and trajectories, e-stop released
         def adversarial(k: int) -> None:
@@ -331,6 +333,9 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             peer.pub_trajectory.publish(_bad_trajectory(rng))
             peer.pub_estop.publish(Bool(data=False))
         t0, _ = flood('adversarial', adversarial)
+        # the fault's status may still be queued behind the flood's messages here
+        peer.spin_until(lambda: bool(faults_since(t0)), 5.0, 'the fault after the adversarial '
+                        'flood')
         faults = faults_since(t0)
         assert faults and 'invalid /' in faults[0][2], faults[:1]
         after = commands_since(faults[0][0])
@@ -344,6 +349,7 @@ def test_flood_through_dds_at_1_khz_per_topic(ros_env: dict[str, str], tmp_path:
             peer.valid_inputs(rng)
             peer.pub_estop.publish(Bool(data=bool(rng.random() < 0.1)))
         t0, _ = flood('e-stop', estop)
+        peer.spin_until(lambda: bool(faults_since(t0)), 5.0, 'the fault after the e-stop flood')
         faults = faults_since(t0)
         assert faults and 'emergency stop' in faults[0][2], faults[:1]
         after = commands_since(faults[0][0])

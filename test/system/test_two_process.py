@@ -188,7 +188,11 @@ def test_plant_and_controller_processes_track_a_trajectory_and_stop_cleanly(proc
         t_sent = observer.true[-1][0]
         observer.spin_until(lambda: observer.true[-1][0] > t_sent + MOVE_S + 1.5, 15.0,
                             'the move', alive)
-        assert observer.status['funnel_controller'][0] == 0, observer.status
+        # no fault: the status is OK, or back to OK within a second. The loop watchdog's
+        # ERROR "control loop not running" (a tick gap of two periods, which a loaded
+        # machine makes) clears at the next tick; a latched fault would stay
+        observer.spin_until(lambda: observer.status['funnel_controller'][0] == 0, 1.0,
+                            'the controller status OK after the move', alive)
         t = np.array([s for s, _ in observer.true])
         q = np.array([p for _, p in observer.true])
         arm = q[:, 1]
