@@ -5,7 +5,10 @@
 #
 # 1. creates <repo>/.venv with python3 if it is missing ($PYTHON overrides),
 # 2. installs requirements.txt with the exact versions of constraints.txt,
-# 3. installs the project itself, editable (pip install -e): tests and tools
+#    with uv (pinned below; pip installs it first): it resolves the same set of
+#    wheels as pip, downloads them in parallel and compiles no bytecode up front,
+#    so a fresh venv takes about 40 s where pip took 3.5 min on a slow 2-core VM,
+# 3. installs the project itself, editable (uv pip install -e): tests and tools
 #    then run the checkout's code and find config/ through the real lookup in
 #    exca_funnel_control/model/resources.py (its source-checkout branch; editable
 #    installs install no data files, so no stale copy of config/ can shadow
@@ -17,6 +20,8 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
+# the installer of step 2 (a tool, not a dependency of the project: not in requirements.txt)
+UV_VERSION=0.13.8
 STAMP="$VENV/.exca_bootstrap.sha256"
 
 if [ ! -x "$VENV/bin/python" ]; then
@@ -32,7 +37,7 @@ if command -v flock >/dev/null 2>&1; then
     flock 9
 fi
 
-want="$(cd "$ROOT" && { "$PY" -VV; cat requirements.txt constraints.txt setup.py setup.cfg package.xml; } | sha256sum | cut -d' ' -f1)"
+want="$(cd "$ROOT" && { "$PY" -VV; echo "uv $UV_VERSION"; cat requirements.txt constraints.txt setup.py setup.cfg package.xml; } | sha256sum | cut -d' ' -f1)"
 have="$(cat "$STAMP" 2>/dev/null || true)"
 if [ "$want" = "$have" ] && "$PY" -c 'import importlib.metadata as m; m.distribution("exca_funnel_control")' 2>/dev/null; then
     exit 0
@@ -40,9 +45,11 @@ fi
 
 echo "bootstrap: installing requirements into $VENV" >&2
 export PIP_DISABLE_PIP_VERSION_CHECK=1
-# -q keeps the log short; pip still prints warnings and errors.
-"$PY" -m pip install -q -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"
+# -q keeps the log short; pip and uv still print warnings and errors.
+"$PY" -m pip install -q "uv==$UV_VERSION"
+UV=("$VENV/bin/uv" pip install -q --python "$PY")
+"${UV[@]}" -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"
 # No build isolation: build with the venv's pinned setuptools (< 80), offline.
-"$PY" -m pip install -q --no-deps --no-build-isolation -e "$ROOT"
+"${UV[@]}" --no-deps --no-build-isolation -e "$ROOT"
 echo "$want" > "$STAMP"
 echo "bootstrap: done" >&2
