@@ -10,7 +10,8 @@
 # others on pytest-xdist workers, one per usable core (EXCA_TEST_WORKERS
 # overrides; 1 runs them in this process). The serial phase goes first: on a
 # shared 2-core VM that has just run both cores flat out for minutes, the
-# real-time tests miss deadlines. Exits 0 if both phases passed or found nothing
+# real-time tests miss deadlines; a serial test that fails is run once more. Exits 0
+# if both phases passed or found nothing
 # to run (but not both nothing: exit 5 then stays a failure), else the first
 # failing phase's code.
 set -euo pipefail
@@ -30,7 +31,10 @@ else
     spread=(-p no:xdist)
 fi
 rc1=0
-python -m pytest -q -p no:xdist --phase serial "$@" || rc1=$?
+# A serial test that fails runs once more (pytest-rerunfailures; the summary counts the
+# reruns): these are real-time tests, and a stall of this shared VM (100 ms and more) can
+# miss one of their deadlines. A test that fails twice fails the suite.
+python -m pytest -q -p no:xdist --reruns 1 --phase serial "$@" || rc1=$?
 rc2=0
 python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc2=$?
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then

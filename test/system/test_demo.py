@@ -23,7 +23,7 @@ typesys = pytest.importorskip('rosbags.typesys')
 
 from exca_funnel_control.control.backstepping import C1_F1  # noqa: E402
 from exca_funnel_control.evaluation import cli  # noqa: E402
-from exca_funnel_control.evaluation.demo import DemoOptions, run_demo, select_control_instants  # noqa: E402
+from exca_funnel_control.evaluation.demo import DemoOptions, select_control_instants  # noqa: E402
 from exca_funnel_control.evaluation.metrics import metrics_record  # noqa: E402
 from exca_funnel_control.model.params import JOINT_LABELS, JOINT_NAMES  # noqa: E402
 from exca_funnel_control.reference.leveling import LevelingPass  # noqa: E402
@@ -37,7 +37,10 @@ pytestmark = pytest.mark.serial
 #: then breaches its funnel and stops safely; a test suite on 2 busy cores must not
 #: depend on that. PID is indifferent to it.
 CONTROLLER = 'PID'
-DURATION_S = 3.0         # 1 s dwell and 2 s of the first stroke
+DURATION_S = 4.0         # 1 s dwell and 3 s of the first stroke
+#: The demo command's scenario: the step load, 3 s into the trajectory, so that one run
+#: shows the outputs and the scenario's events shifted to the trajectory's start
+SCENARIO = 'step'
 RUN_KEYS = {'controller', 'scenario', 'seed', 'duration_s', 'joints', 'funnel_breaches',
             'valve_travel_V_per_s', 'max_abs_voltage_V', 'wall_s', 'realtime_factor'}
 STAT_KEYS = {'max_abs_deg', 'mean_abs_deg', 'std_deg', 'rms_deg'}
@@ -80,8 +83,8 @@ def own_domain(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> int:
 def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable_bag(
         own_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / 'demo'
-    rc = cli.main(['demo', '--controller', CONTROLLER, '--duration', str(DURATION_S),
-                   '--out', str(out)])
+    rc = cli.main(['demo', '--controller', CONTROLLER, '--scenario', SCENARIO,
+                   '--duration', str(DURATION_S), '--out', str(out)])
     printed = capsys.readouterr()
     assert rc == 0, printed.out + printed.err
 
@@ -93,7 +96,7 @@ def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable
     record = json.loads((out / 'metrics.json').read_text())
     assert RUN_KEYS | {'demo'} == set(record)
     assert (record['controller'], record['scenario'], record['seed']) == (CONTROLLER,
-                                                                           'nominal', 0)
+                                                                           SCENARIO, 0)
     assert record['duration_s'] == DURATION_S
     assert set(record['joints']) == set(JOINT_LABELS)
     for stats in record['joints'].values():
@@ -107,7 +110,7 @@ def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable
     assert demo['exit_codes'] == {'funnel_controller': 0, 'plant_sim': 0}
     assert demo['shm_left_behind'] == {'funnel_controller': [], 'plant_sim': []}
     assert demo['fault'] is None
-    # the system clock: real time at most (a loaded machine may fall behind it)
+    # the simulated clock at 1x: real time at most (a loaded machine slows the plant down)
     assert 0.0 < record['realtime_factor'] < 1.2
     for name in ('fig4_tracking.png', 'fig5_boom_error.png', 'fig6_arm_error.png',
                  'table.md', 'params/plant_sim.yaml', 'params/funnel_controller.yaml',
@@ -158,7 +161,7 @@ def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable
     F1 = np.array([C1_F1.bound(float(x))[0] for x in tau])
     u = np.array([m.data for t, m in msgs['/valve_voltages']
                   if t0 <= t * 1e-9 < t0 + DURATION_S])
-    again = metrics_record(CONTROLLER, 'nominal', 0, DURATION_S, err, F1, u, record['wall_s'])
+    again = metrics_record(CONTROLLER, SCENARIO, 0, DURATION_S, err, F1, u, record['wall_s'])
     for joint in JOINT_LABELS:
         for key in STAT_KEYS:
             assert again['joints'][joint][key] == pytest.approx(
@@ -166,30 +169,22 @@ def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable
     assert again['funnel_breaches'] == record['funnel_breaches']
     assert again['valve_travel_V_per_s'] == pytest.approx(record['valve_travel_V_per_s'])
 
-
-def test_step_scenario_event_comes_3_s_into_the_trajectory(own_domain: int,
-                                                           tmp_path: Path) -> None:
-    opts = DemoOptions(controller=CONTROLLER, scenario='step', duration_s=4.0, sim_time=True,
-                       out=tmp_path / 'demo', figures=False, domain_id=own_domain, quiet=True)
-    result = run_demo(opts)
-    demo = result.record['demo']
-    assert result.exit_codes == {'funnel_controller': 0, 'plant_sim': 0}
+    # the step load comes 3 s into the trajectory. On the simulated clock the plant's t = 0
+    # is the clock's 0: the trajectory starts at plant time T0, and the plant's copy of the
+    # scenario moves the step by T0 too
     shift = demo['scenario_shift_s']
-    assert shift == pytest.approx(opts.start_delay_s)        # simulated time at 1x
-    # on the simulated clock the plant's t = 0 is the clock's 0: the trajectory starts at
-    # plant time T0, and the plant's copy of the scenario moves the step by T0 too
-    assert result.t_start_s == pytest.approx(shift, abs=1e-9)
-    scenario = yaml.safe_load((opts.out / 'params' / 'scenario_step.yaml').read_text())
+    assert shift == pytest.approx(DemoOptions.start_delay_s)        # simulated time at 1x
+    assert t0 == pytest.approx(shift, abs=1e-9)
+    scenario = yaml.safe_load((out / 'params' / 'scenario_step.yaml').read_text())
     assert scenario['torque_steps'][0]['t_start_s'] == pytest.approx(3.0 + shift)
     # the plant reports the torque it applies: none before, the step's after
-    _, msgs, _ = _read_bag(opts.out / 'run')
     seen = []
     for _, m in msgs['/diagnostics']:
-        for s in m.status:
-            if s.name == 'plant_sim':
-                values = {kv.key: kv.value for kv in s.values}
+        for st in m.status:
+            if st.name == 'plant_sim':
+                values = {kv.key: kv.value for kv in st.values}
                 seen.append((float(values['sim_time_s']), values['external_torque_Nm']))
-    onset = result.t_start_s + 3.0
+    onset = t0 + 3.0
     before = [tq for t, tq in seen if t < onset - 0.01]
     after = [tq for t, tq in seen if t > onset + 0.01]
     assert before and after, seen

@@ -331,6 +331,7 @@ _TOOLS = {
     'ros-jazzy-rmw-fastrtps-cpp': 'the RMW rclpy loads', 'pin': 'imported as pinocchio',
     'PyYAML': 'imported as yaml', 'distributed': 'imported as dask.distributed',
     'hypothesis': 'test', 'pytest': 'test', 'pytest-xdist': 'test (a pytest plugin)',
+    'pytest-rerunfailures': 'test (a pytest plugin)',
     'ruff': 'linter',
     'colcon-core': 'build', 'colcon-ros': 'build', 'colcon-python-setup-py': 'build',
     'setuptools': 'build', 'wheel': 'build',
