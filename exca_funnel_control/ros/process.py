@@ -29,13 +29,16 @@ CONFIGURATION_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, Pa
 
 
 class StopSignals:
-    """SIGINT and SIGTERM raised as ``KeyboardInterrupt`` in the main thread.
+    """SIGINT and SIGTERM, recorded for the main loop, which polls :attr:`received`.
 
     rclpy's own handlers are not used: its SIGTERM handler ends the process with the
-    signal's status, and a SIGINT that a background shell ignores would not stop it.
-    :meth:`install` sets the handlers, :meth:`ignore` ignores both (a second signal must
-    not interrupt a clean-up), :meth:`restore` puts back what was there; ``received``
-    lists the signals that came.
+    signal's status, and a SIGINT that a background shell ignores would not stop it. The
+    handler raises nothing: an exception raised from a signal handler lands at whatever
+    bytecode the main thread is at, half-way through rclpy's own objects as well (an
+    ``rclpy.task.Task`` left without its attributes, whose ``__del__`` then prints a
+    traceback at shutdown). :meth:`install` sets the handlers, :meth:`ignore` ignores both
+    (a second signal must not interrupt a clean-up), :meth:`restore` puts back what was
+    there; ``received`` lists the signals that came.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -44,12 +47,11 @@ class StopSignals:
         self.received: list[int] = []
         self._previous: dict[int, Any] = {}
 
-    def _interrupt(self, signum: int, frame: types.FrameType | None) -> None:
+    def _record(self, signum: int, frame: types.FrameType | None) -> None:
         self.received.append(signum)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
 
     def install(self) -> "StopSignals":
-        self._previous = {s: signal.signal(s, self._interrupt) for s in self.SIGNALS}
+        self._previous = {s: signal.signal(s, self._record) for s in self.SIGNALS}
         return self
 
     def ignore(self) -> None:
@@ -179,20 +181,20 @@ class FrozenHeap:
             gc.unfreeze()
 
 
-#: longest wait (s) of run_node's executor for work before it looks at the signals
-SIGNAL_POLL_S = 0.2
+#: longest wait (s) of run_node's executor for work before it looks at the signals: the
+#: longest a stop waits on a node with nothing due on the main thread (an inactive
+#: controller); an active one wakes every control period
+SIGNAL_POLL_S = 0.05
 
 
 def run_node(make_node: Callable[[Context], Node], name: str,
              args: Sequence[str] | None = None) -> int:
     """Run a node until SIGINT/SIGTERM; the body of both executables' ``main``.
 
-    SIGINT and SIGTERM raise ``KeyboardInterrupt`` in the main thread (rclpy's own signal
-    handlers are not installed: rclpy's SIGTERM handler ends the process with the
-    signal's status, and a SIGINT a background shell ignores would not stop it). The
-    interrupt leaves the executor between two callbacks' bytecodes, never half-way
-    through a publish of a shut-down context; the node is then destroyed and the
-    context shut down, which also removes Fast DDS's shared-memory files.
+    SIGINT and SIGTERM are recorded (:class:`StopSignals`; rclpy's own signal handlers are
+    not installed), and the main loop stops after the callback it is in, at most
+    :data:`SIGNAL_POLL_S` later; the node is then destroyed and the context shut down,
+    which also removes Fast DDS's shared-memory files.
 
     A node with a ``safety_callback_group`` gets that group run in a
     :class:`SafetyThread` beside the main executor; a node with a ``stop()`` method has it
@@ -225,16 +227,10 @@ def run_node(make_node: Callable[[Context], Node], name: str,
         # a bounded wait: Python runs the signal handler only between bytecodes, and a
         # node with no timer of its own on this thread (an inactive controller) would
         # otherwise wait in rcl for ever
-        while context.ok():
+        while context.ok() and not signals.received:
             executor.spin_once(timeout_sec=SIGNAL_POLL_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
-    except RuntimeError:
-        # A signal that lands while rclpy converts a message in C++ surfaces as a
-        # RuntimeError ("Unable to convert call argument") instead of KeyboardInterrupt:
-        # after a signal, it is the same clean stop.
-        if not signals.received:
-            raise
     finally:
         signals.ignore()                   # a second signal must not interrupt the clean-up
         if safety is not None:
