@@ -123,9 +123,12 @@ CONTROL_PERIOD_S = 0.01          # the controller's rate_hz 100 (config/funnel_c
 DEFAULT_STALE_TIMEOUT_S = 0.2
 DEFAULT_COMMAND_TIMEOUT_S = 0.1  # the plant's own default
 BAG_NAME = 'run'
-#: wall seconds the trajectory is sent before its start: more than the controller's
-#: min_blend_time (0.1 s) plus the delivery, so it blends into the first point at the start
+#: wall seconds the trajectory is sent before its start at least: more than the
+#: controller's min_blend_time (0.1 s) plus the delivery, so it blends into the first point
+#: at the start
 LEAD_S = 0.25
+#: ... and at most (once the approach to the start pose is over)
+SEND_AHEAD_S = 2.0
 #: wall seconds the controller takes to bring the plant back to the pass's start pose
 APPROACH_S = 0.5
 DEFAULT_OUT = Path('out/demo')
@@ -470,11 +473,7 @@ def _stop_all(children: Sequence[_Child], env: dict[str, str]) -> None:
     """SIGINT to each child in turn, the plant first; ``fastdds shm clean`` after a SIGKILL.
 
     The plant first: the controller then receives nothing more (on the simulated clock not
-    even /clock) when its own SIGINT comes. A SIGINT that lands while rclpy converts an
-    incoming message to Python makes ``take_message`` raise a RuntimeError ("Unable to
-    convert call argument") instead of KeyboardInterrupt, which ``run_node`` does not
-    catch: exit 1. Seen in the controller at 3x; the plant takes 100 small messages a
-    second, the controller up to 600.
+    even /clock) when its own SIGINT comes, and stops with nothing left to do.
     """
     killed = False
     for child in sorted(children, key=lambda c: c.name != 'plant_sim'):
@@ -798,7 +797,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     fault: str | None = None
     restarts: list[str] = []
     sends = 0
-    t_start = math.nan
+    t_start = approach_end = math.nan
 
     def alive() -> None:
         for child in children.values():
@@ -819,6 +818,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                            'the trajectory subscription', alive)
             rec.trajectory_pub.publish(joint_trajectory_msg(
                 [APPROACH_S * f], [LevelingPass().q_start]))
+            approach_end = rec.true_t[-1] + APPROACH_S * f
             earliest = max(held.stamp_s + opts.min_hold_s * f, rec.true_t[-1] + plan.lead_s)
             # a scenario with timed events must start at plant time T0 (its events were
             # shifted for it); one without starts as soon as the plant has settled
@@ -841,11 +841,14 @@ def run_demo(opts: DemoOptions) -> DemoResult:
             rec.spin_for(0.5)       # what the stopped nodes sent is still queued: drop it
             rec.clear()
         timings['start_up'] = time.monotonic() - t_begin
-        # Send the pass only lead_s before its start: the controller restarts its funnel on
-        # receipt, so the funnel time then matches the in-process run's (0 at the start)
-        # to within lead_s, rather than running on through the hold.
-        rec.spin_until(lambda: rec.true_t[-1] >= t_start - plan.lead_s,
-                       (t_start - rec.true_t[-1]) / f * 2.0 + 10.0, "the trajectory's send time",
+        # Send the pass once the approach is over, up to SEND_AHEAD_S before its start. The
+        # controller holds the start pose until the pass's stamp and starts its funnel there
+        # (joint_trajectory.py), so sending early changes nothing; sending late does: this
+        # process's recording can lag the plant by a second on a loaded machine, and a pass
+        # that arrives after its start is blended into while it moves, or refused.
+        send_at = max(approach_end, t_start - SEND_AHEAD_S * f)
+        rec.spin_until(lambda: rec.true_t[-1] >= send_at,
+                       (send_at - rec.true_t[-1]) / f * 2.0 + 10.0, "the trajectory's send time",
                        alive)
         ts, q, qd, qdd = LevelingPass().waypoints(plan.duration_s, opts.waypoint_dt_s)
         n_before = len(rec.history['funnel_controller'])
