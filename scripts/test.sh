@@ -5,15 +5,14 @@
 #
 # Runs from the repository root (pytest.ini: testpaths = test), so test paths
 # given as arguments are relative to the root. Two phases, each given the same
-# arguments: first the tests marked serial (real-time ROS processes and the node
-# tests, pytest.ini) one at a time, while the machine is otherwise idle; then the
-# others on pytest-xdist workers, one per usable core (EXCA_TEST_WORKERS
-# overrides; 1 runs them in this process). The serial phase goes first: on a
-# shared 2-core VM that has just run both cores flat out for minutes, the
-# real-time tests miss deadlines; a serial test that fails is run once more. Exits 0
-# if both phases passed or found nothing
-# to run (but not both nothing: exit 5 then stays a failure), else the first
-# failing phase's code.
+# arguments: first the tests marked serial (real-time ROS processes, pytest.ini)
+# one at a time, while the machine is otherwise idle; then the others on
+# pytest-xdist workers, one per usable core (EXCA_TEST_WORKERS overrides; 1 runs
+# them in this process). The serial phase goes first: on a shared 2-core VM that
+# has just run both cores flat out for minutes, the real-time tests miss
+# deadlines; a serial test that fails is run once more. Exits 0 if both phases
+# passed or found nothing to run (but not both nothing: exit 5 then stays a
+# failure), else the first failing phase's code.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -31,10 +30,10 @@ else
     spread=(-p no:xdist)
 fi
 rc1=0
-# A serial test that fails runs once more (pytest-rerunfailures; the summary counts the
-# reruns): these are real-time tests, and a stall of this shared VM (100 ms and more) can
+# A serial test that fails runs once more (pytest-rerunfailures; the summary names the
+# reruns, -rfER): these are real-time tests, and a stall of this shared VM (100 ms and more) can
 # miss one of their deadlines. A test that fails twice fails the suite.
-python -m pytest -q -p no:xdist --reruns 1 --phase serial "$@" || rc1=$?
+python -m pytest -q -p no:xdist --reruns 1 -rfER --phase serial "$@" || rc1=$?
 rc2=0
 python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc2=$?
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then

@@ -14,7 +14,6 @@ import atexit
 from collections.abc import Iterator
 import itertools
 import os
-from pathlib import Path
 import shutil
 import tempfile
 from typing import Any
@@ -58,19 +57,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
              "which scripts/test.sh runs on pytest-xdist's workers) or all (default)")
 
 
-_NODE_TESTS = Path(__file__).resolve().parent / 'node'
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark every test of test/node serial; leave out the other phase's tests (``--phase``).
-
-    The node tests wait for DDS deliveries with short quiet windows (the harness's
-    ``settle``: 20 ms without a message), which a loaded machine stretches. The left-out
-    tests show as deselected.
-    """
-    for item in items:
-        if _NODE_TESTS in Path(str(item.path)).parents:
-            item.add_marker(pytest.mark.serial)
+    """Leave out the other phase's tests (``--phase``); they show as deselected."""
     phase = config.getoption('--phase')
     if phase == 'all':
         return

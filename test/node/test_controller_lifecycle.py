@@ -25,6 +25,10 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
+# real time (e-stop latencies and the loop watchdog on the wall clock):
+# run apart from the other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402

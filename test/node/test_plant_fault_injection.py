@@ -21,6 +21,10 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+# real time (plant_sim paces itself on the wall clock in this process):
+# run apart from the other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.msg import Log  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

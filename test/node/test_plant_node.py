@@ -19,6 +19,10 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
+# real time (plant_sim paces itself on the wall clock in this process):
+# run apart from the other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
+
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.exceptions import InvalidHandle, ParameterUninitializedException  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
