@@ -45,11 +45,19 @@ fi
 
 echo "bootstrap: installing requirements into $VENV" >&2
 export PIP_DISABLE_PIP_VERSION_CHECK=1
-# -q keeps the log short; pip and uv still print warnings and errors.
-"$PY" -m pip install -q "uv==$UV_VERSION"
-UV=("$VENV/bin/uv" pip install -q --python "$PY")
-"${UV[@]}" -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"
+# -q keeps the log short; pip and uv still print warnings and errors. uv reads PyPI
+# only (not pip's configuration): where it cannot be had or cannot install, pip does
+# the same install.
+if "$PY" -m pip install -q "uv==$UV_VERSION" \
+        && "$VENV/bin/uv" pip install -q --python "$PY" \
+            -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"; then
+    INSTALL=("$VENV/bin/uv" pip install -q --python "$PY")
+else
+    echo "bootstrap: uv failed; installing with pip" >&2
+    "$PY" -m pip install -q -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt"
+    INSTALL=("$PY" -m pip install -q)
+fi
 # No build isolation: build with the venv's pinned setuptools (< 80), offline.
-"${UV[@]}" --no-deps --no-build-isolation -e "$ROOT"
+"${INSTALL[@]}" --no-deps --no-build-isolation -e "$ROOT"
 echo "$want" > "$STAMP"
 echo "bootstrap: done" >&2

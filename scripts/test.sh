@@ -35,7 +35,8 @@ rc1=0
 # miss one of their deadlines. A test that fails twice fails the suite.
 python -m pytest -q -p no:xdist --reruns 1 -rfER --phase serial "$@" || rc1=$?
 rc2=0
-python -m pytest -q "${spread[@]}" --phase parallel "$@" || rc2=$?
+# (each test of test/node also runs once more if it fails: test/conftest.py)
+python -m pytest -q -rfER "${spread[@]}" --phase parallel "$@" || rc2=$?
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
     echo "test.sh: pytest collected no tests: failing" >&2
     exit 5

@@ -14,6 +14,7 @@ import atexit
 from collections.abc import Iterator
 import itertools
 import os
+from pathlib import Path
 import shutil
 import tempfile
 from typing import Any
@@ -57,8 +58,20 @@ def pytest_addoption(parser: pytest.Parser) -> None:
              "which scripts/test.sh runs on pytest-xdist's workers) or all (default)")
 
 
+_NODE_TESTS = Path(__file__).resolve().parent / 'node'
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Leave out the other phase's tests (``--phase``); they show as deselected."""
+    """Give every test of test/node one rerun; leave out the other phase's tests (``--phase``).
+
+    The node tests wait for DDS deliveries inside their process with short quiet windows
+    (the harness's ``settle``: 20 ms without a message), which a loaded machine can
+    stretch past; a failed one runs once more (pytest-rerunfailures, ``flaky``), and one
+    that fails twice fails. The left-out tests show as deselected.
+    """
+    for item in items:
+        if _NODE_TESTS in Path(str(item.path)).parents:
+            item.add_marker(pytest.mark.flaky(reruns=1))
     phase = config.getoption('--phase')
     if phase == 'all':
         return

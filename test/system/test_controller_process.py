@@ -119,8 +119,14 @@ def test_sigstop_for_300_ms_fails_safe_with_no_catch_up_command(ros_env: dict[st
         # sent after the resume (a command published before the stop may arrive after it)
         after = [u for (_, u), sent in zip(rec.commands, rec.sent_ns) if sent > t_cont_ns]
         assert after and all(not u.any() for u in after), after[:3]
-        said = [m for t, level, m in statuses if t > t_cont and level == 2]
-        assert any('control loop late' in m or 'control loop stalled' in m for m in said), said
+        # the status is published at once, but this process's recorder may still hold it
+        deadline = time.monotonic() + 5.0
+        while True:
+            said = [m for t, level, m in statuses if t > t_cont and level == 2]
+            if any('control loop late' in m or 'control loop stalled' in m for m in said):
+                break
+            assert time.monotonic() < deadline, said
+            feed(0.05, Q0 + 0.003)
     finally:
         rec.close()
         rclpy.try_shutdown(context=context)
