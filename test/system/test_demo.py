@@ -81,10 +81,22 @@ def own_domain(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> int:
 
 
 def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable_bag(
-        own_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        own_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``exca_eval demo --commissioned`` on the step scenario: outputs, step, commissioning.
+
+    The ramp test runs over DDS against a plant_sim of its own, here on the boom only to
+    keep the test short. That plant is stopped cleanly, and the run's controller gets the
+    estimate as measured_deadband_V and says so on /diagnostics.
+    """
+    import functools
+
+    from exca_funnel_control.evaluation import deadband_id
+    monkeypatch.setattr(deadband_id, 'RampSettings',
+                        functools.partial(deadband_id.RampSettings, joints=(0,)))
     out = tmp_path / 'demo'
     rc = cli.main(['demo', '--controller', CONTROLLER, '--scenario', SCENARIO,
-                   '--duration', str(DURATION_S), '--out', str(out)])
+                   '--duration', str(DURATION_S), '--commissioned', '--out', str(out)])
     printed = capsys.readouterr()
     assert rc == 0, printed.out + printed.err
 
@@ -191,6 +203,26 @@ def test_demo_command_prints_the_table_and_writes_metrics_figures_and_a_readable
     assert set(before) == {'[0.0, 0.0, 0.0]'}, seen
     assert set(after) == {'[1000.0, 400.0, 60.0]'}, seen
 
+    # commissioned: the ramp test's estimate reached the controller, which says so
+    comm = demo['commissioning']
+    assert list(comm['estimates_V']) == ['boom']
+    assert comm['deadband_V'] == pytest.approx(comm['plant_deadband_V'], abs=0.03)
+    assert comm['plant_deadband_V'] == 0.15 and comm['shm_left_behind'] == []
+    assert f"commissioned: the ramp test measured {comm['deadband_V']:.3f} V" in printed.out
+    params = yaml.safe_load((out / 'params/funnel_controller.yaml').read_text())
+    measured = params['funnel_controller']['ros__parameters']['measured_deadband_V']
+    assert measured == round(comm['deadband_V'], 4)
+    plant = yaml.safe_load((out / 'params/plant_sim_commissioning.yaml').read_text())
+    assert plant['plant_sim']['ros__parameters']['scenario_file'] == ''
+    assert (out / 'logs/plant_sim_commissioning.log').stat().st_size > 0
+    values = [{kv.key: kv.value for kv in st.values}
+              for _, m in msgs['/diagnostics'] for st in m.status
+              if st.name.endswith('excavator_arm') or 'funnel_controller' in st.name]
+    # before configure the controller has no machine yet: deadband_V is empty then
+    values = [v for v in values if 'deadband_source' in v and v.get('deadband_V')]
+    assert values and all(v['deadband_source'] == 'measured' for v in values)
+    assert {float(v['deadband_V']) for v in values} == {measured}
+
 
 def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Path) -> None:
     """``exca_eval demo --trigger samples`` sets funnel_controller's ``trigger``.
@@ -207,45 +239,6 @@ def test_demo_trigger_option_reaches_the_controllers_parameter_file(tmp_path: Pa
         assert params['funnel_controller']['ros__parameters']['trigger'] == expected
     with pytest.raises(SystemExit):
         parser.parse_args(['demo', '--trigger', 'sample'])
-
-
-def test_commissioned_demo_measures_the_deadband_over_dds_and_starts_the_controller_with_it(
-        own_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str],
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """--commissioned: the ramp test runs over DDS against a plant_sim of its own.
-
-    Here on the boom only, to keep the test short. That plant is stopped cleanly, and the run's
-    controller gets the estimate as measured_deadband_V and says so on /diagnostics.
-    """
-    import functools
-
-    from exca_funnel_control.evaluation import deadband_id
-    monkeypatch.setattr(deadband_id, 'RampSettings',
-                        functools.partial(deadband_id.RampSettings, joints=(0,)))
-    out = tmp_path / 'demo'
-    rc = cli.main(['demo', '--controller', CONTROLLER, '--duration', '2', '--commissioned',
-                   '--no-figures', '--out', str(out)])
-    printed = capsys.readouterr()
-    assert rc == 0, printed.out + printed.err
-    comm = json.loads((out / 'metrics.json').read_text())['demo']['commissioning']
-    assert list(comm['estimates_V']) == ['boom']
-    assert comm['deadband_V'] == pytest.approx(comm['plant_deadband_V'], abs=0.03)
-    assert comm['plant_deadband_V'] == 0.15 and comm['shm_left_behind'] == []
-    assert f"commissioned: the ramp test measured {comm['deadband_V']:.3f} V" in printed.out
-    params = yaml.safe_load((out / 'params/funnel_controller.yaml').read_text())
-    measured = params['funnel_controller']['ros__parameters']['measured_deadband_V']
-    assert measured == round(comm['deadband_V'], 4)
-    plant = yaml.safe_load((out / 'params/plant_sim_commissioning.yaml').read_text())
-    assert plant['plant_sim']['ros__parameters']['scenario_file'] == ''
-    assert (out / 'logs/plant_sim_commissioning.log').stat().st_size > 0
-    _, msgs, _ = _read_bag(out / 'run')
-    values = [{kv.key: kv.value for kv in st.values}
-              for _, m in msgs['/diagnostics'] for st in m.status
-              if st.name.endswith('excavator_arm') or 'funnel_controller' in st.name]
-    # before configure the controller has no machine yet: deadband_V is empty then
-    values = [v for v in values if 'deadband_source' in v and v.get('deadband_V')]
-    assert values and all(v['deadband_source'] == 'measured' for v in values)
-    assert {float(v['deadband_V']) for v in values} == {measured}
 
 
 def test_a_stopped_childs_log_tail_is_still_readable(tmp_path: Path) -> None:
