@@ -25,10 +25,6 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
-# real time (e-stop latencies and the loop watchdog on the wall clock):
-# run apart from the other tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
@@ -375,6 +371,7 @@ def test_estop_heartbeat_lost_fails_safe_and_blocks_reset_until_it_is_back(
     assert h.last_status()[0] == Level.OK
 
 
+@pytest.mark.serial          # asserts wall-clock latencies (pytest.ini)
 def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
         ros_context: Any) -> None:
     """The e-stop's own thread (SafetyThread, as run_node runs it).
@@ -446,6 +443,7 @@ def test_emergency_stop_acts_within_two_periods_while_the_main_thread_is_busy(
     assert max(latencies) < 0.1, latencies            # a VM stall at most
 
 
+@pytest.mark.serial          # asserts wall-clock latencies (pytest.ini)
 def test_loop_watchdog_and_late_loop_on_the_system_clock(ros_context: Any) -> None:
     """System clock, real time: a callback that blocks the loop for 1.2 s.
 

@@ -21,10 +21,6 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-# real time (plant_sim paces itself on the wall clock in this process):
-# run apart from the other tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.msg import Log  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -36,6 +32,10 @@ from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
 from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
+
+# plant_sim in real time (0.5-2x) against a peer in this process: run apart from the
+# other tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
 
 Q0 = np.array(DEFAULT_Q0)                        # rad, the plant's start state
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)

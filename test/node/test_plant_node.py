@@ -19,10 +19,6 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
-# real time (plant_sim paces itself on the wall clock in this process):
-# run apart from the other tests, one at a time (pytest.ini, "serial")
-pytestmark = pytest.mark.serial
-
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.exceptions import InvalidHandle, ParameterUninitializedException  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -38,6 +34,10 @@ from exca_funnel_control.model.resources import config_path  # noqa: E402
 from exca_funnel_control.ros.common import float_array_msg, time_to_seconds  # noqa: E402
 from exca_funnel_control.ros.reporter import Level  # noqa: E402
 from exca_plant_sim.plant_node import DEFAULT_Q0, PlantSimNode  # noqa: E402
+
+# plant_sim in real time (1-2x) against a peer in this process: run apart from the other
+# tests, one at a time (pytest.ini, "serial")
+pytestmark = pytest.mark.serial
 
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
