@@ -662,12 +662,6 @@ class Recorder:
         self._rclpy.try_shutdown(context=self.context)
 
 
-#: Sends of the pass before the demo gives up, and the wall time (s) it waits after each
-#: for the controller to accept it
-TRAJECTORY_SENDS = 3
-TRAJECTORY_ACCEPT_S = 4.0
-
-
 # ---------------------------------------------------------------------------- the run
 @dataclass
 class DemoResult:
@@ -796,7 +790,6 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     timings: dict[str, float] = {}
     fault: str | None = None
     restarts: list[str] = []
-    sends = 0
     t_start = approach_end = math.nan
 
     def alive() -> None:
@@ -819,7 +812,8 @@ def run_demo(opts: DemoOptions) -> DemoResult:
             rec.trajectory_pub.publish(joint_trajectory_msg(
                 [APPROACH_S * f], [LevelingPass().q_start]))
             approach_end = rec.true_t[-1] + APPROACH_S * f
-            earliest = max(held.stamp_s + opts.min_hold_s * f, rec.true_t[-1] + plan.lead_s)
+            # the pass goes out once the approach is over, and lead_s before its start
+            earliest = max(held.stamp_s + opts.min_hold_s * f, approach_end + plan.lead_s)
             # a scenario with timed events must start at plant time T0 (its events were
             # shifted for it); one without starts as soon as the plant has settled
             t_start = origin + plan.t0_plant_s if timed else earliest
@@ -852,28 +846,16 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                        alive)
         ts, q, qd, qdd = LevelingPass().waypoints(plan.duration_s, opts.waypoint_dt_s)
         n_before = len(rec.history['funnel_controller'])
-
-        def accepted() -> bool:
-            # the status turns from "holding position" (the approach is over by now) to
-            # "following trajectory", published at once on the change
-            return any(st.message == 'following trajectory' or st.level != 0
-                       for st in rec.history['funnel_controller'][n_before:])
-        # The controller refuses a trajectory while its inputs are stale at the moment it
-        # arrives (a stall of the plant's process, on a loaded machine): it keeps holding
-        # and says why in its log. The pass carries its absolute start stamp, so sending it
-        # again starts it at the same time.
-        for send in range(1, TRAJECTORY_SENDS + 1):
-            sends = send
-            rec.trajectory_pub.publish(joint_trajectory_msg(ts, q, qd, qdd, stamp_s=t_start))
-            try:
-                rec.spin_until(accepted, TRAJECTORY_ACCEPT_S, 'the controller to accept the '
-                               f'trajectory (sent {send} times)', alive)
-                break
-            except DemoError:
-                if send == TRAJECTORY_SENDS:
-                    raise DemoError(f'the controller did not accept the trajectory, sent '
-                                    f'{send} times {TRAJECTORY_ACCEPT_S:g} s apart:\n'
-                                    f"{children['funnel_controller'].tail()}") from None
+        rec.trajectory_pub.publish(joint_trajectory_msg(ts, q, qd, qdd, stamp_s=t_start))
+        # accepted: the status turns from "holding position" (the approach is over by
+        # now) to "following trajectory", published at once on the change. A refusal
+        # leaves it holding and says why only in the controller's log: the error names it
+        try:
+            rec.spin_until(lambda: any(st.message == 'following trajectory' or st.level != 0
+                                       for st in rec.history['funnel_controller'][n_before:]),
+                           10.0, 'the controller to accept the trajectory', alive)
+        except DemoError as exc:
+            raise DemoError(f"{exc}\n{children['funnel_controller'].tail()}") from None
         if rec.status['funnel_controller'].level != 0:
             raise DemoError(f"controller: {rec.status['funnel_controller'].message}\n"
                             f"{children['funnel_controller'].tail()}")
@@ -917,8 +899,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                               'the /plant_sim/true_joint_states stamp nearest each 100 Hz '
                               'control instant',
         'samples': int(len(trace['t'])), 'exit_codes': exit_codes,
-        'earlier_starts': restarts, 'trajectory_sends': sends,
-        'earlier_exit_codes_not_0': earlier,
+        'earlier_starts': restarts, 'earlier_exit_codes_not_0': earlier,
         'shm_left_behind': leftovers, 'fault': fault,
         'message_counts': dict(rec.counts), 'commissioning': commissioning}
     table = _table(record)

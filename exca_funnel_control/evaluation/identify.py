@@ -222,16 +222,14 @@ def run_on_bus(settings: RampSettings | None, stale_timeout_s: float = 0.25,
     executor.add_node(node)
     t0 = time.monotonic()
     try:
-        interrupted = False
         try:
             while not node.finished and not signals.received:
                 if time.monotonic() - t0 > max_s:
                     node.stop(f'not finished after {max_s:g} s')
                 executor.spin_once(timeout_sec=PERIOD_S)
-            interrupted = bool(signals.received)
         except ExternalShutdownException:
-            interrupted = True
-        if interrupted:
+            pass
+        if not node.finished:                  # a signal, or the context shut down
             signals.ignore()                   # a second signal must not interrupt the 0 V
             node.stop(f'interrupted ({signals.names})' if signals.received else 'interrupted')
             tail_end = time.monotonic() + 2.0 * ZERO_TAIL_S
